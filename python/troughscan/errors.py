@@ -1,0 +1,65 @@
+"""The troughscan exception hierarchy.
+
+Every error raised on bad input is a :class:`TroughscanError`; most are also a built-in
+``ValueError`` so that generic callers can catch them as such.
+"""
+
+from __future__ import annotations
+
+
+class TroughscanError(Exception):
+    """Base class of every exception troughscan raises on purpose."""
+
+
+class InputError(TroughscanError, ValueError):
+    """An argument has the wrong shape, dtype, range, or contains NaN/inf.
+
+    Attributes
+    ----------
+    argument : str
+        The name of the offending argument.
+    """
+
+    def __init__(self, argument: str, message: str):
+        self.argument = argument
+        super().__init__(f"{argument}: {message}")
+
+
+class MeshError(InputError):
+    """A mesh is empty, degenerate or inconsistent."""
+
+
+class ConvergenceError(TroughscanError):
+    """An iterative solver did not converge to a trustworthy answer.
+
+    Attributes
+    ----------
+    iterations : int
+        Iterations run before giving up.
+    fitness : float
+        Fraction of points with a correspondence at the last iteration (0..1).
+    inlier_rmse : float
+        RMS of the inlier residuals at the last iteration (m).
+    """
+
+    def __init__(self, message: str, *, iterations: int = 0, fitness: float = float("nan"),
+                 inlier_rmse: float = float("nan")):
+        self.iterations = iterations
+        self.fitness = fitness
+        self.inlier_rmse = inlier_rmse
+        super().__init__(f"{message} (iterations={iterations}, fitness={fitness:.4g}, "
+                         f"inlier_rmse={inlier_rmse:.4g} m)")
+
+
+class FileFormatError(TroughscanError, ValueError):
+    """A file cannot be read or written: truncated, corrupt, wrong format, missing fields.
+
+    Attributes
+    ----------
+    path : str
+        The file concerned.
+    """
+
+    def __init__(self, path, message: str):
+        self.path = str(path)
+        super().__init__(f"{self.path}: {message}")

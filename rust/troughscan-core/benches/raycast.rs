@@ -1,0 +1,56 @@
+//! Ray casting of one scanner grid against a trough-like scene: grid rasteriser vs BVH walk.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use std::f64::consts::{FRAC_PI_4, TAU};
+use troughscan_core::bvh::Bvh;
+use troughscan_core::grid_cast::{cast_grid, GridSpec};
+use troughscan_core::mesh::Mesh;
+
+/// A parabolic shell x = y²/(4f), 12 m long, `ny × nz` quads, seen from a station 5 m behind.
+fn trough(ny: usize, nz: usize) -> Mesh {
+    let f = 1.71;
+    let mut v = Vec::new();
+    for j in 0..=nz {
+        for i in 0..=ny {
+            let y = -2.885 + 5.77 * i as f64 / ny as f64;
+            let z = -6.0 + 12.0 * j as f64 / nz as f64;
+            v.push([y * y / (4.0 * f), y, z]);
+        }
+    }
+    let mut t = Vec::new();
+    let w = (ny + 1) as u32;
+    for j in 0..nz as u32 {
+        for i in 0..ny as u32 {
+            let a = j * w + i;
+            t.push([a, a + 1, a + w + 1]);
+            t.push([a, a + w + 1, a + w]);
+        }
+    }
+    Mesh::new(v, t).unwrap()
+}
+
+fn bench(c: &mut Criterion) {
+    let mesh = trough(300, 580); // ≈ 350k triangles
+    // Scanner 5 m behind the vertex, z up mapped to world y up.
+    let rot = [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]];
+    let origin = [-5.0, 0.4, -1.0];
+    let del = TAU / 5120.0;
+    let spec = GridSpec { el_top: FRAC_PI_4, del, nrows: (2.0 * FRAC_PI_4 / del) as usize + 1, az0: 0.0, daz: del, ncols: 5120 };
+    let mut g = c.benchmark_group("raycast");
+    g.sample_size(10);
+    g.bench_function("grid_1_8_scan", |b| b.iter(|| cast_grid(&mesh, origin, &rot, &spec).unwrap()));
+    let bvh = Bvh::build(mesh.clone()).unwrap();
+    let dirs: Vec<[f64; 3]> = (0..200_000)
+        .map(|k| {
+            let d = spec.direction(spec.nrows / 2 + (k / 1000) % 200, 1000 + k % 1000);
+            [d[0], d[2], -d[1]]
+        })
+        .collect();
+    let origins = vec![origin; dirs.len()];
+    g.bench_function("bvh_200k_rays", |b| b.iter(|| bvh.cast_many(&origins, &dirs, f64::INFINITY)));
+    g.bench_function("bvh_build_350k", |b| b.iter(|| Bvh::build(mesh.clone()).unwrap()));
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

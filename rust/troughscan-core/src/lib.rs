@@ -1,0 +1,22 @@
+//! troughscan-core: the heavy kernels of troughscan, in pure Rust (no Python).
+//!
+//! - [`mesh`]: an indexed triangle mesh, validated.
+//! - [`bvh`]: a bounding-volume hierarchy over it; nearest-hit ray casting for arbitrary rays.
+//! - [`grid_cast`]: ray casting of a whole scanner grid from one centre by rasterising the mesh in
+//!   the scanner's (elevation, azimuth) grid — the structure of a scan makes this far faster than
+//!   one BVH walk per ray.
+//! - [`scanner`]: the physics of a phase-shift terrestrial laser scanner (noise, mixed pixels,
+//!   specular artifacts, multipath, dropouts) applied to the cast grid.
+//! - [`rng`]: counter-based random numbers, so results never depend on the number of threads.
+//!
+//! Units: metres and radians; float64 throughout.
+
+pub mod bvh;
+pub mod error;
+pub mod geom;
+pub mod grid_cast;
+pub mod mesh;
+pub mod rng;
+pub mod scanner;
+
+pub use error::CoreError;

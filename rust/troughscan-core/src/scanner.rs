@@ -1,0 +1,353 @@
+//! The measurement physics of a phase-shift (AMCW) terrestrial laser scanner, applied to a cast
+//! grid ([`crate::grid_cast`]): which rays return a point, and with which error.
+//!
+//! Every term is switchable and documented on [`ErrorModel`]; its defaults live in the Python
+//! scanner profile. Random draws come from [`crate::rng::Counter`] keyed by (seed, scan, pixel),
+//! so a scan is bit-identical for any number of threads.
+
+use rayon::prelude::*;
+use std::f64::consts::PI;
+
+use crate::bvh::Bvh;
+use crate::error::CoreError;
+use crate::geom::{add, cross, dot, normalize, scale, V3};
+use crate::grid_cast::{GridHits, GridSpec, NO_HIT};
+use crate::rng::Counter;
+
+/// Bits of [`SimulatedScan::flags`].
+pub const FLAG_MIXED: u8 = 1;
+pub const FLAG_SPECULAR: u8 = 2;
+pub const FLAG_MULTIPATH: u8 = 4;
+
+/// Optical behaviour of one part of the scene.
+#[derive(Clone, Debug)]
+pub struct Material {
+    /// Diffuse reflectance ρ at the laser wavelength (0..1]; 0 returns nothing.
+    pub reflectance: f64,
+    /// Multiplier on the datasheet ranging noise (1 for a diffuse target; several for the
+    /// partially specular metal of the paper).
+    pub noise_factor: f64,
+    /// Near-normal specular artifacts (paper Fig. 3): within `half_angle` (rad) of normal
+    /// incidence the range gets an extra error `bias·(1 − θ/half_angle) + sigma·N(0,1)` (m).
+    pub specular: Option<Specular>,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct Specular {
+    pub half_angle: f64,
+    pub bias: f64,
+    pub sigma: f64,
+}
+
+/// Beam footprint and the mixed pixels it produces at depth edges.
+#[derive(Clone, Copy, Debug)]
+pub struct Beam {
+    /// Beam diameter at the exit window (m) — Focus3D: 3.0 mm.
+    pub exit_diameter: f64,
+    /// Full-angle divergence (rad) — Focus3D: 0.19 mrad.
+    pub divergence: f64,
+    /// Sub-rays sampling the footprint where a depth edge is near.
+    pub samples: usize,
+    /// Range step between neighbouring pixels that marks a depth edge (m).
+    pub edge_threshold: f64,
+    /// Modulation wavelength of the phase measurement (m): returns mix as phasors
+    /// `Σ A_k exp(i 4π R_k / λ)`.
+    pub modulation_wavelength: f64,
+}
+
+/// Multiple reflections in the corner between a rib and the shell (paper Figs. 10–12): points of
+/// the listed parts within `width` of a corner plane come back too far, with probability
+/// `probability·(1 − d/width)` and an excess range uniform in `(0, max_excess)`.
+#[derive(Clone, Debug)]
+pub struct Multipath {
+    /// Corner planes as (unit normal, offset): the corner is where `n·x = offset` (world frame).
+    pub planes: Vec<(V3, f64)>,
+    pub width: f64,
+    pub probability: f64,
+    pub max_excess: f64,
+    /// Bit `p` set: part `p` is affected.
+    pub part_mask: u64,
+}
+
+/// The error model of one scan.
+#[derive(Clone, Debug)]
+pub struct ErrorModel {
+    /// Ranging noise σ = a·(ρ cos θ / R²)^(−β) · noise_factor / √quality (m, R in m); off: σ = 0.
+    pub range_noise: bool,
+    pub noise_a: f64,
+    pub noise_beta: f64,
+    pub quality: u32,
+    /// Systematic range offset of this scan (m), added to every range.
+    pub range_offset: f64,
+    /// 1σ noise of each angle encoder (rad); 0 disables.
+    pub angular_sigma: f64,
+    pub beam: Option<Beam>,
+    pub specular: bool,
+    pub multipath: Option<Multipath>,
+    /// Returns outside `[min_range, max_range]` (m) or beyond `max_incidence` (rad) are dropped.
+    pub min_range: f64,
+    pub max_range: f64,
+    pub max_incidence: f64,
+}
+
+/// Points a scanner would export plus the ground truth of each.
+#[derive(Clone, Debug, Default)]
+pub struct SimulatedScan {
+    pub points: Vec<V3>,
+    pub row: Vec<u32>,
+    pub col: Vec<u32>,
+    pub intensity: Vec<f32>,
+    pub true_point: Vec<V3>,
+    pub triangle: Vec<u32>,
+    pub incidence: Vec<f64>,
+    pub true_range: Vec<f64>,
+    pub flags: Vec<u8>,
+}
+
+/// Everything the physics needs besides the grid hits.
+pub struct Scene<'a> {
+    pub bvh: &'a Bvh,
+    /// Part label of each triangle (indexes `materials`).
+    pub parts: &'a [u8],
+    pub materials: &'a [Material],
+}
+
+/// Turn the cast grid into measured points.
+#[allow(clippy::too_many_arguments)]
+pub fn simulate(
+    scene: &Scene,
+    hits: &GridHits,
+    spec: &GridSpec,
+    origin: V3,
+    r_world_scan: &[[f64; 3]; 3],
+    model: &ErrorModel,
+    seed: u64,
+    scan_id: u64,
+) -> Result<SimulatedScan, CoreError> {
+    let ntri = scene.bvh.mesh.triangles.len();
+    if scene.parts.len() != ntri {
+        return Err(CoreError::invalid("parts", format!("expected {ntri} labels, got {}", scene.parts.len())));
+    }
+    if let Some(&p) = scene.parts.iter().find(|&&p| p as usize >= scene.materials.len()) {
+        return Err(CoreError::invalid("parts", format!("label {p} has no material")));
+    }
+    if hits.t.len() != spec.nrows * spec.ncols {
+        return Err(CoreError::invalid("hits", "size does not match the grid"));
+    }
+    if model.quality == 0 {
+        return Err(CoreError::invalid("quality", "must be ≥ 1"));
+    }
+    let rng = Counter::new(seed, scan_id);
+    let rows: Vec<SimulatedScan> = (0..spec.nrows)
+        .into_par_iter()
+        .map(|r| {
+            let mut out = SimulatedScan::default();
+            for c in 0..spec.ncols {
+                simulate_pixel(scene, hits, spec, origin, r_world_scan, model, &rng, r, c, &mut out);
+            }
+            out
+        })
+        .collect();
+    let n: usize = rows.iter().map(|s| s.points.len()).sum();
+    let mut all = SimulatedScan {
+        points: Vec::with_capacity(n),
+        row: Vec::with_capacity(n),
+        col: Vec::with_capacity(n),
+        intensity: Vec::with_capacity(n),
+        true_point: Vec::with_capacity(n),
+        triangle: Vec::with_capacity(n),
+        incidence: Vec::with_capacity(n),
+        true_range: Vec::with_capacity(n),
+        flags: Vec::with_capacity(n),
+    };
+    for s in rows {
+        all.points.extend(s.points);
+        all.row.extend(s.row);
+        all.col.extend(s.col);
+        all.intensity.extend(s.intensity);
+        all.true_point.extend(s.true_point);
+        all.triangle.extend(s.triangle);
+        all.incidence.extend(s.incidence);
+        all.true_range.extend(s.true_range);
+        all.flags.extend(s.flags);
+    }
+    Ok(all)
+}
+
+#[inline]
+fn rotate(r: &[[f64; 3]; 3], v: V3) -> V3 {
+    [
+        r[0][0] * v[0] + r[0][1] * v[1] + r[0][2] * v[2],
+        r[1][0] * v[0] + r[1][1] * v[1] + r[1][2] * v[2],
+        r[2][0] * v[0] + r[2][1] * v[1] + r[2][2] * v[2],
+    ]
+}
+
+/// Received-signal proxy ρ cos θ / R² (R in m).
+#[inline]
+fn signal(rho: f64, cos_inc: f64, range: f64) -> f64 {
+    rho * cos_inc / (range * range)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn simulate_pixel(
+    scene: &Scene,
+    hits: &GridHits,
+    spec: &GridSpec,
+    origin: V3,
+    rot: &[[f64; 3]; 3],
+    model: &ErrorModel,
+    rng: &Counter,
+    r: usize,
+    c: usize,
+    out: &mut SimulatedScan,
+) {
+    let idx = r * spec.ncols + c;
+    let tri = hits.triangle[idx];
+    if tri == NO_HIT {
+        return;
+    }
+    let range = hits.t[idx];
+    if range < model.min_range || range > model.max_range {
+        return;
+    }
+    let part = scene.parts[tri as usize];
+    let mat = &scene.materials[part as usize];
+    if mat.reflectance <= 0.0 {
+        return;
+    }
+    let d_scan = spec.direction(r, c);
+    let d_world = rotate(rot, d_scan);
+    let normal = scene.bvh.mesh.face_normal(tri as usize);
+    let cos_inc = dot(normal, d_world).abs().min(1.0);
+    let incidence = cos_inc.acos();
+    if incidence > model.max_incidence {
+        return;
+    }
+    let key = idx as u64;
+    let mut flags = 0u8;
+    let true_point = add(origin, scale(d_world, range));
+
+    // Mixed pixels: the footprint straddles a depth edge.
+    let mut measured = range;
+    if let Some(beam) = &model.beam {
+        if at_depth_edge(hits, spec, r, c, range, beam.edge_threshold) {
+            if let Some(mixed) = footprint_range(scene, origin, d_world, range, beam) {
+                if (mixed - range).abs() > 1e-4 {
+                    measured = mixed;
+                    flags |= FLAG_MIXED;
+                }
+            }
+        }
+    }
+
+    let mut error = model.range_offset;
+    if model.range_noise {
+        let sigma = model.noise_a * signal(mat.reflectance, cos_inc.max(1e-3), range).powf(-model.noise_beta) * mat.noise_factor
+            / (model.quality as f64).sqrt();
+        error += sigma * rng.normal(key, 0);
+    }
+    if model.specular {
+        if let Some(sp) = mat.specular {
+            if incidence < sp.half_angle {
+                error += sp.bias * (1.0 - incidence / sp.half_angle) + sp.sigma * rng.normal(key, 1);
+                flags |= FLAG_SPECULAR;
+            }
+        }
+    }
+    if let Some(mp) = &model.multipath {
+        if part < 64 && (mp.part_mask >> part) & 1 == 1 {
+            let dist = mp.planes.iter().map(|(n, off)| (dot(*n, true_point) - off).abs()).fold(f64::INFINITY, f64::min);
+            if dist < mp.width && rng.uniform(key, 10) < mp.probability * (1.0 - dist / mp.width) {
+                error += mp.max_excess * rng.uniform(key, 11);
+                flags |= FLAG_MULTIPATH;
+            }
+        }
+    }
+    measured += error;
+
+    // Reported angles: the encoders' readings carry their own noise.
+    let (mut el, mut az) = (spec.elevation(r), spec.azimuth(c));
+    if model.angular_sigma > 0.0 {
+        el += model.angular_sigma * rng.normal(key, 3);
+        az += model.angular_sigma * rng.normal(key, 4);
+    }
+    let (se, ce) = el.sin_cos();
+    let (sa, ca) = az.sin_cos();
+    out.points.push([measured * ce * ca, measured * ce * sa, measured * se]);
+    out.row.push(r as u32);
+    out.col.push(c as u32);
+    // Intensity: received signal on a log scale, 0 at 1e-6 and 1 at 1 (ρ cos θ / R²).
+    let s = signal(mat.reflectance, cos_inc, range);
+    out.intensity.push(((s.log10() + 6.0) / 6.0).clamp(0.0, 1.0) as f32);
+    out.true_point.push(true_point);
+    out.triangle.push(tri);
+    out.incidence.push(incidence);
+    out.true_range.push(range);
+    out.flags.push(flags);
+}
+
+fn at_depth_edge(hits: &GridHits, spec: &GridSpec, r: usize, c: usize, range: f64, threshold: f64) -> bool {
+    let wraps = spec.wraps();
+    let mut neighbours = [None; 4];
+    if r > 0 {
+        neighbours[0] = Some((r - 1, c));
+    }
+    if r + 1 < spec.nrows {
+        neighbours[1] = Some((r + 1, c));
+    }
+    if c > 0 {
+        neighbours[2] = Some((r, c - 1));
+    } else if wraps {
+        neighbours[2] = Some((r, spec.ncols - 1));
+    }
+    if c + 1 < spec.ncols {
+        neighbours[3] = Some((r, c + 1));
+    } else if wraps {
+        neighbours[3] = Some((r, 0));
+    }
+    neighbours.iter().flatten().any(|&(rr, cc)| {
+        let t = hits.t[rr * spec.ncols + cc];
+        !t.is_finite() || (t - range).abs() > threshold
+    })
+}
+
+/// Range a phase-shift scanner reports when its footprint covers several surfaces: the phase of
+/// the phasor sum of the sub-beam returns, unwrapped near the central range. Sub-beams sample a
+/// Gaussian beam (1/e² radius = footprint radius) on a golden-angle spiral.
+fn footprint_range(scene: &Scene, origin: V3, d: V3, range: f64, beam: &Beam) -> Option<f64> {
+    let radius = 0.5 * (beam.exit_diameter + beam.divergence * range);
+    let helper = if d[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+    let u = normalize(cross(d, helper));
+    let v = cross(d, u);
+    let k = 4.0 * PI / beam.modulation_wavelength;
+    let (mut re, mut im) = (0.0, 0.0);
+    let n = beam.samples.max(1);
+    let golden = PI * (3.0 - 5f64.sqrt());
+    let mut any_other = false;
+    for s in 0..n {
+        let rho = radius * ((s as f64 + 0.5) / n as f64).sqrt();
+        let phi = s as f64 * golden;
+        let off = add(scale(u, rho * phi.cos()), scale(v, rho * phi.sin()));
+        // A parallel sub-beam offset at the target: aim at the offset point at the central range.
+        let target = add(add(origin, scale(d, range)), off);
+        let dir = normalize([target[0] - origin[0], target[1] - origin[1], target[2] - origin[2]]);
+        let Some(h) = scene.bvh.cast(origin, dir, 0.0, f64::INFINITY) else { continue };
+        let part = scene.parts[h.triangle as usize];
+        let mat = &scene.materials[part as usize];
+        let nrm = scene.bvh.mesh.face_normal(h.triangle as usize);
+        let cos_inc = dot(nrm, dir).abs();
+        let weight = (-2.0 * (rho / radius).powi(2)).exp();
+        let amp = weight * signal(mat.reflectance, cos_inc, h.t);
+        if (h.t - range).abs() > 1e-3 {
+            any_other = true;
+        }
+        let phase = k * (h.t - range);
+        re += amp * phase.cos();
+        im += amp * phase.sin();
+    }
+    if !any_other || (re == 0.0 && im == 0.0) {
+        return None;
+    }
+    Some(range + im.atan2(re) / k)
+}
