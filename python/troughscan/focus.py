@@ -70,6 +70,9 @@ _NAN = float("nan")
 #: Residuals below this (m) are never rejected, so that noise-free data are not clipped on round-off.
 _CLIP_FLOOR = 1e-7
 _MAX_CLIP_ITERATIONS = 50
+#: A fitted focal length outside [nominal / this, nominal × this] is not this collector's parabola
+#: (e.g. a flat surface near the vertex that passed the gate) and is reported as an error.
+_PLAUSIBLE_FACTOR = 2.0
 
 
 # --------------------------------------------------------------------------------------------------
@@ -269,6 +272,9 @@ class StripFit:
         The strip's points after part removal, projected on the x–y plane (m); for figures.
     inlier : ndarray of bool
         Which of them the final fit used.
+    residual : ndarray
+        Their residuals from the final fit (m; orthogonal or vertical as the method; for points
+        outside the gate the first-order orthogonal distance); empty when there is no fit.
     """
 
     z_m: float
@@ -314,6 +320,7 @@ class StripFit:
     strip_x: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False, compare=False)
     inlier: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool), repr=False,
                                compare=False)
+    residual: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False, compare=False)
 
     @property
     def ok(self) -> bool:
@@ -326,19 +333,19 @@ class StripFit:
         return np.array([self.a, self.b, self.c])
 
     def to_json_dict(self) -> dict:
-        """The row as JSON-ready scalars (NaN → None); the point arrays are left out."""
+        """The row as JSON-ready scalars, the issue's keys first (NaN → None; no point arrays)."""
         out = {}
-        for f in fields(self):
-            if f.name in _ARRAY_FIELDS:
-                continue
-            v = getattr(self, f.name)
-            if isinstance(v, float) and not math.isfinite(v):
-                v = None
-            out[f.name] = v
+        for name in _COLUMNS:
+            v = getattr(self, name)
+            if isinstance(v, (float, np.floating)):
+                v = float(v) if math.isfinite(v) else None
+            elif isinstance(v, np.integer):
+                v = int(v)
+            out[name] = v
         return out
 
 
-_ARRAY_FIELDS = ("strip_y", "strip_x", "inlier")
+_ARRAY_FIELDS = ("strip_y", "strip_x", "inlier", "residual")
 #: The keys the issue fixes for each JSON row, in order; the other fields follow in field order.
 _ISSUE_KEYS = ("z_m", "points_used", "outliers_removed", "a", "b", "c", "vertex_y_mm", "focus_x_mm",
                "focus_y_mm", "focal_length_mm", "focal_length_sigma_mm", "focus_to_trough_mm",
@@ -381,7 +388,7 @@ class FocusTable:
             "rear_offset_mm": self.rear_offset * 1e3,
             "alignment_displacement_mm": self.alignment_displacement * 1e3,
             "sigma_clip": self.sigma_clip,
-            "strips": [{k: s.to_json_dict()[k] for k in _COLUMNS} for s in self.strips],
+            "strips": [s.to_json_dict() for s in self.strips],
         }
 
     def save_json(self, path) -> None:
@@ -455,3 +462,331 @@ def _covariance(model, theta, n):
     return (vt.T / sv**2) @ vt * s2, math.sqrt(float(r @ r) / n)
 
 
+def _clean(model_all, make_model, theta, sigma_clip, min_points):
+    """Fit and reject outliers among the candidate points until the inlier set is stable.
+
+    First a robust pass (threshold ``sigma_clip`` × 1.4826·MAD about the median residual, which
+    one-sided contamination such as rib points behind the shell cannot inflate), then the paper's
+    pass (``sigma_clip`` × the residual standard deviation, about zero). A rejected point comes back
+    when the fit moves toward it.
+
+    Parameters
+    ----------
+    model_all : residual model over every candidate point.
+    make_model : callable(mask) → residual model over the candidates selected by ``mask``.
+    theta : starting ``(a, b, c)``.
+    sigma_clip : float or None (no rejection).
+    min_points : int
+
+    Returns
+    -------
+    theta, inlier : the final fit and the inlier mask over the candidates.
+    """
+    inlier = np.ones(model_all.y.size, dtype=bool)
+    passes = () if sigma_clip is None else (True, False)
+    for robust in passes:
+        for _ in range(_MAX_CLIP_ITERATIONS):
+            theta = _lm_fit(make_model(inlier), theta)
+            r = model_all.residuals(theta)
+            r_in = r[inlier]
+            if robust:
+                centre = float(np.median(r_in))
+                scale = 1.4826 * float(np.median(np.abs(r_in - centre)))
+            else:
+                centre = 0.0
+                scale = math.sqrt(float(r_in @ r_in) / max(r_in.size - 3, 1))
+            new = np.abs(r - centre) <= max(sigma_clip * scale, _CLIP_FLOOR)
+            if new.sum() < min_points:
+                raise _StripError(f"only {int(new.sum())} points left after {sigma_clip:g}σ outlier "
+                                  f"rejection; need at least {min_points}")
+            if np.array_equal(new, inlier):
+                break
+            inlier = new
+    return _lm_fit(make_model(inlier), theta), inlier
+
+
+def _fit_strip(row, y, x, *, offset, thickness, nominal_focal_length, alignment_displacement,
+               gate, sigma_clip, min_points, bootstrap, rng):
+    """Fill ``row`` (a :class:`StripFit`) from the strip's projected points ``y``, ``x`` (m)."""
+    a_nominal = 1.0 / (4.0 * nominal_focal_length)
+    near = np.abs(_gate_distance(y, x, (a_nominal, 0.0, 0.0), offset)) <= gate
+    if near.sum() < min_points:
+        raise _StripError(
+            f"no parabola here: only {int(near.sum())} of {y.size} strip points lie within "
+            f"{gate * 1e3:g} mm of the nominal rear surface ({offset * 1e3:g} mm behind "
+            f"x = y²/(4·{nominal_focal_length:g} m)); need {min_points}. Is the cloud in the "
+            "collector frame (x optical axis toward the focus, y up, z along, origin at the "
+            "reflective vertex, metres)?")
+    yc, xc = y[near], x[near]
+    if row.method == "orthogonal":
+        def make_model(mask):
+            return _OrthogonalModel(yc[mask], xc[mask], offset)
+        theta0 = np.array([a_nominal, 0.0, 0.0])
+    else:
+        def make_model(mask):
+            return _VerticalModel(yc[mask], xc[mask])
+        theta0 = np.array([a_nominal, 0.0, -offset])
+
+    theta, inlier = _clean(make_model(np.ones(yc.size, dtype=bool)), make_model, theta0,
+                           sigma_clip, min_points)
+    if not theta[0] > 0:
+        raise _StripError(f"degenerate fit: a = {theta[0]:.4g} 1/m ≤ 0, no parabola opening "
+                          "toward +x (the focus side)")
+    focal_length = 1.0 / (4.0 * theta[0])
+    if not nominal_focal_length / _PLAUSIBLE_FACTOR <= focal_length <= (
+            nominal_focal_length * _PLAUSIBLE_FACTOR):
+        raise _StripError(f"no parabola of this collector: the fitted focal length "
+                          f"{focal_length:.4g} m is not within a factor {_PLAUSIBLE_FACTOR:g} of "
+                          f"the nominal {nominal_focal_length:g} m (a flat or foreign surface "
+                          "cut by the gate?)")
+    n = int(inlier.sum())
+    model = make_model(inlier)
+    cov, rms = _covariance(model, theta, n)
+
+    row.inlier = np.zeros(y.size, dtype=bool)
+    row.inlier[np.flatnonzero(near)[inlier]] = True
+    row.residual = (_gate_distance(y, x, theta, offset) if row.method == "orthogonal"
+                    else x - ((theta[0] * y + theta[1]) * y + theta[2]))
+    row.residual[near] = make_model(np.ones(yc.size, dtype=bool)).residuals(theta)
+    row.points_used = n
+    row.outliers_removed = int(y.size - n)
+    row.rms_mm = rms * 1e3
+    corr = dict(thickness=thickness, alignment_displacement=alignment_displacement,
+                nominal_focal_length=nominal_focal_length)
+    values = _quantities(theta, **corr)
+    grad = _quantity_gradient(theta)
+    sigmas = np.sqrt(np.einsum("ij,jk,ik->i", grad, cov, grad))
+    boot = np.full(values.size, _NAN)
+    if bootstrap:
+        samples = []
+        for _ in range(bootstrap):
+            idx = rng.integers(0, n, n)
+            try:
+                samples.append(_lm_fit(_submodel(model, idx), theta))
+            except _StripError:
+                continue
+        if len(samples) >= 2:
+            boot = np.std(_quantities(np.array(samples), **corr), axis=0, ddof=1)
+        row.bootstrap = len(samples)
+    for (stem, unit, scale), v, s, sb in zip(_QUANTITIES, values, sigmas, boot):
+        setattr(row, stem + unit, float(v * scale))
+        setattr(row, stem + "_sigma" + unit, float(s * scale))
+        setattr(row, stem + "_sigma_boot" + unit, float(sb * scale))
+
+
+def _submodel(model, idx):
+    """The same residual model over the points ``idx`` of ``model`` (a bootstrap resample)."""
+    if isinstance(model, _OrthogonalModel):
+        return _OrthogonalModel(model.y[idx], model.x[idx], model.offset)
+    return _VerticalModel(model.y[idx], model.x[idx])
+
+
+# --------------------------------------------------------------------------------------------------
+# Public entry point
+# --------------------------------------------------------------------------------------------------
+
+def strip_focus(cloud, z: Sequence[float] | float = PAPER_STRIP_Z, width: float = 0.05,
+                nominal_focal_length: float = 1.71, rear_offset: float = 0.0016,
+                alignment_displacement: float = 0.0, method: str = "orthogonal", parts=None,
+                sigma_clip: float | None = 3.0, bootstrap: int = 0, seed: int = 0, *,
+                gate: float = 0.1, min_points: int = 50) -> FocusTable:
+    """Fit a parabola to each strip of a cloud and report vertex, focus and focal length (Table 6).
+
+    For each centre ``z0`` the strip is the points with ``|z − z0| ≤ width/2``, projected on the
+    x–y plane. Points that are not shell are dropped by their ``parts`` label (when given), then
+    geometrically: only points within ``gate`` of the nominal rear surface are candidates, and
+    among them a robust (median/MAD) and then the paper's iterated ``sigma_clip``·σ rejection keep
+    the inliers (this removes rib points behind the shell, multipath outliers and mixed pixels).
+    ``x = a·y² + b·y + c`` is then fitted by Levenberg–Marquardt.
+
+    Parameters
+    ----------
+    cloud : (N, 3) array_like
+        Points in the collector frame (x optical axis from the reflective vertex toward the focus,
+        y up, z along the collector; metres), e.g. the rear-face scan aligned to the reference.
+    z : float or sequence of float
+        Strip centres along z (m); default the paper's eight (:data:`PAPER_STRIP_Z`).
+    width : float
+        Strip width along z (m); the paper's 5 cm.
+    nominal_focal_length : float
+        Design focal length (m): the start of the fit, the gate, and the reference of Δx.
+    rear_offset : float
+        Distance of the scanned face behind the reflective face along the normal (m): metal +
+        film, 1.5 + 0.1 mm on the prototype. 0 for a cloud of the reflective face itself.
+    alignment_displacement : float
+        Mean signed deviation of the cloud from the reference left by the alignment (m), subtracted
+        from the focus as in the paper (0.197 mm there).
+    method : {"orthogonal", "vertical"}
+        ``"orthogonal"`` (default): geometric fit of the reflective parabola with the points
+        ``rear_offset`` behind it along its normal; ``a, b, c``, the vertex, the focus and the focal
+        length are the reflective surface's, and ``focus_to_trough = focus_x −
+        alignment_displacement``. ``"vertical"``: the paper's fit of the points themselves with
+        residuals along x, ``focus_to_trough = focus_x − rear_offset − alignment_displacement``
+        (Table 6); its focal length is the rear face's, ≈ ``rear_offset/2`` longer than the
+        reflective one.
+    parts : (N,) array_like of int, optional
+        :class:`~troughscan.parts.Part` label of each point (a PLY ``part`` property). Points not in
+        :meth:`Part.shell` (ribs, floor, walls) are dropped before the fit.
+    sigma_clip : float or None
+        Rejection threshold in standard deviations (the paper's 3); None keeps every candidate.
+    bootstrap : int
+        Number of pairs-bootstrap resamples of each strip's inliers; their standard deviations are
+        reported as ``*_sigma_boot*`` beside the covariance σ (0: not computed).
+    seed : int
+        Seed of the bootstrap resampling (strip ``i`` uses ``default_rng([seed, i])``).
+    gate : float
+        Half-width (m) of the band around the nominal rear surface outside which points are never
+        candidates (floor, walls, the far parts of ribs); it must exceed the expected deformation.
+    min_points : int
+        Fewest points a strip needs at every stage.
+
+    Returns
+    -------
+    FocusTable
+        One :class:`StripFit` per ``z``. A strip that cannot be fitted (no points in its z range,
+        too few points, no parabola near the nominal one — the cloud is not in the collector
+        frame —, a fit with ``a ≤ 0``, no convergence) has ``error`` set and NaN numbers.
+
+    Raises
+    ------
+    InputError
+        A malformed argument: ``cloud`` not ``(N, 3)`` finite, ``parts`` not ``(N,)`` integers,
+        no or non-finite ``z``, a non-positive width or focal length, an unknown ``method``, …
+
+    Notes
+    -----
+    σ is ``s²·(JᵀJ)⁻¹`` at the solution with ``s²`` the residual variance (n − 3 degrees of
+    freedom), propagated to first order; it assumes independent point errors, so correlated
+    errors (one scan's systematic range offset, registration error) are not in it. Real strips
+    from several scans should be checked with ``bootstrap`` resampling by scan rather than by point.
+    """
+    pts = points_array(cloud, "cloud")
+    zs = np.atleast_1d(np.asarray(z, dtype=np.float64)) if not isinstance(z, str) else None
+    if zs is None or zs.ndim != 1 or zs.size == 0:
+        raise InputError("z", f"expected one or more strip centres (m), got {z!r}")
+    if not np.isfinite(zs).all():
+        raise InputError("z", f"contains NaN or inf: {z!r}")
+    width = positive(width, "width")
+    nominal_focal_length = positive(nominal_focal_length, "nominal_focal_length")
+    rear_offset = positive(rear_offset, "rear_offset", allow_zero=True)
+    alignment_displacement = finite(alignment_displacement, "alignment_displacement")
+    gate = positive(gate, "gate")
+    if method not in METHODS:
+        raise InputError("method", f"expected one of {METHODS}, got {method!r}")
+    if sigma_clip is not None:
+        sigma_clip = positive(sigma_clip, "sigma_clip")
+    for name, v, lo in (("bootstrap", bootstrap, 0), ("seed", seed, 0), ("min_points", min_points, 4)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+            raise InputError(name, f"expected an integer ≥ {lo}, got {v!r}")
+    if parts is not None:
+        parts = np.asarray(parts)
+        if parts.shape != (pts.shape[0],) or not np.issubdtype(parts.dtype, np.integer):
+            raise InputError("parts", f"expected ({pts.shape[0]},) integer part labels, got "
+                                      f"{parts.dtype} array of shape {parts.shape}")
+        is_shell = np.isin(parts, [int(p) for p in Part.shell()])
+    thickness = rear_offset if method == "vertical" else 0.0
+
+    strips = []
+    for i, z0 in enumerate(zs):
+        row = StripFit(z_m=float(z0), method=method)
+        in_strip = np.abs(pts[:, 2] - z0) <= width / 2
+        row.points_in_strip = int(in_strip.sum())
+        if parts is not None:
+            row.parts_removed = int((in_strip & ~is_shell).sum())
+            in_strip &= is_shell
+        sel = pts[in_strip]
+        row.strip_y, row.strip_x = sel[:, 1].copy(), sel[:, 0].copy()
+        row.inlier = np.zeros(sel.shape[0], dtype=bool)
+        try:
+            if row.points_in_strip == 0:
+                raise _StripError(
+                    f"empty z range: no points within z = {z0:g} ± {width / 2:g} m (the cloud "
+                    f"spans z = {pts[:, 2].min():.3f} … {pts[:, 2].max():.3f} m)")
+            if sel.shape[0] < min_points:
+                raise _StripError(f"too few points: {sel.shape[0]} shell points in the strip, need "
+                                  f"at least {min_points} (widen the strip?)")
+            _fit_strip(row, row.strip_y, row.strip_x, offset=rear_offset, thickness=thickness,
+                       nominal_focal_length=nominal_focal_length,
+                       alignment_displacement=alignment_displacement, gate=gate,
+                       sigma_clip=sigma_clip, min_points=min_points, bootstrap=bootstrap,
+                       rng=np.random.default_rng([seed, i]))
+        except _StripError as exc:
+            row = _failed(row, str(exc))
+        strips.append(row)
+    return FocusTable(strips=strips, method=method, width=width,
+                      nominal_focal_length=nominal_focal_length, rear_offset=rear_offset,
+                      alignment_displacement=alignment_displacement, sigma_clip=sigma_clip)
+
+
+def _failed(row: StripFit, message: str) -> StripFit:
+    """A copy of ``row`` with every fitted number NaN, no inliers, and ``error`` set."""
+    out = StripFit(z_m=row.z_m, method=row.method, points_in_strip=row.points_in_strip,
+                   parts_removed=row.parts_removed, error=message)
+    out.strip_y, out.strip_x = row.strip_y, row.strip_x
+    out.inlier = np.zeros(row.strip_y.size, dtype=bool)
+    out.outliers_removed = 0
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# CLI (hooked into ``troughscan`` by troughscan.cli)
+# --------------------------------------------------------------------------------------------------
+
+def _float_list(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError("expected at least one number")
+    return values
+
+
+def add_focus_subcommand(subparsers) -> argparse.ArgumentParser:
+    """Add ``troughscan focus CLOUD.ply --out DIR …`` to an argparse ``subparsers`` object."""
+    p = subparsers.add_parser(
+        "focus", help="strip parabola fits: focus and focal length along the collector (Table 6)",
+        description="Cut strips across a cloud in the collector frame (x optical axis, y up, z "
+                    "along; metres), fit a parabola to each and write DIR/focus.json, "
+                    "DIR/focus.csv and PNG figures.")
+    p.add_argument("cloud", metavar="CLOUD.ply",
+                   help="point cloud in the collector frame; a 'part' property drops ribs by label")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--z", type=_float_list, default=PAPER_STRIP_Z, metavar="Z1,Z2,...",
+                   help="strip centres (m), default the paper's 5.8,5.0,3.0,1.0,-1.0,-3.0,-5.0,-5.8;"
+                        " write --z=-5.8,... when the first is negative")
+    p.add_argument("--width", type=float, default=0.05, metavar="M", help="strip width (m)")
+    p.add_argument("--nominal-focal-length", type=float, default=1.71, metavar="M",
+                   help="design focal length (m), the reference of delta_x")
+    p.add_argument("--rear-offset", type=float, default=0.0016, metavar="M",
+                   help="scanned face behind the reflective face, metal + film (m)")
+    p.add_argument("--alignment-displacement", type=float, default=0.0, metavar="M",
+                   help="mean displacement left by the alignment, subtracted from the focus (m)")
+    p.add_argument("--method", choices=METHODS, default="orthogonal",
+                   help="orthogonal: fit the reflective surface modelling the rear offset "
+                        "(default); vertical: the paper's naive fit")
+    p.add_argument("--sigma-clip", type=float, default=3.0, metavar="K",
+                   help="outlier rejection threshold in σ")
+    p.add_argument("--bootstrap", type=int, default=0, metavar="B",
+                   help="bootstrap resamples per strip to check σ (0: off)")
+    p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    p.set_defaults(func=run_focus_cli)
+    return p
+
+
+def run_focus_cli(args: argparse.Namespace) -> int:
+    """Run ``troughscan focus``; returns 0 when every strip was fitted, 1 when some failed (their
+    rows carry the error; every file is written anyway)."""
+    from .io.ply import read_points_ply
+
+    cloud, props = read_points_ply(args.cloud)
+    table = strip_focus(cloud, z=args.z, width=args.width,
+                        nominal_focal_length=args.nominal_focal_length,
+                        rear_offset=args.rear_offset,
+                        alignment_displacement=args.alignment_displacement, method=args.method,
+                        parts=props.get("part"), sigma_clip=args.sigma_clip,
+                        bootstrap=args.bootstrap, seed=args.seed)
+    paths = table.save(args.out)
+    print(table.summary())
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0 if all(s.ok for s in table) else 1

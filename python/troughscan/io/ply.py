@@ -1,4 +1,13 @@
-"""PLY point clouds and meshes (binary little-endian by default) through the ``plyfile`` library."""
+"""PLY point clouds and meshes through the ``plyfile`` library (binary little-endian by default).
+
+Point clouds: ``x, y, z`` may be float32 or float64 (read as float64 exactly; written as float64, so
+a write → read round trip is bit-exact). Per-point properties are kept with their dtype. When a
+:class:`~troughscan.scan.Scan` is written, its pose, name and grid shape go into header comments
+(``comment troughscan T_world_scan …``) that :func:`read_scan_ply` restores; standard properties
+use the names other tools read: ``intensity`` (float32 0..1), ``red/green/blue`` (uint8), ``row``/
+``col`` (int32). Foreign names are recognised on reading: ``scalar_intensity``/``scalar_Intensity``
+(CloudCompare), ``diffuse_red``…, ``r/g/b``, ``column``.
+"""
 
 from __future__ import annotations
 
@@ -7,86 +16,269 @@ from pathlib import Path
 import numpy as np
 from plyfile import PlyData, PlyElement
 
-from ..errors import FileFormatError
+from ..errors import FileFormatError, InputError
 from ._atomic import atomic_path
+from ._common import (check_readable, normalise_color, normalise_intensity, point_properties, pose_from_text,
+                      pose_to_text, safe_name)
+
+_COMMENT = "troughscan"
+_INTENSITY_NAMES = ("intensity", "scalar_intensity", "scalar_intensities", "reflectance")
+_COLOR_NAMES = (("red", "green", "blue"), ("diffuse_red", "diffuse_green", "diffuse_blue"), ("r", "g", "b"))
+_ROW_NAMES = ("row", "row_index", "rowindex")
+_COL_NAMES = ("col", "column", "col_index", "column_index", "columnindex")
 
 
 def write_points_ply(path, points: np.ndarray, properties: dict | None = None, *, binary: bool = True,
-                     comments=()) -> None:
-    """Write ``(N, 3)`` float64 points and per-point properties (name → (N,) array) atomically."""
+                     comments=(), inputs=()) -> None:
+    """Write ``(N, 3)`` float64 points and per-point properties (name → (N,) array) atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        Target ``.ply`` file.
+    points : (N, 3) float64
+        Coordinates (m), written as float64.
+    properties : dict, optional
+        Name → ``(N,)`` array; dtypes kept (bool written as uint8).
+    binary : bool
+        Binary little-endian (default) or ASCII. ASCII writes floats with enough digits to round
+        trip exactly.
+    comments : iterable of str
+        Header comment lines.
+    inputs : sequence of path-like
+        Files the caller read; refusing to write over them.
+    """
     points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError("points", f"expected shape (N, 3), got {points.shape}")
     properties = properties or {}
     fields = [("x", "f8"), ("y", "f8"), ("z", "f8")]
+    arrays = {}
     for name, arr in properties.items():
         arr = np.asarray(arr)
         if arr.shape != (points.shape[0],):
-            raise ValueError(f"property {name!r}: expected shape ({points.shape[0]},), got {arr.shape}")
+            raise InputError("properties", f"property {name!r}: expected shape ({points.shape[0]},), got {arr.shape}")
+        if arr.dtype == bool:
+            arr = arr.astype(np.uint8)
+        if arr.dtype.kind not in "iuf" or arr.dtype.itemsize > 8 or arr.dtype.str.lstrip("<>|=") in ("i8", "u8"):
+            if arr.dtype.kind in "iu" and arr.size and np.iinfo(np.int32).min <= arr.min() and arr.max() <= np.iinfo(np.int32).max:
+                arr = arr.astype(np.int32)  # PLY has no 64-bit integers
+            elif arr.dtype.kind in "iu":
+                arr = arr.astype(np.float64)
+            elif arr.dtype.kind != "f":
+                raise InputError("properties", f"property {name!r}: dtype {arr.dtype} cannot be written to PLY")
+        arrays[name] = arr
         fields.append((name, arr.dtype.str.lstrip("<>|=")))
     data = np.empty(points.shape[0], dtype=fields)
     data["x"], data["y"], data["z"] = points[:, 0], points[:, 1], points[:, 2]
-    for name, arr in properties.items():
+    for name, arr in arrays.items():
         data[name] = arr
     el = PlyElement.describe(data, "vertex")
-    with atomic_path(path) as tmp:
+    with atomic_path(path, inputs=inputs) as tmp:
         PlyData([el], text=not binary, comments=list(comments)).write(str(tmp))
 
 
 def read_points_ply(path) -> tuple[np.ndarray, dict]:
     """Read the ``vertex`` element of a PLY: ``(N, 3)`` float64 points and the other properties."""
     ply = _read(path)
+    pts, props = _vertex_arrays(path, ply)
+    return pts, props
+
+
+def _vertex_arrays(path, ply) -> tuple[np.ndarray, dict]:
     if "vertex" not in ply:
         raise FileFormatError(path, "no 'vertex' element")
     v = ply["vertex"].data
     names = v.dtype.names or ()
     for c in "xyz":
         if c not in names:
-            raise FileFormatError(path, f"vertex element lacks property {c!r}")
-    pts = np.column_stack([np.asarray(v[c], dtype=np.float64) for c in "xyz"])
+            raise FileFormatError(path, f"vertex element lacks property {c!r} (has {list(names)})")
+    pts = np.column_stack([np.asarray(v[c], dtype=np.float64) for c in "xyz"]) if len(v) else np.zeros((0, 3))
     props = {n: np.asarray(v[n]) for n in names if n not in ("x", "y", "z")}
+    for n, a in props.items():
+        if a.dtype == object:
+            raise FileFormatError(path, f"vertex property {n!r} is a list property; point clouds need scalars")
     return pts, props
 
 
-def write_mesh_ply(path, mesh) -> None:
+def ply_read_bytes(path) -> int:
+    """Bytes of memory :func:`read_scan_ply` needs (the vertex table plus float64 coordinates)."""
+    path = check_readable(path)
+    ply = _read_header(path)
+    total = 0
+    for el in ply.elements:
+        rec = sum(np.dtype(p.val_dtype if hasattr(p, "val_dtype") else "f8").itemsize for p in el.properties)
+        total += el.count * rec
+        if el.name == "vertex":
+            total += el.count * 24 * 2
+    return int(total)
+
+
+def write_scan_ply(path, scan, *, binary: bool = True, frame: str = "scan", inputs=()) -> None:
+    """Write one :class:`~troughscan.scan.Scan` to PLY (pose, name, grid shape in header comments).
+
+    ``frame="scan"`` writes the scanner-frame points and the pose (exact round trip);
+    ``frame="world"`` writes ``scan.points_world()`` and an identity pose (what viewers show
+    registered).
+    """
+    pts, T = _frame_points(scan, frame)
+    props = {}
+    if scan.intensity is not None:
+        props["intensity"] = np.asarray(scan.intensity)
+    if scan.color is not None:
+        c = np.asarray(scan.color, dtype=np.uint8)
+        props["red"], props["green"], props["blue"] = c[:, 0], c[:, 1], c[:, 2]
+    if scan.row is not None and scan.col is not None:
+        props["row"] = np.asarray(scan.row, dtype=np.int32)
+        props["col"] = np.asarray(scan.col, dtype=np.int32)
+    for name, arr in point_properties(scan).items():
+        key = safe_name(name)
+        if key not in props and key not in ("x", "y", "z"):
+            props[key] = arr
+    comments = [f"{_COMMENT} T_world_scan {pose_to_text(T)}"]
+    if scan.name:
+        comments.append(f"{_COMMENT} name {scan.name}")
+    if scan.grid_shape is not None:
+        comments.append(f"{_COMMENT} grid_shape {int(scan.grid_shape[0])} {int(scan.grid_shape[1])}")
+    write_points_ply(path, pts, props, binary=binary, comments=comments, inputs=inputs)
+
+
+def _frame_points(scan, frame: str):
+    if frame == "scan":
+        return scan.points, scan.T_world_scan
+    if frame == "world":
+        return scan.points_world(), np.eye(4)
+    raise InputError("frame", f"expected 'scan' or 'world', got {frame!r}")
+
+
+def read_scan_ply(path):
+    """Read a PLY point cloud as a :class:`~troughscan.scan.Scan` (points as in the file, float64)."""
+    from ..scan import Scan
+
+    path = Path(path)
+    ply = _read(path)
+    pts, props = _vertex_arrays(path, ply)
+    lower = {k.lower(): k for k in props}
+    T = np.eye(4)
+    name = path.stem
+    grid_shape = None
+    for line in ply.comments:
+        parts = line.split(None, 2)
+        if len(parts) == 3 and parts[0] == _COMMENT:
+            if parts[1] == "T_world_scan":
+                T = pose_from_text(parts[2], path)
+            elif parts[1] == "name":
+                name = parts[2]
+            elif parts[1] == "grid_shape":
+                try:
+                    r, c = (int(v) for v in parts[2].split())
+                    grid_shape = (r, c)
+                except ValueError:
+                    raise FileFormatError(path, f"bad grid_shape comment {parts[2]!r}") from None
+    source = {"path": str(path), "format": "ply", "encoding": ply.text and "ascii" or
+              ("binary_big_endian" if ply.byte_order == ">" else "binary_little_endian"),
+              "coordinate_dtype": str(ply["vertex"].data.dtype["x"])}
+
+    intensity = None
+    for key in _INTENSITY_NAMES:
+        if key in lower:
+            raw = props.pop(lower[key])
+            intensity, used = normalise_intensity(raw)
+            if used is not None:
+                source["intensity_limits"] = used
+            break
+    color = None
+    for trio in _COLOR_NAMES:
+        if all(k in lower for k in trio):
+            rgb = np.column_stack([props.pop(lower[k]) for k in trio]) if len(pts) else np.zeros((0, 3), np.uint8)
+            color = normalise_color(rgb)
+            break
+    row = col = None
+    rk = next((lower[k] for k in _ROW_NAMES if k in lower), None)
+    ck = next((lower[k] for k in _COL_NAMES if k in lower), None)
+    if rk and ck:
+        row = props.pop(rk).astype(np.int32)
+        col = props.pop(ck).astype(np.int32)
+    extra = {"source": source}
+    extra.update(props)
+    return Scan(points=pts, T_world_scan=T, row=row, col=col, intensity=intensity, color=color, name=name,
+                grid_shape=grid_shape, extra=extra)
+
+
+def write_mesh_ply(path, mesh, *, inputs=()) -> None:
     """Write a :class:`~troughscan.mesh.TriangleMesh` (float64 vertices, face ``part``) atomically."""
     verts = np.empty(mesh.vertices.shape[0], dtype=[("x", "f8"), ("y", "f8"), ("z", "f8")])
     verts["x"], verts["y"], verts["z"] = mesh.vertices.T
     faces = np.empty(mesh.triangles.shape[0], dtype=[("vertex_indices", "i4", (3,)), ("part", "u1")])
     faces["vertex_indices"] = mesh.triangles.astype(np.int32)
     faces["part"] = mesh.parts
-    with atomic_path(path) as tmp:
+    with atomic_path(path, inputs=inputs) as tmp:
         PlyData([PlyElement.describe(verts, "vertex"), PlyElement.describe(faces, "face")]).write(str(tmp))
 
 
 def read_mesh_ply(path):
-    """Read a triangle PLY into a :class:`~troughscan.mesh.TriangleMesh` (polygons fan-triangulated)."""
+    """Read a triangle PLY into a :class:`~troughscan.mesh.TriangleMesh` (polygons fan-triangulated).
+
+    The face property ``part`` (uint8, :class:`~troughscan.parts.Part`) is kept when present.
+    """
     from ..mesh import TriangleMesh
 
     ply = _read(path)
     if "vertex" not in ply or "face" not in ply:
         raise FileFormatError(path, "a mesh PLY needs 'vertex' and 'face' elements")
-    v = ply["vertex"].data
-    pts = np.column_stack([np.asarray(v[c], dtype=np.float64) for c in "xyz"])
+    pts, _ = _vertex_arrays(path, ply)
     f = ply["face"].data
-    key = "vertex_indices" if "vertex_indices" in f.dtype.names else "vertex_index"
-    if key not in f.dtype.names:
-        raise FileFormatError(path, "face element lacks 'vertex_indices'")
-    tris, parts = [], []
-    has_part = "part" in f.dtype.names
-    for i, poly in enumerate(f[key]):
-        poly = np.asarray(poly, dtype=np.int64)
-        if poly.size < 3:
-            raise FileFormatError(path, f"face {i} has fewer than 3 vertices")
-        for k in range(1, poly.size - 1):
-            tris.append((poly[0], poly[k], poly[k + 1]))
-            parts.append(f["part"][i] if has_part else 0)
-    return TriangleMesh(pts, np.asarray(tris, dtype=np.int64), np.asarray(parts, dtype=np.uint8))
+    names = f.dtype.names or ()
+    key = next((k for k in ("vertex_indices", "vertex_index") if k in names), None)
+    if key is None:
+        raise FileFormatError(path, f"face element lacks 'vertex_indices' (has {list(names)})")
+    if len(f) == 0:
+        raise FileFormatError(path, "mesh has no faces")
+    face_parts = np.asarray(f["part"], dtype=np.uint8) if "part" in names else np.zeros(len(f), np.uint8)
+    col = f[key]
+    if col.dtype != object and col.ndim == 2 and col.shape[1] == 3:
+        tris = np.asarray(col, dtype=np.int64)  # fixed-size list property: already triangles
+        parts = face_parts
+    else:
+        polys = [np.asarray(p, dtype=np.int64) for p in col]
+        sizes = np.array([p.size for p in polys])
+        if (sizes < 3).any():
+            raise FileFormatError(path, f"face {int(np.argmax(sizes < 3))} has fewer than 3 vertices")
+        if (sizes == 3).all():
+            tris = np.stack(polys)
+            parts = face_parts
+        else:
+            tris_l, parts_l = [], []
+            for i, poly in enumerate(polys):
+                for k in range(1, poly.size - 1):
+                    tris_l.append((poly[0], poly[k], poly[k + 1]))
+                    parts_l.append(face_parts[i])
+            tris = np.asarray(tris_l, dtype=np.int64)
+            parts = np.asarray(parts_l, dtype=np.uint8)
+    if tris.min() < 0 or tris.max() >= pts.shape[0]:
+        raise FileFormatError(path, f"face indices outside [0, {pts.shape[0] - 1}]")
+    return TriangleMesh(pts, tris, parts)
 
 
-def _read(path) -> PlyData:
-    path = Path(path)
-    if not path.exists():
-        raise FileFormatError(path, "file does not exist")
+def _read_header(path):
     try:
-        return PlyData.read(str(path))
+        with open(path, "rb") as f:
+            from plyfile import PlyHeaderParser  # noqa: F401 - plyfile ≥ 1.0 internals vary; fall back below
+    except ImportError:
+        pass
+    return _read(path, header_only=True)
+
+
+def _read(path, header_only: bool = False) -> PlyData:
+    path = check_readable(path)
+    with open(path, "rb") as f:
+        magic = f.read(3)
+    if magic != b"ply":
+        raise FileFormatError(path, f"not a PLY file (starts with {magic!r}, expected b'ply')")
+    try:
+        if header_only:
+            with open(path, "rb") as f:
+                return PlyData._parse_header(f)
+        return PlyData.read(str(path), mmap=False)
     except Exception as exc:
         raise FileFormatError(path, f"not a readable PLY file ({type(exc).__name__}: {exc})") from None

@@ -42,6 +42,18 @@ impl Counter {
     }
 }
 
+impl Counter {
+    /// Two independent standard normals from one Box–Muller transform of slot pair `slot`.
+    #[inline(always)]
+    pub fn normal_pair(&self, index: u64, slot: u64) -> (f64, f64) {
+        let u1 = self.uniform(index, 2 * slot + 100);
+        let u2 = self.uniform(index, 2 * slot + 101);
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        (r * c, r * s)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

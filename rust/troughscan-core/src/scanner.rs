@@ -93,11 +93,13 @@ pub struct ErrorModel {
 /// Points a scanner would export plus the ground truth of each.
 #[derive(Clone, Debug, Default)]
 pub struct SimulatedScan {
-    pub points: Vec<V3>,
+    /// Measured points in the scanner frame, flat `[x0, y0, z0, x1, …]` (m).
+    pub points: Vec<f64>,
     pub row: Vec<u32>,
     pub col: Vec<u32>,
     pub intensity: Vec<f32>,
-    pub true_point: Vec<V3>,
+    /// True hit points in the world frame, flat like `points` (m).
+    pub true_point: Vec<f64>,
     pub triangle: Vec<u32>,
     pub incidence: Vec<f64>,
     pub true_range: Vec<f64>,
@@ -138,23 +140,39 @@ pub fn simulate(
         return Err(CoreError::invalid("quality", "must be ≥ 1"));
     }
     let rng = Counter::new(seed, scan_id);
+    let tables = Tables {
+        el: (0..spec.nrows).map(|r| spec.elevation(r).sin_cos()).collect(),
+        az: (0..spec.ncols).map(|c| spec.azimuth(c).sin_cos()).collect(),
+        normals: (0..ntri).map(|t| scene.bvh.mesh.face_normal(t)).collect(),
+    };
     let rows: Vec<SimulatedScan> = (0..spec.nrows)
         .into_par_iter()
         .map(|r| {
-            let mut out = SimulatedScan::default();
+            let m = spec.ncols;
+            let mut out = SimulatedScan {
+                points: Vec::with_capacity(3 * m),
+                row: Vec::with_capacity(m),
+                col: Vec::with_capacity(m),
+                intensity: Vec::with_capacity(m),
+                true_point: Vec::with_capacity(3 * m),
+                triangle: Vec::with_capacity(m),
+                incidence: Vec::with_capacity(m),
+                true_range: Vec::with_capacity(m),
+                flags: Vec::with_capacity(m),
+            };
             for c in 0..spec.ncols {
-                simulate_pixel(scene, hits, spec, origin, r_world_scan, model, &rng, r, c, &mut out);
+                simulate_pixel(scene, &tables, hits, spec, origin, r_world_scan, model, &rng, r, c, &mut out);
             }
             out
         })
         .collect();
-    let n: usize = rows.iter().map(|s| s.points.len()).sum();
+    let n: usize = rows.iter().map(|s| s.row.len()).sum();
     let mut all = SimulatedScan {
-        points: Vec::with_capacity(n),
+        points: Vec::with_capacity(3 * n),
         row: Vec::with_capacity(n),
         col: Vec::with_capacity(n),
         intensity: Vec::with_capacity(n),
-        true_point: Vec::with_capacity(n),
+        true_point: Vec::with_capacity(3 * n),
         triangle: Vec::with_capacity(n),
         incidence: Vec::with_capacity(n),
         true_range: Vec::with_capacity(n),
@@ -189,9 +207,27 @@ fn signal(rho: f64, cos_inc: f64, range: f64) -> f64 {
     rho * cos_inc / (range * range)
 }
 
+/// Per-scan lookup tables: sin/cos of every row elevation and column azimuth, face normals.
+struct Tables {
+    el: Vec<(f64, f64)>,
+    az: Vec<(f64, f64)>,
+    normals: Vec<V3>,
+}
+
+/// `(sin(a + δ), cos(a + δ))` from `(sin a, cos a)` for a small δ (|δ| ≪ 1e-2 rad), to double
+/// precision.
+#[inline(always)]
+fn perturb(sc: (f64, f64), delta: f64) -> (f64, f64) {
+    let d2 = delta * delta;
+    let sd = delta * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0));
+    let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0);
+    (sc.0 * cd + sc.1 * sd, sc.1 * cd - sc.0 * sd)
+}
+
 #[allow(clippy::too_many_arguments)]
 fn simulate_pixel(
     scene: &Scene,
+    tables: &Tables,
     hits: &GridHits,
     spec: &GridSpec,
     origin: V3,
@@ -216,9 +252,10 @@ fn simulate_pixel(
     if mat.reflectance <= 0.0 {
         return;
     }
-    let d_scan = spec.direction(r, c);
-    let d_world = rotate(rot, d_scan);
-    let normal = scene.bvh.mesh.face_normal(tri as usize);
+    let (se, ce) = tables.el[r];
+    let (sa, ca) = tables.az[c];
+    let d_world = rotate(rot, [ce * ca, ce * sa, se]);
+    let normal = tables.normals[tri as usize];
     let cos_inc = dot(normal, d_world).abs().min(1.0);
     let incidence = cos_inc.acos();
     if incidence > model.max_incidence {
@@ -245,12 +282,12 @@ fn simulate_pixel(
     if model.range_noise {
         let sigma = model.noise_a * signal(mat.reflectance, cos_inc.max(1e-3), range).powf(-model.noise_beta) * mat.noise_factor
             / (model.quality as f64).sqrt();
-        error += sigma * rng.normal(key, 0);
+        error += sigma * rng.normal_pair(key, 0).0;
     }
     if model.specular {
         if let Some(sp) = mat.specular {
             if incidence < sp.half_angle {
-                error += sp.bias * (1.0 - incidence / sp.half_angle) + sp.sigma * rng.normal(key, 1);
+                error += sp.bias * (1.0 - incidence / sp.half_angle) + sp.sigma * rng.normal_pair(key, 0).1;
                 flags |= FLAG_SPECULAR;
             }
         }
@@ -267,49 +304,42 @@ fn simulate_pixel(
     measured += error;
 
     // Reported angles: the encoders' readings carry their own noise.
-    let (mut el, mut az) = (spec.elevation(r), spec.azimuth(c));
-    if model.angular_sigma > 0.0 {
-        el += model.angular_sigma * rng.normal(key, 3);
-        az += model.angular_sigma * rng.normal(key, 4);
-    }
-    let (se, ce) = el.sin_cos();
-    let (sa, ca) = az.sin_cos();
-    out.points.push([measured * ce * ca, measured * ce * sa, measured * se]);
+    let ((se, ce), (sa, ca)) = if model.angular_sigma > 0.0 {
+        let (n_el, n_az) = rng.normal_pair(key, 1);
+        (perturb((se, ce), model.angular_sigma * n_el), perturb((sa, ca), model.angular_sigma * n_az))
+    } else {
+        ((se, ce), (sa, ca))
+    };
+    out.points.extend_from_slice(&[measured * ce * ca, measured * ce * sa, measured * se]);
     out.row.push(r as u32);
     out.col.push(c as u32);
     // Intensity: received signal on a log scale, 0 at 1e-6 and 1 at 1 (ρ cos θ / R²).
     let s = signal(mat.reflectance, cos_inc, range);
     out.intensity.push(((s.log10() + 6.0) / 6.0).clamp(0.0, 1.0) as f32);
-    out.true_point.push(true_point);
+    out.true_point.extend_from_slice(&true_point);
     out.triangle.push(tri);
     out.incidence.push(incidence);
     out.true_range.push(range);
     out.flags.push(flags);
 }
 
+/// A depth edge: along a row or a column, the range departs from the straight-line prediction of
+/// its two neighbours by more than `threshold` (a smooth surface, even at grazing incidence,
+/// keeps this second difference small), or a neighbour has no return.
 fn at_depth_edge(hits: &GridHits, spec: &GridSpec, r: usize, c: usize, range: f64, threshold: f64) -> bool {
-    let wraps = spec.wraps();
-    let mut neighbours = [None; 4];
-    if r > 0 {
-        neighbours[0] = Some((r - 1, c));
+    let n = spec.ncols;
+    let at = |rr: usize, cc: usize| hits.t[rr * n + cc];
+    let second = |a: f64, b: f64| !a.is_finite() || !b.is_finite() || (a + b - 2.0 * range).abs() > threshold;
+    if r > 0 && r + 1 < spec.nrows && second(at(r - 1, c), at(r + 1, c)) {
+        return true;
     }
-    if r + 1 < spec.nrows {
-        neighbours[1] = Some((r + 1, c));
-    }
-    if c > 0 {
-        neighbours[2] = Some((r, c - 1));
-    } else if wraps {
-        neighbours[2] = Some((r, spec.ncols - 1));
-    }
-    if c + 1 < spec.ncols {
-        neighbours[3] = Some((r, c + 1));
-    } else if wraps {
-        neighbours[3] = Some((r, 0));
-    }
-    neighbours.iter().flatten().any(|&(rr, cc)| {
-        let t = hits.t[rr * spec.ncols + cc];
-        !t.is_finite() || (t - range).abs() > threshold
-    })
+    let (left, right) = match (c > 0, c + 1 < n) {
+        (true, true) => (c - 1, c + 1),
+        (false, true) if spec.wraps() => (n - 1, 1),
+        (true, false) if spec.wraps() => (c - 1, 0),
+        _ => return false,
+    };
+    second(at(r, left), at(r, right))
 }
 
 /// Range a phase-shift scanner reports when its footprint covers several surfaces: the phase of

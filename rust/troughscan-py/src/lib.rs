@@ -192,11 +192,13 @@ impl MeshIndex {
             })
             .map_err(Error)?;
         let out = PyDict::new(py);
-        out.set_item("points", to_array2(sim.points).into_pyarray(py))?;
+        let n = sim.row.len();
+        let flat = |v: Vec<f64>| Array2::from_shape_vec((n, 3), v).expect("n×3");
+        out.set_item("points", flat(sim.points).into_pyarray(py))?;
         out.set_item("row", Array1::from(sim.row).into_pyarray(py))?;
         out.set_item("col", Array1::from(sim.col).into_pyarray(py))?;
         out.set_item("intensity", Array1::from(sim.intensity).into_pyarray(py))?;
-        out.set_item("true_point", to_array2(sim.true_point).into_pyarray(py))?;
+        out.set_item("true_point", flat(sim.true_point).into_pyarray(py))?;
         let tri: Vec<i64> = sim.triangle.into_iter().map(|k| k as i64).collect();
         out.set_item("triangle", Array1::from(tri).into_pyarray(py))?;
         out.set_item("incidence", Array1::from(sim.incidence).into_pyarray(py))?;

@@ -1,0 +1,176 @@
+"""Helpers shared by the file-format modules: input checks, per-point properties, pose text,
+intensity and colour normalisation, memory limits.
+
+Conventions of a :class:`~troughscan.scan.Scan` read from a file:
+
+- ``scan.extra["source"]`` is a dict describing where the scan came from (``path``, ``format`` and
+  format-specific facts such as LAS scale/offset or the E57 GUID); it is never written back.
+- ``scan.extra["invalid_count"]`` (E57) is the number of points the file flagged invalid and the
+  reader dropped.
+- every other ``scan.extra`` entry that is an ``(N,)`` numeric array is a per-point property and is
+  written back by every format that can hold it.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FileFormatError
+
+#: ``extra`` keys that are metadata, not per-point properties.
+META_KEYS = frozenset({"source", "invalid_count"})
+
+
+class EmptyCloudWarning(UserWarning):
+    """A file was read correctly but holds no points (or no scans)."""
+
+
+def check_readable(path) -> Path:
+    """Return ``path`` as a :class:`Path` if it is an existing, non-empty regular file."""
+    path = Path(path)
+    if not path.exists():
+        raise FileFormatError(path, "file does not exist")
+    if not path.is_file():
+        raise FileFormatError(path, "is not a regular file")
+    if path.stat().st_size == 0:
+        raise FileFormatError(path, "file is empty (0 bytes)")
+    return path
+
+
+def point_properties(scan) -> dict:
+    """The per-point properties of ``scan.extra``: name → ``(N,)`` numeric or bool array."""
+    n = len(scan)
+    out = {}
+    for name, value in scan.extra.items():
+        if name in META_KEYS or not isinstance(value, np.ndarray):
+            continue
+        if value.shape == (n,) and (value.dtype.kind in "biuf"):
+            out[name] = value
+    return out
+
+
+def pose_to_text(T: np.ndarray) -> str:
+    """16 numbers, row-major, each written with ``repr`` so that reading them back is bit-exact."""
+    return " ".join(repr(float(v)) for v in np.asarray(T, dtype=np.float64).ravel())
+
+
+def pose_from_text(text: str, path) -> np.ndarray:
+    """Parse :func:`pose_to_text` output back into a 4×4 float64 matrix."""
+    try:
+        vals = [float(v) for v in text.split()]
+    except ValueError:
+        raise FileFormatError(path, f"unreadable T_world_scan {text!r}") from None
+    if len(vals) != 16 or not np.isfinite(vals).all():
+        raise FileFormatError(path, f"T_world_scan needs 16 finite numbers, got {text!r}")
+    T = np.array(vals, dtype=np.float64).reshape(4, 4)
+    if not np.allclose(T[3], [0, 0, 0, 1]) or not np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-6):
+        raise FileFormatError(path, "T_world_scan is not a rigid transform")
+    return T
+
+
+def normalise_intensity(values: np.ndarray, limits=None) -> tuple[np.ndarray, tuple[float, float] | None]:
+    """Map raw intensities to 0..1 float32.
+
+    Values already in [0, 1] (troughscan's own files, Faro E57 exports) are kept unchanged, so
+    round trips are exact. Otherwise they are mapped linearly from ``limits`` (the file's declared
+    range, e.g. E57 ``intensityLimits``) or, without limits, from the data's own min..max.
+
+    Returns
+    -------
+    intensity : (N,) float32
+    used_limits : (min, max) or None
+        The raw range mapped to 0..1, None if the values were kept as they were.
+    """
+    v = np.asarray(values)
+    if v.size == 0:
+        return v.astype(np.float32), None
+    lo, hi = (float(v.min()), float(v.max()))
+    if limits is None and lo >= 0.0 and hi <= 1.0:
+        return v.astype(np.float32, copy=False), None
+    if limits is not None:
+        lo_l, hi_l = float(limits[0]), float(limits[1])
+        if lo_l == 0.0 and hi_l == 1.0 and lo >= 0.0 and hi <= 1.0:
+            return v.astype(np.float32, copy=False), None
+        if np.isfinite(lo_l) and np.isfinite(hi_l) and hi_l > lo_l and lo >= lo_l and hi <= hi_l:
+            lo, hi = lo_l, hi_l
+    if hi <= lo:
+        return np.zeros(v.shape, np.float32), (lo, hi)
+    return ((v.astype(np.float64) - lo) / (hi - lo)).astype(np.float32), (lo, hi)
+
+
+def normalise_color(rgb: np.ndarray, max_value=None) -> np.ndarray:
+    """Map ``(N, 3)`` colour channels to uint8: 8-bit data kept, 16-bit (or ``max_value``) scaled."""
+    c = np.asarray(rgb)
+    if c.dtype == np.uint8:
+        return c
+    if c.dtype.kind == "f":
+        if c.size and c.max() <= 1.0:
+            return np.clip(np.rint(c * 255.0), 0, 255).astype(np.uint8)
+        return np.clip(np.rint(c), 0, 255).astype(np.uint8)
+    top = int(c.max()) if c.size else 0
+    if max_value is None:
+        max_value = 255 if top <= 255 else 65535
+    if max_value <= 255:
+        return np.clip(c, 0, 255).astype(np.uint8)
+    return np.clip(np.rint(c.astype(np.float64) * (255.0 / max_value)), 0, 255).astype(np.uint8)
+
+
+def physical_memory_bytes() -> int:
+    """Physical memory of this machine (bytes); 16 GiB if it cannot be determined."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return 16 * 2**30
+
+
+def default_max_bytes() -> int:
+    """Default limit on the memory one read may need: 80 % of physical memory."""
+    return int(0.8 * physical_memory_bytes())
+
+
+def check_memory(path, need: int, max_bytes) -> None:
+    """Raise :class:`FileFormatError` if a read needing ``need`` bytes exceeds ``max_bytes``."""
+    limit = default_max_bytes() if max_bytes is None else int(max_bytes)
+    if need > limit:
+        raise FileFormatError(
+            path, f"reading it needs about {format_bytes(need)} of memory, more than the limit "
+            f"{format_bytes(limit)} (max_bytes); pass a larger max_bytes, or stride=k to keep every "
+            f"k-th point")
+
+
+def format_bytes(n: float) -> str:
+    """``1536`` → ``'1.5 KiB'``."""
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if abs(n) < 1024 or unit == "TiB":
+            return f"{n:.1f} {unit}" if unit != "B" else f"{int(n)} B"
+        n /= 1024.0
+    return f"{n:.1f} TiB"  # pragma: no cover
+
+
+def check_stride(stride) -> int:
+    """Validate the ``stride`` (keep every k-th point) argument."""
+    from ..errors import InputError
+
+    if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
+        raise InputError("stride", f"must be an integer ≥ 1, got {stride!r}")
+    return int(stride)
+
+
+def warn_empty(path, what: str) -> None:
+    warnings.warn(f"{path}: {what}", EmptyCloudWarning, stacklevel=3)
+
+
+_NAME_RE = re.compile(r"[^A-Za-z0-9_]")
+
+
+def safe_name(name: str) -> str:
+    """A property name usable in every format (letters, digits, underscore; not starting with a digit)."""
+    s = _NAME_RE.sub("_", str(name))
+    if not s or s[0].isdigit():
+        s = "p_" + s
+    return s
