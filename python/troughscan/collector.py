@@ -401,7 +401,7 @@ class Collector:
         add(R, False, Part.REFLECTIVE)
         under_rib = np.ones((ny1 - 1, nz1 - 1), dtype=bool)
         under_rib[:, rib_j[:n_ribs]] = False
-        add(B, True, Part.REAR, keep=under_rib)
+        add(B, False, Part.REAR, keep=under_rib)
         add(np.stack([B[0], R[0]]), False, Part.REAR)  # rim y = −W/2, normal −τ
         add(np.stack([B[-1], R[-1]]), True, Part.REAR)  # rim y = +W/2, normal +τ
         add(np.column_stack([B[:, 0], R[:, 0]]), False, Part.REAR)  # end z = −L/2, normal −z

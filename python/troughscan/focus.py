@@ -429,7 +429,7 @@ class FocusTable:
                 continue
             lines.append(f"{i:>5} {s.z_m:>6.2f} {s.points_used:>7} {s.focus_x_mm:>11.2f} "
                          f"{s.focal_length_mm:>11.2f} ± {s.focal_length_sigma_mm:<6.2f} "
-                         f"{s.delta_x_mm:>7.2f} ± {s.delta_x_sigma_mm:<5.2f}")
+                         f"{s.delta_x_mm:>7.2f} ± {s.delta_x_sigma_mm:.2f}")
         return "\n".join(lines)
 
 
@@ -643,9 +643,10 @@ def strip_focus(cloud, z: Sequence[float] | float = PAPER_STRIP_Z, width: float 
     Returns
     -------
     FocusTable
-        One :class:`StripFit` per ``z``. A strip that cannot be fitted (no points in its z range,
-        too few points, no parabola near the nominal one — the cloud is not in the collector
-        frame —, a fit with ``a ≤ 0``, no convergence) has ``error`` set and NaN numbers.
+        One :class:`StripFit` per ``z``. A strip that cannot be fitted has ``error`` set and NaN
+        numbers: no points in its z range, too few points, no parabola near the nominal one (the
+        cloud is not in the collector frame), a fit with ``a ≤ 0`` or a focal length not within a
+        factor 2 of the nominal, a singular fit, no convergence.
 
     Raises
     ------

@@ -55,20 +55,32 @@ def plot_strip(fit, path, *, title: str | None = None) -> Path:
     Path
         ``path``.
     """
-    fig = _figure(7.0, 6.0)
+    fig = _figure(8.0, 6.0)
     ax, axr = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": (3, 1)})
     rng = np.random.default_rng(0)
     idx = _thin(fit.strip_y.size, rng)
     y, x, inl = fit.strip_y[idx], fit.strip_x[idx], fit.inlier[idx]
-    ax.plot(y[~inl], x[~inl], ".", ms=1.5, color="0.6", label=f"rejected ({fit.outliers_removed})")
-    ax.plot(y[inl], x[inl], ".", ms=1.5, color="tab:green", label=f"used ({fit.points_used})")
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], ls="", marker="o", ms=4, color="0.6",
+                      label=f"rejected ({fit.outliers_removed})"),
+               Line2D([], [], ls="", marker="o", ms=4, color="tab:green",
+                      label=f"used ({fit.points_used})")]
+    ax.plot(y[~inl], x[~inl], ".", ms=1.5, color="0.6")
+    ax.plot(y[inl], x[inl], ".", ms=1.5, color="tab:green")
     if fit.ok:
-        ys = np.linspace(y.min(), y.max(), 400) if y.size else np.zeros(0)
-        what = "reflective surface" if fit.method == "orthogonal" else "fit"
-        ax.plot(ys, (fit.a * ys + fit.b) * ys + fit.c, "-", color="tab:red", lw=1.2,
-                label=f"{what}: f = {fit.focal_length_mm:.2f} ± {fit.focal_length_sigma_mm:.2f} mm")
-        ax.plot(fit.focus_y_mm / 1e3, fit.focus_x_mm / 1e3, "+", color="tab:red", ms=12, mew=2,
-                label=f"focus ({fit.focus_y_mm:.2f}, {fit.focus_x_mm:.2f}) mm")
+        yi, xi = y[inl], x[inl]
+        ys = np.linspace(yi.min(), yi.max(), 400)
+        what = "reflective surface" if fit.method == "orthogonal" else "fitted parabola"
+        handles += ax.plot(ys, (fit.a * ys + fit.b) * ys + fit.c, "-", color="tab:red", lw=1.2,
+                           label=f"{what}: f = {fit.focal_length_mm:.2f} ± "
+                                 f"{fit.focal_length_sigma_mm:.2f} mm")
+        fy, fx = fit.focus_y_mm / 1e3, fit.focus_x_mm / 1e3
+        handles += ax.plot(fy, fx, "+", color="tab:red", ms=12, mew=2,
+                           label=f"focus (y, x) = ({fit.focus_y_mm:.2f}, {fit.focus_x_mm:.2f}) mm")
+        margin = 0.15
+        ax.set_xlim(min(yi.min(), fy) - margin, max(yi.max(), fy) + margin)
+        ax.set_ylim(min(xi.min(), fx) - margin, max(xi.max(), fx) + margin)
         r = fit.residual[idx] * 1e3
         axr.plot(y[~inl], r[~inl], ".", ms=1.5, color="0.6")
         axr.plot(y[inl], r[inl], ".", ms=1.5, color="tab:green")
@@ -78,9 +90,8 @@ def plot_strip(fit, path, *, title: str | None = None) -> Path:
     else:
         ax.text(0.5, 0.5, fit.error, transform=ax.transAxes, ha="center", va="center", wrap=True,
                 fontsize=8, color="tab:red")
+    ax.legend(handles=handles, loc="lower right", fontsize=7)
     ax.set_ylabel("x (m)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="upper center", fontsize=7, markerscale=6)
     ax.grid(alpha=0.3)
     axr.set_xlabel("y (m)")
     axr.set_ylabel("residual (mm)")
@@ -116,16 +127,16 @@ def plot_delta_x(table, path) -> Path:
         ax.errorbar(z, dx, yerr=2 * sd, fmt="none", ecolor="tab:blue", elinewidth=0.8, capsize=2)
         ax.errorbar(z, dx, yerr=sd, fmt="o-", color="tab:blue", elinewidth=2, capsize=4,
                     label="Δx ± 1σ (thin: 2σ)")
-    for s in table:
-        if not s.ok:
-            ax.axvline(s.z_m, color="0.6", ls="--", lw=0.8)
+    failed = [s.z_m for s in table if not s.ok]
+    for i, zf in enumerate(failed):
+        ax.axvline(zf, color="0.6", ls="--", lw=0.8, label="no fit (see the table's error)" if i == 0 else None)
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_xlabel("z (m)")
     ax.set_ylabel("focus Δx (mm)")
     ax.set_title(f"focus displacement from the nominal {table.nominal_focal_length * 1e3:g} mm "
                  f"({table.method} fit)")
     ax.grid(alpha=0.3)
-    if ok:
+    if ok or failed:
         ax.legend(fontsize=8)
     fig.tight_layout()
     return _save(fig, path)

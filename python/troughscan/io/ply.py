@@ -94,7 +94,7 @@ def _vertex_arrays(path, ply) -> tuple[np.ndarray, dict]:
         if c not in names:
             raise FileFormatError(path, f"vertex element lacks property {c!r} (has {list(names)})")
     pts = np.column_stack([np.asarray(v[c], dtype=np.float64) for c in "xyz"]) if len(v) else np.zeros((0, 3))
-    props = {n: np.asarray(v[n]) for n in names if n not in ("x", "y", "z")}
+    props = {n: np.ascontiguousarray(v[n]) for n in names if n not in ("x", "y", "z")}
     for n, a in props.items():
         if a.dtype == object:
             raise FileFormatError(path, f"vertex property {n!r} is a list property; point clouds need scalars")
@@ -104,10 +104,12 @@ def _vertex_arrays(path, ply) -> tuple[np.ndarray, dict]:
 def ply_read_bytes(path) -> int:
     """Bytes of memory :func:`read_scan_ply` needs (the vertex table plus float64 coordinates)."""
     path = check_readable(path)
-    ply = _read_header(path)
+    ply = _read(path, header_only=True)
     total = 0
     for el in ply.elements:
-        rec = sum(np.dtype(p.val_dtype if hasattr(p, "val_dtype") else "f8").itemsize for p in el.properties)
+        # list properties (mesh faces) are counted as 3 indices plus their count
+        rec = sum(np.dtype(p.val_dtype).itemsize * (3 if hasattr(p, "len_dtype") else 1) + 8 * hasattr(p, "len_dtype")
+                  for p in el.properties)
         total += el.count * rec
         if el.name == "vertex":
             total += el.count * 24 * 2
@@ -260,15 +262,6 @@ def read_mesh_ply(path):
     return TriangleMesh(pts, tris, parts)
 
 
-def _read_header(path):
-    try:
-        with open(path, "rb") as f:
-            from plyfile import PlyHeaderParser  # noqa: F401 - plyfile ≥ 1.0 internals vary; fall back below
-    except ImportError:
-        pass
-    return _read(path, header_only=True)
-
-
 def _read(path, header_only: bool = False) -> PlyData:
     path = check_readable(path)
     with open(path, "rb") as f:
@@ -278,7 +271,7 @@ def _read(path, header_only: bool = False) -> PlyData:
     try:
         if header_only:
             with open(path, "rb") as f:
-                return PlyData._parse_header(f)
+                return PlyData._parse_header(f)  # plyfile's header parser (no public header-only API)
         return PlyData.read(str(path), mmap=False)
     except Exception as exc:
         raise FileFormatError(path, f"not a readable PLY file ({type(exc).__name__}: {exc})") from None
