@@ -160,6 +160,10 @@ def test_vertical_fit_reads_half_thickness_long():
     naive = strip_focus(pts, z=[1.0], method="vertical")[0]
     exact = strip_focus(pts, z=[1.0], method="orthogonal")[0]
     assert 0.4 * T * 1e3 <= naive.focal_length_mm - f <= 0.5 * T * 1e3
+    # in the collector frame the rear vertex is at −t, so with the paper's correction the focus
+    # reads (2 − 0.44)·t short (documented in strip_focus)
+    focus = _truth(1.0)["focus_x_mm"]
+    assert -1.6 * T * 1e3 <= naive.focus_to_trough_mm - focus <= -1.5 * T * 1e3
     assert abs(exact.focal_length_mm - f) < 0.05
     # the paper's corrections are applied to the vertical fit only
     assert naive.focus_to_trough_mm == pytest.approx(naive.focus_x_mm - T * 1e3, abs=1e-9)

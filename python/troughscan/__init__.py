@@ -6,14 +6,23 @@ Frame: x optical axis (vertex → focus), y up, z along the collector, origin at
 vertex; metres and radians in code and files, millimetres in reports.
 """
 
+from .campaign import Campaign, PoseError, Station, level_pose
+from .collector import Collector
 from .errors import ConvergenceError, FileFormatError, InputError, MeshError, TroughscanError
+from .focus import FocusTable, StripFit, strip_focus
+from .loads import Dent, FocalLengthChange, GravitySag, LoadCase, NodalDisplacement, Torsion
 from .mesh import MeshIndex, RayHits, TriangleMesh
 from .parts import Part
 from .scan import ArtifactFlag, Scan, ScanTruth
+from .scanner import ErrorModel, Material, Scanner, Specular
+from .simulate import SimulatedCampaign, simulate_campaign
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "ArtifactFlag", "ConvergenceError", "FileFormatError", "InputError", "MeshError", "MeshIndex",
-    "Part", "RayHits", "Scan", "ScanTruth", "TriangleMesh", "TroughscanError", "__version__",
+    "ArtifactFlag", "Campaign", "Collector", "ConvergenceError", "Dent", "ErrorModel", "FileFormatError",
+    "FocalLengthChange", "FocusTable", "GravitySag", "InputError", "LoadCase", "Material", "MeshError",
+    "MeshIndex", "NodalDisplacement", "Part", "PoseError", "RayHits", "Scan", "ScanTruth", "Scanner",
+    "SimulatedCampaign", "Specular", "Station", "StripFit", "Torsion", "TriangleMesh", "TroughscanError",
+    "__version__", "level_pose", "simulate_campaign", "strip_focus",
 ]

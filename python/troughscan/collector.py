@@ -309,7 +309,7 @@ class Collector:
         resolution : float or (float, float), optional
             Largest shell grid spacing (m): ``(dy across the aperture, dz along the length)``; one
             number is used for both. Default :data:`DEFAULT_RESOLUTION` ``(0.02, 0.05)``: about
-            3.4e5 triangles with the room, chordal error :meth:`chordal_error` = 0.014 mm. Ribs are
+            3.3e5 triangles with the room, chordal error :meth:`chordal_error` = 0.014 mm. Ribs are
             divided into ``ceil(rib_depth/dz)`` steps in depth.
         load : LoadCase or DisplacementField, optional
             Displacement field of the load case (:mod:`troughscan.loads`). It is evaluated at the
@@ -401,7 +401,7 @@ class Collector:
         add(R, False, Part.REFLECTIVE)
         under_rib = np.ones((ny1 - 1, nz1 - 1), dtype=bool)
         under_rib[:, rib_j[:n_ribs]] = False
-        add(B, False, Part.REAR, keep=under_rib)
+        add(B, True, Part.REAR, keep=under_rib)
         add(np.stack([B[0], R[0]]), False, Part.REAR)  # rim y = −W/2, normal −τ
         add(np.stack([B[-1], R[-1]]), True, Part.REAR)  # rim y = +W/2, normal +τ
         add(np.column_stack([B[:, 0], R[:, 0]]), False, Part.REAR)  # end z = −L/2, normal −z

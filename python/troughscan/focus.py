@@ -273,8 +273,8 @@ class StripFit:
     inlier : ndarray of bool
         Which of them the final fit used.
     residual : ndarray
-        Their residuals from the final fit (m; orthogonal or vertical as the method; for points
-        outside the gate the first-order orthogonal distance); empty when there is no fit.
+        Their residuals from the final fit (m): orthogonal for ``"orthogonal"`` (first-order for
+        points outside the gate), vertical for ``"vertical"``; empty when there is no fit.
     """
 
     z_m: float
@@ -473,7 +473,7 @@ def _clean(model_all, make_model, theta, sigma_clip, min_points):
     Parameters
     ----------
     model_all : residual model over every candidate point.
-    make_model : callable(mask) → residual model over the candidates selected by ``mask``.
+    make_model : callable(mask or indices) → residual model over those candidates.
     theta : starting ``(a, b, c)``.
     sigma_clip : float or None (no rejection).
     min_points : int
@@ -540,8 +540,7 @@ def _fit_strip(row, y, x, *, offset, thickness, nominal_focal_length, alignment_
                           f"the nominal {nominal_focal_length:g} m (a flat or foreign surface "
                           "cut by the gate?)")
     n = int(inlier.sum())
-    model = make_model(inlier)
-    cov, rms = _covariance(model, theta, n)
+    cov, rms = _covariance(make_model(inlier), theta, n)
 
     row.inlier = np.zeros(y.size, dtype=bool)
     row.inlier[np.flatnonzero(near)[inlier]] = True
@@ -559,10 +558,10 @@ def _fit_strip(row, y, x, *, offset, thickness, nominal_focal_length, alignment_
     boot = np.full(values.size, _NAN)
     if bootstrap:
         samples = []
+        used = np.flatnonzero(inlier)
         for _ in range(bootstrap):
-            idx = rng.integers(0, n, n)
             try:
-                samples.append(_lm_fit(_submodel(model, idx), theta))
+                samples.append(_lm_fit(make_model(used[rng.integers(0, n, n)]), theta))
             except _StripError:
                 continue
         if len(samples) >= 2:
@@ -572,13 +571,6 @@ def _fit_strip(row, y, x, *, offset, thickness, nominal_focal_length, alignment_
         setattr(row, stem + unit, float(v * scale))
         setattr(row, stem + "_sigma" + unit, float(s * scale))
         setattr(row, stem + "_sigma_boot" + unit, float(sb * scale))
-
-
-def _submodel(model, idx):
-    """The same residual model over the points ``idx`` of ``model`` (a bootstrap resample)."""
-    if isinstance(model, _OrthogonalModel):
-        return _OrthogonalModel(model.y[idx], model.x[idx], model.offset)
-    return _VerticalModel(model.y[idx], model.x[idx])
 
 
 # --------------------------------------------------------------------------------------------------
@@ -623,7 +615,10 @@ def strip_focus(cloud, z: Sequence[float] | float = PAPER_STRIP_Z, width: float 
         alignment_displacement``. ``"vertical"``: the paper's fit of the points themselves with
         residuals along x, ``focus_to_trough = focus_x − rear_offset − alignment_displacement``
         (Table 6); its focal length is the rear face's, ≈ ``rear_offset/2`` longer than the
-        reflective one.
+        reflective one (0.44·t over the prototype's aperture). The paper's correction assumes the
+        paper's alignment; in the collector frame, where the rear face lies ``t`` behind the
+        reflective vertex, the vertical fit plus the correction reads the focus ≈ 1.56·t (2.5 mm
+        on the prototype) short. Use it to compare with Table 6, not as a measurement.
     parts : (N,) array_like of int, optional
         :class:`~troughscan.parts.Part` label of each point (a PLY ``part`` property). Points not in
         :meth:`Part.shell` (ribs, floor, walls) are dropped before the fit.

@@ -73,7 +73,7 @@ class Material:
         Its noise factor is calibrated so that overlapping scans of the paper campaign disagree
         with σ ≈ 3 mm, as in the paper's Table 3 ("a few times the nominal", §2.2).
         """
-        return cls(reflectance=0.5, noise_factor=6.0, specular=Specular())
+        return cls(reflectance=0.5, noise_factor=14.5, specular=Specular())
 
     def to_core(self) -> dict:
         sp = None
@@ -122,7 +122,7 @@ class ErrorModel:
         β, 0.325.
     range_offset_max : float
         Each scan draws a systematic range offset uniform in ±``range_offset_max`` (m); the
-        datasheet bounds it by ±2 mm; the default 0.5 mm is consistent with the paper's residual
+        datasheet bounds it by ±2 mm; the default 0.1 mm is consistent with the paper's residual
         means (−0.1…0 mm, Table 3).
     angular_sigma_deg : float
         1σ noise of each angle encoder (degrees); 0 disables.
@@ -151,7 +151,7 @@ class ErrorModel:
     range_noise: bool = True
     noise_a: float = 0.124e-3
     noise_beta: float = 0.325
-    range_offset_max: float = 0.5e-3
+    range_offset_max: float = 0.1e-3
     angular_sigma_deg: float = 0.002
     mixed_pixels: bool = True
     beam_exit_diameter: float = 3.0e-3
@@ -326,3 +326,21 @@ class Scanner:
         return cls(name=d.get("name", "Faro Focus3D 120S"), resolution=d.get("resolution", 8),
                    quality=d.get("quality", 4), elevation_range=None if er is None else tuple(er),
                    errors=ErrorModel(**d.get("errors", {})), materials=mats or paper_materials())
+
+
+def cast_scan(index, T_world_scan, scanner: Scanner):
+    """Ray-cast the whole grid of ``scanner`` at pose ``T_world_scan`` against ``index``.
+
+    Returns
+    -------
+    t : (rows, cols) float64
+        Range to the nearest hit (m), ``inf`` on a miss.
+    triangle : (rows, cols) int64
+        Triangle hit, ``-1`` on a miss.
+    """
+    import numpy as np
+
+    from ._validate import transform_matrix
+
+    T = transform_matrix(T_world_scan, "T_world_scan")
+    return index._inner.cast_grid(list(T[:3, 3]), np.ascontiguousarray(T[:3, :3]), *scanner.core_grid())

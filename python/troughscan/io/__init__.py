@@ -1,5 +1,27 @@
-"""Reading and writing the files people have: PLY (and later E57, LAS/LAZ, XYZ, FE meshes)."""
+"""Reading and writing the files people have.
 
-from .ply import read_mesh_ply, read_points_ply, write_mesh_ply, write_points_ply
+Point clouds (:mod:`.scans`): :func:`read_scans` / :func:`write_scans` for E57, PLY, LAS/LAZ,
+XYZ/TXT/CSV/ASC and PTS, format from the extension; :func:`estimate_read_bytes` for the memory a
+read needs. Reference meshes (:mod:`.meshes`): :func:`read_mesh` for STL/OBJ/OFF/PLY, Abaqus
+``.inp`` and VTK/VTU (deformed by a nodal displacement field), :func:`write_mesh`.
+Units (:mod:`.units`): metres in files unless ``units=`` says otherwise.
+"""
 
-__all__ = ["read_mesh_ply", "read_points_ply", "write_mesh_ply", "write_points_ply"]
+from ._common import EmptyCloudWarning
+from .e57 import read_e57, write_e57
+from .fe import Displacement, FEModel, read_displacement_csv, read_fe
+from .las import read_las, write_las
+from .meshes import fe_to_mesh, read_mesh, write_mesh
+from .ply import read_mesh_ply, read_points_ply, read_scan_ply, write_mesh_ply, write_points_ply, write_scan_ply
+from .scans import (CLOUD_FORMATS, cloud_format, estimate_read_bytes, merge_scans, read_cloud, read_scans, subsample,
+                    write_scans)
+from .units import UnitsError, UnitsWarning
+from .xyz import read_pts, read_xyz, write_pts, write_xyz
+
+__all__ = [
+    "CLOUD_FORMATS", "Displacement", "EmptyCloudWarning", "FEModel", "UnitsError", "UnitsWarning", "cloud_format",
+    "estimate_read_bytes", "fe_to_mesh", "merge_scans", "read_cloud", "read_displacement_csv", "read_e57", "read_fe",
+    "read_las", "read_mesh", "read_mesh_ply", "read_points_ply", "read_pts", "read_scan_ply", "read_scans",
+    "read_xyz", "subsample", "write_e57", "write_las", "write_mesh", "write_mesh_ply", "write_points_ply",
+    "write_pts", "write_scan_ply", "write_scans", "write_xyz",
+]
