@@ -174,3 +174,33 @@ def safe_name(name: str) -> str:
     if not s or s[0].isdigit():
         s = "p_" + s
     return s
+
+
+def make_scan(path, points, **fields):
+    """Build a :class:`~troughscan.scan.Scan` from reader output, dropping non-finite points.
+
+    Points with NaN/inf coordinates (some exporters write them for "no return") are removed with
+    every per-point array, counted in ``extra["invalid_count"]`` and reported by a warning, instead
+    of failing the whole file.
+    """
+    from ..scan import Scan
+
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise FileFormatError(path, f"points have shape {pts.shape}, expected (N, 3)")
+    ok = np.isfinite(pts).all(axis=1)
+    if not ok.all():
+        n = pts.shape[0]
+        bad = int(n - ok.sum())
+        warnings.warn(f"{path}: dropped {bad} points with NaN/inf coordinates", UserWarning, stacklevel=3)
+        pts = pts[ok]
+        for key in ("row", "col", "intensity", "color"):
+            if fields.get(key) is not None:
+                fields[key] = np.asarray(fields[key])[ok]
+        extra = dict(fields.get("extra") or {})
+        for k, v in list(extra.items()):
+            if isinstance(v, np.ndarray) and v.shape[:1] == (n,):
+                extra[k] = v[ok]
+        extra["invalid_count"] = int(extra.get("invalid_count") or 0) + bad
+        fields["extra"] = extra
+    return Scan(points=pts, **fields)

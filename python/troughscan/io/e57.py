@@ -33,7 +33,8 @@ import numpy as np
 from ..errors import FileFormatError
 from ..scan import Scan
 from ._atomic import atomic_path
-from ._common import check_readable, check_stride, normalise_color, normalise_intensity, point_properties, safe_name
+from ._common import (check_readable, check_stride, make_scan, normalise_color, normalise_intensity, point_properties,
+                      safe_name)
 
 #: Namespace of troughscan's E57 extension elements (declared in every file troughscan writes).
 NAMESPACE_PREFIX = "troughscan"
@@ -145,7 +146,7 @@ def e57_read_bytes(path) -> int:
             points = _child(scan, "points")
             n = points.childCount()
             fields = _children(lib.StructureNode(points.prototype()))
-            per_point = 24 + 24  # points, plus the copy made when invalid points are dropped
+            per_point = 3 * 24  # decoded coordinates, the (N, 3) points, the copy when invalid points drop
             for name in fields:
                 if name in _CART or name in _SPH:
                     continue
@@ -368,7 +369,7 @@ def _read_scan(path, imf, scan, index: int, stride: int, chunk: int, prefix) -> 
         key = k.split(":", 1)[1] if prefix and k.startswith(prefix + ":") else k
         extra[key] = _narrow(take(out[k]), node)
 
-    return Scan(points=xyz, T_world_scan=_pose(path, scan, prefix), row=row, col=col, intensity=intensity,
+    return make_scan(path, xyz, T_world_scan=_pose(path, scan, prefix), row=row, col=col, intensity=intensity,
                 color=color, name=name, grid_shape=grid_shape, extra=extra)
 
 

@@ -168,11 +168,19 @@ def _read_meshio(path, part: int, solids: str) -> FEModel:
         import meshio
     except ImportError as exc:  # pragma: no cover - dependency missing
         raise ImportError("FE meshes need the 'meshio' package (pip install meshio)") from exc
+    import contextlib
+    import io
+
+    said = io.StringIO()
     try:
-        m = meshio.read(str(path))
-    except Exception as exc:
-        raise FileFormatError(path, f"not a readable mesh ({type(exc).__name__}: {exc})") from None
+        with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
+            m = meshio.read(str(path))
+    except (Exception, SystemExit) as exc:  # meshio calls sys.exit(1) when no reader succeeds
+        detail = " ".join(said.getvalue().split()) or f"{type(exc).__name__}: {exc}"
+        raise FileFormatError(path, f"not a readable mesh ({detail})") from None
     pts = np.asarray(m.points, dtype=np.float64)
+    if pts.size == 0:
+        raise FileFormatError(path, "mesh has no points")
     if pts.ndim != 2 or pts.shape[1] not in (2, 3):
         raise FileFormatError(path, f"points have shape {pts.shape}")
     if pts.shape[1] == 2:
@@ -484,16 +492,17 @@ def _map_table(model: FEModel, table: Displacement, table_path) -> np.ndarray:
     n = model.nodes.shape[0]
     if model.node_ids is not None:
         if table.instance is not None and model.node_instance is not None:
-            keys = {(str(i).upper(), int(l)): k for k, (i, l) in
-                    enumerate(zip(model.node_instance.tolist(), model.node_ids.tolist()))}
-            rows = [keys.get((str(i).upper(), int(l)), -1) for i, l in zip(table.instance.tolist(), table.node_ids.tolist())]
+            keys = {(str(i).upper(), int(lab)): k for k, (i, lab) in
+                    enumerate(zip(model.node_instance.tolist(), model.node_ids.tolist(), strict=True))}
+            rows = [keys.get((str(i).upper(), int(lab)), -1)
+                    for i, lab in zip(table.instance.tolist(), table.node_ids.tolist(), strict=True)]
         else:
             labels = model.node_ids
             if np.unique(labels).size != labels.size:
                 raise FileFormatError(table_path, "node labels repeat across part instances; the table needs a "
                                                   "'Part Instance Name' column")
-            lookup = {int(l): k for k, l in enumerate(labels.tolist())}
-            rows = [lookup.get(int(l), -1) for l in table.node_ids.tolist()]
+            lookup = {int(lab): k for k, lab in enumerate(labels.tolist())}
+            rows = [lookup.get(int(lab), -1) for lab in table.node_ids.tolist()]
         index = np.asarray(rows, dtype=np.int64)
     else:
         ids = table.node_ids

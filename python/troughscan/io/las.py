@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import FileFormatError, InputError
 from ._atomic import atomic_path
-from ._common import check_readable, check_stride, normalise_color, point_properties, safe_name
+from ._common import check_readable, check_stride, make_scan, normalise_color, point_properties, safe_name
 
 #: Default coordinate resolution written to LAS (m).
 DEFAULT_SCALE_M = 1e-5
@@ -85,11 +85,8 @@ def read_las(path, *, stride: int = 1, chunk: int = 1 << 21):
         Points as stored (``X · scale + offset``, float64, m), pose from troughscan's VLR
         (identity otherwise).
     """
-    from ..scan import Scan
-
     stride = check_stride(stride)
     path, reader = _open(path)
-    laspy = _laspy()
     try:
         with reader:
             h = reader.header
@@ -105,8 +102,7 @@ def read_las(path, *, stride: int = 1, chunk: int = 1 << 21):
                 first = (-seen) % stride
                 sel = slice(first, m, stride)
                 seen += m
-                xyz = np.column_stack([np.asarray(pts.x, dtype=np.float64)[sel], np.asarray(pts.y, dtype=np.float64)[sel],
-                                       np.asarray(pts.z, dtype=np.float64)[sel]])
+                xyz = np.column_stack([np.asarray(getattr(pts, c), dtype=np.float64)[sel] for c in "xyz"])
                 pieces["xyz"].append(xyz)
                 pieces["intensity"].append(np.asarray(pts.intensity)[sel])
                 if has_rgb:
@@ -169,7 +165,7 @@ def read_las(path, *, stride: int = 1, chunk: int = 1 << 21):
         if col is not None:
             extra["col"] = col
         row = col = None
-    return Scan(points=points, T_world_scan=T, row=row, col=col, intensity=intensity, color=color, name=name,
+    return make_scan(path, points, T_world_scan=T, row=row, col=col, intensity=intensity, color=color, name=name,
                 grid_shape=grid_shape, extra=extra)
 
 
@@ -252,14 +248,16 @@ def write_las(path, scan, *, frame: str = "scan", scale=None, compress=None, inp
     if scan.name:
         header.vlrs.append(laspy.VLR(_VLR_USER, _VLR_NAME, "name", scan.name.encode("utf-8")))
     if scan.grid_shape is not None:
-        header.vlrs.append(laspy.VLR(_VLR_USER, _VLR_GRID, "grid_shape", struct.pack("<2q", *map(int, scan.grid_shape))))
+        grid = struct.pack("<2q", *map(int, scan.grid_shape))
+        header.vlrs.append(laspy.VLR(_VLR_USER, _VLR_GRID, "grid_shape", grid))
 
     las = laspy.LasData(header)
     n = pts.shape[0]
     las.points = laspy.ScaleAwarePointRecord.zeros(n, header=header)
     las.X, las.Y, las.Z = (ints[:, i].astype(np.int32) for i in range(3))
     if scan.intensity is not None:
-        las.intensity = np.clip(np.rint(np.asarray(scan.intensity, dtype=np.float64) * 65535.0), 0, 65535).astype(np.uint16)
+        inten = np.rint(np.asarray(scan.intensity, dtype=np.float64) * 65535.0)
+        las.intensity = np.clip(inten, 0, 65535).astype(np.uint16)
     if has_rgb:
         c = np.asarray(scan.color, dtype=np.uint16) * 257
         las.red, las.green, las.blue = c[:, 0], c[:, 1], c[:, 2]

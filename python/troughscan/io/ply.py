@@ -18,7 +18,7 @@ from plyfile import PlyData, PlyElement
 
 from ..errors import FileFormatError, InputError
 from ._atomic import atomic_path
-from ._common import (check_readable, normalise_color, normalise_intensity, point_properties, pose_from_text,
+from ._common import (check_readable, make_scan, normalise_color, normalise_intensity, point_properties, pose_from_text,
                       pose_to_text, safe_name)
 
 _COMMENT = "troughscan"
@@ -60,13 +60,12 @@ def write_points_ply(path, points: np.ndarray, properties: dict | None = None, *
             raise InputError("properties", f"property {name!r}: expected shape ({points.shape[0]},), got {arr.shape}")
         if arr.dtype == bool:
             arr = arr.astype(np.uint8)
-        if arr.dtype.kind not in "iuf" or arr.dtype.itemsize > 8 or arr.dtype.str.lstrip("<>|=") in ("i8", "u8"):
-            if arr.dtype.kind in "iu" and arr.size and np.iinfo(np.int32).min <= arr.min() and arr.max() <= np.iinfo(np.int32).max:
-                arr = arr.astype(np.int32)  # PLY has no 64-bit integers
-            elif arr.dtype.kind in "iu":
-                arr = arr.astype(np.float64)
-            elif arr.dtype.kind != "f":
-                raise InputError("properties", f"property {name!r}: dtype {arr.dtype} cannot be written to PLY")
+        if arr.dtype.kind in "iu" and arr.dtype.itemsize == 8:  # PLY has no 64-bit integers
+            i32 = np.iinfo(np.int32)
+            fits = arr.size == 0 or (arr.min() >= i32.min and arr.max() <= i32.max)
+            arr = arr.astype(np.int32 if fits else np.float64)
+        elif arr.dtype.kind not in "iuf" or arr.dtype == np.float16 or arr.dtype.itemsize > 8:
+            raise InputError("properties", f"property {name!r}: dtype {arr.dtype} cannot be written to PLY")
         arrays[name] = arr
         fields.append((name, arr.dtype.str.lstrip("<>|=")))
     data = np.empty(points.shape[0], dtype=fields)
@@ -155,8 +154,6 @@ def _frame_points(scan, frame: str):
 
 def read_scan_ply(path):
     """Read a PLY point cloud as a :class:`~troughscan.scan.Scan` (points as in the file, float64)."""
-    from ..scan import Scan
-
     path = Path(path)
     ply = _read(path)
     pts, props = _vertex_arrays(path, ply)
@@ -203,7 +200,7 @@ def read_scan_ply(path):
         col = props.pop(ck).astype(np.int32)
     extra = {"source": source}
     extra.update(props)
-    return Scan(points=pts, T_world_scan=T, row=row, col=col, intensity=intensity, color=color, name=name,
+    return make_scan(path, pts, T_world_scan=T, row=row, col=col, intensity=intensity, color=color, name=name,
                 grid_shape=grid_shape, extra=extra)
 
 
@@ -272,6 +269,6 @@ def _read(path, header_only: bool = False) -> PlyData:
         if header_only:
             with open(path, "rb") as f:
                 return PlyData._parse_header(f)  # plyfile's header parser (no public header-only API)
-        return PlyData.read(str(path), mmap=False)
+        return PlyData.read(str(path))  # binary data memory-mapped: only the converted arrays are copied
     except Exception as exc:
         raise FileFormatError(path, f"not a readable PLY file ({type(exc).__name__}: {exc})") from None

@@ -212,6 +212,8 @@ def write_scans(path, scans, *, frame=None, binary: bool = True, las_scale=None,
     if frame not in (None, "scan", "world"):
         raise InputError("frame", f"expected 'scan', 'world' or None, got {frame!r}")
     fmt = cloud_format(path)
+    if not scans:
+        raise InputError("scans", f"nothing to write to {path}")
     if fmt == "e57":
         from .e57 import write_e57
 
@@ -226,8 +228,6 @@ def write_scans(path, scans, *, frame=None, binary: bool = True, las_scale=None,
             raise InputError("frame", "PTS has no pose: it is written in the world frame")
         write_pts(path, scans, inputs=inputs)
         return
-    if not scans:
-        raise InputError("scans", f"nothing to write to {path}")
     if len(scans) > 1:
         if frame == "scan":
             raise InputError("frame", f"{fmt.upper()} holds one cloud: several scans are written merged in "

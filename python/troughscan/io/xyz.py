@@ -21,7 +21,8 @@ import numpy as np
 
 from ..errors import FileFormatError
 from ._atomic import atomic_path
-from ._common import check_readable, normalise_color, normalise_intensity, point_properties, pose_from_text, pose_to_text, safe_name
+from ._common import (check_readable, make_scan, normalise_color, normalise_intensity, point_properties, pose_from_text,
+                      pose_to_text, safe_name)
 
 _ALIASES = {
     "x": "x", "y": "y", "z": "z", "//x": "x",
@@ -64,8 +65,6 @@ def xyz_read_bytes(path) -> int:
 
 def read_xyz(path):
     """Read an XYZ/TXT/CSV/ASC text cloud as one :class:`~troughscan.scan.Scan` (points in m as written)."""
-    from ..scan import Scan
-
     path = check_readable(path)
     meta: dict[str, str] = {}
     names = None
@@ -161,7 +160,7 @@ def read_xyz(path):
             grid_shape = (r, c)
         except ValueError:
             raise FileFormatError(path, f"bad grid_shape header {meta['grid_shape']!r}") from None
-    return Scan(points=pts, T_world_scan=T, row=row, col=col, intensity=intensity, color=color,
+    return make_scan(path, pts, T_world_scan=T, row=row, col=col, intensity=intensity, color=color,
                 name=meta.get("name", Path(path).stem), grid_shape=grid_shape, extra=extra)
 
 
@@ -216,8 +215,6 @@ def write_xyz(path, scan, *, frame: str = "scan", delimiter: str = " ", inputs=(
 
 def read_pts(path):
     """Read a Leica PTS file: one :class:`~troughscan.scan.Scan` per block, identity poses."""
-    from ..scan import Scan
-
     path = check_readable(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -251,7 +248,7 @@ def read_pts(path):
             intensity = ((np.clip(data[:, 3], -2048, 2047) + 2048.0) / 4095.0).astype(np.float32)
         if ncol in (6, 7):
             color = normalise_color(data[:, ncol - 3:].astype(np.int64))
-        scans.append(Scan(points=np.ascontiguousarray(data[:, :3]), intensity=intensity, color=color,
+        scans.append(make_scan(path, np.ascontiguousarray(data[:, :3]), intensity=intensity, color=color,
                           name=f"{path.stem}_{block}",
                           extra={"source": {"path": str(path), "format": "pts", "block": block}}))
         i += 1 + count
