@@ -5,6 +5,7 @@ use std::f64::consts::{FRAC_PI_4, TAU};
 use troughscan_core::bvh::Bvh;
 use troughscan_core::grid_cast::{cast_grid, GridSpec};
 use troughscan_core::mesh::Mesh;
+use troughscan_core::scanner::{simulate, Beam, ErrorModel, Material, Scene};
 
 /// A parabolic shell x = y²/(4f), 12 m long, `ny × nz` quads, seen from a station 5 m behind.
 fn trough(ny: usize, nz: usize) -> Mesh {
@@ -49,6 +50,27 @@ fn bench(c: &mut Criterion) {
     let origins = vec![origin; dirs.len()];
     g.bench_function("bvh_200k_rays", |b| b.iter(|| bvh.cast_many(&origins, &dirs, f64::INFINITY)));
     g.bench_function("bvh_build_350k", |b| b.iter(|| Bvh::build(mesh.clone()).unwrap()));
+
+    // Scanner physics on the cast grid (noise, angles, mixed pixels at depth edges).
+    let hits = cast_grid(&bvh.mesh, origin, &rot, &spec).unwrap();
+    let parts = vec![0u8; bvh.mesh.triangles.len()];
+    let materials = [Material { reflectance: 0.5, noise_factor: 14.5, specular: None }];
+    let scene = Scene { bvh: &bvh, parts: &parts, materials: &materials };
+    let model = ErrorModel {
+        range_noise: true,
+        noise_a: 0.124e-3,
+        noise_beta: 0.325,
+        quality: 4,
+        range_offset: 0.0,
+        angular_sigma: 3.5e-5,
+        beam: Some(Beam { exit_diameter: 3e-3, divergence: 0.19e-3, samples: 8, edge_threshold: 0.02, modulation_wavelength: 2.4 }),
+        specular: false,
+        multipath: None,
+        min_range: 0.6,
+        max_range: 120.0,
+        max_incidence: 85f64.to_radians(),
+    };
+    g.bench_function("scanner_physics_1_8_scan", |b| b.iter(|| simulate(&scene, &hits, &spec, origin, &rot, &model, 1, 0).unwrap()));
     g.finish();
 }
 

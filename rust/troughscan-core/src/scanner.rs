@@ -145,50 +145,62 @@ pub fn simulate(
         az: (0..spec.ncols).map(|c| spec.azimuth(c).sin_cos()).collect(),
         normals: (0..ntri).map(|t| scene.bvh.mesh.face_normal(t)).collect(),
     };
-    let rows: Vec<SimulatedScan> = (0..spec.nrows)
+    let ctx = Ctx { scene, tables: &tables, hits, spec, origin, rot: r_world_scan, model, rng: &rng };
+    // Pass 1: which pixels return (cheap geometry only); pass 2 fills preallocated slices, so
+    // the output needs no concatenation and keeps row-major order for any thread count.
+    let counts: Vec<usize> = (0..spec.nrows)
         .into_par_iter()
-        .map(|r| {
-            let m = spec.ncols;
-            let mut out = SimulatedScan {
-                points: Vec::with_capacity(3 * m),
-                row: Vec::with_capacity(m),
-                col: Vec::with_capacity(m),
-                intensity: Vec::with_capacity(m),
-                true_point: Vec::with_capacity(3 * m),
-                triangle: Vec::with_capacity(m),
-                incidence: Vec::with_capacity(m),
-                true_range: Vec::with_capacity(m),
-                flags: Vec::with_capacity(m),
-            };
-            for c in 0..spec.ncols {
-                simulate_pixel(scene, &tables, hits, spec, origin, r_world_scan, model, &rng, r, c, &mut out);
-            }
-            out
-        })
+        .map(|r| (0..spec.ncols).filter(|&c| ctx.geometry(r, c).is_some()).count())
         .collect();
-    let n: usize = rows.iter().map(|s| s.row.len()).sum();
+    let n: usize = counts.iter().sum();
     let mut all = SimulatedScan {
-        points: Vec::with_capacity(3 * n),
-        row: Vec::with_capacity(n),
-        col: Vec::with_capacity(n),
-        intensity: Vec::with_capacity(n),
-        true_point: Vec::with_capacity(3 * n),
-        triangle: Vec::with_capacity(n),
-        incidence: Vec::with_capacity(n),
-        true_range: Vec::with_capacity(n),
-        flags: Vec::with_capacity(n),
+        points: vec![0.0; 3 * n],
+        row: vec![0; n],
+        col: vec![0; n],
+        intensity: vec![0.0; n],
+        true_point: vec![0.0; 3 * n],
+        triangle: vec![0; n],
+        incidence: vec![0.0; n],
+        true_range: vec![0.0; n],
+        flags: vec![0; n],
     };
-    for s in rows {
-        all.points.extend(s.points);
-        all.row.extend(s.row);
-        all.col.extend(s.col);
-        all.intensity.extend(s.intensity);
-        all.true_point.extend(s.true_point);
-        all.triangle.extend(s.triangle);
-        all.incidence.extend(s.incidence);
-        all.true_range.extend(s.true_range);
-        all.flags.extend(s.flags);
+    let mut chunks = Vec::with_capacity(spec.nrows);
+    {
+        let (mut p, mut rw, mut cl, mut it) = (&mut all.points[..], &mut all.row[..], &mut all.col[..], &mut all.intensity[..]);
+        let (mut tp, mut tr, mut ic, mut rg, mut fl) =
+            (&mut all.true_point[..], &mut all.triangle[..], &mut all.incidence[..], &mut all.true_range[..], &mut all.flags[..]);
+        for &k in &counts {
+            let (a, p2) = p.split_at_mut(3 * k);
+            let (b, rw2) = rw.split_at_mut(k);
+            let (c, cl2) = cl.split_at_mut(k);
+            let (d, it2) = it.split_at_mut(k);
+            let (e, tp2) = tp.split_at_mut(3 * k);
+            let (f, tr2) = tr.split_at_mut(k);
+            let (g, ic2) = ic.split_at_mut(k);
+            let (h, rg2) = rg.split_at_mut(k);
+            let (i, fl2) = fl.split_at_mut(k);
+            chunks.push((a, b, c, d, e, f, g, h, i));
+            (p, rw, cl, it, tp, tr, ic, rg, fl) = (p2, rw2, cl2, it2, tp2, tr2, ic2, rg2, fl2);
+        }
     }
+    chunks.into_par_iter().enumerate().for_each(|(r, (pts, row, col, inten, tpt, tri, inc, rng_, flg))| {
+        let mut i = 0;
+        for c in 0..spec.ncols {
+            if let Some(px) = ctx.pixel(r, c) {
+                pts[3 * i..3 * i + 3].copy_from_slice(&px.point);
+                row[i] = r as u32;
+                col[i] = c as u32;
+                inten[i] = px.intensity;
+                tpt[3 * i..3 * i + 3].copy_from_slice(&px.true_point);
+                tri[i] = px.triangle;
+                inc[i] = px.incidence;
+                rng_[i] = px.range;
+                flg[i] = px.flags;
+                i += 1;
+            }
+        }
+        debug_assert_eq!(i, row.len());
+    });
     Ok(all)
 }
 
@@ -224,43 +236,65 @@ fn perturb(sc: (f64, f64), delta: f64) -> (f64, f64) {
     (sc.0 * cd + sc.1 * sd, sc.1 * cd - sc.0 * sd)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn simulate_pixel(
-    scene: &Scene,
-    tables: &Tables,
-    hits: &GridHits,
-    spec: &GridSpec,
+/// Everything a pixel needs, shared by both passes.
+struct Ctx<'a> {
+    scene: &'a Scene<'a>,
+    tables: &'a Tables,
+    hits: &'a GridHits,
+    spec: &'a GridSpec,
     origin: V3,
-    rot: &[[f64; 3]; 3],
-    model: &ErrorModel,
-    rng: &Counter,
-    r: usize,
-    c: usize,
-    out: &mut SimulatedScan,
-) {
-    let idx = r * spec.ncols + c;
-    let tri = hits.triangle[idx];
-    if tri == NO_HIT {
-        return;
+    rot: &'a [[f64; 3]; 3],
+    model: &'a ErrorModel,
+    rng: &'a Counter,
+}
+
+/// One returned point.
+struct Pixel {
+    point: V3,
+    intensity: f32,
+    true_point: V3,
+    triangle: u32,
+    incidence: f64,
+    range: f64,
+    flags: u8,
+}
+
+impl Ctx<'_> {
+    /// Does pixel `(r, c)` return at all? (triangle, range, world direction, |cos θ|)
+    #[inline]
+    fn geometry(&self, r: usize, c: usize) -> Option<(u32, f64, V3, f64)> {
+        let idx = r * self.spec.ncols + c;
+        let tri = self.hits.triangle[idx];
+        if tri == NO_HIT {
+            return None;
+        }
+        let range = self.hits.t[idx];
+        if range < self.model.min_range || range > self.model.max_range {
+            return None;
+        }
+        let part = self.scene.parts[tri as usize];
+        if self.scene.materials[part as usize].reflectance <= 0.0 {
+            return None;
+        }
+        let (se, ce) = self.tables.el[r];
+        let (sa, ca) = self.tables.az[c];
+        let d_world = rotate(self.rot, [ce * ca, ce * sa, se]);
+        let cos_inc = dot(self.tables.normals[tri as usize], d_world).abs().min(1.0);
+        if cos_inc < self.model.max_incidence.cos() {
+            return None;
+        }
+        Some((tri, range, d_world, cos_inc))
     }
-    let range = hits.t[idx];
-    if range < model.min_range || range > model.max_range {
-        return;
-    }
-    let part = scene.parts[tri as usize];
-    let mat = &scene.materials[part as usize];
-    if mat.reflectance <= 0.0 {
-        return;
-    }
-    let (se, ce) = tables.el[r];
-    let (sa, ca) = tables.az[c];
-    let d_world = rotate(rot, [ce * ca, ce * sa, se]);
-    let normal = tables.normals[tri as usize];
-    let cos_inc = dot(normal, d_world).abs().min(1.0);
-    let incidence = cos_inc.acos();
-    if incidence > model.max_incidence {
-        return;
-    }
+
+    fn pixel(&self, r: usize, c: usize) -> Option<Pixel> {
+        let (tri, range, d_world, cos_inc) = self.geometry(r, c)?;
+        let (scene, hits, spec, model, rng, origin) = (self.scene, self.hits, self.spec, self.model, self.rng, self.origin);
+        let idx = r * spec.ncols + c;
+        let part = scene.parts[tri as usize];
+        let mat = &scene.materials[part as usize];
+        let incidence = cos_inc.acos();
+        let (se, ce) = self.tables.el[r];
+        let (sa, ca) = self.tables.az[c];
     let key = idx as u64;
     let mut flags = 0u8;
     let true_point = add(origin, scale(d_world, range));
@@ -310,18 +344,20 @@ fn simulate_pixel(
     } else {
         ((se, ce), (sa, ca))
     };
-    out.points.extend_from_slice(&[measured * ce * ca, measured * ce * sa, measured * se]);
-    out.row.push(r as u32);
-    out.col.push(c as u32);
     // Intensity: received signal on a log scale, 0 at 1e-6 and 1 at 1 (ρ cos θ / R²).
     let s = signal(mat.reflectance, cos_inc, range);
-    out.intensity.push(((s.log10() + 6.0) / 6.0).clamp(0.0, 1.0) as f32);
-    out.true_point.extend_from_slice(&true_point);
-    out.triangle.push(tri);
-    out.incidence.push(incidence);
-    out.true_range.push(range);
-    out.flags.push(flags);
+    Some(Pixel {
+        point: [measured * ce * ca, measured * ce * sa, measured * se],
+        intensity: ((s.log10() + 6.0) / 6.0).clamp(0.0, 1.0) as f32,
+        true_point,
+        triangle: tri,
+        incidence,
+        range,
+        flags,
+    })
 }
+}
+
 
 /// A depth edge: along a row or a column, the range departs from the straight-line prediction of
 /// its two neighbours by more than `threshold` (a smooth surface, even at grazing incidence,
