@@ -64,3 +64,15 @@ def test_simulate_bad_arguments(tmp_path):
     assert r.returncode != 0 and "load" in r.stderr
     r = run("simulate")
     assert r.returncode != 0 and "--out" in r.stderr
+
+
+def test_simulate_e57_campaign(tmp_path):
+    r = run("simulate", "--out", str(tmp_path), "--resolution", "32", "--seed", "5", "--quiet", "--format", "e57")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "campaign.json").read_text())
+    scans = ts.read_scans(tmp_path / "scans.e57")
+    assert len(scans) == 12
+    for e, scan in zip(doc["scans"], scans):
+        assert e["file"] == "scans.e57" and len(scan) == e["points"]
+        np.testing.assert_array_equal(scan.T_world_scan, np.array(e["T_world_scan_approx"]))
+        assert scan.row is not None and scan.intensity is not None

@@ -10,6 +10,7 @@ from .campaign import Campaign, PoseError, Station, level_pose
 from .collector import Collector
 from .errors import ConvergenceError, FileFormatError, InputError, MeshError, TroughscanError
 from .focus import FocusTable, StripFit, strip_focus
+from .io import read_cloud, read_mesh, read_scans, write_mesh, write_scans
 from .loads import Dent, FocalLengthChange, GravitySag, LoadCase, NodalDisplacement, Torsion
 from .mesh import MeshIndex, RayHits, TriangleMesh
 from .parts import Part
@@ -24,5 +25,6 @@ __all__ = [
     "FocalLengthChange", "FocusTable", "GravitySag", "InputError", "LoadCase", "Material", "MeshError",
     "MeshIndex", "NodalDisplacement", "Part", "PoseError", "RayHits", "Scan", "ScanTruth", "Scanner",
     "SimulatedCampaign", "Specular", "Station", "StripFit", "Torsion", "TriangleMesh", "TroughscanError",
-    "__version__", "level_pose", "simulate_campaign", "strip_focus",
+    "__version__", "level_pose", "read_cloud", "read_mesh", "read_scans", "simulate_campaign", "strip_focus",
+    "write_mesh", "write_scans",
 ]

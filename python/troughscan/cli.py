@@ -19,7 +19,7 @@ def _simulate(args) -> int:
     with progress_bar(12, "scanning", not args.quiet) as bar:
         sim = simulate_campaign(load=args.load, scanner=scanner, seed=args.seed, progress=bar)
     t1 = time.perf_counter()
-    path = sim.write(args.out, truth=args.truth)
+    path = sim.write(args.out, truth=args.truth, format=args.format)
     if not args.quiet:
         n = sum(len(s) for s in sim.scans)
         print(f"{len(sim.scans)} scans, {n:,} points, simulated in {t1 - t0:.1f} s, written in "
@@ -39,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quality", type=int, default=4, help="scanner quality (default 4)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--truth", action="store_true", help="also write per-point ground truth properties")
+    s.add_argument("--format", choices=("ply", "e57"), default="ply",
+                   help="ply: one file per scan (default); e57: one scans.e57 holding every station")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_simulate)
 

@@ -17,10 +17,10 @@ from .campaign import Campaign
 from .collector import Collector
 from .errors import InputError
 from .io._atomic import write_text_atomic
-from .io.ply import write_points_ply
 from .loads import LoadCase
 from .mesh import TriangleMesh
 from .parts import Part
+from .scan import Scan
 from .scanner import Scanner
 
 LOAD_CASES = ("gravity", "torsion")
@@ -60,25 +60,35 @@ class SimulatedCampaign:
     scans: list
     seed: int
 
-    def write(self, out_dir, *, truth: bool = False) -> Path:
-        """Write ``scan_NN.ply`` (scanner frame: float64 x, y, z, row, col, intensity [+ truth]),
-        ``reference.ply`` and ``campaign.json`` into ``out_dir``; returns the campaign.json path."""
+    def write(self, out_dir, *, truth: bool = False, format: str = "ply") -> Path:
+        """Write the scans, ``reference.ply`` and ``campaign.json`` into ``out_dir``.
+
+        ``format="ply"``: one binary PLY per scan (``scan_NN.ply``: float64 x, y, z in the scanner
+        frame, row, col, intensity; the approximate pose in a header comment). ``format="e57"``:
+        one ``scans.e57`` with a scan per station, its approximate pose in the header, as a
+        scanner exports. ``truth=True`` adds per-point truth properties (true_x/y/z in the
+        collector frame, part, flags). Returns the path of ``campaign.json``.
+        """
+        from .io.scans import write_scans
+
+        if format not in ("ply", "e57"):
+            raise InputError("format", f"must be 'ply' or 'e57', got {format!r}")
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
+        export = [_export_scan(s, truth) for s in self.scans]
         entries = []
-        for scan in self.scans:
-            props = {"row": scan.row.astype(np.int32), "col": scan.col.astype(np.int32),
-                     "intensity": scan.intensity.astype(np.float32)}
-            if truth and scan.truth is not None:
-                tp = scan.truth.point_world
-                props.update({"true_x": tp[:, 0], "true_y": tp[:, 1], "true_z": tp[:, 2],
-                              "part": scan.truth.part.astype(np.uint8), "flags": scan.truth.flags.astype(np.uint8)})
-            fname = f"{scan.name}.ply"
-            write_points_ply(out / fname, scan.points, props,
-                             comments=[f"troughscan simulated scan {scan.name}", "frame: scanner, metres"])
-            entries.append({"file": fname, "T_world_scan": scan.truth.T_world_scan.tolist(),
-                            "T_world_scan_approx": scan.T_world_scan.tolist(), "points": len(scan),
-                            "range_offset_m": scan.truth.range_offset})
+        if format == "e57":
+            write_scans(out / "scans.e57", export)
+        for k, scan in enumerate(export):
+            fname = "scans.e57" if format == "e57" else f"{scan.name}.ply"
+            if format == "ply":
+                write_scans(out / fname, scan)
+            entry = {"file": fname, "T_world_scan": self.scans[k].truth.T_world_scan.tolist(),
+                     "T_world_scan_approx": scan.T_world_scan.tolist(), "points": len(scan),
+                     "range_offset_m": self.scans[k].truth.range_offset}
+            if format == "e57":
+                entry["scan_index"] = k
+            entries.append(entry)
         self.reference.save(out / "reference.ply")
         doc = {"scans": entries, "collector": self.collector.to_dict(), "scanner": self.campaign.scanner.to_dict(),
                "load": self.load.to_dict(), "seed": int(self.seed), "reference": "reference.ply",
@@ -86,6 +96,17 @@ class SimulatedCampaign:
         path = out / "campaign.json"
         write_text_atomic(path, json.dumps(doc, indent=1))
         return path
+
+
+def _export_scan(scan: Scan, truth: bool) -> Scan:
+    """The scan as a scanner exports it (no truth object), with truth as extra properties if asked."""
+    extra = {}
+    if truth and scan.truth is not None:
+        tp = scan.truth.point_world
+        extra = {"true_x": tp[:, 0], "true_y": tp[:, 1], "true_z": tp[:, 2],
+                 "part": scan.truth.part.astype(np.uint8), "flags": scan.truth.flags.astype(np.uint8)}
+    return Scan(points=scan.points, T_world_scan=scan.T_world_scan, row=scan.row, col=scan.col,
+                intensity=scan.intensity, name=scan.name, grid_shape=scan.grid_shape, extra=extra)
 
 
 def simulate_campaign(collector: Optional[Collector] = None, *, load: str | LoadCase = "gravity",
