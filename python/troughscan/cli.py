@@ -27,6 +27,37 @@ def _simulate(args) -> int:
     return 0
 
 
+def _demo(args) -> int:
+    from .config import StudyConfig
+    from .study import run_study
+
+    cfg = StudyConfig.load(args.config) if args.config else StudyConfig()
+    if args.seed is not None:
+        cfg.seed = args.seed
+    if args.quick:
+        cfg.quick = True
+    if args.resolution is not None:
+        cfg.scanner = {**cfg.scanner, "resolution": args.resolution}
+    say = (lambda msg: None) if args.quiet else (lambda msg: print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr))
+    t0 = time.perf_counter()
+    study = run_study(cfg, progress=say)
+    say("writing results and report")
+    path = study.write(args.out)
+    if not args.quiet:
+        print(f"study done in {time.perf_counter() - t0:.1f} s → {path}")
+    return 0
+
+
+def _report(args) -> int:
+    from .report import report_from_outputs
+
+    path = report_from_outputs(args.out, registration_dir=args.registration, inspection_dir=args.inspection,
+                               focus_dir=args.focus)
+    if not args.quiet:
+        print(f"report → {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="troughscan", description=__doc__)
     p.add_argument("--version", action="version", version=_version())
@@ -43,6 +74,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ply: one file per scan (default); e57: one scans.e57 holding every station")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_simulate)
+
+    d = sub.add_parser("demo", help="the paper's whole study on the simulated prototype, with an HTML report")
+    d.add_argument("--out", required=True, help="output directory")
+    d.add_argument("--resolution", type=int, default=None, help="scanner resolution 1/K (default 8; 32 with --quick)")
+    d.add_argument("--seed", type=int, default=None)
+    d.add_argument("--quick", action="store_true", help="coarse scans for a fast smoke run")
+    d.add_argument("--config", help="study configuration (TOML); see troughscan.config")
+    d.add_argument("--quiet", action="store_true")
+    d.set_defaults(func=_demo)
+
+    r = sub.add_parser("report", help="assemble the HTML report from register/inspect/focus outputs")
+    r.add_argument("--out", required=True, help="report file (HTML)")
+    r.add_argument("--registration", help="output directory of `troughscan register`")
+    r.add_argument("--inspection", help="output directory of `troughscan inspect`")
+    r.add_argument("--focus", help="output directory of `troughscan focus`")
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(func=_report)
 
     try:
         from .focus import add_focus_subcommand
