@@ -7,6 +7,9 @@
 //!   one BVH walk per ray.
 //! - [`scanner`]: the physics of a phase-shift terrestrial laser scanner (noise, mixed pixels,
 //!   specular artifacts, multipath, dropouts) applied to the cast grid.
+//! - [`kdtree`]: a static KD-tree, exact k-nearest neighbours with a distance bound.
+//! - [`normals`]: PCA normals from k nearest neighbours; [`scan_grid`]: the scan's row/column
+//!   grid as a neighbourhood (fast normals, the paper's mild low-pass filter).
 //! - [`rng`]: counter-based random numbers, so results never depend on the number of threads.
 //!
 //! Units: metres and radians; float64 throughout.
@@ -15,8 +18,11 @@ pub mod bvh;
 pub mod error;
 pub mod geom;
 pub mod grid_cast;
+pub mod kdtree;
 pub mod mesh;
+pub mod normals;
 pub mod rng;
+pub mod scan_grid;
 pub mod scanner;
 
 pub use error::CoreError;
