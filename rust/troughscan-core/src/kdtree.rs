@@ -107,10 +107,35 @@ impl KdTree {
     /// [`nearest`](Self::nearest) for a query already shifted by `-center()`.
     #[inline]
     pub fn nearest_centered(&self, q: V3, max_d2: f64) -> Option<(f64, u32)> {
+        self.nearest_slot_centered(q, max_d2).map(|(d2, s)| (d2, self.idx[s as usize]))
+    }
+
+    /// Stored point of internal slot `s`, shifted by `-center()`.
+    #[inline(always)]
+    pub fn slot_point_centered(&self, s: usize) -> V3 {
+        self.pts[s]
+    }
+
+    /// Original index of the point in internal slot `s`.
+    #[inline(always)]
+    pub fn original_index(&self, s: usize) -> u32 {
+        self.idx[s]
+    }
+
+    /// Per-point values given in original order, rearranged into slot order.
+    pub fn slot_order<T: Copy + Send + Sync>(&self, values: &[T]) -> Vec<T> {
+        self.idx.par_iter().map(|&i| values[i as usize]).collect()
+    }
+
+    /// Nearest neighbour as `(squared distance, slot)`, query shifted by `-center()`. Ties are
+    /// broken by the smaller original index.
+    #[inline]
+    pub fn nearest_slot_centered(&self, q: V3, max_d2: f64) -> Option<(f64, u32)> {
         if !(q[0].is_finite() && q[1].is_finite() && q[2].is_finite()) {
             return None;
         }
         let mut best = (max_d2, u32::MAX);
+        let mut best_slot = u32::MAX;
         let mut stack: [(u32, f64); 64] = [(0, 0.0); 64];
         let mut sp = 1usize;
         stack[0] = (0, 0.0);
@@ -129,6 +154,7 @@ impl KdTree {
                         let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
                         if d2 < best.0 || (d2 == best.0 && self.idx[s] < best.1) {
                             best = (d2, self.idx[s]);
+                            best_slot = s as u32;
                         }
                     }
                     break;
@@ -143,10 +169,10 @@ impl KdTree {
                 ni = near;
             }
         }
-        if best.1 == u32::MAX {
+        if best_slot == u32::MAX {
             None
         } else {
-            Some(best)
+            Some((best.0, best_slot))
         }
     }
 

@@ -10,6 +10,8 @@
 //! - [`kdtree`]: a static KD-tree, exact k-nearest neighbours with a distance bound.
 //! - [`normals`]: PCA normals from k nearest neighbours; [`scan_grid`]: the scan's row/column
 //!   grid as a neighbourhood (fast normals, the paper's mild low-pass filter).
+//! - [`icp`]: point-to-point / point-to-plane ICP with robust kernels, the normal equations the
+//!   multi-view refinement assembles, Kabsch/Umeyama for picked point pairs.
 //! - [`rng`]: counter-based random numbers, so results never depend on the number of threads.
 //!
 //! Units: metres and radians; float64 throughout.
@@ -18,6 +20,7 @@ pub mod bvh;
 pub mod error;
 pub mod geom;
 pub mod grid_cast;
+pub mod icp;
 pub mod kdtree;
 pub mod mesh;
 pub mod normals;

@@ -10,11 +10,20 @@ use rayon::prelude::*;
 use crate::geom::{cross, dot, norm, scale, sub, V3};
 use crate::kdtree::{KdTree, QUERY_CHUNK};
 
-/// Normal and surface variation `λ_min / (λ0 + λ1 + λ2)` (0 on a plane, 1/3 for isotropic noise).
+/// Normal, surface variation `λ_min / (λ0 + λ1 + λ2)` (0 on a plane, 1/3 for isotropic noise)
+/// and `offset`: signed distance along the normal from the point to its neighbourhood's
+/// least-squares plane (the local surface the point's noise scatters about).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PcaNormal {
     pub normal: V3,
     pub variation: f64,
+    pub offset: f64,
+}
+
+impl Default for PcaNormal {
+    fn default() -> Self {
+        PcaNormal { normal: [0.0; 3], variation: f64::NAN, offset: 0.0 }
+    }
 }
 
 /// Unit eigenvector of the smallest eigenvalue of the symmetric 3×3 matrix
@@ -101,7 +110,7 @@ pub fn pca_normal(neighbours: impl Iterator<Item = V3> + Clone, viewpoint: Optio
             normal = scale(normal, -1.0);
         }
     }
-    Some(PcaNormal { normal, variation: l_min / tr })
+    Some(PcaNormal { normal, variation: l_min / tr, offset: dot(normal, m) })
 }
 
 /// Normals of every point of `points` from its `k` nearest neighbours in `tree` (built on the
@@ -109,7 +118,7 @@ pub fn pca_normal(neighbours: impl Iterator<Item = V3> + Clone, viewpoint: Optio
 pub fn knn_normals(tree: &KdTree, points: &[V3], k: usize, max_radius: f64, viewpoint: Option<V3>) -> Vec<PcaNormal> {
     let k = k.max(3);
     let max_d2 = max_radius * max_radius;
-    let mut out = vec![PcaNormal { normal: [0.0; 3], variation: f64::NAN }; points.len()];
+    let mut out = vec![PcaNormal::default(); points.len()];
     out.par_chunks_mut(QUERY_CHUNK).zip(points.par_chunks(QUERY_CHUNK)).for_each(|(o, ps)| {
         let mut buf = Vec::with_capacity(k);
         let mut nb: Vec<V3> = Vec::with_capacity(k);

@@ -86,7 +86,7 @@ impl<'a> ScanGrid<'a> {
     pub fn normals(&self, half: usize, max_range_jump: f64) -> Vec<PcaNormal> {
         self.per_point(|i| {
             pca_normal(self.neighbours(i, half, max_range_jump).map(|k| self.points[k]), Some([0.0; 3]), self.points[i])
-                .unwrap_or(PcaNormal { normal: [0.0; 3], variation: f64::NAN })
+                .unwrap_or_default()
         })
     }
 
@@ -129,11 +129,6 @@ impl<'a> ScanGrid<'a> {
     }
 }
 
-impl Default for PcaNormal {
-    fn default() -> Self {
-        PcaNormal { normal: [0.0; 3], variation: f64::NAN }
-    }
-}
 
 #[cfg(test)]
 mod tests {

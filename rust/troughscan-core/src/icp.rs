@@ -1,0 +1,694 @@
+//! Iterative closest point: rigid registration of a source cloud onto a target [`KdTree`].
+//!
+//! Frames: the result is `T_target_source` (`p_target = T_target_source · p_source`). Internally
+//! the source is shifted to its centroid and the target to the tree's centre, so that site
+//! coordinates (1e6 m) neither cost precision nor make the normal equations ill-conditioned; the
+//! rotation of each Gauss–Newton step is about the target's centre.
+//!
+//! Each iteration is one pass over the source ([`normal_equations`]): transform, nearest target
+//! point within `max_correspondence_distance`, residual, robust weight, and the 6×6 Gauss–Newton
+//! system in the increment `δ = [ω, v]` (rad, m) of a left perturbation `exp(δ)·T`. The robust
+//! scale is re-estimated every pass from the median absolute residual (MAD), so the kernel adapts
+//! from the coarse start to the noise floor. Partial sums are taken over fixed chunks and added in
+//! order: the result does not depend on the number of threads.
+
+use nalgebra::{Matrix6, Vector6};
+use rayon::prelude::*;
+
+use crate::error::CoreError;
+use crate::geom::{add, cross, dot, norm, sub, V3};
+use crate::kdtree::{KdTree, QUERY_CHUNK};
+
+pub type M3 = [[f64; 3]; 3];
+pub type M6 = [[f64; 6]; 6];
+
+/// The residual being minimised.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// Euclidean distance to the nearest target point.
+    PointToPoint,
+    /// Distance along the target normal to the target's local plane.
+    PointToPlane,
+}
+
+/// Robust kernel (IRLS weight function) applied to residuals in units of the robust scale.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// Plain least squares within the correspondence distance.
+    L2,
+    Huber,
+    Tukey,
+    Cauchy,
+}
+
+impl Kernel {
+    /// Tuning constant (in robust σ) giving 95 % efficiency on Gaussian residuals.
+    pub fn tuning(self) -> f64 {
+        match self {
+            Kernel::L2 => f64::INFINITY,
+            Kernel::Huber => 1.345,
+            Kernel::Tukey => 4.685,
+            Kernel::Cauchy => 2.385,
+        }
+    }
+
+    #[inline]
+    fn weight(self, r: f64, c: f64) -> f64 {
+        let a = r.abs();
+        match self {
+            Kernel::L2 => 1.0,
+            Kernel::Huber => {
+                if a <= c {
+                    1.0
+                } else {
+                    c / a
+                }
+            }
+            Kernel::Tukey => {
+                if a >= c {
+                    0.0
+                } else {
+                    let u = 1.0 - (a / c) * (a / c);
+                    u * u
+                }
+            }
+            Kernel::Cauchy => 1.0 / (1.0 + (a / c) * (a / c)),
+        }
+    }
+}
+
+/// A rigid transform `y = R x + t`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rigid {
+    pub r: M3,
+    pub t: V3,
+}
+
+impl Rigid {
+    pub const IDENTITY: Rigid = Rigid { r: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], t: [0.0; 3] };
+
+    #[inline(always)]
+    pub fn apply(&self, x: V3) -> V3 {
+        add(self.rotate(x), self.t)
+    }
+
+    #[inline(always)]
+    pub fn rotate(&self, x: V3) -> V3 {
+        let r = &self.r;
+        [dot(r[0], x), dot(r[1], x), dot(r[2], x)]
+    }
+
+    /// `self ∘ other`.
+    pub fn compose(&self, other: &Rigid) -> Rigid {
+        let mut r = [[0.0; 3]; 3];
+        for (i, row) in r.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = (0..3).map(|k| self.r[i][k] * other.r[k][j]).sum();
+            }
+        }
+        Rigid { r, t: self.apply(other.t) }
+    }
+
+    /// From a 4×4 homogeneous matrix (row-major).
+    pub fn from_m4(m: &[[f64; 4]; 4]) -> Rigid {
+        Rigid { r: [[m[0][0], m[0][1], m[0][2]], [m[1][0], m[1][1], m[1][2]], [m[2][0], m[2][1], m[2][2]]], t: [m[0][3], m[1][3], m[2][3]] }
+    }
+
+    pub fn to_m4(&self) -> [[f64; 4]; 4] {
+        let (r, t) = (&self.r, &self.t);
+        [[r[0][0], r[0][1], r[0][2], t[0]], [r[1][0], r[1][1], r[1][2], t[1]], [r[2][0], r[2][1], r[2][2], t[2]], [0.0, 0.0, 0.0, 1.0]]
+    }
+
+    /// `exp(δ)` for `δ = [ω, v]`: rotation by `|ω|` about `ω` (Rodrigues), then translation `v`.
+    pub fn exp(delta: &[f64; 6]) -> Rigid {
+        let w = [delta[0], delta[1], delta[2]];
+        let th = norm(w);
+        let k = [[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]];
+        let (a, b) = if th < 1e-8 { (1.0 - th * th / 6.0, 0.5 - th * th / 24.0) } else { (th.sin() / th, (1.0 - th.cos()) / (th * th)) };
+        let mut r = [[0.0; 3]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                let kk: f64 = (0..3).map(|m| k[i][m] * k[m][j]).sum();
+                r[i][j] = if i == j { 1.0 } else { 0.0 } + a * k[i][j] + b * kk;
+            }
+        }
+        Rigid { r, t: [delta[3], delta[4], delta[5]] }
+    }
+
+    /// Rotation angle (rad).
+    pub fn angle(&self) -> f64 {
+        let tr = self.r[0][0] + self.r[1][1] + self.r[2][2];
+        ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos()
+    }
+}
+
+/// A target prepared for point-to-plane correspondence: its tree and, in the tree's slot order,
+/// the normals and the offsets of the local planes (see [`crate::normals::PcaNormal`]).
+pub struct Target<'a> {
+    pub tree: &'a KdTree,
+    /// Per original index.
+    normals: Option<Vec<V3>>,
+    offsets: Option<Vec<f64>>,
+}
+
+impl<'a> Target<'a> {
+    /// `normals`/`offsets` are indexed like the points the tree was built on. Points whose normal
+    /// is zero (no estimate) take no part in point-to-plane correspondence.
+    pub fn new(tree: &'a KdTree, normals: Option<&[V3]>, offsets: Option<&[f64]>) -> Result<Self, CoreError> {
+        let n = tree.len();
+        if let Some(nr) = normals {
+            if nr.len() != n {
+                return Err(CoreError::invalid("normals", format!("{} normals for {n} target points", nr.len())));
+            }
+            if nr.iter().any(|v| !(v[0].is_finite() && v[1].is_finite() && v[2].is_finite())) {
+                return Err(CoreError::invalid("normals", "contain NaN or inf"));
+            }
+        }
+        if let Some(o) = offsets {
+            if o.len() != n {
+                return Err(CoreError::invalid("offsets", format!("{} offsets for {n} target points", o.len())));
+            }
+            if normals.is_none() {
+                return Err(CoreError::invalid("offsets", "need normals"));
+            }
+        }
+        let normals = normals.map(|nr| tree.slot_order(nr));
+        let offsets = offsets.map(|o| tree.slot_order(o).into_iter().map(|v| if v.is_finite() { v } else { 0.0 }).collect());
+        Ok(Target { tree, normals, offsets })
+    }
+
+    pub fn has_normals(&self) -> bool {
+        self.normals.is_some()
+    }
+}
+
+/// One pass's Gauss–Newton system and statistics (target-centred frame, `δ = [ω, v]`).
+#[derive(Clone, Debug, Default)]
+pub struct System {
+    /// Σ w JᵀJ (robust weights).
+    pub h: M6,
+    /// Σ w Jᵀ r.
+    pub g: [f64; 6],
+    /// Σ JᵀJ with unit weights: the information matrix.
+    pub information: M6,
+    /// Correspondences found (the inliers of the distance gate).
+    pub count: usize,
+    /// Σ r² and Σ r over the correspondences (point-to-point: r is the distance).
+    pub sum_r2: f64,
+    pub sum_r: f64,
+    /// Robust scale used (m): tuning × 1.4826 × median |r|, or the fixed scale given.
+    pub scale: f64,
+}
+
+impl System {
+    fn add(&mut self, o: &System) {
+        for i in 0..6 {
+            for j in 0..6 {
+                self.h[i][j] += o.h[i][j];
+                self.information[i][j] += o.information[i][j];
+            }
+            self.g[i] += o.g[i];
+        }
+        self.count += o.count;
+        self.sum_r2 += o.sum_r2;
+        self.sum_r += o.sum_r;
+    }
+
+    #[inline(always)]
+    fn accumulate(&mut self, j: &[f64; 6], r: f64, w: f64) {
+        for a in 0..6 {
+            let wja = w * j[a];
+            for b in a..6 {
+                self.h[a][b] += wja * j[b];
+                self.information[a][b] += j[a] * j[b];
+            }
+            self.g[a] += wja * r;
+        }
+    }
+
+    fn symmetrise(&mut self) {
+        for a in 0..6 {
+            for b in 0..a {
+                self.h[a][b] = self.h[b][a];
+                self.information[a][b] = self.information[b][a];
+            }
+        }
+    }
+}
+
+/// Correspondence of one source point: target slot and residual.
+#[derive(Clone, Copy)]
+struct Corr {
+    slot: u32,
+    r: f64,
+}
+const NO_CORR: u32 = u32::MAX;
+
+/// Residual of source point `y` (target-centred frame) against target slot `s`.
+#[inline(always)]
+fn residual(target: &Target, method: Method, y: V3, s: usize) -> Option<f64> {
+    let q = target.tree.slot_point_centered(s);
+    match method {
+        Method::PointToPoint => Some(norm(sub(y, q))),
+        Method::PointToPlane => {
+            let n = target.normals.as_ref()?[s];
+            if n == [0.0; 3] {
+                return None;
+            }
+            let off = target.offsets.as_ref().map_or(0.0, |o| o[s]);
+            Some(dot(n, sub(y, q)) - off)
+        }
+    }
+}
+
+/// The Gauss–Newton system of `source` under `x ↦ m(x)` (source frame → target frame, the
+/// target's own coordinates, not centred) against `target`.
+///
+/// `scale`: the robust scale (m); `None` estimates it from this pass's residuals (MAD).
+pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Method, max_correspondence_distance: f64,
+                        kernel: Kernel, scale: Option<f64>) -> System {
+    let c = target.tree.center();
+    // y = R x + t − c in the tree's centred frame.
+    let mc = Rigid { r: m.r, t: sub(m.t, c) };
+    let max_d2 = max_correspondence_distance * max_correspondence_distance;
+    let corr: Vec<Corr> = source
+        .par_chunks(QUERY_CHUNK)
+        .flat_map_iter(|xs| {
+            xs.iter().map(|x| {
+                let y = mc.apply(*x);
+                match target.tree.nearest_slot_centered(y, max_d2) {
+                    Some((_, s)) => match residual(target, method, y, s as usize) {
+                        Some(r) if r.is_finite() => Corr { slot: s, r },
+                        _ => Corr { slot: NO_CORR, r: 0.0 },
+                    },
+                    None => Corr { slot: NO_CORR, r: 0.0 },
+                }
+            })
+        })
+        .collect();
+    let tuning = kernel.tuning();
+    let scale = match (kernel, scale) {
+        (Kernel::L2, _) => f64::INFINITY,
+        (_, Some(s)) => s,
+        (_, None) => {
+            let mut a: Vec<f64> = corr.iter().filter(|c| c.slot != NO_CORR).map(|c| c.r.abs()).collect();
+            if a.is_empty() {
+                f64::INFINITY
+            } else {
+                let mid = a.len() / 2;
+                let (_, med, _) = a.select_nth_unstable_by(mid, f64::total_cmp);
+                (tuning * 1.4826 * *med).max(1e-6)
+            }
+        }
+    };
+    let parts: Vec<System> = source
+        .par_chunks(QUERY_CHUNK)
+        .zip(corr.par_chunks(QUERY_CHUNK))
+        .map(|(xs, cs)| {
+            let mut s = System::default();
+            for (x, cr) in xs.iter().zip(cs) {
+                if cr.slot == NO_CORR {
+                    continue;
+                }
+                let y = mc.apply(*x);
+                let slot = cr.slot as usize;
+                s.count += 1;
+                s.sum_r2 += cr.r * cr.r;
+                s.sum_r += cr.r;
+                let w = kernel.weight(cr.r, scale);
+                match method {
+                    Method::PointToPlane => {
+                        let n = target.normals.as_ref().map_or([0.0; 3], |v| v[slot]);
+                        let a = cross(y, n);
+                        s.accumulate(&[a[0], a[1], a[2], n[0], n[1], n[2]], cr.r, w);
+                    }
+                    Method::PointToPoint => {
+                        let q = target.tree.slot_point_centered(slot);
+                        let d = sub(y, q);
+                        // rows of −[y]× (d(ω × y)/dω) beside the identity
+                        let rows = [[0.0, y[2], -y[1], 1.0, 0.0, 0.0], [-y[2], 0.0, y[0], 0.0, 1.0, 0.0], [y[1], -y[0], 0.0, 0.0, 0.0, 1.0]];
+                        for k in 0..3 {
+                            s.accumulate(&rows[k], d[k], w);
+                        }
+                    }
+                }
+            }
+            s
+        })
+        .collect();
+    let mut total = System::default();
+    for p in &parts {
+        total.add(p);
+    }
+    total.symmetrise();
+    total.scale = scale;
+    total
+}
+
+/// Signed residuals of every source point against the target's local surface (point-to-plane) or
+/// nearest point (point-to-point), `NaN` where no target point lies within `max_distance`; and
+/// the original index of the target point, −1 where none.
+pub fn residuals(source: &[V3], m: &Rigid, target: &Target, method: Method, max_distance: f64) -> (Vec<f64>, Vec<i64>) {
+    let c = target.tree.center();
+    let mc = Rigid { r: m.r, t: sub(m.t, c) };
+    let max_d2 = max_distance * max_distance;
+    source
+        .par_chunks(QUERY_CHUNK)
+        .flat_map_iter(|xs| {
+            xs.iter().map(|x| {
+                let y = mc.apply(*x);
+                match target.tree.nearest_slot_centered(y, max_d2) {
+                    Some((_, s)) => match residual(target, method, y, s as usize) {
+                        Some(r) => (r, target.tree.original_index(s as usize) as i64),
+                        None => (f64::NAN, -1),
+                    },
+                    None => (f64::NAN, -1),
+                }
+            })
+        })
+        .unzip()
+}
+
+/// Parameters of [`Icp`]; see `troughscan.icp` for their meaning and defaults.
+#[derive(Clone, Copy, Debug)]
+pub struct IcpParams {
+    pub method: Method,
+    pub max_correspondence_distance: f64,
+    pub max_iterations: usize,
+    /// Convergence when one step rotates less than this (rad) …
+    pub rotation_eps: f64,
+    /// … and translates the source centroid less than this (m).
+    pub translation_eps: f64,
+    pub kernel: Kernel,
+    /// Fixed robust scale (m), or adaptive (MAD) when `None`.
+    pub kernel_scale: Option<f64>,
+    pub min_correspondences: usize,
+    /// Divergence when the source centroid has moved farther than this from its initial place (m) …
+    pub max_translation: f64,
+    /// … or the rotation from the initial guess exceeds this (rad).
+    pub max_rotation: f64,
+}
+
+impl IcpParams {
+    pub fn validate(&self) -> Result<(), CoreError> {
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if !pos(self.max_correspondence_distance) {
+            return Err(CoreError::invalid("max_correspondence_distance", "must be finite and > 0"));
+        }
+        if !(self.rotation_eps >= 0.0 && self.translation_eps >= 0.0) {
+            return Err(CoreError::invalid("rotation_eps", "tolerances must be >= 0"));
+        }
+        if let Some(s) = self.kernel_scale {
+            if !pos(s) {
+                return Err(CoreError::invalid("kernel_scale", "must be finite and > 0"));
+            }
+        }
+        if !(self.max_translation > 0.0 && self.max_rotation > 0.0) {
+            return Err(CoreError::invalid("max_translation", "divergence bounds must be > 0"));
+        }
+        Ok(())
+    }
+}
+
+/// How an ICP run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    Running,
+    Converged,
+    MaxIterations,
+    TooFewCorrespondences,
+    /// The normal equations are singular: the correspondences do not constrain all six degrees.
+    Degenerate,
+    Diverged,
+}
+
+/// An ICP run, advanced one iteration at a time (so that a caller can check for interruption).
+pub struct Icp<'a> {
+    source: Vec<V3>,
+    source_center: V3,
+    target: &'a Target<'a>,
+    params: IcpParams,
+    /// Source-centred → target-centred transform.
+    current: Rigid,
+    initial: Rigid,
+    pub iterations: usize,
+    pub status: Status,
+    pub last: System,
+}
+
+impl<'a> Icp<'a> {
+    /// Start from `init` = `T_target_source`. Non-finite source points must have been removed.
+    pub fn new(source: &[V3], target: &'a Target<'a>, init: &Rigid, params: IcpParams) -> Result<Self, CoreError> {
+        params.validate()?;
+        if source.is_empty() {
+            return Err(CoreError::invalid("source", "is empty (0 points)"));
+        }
+        if source.iter().any(|p| !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite())) {
+            return Err(CoreError::invalid("source", "contains NaN or inf"));
+        }
+        if params.method == Method::PointToPlane && !target.has_normals() {
+            return Err(CoreError::invalid("target_normals", "point-to-plane needs target normals"));
+        }
+        let p0 = source[0];
+        let mut s = [0.0; 3];
+        for p in source {
+            s = add(s, sub(*p, p0));
+        }
+        let n = source.len() as f64;
+        let sc = [p0[0] + s[0] / n, p0[1] + s[1] / n, p0[2] + s[2] / n];
+        let src: Vec<V3> = source.iter().map(|p| sub(*p, sc)).collect();
+        let tc = target.tree.center();
+        // y_c = R (x_c + sc) + t − tc
+        let current = Rigid { r: init.r, t: sub(add(init.rotate(sc), init.t), tc) };
+        Ok(Icp { source: src, source_center: sc, target, params, current, initial: current, iterations: 0, status: Status::Running, last: System::default() })
+    }
+
+    /// One Gauss–Newton iteration. Returns the status after it.
+    pub fn step(&mut self) -> Status {
+        if self.status != Status::Running {
+            return self.status;
+        }
+        let p = &self.params;
+        // The source is centred: hand the pass the transform from centred source to the target's frame.
+        let tc = self.target.tree.center();
+        let m = Rigid { r: self.current.r, t: add(self.current.t, tc) };
+        let sys = normal_equations(&self.source, &m, self.target, p.method, p.max_correspondence_distance, p.kernel, p.kernel_scale);
+        self.iterations += 1;
+        let enough = sys.count >= p.min_correspondences.max(6);
+        self.last = sys;
+        if !enough {
+            self.status = Status::TooFewCorrespondences;
+            return self.status;
+        }
+        let h = Matrix6::from_fn(|i, j| self.last.h[i][j]);
+        let g = Vector6::from_fn(|i, _| self.last.g[i]);
+        let Some(chol) = h.cholesky() else {
+            self.status = Status::Degenerate;
+            return self.status;
+        };
+        let d = chol.solve(&(-g));
+        let delta = [d[0], d[1], d[2], d[3], d[4], d[5]];
+        if delta.iter().any(|v| !v.is_finite()) {
+            self.status = Status::Diverged;
+            return self.status;
+        }
+        let before = self.current;
+        self.current = Rigid::exp(&delta).compose(&self.current);
+        // Motion of the source centroid (x_c = 0) and rotation of this step.
+        let moved = norm(sub(self.current.t, before.t));
+        let step_rot = norm([delta[0], delta[1], delta[2]]);
+        let total_t = norm(sub(self.current.t, self.initial.t));
+        let rel = Rigid { r: transpose(&self.initial.r), t: [0.0; 3] }.compose(&Rigid { r: self.current.r, t: [0.0; 3] });
+        if total_t > p.max_translation || rel.angle() > p.max_rotation {
+            self.status = Status::Diverged;
+        } else if step_rot <= p.rotation_eps && moved <= p.translation_eps {
+            self.status = Status::Converged;
+        } else if self.iterations >= p.max_iterations {
+            self.status = Status::MaxIterations;
+        }
+        self.status
+    }
+
+    /// Run to the end.
+    pub fn run(&mut self) -> Status {
+        while self.step() == Status::Running {}
+        self.status
+    }
+
+    /// The current estimate of `T_target_source`.
+    pub fn t_target_source(&self) -> Rigid {
+        let tc = self.target.tree.center();
+        let r = self.current.r;
+        // p_t = R (p_s − sc) + t + tc
+        let t = add(sub(self.current.t, Rigid { r, t: [0.0; 3] }.apply(self.source_center)), tc);
+        Rigid { r, t }
+    }
+
+    /// Centre of rotation of the information matrix (target frame): the target tree's centre.
+    pub fn rotation_center(&self) -> V3 {
+        self.target.tree.center()
+    }
+
+    pub fn num_source(&self) -> usize {
+        self.source.len()
+    }
+}
+
+pub fn transpose(r: &M3) -> M3 {
+    [[r[0][0], r[1][0], r[2][0]], [r[0][1], r[1][1], r[2][1]], [r[0][2], r[1][2], r[2][2]]]
+}
+
+/// Least-squares rigid (or similarity, `with_scale`) transform mapping `source[i]` onto
+/// `target[i]` (Kabsch / Umeyama), computed about the two centroids. Returns the transform and
+/// the scale factor (1 without scale).
+pub fn align_point_pairs(source: &[V3], target: &[V3], with_scale: bool) -> Result<(Rigid, f64), CoreError> {
+    if source.len() != target.len() {
+        return Err(CoreError::invalid("target_points", format!("{} target points for {} source points", target.len(), source.len())));
+    }
+    if source.len() < 3 {
+        return Err(CoreError::invalid("source_points", format!("need at least 3 pairs, got {}", source.len())));
+    }
+    let mean = |v: &[V3]| {
+        let p0 = v[0];
+        let mut s = [0.0; 3];
+        for p in v {
+            s = add(s, sub(*p, p0));
+        }
+        let n = v.len() as f64;
+        [p0[0] + s[0] / n, p0[1] + s[1] / n, p0[2] + s[2] / n]
+    };
+    let (cs, ct) = (mean(source), mean(target));
+    let mut cov = nalgebra::Matrix3::<f64>::zeros();
+    let mut var_s = 0.0;
+    for (a, b) in source.iter().zip(target) {
+        let x = sub(*a, cs);
+        let y = sub(*b, ct);
+        var_s += dot(x, x);
+        for i in 0..3 {
+            for j in 0..3 {
+                cov[(i, j)] += y[i] * x[j];
+            }
+        }
+    }
+    let n = source.len() as f64;
+    cov /= n;
+    var_s /= n;
+    let svd = cov.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return Err(CoreError::invalid("source_points", "SVD failed"));
+    };
+    let sv = svd.singular_values;
+    // Rank: the pairs must not be collinear.
+    if !(sv[1] > 1e-12 * sv[0].max(f64::MIN_POSITIVE)) {
+        return Err(CoreError::invalid("source_points", "points are collinear or coincident: the rotation is undetermined"));
+    }
+    let d = if (u * vt).determinant() < 0.0 { -1.0 } else { 1.0 };
+    let s_mat = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, 1.0, d));
+    let rm = u * s_mat * vt;
+    let scale = if with_scale { (sv[0] + sv[1] + d * sv[2]) / var_s } else { 1.0 };
+    let r: M3 = [[rm[(0, 0)], rm[(0, 1)], rm[(0, 2)]], [rm[(1, 0)], rm[(1, 1)], rm[(1, 2)]], [rm[(2, 0)], rm[(2, 1)], rm[(2, 2)]]];
+    let rot = Rigid { r, t: [0.0; 3] };
+    let rc = rot.apply(cs);
+    let t = sub(ct, [scale * rc[0], scale * rc[1], scale * rc[2]]);
+    Ok((Rigid { r, t }, scale))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::normals::knn_normals;
+    use crate::rng::Counter;
+
+    /// Three orthogonal planes with a bump: fully constrained.
+    fn corner(n: usize, seed: u64, noise: f64) -> Vec<V3> {
+        let rng = Counter::new(seed, 0);
+        (0..n as u64)
+            .map(|i| {
+                let a = 2.0 * rng.uniform(i, 0);
+                let b = 2.0 * rng.uniform(i, 1);
+                let e = noise * rng.normal(i, 2);
+                match i % 3 {
+                    0 => [a, b, e + 0.1 * (a * b).sin()],
+                    1 => [a, e, b],
+                    _ => [e, a, b],
+                }
+            })
+            .collect()
+    }
+
+    fn params(method: Method) -> IcpParams {
+        IcpParams { method, max_correspondence_distance: 0.3, max_iterations: 60, rotation_eps: 1e-8, translation_eps: 1e-8,
+                    kernel: Kernel::Tukey, kernel_scale: None, min_correspondences: 10, max_translation: 3.0, max_rotation: 0.8 }
+    }
+
+    #[test]
+    fn recovers_a_known_transform() {
+        let off = [3.1e5, 4.2e6, 120.0];
+        let tgt: Vec<V3> = corner(20000, 1, 0.0).into_iter().map(|p| add(p, off)).collect();
+        let truth = Rigid::exp(&[0.02, -0.03, 0.04, 0.05, -0.03, 0.02]);
+        // Source points: target points mapped by truth⁻¹, so that truth maps them back.
+        let inv = Rigid { r: transpose(&truth.r), t: [0.0; 3] };
+        let inv = Rigid { r: inv.r, t: sub([0.0; 3], inv.rotate(truth.t)) };
+        // truth is about the world origin; express it about `off` for a realistic site pose
+        let shift = |p: V3| sub(p, off);
+        let map = |seed: u64| -> Vec<V3> { corner(20000, seed, 0.0).into_iter().map(|p| add(inv.apply(shift(add(p, off))), off)).collect() };
+        let tree = KdTree::build(&tgt).unwrap();
+        let nrm: Vec<V3> = knn_normals(&tree, &tgt, 10, 1.0, None).into_iter().map(|n| n.normal).collect();
+        let target = Target::new(&tree, Some(&nrm), None).unwrap();
+        // T_target_source: p ↦ truth(p − off) + off
+        let expected = Rigid { r: truth.r, t: add(sub(truth.t, truth.rotate(off)), off) };
+        for method in [Method::PointToPoint, Method::PointToPlane] {
+            // point-to-point needs the same samples to converge exactly; point-to-plane does not
+            let src = map(if method == Method::PointToPoint { 1 } else { 2 });
+            let mut icp = Icp::new(&src, &target, &Rigid::IDENTITY, params(method)).unwrap();
+            let st = icp.run();
+            assert!(matches!(st, Status::Converged | Status::MaxIterations), "{method:?} {st:?}");
+            let got = icp.t_target_source();
+            let err_r = (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| (got.r[i][j] - expected.r[i][j]).abs()).fold(0.0, f64::max);
+            // translation error where the data are (a rotation error moves the origin, 1e6 m away)
+            let err_t = norm(sub(got.apply(off), expected.apply(off)));
+            // Point-to-plane on other samples of the curved bump keeps a second-order sampling
+            // bias of order κ·spacing² ≈ 1e-5 m; the same samples converge to round-off.
+            let tol = if method == Method::PointToPlane { 1e-5 } else { 1e-9 };
+            assert!(err_r < tol && err_t < tol, "{method:?}: {err_r} rad {err_t} m after {} iterations", icp.iterations);
+        }
+    }
+
+    #[test]
+    fn plane_is_degenerate_and_no_overlap_is_reported() {
+        let rng = Counter::new(4, 0);
+        let plane: Vec<V3> = (0..5000u64).map(|i| [rng.uniform(i, 0), rng.uniform(i, 1), 0.0]).collect();
+        let tree = KdTree::build(&plane).unwrap();
+        let nrm = vec![[0.0, 0.0, 1.0]; plane.len()];
+        let target = Target::new(&tree, Some(&nrm), None).unwrap();
+        let mut icp = Icp::new(&plane, &target, &Rigid::IDENTITY, params(Method::PointToPlane)).unwrap();
+        assert_eq!(icp.run(), Status::Degenerate);
+        let far: Vec<V3> = plane.iter().map(|p| add(*p, [0.0, 0.0, 10.0])).collect();
+        let mut icp = Icp::new(&far, &target, &Rigid::IDENTITY, params(Method::PointToPlane)).unwrap();
+        assert_eq!(icp.run(), Status::TooFewCorrespondences);
+        assert_eq!(icp.iterations, 1);
+    }
+
+    #[test]
+    fn kabsch_and_umeyama() {
+        let src = corner(50, 5, 0.0);
+        let truth = Rigid::exp(&[0.3, -0.2, 0.9, 1.0, 2.0, -3.0]);
+        for &s in &[1.0, 1.7] {
+            let tgt: Vec<V3> = src.iter().map(|p| {
+                let q = truth.rotate(*p);
+                add([s * q[0], s * q[1], s * q[2]], truth.t)
+            }).collect();
+            let (got, scale) = align_point_pairs(&src, &tgt, s != 1.0).unwrap();
+            assert!((scale - s).abs() < 1e-10);
+            for i in 0..3 {
+                assert!((got.t[i] - truth.t[i]).abs() < 1e-9);
+                for j in 0..3 {
+                    assert!((got.r[i][j] - truth.r[i][j]).abs() < 1e-10);
+                }
+            }
+        }
+        assert!(align_point_pairs(&src[..2], &src[..2], false).is_err());
+        let line: Vec<V3> = (0..5).map(|i| [i as f64, 0.0, 0.0]).collect();
+        assert!(align_point_pairs(&line, &line, false).is_err());
+    }
+}
