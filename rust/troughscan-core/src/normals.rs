@@ -115,22 +115,36 @@ pub fn pca_normal(neighbours: impl Iterator<Item = V3> + Clone, viewpoint: Optio
 
 /// Normals of every point of `points` from its `k` nearest neighbours in `tree` (built on the
 /// same points) within `max_radius`; `[0, 0, 0]` where fewer than 3 neighbours are found.
+/// The points are visited in the tree's leaf order (neighbouring queries touch neighbouring
+/// memory), and the results scattered back to the input order.
 pub fn knn_normals(tree: &KdTree, points: &[V3], k: usize, max_radius: f64, viewpoint: Option<V3>) -> Vec<PcaNormal> {
     let k = k.max(3);
     let max_d2 = max_radius * max_radius;
+    let n = points.len().min(tree.len());
+    let center = tree.center();
+    let by_slot: Vec<PcaNormal> = (0..n)
+        .into_par_iter()
+        .chunks(QUERY_CHUNK)
+        .flat_map_iter(|slots| {
+            let mut buf = Vec::with_capacity(k);
+            let mut nb: Vec<V3> = Vec::with_capacity(k);
+            slots
+                .into_iter()
+                .map(|s| {
+                    let c = tree.slot_point_centered(s);
+                    let p = [c[0] + center[0], c[1] + center[1], c[2] + center[2]];
+                    tree.knn(p, k, max_d2, &mut buf);
+                    nb.clear();
+                    nb.extend(buf.iter().map(|&(_, i)| points[i as usize]));
+                    pca_normal(nb.iter().copied(), viewpoint, points[tree.original_index(s) as usize]).unwrap_or_default()
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
     let mut out = vec![PcaNormal::default(); points.len()];
-    out.par_chunks_mut(QUERY_CHUNK).zip(points.par_chunks(QUERY_CHUNK)).for_each(|(o, ps)| {
-        let mut buf = Vec::with_capacity(k);
-        let mut nb: Vec<V3> = Vec::with_capacity(k);
-        for (j, p) in ps.iter().enumerate() {
-            tree.knn(*p, k, max_d2, &mut buf);
-            nb.clear();
-            nb.extend(buf.iter().map(|&(_, i)| points[i as usize]));
-            if let Some(n) = pca_normal(nb.iter().copied(), viewpoint, *p) {
-                o[j] = n;
-            }
-        }
-    });
+    for (s, v) in by_slot.into_iter().enumerate() {
+        out[tree.original_index(s) as usize] = v;
+    }
     out
 }
 

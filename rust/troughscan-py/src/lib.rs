@@ -5,10 +5,12 @@ use pyo3::prelude::*;
 
 mod errors;
 mod mesh_index;
+mod registration;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<mesh_index::MeshIndex>()?;
+    registration::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,326 @@
+"""Iterative closest point (paper §3.2.1): rigid registration of one cloud onto another.
+
+Vocabulary follows Open3D (``max_correspondence_distance``, ``fitness``, ``inlier_rmse``,
+``transformation``) so that users can switch; frames are named as in small_gicp:
+``T_target_source`` maps source coordinates to target coordinates,
+``p_target = T_target_source @ p_source``. Metres and radians.
+
+The kernels are in Rust (``troughscan-core/src/icp.rs``): one parallel pass per iteration
+computes correspondences, residuals, robust weights (IRLS with a scale re-estimated from the median
+absolute residual) and the 6×6 Gauss–Newton system; partial sums are added in a fixed order, so the
+result does not depend on the number of threads. Both clouds are shifted to their centroids
+internally: site coordinates (1e6 m) give the same answer as local ones.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Optional, Union
+
+import numpy as np
+
+from . import _core
+from ._validate import points_array, positive, transform_matrix
+from .errors import ConvergenceError, InputError
+from .kdtree import KdTree
+
+METHODS = ("point_to_plane", "point_to_point")
+KERNELS = ("tukey", "huber", "cauchy", "l2")
+
+#: λ_min / λ_max of the scaled information matrix below which a registration is reported as
+#: weakly constrained (a trough alone nearly slides along its axis).
+WEAK_CONSTRAINT_RATIO = 1e-3
+
+
+class DegenerateGeometryWarning(UserWarning):
+    """The overlap constrains some direction of the pose only weakly (see
+    :attr:`IcpResult.weakest_direction`)."""
+
+
+def _finite_rows(points: np.ndarray) -> np.ndarray:
+    return np.isfinite(points).all(axis=1)
+
+
+class IcpTarget:
+    """A registration target prepared once and reused: KD-tree, normals and local-plane offsets.
+
+    Parameters
+    ----------
+    points : (M, 3) array_like
+        Target points (m, target frame). Rows with NaN/inf are dropped (counted in
+        :attr:`num_dropped`).
+    normals : (M, 3) array_like, optional
+        Unit normals (target frame), row-aligned with ``points``; zero rows mark points without a
+        normal. Estimated from ``normal_neighbours`` nearest neighbours when omitted.
+    offsets : (M,) array_like, optional
+        Signed distance along the normal from each point to its local least-squares plane (m): the
+        point-to-plane residual is then measured to the local surface rather than through the noisy
+        point. Zero when omitted (Open3D's convention).
+    viewpoint : (3,) array_like, optional
+        Where the target was seen from (target frame), to orient estimated normals.
+    normal_neighbours : int
+        Neighbourhood for estimated normals.
+    """
+
+    def __init__(self, points, normals=None, offsets=None, *, viewpoint=None, normal_neighbours: int = 16):
+        pts = points_array(points, "target", finite=False)
+        keep = _finite_rows(pts)
+        self.num_dropped = int((~keep).sum())
+        if not keep.any():
+            raise InputError("target", "has no finite points")
+        self.points = np.ascontiguousarray(pts[keep])
+        self.tree = KdTree(self.points)
+        if normals is None:
+            normals, _ = self.tree.normals(k=normal_neighbours, viewpoint=viewpoint)
+            normals = np.ascontiguousarray(normals)
+        else:
+            normals = points_array(normals, "target_normals", finite=False)
+            if normals.shape[0] != pts.shape[0]:
+                raise InputError("target_normals", f"expected {pts.shape[0]} rows (one per target point), got {normals.shape[0]}")
+            normals = np.ascontiguousarray(normals[keep])
+            bad = ~_finite_rows(normals)
+            normals[bad] = 0.0
+        if offsets is not None:
+            offsets = np.asarray(offsets, dtype=np.float64).reshape(-1)
+            if offsets.shape[0] != pts.shape[0]:
+                raise InputError("offsets", f"expected {pts.shape[0]} values, got {offsets.shape[0]}")
+            offsets = np.ascontiguousarray(np.nan_to_num(offsets[keep], nan=0.0, posinf=0.0, neginf=0.0))
+        self.normals = normals
+        self.offsets = offsets
+        self._inner = _core.IcpTarget(self.tree._inner, normals, offsets)
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    """Outcome of :func:`icp`.
+
+    Attributes
+    ----------
+    T_target_source : (4, 4) float64
+        Estimated pose of the source in the target frame (Open3D: ``transformation``).
+    fitness : float
+        Fraction of (finite) source points with a correspondence within
+        ``max_correspondence_distance`` at the last iteration (0..1).
+    inlier_rmse : float
+        RMS of the residuals of those correspondences (m): point-to-plane distances, or
+        point-to-point distances.
+    num_iterations : int
+    converged : bool
+        The last step moved less than ``rotation_eps`` and ``translation_eps``. ``False`` means
+        ``max_iterations`` was reached first; the estimate is returned anyway.
+    information : (6, 6) float64
+        Σ JᵀJ over the last correspondences with unit weights, for the increment
+        ``δ = [ω (rad), v (m)]`` of a left perturbation ``exp(δ)·T_target_source`` with rotation
+        about :attr:`rotation_center` (m⁻² · m² = dimensionless for translations per point).
+    rotation_center : (3,) float64
+        Centre of the rotations of :attr:`information` (target frame, m): the target centroid.
+    num_correspondences : int
+    num_dropped : tuple of int
+        Non-finite rows dropped from (source, target).
+    kernel_scale : float
+        Robust scale at the last iteration (m); ``inf`` for ``kernel="l2"``.
+    lever_arm : float
+        RMS distance of the matched source points from :attr:`rotation_center` (m): rotations are
+        multiplied by it before the eigen-analysis so that both blocks are in metres.
+    method : str
+    """
+
+    T_target_source: np.ndarray
+    fitness: float
+    inlier_rmse: float
+    num_iterations: int
+    converged: bool
+    information: np.ndarray
+    rotation_center: np.ndarray
+    num_correspondences: int
+    num_dropped: tuple
+    kernel_scale: float
+    lever_arm: float
+    method: str
+    _eig: tuple = field(repr=False, compare=False, default=None)
+
+    @property
+    def transformation(self) -> np.ndarray:
+        """Open3D's name of :attr:`T_target_source`."""
+        return self.T_target_source
+
+    def _eigen(self):
+        L = max(self.lever_arm, 1e-9)
+        S = np.diag([L, L, L, 1.0, 1.0, 1.0])
+        Si = np.linalg.inv(S)
+        Hs = Si @ self.information @ Si
+        w, V = np.linalg.eigh(0.5 * (Hs + Hs.T))
+        return w, V
+
+    @property
+    def eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of the information matrix with rotations as arc length at
+        :attr:`lever_arm` (ascending; units: correspondences, i.e. m²/m²)."""
+        return self._eigen()[0]
+
+    @property
+    def weakest_direction(self) -> np.ndarray:
+        """Unit 6-vector ``[ω·lever_arm (m), v (m)]`` (target frame) of the smallest eigenvalue:
+        the pose change the overlap constrains least (a bare trough: translation along its axis)."""
+        v = self._eigen()[1][:, 0]
+        k = int(np.argmax(np.abs(v)))
+        return v * np.sign(v[k])
+
+    @property
+    def constraint_ratio(self) -> float:
+        """λ_min / λ_max of the scaled information matrix (1: isotropic, → 0: degenerate)."""
+        w = self.eigenvalues
+        return float(w[0] / w[-1]) if w[-1] > 0 else 0.0
+
+    @property
+    def pose_covariance(self) -> np.ndarray:
+        """A-posteriori covariance of ``δ = [ω, v]`` (rad², m²): ``inlier_rmse² · information⁻¹``
+        (independent residuals assumed; correlated scan noise makes the true spread larger)."""
+        return self.inlier_rmse ** 2 * np.linalg.inv(self.information)
+
+
+def _resolve_method(method: str) -> str:
+    if method not in METHODS:
+        raise InputError("method", f"must be one of {METHODS}, got {method!r}")
+    return method
+
+
+def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str = "point_to_plane",
+        max_correspondence_distance: float = 0.2, max_iterations: int = 100, kernel: str = "tukey",
+        kernel_scale: Optional[float] = None, rotation_eps: float = 1e-6, translation_eps: float = 1e-6,
+        min_correspondences: int = 30, target_normals=None, warn_degenerate: bool = True) -> IcpResult:
+    """Register ``source`` onto ``target`` by iterative closest point.
+
+    Parameters
+    ----------
+    source : (N, 3) array_like
+        Source points (m, source frame). Rows with NaN/inf are dropped and counted in
+        :attr:`IcpResult.num_dropped`.
+    target : (M, 3) array_like or IcpTarget
+        Target points (target frame), or a prepared :class:`IcpTarget` to reuse across calls.
+    init : (4, 4) array_like, optional
+        Initial ``T_target_source`` (identity when omitted).
+    method : "point_to_plane" | "point_to_point"
+        Residual: distance to the target's local plane (needs normals: given, or estimated from 16
+        neighbours) or to the nearest target point.
+    max_correspondence_distance : float
+        Pairs farther apart are not correspondences (m).
+    max_iterations : int
+    kernel : "tukey" | "huber" | "cauchy" | "l2"
+        Robust kernel (IRLS); outliers such as mixed pixels and multipath returns get low weight.
+    kernel_scale : float, optional
+        Fixed robust scale (m). Default: re-estimated every iteration as the kernel's tuning
+        constant × 1.4826 × median |residual|.
+    rotation_eps, translation_eps : float
+        Converged when one step rotates less than ``rotation_eps`` (rad) and moves the source
+        centroid less than ``translation_eps`` (m).
+    min_correspondences : int
+        Fewer correspondences than this raises :class:`ConvergenceError`.
+    target_normals : (M, 3) array_like, optional
+        Normals of an array ``target``.
+    warn_degenerate : bool
+        Emit :class:`DegenerateGeometryWarning` when :attr:`IcpResult.constraint_ratio` is below
+        :data:`WEAK_CONSTRAINT_RATIO`.
+
+    Returns
+    -------
+    IcpResult
+
+    Raises
+    ------
+    ConvergenceError
+        Too few correspondences (no overlap, or ``init`` too far off), singular normal equations
+        (the overlap does not constrain all six degrees of freedom), or divergence (the source
+        centroid moved more than ``10 × max_correspondence_distance`` or rotated more than 45°
+        from ``init``). It carries the iterations, fitness and RMSE reached. Never returns a silent
+        identity.
+    InputError
+        Bad shapes, values or names.
+    """
+    method = _resolve_method(method)
+    if kernel not in KERNELS:
+        raise InputError("kernel", f"must be one of {KERNELS}, got {kernel!r}")
+    src = points_array(source, "source", finite=False)
+    keep = _finite_rows(src)
+    n_drop_src = int((~keep).sum())
+    src = np.ascontiguousarray(src[keep])
+    if src.shape[0] == 0:
+        raise InputError("source", "has no finite points")
+    if isinstance(target, IcpTarget):
+        if target_normals is not None:
+            raise InputError("target_normals", "give normals to the IcpTarget, not here")
+        tgt = target
+    else:
+        tgt = IcpTarget(target, target_normals)
+    T0 = np.eye(4) if init is None else transform_matrix(init, "init")
+    mcd = positive(max_correspondence_distance, "max_correspondence_distance")
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
+        raise InputError("max_iterations", f"must be an integer >= 1, got {max_iterations!r}")
+    if kernel_scale is not None:
+        kernel_scale = positive(kernel_scale, "kernel_scale")
+    out = tgt._inner.icp(src, np.ascontiguousarray(T0), method, mcd, int(max_iterations),
+                         positive(rotation_eps, "rotation_eps", allow_zero=True),
+                         positive(translation_eps, "translation_eps", allow_zero=True), kernel, kernel_scale,
+                         int(min_correspondences), 10.0 * mcd, math.radians(45.0))
+    count = int(out["count"])
+    fitness = count / src.shape[0]
+    rmse = math.sqrt(out["sum_r2"] / count) if count else float("nan")
+    status = out["status"]
+    iters = int(out["iterations"])
+    if status == "too_few_correspondences":
+        raise ConvergenceError(f"too few correspondences: {count} source points within max_correspondence_distance="
+                               f"{mcd:g} m of the target (need {max(int(min_correspondences), 6)}); no overlap, "
+                               f"or init too far off", iterations=iters, fitness=fitness, inlier_rmse=rmse)
+    if status == "degenerate":
+        raise ConvergenceError("singular normal equations: the overlap does not constrain all six degrees of freedom",
+                               iterations=iters, fitness=fitness, inlier_rmse=rmse)
+    if status == "diverged":
+        raise ConvergenceError("diverged: the pose moved beyond 10 x max_correspondence_distance or 45 degrees "
+                               "from init", iterations=iters, fitness=fitness, inlier_rmse=rmse)
+    T = np.asarray(out["T_target_source"])
+    center = np.asarray(out["rotation_center"])
+    # Lever arm: RMS distance of the transformed source from the rotation centre.
+    moved = src @ T[:3, :3].T + (T[:3, 3] - center)
+    lever = float(np.sqrt(np.mean(np.einsum("ij,ij->i", moved, moved))))
+    res = IcpResult(T_target_source=T, fitness=fitness, inlier_rmse=rmse, num_iterations=iters,
+                    converged=status == "converged", information=np.asarray(out["information"]),
+                    rotation_center=center, num_correspondences=count, num_dropped=(n_drop_src, tgt.num_dropped),
+                    kernel_scale=float(out["scale"]), lever_arm=lever, method=method)
+    if warn_degenerate and res.constraint_ratio < WEAK_CONSTRAINT_RATIO:
+        warnings.warn(f"ICP: weakly constrained direction {np.round(res.weakest_direction, 3).tolist()} "
+                      f"([rotation x lever arm, translation], target frame); constraint ratio "
+                      f"{res.constraint_ratio:.2e}", DegenerateGeometryWarning, stacklevel=2)
+    return res
+
+
+def align_point_pairs(source_points, target_points, with_scale: bool = False) -> np.ndarray:
+    """Least-squares transform from ≥ 3 picked point pairs (Kabsch; Umeyama with scale).
+
+    The paper's manual pre-alignment: pick the same features in two scans, get
+    ``T_target_source``. Computed about the pairs' centroids (site coordinates are fine).
+
+    Parameters
+    ----------
+    source_points, target_points : (K, 3) array_like
+        Corresponding points (m), K ≥ 3, not collinear. NaN/inf raise :class:`InputError`.
+    with_scale : bool
+        Also fit a uniform scale (the 3×3 block is then ``s·R``).
+
+    Returns
+    -------
+    (4, 4) float64
+        ``T_target_source`` minimising Σ |T·source_i − target_i|².
+    """
+    s = points_array(source_points, "source_points")
+    t = points_array(target_points, "target_points")
+    if s.shape != t.shape:
+        raise InputError("target_points", f"shape {t.shape} differs from source_points {s.shape}")
+    if s.shape[0] < 3:
+        raise InputError("source_points", f"need at least 3 pairs, got {s.shape[0]}")
+    T, _ = _core.align_point_pairs(s, t, bool(with_scale))
+    return np.asarray(T)

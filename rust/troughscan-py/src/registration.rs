@@ -1,0 +1,317 @@
+//! Registration kernels: `KdTree`, `IcpTarget` (a tree with normals: ICP, normal equations,
+//! residuals), scan-grid normals and low-pass filter, point-pair alignment. Private: the Python
+//! classes in `troughscan.kdtree`, `troughscan.icp` and `troughscan.registration` own defaults and
+//! validation.
+
+use std::sync::Arc;
+
+use numpy::ndarray::{Array1, Array2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use troughscan_core::icp::{self, Icp, IcpParams, Kernel, Method, Rigid, Status, System, Target};
+use troughscan_core::kdtree;
+use troughscan_core::normals::{knn_normals, PcaNormal};
+use troughscan_core::scan_grid::ScanGrid;
+use troughscan_core::CoreError;
+
+use crate::errors::{rows3, to_array2, Error, CHUNK};
+
+type Arrays<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+
+fn m4(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<Rigid, Error> {
+    let v = a.as_array();
+    if v.shape() != [4, 4] {
+        return Err(CoreError::invalid(name, "expected a 4x4 matrix").into());
+    }
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err(CoreError::invalid(name, "contains NaN or inf").into());
+    }
+    let mut m = [[0.0; 4]; 4];
+    for i in 0..4 {
+        for j in 0..4 {
+            m[i][j] = v[[i, j]];
+        }
+    }
+    Ok(Rigid::from_m4(&m))
+}
+
+fn m4_array(r: &Rigid) -> Array2<f64> {
+    let m = r.to_m4();
+    Array2::from_shape_fn((4, 4), |(i, j)| m[i][j])
+}
+
+fn m6_array(m: &[[f64; 6]; 6]) -> Array2<f64> {
+    Array2::from_shape_fn((6, 6), |(i, j)| m[i][j])
+}
+
+fn method(name: &str) -> Result<Method, Error> {
+    match name {
+        "point_to_plane" => Ok(Method::PointToPlane),
+        "point_to_point" => Ok(Method::PointToPoint),
+        _ => Err(CoreError::invalid("method", format!("expected 'point_to_plane' or 'point_to_point', got {name:?}")).into()),
+    }
+}
+
+fn kernel(name: &str) -> Result<Kernel, Error> {
+    match name {
+        "l2" | "none" => Ok(Kernel::L2),
+        "huber" => Ok(Kernel::Huber),
+        "tukey" => Ok(Kernel::Tukey),
+        "cauchy" => Ok(Kernel::Cauchy),
+        _ => Err(CoreError::invalid("kernel", format!("expected 'tukey', 'huber', 'cauchy' or 'l2', got {name:?}")).into()),
+    }
+}
+
+fn normals_out(py: Python<'_>, n: Vec<PcaNormal>) -> Arrays<'_> {
+    let variation: Vec<f64> = n.iter().map(|x| x.variation).collect();
+    let offset: Vec<f64> = n.iter().map(|x| x.offset).collect();
+    let normal: Vec<[f64; 3]> = n.into_iter().map(|x| x.normal).collect();
+    (to_array2(normal).into_pyarray(py), Array1::from(variation).into_pyarray(py), Array1::from(offset).into_pyarray(py))
+}
+
+/// A static KD-tree over (N, 3) float64 points. See `troughscan.KdTree`.
+#[pyclass(module = "troughscan._core", frozen, name = "KdTree")]
+pub struct PyKdTree {
+    tree: Arc<kdtree::KdTree>,
+}
+
+#[pymethods]
+impl PyKdTree {
+    #[new]
+    fn new(py: Python<'_>, points: PyReadonlyArray2<f64>) -> PyResult<Self> {
+        let p = rows3(&points, "points")?;
+        let tree = py.detach(|| kdtree::KdTree::build(&p)).map_err(Error)?;
+        Ok(PyKdTree { tree: Arc::new(tree) })
+    }
+
+    fn __len__(&self) -> usize {
+        self.tree.len()
+    }
+
+    fn nbytes(&self) -> usize {
+        self.tree.nbytes()
+    }
+
+    fn center(&self) -> Vec<f64> {
+        self.tree.center().to_vec()
+    }
+
+    /// (distances (N, k), indices (N, k)); inf / -1 beyond max_distance.
+    fn query<'py>(&self, py: Python<'py>, points: PyReadonlyArray2<f64>, k: usize, max_distance: f64)
+                  -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>)> {
+        let q = rows3(&points, "points")?;
+        let n = q.len();
+        let mut dist = Vec::with_capacity(n * k);
+        let mut idx = Vec::with_capacity(n * k);
+        for chunk in q.chunks(CHUNK.max(1)) {
+            let (d, i) = py.detach(|| self.tree.query_many(chunk, k, max_distance)).map_err(Error)?;
+            dist.extend(d);
+            idx.extend(i);
+            py.check_signals()?;
+        }
+        let dist = Array2::from_shape_vec((n, k), dist).map_err(|e| Error(CoreError::invalid("k", e.to_string())))?;
+        let idx = Array2::from_shape_vec((n, k), idx).map_err(|e| Error(CoreError::invalid("k", e.to_string())))?;
+        Ok((dist.into_pyarray(py), idx.into_pyarray(py)))
+    }
+
+    /// PCA normals of the tree's own points (given again, in the same order) from k neighbours.
+    #[pyo3(signature = (points, k, max_radius, viewpoint=None))]
+    fn knn_normals<'py>(&self, py: Python<'py>, points: PyReadonlyArray2<f64>, k: usize, max_radius: f64,
+                        viewpoint: Option<Vec<f64>>) -> PyResult<Arrays<'py>> {
+        let p = rows3(&points, "points")?;
+        if p.len() != self.tree.len() {
+            return Err(Error(CoreError::invalid("points", "must be the points the tree was built on")).into());
+        }
+        if !(max_radius > 0.0) {
+            return Err(Error(CoreError::invalid("max_radius", "must be > 0")).into());
+        }
+        let vp = match viewpoint {
+            Some(v) if v.len() == 3 => Some([v[0], v[1], v[2]]),
+            Some(_) => return Err(Error(CoreError::invalid("viewpoint", "expected 3 numbers")).into()),
+            None => None,
+        };
+        let n = py.detach(|| knn_normals(&self.tree, &p, k, max_radius, vp));
+        Ok(normals_out(py, n))
+    }
+}
+
+/// A registration target: a KD-tree with optional normals and local-plane offsets.
+#[pyclass(module = "troughscan._core", frozen)]
+pub struct IcpTarget {
+    target: Target,
+}
+
+fn system_dict<'py>(py: Python<'py>, s: &System) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("h", m6_array(&s.h).into_pyarray(py))?;
+    d.set_item("g", Array1::from(s.g.to_vec()).into_pyarray(py))?;
+    d.set_item("information", m6_array(&s.information).into_pyarray(py))?;
+    d.set_item("count", s.count)?;
+    d.set_item("sum_r2", s.sum_r2)?;
+    d.set_item("sum_r", s.sum_r)?;
+    d.set_item("scale", s.scale)?;
+    Ok(d)
+}
+
+fn status_name(s: Status) -> &'static str {
+    match s {
+        Status::Running => "running",
+        Status::Converged => "converged",
+        Status::MaxIterations => "max_iterations",
+        Status::TooFewCorrespondences => "too_few_correspondences",
+        Status::Degenerate => "degenerate",
+        Status::Diverged => "diverged",
+    }
+}
+
+#[pymethods]
+impl IcpTarget {
+    #[new]
+    #[pyo3(signature = (tree, normals=None, offsets=None))]
+    fn new(py: Python<'_>, tree: &PyKdTree, normals: Option<PyReadonlyArray2<f64>>, offsets: Option<PyReadonlyArray1<f64>>) -> PyResult<Self> {
+        let n = match &normals {
+            Some(a) => Some(rows3(a, "normals")?),
+            None => None,
+        };
+        let o = match &offsets {
+            Some(a) => Some(a.as_slice().map_err(|_| Error(CoreError::invalid("offsets", "must be contiguous")))?.to_vec()),
+            None => None,
+        };
+        let tree = tree.tree.clone();
+        let target = py.detach(|| Target::new(tree, n.as_deref(), o.as_deref())).map_err(Error)?;
+        Ok(IcpTarget { target })
+    }
+
+    fn center(&self) -> Vec<f64> {
+        self.target.tree.center().to_vec()
+    }
+
+    /// Run ICP; returns a dict (T_target_source, status, iterations, last system, rotation_center).
+    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (source, init, method, max_correspondence_distance, max_iterations, rotation_eps,
+                        translation_eps, kernel, kernel_scale, min_correspondences, max_translation, max_rotation))]
+    fn icp<'py>(&self, py: Python<'py>, source: PyReadonlyArray2<f64>, init: PyReadonlyArray2<f64>, method: &str,
+                max_correspondence_distance: f64, max_iterations: usize, rotation_eps: f64, translation_eps: f64,
+                kernel: &str, kernel_scale: Option<f64>, min_correspondences: usize, max_translation: f64,
+                max_rotation: f64) -> PyResult<Bound<'py, PyDict>> {
+        let src = rows3(&source, "source")?;
+        let init = m4(&init, "init")?;
+        let params = IcpParams {
+            method: self::method(method)?,
+            max_correspondence_distance,
+            max_iterations,
+            rotation_eps,
+            translation_eps,
+            kernel: self::kernel(kernel)?,
+            kernel_scale,
+            min_correspondences,
+            max_translation,
+            max_rotation,
+        };
+        if max_iterations == 0 {
+            return Err(Error(CoreError::invalid("max_iterations", "must be >= 1")).into());
+        }
+        let mut run = py.detach(|| Icp::new(&src, &self.target, &init, params)).map_err(Error)?;
+        loop {
+            let st = py.detach(|| run.step());
+            py.check_signals()?;
+            if st != Status::Running {
+                break;
+            }
+        }
+        let d = system_dict(py, &run.last)?;
+        d.set_item("T_target_source", m4_array(&run.t_target_source()).into_pyarray(py))?;
+        d.set_item("status", status_name(run.status))?;
+        d.set_item("iterations", run.iterations)?;
+        d.set_item("num_source", run.num_source())?;
+        d.set_item("rotation_center", run.rotation_center().to_vec())?;
+        Ok(d)
+    }
+
+    /// The Gauss–Newton system of `source` mapped by `T_target_source` (one correspondence pass).
+    #[pyo3(signature = (source, T_target_source, method, max_correspondence_distance, kernel, kernel_scale=None))]
+    #[allow(non_snake_case)]
+    fn normal_equations<'py>(&self, py: Python<'py>, source: PyReadonlyArray2<f64>, T_target_source: PyReadonlyArray2<f64>,
+                             method: &str, max_correspondence_distance: f64, kernel: &str, kernel_scale: Option<f64>)
+                             -> PyResult<Bound<'py, PyDict>> {
+        let src = rows3(&source, "source")?;
+        let m = m4(&T_target_source, "T_target_source")?;
+        let (meth, kern) = (self::method(method)?, self::kernel(kernel)?);
+        if meth == Method::PointToPlane && !self.target.has_normals() {
+            return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
+        }
+        let s = py.detach(|| icp::normal_equations(&src, &m, &self.target, meth, max_correspondence_distance, kern, kernel_scale));
+        system_dict(py, &s)
+    }
+
+    /// Signed residuals (NaN where unmatched) and target indices (-1) of `source` under the transform.
+    #[pyo3(signature = (source, T_target_source, method, max_distance))]
+    #[allow(non_snake_case)]
+    fn residuals<'py>(&self, py: Python<'py>, source: PyReadonlyArray2<f64>, T_target_source: PyReadonlyArray2<f64>,
+                      method: &str, max_distance: f64) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>)> {
+        let src = rows3(&source, "source")?;
+        let m = m4(&T_target_source, "T_target_source")?;
+        let meth = self::method(method)?;
+        if meth == Method::PointToPlane && !self.target.has_normals() {
+            return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
+        }
+        let (r, i) = py.detach(|| icp::residuals(&src, &m, &self.target, meth, max_distance));
+        Ok((Array1::from(r).into_pyarray(py), Array1::from(i).into_pyarray(py)))
+    }
+}
+
+fn scan_grid_args<'a>(points: &'a [[f64; 3]], row: &'a PyReadonlyArray1<'a, i32>, col: &'a PyReadonlyArray1<'a, i32>,
+                      grid_shape: (usize, usize), wrap: bool) -> Result<ScanGrid<'a>, Error> {
+    let r = row.as_slice().map_err(|_| Error(CoreError::invalid("row", "must be contiguous int32")))?;
+    let c = col.as_slice().map_err(|_| Error(CoreError::invalid("col", "must be contiguous int32")))?;
+    Ok(ScanGrid::new(points, r, c, grid_shape.0, grid_shape.1, wrap)?)
+}
+
+/// Normals from the scan's row/column grid window, facing the scanner: (normals, variation, offset).
+#[pyfunction]
+#[pyo3(signature = (points, row, col, grid_shape, half_window, max_range_jump, wrap))]
+fn grid_normals<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
+                     grid_shape: (usize, usize), half_window: usize, max_range_jump: f64, wrap: bool) -> PyResult<Arrays<'py>> {
+    let p = rows3(&points, "points")?;
+    let g = scan_grid_args(&p, &row, &col, grid_shape, wrap)?;
+    let n = py.detach(|| g.normals(half_window, max_range_jump));
+    Ok(normals_out(py, n))
+}
+
+/// The mild low-pass filter on the scan grid (points moved along their beams).
+#[pyfunction]
+#[pyo3(signature = (points, row, col, grid_shape, half_window, max_range_jump, wrap))]
+fn grid_lowpass<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
+                     grid_shape: (usize, usize), half_window: usize, max_range_jump: f64, wrap: bool) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let p = rows3(&points, "points")?;
+    let g = scan_grid_args(&p, &row, &col, grid_shape, wrap)?;
+    let f = py.detach(|| g.lowpass(half_window, max_range_jump));
+    Ok(to_array2(f).into_pyarray(py))
+}
+
+/// Kabsch / Umeyama: (T_target_source 4x4, scale).
+#[pyfunction]
+fn align_point_pairs<'py>(py: Python<'py>, source_points: PyReadonlyArray2<f64>, target_points: PyReadonlyArray2<f64>,
+                          with_scale: bool) -> PyResult<(Bound<'py, PyArray2<f64>>, f64)> {
+    let s = rows3(&source_points, "source_points")?;
+    let t = rows3(&target_points, "target_points")?;
+    let (r, scale) = icp::align_point_pairs(&s, &t, with_scale).map_err(Error)?;
+    let mut m = m4_array(&r);
+    for i in 0..3 {
+        for j in 0..3 {
+            m[[i, j]] *= scale;
+        }
+    }
+    Ok((m.into_pyarray(py), scale))
+}
+
+pub fn register(m: &Bound<PyModule>) -> PyResult<()> {
+    m.add_class::<PyKdTree>()?;
+    m.add_class::<IcpTarget>()?;
+    m.add_function(wrap_pyfunction!(grid_normals, m)?)?;
+    m.add_function(wrap_pyfunction!(grid_lowpass, m)?)?;
+    m.add_function(wrap_pyfunction!(align_point_pairs, m)?)?;
+    Ok(())
+}
