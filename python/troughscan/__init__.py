@@ -7,13 +7,17 @@ vertex; metres and radians in code and files, millimetres in reports.
 """
 
 from .errors import ConvergenceError, FileFormatError, InputError, MeshError, TroughscanError
+from .icp import IcpResult, IcpTarget, align_point_pairs, icp
+from .kdtree import KdTree
 from .mesh import MeshIndex, RayHits, TriangleMesh
 from .parts import Part
+from .registration import Registration, register_scans
 from .scan import ArtifactFlag, Scan, ScanTruth
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "ArtifactFlag", "ConvergenceError", "FileFormatError", "InputError", "MeshError", "MeshIndex",
-    "Part", "RayHits", "Scan", "ScanTruth", "TriangleMesh", "TroughscanError", "__version__",
+    "ArtifactFlag", "ConvergenceError", "FileFormatError", "IcpResult", "IcpTarget", "InputError", "KdTree",
+    "MeshError", "MeshIndex", "Part", "RayHits", "Registration", "Scan", "ScanTruth", "TriangleMesh",
+    "TroughscanError", "__version__", "align_point_pairs", "icp", "register_scans",
 ]

@@ -48,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
         pass
     else:
         add_focus_subcommand(sub)
+    from .registration import add_register_subcommand
+
+    add_register_subcommand(sub)
     return p
 
 

@@ -9,7 +9,7 @@
 use rayon::prelude::*;
 
 use crate::error::CoreError;
-use crate::geom::{add, dot, norm, scale, sub, V3};
+use crate::geom::{add, dot, norm, scale, V3};
 use crate::normals::{pca_normal, PcaNormal};
 
 const EMPTY: u32 = u32::MAX;
@@ -24,6 +24,8 @@ pub struct ScanGrid<'a> {
     nrows: usize,
     ncols: usize,
     cell: Vec<u32>,
+    /// Range (distance from the scanner) of every point.
+    range: Vec<f64>,
     /// Columns wrap around (a full 360° scan).
     wrap: bool,
 }
@@ -52,42 +54,42 @@ impl<'a> ScanGrid<'a> {
             }
             cell[k] = i as u32;
         }
-        Ok(ScanGrid { points, rows, cols, nrows, ncols, cell, wrap })
+        let range = points.par_iter().map(|p| norm(*p)).collect();
+        Ok(ScanGrid { points, rows, cols, nrows, ncols, cell, range, wrap })
     }
 
     /// Grid neighbours of point `i` within `half` cells (itself included) whose range differs from
-    /// point `i`'s by at most `max_range_jump`.
-    fn neighbours(&self, i: usize, half: usize, max_range_jump: f64) -> impl Iterator<Item = usize> + Clone + '_ {
+    /// point `i`'s by at most `max_range_jump`, written to `out` (cleared first).
+    fn neighbours(&self, i: usize, half: usize, max_range_jump: f64, out: &mut Vec<V3>) {
+        out.clear();
         let r0 = self.rows[i] as i64;
         let c0 = self.cols[i] as i64;
-        let range0 = norm(self.points[i]);
+        let range0 = self.range[i];
         let h = half as i64;
         let (nr, nc) = (self.nrows as i64, self.ncols as i64);
-        (-h..=h).flat_map(move |dr| (-h..=h).map(move |dc| (r0 + dr, c0 + dc))).filter_map(move |(r, c)| {
-            if r < 0 || r >= nr {
-                return None;
+        for r in (r0 - h).max(0)..=(r0 + h).min(nr - 1) {
+            let base = (r * nc) as usize;
+            for dc in -h..=h {
+                let c = c0 + dc;
+                let c = if self.wrap {
+                    c.rem_euclid(nc)
+                } else if c < 0 || c >= nc {
+                    continue;
+                } else {
+                    c
+                };
+                let k = self.cell[base + c as usize];
+                if k != EMPTY && (self.range[k as usize] - range0).abs() <= max_range_jump {
+                    out.push(self.points[k as usize]);
+                }
             }
-            let c = if self.wrap { c.rem_euclid(nc) } else if c < 0 || c >= nc { return None } else { c };
-            let k = self.cell[(r * nc + c) as usize];
-            if k == EMPTY {
-                return None;
-            }
-            let k = k as usize;
-            if (norm(self.points[k]) - range0).abs() <= max_range_jump {
-                Some(k)
-            } else {
-                None
-            }
-        })
+        }
     }
 
     /// PCA normals from each point's `(2 half + 1)²` grid window, facing the scanner (origin).
     /// `[0, 0, 0]` (variation NaN) where fewer than 3 neighbours remain.
     pub fn normals(&self, half: usize, max_range_jump: f64) -> Vec<PcaNormal> {
-        self.per_point(|i| {
-            pca_normal(self.neighbours(i, half, max_range_jump).map(|k| self.points[k]), Some([0.0; 3]), self.points[i])
-                .unwrap_or_default()
-        })
+        self.per_point(half, |i, nb| pca_normal(nb.iter().copied(), Some([0.0; 3]), self.points[i]).unwrap_or_default(), max_range_jump)
     }
 
     /// The mild low-pass filter: each point moved along its beam onto the least-squares plane of
@@ -96,40 +98,33 @@ impl<'a> ScanGrid<'a> {
     /// plain mean of ranges, the plane fit is unbiased on slanted surfaces and one-sided windows.
     /// Points with fewer than 3 neighbours, or whose beam grazes the plane, are kept as they are.
     pub fn lowpass(&self, half: usize, max_range_jump: f64) -> Vec<V3> {
-        self.per_point(|i| {
+        self.per_point(half, |i, nb| {
             let p = self.points[i];
-            let nb = self.neighbours(i, half, max_range_jump);
-            let Some(plane) = pca_normal(nb.clone().map(|k| self.points[k]), None, p) else { return p };
-            let (mut m, mut n) = ([0.0; 3], 0.0);
-            for k in nb {
-                m = add(m, sub(self.points[k], p));
-                n += 1.0;
-            }
-            let m = scale(m, 1.0 / n);
-            let (nrm, rn) = (plane.normal, dot(plane.normal, p));
+            let Some(plane) = pca_normal(nb.iter().copied(), None, p) else { return p };
+            let rn = dot(plane.normal, p);
             if !(rn.abs() > 0.1 * norm(p)) {
                 return p;
             }
-            // p + s p lies on the plane through p + m: nrm · (s p − m) = 0.
-            let s = dot(nrm, m) / rn;
-            add(p, scale(p, s))
-        })
+            // p + s p lies on the plane: normal · (s p) = offset (the plane's distance from p).
+            add(p, scale(p, plane.offset / rn))
+        }, max_range_jump)
     }
 
-    /// Apply `f` to every point, in parallel over fixed blocks of grid rows' worth of points.
-    fn per_point<T: Send + Copy + Default, F: Fn(usize) -> T + Sync>(&self, f: F) -> Vec<T> {
+    /// Apply `f(i, neighbours of i)` to every point, in parallel over fixed blocks of points.
+    fn per_point<T: Send + Copy + Default, F: Fn(usize, &[V3]) -> T + Sync>(&self, half: usize, f: F, max_range_jump: f64) -> Vec<T> {
         let mut out = vec![T::default(); self.points.len()];
         let block = ROW_CHUNK * self.ncols;
         out.par_chunks_mut(block).enumerate().for_each(|(b, o)| {
+            let mut nb = Vec::with_capacity((2 * half + 1) * (2 * half + 1));
             for (j, v) in o.iter_mut().enumerate() {
-                *v = f(b * block + j);
+                let i = b * block + j;
+                self.neighbours(i, half, max_range_jump, &mut nb);
+                *v = f(i, &nb);
             }
         });
         out
     }
 }
-
-
 #[cfg(test)]
 mod tests {
     use super::*;
