@@ -1,0 +1,144 @@
+"""ICP and point-pair alignment against known transforms."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from troughscan import ConvergenceError, IcpTarget, InputError, align_point_pairs, icp
+from troughscan.icp import DegenerateGeometryWarning
+from troughscan.transforms import apply, invert, make, rotation_about_axis, rotation_angle_deg
+
+SIGMA = 0.002  # point noise (m)
+
+
+def room(n, rng, noise=SIGMA):
+    """Floor, two walls and a box: a scene that constrains all six degrees of freedom."""
+    k = n // 4
+    a = rng.uniform(0, 8, (4, k))
+    b = rng.uniform(0, 4, (4, k))
+    floor = np.column_stack([a[0], b[0] * 2, np.zeros(k)])
+    wall1 = np.column_stack([a[1], np.zeros(k), b[1]])
+    wall2 = np.column_stack([np.zeros(k), a[2], b[2]])
+    box = np.column_stack([3 + b[3] / 4, 3 + np.zeros(k), a[3] / 8])  # face of a box at y = 3
+    pts = np.concatenate([floor, wall1, wall2, box])
+    return pts + rng.normal(0, noise, pts.shape)
+
+
+def truth_T():
+    R = rotation_about_axis([0.2, 0.3, 1.0], math.radians(1.5))
+    return make(R, [0.04, -0.03, 0.02])
+
+
+def errors(T, T_true, at):
+    E = invert(T_true) @ T
+    return rotation_angle_deg(E[:3, :3]), float(np.linalg.norm(apply(T, at[None]) - apply(T_true, at[None])))
+
+
+@pytest.mark.parametrize("method", ["point_to_plane", "point_to_point"])
+def test_recovers_known_transform(method):
+    rng = np.random.default_rng(0)
+    target = room(40000, rng)
+    T_true = truth_T()  # T_target_source
+    source = apply(invert(T_true), room(40000, rng))
+    res = icp(source, target, method=method, max_correspondence_distance=0.2)
+    assert res.converged
+    rot, trans = errors(res.T_target_source, T_true, target.mean(axis=0))
+    # The noise averages over ~1e4 points per plane: σ/√N ≈ 0.02 mm; allow point-to-point its
+    # sampling bias (nearest point ≠ corresponding point, a fraction of the 2 cm spacing).
+    tol_t, tol_r = (2e-4, 0.005) if method == "point_to_plane" else (2e-3, 0.03)
+    assert trans < tol_t and rot < tol_r, (rot, trans)
+    assert 0.9 < res.fitness <= 1.0
+    expected_rmse = SIGMA * math.sqrt(2) if method == "point_to_plane" else None
+    if expected_rmse:
+        assert abs(res.inlier_rmse - expected_rmse) < 0.25 * expected_rmse
+    assert res.information.shape == (6, 6) and res.constraint_ratio > 1e-3
+    np.testing.assert_array_equal(res.transformation, res.T_target_source)
+
+
+def test_site_coordinates_give_the_same_result():
+    rng = np.random.default_rng(1)
+    target = room(20000, rng)
+    source = apply(invert(truth_T()), room(20000, rng))
+    off = np.array([4.5e6, 5.6e6, 320.0])
+    S = make(np.eye(3), off)
+    a = icp(source, target)
+    b = icp(source + off, target + off, init=S @ np.eye(4) @ invert(S))
+    T_b_local = invert(S) @ b.T_target_source @ S
+    rot, trans = errors(T_b_local, a.T_target_source, target.mean(axis=0))
+    assert rot < 1e-7 and trans < 1e-7
+    assert abs(a.inlier_rmse - b.inlier_rmse) < 1e-9 and a.num_iterations == b.num_iterations
+
+
+def test_no_overlap_raises_with_diagnostics():
+    rng = np.random.default_rng(2)
+    target = room(5000, rng)
+    with pytest.raises(ConvergenceError) as ei:
+        icp(target + [100.0, 0.0, 0.0], target)
+    e = ei.value
+    assert e.iterations == 1 and e.fitness == 0.0 and math.isnan(e.inlier_rmse)
+
+
+def test_plane_is_singular_and_trough_is_weakly_constrained():
+    rng = np.random.default_rng(3)
+    plane = np.column_stack([rng.uniform(0, 1, (3000, 2)), np.zeros(3000)])
+    with pytest.raises(ConvergenceError, match="singular"):
+        icp(plane, plane, target_normals=np.tile([0.0, 0.0, 1.0], (3000, 1)))
+    # A trough x = y²/4f along z with a sliver of rib: sliding along z is held only by the rib's
+    # few points (with a large rib the next-weakest mode, rolling about the axis, shows instead).
+    y = rng.uniform(-2.8, 2.8, 40000)
+    z = rng.uniform(-6, 6, 40000)
+    shell = np.column_stack([y**2 / (4 * 1.71), y, z])
+    rib = np.column_stack([rng.uniform(0.0, 0.2, 20), rng.uniform(-2.8, 2.8, 20), np.full(20, 1.0)])
+    cloud = np.concatenate([shell, rib])
+    with pytest.warns(DegenerateGeometryWarning):
+        res = icp(cloud + [0, 0, 0.01], cloud, max_correspondence_distance=0.1, max_iterations=5)
+    w = res.weakest_direction
+    assert abs(w[5]) > 0.9, w  # translation along z
+
+
+def test_nan_rows_are_dropped_and_counted():
+    rng = np.random.default_rng(4)
+    target = room(20000, rng)
+    source = apply(invert(truth_T()), room(20000, rng))
+    source[::100] = np.nan
+    target_nan = target.copy()
+    target_nan[:7, 1] = np.inf
+    res = icp(source, target_nan)
+    assert res.num_dropped == (200, 7)
+    assert errors(res.T_target_source, truth_T(), target.mean(axis=0))[1] < 2e-4
+
+
+def test_prepared_target_and_bad_input():
+    rng = np.random.default_rng(5)
+    target = IcpTarget(room(5000, rng))
+    with pytest.raises(InputError, match="method"):
+        icp(target.points, target, method="gicp_plus")
+    with pytest.raises(InputError, match="init"):
+        icp(target.points, target, init=np.ones((4, 4)))
+    with pytest.raises(InputError, match=r"\(N, 3\)"):
+        icp(np.zeros((5, 2)), target)
+    with pytest.raises(InputError, match="max_correspondence_distance"):
+        icp(target.points, target, max_correspondence_distance=0)
+    with pytest.raises(InputError, match="target_normals"):
+        icp(target.points, target.points, target_normals=np.zeros((3, 3)))
+
+
+@pytest.mark.parametrize("with_scale", [False, True])
+def test_align_point_pairs(with_scale):
+    rng = np.random.default_rng(6)
+    src = rng.uniform(-1, 1, (6, 3)) + [4.5e6, 5.6e6, 300.0]
+    T = truth_T()
+    s = 1.3 if with_scale else 1.0
+    tgt = (src @ T[:3, :3].T) * s + T[:3, 3]
+    got = align_point_pairs(src, tgt, with_scale=with_scale)
+    np.testing.assert_allclose(apply(got, src), tgt, atol=1e-8)
+    np.testing.assert_allclose(got[:3, :3], s * T[:3, :3], atol=1e-12)
+    with pytest.raises(InputError, match="3 pairs"):
+        align_point_pairs(src[:2], tgt[:2])
+    with pytest.raises(InputError, match="collinear"):
+        line = np.outer(np.arange(5.0), [1.0, 2.0, 3.0])
+        align_point_pairs(line, line)
+    with pytest.raises(InputError, match="shape"):
+        align_point_pairs(src, tgt[:5])
