@@ -7,16 +7,22 @@
 //!   one BVH walk per ray.
 //! - [`scanner`]: the physics of a phase-shift terrestrial laser scanner (noise, mixed pixels,
 //!   specular artifacts, multipath, dropouts) applied to the cast grid.
+//! - [`topology`]: edge adjacency, open boundary and orientation consistency of a surface.
+//! - [`closest`]: closest points on a mesh with feature and sign (angle-weighted pseudo-normals).
+//! - [`bestfit`]: rigid best-fit of a cloud to a reference mesh (point-to-surface RMS).
 //! - [`rng`]: counter-based random numbers, so results never depend on the number of threads.
 //!
 //! Units: metres and radians; float64 throughout.
 
+pub mod bestfit;
 pub mod bvh;
+pub mod closest;
 pub mod error;
 pub mod geom;
 pub mod grid_cast;
 pub mod mesh;
 pub mod rng;
 pub mod scanner;
+pub mod topology;
 
 pub use error::CoreError;

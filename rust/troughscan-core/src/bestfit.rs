@@ -1,0 +1,566 @@
+//! Rigid best-fit of a point cloud to a reference mesh: the transform `T_reference_cloud` that
+//! minimises the RMS point-to-surface distance of the points within a gate (the step PolyWorks
+//! IMInspect runs in Guidi et al. 2020, §4.1.1: ±20 cm, all points, iterate to convergence).
+//!
+//! Each iteration pairs every point with its closest point on the mesh and takes one Gauss–Newton
+//! step of the point-to-surface distance, linearised as point-to-plane: the residual is the signed
+//! distance `r`, its gradient the unit direction from the closest point (the face normal when the
+//! closest point is inside a face). The rotation is parametrised about the centroid `c0` of the
+//! initially placed cloud and scaled by its RMS radius `L`, so all six unknowns are lengths and the
+//! 6×6 normal matrix is well scaled.
+//!
+//! **What changes little is not recomputed.** After the first step the points move by millimetres,
+//! and the closest triangle of almost every point is the one it had or a neighbour. So the
+//! iterations in between walk the surface from each point's last triangle across the edge or
+//! vertex its closest point falls on ([`ClosestIndex::walk`]) instead of searching the hierarchy.
+//! An exact search (started from the last triangle, which bounds it tightly) is made at the first
+//! iteration, whenever the cloud moved by more than [`EXACT_MOVE`], and always before convergence
+//! is declared: the fit has converged only when a step computed from exact correspondences is
+//! below the tolerance, and the reported transform and deviations are those of that exact pass.
+//!
+//! **Weak directions.** A trough is nearly invariant to sliding along its length, and a small
+//! rotation about a z-parallel axis trades off with a vertical shift. The normal matrix is
+//! diagonalised at every step; directions whose eigenvalue is below `min_eigenvalue_ratio` of the
+//! largest are not moved (the step is the minimum-norm solution in the others) and are reported.
+//!
+//! **Determinism.** Points are processed in a fixed Morton order, in fixed chunks whose partial
+//! sums are added in chunk order: results do not depend on the number of threads.
+
+use nalgebra::{Matrix6, SymmetricEigen, Vector6};
+use rayon::prelude::*;
+
+use crate::closest::{morton_order, ClosestHit, ClosestIndex};
+use crate::error::CoreError;
+use crate::geom::{add, cross, dot, norm, scale, sub, V3};
+
+/// Points per chunk of the reduction (fixed, for thread-count independence).
+const CHUNK: usize = 8192;
+/// A step that may move a point by more than this (m) is followed by an exact search.
+pub const EXACT_MOVE: f64 = 0.01;
+/// Steps of the surface walk per point and iteration.
+const WALK_STEPS: usize = 16;
+
+/// Parameters of [`BestFit`].
+#[derive(Clone, Copy, Debug)]
+pub struct BestFitParams {
+    /// Only points whose |signed distance| ≤ gate take part (m). The paper: 0.20.
+    pub gate: f64,
+    /// Stop after this many iterations (not converged).
+    pub max_iterations: usize,
+    /// Converged when a step moves no point of the cloud's RMS sphere by more than this (m).
+    pub tolerance: f64,
+    /// Leave out points whose closest point lies on the open boundary of the surface.
+    pub exclude_boundary: bool,
+    /// Directions with eigenvalue ≤ this fraction of the largest are held fixed.
+    pub min_eigenvalue_ratio: f64,
+}
+
+impl Default for BestFitParams {
+    fn default() -> Self {
+        BestFitParams { gate: 0.20, max_iterations: 200, tolerance: 1e-6, exclude_boundary: true, min_eigenvalue_ratio: 1e-9 }
+    }
+}
+
+/// What one iteration saw (at the transform it started from).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Iteration {
+    /// Points that took part.
+    pub inliers: usize,
+    /// RMS and mean of their signed distances (m).
+    pub rms: f64,
+    pub mean: f64,
+    /// Length of the step taken (m, in the scaled parameters: `|(L ω, t)|`).
+    pub step: f64,
+    /// Correspondences came from an exact search (else from the surface walk).
+    pub exact: bool,
+    /// Number of directions held fixed at this step.
+    pub fixed: usize,
+}
+
+/// Per-chunk sums of the normal equations.
+#[derive(Clone, Copy)]
+struct Sums {
+    h: [f64; 21],
+    g: [f64; 6],
+    r2: f64,
+    r: f64,
+    n: usize,
+}
+
+impl Sums {
+    const ZERO: Sums = Sums { h: [0.0; 21], g: [0.0; 6], r2: 0.0, r: 0.0, n: 0 };
+    #[inline(always)]
+    fn add_row(&mut self, j: &[f64; 6], r: f64) {
+        let mut k = 0;
+        for a in 0..6 {
+            for b in a..6 {
+                self.h[k] += j[a] * j[b];
+                k += 1;
+            }
+            self.g[a] += j[a] * r;
+        }
+        self.r2 += r * r;
+        self.r += r;
+        self.n += 1;
+    }
+    fn merge(&mut self, o: &Sums) {
+        for k in 0..21 {
+            self.h[k] += o.h[k];
+        }
+        for k in 0..6 {
+            self.g[k] += o.g[k];
+        }
+        self.r2 += o.r2;
+        self.r += o.r;
+        self.n += o.n;
+    }
+    fn matrix(&self) -> Matrix6<f64> {
+        let mut m = Matrix6::zeros();
+        let mut k = 0;
+        for a in 0..6 {
+            for b in a..6 {
+                m[(a, b)] = self.h[k];
+                m[(b, a)] = self.h[k];
+                k += 1;
+            }
+        }
+        m
+    }
+}
+
+/// The state of a best-fit run: call [`BestFit::iterate`] until it returns `false`.
+pub struct BestFit<'a> {
+    index: &'a ClosestIndex,
+    params: BestFitParams,
+    /// Cloud points in Morton order (cloud frame).
+    points: Vec<V3>,
+    order: Vec<u32>,
+    /// Each point's last triangle (u32::MAX: none within the gate at the last exact search).
+    hint: Vec<u32>,
+    rot: [[f64; 3]; 3],
+    trans: V3,
+    c0: V3,
+    radius: f64,
+    max_radius: f64,
+    exact_next: bool,
+    pub history: Vec<Iteration>,
+    pub converged: bool,
+    done: bool,
+    /// Normal matrix of the last exact pass, scaled parameters (L ω, t).
+    pub normal_matrix: [[f64; 6]; 6],
+    /// Directions held fixed at the last step (rows, scaled parameters).
+    pub fixed_directions: Vec<[f64; 6]>,
+}
+
+/// The outcome: transform, per-point results (input order) and diagnostics.
+pub struct BestFitResult {
+    /// `T_reference_cloud`, 4×4 row-major.
+    pub transform: [[f64; 4]; 4],
+    pub converged: bool,
+    pub history: Vec<Iteration>,
+    /// Per point, at the final transform: closest hit within the gate (or `None`).
+    pub hits: Vec<Option<ClosestHit>>,
+    /// Per point: took part in the final pass (within the gate, not on the boundary if excluded).
+    pub inlier: Vec<bool>,
+    /// Rotation centre `c0` (reference frame, m) and scale `L` (m) of the parametrisation.
+    pub centre: V3,
+    pub radius: f64,
+    pub normal_matrix: [[f64; 6]; 6],
+    pub fixed_directions: Vec<[f64; 6]>,
+}
+
+impl<'a> BestFit<'a> {
+    /// Start from `init` = `T_reference_cloud` (4×4, rigid).
+    pub fn new(index: &'a ClosestIndex, cloud: &[V3], init: [[f64; 4]; 4], params: BestFitParams) -> Result<Self, CoreError> {
+        if cloud.is_empty() {
+            return Err(CoreError::invalid("cloud", "is empty"));
+        }
+        if cloud.len() >= u32::MAX as usize {
+            return Err(CoreError::invalid("cloud", "too many points (≥ 2^32)"));
+        }
+        if let Some(i) = cloud.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+            return Err(CoreError::invalid("cloud", format!("point {i} is not finite")));
+        }
+        if !(params.gate > 0.0 && params.gate.is_finite()) {
+            return Err(CoreError::invalid("gate", "must be > 0 and finite"));
+        }
+        if !(params.tolerance > 0.0) {
+            return Err(CoreError::invalid("tolerance", "must be > 0"));
+        }
+        if !(0.0..1.0).contains(&params.min_eigenvalue_ratio) {
+            return Err(CoreError::invalid("min_eigenvalue_ratio", "must be in [0, 1)"));
+        }
+        let rot = [[init[0][0], init[0][1], init[0][2]], [init[1][0], init[1][1], init[1][2]], [init[2][0], init[2][1], init[2][2]]];
+        let trans = [init[0][3], init[1][3], init[2][3]];
+        if !rot.iter().flatten().chain(trans.iter()).all(|v| v.is_finite()) {
+            return Err(CoreError::invalid("init", "contains NaN or inf"));
+        }
+        let order = morton_order(cloud);
+        let points: Vec<V3> = order.iter().map(|&i| cloud[i as usize]).collect();
+        let mut fit = BestFit {
+            index,
+            params,
+            points,
+            order,
+            hint: vec![u32::MAX; cloud.len()],
+            rot,
+            trans,
+            c0: [0.0; 3],
+            radius: 1.0,
+            max_radius: 0.0,
+            exact_next: true,
+            history: Vec::new(),
+            converged: false,
+            done: false,
+            normal_matrix: [[0.0; 6]; 6],
+            fixed_directions: Vec::new(),
+        };
+        // Centre and scale of the parametrisation: the placed cloud's centroid and RMS radius,
+        // accumulated in fixed chunks (deterministic).
+        let parts: Vec<(V3, usize)> = fit
+            .points
+            .par_chunks(CHUNK)
+            .map(|c| (c.iter().fold([0.0; 3], |s, &p| add(s, fit.apply(p))), c.len()))
+            .collect();
+        let n = cloud.len() as f64;
+        let c0 = scale(parts.iter().fold([0.0; 3], |s, p| add(s, p.0)), 1.0 / n);
+        let spread: Vec<(f64, f64)> = fit
+            .points
+            .par_chunks(CHUNK)
+            .map(|c| {
+                c.iter().fold((0.0, 0.0), |(s, m), &p| {
+                    let d = sub(fit.apply(p), c0);
+                    (s + dot(d, d), f64::max(m, dot(d, d)))
+                })
+            })
+            .collect();
+        let (s2, m2) = spread.iter().fold((0.0, 0.0), |(s, m), p| (s + p.0, f64::max(m, p.1)));
+        fit.c0 = c0;
+        fit.radius = (s2 / n).sqrt().max(1e-3);
+        fit.max_radius = m2.sqrt();
+        Ok(fit)
+    }
+
+    #[inline(always)]
+    fn apply(&self, p: V3) -> V3 {
+        let r = &self.rot;
+        [
+            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + self.trans[0],
+            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + self.trans[1],
+            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + self.trans[2],
+        ]
+    }
+
+    /// The current `T_reference_cloud`.
+    pub fn transform(&self) -> [[f64; 4]; 4] {
+        let (r, t) = (&self.rot, &self.trans);
+        [[r[0][0], r[0][1], r[0][2], t[0]], [r[1][0], r[1][1], r[1][2], t[1]], [r[2][0], r[2][1], r[2][2], t[2]], [0.0, 0.0, 0.0, 1.0]]
+    }
+
+    /// One iteration. Returns `Ok(true)` while more are needed.
+    pub fn iterate(&mut self) -> Result<bool, CoreError> {
+        if self.done {
+            return Ok(false);
+        }
+        let exact = self.exact_next;
+        let sums = self.accumulate(exact);
+        if sums.n == 0 {
+            self.done = true;
+            let what = if self.history.is_empty() { "no point of the cloud" } else { "no point any more" };
+            return Err(CoreError::invalid(
+                "cloud",
+                format!(
+                    "{what} lies within the gate of {} m of the reference{} (check the initial alignment `init`, the gate and the units)",
+                    self.params.gate,
+                    if self.params.exclude_boundary { " away from its open boundary" } else { "" }
+                ),
+            ));
+        }
+        let (x, fixed) = self.solve(&sums);
+        let step = x.norm();
+        let n = sums.n as f64;
+        self.history.push(Iteration { inliers: sums.n, rms: (sums.r2 / n).sqrt(), mean: sums.r / n, step, exact, fixed: fixed.len() });
+        self.fixed_directions = fixed;
+        if exact {
+            self.normal_matrix = to_rows(&sums.matrix());
+        }
+        if exact && step < self.params.tolerance {
+            self.converged = true;
+            self.done = true;
+            return Ok(false);
+        }
+        if self.history.len() >= self.params.max_iterations {
+            self.done = true;
+            return Ok(false);
+        }
+        let omega = [x[0] / self.radius, x[1] / self.radius, x[2] / self.radius];
+        let t = [x[3], x[4], x[5]];
+        self.update(omega, t);
+        let moved = norm(omega) * (self.max_radius + norm(t)) + norm(t);
+        // A converged-looking step under walked correspondences must be confirmed exactly.
+        self.exact_next = moved > EXACT_MOVE || step < self.params.tolerance;
+        Ok(true)
+    }
+
+    /// Pair every point, update its hint, and sum the normal equations.
+    fn accumulate(&mut self, exact: bool) -> Sums {
+        let gate = self.params.gate;
+        let gate2 = gate * gate;
+        let excl = self.params.exclude_boundary;
+        let radius = self.radius;
+        let this = &*self;
+        let index = this.index;
+        let partial: Vec<(Sums, Vec<u32>)> = this
+            .points
+            .par_chunks(CHUNK)
+            .zip(this.hint.par_chunks(CHUNK))
+            .map(|(pts, hints)| {
+                let mut s = Sums::ZERO;
+                let mut new_hints = Vec::with_capacity(pts.len());
+                let mut prev = u32::MAX;
+                for (&p, &h) in pts.iter().zip(hints) {
+                    let q = this.apply(p);
+                    let hit = if exact {
+                        // Start from this point's last triangle, else its predecessor's.
+                        let start = if h != u32::MAX { h } else { prev };
+                        index.closest(q, gate, start)
+                    } else if h != u32::MAX {
+                        index.walk(q, h, WALK_STEPS).filter(|c| c.d2 <= gate2).map(|c| index.finish(q, &c))
+                    } else {
+                        None
+                    };
+                    let hit = match hit {
+                        Some(hit) => hit,
+                        None => {
+                            new_hints.push(if exact { u32::MAX } else { h });
+                            continue;
+                        }
+                    };
+                    new_hints.push(hit.triangle);
+                    prev = hit.triangle;
+                    if excl && hit.boundary {
+                        continue;
+                    }
+                    let r = hit.signed_distance;
+                    let n = gradient(index, &hit, q);
+                    let a = cross(sub(q, this.c0), n);
+                    s.add_row(&[a[0] / radius, a[1] / radius, a[2] / radius, n[0], n[1], n[2]], r);
+                }
+                (s, new_hints)
+            })
+            .collect();
+        let mut total = Sums::ZERO;
+        let mut hints = Vec::with_capacity(self.hint.len());
+        for (s, h) in partial {
+            total.merge(&s);
+            hints.extend(h);
+        }
+        self.hint = hints;
+        total
+    }
+
+    /// Minimum-norm Gauss–Newton step in the well-determined directions.
+    fn solve(&self, s: &Sums) -> (Vector6<f64>, Vec<[f64; 6]>) {
+        let h = s.matrix();
+        let g = Vector6::from_column_slice(&s.g);
+        let eig = SymmetricEigen::new(h);
+        let lmax = eig.eigenvalues.iter().cloned().fold(0.0f64, f64::max);
+        let mut x = Vector6::zeros();
+        let mut fixed = Vec::new();
+        for k in 0..6 {
+            let l = eig.eigenvalues[k];
+            let v = eig.eigenvectors.column(k);
+            if !(l > self.params.min_eigenvalue_ratio * lmax) || lmax <= 0.0 {
+                fixed.push([v[0], v[1], v[2], v[3], v[4], v[5]]);
+                continue;
+            }
+            x -= v * (v.dot(&g) / l);
+        }
+        (x, fixed)
+    }
+
+    /// Apply the step: rotate by `omega` about `c0`, then translate by `t`.
+    fn update(&mut self, omega: V3, t: V3) {
+        let dr = rodrigues(omega);
+        let mut rot = [[0.0; 3]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                rot[i][j] = (0..3).map(|k| dr[i][k] * self.rot[k][j]).sum();
+            }
+        }
+        // q' = dR (q − c0) + c0 + t with q = R p + T  ⇒  T' = dR (T − c0) + c0 + t.
+        let d = sub(self.trans, self.c0);
+        let rd = [dot(dr[0], d), dot(dr[1], d), dot(dr[2], d)];
+        self.trans = add(add(rd, self.c0), t);
+        self.rot = orthonormalise(rot);
+    }
+
+    /// Run to the end (no interruption checks: the binding drives [`Self::iterate`] itself).
+    pub fn run(mut self) -> Result<BestFitResult, CoreError> {
+        while self.iterate()? {}
+        Ok(self.finish())
+    }
+
+    /// Per-point results at the final transform. After convergence these are the exact pass the
+    /// convergence was confirmed on; otherwise a last exact pass is made here.
+    pub fn finish(self) -> BestFitResult {
+        let gate = self.params.gate;
+        let excl = self.params.exclude_boundary;
+        let sorted: Vec<Option<ClosestHit>> = self
+            .points
+            .par_chunks(CHUNK)
+            .zip(self.hint.par_chunks(CHUNK))
+            .flat_map_iter(|(pts, hints)| {
+                let this = &self;
+                let mut prev = u32::MAX;
+                pts.iter().zip(hints).map(move |(&p, &h)| {
+                    let r = this.index.closest(this.apply(p), gate, if h != u32::MAX { h } else { prev });
+                    if let Some(hit) = &r {
+                        prev = hit.triangle;
+                    }
+                    r
+                })
+            })
+            .collect();
+        let n = self.points.len();
+        let mut hits = vec![None; n];
+        let mut inlier = vec![false; n];
+        for (r, &i) in sorted.into_iter().zip(self.order.iter()) {
+            inlier[i as usize] = r.is_some_and(|h| !(excl && h.boundary));
+            hits[i as usize] = r;
+        }
+        BestFitResult {
+            transform: self.transform(),
+            converged: self.converged,
+            history: self.history,
+            hits,
+            inlier,
+            centre: self.c0,
+            radius: self.radius,
+            normal_matrix: self.normal_matrix,
+            fixed_directions: self.fixed_directions,
+        }
+    }
+}
+
+/// Unit gradient of the distance at `q` (toward `+` side): the face normal inside a face, else the
+/// direction from the closest point (the face normal when the point lies on the surface).
+#[inline(always)]
+fn gradient(index: &ClosestIndex, hit: &ClosestHit, q: V3) -> V3 {
+    if hit.region != 0 {
+        let d = sub(q, hit.point);
+        let l = norm(d);
+        if l > 0.0 {
+            let s = if hit.signed_distance < 0.0 { -1.0 } else { 1.0 };
+            return scale(d, s / l);
+        }
+    }
+    index.triangle_normal(hit.triangle)
+}
+
+fn rodrigues(w: V3) -> [[f64; 3]; 3] {
+    let th = norm(w);
+    if th < 1e-300 {
+        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    }
+    let k = scale(w, 1.0 / th);
+    let (s, c) = th.sin_cos();
+    let v = 1.0 - c;
+    [
+        [c + k[0] * k[0] * v, k[0] * k[1] * v - k[2] * s, k[0] * k[2] * v + k[1] * s],
+        [k[1] * k[0] * v + k[2] * s, c + k[1] * k[1] * v, k[1] * k[2] * v - k[0] * s],
+        [k[2] * k[0] * v - k[1] * s, k[2] * k[1] * v + k[0] * s, c + k[2] * k[2] * v],
+    ]
+}
+
+/// Gram–Schmidt on the rows, so that rounding never accumulates into a non-rotation.
+fn orthonormalise(r: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let a = scale(r[0], 1.0 / norm(r[0]));
+    let b = sub(r[1], scale(a, dot(a, r[1])));
+    let b = scale(b, 1.0 / norm(b));
+    [a, b, cross(a, b)]
+}
+
+fn to_rows(m: &Matrix6<f64>) -> [[f64; 6]; 6] {
+    let mut out = [[0.0; 6]; 6];
+    for (i, row) in out.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = m[(i, j)];
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::Mesh;
+    use crate::rng::Counter;
+
+    /// A parabolic trough x = y²/(4f) (f = 1.71 m), 4 m long, open: sliding along z is free.
+    fn trough() -> Mesh {
+        let f = 1.71;
+        let (ny, nz) = (300, 40); // chordal error 0.014 mm
+        let mut v = Vec::new();
+        for j in 0..=nz {
+            for i in 0..=ny {
+                let y = -2.885 + 5.77 * i as f64 / ny as f64;
+                v.push([y * y / (4.0 * f), y, -2.0 + 4.0 * j as f64 / nz as f64]);
+            }
+        }
+        let w = (ny + 1) as u32;
+        let mut t = Vec::new();
+        for j in 0..nz as u32 {
+            for i in 0..ny as u32 {
+                let a = j * w + i;
+                t.push([a, a + 1, a + w + 1]);
+                t.push([a, a + w + 1, a + w]);
+            }
+        }
+        Mesh::new(v, t).unwrap()
+    }
+
+    fn sample(n: u64, seed: u64) -> Vec<V3> {
+        let rng = Counter::new(seed, 0);
+        (0..n)
+            .map(|k| {
+                let y = -2.8 + 5.6 * rng.uniform(k, 0);
+                let z = -1.9 + 3.8 * rng.uniform(k, 1);
+                [y * y / (4.0 * 1.71) + 0.001 * rng.normal(k, 2), y, z]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn undoes_a_rigid_offset_and_holds_the_free_slide_fixed() {
+        let idx = ClosestIndex::from_mesh(trough()).unwrap();
+        let truth = sample(20000, 4);
+        // Move the cloud: rotate 0.3° about x and y, shift by (2, -3, 0) cm.
+        let th = 0.3f64.to_radians();
+        let r = rodrigues([th, th, 0.0]);
+        let cloud: Vec<V3> = truth.iter().map(|&p| add([dot(r[0], p), dot(r[1], p), dot(r[2], p)], [0.02, -0.03, 0.0])).collect();
+        let eye = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+        let fit = BestFit::new(&idx, &cloud, eye, BestFitParams::default()).unwrap();
+        let res = fit.run().unwrap();
+        assert!(res.converged);
+        // Sliding along z is free on an open cylinder: it must be reported and held fixed.
+        assert_eq!(res.fixed_directions.len(), 1);
+        assert!(res.fixed_directions[0][5].abs() > 0.99);
+        let t = res.transform;
+        for (p, q) in cloud.iter().zip(&truth) {
+            let m = [0, 1, 2].map(|i| t[i][0] * p[0] + t[i][1] * p[1] + t[i][2] * p[2] + t[i][3]);
+            // x and y are recovered; z may slide by the (fixed) amount it started with, 0 here
+            // up to the rotation's z component.
+            assert!((m[0] - q[0]).abs() < 2e-4 && (m[1] - q[1]).abs() < 2e-4, "{m:?} vs {q:?}");
+        }
+    }
+
+    #[test]
+    fn no_point_within_the_gate_is_an_error() {
+        let idx = ClosestIndex::from_mesh(trough()).unwrap();
+        let cloud: Vec<V3> = sample(100, 1).into_iter().map(|p| add(p, [5.0, 0.0, 0.0])).collect();
+        let eye = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+        let err = BestFit::new(&idx, &cloud, eye, BestFitParams::default()).unwrap().run().err().unwrap();
+        assert!(err.to_string().contains("gate"));
+    }
+}

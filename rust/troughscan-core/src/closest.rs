@@ -1,0 +1,602 @@
+//! Closest points on a triangle mesh and their signed distance, for many points at once.
+//!
+//! A query descends the [`Bvh`] nearest box first and keeps the best triangle so far as its bound;
+//! the closest point on one triangle and the *feature* it falls on (the face interior, one of the
+//! three edges, one of the three vertices) come from the Voronoi-region test of Ericson
+//! (Real-Time Collision Detection, §5.1.5), with the triangle's dot products precomputed.
+//!
+//! **Sign.** The reference is an *open* surface (a reflector is a sheet, not a solid), so the sign
+//! is the side of the oriented surface the point lies on: `+` on the side the triangle normals
+//! (right-hand rule on the vertex order) point to. At an edge or a vertex the side is decided by
+//! the angle-weighted pseudo-normal (Bærentzen & Aanæs, IEEE TVCG 11(3), 2005): the sum of the
+//! adjacent face normals weighted by their angle at the feature, which gives the correct side for
+//! every point whose closest feature is interior to a consistently oriented surface. Where the
+//! closest point lies on the open boundary the side is ill-defined (the point may be beyond the
+//! rim, nearly in the surface's plane): such results carry `boundary = true` so a caller can
+//! exclude them.
+//!
+//! **Determinism.** Each query returns the minimum over all triangles of the pair (squared
+//! distance, triangle index), so ties go to the lower index and the answer does not depend on the
+//! traversal order, the hint, the batch order or the number of threads. Pruning is conservative
+//! by a relative 1e-9 of the squared bound.
+//!
+//! float64 throughout; metres.
+
+use rayon::prelude::*;
+
+use crate::bvh::{Bvh, Node};
+use crate::error::CoreError;
+use crate::geom::{add, cross, dot, norm, scale, sub, V3};
+use crate::mesh::Mesh;
+use crate::topology::{Topology, NO_NEIGHBOR};
+
+/// Where on its triangle a closest point fell.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Feature {
+    Face,
+    Edge,
+    Vertex,
+}
+
+/// Region code of a closest point on a triangle: 0 face, 1 + k edge k (corner k → k+1),
+/// 4 + k vertex k.
+pub type Region = u8;
+
+#[inline]
+pub fn feature_of(region: Region) -> Feature {
+    match region {
+        0 => Feature::Face,
+        1..=3 => Feature::Edge,
+        _ => Feature::Vertex,
+    }
+}
+
+/// One point's closest point on the mesh.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClosestHit {
+    /// The closest point on the surface (m).
+    pub point: V3,
+    /// Triangle index in the mesh.
+    pub triangle: u32,
+    pub region: Region,
+    /// Distance, positive on the side the normals point to (m).
+    pub signed_distance: f64,
+    /// The closest point lies on an open-boundary edge or vertex.
+    pub boundary: bool,
+}
+
+impl ClosestHit {
+    pub fn feature(&self) -> Feature {
+        feature_of(self.region)
+    }
+}
+
+/// A triangle prepared for closest-point queries.
+#[derive(Clone, Copy, Debug)]
+struct Tri {
+    a: V3,
+    ab: V3,
+    ac: V3,
+    /// Unit normal.
+    n: V3,
+    aa: f64,
+    bc: f64,
+    cc: f64,
+    id: u32,
+    usable: bool,
+}
+
+/// The closest point of one triangle, before the sign.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Near {
+    pub d2: f64,
+    pub id: u32,
+    pub region: Region,
+    /// Barycentric weights of b and c: the point is a + v ab + w ac.
+    pub v: f64,
+    pub w: f64,
+}
+
+impl Near {
+    const NONE: Near = Near { d2: f64::INFINITY, id: u32::MAX, region: 0, v: 0.0, w: 0.0 };
+    #[inline(always)]
+    fn better(&self, o: &Near) -> bool {
+        self.d2 < o.d2 || (self.d2 == o.d2 && self.id < o.id)
+    }
+}
+
+/// Slack of the pruning tests: a box or a plane whose squared distance exceeds the bound by this
+/// relative margin cannot hold a triangle that wins, whatever the rounding.
+const PRUNE: f64 = 1.0 + 1e-9;
+
+/// The BVH of a mesh prepared for closest-point queries, with the pseudo-normals of its features.
+#[derive(Clone, Debug)]
+pub struct ClosestIndex {
+    nodes: Vec<Node>,
+    /// Triangles in BVH leaf order.
+    tris: Vec<Tri>,
+    /// Position in `tris` of each triangle index.
+    slot: Vec<u32>,
+    pub mesh: Mesh,
+    pub topology: Topology,
+    /// Angle-weighted pseudo-normal of each triangle's local edges (unit; boundary: the face).
+    edge_normal: Vec<[V3; 3]>,
+    /// Angle-weighted pseudo-normal of each vertex (unit).
+    vertex_normal: Vec<V3>,
+    /// The mesh has at least one usable triangle.
+    any_usable: bool,
+}
+
+impl ClosestIndex {
+    /// Prepare a built hierarchy (the mesh is copied).
+    pub fn new(bvh: &Bvh) -> Result<Self, CoreError> {
+        let mesh = bvh.mesh.clone();
+        let topology = Topology::build(&mesh)?;
+        let nt = mesh.triangles.len();
+        let tris: Vec<Tri> = bvh
+            .order
+            .par_iter()
+            .map(|&id| {
+                let [a, b, c] = mesh.corners(id as usize);
+                let (ab, ac) = (sub(b, a), sub(c, a));
+                let usable = !topology.degenerate[id as usize];
+                let nn = cross(ab, ac);
+                let l = norm(nn);
+                let n = if usable { scale(nn, 1.0 / l) } else { [0.0; 3] };
+                Tri { a, ab, ac, n, aa: dot(ab, ab), bc: dot(ab, ac), cc: dot(ac, ac), id, usable }
+            })
+            .collect();
+        let mut slot = vec![0u32; nt];
+        for (s, &id) in bvh.order.iter().enumerate() {
+            slot[id as usize] = s as u32;
+        }
+        let any_usable = tris.iter().any(|t| t.usable);
+        let mut idx = ClosestIndex {
+            nodes: bvh.nodes.clone(),
+            tris,
+            slot,
+            mesh,
+            topology,
+            edge_normal: Vec::new(),
+            vertex_normal: Vec::new(),
+            any_usable,
+        };
+        idx.pseudo_normals();
+        Ok(idx)
+    }
+
+    /// Build the hierarchy and prepare it.
+    pub fn from_mesh(mesh: Mesh) -> Result<Self, CoreError> {
+        Self::new(&Bvh::build(mesh)?)
+    }
+
+    /// Unit normal of triangle `id` (zero if degenerate).
+    pub fn triangle_normal(&self, id: u32) -> V3 {
+        self.tris[self.slot[id as usize] as usize].n
+    }
+
+    fn pseudo_normals(&mut self) {
+        let nt = self.mesh.triangles.len();
+        let mut vn = vec![[0.0; 3]; self.mesh.vertices.len()];
+        let mut en = vec![[[0.0; 3]; 3]; nt];
+        for t in 0..nt {
+            if self.topology.degenerate[t] {
+                continue;
+            }
+            let n = self.triangle_normal(t as u32);
+            let c = self.mesh.corners(t);
+            let tri = self.mesh.triangles[t];
+            for k in 0..3 {
+                let (e1, e2) = (sub(c[(k + 1) % 3], c[k]), sub(c[(k + 2) % 3], c[k]));
+                let angle = norm(cross(e1, e2)).atan2(dot(e1, e2));
+                vn[tri[k] as usize] = add(vn[tri[k] as usize], scale(n, angle));
+                let o = self.topology.neighbor[t][k];
+                // Both faces at an edge subtend π there: equal weights.
+                en[t][k] = if o == NO_NEIGHBOR { n } else { add(n, self.triangle_normal(o)) };
+            }
+        }
+        let unit = |v: V3| {
+            let l = norm(v);
+            if l > 0.0 {
+                scale(v, 1.0 / l)
+            } else {
+                v
+            }
+        };
+        self.vertex_normal = vn.into_iter().map(unit).collect();
+        self.edge_normal = en.into_iter().map(|e| [unit(e[0]), unit(e[1]), unit(e[2])]).collect();
+    }
+
+    pub fn num_triangles(&self) -> usize {
+        self.mesh.triangles.len()
+    }
+
+    pub fn nbytes(&self) -> usize {
+        self.nodes.len() * std::mem::size_of::<Node>()
+            + self.tris.len() * std::mem::size_of::<Tri>()
+            + self.slot.len() * 4
+            + self.mesh.nbytes()
+            + self.edge_normal.len() * 72
+            + self.vertex_normal.len() * 24
+            + self.topology.ring.len() * 4
+            + self.topology.neighbor.len() * 12
+    }
+
+    /// Closest point of triangle `id` (a mesh index) to `p`; `None` if it is degenerate.
+    #[inline]
+    pub(crate) fn near_triangle(&self, p: V3, id: u32) -> Option<Near> {
+        let t = &self.tris[self.slot[id as usize] as usize];
+        t.usable.then(|| near_tri(t, p))
+    }
+
+    /// Exact nearest triangle within `sqrt(bound2)`, starting from `best` (which must be a true
+    /// candidate or [`Near::NONE`]).
+    pub(crate) fn nearest_from(&self, p: V3, mut best: Near, bound2: f64) -> Near {
+        let mut limit = best.d2.min(bound2);
+        let mut stack = [(0u32, 0.0f64); 64];
+        let mut sp = 0usize;
+        let root = box_d2(&self.nodes[0], p);
+        if root > limit * PRUNE {
+            return best;
+        }
+        let mut idx = 0u32;
+        loop {
+            let node = &self.nodes[idx as usize];
+            if node.count > 0 {
+                let first = node.first_or_right as usize;
+                for s in first..first + node.count as usize {
+                    let t = &self.tris[s];
+                    if !t.usable {
+                        continue;
+                    }
+                    let h = dot(sub(p, t.a), t.n);
+                    if h * h > limit * PRUNE {
+                        continue;
+                    }
+                    let c = near_tri(t, p);
+                    if c.d2 <= bound2 && c.better(&best) {
+                        best = c;
+                        limit = best.d2;
+                    }
+                }
+            } else {
+                let l = idx + 1;
+                let r = node.first_or_right;
+                let dl = box_d2(&self.nodes[l as usize], p);
+                let dr = box_d2(&self.nodes[r as usize], p);
+                let lim = limit * PRUNE;
+                let (near, dn, far, df) = if dl <= dr { (l, dl, r, dr) } else { (r, dr, l, dl) };
+                if dn <= lim {
+                    if df <= lim && sp < stack.len() {
+                        stack[sp] = (far, df);
+                        sp += 1;
+                    }
+                    idx = near;
+                    continue;
+                }
+            }
+            // Pop the next box still within the bound.
+            let mut next = None;
+            while sp > 0 {
+                sp -= 1;
+                let (i, d) = stack[sp];
+                if d <= limit * PRUNE {
+                    next = Some(i);
+                    break;
+                }
+            }
+            match next {
+                Some(i) => idx = i,
+                None => break,
+            }
+        }
+        best
+    }
+
+    /// Exact closest point of `p` within `max_distance`, using triangle `hint` (any index, or
+    /// `u32::MAX`) as the first bound. The answer does not depend on the hint.
+    pub fn closest(&self, p: V3, max_distance: f64, hint: u32) -> Option<ClosestHit> {
+        let bound2 = max_distance * max_distance;
+        let start = match (hint != u32::MAX && (hint as usize) < self.slot.len()).then(|| self.near_triangle(p, hint)).flatten() {
+            Some(c) if c.d2 <= bound2 => c,
+            _ => Near::NONE,
+        };
+        let best = self.nearest_from(p, start, bound2);
+        (best.id != u32::MAX).then(|| self.finish(p, &best))
+    }
+
+    /// The closest point, its sign and boundary flag from a triangle's `Near`.
+    pub(crate) fn finish(&self, p: V3, c: &Near) -> ClosestHit {
+        let t = &self.tris[self.slot[c.id as usize] as usize];
+        let point = add(t.a, add(scale(t.ab, c.v), scale(t.ac, c.w)));
+        let (signed_distance, boundary) = match c.region {
+            0 => (dot(sub(p, t.a), t.n), false),
+            r => {
+                let d = c.d2.sqrt();
+                let (pn, boundary) = if r <= 3 {
+                    let k = (r - 1) as usize;
+                    (self.edge_normal[c.id as usize][k], self.topology.boundary_edges[c.id as usize] >> k & 1 == 1)
+                } else {
+                    let v = self.mesh.triangles[c.id as usize][(r - 4) as usize];
+                    (self.vertex_normal[v as usize], self.topology.boundary_vertex[v as usize])
+                };
+                (if dot(sub(p, point), pn) < 0.0 { -d } else { d }, boundary)
+            }
+        };
+        ClosestHit { point, triangle: c.id, region: c.region, signed_distance, boundary }
+    }
+
+    /// Descend the surface from triangle `start` across the edge or vertex the closest point
+    /// falls on while that brings a strictly better triangle (at most `max_steps` moves). A local
+    /// minimum of the distance, exact for a point near a smooth surface; used between exact
+    /// searches by the best-fit iterations, where points move by millimetres.
+    pub(crate) fn walk(&self, p: V3, start: u32, max_steps: usize) -> Option<Near> {
+        let mut cur = self.near_triangle(p, start)?;
+        for _ in 0..max_steps {
+            let t = cur.id as usize;
+            let mut best = cur;
+            match cur.region {
+                0 => break,
+                r @ 1..=3 => {
+                    let o = self.topology.neighbor[t][(r - 1) as usize];
+                    if o != NO_NEIGHBOR {
+                        if let Some(c) = self.near_triangle(p, o) {
+                            if c.better(&best) {
+                                best = c;
+                            }
+                        }
+                    }
+                }
+                r => {
+                    let v = self.mesh.triangles[t][(r - 4) as usize];
+                    for &o in self.topology.ring(v) {
+                        if o != cur.id {
+                            if let Some(c) = self.near_triangle(p, o) {
+                                if c.better(&best) {
+                                    best = c;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            if best.id == cur.id {
+                break;
+            }
+            cur = best;
+        }
+        Some(cur)
+    }
+
+    /// Closest points of many points, in parallel. Results are in input order; `None` where no
+    /// triangle lies within `max_distance`.
+    ///
+    /// Points are visited along a Morton (Z-order) curve so that consecutive queries are near
+    /// each other: each starts from its predecessor's triangle as the bound, which prunes most of
+    /// the hierarchy, and the triangles it touches are still in cache.
+    pub fn closest_many(&self, points: &[V3], max_distance: f64) -> Result<Vec<Option<ClosestHit>>, CoreError> {
+        if !(max_distance >= 0.0) {
+            return Err(CoreError::invalid("max_distance", "must be ≥ 0"));
+        }
+        if let Some(i) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+            return Err(CoreError::invalid("points", format!("point {i} is not finite")));
+        }
+        if !self.any_usable {
+            return Err(CoreError::invalid("mesh", "every triangle is degenerate"));
+        }
+        let order = morton_order(points);
+        let sorted: Vec<Option<ClosestHit>> = order
+            .par_chunks(1024)
+            .flat_map_iter(|chunk| {
+                let mut hint = u32::MAX;
+                chunk.iter().map(move |&i| {
+                    let r = self.closest(points[i as usize], max_distance, hint);
+                    if let Some(h) = &r {
+                        hint = h.triangle;
+                    }
+                    r
+                })
+            })
+            .collect();
+        let mut out = vec![None; points.len()];
+        for (r, &i) in sorted.into_iter().zip(order.iter()) {
+            out[i as usize] = r;
+        }
+        Ok(out)
+    }
+}
+
+/// Squared distance from `p` to a node's box (0 inside).
+#[inline(always)]
+fn box_d2(node: &Node, p: V3) -> f64 {
+    let mut d2 = 0.0;
+    for k in 0..3 {
+        let e = (node.bmin[k] - p[k]).max(p[k] - node.bmax[k]).max(0.0);
+        d2 += e * e;
+    }
+    d2
+}
+
+/// Closest point of a usable triangle to `p`: Voronoi regions of the vertices, edges and face.
+#[inline(always)]
+fn near_tri(t: &Tri, p: V3) -> Near {
+    let ap = sub(p, t.a);
+    let d1 = dot(t.ab, ap);
+    let d2 = dot(t.ac, ap);
+    let point = |v: f64, w: f64| add(t.a, add(scale(t.ab, v), scale(t.ac, w)));
+    let dist2 = |v: f64, w: f64| {
+        let q = sub(p, point(v, w));
+        dot(q, q)
+    };
+    let mk = |region: Region, v: f64, w: f64| Near { d2: dist2(v, w), id: t.id, region, v, w };
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return mk(4, 0.0, 0.0);
+    }
+    let d3 = d1 - t.aa;
+    let d4 = d2 - t.bc;
+    if d3 >= 0.0 && d4 <= d3 {
+        return mk(5, 1.0, 0.0);
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return mk(1, d1 / t.aa, 0.0);
+    }
+    let d5 = d1 - t.bc;
+    let d6 = d2 - t.cc;
+    if d6 >= 0.0 && d5 <= d6 {
+        return mk(6, 0.0, 1.0);
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return mk(3, 0.0, d2 / t.cc);
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && d4 - d3 >= 0.0 && d5 - d6 >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return mk(2, 1.0 - w, w);
+    }
+    let inv = 1.0 / (va + vb + vc);
+    let h = dot(ap, t.n);
+    Near { d2: h * h, id: t.id, region: 0, v: vb * inv, w: vc * inv }
+}
+
+/// A permutation of `points` along a 63-bit Morton curve over their bounding box.
+pub fn morton_order(points: &[V3]) -> Vec<u32> {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in points {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let ext = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f64, f64::max);
+    let s = if ext > 0.0 { ((1u64 << 21) - 1) as f64 / ext } else { 0.0 };
+    let mut keyed: Vec<(u64, u32)> = points
+        .par_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let q = |k: usize| (((p[k] - lo[k]) * s) as u64).min((1 << 21) - 1);
+            (spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2, i as u32)
+        })
+        .collect();
+    keyed.par_sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
+/// Spread the low 21 bits of `x` to every third bit.
+#[inline]
+fn spread(mut x: u64) -> u64 {
+    x &= 0x1F_FFFF;
+    x = (x | x << 32) & 0x1F00000000FFFF;
+    x = (x | x << 16) & 0x1F0000FF0000FF;
+    x = (x | x << 8) & 0x100F00F00F00F00F;
+    x = (x | x << 4) & 0x10C30C30C30C30C3;
+    x = (x | x << 2) & 0x1249249249249249;
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Counter;
+
+    /// A bumpy height field over the unit square: z = h(i, j), 2 n² triangles, normals +z-ish.
+    fn bumpy(n: usize, seed: u64) -> Mesh {
+        height_field(n, seed, 0.05, 0.0)
+    }
+
+    /// z = amp·N(0,1) per vertex + wave·sin(3x)·cos(2y).
+    fn height_field(n: usize, seed: u64, amp: f64, wave: f64) -> Mesh {
+        let rng = Counter::new(seed, 0);
+        let mut v = Vec::new();
+        for j in 0..=n {
+            for i in 0..=n {
+                let k = (j * (n + 1) + i) as u64;
+                let (x, y) = (i as f64 / n as f64, j as f64 / n as f64);
+                v.push([x, y, amp * rng.normal(k, 0) + wave * (3.0 * x).sin() * (2.0 * y).cos()]);
+            }
+        }
+        let w = (n + 1) as u32;
+        let mut t = Vec::new();
+        for j in 0..n as u32 {
+            for i in 0..n as u32 {
+                let a = j * w + i;
+                t.push([a, a + 1, a + w + 1]);
+                t.push([a, a + w + 1, a + w]);
+            }
+        }
+        Mesh::new(v, t).unwrap()
+    }
+
+    /// Brute force by a different route: project on the plane, keep it if inside (barycentric
+    /// by areas), else the nearest of the three segments.
+    fn brute(m: &Mesh, p: V3) -> (f64, V3) {
+        let mut best = (f64::INFINITY, [0.0; 3]);
+        for t in 0..m.triangles.len() {
+            let [a, b, c] = m.corners(t);
+            let n = m.face_normal(t);
+            let q = sub(p, scale(n, dot(sub(p, a), n)));
+            let inside = [(a, b), (b, c), (c, a)].iter().all(|&(u, v)| dot(cross(sub(v, u), sub(q, u)), n) >= 0.0);
+            let mut cands = vec![];
+            if inside {
+                cands.push(q);
+            }
+            for (u, v) in [(a, b), (b, c), (c, a)] {
+                let e = sub(v, u);
+                let s = (dot(sub(p, u), e) / dot(e, e)).clamp(0.0, 1.0);
+                cands.push(add(u, scale(e, s)));
+            }
+            for c in cands {
+                let d = norm(sub(p, c));
+                if d < best.0 {
+                    best = (d, c);
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn agrees_with_brute_force_and_is_hint_independent() {
+        let m = bumpy(6, 1);
+        let idx = ClosestIndex::from_mesh(m.clone()).unwrap();
+        let rng = Counter::new(9, 1);
+        let mut seen = [0usize; 3];
+        for k in 0..3000u64 {
+            let p = [rng.uniform(k, 0) * 1.4 - 0.2, rng.uniform(k, 1) * 1.4 - 0.2, rng.normal(k, 2) * 0.2];
+            let (d, c) = brute(&m, p);
+            let h = idx.closest(p, f64::INFINITY, u32::MAX).unwrap();
+            assert!((h.signed_distance.abs() - d).abs() < 1e-12, "point {k}");
+            assert!(norm(sub(h.point, c)) < 1e-9, "point {k}");
+            for hint in [0u32, 17, 71] {
+                assert_eq!(idx.closest(p, f64::INFINITY, hint), Some(h));
+            }
+            seen[feature_of(h.region) as usize] += 1;
+        }
+        assert!(seen.iter().all(|&s| s > 100), "{seen:?}");
+    }
+
+    #[test]
+    fn max_distance_and_batch() {
+        let idx = ClosestIndex::from_mesh(bumpy(4, 2)).unwrap();
+        let pts = vec![[0.5, 0.5, 3.0], [0.5, 0.5, 0.4], [0.3, 0.2, -0.5]];
+        let got = idx.closest_many(&pts, 1.0).unwrap();
+        assert!(got[0].is_none());
+        assert!(got[1].unwrap().signed_distance > 0.0);
+        assert!(got[2].unwrap().signed_distance < 0.0);
+        assert!(idx.closest_many(&pts, -1.0).is_err());
+    }
+
+    #[test]
+    fn walk_reaches_the_nearest_on_a_smooth_surface() {
+        let idx = ClosestIndex::from_mesh(height_field(20, 3, 0.0, 0.1)).unwrap();
+        let p = [0.71, 0.33, 0.02];
+        let exact = idx.closest(p, f64::INFINITY, u32::MAX).unwrap();
+        // Start two triangles away.
+        let n1 = idx.topology.neighbor[exact.triangle as usize].into_iter().find(|&o| o != NO_NEIGHBOR).unwrap();
+        let n2 = idx.topology.neighbor[n1 as usize].into_iter().find(|&o| o != NO_NEIGHBOR && o != exact.triangle).unwrap();
+        let w = idx.walk(p, n2, 16).unwrap();
+        assert_eq!(w.id, exact.triangle);
+    }
+}
