@@ -7,13 +7,13 @@ vertex; metres and radians in code and files, millimetres in reports.
 """
 
 from .errors import ConvergenceError, FileFormatError, InputError, MeshError, TroughscanError
-from .mesh import MeshIndex, RayHits, TriangleMesh
+from .mesh import ClosestPoints, Feature, MeshIndex, RayHits, TriangleMesh
 from .parts import Part
 from .scan import ArtifactFlag, Scan, ScanTruth
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "ArtifactFlag", "ConvergenceError", "FileFormatError", "InputError", "MeshError", "MeshIndex",
+    "ArtifactFlag", "ClosestPoints", "ConvergenceError", "Feature", "FileFormatError", "InputError", "MeshError", "MeshIndex",
     "Part", "RayHits", "Scan", "ScanTruth", "TriangleMesh", "TroughscanError", "__version__",
 ]

@@ -7,6 +7,7 @@ reflective vertex; metres).
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -130,6 +131,56 @@ class RayHits:
         return self.triangle >= 0
 
 
+class Feature(enum.IntEnum):
+    """Where on its triangle a closest point fell (:attr:`ClosestPoints.feature`)."""
+
+    NONE = -1  #: no triangle within ``max_distance``
+    FACE = 0  #: inside the face
+    EDGE = 1  #: on an edge
+    VERTEX = 2  #: on a vertex
+
+
+@dataclass(frozen=True)
+class ClosestPoints:
+    """Result of :meth:`MeshIndex.closest_points`.
+
+    Attributes
+    ----------
+    points : (N, 3) float64
+        Closest point on the mesh (m, the mesh's frame); NaN where none lies within ``max_distance``.
+    triangle : (N,) int64
+        Index of the triangle the closest point lies on; ``-1`` beyond ``max_distance``. Ties (a
+        point nearest a shared edge or vertex) go to the lowest index.
+    signed_distance : (N,) float64
+        Distance to the mesh (m), positive on the side the triangle normals point to (right-hand
+        rule on the vertex order), decided at edges and vertices by the angle-weighted
+        pseudo-normal; NaN beyond ``max_distance``. For the trough's scanned (rear) face the normals
+        point toward the focus, so positive means the measured point lies on the focus side.
+    feature : (N,) int8
+        :class:`Feature` of the closest point (``-1`` beyond ``max_distance``).
+    boundary : (N,) bool
+        The closest point lies on the surface's open boundary (an edge used by one triangle, or a
+        vertex on one). Such points project off the surface: their sign is ill-defined and they
+        are usually excluded from deviation statistics.
+    """
+
+    points: np.ndarray
+    triangle: np.ndarray
+    signed_distance: np.ndarray
+    feature: np.ndarray
+    boundary: np.ndarray
+
+    @property
+    def found(self) -> np.ndarray:
+        """``(N,)`` bool: a triangle lies within ``max_distance``."""
+        return self.triangle >= 0
+
+    @property
+    def distance(self) -> np.ndarray:
+        """``(N,)`` unsigned distance (m)."""
+        return np.abs(self.signed_distance)
+
+
 class MeshIndex:
     """A bounding-volume hierarchy over a triangle mesh (Rust, float64), built once.
 
@@ -180,3 +231,38 @@ class MeshIndex:
             raise InputError("directions", "contains zero-length directions")
         t, tri, normal = self._inner.cast_rays(origins, directions, float(t_max))
         return RayHits(t, tri, normal)
+
+    def _surface(self):
+        """The closest-point structure (pseudo-normals, topology), built on first use."""
+        if getattr(self, "_surface_index", None) is None:
+            from . import _core
+
+            self._surface_index = _core.SurfaceIndex(self._inner)
+        return self._surface_index
+
+    def closest_points(self, points, max_distance: float = np.inf) -> ClosestPoints:
+        """Closest point on the mesh of each point, with its signed distance and feature.
+
+        Exact (float64, every triangle considered), run in parallel with the GIL released;
+        the result does not depend on the number of threads. Degenerate (zero-area) triangles are
+        ignored.
+
+        Parameters
+        ----------
+        points : (N, 3) float64
+            Query points (m), in the mesh's frame.
+        max_distance : float
+            Points farther than this from every triangle get ``triangle = -1`` and NaN (m).
+            A finite bound also makes the search faster.
+
+        Returns
+        -------
+        ClosestPoints
+        """
+        from ._validate import positive
+
+        points = points_array(points, "points", allow_empty=True)
+        if max_distance != np.inf:
+            max_distance = positive(max_distance, "max_distance", allow_zero=True)
+        cp, tri, sd, feat, bnd = self._surface().closest_points(points, float(max_distance))
+        return ClosestPoints(cp, tri, sd, feat, bnd)

@@ -13,6 +13,10 @@
 //! and the closest triangle of almost every point is the one it had or a neighbour. So the
 //! iterations in between walk the surface from each point's last triangle across the edge or
 //! vertex its closest point falls on ([`ClosestIndex::walk`]) instead of searching the hierarchy.
+//! A walk finds the nearest point of one smooth patch; where another sheet is near (the two faces
+//! of a crease at a rib, a fold) the walked triangle's precomputed *competitors* are checked too,
+//! which makes the walked correspondence exact for every point closer to the surface than half
+//! the competitor radius (3 cm); farther points get an exact search.
 //! An exact search (started from the last triangle, which bounds it tightly) is made at the first
 //! iteration, whenever the cloud moved by more than [`EXACT_MOVE`], and always before convergence
 //! is declared: the fit has converged only when a step computed from exact correspondences is
@@ -39,6 +43,11 @@ const CHUNK: usize = 8192;
 pub const EXACT_MOVE: f64 = 0.01;
 /// Steps of the surface walk per point and iteration.
 const WALK_STEPS: usize = 16;
+/// Radius of the competitor lists (m): a walked point within half of it of the surface is checked
+/// against the competitors of its triangle; one farther away gets an exact search.
+const COMPETITOR_RADIUS: f64 = 0.03;
+/// Edges whose dihedral angle exceeds this are creases (rad, 20°).
+const CREASE: f64 = 0.35;
 
 /// Parameters of [`BestFit`].
 #[derive(Clone, Copy, Debug)]
@@ -143,6 +152,8 @@ pub struct BestFit<'a> {
     radius: f64,
     max_radius: f64,
     exact_next: bool,
+    comp_start: Vec<u32>,
+    comp: Vec<u32>,
     pub history: Vec<Iteration>,
     pub converged: bool,
     done: bool,
@@ -209,6 +220,8 @@ impl<'a> BestFit<'a> {
             radius: 1.0,
             max_radius: 0.0,
             exact_next: true,
+            comp_start: Vec::new(),
+            comp: Vec::new(),
             history: Vec::new(),
             converged: false,
             done: false,
@@ -235,6 +248,9 @@ impl<'a> BestFit<'a> {
             })
             .collect();
         let (s2, m2) = spread.iter().fold((0.0, 0.0), |(s, m), p| (s + p.0, f64::max(m, p.1)));
+        let (cs, cl) = index.competitors(COMPETITOR_RADIUS, CREASE);
+        fit.comp_start = cs;
+        fit.comp = cl;
         fit.c0 = c0;
         fit.radius = (s2 / n).sqrt().max(1e-3);
         fit.max_radius = m2.sqrt();
@@ -325,7 +341,7 @@ impl<'a> BestFit<'a> {
                         let start = if h != u32::MAX { h } else { prev };
                         index.closest(q, gate, start)
                     } else if h != u32::MAX {
-                        index.walk(q, h, WALK_STEPS).filter(|c| c.d2 <= gate2).map(|c| index.finish(q, &c))
+                        this.walked(q, h).filter(|c| c.d2 <= gate2).map(|c| index.finish(q, &c))
                     } else {
                         None
                     };
@@ -357,6 +373,30 @@ impl<'a> BestFit<'a> {
         }
         self.hint = hints;
         total
+    }
+
+    /// The exact closest triangle of `q` found from hint `h` by the surface walk, the walked
+    /// triangle's competitors, or (for a point far from the surface) an exact search.
+    #[inline]
+    fn walked(&self, q: V3, h: u32) -> Option<crate::closest::Near> {
+        let mut w = self.index.walk(q, h, WALK_STEPS)?;
+        if 4.0 * w.d2 > COMPETITOR_RADIUS * COMPETITOR_RADIUS {
+            return Some(self.index.nearest_from(q, w, f64::INFINITY));
+        }
+        let t = w.id as usize;
+        let mut best = w;
+        for &u in &self.comp[self.comp_start[t] as usize..self.comp_start[t + 1] as usize] {
+            if let Some(c) = self.index.near_triangle(q, u) {
+                if c.d2 < best.d2 || (c.d2 == best.d2 && c.id < best.id) {
+                    best = c;
+                }
+            }
+        }
+        if best.id != w.id {
+            // Settle on the competitor's patch.
+            w = self.index.walk(q, best.id, WALK_STEPS)?;
+        }
+        Some(w)
     }
 
     /// Minimum-norm Gauss–Newton step in the well-determined directions.

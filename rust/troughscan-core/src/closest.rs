@@ -100,7 +100,7 @@ pub(crate) struct Near {
 impl Near {
     const NONE: Near = Near { d2: f64::INFINITY, id: u32::MAX, region: 0, v: 0.0, w: 0.0 };
     #[inline(always)]
-    fn better(&self, o: &Near) -> bool {
+    pub(crate) fn better(&self, o: &Near) -> bool {
         self.d2 < o.d2 || (self.d2 == o.d2 && self.id < o.id)
     }
 }
@@ -109,10 +109,14 @@ impl Near {
 /// relative margin cannot hold a triangle that wins, whatever the rounding.
 const PRUNE: f64 = 1.0 + 1e-9;
 
+/// Deepest hierarchy a query's stack can hold.
+const MAX_DEPTH: usize = 128;
+
 /// The BVH of a mesh prepared for closest-point queries, with the pseudo-normals of its features.
 #[derive(Clone, Debug)]
 pub struct ClosestIndex {
-    nodes: Vec<Node>,
+    /// The hierarchy, two children per node with both boxes in the parent (one cache line).
+    nodes: Vec<Wide>,
     /// Triangles in BVH leaf order.
     tris: Vec<Tri>,
     /// Position in `tris` of each triangle index.
@@ -151,8 +155,12 @@ impl ClosestIndex {
             slot[id as usize] = s as u32;
         }
         let any_usable = tris.iter().any(|t| t.usable);
+        let nodes = widen(&bvh.nodes);
+        if depth(&nodes, 0) > MAX_DEPTH {
+            return Err(CoreError::invalid("mesh", format!("bounding-volume hierarchy deeper than {MAX_DEPTH} levels")));
+        }
         let mut idx = ClosestIndex {
-            nodes: bvh.nodes.clone(),
+            nodes,
             tris,
             slot,
             mesh,
@@ -212,7 +220,7 @@ impl ClosestIndex {
     }
 
     pub fn nbytes(&self) -> usize {
-        self.nodes.len() * std::mem::size_of::<Node>()
+        self.nodes.len() * std::mem::size_of::<Wide>()
             + self.tris.len() * std::mem::size_of::<Tri>()
             + self.slot.len() * 4
             + self.mesh.nbytes()
@@ -233,60 +241,58 @@ impl ClosestIndex {
     /// candidate or [`Near::NONE`]).
     pub(crate) fn nearest_from(&self, p: V3, mut best: Near, bound2: f64) -> Near {
         let mut limit = best.d2.min(bound2);
-        let mut stack = [(0u32, 0.0f64); 64];
+        let mut stack = [(0u32, 0.0f64); MAX_DEPTH];
         let mut sp = 0usize;
-        let root = box_d2(&self.nodes[0], p);
-        if root > limit * PRUNE {
-            return best;
-        }
-        let mut idx = 0u32;
+        let mut cur = 0u32;
         loop {
-            let node = &self.nodes[idx as usize];
-            if node.count > 0 {
-                let first = node.first_or_right as usize;
-                for s in first..first + node.count as usize {
-                    let t = &self.tris[s];
-                    if !t.usable {
-                        continue;
-                    }
-                    let h = dot(sub(p, t.a), t.n);
-                    if h * h > limit * PRUNE {
-                        continue;
-                    }
-                    let c = near_tri(t, p);
-                    if c.d2 <= bound2 && c.better(&best) {
-                        best = c;
-                        limit = best.d2;
-                    }
-                }
-            } else {
-                let l = idx + 1;
-                let r = node.first_or_right;
-                let dl = box_d2(&self.nodes[l as usize], p);
-                let dr = box_d2(&self.nodes[r as usize], p);
-                let lim = limit * PRUNE;
-                let (near, dn, far, df) = if dl <= dr { (l, dl, r, dr) } else { (r, dr, l, dl) };
-                if dn <= lim {
-                    if df <= lim && sp < stack.len() {
-                        stack[sp] = (far, df);
-                        sp += 1;
-                    }
-                    idx = near;
+            let node = &self.nodes[cur as usize];
+            let d = [node.box_d2(0, p), node.box_d2(1, p)];
+            let (first, second) = if d[0] <= d[1] { (0, 1) } else { (1, 0) };
+            let mut descend: Option<(u32, f64)> = None;
+            for k in [first, second] {
+                if d[k] > limit * PRUNE || d[k] == f64::INFINITY {
                     continue;
                 }
+                if node.count[k] > 0 {
+                    let s0 = node.child[k] as usize;
+                    for t in &self.tris[s0..s0 + node.count[k] as usize] {
+                        if !t.usable {
+                            continue;
+                        }
+                        let h = dot(sub(p, t.a), t.n);
+                        if h * h > limit * PRUNE {
+                            continue;
+                        }
+                        let c = near_tri(t, p);
+                        if c.d2 <= bound2 && c.better(&best) {
+                            best = c;
+                            limit = best.d2;
+                        }
+                    }
+                } else if descend.is_some() {
+                    // At most one entry per level: `MAX_DEPTH` is checked at build time.
+                    stack[sp] = (node.child[k], d[k]);
+                    sp += 1;
+                } else {
+                    descend = Some((node.child[k], d[k]));
+                }
+            }
+            if let Some((c, _)) = descend {
+                cur = c;
+                continue;
             }
             // Pop the next box still within the bound.
             let mut next = None;
             while sp > 0 {
                 sp -= 1;
-                let (i, d) = stack[sp];
-                if d <= limit * PRUNE {
+                let (i, dd) = stack[sp];
+                if dd <= limit * PRUNE {
                     next = Some(i);
                     break;
                 }
             }
             match next {
-                Some(i) => idx = i,
+                Some(i) => cur = i,
                 None => break,
             }
         }
@@ -326,8 +332,9 @@ impl ClosestIndex {
         ClosestHit { point, triangle: c.id, region: c.region, signed_distance, boundary }
     }
 
-    /// Descend the surface from triangle `start` across the edge or vertex the closest point
-    /// falls on while that brings a strictly better triangle (at most `max_steps` moves). A local
+    /// Descend the surface from triangle `start` to a strictly better triangle while there is one:
+    /// across the edge or around the vertex the closest point falls on, or, inside a face, to an
+    /// edge neighbour (at most `max_steps` moves). A local
     /// minimum of the distance, exact for a point near a smooth surface; used between exact
     /// searches by the best-fit iterations, where points move by millimetres.
     pub(crate) fn walk(&self, p: V3, start: u32, max_steps: usize) -> Option<Near> {
@@ -336,7 +343,19 @@ impl ClosestIndex {
             let t = cur.id as usize;
             let mut best = cur;
             match cur.region {
-                0 => break,
+                // On the concave side of a bend the face regions of neighbours overlap (by about
+                // distance × bend angle): a neighbour across an edge may still be closer.
+                0 => {
+                    for &o in &self.topology.neighbor[t] {
+                        if o != NO_NEIGHBOR {
+                            if let Some(c) = self.near_triangle(p, o) {
+                                if c.better(&best) {
+                                    best = c;
+                                }
+                            }
+                        }
+                    }
+                }
                 r @ 1..=3 => {
                     let o = self.topology.neighbor[t][(r - 1) as usize];
                     if o != NO_NEIGHBOR {
@@ -366,6 +385,97 @@ impl ClosestIndex {
             cur = best;
         }
         Some(cur)
+    }
+
+    /// Triangles (mesh indices) whose bounding box lies within `r` of the box `[lo, hi]`: a
+    /// superset of the triangles within `r` of anything inside the box.
+    fn triangles_near_box(&self, lo: V3, hi: V3, r: f64, out: &mut Vec<u32>) {
+        let r2 = r * r;
+        let mut stack = vec![0u32];
+        while let Some(i) = stack.pop() {
+            let node = &self.nodes[i as usize];
+            for k in 0..2 {
+                let mut d2 = 0.0;
+                for a in 0..3 {
+                    let e = (node.lo[k][a] as f64 - hi[a]).max(lo[a] - node.hi[k][a] as f64).max(0.0);
+                    d2 += e * e;
+                }
+                if d2 > r2 || node.hi[k][0] < node.lo[k][0] {
+                    continue;
+                }
+                if node.count[k] > 0 {
+                    let s0 = node.child[k] as usize;
+                    for t in &self.tris[s0..s0 + node.count[k] as usize] {
+                        if !t.usable {
+                            continue;
+                        }
+                        let (tl, th) = tri_box(t);
+                        let mut d2 = 0.0;
+                        for a in 0..3 {
+                            let e = (tl[a] - hi[a]).max(lo[a] - th[a]).max(0.0);
+                            d2 += e * e;
+                        }
+                        if d2 <= r2 {
+                            out.push(t.id);
+                        }
+                    }
+                } else {
+                    stack.push(node.child[k]);
+                }
+            }
+        }
+    }
+
+    /// For every triangle `t`, its *competitors*: triangles within `r` of it (by bounding boxes)
+    /// that cannot be reached from `t` across smooth edges (dihedral angle below `max_crease`
+    /// radians) without leaving that neighbourhood — the other side of a crease or fold, a
+    /// parallel sheet. On a smooth patch the distance to a nearby point has one local minimum,
+    /// which [`Self::walk`] finds; a closer triangle elsewhere within `r` must be a competitor.
+    /// CSR arrays `(start, list)`.
+    pub(crate) fn competitors(&self, r: f64, max_crease: f64) -> (Vec<u32>, Vec<u32>) {
+        let cos_max = max_crease.cos();
+        let nt = self.mesh.triangles.len();
+        let lists: Vec<Vec<u32>> = (0..nt)
+            .into_par_iter()
+            .map(|t| {
+                if self.topology.degenerate[t] {
+                    return Vec::new();
+                }
+                let tri = &self.tris[self.slot[t] as usize];
+                let (lo, hi) = tri_box(tri);
+                let mut cand = Vec::new();
+                self.triangles_near_box(lo, hi, r, &mut cand);
+                cand.sort_unstable();
+                let mut seen = vec![false; cand.len()];
+                let mut queue = vec![t as u32];
+                if let Ok(i) = cand.binary_search(&(t as u32)) {
+                    seen[i] = true;
+                }
+                while let Some(u) = queue.pop() {
+                    let nu = self.triangle_normal(u);
+                    for &o in &self.topology.neighbor[u as usize] {
+                        if o == NO_NEIGHBOR || dot(nu, self.triangle_normal(o)) < cos_max {
+                            continue;
+                        }
+                        if let Ok(i) = cand.binary_search(&o) {
+                            if !seen[i] {
+                                seen[i] = true;
+                                queue.push(o);
+                            }
+                        }
+                    }
+                }
+                cand.into_iter().zip(seen).filter(|&(_, s)| !s).map(|(c, _)| c).collect()
+            })
+            .collect();
+        let mut start = Vec::with_capacity(nt + 1);
+        start.push(0u32);
+        let mut list = Vec::new();
+        for l in lists {
+            list.extend_from_slice(&l);
+            start.push(list.len() as u32);
+        }
+        (start, list)
     }
 
     /// Closest points of many points, in parallel. Results are in input order; `None` where no
@@ -406,15 +516,99 @@ impl ClosestIndex {
     }
 }
 
-/// Squared distance from `p` to a node's box (0 inside).
-#[inline(always)]
-fn box_d2(node: &Node, p: V3) -> f64 {
-    let mut d2 = 0.0;
-    for k in 0..3 {
-        let e = (node.bmin[k] - p[k]).max(p[k] - node.bmax[k]).max(0.0);
-        d2 += e * e;
+/// An inner node of the hierarchy holding its two children's boxes (f32, rounded outward so that
+/// each contains the float64 box: pruning stays conservative). A child is a leaf when its `count`
+/// is non-zero (`child` is then its first slot in `tris`), else an index into the node array.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(64))]
+struct Wide {
+    lo: [[f32; 3]; 2],
+    hi: [[f32; 3]; 2],
+    child: [u32; 2],
+    count: [u32; 2],
+}
+
+impl Wide {
+    /// Squared distance from `p` to child `k`'s box (0 inside; inf for an empty child).
+    #[inline(always)]
+    fn box_d2(&self, k: usize, p: V3) -> f64 {
+        let mut d2 = 0.0;
+        for a in 0..3 {
+            let e = (self.lo[k][a] as f64 - p[a]).max(p[a] - self.hi[k][a] as f64).max(0.0);
+            d2 += e * e;
+        }
+        d2
     }
-    d2
+}
+
+/// Bounding box of a prepared triangle.
+#[inline]
+fn tri_box(t: &Tri) -> (V3, V3) {
+    let (b, c) = (add(t.a, t.ab), add(t.a, t.ac));
+    let lo = [0, 1, 2].map(|k| t.a[k].min(b[k]).min(c[k]));
+    let hi = [0, 1, 2].map(|k| t.a[k].max(b[k]).max(c[k]));
+    (lo, hi)
+}
+
+/// Largest f32 ≤ x.
+fn f32_down(x: f64) -> f32 {
+    let f = x as f32;
+    if (f as f64) <= x {
+        f
+    } else if f > 0.0 {
+        f32::from_bits(f.to_bits() - 1)
+    } else if f == 0.0 {
+        -f32::from_bits(1)
+    } else {
+        f32::from_bits(f.to_bits() + 1)
+    }
+}
+
+/// Smallest f32 ≥ x.
+fn f32_up(x: f64) -> f32 {
+    -f32_down(-x)
+}
+
+/// Depth of the subtree under wide node `i`.
+fn depth(nodes: &[Wide], i: usize) -> usize {
+    let n = &nodes[i];
+    1 + (0..2).filter(|&k| n.count[k] == 0 && n.hi[k][0] >= n.lo[k][0]).map(|k| depth(nodes, n.child[k] as usize)).max().unwrap_or(0)
+}
+
+/// Re-pack the binary BVH as [`Wide`] nodes, depth first (the root first).
+fn widen(nodes: &[Node]) -> Vec<Wide> {
+    let mut out = Vec::with_capacity(nodes.len() / 2 + 1);
+    let boxed = |n: &Node| ([n.bmin.map(f32_down), n.bmax.map(f32_up)], n.count);
+    if nodes[0].count > 0 {
+        // The root is a leaf: one child, the other empty.
+        let ([lo, hi], count) = boxed(&nodes[0]);
+        let empty = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+        out.push(Wide { lo: [lo, empty.0], hi: [hi, empty.1], child: [nodes[0].first_or_right, 0], count: [count, 0] });
+        return out;
+    }
+    fn rec(nodes: &[Node], i: usize, out: &mut Vec<Wide>) -> u32 {
+        let me = out.len();
+        let kids = [i + 1, nodes[i].first_or_right as usize];
+        let mut w = Wide { lo: [[0.0; 3]; 2], hi: [[0.0; 3]; 2], child: [0; 2], count: [0; 2] };
+        for (k, &c) in kids.iter().enumerate() {
+            w.lo[k] = nodes[c].bmin.map(f32_down);
+            w.hi[k] = nodes[c].bmax.map(f32_up);
+            if nodes[c].count > 0 {
+                w.child[k] = nodes[c].first_or_right;
+                w.count[k] = nodes[c].count;
+            }
+        }
+        out.push(w);
+        for (k, &c) in kids.iter().enumerate() {
+            if nodes[c].count == 0 {
+                let j = rec(nodes, c, out);
+                out[me].child[k] = j;
+            }
+        }
+        me as u32
+    }
+    rec(nodes, 0, &mut out);
+    out
 }
 
 /// Closest point of a usable triangle to `p`: Voronoi regions of the vertices, edges and face.

@@ -4,11 +4,13 @@
 use pyo3::prelude::*;
 
 mod errors;
+mod inspection;
 mod mesh_index;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<mesh_index::MeshIndex>()?;
+    inspection::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,203 @@
+//! `SurfaceIndex`: closest points with sign and feature, surface topology and the rigid best-fit
+//! of a cloud to a reference mesh. See `troughscan.inspection` and `troughscan.MeshIndex`.
+
+use numpy::ndarray::{Array1, Array2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use troughscan_core::bestfit::{BestFit, BestFitParams};
+use troughscan_core::closest::{ClosestHit, ClosestIndex, Feature};
+use troughscan_core::CoreError;
+
+use crate::errors::{rows3, to_array2, Error, CHUNK};
+use crate::mesh_index::MeshIndex;
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<SurfaceIndex>()?;
+    Ok(())
+}
+
+/// A mesh prepared for closest-point queries (its BVH, pseudo-normals and topology).
+#[pyclass(module = "troughscan._core", frozen)]
+pub struct SurfaceIndex {
+    index: ClosestIndex,
+}
+
+fn feature_code(h: &ClosestHit) -> i8 {
+    match h.feature() {
+        Feature::Face => 0,
+        Feature::Edge => 1,
+        Feature::Vertex => 2,
+    }
+}
+
+/// Per-point columns of closest hits: (signed distance, triangle, feature, boundary); NaN / −1 /
+/// −1 / false where there is none.
+fn columns(hits: &[Option<ClosestHit>]) -> (Vec<f64>, Vec<i64>, Vec<i8>, Vec<bool>) {
+    let n = hits.len();
+    let (mut d, mut t, mut f, mut b) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+    for h in hits {
+        match h {
+            Some(h) => {
+                d.push(h.signed_distance);
+                t.push(h.triangle as i64);
+                f.push(feature_code(h));
+                b.push(h.boundary);
+            }
+            None => {
+                d.push(f64::NAN);
+                t.push(-1);
+                f.push(-1);
+                b.push(false);
+            }
+        }
+    }
+    (d, t, f, b)
+}
+
+fn mat4(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<[[f64; 4]; 4], Error> {
+    let v = a.as_array();
+    if v.shape() != [4, 4] {
+        return Err(CoreError::invalid(name, "expected a 4x4 matrix").into());
+    }
+    let mut m = [[0.0; 4]; 4];
+    for (i, row) in m.iter_mut().enumerate() {
+        for (j, x) in row.iter_mut().enumerate() {
+            *x = v[[i, j]];
+        }
+    }
+    Ok(m)
+}
+
+#[pymethods]
+impl SurfaceIndex {
+    #[new]
+    fn new(py: Python<'_>, mesh_index: PyRef<'_, MeshIndex>) -> PyResult<Self> {
+        let bvh = &mesh_index.bvh;
+        let index = py.detach(|| ClosestIndex::new(bvh)).map_err(Error)?;
+        Ok(SurfaceIndex { index })
+    }
+
+    fn nbytes(&self) -> usize {
+        self.index.nbytes()
+    }
+
+    /// Counts of the surface topology: triangles, degenerate_triangles, edges, boundary_edges,
+    /// non_manifold_edges, inconsistent_edges.
+    fn topology<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let r = self.index.topology.report;
+        let d = PyDict::new(py);
+        d.set_item("triangles", r.triangles)?;
+        d.set_item("degenerate_triangles", r.degenerate_triangles)?;
+        d.set_item("edges", r.edges)?;
+        d.set_item("boundary_edges", r.boundary_edges)?;
+        d.set_item("non_manifold_edges", r.non_manifold_edges)?;
+        d.set_item("inconsistent_edges", r.inconsistent_edges)?;
+        Ok(d)
+    }
+
+    /// Which triangles to flip for a consistent orientation (bool per triangle).
+    fn orientation_flips<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        let idx = &self.index;
+        let flips = py.detach(|| idx.topology.orientation_flips(&idx.mesh)).map_err(Error)?;
+        Ok(Array1::from(flips).into_pyarray(py))
+    }
+
+    /// (closest points (N,3), triangle (N,), signed distance (N,), feature (N,) int8, boundary (N,)).
+    #[allow(clippy::type_complexity)]
+    fn closest_points<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<f64>,
+        max_distance: f64,
+    ) -> PyResult<(
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray1<i64>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<i8>>,
+        Bound<'py, PyArray1<bool>>,
+    )> {
+        let p = rows3(&points, "points")?;
+        let n = p.len();
+        let mut hits = Vec::with_capacity(n);
+        let mut start = 0;
+        while start < n {
+            let end = (start + CHUNK).min(n);
+            let idx = &self.index;
+            let chunk = &p[start..end];
+            hits.extend(py.detach(|| idx.closest_many(chunk, max_distance)).map_err(Error)?);
+            py.check_signals()?;
+            start = end;
+        }
+        if n == 0 {
+            // Still validate the arguments.
+            self.index.closest_many(&[], max_distance).map_err(Error)?;
+        }
+        let cp: Vec<[f64; 3]> = hits.iter().map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect();
+        let (d, t, f, b) = columns(&hits);
+        Ok((
+            to_array2(cp).into_pyarray(py),
+            Array1::from(t).into_pyarray(py),
+            Array1::from(d).into_pyarray(py),
+            Array1::from(f).into_pyarray(py),
+            Array1::from(b).into_pyarray(py),
+        ))
+    }
+
+    /// Rigid best-fit of `cloud` (N,3, cloud frame) starting from `init` = T_reference_cloud.
+    /// Returns a dict; Ctrl-C is honoured between iterations.
+    #[allow(clippy::too_many_arguments)]
+    fn best_fit<'py>(
+        &self,
+        py: Python<'py>,
+        cloud: PyReadonlyArray2<f64>,
+        init: PyReadonlyArray2<f64>,
+        gate: f64,
+        max_iterations: usize,
+        tolerance: f64,
+        exclude_boundary: bool,
+        min_eigenvalue_ratio: f64,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let pts = rows3(&cloud, "cloud")?;
+        let init = mat4(&init, "init")?;
+        let params = BestFitParams { gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio };
+        let idx = &self.index;
+        let mut fit = py.detach(|| BestFit::new(idx, &pts, init, params)).map_err(Error)?;
+        drop(pts);
+        loop {
+            let more = py.detach(|| fit.iterate()).map_err(Error)?;
+            py.check_signals()?;
+            if !more {
+                break;
+            }
+        }
+        let res = py.detach(|| fit.finish());
+        let out = PyDict::new(py);
+        let t = Array2::from_shape_vec((4, 4), res.transform.iter().flatten().copied().collect()).expect("4x4");
+        out.set_item("T_reference_cloud", t.into_pyarray(py))?;
+        out.set_item("converged", res.converged)?;
+        out.set_item("iterations", res.history.len())?;
+        let hist = |f: &dyn Fn(&troughscan_core::bestfit::Iteration) -> f64| Array1::from(res.history.iter().map(f).collect::<Vec<f64>>());
+        out.set_item("history_inliers", hist(&|h| h.inliers as f64).into_pyarray(py))?;
+        out.set_item("history_rms", hist(&|h| h.rms).into_pyarray(py))?;
+        out.set_item("history_mean", hist(&|h| h.mean).into_pyarray(py))?;
+        out.set_item("history_step", hist(&|h| h.step).into_pyarray(py))?;
+        out.set_item("history_exact", hist(&|h| h.exact as u8 as f64).into_pyarray(py))?;
+        out.set_item("history_fixed", hist(&|h| h.fixed as f64).into_pyarray(py))?;
+        let (d, tri, f, b) = columns(&res.hits);
+        out.set_item("signed_distance", Array1::from(d).into_pyarray(py))?;
+        out.set_item("triangle", Array1::from(tri).into_pyarray(py))?;
+        out.set_item("feature", Array1::from(f).into_pyarray(py))?;
+        out.set_item("boundary", Array1::from(b).into_pyarray(py))?;
+        out.set_item("inlier", Array1::from(res.inlier).into_pyarray(py))?;
+        out.set_item("centre", Array1::from(res.centre.to_vec()).into_pyarray(py))?;
+        out.set_item("radius", res.radius)?;
+        let nm = Array2::from_shape_vec((6, 6), res.normal_matrix.iter().flatten().copied().collect()).expect("6x6");
+        out.set_item("normal_matrix", nm.into_pyarray(py))?;
+        let k = res.fixed_directions.len();
+        let fd = Array2::from_shape_vec((k, 6), res.fixed_directions.iter().flatten().copied().collect()).expect("k×6");
+        out.set_item("fixed_directions", fd.into_pyarray(py))?;
+        Ok(out)
+    }
+}
