@@ -7,6 +7,7 @@ vertex; metres and radians in code and files, millimetres in reports.
 """
 
 from .errors import ConvergenceError, FileFormatError, InputError, MeshError, TroughscanError
+from .inspection import InspectionResult, inspect
 from .mesh import ClosestPoints, Feature, MeshIndex, RayHits, TriangleMesh
 from .parts import Part
 from .scan import ArtifactFlag, Scan, ScanTruth
@@ -14,6 +15,6 @@ from .scan import ArtifactFlag, Scan, ScanTruth
 __version__ = "0.1.0"
 
 __all__ = [
-    "ArtifactFlag", "ClosestPoints", "ConvergenceError", "Feature", "FileFormatError", "InputError", "MeshError", "MeshIndex",
-    "Part", "RayHits", "Scan", "ScanTruth", "TriangleMesh", "TroughscanError", "__version__",
+    "ArtifactFlag", "ClosestPoints", "ConvergenceError", "Feature", "InspectionResult", "FileFormatError", "InputError", "MeshError", "MeshIndex",
+    "Part", "RayHits", "Scan", "ScanTruth", "TriangleMesh", "TroughscanError", "__version__", "inspect",
 ]

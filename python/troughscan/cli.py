@@ -48,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
         pass
     else:
         add_focus_subcommand(sub)
+    from .inspection import add_inspect_subcommand
+
+    add_inspect_subcommand(sub)
     return p
 
 
