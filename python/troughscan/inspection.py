@@ -438,7 +438,8 @@ def read_reference_mesh(path) -> TriangleMesh:
     except ImportError:  # pragma: no cover - a declared dependency
         raise FileFormatError(path, "reading STL/OBJ needs the 'meshio' package") from None
     try:
-        m = meshio.read(str(path))
+        with np.errstate(all="ignore"):  # meshio's format sniffing overflows on foreign bytes
+            m = meshio.read(str(path))
     except Exception as exc:
         raise FileFormatError(path, f"not a readable {suffix[1:].upper()} mesh ({type(exc).__name__}: {exc})") from None
     tris = []
