@@ -85,7 +85,14 @@ def test_dent_depth_is_measured(dented):
 
 def test_statistics_outside_the_dent_match_the_noise(dented):
     truth, _, _, _, result = dented
-    outside = (dent_distance(truth) > 0.35) & result.analyzed
+    # The rear face away from the dent, the ribs and the rim: there the deviation is the noise along
+    # the normal. (Near a rib corner or a rim isotropic noise can bring a point closer to the other
+    # face, which narrows the distribution a little.)
+    y_s, z, h = COLLECTOR.surface_coordinates(truth)
+    rear = (np.abs(h + COLLECTOR.rear_offset) < 1e-4) & (np.abs(y_s) < 2.85)
+    clear = np.min(np.abs(z[:, None] - np.asarray(COLLECTOR.rib_z)[None, :]), axis=1) > 0.03
+    outside = (dent_distance(truth) > 0.35) & rear & clear & result.analyzed
+    assert outside.sum() > 1_400_000
     dev = result.deviation[outside]
     assert abs(dev.mean()) < 0.05e-3
     assert abs(dev.std() - 0.003) < 0.05e-3
