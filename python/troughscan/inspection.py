@@ -12,11 +12,12 @@ the length; metres). The result's ``T_reference_cloud`` maps cloud points into t
 ``p_reference = T_reference_cloud @ p_cloud``. Deviations are in metres in arrays and files and in
 millimetres in the statistics (``mean_mm`` …).
 
-Sign: positive on the side the reference's triangle normals point to. On the trough's scanned rear
-face (:attr:`~troughscan.parts.Part.REAR`) they point toward the focus, so a positive deviation
+Sign: positive on the side the reference's triangle normals point to, and by default those are
+made to face the focus (+x; see :func:`prepare_reference`, ``positive="focus"``) after the
+orientation has been made consistent. So on the trough's scanned rear face a positive deviation
 means the measured surface lies on the focus side of the model (into the shell as seen by the
-scanners) and a dent pushed away from the focus — the paper's −5…−10 mm areas — reads negative.
-The reference is checked for a consistent orientation first (see :func:`prepare_reference`).
+scanners), and a dent pushed away from the focus — the paper's −5…−10 mm areas — reads negative.
+On a rib side the consistent orientation makes + point into the rib, again away from the scanners.
 """
 
 from __future__ import annotations
@@ -77,6 +78,9 @@ class ReferenceReport:
         opposite sides of the surface) before re-orientation.
     flipped_triangles : int
         Triangles whose vertex order was reversed to make the orientation consistent.
+    turned_to_focus : int
+        Triangles reversed (whole connected parts) so that the normals face the focus side, +x
+        (``positive="focus"``).
     boundary_edges, non_manifold_edges : int
         Edges used by one triangle (the open rim) and by three or more.
     """
@@ -88,6 +92,7 @@ class ReferenceReport:
     duplicate_triangles: int
     inconsistent_edges: int
     flipped_triangles: int
+    turned_to_focus: int
     boundary_edges: int
     non_manifold_edges: int
 
@@ -102,6 +107,9 @@ class ReferenceReport:
             out.append(f"{self.inconsistent_edges} edges had inconsistent orientation: flipped "
                        f"{self.flipped_triangles} triangles so that every connected part keeps the "
                        "normals of its larger area")
+        if self.turned_to_focus:
+            out.append(f"reversed {self.turned_to_focus} triangles so that the normals face the focus "
+                       "side (+x): positive deviations lie toward the focus")
         return out
 
 
@@ -233,7 +241,7 @@ def _describe(v: np.ndarray) -> str:
 
 
 # ---------------------------------------------------------------------- reference preparation
-def prepare_reference(mesh: TriangleMesh, *, parts="scanned", orient: str = "fix",
+def prepare_reference(mesh: TriangleMesh, *, parts="scanned", orient: str = "fix", positive: str = "focus",
                       warn: bool = True) -> tuple[TriangleMesh, MeshIndex, ReferenceReport]:
     """Make a reference mesh fit for signed closest-point queries.
 
@@ -248,7 +256,13 @@ def prepare_reference(mesh: TriangleMesh, *, parts="scanned", orient: str = "fix
     4. check that every edge shared by two triangles is traversed in opposite directions; if not,
        ``orient="fix"`` flips triangles so that it is, keeping in every connected part the normals
        of its larger area (the rear face of a trough outweighs its ribs), and ``orient="raise"``
-       raises :class:`~troughscan.errors.MeshError`.
+       raises :class:`~troughscan.errors.MeshError`;
+    5. ``positive="focus"`` (default): reverse every connected part whose area-weighted mean normal
+       points to −x (the reference is in the collector frame, x from the vertex toward the focus), so
+       that a positive deviation always lies on the focus side whatever orientation the mesh file
+       used — the paper's sign, in which dents pushed toward the scanners read −5…−10 mm. Parts whose
+       mean normal is nearly perpendicular to x (|mean nₓ| ≤ 0.1) are left alone.
+       ``positive="normals"``: keep the normals as they are (after step 4).
 
     Returns
     -------
@@ -259,6 +273,8 @@ def prepare_reference(mesh: TriangleMesh, *, parts="scanned", orient: str = "fix
         raise InputError("reference_mesh", f"expected a TriangleMesh, got {type(mesh).__name__}")
     if orient not in ("fix", "raise"):
         raise InputError("orient", f"must be 'fix' or 'raise', got {orient!r}")
+    if positive not in ("focus", "normals"):
+        raise InputError("positive", f"must be 'focus' or 'normals', got {positive!r}")
     kept = None
     if isinstance(parts, str):
         if parts == "scanned":
@@ -306,8 +322,17 @@ def prepare_reference(mesh: TriangleMesh, *, parts="scanned", orient: str = "fix
         t2[flips] = t2[flips][:, [0, 2, 1]]
         clean = TriangleMesh(clean.vertices, t2, clean.parts)
         index = clean.index()
+    turned = 0
+    if positive == "focus":
+        turn = _components_facing_away_from_focus(clean)
+        turned = int(turn.sum())
+        if turned:
+            t2 = clean.triangles.copy()
+            t2[turn] = t2[turn][:, [0, 2, 1]]
+            clean = TriangleMesh(clean.vertices, t2, clean.parts)
+            index = clean.index()
     report = ReferenceReport(kept, clean.num_triangles, int(welded), int(degenerate.sum()), int(duplicate.sum()),
-                             int(topo["inconsistent_edges"]), flipped, int(topo["boundary_edges"]),
+                             int(topo["inconsistent_edges"]), flipped, turned, int(topo["boundary_edges"]),
                              int(topo["non_manifold_edges"]))
     if warn:
         for msg in report.messages():
@@ -315,10 +340,35 @@ def prepare_reference(mesh: TriangleMesh, *, parts="scanned", orient: str = "fix
     return clean, index, report
 
 
+def _components_facing_away_from_focus(mesh: TriangleMesh) -> np.ndarray:
+    """Per triangle: belongs to an edge-connected part whose area-weighted mean unit normal has
+    x component < −0.1."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    T = mesh.triangles
+    m = T.shape[0]
+    edges = np.sort(np.concatenate([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]]), axis=1)
+    _, edge_id = np.unique(edges, axis=0, return_inverse=True)
+    edge_id = edge_id.reshape(-1)
+    tri_id = np.tile(np.arange(m), 3)
+    # Triangles and edges as one bipartite graph: its components are the edge-connected parts.
+    ne = int(edge_id.max()) + 1
+    g = coo_matrix((np.ones(3 * m), (tri_id, m + edge_id)), shape=(m + ne, m + ne))
+    _, label = connected_components(g, directed=False)
+    label = label[:m]
+    area_normal = mesh.face_normals() * mesh.areas()[:, None]
+    sums = np.zeros((label.max() + 1, 3))
+    np.add.at(sums, label, area_normal)
+    area = np.bincount(label, weights=mesh.areas())
+    away = sums[:, 0] < -0.1 * area
+    return away[label]
+
+
 # ---------------------------------------------------------------------- the best-fit
 def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterations: int = 500,
             tolerance: float = 1e-6, exclude_boundary: bool = True, parts="scanned",
-            orient: str = "fix", min_eigenvalue_ratio: float = 1e-9) -> InspectionResult:
+            orient: str = "fix", positive: str = "focus", min_eigenvalue_ratio: float = 1e-9) -> InspectionResult:
     """Best-fit ``cloud`` to ``reference_mesh`` and measure the signed deviation of every point.
 
     The rigid transform minimises the RMS point-to-surface distance of the points within the gate
@@ -346,8 +396,8 @@ def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterati
     exclude_boundary : bool
         Leave out of the fit and the statistics the points whose closest point lies on the open
         boundary of the reference (beyond its rim, in the gaps around ribs). Default True.
-    parts, orient
-        See :func:`prepare_reference`.
+    parts, orient, positive
+        See :func:`prepare_reference`. By default positive deviations lie on the focus side.
     min_eigenvalue_ratio : float
         Directions of the 6×6 normal matrix with eigenvalue ≤ this × the largest are held fixed
         (reported in :attr:`InspectionResult.fixed_directions`) instead of solved for.
@@ -376,7 +426,7 @@ def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterati
     if not 0.0 <= ratio < 1.0:
         raise InputError("min_eigenvalue_ratio", f"must be in [0, 1), got {min_eigenvalue_ratio!r}")
     T0 = np.eye(4) if init is None else transform_matrix(init, "init")
-    _, index, report = prepare_reference(reference_mesh, parts=parts, orient=orient)
+    _, index, report = prepare_reference(reference_mesh, parts=parts, orient=orient, positive=positive)
     try:
         out = index._surface().best_fit(cloud, np.ascontiguousarray(T0), gate, int(max_iterations), tolerance,
                                         bool(exclude_boundary), ratio)
