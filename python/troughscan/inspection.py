@@ -30,7 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validate import points_array, positive, transform_matrix
+from ._validate import points_array, transform_matrix
+from ._validate import positive as positive_number
 from .errors import ConvergenceError, FileFormatError, InputError, MeshError
 from .mesh import MeshIndex, TriangleMesh
 from .parts import Part
@@ -418,8 +419,8 @@ def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterati
         The fit lost every point (it diverged out of the gate).
     """
     cloud = points_array(cloud, "cloud")
-    gate = positive(gate, "gate")
-    tolerance = positive(tolerance, "tolerance")
+    gate = positive_number(gate, "gate")
+    tolerance = positive_number(tolerance, "tolerance")
     if not (isinstance(max_iterations, (int, np.integer)) and max_iterations >= 1):
         raise InputError("max_iterations", f"must be an integer ≥ 1, got {max_iterations!r}")
     ratio = float(min_eigenvalue_ratio)
