@@ -14,7 +14,8 @@ from .icp import IcpResult, IcpTarget, align_point_pairs, icp
 from .io import read_cloud, read_mesh, read_scans, write_mesh, write_scans
 from .kdtree import KdTree
 from .loads import Dent, FocalLengthChange, GravitySag, LoadCase, NodalDisplacement, Torsion
-from .mesh import MeshIndex, RayHits, TriangleMesh
+from .inspection import InspectionResult, inspect
+from .mesh import ClosestPoints, Feature, MeshIndex, RayHits, TriangleMesh
 from .parts import Part
 from .registration import Registration, register_scans
 from .scan import ArtifactFlag, Scan, ScanTruth
@@ -24,7 +25,7 @@ from .simulate import SimulatedCampaign, simulate_campaign
 __version__ = "0.1.0"
 
 __all__ = [
-    "ArtifactFlag", "Campaign", "Collector", "ConvergenceError", "Dent", "ErrorModel", "FileFormatError",
+    "ArtifactFlag", "Campaign", "ClosestPoints", "Feature", "InspectionResult", "inspect", "Collector", "ConvergenceError", "Dent", "ErrorModel", "FileFormatError",
     "FocalLengthChange", "FocusTable", "GravitySag", "IcpResult", "IcpTarget", "InputError", "KdTree", "LoadCase",
     "Material", "MeshError", "MeshIndex", "NodalDisplacement", "Part", "PoseError", "RayHits", "Registration",
     "Scan", "ScanTruth", "Scanner", "SimulatedCampaign", "Specular", "Station", "StripFit", "Torsion",

@@ -101,6 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .registration import add_register_subcommand
 
     add_register_subcommand(sub)
+    from .inspection import add_inspect_subcommand
+
+    add_inspect_subcommand(sub)
     return p
 
 

@@ -12,11 +12,16 @@
 //!   grid as a neighbourhood (fast normals, the paper's mild low-pass filter).
 //! - [`icp`]: point-to-point / point-to-plane ICP with robust kernels, the normal equations the
 //!   multi-view refinement assembles, Kabsch/Umeyama for picked point pairs.
+//! - [`topology`]: edge adjacency, open boundary and orientation consistency of a surface.
+//! - [`closest`]: closest points on a mesh with feature and sign (angle-weighted pseudo-normals).
+//! - [`bestfit`]: rigid best-fit of a cloud to a reference mesh (point-to-surface RMS).
 //! - [`rng`]: counter-based random numbers, so results never depend on the number of threads.
 //!
 //! Units: metres and radians; float64 throughout.
 
+pub mod bestfit;
 pub mod bvh;
+pub mod closest;
 pub mod error;
 pub mod geom;
 pub mod grid_cast;
@@ -27,5 +32,6 @@ pub mod normals;
 pub mod rng;
 pub mod scan_grid;
 pub mod scanner;
+pub mod topology;
 
 pub use error::CoreError;

@@ -4,6 +4,7 @@
 use pyo3::prelude::*;
 
 mod errors;
+mod inspection;
 mod mesh_index;
 mod registration;
 
@@ -11,6 +12,7 @@ mod registration;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<mesh_index::MeshIndex>()?;
     registration::register(m)?;
+    inspection::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,796 @@
+//! Closest points on a triangle mesh and their signed distance, for many points at once.
+//!
+//! A query descends the [`Bvh`] nearest box first and keeps the best triangle so far as its bound;
+//! the closest point on one triangle and the *feature* it falls on (the face interior, one of the
+//! three edges, one of the three vertices) come from the Voronoi-region test of Ericson
+//! (Real-Time Collision Detection, §5.1.5), with the triangle's dot products precomputed.
+//!
+//! **Sign.** The reference is an *open* surface (a reflector is a sheet, not a solid), so the sign
+//! is the side of the oriented surface the point lies on: `+` on the side the triangle normals
+//! (right-hand rule on the vertex order) point to. At an edge or a vertex the side is decided by
+//! the angle-weighted pseudo-normal (Bærentzen & Aanæs, IEEE TVCG 11(3), 2005): the sum of the
+//! adjacent face normals weighted by their angle at the feature, which gives the correct side for
+//! every point whose closest feature is interior to a consistently oriented surface. Where the
+//! closest point lies on the open boundary the side is ill-defined (the point may be beyond the
+//! rim, nearly in the surface's plane): such results carry `boundary = true` so a caller can
+//! exclude them.
+//!
+//! **Determinism.** Each query returns the minimum over all triangles of the pair (squared
+//! distance, triangle index), so ties go to the lower index and the answer does not depend on the
+//! traversal order, the hint, the batch order or the number of threads. Pruning is conservative
+//! by a relative 1e-9 of the squared bound.
+//!
+//! float64 throughout; metres.
+
+use rayon::prelude::*;
+
+use crate::bvh::{Bvh, Node};
+use crate::error::CoreError;
+use crate::geom::{add, cross, dot, norm, scale, sub, V3};
+use crate::mesh::Mesh;
+use crate::topology::{Topology, NO_NEIGHBOR};
+
+/// Where on its triangle a closest point fell.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Feature {
+    Face,
+    Edge,
+    Vertex,
+}
+
+/// Region code of a closest point on a triangle: 0 face, 1 + k edge k (corner k → k+1),
+/// 4 + k vertex k.
+pub type Region = u8;
+
+#[inline]
+pub fn feature_of(region: Region) -> Feature {
+    match region {
+        0 => Feature::Face,
+        1..=3 => Feature::Edge,
+        _ => Feature::Vertex,
+    }
+}
+
+/// One point's closest point on the mesh.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClosestHit {
+    /// The closest point on the surface (m).
+    pub point: V3,
+    /// Triangle index in the mesh.
+    pub triangle: u32,
+    pub region: Region,
+    /// Distance, positive on the side the normals point to (m).
+    pub signed_distance: f64,
+    /// The closest point lies on an open-boundary edge or vertex.
+    pub boundary: bool,
+}
+
+impl ClosestHit {
+    pub fn feature(&self) -> Feature {
+        feature_of(self.region)
+    }
+}
+
+/// A triangle prepared for closest-point queries.
+#[derive(Clone, Copy, Debug)]
+struct Tri {
+    a: V3,
+    ab: V3,
+    ac: V3,
+    /// Unit normal.
+    n: V3,
+    aa: f64,
+    bc: f64,
+    cc: f64,
+    id: u32,
+    usable: bool,
+}
+
+/// The closest point of one triangle, before the sign.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Near {
+    pub d2: f64,
+    pub id: u32,
+    pub region: Region,
+    /// Barycentric weights of b and c: the point is a + v ab + w ac.
+    pub v: f64,
+    pub w: f64,
+}
+
+impl Near {
+    const NONE: Near = Near { d2: f64::INFINITY, id: u32::MAX, region: 0, v: 0.0, w: 0.0 };
+    #[inline(always)]
+    pub(crate) fn better(&self, o: &Near) -> bool {
+        self.d2 < o.d2 || (self.d2 == o.d2 && self.id < o.id)
+    }
+}
+
+/// Slack of the pruning tests: a box or a plane whose squared distance exceeds the bound by this
+/// relative margin cannot hold a triangle that wins, whatever the rounding.
+const PRUNE: f64 = 1.0 + 1e-9;
+
+/// Deepest hierarchy a query's stack can hold.
+const MAX_DEPTH: usize = 128;
+
+/// The BVH of a mesh prepared for closest-point queries, with the pseudo-normals of its features.
+#[derive(Clone, Debug)]
+pub struct ClosestIndex {
+    /// The hierarchy, two children per node with both boxes in the parent (one cache line).
+    nodes: Vec<Wide>,
+    /// Triangles in BVH leaf order.
+    tris: Vec<Tri>,
+    /// Position in `tris` of each triangle index.
+    slot: Vec<u32>,
+    pub mesh: Mesh,
+    pub topology: Topology,
+    /// Angle-weighted pseudo-normal of each triangle's local edges (unit; boundary: the face).
+    edge_normal: Vec<[V3; 3]>,
+    /// Angle-weighted pseudo-normal of each vertex (unit).
+    vertex_normal: Vec<V3>,
+    /// The mesh has at least one usable triangle.
+    any_usable: bool,
+}
+
+impl ClosestIndex {
+    /// Prepare a built hierarchy (the mesh is copied).
+    pub fn new(bvh: &Bvh) -> Result<Self, CoreError> {
+        let mesh = bvh.mesh.clone();
+        let topology = Topology::build(&mesh)?;
+        let nt = mesh.triangles.len();
+        let tris: Vec<Tri> = bvh
+            .order
+            .par_iter()
+            .map(|&id| {
+                let [a, b, c] = mesh.corners(id as usize);
+                let (ab, ac) = (sub(b, a), sub(c, a));
+                let usable = !topology.degenerate[id as usize];
+                let nn = cross(ab, ac);
+                let l = norm(nn);
+                let n = if usable { scale(nn, 1.0 / l) } else { [0.0; 3] };
+                Tri { a, ab, ac, n, aa: dot(ab, ab), bc: dot(ab, ac), cc: dot(ac, ac), id, usable }
+            })
+            .collect();
+        let mut slot = vec![0u32; nt];
+        for (s, &id) in bvh.order.iter().enumerate() {
+            slot[id as usize] = s as u32;
+        }
+        let any_usable = tris.iter().any(|t| t.usable);
+        let nodes = widen(&bvh.nodes);
+        if depth(&nodes, 0) > MAX_DEPTH {
+            return Err(CoreError::invalid("mesh", format!("bounding-volume hierarchy deeper than {MAX_DEPTH} levels")));
+        }
+        let mut idx = ClosestIndex {
+            nodes,
+            tris,
+            slot,
+            mesh,
+            topology,
+            edge_normal: Vec::new(),
+            vertex_normal: Vec::new(),
+            any_usable,
+        };
+        idx.pseudo_normals();
+        Ok(idx)
+    }
+
+    /// Build the hierarchy and prepare it.
+    pub fn from_mesh(mesh: Mesh) -> Result<Self, CoreError> {
+        Self::new(&Bvh::build(mesh)?)
+    }
+
+    /// Unit normal of triangle `id` (zero if degenerate).
+    pub fn triangle_normal(&self, id: u32) -> V3 {
+        self.tris[self.slot[id as usize] as usize].n
+    }
+
+    fn pseudo_normals(&mut self) {
+        let nt = self.mesh.triangles.len();
+        let mut vn = vec![[0.0; 3]; self.mesh.vertices.len()];
+        let mut en = vec![[[0.0; 3]; 3]; nt];
+        for t in 0..nt {
+            if self.topology.degenerate[t] {
+                continue;
+            }
+            let n = self.triangle_normal(t as u32);
+            let c = self.mesh.corners(t);
+            let tri = self.mesh.triangles[t];
+            for k in 0..3 {
+                let (e1, e2) = (sub(c[(k + 1) % 3], c[k]), sub(c[(k + 2) % 3], c[k]));
+                let angle = norm(cross(e1, e2)).atan2(dot(e1, e2));
+                vn[tri[k] as usize] = add(vn[tri[k] as usize], scale(n, angle));
+                let o = self.topology.neighbor[t][k];
+                // Both faces at an edge subtend π there: equal weights.
+                en[t][k] = if o == NO_NEIGHBOR { n } else { add(n, self.triangle_normal(o)) };
+            }
+        }
+        let unit = |v: V3| {
+            let l = norm(v);
+            if l > 0.0 {
+                scale(v, 1.0 / l)
+            } else {
+                v
+            }
+        };
+        self.vertex_normal = vn.into_iter().map(unit).collect();
+        self.edge_normal = en.into_iter().map(|e| [unit(e[0]), unit(e[1]), unit(e[2])]).collect();
+    }
+
+    pub fn num_triangles(&self) -> usize {
+        self.mesh.triangles.len()
+    }
+
+    pub fn nbytes(&self) -> usize {
+        self.nodes.len() * std::mem::size_of::<Wide>()
+            + self.tris.len() * std::mem::size_of::<Tri>()
+            + self.slot.len() * 4
+            + self.mesh.nbytes()
+            + self.edge_normal.len() * 72
+            + self.vertex_normal.len() * 24
+            + self.topology.ring.len() * 4
+            + self.topology.neighbor.len() * 12
+    }
+
+    /// Closest point of triangle `id` (a mesh index) to `p`; `None` if it is degenerate.
+    #[inline]
+    pub(crate) fn near_triangle(&self, p: V3, id: u32) -> Option<Near> {
+        let t = &self.tris[self.slot[id as usize] as usize];
+        t.usable.then(|| near_tri(t, p))
+    }
+
+    /// Exact nearest triangle within `sqrt(bound2)`, starting from `best` (which must be a true
+    /// candidate or [`Near::NONE`]).
+    pub(crate) fn nearest_from(&self, p: V3, mut best: Near, bound2: f64) -> Near {
+        let mut limit = best.d2.min(bound2);
+        let mut stack = [(0u32, 0.0f64); MAX_DEPTH];
+        let mut sp = 0usize;
+        let mut cur = 0u32;
+        loop {
+            let node = &self.nodes[cur as usize];
+            let d = [node.box_d2(0, p), node.box_d2(1, p)];
+            let (first, second) = if d[0] <= d[1] { (0, 1) } else { (1, 0) };
+            let mut descend: Option<(u32, f64)> = None;
+            for k in [first, second] {
+                if d[k] > limit * PRUNE || d[k] == f64::INFINITY {
+                    continue;
+                }
+                if node.count[k] > 0 {
+                    let s0 = node.child[k] as usize;
+                    for t in &self.tris[s0..s0 + node.count[k] as usize] {
+                        if !t.usable {
+                            continue;
+                        }
+                        let h = dot(sub(p, t.a), t.n);
+                        if h * h > limit * PRUNE {
+                            continue;
+                        }
+                        let c = near_tri(t, p);
+                        if c.d2 <= bound2 && c.better(&best) {
+                            best = c;
+                            limit = best.d2;
+                        }
+                    }
+                } else if descend.is_some() {
+                    // At most one entry per level: `MAX_DEPTH` is checked at build time.
+                    stack[sp] = (node.child[k], d[k]);
+                    sp += 1;
+                } else {
+                    descend = Some((node.child[k], d[k]));
+                }
+            }
+            if let Some((c, _)) = descend {
+                cur = c;
+                continue;
+            }
+            // Pop the next box still within the bound.
+            let mut next = None;
+            while sp > 0 {
+                sp -= 1;
+                let (i, dd) = stack[sp];
+                if dd <= limit * PRUNE {
+                    next = Some(i);
+                    break;
+                }
+            }
+            match next {
+                Some(i) => cur = i,
+                None => break,
+            }
+        }
+        best
+    }
+
+    /// Exact closest point of `p` within `max_distance`, using triangle `hint` (any index, or
+    /// `u32::MAX`) as the first bound. The answer does not depend on the hint.
+    pub fn closest(&self, p: V3, max_distance: f64, hint: u32) -> Option<ClosestHit> {
+        let bound2 = max_distance * max_distance;
+        let start = match (hint != u32::MAX && (hint as usize) < self.slot.len()).then(|| self.near_triangle(p, hint)).flatten() {
+            Some(c) if c.d2 <= bound2 => c,
+            _ => Near::NONE,
+        };
+        let best = self.nearest_from(p, start, bound2);
+        (best.id != u32::MAX).then(|| self.finish(p, &best))
+    }
+
+    /// The closest point, its sign and boundary flag from a triangle's `Near`.
+    pub(crate) fn finish(&self, p: V3, c: &Near) -> ClosestHit {
+        let t = &self.tris[self.slot[c.id as usize] as usize];
+        let point = add(t.a, add(scale(t.ab, c.v), scale(t.ac, c.w)));
+        let (signed_distance, boundary) = match c.region {
+            0 => (dot(sub(p, t.a), t.n), false),
+            r => {
+                let d = c.d2.sqrt();
+                let (pn, boundary) = if r <= 3 {
+                    let k = (r - 1) as usize;
+                    (self.edge_normal[c.id as usize][k], self.topology.boundary_edges[c.id as usize] >> k & 1 == 1)
+                } else {
+                    let v = self.mesh.triangles[c.id as usize][(r - 4) as usize];
+                    (self.vertex_normal[v as usize], self.topology.boundary_vertex[v as usize])
+                };
+                (if dot(sub(p, point), pn) < 0.0 { -d } else { d }, boundary)
+            }
+        };
+        ClosestHit { point, triangle: c.id, region: c.region, signed_distance, boundary }
+    }
+
+    /// Descend the surface from triangle `start` to a strictly better triangle while there is one:
+    /// across the edge or around the vertex the closest point falls on, or, inside a face, to an
+    /// edge neighbour (at most `max_steps` moves). A local
+    /// minimum of the distance, exact for a point near a smooth surface; used between exact
+    /// searches by the best-fit iterations, where points move by millimetres.
+    pub(crate) fn walk(&self, p: V3, start: u32, max_steps: usize) -> Option<Near> {
+        let mut cur = self.near_triangle(p, start)?;
+        for _ in 0..max_steps {
+            let t = cur.id as usize;
+            let mut best = cur;
+            match cur.region {
+                // On the concave side of a bend the face regions of neighbours overlap (by about
+                // distance × bend angle): a neighbour across an edge may still be closer.
+                0 => {
+                    for &o in &self.topology.neighbor[t] {
+                        if o != NO_NEIGHBOR {
+                            if let Some(c) = self.near_triangle(p, o) {
+                                if c.better(&best) {
+                                    best = c;
+                                }
+                            }
+                        }
+                    }
+                }
+                r @ 1..=3 => {
+                    let o = self.topology.neighbor[t][(r - 1) as usize];
+                    if o != NO_NEIGHBOR {
+                        if let Some(c) = self.near_triangle(p, o) {
+                            if c.better(&best) {
+                                best = c;
+                            }
+                        }
+                    }
+                }
+                r => {
+                    let v = self.mesh.triangles[t][(r - 4) as usize];
+                    for &o in self.topology.ring(v) {
+                        if o != cur.id {
+                            if let Some(c) = self.near_triangle(p, o) {
+                                if c.better(&best) {
+                                    best = c;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            if best.id == cur.id {
+                break;
+            }
+            cur = best;
+        }
+        Some(cur)
+    }
+
+    /// Triangles (mesh indices) whose bounding box lies within `r` of the box `[lo, hi]`: a
+    /// superset of the triangles within `r` of anything inside the box.
+    fn triangles_near_box(&self, lo: V3, hi: V3, r: f64, out: &mut Vec<u32>) {
+        let r2 = r * r;
+        let mut stack = vec![0u32];
+        while let Some(i) = stack.pop() {
+            let node = &self.nodes[i as usize];
+            for k in 0..2 {
+                let mut d2 = 0.0;
+                for a in 0..3 {
+                    let e = (node.lo[k][a] as f64 - hi[a]).max(lo[a] - node.hi[k][a] as f64).max(0.0);
+                    d2 += e * e;
+                }
+                if d2 > r2 || node.hi[k][0] < node.lo[k][0] {
+                    continue;
+                }
+                if node.count[k] > 0 {
+                    let s0 = node.child[k] as usize;
+                    for t in &self.tris[s0..s0 + node.count[k] as usize] {
+                        if !t.usable {
+                            continue;
+                        }
+                        let (tl, th) = tri_box(t);
+                        let mut d2 = 0.0;
+                        for a in 0..3 {
+                            let e = (tl[a] - hi[a]).max(lo[a] - th[a]).max(0.0);
+                            d2 += e * e;
+                        }
+                        if d2 <= r2 {
+                            out.push(t.id);
+                        }
+                    }
+                } else {
+                    stack.push(node.child[k]);
+                }
+            }
+        }
+    }
+
+    /// For every triangle `t`, its *competitors*: triangles within `r` of it (by bounding boxes)
+    /// that cannot be reached from `t` across smooth edges (dihedral angle below `max_crease`
+    /// radians) without leaving that neighbourhood — the other side of a crease or fold, a
+    /// parallel sheet. On a smooth patch the distance to a nearby point has one local minimum,
+    /// which [`Self::walk`] finds; a closer triangle elsewhere within `r` must be a competitor.
+    /// CSR arrays `(start, list)`.
+    pub(crate) fn competitors(&self, r: f64, max_crease: f64) -> (Vec<u32>, Vec<u32>) {
+        let cos_max = max_crease.cos();
+        let nt = self.mesh.triangles.len();
+        let lists: Vec<Vec<u32>> = (0..nt)
+            .into_par_iter()
+            .map(|t| {
+                if self.topology.degenerate[t] {
+                    return Vec::new();
+                }
+                let tri = &self.tris[self.slot[t] as usize];
+                let (lo, hi) = tri_box(tri);
+                let mut cand = Vec::new();
+                self.triangles_near_box(lo, hi, r, &mut cand);
+                cand.sort_unstable();
+                let mut seen = vec![false; cand.len()];
+                let mut queue = vec![t as u32];
+                if let Ok(i) = cand.binary_search(&(t as u32)) {
+                    seen[i] = true;
+                }
+                while let Some(u) = queue.pop() {
+                    let nu = self.triangle_normal(u);
+                    for &o in &self.topology.neighbor[u as usize] {
+                        if o == NO_NEIGHBOR || dot(nu, self.triangle_normal(o)) < cos_max {
+                            continue;
+                        }
+                        if let Ok(i) = cand.binary_search(&o) {
+                            if !seen[i] {
+                                seen[i] = true;
+                                queue.push(o);
+                            }
+                        }
+                    }
+                }
+                cand.into_iter().zip(seen).filter(|&(_, s)| !s).map(|(c, _)| c).collect()
+            })
+            .collect();
+        let mut start = Vec::with_capacity(nt + 1);
+        start.push(0u32);
+        let mut list = Vec::new();
+        for l in lists {
+            list.extend_from_slice(&l);
+            start.push(list.len() as u32);
+        }
+        (start, list)
+    }
+
+    /// Closest points of many points, in parallel. Results are in input order; `None` where no
+    /// triangle lies within `max_distance`.
+    ///
+    /// Points are visited along a Morton (Z-order) curve so that consecutive queries are near
+    /// each other: each starts from its predecessor's triangle as the bound, which prunes most of
+    /// the hierarchy, and the triangles it touches are still in cache.
+    pub fn closest_many(&self, points: &[V3], max_distance: f64) -> Result<Vec<Option<ClosestHit>>, CoreError> {
+        if !(max_distance >= 0.0) {
+            return Err(CoreError::invalid("max_distance", "must be ≥ 0"));
+        }
+        if let Some(i) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+            return Err(CoreError::invalid("points", format!("point {i} is not finite")));
+        }
+        if !self.any_usable {
+            return Err(CoreError::invalid("mesh", "every triangle is degenerate"));
+        }
+        let order = morton_order(points);
+        let sorted: Vec<Option<ClosestHit>> = order
+            .par_chunks(1024)
+            .flat_map_iter(|chunk| {
+                let mut hint = u32::MAX;
+                chunk.iter().map(move |&i| {
+                    let r = self.closest(points[i as usize], max_distance, hint);
+                    if let Some(h) = &r {
+                        hint = h.triangle;
+                    }
+                    r
+                })
+            })
+            .collect();
+        let mut out = vec![None; points.len()];
+        for (r, &i) in sorted.into_iter().zip(order.iter()) {
+            out[i as usize] = r;
+        }
+        Ok(out)
+    }
+}
+
+/// An inner node of the hierarchy holding its two children's boxes (f32, rounded outward so that
+/// each contains the float64 box: pruning stays conservative). A child is a leaf when its `count`
+/// is non-zero (`child` is then its first slot in `tris`), else an index into the node array.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(64))]
+struct Wide {
+    lo: [[f32; 3]; 2],
+    hi: [[f32; 3]; 2],
+    child: [u32; 2],
+    count: [u32; 2],
+}
+
+impl Wide {
+    /// Squared distance from `p` to child `k`'s box (0 inside; inf for an empty child).
+    #[inline(always)]
+    fn box_d2(&self, k: usize, p: V3) -> f64 {
+        let mut d2 = 0.0;
+        for a in 0..3 {
+            let e = (self.lo[k][a] as f64 - p[a]).max(p[a] - self.hi[k][a] as f64).max(0.0);
+            d2 += e * e;
+        }
+        d2
+    }
+}
+
+/// Bounding box of a prepared triangle.
+#[inline]
+fn tri_box(t: &Tri) -> (V3, V3) {
+    let (b, c) = (add(t.a, t.ab), add(t.a, t.ac));
+    let lo = [0, 1, 2].map(|k| t.a[k].min(b[k]).min(c[k]));
+    let hi = [0, 1, 2].map(|k| t.a[k].max(b[k]).max(c[k]));
+    (lo, hi)
+}
+
+/// Largest f32 ≤ x.
+fn f32_down(x: f64) -> f32 {
+    let f = x as f32;
+    if (f as f64) <= x {
+        f
+    } else if f > 0.0 {
+        f32::from_bits(f.to_bits() - 1)
+    } else if f == 0.0 {
+        -f32::from_bits(1)
+    } else {
+        f32::from_bits(f.to_bits() + 1)
+    }
+}
+
+/// Smallest f32 ≥ x.
+fn f32_up(x: f64) -> f32 {
+    -f32_down(-x)
+}
+
+/// Depth of the subtree under wide node `i`.
+fn depth(nodes: &[Wide], i: usize) -> usize {
+    let n = &nodes[i];
+    1 + (0..2).filter(|&k| n.count[k] == 0 && n.hi[k][0] >= n.lo[k][0]).map(|k| depth(nodes, n.child[k] as usize)).max().unwrap_or(0)
+}
+
+/// Re-pack the binary BVH as [`Wide`] nodes, depth first (the root first).
+fn widen(nodes: &[Node]) -> Vec<Wide> {
+    let mut out = Vec::with_capacity(nodes.len() / 2 + 1);
+    let boxed = |n: &Node| ([n.bmin.map(f32_down), n.bmax.map(f32_up)], n.count);
+    if nodes[0].count > 0 {
+        // The root is a leaf: one child, the other empty.
+        let ([lo, hi], count) = boxed(&nodes[0]);
+        let empty = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+        out.push(Wide { lo: [lo, empty.0], hi: [hi, empty.1], child: [nodes[0].first_or_right, 0], count: [count, 0] });
+        return out;
+    }
+    fn rec(nodes: &[Node], i: usize, out: &mut Vec<Wide>) -> u32 {
+        let me = out.len();
+        let kids = [i + 1, nodes[i].first_or_right as usize];
+        let mut w = Wide { lo: [[0.0; 3]; 2], hi: [[0.0; 3]; 2], child: [0; 2], count: [0; 2] };
+        for (k, &c) in kids.iter().enumerate() {
+            w.lo[k] = nodes[c].bmin.map(f32_down);
+            w.hi[k] = nodes[c].bmax.map(f32_up);
+            if nodes[c].count > 0 {
+                w.child[k] = nodes[c].first_or_right;
+                w.count[k] = nodes[c].count;
+            }
+        }
+        out.push(w);
+        for (k, &c) in kids.iter().enumerate() {
+            if nodes[c].count == 0 {
+                let j = rec(nodes, c, out);
+                out[me].child[k] = j;
+            }
+        }
+        me as u32
+    }
+    rec(nodes, 0, &mut out);
+    out
+}
+
+/// Closest point of a usable triangle to `p`: Voronoi regions of the vertices, edges and face.
+#[inline(always)]
+fn near_tri(t: &Tri, p: V3) -> Near {
+    let ap = sub(p, t.a);
+    let d1 = dot(t.ab, ap);
+    let d2 = dot(t.ac, ap);
+    let point = |v: f64, w: f64| add(t.a, add(scale(t.ab, v), scale(t.ac, w)));
+    let dist2 = |v: f64, w: f64| {
+        let q = sub(p, point(v, w));
+        dot(q, q)
+    };
+    let mk = |region: Region, v: f64, w: f64| Near { d2: dist2(v, w), id: t.id, region, v, w };
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return mk(4, 0.0, 0.0);
+    }
+    let d3 = d1 - t.aa;
+    let d4 = d2 - t.bc;
+    if d3 >= 0.0 && d4 <= d3 {
+        return mk(5, 1.0, 0.0);
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return mk(1, d1 / t.aa, 0.0);
+    }
+    let d5 = d1 - t.bc;
+    let d6 = d2 - t.cc;
+    if d6 >= 0.0 && d5 <= d6 {
+        return mk(6, 0.0, 1.0);
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return mk(3, 0.0, d2 / t.cc);
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && d4 - d3 >= 0.0 && d5 - d6 >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return mk(2, 1.0 - w, w);
+    }
+    let inv = 1.0 / (va + vb + vc);
+    let h = dot(ap, t.n);
+    Near { d2: h * h, id: t.id, region: 0, v: vb * inv, w: vc * inv }
+}
+
+/// A permutation of `points` along a 63-bit Morton curve over their bounding box.
+pub fn morton_order(points: &[V3]) -> Vec<u32> {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in points {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let ext = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f64, f64::max);
+    let s = if ext > 0.0 { ((1u64 << 21) - 1) as f64 / ext } else { 0.0 };
+    let mut keyed: Vec<(u64, u32)> = points
+        .par_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let q = |k: usize| (((p[k] - lo[k]) * s) as u64).min((1 << 21) - 1);
+            (spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2, i as u32)
+        })
+        .collect();
+    keyed.par_sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
+/// Spread the low 21 bits of `x` to every third bit.
+#[inline]
+fn spread(mut x: u64) -> u64 {
+    x &= 0x1F_FFFF;
+    x = (x | x << 32) & 0x1F00000000FFFF;
+    x = (x | x << 16) & 0x1F0000FF0000FF;
+    x = (x | x << 8) & 0x100F00F00F00F00F;
+    x = (x | x << 4) & 0x10C30C30C30C30C3;
+    x = (x | x << 2) & 0x1249249249249249;
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Counter;
+
+    /// A bumpy height field over the unit square: z = h(i, j), 2 n² triangles, normals +z-ish.
+    fn bumpy(n: usize, seed: u64) -> Mesh {
+        height_field(n, seed, 0.05, 0.0)
+    }
+
+    /// z = amp·N(0,1) per vertex + wave·sin(3x)·cos(2y).
+    fn height_field(n: usize, seed: u64, amp: f64, wave: f64) -> Mesh {
+        let rng = Counter::new(seed, 0);
+        let mut v = Vec::new();
+        for j in 0..=n {
+            for i in 0..=n {
+                let k = (j * (n + 1) + i) as u64;
+                let (x, y) = (i as f64 / n as f64, j as f64 / n as f64);
+                v.push([x, y, amp * rng.normal(k, 0) + wave * (3.0 * x).sin() * (2.0 * y).cos()]);
+            }
+        }
+        let w = (n + 1) as u32;
+        let mut t = Vec::new();
+        for j in 0..n as u32 {
+            for i in 0..n as u32 {
+                let a = j * w + i;
+                t.push([a, a + 1, a + w + 1]);
+                t.push([a, a + w + 1, a + w]);
+            }
+        }
+        Mesh::new(v, t).unwrap()
+    }
+
+    /// Brute force by a different route: project on the plane, keep it if inside (barycentric
+    /// by areas), else the nearest of the three segments.
+    fn brute(m: &Mesh, p: V3) -> (f64, V3) {
+        let mut best = (f64::INFINITY, [0.0; 3]);
+        for t in 0..m.triangles.len() {
+            let [a, b, c] = m.corners(t);
+            let n = m.face_normal(t);
+            let q = sub(p, scale(n, dot(sub(p, a), n)));
+            let inside = [(a, b), (b, c), (c, a)].iter().all(|&(u, v)| dot(cross(sub(v, u), sub(q, u)), n) >= 0.0);
+            let mut cands = vec![];
+            if inside {
+                cands.push(q);
+            }
+            for (u, v) in [(a, b), (b, c), (c, a)] {
+                let e = sub(v, u);
+                let s = (dot(sub(p, u), e) / dot(e, e)).clamp(0.0, 1.0);
+                cands.push(add(u, scale(e, s)));
+            }
+            for c in cands {
+                let d = norm(sub(p, c));
+                if d < best.0 {
+                    best = (d, c);
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn agrees_with_brute_force_and_is_hint_independent() {
+        let m = bumpy(6, 1);
+        let idx = ClosestIndex::from_mesh(m.clone()).unwrap();
+        let rng = Counter::new(9, 1);
+        let mut seen = [0usize; 3];
+        for k in 0..3000u64 {
+            let p = [rng.uniform(k, 0) * 1.4 - 0.2, rng.uniform(k, 1) * 1.4 - 0.2, rng.normal(k, 2) * 0.2];
+            let (d, c) = brute(&m, p);
+            let h = idx.closest(p, f64::INFINITY, u32::MAX).unwrap();
+            assert!((h.signed_distance.abs() - d).abs() < 1e-12, "point {k}");
+            assert!(norm(sub(h.point, c)) < 1e-9, "point {k}");
+            for hint in [0u32, 17, 71] {
+                assert_eq!(idx.closest(p, f64::INFINITY, hint), Some(h));
+            }
+            seen[feature_of(h.region) as usize] += 1;
+        }
+        assert!(seen.iter().all(|&s| s > 100), "{seen:?}");
+    }
+
+    #[test]
+    fn max_distance_and_batch() {
+        let idx = ClosestIndex::from_mesh(bumpy(4, 2)).unwrap();
+        let pts = vec![[0.5, 0.5, 3.0], [0.5, 0.5, 0.4], [0.3, 0.2, -0.5]];
+        let got = idx.closest_many(&pts, 1.0).unwrap();
+        assert!(got[0].is_none());
+        assert!(got[1].unwrap().signed_distance > 0.0);
+        assert!(got[2].unwrap().signed_distance < 0.0);
+        assert!(idx.closest_many(&pts, -1.0).is_err());
+    }
+
+    #[test]
+    fn walk_reaches_the_nearest_on_a_smooth_surface() {
+        let idx = ClosestIndex::from_mesh(height_field(20, 3, 0.0, 0.1)).unwrap();
+        let p = [0.71, 0.33, 0.02];
+        let exact = idx.closest(p, f64::INFINITY, u32::MAX).unwrap();
+        // Start two triangles away.
+        let n1 = idx.topology.neighbor[exact.triangle as usize].into_iter().find(|&o| o != NO_NEIGHBOR).unwrap();
+        let n2 = idx.topology.neighbor[n1 as usize].into_iter().find(|&o| o != NO_NEIGHBOR && o != exact.triangle).unwrap();
+        let w = idx.walk(p, n2, 16).unwrap();
+        assert_eq!(w.id, exact.triangle);
+    }
+}
