@@ -182,5 +182,5 @@ def add_focus_section(rep: HtmlReport, doc: dict, fig_dir: Optional[Path], prefi
 def _embed_pngs(rep: HtmlReport, fig_dir: Optional[Path], id_prefix: str, caption: str) -> None:
     if fig_dir is None or not Path(fig_dir).is_dir():
         return
-    for k, png in enumerate(sorted(Path(fig_dir).glob("*.png"))):
-        rep.figure(f"{id_prefix}-{k}", png, f"{caption}: {png.stem}")
+    for png in sorted(Path(fig_dir).glob("*.png")):
+        rep.figure(f"{id_prefix}-{png.stem}", png, f"{caption}: {png.stem}")

@@ -45,17 +45,24 @@ def _truth_section(rep: HtmlReport, truth: dict, prefix: str) -> None:
               ["quantity", "value"], [["rotation error (°)", b["rotation_deg"]],
                                       ["max displacement on the collector (mm)", b["max_displacement_mm"]]])
     de = truth["deviation_error"]
-    rep.table(f"{prefix}truth-deviation", "Measured minus true deviation of every analysed point",
-              ["quantity", "value"], [["mean (mm)", de["mean_mm"]], ["σ (mm)", de["sigma_mm"]], ["points", de["points"]]])
+    rep.table(f"{prefix}truth-deviation", "Measured minus true deviation of every analysed point (same alignment)",
+              ["quantity", "value"], [["mean (mm)", de["mean_mm"]], ["σ (mm)", de["sigma_mm"]],
+                                      ["median |error| (mm)", de["median_abs_mm"]], ["points", de["points"]]])
+    rep.paragraph("The best-fit is rigid; the as-built shape is not. Part of the planted deviation (focal lengths, "
+                  "dents) is absorbed by the alignment, as it was in the paper. 'As aligned' columns apply the "
+                  "best-fit's alignment to the truth, isolating what the measurement itself adds.", cls="note")
     rep.table(f"{prefix}truth-dents", "Planted dents: mean deviation within half the dent radius",
-              ["centre (y, z) m", "radius (m)", "amplitude (mm)", "points", "true mean (mm)", "measured mean (mm)"],
+              ["centre (y, z) m", "radius (m)", "amplitude (mm)", "points", "true mean (mm)",
+               "true mean as aligned (mm)", "measured mean (mm)"],
               [[f"({d['center_yz_m'][0]:.2f}, {d['center_yz_m'][1]:.2f})", d["radius_m"], d["amplitude_mm"], d["points"],
-                d["true_mean_deviation_mm"], d["measured_mean_deviation_mm"]] for d in truth["dents"]])
+                d["true_mean_deviation_mm"], d["true_mean_deviation_as_aligned_mm"], d["measured_mean_deviation_mm"]]
+               for d in truth["dents"]])
     rep.table(f"{prefix}truth-focus", "Focal length per strip: planted, same fit on noise-free points, measured",
-              ["z (m)", "planted f (mm)", "noise-free fit f (mm)", "measured f (mm)", "σ (mm)", "error (mm)"],
+              ["z (m)", "planted f (mm)", "noise-free fit f (mm)", "noise-free as aligned (mm)", "measured f (mm)",
+               "σ (mm)", "error vs noise-free as aligned (mm)", "error vs planted (mm)"],
               [[f["z_m"], f["planted_focal_length_mm"], f["noise_free_fit_focal_length_mm"],
-                f["measured_focal_length_mm"], f["measured_sigma_mm"], f["error_vs_noise_free_mm"]]
-               for f in truth["focus"]])
+                f["noise_free_fit_as_aligned_mm"], f["measured_focal_length_mm"], f["measured_sigma_mm"],
+                f["error_vs_noise_free_as_aligned_mm"], f["error_vs_planted_mm"]] for f in truth["focus"]])
 
 
 def _run_section(rep: HtmlReport, study) -> None:

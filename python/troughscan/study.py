@@ -108,7 +108,7 @@ def _jsonable(obj):
 
 
 def _write_case_files(case: CaseResult, out: Path, *, figures: bool) -> None:
-    from .deviation_maps import write_deviation_figures
+    from .deviation_maps import save_deviation_maps
     from .registration import plot_residual_histograms, write_registration_json
 
     (out / "registration").mkdir(parents=True, exist_ok=True)
@@ -120,7 +120,8 @@ def _write_case_files(case: CaseResult, out: Path, *, figures: bool) -> None:
     (out / "focus").mkdir(parents=True, exist_ok=True)
     if figures:
         plot_residual_histograms(case.registration, out / "registration" / "residual_histograms.png")
-        write_deviation_figures(case.inspection, case.inspection.aligned(case.cloud), out / "inspection")
+        save_deviation_maps(out / "inspection", case.inspection.aligned(case.cloud), case.inspection,
+                            uncertainty_mm=case.registration.uncertainty_mm)
         case.focus.save(out / "focus")
     else:
         case.focus.save_json(out / "focus" / "focus.json")
@@ -232,10 +233,16 @@ def run_case(name: str, cfg: StudyConfig, collector: Collector, scanner: Scanner
 
 
 def _collector_box(collector: Collector, margin: float):
-    """World box around the structure (m): what the paper cropped to before its analyses."""
+    """World box around the structure (m): what the paper cropped to before its analyses.
+
+    The floor is cut off (8 cm above it): the lowest rib edges come within ~15 cm of the floor,
+    inside the best-fit's ±20 cm gate, and floor points would pull the fit.
+    """
     from .registration import collector_region
 
-    return collector_region(collector.to_dict(), margin=margin)
+    lo, hi = collector_region(collector.to_dict(), margin=margin)
+    lo[1] = max(lo[1], -collector.vertex_height + 0.08)
+    return lo, hi
 
 
 def _merged_truth(scans, T_world_scan, region):
@@ -276,41 +283,61 @@ def _truth(name, scans, reg, ins, foc, reference, truth_points, truth_parts, ali
     T_collector_world = T_true[ref] @ invert(scans[ref].T_world_scan)
     bestfit = _pose_error(ins.T_reference_cloud, T_collector_world, apply(invert(T_collector_world), probe))
 
-    # Deviation truth: signed distance of the noise-free hit points to the reference.
-    index = _reference_index(ins, reference)
-    cp = index.closest_points(truth_points)
-    true_dev = cp.signed_distance
+    # Deviation truth: signed distance of the noise-free hit points to the reference, both with
+    # the ideal alignment and with the alignment the best-fit found (which absorbs part of the
+    # as-built shape: the rigid fit of a non-rigid deviation). "measured − as aligned" is then
+    # what the measurement itself (noise, artifacts, registration) adds.
+    T_align_error = ins.T_reference_cloud @ invert(T_collector_world)
+    truth_aligned = apply(T_align_error, truth_points)
+    index = _reference_index(reference)
+    true_dev = index.closest_points(truth_points).signed_distance
+    true_dev_aligned = index.closest_points(truth_aligned).signed_distance
+    ys, zs, _ = collector.surface_coordinates(truth_points)
     dents = []
     for d in as_built.dents:
         yc, zc = d.center_yz
-        # Points whose surface coordinate lies within half the dent radius of its centre.
-        ys, zs, _ = collector.surface_coordinates(truth_points)
+        # Rear-face points whose surface coordinates lie within half the dent radius of its centre.
         arc = np.abs(collector.arc_length(ys) - collector.arc_length(np.asarray(yc)))
         inside = (np.hypot(arc, zs - zc) < 0.5 * d.radius) & ins.analyzed & (truth_parts == Part.REAR)
-        dents.append({"center_yz_m": [yc, zc], "radius_m": d.radius, "amplitude_mm": 1e3 * d.amplitude,
-                      "points": int(inside.sum()),
-                      "true_mean_deviation_mm": 1e3 * float(np.mean(true_dev[inside])) if inside.any() else None,
-                      "measured_mean_deviation_mm": 1e3 * float(np.nanmean(ins.deviation[inside])) if inside.any() else None})
-    analyzed = ins.analyzed & np.isfinite(ins.deviation)
-    err = ins.deviation[analyzed] - true_dev[analyzed]
+        n = int(inside.sum())
 
-    # Focal lengths: planted, the same fit on the noise-free truth points, and the measurement.
-    truth_fit = strip_focus(truth_points, **{**fkw, "alignment_displacement": 0.0})
+        def mean_mm(v):
+            return 1e3 * float(np.nanmean(v[inside])) if n else None
+
+        dents.append({"center_yz_m": [yc, zc], "radius_m": d.radius, "amplitude_mm": 1e3 * d.amplitude, "points": n,
+                      "true_mean_deviation_mm": mean_mm(true_dev),
+                      "true_mean_deviation_as_aligned_mm": mean_mm(true_dev_aligned),
+                      "measured_mean_deviation_mm": mean_mm(ins.deviation),
+                      "measured_sigma_mm": 1e3 * float(np.nanstd(ins.deviation[inside])) if n else None})
+    analyzed = ins.analyzed & np.isfinite(ins.deviation) & np.isfinite(true_dev_aligned)
+    err = ins.deviation[analyzed] - true_dev_aligned[analyzed]
+
+    # Focal lengths: planted; the same fit on the noise-free points (ideal alignment, and as
+    # aligned), ribs removed by their labels and no outlier clipping (noise-free, a dent would
+    # otherwise be clipped as an outlier while the measurement cannot tell it from noise); the
+    # measurement.
+    truth_kw = {**fkw, "alignment_displacement": 0.0, "parts": truth_parts, "sigma_clip": None}
+    fit_ideal = strip_focus(truth_points, **truth_kw)
+    fit_aligned = strip_focus(truth_aligned, **truth_kw)
     strips = []
-    for row, trow in zip(foc.rows, truth_fit.rows):
+    for row, ideal, al in zip(foc.strips, fit_ideal.strips, fit_aligned.strips):
         strips.append({"z_m": row.z_m, "planted_focal_length_mm": 1e3 * float(as_built.focal_length_at(row.z_m)),
-                       "noise_free_fit_focal_length_mm": trow.focal_length_mm,
+                       "noise_free_fit_focal_length_mm": ideal.focal_length_mm,
+                       "noise_free_fit_as_aligned_mm": al.focal_length_mm,
                        "measured_focal_length_mm": row.focal_length_mm,
                        "measured_sigma_mm": row.focal_length_sigma_mm,
-                       "error_vs_noise_free_mm": row.focal_length_mm - trow.focal_length_mm})
+                       "error_vs_noise_free_as_aligned_mm": row.focal_length_mm - al.focal_length_mm,
+                       "error_vs_planted_mm": row.focal_length_mm - 1e3 * float(as_built.focal_length_at(row.z_m))})
     return {"registration": poses, "bestfit": bestfit, "dents": dents, "focus": strips,
             "deviation_error": {"mean_mm": 1e3 * float(err.mean()), "sigma_mm": 1e3 * float(err.std()),
-                                "points": int(err.size)},
+                                "median_abs_mm": 1e3 * float(np.median(np.abs(err))), "points": int(err.size),
+                                "note": "measured minus true deviation of the analysed points, both at the "
+                                        "best-fit alignment"},
             "as_built": as_built.to_dict()}
 
 
-def _reference_index(ins, reference):
-    """The MeshIndex of the prepared reference the inspection used (signed by its normals)."""
+def _reference_index(reference):
+    """The MeshIndex of the reference prepared as the inspection prepares it (same sign)."""
     from .inspection import prepare_reference
 
     _, index, _ = prepare_reference(reference, warn=False)
