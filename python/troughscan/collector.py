@@ -444,7 +444,7 @@ class Collector:
             n += FV.shape[0]
         return np.concatenate(verts), np.concatenate(tris), np.concatenate(parts)
 
-    def _structure_extent(self) -> np.ndarray:
+    def structure_extent(self) -> np.ndarray:
         """``[[x_min, y_min], [x_max, y_max]]`` of the structure's cross-section (m)."""
         y = np.linspace(-0.5 * self.aperture, 0.5 * self.aperture, 2001)
         prof = np.column_stack([self.surface_x(y), y])
@@ -453,7 +453,7 @@ class Collector:
         return np.stack([pts.min(axis=0), pts.max(axis=0)])
 
     def _check_room(self) -> None:
-        (x_min, y_min), (x_max, y_max) = self._structure_extent()
+        (x_min, y_min), (x_max, y_max) = self.structure_extent()
         half_l = 0.5 * self.length
         if y_min <= -self.vertex_height:
             raise InputError("vertex_height", f"the structure reaches y = {y_min:.4f} m, below the "

@@ -766,6 +766,8 @@ def add_focus_subcommand(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--bootstrap", type=int, default=0, metavar="B",
                    help="bootstrap resamples per strip to check σ (0: off)")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    p.add_argument("--units", choices=("m", "mm"), default=None, help="units of the cloud file (default metres)")
+    p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run_focus_cli)
     return p
 
@@ -773,9 +775,9 @@ def add_focus_subcommand(subparsers) -> argparse.ArgumentParser:
 def run_focus_cli(args: argparse.Namespace) -> int:
     """Run ``troughscan focus``; returns 0 when every strip was fitted, 1 when some failed (their
     rows carry the error; every file is written anyway)."""
-    from .io.ply import read_points_ply
+    from .io.scans import read_points
 
-    cloud, props = read_points_ply(args.cloud)
+    cloud, props = read_points(args.cloud, units=args.units)
     table = strip_focus(cloud, z=args.z, width=args.width,
                         nominal_focal_length=args.nominal_focal_length,
                         rear_offset=args.rear_offset,
@@ -783,6 +785,7 @@ def run_focus_cli(args: argparse.Namespace) -> int:
                         parts=props.get("part"), sigma_clip=args.sigma_clip,
                         bootstrap=args.bootstrap, seed=args.seed)
     paths = table.save(args.out)
-    print(table.summary())
-    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    if not args.quiet:
+        print(table.summary())
+        print("wrote " + ", ".join(str(p) for p in paths.values()))
     return 0 if all(s.ok for s in table) else 1

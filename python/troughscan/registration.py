@@ -50,6 +50,9 @@ SCHEMES = ("multiview", "star")
 #: +20 mm; the paper's colour maps span ±20 mm) and are left out of the statistics (m).
 RESIDUAL_GATE = 0.02
 
+#: Height above the floor below which :func:`collector_region` cuts (m).
+FLOOR_CLEARANCE = 0.08
+
 
 # ----------------------------------------------------------------------------------------------
 # Preparing one scan
@@ -683,13 +686,18 @@ def write_registration_json(reg: Registration, path, files: Optional[Sequence[st
 
 def collector_region(collector_dict: dict, margin: float = 0.1):
     """World-frame box around the collector structure described by a campaign's ``collector``
-    entry (m), with ``margin``: the paper's overlap statistics and merged cloud are of the trough."""
+    entry (m), with ``margin``: the paper's overlap statistics and merged cloud are of the trough.
+
+    The floor is cut off (8 cm above it): the lowest rib edges come within ~15 cm of the floor,
+    inside the inspection's ±20 cm gate, and floor points would pull the best-fit.
+    """
     from .collector import Collector
 
     c = Collector.from_dict(collector_dict)
-    (x0, y0), (x1, y1) = c._structure_extent()
+    (x0, y0), (x1, y1) = c.structure_extent()
     half = 0.5 * c.length
-    return (np.array([x0 - margin, y0 - margin, -half - margin]), np.array([x1 + margin, y1 + margin, half + margin]))
+    y_lo = max(y0 - margin, -c.vertex_height + FLOOR_CLEARANCE)
+    return (np.array([x0 - margin, y_lo, -half - margin]), np.array([x1 + margin, y1 + margin, half + margin]))
 
 
 def add_register_subcommand(subparsers) -> argparse.ArgumentParser:
@@ -700,7 +708,8 @@ def add_register_subcommand(subparsers) -> argparse.ArgumentParser:
                     "it), register every scan into the reference scan's frame and write DIR/merged.ply "
                     "(world frame, 'scan' property, 0-based), DIR/registration.json and "
                     "DIR/residual_histograms.png.")
-    p.add_argument("campaign", metavar="CAMPAIGN.json")
+    p.add_argument("campaign", metavar="CAMPAIGN.json",
+                   help="campaign JSON, or a multi-scan file (E57) whose header poses are the approximate poses")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--reference", type=int, default=1, metavar="K",
                    help="0-based index of the reference scan (default 1: the paper's scan 2)")
@@ -717,9 +726,19 @@ def add_register_subcommand(subparsers) -> argparse.ArgumentParser:
 
 
 def _load_campaign(path: Path):
+    """Scans and approximate poses from a campaign JSON, or from a multi-scan file (E57: the poses
+    in its header are the approximate poses). Scan files may be any format of :mod:`troughscan.io`;
+    an entry with ``"scan_index": k`` takes the k-th scan of its file."""
     from .errors import FileFormatError
-    from .io.ply import read_scan_ply
+    from .io.scans import read_scans
 
+    if path.suffix.lower() != ".json":
+        scans = read_scans(path)
+        if len(scans) < 2:
+            raise FileFormatError(path, f"holds {len(scans)} scan(s): registration needs at least two")
+        for s in scans:
+            _fill_grid_shape(s)
+        return {}, scans, [f"{path.name}#{k}" for k in range(len(scans))]
     try:
         doc = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
@@ -727,12 +746,17 @@ def _load_campaign(path: Path):
     entries = doc.get("scans") if isinstance(doc, dict) else None
     if not isinstance(entries, list) or not entries:
         raise FileFormatError(path, "expected {\"scans\": [{\"file\", \"T_world_scan_approx\"}, ...]}")
-    scans, files = [], []
+    scans, files, cache = [], [], {}
     for k, e in enumerate(entries):
         if not isinstance(e, dict) or "file" not in e:
             raise FileFormatError(path, f"scans[{k}] lacks 'file'")
         f = (path.parent / e["file"]).resolve()
-        scan = read_scan_ply(f)
+        if f not in cache:
+            cache[f] = read_scans(f)
+        index = int(e.get("scan_index", 0))
+        if not 0 <= index < len(cache[f]):
+            raise FileFormatError(path, f"scans[{k}]: {e['file']} has no scan {index}")
+        scan = cache[f][index]
         T = e.get("T_world_scan_approx", e.get("T_world_scan_approximate"))
         if T is None:
             raise FileFormatError(path, f"scans[{k}] lacks 'T_world_scan_approx'")
@@ -740,11 +764,15 @@ def _load_campaign(path: Path):
         if T.shape != (4, 4) or not np.isfinite(T).all():
             raise FileFormatError(path, f"scans[{k}].T_world_scan_approx is not a finite 4x4 matrix")
         scan.T_world_scan = T
-        if scan.grid_shape is None and scan.row is not None:
-            scan.grid_shape = (int(scan.row.max()) + 1, int(scan.col.max()) + 1)
+        _fill_grid_shape(scan)
         scans.append(scan)
-        files.append(e["file"])
+        files.append(e["file"] if "scan_index" not in e else f"{e['file']}#{index}")
     return doc, scans, files
+
+
+def _fill_grid_shape(scan: Scan) -> None:
+    if scan.grid_shape is None and scan.row is not None and len(scan):
+        scan.grid_shape = (int(scan.row.max()) + 1, int(scan.col.max()) + 1)
 
 
 def run_register_cli(args: argparse.Namespace) -> int:
@@ -766,7 +794,7 @@ def run_register_cli(args: argparse.Namespace) -> int:
                              residual_region=region, seed=args.seed, progress=bar)
     t1 = time.perf_counter()
     pts, ids = merge_scans(scans, reg.T_world_scan, region=region, stride=max(1, args.merge_stride))
-    inputs = [path.parent / f for f in files]
+    inputs = [path] + [path.parent / f.split("#")[0] for f in files]
     write_points_ply(out / "merged.ply", pts, {"scan": ids}, inputs=inputs,
                      comments=["troughscan registered campaign", "frame: world (reference scan's pose), metres",
                                f"reference_scan {reg.reference} (0-based)"])

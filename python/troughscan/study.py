@@ -233,16 +233,10 @@ def run_case(name: str, cfg: StudyConfig, collector: Collector, scanner: Scanner
 
 
 def _collector_box(collector: Collector, margin: float):
-    """World box around the structure (m): what the paper cropped to before its analyses.
-
-    The floor is cut off (8 cm above it): the lowest rib edges come within ~15 cm of the floor,
-    inside the best-fit's ±20 cm gate, and floor points would pull the fit.
-    """
+    """World box around the structure, floor cut off (m): what the paper cropped to."""
     from .registration import collector_region
 
-    lo, hi = collector_region(collector.to_dict(), margin=margin)
-    lo[1] = max(lo[1], -collector.vertex_height + 0.08)
-    return lo, hi
+    return collector_region(collector.to_dict(), margin=margin)
 
 
 def _merged_truth(scans, T_world_scan, region):

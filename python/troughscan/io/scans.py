@@ -145,6 +145,23 @@ def read_cloud(path, units=None, *, stride: int = 1, max_bytes=None) -> Scan:
     return scans[0] if len(scans) == 1 else merge_scans(scans)
 
 
+def read_points(path, units=None, *, stride: int = 1, max_bytes=None) -> tuple[np.ndarray, dict]:
+    """Read any cloud file as world-frame points and per-point properties.
+
+    Returns ``(points, properties)``: ``(N, 3)`` float64 in the world frame (each scan mapped by its
+    pose; m) and a dict name → ``(N,)`` array of the per-point properties the file carries
+    (``intensity``, ``row``, ``col``, ``part``, …). What every CLI command that takes a cloud uses.
+    """
+    scan = read_cloud(path, units, stride=stride, max_bytes=max_bytes)
+    n = len(scan)
+    props = {k: v for k, v in scan.extra.items() if isinstance(v, np.ndarray) and v.shape == (n,)}
+    for name in ("intensity", "row", "col"):
+        v = getattr(scan, name)
+        if v is not None:
+            props[name] = np.asarray(v)
+    return scan.points_world(), props
+
+
 def subsample(scan: Scan, stride: int) -> Scan:
     """Every ``stride``-th point of ``scan`` with all its per-point data (a new Scan)."""
     sl = slice(None, None, check_stride(stride))
