@@ -73,7 +73,7 @@ class Material:
         Its noise factor is calibrated so that overlapping scans of the paper campaign disagree
         with σ ≈ 3 mm, as in the paper's Table 3 ("a few times the nominal", §2.2).
         """
-        return cls(reflectance=0.5, noise_factor=14.5, specular=Specular())
+        return cls(reflectance=0.5, noise_factor=12.5, specular=Specular())
 
     def to_core(self) -> dict:
         sp = None
