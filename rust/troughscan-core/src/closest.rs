@@ -110,12 +110,12 @@ impl Near {
 const PRUNE: f64 = 1.0 + 1e-9;
 
 /// Deepest hierarchy a query's stack can hold.
-const MAX_DEPTH: usize = 128;
+const MAX_DEPTH: usize = 64;
 
 /// The BVH of a mesh prepared for closest-point queries, with the pseudo-normals of its features.
 #[derive(Clone, Debug)]
 pub struct ClosestIndex {
-    /// The hierarchy, two children per node with both boxes in the parent (one cache line).
+    /// The hierarchy, four children per node with their boxes in the parent.
     nodes: Vec<Wide>,
     /// Triangles in BVH leaf order.
     tris: Vec<Tri>,
@@ -239,24 +239,43 @@ impl ClosestIndex {
 
     /// Exact nearest triangle within `sqrt(bound2)`, starting from `best` (which must be a true
     /// candidate or [`Near::NONE`]).
-    pub(crate) fn nearest_from(&self, p: V3, mut best: Near, bound2: f64) -> Near {
+    pub(crate) fn nearest_from(&self, p: V3, best: Near, bound2: f64) -> Near {
+        // One traversal stack per thread, reused: clearing 2 KB per query would cost as much as a
+        // third of the query.
+        thread_local! {
+            static STACK: std::cell::RefCell<Vec<(u32, f64)>> = std::cell::RefCell::new(vec![(0, 0.0); (W - 1) * MAX_DEPTH]);
+        }
+        STACK.with(|s| self.nearest_with(p, best, bound2, &mut s.borrow_mut()))
+    }
+
+    fn nearest_with(&self, p: V3, mut best: Near, bound2: f64, stack: &mut [(u32, f64)]) -> Near {
         let mut limit = best.d2.min(bound2);
-        let mut stack = [(0u32, 0.0f64); MAX_DEPTH];
+        let skip = best.id;
         let mut sp = 0usize;
         let mut cur = 0u32;
         loop {
             let node = &self.nodes[cur as usize];
-            let d = [node.box_d2(0, p), node.box_d2(1, p)];
-            let (first, second) = if d[0] <= d[1] { (0, 1) } else { (1, 0) };
-            let mut descend: Option<(u32, f64)> = None;
-            for k in [first, second] {
+            let d = node.box_d2(p);
+            // Children nearest first (insertion sort of four).
+            let mut ord = [0usize, 1, 2, 3];
+            for i in 1..W {
+                let mut j = i;
+                while j > 0 && d[ord[j]] < d[ord[j - 1]] {
+                    ord.swap(j, j - 1);
+                    j -= 1;
+                }
+            }
+            let mut inner = [0usize; W];
+            let mut n_inner = 0;
+            for &k in &ord {
+                // Sorted ascending and `limit` only shrinks: the rest are farther still.
                 if d[k] > limit * PRUNE || d[k] == f64::INFINITY {
-                    continue;
+                    break;
                 }
                 if node.count[k] > 0 {
                     let s0 = node.child[k] as usize;
                     for t in &self.tris[s0..s0 + node.count[k] as usize] {
-                        if !t.usable {
+                        if !t.usable || t.id == skip {
                             continue;
                         }
                         let h = dot(sub(p, t.a), t.n);
@@ -269,16 +288,20 @@ impl ClosestIndex {
                             limit = best.d2;
                         }
                     }
-                } else if descend.is_some() {
-                    // At most one entry per level: `MAX_DEPTH` is checked at build time.
-                    stack[sp] = (node.child[k], d[k]);
-                    sp += 1;
                 } else {
-                    descend = Some((node.child[k], d[k]));
+                    inner[n_inner] = k;
+                    n_inner += 1;
                 }
             }
-            if let Some((c, _)) = descend {
-                cur = c;
+            if n_inner > 0 {
+                // Descend into the nearest; push the others farthest first. At most W−1 entries per
+                // level: the stack holds (W−1)·MAX_DEPTH, checked at build time.
+                for m in (1..n_inner).rev() {
+                    let k = inner[m];
+                    stack[sp] = (node.child[k], d[k]);
+                    sp += 1;
+                }
+                cur = node.child[inner[0]];
                 continue;
             }
             // Pop the next box still within the bound.
@@ -394,13 +417,16 @@ impl ClosestIndex {
         let mut stack = vec![0u32];
         while let Some(i) = stack.pop() {
             let node = &self.nodes[i as usize];
-            for k in 0..2 {
+            for k in 0..W {
+                if !node.used(k) {
+                    continue;
+                }
                 let mut d2 = 0.0;
                 for a in 0..3 {
-                    let e = (node.lo[k][a] as f64 - hi[a]).max(lo[a] - node.hi[k][a] as f64).max(0.0);
+                    let e = (node.lo[a][k] as f64 - hi[a]).max(lo[a] - node.hi[a][k] as f64).max(0.0);
                     d2 += e * e;
                 }
-                if d2 > r2 || node.hi[k][0] < node.lo[k][0] {
+                if d2 > r2 {
                     continue;
                 }
                 if node.count[k] > 0 {
@@ -516,28 +542,48 @@ impl ClosestIndex {
     }
 }
 
-/// An inner node of the hierarchy holding its two children's boxes (f32, rounded outward so that
-/// each contains the float64 box: pruning stays conservative). A child is a leaf when its `count`
-/// is non-zero (`child` is then its first slot in `tris`), else an index into the node array.
+/// Children per node of the query hierarchy.
+const W: usize = 4;
+
+/// A node of the query hierarchy holding the boxes of its (up to four) children, coordinates
+/// stored per axis so the four box distances vectorise. The boxes are f32, rounded outward so
+/// that each contains the float64 box: pruning stays conservative. A child is a leaf when its
+/// `count` is non-zero (`child` is then its first slot in `tris`), else an index into the node
+/// array; an unused child has an empty box (lo = +inf, hi = −inf).
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(64))]
 struct Wide {
-    lo: [[f32; 3]; 2],
-    hi: [[f32; 3]; 2],
-    child: [u32; 2],
-    count: [u32; 2],
+    lo: [[f32; W]; 3],
+    hi: [[f32; W]; 3],
+    child: [u32; W],
+    count: [u32; W],
 }
 
 impl Wide {
-    /// Squared distance from `p` to child `k`'s box (0 inside; inf for an empty child).
+    const EMPTY: Wide = Wide { lo: [[f32::INFINITY; W]; 3], hi: [[f32::NEG_INFINITY; W]; 3], child: [0; W], count: [0; W] };
+
+    /// Squared distances from `p` to the children's boxes (0 inside; inf for an unused child).
     #[inline(always)]
-    fn box_d2(&self, k: usize, p: V3) -> f64 {
-        let mut d2 = 0.0;
+    fn box_d2(&self, p: V3) -> [f64; W] {
+        let mut d2 = [0.0; W];
         for a in 0..3 {
-            let e = (self.lo[k][a] as f64 - p[a]).max(p[a] - self.hi[k][a] as f64).max(0.0);
-            d2 += e * e;
+            for k in 0..W {
+                let e = (self.lo[a][k] as f64 - p[a]).max(p[a] - self.hi[a][k] as f64).max(0.0);
+                d2[k] += e * e;
+            }
         }
         d2
+    }
+
+    fn used(&self, k: usize) -> bool {
+        self.hi[0][k] >= self.lo[0][k]
+    }
+
+    fn set_box(&mut self, k: usize, n: &Node) {
+        for a in 0..3 {
+            self.lo[a][k] = f32_down(n.bmin[a]);
+            self.hi[a][k] = f32_up(n.bmax[a]);
+        }
     }
 }
 
@@ -572,27 +618,38 @@ fn f32_up(x: f64) -> f32 {
 /// Depth of the subtree under wide node `i`.
 fn depth(nodes: &[Wide], i: usize) -> usize {
     let n = &nodes[i];
-    1 + (0..2).filter(|&k| n.count[k] == 0 && n.hi[k][0] >= n.lo[k][0]).map(|k| depth(nodes, n.child[k] as usize)).max().unwrap_or(0)
+    1 + (0..W).filter(|&k| n.count[k] == 0 && n.used(k)).map(|k| depth(nodes, n.child[k] as usize)).max().unwrap_or(0)
 }
 
-/// Re-pack the binary BVH as [`Wide`] nodes, depth first (the root first).
+/// Re-pack the binary BVH as 4-wide [`Wide`] nodes (each takes the grandchildren of a binary
+/// node), depth first, the root first.
 fn widen(nodes: &[Node]) -> Vec<Wide> {
-    let mut out = Vec::with_capacity(nodes.len() / 2 + 1);
-    let boxed = |n: &Node| ([n.bmin.map(f32_down), n.bmax.map(f32_up)], n.count);
+    let mut out = Vec::with_capacity(nodes.len() / 3 + 1);
     if nodes[0].count > 0 {
-        // The root is a leaf: one child, the other empty.
-        let ([lo, hi], count) = boxed(&nodes[0]);
-        let empty = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-        out.push(Wide { lo: [lo, empty.0], hi: [hi, empty.1], child: [nodes[0].first_or_right, 0], count: [count, 0] });
+        let mut w = Wide::EMPTY;
+        w.set_box(0, &nodes[0]);
+        w.child[0] = nodes[0].first_or_right;
+        w.count[0] = nodes[0].count;
+        out.push(w);
         return out;
     }
     fn rec(nodes: &[Node], i: usize, out: &mut Vec<Wide>) -> u32 {
         let me = out.len();
-        let kids = [i + 1, nodes[i].first_or_right as usize];
-        let mut w = Wide { lo: [[0.0; 3]; 2], hi: [[0.0; 3]; 2], child: [0; 2], count: [0; 2] };
+        let mut kids = vec![i + 1, nodes[i].first_or_right as usize];
+        // Open inner children until there are four (or only leaves).
+        while kids.len() < W {
+            match kids.iter().position(|&c| nodes[c].count == 0) {
+                Some(j) => {
+                    let c = kids.remove(j);
+                    kids.push(c + 1);
+                    kids.push(nodes[c].first_or_right as usize);
+                }
+                None => break,
+            }
+        }
+        let mut w = Wide::EMPTY;
         for (k, &c) in kids.iter().enumerate() {
-            w.lo[k] = nodes[c].bmin.map(f32_down);
-            w.hi[k] = nodes[c].bmax.map(f32_up);
+            w.set_box(k, &nodes[c]);
             if nodes[c].count > 0 {
                 w.child[k] = nodes[c].first_or_right;
                 w.count[k] = nodes[c].count;

@@ -10,7 +10,7 @@ use troughscan_core::bestfit::{BestFit, BestFitParams};
 use troughscan_core::closest::{ClosestHit, ClosestIndex, Feature};
 use troughscan_core::CoreError;
 
-use crate::errors::{rows3, to_array2, Error, CHUNK};
+use crate::errors::{rows3, Error, CHUNK};
 use crate::mesh_index::MeshIndex;
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -54,6 +54,16 @@ fn columns(hits: &[Option<ClosestHit>]) -> (Vec<f64>, Vec<i64>, Vec<i8>, Vec<boo
         }
     }
     (d, t, f, b)
+}
+
+/// An (N, 3) float64 array as points, fast when it is C-contiguous (the usual case).
+fn points3(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<Vec<[f64; 3]>, Error> {
+    if a.as_array().ncols() == 3 {
+        if let Ok(flat) = a.as_slice() {
+            return Ok(flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect());
+        }
+    }
+    rows3(a, name)
 }
 
 fn mat4(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<[[f64; 4]; 4], Error> {
@@ -118,7 +128,7 @@ impl SurfaceIndex {
         Bound<'py, PyArray1<i8>>,
         Bound<'py, PyArray1<bool>>,
     )> {
-        let p = rows3(&points, "points")?;
+        let p = points3(&points, "points")?;
         let n = p.len();
         let mut hits = Vec::with_capacity(n);
         let mut start = 0;
@@ -134,10 +144,10 @@ impl SurfaceIndex {
             // Still validate the arguments.
             self.index.closest_many(&[], max_distance).map_err(Error)?;
         }
-        let cp: Vec<[f64; 3]> = hits.iter().map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect();
+        let cp: Vec<f64> = hits.iter().flat_map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect();
         let (d, t, f, b) = columns(&hits);
         Ok((
-            to_array2(cp).into_pyarray(py),
+            Array2::from_shape_vec((n, 3), cp).expect("n×3").into_pyarray(py),
             Array1::from(t).into_pyarray(py),
             Array1::from(d).into_pyarray(py),
             Array1::from(f).into_pyarray(py),
@@ -159,7 +169,7 @@ impl SurfaceIndex {
         exclude_boundary: bool,
         min_eigenvalue_ratio: f64,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let pts = rows3(&cloud, "cloud")?;
+        let pts = points3(&cloud, "cloud")?;
         let init = mat4(&init, "init")?;
         let params = BestFitParams { gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio };
         let idx = &self.index;
