@@ -154,6 +154,8 @@ pub struct BestFit<'a> {
     exact_next: bool,
     comp_start: Vec<u32>,
     comp: Vec<u32>,
+    /// Results of the last pass if it was exact (Morton order), else empty.
+    last_exact: Vec<PointResult>,
     pub history: Vec<Iteration>,
     pub converged: bool,
     done: bool,
@@ -163,14 +165,39 @@ pub struct BestFit<'a> {
     pub fixed_directions: Vec<[f64; 6]>,
 }
 
+/// One point's closest point at the final transform, compactly.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PointResult {
+    /// Signed distance (m); NaN beyond the gate.
+    pub signed_distance: f64,
+    /// Closest triangle; `u32::MAX` beyond the gate.
+    pub triangle: u32,
+    /// [`crate::closest::Region`] code of the closest point.
+    pub region: u8,
+    pub boundary: bool,
+}
+
+impl PointResult {
+    pub const NONE: PointResult = PointResult { signed_distance: f64::NAN, triangle: u32::MAX, region: 0, boundary: false };
+    fn of(hit: &Option<ClosestHit>) -> Self {
+        match hit {
+            Some(h) => PointResult { signed_distance: h.signed_distance, triangle: h.triangle, region: h.region, boundary: h.boundary },
+            None => Self::NONE,
+        }
+    }
+    pub fn found(&self) -> bool {
+        self.triangle != u32::MAX
+    }
+}
+
 /// The outcome: transform, per-point results (input order) and diagnostics.
 pub struct BestFitResult {
     /// `T_reference_cloud`, 4×4 row-major.
     pub transform: [[f64; 4]; 4],
     pub converged: bool,
     pub history: Vec<Iteration>,
-    /// Per point, at the final transform: closest hit within the gate (or `None`).
-    pub hits: Vec<Option<ClosestHit>>,
+    /// Per point, at the final transform: its closest point within the gate.
+    pub points: Vec<PointResult>,
     /// Per point: took part in the final pass (within the gate, not on the boundary if excluded).
     pub inlier: Vec<bool>,
     /// Rotation centre `c0` (reference frame, m) and scale `L` (m) of the parametrisation.
@@ -222,6 +249,7 @@ impl<'a> BestFit<'a> {
             exact_next: true,
             comp_start: Vec::new(),
             comp: Vec::new(),
+            last_exact: Vec::new(),
             history: Vec::new(),
             converged: false,
             done: false,
@@ -326,13 +354,14 @@ impl<'a> BestFit<'a> {
         let radius = self.radius;
         let this = &*self;
         let index = this.index;
-        let partial: Vec<(Sums, Vec<u32>)> = this
+        let partial: Vec<(Sums, Vec<u32>, Vec<PointResult>)> = this
             .points
             .par_chunks(CHUNK)
             .zip(this.hint.par_chunks(CHUNK))
             .map(|(pts, hints)| {
                 let mut s = Sums::ZERO;
                 let mut new_hints = Vec::with_capacity(pts.len());
+                let mut results = Vec::with_capacity(if exact { pts.len() } else { 0 });
                 let mut prev = u32::MAX;
                 for (&p, &h) in pts.iter().zip(hints) {
                     let q = this.apply(p);
@@ -345,6 +374,9 @@ impl<'a> BestFit<'a> {
                     } else {
                         None
                     };
+                    if exact {
+                        results.push(PointResult::of(&hit));
+                    }
                     let hit = match hit {
                         Some(hit) => hit,
                         None => {
@@ -362,16 +394,19 @@ impl<'a> BestFit<'a> {
                     let a = cross(sub(q, this.c0), n);
                     s.add_row(&[a[0] / radius, a[1] / radius, a[2] / radius, n[0], n[1], n[2]], r);
                 }
-                (s, new_hints)
+                (s, new_hints, results)
             })
             .collect();
         let mut total = Sums::ZERO;
         let mut hints = Vec::with_capacity(self.hint.len());
-        for (s, h) in partial {
+        let mut results = Vec::with_capacity(if exact { self.hint.len() } else { 0 });
+        for (s, h, r) in partial {
             total.merge(&s);
             hints.extend(h);
+            results.extend(r);
         }
         self.hint = hints;
+        self.last_exact = results;
         total
     }
 
@@ -443,37 +478,40 @@ impl<'a> BestFit<'a> {
 
     /// Per-point results at the final transform. After convergence these are the exact pass the
     /// convergence was confirmed on; otherwise a last exact pass is made here.
-    pub fn finish(self) -> BestFitResult {
+    pub fn finish(mut self) -> BestFitResult {
         let gate = self.params.gate;
         let excl = self.params.exclude_boundary;
-        let sorted: Vec<Option<ClosestHit>> = self
-            .points
-            .par_chunks(CHUNK)
-            .zip(self.hint.par_chunks(CHUNK))
-            .flat_map_iter(|(pts, hints)| {
-                let this = &self;
-                let mut prev = u32::MAX;
-                pts.iter().zip(hints).map(move |(&p, &h)| {
-                    let r = this.index.closest(this.apply(p), gate, if h != u32::MAX { h } else { prev });
-                    if let Some(hit) = &r {
-                        prev = hit.triangle;
-                    }
-                    r
-                })
-            })
-            .collect();
         let n = self.points.len();
-        let mut hits = vec![None; n];
+        let sorted: Vec<PointResult> = if self.converged && self.last_exact.len() == n {
+            std::mem::take(&mut self.last_exact)
+        } else {
+            let this = &self;
+            this.points
+                .par_chunks(CHUNK)
+                .zip(this.hint.par_chunks(CHUNK))
+                .flat_map_iter(|(pts, hints)| {
+                    let mut prev = u32::MAX;
+                    pts.iter().zip(hints).map(move |(&p, &h)| {
+                        let r = this.index.closest(this.apply(p), gate, if h != u32::MAX { h } else { prev });
+                        if let Some(hit) = &r {
+                            prev = hit.triangle;
+                        }
+                        PointResult::of(&r)
+                    })
+                })
+                .collect()
+        };
+        let mut points = vec![PointResult::NONE; n];
         let mut inlier = vec![false; n];
         for (r, &i) in sorted.into_iter().zip(self.order.iter()) {
-            inlier[i as usize] = r.is_some_and(|h| !(excl && h.boundary));
-            hits[i as usize] = r;
+            inlier[i as usize] = r.found() && !(excl && r.boundary);
+            points[i as usize] = r;
         }
         BestFitResult {
             transform: self.transform(),
             converged: self.converged,
             history: self.history,
-            hits,
+            points,
             inlier,
             centre: self.c0,
             radius: self.radius,

@@ -7,7 +7,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use troughscan_core::bestfit::{BestFit, BestFitParams};
-use troughscan_core::closest::{ClosestHit, ClosestIndex, Feature};
+use troughscan_core::closest::{feature_of, ClosestHit, ClosestIndex, Feature};
 use troughscan_core::CoreError;
 
 use crate::errors::{rows3, Error, CHUNK};
@@ -25,7 +25,11 @@ pub struct SurfaceIndex {
 }
 
 fn feature_code(h: &ClosestHit) -> i8 {
-    match h.feature() {
+    region_code(h.region)
+}
+
+fn region_code(r: troughscan_core::closest::Region) -> i8 {
+    match feature_of(r) {
         Feature::Face => 0,
         Feature::Edge => 1,
         Feature::Vertex => 2,
@@ -195,7 +199,19 @@ impl SurfaceIndex {
         out.set_item("history_step", hist(&|h| h.step).into_pyarray(py))?;
         out.set_item("history_exact", hist(&|h| h.exact as u8 as f64).into_pyarray(py))?;
         out.set_item("history_fixed", hist(&|h| h.fixed as f64).into_pyarray(py))?;
-        let (d, tri, f, b) = columns(&res.hits);
+        let n = res.points.len();
+        let (mut d, mut tri, mut f, mut b) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        for r in &res.points {
+            d.push(r.signed_distance);
+            if r.found() {
+                tri.push(r.triangle as i64);
+                f.push(region_code(r.region));
+            } else {
+                tri.push(-1);
+                f.push(-1);
+            }
+            b.push(r.boundary);
+        }
         out.set_item("signed_distance", Array1::from(d).into_pyarray(py))?;
         out.set_item("triangle", Array1::from(tri).into_pyarray(py))?;
         out.set_item("feature", Array1::from(f).into_pyarray(py))?;
