@@ -534,11 +534,12 @@ impl ClosestIndex {
                 })
             })
             .collect();
-        let mut out = vec![None; points.len()];
-        for (r, &i) in sorted.into_iter().zip(order.iter()) {
-            out[i as usize] = r;
+        // Back to input order by a parallel gather through the inverse permutation.
+        let mut rank = vec![0u32; points.len()];
+        for (k, &i) in order.iter().enumerate() {
+            rank[i as usize] = k as u32;
         }
-        Ok(out)
+        Ok(rank.par_iter().map(|&k| sorted[k as usize]).collect())
     }
 }
 

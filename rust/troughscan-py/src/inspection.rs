@@ -4,6 +4,7 @@
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
+use rayon::prelude::*;
 use pyo3::types::PyDict;
 
 use troughscan_core::bestfit::{BestFit, BestFitParams};
@@ -148,8 +149,20 @@ impl SurfaceIndex {
             // Still validate the arguments.
             self.index.closest_many(&[], max_distance).map_err(Error)?;
         }
-        let cp: Vec<f64> = hits.iter().flat_map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect();
-        let (d, t, f, b) = columns(&hits);
+        // Columns, converted in parallel by chunks.
+        let parts: Vec<(Vec<f64>, (Vec<f64>, Vec<i64>, Vec<i8>, Vec<bool>))> = py.detach(|| {
+            hits.par_chunks(1 << 16)
+                .map(|c| (c.iter().flat_map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect(), columns(c)))
+                .collect()
+        });
+        let (mut cp, mut d, mut t, mut f, mut b) = (Vec::with_capacity(3 * n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        for (c, (d1, t1, f1, b1)) in parts {
+            cp.extend(c);
+            d.extend(d1);
+            t.extend(t1);
+            f.extend(f1);
+            b.extend(b1);
+        }
         Ok((
             Array2::from_shape_vec((n, 3), cp).expect("n×3").into_pyarray(py),
             Array1::from(t).into_pyarray(py),
