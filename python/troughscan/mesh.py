@@ -154,8 +154,9 @@ class ClosestPoints:
     signed_distance : (N,) float64
         Distance to the mesh (m), positive on the side the triangle normals point to (right-hand
         rule on the vertex order), decided at edges and vertices by the angle-weighted
-        pseudo-normal; NaN beyond ``max_distance``. For the trough's scanned (rear) face the normals
-        point toward the focus, so positive means the measured point lies on the focus side.
+        pseudo-normal; NaN beyond ``max_distance``. :func:`troughscan.inspect` orients its reference
+        so that the normals face the focus (+x): there positive means the measured point lies on
+        the focus side of the reference.
     feature : (N,) int8
         :class:`Feature` of the closest point (``-1`` beyond ``max_distance``).
     boundary : (N,) bool
