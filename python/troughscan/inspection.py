@@ -190,7 +190,9 @@ class InspectionResult:
         1σ uncertainty of each parameter from the residual scatter (rad, rad, rad, m, m, m); NaN
         for a parameter in a fixed direction.
     history : dict of (iterations,) arrays
-        ``inliers``, ``rms_m``, ``mean_m``, ``step_m``, ``exact`` per iteration.
+        Per iteration: ``inliers`` (points the fit used), ``in_gate`` (points within the gate),
+        ``threshold_m`` (trimming threshold used), ``rms_m`` and ``mean_m`` (of the fitted points),
+        ``step_m``, ``exact`` (exact search rather than surface walk).
     reference : ReferenceReport
     gate : float
         The gate (m).
@@ -369,7 +371,8 @@ def _components_facing_away_from_focus(mesh: TriangleMesh) -> np.ndarray:
 # ---------------------------------------------------------------------- the best-fit
 def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterations: int = 500,
             tolerance: float = 1e-6, exclude_boundary: bool = True, parts="scanned",
-            orient: str = "fix", positive: str = "focus", min_eigenvalue_ratio: float = 1e-9) -> InspectionResult:
+            orient: str = "fix", positive: str = "focus", trim_sigma: float = 3.0,
+            min_eigenvalue_ratio: float = 1e-9) -> InspectionResult:
     """Best-fit ``cloud`` to ``reference_mesh`` and measure the signed deviation of every point.
 
     The rigid transform minimises the RMS point-to-surface distance of the points within the gate
@@ -399,6 +402,13 @@ def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterati
         boundary of the reference (beyond its rim, in the gaps around ribs). Default True.
     parts, orient, positive
         See :func:`prepare_reference`. By default positive deviations lie on the focus side.
+    trim_sigma : float
+        The fit (not the statistics) uses, from the first pass on, only the points within
+        ``trim_sigma`` robust σ (1.4826 × median |deviation| of the points within the gate, at
+        least 1 mm). Default 3: room points (floor, walls) and multipath outliers that fall within
+        the gate cannot pull the alignment, and a cloud of Gaussian noise loses only its 0.3 %
+        tails, symmetrically. ``0`` is the paper's plain least squares over every point within
+        the gate — right when the cloud holds the collector alone, as the paper's did.
     min_eigenvalue_ratio : float
         Directions of the 6×6 normal matrix with eigenvalue ≤ this × the largest are held fixed
         (reported in :attr:`InspectionResult.fixed_directions`) instead of solved for.
@@ -423,6 +433,9 @@ def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterati
     tolerance = positive_number(tolerance, "tolerance")
     if not (isinstance(max_iterations, (int, np.integer)) and max_iterations >= 1):
         raise InputError("max_iterations", f"must be an integer ≥ 1, got {max_iterations!r}")
+    trim_sigma = float(trim_sigma)
+    if not (np.isfinite(trim_sigma) and trim_sigma >= 0):
+        raise InputError("trim_sigma", f"must be ≥ 0, got {trim_sigma!r}")
     ratio = float(min_eigenvalue_ratio)
     if not 0.0 <= ratio < 1.0:
         raise InputError("min_eigenvalue_ratio", f"must be in [0, 1), got {min_eigenvalue_ratio!r}")
@@ -430,7 +443,7 @@ def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterati
     _, index, report = prepare_reference(reference_mesh, parts=parts, orient=orient, positive=positive)
     try:
         out = index._surface().best_fit(cloud, np.ascontiguousarray(T0), gate, int(max_iterations), tolerance,
-                                        bool(exclude_boundary), ratio)
+                                        bool(exclude_boundary), ratio, trim_sigma)
     except ValueError as exc:
         msg = str(exc)
         arg, _, text = msg.partition(": ")
@@ -460,7 +473,8 @@ def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterati
     if (~keep).any():
         touched = np.any(np.abs(evecs[:, ~keep]) > 1e-3, axis=1)
         psig[touched] = np.nan
-    hist = {"inliers": out["history_inliers"].astype(np.int64), "rms_m": out["history_rms"],
+    hist = {"inliers": out["history_inliers"].astype(np.int64), "in_gate": out["history_in_gate"].astype(np.int64),
+            "threshold_m": out["history_threshold"], "rms_m": out["history_rms"],
             "mean_m": out["history_mean"], "step_m": out["history_step"], "exact": out["history_exact"] > 0}
     return InspectionResult(
         T_reference_cloud=T, iterations=int(out["iterations"]), converged=bool(out["converged"]),
@@ -556,6 +570,9 @@ def add_inspect_subcommand(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--gate", type=float, default=0.20, metavar="M", help="gate (m), default 0.20")
     p.add_argument("--init", metavar="T.json", help="initial T_reference_cloud (4x4 JSON)")
     p.add_argument("--max-iterations", type=int, default=500, metavar="N")
+    p.add_argument("--trim-sigma", type=float, default=3.0, metavar="K",
+                   help="fit only points within K robust σ (default 3; 0: all points within the gate, "
+                        "the paper's plain least squares)")
     p.add_argument("--parts", choices=("scanned", "all"), default="scanned",
                    help="scanned: rear face and ribs when the mesh carries part labels (default)")
     p.add_argument("--uncertainty-mm", type=float, default=3.2, metavar="MM",
@@ -578,7 +595,7 @@ def run_inspect_cli(args: argparse.Namespace) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         result = inspect(cloud, mesh, gate=args.gate, init=init, max_iterations=args.max_iterations,
-                         parts=args.parts)
+                         parts=args.parts, trim_sigma=args.trim_sigma)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_inspection_json(out / "inspection.json", result)

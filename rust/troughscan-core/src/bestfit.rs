@@ -62,11 +62,21 @@ pub struct BestFitParams {
     pub exclude_boundary: bool,
     /// Directions with eigenvalue ≤ this fraction of the largest are held fixed.
     pub min_eigenvalue_ratio: f64,
+    /// Trim: fit only the points within `trim_sigma` robust σ (1.4826 × median |r| of the points
+    /// within the gate, from the previous pass; never below [`MIN_TRIM`]); 0 = every point within
+    /// the gate (plain least squares, the paper's setting, right for a cloud of the collector
+    /// alone).
+    pub trim_sigma: f64,
 }
+
+/// Smallest trimming threshold (m).
+pub const MIN_TRIM: f64 = 1e-3;
+/// Bins of the |residual| histogram over [0, gate] that gives the robust σ.
+const BINS: usize = 4096;
 
 impl Default for BestFitParams {
     fn default() -> Self {
-        BestFitParams { gate: 0.20, max_iterations: 200, tolerance: 1e-6, exclude_boundary: true, min_eigenvalue_ratio: 1e-9 }
+        BestFitParams { gate: 0.20, max_iterations: 200, tolerance: 1e-6, exclude_boundary: true, min_eigenvalue_ratio: 1e-9, trim_sigma: 0.0 }
     }
 }
 
@@ -78,6 +88,10 @@ pub struct Iteration {
     /// RMS and mean of their signed distances (m).
     pub rms: f64,
     pub mean: f64,
+    /// Points within the gate (the fit used `inliers` of them, after trimming).
+    pub in_gate: usize,
+    /// Trimming threshold this iteration used (m; the gate when not trimming).
+    pub threshold: f64,
     /// Length of the step taken (m, in the scaled parameters: `|(L ω, t)|`).
     pub step: f64,
     /// Correspondences came from an exact search (else from the surface walk).
@@ -156,6 +170,10 @@ pub struct BestFit<'a> {
     comp: Vec<u32>,
     /// Results of the last pass if it was exact (Morton order), else empty.
     last_exact: Vec<PointResult>,
+    /// Current trimming threshold (m).
+    threshold: f64,
+    /// Histogram of |r| of the last pass (points within the gate).
+    hist: Vec<u64>,
     pub history: Vec<Iteration>,
     pub converged: bool,
     done: bool,
@@ -225,6 +243,9 @@ impl<'a> BestFit<'a> {
         if !(params.tolerance > 0.0) {
             return Err(CoreError::invalid("tolerance", "must be > 0"));
         }
+        if !(params.trim_sigma >= 0.0 && params.trim_sigma.is_finite()) {
+            return Err(CoreError::invalid("trim_sigma", "must be ≥ 0 and finite"));
+        }
         if !(0.0..1.0).contains(&params.min_eigenvalue_ratio) {
             return Err(CoreError::invalid("min_eigenvalue_ratio", "must be in [0, 1)"));
         }
@@ -250,6 +271,8 @@ impl<'a> BestFit<'a> {
             comp_start: Vec::new(),
             comp: Vec::new(),
             last_exact: Vec::new(),
+            threshold: params.gate,
+            hist: Vec::new(),
             history: Vec::new(),
             converged: false,
             done: false,
@@ -307,7 +330,18 @@ impl<'a> BestFit<'a> {
             return Ok(false);
         }
         let exact = self.exact_next;
-        let sums = self.accumulate(exact);
+        let mut sums = self.accumulate(exact);
+        if self.params.trim_sigma > 0.0 && self.history.is_empty() && sums.n > 0 {
+            // The first pass only gives the scale: pair again (cheaply: the hints are exact and the
+            // points have not moved) with the trimming threshold it implies.
+            self.threshold = self.robust_threshold();
+            sums = self.accumulate(false);
+        }
+        let in_gate: usize = self.hist.iter().sum::<u64>() as usize;
+        let threshold = self.threshold;
+        if self.params.trim_sigma > 0.0 {
+            self.threshold = self.robust_threshold();
+        }
         if sums.n == 0 {
             self.done = true;
             let what = if self.history.is_empty() { "no point of the cloud" } else { "no point any more" };
@@ -323,7 +357,7 @@ impl<'a> BestFit<'a> {
         let (x, fixed) = self.solve(&sums);
         let step = x.norm();
         let n = sums.n as f64;
-        self.history.push(Iteration { inliers: sums.n, rms: (sums.r2 / n).sqrt(), mean: sums.r / n, step, exact, fixed: fixed.len() });
+        self.history.push(Iteration { inliers: sums.n, in_gate, threshold, rms: (sums.r2 / n).sqrt(), mean: sums.r / n, step, exact, fixed: fixed.len() });
         self.fixed_directions = fixed;
         if exact {
             self.normal_matrix = to_rows(&sums.matrix());
@@ -354,7 +388,9 @@ impl<'a> BestFit<'a> {
         let radius = self.radius;
         let this = &*self;
         let index = this.index;
-        let partial: Vec<(Sums, Vec<u32>, Vec<PointResult>)> = this
+        let threshold = this.threshold;
+        let binw = BINS as f64 / gate;
+        let partial: Vec<(Sums, Vec<u32>, Vec<PointResult>, Vec<u64>)> = this
             .points
             .par_chunks(CHUNK)
             .zip(this.hint.par_chunks(CHUNK))
@@ -362,6 +398,7 @@ impl<'a> BestFit<'a> {
                 let mut s = Sums::ZERO;
                 let mut new_hints = Vec::with_capacity(pts.len());
                 let mut results = Vec::with_capacity(if exact { pts.len() } else { 0 });
+                let mut hist = vec![0u64; BINS];
                 let mut prev = u32::MAX;
                 for (&p, &h) in pts.iter().zip(hints) {
                     let q = this.apply(p);
@@ -390,24 +427,53 @@ impl<'a> BestFit<'a> {
                         continue;
                     }
                     let r = hit.signed_distance;
+                    hist[((r.abs() * binw) as usize).min(BINS - 1)] += 1;
+                    if r.abs() > threshold {
+                        continue;
+                    }
                     let n = gradient(index, &hit, q);
                     let a = cross(sub(q, this.c0), n);
                     s.add_row(&[a[0] / radius, a[1] / radius, a[2] / radius, n[0], n[1], n[2]], r);
                 }
-                (s, new_hints, results)
+                (s, new_hints, results, hist)
             })
             .collect();
+        let mut hist = vec![0u64; BINS];
         let mut total = Sums::ZERO;
         let mut hints = Vec::with_capacity(self.hint.len());
         let mut results = Vec::with_capacity(if exact { self.hint.len() } else { 0 });
-        for (s, h, r) in partial {
+        for (s, h, r, hh) in partial {
+            for (a, b) in hist.iter_mut().zip(&hh) {
+                *a += b;
+            }
             total.merge(&s);
             hints.extend(h);
             results.extend(r);
         }
         self.hint = hints;
         self.last_exact = results;
+        self.hist = hist;
         total
+    }
+
+    /// k × robust σ of the last pass's |r| histogram (median by linear interpolation in its bin).
+    fn robust_threshold(&self) -> f64 {
+        let total: u64 = self.hist.iter().sum();
+        if total == 0 {
+            return self.params.gate;
+        }
+        let half = total as f64 / 2.0;
+        let w = self.params.gate / BINS as f64;
+        let mut acc = 0u64;
+        let mut median = self.params.gate;
+        for (b, &c) in self.hist.iter().enumerate() {
+            if (acc + c) as f64 >= half && c > 0 {
+                median = w * (b as f64 + (half - acc as f64) / c as f64);
+                break;
+            }
+            acc += c;
+        }
+        (self.params.trim_sigma * 1.4826 * median).max(MIN_TRIM).min(self.params.gate)
     }
 
     /// The exact closest triangle of `q` found from hint `h` by the surface walk, the walked

@@ -185,10 +185,11 @@ impl SurfaceIndex {
         tolerance: f64,
         exclude_boundary: bool,
         min_eigenvalue_ratio: f64,
+        trim_sigma: f64,
     ) -> PyResult<Bound<'py, PyDict>> {
         let pts = points3(&cloud, "cloud")?;
         let init = mat4(&init, "init")?;
-        let params = BestFitParams { gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio };
+        let params = BestFitParams { gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma };
         let idx = &self.index;
         let mut fit = py.detach(|| BestFit::new(idx, &pts, init, params)).map_err(Error)?;
         drop(pts);
@@ -207,6 +208,8 @@ impl SurfaceIndex {
         out.set_item("iterations", res.history.len())?;
         let hist = |f: &dyn Fn(&troughscan_core::bestfit::Iteration) -> f64| Array1::from(res.history.iter().map(f).collect::<Vec<f64>>());
         out.set_item("history_inliers", hist(&|h| h.inliers as f64).into_pyarray(py))?;
+        out.set_item("history_in_gate", hist(&|h| h.in_gate as f64).into_pyarray(py))?;
+        out.set_item("history_threshold", hist(&|h| h.threshold).into_pyarray(py))?;
         out.set_item("history_rms", hist(&|h| h.rms).into_pyarray(py))?;
         out.set_item("history_mean", hist(&|h| h.mean).into_pyarray(py))?;
         out.set_item("history_step", hist(&|h| h.step).into_pyarray(py))?;
