@@ -22,6 +22,11 @@
 //! is declared: the fit has converged only when a step computed from exact correspondences is
 //! below the tolerance, and the reported transform and deviations are those of that exact pass.
 //!
+//! **Trimming.** With `trim_sigma > 0` the fit keeps, from the first pass on, only the points
+//! within `trim_sigma` robust σ (from the median |r| of the previous pass, by a fixed-bin
+//! histogram so that it is deterministic): room points and outliers inside the gate cannot pull the
+//! alignment. `trim_sigma = 0` is the paper's plain least squares over the gate.
+//!
 //! **Weak directions.** A trough is nearly invariant to sliding along its length, and a small
 //! rotation about a z-parallel axis trades off with a vertical shift. The normal matrix is
 //! diagonalised at every step; directions whose eigenvalue is below `min_eigenvalue_ratio` of the
@@ -40,7 +45,7 @@ use crate::geom::{add, cross, dot, norm, scale, sub, V3};
 /// Points per chunk of the reduction (fixed, for thread-count independence).
 const CHUNK: usize = 8192;
 /// A step that may move a point by more than this (m) is followed by an exact search.
-pub const EXACT_MOVE: f64 = 0.01;
+pub const EXACT_MOVE: f64 = 0.05;
 /// Steps of the surface walk per point and iteration.
 const WALK_STEPS: usize = 16;
 /// Radius of the competitor lists (m): a walked point within half of it of the surface is checked
