@@ -22,6 +22,11 @@
 //! is declared: the fit has converged only when a step computed from exact correspondences is
 //! below the tolerance, and the reported transform and deviations are those of that exact pass.
 //!
+//! **Trimming.** With `trim_sigma > 0` the fit keeps, from the first pass on, only the points
+//! within `trim_sigma` robust σ (from the median |r| of the previous pass, by a fixed-bin
+//! histogram so that it is deterministic): room points and outliers inside the gate cannot pull the
+//! alignment. `trim_sigma = 0` is the paper's plain least squares over the gate.
+//!
 //! **Weak directions.** A trough is nearly invariant to sliding along its length, and a small
 //! rotation about a z-parallel axis trades off with a vertical shift. The normal matrix is
 //! diagonalised at every step; directions whose eigenvalue is below `min_eigenvalue_ratio` of the
@@ -40,7 +45,7 @@ use crate::geom::{add, cross, dot, norm, scale, sub, V3};
 /// Points per chunk of the reduction (fixed, for thread-count independence).
 const CHUNK: usize = 8192;
 /// A step that may move a point by more than this (m) is followed by an exact search.
-pub const EXACT_MOVE: f64 = 0.01;
+pub const EXACT_MOVE: f64 = 0.05;
 /// Steps of the surface walk per point and iteration.
 const WALK_STEPS: usize = 16;
 /// Radius of the competitor lists (m): a walked point within half of it of the surface is checked
@@ -62,11 +67,21 @@ pub struct BestFitParams {
     pub exclude_boundary: bool,
     /// Directions with eigenvalue ≤ this fraction of the largest are held fixed.
     pub min_eigenvalue_ratio: f64,
+    /// Trim: fit only the points within `trim_sigma` robust σ (1.4826 × median |r| of the points
+    /// within the gate, from the previous pass; never below [`MIN_TRIM`]); 0 = every point within
+    /// the gate (plain least squares, the paper's setting, right for a cloud of the collector
+    /// alone).
+    pub trim_sigma: f64,
 }
+
+/// Smallest trimming threshold (m).
+pub const MIN_TRIM: f64 = 1e-3;
+/// Bins of the |residual| histogram over [0, gate] that gives the robust σ.
+const BINS: usize = 4096;
 
 impl Default for BestFitParams {
     fn default() -> Self {
-        BestFitParams { gate: 0.20, max_iterations: 200, tolerance: 1e-6, exclude_boundary: true, min_eigenvalue_ratio: 1e-9 }
+        BestFitParams { gate: 0.20, max_iterations: 200, tolerance: 1e-6, exclude_boundary: true, min_eigenvalue_ratio: 1e-9, trim_sigma: 0.0 }
     }
 }
 
@@ -78,6 +93,10 @@ pub struct Iteration {
     /// RMS and mean of their signed distances (m).
     pub rms: f64,
     pub mean: f64,
+    /// Points within the gate (the fit used `inliers` of them, after trimming).
+    pub in_gate: usize,
+    /// Trimming threshold this iteration used (m; the gate when not trimming).
+    pub threshold: f64,
     /// Length of the step taken (m, in the scaled parameters: `|(L ω, t)|`).
     pub step: f64,
     /// Correspondences came from an exact search (else from the surface walk).
@@ -154,6 +173,12 @@ pub struct BestFit<'a> {
     exact_next: bool,
     comp_start: Vec<u32>,
     comp: Vec<u32>,
+    /// Results of the last pass if it was exact (Morton order), else empty.
+    last_exact: Vec<PointResult>,
+    /// Current trimming threshold (m).
+    threshold: f64,
+    /// Histogram of |r| of the last pass (points within the gate).
+    hist: Vec<u64>,
     pub history: Vec<Iteration>,
     pub converged: bool,
     done: bool,
@@ -163,14 +188,39 @@ pub struct BestFit<'a> {
     pub fixed_directions: Vec<[f64; 6]>,
 }
 
+/// One point's closest point at the final transform, compactly.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PointResult {
+    /// Signed distance (m); NaN beyond the gate.
+    pub signed_distance: f64,
+    /// Closest triangle; `u32::MAX` beyond the gate.
+    pub triangle: u32,
+    /// [`crate::closest::Region`] code of the closest point.
+    pub region: u8,
+    pub boundary: bool,
+}
+
+impl PointResult {
+    pub const NONE: PointResult = PointResult { signed_distance: f64::NAN, triangle: u32::MAX, region: 0, boundary: false };
+    fn of(hit: &Option<ClosestHit>) -> Self {
+        match hit {
+            Some(h) => PointResult { signed_distance: h.signed_distance, triangle: h.triangle, region: h.region, boundary: h.boundary },
+            None => Self::NONE,
+        }
+    }
+    pub fn found(&self) -> bool {
+        self.triangle != u32::MAX
+    }
+}
+
 /// The outcome: transform, per-point results (input order) and diagnostics.
 pub struct BestFitResult {
     /// `T_reference_cloud`, 4×4 row-major.
     pub transform: [[f64; 4]; 4],
     pub converged: bool,
     pub history: Vec<Iteration>,
-    /// Per point, at the final transform: closest hit within the gate (or `None`).
-    pub hits: Vec<Option<ClosestHit>>,
+    /// Per point, at the final transform: its closest point within the gate.
+    pub points: Vec<PointResult>,
     /// Per point: took part in the final pass (within the gate, not on the boundary if excluded).
     pub inlier: Vec<bool>,
     /// Rotation centre `c0` (reference frame, m) and scale `L` (m) of the parametrisation.
@@ -198,6 +248,9 @@ impl<'a> BestFit<'a> {
         if !(params.tolerance > 0.0) {
             return Err(CoreError::invalid("tolerance", "must be > 0"));
         }
+        if !(params.trim_sigma >= 0.0 && params.trim_sigma.is_finite()) {
+            return Err(CoreError::invalid("trim_sigma", "must be ≥ 0 and finite"));
+        }
         if !(0.0..1.0).contains(&params.min_eigenvalue_ratio) {
             return Err(CoreError::invalid("min_eigenvalue_ratio", "must be in [0, 1)"));
         }
@@ -222,6 +275,9 @@ impl<'a> BestFit<'a> {
             exact_next: true,
             comp_start: Vec::new(),
             comp: Vec::new(),
+            last_exact: Vec::new(),
+            threshold: params.gate,
+            hist: Vec::new(),
             history: Vec::new(),
             converged: false,
             done: false,
@@ -279,7 +335,18 @@ impl<'a> BestFit<'a> {
             return Ok(false);
         }
         let exact = self.exact_next;
-        let sums = self.accumulate(exact);
+        let mut sums = self.accumulate(exact);
+        if self.params.trim_sigma > 0.0 && self.history.is_empty() && sums.n > 0 {
+            // The first pass only gives the scale: pair again (cheaply: the hints are exact and the
+            // points have not moved) with the trimming threshold it implies.
+            self.threshold = self.robust_threshold();
+            sums = self.accumulate(false);
+        }
+        let in_gate: usize = self.hist.iter().sum::<u64>() as usize;
+        let threshold = self.threshold;
+        if self.params.trim_sigma > 0.0 {
+            self.threshold = self.robust_threshold();
+        }
         if sums.n == 0 {
             self.done = true;
             let what = if self.history.is_empty() { "no point of the cloud" } else { "no point any more" };
@@ -295,7 +362,7 @@ impl<'a> BestFit<'a> {
         let (x, fixed) = self.solve(&sums);
         let step = x.norm();
         let n = sums.n as f64;
-        self.history.push(Iteration { inliers: sums.n, rms: (sums.r2 / n).sqrt(), mean: sums.r / n, step, exact, fixed: fixed.len() });
+        self.history.push(Iteration { inliers: sums.n, in_gate, threshold, rms: (sums.r2 / n).sqrt(), mean: sums.r / n, step, exact, fixed: fixed.len() });
         self.fixed_directions = fixed;
         if exact {
             self.normal_matrix = to_rows(&sums.matrix());
@@ -326,13 +393,17 @@ impl<'a> BestFit<'a> {
         let radius = self.radius;
         let this = &*self;
         let index = this.index;
-        let partial: Vec<(Sums, Vec<u32>)> = this
+        let threshold = this.threshold;
+        let binw = BINS as f64 / gate;
+        let partial: Vec<(Sums, Vec<u32>, Vec<PointResult>, Vec<u64>)> = this
             .points
             .par_chunks(CHUNK)
             .zip(this.hint.par_chunks(CHUNK))
             .map(|(pts, hints)| {
                 let mut s = Sums::ZERO;
                 let mut new_hints = Vec::with_capacity(pts.len());
+                let mut results = Vec::with_capacity(if exact { pts.len() } else { 0 });
+                let mut hist = vec![0u64; BINS];
                 let mut prev = u32::MAX;
                 for (&p, &h) in pts.iter().zip(hints) {
                     let q = this.apply(p);
@@ -345,6 +416,9 @@ impl<'a> BestFit<'a> {
                     } else {
                         None
                     };
+                    if exact {
+                        results.push(PointResult::of(&hit));
+                    }
                     let hit = match hit {
                         Some(hit) => hit,
                         None => {
@@ -358,21 +432,53 @@ impl<'a> BestFit<'a> {
                         continue;
                     }
                     let r = hit.signed_distance;
+                    hist[((r.abs() * binw) as usize).min(BINS - 1)] += 1;
+                    if r.abs() > threshold {
+                        continue;
+                    }
                     let n = gradient(index, &hit, q);
                     let a = cross(sub(q, this.c0), n);
                     s.add_row(&[a[0] / radius, a[1] / radius, a[2] / radius, n[0], n[1], n[2]], r);
                 }
-                (s, new_hints)
+                (s, new_hints, results, hist)
             })
             .collect();
+        let mut hist = vec![0u64; BINS];
         let mut total = Sums::ZERO;
         let mut hints = Vec::with_capacity(self.hint.len());
-        for (s, h) in partial {
+        let mut results = Vec::with_capacity(if exact { self.hint.len() } else { 0 });
+        for (s, h, r, hh) in partial {
+            for (a, b) in hist.iter_mut().zip(&hh) {
+                *a += b;
+            }
             total.merge(&s);
             hints.extend(h);
+            results.extend(r);
         }
         self.hint = hints;
+        self.last_exact = results;
+        self.hist = hist;
         total
+    }
+
+    /// k × robust σ of the last pass's |r| histogram (median by linear interpolation in its bin).
+    fn robust_threshold(&self) -> f64 {
+        let total: u64 = self.hist.iter().sum();
+        if total == 0 {
+            return self.params.gate;
+        }
+        let half = total as f64 / 2.0;
+        let w = self.params.gate / BINS as f64;
+        let mut acc = 0u64;
+        let mut median = self.params.gate;
+        for (b, &c) in self.hist.iter().enumerate() {
+            if (acc + c) as f64 >= half && c > 0 {
+                median = w * (b as f64 + (half - acc as f64) / c as f64);
+                break;
+            }
+            acc += c;
+        }
+        (self.params.trim_sigma * 1.4826 * median).max(MIN_TRIM).min(self.params.gate)
     }
 
     /// The exact closest triangle of `q` found from hint `h` by the surface walk, the walked
@@ -443,37 +549,40 @@ impl<'a> BestFit<'a> {
 
     /// Per-point results at the final transform. After convergence these are the exact pass the
     /// convergence was confirmed on; otherwise a last exact pass is made here.
-    pub fn finish(self) -> BestFitResult {
+    pub fn finish(mut self) -> BestFitResult {
         let gate = self.params.gate;
         let excl = self.params.exclude_boundary;
-        let sorted: Vec<Option<ClosestHit>> = self
-            .points
-            .par_chunks(CHUNK)
-            .zip(self.hint.par_chunks(CHUNK))
-            .flat_map_iter(|(pts, hints)| {
-                let this = &self;
-                let mut prev = u32::MAX;
-                pts.iter().zip(hints).map(move |(&p, &h)| {
-                    let r = this.index.closest(this.apply(p), gate, if h != u32::MAX { h } else { prev });
-                    if let Some(hit) = &r {
-                        prev = hit.triangle;
-                    }
-                    r
-                })
-            })
-            .collect();
         let n = self.points.len();
-        let mut hits = vec![None; n];
+        let sorted: Vec<PointResult> = if self.converged && self.last_exact.len() == n {
+            std::mem::take(&mut self.last_exact)
+        } else {
+            let this = &self;
+            this.points
+                .par_chunks(CHUNK)
+                .zip(this.hint.par_chunks(CHUNK))
+                .flat_map_iter(|(pts, hints)| {
+                    let mut prev = u32::MAX;
+                    pts.iter().zip(hints).map(move |(&p, &h)| {
+                        let r = this.index.closest(this.apply(p), gate, if h != u32::MAX { h } else { prev });
+                        if let Some(hit) = &r {
+                            prev = hit.triangle;
+                        }
+                        PointResult::of(&r)
+                    })
+                })
+                .collect()
+        };
+        let mut points = vec![PointResult::NONE; n];
         let mut inlier = vec![false; n];
         for (r, &i) in sorted.into_iter().zip(self.order.iter()) {
-            inlier[i as usize] = r.is_some_and(|h| !(excl && h.boundary));
-            hits[i as usize] = r;
+            inlier[i as usize] = r.found() && !(excl && r.boundary);
+            points[i as usize] = r;
         }
         BestFitResult {
             transform: self.transform(),
             converged: self.converged,
             history: self.history,
-            hits,
+            points,
             inlier,
             centre: self.c0,
             radius: self.radius,

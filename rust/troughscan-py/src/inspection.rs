@@ -4,13 +4,14 @@
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
+use rayon::prelude::*;
 use pyo3::types::PyDict;
 
 use troughscan_core::bestfit::{BestFit, BestFitParams};
-use troughscan_core::closest::{ClosestHit, ClosestIndex, Feature};
+use troughscan_core::closest::{feature_of, ClosestHit, ClosestIndex, Feature};
 use troughscan_core::CoreError;
 
-use crate::errors::{rows3, to_array2, Error, CHUNK};
+use crate::errors::{rows3, Error, CHUNK};
 use crate::mesh_index::MeshIndex;
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -25,7 +26,11 @@ pub struct SurfaceIndex {
 }
 
 fn feature_code(h: &ClosestHit) -> i8 {
-    match h.feature() {
+    region_code(h.region)
+}
+
+fn region_code(r: troughscan_core::closest::Region) -> i8 {
+    match feature_of(r) {
         Feature::Face => 0,
         Feature::Edge => 1,
         Feature::Vertex => 2,
@@ -54,6 +59,16 @@ fn columns(hits: &[Option<ClosestHit>]) -> (Vec<f64>, Vec<i64>, Vec<i8>, Vec<boo
         }
     }
     (d, t, f, b)
+}
+
+/// An (N, 3) float64 array as points, fast when it is C-contiguous (the usual case).
+fn points3(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<Vec<[f64; 3]>, Error> {
+    if a.as_array().ncols() == 3 {
+        if let Ok(flat) = a.as_slice() {
+            return Ok(flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect());
+        }
+    }
+    rows3(a, name)
 }
 
 fn mat4(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<[[f64; 4]; 4], Error> {
@@ -118,7 +133,7 @@ impl SurfaceIndex {
         Bound<'py, PyArray1<i8>>,
         Bound<'py, PyArray1<bool>>,
     )> {
-        let p = rows3(&points, "points")?;
+        let p = points3(&points, "points")?;
         let n = p.len();
         let mut hits = Vec::with_capacity(n);
         let mut start = 0;
@@ -134,10 +149,22 @@ impl SurfaceIndex {
             // Still validate the arguments.
             self.index.closest_many(&[], max_distance).map_err(Error)?;
         }
-        let cp: Vec<[f64; 3]> = hits.iter().map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect();
-        let (d, t, f, b) = columns(&hits);
+        // Columns, converted in parallel by chunks.
+        let parts: Vec<(Vec<f64>, (Vec<f64>, Vec<i64>, Vec<i8>, Vec<bool>))> = py.detach(|| {
+            hits.par_chunks(1 << 16)
+                .map(|c| (c.iter().flat_map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect(), columns(c)))
+                .collect()
+        });
+        let (mut cp, mut d, mut t, mut f, mut b) = (Vec::with_capacity(3 * n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        for (c, (d1, t1, f1, b1)) in parts {
+            cp.extend(c);
+            d.extend(d1);
+            t.extend(t1);
+            f.extend(f1);
+            b.extend(b1);
+        }
         Ok((
-            to_array2(cp).into_pyarray(py),
+            Array2::from_shape_vec((n, 3), cp).expect("n×3").into_pyarray(py),
             Array1::from(t).into_pyarray(py),
             Array1::from(d).into_pyarray(py),
             Array1::from(f).into_pyarray(py),
@@ -158,10 +185,11 @@ impl SurfaceIndex {
         tolerance: f64,
         exclude_boundary: bool,
         min_eigenvalue_ratio: f64,
+        trim_sigma: f64,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let pts = rows3(&cloud, "cloud")?;
+        let pts = points3(&cloud, "cloud")?;
         let init = mat4(&init, "init")?;
-        let params = BestFitParams { gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio };
+        let params = BestFitParams { gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma };
         let idx = &self.index;
         let mut fit = py.detach(|| BestFit::new(idx, &pts, init, params)).map_err(Error)?;
         drop(pts);
@@ -180,12 +208,26 @@ impl SurfaceIndex {
         out.set_item("iterations", res.history.len())?;
         let hist = |f: &dyn Fn(&troughscan_core::bestfit::Iteration) -> f64| Array1::from(res.history.iter().map(f).collect::<Vec<f64>>());
         out.set_item("history_inliers", hist(&|h| h.inliers as f64).into_pyarray(py))?;
+        out.set_item("history_in_gate", hist(&|h| h.in_gate as f64).into_pyarray(py))?;
+        out.set_item("history_threshold", hist(&|h| h.threshold).into_pyarray(py))?;
         out.set_item("history_rms", hist(&|h| h.rms).into_pyarray(py))?;
         out.set_item("history_mean", hist(&|h| h.mean).into_pyarray(py))?;
         out.set_item("history_step", hist(&|h| h.step).into_pyarray(py))?;
         out.set_item("history_exact", hist(&|h| h.exact as u8 as f64).into_pyarray(py))?;
         out.set_item("history_fixed", hist(&|h| h.fixed as f64).into_pyarray(py))?;
-        let (d, tri, f, b) = columns(&res.hits);
+        let n = res.points.len();
+        let (mut d, mut tri, mut f, mut b) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        for r in &res.points {
+            d.push(r.signed_distance);
+            if r.found() {
+                tri.push(r.triangle as i64);
+                f.push(region_code(r.region));
+            } else {
+                tri.push(-1);
+                f.push(-1);
+            }
+            b.push(r.boundary);
+        }
         out.set_item("signed_distance", Array1::from(d).into_pyarray(py))?;
         out.set_item("triangle", Array1::from(tri).into_pyarray(py))?;
         out.set_item("feature", Array1::from(f).into_pyarray(py))?;
