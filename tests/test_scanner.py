@@ -8,10 +8,10 @@ import sys
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
 import troughscan as ts
 from troughscan.campaign import Campaign, Station, level_pose
+from troughscan.registration import collector_region
 from troughscan.scanner import ErrorModel, Material, Scanner, cast_scan, datasheet_materials
 from troughscan.transforms import apply
 
@@ -200,31 +200,23 @@ def test_different_seeds_differ():
 
 
 def test_paper_material_overlap_sigma_like_table_3():
-    """Two overlapping scans of the paper campaign (true poses) disagree with σ ≈ 3 mm.
+    """The paper material makes the 12 registered scans of the paper campaign (1/8, quality 4)
+    disagree in their overlaps as in Table 3: σ 2.90–3.17 mm per scan.
 
-    Residual: distance of each rear-face point of scan 1 to the local plane of its 16 nearest
-    points of scan 2 (within 3 cm), artifact-free points. Table 3: σ 2.90–3.17 mm, means ≤ 0.1 mm.
+    Measured the way the product reports Table 3 (:func:`register_scans` residual statistics on
+    the collector). Tolerance ±0.2 mm around the paper's range: the sampling error of each σ is
+    negligible (10⁵ points), what remains is the model's fidelity. The means are reported by
+    registration with a small negative bias (local-plane residuals on a curved surface, multipath);
+    bounded here by 0.4 mm.
     """
-    sim = ts.simulate_campaign(scanner=Scanner.focus3d_120s(resolution=16), seed=3, stations=[0, 1])
-    a, b = sim.scans
-
-    def rear(s):
-        m = (s.truth.part == ts.Part.REAR) & (s.truth.flags == 0)
-        return apply(s.truth.T_world_scan, s.points[m])
-
-    A, B = rear(a), rear(b)
-    d, i = cKDTree(B).query(A, k=16, distance_upper_bound=0.03)
-    ok = np.isfinite(d).all(axis=1)
-    nb = B[i[ok]]
-    c = nb.mean(axis=1)
-    X = nb - c[:, None]
-    w, v = np.linalg.eigh(np.einsum("nki,nkj->nij", X, X))
-    n = v[:, :, 0] * np.sign(v[:, 0:1, 0])
-    r = np.einsum("ni,ni->n", A[ok] - c, n)
-    assert ok.sum() > 20000
-    assert 2.8e-3 < r.std() < 3.3e-3
-    # Means: the scans' range offsets are within ±0.1 mm each.
-    assert abs(r.mean()) < 0.25e-3
+    c = ts.Collector.paper_prototype()
+    sim = ts.simulate_campaign(c, scanner=Scanner.focus3d_120s(resolution=8), seed=1)
+    reg = ts.register_scans(sim.scans, reference=1, residual_region=collector_region(c.to_dict()))
+    sig = np.array([r.sigma_mm for r in reg.residuals])
+    mean = np.array([r.mean_mm for r in reg.residuals])
+    assert (sig > 2.90 - 0.2).all() and (sig < 3.17 + 0.2).all(), sig
+    assert np.abs(mean).max() < 0.4, mean
+    assert 2.9 < reg.uncertainty_mm < 3.4  # the paper: "lower than 3.2 mm"
 
 
 def test_artifacts_present_and_flagged(scene, scene_index, collector):
