@@ -485,47 +485,13 @@ def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterati
 
 
 # ---------------------------------------------------------------------- files
-def read_reference_mesh(path) -> TriangleMesh:
-    """Read a reference mesh: PLY (troughscan's reader, keeps ``part`` labels), STL or OBJ (meshio;
-    quads and polygons fan-triangulated). Errors name the file."""
-    from .io._common import check_readable
+def read_reference_mesh(path, displacement=None, scale: float = 1.0, units=None) -> TriangleMesh:
+    """Read a reference mesh with :func:`troughscan.io.read_mesh`: PLY (keeps ``part`` labels),
+    STL, OBJ, OFF, Abaqus ``.inp``, VTK/VTU, optionally deformed by a nodal displacement field
+    (``X + scale·U``). Errors name the file."""
+    from .io.meshes import read_mesh
 
-    path = check_readable(path)
-    suffix = path.suffix.lower()
-    if suffix == ".ply":
-        from .io.ply import read_mesh_ply
-
-        return read_mesh_ply(path)
-    if suffix not in (".stl", ".obj"):
-        raise FileFormatError(path, f"unknown mesh format {suffix!r} (expected .ply, .stl or .obj)")
-    try:
-        import meshio
-    except ImportError:  # pragma: no cover - a declared dependency
-        raise FileFormatError(path, "reading STL/OBJ needs the 'meshio' package") from None
-    try:
-        with np.errstate(all="ignore"):  # meshio's format sniffing overflows on foreign bytes
-            m = meshio.read(str(path))
-    except Exception as exc:
-        raise FileFormatError(path, f"not a readable {suffix[1:].upper()} mesh ({type(exc).__name__}: {exc})") from None
-    tris = []
-    for block in m.cells:
-        data = np.asarray(block.data, dtype=np.int64)
-        if data.ndim != 2 or data.shape[1] < 3 or block.type in ("line", "vertex"):
-            continue
-        for k in range(1, data.shape[1] - 1):
-            tris.append(data[:, [0, k, k + 1]])
-    if not tris:
-        raise FileFormatError(path, "the file holds no triangles or polygons")
-    points = np.asarray(m.points, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise FileFormatError(path, f"expected 3-D vertices, got shape {points.shape}")
-    tri = np.concatenate(tris)
-    if tri.min() < 0 or tri.max() >= points.shape[0]:
-        raise FileFormatError(path, "face indices outside the vertex list")
-    try:
-        return TriangleMesh(points, tri)
-    except InputError as exc:
-        raise FileFormatError(path, str(exc)) from None
+    return read_mesh(path, displacement=displacement, scale=scale, units=units)
 
 
 def write_inspection_json(path, result: InspectionResult) -> Path:
@@ -564,8 +530,9 @@ def add_inspect_subcommand(subparsers) -> argparse.ArgumentParser:
                     "surface distance, points within the gate), then write DIR/inspection.json, "
                     "DIR/aligned.ply (the cloud in the reference frame with a float64 'deviation' "
                     "property in m, NaN beyond the gate) and PNG deviation maps.")
-    p.add_argument("cloud", metavar="CLOUD.ply", help="merged point cloud (PLY)")
-    p.add_argument("--reference", required=True, metavar="MESH", help="reference mesh: PLY, STL or OBJ")
+    p.add_argument("cloud", metavar="CLOUD", help="merged point cloud: PLY, E57, LAS/LAZ, XYZ/PTS/TXT")
+    p.add_argument("--reference", required=True, metavar="MESH",
+                   help="reference mesh: PLY, STL, OBJ, OFF, Abaqus .inp, VTK/VTU")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--gate", type=float, default=0.20, metavar="M", help="gate (m), default 0.20")
     p.add_argument("--init", metavar="T.json", help="initial T_reference_cloud (4x4 JSON)")
@@ -578,6 +545,12 @@ def add_inspect_subcommand(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--uncertainty-mm", type=float, default=3.2, metavar="MM",
                    help="1σ measurement uncertainty for the 3σ map (default 3.2, §3.2.1)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG maps")
+    p.add_argument("--displacement", metavar="FILE|FIELD",
+                   help="nodal displacement of an FE reference: CSV of node id, ux, uy, uz, or a VTU point-data field")
+    p.add_argument("--scale", type=float, default=1.0, help="scale factor of the displacement (default 1)")
+    p.add_argument("--units", choices=("m", "mm"), default=None, help="units of the cloud file (default metres)")
+    p.add_argument("--mesh-units", choices=("m", "mm"), default=None,
+                   help="units of the mesh file (default: detected; an extent > 200 is taken as mm)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run_inspect_cli)
     return p
@@ -585,12 +558,14 @@ def add_inspect_subcommand(subparsers) -> argparse.ArgumentParser:
 
 def run_inspect_cli(args: argparse.Namespace) -> int:
     """Run ``troughscan inspect``; returns 0 (converged) or 1 (stopped unconverged; files written)."""
-    from .io.ply import read_points_ply, write_points_ply
+    from .io.ply import write_points_ply
+    from .io.scans import read_points
 
-    cloud, props = read_points_ply(args.cloud)
+    cloud, props = read_points(args.cloud, units=args.units)
     if cloud.shape[0] == 0:
         raise FileFormatError(args.cloud, "the cloud holds no points")
-    mesh = read_reference_mesh(args.reference)
+    mesh = read_reference_mesh(args.reference, displacement=args.displacement, scale=args.scale,
+                               units=args.mesh_units)
     init = read_transform_json(args.init) if args.init else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

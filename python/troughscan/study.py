@@ -284,27 +284,30 @@ def _truth(name, scans, reg, ins, foc, reference, truth_points, truth_parts, ali
     T_align_error = ins.T_reference_cloud @ invert(T_collector_world)
     truth_aligned = apply(T_align_error, truth_points)
     index = _reference_index(reference)
-    true_dev = index.closest_points(truth_points).signed_distance
-    true_dev_aligned = index.closest_points(truth_aligned).signed_distance
     ys, zs, _ = collector.surface_coordinates(truth_points)
     dents = []
     for d in as_built.dents:
         yc, zc = d.center_yz
         # Rear-face points whose surface coordinates lie within half the dent radius of its centre.
         arc = np.abs(collector.arc_length(ys) - collector.arc_length(np.asarray(yc)))
-        inside = (np.hypot(arc, zs - zc) < 0.5 * d.radius) & ins.analyzed & (truth_parts == Part.REAR)
-        n = int(inside.sum())
+        inside = np.flatnonzero((np.hypot(arc, zs - zc) < 0.5 * d.radius) & ins.analyzed & (truth_parts == Part.REAR))
+        n = int(inside.size)
 
         def mean_mm(v):
-            return 1e3 * float(np.nanmean(v[inside])) if n else None
+            return 1e3 * float(np.nanmean(v)) if n else None
 
         dents.append({"center_yz_m": [yc, zc], "radius_m": d.radius, "amplitude_mm": 1e3 * d.amplitude, "points": n,
-                      "true_mean_deviation_mm": mean_mm(true_dev),
-                      "true_mean_deviation_as_aligned_mm": mean_mm(true_dev_aligned),
-                      "measured_mean_deviation_mm": mean_mm(ins.deviation),
+                      "true_mean_deviation_mm": mean_mm(index.closest_points(truth_points[inside]).signed_distance),
+                      "true_mean_deviation_as_aligned_mm":
+                          mean_mm(index.closest_points(truth_aligned[inside]).signed_distance),
+                      "measured_mean_deviation_mm": mean_mm(ins.deviation[inside]),
                       "measured_sigma_mm": 1e3 * float(np.nanstd(ins.deviation[inside])) if n else None})
-    analyzed = ins.analyzed & np.isfinite(ins.deviation) & np.isfinite(true_dev_aligned)
-    err = ins.deviation[analyzed] - true_dev_aligned[analyzed]
+    # Measured minus true deviation over (a fixed subsample of at most 10⁶ of) the analysed points.
+    analyzed = np.flatnonzero(ins.analyzed & np.isfinite(ins.deviation))
+    analyzed = analyzed[:: max(1, analyzed.size // 1_000_000)]
+    true_dev_aligned = index.closest_points(truth_aligned[analyzed]).signed_distance
+    ok = np.isfinite(true_dev_aligned)
+    err = ins.deviation[analyzed][ok] - true_dev_aligned[ok]
 
     # Focal lengths: planted; the same fit on the noise-free points (ideal alignment, and as
     # aligned), ribs removed by their labels and no outlier clipping (noise-free, a dent would
