@@ -22,6 +22,7 @@ import json
 import math
 import platform
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
@@ -209,7 +210,11 @@ def run_case(name: str, cfg: StudyConfig, collector: Collector, scanner: Scanner
     cloud, scan_id = merge_scans(scans, reg.T_world_scan, region=region)
     truth_points, truth_parts = _merged_truth(scans, reg.T_world_scan, region)
     ins_kw = {"gate": 0.20, **cfg.inspection}
-    ins = inspect(cloud, reference, **ins_kw)
+    with warnings.catch_warnings(record=True) as caught:
+        # The reference's preparation (normals turned to the focus side) is reported, not warned.
+        warnings.simplefilter("always")
+        ins = inspect(cloud, reference, **ins_kw)
+    notes = [str(w.message) for w in caught]
     seconds["inspection"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -228,7 +233,8 @@ def run_case(name: str, cfg: StudyConfig, collector: Collector, scanner: Scanner
 
     summary = {"registration": reg.to_dict([s.name for s in scans]), "inspection": ins.summary(),
                "focus": foc.to_json_dict(), "truth": truth, "seconds": seconds,
-               "points": {"scanned": int(sum(len(s) for s in scans)), "merged_collector": int(len(cloud))}}
+               "points": {"scanned": int(sum(len(s) for s in scans)), "merged_collector": int(len(cloud))},
+               "notes": notes}
     return CaseResult(name, reg, ins, foc, summary, cloud, seconds)
 
 
