@@ -1,24 +1,179 @@
 """Type stubs of the Rust extension (``rust/troughscan-py``). Private: use the Python API."""
 
-from typing import Any
+from collections.abc import Iterable, Sequence
+from typing import Any, Literal, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
 
+# Result dicts of the kernels: stub-only types, not attributes of the module.
+
+class _SimulatedScan(TypedDict):
+    points: npt.NDArray[np.float64]
+    """(N, 3) measured points, scanner frame (m)."""
+    row: npt.NDArray[np.uint32]
+    col: npt.NDArray[np.uint32]
+    intensity: npt.NDArray[np.float32]
+    true_point: npt.NDArray[np.float64]
+    """(N, 3) true hit points, world frame (m)."""
+    triangle: npt.NDArray[np.int64]
+    incidence: npt.NDArray[np.float64]
+    true_range: npt.NDArray[np.float64]
+    flags: npt.NDArray[np.uint8]
+
+class _System(TypedDict):
+    h: npt.NDArray[np.float64]
+    """(6, 6) Σ w JᵀJ (robust weights)."""
+    g: npt.NDArray[np.float64]
+    """(6,) Σ w Jᵀ r."""
+    information: npt.NDArray[np.float64]
+    """(6, 6) Σ JᵀJ with unit weights."""
+    count: int
+    sum_r2: float
+    sum_r: float
+    scale: float
+
+class _IcpOutcome(_System):
+    T_target_source: npt.NDArray[np.float64]
+    status: Literal["converged", "max_iterations", "too_few_correspondences", "degenerate", "diverged"]
+    iterations: int
+    num_source: int
+    rotation_center: list[float]
+
+class _Topology(TypedDict):
+    triangles: int
+    degenerate_triangles: int
+    edges: int
+    boundary_edges: int
+    non_manifold_edges: int
+    inconsistent_edges: int
+
+class _BestFit(TypedDict):
+    T_reference_cloud: npt.NDArray[np.float64]
+    converged: bool
+    iterations: int
+    history_inliers: npt.NDArray[np.float64]
+    history_in_gate: npt.NDArray[np.float64]
+    history_threshold: npt.NDArray[np.float64]
+    history_rms: npt.NDArray[np.float64]
+    history_mean: npt.NDArray[np.float64]
+    history_step: npt.NDArray[np.float64]
+    history_exact: npt.NDArray[np.float64]
+    history_fixed: npt.NDArray[np.float64]
+    signed_distance: npt.NDArray[np.float64]
+    triangle: npt.NDArray[np.int64]
+    feature: npt.NDArray[np.int8]
+    """0 face, 1 edge, 2 vertex, -1 none."""
+    boundary: npt.NDArray[np.bool_]
+    inlier: npt.NDArray[np.bool_]
+    centre: npt.NDArray[np.float64]
+    radius: float
+    normal_matrix: npt.NDArray[np.float64]
+    """(6, 6), in the scaled parameters."""
+    fixed_directions: npt.NDArray[np.float64]
+    """(k, 6)."""
+
+@final
 class MeshIndex:
+    """A triangle mesh with its BVH (float64). See ``troughscan.MeshIndex``."""
+
     def __init__(self, vertices: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64]) -> None: ...
     def nbytes(self) -> int: ...
     def cast_rays(
         self, origins: npt.NDArray[np.float64], directions: npt.NDArray[np.float64], t_max: float
-    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]: ...
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+        """(t, triangle, normal (N, 3)) of the nearest hit of each ray; inf / -1 / 0 on a miss."""
+    # The runtime parameter is named ``del`` (a Python keyword): positional-only here.
     def cast_grid(
-        self, origin: list[float], r_world_scan: npt.NDArray[np.float64], el_top: float, del_: float,
+        self, origin: Sequence[float], r_world_scan: npt.NDArray[np.float64], el_top: float, del_: float, /,
         nrows: int, az0: float, daz: float, ncols: int,
-    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]: ...
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+        """Cast a scanner grid: (t, triangle) as (nrows, ncols) arrays; inf / -1 on a miss."""
     def simulate_scan(
-        self, parts: npt.NDArray[np.uint8], materials: list[dict[str, Any]], origin: list[float],
+        self, parts: npt.NDArray[np.uint8], materials: Iterable[dict[str, Any]], origin: Sequence[float],
         r_world_scan: npt.NDArray[np.float64], grid: tuple[float, float, int, float, float, int],
         model: dict[str, Any], seed: int, scan_id: int,
-    ) -> dict[str, np.ndarray]: ...
+    ) -> _SimulatedScan:
+        """Simulate one scan: cast the grid (el_top, del, nrows, az0, daz, ncols) and apply the scanner physics."""
+
+@final
+class KdTree:
+    """A static KD-tree over (N, 3) float64 points. See ``troughscan.KdTree``."""
+
+    def __init__(self, points: npt.NDArray[np.float64]) -> None: ...
+    def __len__(self) -> int: ...
+    def nbytes(self) -> int: ...
+    def center(self) -> list[float]: ...
+    def query(
+        self, points: npt.NDArray[np.float64], k: int, max_distance: float
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+        """(distances (N, k), indices (N, k)); inf / -1 beyond max_distance."""
+    def knn_normals(
+        self, points: npt.NDArray[np.float64], k: int, max_radius: float, viewpoint: Sequence[float] | None = None
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """(normals (N, 3), variation, offset) of the tree's own points (given again, same order)."""
+
+@final
+class IcpTarget:
+    """A registration target: a KD-tree with optional normals and local-plane offsets."""
+
+    def __init__(
+        self, tree: KdTree, normals: npt.NDArray[np.float64] | None = None, offsets: npt.NDArray[np.float64] | None = None
+    ) -> None: ...
+    def center(self) -> list[float]: ...
+    def icp(
+        self, source: npt.NDArray[np.float64], init: npt.NDArray[np.float64], method: str,
+        max_correspondence_distance: float, max_iterations: int, rotation_eps: float, translation_eps: float,
+        kernel: str, kernel_scale: float | None, min_correspondences: int, max_translation: float, max_rotation: float,
+    ) -> _IcpOutcome:
+        """Run ICP. method: 'point_to_plane' | 'point_to_point'; kernel: 'tukey' | 'huber' | 'cauchy' | 'l2'."""
+    def normal_equations(
+        self, source: npt.NDArray[np.float64], T_target_source: npt.NDArray[np.float64], method: str,
+        max_correspondence_distance: float, kernel: str, kernel_scale: float | None = None,
+    ) -> _System:
+        """The Gauss–Newton system of ``source`` mapped by ``T_target_source`` (one correspondence pass)."""
+    def residuals(
+        self, source: npt.NDArray[np.float64], T_target_source: npt.NDArray[np.float64], method: str, max_distance: float
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+        """Signed residuals (NaN where unmatched) and target indices (-1) of ``source`` under the transform."""
+
+def grid_normals(
+    points: npt.NDArray[np.float64], row: npt.NDArray[np.int32], col: npt.NDArray[np.int32], grid_shape: tuple[int, int],
+    half_window: int, max_range_jump: float, wrap: bool,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Normals from the scan's row/column grid window, facing the scanner: (normals, variation, offset)."""
+
+def grid_lowpass(
+    points: npt.NDArray[np.float64], row: npt.NDArray[np.int32], col: npt.NDArray[np.int32], grid_shape: tuple[int, int],
+    half_window: int, max_range_jump: float, wrap: bool,
+) -> npt.NDArray[np.float64]:
+    """The mild low-pass filter on the scan grid (points moved along their beams), (N, 3)."""
+
+def align_point_pairs(
+    source_points: npt.NDArray[np.float64], target_points: npt.NDArray[np.float64], with_scale: bool
+) -> tuple[npt.NDArray[np.float64], float]:
+    """Kabsch / Umeyama: (T_target_source 4x4, scale)."""
+
+@final
+class SurfaceIndex:
+    """A mesh prepared for closest-point queries (its BVH, pseudo-normals and topology)."""
+
+    def __init__(self, mesh_index: MeshIndex) -> None: ...
+    def nbytes(self) -> int: ...
+    def topology(self) -> _Topology:
+        """Counts of the surface topology."""
+    def orientation_flips(self) -> npt.NDArray[np.bool_]:
+        """Which triangles to flip for a consistent orientation (one bool per triangle)."""
+    def closest_points(
+        self, points: npt.NDArray[np.float64], max_distance: float
+    ) -> tuple[
+        npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.int8], npt.NDArray[np.bool_]
+    ]:
+        """(closest points (N, 3), triangle, signed distance, feature, boundary); NaN / -1 / NaN / -1 / False if none."""
+    def best_fit(
+        self, cloud: npt.NDArray[np.float64], init: npt.NDArray[np.float64], gate: float, max_iterations: int,
+        tolerance: float, exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float,
+    ) -> _BestFit:
+        """Rigid best-fit of ``cloud`` (cloud frame) starting from ``init`` = T_reference_cloud."""

@@ -4,34 +4,11 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use std::f64::consts::{FRAC_PI_4, TAU};
 use troughscan_core::bvh::Bvh;
 use troughscan_core::grid_cast::{cast_grid, GridSpec};
-use troughscan_core::mesh::Mesh;
+use troughscan_core::mesh::trough_shell;
 use troughscan_core::scanner::{simulate, Beam, ErrorModel, Material, Scene};
 
-/// A parabolic shell x = y²/(4f), 12 m long, `ny × nz` quads, seen from a station 5 m behind.
-fn trough(ny: usize, nz: usize) -> Mesh {
-    let f = 1.71;
-    let mut v = Vec::new();
-    for j in 0..=nz {
-        for i in 0..=ny {
-            let y = -2.885 + 5.77 * i as f64 / ny as f64;
-            let z = -6.0 + 12.0 * j as f64 / nz as f64;
-            v.push([y * y / (4.0 * f), y, z]);
-        }
-    }
-    let mut t = Vec::new();
-    let w = (ny + 1) as u32;
-    for j in 0..nz as u32 {
-        for i in 0..ny as u32 {
-            let a = j * w + i;
-            t.push([a, a + 1, a + w + 1]);
-            t.push([a, a + w + 1, a + w]);
-        }
-    }
-    Mesh::new(v, t).unwrap()
-}
-
 fn bench(c: &mut Criterion) {
-    let mesh = trough(300, 580); // ≈ 350k triangles
+    let mesh = trough_shell(300, 580, -6.0, 6.0); // ≈ 350k triangles
     // Scanner 5 m behind the vertex, z up mapped to world y up.
     let rot = [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]];
     let origin = [-5.0, 0.4, -1.0];

@@ -648,25 +648,7 @@ mod tests {
 
     /// A parabolic trough x = y²/(4f) (f = 1.71 m), 4 m long, open: sliding along z is free.
     fn trough() -> Mesh {
-        let f = 1.71;
-        let (ny, nz) = (300, 40); // chordal error 0.014 mm
-        let mut v = Vec::new();
-        for j in 0..=nz {
-            for i in 0..=ny {
-                let y = -2.885 + 5.77 * i as f64 / ny as f64;
-                v.push([y * y / (4.0 * f), y, -2.0 + 4.0 * j as f64 / nz as f64]);
-            }
-        }
-        let w = (ny + 1) as u32;
-        let mut t = Vec::new();
-        for j in 0..nz as u32 {
-            for i in 0..ny as u32 {
-                let a = j * w + i;
-                t.push([a, a + 1, a + w + 1]);
-                t.push([a, a + w + 1, a + w]);
-            }
-        }
-        Mesh::new(v, t).unwrap()
+        crate::mesh::trough_shell(300, 40, -2.0, 2.0) // chordal error 0.014 mm
     }
 
     fn sample(n: u64, seed: u64) -> Vec<V3> {

@@ -282,22 +282,7 @@ mod tests {
 
     fn grid_mesh(n: usize) -> Mesh {
         // A unit square in the z = 0 plane split into 2 n² triangles sharing edges.
-        let mut v = Vec::new();
-        for j in 0..=n {
-            for i in 0..=n {
-                v.push([i as f64 / n as f64, j as f64 / n as f64, 0.0]);
-            }
-        }
-        let mut t = Vec::new();
-        let w = (n + 1) as u32;
-        for j in 0..n as u32 {
-            for i in 0..n as u32 {
-                let a = j * w + i;
-                t.push([a, a + 1, a + w + 1]);
-                t.push([a, a + w + 1, a + w]);
-            }
-        }
-        Mesh::new(v, t).unwrap()
+        Mesh::grid(n, n, |i, j| [i as f64 / n as f64, j as f64 / n as f64, 0.0]).unwrap()
     }
 
     #[test]

@@ -761,24 +761,12 @@ mod tests {
     /// z = amp·N(0,1) per vertex + wave·sin(3x)·cos(2y).
     fn height_field(n: usize, seed: u64, amp: f64, wave: f64) -> Mesh {
         let rng = Counter::new(seed, 0);
-        let mut v = Vec::new();
-        for j in 0..=n {
-            for i in 0..=n {
-                let k = (j * (n + 1) + i) as u64;
-                let (x, y) = (i as f64 / n as f64, j as f64 / n as f64);
-                v.push([x, y, amp * rng.normal(k, 0) + wave * (3.0 * x).sin() * (2.0 * y).cos()]);
-            }
-        }
-        let w = (n + 1) as u32;
-        let mut t = Vec::new();
-        for j in 0..n as u32 {
-            for i in 0..n as u32 {
-                let a = j * w + i;
-                t.push([a, a + 1, a + w + 1]);
-                t.push([a, a + w + 1, a + w]);
-            }
-        }
-        Mesh::new(v, t).unwrap()
+        Mesh::grid(n, n, |i, j| {
+            let k = (j * (n + 1) + i) as u64;
+            let (x, y) = (i as f64 / n as f64, j as f64 / n as f64);
+            [x, y, amp * rng.normal(k, 0) + wave * (3.0 * x).sin() * (2.0 * y).cos()]
+        })
+        .unwrap()
     }
 
     /// Brute force by a different route: project on the plane, keep it if inside (barycentric

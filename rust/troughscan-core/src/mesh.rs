@@ -46,7 +46,41 @@ impl Mesh {
         }
     }
 
+    /// A regular grid surface of `nu × nv` quads, each split into two triangles sharing the
+    /// grid's vertices; vertex `(i, j)` (0 ≤ i ≤ nu, 0 ≤ j ≤ nv) is at `position(i, j)`.
+    /// Triangles are counter-clockwise in (i, j).
+    pub fn grid(nu: usize, nv: usize, position: impl Fn(usize, usize) -> V3) -> Result<Self, CoreError> {
+        let mut v = Vec::with_capacity((nu + 1) * (nv + 1));
+        for j in 0..=nv {
+            for i in 0..=nu {
+                v.push(position(i, j));
+            }
+        }
+        let w = (nu + 1) as u32;
+        let mut t = Vec::with_capacity(2 * nu * nv);
+        for j in 0..nv as u32 {
+            for i in 0..nu as u32 {
+                let a = j * w + i;
+                t.push([a, a + 1, a + w + 1]);
+                t.push([a, a + w + 1, a + w]);
+            }
+        }
+        Mesh::new(v, t)
+    }
+
     pub fn nbytes(&self) -> usize {
         self.vertices.len() * std::mem::size_of::<V3>() + self.triangles.len() * 12
     }
+}
+
+/// A bare parabolic shell x = y²/(4f) of the prototype's size (f = 1.71 m, aperture 5.77 m,
+/// z from `z0` to `z1`), `ny × nz` quads: the test and benchmark surface of the kernels.
+#[doc(hidden)]
+pub fn trough_shell(ny: usize, nz: usize, z0: f64, z1: f64) -> Mesh {
+    let f = 1.71;
+    Mesh::grid(ny, nz, |i, j| {
+        let y = -2.885 + 5.77 * i as f64 / ny as f64;
+        [y * y / (4.0 * f), y, z0 + (z1 - z0) * j as f64 / nz as f64]
+    })
+    .expect("a finite grid")
 }
