@@ -104,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .inspection import add_inspect_subcommand
 
     add_inspect_subcommand(sub)
+    for name in CONFIG_SECTIONS:
+        sub.choices[name].add_argument("--config", metavar="FILE.toml",
+                                       help=f"study configuration: defaults from its [{CONFIG_SECTIONS[name]}] table")
     return p
 
 
@@ -113,10 +116,37 @@ def _version() -> str:
     return f"troughscan {__version__}"
 
 
+#: The study-configuration section each subcommand takes its defaults from (``--config``).
+CONFIG_SECTIONS = {"register": "registration", "inspect": "inspection", "focus": "focus"}
+
+
+def _apply_config(parser: argparse.ArgumentParser, args: argparse.Namespace, argv) -> None:
+    """Fill the options the user did not give from the ``--config`` file's section.
+
+    A key of the section must name an option of the subcommand (its long name with ``_`` for
+    ``-``); an unknown key is an error, so a typo never silently does nothing.
+    """
+    from .config import StudyConfig
+    from .errors import InputError
+
+    section = CONFIG_SECTIONS[args.command]
+    values = getattr(StudyConfig.load(args.config), section)
+    given = {a.split("=")[0].lstrip("-").replace("-", "_") for a in (argv or sys.argv[1:]) if a.startswith("--")}
+    for key, value in values.items():
+        if not hasattr(args, key) or key in ("func", "command", "config"):
+            raise InputError("config", f"[{section}] {key!r} is not an option of `troughscan {args.command}`")
+        if key not in given:
+            if isinstance(value, list) and key == "z":
+                value = tuple(float(v) for v in value)
+            setattr(args, key, value)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if getattr(args, "config", None) and args.command in CONFIG_SECTIONS:
+            _apply_config(parser, args, argv)
         return int(args.func(args) or 0)
     except TroughscanError as exc:
         print(f"troughscan {args.command}: error: {exc}", file=sys.stderr)

@@ -720,12 +720,13 @@ def add_register_subcommand(subparsers) -> argparse.ArgumentParser:
                         "campaign describes the collector)")
     p.add_argument("--merge-stride", type=int, default=1, metavar="S", help="keep every S-th point in merged.ply")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--units", choices=("m", "mm"), default=None, help="units of the scan files (default metres)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run_register_cli)
     return p
 
 
-def _load_campaign(path: Path):
+def _load_campaign(path: Path, units=None):
     """Scans and approximate poses from a campaign JSON, or from a multi-scan file (E57: the poses
     in its header are the approximate poses). Scan files may be any format of :mod:`troughscan.io`;
     an entry with ``"scan_index": k`` takes the k-th scan of its file."""
@@ -733,7 +734,7 @@ def _load_campaign(path: Path):
     from .io.scans import read_scans
 
     if path.suffix.lower() != ".json":
-        scans = read_scans(path)
+        scans = read_scans(path, units)
         if len(scans) < 2:
             raise FileFormatError(path, f"holds {len(scans)} scan(s): registration needs at least two")
         for s in scans:
@@ -752,7 +753,7 @@ def _load_campaign(path: Path):
             raise FileFormatError(path, f"scans[{k}] lacks 'file'")
         f = (path.parent / e["file"]).resolve()
         if f not in cache:
-            cache[f] = read_scans(f)
+            cache[f] = read_scans(f, units)
         index = int(e.get("scan_index", 0))
         if not 0 <= index < len(cache[f]):
             raise FileFormatError(path, f"scans[{k}]: {e['file']} has no scan {index}")
@@ -782,7 +783,7 @@ def run_register_cli(args: argparse.Namespace) -> int:
     from .progress import progress_bar
 
     path = Path(args.campaign)
-    doc, scans, files = _load_campaign(path)
+    doc, scans, files = _load_campaign(path, args.units)
     region = None
     if not args.all_points and isinstance(doc.get("collector"), dict):
         region = collector_region(doc["collector"])
