@@ -9,10 +9,9 @@
    paper prototype with 3 mm noise and moved by a known offset, ``troughscan.inspect`` to
    convergence; time, iterations and the error of the recovered transform.
 
-Open3D lives in its own venv, with troughscan on the path::
+Open3D lives in the benchmarks' own venv, with troughscan installed there::
 
-    python -m venv /work/venv-o3d && /work/venv-o3d/bin/pip install open3d libusb-package scipy plyfile
-    PYTHONPATH=python /work/venv-o3d/bin/python benchmarks/bench_inspection.py
+    bash benchmarks/setup_env.sh && benchmarks/.venv/bin/python benchmarks/bench_inspection.py
 
 (Open3D needs libusb: the ``libusb-package`` wheel, imported first, or Debian's libusb-1.0-0.)
 """
