@@ -205,9 +205,9 @@ def test_paper_material_overlap_sigma_like_table_3():
 
     Measured the way the product reports Table 3 (:func:`register_scans` residual statistics on
     the collector). Tolerance ±0.2 mm around the paper's range: the sampling error of each σ is
-    negligible (10⁵ points), what remains is the model's fidelity. The means are reported by
-    registration with a small negative bias (local-plane residuals on a curved surface, multipath);
-    bounded here by 0.4 mm.
+    negligible (10⁵ points), what remains is the model's fidelity. Means within ±0.1 mm, as the
+    paper's (−0.099…−0.002 mm): the standard error of each is ~0.01 mm; the per-scan range
+    offsets (±0.05 mm) and multipath make the rest.
     """
     c = ts.Collector.paper_prototype()
     sim = ts.simulate_campaign(c, scanner=Scanner.focus3d_120s(resolution=8), seed=1)
@@ -215,7 +215,7 @@ def test_paper_material_overlap_sigma_like_table_3():
     sig = np.array([r.sigma_mm for r in reg.residuals])
     mean = np.array([r.mean_mm for r in reg.residuals])
     assert (sig > 2.90 - 0.2).all() and (sig < 3.17 + 0.2).all(), sig
-    assert np.abs(mean).max() < 0.4, mean
+    assert np.abs(mean).max() < 0.1, mean
     assert 2.9 < reg.uncertainty_mm < 3.4  # the paper: "lower than 3.2 mm"
 
 

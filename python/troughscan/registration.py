@@ -391,10 +391,44 @@ def _multiview(prep: list, poses: list, edges: list, reference: int, *, max_corr
 # Residual statistics (Table 3, Fig. 5a)
 
 
-def _residual_stats(prep: list, poses: list, overlaps: np.ndarray, region, min_overlap: float) -> list:
+def _residual_targets(scans: Sequence[Scan], prep: list, poses: list, region) -> list:
+    """The surfaces the residuals are measured to: each scan at full grid resolution (3×3 local
+    planes on the scan grid), restricted to ``region``.
+
+    The registration targets use every second row and column; their local planes span twice the
+    distance, and a plane through a curved patch sits off the surface by about κ·r²/2 — on the
+    trough's rear face (κ ≈ 0.29 /m) about 0.1–0.25 mm for the far overlaps, which would show as a
+    bias of every residual mean. At full resolution the patch is half as wide and the bias a
+    quarter. Without a grid or a region the registration target is used.
+    """
+    out = []
+    for k, s in enumerate(scans):
+        has_grid = s.row is not None and s.col is not None and s.grid_shape is not None
+        if region is None or not has_grid:
+            out.append(prep[k].target)
+            continue
+        lo, hi = region
+        finite = np.isfinite(s.points).all(axis=1)
+        pw = apply(poses[k], s.points)
+        keep = np.flatnonzero(finite & np.all((pw >= lo - 0.1) & (pw <= hi + 0.1), axis=1))
+        if keep.size < 100:
+            out.append(prep[k].target)
+            continue
+        tp = np.ascontiguousarray(s.points[keep])
+        rows, cols = (int(v) for v in s.grid_shape)
+        normals, _, offsets = _core.grid_normals(tp, np.ascontiguousarray(s.row[keep], dtype=np.int32),
+                                                 np.ascontiguousarray(s.col[keep], dtype=np.int32), (rows, cols), 1,
+                                                 0.05, _is_full_turn(s))
+        out.append(IcpTarget(tp, np.asarray(normals), np.asarray(offsets)))
+    return out
+
+
+def _residual_stats(prep: list, poses: list, overlaps: np.ndarray, region, min_overlap: float,
+                    targets: Optional[list] = None) -> list:
     from scipy import stats
 
     n = len(prep)
+    targets = targets or [p.target for p in prep]
     out = []
     for i in range(n):
         src = prep[i].residual_source
@@ -409,8 +443,8 @@ def _residual_stats(prep: list, poses: list, overlaps: np.ndarray, region, min_o
                 continue
             M = invert(poses[j]) @ poses[i]
             y = apply(M, src)
-            d, _ = prep[j].target.tree.query(y, 1, 0.1)
-            r, _ = prep[j].target._inner.residuals(src, np.ascontiguousarray(M), "point_to_plane", 0.1)
+            d, _ = targets[j].tree.query(y, 1, 0.1)
+            r, _ = targets[j]._inner.residuals(src, np.ascontiguousarray(M), "point_to_plane", 0.1)
             better = np.isfinite(r) & (d < best_d)
             best_r[better] = r[better]
             best_d[better] = d[better]
@@ -589,7 +623,8 @@ def register_scans(scans: Sequence[Scan], reference: int = 1, *, scheme: str = "
         tick()
 
     t4 = time.perf_counter()
-    residuals = _residual_stats(prep, poses, ov, residual_region, min_overlap)
+    residuals = _residual_stats(prep, poses, ov, residual_region, min_overlap,
+                                _residual_targets(scans, prep, poses, residual_region))
     for _ in range(n):
         tick()
     timing["residuals"] = time.perf_counter() - t4

@@ -73,7 +73,7 @@ class Material:
         Its noise factor is calibrated so that overlapping scans of the paper campaign disagree
         with σ ≈ 3 mm, as in the paper's Table 3 ("a few times the nominal", §2.2).
         """
-        return cls(reflectance=0.5, noise_factor=12.5, specular=Specular())
+        return cls(reflectance=0.5, noise_factor=16.0, specular=Specular())
 
     def to_core(self) -> dict:
         sp = None
@@ -122,7 +122,7 @@ class ErrorModel:
         β, 0.325.
     range_offset_max : float
         Each scan draws a systematic range offset uniform in ±``range_offset_max`` (m); the
-        datasheet bounds it by ±2 mm; the default 0.1 mm is consistent with the paper's residual
+        datasheet bounds it by ±2 mm; the default 0.05 mm is consistent with the paper's residual
         means (−0.1…0 mm, Table 3).
     angular_sigma_deg : float
         1σ noise of each angle encoder (degrees); 0 disables.
@@ -151,7 +151,7 @@ class ErrorModel:
     range_noise: bool = True
     noise_a: float = 0.124e-3
     noise_beta: float = 0.325
-    range_offset_max: float = 0.1e-3
+    range_offset_max: float = 0.05e-3
     angular_sigma_deg: float = 0.002
     mixed_pixels: bool = True
     beam_exit_diameter: float = 3.0e-3
