@@ -40,7 +40,7 @@ def _demo(args) -> int:
         cfg.scanner = {**cfg.scanner, "resolution": args.resolution}
     say = (lambda msg: None) if args.quiet else (lambda msg: print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr))
     t0 = time.perf_counter()
-    study = run_study(cfg, progress=say)
+    study = run_study(cfg, progress=say, bars=not args.quiet)
     say("writing results and report")
     path = study.write(args.out)
     if not args.quiet:

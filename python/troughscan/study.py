@@ -38,6 +38,7 @@ from .focus import PAPER_STRIP_Z, strip_focus
 from .io._atomic import write_text_atomic
 from .loads import Dent
 from .parts import Part
+from .progress import progress_bar
 from .scanner import Scanner
 from .simulate import load_case
 from .transforms import apply, invert, rotation_angle_deg
@@ -151,10 +152,12 @@ def build_as_built(cfg: StudyConfig) -> AsBuilt:
     return AsBuilt(**kw)
 
 
-def run_study(config: Optional[StudyConfig] = None, *, progress: Optional[Callable[[str], None]] = None) -> StudyResult:
+def run_study(config: Optional[StudyConfig] = None, *, progress: Optional[Callable[[str], None]] = None,
+              bars: bool = False) -> StudyResult:
     """Run the study described by ``config`` (default: the paper's, at resolution 1/8).
 
-    ``progress(message)`` is called at the start of each stage.
+    ``progress(message)`` is called at the start of each stage; ``bars`` draws progress bars on
+    stderr for the long stages (scanning, registration). Quiet by default.
     """
     from . import __version__
 
@@ -167,7 +170,7 @@ def run_study(config: Optional[StudyConfig] = None, *, progress: Optional[Callab
     as_built = build_as_built(cfg)
     cases = {}
     for name in cfg.load_cases:
-        cases[name] = run_case(name, cfg, collector, scanner, as_built, say)
+        cases[name] = run_case(name, cfg, collector, scanner, as_built, say, bars)
     import numpy
     import scipy
 
@@ -180,7 +183,7 @@ def run_study(config: Optional[StudyConfig] = None, *, progress: Optional[Callab
 
 
 def run_case(name: str, cfg: StudyConfig, collector: Collector, scanner: Scanner, as_built: AsBuilt,
-             say: Callable[[str], None]) -> CaseResult:
+             say: Callable[[str], None], bars: bool = False) -> CaseResult:
     """One load case: reference, as built, scans, registration, inspection, focus, truth."""
     from .inspection import inspect
     from .registration import merge_scans, register_scans
@@ -194,15 +197,17 @@ def run_case(name: str, cfg: StudyConfig, collector: Collector, scanner: Scanner
     st = dict(cfg.stations)
     pe = st.pop("pose_error", None)
     campaign = Campaign.paper(collector, scanner, seed=cfg.seed, pose_error=PoseError(**pe) if pe else PoseError(), **st)
-    say(f"{name}: scanning 12 stations at 1/{scanner.resolution}")
-    scans = campaign.simulate(scene, seed=cfg.seed, corner_z=collector.rib_z)
+    say(f"{name}: scanning {len(campaign)} stations at 1/{scanner.resolution}")
+    with progress_bar(len(campaign), f"{name}: scanning", bars) as bar:
+        scans = campaign.simulate(scene, seed=cfg.seed, corner_z=collector.rib_z, progress=bar)
     seconds["simulate"] = time.perf_counter() - t
 
     t = time.perf_counter()
     say(f"{name}: registering")
     region = _collector_box(collector, margin=0.35)
     reg_kw = {"reference": REFERENCE_SCAN, "residual_region": region, **cfg.registration}
-    reg = register_scans(scans, **reg_kw)
+    with progress_bar(3 * len(scans) + 1, f"{name}: registering", bars, unit="step") as bar:
+        reg = register_scans(scans, progress=bar, **reg_kw)
     seconds["registration"] = time.perf_counter() - t
 
     t = time.perf_counter()
