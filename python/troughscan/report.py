@@ -144,7 +144,9 @@ def add_registration_section(rep: HtmlReport, doc: dict, fig_dir: Optional[Path]
         p = paper.TABLE_3.get(k, (None, None))
         rows.append([k, s.get("residual_mean_mm"), s.get("residual_sigma_mm"), s.get("overlap_points"),
                      s.get("converged"), p[0], p[1]])
-    rep.table(f"{prefix}table3", f"Table 3 — residual alignment error of each scan (reference scan {ref})",
+    ref_text = "—" if ref is None else f"{int(ref) + 1} (0-based index {int(ref)})"
+    rep.table(f"{prefix}table3", f"Table 3 — residual alignment error of each scan against all others in their "
+                                 f"overlaps; scans numbered from 1 as in the paper; reference scan {ref_text}",
               ["scan", "mean (mm)", "σ (mm)", "overlap points", "converged", "paper mean (mm)", "paper σ (mm)"], rows)
     _embed_pngs(rep, fig_dir, prefix + "fig5", "Residual histograms (Fig. 5a)")
 

@@ -121,7 +121,8 @@ def _write_case_files(case: CaseResult, out: Path, *, figures: bool) -> None:
     write_inspection_json(out / "inspection" / "inspection.json", case.inspection)
     (out / "focus").mkdir(parents=True, exist_ok=True)
     if figures:
-        plot_residual_histograms(case.registration, out / "registration" / "residual_histograms.png")
+        names = [Path(str(e["file"])).stem for e in case.summary["registration"]["scans"]]
+        plot_residual_histograms(case.registration, out / "registration" / "residual_histograms.png", names=names)
         save_deviation_maps(out / "inspection", case.inspection.aligned(case.cloud), case.inspection,
                             uncertainty_mm=case.registration.uncertainty_mm)
         case.focus.save(out / "focus")
