@@ -246,3 +246,11 @@ def test_cast_scan_full_field_sees_the_room(scene_index):
     t, tri = cast_scan(scene_index, level_pose([-5.0, 0.4, -1.0], 0.3), scanner)
     assert t.shape == scanner.grid_shape
     assert (tri >= 0).all()  # a closed room: every ray hits, zenith and nadir rows included
+
+
+def test_a_scan_too_large_for_memory_is_refused(scene, scene_index, collector):
+    # Full field at 1/1: 711 M rays, ~90 GiB to simulate: a clear error, not an OOM kill.
+    scanner = Scanner.focus3d_120s(resolution=1, elevation_range=None)
+    camp = Campaign.paper(collector, scanner)
+    with pytest.raises(ts.InputError, match="GiB"):
+        camp.simulate(scene, index=scene_index, stations=[0])

@@ -76,6 +76,25 @@ class Station:
         return self.T_world_scan[:3, 3].copy()
 
 
+#: Peak bytes per grid pixel while one scan is simulated (grid hits, tiles, outputs, truth).
+BYTES_PER_PIXEL = 140
+
+
+def _check_memory(scanner: Scanner) -> None:
+    """Refuse a scan that cannot fit in memory, instead of letting the process be killed."""
+    import os
+
+    need = scanner.points_per_scan * BYTES_PER_PIXEL
+    try:
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return
+    if need > 0.8 * avail:
+        raise InputError("scanner", f"one scan at resolution 1/{scanner.resolution} ({scanner.points_per_scan:,} rays) "
+                                    f"needs about {need / 2**30:.1f} GiB, but only {avail / 2**30:.1f} GiB of memory is "
+                                    "available: crop elevation_range or use a coarser resolution")
+
+
 @dataclass
 class Campaign:
     """Stations plus the scanner used at each.
@@ -155,6 +174,7 @@ class Campaign:
             Points in each scanner's frame, ``T_world_scan`` set to the *approximate* pose (what a
             crew knows), ground truth (true pose included) in ``scan.truth``.
         """
+        _check_memory(self.scanner)
         index = index or scene.index()
         if index.num_triangles != scene.num_triangles:
             raise InputError("index", "was not built from this scene")
