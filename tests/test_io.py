@@ -14,9 +14,10 @@ from troughscan.io import (EmptyCloudWarning, UnitsError, UnitsWarning, estimate
 from troughscan.transforms import make, rotation_about_axis
 
 DATA = Path(__file__).parent / "data"
-E57_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "e57"
-needs_e57 = pytest.mark.skipif(not (E57_DIR / "bunnyDouble.e57").exists(),
-                               reason=f"third-party E57 test files not found at {E57_DIR}")
+#: Third-party E57 files (copied from the project's shared data with their licence terms, see
+#: tests/data/e57/README.md), so that the reader is always tested against files nobody here wrote.
+E57_DIR = DATA / "e57"
+
 
 
 def read_quiet(path, **kw):
@@ -41,7 +42,6 @@ def simulated_scan(n=2000, seed=0, name="station 03", georef=True) -> Scan:
 # third-party E57 files
 
 
-@needs_e57
 def test_bunny_double_and_int19_decode_to_the_same_cloud():
     (a,), (b,) = read_scans(E57_DIR / "bunnyDouble.e57"), read_scans(E57_DIR / "bunnyInt19.e57")
     assert len(a) == len(b) == 30571
@@ -52,7 +52,6 @@ def test_bunny_double_and_int19_decode_to_the_same_cloud():
     assert a.name == "bunny" and a.extra["source"]["format"] == "e57"
 
 
-@needs_e57
 def test_faro_subsample_keeps_georeferenced_coordinates_exactly(tmp_path):
     (s,) = read_scans(E57_DIR / "tinyCartesianFloatRgb.e57")
     assert len(s) == 2090
@@ -68,7 +67,6 @@ def test_faro_subsample_keeps_georeferenced_coordinates_exactly(tmp_path):
     assert np.array_equal(t.points, s.points) and np.array_equal(t.color, s.color)
 
 
-@needs_e57
 def test_spherical_file_converts_to_cartesian():
     import pye57
 
@@ -85,7 +83,6 @@ def test_spherical_file_converts_to_cartesian():
     assert s.points[0].tolist() == [1.0, 0.0, 0.0]  # azimuth 0, elevation 0 lies on +x
 
 
-@needs_e57
 def test_edge_files_error_empty_or_filtered():
     with pytest.raises(FileFormatError, match=r"corrupt_crc\.e57.*checksum"):
         read_scans(E57_DIR / "edge" / "corrupt_crc.e57")
@@ -98,7 +95,6 @@ def test_edge_files_error_empty_or_filtered():
     assert one.points.tolist() == [[-1.0, -2.0, -3.0]] and one.extra["invalid_count"] == 2
 
 
-@needs_e57
 def test_stride_streams_every_kth_point_and_memory_estimate():
     (full,) = read_scans(E57_DIR / "bunnyDouble.e57")
     (sub,) = read_scans(E57_DIR / "bunnyDouble.e57", stride=7)
@@ -109,7 +105,6 @@ def test_stride_streams_every_kth_point_and_memory_estimate():
         read_scans(E57_DIR / "bunnyDouble.e57", max_bytes=need // 2)
 
 
-@needs_e57
 def test_truncated_e57_is_a_clear_error(tmp_path):
     data = (E57_DIR / "bunnyDouble.e57").read_bytes()
     for k, cut in enumerate((len(data) // 2, 4096, 100, len(data) - 1)):
