@@ -51,8 +51,9 @@ def main():
     print(f"simulated {n_scans} scans at 1/8 in {time.perf_counter() - t:.1f} s")
     tgt_scan, src_scan = sim.scans[1], sim.scans[0]
     rng = np.random.default_rng(args.seed)
-    pick = lambda s: s.points[np.sort(rng.choice(len(s), min(args.points, len(s)), replace=False))]  # noqa: E731
-    tgt, src = pick(tgt_scan), pick(src_scan)
+    pick = lambda s: np.sort(rng.choice(len(s), min(args.points, len(s)), replace=False))  # noqa: E731
+    it, isrc = pick(tgt_scan), pick(src_scan)
+    tgt, src = tgt_scan.points[it], src_scan.points[isrc]
     init = invert(tgt_scan.T_world_scan) @ src_scan.T_world_scan
     truth = invert(tgt_scan.truth.T_world_scan) @ src_scan.truth.T_world_scan
     at = src.mean(axis=0)
@@ -60,13 +61,22 @@ def main():
           "%.3f° %.1f mm" % pose_error(init, truth, at))
     rows = []
 
-    # troughscan: k-NN normals (16) + point-to-plane ICP, Tukey kernel, coarse 0.2 m gate
+    # troughscan: k-NN normals (16) + point-to-plane ICP, Tukey kernel, coarse 0.2 m gate.
+    # grid: the target keeps its scan's row/col, correspondences are projective (3×3 cells);
+    # kd-tree: the same target and normals, exact nearest neighbours. Both coarse-to-fine (the
+    # default); "all points" iterates on the whole source from the start (as before).
     t0 = time.perf_counter()
-    target = IcpTarget(tgt, viewpoint=[0, 0, 0], normal_neighbours=16)
+    target = IcpTarget(tgt, viewpoint=[0, 0, 0], normal_neighbours=16, row=tgt_scan.row[it], col=tgt_scan.col[it],
+                       grid_shape=tgt_scan.grid_shape)
     t1 = time.perf_counter()
-    r = icp(src, target, init, max_correspondence_distance=0.2)
-    t2 = time.perf_counter()
-    rows.append(("troughscan point_to_plane", t1 - t0, t2 - t1, r.num_iterations, *pose_error(r.T_target_source, truth, at)))
+    for name, kw in (("troughscan point_to_plane grid", dict(association="grid")),
+                     ("troughscan point_to_plane kd-tree", dict(association="kdtree")),
+                     ("troughscan kd-tree, all points", dict(association="kdtree", coarse_stride=1))):
+        t1 = time.perf_counter()
+        r = icp(src, target, init, max_correspondence_distance=0.2, **kw)
+        t2 = time.perf_counter()
+        rows.append((name, t1 - t0 if name.endswith("grid") else float("nan"), t2 - t1, r.num_iterations,
+                     *pose_error(r.T_target_source, truth, at)))
 
     try:
         import libusb_package  # noqa: F401  (Open3D's wheel needs libusb)

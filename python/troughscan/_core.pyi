@@ -120,18 +120,22 @@ class IcpTarget:
     """A registration target: a KD-tree with optional normals and local-plane offsets."""
 
     def __init__(
-        self, tree: KdTree, normals: npt.NDArray[np.float64] | None = None, offsets: npt.NDArray[np.float64] | None = None
+        self, tree: KdTree, normals: npt.NDArray[np.float64] | None = None, offsets: npt.NDArray[np.float64] | None = None,
+        grid: tuple[npt.NDArray[np.int32], npt.NDArray[np.int32], tuple[int, int], bool, int] | None = None,
     ) -> None: ...
     def center(self) -> list[float]: ...
+    def grid_angles(self) -> tuple[float, float, float, float] | None:
+        """(el_top, del, az0, daz) fitted to the target grid (rad), or None."""
     def icp(
         self, source: npt.NDArray[np.float64], init: npt.NDArray[np.float64], method: str,
         max_correspondence_distance: float, max_iterations: int, rotation_eps: float, translation_eps: float,
         kernel: str, kernel_scale: float | None, min_correspondences: int, max_translation: float, max_rotation: float,
+        association: str = "kdtree", coarse_stride: int = 1,
     ) -> _IcpOutcome:
         """Run ICP. method: 'point_to_plane' | 'point_to_point'; kernel: 'tukey' | 'huber' | 'cauchy' | 'l2'."""
     def normal_equations(
         self, source: npt.NDArray[np.float64], T_target_source: npt.NDArray[np.float64], method: str,
-        max_correspondence_distance: float, kernel: str, kernel_scale: float | None = None,
+        max_correspondence_distance: float, kernel: str, kernel_scale: float | None = None, association: str = "kdtree",
     ) -> _System:
         """The Gauss–Newton system of ``source`` mapped by ``T_target_source`` (one correspondence pass)."""
     def residuals(

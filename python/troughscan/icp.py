@@ -33,6 +33,11 @@ KERNELS = ("tukey", "huber", "cauchy", "l2")
 #: weakly constrained (a trough alone nearly slides along its axis).
 WEAK_CONSTRAINT_RATIO = 1e-3
 
+#: Coarse-to-fine defaults of :func:`icp`: the coarse stage uses every k-th source point, k ≤
+#: ``COARSE_STRIDE_MAX``, keeping at least ``COARSE_MIN_POINTS``.
+COARSE_STRIDE_MAX = 8
+COARSE_MIN_POINTS = 50_000
+
 
 class DegenerateGeometryWarning(UserWarning):
     """The overlap constrains some direction of the pose only weakly (see
@@ -62,9 +67,24 @@ class IcpTarget:
         Where the target was seen from (target frame), to orient estimated normals.
     normal_neighbours : int
         Neighbourhood for estimated normals.
+    row, col : (M,) array_like of int, optional
+        Grid cell of every point when the target is a scan on its scanner's (elevation, azimuth)
+        grid, in the scanner frame (beams leave the origin). With them :func:`icp` associates
+        projectively (``association="auto"``/``"grid"``): the direction of each source point
+        seen from the origin gives its cell in O(1) and the nearest point of a
+        ``(2 window + 1)²`` window of cells is its correspondence — several times cheaper than the
+        KD-tree. The grid's angles are fitted to the points (see :attr:`grid_angles`). Use
+        :meth:`from_grid` to get grid normals too.
+    grid_shape : (rows, cols), optional
+        Shape of the grid ``row``/``col`` refer to (needed with them).
+    wrap : bool, optional
+        The columns wrap around (a full 360° turn). Default: the columns span the whole grid.
+    window : int
+        Half width of the searched window (cells).
     """
 
-    def __init__(self, points, normals=None, offsets=None, *, viewpoint=None, normal_neighbours: int = 16):
+    def __init__(self, points, normals=None, offsets=None, *, viewpoint=None, normal_neighbours: int = 16,
+                 row=None, col=None, grid_shape=None, wrap: Optional[bool] = None, window: int = 1):
         pts = points_array(points, "target", finite=False)
         keep = _finite_rows(pts)
         self.num_dropped = int((~keep).sum())
@@ -89,7 +109,70 @@ class IcpTarget:
             offsets = np.ascontiguousarray(np.nan_to_num(offsets[keep], nan=0.0, posinf=0.0, neginf=0.0))
         self.normals = normals
         self.offsets = offsets
-        self._inner = _core.IcpTarget(self.tree._inner, normals, offsets)
+        grid = None
+        if (row is None) != (col is None) or (row is not None and grid_shape is None):
+            raise InputError("row", "give row, col and grid_shape together")
+        if row is not None:
+            r = np.asarray(row).reshape(-1)
+            c = np.asarray(col).reshape(-1)
+            if r.shape[0] != pts.shape[0] or c.shape[0] != pts.shape[0]:
+                raise InputError("row", f"expected {pts.shape[0]} row and col values, got {r.shape[0]} and {c.shape[0]}")
+            r = np.ascontiguousarray(r[keep], dtype=np.int32)
+            c = np.ascontiguousarray(c[keep], dtype=np.int32)
+            shape = tuple(int(v) for v in grid_shape)
+            if len(shape) != 2:
+                raise InputError("grid_shape", f"expected (rows, cols), got {grid_shape!r}")
+            if wrap is None:
+                wrap = bool(c.size and int(c.min()) == 0 and int(c.max()) == shape[1] - 1)
+            if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or not 0 <= window <= 8:
+                raise InputError("window", f"must be an integer in 0..8, got {window!r}")
+            grid = (r, c, shape, bool(wrap), int(window))
+            self.row, self.col, self.grid_shape, self.wrap = r, c, shape, bool(wrap)
+        try:
+            self._inner = _core.IcpTarget(self.tree._inner, normals, offsets, grid)
+        except ValueError as exc:
+            arg, _, msg = str(exc).partition(": ")
+            raise InputError(arg, msg) from None
+
+    @classmethod
+    def from_grid(cls, points, row, col, grid_shape, *, wrap: Optional[bool] = None, window: int = 1,
+                  normal_window: int = 1, max_range_jump: float = 0.05) -> "IcpTarget":
+        """A target scan (scanner frame) with its grid: normals and local-plane offsets from the
+        ``(2 normal_window + 1)²`` grid window (neighbours across a range jump above
+        ``max_range_jump`` m left out), and projective association in :func:`icp`."""
+        pts = points_array(points, "target", finite=False)
+        keep = _finite_rows(pts)
+        r = np.asarray(row).reshape(-1)
+        c = np.asarray(col).reshape(-1)
+        if r.shape[0] != pts.shape[0] or c.shape[0] != pts.shape[0]:
+            raise InputError("row", f"expected {pts.shape[0]} row and col values, got {r.shape[0]} and {c.shape[0]}")
+        shape = tuple(int(v) for v in grid_shape)
+        cw = np.ascontiguousarray(c[keep], dtype=np.int32)
+        if wrap is None:
+            wrap = bool(cw.size and int(cw.min()) == 0 and int(cw.max()) == shape[1] - 1)
+        normals = np.zeros_like(pts)
+        offsets = np.zeros(pts.shape[0])
+        if keep.any():
+            try:
+                n, _, o = _core.grid_normals(np.ascontiguousarray(pts[keep]), np.ascontiguousarray(r[keep], dtype=np.int32), cw,
+                                             shape, int(normal_window), float(max_range_jump), bool(wrap))
+            except ValueError as exc:
+                arg, _, msg = str(exc).partition(": ")
+                raise InputError(arg, msg) from None
+            normals[keep] = np.asarray(n)
+            offsets[keep] = np.asarray(o)
+        return cls(pts, normals, offsets, row=r, col=c, grid_shape=shape, wrap=wrap, window=window)
+
+    @property
+    def has_grid(self) -> bool:
+        """Projective (grid) association is available."""
+        return self._inner.grid_angles() is not None
+
+    @property
+    def grid_angles(self) -> Optional[tuple]:
+        """``(el_top, del, az0, daz)`` (rad) fitted to the grid: row ``i`` at elevation
+        ``el_top − i·del``, column ``j`` at azimuth ``az0 + j·daz``; ``None`` without a grid."""
+        return self._inner.grid_angles()
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -128,6 +211,8 @@ class IcpResult:
         RMS distance of the matched source points from :attr:`rotation_center` (m): rotations are
         multiplied by it before the eigen-analysis so that both blocks are in metres.
     method : str
+    association : str
+        ``"grid"`` (projective, on the target's scanner grid) or ``"kdtree"``.
     """
 
     T_target_source: np.ndarray
@@ -142,6 +227,7 @@ class IcpResult:
     kernel_scale: float
     lever_arm: float
     method: str
+    association: str = "kdtree"
     _eig: tuple = field(repr=False, compare=False, default=None)
 
     @property
@@ -193,7 +279,8 @@ def _resolve_method(method: str) -> str:
 def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str = "point_to_plane",
         max_correspondence_distance: float = 0.2, max_iterations: int = 100, kernel: str = "tukey",
         kernel_scale: Optional[float] = None, rotation_eps: float = 1e-6, translation_eps: float = 1e-6,
-        min_correspondences: int = 30, target_normals=None, warn_degenerate: bool = True) -> IcpResult:
+        min_correspondences: int = 30, target_normals=None, warn_degenerate: bool = True,
+        association: str = "auto", coarse_stride: Optional[int] = None) -> IcpResult:
     """Register ``source`` onto ``target`` by iterative closest point.
 
     Parameters
@@ -226,6 +313,15 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
     warn_degenerate : bool
         Emit :class:`DegenerateGeometryWarning` when :attr:`IcpResult.constraint_ratio` is below
         :data:`WEAK_CONSTRAINT_RATIO`.
+    association : "auto" | "grid" | "kdtree"
+        How correspondences are found: exact nearest neighbour in the KD-tree, or projectively on
+        the target's scanner grid (an :class:`IcpTarget` built with ``row``/``col``, e.g.
+        :meth:`IcpTarget.from_grid`). ``"auto"``: the grid when the target has one.
+    coarse_stride : int, optional
+        Coarse-to-fine: iterate first on every ``coarse_stride``-th source point (spread evenly
+        along a space-filling curve) until a step is below 100 × the tolerances, then on all
+        points to convergence; the result is that of all points. Default: the largest stride up to
+        8 that keeps ≥ 50 000 points in the coarse stage (1, i.e. off, for smaller sources).
 
     Returns
     -------
@@ -257,6 +353,15 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
         tgt = target
     else:
         tgt = IcpTarget(target, target_normals)
+    if association not in ("auto", "grid", "kdtree"):
+        raise InputError("association", f"must be 'auto', 'grid' or 'kdtree', got {association!r}")
+    if association == "grid" and not tgt.has_grid:
+        raise InputError("association", "'grid' needs an IcpTarget built with row/col/grid_shape (IcpTarget.from_grid)")
+    assoc = "grid" if association != "kdtree" and tgt.has_grid else "kdtree"
+    if coarse_stride is None:
+        coarse_stride = max(1, min(COARSE_STRIDE_MAX, src.shape[0] // COARSE_MIN_POINTS))
+    elif isinstance(coarse_stride, bool) or not isinstance(coarse_stride, (int, np.integer)) or coarse_stride < 1:
+        raise InputError("coarse_stride", f"must be an integer >= 1, got {coarse_stride!r}")
     T0 = np.eye(4) if init is None else transform_matrix(init, "init")
     mcd = positive(max_correspondence_distance, "max_correspondence_distance")
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
@@ -266,7 +371,8 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
     out = tgt._inner.icp(src, np.ascontiguousarray(T0), method, mcd, int(max_iterations),
                          positive(rotation_eps, "rotation_eps", allow_zero=True),
                          positive(translation_eps, "translation_eps", allow_zero=True), kernel, kernel_scale,
-                         int(min_correspondences), 10.0 * mcd, math.radians(45.0))
+                         int(min_correspondences), 10.0 * mcd, math.radians(45.0), assoc,
+                         int(coarse_stride))
     count = int(out["count"])
     fitness = count / src.shape[0]
     rmse = math.sqrt(out["sum_r2"] / count) if count else float("nan")
@@ -290,7 +396,8 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
     res = IcpResult(T_target_source=T, fitness=fitness, inlier_rmse=rmse, num_iterations=iters,
                     converged=status == "converged", information=np.asarray(out["information"]),
                     rotation_center=center, num_correspondences=count, num_dropped=(n_drop_src, tgt.num_dropped),
-                    kernel_scale=float(out["scale"]), lever_arm=lever, method=method)
+                    kernel_scale=float(out["scale"]), lever_arm=lever, method=method,
+                    association=assoc)
     if warn_degenerate and res.constraint_ratio < WEAK_CONSTRAINT_RATIO:
         warnings.warn(f"ICP: weakly constrained direction {np.round(res.weakest_direction, 3).tolist()} "
                       f"([rotation x lever arm, translation], target frame); constraint ratio "

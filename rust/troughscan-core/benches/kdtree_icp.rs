@@ -43,7 +43,7 @@ fn bench(c: &mut Criterion) {
     let target = Target::new(tree.clone(), Some(&normals), None).expect("target");
     let m = Rigid::exp(&[0.001, 0.0, 0.002, 0.01, -0.01, 0.0]);
     g.bench_function("icp_iteration_point_to_plane_1M", |b| {
-        b.iter(|| normal_equations(&src, &m, &target, Method::PointToPlane, 0.2, Kernel::Tukey, None))
+        b.iter(|| normal_equations(&src, &m, &target, Method::PointToPlane, 0.2, Kernel::Tukey, None, Association::KdTree))
     });
     g.finish();
 }

@@ -10,7 +10,7 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2}
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use troughscan_core::icp::{self, Icp, IcpParams, Kernel, Method, Rigid, Status, System, Target};
+use troughscan_core::icp::{self, Association, Icp, IcpParams, Kernel, Method, Rigid, Status, System, Target};
 use troughscan_core::kdtree;
 use troughscan_core::normals::{knn_normals, PcaNormal};
 use troughscan_core::scan_grid::ScanGrid;
@@ -51,6 +51,14 @@ fn method(name: &str) -> Result<Method, Error> {
         "point_to_plane" => Ok(Method::PointToPlane),
         "point_to_point" => Ok(Method::PointToPoint),
         _ => Err(CoreError::invalid("method", format!("expected 'point_to_plane' or 'point_to_point', got {name:?}")).into()),
+    }
+}
+
+fn association(name: &str) -> Result<Association, Error> {
+    match name {
+        "kdtree" => Ok(Association::KdTree),
+        "grid" => Ok(Association::Grid),
+        _ => Err(CoreError::invalid("association", format!("expected 'grid' or 'kdtree', got {name:?}")).into()),
     }
 }
 
@@ -169,8 +177,12 @@ fn status_name(s: Status) -> &'static str {
 #[pymethods]
 impl IcpTarget {
     #[new]
-    #[pyo3(signature = (tree, normals=None, offsets=None))]
-    fn new(py: Python<'_>, tree: &PyKdTree, normals: Option<PyReadonlyArray2<f64>>, offsets: Option<PyReadonlyArray1<f64>>) -> PyResult<Self> {
+    /// `grid`: (row, col, grid_shape, wrap, half_window) of a target scan in its scanner frame,
+    /// for projective association.
+    #[pyo3(signature = (tree, normals=None, offsets=None, grid=None))]
+    #[allow(clippy::type_complexity)]
+    fn new(py: Python<'_>, tree: &PyKdTree, normals: Option<PyReadonlyArray2<f64>>, offsets: Option<PyReadonlyArray1<f64>>,
+           grid: Option<(PyReadonlyArray1<i32>, PyReadonlyArray1<i32>, (usize, usize), bool, usize)>) -> PyResult<Self> {
         let n = match &normals {
             Some(a) => Some(rows3(a, "normals")?),
             None => None,
@@ -181,6 +193,14 @@ impl IcpTarget {
         };
         let tree = tree.tree.clone();
         let target = py.detach(|| Target::new(tree, n.as_deref(), o.as_deref())).map_err(Error)?;
+        let target = match &grid {
+            None => target,
+            Some((row, col, (nr, nc), wrap, half)) => {
+                let r = row.as_slice().map_err(|_| Error(CoreError::invalid("row", "must be contiguous int32")))?;
+                let c = col.as_slice().map_err(|_| Error(CoreError::invalid("col", "must be contiguous int32")))?;
+                py.detach(|| target.with_grid(r, c, *nr, *nc, *wrap, *half)).map_err(Error)?
+            }
+        };
         Ok(IcpTarget { target })
     }
 
@@ -188,14 +208,20 @@ impl IcpTarget {
         self.target.tree.center().to_vec()
     }
 
+    /// (el_top, del, az0, daz) fitted to the target grid (rad), or None.
+    fn grid_angles(&self) -> Option<(f64, f64, f64, f64)> {
+        self.target.grid().map(|g| (g.el_top, g.del, g.az0, g.daz))
+    }
+
     /// Run ICP; returns a dict (T_target_source, status, iterations, last system, rotation_center).
     #[allow(clippy::too_many_arguments)]
     #[pyo3(signature = (source, init, method, max_correspondence_distance, max_iterations, rotation_eps,
-                        translation_eps, kernel, kernel_scale, min_correspondences, max_translation, max_rotation))]
+                        translation_eps, kernel, kernel_scale, min_correspondences, max_translation, max_rotation,
+                        association="kdtree", coarse_stride=1))]
     fn icp<'py>(&self, py: Python<'py>, source: PyReadonlyArray2<f64>, init: PyReadonlyArray2<f64>, method: &str,
                 max_correspondence_distance: f64, max_iterations: usize, rotation_eps: f64, translation_eps: f64,
                 kernel: &str, kernel_scale: Option<f64>, min_correspondences: usize, max_translation: f64,
-                max_rotation: f64) -> PyResult<Bound<'py, PyDict>> {
+                max_rotation: f64, association: &str, coarse_stride: usize) -> PyResult<Bound<'py, PyDict>> {
         let src = rows3(&source, "source")?;
         let init = m4(&init, "init")?;
         let params = IcpParams {
@@ -209,6 +235,8 @@ impl IcpTarget {
             min_correspondences,
             max_translation,
             max_rotation,
+            association: self::association(association)?,
+            coarse_stride: coarse_stride.max(1),
         };
         if max_iterations == 0 {
             return Err(Error(CoreError::invalid("max_iterations", "must be >= 1")).into());
@@ -231,18 +259,19 @@ impl IcpTarget {
     }
 
     /// The Gauss–Newton system of `source` mapped by `T_target_source` (one correspondence pass).
-    #[pyo3(signature = (source, T_target_source, method, max_correspondence_distance, kernel, kernel_scale=None))]
-    #[allow(non_snake_case)]
+    #[pyo3(signature = (source, T_target_source, method, max_correspondence_distance, kernel, kernel_scale=None,
+                        association="kdtree"))]
+    #[allow(non_snake_case, clippy::too_many_arguments)]
     fn normal_equations<'py>(&self, py: Python<'py>, source: PyReadonlyArray2<f64>, T_target_source: PyReadonlyArray2<f64>,
-                             method: &str, max_correspondence_distance: f64, kernel: &str, kernel_scale: Option<f64>)
-                             -> PyResult<Bound<'py, PyDict>> {
+                             method: &str, max_correspondence_distance: f64, kernel: &str, kernel_scale: Option<f64>,
+                             association: &str) -> PyResult<Bound<'py, PyDict>> {
         let src = rows3(&source, "source")?;
         let m = m4(&T_target_source, "T_target_source")?;
-        let (meth, kern) = (self::method(method)?, self::kernel(kernel)?);
+        let (meth, kern, assoc) = (self::method(method)?, self::kernel(kernel)?, self::association(association)?);
         if meth == Method::PointToPlane && !self.target.has_normals() {
             return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
         }
-        let s = py.detach(|| icp::normal_equations(&src, &m, &self.target, meth, max_correspondence_distance, kern, kernel_scale));
+        let s = py.detach(|| icp::normal_equations(&src, &m, &self.target, meth, max_correspondence_distance, kern, kernel_scale, assoc));
         system_dict(py, &s)
     }
 
