@@ -13,7 +13,7 @@ Open3D lives in the benchmarks' own venv, with troughscan installed there::
 
     bash benchmarks/setup_env.sh && benchmarks/.venv/bin/python benchmarks/bench_inspection.py
 
-(Open3D needs libusb: the ``libusb-package`` wheel, imported first, or Debian's libusb-1.0-0.)
+(Open3D needs libusb: the ``libusb-package`` wheel, loaded first by ``_anchors.import_open3d``.)
 """
 
 from __future__ import annotations
@@ -21,9 +21,14 @@ from __future__ import annotations
 import argparse
 import os
 import time
+import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _anchors import import_open3d  # noqa: E402
 
 
 def trough_shell(ny=300, nz=580, f=1.71):
@@ -45,11 +50,7 @@ def near_points(n, sigma, rng, f=1.71):
 
 
 def bench_closest(n, repeat):
-    try:
-        import libusb_package  # noqa: F401  (Open3D's libusb, when Debian's is absent)
-    except ImportError:
-        pass
-    import open3d as o3d
+    o3d = import_open3d()
 
     from troughscan import MeshIndex
 

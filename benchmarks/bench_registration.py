@@ -21,7 +21,13 @@ import argparse
 import os
 import time
 
+import sys
+from pathlib import Path
+
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _anchors import import_open3d  # noqa: E402
 
 
 def pose_error(T, T_true, at):
@@ -79,8 +85,7 @@ def main():
                      *pose_error(r.T_target_source, truth, at)))
 
     try:
-        import libusb_package  # noqa: F401  (Open3D's wheel needs libusb)
-        import open3d as o3d
+        o3d = import_open3d()
     except ImportError as exc:
         print(f"Open3D skipped ({exc})")
     else:

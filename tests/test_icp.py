@@ -142,3 +142,81 @@ def test_align_point_pairs(with_scale):
         align_point_pairs(line, line)
     with pytest.raises(InputError, match="shape"):
         align_point_pairs(src, tgt[:5])
+
+
+@pytest.fixture(scope="module")
+def scan_pair():
+    from troughscan.scanner import Scanner
+    from troughscan.simulate import simulate_campaign
+
+    sim = simulate_campaign(scanner=Scanner.focus3d_120s(resolution=32), seed=4, stations=[0, 1])
+    tgt, src = sim.scans[1], sim.scans[0]
+    init = invert(tgt.T_world_scan) @ src.T_world_scan
+    truth = invert(tgt.truth.T_world_scan) @ src.truth.T_world_scan
+    return sim, tgt, src, init, truth
+
+
+def test_grid_association_agrees_with_the_kd_tree(scan_pair):
+    """Projective association on the target's scanner grid lands on the KD-tree's pose."""
+    sim, tgt, src, init, truth = scan_pair
+    target = IcpTarget.from_grid(tgt.points, tgt.row, tgt.col, tgt.grid_shape)
+    assert target.has_grid and not IcpTarget(tgt.points[:100]).has_grid
+    # the fitted grid angles are the scanner's (Scanner.core_grid convention)
+    el_top, d_el, _, az0, d_az, _ = sim.campaign.scanner.core_grid()
+    g = target.grid_angles
+    assert abs(g[0] - el_top) < 1e-6 and abs(g[1] - d_el) < 1e-8 and abs(g[2] - az0) < 1e-6 and abs(g[3] - d_az) < 1e-8
+    at = src.points.mean(axis=0)
+    out = {}
+    for assoc in ("grid", "kdtree"):
+        res = icp(src.points, target, init, max_correspondence_distance=0.2, association=assoc, warn_degenerate=False)
+        assert res.converged and res.association == assoc
+        out[assoc] = res
+    rot_g, tr_g = errors(out["grid"].T_target_source, truth, at)
+    rot_k, tr_k = errors(out["kdtree"].T_target_source, truth, at)
+    # Tolerance from the noise: the pose's a-posteriori standard deviation (inlier RMSE² ×
+    # information⁻¹; rotations as arc length at the lever arm), ~0.15 mm here. The two
+    # associations agree far inside it (~2 µm) and are equally close to the truth.
+    cov = out["kdtree"].pose_covariance
+    lever = out["kdtree"].lever_arm
+    sd = math.sqrt(np.trace(cov[3:, 3:]) + lever ** 2 * np.trace(cov[:3, :3]))
+    assert tr_g < 1e-3 and rot_g < 0.01, (rot_g, tr_g)  # the paper's accuracy goal
+    _, d = errors(out["grid"].T_target_source, out["kdtree"].T_target_source, at)
+    assert d < sd, (d, sd, tr_g, tr_k, rot_g, rot_k)
+    assert tr_g < tr_k + sd and rot_g < rot_k + math.degrees(sd / lever)
+    assert out["grid"].fitness > 0.5 * out["kdtree"].fitness
+    # "auto" takes the grid; a target without one falls back to the KD-tree, "grid" refuses it
+    auto = icp(src.points, target, init, max_correspondence_distance=0.2, warn_degenerate=False)
+    assert auto.association == "grid"
+    np.testing.assert_array_equal(auto.T_target_source, out["grid"].T_target_source)
+    plain = IcpTarget(tgt.points, target.normals, target.offsets)
+    assert icp(src.points, plain, init, max_correspondence_distance=0.2, warn_degenerate=False).association == "kdtree"
+    with pytest.raises(InputError):
+        icp(src.points, plain, init, association="grid")
+    with pytest.raises(InputError):
+        icp(src.points, target, init, association="nearest")
+
+
+def test_coarse_to_fine_lands_on_the_full_solution(scan_pair):
+    _, tgt, src, init, truth = scan_pair
+    target = IcpTarget.from_grid(tgt.points, tgt.row, tgt.col, tgt.grid_shape)
+    full = icp(src.points, target, init, coarse_stride=1, warn_degenerate=False)
+    coarse = icp(src.points, target, init, coarse_stride=8, warn_degenerate=False)
+    assert full.converged and coarse.converged
+    _, d = errors(coarse.T_target_source, full.T_target_source, src.points.mean(axis=0))
+    assert d < 5e-5, d
+    # the last system is over all points
+    assert coarse.num_correspondences > 0.9 * full.num_correspondences
+    with pytest.raises(InputError):
+        icp(src.points, target, init, coarse_stride=0)
+
+
+def test_grid_target_bad_input(scan_pair):
+    _, tgt, _, _, _ = scan_pair
+    with pytest.raises(InputError):
+        IcpTarget(tgt.points, row=tgt.row)  # col and grid_shape missing
+    with pytest.raises(InputError):
+        IcpTarget.from_grid(tgt.points, tgt.row[:-1], tgt.col, tgt.grid_shape)
+    with pytest.raises(InputError):
+        IcpTarget.from_grid(tgt.points, tgt.row, tgt.col, (int(tgt.grid_shape[0]) // 2, tgt.grid_shape[1]))
+    with pytest.raises(InputError):
+        IcpTarget.from_grid(tgt.points, tgt.row, tgt.col, tgt.grid_shape, window=9)

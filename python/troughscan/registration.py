@@ -101,7 +101,8 @@ def _prepare(k: int, scan: Scan, *, target_stride: int, source_points: int, resi
         grid = ((rows + target_stride - 1) // target_stride, (cols + target_stride - 1) // target_stride)
         # Window: 3×3 on the sub-grid; a range jump above 5 cm is a depth edge, not the surface.
         normals, _, offsets = _core.grid_normals(tp, sr, sc, grid, 1, 0.05, wrap)
-        target = IcpTarget(tp, np.asarray(normals), np.asarray(offsets))
+        # With its grid, ICP onto this target associates projectively (3×3 cells), not by KD-tree.
+        target = IcpTarget(tp, np.asarray(normals), np.asarray(offsets), row=sr, col=sc, grid_shape=grid, wrap=wrap)
     else:
         tp = np.ascontiguousarray(pts[finite])
         if tp.shape[0] > 1_000_000:
@@ -340,7 +341,8 @@ def _multiview(prep: list, poses: list, edges: list, reference: int, *, max_corr
         for i, j in edges:
             M = invert(poses[j]) @ poses[i]
             sysd = prep[j].target._inner.normal_equations(prep[i].multiview_source, np.ascontiguousarray(M), "point_to_plane",
-                                                          max_correspondence_distance, kernel, None)
+                                                          max_correspondence_distance, kernel, None,
+                                                          "grid" if prep[j].target.has_grid else "kdtree")
             if sysd["count"] < 30:
                 continue
             A_t, b_t = np.asarray(sysd["h"]), np.asarray(sysd["g"])

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use troughscan_core::geom::V3;
-use troughscan_core::icp::{morton_sorted, normal_equations, Kernel, Method, Rigid, Target};
+use troughscan_core::icp::{morton_sorted, normal_equations, Association, Kernel, Method, Rigid, Target};
 use troughscan_core::kdtree::KdTree;
 use troughscan_core::normals::knn_normals;
 use troughscan_core::rng::Counter;
