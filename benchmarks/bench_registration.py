@@ -1,14 +1,17 @@
 """Registration benchmark: troughscan vs Open3D vs small_gicp on the same ~1M-point scan pair.
 
 The pair is two stations of the simulated paper campaign (scan 2 = target, scan 1 = source; the
-room included, as in the paper), each subsampled to ``--points`` points (kept in scan order), with
-the simulator's approximate pose as the initial guess and its true pose to score the result.
-Printed per tool: preprocessing time (KD-tree, normals or covariances), registration time,
-iterations, rotation error (°) and translation error at the source centroid (mm) against the
-truth, and the ratio of times to troughscan's. Then KD-tree build and 1M nearest-neighbour queries
-against small_gicp's and scipy's cKDTree.
+room included, as in the paper) scanned at 1/20 resolution (~1.05M points each, as the scanner
+delivers them), with the simulator's approximate pose as the initial guess and its true pose to
+score the result. Printed per tool: preprocessing time (KD-tree, normals or covariances),
+registration time, iterations, rotation error (°) and translation error at the source centroid
+(mm) against the truth, and the ratios of times to troughscan's (registration alone, and
+preprocessing + registration). troughscan runs twice: as ``register_scans`` does (the target's
+scan grid gives normals and projective correspondences) and from the bare cloud like the anchors
+(kNN normals, KD-tree). Then KD-tree build and 1M nearest-neighbour queries against small_gicp's
+and scipy's cKDTree.
 
-    python benchmarks/bench_registration.py [--points 1000000] [--threads 2] [--campaign 12]
+    python benchmarks/bench_registration.py [--resolution 20] [--threads 2] [--campaign 12]
 
 Needs ``open3d`` and ``small_gicp`` (a separate venv: ``pip install open3d small_gicp
 libusb-package``); missing tools are skipped. ``--campaign 12`` also registers all 12 paper scans
@@ -39,7 +42,7 @@ def pose_error(T, T_true, at):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--points", type=int, default=1_000_000)
+    ap.add_argument("--resolution", type=int, default=20, help="scanner resolution 1/N of the pair (20: ~1.05M points)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--campaign", type=int, default=0, help="also register this many paper scans (0: skip)")
     ap.add_argument("--seed", type=int, default=0)
@@ -48,18 +51,17 @@ def main():
 
     from troughscan.icp import IcpTarget, icp
     from troughscan.kdtree import KdTree
+    from troughscan.scanner import Scanner
     from troughscan.simulate import simulate_campaign
     from troughscan.transforms import invert
 
     t = time.perf_counter()
-    n_scans = max(2, args.campaign)
-    sim = simulate_campaign(seed=args.seed, stations=list(range(n_scans)))
-    print(f"simulated {n_scans} scans at 1/8 in {time.perf_counter() - t:.1f} s")
-    tgt_scan, src_scan = sim.scans[1], sim.scans[0]
-    rng = np.random.default_rng(args.seed)
-    pick = lambda s: np.sort(rng.choice(len(s), min(args.points, len(s)), replace=False))  # noqa: E731
-    it, isrc = pick(tgt_scan), pick(src_scan)
-    tgt, src = tgt_scan.points[it], src_scan.points[isrc]
+    # The pair: scans 2 (target) and 1 (source) of the campaign at 1/20 resolution, ~1.05M points
+    # each, as the scanner delivers them (row/column grid kept).
+    pair = simulate_campaign(scanner=Scanner.focus3d_120s(resolution=args.resolution), seed=args.seed, stations=[0, 1])
+    print(f"simulated the pair at 1/{args.resolution} in {time.perf_counter() - t:.1f} s")
+    tgt_scan, src_scan = pair.scans[1], pair.scans[0]
+    tgt, src = tgt_scan.points, src_scan.points
     init = invert(tgt_scan.T_world_scan) @ src_scan.T_world_scan
     truth = invert(tgt_scan.truth.T_world_scan) @ src_scan.truth.T_world_scan
     at = src.mean(axis=0)
@@ -67,22 +69,21 @@ def main():
           "%.3f° %.1f mm" % pose_error(init, truth, at))
     rows = []
 
-    # troughscan: k-NN normals (16) + point-to-plane ICP, Tukey kernel, coarse 0.2 m gate.
-    # grid: the target keeps its scan's row/col, correspondences are projective (3×3 cells);
-    # kd-tree: the same target and normals, exact nearest neighbours. Both coarse-to-fine (the
-    # default); "all points" iterates on the whole source from the start (as before).
+    # troughscan, as registration runs it: the target keeps its scan grid (normals from the 3×3
+    # grid window, projective association), point-to-plane, Tukey kernel, coarse-to-fine (default).
     t0 = time.perf_counter()
-    target = IcpTarget(tgt, viewpoint=[0, 0, 0], normal_neighbours=16, row=tgt_scan.row[it], col=tgt_scan.col[it],
-                       grid_shape=tgt_scan.grid_shape)
+    target = IcpTarget.from_grid(tgt, tgt_scan.row, tgt_scan.col, tgt_scan.grid_shape)
     t1 = time.perf_counter()
-    for name, kw in (("troughscan point_to_plane grid", dict(association="grid")),
-                     ("troughscan point_to_plane kd-tree", dict(association="kdtree")),
-                     ("troughscan kd-tree, all points", dict(association="kdtree", coarse_stride=1))):
-        t1 = time.perf_counter()
-        r = icp(src, target, init, max_correspondence_distance=0.2, **kw)
-        t2 = time.perf_counter()
-        rows.append((name, t1 - t0 if name.endswith("grid") else float("nan"), t2 - t1, r.num_iterations,
-                     *pose_error(r.T_target_source, truth, at)))
+    r = icp(src, target, init, max_correspondence_distance=0.2)
+    t2 = time.perf_counter()
+    rows.append(("troughscan point_to_plane (grid)", t1 - t0, t2 - t1, r.num_iterations, *pose_error(r.T_target_source, truth, at)))
+    # troughscan from the bare cloud, like the anchors get it: kNN normals (16), KD-tree association.
+    t0 = time.perf_counter()
+    target = IcpTarget(tgt, viewpoint=[0, 0, 0], normal_neighbours=16)
+    t1 = time.perf_counter()
+    r = icp(src, target, init, max_correspondence_distance=0.2)
+    t2 = time.perf_counter()
+    rows.append(("troughscan point_to_plane (kd-tree)", t1 - t0, t2 - t1, r.num_iterations, *pose_error(r.T_target_source, truth, at)))
 
     try:
         o3d = import_open3d()
@@ -97,6 +98,7 @@ def main():
         pt.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(16))
         pt.orient_normals_towards_camera_location([0.0, 0.0, 0.0])
         t1 = time.perf_counter()
+        prep = t1 - t0  # the same normals serve both estimators
         crit = reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=100)
         for name, est in (("Open3D point_to_plane", reg.TransformationEstimationPointToPlane()),
                           ("Open3D point_to_plane Tukey(1 cm)", reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=0.01)))):
@@ -105,7 +107,7 @@ def main():
             t2 = time.perf_counter()
             # Open3D does not report iterations in Python; count them by re-running one at a time is
             # too slow: report -1.
-            rows.append((name, t1 - t0 if "Tukey" not in name else float("nan"), t2 - t1, -1,
+            rows.append((name, prep, t2 - t1, -1,
                          *pose_error(np.asarray(res.transformation), truth, at)))
 
     try:
@@ -128,10 +130,12 @@ def main():
         t2 = time.perf_counter()
         rows.append(("small_gicp GICP", t1 - t0, t2 - t1, res.iterations, *pose_error(res.T_target_source, truth, at)))
 
-    base = rows[0][2]
-    print(f"\n{'tool':36s} {'prep s':>7s} {'reg s':>7s} {'iters':>5s} {'rot °':>9s} {'trans mm':>9s} {'reg time / troughscan':>22s}")
+    base_reg, base_all = rows[0][2], rows[0][1] + rows[0][2]
+    print(f"\n{'tool':36s} {'prep s':>7s} {'reg s':>7s} {'iters':>5s} {'rot °':>9s} {'trans mm':>9s} "
+          f"{'reg / troughscan':>17s} {'prep+reg / troughscan':>22s}")
     for name, prep, reg_s, it, rot, tr in rows:
-        print(f"{name:36s} {prep:7.2f} {reg_s:7.2f} {it:5d} {rot:9.5f} {tr:9.3f} {reg_s / base:22.2f}")
+        print(f"{name:36s} {prep:7.2f} {reg_s:7.2f} {it:5d} {rot:9.5f} {tr:9.3f} {reg_s / base_reg:17.2f} "
+              f"{(prep + reg_s) / base_all:22.2f}")
 
     # KD-tree: build on the target, 1M nearest-neighbour queries of the source placed by the true
     # pose (what ICP asks near convergence), within 0.2 m
@@ -164,6 +168,8 @@ def main():
 
     if args.campaign:
         from troughscan.collector import Collector
+
+        sim = simulate_campaign(seed=args.seed, stations=list(range(args.campaign)))
         from troughscan.registration import collector_region, register_scans
 
         t0 = time.perf_counter()

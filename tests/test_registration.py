@@ -173,3 +173,34 @@ def test_cli_register(tmp_path):
     assert (pts[:, 2] >= REGION[0][2]).all() and (pts[:, 2] <= REGION[1][2]).all()
     assert (out / "residual_histograms.png").stat().st_size > 10_000
     assert main(["register", str(path), "--out", str(out), "--reference", "7", "--quiet"]) == 2
+
+
+def test_grid_plane_residuals_agree_with_the_kd_tree(campaign):
+    """Residuals found projectively on the full-resolution scan grid (what Table 3 uses) match
+    those of an exact KD-tree search onto the same 3×3 local planes."""
+    from troughscan import _core
+    from troughscan.icp import IcpTarget
+
+    tgt, src = campaign.scans[1], campaign.scans[0]
+    M = invert(tgt.truth.T_world_scan) @ src.truth.T_world_scan
+    q = np.ascontiguousarray(src.points[::7])
+    wrap = bool(tgt.col.min() == 0 and tgt.col.max() == tgt.grid_shape[1] - 1)
+    rows = np.ascontiguousarray(tgt.row, dtype=np.int32)
+    cols = np.ascontiguousarray(tgt.col, dtype=np.int32)
+    ((r_grid, d_grid),) = _core.grid_plane_residuals(tgt.points, rows, cols, tuple(tgt.grid_shape), wrap, [q], [M], 0.1)
+    exact = IcpTarget.from_grid(tgt.points, tgt.row, tgt.col, tgt.grid_shape)
+    r_kd, _, d_kd = exact._inner.residuals(q, np.ascontiguousarray(M), "point_to_plane", 0.1)
+    both = np.isfinite(r_grid) & np.isfinite(r_kd)
+    # nearly every point matched by the tree is matched on the grid
+    assert both.sum() > 0.97 * np.isfinite(r_kd).sum() > 1000
+    # the grid's match is the tree's nearest point (same distance) for the vast majority; where it
+    # is not, it is a grid neighbour of it and lies on the same local surface
+    same = np.isclose(d_grid[both], d_kd[both], rtol=0, atol=1e-12)
+    assert same.mean() > 0.95, same.mean()
+    np.testing.assert_allclose(r_grid[both][same], r_kd[both][same], rtol=0, atol=1e-12)
+    # the residual distributions agree to far below the scanner noise (σ ≈ 3 mm)
+    inside = both & (np.abs(r_kd) < 0.02)
+    assert abs(np.mean(r_grid[inside]) - np.mean(r_kd[inside])) < 1e-4
+    assert abs(np.std(r_grid[inside]) - np.std(r_kd[inside])) < 1e-4
+    with pytest.raises(ValueError, match="transforms"):
+        _core.grid_plane_residuals(tgt.points, rows, cols, tuple(tgt.grid_shape), wrap, [q], [], 0.1)

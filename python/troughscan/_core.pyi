@@ -140,8 +140,19 @@ class IcpTarget:
         """The Gauss–Newton system of ``source`` mapped by ``T_target_source`` (one correspondence pass)."""
     def residuals(
         self, source: npt.NDArray[np.float64], T_target_source: npt.NDArray[np.float64], method: str, max_distance: float
-    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
-        """Signed residuals (NaN where unmatched) and target indices (-1) of ``source`` under the transform."""
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+        """Signed residuals (NaN where unmatched), target indices (-1) and distances to them (inf) of
+        ``source`` under the transform."""
+
+def grid_plane_residuals(
+    points: npt.NDArray[np.float64], row: npt.NDArray[np.int32], col: npt.NDArray[np.int32], grid_shape: tuple[int, int],
+    wrap: bool, sources: list[npt.NDArray[np.float64]], transforms: list[npt.NDArray[np.float64]], max_distance: float,
+    search_half: int = 1, normal_half: int = 1, max_range_jump: float = 0.05,
+) -> list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]:
+    """Residuals of several point sets against one scan's surface on its own grid (scanner frame):
+    each ``sources[k]`` mapped by ``transforms[k]`` (``T_scan_source``), matched projectively on the
+    grid and measured to the 3×3 local plane there. One ``(residuals (NaN where unmatched),
+    distances to the matched point (inf))`` per source."""
 
 def grid_normals(
     points: npt.NDArray[np.float64], row: npt.NDArray[np.int32], col: npt.NDArray[np.int32], grid_shape: tuple[int, int],
@@ -181,3 +192,14 @@ class SurfaceIndex:
         tolerance: float, exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float,
     ) -> _BestFit:
         """Rigid best-fit of ``cloud`` (cloud frame) starting from ``init`` = T_reference_cloud."""
+
+def apply_transform(T_to_from: npt.NDArray[np.float64], points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """``T_to_from`` (4×4, finite) applied to (N, 3) points: ``R p + t``."""
+
+def transformed_in_box(
+    T_to_from: npt.NDArray[np.float64], points: npt.NDArray[np.float64], lo: list[float], hi: list[float]
+) -> npt.NDArray[np.bool_]:
+    """Whether each point mapped by ``T_to_from`` lies in the box ``lo ≤ p ≤ hi`` (false for NaN)."""
+
+def finite_rows(points: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+    """Whether every coordinate of each (N, 3) point is finite."""

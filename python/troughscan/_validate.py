@@ -10,6 +10,17 @@ import numpy as np
 from .errors import InputError
 
 
+def finite_rows(points: np.ndarray) -> np.ndarray:
+    """``(N,)`` bool: every coordinate of the ``(N, 3)`` float64 point is finite (parallel for
+    large arrays)."""
+    points = np.asarray(points)
+    if points.ndim == 2 and points.shape[1] == 3 and points.dtype == np.float64 and points.shape[0] >= 50_000:
+        from . import _core
+
+        return _core.finite_rows(np.ascontiguousarray(points))
+    return np.isfinite(points).all(axis=1)
+
+
 def points_array(value: Any, name: str, *, allow_empty: bool = False, finite: bool = True) -> np.ndarray:
     """Return ``value`` as a C-contiguous ``(N, 3)`` float64 array or raise :class:`InputError`."""
     try:

@@ -22,7 +22,7 @@ from typing import Optional, Union
 import numpy as np
 
 from . import _core
-from ._validate import points_array, positive, transform_matrix
+from ._validate import finite_rows, points_array, positive, transform_matrix
 from .errors import ConvergenceError, InputError
 from .kdtree import KdTree
 
@@ -45,7 +45,7 @@ class DegenerateGeometryWarning(UserWarning):
 
 
 def _finite_rows(points: np.ndarray) -> np.ndarray:
-    return np.isfinite(points).all(axis=1)
+    return finite_rows(points)
 
 
 class IcpTarget:
@@ -87,10 +87,12 @@ class IcpTarget:
                  row=None, col=None, grid_shape=None, wrap: Optional[bool] = None, window: int = 1):
         pts = points_array(points, "target", finite=False)
         keep = _finite_rows(pts)
-        self.num_dropped = int((~keep).sum())
-        if not keep.any():
+        self.num_dropped = int(keep.size - np.count_nonzero(keep))
+        if self.num_dropped == keep.size:
             raise InputError("target", "has no finite points")
-        self.points = np.ascontiguousarray(pts[keep])
+        # (copies only when there is something to drop)
+        take = (lambda a: a[keep]) if self.num_dropped else (lambda a: a)
+        self.points = np.ascontiguousarray(take(pts))
         self.tree = KdTree(self.points)
         if normals is None:
             normals, _ = self.tree.normals(k=normal_neighbours, viewpoint=viewpoint)
@@ -99,14 +101,13 @@ class IcpTarget:
             normals = points_array(normals, "target_normals", finite=False)
             if normals.shape[0] != pts.shape[0]:
                 raise InputError("target_normals", f"expected {pts.shape[0]} rows (one per target point), got {normals.shape[0]}")
-            normals = np.ascontiguousarray(normals[keep])
-            bad = ~_finite_rows(normals)
-            normals[bad] = 0.0
+            normals = np.array(take(normals), dtype=np.float64, order="C")  # (a copy: zeroed below)
+            normals[~_finite_rows(normals)] = 0.0
         if offsets is not None:
             offsets = np.asarray(offsets, dtype=np.float64).reshape(-1)
             if offsets.shape[0] != pts.shape[0]:
                 raise InputError("offsets", f"expected {pts.shape[0]} values, got {offsets.shape[0]}")
-            offsets = np.ascontiguousarray(np.nan_to_num(offsets[keep], nan=0.0, posinf=0.0, neginf=0.0))
+            offsets = np.ascontiguousarray(np.nan_to_num(take(offsets), nan=0.0, posinf=0.0, neginf=0.0))
         self.normals = normals
         self.offsets = offsets
         grid = None
@@ -117,8 +118,8 @@ class IcpTarget:
             c = np.asarray(col).reshape(-1)
             if r.shape[0] != pts.shape[0] or c.shape[0] != pts.shape[0]:
                 raise InputError("row", f"expected {pts.shape[0]} row and col values, got {r.shape[0]} and {c.shape[0]}")
-            r = np.ascontiguousarray(r[keep], dtype=np.int32)
-            c = np.ascontiguousarray(c[keep], dtype=np.int32)
+            r = np.ascontiguousarray(take(r), dtype=np.int32)
+            c = np.ascontiguousarray(take(c), dtype=np.int32)
             shape = tuple(int(v) for v in grid_shape)
             if len(shape) != 2:
                 raise InputError("grid_shape", f"expected (rows, cols), got {grid_shape!r}")
@@ -150,17 +151,22 @@ class IcpTarget:
         cw = np.ascontiguousarray(c[keep], dtype=np.int32)
         if wrap is None:
             wrap = bool(cw.size and int(cw.min()) == 0 and int(cw.max()) == shape[1] - 1)
-        normals = np.zeros_like(pts)
-        offsets = np.zeros(pts.shape[0])
+        everything = bool(keep.all())
+        normals = None if everything else np.zeros_like(pts)
+        offsets = None if everything else np.zeros(pts.shape[0])
         if keep.any():
+            take = (lambda a: a) if everything else (lambda a: a[keep])
             try:
-                n, _, o = _core.grid_normals(np.ascontiguousarray(pts[keep]), np.ascontiguousarray(r[keep], dtype=np.int32), cw,
+                n, _, o = _core.grid_normals(np.ascontiguousarray(take(pts)), np.ascontiguousarray(take(r), dtype=np.int32), cw,
                                              shape, int(normal_window), float(max_range_jump), bool(wrap))
             except ValueError as exc:
                 arg, _, msg = str(exc).partition(": ")
                 raise InputError(arg, msg) from None
-            normals[keep] = np.asarray(n)
-            offsets[keep] = np.asarray(o)
+            if everything:
+                normals, offsets = np.asarray(n), np.asarray(o)
+            else:
+                normals[keep] = np.asarray(n)
+                offsets[keep] = np.asarray(o)
         return cls(pts, normals, offsets, row=r, col=c, grid_shape=shape, wrap=wrap, window=window)
 
     @property
@@ -343,8 +349,9 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
         raise InputError("kernel", f"must be one of {KERNELS}, got {kernel!r}")
     src = points_array(source, "source", finite=False)
     keep = _finite_rows(src)
-    n_drop_src = int((~keep).sum())
-    src = np.ascontiguousarray(src[keep])
+    n_drop_src = int(keep.size - np.count_nonzero(keep))
+    if n_drop_src:
+        src = np.ascontiguousarray(src[keep])
     if src.shape[0] == 0:
         raise InputError("source", "has no finite points")
     if isinstance(target, IcpTarget):

@@ -38,11 +38,11 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from . import _core
-from ._validate import positive
+from ._validate import finite_rows, positive
 from .errors import ConvergenceError, InputError
 from .icp import IcpResult, IcpTarget, icp
 from .scan import Scan
-from .transforms import apply, invert
+from .transforms import apply, in_box, invert
 
 SCHEMES = ("multiview", "star")
 
@@ -82,7 +82,7 @@ def _grid_subset(scan: Scan, finite: np.ndarray, stride: int):
 def _prepare(k: int, scan: Scan, *, target_stride: int, source_points: int, residual_points: int,
              lowpass: bool, rng: np.random.Generator, multiview_stride: int = 3) -> _Prepared:
     pts = scan.points
-    finite = np.isfinite(pts).all(axis=1)
+    finite = finite_rows(pts)
     dropped = int((~finite).sum())
     has_grid = scan.row is not None and scan.col is not None and scan.grid_shape is not None
     if lowpass and not has_grid:
@@ -393,15 +393,27 @@ def _multiview(prep: list, poses: list, edges: list, reference: int, *, max_corr
 # Residual statistics (Table 3, Fig. 5a)
 
 
-def _residual_targets(scans: Sequence[Scan], prep: list, poses: list, region) -> list:
-    """The surfaces the residuals are measured to: each scan at full grid resolution (3×3 local
-    planes on the scan grid), restricted to ``region``.
+@dataclass
+class _GridSurface:
+    """A scan at full resolution with its grid (scanner frame), as a residual target."""
 
-    The registration targets use every second row and column; their local planes span twice the
-    distance, and a plane through a curved patch sits off the surface by about κ·r²/2 — on the
-    trough's rear face (κ ≈ 0.29 /m) about 0.1–0.25 mm for the far overlaps, which would show as a
-    bias of every residual mean. At full resolution the patch is half as wide and the bias a
-    quarter. Without a grid or a region the registration target is used.
+    points: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+    grid_shape: tuple
+    wrap: bool
+
+
+def _residual_targets(scans: Sequence[Scan], prep: list, region) -> list:
+    """The surfaces the residuals are measured to: each scan at full grid resolution, as 3×3 local
+    planes on its scan grid (``_core.grid_plane_residuals``: matches found projectively on the
+    grid, planes evaluated only where a residual asks).
+
+    The registration targets use every ``target_stride``-th row and column; their local planes
+    span that much more distance, and a plane through a curved patch sits off the surface by
+    about κ·r²/2 — on the trough's rear face (κ ≈ 0.29 /m) about 0.1–0.25 mm for the far overlaps,
+    which would show as a bias of every residual mean. At full resolution the patch is the
+    smallest the scan has. Without a grid or a region the registration target is used.
     """
     out = []
     for k, s in enumerate(scans):
@@ -409,48 +421,64 @@ def _residual_targets(scans: Sequence[Scan], prep: list, poses: list, region) ->
         if region is None or not has_grid:
             out.append(prep[k].target)
             continue
-        lo, hi = region
-        finite = np.isfinite(s.points).all(axis=1)
-        pw = apply(poses[k], s.points)
-        keep = np.flatnonzero(finite & np.all((pw >= lo - 0.1) & (pw <= hi + 0.1), axis=1))
-        if keep.size < 100:
-            out.append(prep[k].target)
-            continue
-        tp = np.ascontiguousarray(s.points[keep])
-        rows, cols = (int(v) for v in s.grid_shape)
-        normals, _, offsets = _core.grid_normals(tp, np.ascontiguousarray(s.row[keep], dtype=np.int32),
-                                                 np.ascontiguousarray(s.col[keep], dtype=np.int32), (rows, cols), 1,
-                                                 0.05, _is_full_turn(s))
-        out.append(IcpTarget(tp, np.asarray(normals), np.asarray(offsets)))
+        finite = finite_rows(s.points)
+        take = (lambda a: a) if finite.all() else (lambda a: a[finite])
+        out.append(_GridSurface(np.ascontiguousarray(take(s.points)), np.ascontiguousarray(take(s.row), dtype=np.int32),
+                                np.ascontiguousarray(take(s.col), dtype=np.int32), tuple(int(v) for v in s.grid_shape),
+                                _is_full_turn(s)))
+    return out
+
+
+def _residuals_onto(target, sources: list, Ms: list, max_distance: float) -> list:
+    """``[(signed residual m, NaN unmatched; distance to the matched point m)]`` of each source
+    mapped by its ``M`` (into the target's frame) onto a residual target of
+    :func:`_residual_targets`."""
+    Ms = [np.ascontiguousarray(M) for M in Ms]
+    if isinstance(target, _GridSurface):
+        try:
+            return _core.grid_plane_residuals(target.points, target.row, target.col, target.grid_shape, target.wrap,
+                                              sources, Ms, max_distance)
+        except ValueError as exc:
+            raise InputError("scans", f"residuals on a scan grid: {exc}") from None
+    out = []
+    for src, M in zip(sources, Ms):
+        r, _, d = target._inner.residuals(src, M, "point_to_plane", max_distance)
+        out.append((r, d))
     return out
 
 
 def _residual_stats(prep: list, poses: list, overlaps: np.ndarray, region, min_overlap: float,
                     targets: Optional[list] = None) -> list:
+    """Per scan: the residuals of its residual sample (inside ``region``) to the nearest other
+    overlapping scan's surface, with their statistics (:class:`ScanResiduals`)."""
     from scipy import stats
 
     n = len(prep)
     targets = targets or [p.target for p in prep]
-    out = []
+    srcs = []
     for i in range(n):
         src = prep[i].residual_source
         if region is not None:
             lo, hi = region
-            pw = apply(poses[i], src)
-            src = src[np.all((pw >= lo) & (pw <= hi), axis=1)]
-        best_r = np.full(src.shape[0], np.nan)
-        best_d = np.full(src.shape[0], np.inf)
-        for j in range(n):
-            if j == i or overlaps[i, j] < min_overlap:
-                continue
-            M = invert(poses[j]) @ poses[i]
-            y = apply(M, src)
-            d, _ = targets[j].tree.query(y, 1, 0.1)
-            r, _ = targets[j]._inner.residuals(src, np.ascontiguousarray(M), "point_to_plane", 0.1)
-            better = np.isfinite(r) & (d < best_d)
-            best_r[better] = r[better]
-            best_d[better] = d[better]
-        matched = best_r[np.isfinite(best_r)]
+            src = np.ascontiguousarray(src[in_box(poses[i], src, lo, hi)])
+        srcs.append(src)
+    best_r = [np.full(src.shape[0], np.nan) for src in srcs]
+    best_d = [np.full(src.shape[0], np.inf) for src in srcs]
+    # Target by target (one full-resolution surface in memory at a time); a point keeps the
+    # residual to its nearest surface, ties to the lower scan number.
+    for j in range(n):
+        who = [i for i in range(n) if i != j and overlaps[i, j] >= min_overlap and srcs[i].shape[0]]
+        if not who:
+            continue
+        res = _residuals_onto(targets[j], [srcs[i] for i in who], [invert(poses[j]) @ poses[i] for i in who], 0.1)
+        for i, (r, d) in zip(who, res):
+            better = np.isfinite(r) & (d < best_d[i])
+            best_r[i][better] = r[better]
+            best_d[i][better] = d[better]
+    out = []
+    for i in range(n):
+        best = best_r[i]
+        matched = best[np.isfinite(best)]
         inside = matched[np.abs(matched) <= RESIDUAL_GATE]
         if inside.size < 10:
             out.append(ScanResiduals(float("nan"), float("nan"), int(inside.size), float("nan"), float("nan"),
@@ -626,7 +654,7 @@ def register_scans(scans: Sequence[Scan], reference: int = 1, *, scheme: str = "
 
     t4 = time.perf_counter()
     residuals = _residual_stats(prep, poses, ov, residual_region, min_overlap,
-                                _residual_targets(scans, prep, poses, residual_region))
+                                _residual_targets(scans, prep, residual_region))
     for _ in range(n):
         tick()
     timing["residuals"] = time.perf_counter() - t4
@@ -663,7 +691,7 @@ def merge_scans(scans: Sequence[Scan], T_world_scan: Sequence[np.ndarray], *, re
     pts, ids = [], []
     for k, (s, T) in enumerate(zip(scans, T_world_scan)):
         p = s.points[:: int(stride)]
-        p = apply(T, p[np.isfinite(p).all(axis=1)])
+        p = apply(T, p[finite_rows(p)])
         if region is not None:
             lo, hi = (np.asarray(v, dtype=np.float64) for v in region)
             p = p[np.all((p >= lo) & (p <= hi), axis=1)]

@@ -33,6 +33,7 @@ from .as_built import AsBuilt
 from .campaign import Campaign, PoseError
 from .collector import Collector
 from .config import StudyConfig
+from ._validate import finite_rows
 from .errors import InputError
 from .focus import PAPER_STRIP_Z, strip_focus
 from .io._atomic import write_text_atomic
@@ -250,7 +251,7 @@ def _merged_truth(scans, T_world_scan, region):
     pts, parts = [], []
     lo, hi = (np.asarray(v, dtype=np.float64) for v in region)
     for s, T in zip(scans, T_world_scan):
-        finite = np.isfinite(s.points).all(axis=1)
+        finite = finite_rows(s.points)
         p = apply(T, s.points[finite])
         keep = np.all((p >= lo) & (p <= hi), axis=1)
         pts.append(s.truth.point_world[finite][keep])

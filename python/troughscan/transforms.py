@@ -5,10 +5,35 @@ from __future__ import annotations
 import numpy as np
 
 
+#: From this many points on, :func:`apply` runs the parallel Rust kernel (numpy below it).
+PARALLEL_APPLY_POINTS = 50_000
+
+
 def apply(T_to_from: np.ndarray, points_from: np.ndarray) -> np.ndarray:
-    """Map ``(N, 3)`` points with a 4×4 transform (float64)."""
+    """Map ``(N, 3)`` points with a 4×4 transform (float64): ``R p + t``."""
     points_from = np.asarray(points_from, dtype=np.float64)
+    T_to_from = np.asarray(T_to_from, dtype=np.float64)
+    if points_from.ndim == 2 and points_from.shape[1] == 3 and points_from.shape[0] >= PARALLEL_APPLY_POINTS \
+            and T_to_from.shape == (4, 4) and np.isfinite(T_to_from).all():
+        from . import _core
+
+        return _core.apply_transform(T_to_from, np.ascontiguousarray(points_from))
     return points_from @ T_to_from[:3, :3].T + T_to_from[:3, 3]
+
+
+def in_box(T_to_from: np.ndarray, points_from: np.ndarray, lo, hi) -> np.ndarray:
+    """Whether each point, mapped by ``T_to_from``, lies in the axis-aligned box ``lo ≤ p ≤ hi``
+    (``(N,)`` bool, False for non-finite points), without materialising the mapped points."""
+    points_from = np.asarray(points_from, dtype=np.float64)
+    T_to_from = np.asarray(T_to_from, dtype=np.float64)
+    lo = np.asarray(lo, dtype=np.float64).reshape(3)
+    hi = np.asarray(hi, dtype=np.float64).reshape(3)
+    if points_from.ndim == 2 and points_from.shape[1] == 3 and np.isfinite(T_to_from).all() and T_to_from.shape == (4, 4):
+        from . import _core
+
+        return _core.transformed_in_box(T_to_from, np.ascontiguousarray(points_from), lo.tolist(), hi.tolist())
+    p = apply(T_to_from, points_from)
+    return np.all((p >= lo) & (p <= hi), axis=1)
 
 
 def invert(T_to_from: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._validate import finite_rows
 from ..errors import FileFormatError
 
 #: ``extra`` keys that are metadata, not per-point properties.
@@ -188,7 +189,7 @@ def make_scan(path, points, **fields):
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise FileFormatError(path, f"points have shape {pts.shape}, expected (N, 3)")
-    ok = np.isfinite(pts).all(axis=1)
+    ok = finite_rows(pts)
     if not ok.all():
         n = pts.shape[0]
         bad = int(n - ok.sum())

@@ -26,6 +26,7 @@ use rayon::prelude::*;
 use crate::error::CoreError;
 use crate::geom::{add, cross, dot, norm, sub, V3};
 use crate::kdtree::{KdTree, QUERY_CHUNK};
+use crate::scan_grid::{GridAngles, GRID_FIT_POINTS};
 
 pub type M3 = [[f64; 3]; 3];
 pub type M6 = [[f64; 6]; 6];
@@ -98,6 +99,22 @@ impl Rigid {
     #[inline(always)]
     pub fn apply(&self, x: V3) -> V3 {
         add(self.rotate(x), self.t)
+    }
+
+    /// [`apply`](Self::apply) to every point, in parallel.
+    pub fn apply_many(&self, points: &[V3]) -> Vec<V3> {
+        points.par_iter().map(|p| self.apply(*p)).collect()
+    }
+
+    /// Whether each mapped point lies in the axis-aligned box `lo ≤ p ≤ hi` (false for NaN).
+    pub fn in_box_many(&self, points: &[V3], lo: V3, hi: V3) -> Vec<bool> {
+        points
+            .par_iter()
+            .map(|p| {
+                let q = self.apply(*p);
+                (0..3).all(|d| q[d] >= lo[d] && q[d] <= hi[d])
+            })
+            .collect()
     }
 
     #[inline(always)]
@@ -174,15 +191,11 @@ pub enum Association {
 
 /// A dense (row, col) → slot lookup of a gridded target scan, with the grid's angles.
 ///
-/// Row `i` looks at elevation `el_top − i·del`, column `j` at azimuth `az0 + j·daz` (the
-/// convention of [`crate::grid_cast::GridSpec`]). The angles are fitted to the points themselves
-/// (least squares of elevation on row and of unwrapped azimuth on column), so a caller only needs
-/// to know the row/column of every point.
+/// The angles ([`GridAngles`]) are fitted to the points themselves, so a caller only needs to know
+/// the row/column of every point.
 pub struct GridIndex {
-    pub el_top: f64,
-    pub del: f64,
-    pub az0: f64,
-    pub daz: f64,
+    /// The grid's fitted directions.
+    pub angles: GridAngles,
     pub nrows: usize,
     pub ncols: usize,
     pub wrap: bool,
@@ -204,70 +217,15 @@ struct GridEntry {
     slot: u32,
 }
 
-/// `atan2(y, x)` to ~1e-5 rad (a minimax polynomial on one octant): the grid lookup needs the
-/// cell, not the angle, and a cell is ≥ 1e-4 rad wide. `NaN` in, `NaN` out.
-#[inline(always)]
-fn fast_atan2(y: f64, x: f64) -> f64 {
-    use std::f64::consts::{FRAC_PI_2, PI};
-    let (ax, ay) = (x.abs(), y.abs());
-    let (num, den, swap) = if ay > ax { (ax, ay, true) } else { (ay, ax, false) };
-    if den == 0.0 {
-        return if x.is_nan() || y.is_nan() { f64::NAN } else { 0.0 };
-    }
-    let t = num / den;
-    let t2 = t * t;
-    let mut a = t * (0.99997726 + t2 * (-0.33262347 + t2 * (0.19354346 + t2 * (-0.11643287 + t2 * (0.05265332 + t2 * -0.01172120)))));
-    if swap {
-        a = FRAC_PI_2 - a;
-    }
-    if x < 0.0 {
-        a = PI - a;
-    }
-    if y < 0.0 {
-        -a
-    } else {
-        a
-    }
-}
-
-#[inline(always)]
-fn wrap_pi(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    a - t * ((a + std::f64::consts::PI) / t).floor()
-}
-
-/// Least-squares line `y ≈ a + b x`; `None` when `x` does not vary.
-fn fit_line(xy: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f64)> {
-    let (mut n, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    let mut first = None;
-    for (x, y) in xy {
-        // shifted sums for conditioning
-        let (x0, y0) = *first.get_or_insert((x, y));
-        let (dx, dy) = (x - x0, y - y0);
-        n += 1.0;
-        sx += dx;
-        sy += dy;
-        sxx += dx * dx;
-        sxy += dx * dy;
-    }
-    let (x0, y0) = first?;
-    let den = n * sxx - sx * sx;
-    if !(den > 0.0) {
-        return None;
-    }
-    let b = (n * sxy - sx * sy) / den;
-    let a = (sy - b * sx) / n;
-    Some((y0 + a - b * x0, b))
-}
-
 impl GridIndex {
-    /// `points` (target frame, scanner at the origin), their grid `rows`/`cols` and the slot of
-    /// each point. Errors on mismatched lengths, cells outside the grid, two points in one cell, a
-    /// grid whose angles cannot be fitted (fewer than two distinct rows or columns).
-    pub fn new(points: &[V3], rows: &[i32], cols: &[i32], slots: &[u32], nrows: usize, ncols: usize, wrap: bool, half: usize)
-               -> Result<GridIndex, CoreError> {
-        let n = points.len();
-        if rows.len() != n || cols.len() != n || slots.len() != n {
+    /// The grid `rows`/`cols` of every point, its tree slot, and the point of a slot
+    /// (`slot_point`, target frame, scanner at the origin). Errors on mismatched lengths, cells
+    /// outside the grid, two points in one cell, a grid whose angles cannot be fitted (fewer than
+    /// two distinct rows or columns).
+    pub fn new(rows: &[i32], cols: &[i32], slots: &[u32], slot_point: impl Fn(u32) -> V3, nrows: usize, ncols: usize, wrap: bool,
+               half: usize) -> Result<GridIndex, CoreError> {
+        let n = slots.len();
+        if rows.len() != n || cols.len() != n {
             return Err(CoreError::invalid("row", format!("row/col lengths ({}, {}) differ from the number of points ({n})", rows.len(), cols.len())));
         }
         if nrows == 0 || ncols == 0 || nrows.saturating_mul(ncols) >= NO_CORR as usize {
@@ -288,80 +246,37 @@ impl GridIndex {
             }
             cell[k] = slots[i];
         }
-        let el = |p: &V3| p[2].atan2(p[0].hypot(p[1]));
-        let az = |p: &V3| p[1].atan2(p[0]);
-        let ok = |i: &usize| norm(points[*i]) > 0.0;
-        let idx: Vec<usize> = (0..n).filter(ok).collect();
-        let bad = || CoreError::invalid("row", "the grid's angles cannot be fitted (need points on two rows and two columns)");
-        // Elevation: el = el_top − row · del.
-        let (el_top, slope) = fit_line(idx.iter().map(|&i| (rows[i] as f64, el(&points[i])))).ok_or_else(bad)?;
-        let del = -slope;
-        // Azimuth: a first step from neighbours in a row (median of wrapped differences), then the
-        // azimuths unwrapped against it and fitted.
-        let mut d: Vec<f64> = Vec::with_capacity(idx.len());
-        // slots → original index, to look up the neighbour's point
-        let mut orig = vec![0u32; n];
-        for (i, &s) in slots.iter().enumerate() {
-            if (s as usize) < n {
-                orig[s as usize] = i as u32;
+        let stride = n.div_ceil(GRID_FIT_POINTS).max(1);
+        let samples: Vec<(i32, i32, V3)> = (0..n).step_by(stride).map(|i| (rows[i], cols[i], slot_point(slots[i]))).collect();
+        let right = |r: i32, c: i32| {
+            let c1 = c as usize + 1;
+            if c1 >= ncols {
+                return None;
             }
-        }
-        for &i in &idx {
-            let (r, c) = (rows[i] as usize, cols[i] as usize);
-            if c + 1 < ncols {
-                let k = cell[r * ncols + c + 1];
-                if k != NO_CORR && (k as usize) < n {
-                    let j = orig[k as usize] as usize;
-                    d.push(wrap_pi(az(&points[j]) - az(&points[i])));
-                }
-            }
-        }
-        if d.is_empty() || !(del.is_finite() && del != 0.0) {
-            return Err(bad());
-        }
-        let mid = d.len() / 2;
-        let daz0 = *d.select_nth_unstable_by(mid, f64::total_cmp).1;
-        let i0 = idx[0];
-        let a0 = az(&points[i0]) - cols[i0] as f64 * daz0;
-        let (az0, daz) = fit_line(idx.iter().map(|&i| {
-            let pred = a0 + cols[i] as f64 * daz0;
-            (cols[i] as f64, pred + wrap_pi(az(&points[i]) - pred))
-        }))
-        .ok_or_else(bad)?;
-        if !(daz.is_finite() && daz != 0.0 && el_top.is_finite() && az0.is_finite()) {
-            return Err(bad());
-        }
-        Ok(GridIndex { el_top, del, az0, daz, nrows, ncols, wrap, half, cell, entries: Vec::new() })
-    }
-
-    /// Fractional (row, col) of the direction of `p` (target frame).
-    #[inline(always)]
-    pub fn cell_of(&self, p: V3) -> (f64, f64) {
-        let el = fast_atan2(p[2], (p[0] * p[0] + p[1] * p[1]).sqrt());
-        let az = fast_atan2(p[1], p[0]);
-        let row = (self.el_top - el) / self.del;
-        let mut col = (az - self.az0) / self.daz;
-        // the azimuth is periodic: bring the column into [−ncols/2 … ) around the grid
-        let period = std::f64::consts::TAU / self.daz.abs();
-        let mid = 0.5 * (self.ncols as f64 - 1.0);
-        col -= period * (((col - mid) / period + 0.5 + 1e9) as i64 - 1_000_000_000) as f64;
-        (row, col)
+            let k = cell[r as usize * ncols + c1];
+            (k != NO_CORR).then(|| slot_point(k))
+        };
+        let angles = GridAngles::fit(&samples, right, ncols)?;
+        Ok(GridIndex { angles, nrows, ncols, wrap, half, cell, entries: Vec::new() })
     }
 
     /// Replace the slots in `cell` by indices into grid-ordered entries carrying point, normal
     /// and offset.
     fn pack(&mut self, tree: &KdTree, normals: Option<&[V3]>, offsets: Option<&[f64]>) {
-        let mut entries = Vec::with_capacity(tree.len());
+        let mut occupied: Vec<u32> = Vec::with_capacity(tree.len());
         for k in self.cell.iter_mut() {
-            if *k == NO_CORR {
-                continue;
+            if *k != NO_CORR {
+                occupied.push(*k);
+                *k = (occupied.len() - 1) as u32;
             }
-            let s = *k as usize;
-            entries.push(GridEntry { q: tree.slot_point_centered(s), n: normals.map_or([0.0; 3], |v| v[s]),
-                                     off: offsets.map_or(0.0, |v| v[s]), slot: s as u32 });
-            *k = (entries.len() - 1) as u32;
         }
-        self.entries = entries;
+        self.entries = occupied
+            .par_iter()
+            .map(|&s| {
+                let s = s as usize;
+                GridEntry { q: tree.slot_point_centered(s), n: normals.map_or([0.0; 3], |v| v[s]), off: offsets.map_or(0.0, |v| v[s]), slot: s as u32 }
+            })
+            .collect();
     }
 
     /// Nearest point among the window's entries that `need_normal` allows, within `max_d2`.
@@ -369,7 +284,7 @@ impl GridIndex {
     /// visited in a fixed order and ties keep the first: deterministic.
     #[inline]
     fn nearest(&self, p: V3, pc: V3, max_d2: f64, need_normal: bool) -> Option<&GridEntry> {
-        let (rf, cf) = self.cell_of(p);
+        let (rf, cf) = self.angles.cell_of(p);
         if !(rf.abs() < 1e9 && cf.abs() < 1e9) {
             return None;
         }
@@ -442,13 +357,11 @@ impl Target {
         let n = self.tree.len();
         let c = self.tree.center();
         let mut slots = vec![0u32; n];
-        let mut pts = vec![[0.0; 3]; n];
         for s in 0..n {
-            let i = self.tree.original_index(s) as usize;
-            slots[i] = s as u32;
-            pts[i] = add(self.tree.slot_point_centered(s), c);
+            slots[self.tree.original_index(s) as usize] = s as u32;
         }
-        let mut g = GridIndex::new(&pts, rows, cols, &slots, nrows, ncols, wrap, half)?;
+        let tree = &self.tree;
+        let mut g = GridIndex::new(rows, cols, &slots, |s| add(tree.slot_point_centered(s as usize), c), nrows, ncols, wrap, half)?;
         g.pack(&self.tree, self.normals.as_deref(), self.offsets.as_deref());
         self.grid = Some(g);
         Ok(self)
@@ -653,27 +566,36 @@ pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Metho
 }
 
 /// Signed residuals of every source point against the target's local surface (point-to-plane) or
-/// nearest point (point-to-point), `NaN` where no target point lies within `max_distance`; and
-/// the original index of the target point, −1 where none.
-pub fn residuals(source: &[V3], m: &Rigid, target: &Target, method: Method, max_distance: f64) -> (Vec<f64>, Vec<i64>) {
+/// nearest point (point-to-point), `NaN` where no target point lies within `max_distance`; the
+/// original index of the target point, −1 where none; and the distance to it (m, `inf` where none).
+pub fn residuals(source: &[V3], m: &Rigid, target: &Target, method: Method, max_distance: f64) -> (Vec<f64>, Vec<i64>, Vec<f64>) {
     let c = target.tree.center();
     let mc = Rigid { r: m.r, t: sub(m.t, c) };
     let max_d2 = max_distance * max_distance;
-    source
+    let out: Vec<(f64, i64, f64)> = source
         .par_chunks(QUERY_CHUNK)
         .flat_map_iter(|xs| {
             xs.iter().map(|x| {
                 let y = mc.apply(*x);
                 match target.tree.nearest_slot_centered(y, max_d2) {
-                    Some((_, s)) => match residual(target, method, y, s as usize) {
-                        Some(r) => (r, target.tree.original_index(s as usize) as i64),
-                        None => (f64::NAN, -1),
+                    Some((d2, s)) => match residual(target, method, y, s as usize) {
+                        Some(r) => (r, target.tree.original_index(s as usize) as i64, d2.sqrt()),
+                        None => (f64::NAN, -1, f64::INFINITY),
                     },
-                    None => (f64::NAN, -1),
+                    None => (f64::NAN, -1, f64::INFINITY),
                 }
             })
         })
-        .unzip()
+        .collect();
+    let mut r = Vec::with_capacity(out.len());
+    let mut i = Vec::with_capacity(out.len());
+    let mut d = Vec::with_capacity(out.len());
+    for (a, b, e) in out {
+        r.push(a);
+        i.push(b);
+        d.push(e);
+    }
+    (r, i, d)
 }
 
 /// Parameters of [`Icp`]; see `troughscan.icp` for their meaning and defaults.
@@ -865,7 +787,7 @@ impl<'a> Icp<'a> {
 
 /// Points reordered along a Z-order (Morton) curve, so that consecutive nearest-neighbour queries
 /// touch nearby tree nodes (3× faster than a random order on 1M points). Deterministic.
-pub fn morton_sorted(mut pts: Vec<V3>) -> Vec<V3> {
+pub fn morton_sorted(pts: Vec<V3>) -> Vec<V3> {
     if pts.is_empty() {
         return pts;
     }
@@ -892,12 +814,11 @@ pub fn morton_sorted(mut pts: Vec<V3>) -> Vec<V3> {
         let q = |d: usize| ((p[d] - lo[d]) * scale) as u64;
         spread(q(0)) | (spread(q(1)) << 1) | (spread(q(2)) << 2)
     };
-    let mut keyed: Vec<(u64, V3)> = pts.par_iter().map(|p| (key(p), *p)).collect();
-    keyed.par_sort_by_key(|e| e.0);
-    for (dst, (_, p)) in pts.iter_mut().zip(keyed) {
-        *dst = p;
-    }
-    pts
+    // Sort (key, index) pairs, ties by index (deterministic), then gather: half the bytes moved
+    // of sorting the points themselves.
+    let mut keyed: Vec<(u64, u32)> = pts.par_iter().enumerate().map(|(i, p)| (key(p), i as u32)).collect();
+    keyed.par_sort_unstable();
+    keyed.par_iter().map(|&(_, i)| pts[i as usize]).collect()
 }
 
 pub fn transpose(r: &M3) -> M3 {
@@ -1070,19 +991,6 @@ mod tests {
     }
 
     #[test]
-    fn fast_atan2_is_close() {
-        let rng = Counter::new(9, 0);
-        for i in 0..100_000u64 {
-            let (y, x) = (rng.normal(i, 0), rng.normal(i, 1));
-            assert!((fast_atan2(y, x) - y.atan2(x)).abs() < 2e-5, "{y} {x}");
-        }
-        for (y, x) in [(0.0, 1.0), (1.0, 0.0), (0.0, -1.0), (-1.0, 0.0), (1.0, 1.0), (-1.0, -1.0)] {
-            assert!((fast_atan2(y, x) - f64::atan2(y, x)).abs() < 2e-5);
-        }
-        assert!(fast_atan2(f64::NAN, 1.0).is_nan());
-    }
-
-    #[test]
     fn grid_association_agrees_with_the_kd_tree() {
         let (tp, tr, tc) = room_scan([0.0; 3], &Rigid::IDENTITY, 0.002, 1);
         let pose = Rigid::exp(&[0.0, 0.0, 0.3, 0.0, 0.0, 0.0]);
@@ -1096,8 +1004,9 @@ mod tests {
         let off: Vec<f64> = pn.iter().map(|n| n.offset).collect();
         let target = Target::new(tree, Some(&nrm), Some(&off)).unwrap().with_grid(&tr, &tc, 120, 360, true, 1).unwrap();
         let gi = target.grid().unwrap();
-        assert!((gi.del - 1f64.to_radians()).abs() < 1e-9 && (gi.daz - 1f64.to_radians()).abs() < 1e-9, "{} {}", gi.del, gi.daz);
-        assert!((gi.el_top - 60f64.to_radians()).abs() < 1e-7 && gi.az0.abs() < 1e-7);
+        let ga = gi.angles;
+        assert!((ga.del - 1f64.to_radians()).abs() < 1e-9 && (ga.daz - 1f64.to_radians()).abs() < 1e-9, "{} {}", ga.del, ga.daz);
+        assert!((ga.el_top - 60f64.to_radians()).abs() < 1e-7 && ga.az0.abs() < 1e-7);
         let init = Rigid::exp(&[0.01, -0.005, 0.012, 0.03, -0.02, 0.02]).compose(&truth);
         let mut got = Vec::new();
         for assoc in [Association::KdTree, Association::Grid] {

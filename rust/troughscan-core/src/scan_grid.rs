@@ -58,6 +58,94 @@ impl<'a> ScanGrid<'a> {
         Ok(ScanGrid { points, rows, cols, nrows, ncols, cell, range, wrap })
     }
 
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// The grid's directions fitted to its points (at most [`GRID_FIT_POINTS`] of them, evenly
+    /// spread): see [`GridAngles::fit`].
+    pub fn angles(&self) -> Result<GridAngles, CoreError> {
+        let n = self.points.len();
+        let stride = n.div_ceil(GRID_FIT_POINTS).max(1);
+        let samples: Vec<(i32, i32, V3)> = (0..n).step_by(stride).map(|i| (self.rows[i], self.cols[i], self.points[i])).collect();
+        let right = |r: i32, c: i32| {
+            let c1 = c as usize + 1;
+            if c1 >= self.ncols {
+                return None;
+            }
+            let k = self.cell[r as usize * self.ncols + c1];
+            (k != EMPTY).then(|| self.points[k as usize])
+        };
+        GridAngles::fit(&samples, right, self.ncols)
+    }
+
+    /// Point-to-plane residuals of `queries` (scanner frame) against this scan's surface, found
+    /// projectively: each query's direction gives its cell ([`GridAngles::cell_of`]), the nearest
+    /// point of the `(2 search_half + 1)²` window around it within `max_distance` is its match,
+    /// and the residual is the signed distance (along the normal facing the scanner) to the
+    /// least-squares plane of the match's `(2 normal_half + 1)²` grid window — the local planes of
+    /// [`normals`](Self::normals), evaluated only where asked. Returns (residual m, `NaN` where
+    /// no match or no plane; distance to the match m, `inf` where none).
+    pub fn plane_residuals(&self, angles: &GridAngles, queries: &[V3], search_half: usize, normal_half: usize, max_range_jump: f64,
+                           max_distance: f64) -> (Vec<f64>, Vec<f64>) {
+        let max_d2 = max_distance * max_distance;
+        let (nr, nc) = (self.nrows as i64, self.ncols as i64);
+        let h = search_half as i64;
+        let out: Vec<(f64, f64)> = queries
+            .par_chunks(4096)
+            .flat_map_iter(|qs| {
+                let mut nb = Vec::with_capacity((2 * normal_half + 1) * (2 * normal_half + 1));
+                qs.iter()
+                    .map(|&q| {
+                        let (rf, cf) = angles.cell_of(q);
+                        if !(rf.abs() < 1e9 && cf.abs() < 1e9) {
+                            return (f64::NAN, f64::INFINITY);
+                        }
+                        let (r0, c0) = (rf.round() as i64, cf.round() as i64);
+                        let mut best = (max_d2, EMPTY);
+                        for r in (r0 - h).max(0)..=(r0 + h).min(nr - 1) {
+                            for c in c0 - h..=c0 + h {
+                                let c = if self.wrap {
+                                    c.rem_euclid(nc)
+                                } else if c < 0 || c >= nc {
+                                    continue;
+                                } else {
+                                    c
+                                };
+                                let k = self.cell[(r * nc + c) as usize];
+                                if k == EMPTY {
+                                    continue;
+                                }
+                                let d = crate::geom::sub(q, self.points[k as usize]);
+                                let d2 = dot(d, d);
+                                if d2 < best.0 || (d2 == best.0 && best.1 == EMPTY) {
+                                    best = (d2, k);
+                                }
+                            }
+                        }
+                        if best.1 == EMPTY {
+                            return (f64::NAN, f64::INFINITY);
+                        }
+                        let k = best.1 as usize;
+                        self.neighbours(k, normal_half, max_range_jump, &mut nb);
+                        let at = self.points[k];
+                        let r = match pca_normal(nb.iter().copied(), Some([0.0; 3]), at) {
+                            Some(pl) => dot(pl.normal, crate::geom::sub(q, at)) - pl.offset,
+                            None => f64::NAN,
+                        };
+                        (r, best.0.sqrt())
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        out.into_iter().unzip()
+    }
+
     /// Grid neighbours of point `i` within `half` cells (itself included) whose range differs from
     /// point `i`'s by at most `max_range_jump`, written to `out` (cleared first).
     fn neighbours(&self, i: usize, half: usize, max_range_jump: f64, out: &mut Vec<V3>) {
@@ -125,10 +213,143 @@ impl<'a> ScanGrid<'a> {
         out
     }
 }
+
+/// At most this many points fit a grid's angles ([`ScanGrid::angles`]).
+pub const GRID_FIT_POINTS: usize = 200_000;
+
+/// The directions of a scanner's (elevation, azimuth) grid: row `i` looks at elevation
+/// `el_top − i·del`, column `j` at azimuth `az0 + j·daz` (rad; the convention of
+/// [`crate::grid_cast::GridSpec`]).
+#[derive(Clone, Copy, Debug)]
+pub struct GridAngles {
+    pub el_top: f64,
+    pub del: f64,
+    pub az0: f64,
+    pub daz: f64,
+    pub ncols: usize,
+}
+
+impl GridAngles {
+    /// Least squares of elevation on row and of unwrapped azimuth on column over `samples`
+    /// (row, col, point in the scanner frame); the azimuth step is first estimated as the median
+    /// difference to the right neighbour (`right(row, col)`: the point at `(row, col + 1)`). Errors
+    /// when the angles cannot be fitted (points on fewer than two rows or columns).
+    pub fn fit(samples: &[(i32, i32, V3)], right: impl Fn(i32, i32) -> Option<V3>, ncols: usize) -> Result<GridAngles, CoreError> {
+        let el = |p: &V3| p[2].atan2(p[0].hypot(p[1]));
+        let az = |p: &V3| p[1].atan2(p[0]);
+        let s: Vec<&(i32, i32, V3)> = samples.iter().filter(|(_, _, p)| norm(*p) > 0.0).collect();
+        let bad = || CoreError::invalid("row", "the grid's angles cannot be fitted (need points on two rows and two columns)");
+        let (el_top, slope) = fit_line(s.iter().map(|(r, _, p)| (*r as f64, el(p)))).ok_or_else(bad)?;
+        let del = -slope;
+        let mut d: Vec<f64> = s.iter().filter_map(|(r, c, p)| right(*r, *c).map(|q| wrap_pi(az(&q) - az(p)))).collect();
+        if d.is_empty() || !(del.is_finite() && del != 0.0) {
+            return Err(bad());
+        }
+        let mid = d.len() / 2;
+        let daz0 = *d.select_nth_unstable_by(mid, f64::total_cmp).1;
+        let (_, c0, p0) = s[0];
+        let a0 = az(p0) - *c0 as f64 * daz0;
+        let (az0, daz) = fit_line(s.iter().map(|(_, c, p)| {
+            let pred = a0 + *c as f64 * daz0;
+            (*c as f64, pred + wrap_pi(az(p) - pred))
+        }))
+        .ok_or_else(bad)?;
+        if !(daz.is_finite() && daz != 0.0 && el_top.is_finite() && az0.is_finite()) {
+            return Err(bad());
+        }
+        Ok(GridAngles { el_top, del, az0, daz, ncols })
+    }
+
+    /// Fractional (row, col) of the direction of `p` (scanner frame); the column is taken in
+    /// the azimuth period nearest the grid's middle.
+    #[inline(always)]
+    pub fn cell_of(&self, p: V3) -> (f64, f64) {
+        let el = fast_atan2(p[2], (p[0] * p[0] + p[1] * p[1]).sqrt());
+        let az = fast_atan2(p[1], p[0]);
+        let row = (self.el_top - el) / self.del;
+        let mut col = (az - self.az0) / self.daz;
+        let period = std::f64::consts::TAU / self.daz.abs();
+        let mid = 0.5 * (self.ncols as f64 - 1.0);
+        col -= period * (((col - mid) / period + 0.5 + 1e9) as i64 - 1_000_000_000) as f64;
+        (row, col)
+    }
+}
+
+/// `atan2(y, x)` to ~1e-5 rad (a minimax polynomial on one octant): the grid lookup needs the
+/// cell, not the angle, and a cell is ≥ 1e-4 rad wide. `NaN` in, `NaN` out.
+#[inline(always)]
+fn fast_atan2(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    let (num, den, swap) = if ay > ax { (ax, ay, true) } else { (ay, ax, false) };
+    if den == 0.0 {
+        return if x.is_nan() || y.is_nan() { f64::NAN } else { 0.0 };
+    }
+    let t = num / den;
+    let t2 = t * t;
+    let mut a = t * (0.99997726 + t2 * (-0.33262347 + t2 * (0.19354346 + t2 * (-0.11643287 + t2 * (0.05265332 + t2 * -0.01172120)))));
+    if swap {
+        a = FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    if y < 0.0 {
+        -a
+    } else {
+        a
+    }
+}
+
+#[inline(always)]
+fn wrap_pi(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    a - t * ((a + std::f64::consts::PI) / t).floor()
+}
+
+/// Least-squares line `y ≈ a + b x`; `None` when `x` does not vary.
+fn fit_line(xy: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f64)> {
+    let (mut n, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let mut first = None;
+    for (x, y) in xy {
+        // shifted sums for conditioning
+        let (x0, y0) = *first.get_or_insert((x, y));
+        let (dx, dy) = (x - x0, y - y0);
+        n += 1.0;
+        sx += dx;
+        sy += dy;
+        sxx += dx * dx;
+        sxy += dx * dy;
+    }
+    let (x0, y0) = first?;
+    let den = n * sxx - sx * sx;
+    if !(den > 0.0) {
+        return None;
+    }
+    let b = (n * sxy - sx * sy) / den;
+    let a = (sy - b * sx) / n;
+    Some((y0 + a - b * x0, b))
+}
+
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::geom::dot;
+
+    #[test]
+    fn fast_atan2_is_close() {
+        let rng = crate::rng::Counter::new(9, 0);
+        for i in 0..100_000u64 {
+            let (y, x) = (rng.normal(i, 0), rng.normal(i, 1));
+            assert!((fast_atan2(y, x) - y.atan2(x)).abs() < 2e-5, "{y} {x}");
+        }
+        for (y, x) in [(0.0, 1.0), (1.0, 0.0), (0.0, -1.0), (-1.0, 0.0), (1.0, 1.0), (-1.0, -1.0)] {
+            assert!((fast_atan2(y, x) - f64::atan2(y, x)).abs() < 2e-5);
+        }
+        assert!(fast_atan2(f64::NAN, 1.0).is_nan());
+    }
+
 
     /// A wall x = 5 scanned on a small grid from the origin.
     fn wall(nr: usize, nc: usize, noise: impl Fn(usize) -> f64) -> (Vec<V3>, Vec<i32>, Vec<i32>) {
@@ -182,6 +403,30 @@ mod tests {
         // A 3×3 mean divides white noise by 3 in the interior (less at the borders).
         assert!(after < 0.45 * before, "{after} vs {before}");
         assert!(worst < 0.012, "the edge leaked: {worst}");
+    }
+
+    #[test]
+    fn grid_angles_and_plane_residuals_on_a_wall() {
+        let (p, r, c) = wall(40, 60, |_| 0.0);
+        let g = ScanGrid::new(&p, &r, &c, 40, 60, false).unwrap();
+        let a = g.angles().unwrap();
+        // wall(): elevation (i − 20)·0.01, so el_top = −0.2 and del = −0.01; azimuth (j − 30)·0.01
+        assert!((a.del + 0.01).abs() < 1e-12 && (a.el_top + 0.2).abs() < 1e-12, "{a:?}");
+        assert!((a.daz - 0.01).abs() < 1e-12 && (a.az0 + 0.3).abs() < 1e-12, "{a:?}");
+        let (rf, cf) = a.cell_of(p[13 * 60 + 17]);
+        assert!((rf - 13.0).abs() < 1e-3 && (cf - 17.0).abs() < 1e-3, "{rf} {cf}");
+        // Points 3 mm behind the wall (x = 5.003), off the grid's rays; one far off, one behind the scanner.
+        let mut q: Vec<V3> = (0..50).map(|k| [5.003, -0.2 + 0.008 * k as f64, 0.1 - 0.003 * k as f64]).collect();
+        q.push([6.0, 0.0, 0.0]);
+        q.push([-5.0, 0.0, 0.0]);
+        let (res, dist) = g.plane_residuals(&a, &q, 1, 1, 0.1, 0.1);
+        for k in 0..50 {
+            // the normal faces the scanner (−x): a point farther away is on the negative side
+            assert!((res[k] + 0.003).abs() < 1e-9, "{k}: {}", res[k]);
+            assert!(dist[k] >= 0.003 - 1e-12 && dist[k] < 0.05, "{k}: {}", dist[k]);
+        }
+        assert!(res[50].is_nan() && dist[50].is_infinite());
+        assert!(res[51].is_nan() && dist[51].is_infinite());
     }
 
     #[test]

@@ -1,6 +1,9 @@
 //! Error mapping and numpy conversion helpers shared by every binding module.
 
+use std::borrow::Cow;
+
 use numpy::ndarray::Array2;
+use numpy::PyUntypedArrayMethods;
 use numpy::PyReadonlyArray2;
 use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
 use pyo3::prelude::*;
@@ -29,13 +32,19 @@ impl From<Error> for PyErr {
     }
 }
 
-/// An (N, 3) float64 array as a vector of points.
-pub fn rows3(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<Vec<[f64; 3]>, Error> {
-    let v = a.as_array();
-    if v.ncols() != 3 {
-        return Err(CoreError::invalid(name, format!("expected shape (N, 3), got {:?}", v.shape())).into());
+/// An (N, 3) float64 array as points: borrowed straight from numpy's memory when C-contiguous
+/// (no copy; the borrow is read-only and outlives any `py.detach` that uses it), copied otherwise.
+pub fn rows3<'a>(a: &'a PyReadonlyArray2<f64>, name: &'static str) -> Result<Cow<'a, [[f64; 3]]>, Error> {
+    let shape = a.shape();
+    if shape.len() != 2 || shape[1] != 3 {
+        return Err(CoreError::invalid(name, format!("expected shape (N, 3), got {shape:?}")).into());
     }
-    Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
+    if let Ok(flat) = a.as_slice() {
+        let (rows, rest) = flat.as_chunks::<3>();
+        debug_assert!(rest.is_empty());
+        return Ok(Cow::Borrowed(rows));
+    }
+    Ok(Cow::Owned(a.as_array().rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect()))
 }
 
 /// A 3×3 float64 array.

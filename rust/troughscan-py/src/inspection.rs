@@ -61,16 +61,6 @@ fn columns(hits: &[Option<ClosestHit>]) -> (Vec<f64>, Vec<i64>, Vec<i8>, Vec<boo
     (d, t, f, b)
 }
 
-/// An (N, 3) float64 array as points, fast when it is C-contiguous (the usual case).
-fn points3(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<Vec<[f64; 3]>, Error> {
-    if a.as_array().ncols() == 3 {
-        if let Ok(flat) = a.as_slice() {
-            return Ok(flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect());
-        }
-    }
-    rows3(a, name)
-}
-
 fn mat4(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<[[f64; 4]; 4], Error> {
     let v = a.as_array();
     if v.shape() != [4, 4] {
@@ -133,7 +123,7 @@ impl SurfaceIndex {
         Bound<'py, PyArray1<i8>>,
         Bound<'py, PyArray1<bool>>,
     )> {
-        let p = points3(&points, "points")?;
+        let p = rows3(&points, "points")?;
         let n = p.len();
         let mut hits = Vec::with_capacity(n);
         let mut start = 0;
@@ -187,7 +177,7 @@ impl SurfaceIndex {
         min_eigenvalue_ratio: f64,
         trim_sigma: f64,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let pts = points3(&cloud, "cloud")?;
+        let pts = rows3(&cloud, "cloud")?;
         let init = mat4(&init, "init")?;
         let params = BestFitParams { gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma };
         let idx = &self.index;

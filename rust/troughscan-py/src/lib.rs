@@ -7,12 +7,14 @@ mod errors;
 mod inspection;
 mod mesh_index;
 mod registration;
+mod transforms;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<mesh_index::MeshIndex>()?;
     registration::register(m)?;
     inspection::register(m)?;
+    transforms::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -24,7 +24,7 @@ pub struct MeshIndex {
 impl MeshIndex {
     #[new]
     fn new(py: Python<'_>, vertices: PyReadonlyArray2<f64>, triangles: PyReadonlyArray2<i64>) -> PyResult<Self> {
-        let v = rows3(&vertices, "vertices")?;
+        let v = rows3(&vertices, "vertices")?.into_owned();
         let t = triangles.as_array();
         if t.ncols() != 3 {
             return Err(Error(CoreError::invalid("triangles", "expected shape (M, 3)")).into());

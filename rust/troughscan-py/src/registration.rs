@@ -20,7 +20,7 @@ use crate::errors::{rows3, to_array2, Error, CHUNK};
 
 type Arrays<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
-fn m4(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<Rigid, Error> {
+pub(crate) fn m4(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<Rigid, Error> {
     let v = a.as_array();
     if v.shape() != [4, 4] {
         return Err(CoreError::invalid(name, "expected a 4x4 matrix").into());
@@ -210,7 +210,7 @@ impl IcpTarget {
 
     /// (el_top, del, az0, daz) fitted to the target grid (rad), or None.
     fn grid_angles(&self) -> Option<(f64, f64, f64, f64)> {
-        self.target.grid().map(|g| (g.el_top, g.del, g.az0, g.daz))
+        self.target.grid().map(|g| (g.angles.el_top, g.angles.del, g.angles.az0, g.angles.daz))
     }
 
     /// Run ICP; returns a dict (T_target_source, status, iterations, last system, rotation_center).
@@ -275,20 +275,58 @@ impl IcpTarget {
         system_dict(py, &s)
     }
 
-    /// Signed residuals (NaN where unmatched) and target indices (-1) of `source` under the transform.
+    /// Signed residuals (NaN where unmatched), target indices (-1) and distances to them (inf) of
+    /// `source` under the transform.
     #[pyo3(signature = (source, T_target_source, method, max_distance))]
     #[allow(non_snake_case)]
     fn residuals<'py>(&self, py: Python<'py>, source: PyReadonlyArray2<f64>, T_target_source: PyReadonlyArray2<f64>,
-                      method: &str, max_distance: f64) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>)> {
+                      method: &str, max_distance: f64)
+                      -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<f64>>)> {
         let src = rows3(&source, "source")?;
         let m = m4(&T_target_source, "T_target_source")?;
         let meth = self::method(method)?;
         if meth == Method::PointToPlane && !self.target.has_normals() {
             return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
         }
-        let (r, i) = py.detach(|| icp::residuals(&src, &m, &self.target, meth, max_distance));
-        Ok((Array1::from(r).into_pyarray(py), Array1::from(i).into_pyarray(py)))
+        let (r, i, d) = py.detach(|| icp::residuals(&src, &m, &self.target, meth, max_distance));
+        Ok((Array1::from(r).into_pyarray(py), Array1::from(i).into_pyarray(py), Array1::from(d).into_pyarray(py)))
     }
+}
+
+/// Residuals of several point sets against one scan's surface on its own grid (scanner frame):
+/// each `sources[k]` mapped by `transforms[k]` (`T_scan_source`), matched projectively on the grid
+/// and measured to the 3×3 local plane there (evaluated only where asked; no search tree). One
+/// `(residuals (NaN where unmatched), distances to the matched point (inf))` per source.
+#[pyfunction]
+#[pyo3(signature = (points, row, col, grid_shape, wrap, sources, transforms, max_distance, search_half=1, normal_half=1,
+                    max_range_jump=0.05))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn grid_plane_residuals<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
+                             grid_shape: (usize, usize), wrap: bool, sources: Vec<PyReadonlyArray2<'py, f64>>,
+                             transforms: Vec<PyReadonlyArray2<'py, f64>>, max_distance: f64, search_half: usize,
+                             normal_half: usize, max_range_jump: f64)
+                             -> PyResult<Vec<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)>> {
+    let p = rows3(&points, "points")?;
+    if p.iter().any(|q| !(q[0].is_finite() && q[1].is_finite() && q[2].is_finite())) {
+        return Err(Error(CoreError::invalid("points", "contains NaN or inf")).into());
+    }
+    if sources.len() != transforms.len() {
+        return Err(Error(CoreError::invalid("transforms", "one transform per source")).into());
+    }
+    if !(max_distance > 0.0) || search_half > 8 || normal_half > 8 {
+        return Err(Error(CoreError::invalid("max_distance", "must be > 0 (and the half windows <= 8)")).into());
+    }
+    let grid = scan_grid_args(&p, &row, &col, grid_shape, wrap)?;
+    let angles = py.detach(|| grid.angles()).map_err(Error)?;
+    let mut out = Vec::with_capacity(sources.len());
+    for (s, t) in sources.iter().zip(&transforms) {
+        let src = rows3(s, "sources")?;
+        let m = m4(t, "transforms")?;
+        let (r, d) = py.detach(|| grid.plane_residuals(&angles, &m.apply_many(&src), search_half, normal_half, max_range_jump, max_distance));
+        out.push((Array1::from(r).into_pyarray(py), Array1::from(d).into_pyarray(py)));
+        py.check_signals()?;
+    }
+    Ok(out)
 }
 
 fn scan_grid_args<'a>(points: &'a [[f64; 3]], row: &'a PyReadonlyArray1<'a, i32>, col: &'a PyReadonlyArray1<'a, i32>,
@@ -340,6 +378,7 @@ pub fn register(m: &Bound<PyModule>) -> PyResult<()> {
     m.add_class::<PyKdTree>()?;
     m.add_class::<IcpTarget>()?;
     m.add_function(wrap_pyfunction!(grid_normals, m)?)?;
+    m.add_function(wrap_pyfunction!(grid_plane_residuals, m)?)?;
     m.add_function(wrap_pyfunction!(grid_lowpass, m)?)?;
     m.add_function(wrap_pyfunction!(align_point_pairs, m)?)?;
     Ok(())
