@@ -120,24 +120,39 @@ class IcpTarget:
     """A registration target: a KD-tree with optional normals and local-plane offsets."""
 
     def __init__(
-        self, tree: KdTree, normals: npt.NDArray[np.float64] | None = None, offsets: npt.NDArray[np.float64] | None = None
+        self, tree: KdTree, normals: npt.NDArray[np.float64] | None = None, offsets: npt.NDArray[np.float64] | None = None,
+        grid: tuple[npt.NDArray[np.int32], npt.NDArray[np.int32], tuple[int, int], bool, int] | None = None,
     ) -> None: ...
     def center(self) -> list[float]: ...
+    def grid_angles(self) -> tuple[float, float, float, float] | None:
+        """(el_top, del, az0, daz) fitted to the target grid (rad), or None."""
     def icp(
         self, source: npt.NDArray[np.float64], init: npt.NDArray[np.float64], method: str,
         max_correspondence_distance: float, max_iterations: int, rotation_eps: float, translation_eps: float,
         kernel: str, kernel_scale: float | None, min_correspondences: int, max_translation: float, max_rotation: float,
+        association: str = "kdtree", coarse_stride: int = 1,
     ) -> _IcpOutcome:
         """Run ICP. method: 'point_to_plane' | 'point_to_point'; kernel: 'tukey' | 'huber' | 'cauchy' | 'l2'."""
     def normal_equations(
         self, source: npt.NDArray[np.float64], T_target_source: npt.NDArray[np.float64], method: str,
-        max_correspondence_distance: float, kernel: str, kernel_scale: float | None = None,
+        max_correspondence_distance: float, kernel: str, kernel_scale: float | None = None, association: str = "kdtree",
     ) -> _System:
         """The Gauss–Newton system of ``source`` mapped by ``T_target_source`` (one correspondence pass)."""
     def residuals(
         self, source: npt.NDArray[np.float64], T_target_source: npt.NDArray[np.float64], method: str, max_distance: float
-    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
-        """Signed residuals (NaN where unmatched) and target indices (-1) of ``source`` under the transform."""
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+        """Signed residuals (NaN where unmatched), target indices (-1) and distances to them (inf) of
+        ``source`` under the transform."""
+
+def grid_plane_residuals(
+    points: npt.NDArray[np.float64], row: npt.NDArray[np.int32], col: npt.NDArray[np.int32], grid_shape: tuple[int, int],
+    wrap: bool, sources: list[npt.NDArray[np.float64]], transforms: list[npt.NDArray[np.float64]], max_distance: float,
+    search_half: int = 1, normal_half: int = 1, max_range_jump: float = 0.05,
+) -> list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]:
+    """Residuals of several point sets against one scan's surface on its own grid (scanner frame):
+    each ``sources[k]`` mapped by ``transforms[k]`` (``T_scan_source``), matched projectively on the
+    grid and measured to the 3×3 local plane there. One ``(residuals (NaN where unmatched),
+    distances to the matched point (inf))`` per source."""
 
 def grid_normals(
     points: npt.NDArray[np.float64], row: npt.NDArray[np.int32], col: npt.NDArray[np.int32], grid_shape: tuple[int, int],
@@ -177,3 +192,14 @@ class SurfaceIndex:
         tolerance: float, exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float,
     ) -> _BestFit:
         """Rigid best-fit of ``cloud`` (cloud frame) starting from ``init`` = T_reference_cloud."""
+
+def apply_transform(T_to_from: npt.NDArray[np.float64], points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """``T_to_from`` (4×4, finite) applied to (N, 3) points: ``R p + t``."""
+
+def transformed_in_box(
+    T_to_from: npt.NDArray[np.float64], points: npt.NDArray[np.float64], lo: list[float], hi: list[float]
+) -> npt.NDArray[np.bool_]:
+    """Whether each point mapped by ``T_to_from`` lies in the box ``lo ≤ p ≤ hi`` (false for NaN)."""
+
+def finite_rows(points: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+    """Whether every coordinate of each (N, 3) point is finite."""

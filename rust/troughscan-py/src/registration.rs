@@ -10,7 +10,7 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2}
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use troughscan_core::icp::{self, Icp, IcpParams, Kernel, Method, Rigid, Status, System, Target};
+use troughscan_core::icp::{self, Association, Icp, IcpParams, Kernel, Method, Rigid, Status, System, Target};
 use troughscan_core::kdtree;
 use troughscan_core::normals::{knn_normals, PcaNormal};
 use troughscan_core::scan_grid::ScanGrid;
@@ -20,7 +20,7 @@ use crate::errors::{rows3, to_array2, Error, CHUNK};
 
 type Arrays<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
-fn m4(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<Rigid, Error> {
+pub(crate) fn m4(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<Rigid, Error> {
     let v = a.as_array();
     if v.shape() != [4, 4] {
         return Err(CoreError::invalid(name, "expected a 4x4 matrix").into());
@@ -51,6 +51,14 @@ fn method(name: &str) -> Result<Method, Error> {
         "point_to_plane" => Ok(Method::PointToPlane),
         "point_to_point" => Ok(Method::PointToPoint),
         _ => Err(CoreError::invalid("method", format!("expected 'point_to_plane' or 'point_to_point', got {name:?}")).into()),
+    }
+}
+
+fn association(name: &str) -> Result<Association, Error> {
+    match name {
+        "kdtree" => Ok(Association::KdTree),
+        "grid" => Ok(Association::Grid),
+        _ => Err(CoreError::invalid("association", format!("expected 'grid' or 'kdtree', got {name:?}")).into()),
     }
 }
 
@@ -169,8 +177,12 @@ fn status_name(s: Status) -> &'static str {
 #[pymethods]
 impl IcpTarget {
     #[new]
-    #[pyo3(signature = (tree, normals=None, offsets=None))]
-    fn new(py: Python<'_>, tree: &PyKdTree, normals: Option<PyReadonlyArray2<f64>>, offsets: Option<PyReadonlyArray1<f64>>) -> PyResult<Self> {
+    /// `grid`: (row, col, grid_shape, wrap, half_window) of a target scan in its scanner frame,
+    /// for projective association.
+    #[pyo3(signature = (tree, normals=None, offsets=None, grid=None))]
+    #[allow(clippy::type_complexity)]
+    fn new(py: Python<'_>, tree: &PyKdTree, normals: Option<PyReadonlyArray2<f64>>, offsets: Option<PyReadonlyArray1<f64>>,
+           grid: Option<(PyReadonlyArray1<i32>, PyReadonlyArray1<i32>, (usize, usize), bool, usize)>) -> PyResult<Self> {
         let n = match &normals {
             Some(a) => Some(rows3(a, "normals")?),
             None => None,
@@ -181,6 +193,14 @@ impl IcpTarget {
         };
         let tree = tree.tree.clone();
         let target = py.detach(|| Target::new(tree, n.as_deref(), o.as_deref())).map_err(Error)?;
+        let target = match &grid {
+            None => target,
+            Some((row, col, (nr, nc), wrap, half)) => {
+                let r = row.as_slice().map_err(|_| Error(CoreError::invalid("row", "must be contiguous int32")))?;
+                let c = col.as_slice().map_err(|_| Error(CoreError::invalid("col", "must be contiguous int32")))?;
+                py.detach(|| target.with_grid(r, c, *nr, *nc, *wrap, *half)).map_err(Error)?
+            }
+        };
         Ok(IcpTarget { target })
     }
 
@@ -188,14 +208,20 @@ impl IcpTarget {
         self.target.tree.center().to_vec()
     }
 
+    /// (el_top, del, az0, daz) fitted to the target grid (rad), or None.
+    fn grid_angles(&self) -> Option<(f64, f64, f64, f64)> {
+        self.target.grid().map(|g| (g.angles.el_top, g.angles.del, g.angles.az0, g.angles.daz))
+    }
+
     /// Run ICP; returns a dict (T_target_source, status, iterations, last system, rotation_center).
     #[allow(clippy::too_many_arguments)]
     #[pyo3(signature = (source, init, method, max_correspondence_distance, max_iterations, rotation_eps,
-                        translation_eps, kernel, kernel_scale, min_correspondences, max_translation, max_rotation))]
+                        translation_eps, kernel, kernel_scale, min_correspondences, max_translation, max_rotation,
+                        association="kdtree", coarse_stride=1))]
     fn icp<'py>(&self, py: Python<'py>, source: PyReadonlyArray2<f64>, init: PyReadonlyArray2<f64>, method: &str,
                 max_correspondence_distance: f64, max_iterations: usize, rotation_eps: f64, translation_eps: f64,
                 kernel: &str, kernel_scale: Option<f64>, min_correspondences: usize, max_translation: f64,
-                max_rotation: f64) -> PyResult<Bound<'py, PyDict>> {
+                max_rotation: f64, association: &str, coarse_stride: usize) -> PyResult<Bound<'py, PyDict>> {
         let src = rows3(&source, "source")?;
         let init = m4(&init, "init")?;
         let params = IcpParams {
@@ -209,6 +235,8 @@ impl IcpTarget {
             min_correspondences,
             max_translation,
             max_rotation,
+            association: self::association(association)?,
+            coarse_stride: coarse_stride.max(1),
         };
         if max_iterations == 0 {
             return Err(Error(CoreError::invalid("max_iterations", "must be >= 1")).into());
@@ -231,35 +259,74 @@ impl IcpTarget {
     }
 
     /// The Gauss–Newton system of `source` mapped by `T_target_source` (one correspondence pass).
-    #[pyo3(signature = (source, T_target_source, method, max_correspondence_distance, kernel, kernel_scale=None))]
-    #[allow(non_snake_case)]
+    #[pyo3(signature = (source, T_target_source, method, max_correspondence_distance, kernel, kernel_scale=None,
+                        association="kdtree"))]
+    #[allow(non_snake_case, clippy::too_many_arguments)]
     fn normal_equations<'py>(&self, py: Python<'py>, source: PyReadonlyArray2<f64>, T_target_source: PyReadonlyArray2<f64>,
-                             method: &str, max_correspondence_distance: f64, kernel: &str, kernel_scale: Option<f64>)
-                             -> PyResult<Bound<'py, PyDict>> {
+                             method: &str, max_correspondence_distance: f64, kernel: &str, kernel_scale: Option<f64>,
+                             association: &str) -> PyResult<Bound<'py, PyDict>> {
         let src = rows3(&source, "source")?;
         let m = m4(&T_target_source, "T_target_source")?;
-        let (meth, kern) = (self::method(method)?, self::kernel(kernel)?);
+        let (meth, kern, assoc) = (self::method(method)?, self::kernel(kernel)?, self::association(association)?);
         if meth == Method::PointToPlane && !self.target.has_normals() {
             return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
         }
-        let s = py.detach(|| icp::normal_equations(&src, &m, &self.target, meth, max_correspondence_distance, kern, kernel_scale));
+        let s = py.detach(|| icp::normal_equations(&src, &m, &self.target, meth, max_correspondence_distance, kern, kernel_scale, assoc));
         system_dict(py, &s)
     }
 
-    /// Signed residuals (NaN where unmatched) and target indices (-1) of `source` under the transform.
+    /// Signed residuals (NaN where unmatched), target indices (-1) and distances to them (inf) of
+    /// `source` under the transform.
     #[pyo3(signature = (source, T_target_source, method, max_distance))]
     #[allow(non_snake_case)]
     fn residuals<'py>(&self, py: Python<'py>, source: PyReadonlyArray2<f64>, T_target_source: PyReadonlyArray2<f64>,
-                      method: &str, max_distance: f64) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>)> {
+                      method: &str, max_distance: f64)
+                      -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<f64>>)> {
         let src = rows3(&source, "source")?;
         let m = m4(&T_target_source, "T_target_source")?;
         let meth = self::method(method)?;
         if meth == Method::PointToPlane && !self.target.has_normals() {
             return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
         }
-        let (r, i) = py.detach(|| icp::residuals(&src, &m, &self.target, meth, max_distance));
-        Ok((Array1::from(r).into_pyarray(py), Array1::from(i).into_pyarray(py)))
+        let (r, i, d) = py.detach(|| icp::residuals(&src, &m, &self.target, meth, max_distance));
+        Ok((Array1::from(r).into_pyarray(py), Array1::from(i).into_pyarray(py), Array1::from(d).into_pyarray(py)))
     }
+}
+
+/// Residuals of several point sets against one scan's surface on its own grid (scanner frame):
+/// each `sources[k]` mapped by `transforms[k]` (`T_scan_source`), matched projectively on the grid
+/// and measured to the 3×3 local plane there (evaluated only where asked; no search tree). One
+/// `(residuals (NaN where unmatched), distances to the matched point (inf))` per source.
+#[pyfunction]
+#[pyo3(signature = (points, row, col, grid_shape, wrap, sources, transforms, max_distance, search_half=1, normal_half=1,
+                    max_range_jump=0.05))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn grid_plane_residuals<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
+                             grid_shape: (usize, usize), wrap: bool, sources: Vec<PyReadonlyArray2<'py, f64>>,
+                             transforms: Vec<PyReadonlyArray2<'py, f64>>, max_distance: f64, search_half: usize,
+                             normal_half: usize, max_range_jump: f64)
+                             -> PyResult<Vec<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)>> {
+    let p = rows3(&points, "points")?;
+    if p.iter().any(|q| !(q[0].is_finite() && q[1].is_finite() && q[2].is_finite())) {
+        return Err(Error(CoreError::invalid("points", "contains NaN or inf")).into());
+    }
+    if sources.len() != transforms.len() {
+        return Err(Error(CoreError::invalid("transforms", "one transform per source")).into());
+    }
+    if !(max_distance > 0.0) || search_half > 8 || normal_half > 8 {
+        return Err(Error(CoreError::invalid("max_distance", "must be > 0 (and the half windows <= 8)")).into());
+    }
+    let grid = scan_grid_args(&p, &row, &col, grid_shape, wrap)?;
+    let angles = py.detach(|| grid.angles()).map_err(Error)?;
+    let mut out = Vec::with_capacity(sources.len());
+    for (s, t) in sources.iter().zip(&transforms) {
+        let src = rows3(s, "sources")?;
+        let m = m4(t, "transforms")?;
+        let (r, d) = py.detach(|| grid.plane_residuals(&angles, &m.apply_many(&src), search_half, normal_half, max_range_jump, max_distance));
+        out.push((Array1::from(r).into_pyarray(py), Array1::from(d).into_pyarray(py)));
+        py.check_signals()?;
+    }
+    Ok(out)
 }
 
 fn scan_grid_args<'a>(points: &'a [[f64; 3]], row: &'a PyReadonlyArray1<'a, i32>, col: &'a PyReadonlyArray1<'a, i32>,
@@ -311,6 +378,7 @@ pub fn register(m: &Bound<PyModule>) -> PyResult<()> {
     m.add_class::<PyKdTree>()?;
     m.add_class::<IcpTarget>()?;
     m.add_function(wrap_pyfunction!(grid_normals, m)?)?;
+    m.add_function(wrap_pyfunction!(grid_plane_residuals, m)?)?;
     m.add_function(wrap_pyfunction!(grid_lowpass, m)?)?;
     m.add_function(wrap_pyfunction!(align_point_pairs, m)?)?;
     Ok(())
