@@ -102,6 +102,26 @@ def test_statistics_outside_the_dent_match_the_noise(dented):
     assert s.max_mm > 12.0 and s.min_mm < -12.0  # not clipped to any display range
 
 
+def test_coarse_to_fine_lands_on_the_all_points_fit(structure, dented):
+    """The default coarse stage (every 8th point of the 2M) only saves iterations: the answer is
+    the all-points fit's, to far below the 1 µm tolerance's effect on any point."""
+    _, _, cloud, _, result = dented
+    assert result.coarse_iterations > 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ReferenceWarning)
+        full = inspect(cloud, structure, coarse_stride=1)
+        with pytest.raises(InputError, match="coarse_stride"):
+            inspect(cloud[:1000], structure, coarse_stride=0)
+    assert full.coarse_iterations == 0 and full.converged and result.converged
+    assert result.iterations < full.iterations
+    moved = np.linalg.norm(apply(result.T_reference_cloud, cloud[::97]) - apply(full.T_reference_cloud, cloud[::97]), axis=1)
+    assert moved.max() < 2e-5, moved.max()
+    both = result.analyzed & full.analyzed
+    assert both.sum() > 0.9999 * full.analyzed.sum()
+    assert np.abs(result.deviation[both] - full.deviation[both]).max() < 2e-5
+    assert abs(result.statistics.sigma_mm - full.statistics.sigma_mm) < 1e-3
+
+
 def test_known_rigid_offset_is_undone(dented):
     _, _, cloud, T_true, result = dented
     assert result.converged

@@ -27,6 +27,7 @@ import json
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -154,7 +155,8 @@ class InspectionResult:
     T_reference_cloud : (4, 4) float64
         Best-fit rigid transform, cloud frame → reference frame.
     iterations : int
-        Best-fit iterations run (each pairs all points with the surface and takes one step).
+        Best-fit iterations run on all points (each pairs every point with the surface and takes
+        one step); the coarse stage's are in :attr:`coarse_iterations`.
     converged : bool
         A step computed from exact closest points moved the cloud by less than ``tolerance``.
     deviation : (N,) float64
@@ -217,6 +219,7 @@ class InspectionResult:
     reference: ReferenceReport
     gate: float
     _radius: float = field(default=1.0, repr=False)
+    coarse_iterations: int = 0
 
     def describe_weakest_direction(self) -> str:
         """The weakest direction in words, e.g. ``"translation along z (1.00)"``."""
@@ -369,10 +372,18 @@ def _components_facing_away_from_focus(mesh: TriangleMesh) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- the best-fit
+#: Coarse-to-fine defaults of :func:`inspect`: the coarse stage fits every k-th point, k ≤
+#: ``COARSE_STRIDE_MAX``, keeping at least ``COARSE_MIN_POINTS``, to ``COARSE_TOLERANCE_FACTOR`` ×
+#: the tolerance.
+COARSE_STRIDE_MAX = 8
+COARSE_MIN_POINTS = 250_000
+COARSE_TOLERANCE_FACTOR = 100.0
+
+
 def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterations: int = 500,
             tolerance: float = 1e-6, exclude_boundary: bool = True, parts="scanned",
             orient: str = "fix", positive: str = "focus", trim_sigma: float = 3.0,
-            min_eigenvalue_ratio: float = 1e-9) -> InspectionResult:
+            min_eigenvalue_ratio: float = 1e-9, coarse_stride: Optional[int] = None) -> InspectionResult:
     """Best-fit ``cloud`` to ``reference_mesh`` and measure the signed deviation of every point.
 
     The rigid transform minimises the RMS point-to-surface distance of the points within the gate
@@ -412,6 +423,13 @@ def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterati
     min_eigenvalue_ratio : float
         Directions of the 6×6 normal matrix with eigenvalue ≤ this × the largest are held fixed
         (reported in :attr:`InspectionResult.fixed_directions`) instead of solved for.
+    coarse_stride : int, optional
+        Coarse-to-fine: first fit every ``coarse_stride``-th point until a step moves the cloud by
+        less than 100 × ``tolerance``, then all points from there to convergence. The result —
+        transform, deviations, statistics, convergence — is that of the fit over all points; the
+        coarse stage only saves the early iterations, when the cloud still moves by millimetres.
+        Default: the largest stride up to 8 that keeps ≥ 250 000 points (1, i.e. off, below
+        500 000 points).
 
     Returns
     -------
@@ -439,17 +457,30 @@ def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterati
     ratio = float(min_eigenvalue_ratio)
     if not 0.0 <= ratio < 1.0:
         raise InputError("min_eigenvalue_ratio", f"must be in [0, 1), got {min_eigenvalue_ratio!r}")
+    if coarse_stride is None:
+        coarse_stride = max(1, min(COARSE_STRIDE_MAX, cloud.shape[0] // COARSE_MIN_POINTS))
+    elif isinstance(coarse_stride, bool) or not isinstance(coarse_stride, (int, np.integer)) or coarse_stride < 1:
+        raise InputError("coarse_stride", f"must be an integer ≥ 1, got {coarse_stride!r}")
     T0 = np.eye(4) if init is None else transform_matrix(init, "init")
     _, index, report = prepare_reference(reference_mesh, parts=parts, orient=orient, positive=positive)
-    try:
-        out = index._surface().best_fit(cloud, np.ascontiguousarray(T0), gate, int(max_iterations), tolerance,
-                                        bool(exclude_boundary), ratio, trim_sigma)
-    except ValueError as exc:
-        msg = str(exc)
-        arg, _, text = msg.partition(": ")
-        if arg == "cloud" and "no point any more" in text:
-            raise ConvergenceError(f"best-fit diverged: {text}") from None
-        raise InputError(arg if text else "cloud", text or msg) from None
+    surface = index._surface()
+
+    def best_fit(points, T, tol):
+        try:
+            return surface.best_fit(points, np.ascontiguousarray(T), gate, int(max_iterations), tol, bool(exclude_boundary),
+                                    ratio, trim_sigma)
+        except ValueError as exc:
+            msg = str(exc)
+            arg, _, text = msg.partition(": ")
+            if arg == "cloud" and "no point any more" in text:
+                raise ConvergenceError(f"best-fit diverged: {text}") from None
+            raise InputError(arg if text else "cloud", text or msg) from None
+
+    coarse_iterations = 0
+    if coarse_stride > 1:
+        pre = best_fit(np.ascontiguousarray(cloud[::coarse_stride]), T0, COARSE_TOLERANCE_FACTOR * tolerance)
+        T0, coarse_iterations = pre["T_reference_cloud"], int(pre["iterations"])
+    out = best_fit(cloud, T0, tolerance)
     analyzed = out["inlier"]
     deviation = out["signed_distance"]
     stats = DeviationStatistics.of(deviation[analyzed])
@@ -481,7 +512,7 @@ def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterati
         deviation=deviation, analyzed=analyzed, feature=out["feature"], boundary=out["boundary"],
         triangle=out["triangle"], statistics=stats, information=info, rotation_centre=out["centre"],
         eigenvalues=evals, weakest_direction=weakest, fixed_directions=fixed, parameter_sigma=psig,
-        history=hist, reference=report, gate=gate, _radius=L)
+        history=hist, reference=report, gate=gate, _radius=L, coarse_iterations=coarse_iterations)
 
 
 # ---------------------------------------------------------------------- files

@@ -691,10 +691,10 @@ def merge_scans(scans: Sequence[Scan], T_world_scan: Sequence[np.ndarray], *, re
     pts, ids = [], []
     for k, (s, T) in enumerate(zip(scans, T_world_scan)):
         p = s.points[:: int(stride)]
-        p = apply(T, p[finite_rows(p)])
         if region is not None:
-            lo, hi = (np.asarray(v, dtype=np.float64) for v in region)
-            p = p[np.all((p >= lo) & (p <= hi), axis=1)]
+            p = apply(T, p[in_box(T, p, region[0], region[1])])  # (non-finite points fall out)
+        else:
+            p = apply(T, p[finite_rows(p)])
         pts.append(p)
         ids.append(np.full(p.shape[0], k, dtype=np.uint16))
     return np.concatenate(pts), np.concatenate(ids)

@@ -42,7 +42,7 @@ from .parts import Part
 from .progress import progress_bar
 from .scanner import Scanner
 from .simulate import load_case
-from .transforms import apply, invert, rotation_angle_deg
+from .transforms import apply, in_box, invert, rotation_angle_deg
 
 #: The paper's table for each load case.
 PAPER_TABLE = {"gravity": ("Table 5", "TABLE_5"), "torsion": ("Table 7", "TABLE_7")}
@@ -255,13 +255,10 @@ def _collector_box(collector: Collector, margin: float):
 def _merged_truth(scans, T_world_scan, region):
     """The true hit point (collector frame) and part of every merged point, in merge order."""
     pts, parts = [], []
-    lo, hi = (np.asarray(v, dtype=np.float64) for v in region)
     for s, T in zip(scans, T_world_scan):
-        finite = finite_rows(s.points)
-        p = apply(T, s.points[finite])
-        keep = np.all((p >= lo) & (p <= hi), axis=1)
-        pts.append(s.truth.point_world[finite][keep])
-        parts.append(s.truth.part[finite][keep])
+        keep = in_box(T, s.points, region[0], region[1])  # the mask merge_scans applies
+        pts.append(s.truth.point_world[keep])
+        parts.append(s.truth.part[keep])
     return np.concatenate(pts), np.concatenate(parts)
 
 
