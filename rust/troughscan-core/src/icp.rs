@@ -26,7 +26,7 @@ use rayon::prelude::*;
 use crate::error::CoreError;
 use crate::geom::{add, cross, dot, norm, sub, V3};
 use crate::kdtree::{KdTree, QUERY_CHUNK};
-use crate::scan_grid::{GridAngles, GRID_FIT_POINTS};
+use crate::scan_grid::{window_cells, GridAngles, GRID_FIT_POINTS};
 
 pub type M3 = [[f64; 3]; 3];
 pub type M6 = [[f64; 6]; 6];
@@ -288,35 +288,20 @@ impl GridIndex {
         if !(rf.abs() < 1e9 && cf.abs() < 1e9) {
             return None;
         }
-        let h = self.half as i64;
         // nearest cell (round half up, without a libm call)
         const BIG: f64 = 1e9;
         let (r0, c0) = ((rf + 0.5 + BIG) as i64 - BIG as i64, (cf + 0.5 + BIG) as i64 - BIG as i64);
-        let (nr, nc) = (self.nrows as i64, self.ncols as i64);
         let mut best = (max_d2, NO_CORR);
-        if r0 + h < 0 || r0 - h >= nr {
-            return None;
-        }
-        for r in (r0 - h).max(0)..=(r0 + h).min(nr - 1) {
-            let base = (r * nc) as usize;
-            for c in c0 - h..=c0 + h {
-                let c = if self.wrap {
-                    c.rem_euclid(nc)
-                } else if c < 0 || c >= nc {
-                    continue;
-                } else {
-                    c
-                };
-                let s = self.cell[base + c as usize];
-                if s == NO_CORR {
-                    continue;
-                }
-                let e = &self.entries[s as usize];
-                let d = sub(pc, e.q);
-                let d2 = dot(d, d);
-                if d2 <= best.0 && (d2 < best.0 || best.1 == NO_CORR) && !(need_normal && e.n == [0.0; 3]) {
-                    best = (d2, s);
-                }
+        for cell in window_cells(r0, c0, self.half, self.nrows, self.ncols, self.wrap) {
+            let s = self.cell[cell];
+            if s == NO_CORR {
+                continue;
+            }
+            let e = &self.entries[s as usize];
+            let d = sub(pc, e.q);
+            let d2 = dot(d, d);
+            if d2 <= best.0 && (d2 < best.0 || best.1 == NO_CORR) && !(need_normal && e.n == [0.0; 3]) {
+                best = (d2, s);
             }
         }
         (best.1 != NO_CORR).then(|| &self.entries[best.1 as usize])

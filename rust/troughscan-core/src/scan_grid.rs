@@ -16,6 +16,27 @@ const EMPTY: u32 = u32::MAX;
 /// Rows per parallel task.
 const ROW_CHUNK: usize = 8;
 
+/// The cells of the `(2 half + 1)²` window around `(r0, c0)` on an `nrows × ncols` grid, as
+/// `row * ncols + col`, row by row: rows clipped at the grid's edges, columns wrapped around when
+/// `wrap` (a full turn) and clipped otherwise.
+#[inline]
+pub fn window_cells(r0: i64, c0: i64, half: usize, nrows: usize, ncols: usize, wrap: bool) -> impl Iterator<Item = usize> {
+    let h = half as i64;
+    let (nr, nc) = (nrows as i64, ncols as i64);
+    ((r0 - h).max(0)..=(r0 + h).min(nr - 1)).flat_map(move |r| {
+        (c0 - h..=c0 + h).filter_map(move |c| {
+            let c = if wrap {
+                c.rem_euclid(nc)
+            } else if c < 0 || c >= nc {
+                return None;
+            } else {
+                c
+            };
+            Some((r * nc + c) as usize)
+        })
+    })
+}
+
 /// Point indices arranged on the grid: `cell[row * ncols + col]`, [`EMPTY`] where nothing returned.
 pub struct ScanGrid<'a> {
     points: &'a [V3],
@@ -94,8 +115,6 @@ impl<'a> ScanGrid<'a> {
     pub fn plane_residuals(&self, angles: &GridAngles, queries: &[V3], search_half: usize, normal_half: usize, max_range_jump: f64,
                            max_distance: f64) -> (Vec<f64>, Vec<f64>) {
         let max_d2 = max_distance * max_distance;
-        let (nr, nc) = (self.nrows as i64, self.ncols as i64);
-        let h = search_half as i64;
         let out: Vec<(f64, f64)> = queries
             .par_chunks(4096)
             .flat_map_iter(|qs| {
@@ -106,26 +125,16 @@ impl<'a> ScanGrid<'a> {
                         if !(rf.abs() < 1e9 && cf.abs() < 1e9) {
                             return (f64::NAN, f64::INFINITY);
                         }
-                        let (r0, c0) = (rf.round() as i64, cf.round() as i64);
                         let mut best = (max_d2, EMPTY);
-                        for r in (r0 - h).max(0)..=(r0 + h).min(nr - 1) {
-                            for c in c0 - h..=c0 + h {
-                                let c = if self.wrap {
-                                    c.rem_euclid(nc)
-                                } else if c < 0 || c >= nc {
-                                    continue;
-                                } else {
-                                    c
-                                };
-                                let k = self.cell[(r * nc + c) as usize];
-                                if k == EMPTY {
-                                    continue;
-                                }
-                                let d = crate::geom::sub(q, self.points[k as usize]);
-                                let d2 = dot(d, d);
-                                if d2 < best.0 || (d2 == best.0 && best.1 == EMPTY) {
-                                    best = (d2, k);
-                                }
+                        for cell in window_cells(rf.round() as i64, cf.round() as i64, search_half, self.nrows, self.ncols, self.wrap) {
+                            let k = self.cell[cell];
+                            if k == EMPTY {
+                                continue;
+                            }
+                            let d = crate::geom::sub(q, self.points[k as usize]);
+                            let d2 = dot(d, d);
+                            if d2 < best.0 || (d2 == best.0 && best.1 == EMPTY) {
+                                best = (d2, k);
                             }
                         }
                         if best.1 == EMPTY {
@@ -150,26 +159,11 @@ impl<'a> ScanGrid<'a> {
     /// point `i`'s by at most `max_range_jump`, written to `out` (cleared first).
     fn neighbours(&self, i: usize, half: usize, max_range_jump: f64, out: &mut Vec<V3>) {
         out.clear();
-        let r0 = self.rows[i] as i64;
-        let c0 = self.cols[i] as i64;
         let range0 = self.range[i];
-        let h = half as i64;
-        let (nr, nc) = (self.nrows as i64, self.ncols as i64);
-        for r in (r0 - h).max(0)..=(r0 + h).min(nr - 1) {
-            let base = (r * nc) as usize;
-            for dc in -h..=h {
-                let c = c0 + dc;
-                let c = if self.wrap {
-                    c.rem_euclid(nc)
-                } else if c < 0 || c >= nc {
-                    continue;
-                } else {
-                    c
-                };
-                let k = self.cell[base + c as usize];
-                if k != EMPTY && (self.range[k as usize] - range0).abs() <= max_range_jump {
-                    out.push(self.points[k as usize]);
-                }
+        for cell in window_cells(self.rows[i] as i64, self.cols[i] as i64, half, self.nrows, self.ncols, self.wrap) {
+            let k = self.cell[cell];
+            if k != EMPTY && (self.range[k as usize] - range0).abs() <= max_range_jump {
+                out.push(self.points[k as usize]);
             }
         }
     }
