@@ -35,7 +35,7 @@ WEAK_CONSTRAINT_RATIO = 1e-3
 
 #: Coarse-to-fine defaults of :func:`icp`: the coarse stage uses every k-th source point, k ≤
 #: ``COARSE_STRIDE_MAX``, keeping at least ``COARSE_MIN_POINTS``.
-COARSE_STRIDE_MAX = 8
+COARSE_STRIDE_MAX = 16
 COARSE_MIN_POINTS = 50_000
 
 
@@ -325,9 +325,9 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
         :meth:`IcpTarget.from_grid`). ``"auto"``: the grid when the target has one.
     coarse_stride : int, optional
         Coarse-to-fine: iterate first on every ``coarse_stride``-th source point (spread evenly
-        along a space-filling curve) until a step is below 100 × the tolerances, then on all
+        along a space-filling curve) until a step is below 10 × the tolerances, then on all
         points to convergence; the result is that of all points. Default: the largest stride up to
-        8 that keeps ≥ 50 000 points in the coarse stage (1, i.e. off, for smaller sources).
+        16 that keeps ≥ 50 000 points in the coarse stage (1, i.e. off, for smaller sources).
 
     Returns
     -------

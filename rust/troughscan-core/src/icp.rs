@@ -496,7 +496,10 @@ pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Metho
         (Kernel::L2, _) => f64::INFINITY,
         (_, Some(s)) => s,
         (_, None) => {
-            let mut a: Vec<f64> = corr.iter().filter(|c| c.slot != NO_CORR).map(|c| c.r.abs()).collect();
+            // The median of an even subsample (every k-th pass point, ≥ MAD_SAMPLES of them) fixes
+            // the scale to ~0.3 %, far inside what the kernel cares about.
+            let k = (corr.len() / MAD_SAMPLES).max(1);
+            let mut a: Vec<f64> = corr.iter().step_by(k).filter(|c| c.slot != NO_CORR).map(|c| c.r.abs()).collect();
             if a.is_empty() {
                 f64::INFINITY
             } else {
@@ -612,7 +615,10 @@ pub struct IcpParams {
 
 /// The coarse stage of [`IcpParams::coarse_stride`] ends at steps below this multiple of
 /// `rotation_eps`/`translation_eps`.
-pub const COARSE_EPS_FACTOR: f64 = 100.0;
+pub const COARSE_EPS_FACTOR: f64 = 10.0;
+
+/// The robust (MAD) scale of a pass is the median over at least this many of its points.
+pub const MAD_SAMPLES: usize = 131_072;
 
 impl IcpParams {
     pub fn validate(&self) -> Result<(), CoreError> {
