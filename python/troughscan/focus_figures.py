@@ -97,7 +97,8 @@ def plot_strip(fit, path, *, title: str | None = None) -> Path:
     axr.set_ylabel("residual (mm)")
     axr.grid(alpha=0.3)
     ax.set_title(title or f"strip at z = {fit.z_m:g} m ({fit.method} fit)")
-    fig.tight_layout()
+    # fixed margins for the fixed 8 × 6 in layout (tight_layout costs as much as the drawing)
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.95, hspace=0.08)
     return _save(fig, path)
 
 

@@ -220,6 +220,8 @@ class InspectionResult:
     gate: float
     _radius: float = field(default=1.0, repr=False)
     coarse_iterations: int = 0
+    #: The prepared reference's index the fit measured against (same sign convention).
+    reference_index: Optional[MeshIndex] = field(default=None, repr=False, compare=False)
 
     def describe_weakest_direction(self) -> str:
         """The weakest direction in words, e.g. ``"translation along z (1.00)"``."""
@@ -512,7 +514,8 @@ def inspect(cloud, reference_mesh, gate: float = 0.20, init=None, *, max_iterati
         deviation=deviation, analyzed=analyzed, feature=out["feature"], boundary=out["boundary"],
         triangle=out["triangle"], statistics=stats, information=info, rotation_centre=out["centre"],
         eigenvalues=evals, weakest_direction=weakest, fixed_directions=fixed, parameter_sigma=psig,
-        history=hist, reference=report, gate=gate, _radius=L, coarse_iterations=coarse_iterations)
+        history=hist, reference=report, gate=gate, _radius=L, coarse_iterations=coarse_iterations,
+        reference_index=index)
 
 
 # ---------------------------------------------------------------------- files

@@ -721,7 +721,8 @@ def plot_residual_histograms(reg: Registration, path, names: Optional[Sequence[s
         r = reg.residuals[k]
         label = names[k] if names is not None else f"scan {k}"
         if r.count:
-            ax.hist(r.residuals_mm, bins=edges, density=True, color="tab:blue", alpha=0.7)
+            counts, _ = np.histogram(r.residuals_mm, bins=edges, density=True)
+            ax.stairs(counts, edges, fill=True, color="tab:blue", alpha=0.7)
             x = np.linspace(edges[0], edges[-1], 400)
             ax.plot(x, np.exp(-0.5 * ((x - r.mean_mm) / r.sigma_mm) ** 2) / (r.sigma_mm * math.sqrt(2 * math.pi)),
                     color="tab:red", lw=1)
@@ -732,7 +733,8 @@ def plot_residual_histograms(reg: Registration, path, names: Optional[Sequence[s
         ax.set_xlabel("residual (mm)", fontsize=7)
         ax.tick_params(labelsize=6)
     fig.suptitle("Residual alignment error of each scan against all others (Gaussian fit in red)", fontsize=9)
-    fig.tight_layout()
+    # fixed margins (tight_layout costs more than drawing the 12 panels)
+    fig.subplots_adjust(left=0.05, right=0.99, bottom=0.08, top=1.0 - 0.75 / (2.4 * rows), wspace=0.25, hspace=0.75)
     with atomic_path(Path(path)) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)

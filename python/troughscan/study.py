@@ -293,7 +293,7 @@ def _truth(name, scans, reg, ins, foc, reference, truth_points, truth_parts, ali
     # what the measurement itself (noise, artifacts, registration) adds.
     T_align_error = ins.T_reference_cloud @ invert(T_collector_world)
     truth_aligned = apply(T_align_error, truth_points)
-    index = _reference_index(reference)
+    index = ins.reference_index if ins.reference_index is not None else _reference_index(reference)
     ys, zs, _ = collector.surface_coordinates(truth_points)
     dents = []
     for d in as_built.dents:
