@@ -44,8 +44,11 @@ class DegenerateGeometryWarning(UserWarning):
     :attr:`IcpResult.weakest_direction`)."""
 
 
-def _finite_rows(points: np.ndarray) -> np.ndarray:
-    return finite_rows(points)
+def columns_wrap(col, ncols: int) -> bool:
+    """A scan's columns wrap around (a full 360° turn): they run from 0 to ``ncols − 1``, so the
+    first and the last column are neighbours."""
+    col = np.asarray(col)
+    return bool(col.size and int(ncols) > 0 and int(col.min()) == 0 and int(col.max()) == int(ncols) - 1)
 
 
 class IcpTarget:
@@ -86,7 +89,7 @@ class IcpTarget:
     def __init__(self, points, normals=None, offsets=None, *, viewpoint=None, normal_neighbours: int = 16,
                  row=None, col=None, grid_shape=None, wrap: Optional[bool] = None, window: int = 1):
         pts = points_array(points, "target", finite=False)
-        keep = _finite_rows(pts)
+        keep = finite_rows(pts)
         self.num_dropped = int(keep.size - np.count_nonzero(keep))
         if self.num_dropped == keep.size:
             raise InputError("target", "has no finite points")
@@ -102,7 +105,7 @@ class IcpTarget:
             if normals.shape[0] != pts.shape[0]:
                 raise InputError("target_normals", f"expected {pts.shape[0]} rows (one per target point), got {normals.shape[0]}")
             normals = np.array(take(normals), dtype=np.float64, order="C")  # (a copy: zeroed below)
-            normals[~_finite_rows(normals)] = 0.0
+            normals[~finite_rows(normals)] = 0.0
         if offsets is not None:
             offsets = np.asarray(offsets, dtype=np.float64).reshape(-1)
             if offsets.shape[0] != pts.shape[0]:
@@ -124,7 +127,7 @@ class IcpTarget:
             if len(shape) != 2:
                 raise InputError("grid_shape", f"expected (rows, cols), got {grid_shape!r}")
             if wrap is None:
-                wrap = bool(c.size and int(c.min()) == 0 and int(c.max()) == shape[1] - 1)
+                wrap = columns_wrap(c, shape[1])
             if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or not 0 <= window <= 8:
                 raise InputError("window", f"must be an integer in 0..8, got {window!r}")
             grid = (r, c, shape, bool(wrap), int(window))
@@ -142,7 +145,7 @@ class IcpTarget:
         ``(2 normal_window + 1)²`` grid window (neighbours across a range jump above
         ``max_range_jump`` m left out), and projective association in :func:`icp`."""
         pts = points_array(points, "target", finite=False)
-        keep = _finite_rows(pts)
+        keep = finite_rows(pts)
         r = np.asarray(row).reshape(-1)
         c = np.asarray(col).reshape(-1)
         if r.shape[0] != pts.shape[0] or c.shape[0] != pts.shape[0]:
@@ -150,7 +153,7 @@ class IcpTarget:
         shape = tuple(int(v) for v in grid_shape)
         cw = np.ascontiguousarray(c[keep], dtype=np.int32)
         if wrap is None:
-            wrap = bool(cw.size and int(cw.min()) == 0 and int(cw.max()) == shape[1] - 1)
+            wrap = columns_wrap(cw, shape[1])
         everything = bool(keep.all())
         normals = None if everything else np.zeros_like(pts)
         offsets = None if everything else np.zeros(pts.shape[0])
@@ -348,7 +351,7 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
     if kernel not in KERNELS:
         raise InputError("kernel", f"must be one of {KERNELS}, got {kernel!r}")
     src = points_array(source, "source", finite=False)
-    keep = _finite_rows(src)
+    keep = finite_rows(src)
     n_drop_src = int(keep.size - np.count_nonzero(keep))
     if n_drop_src:
         src = np.ascontiguousarray(src[keep])

@@ -40,7 +40,7 @@ import numpy as np
 from . import _core
 from ._validate import finite_rows, positive
 from .errors import ConvergenceError, InputError
-from .icp import IcpResult, IcpTarget, icp
+from .icp import IcpResult, IcpTarget, columns_wrap, icp
 from .scan import Scan
 from .transforms import apply, in_box, invert
 
@@ -120,8 +120,7 @@ def _prepare(k: int, scan: Scan, *, target_stride: int, source_points: int, resi
 
 def _is_full_turn(scan: Scan) -> bool:
     """A 360° scan's columns wrap around (the first and the last column are neighbours)."""
-    return scan.grid_shape is not None and scan.col is not None and int(scan.grid_shape[1]) > 0 and \
-        scan.col.size > 0 and int(scan.col.max()) == int(scan.grid_shape[1]) - 1 and int(scan.col.min()) == 0
+    return scan.grid_shape is not None and scan.col is not None and columns_wrap(scan.col, scan.grid_shape[1])
 
 
 # ----------------------------------------------------------------------------------------------

@@ -33,7 +33,6 @@ from .as_built import AsBuilt
 from .campaign import Campaign, PoseError
 from .collector import Collector
 from .config import StudyConfig
-from ._validate import finite_rows
 from .errors import InputError
 from .focus import PAPER_STRIP_Z, strip_focus
 from .io._atomic import write_text_atomic

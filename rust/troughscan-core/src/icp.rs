@@ -26,7 +26,7 @@ use rayon::prelude::*;
 use crate::error::CoreError;
 use crate::geom::{add, cross, dot, norm, sub, V3};
 use crate::kdtree::{KdTree, QUERY_CHUNK};
-use crate::scan_grid::{window_cells, GridAngles, GRID_FIT_POINTS};
+use crate::scan_grid::{grid_cells, window_cells, GridAngles};
 
 pub type M3 = [[f64; 3]; 3];
 pub type M6 = [[f64; 6]; 6];
@@ -224,39 +224,14 @@ impl GridIndex {
     /// two distinct rows or columns).
     pub fn new(rows: &[i32], cols: &[i32], slots: &[u32], slot_point: impl Fn(u32) -> V3, nrows: usize, ncols: usize, wrap: bool,
                half: usize) -> Result<GridIndex, CoreError> {
-        let n = slots.len();
-        if rows.len() != n || cols.len() != n {
-            return Err(CoreError::invalid("row", format!("row/col lengths ({}, {}) differ from the number of points ({n})", rows.len(), cols.len())));
-        }
-        if nrows == 0 || ncols == 0 || nrows.saturating_mul(ncols) >= NO_CORR as usize {
-            return Err(CoreError::invalid("grid_shape", format!("unusable grid shape ({nrows}, {ncols})")));
+        if rows.len() != slots.len() {
+            return Err(CoreError::invalid("row", format!("{} row values for {} points", rows.len(), slots.len())));
         }
         if half > 8 {
             return Err(CoreError::invalid("window", "half window must be <= 8 cells"));
         }
-        let mut cell = vec![NO_CORR; nrows * ncols];
-        for i in 0..n {
-            let (r, c) = (rows[i], cols[i]);
-            if r < 0 || c < 0 || r as usize >= nrows || c as usize >= ncols {
-                return Err(CoreError::invalid("row", format!("point {i} at ({r}, {c}) lies outside the grid ({nrows}, {ncols})")));
-            }
-            let k = r as usize * ncols + c as usize;
-            if cell[k] != NO_CORR {
-                return Err(CoreError::invalid("row", format!("two points share grid cell ({r}, {c})")));
-            }
-            cell[k] = slots[i];
-        }
-        let stride = n.div_ceil(GRID_FIT_POINTS).max(1);
-        let samples: Vec<(i32, i32, V3)> = (0..n).step_by(stride).map(|i| (rows[i], cols[i], slot_point(slots[i]))).collect();
-        let right = |r: i32, c: i32| {
-            let c1 = c as usize + 1;
-            if c1 >= ncols {
-                return None;
-            }
-            let k = cell[r as usize * ncols + c1];
-            (k != NO_CORR).then(|| slot_point(k))
-        };
-        let angles = GridAngles::fit(&samples, right, ncols)?;
+        let cell = grid_cells(rows, cols, nrows, ncols, |i| slots[i])?;
+        let angles = GridAngles::fit_cells(rows, cols, &cell, ncols, |i| slots[i], &slot_point)?;
         Ok(GridIndex { angles, nrows, ncols, wrap, half, cell, entries: Vec::new() })
     }
 

@@ -37,6 +37,30 @@ pub fn window_cells(r0: i64, c0: i64, half: usize, nrows: usize, ncols: usize, w
     })
 }
 
+/// The cell table of a grid: `cell[row * ncols + col]` = `value(i)` of the point `i` there,
+/// `u32::MAX` where none. Errors on mismatched lengths, an unusable shape, cells outside the grid
+/// and two points in one cell.
+pub fn grid_cells(rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, value: impl Fn(usize) -> u32) -> Result<Vec<u32>, CoreError> {
+    if rows.len() != cols.len() {
+        return Err(CoreError::invalid("row", format!("{} rows but {} cols", rows.len(), cols.len())));
+    }
+    if nrows == 0 || ncols == 0 || nrows.saturating_mul(ncols) >= EMPTY as usize || rows.len() >= EMPTY as usize {
+        return Err(CoreError::invalid("grid_shape", format!("unusable grid shape ({nrows}, {ncols}) for {} points", rows.len())));
+    }
+    let mut cell = vec![EMPTY; nrows * ncols];
+    for (i, (&r, &c)) in rows.iter().zip(cols).enumerate() {
+        if r < 0 || c < 0 || r as usize >= nrows || c as usize >= ncols {
+            return Err(CoreError::invalid("row", format!("point {i} at ({r}, {c}) lies outside the grid ({nrows}, {ncols})")));
+        }
+        let k = r as usize * ncols + c as usize;
+        if cell[k] != EMPTY {
+            return Err(CoreError::invalid("row", format!("two points share grid cell ({r}, {c})")));
+        }
+        cell[k] = value(i);
+    }
+    Ok(cell)
+}
+
 /// Point indices arranged on the grid: `cell[row * ncols + col]`, [`EMPTY`] where nothing returned.
 pub struct ScanGrid<'a> {
     points: &'a [V3],
@@ -64,45 +88,15 @@ impl<'a> ScanGrid<'a> {
         if points.len() >= EMPTY as usize {
             return Err(CoreError::invalid("points", "too many points"));
         }
-        let mut cell = vec![EMPTY; nrows * ncols];
-        for (i, (&r, &c)) in rows.iter().zip(cols).enumerate() {
-            if r < 0 || c < 0 || r as usize >= nrows || c as usize >= ncols {
-                return Err(CoreError::invalid("row", format!("point {i} at ({r}, {c}) lies outside the grid ({nrows}, {ncols})")));
-            }
-            let k = r as usize * ncols + c as usize;
-            if cell[k] != EMPTY {
-                return Err(CoreError::invalid("row", format!("points {} and {i} share grid cell ({r}, {c})", cell[k])));
-            }
-            cell[k] = i as u32;
-        }
+        let cell = grid_cells(rows, cols, nrows, ncols, |i| i as u32)?;
         let range = points.par_iter().map(|p| norm(*p)).collect();
         Ok(ScanGrid { points, rows, cols, nrows, ncols, cell, range, wrap })
-    }
-
-    /// Number of points.
-    pub fn len(&self) -> usize {
-        self.points.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.points.is_empty()
     }
 
     /// The grid's directions fitted to its points (at most [`GRID_FIT_POINTS`] of them, evenly
     /// spread): see [`GridAngles::fit`].
     pub fn angles(&self) -> Result<GridAngles, CoreError> {
-        let n = self.points.len();
-        let stride = n.div_ceil(GRID_FIT_POINTS).max(1);
-        let samples: Vec<(i32, i32, V3)> = (0..n).step_by(stride).map(|i| (self.rows[i], self.cols[i], self.points[i])).collect();
-        let right = |r: i32, c: i32| {
-            let c1 = c as usize + 1;
-            if c1 >= self.ncols {
-                return None;
-            }
-            let k = self.cell[r as usize * self.ncols + c1];
-            (k != EMPTY).then(|| self.points[k as usize])
-        };
-        GridAngles::fit(&samples, right, self.ncols)
+        GridAngles::fit_cells(self.rows, self.cols, &self.cell, self.ncols, |i| i as u32, |k| self.points[k as usize])
     }
 
     /// Point-to-plane residuals of `queries` (scanner frame) against this scan's surface, found
@@ -252,6 +246,25 @@ impl GridAngles {
             return Err(bad());
         }
         Ok(GridAngles { el_top, del, az0, daz, ncols })
+    }
+
+    /// [`fit`](Self::fit) on a filled cell table ([`grid_cells`], cell value `value(i)` for point
+    /// `i`, `point(v)` the point of cell value `v`), from at most [`GRID_FIT_POINTS`] evenly spread
+    /// points.
+    pub fn fit_cells(rows: &[i32], cols: &[i32], cell: &[u32], ncols: usize, value: impl Fn(usize) -> u32, point: impl Fn(u32) -> V3)
+                     -> Result<GridAngles, CoreError> {
+        let n = rows.len();
+        let stride = n.div_ceil(GRID_FIT_POINTS).max(1);
+        let samples: Vec<(i32, i32, V3)> = (0..n).step_by(stride).map(|i| (rows[i], cols[i], point(value(i)))).collect();
+        let right = |r: i32, c: i32| {
+            let c1 = c as usize + 1;
+            if c1 >= ncols {
+                return None;
+            }
+            let k = cell[r as usize * ncols + c1];
+            (k != EMPTY).then(|| point(k))
+        };
+        GridAngles::fit(&samples, right, ncols)
     }
 
     /// Fractional (row, col) of the direction of `p` (scanner frame); the column is taken in
