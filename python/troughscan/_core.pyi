@@ -117,13 +117,30 @@ class KdTree:
 
 @final
 class IcpTarget:
-    """A registration target: a KD-tree with optional normals and local-plane offsets."""
+    """A registration target: points with optional normals and local-plane offsets, a KD-tree
+    (built when first needed unless given) and an optional scanner grid."""
 
     def __init__(
-        self, tree: KdTree, normals: npt.NDArray[np.float64] | None = None, offsets: npt.NDArray[np.float64] | None = None,
+        self, points: npt.NDArray[np.float64], normals: npt.NDArray[np.float64] | None = None,
+        offsets: npt.NDArray[np.float64] | None = None,
         grid: tuple[npt.NDArray[np.int32], npt.NDArray[np.int32], tuple[int, int], bool, int] | None = None,
+        tree: KdTree | None = None,
     ) -> None: ...
+    @staticmethod
+    def from_scan_grid(
+        points: npt.NDArray[np.float64], row: npt.NDArray[np.int32], col: npt.NDArray[np.int32], grid_shape: tuple[int, int],
+        wrap: bool | None, stride: int, normal_half: int, max_range_jump: float, window: int,
+    ) -> tuple[IcpTarget, npt.NDArray[np.int64], npt.NDArray[np.int32], npt.NDArray[np.int32], tuple[int, int], bool, int]:
+        """A target scan thinned to every ``stride``-th grid row and column, with grid normals and
+        projective association: (target, index, row, col, grid_shape, wrap, num_finite) of the
+        thinned scan."""
+    def points(self) -> npt.NDArray[np.float64]:
+        """The target's points (target frame), in their original order (a copy)."""
+    def normals(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None:
+        """The normals (zero rows: none) and the local-plane offsets, in the points' order, or None."""
     def center(self) -> list[float]: ...
+    def kdtree(self) -> KdTree:
+        """The target's KD-tree (built now when it was not yet)."""
     def grid_angles(self) -> tuple[float, float, float, float] | None:
         """(el_top, del, az0, daz) fitted to the target grid (rad), or None."""
     def icp(
@@ -139,7 +156,8 @@ class IcpTarget:
     ) -> _System:
         """The Gauss–Newton system of ``source`` mapped by ``T_target_source`` (one correspondence pass)."""
     def residuals(
-        self, source: npt.NDArray[np.float64], T_target_source: npt.NDArray[np.float64], method: str, max_distance: float
+        self, source: npt.NDArray[np.float64], T_target_source: npt.NDArray[np.float64], method: str, max_distance: float,
+        association: str = "kdtree",
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
         """Signed residuals (NaN where unmatched), target indices (-1) and distances to them (inf) of
         ``source`` under the transform."""

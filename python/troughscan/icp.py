@@ -51,8 +51,14 @@ def columns_wrap(col, ncols: int) -> bool:
     return bool(col.size and int(ncols) > 0 and int(col.min()) == 0 and int(col.max()) == int(ncols) - 1)
 
 
+def _check_window(window, name: str = "window") -> None:
+    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or not 0 <= window <= 8:
+        raise InputError(name, f"must be an integer in 0..8, got {window!r}")
+
+
 class IcpTarget:
-    """A registration target prepared once and reused: KD-tree, normals and local-plane offsets.
+    """A registration target prepared once and reused: normals, local-plane offsets, a KD-tree
+    (built on first use, see :attr:`tree`) and, for a scan, its grid.
 
     Parameters
     ----------
@@ -84,6 +90,14 @@ class IcpTarget:
         The columns wrap around (a full 360° turn). Default: the columns span the whole grid.
     window : int
         Half width of the searched window (cells).
+
+    Attributes
+    ----------
+    points, normals, offsets : the target's finite points and their normals/offsets (target frame).
+    index : (M,) int64
+        Indices of :attr:`points` in the ``points`` given.
+    num_dropped : int
+        Non-finite rows of the ``points`` given.
     """
 
     def __init__(self, points, normals=None, offsets=None, *, viewpoint=None, normal_neighbours: int = 16,
@@ -95,10 +109,12 @@ class IcpTarget:
             raise InputError("target", "has no finite points")
         # (copies only when there is something to drop)
         take = (lambda a: a[keep]) if self.num_dropped else (lambda a: a)
-        self.points = np.ascontiguousarray(take(pts))
-        self.tree = KdTree(self.points)
+        self._points = np.ascontiguousarray(take(pts))
+        self.index = np.flatnonzero(keep)
+        self._tree = None
         if normals is None:
-            normals, _ = self.tree.normals(k=normal_neighbours, viewpoint=viewpoint)
+            self._tree = KdTree(self.points)
+            normals, _ = self._tree.normals(k=normal_neighbours, viewpoint=viewpoint)
             normals = np.ascontiguousarray(normals)
         else:
             normals = points_array(normals, "target_normals", finite=False)
@@ -111,8 +127,8 @@ class IcpTarget:
             if offsets.shape[0] != pts.shape[0]:
                 raise InputError("offsets", f"expected {pts.shape[0]} values, got {offsets.shape[0]}")
             offsets = np.ascontiguousarray(np.nan_to_num(take(offsets), nan=0.0, posinf=0.0, neginf=0.0))
-        self.normals = normals
-        self.offsets = offsets
+        self._normals = normals
+        self._offsets = offsets
         grid = None
         if (row is None) != (col is None) or (row is not None and grid_shape is None):
             raise InputError("row", "give row, col and grid_shape together")
@@ -128,49 +144,110 @@ class IcpTarget:
                 raise InputError("grid_shape", f"expected (rows, cols), got {grid_shape!r}")
             if wrap is None:
                 wrap = columns_wrap(c, shape[1])
-            if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or not 0 <= window <= 8:
-                raise InputError("window", f"must be an integer in 0..8, got {window!r}")
+            _check_window(window)
             grid = (r, c, shape, bool(wrap), int(window))
             self.row, self.col, self.grid_shape, self.wrap = r, c, shape, bool(wrap)
         try:
-            self._inner = _core.IcpTarget(self.tree._inner, normals, offsets, grid)
+            self._inner = _core.IcpTarget(self.points, normals, offsets, grid, None if self._tree is None else self._tree._inner)
         except ValueError as exc:
             arg, _, msg = str(exc).partition(": ")
             raise InputError(arg, msg) from None
 
     @classmethod
-    def from_grid(cls, points, row, col, grid_shape, *, wrap: Optional[bool] = None, window: int = 1,
+    def from_grid(cls, points, row, col, grid_shape, *, stride: int = 1, wrap: Optional[bool] = None, window: int = 1,
                   normal_window: int = 1, max_range_jump: float = 0.05) -> "IcpTarget":
         """A target scan (scanner frame) with its grid: normals and local-plane offsets from the
         ``(2 normal_window + 1)²`` grid window (neighbours across a range jump above
-        ``max_range_jump`` m left out), and projective association in :func:`icp`."""
+        ``max_range_jump`` m left out), and projective association in :func:`icp`.
+
+        ``stride`` thins the scan to every ``stride``-th grid row and column first (the target
+        then holds those finite points, at :attr:`index` of the given ones, on the thinned grid);
+        one pass in Rust. ``wrap``: the columns wrap around (a full turn); default: when the
+        finite points' columns span the whole grid."""
         pts = points_array(points, "target", finite=False)
-        keep = finite_rows(pts)
         r = np.asarray(row).reshape(-1)
         c = np.asarray(col).reshape(-1)
         if r.shape[0] != pts.shape[0] or c.shape[0] != pts.shape[0]:
             raise InputError("row", f"expected {pts.shape[0]} row and col values, got {r.shape[0]} and {c.shape[0]}")
         shape = tuple(int(v) for v in grid_shape)
-        cw = np.ascontiguousarray(c[keep], dtype=np.int32)
-        if wrap is None:
-            wrap = columns_wrap(cw, shape[1])
-        everything = bool(keep.all())
-        normals = None if everything else np.zeros_like(pts)
-        offsets = None if everything else np.zeros(pts.shape[0])
-        if keep.any():
-            take = (lambda a: a) if everything else (lambda a: a[keep])
-            try:
-                n, _, o = _core.grid_normals(np.ascontiguousarray(take(pts)), np.ascontiguousarray(take(r), dtype=np.int32), cw,
-                                             shape, int(normal_window), float(max_range_jump), bool(wrap))
-            except ValueError as exc:
-                arg, _, msg = str(exc).partition(": ")
-                raise InputError(arg, msg) from None
-            if everything:
-                normals, offsets = np.asarray(n), np.asarray(o)
-            else:
-                normals[keep] = np.asarray(n)
-                offsets[keep] = np.asarray(o)
-        return cls(pts, normals, offsets, row=r, col=c, grid_shape=shape, wrap=wrap, window=window)
+        if len(shape) != 2:
+            raise InputError("grid_shape", f"expected (rows, cols), got {grid_shape!r}")
+        if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
+            raise InputError("stride", f"must be an integer >= 1, got {stride!r}")
+        _check_window(window)
+        _check_window(normal_window, "normal_window")
+        try:
+            out = _core.IcpTarget.from_scan_grid(pts, np.ascontiguousarray(r, dtype=np.int32), np.ascontiguousarray(c, dtype=np.int32),
+                                                 shape, None if wrap is None else bool(wrap), int(stride), int(normal_window),
+                                                 float(positive(max_range_jump, "max_range_jump")), int(window))
+        except ValueError as exc:
+            arg, _, msg = str(exc).partition(": ")
+            raise InputError(arg, msg) from None
+        self = cls.__new__(cls)
+        self._inner, self.index, self.row, self.col, self.grid_shape, self.wrap, num_finite = out
+        self.num_dropped = int(pts.shape[0] - num_finite)
+        # (the points, normals and offsets stay in Rust until asked for)
+        self._points = self._normals = self._offsets = None
+        self._tree = None
+        return self
+
+    @property
+    def points(self) -> np.ndarray:
+        """The target's points (m, target frame), ``(M, 3)``."""
+        if self._points is None:
+            self._points = np.asarray(self._inner.points())
+        return self._points
+
+    @property
+    def normals(self) -> np.ndarray:
+        """Unit normals of :attr:`points` (zero rows: none), ``(M, 3)``."""
+        if self._normals is None:
+            self._fetch_normals()
+        return self._normals
+
+    @property
+    def offsets(self) -> Optional[np.ndarray]:
+        """Signed distances from each point to its local plane (m), ``(M,)``, or ``None``."""
+        if self._normals is None:
+            self._fetch_normals()
+        return self._offsets
+
+    def _fetch_normals(self) -> None:
+        n, o = self._inner.normals()
+        self._normals, self._offsets = np.asarray(n), np.asarray(o)
+
+    @property
+    def tree(self) -> KdTree:
+        """The target's KD-tree (target frame). Built on first use: a gridded target whose ICP
+        associates on its grid never needs one."""
+        if self._tree is None:
+            self._tree = KdTree._wrap(self.points, self._inner.kdtree())
+        return self._tree
+
+    @property
+    def center(self) -> np.ndarray:
+        """The point the target's data are shifted to internally (its centroid; target frame, m);
+        the rotation centre of :attr:`IcpResult.information`."""
+        return np.asarray(self._inner.center())
+
+    def distances(self, points, T_target_source=None, max_distance: float = math.inf, *,
+                  association: str = "auto") -> np.ndarray:
+        """Distance (m) from each of ``points`` (source frame, mapped by ``T_target_source``) to
+        its nearest target point, ``inf`` where none lies within ``max_distance``. With
+        ``association="auto"`` a gridded target answers projectively (the nearest point of the
+        grid window the point falls in, see :func:`icp`), otherwise the KD-tree does (exact)."""
+        q = points_array(points, "points", allow_empty=True)
+        M = np.eye(4) if T_target_source is None else transform_matrix(T_target_source, "T_target_source")
+        if association not in ("auto", "grid", "kdtree"):
+            raise InputError("association", f"must be 'auto', 'grid' or 'kdtree', got {association!r}")
+        if association == "grid" and not self.has_grid:
+            raise InputError("association", "'grid' needs an IcpTarget built with row/col/grid_shape")
+        assoc = "grid" if association != "kdtree" and self.has_grid else "kdtree"
+        md = math.inf if max_distance == math.inf else positive(max_distance, "max_distance")
+        if not q.shape[0]:
+            return np.zeros(0)
+        _, _, d = self._inner.residuals(q, np.ascontiguousarray(M), "point_to_point", md, assoc)
+        return np.asarray(d)
 
     @property
     def has_grid(self) -> bool:
@@ -184,7 +261,7 @@ class IcpTarget:
         return self._inner.grid_angles()
 
     def __len__(self) -> int:
-        return int(self.points.shape[0])
+        return int(self.index.shape[0])
 
 
 @dataclass(frozen=True)

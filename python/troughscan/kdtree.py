@@ -37,6 +37,13 @@ class KdTree:
         self._points = points_array(points, "points")
         self._inner = _core.KdTree(self._points)
 
+    @classmethod
+    def _wrap(cls, points: np.ndarray, inner) -> "KdTree":
+        """A tree already built (``inner``, a ``_core.KdTree``) on ``points``."""
+        tree = cls.__new__(cls)
+        tree._points, tree._inner = points, inner
+        return tree
+
     def __len__(self) -> int:
         return len(self._inner)
 

@@ -50,6 +50,11 @@ SCHEMES = ("multiview", "star")
 #: +20 mm; the paper's colour maps span ±20 mm) and are left out of the statistics (m).
 RESIDUAL_GATE = 0.02
 
+#: The pairwise ICP stages before the last of ``max_correspondence_distance`` stop at this
+#: multiple of ``rotation_eps``/``translation_eps``; the last stage starts there and converges to
+#: the tolerances themselves.
+STAGE_EPS_FACTOR = 100.0
+
 #: Height above the floor below which :func:`collector_region` cuts (m).
 FLOOR_CLEARANCE = 0.08
 
@@ -68,15 +73,7 @@ class _Prepared:
     multiview_source: np.ndarray  # every few of `source`: one per pair and iteration is plenty
     residual_source: np.ndarray  # sample for the residual statistics, scanner frame
     dropped: int
-
-
-def _grid_subset(scan: Scan, finite: np.ndarray, stride: int):
-    """Indices of the points on every ``stride``-th row and column, and their sub-grid cells."""
-    r = np.asarray(scan.row)
-    c = np.asarray(scan.col)
-    keep = finite & (r % stride == 0) & (c % stride == 0)
-    idx = np.flatnonzero(keep)
-    return idx, (r[idx] // stride).astype(np.int32), (c[idx] // stride).astype(np.int32)
+    finite: Optional[np.ndarray]  # mask of the scan's finite points; None: all are
 
 
 def _prepare(k: int, scan: Scan, *, target_stride: int, source_points: int, residual_points: int,
@@ -96,26 +93,24 @@ def _prepare(k: int, scan: Scan, *, target_stride: int, source_points: int, resi
                                                  np.ascontiguousarray(scan.col[fi], dtype=np.int32), (rows, cols), 1, 0.05, wrap))
             pts = pts.copy()
             pts[fi] = filt
-        idx, sr, sc = _grid_subset(scan, finite, target_stride)
-        tp = np.ascontiguousarray(pts[idx])
-        grid = ((rows + target_stride - 1) // target_stride, (cols + target_stride - 1) // target_stride)
-        # Window: 3×3 on the sub-grid; a range jump above 5 cm is a depth edge, not the surface.
-        normals, _, offsets = _core.grid_normals(tp, sr, sc, grid, 1, 0.05, wrap)
-        # With its grid, ICP onto this target associates projectively (3×3 cells), not by KD-tree.
-        target = IcpTarget(tp, np.asarray(normals), np.asarray(offsets), row=sr, col=sc, grid_shape=grid, wrap=wrap)
+        # Every target_stride-th row and column; normals from the 3×3 window of that grid (a
+        # range jump above 5 cm is a depth edge, not the surface); ICP onto this target associates
+        # projectively (3×3 cells), not by KD-tree.
+        target = IcpTarget.from_grid(pts, scan.row, scan.col, (rows, cols), stride=target_stride, wrap=wrap)
     else:
         tp = np.ascontiguousarray(pts[finite])
         if tp.shape[0] > 1_000_000:
             tp = tp[np.sort(rng.choice(tp.shape[0], 1_000_000, replace=False))]
         target = IcpTarget(tp, viewpoint=[0.0, 0.0, 0.0])
-    tpts = target.points
-    pick = np.sort(rng.choice(tpts.shape[0], min(source_points, tpts.shape[0]), replace=False))
-    source = np.ascontiguousarray(tpts[pick])
+    m = len(target)
+    pick = np.sort(rng.choice(m, min(source_points, m), replace=False))
+    # (a grid target's points are pts[target.index], in that order, kept in Rust)
+    source = np.ascontiguousarray(pts[target.index[pick]] if has_grid else target.points[pick])
     fin = np.flatnonzero(finite)
     pick = np.sort(rng.choice(fin.shape[0], min(residual_points, fin.shape[0]), replace=False))
     residual_source = np.ascontiguousarray(pts[fin[pick]])
     mv = np.ascontiguousarray(source[:: max(1, multiview_stride)])
-    return _Prepared(k, target, source, mv, residual_source, dropped)
+    return _Prepared(k, target, source, mv, residual_source, dropped, None if dropped == 0 else finite)
 
 
 def _is_full_turn(scan: Scan) -> bool:
@@ -260,7 +255,7 @@ def _overlap_graph(prep: list, poses: list, probe: int = 4000, radius: float = 0
             if i == j:
                 continue
             M = invert(poses[j]) @ poses[i]
-            d, _ = prep[j].target.tree.query(apply(M, s), 1, radius)
+            d = prep[j].target.distances(s, M, radius)
             ov[i, j] = float(np.isfinite(d).mean())
     return ov
 
@@ -346,7 +341,7 @@ def _multiview(prep: list, poses: list, edges: list, reference: int, *, max_corr
                 continue
             A_t, b_t = np.asarray(sysd["h"]), np.asarray(sysd["g"])
             Rj = poses[j][:3, :3]
-            s = Rj @ np.asarray(prep[j].target.tree._inner.center()) + poses[j][:3, 3] - w0
+            s = Rj @ prep[j].target.center + poses[j][:3, 3] - w0
             B = np.zeros((6, 6))
             B[:3, :3] = Rj
             B[:3, 3:] = _skew(s) @ Rj
@@ -420,8 +415,8 @@ def _residual_targets(scans: Sequence[Scan], prep: list, region) -> list:
         if region is None or not has_grid:
             out.append(prep[k].target)
             continue
-        finite = finite_rows(s.points)
-        take = (lambda a: a) if finite.all() else (lambda a: a[finite])
+        finite = prep[k].finite
+        take = (lambda a: a) if finite is None else (lambda a, m=finite: a[m])
         out.append(_GridSurface(np.ascontiguousarray(take(s.points)), np.ascontiguousarray(take(s.row), dtype=np.int32),
                                 np.ascontiguousarray(take(s.col), dtype=np.int32), tuple(int(v) for v in s.grid_shape),
                                 _is_full_turn(s)))
@@ -613,10 +608,12 @@ def register_scans(scans: Sequence[Scan], reference: int = 1, *, scheme: str = "
         p = parent[k]
         T = invert(poses[p]) @ poses[k]
         res = None
-        for mcd in schedule:
+        for stage, mcd in enumerate(schedule):
+            # (a stage before the last need not converge tightly: the next one starts from it)
+            loose = 1.0 if stage == len(schedule) - 1 else STAGE_EPS_FACTOR
             try:
                 res = icp(prep[k].source, prep[p].target, T, max_correspondence_distance=mcd, kernel=kernel,
-                          rotation_eps=rotation_eps, translation_eps=translation_eps, warn_degenerate=False)
+                          rotation_eps=loose * rotation_eps, translation_eps=loose * translation_eps, warn_degenerate=False)
             except ConvergenceError as exc:
                 raise ConvergenceError(f"scan {k} onto scan {p}: {exc}", iterations=exc.iterations,
                                        fitness=exc.fitness, inlier_rmse=exc.inlier_rmse) from None

@@ -18,15 +18,17 @@
 //! nearest point of a small window of cells around it is taken. On a 1M-point scan pair that is
 //! ~6× cheaper per iteration than the tree and converges to the same pose.
 
-use std::sync::Arc;
+use std::borrow::Cow;
+use std::sync::{Arc, OnceLock};
 
 use nalgebra::{Matrix6, Vector6};
 use rayon::prelude::*;
 
 use crate::error::CoreError;
 use crate::geom::{add, cross, dot, norm, sub, V3};
-use crate::kdtree::{KdTree, QUERY_CHUNK};
-use crate::scan_grid::{grid_cells, window_cells, GridAngles};
+use crate::kdtree::{centroid, KdTree, QUERY_CHUNK};
+use crate::normals::PcaNormal;
+use crate::scan_grid::{for_each_window_cell, grid_cells, GridAngles, ScanGrid};
 
 pub type M3 = [[f64; 3]; 3];
 pub type M6 = [[f64; 6]; 6];
@@ -167,15 +169,48 @@ impl Rigid {
     }
 }
 
-/// A target prepared for point-to-plane correspondence: its tree and, in the tree's slot order,
-/// the normals and the offsets of the local planes (see [`crate::normals::PcaNormal`]).
+/// A registration target: its points with (optionally) normals and the offsets of their local
+/// planes (see [`crate::normals::PcaNormal`]), a KD-tree (built on first use when not given) and,
+/// for a scan on its scanner grid, a [`GridIndex`] for projective association. Everything is
+/// stored shifted by [`center`](Self::center) (the points' centroid).
 pub struct Target {
-    pub tree: Arc<KdTree>,
-    /// Per original index.
-    normals: Option<Vec<V3>>,
-    offsets: Option<Vec<f64>>,
+    center: V3,
+    len: usize,
+    has_normals: bool,
+    /// Points (target frame, not shifted), normals (zero rows: none) and offsets in their original
+    /// order; `None` once a grid holds them (its entries carry all three: a target scan is
+    /// large, and memory first touched costs more here than the copy saves).
+    data: Option<PointData>,
+    kd: OnceLock<KdPart>,
     /// The scanner's (elevation, azimuth) grid, when the target is a scan seen from its origin.
     grid: Option<GridIndex>,
+}
+
+/// A target's points with their normals and offsets, in their original order.
+struct PointData {
+    points: Vec<V3>,
+    normals: Option<Vec<V3>>,
+    offsets: Option<Vec<f64>>,
+}
+
+/// The KD-tree of a target with its normals and offsets in the tree's slot order.
+struct KdPart {
+    tree: Arc<KdTree>,
+    normals: Option<Vec<V3>>,
+    offsets: Option<Vec<f64>>,
+}
+
+/// What [`Target::from_scan_grid`] kept of a scan: the indices of the target's points in the
+/// scan, their cells on the thinned grid, its shape, whether its columns wrap, and the number of
+/// finite points the scan had.
+pub struct GridSubset {
+    pub index: Vec<u32>,
+    pub rows: Vec<i32>,
+    pub cols: Vec<i32>,
+    pub nrows: usize,
+    pub ncols: usize,
+    pub wrap: bool,
+    pub num_finite: usize,
 }
 
 /// How source points find their target point.
@@ -189,7 +224,7 @@ pub enum Association {
     Grid,
 }
 
-/// A dense (row, col) → slot lookup of a gridded target scan, with the grid's angles.
+/// A dense (row, col) lookup of a gridded target scan, with the grid's angles.
 ///
 /// The angles ([`GridAngles`]) are fitted to the points themselves, so a caller only needs to know
 /// the row/column of every point.
@@ -201,62 +236,87 @@ pub struct GridIndex {
     pub wrap: bool,
     /// Half width of the searched window (cells).
     pub half: usize,
-    /// Index into `entries` of the point in each cell, [`NO_CORR`] where empty.
-    cell: Vec<u32>,
-    /// The target's points with their normals and offsets in grid (row-major) order, so that a
-    /// window reads contiguous memory.
+    /// Per cell (`row * ncols + col`): the point there in single precision (centred frame) and
+    /// its entry. The window search reads only this (16 bytes a cell, so a window row is one or
+    /// two cache lines) and the winner's exact entry afterwards: the search is memory-bound, and
+    /// this way it misses the cache about a third as often as on the full entries.
+    probe: Vec<ProbeCell>,
+    /// The target's points with their normals and offsets in grid (row-major) order.
     entries: Vec<GridEntry>,
 }
 
-/// A target point as the grid path reads it (tree-centred frame).
+/// A grid cell as the window search reads it.
+#[derive(Clone, Copy, Debug)]
+struct ProbeCell {
+    /// The point (target-centred frame, single precision); NaN in an empty cell.
+    q: [f32; 3],
+    /// Index into the entries, with [`HAS_NORMAL`] set when the point has a normal.
+    tag: u32,
+}
+const HAS_NORMAL: u32 = 1 << 31;
+
+/// A target point as the grid path reads it (target-centred frame).
 #[derive(Clone, Copy, Debug, Default)]
 struct GridEntry {
     q: V3,
     n: V3,
     off: f64,
-    slot: u32,
+    /// Original index of the point.
+    index: u32,
 }
 
 impl GridIndex {
-    /// The grid `rows`/`cols` of every point, its tree slot, and the point of a slot
-    /// (`slot_point`, target frame, scanner at the origin). Errors on mismatched lengths, cells
-    /// outside the grid, two points in one cell, a grid whose angles cannot be fitted (fewer than
-    /// two distinct rows or columns).
-    pub fn new(rows: &[i32], cols: &[i32], slots: &[u32], slot_point: impl Fn(u32) -> V3, nrows: usize, ncols: usize, wrap: bool,
-               half: usize) -> Result<GridIndex, CoreError> {
-        if rows.len() != slots.len() {
-            return Err(CoreError::invalid("row", format!("{} row values for {} points", rows.len(), slots.len())));
+    /// The grid `rows`/`cols` of every point (target frame, scanner at the origin), `centered`
+    /// the same points shifted by the target's centre. Errors on mismatched lengths, cells outside
+    /// the grid, two points in one cell, a grid whose angles cannot be fitted (fewer than two
+    /// distinct rows or columns).
+    #[allow(clippy::too_many_arguments)]
+    fn new(rows: &[i32], cols: &[i32], points: &[V3], center: V3, normals: Option<&[V3]>, offsets: Option<&[f64]>, nrows: usize,
+           ncols: usize, wrap: bool, half: usize) -> Result<GridIndex, CoreError> {
+        if rows.len() != points.len() {
+            return Err(CoreError::invalid("row", format!("{} row values for {} points", rows.len(), points.len())));
         }
         if half > 8 {
             return Err(CoreError::invalid("window", "half window must be <= 8 cells"));
         }
-        let cell = grid_cells(rows, cols, nrows, ncols, |i| slots[i])?;
-        let angles = GridAngles::fit_cells(rows, cols, &cell, ncols, |i| slots[i], &slot_point)?;
-        Ok(GridIndex { angles, nrows, ncols, wrap, half, cell, entries: Vec::new() })
-    }
-
-    /// Replace the slots in `cell` by indices into grid-ordered entries carrying point, normal
-    /// and offset.
-    fn pack(&mut self, tree: &KdTree, normals: Option<&[V3]>, offsets: Option<&[f64]>) {
-        let mut occupied: Vec<u32> = Vec::with_capacity(tree.len());
-        for k in self.cell.iter_mut() {
+        let mut cell = grid_cells(rows, cols, nrows, ncols, |i| i as u32)?;
+        let angles = GridAngles::fit_cells(rows, cols, &cell, ncols, |i| i as u32, |k| points[k as usize])?;
+        // Cells now hold original indices: renumber them in grid order and pack the entries.
+        let mut occupied: Vec<u32> = Vec::with_capacity(points.len());
+        for k in cell.iter_mut() {
             if *k != NO_CORR {
                 occupied.push(*k);
                 *k = (occupied.len() - 1) as u32;
             }
         }
-        self.entries = occupied
+        let entries: Vec<GridEntry> = occupied
             .par_iter()
-            .map(|&s| {
-                let s = s as usize;
-                GridEntry { q: tree.slot_point_centered(s), n: normals.map_or([0.0; 3], |v| v[s]), off: offsets.map_or(0.0, |v| v[s]), slot: s as u32 }
+            .map(|&i| {
+                let i = i as usize;
+                GridEntry { q: sub(points[i], center), n: normals.map_or([0.0; 3], |v| v[i]), off: offsets.map_or(0.0, |v| v[i]), index: i as u32 }
             })
             .collect();
+        if entries.len() >= HAS_NORMAL as usize {
+            return Err(CoreError::invalid("points", "more than 2^31 points on a grid"));
+        }
+        let probe = cell
+            .par_iter()
+            .map(|&k| {
+                if k == NO_CORR {
+                    return ProbeCell { q: [f32::NAN; 3], tag: 0 };
+                }
+                let e = &entries[k as usize];
+                ProbeCell { q: [e.q[0] as f32, e.q[1] as f32, e.q[2] as f32], tag: k | if e.n == [0.0; 3] { 0 } else { HAS_NORMAL } }
+            })
+            .collect();
+        Ok(GridIndex { angles, nrows, ncols, wrap, half, probe, entries })
     }
 
     /// Nearest point among the window's entries that `need_normal` allows, within `max_d2`.
-    /// `pc`: the query in the tree's centred frame; `p`: the same in the target frame. Cells are
-    /// visited in a fixed order and ties keep the first: deterministic.
+    /// `pc`: the query in the target's centred frame; `p`: the same in the target frame. Cells are
+    /// visited in a fixed order and ties keep the first: deterministic. The candidates are
+    /// compared in single precision (a few µm; the points are mm apart), the winner's distance is
+    /// checked exactly.
     #[inline]
     fn nearest(&self, p: V3, pc: V3, max_d2: f64, need_normal: bool) -> Option<&GridEntry> {
         let (rf, cf) = self.angles.cell_of(p);
@@ -266,29 +326,137 @@ impl GridIndex {
         // nearest cell (round half up, without a libm call)
         const BIG: f64 = 1e9;
         let (r0, c0) = ((rf + 0.5 + BIG) as i64 - BIG as i64, (cf + 0.5 + BIG) as i64 - BIG as i64);
-        let mut best = (max_d2, NO_CORR);
-        for cell in window_cells(r0, c0, self.half, self.nrows, self.ncols, self.wrap) {
-            let s = self.cell[cell];
-            if s == NO_CORR {
-                continue;
+        let q = [pc[0] as f32, pc[1] as f32, pc[2] as f32];
+        let need = if need_normal { HAS_NORMAL } else { 0 };
+        // (the f32 gate is a hair wider than the exact one checked below)
+        let mut best = ((max_d2 * (1.0 + 1e-5)) as f32, u32::MAX);
+        for_each_window_cell(r0, c0, self.half, self.nrows, self.ncols, self.wrap, |cell| {
+            let e = self.probe[cell];
+            let (dx, dy, dz) = (q[0] - e.q[0], q[1] - e.q[1], q[2] - e.q[2]);
+            let d2 = dx * dx + dy * dy + dz * dz;
+            // (NaN: an empty cell, never taken)
+            if d2 <= best.0 && (d2 < best.0 || best.1 == u32::MAX) && e.tag & need == need {
+                best = (d2, e.tag & !HAS_NORMAL);
             }
-            let e = &self.entries[s as usize];
-            let d = sub(pc, e.q);
-            let d2 = dot(d, d);
-            if d2 <= best.0 && (d2 < best.0 || best.1 == NO_CORR) && !(need_normal && e.n == [0.0; 3]) {
-                best = (d2, s);
-            }
+        });
+        if best.1 == u32::MAX {
+            return None;
         }
-        (best.1 != NO_CORR).then(|| &self.entries[best.1 as usize])
+        let e = &self.entries[best.1 as usize];
+        let d = sub(pc, e.q);
+        (dot(d, d) <= max_d2).then_some(e)
     }
 }
 
 impl Target {
-    /// `normals`/`offsets` are indexed like the points the tree was built on. Points whose normal
-    /// is zero (no estimate) take no part in point-to-plane correspondence.
+    /// A target on `tree` (its points, in their original order, are the target's):
+    /// `normals`/`offsets` indexed like those points. Points whose normal is zero (no estimate)
+    /// take no part in point-to-plane correspondence.
     pub fn new(tree: Arc<KdTree>, normals: Option<&[V3]>, offsets: Option<&[f64]>) -> Result<Self, CoreError> {
-        let n = tree.len();
-        if let Some(nr) = normals {
+        let c = tree.center();
+        let mut points = vec![[0.0; 3]; tree.len()];
+        for s in 0..tree.len() {
+            points[tree.original_index(s) as usize] = add(tree.slot_point_centered(s), c);
+        }
+        let t = Target::assemble(points, c, normals.map(<[V3]>::to_vec), offsets.map(<[f64]>::to_vec))?;
+        let kd = t.kd_part(tree);
+        let _ = t.kd.set(kd);
+        Ok(t)
+    }
+
+    /// A target on `points` (target frame); its KD-tree is built when first needed (KD-tree
+    /// association), so a gridded target that only associates on its grid never builds one.
+    /// Errors on no points, non-finite points and beyond 2³² − 1 points.
+    pub fn from_points(points: &[V3], normals: Option<&[V3]>, offsets: Option<&[f64]>) -> Result<Self, CoreError> {
+        if points.is_empty() {
+            return Err(CoreError::invalid("points", "is empty (0 points)"));
+        }
+        if points.len() >= u32::MAX as usize {
+            return Err(CoreError::invalid("points", "more than 2^32 - 1 points"));
+        }
+        if let Some(i) = points.iter().position(|p| !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite())) {
+            return Err(CoreError::invalid("points", format!("point {i} is not finite")));
+        }
+        Target::assemble(points.to_vec(), centroid(points), normals.map(<[V3]>::to_vec), offsets.map(<[f64]>::to_vec))
+    }
+
+    /// A target scan (scanner frame) thinned to every `stride`-th row and column of its grid:
+    /// the finite points there, their normals and local-plane offsets from the
+    /// `(2 normal_half + 1)²` window of the thinned grid (neighbours across a range jump above
+    /// `max_range_jump` m left out), and projective association with a `(2 window + 1)²` search
+    /// window. `wrap`: the columns wrap around (a full turn); `None`: when the finite points' columns
+    /// span the whole grid. One pass, no temporaries beyond the thinned scan.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_scan_grid(points: &[V3], rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, wrap: Option<bool>, stride: usize,
+                          normal_half: usize, max_range_jump: f64, window: usize) -> Result<(Target, GridSubset), CoreError> {
+        if rows.len() != points.len() || cols.len() != points.len() {
+            return Err(CoreError::invalid("row", format!("{} row and {} col values for {} points", rows.len(), cols.len(), points.len())));
+        }
+        if stride == 0 {
+            return Err(CoreError::invalid("stride", "must be >= 1"));
+        }
+        if points.len() >= u32::MAX as usize {
+            return Err(CoreError::invalid("points", "more than 2^32 - 1 points"));
+        }
+        let finite = |p: &V3| p[0].is_finite() && p[1].is_finite() && p[2].is_finite();
+        // One pass: the finite points on the thinned grid, and how many points are finite at all.
+        let s = stride as i32;
+        let parts: Vec<(usize, Vec<u32>)> = points
+            .par_chunks(QUERY_CHUNK)
+            .enumerate()
+            .map(|(k, chunk)| {
+                let base = k * QUERY_CHUNK;
+                let mut kept = Vec::with_capacity(chunk.len() / (stride * stride) + 1);
+                let mut count = 0;
+                for (j, p) in chunk.iter().enumerate() {
+                    if finite(p) {
+                        count += 1;
+                        let i = base + j;
+                        if rows[i] % s == 0 && cols[i] % s == 0 {
+                            kept.push(i as u32);
+                        }
+                    }
+                }
+                (count, kept)
+            })
+            .collect();
+        let num_finite = parts.iter().map(|p| p.0).sum::<usize>();
+        if num_finite == 0 {
+            return Err(CoreError::invalid("target", "has no finite points"));
+        }
+        let mut index = Vec::with_capacity(parts.iter().map(|p| p.1.len()).sum());
+        for (_, kept) in &parts {
+            index.extend_from_slice(kept);
+        }
+        drop(parts);
+        let wrap = wrap.unwrap_or_else(|| {
+            let (lo, hi) = (0..points.len())
+                .into_par_iter()
+                .filter(|&i| finite(&points[i]))
+                .map(|i| (cols[i], cols[i]))
+                .reduce(|| (i32::MAX, i32::MIN), |a, b| (a.0.min(b.0), a.1.max(b.1)));
+            ncols > 0 && lo == 0 && hi as i64 == ncols as i64 - 1
+        });
+        if index.is_empty() {
+            return Err(CoreError::invalid("target", format!("has no finite points on every {stride}th row and column")));
+        }
+        let sub: Vec<V3> = index.par_iter().map(|&i| points[i as usize]).collect();
+        let sr: Vec<i32> = index.par_iter().map(|&i| rows[i as usize] / s).collect();
+        let sc: Vec<i32> = index.par_iter().map(|&i| cols[i as usize] / s).collect();
+        let (gr, gc) = (nrows.div_ceil(stride), ncols.div_ceil(stride));
+        let pn = ScanGrid::new(&sub, &sr, &sc, gr, gc, wrap)?.normals(normal_half, max_range_jump);
+        let ok = |n: &PcaNormal| n.normal.iter().all(|v| v.is_finite()) && n.offset.is_finite();
+        let normals: Vec<V3> = pn.par_iter().map(|n| if ok(n) { n.normal } else { [0.0; 3] }).collect();
+        let offsets: Vec<f64> = pn.par_iter().map(|n| if ok(n) { n.offset } else { 0.0 }).collect();
+        drop(pn);
+        let center = centroid(&sub);
+        let target = Target::assemble(sub, center, Some(normals), Some(offsets))?.with_grid(&sr, &sc, gr, gc, wrap, window)?;
+        Ok((target, GridSubset { index, rows: sr, cols: sc, nrows: gr, ncols: gc, wrap, num_finite }))
+    }
+
+    fn assemble(points: Vec<V3>, center: V3, normals: Option<Vec<V3>>, offsets: Option<Vec<f64>>) -> Result<Self, CoreError> {
+        let n = points.len();
+        if let Some(nr) = &normals {
             if nr.len() != n {
                 return Err(CoreError::invalid("normals", format!("{} normals for {n} target points", nr.len())));
             }
@@ -296,7 +464,7 @@ impl Target {
                 return Err(CoreError::invalid("normals", "contain NaN or inf"));
             }
         }
-        if let Some(o) = offsets {
+        if let Some(o) = &offsets {
             if o.len() != n {
                 return Err(CoreError::invalid("offsets", format!("{} offsets for {n} target points", o.len())));
             }
@@ -304,59 +472,143 @@ impl Target {
                 return Err(CoreError::invalid("offsets", "need normals"));
             }
         }
-        let normals = normals.map(|nr| tree.slot_order(nr));
-        let offsets = offsets.map(|o| tree.slot_order(o).into_iter().map(|v| if v.is_finite() { v } else { 0.0 }).collect());
-        Ok(Target { tree, normals, offsets, grid: None })
+        let offsets = offsets.map(|o| o.into_iter().map(|v| if v.is_finite() { v } else { 0.0 }).collect());
+        Ok(Target { center, len: n, has_normals: normals.is_some(), data: Some(PointData { points, normals, offsets }), kd: OnceLock::new(), grid: None })
+    }
+
+    fn kd_part(&self, tree: Arc<KdTree>) -> KdPart {
+        let normals = self.normals().map(|v| tree.slot_order(&v));
+        let offsets = self.offsets().map(|v| tree.slot_order(&v));
+        KdPart { tree, normals, offsets }
+    }
+
+    /// The KD-tree part, built on first use.
+    fn kd(&self) -> &KdPart {
+        self.kd.get_or_init(|| {
+            // (the points were checked when the target was made: the build cannot fail)
+            let tree = KdTree::build(&self.points()).expect("target points are finite and non-empty");
+            self.kd_part(Arc::new(tree))
+        })
+    }
+
+    /// `f(entry)` of every grid entry, scattered to the original order.
+    fn from_entries<T: Copy + Default + Send>(&self, f: impl Fn(&GridEntry) -> T) -> Vec<T> {
+        let g = self.grid.as_ref().expect("a target without its data has a grid");
+        let mut out = vec![T::default(); self.len];
+        for e in &g.entries {
+            out[e.index as usize] = f(e);
+        }
+        out
+    }
+
+    /// The target's KD-tree (built now if it was not yet).
+    pub fn tree(&self) -> Arc<KdTree> {
+        self.kd().tree.clone()
+    }
+
+    /// The shift applied to every stored point (the points' centroid; the KD-tree's centre).
+    pub fn center(&self) -> V3 {
+        self.center
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
     }
 
     /// Add the scanner grid of a target scan for [`Association::Grid`]: `rows`/`cols` of every
-    /// point (indexed like the points the tree was built on), the grid shape, whether columns wrap
-    /// (a full turn) and the half width of the searched window. The target frame must be the
-    /// scanner frame (beams leave the origin).
+    /// point (indexed like the points), the grid shape, whether columns wrap (a full turn) and the
+    /// half width of the searched window. The target frame must be the scanner frame (beams
+    /// leave the origin).
     pub fn with_grid(mut self, rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, wrap: bool, half: usize) -> Result<Self, CoreError> {
-        let n = self.tree.len();
-        let c = self.tree.center();
-        let mut slots = vec![0u32; n];
-        for s in 0..n {
-            slots[self.tree.original_index(s) as usize] = s as u32;
-        }
-        let tree = &self.tree;
-        let mut g = GridIndex::new(rows, cols, &slots, |s| add(tree.slot_point_centered(s as usize), c), nrows, ncols, wrap, half)?;
-        g.pack(&self.tree, self.normals.as_deref(), self.offsets.as_deref());
+        let Some(d) = &self.data else {
+            return Err(CoreError::invalid("grid", "the target has a grid already"));
+        };
+        let g = GridIndex::new(rows, cols, &d.points, self.center, d.normals.as_deref(), d.offsets.as_deref(), nrows, ncols, wrap, half)?;
         self.grid = Some(g);
+        // (every point is on the grid: its entries hold them now)
+        self.data = None;
         Ok(self)
     }
 
     pub fn has_normals(&self) -> bool {
-        self.normals.is_some()
+        self.has_normals
+    }
+
+    /// The target's points (target frame), in their original order.
+    pub fn points(&self) -> Cow<'_, [V3]> {
+        match &self.data {
+            Some(d) => Cow::Borrowed(&d.points),
+            None => Cow::Owned(self.from_entries(|e| add(e.q, self.center))),
+        }
+    }
+
+    /// The normals (zero rows: none), in the points' order.
+    pub fn normals(&self) -> Option<Cow<'_, [V3]>> {
+        match &self.data {
+            Some(d) => d.normals.as_deref().map(Cow::Borrowed),
+            None => self.has_normals.then(|| Cow::Owned(self.from_entries(|e| e.n))),
+        }
+    }
+
+    /// The offsets of the local planes (m), in the points' order.
+    pub fn offsets(&self) -> Option<Cow<'_, [f64]>> {
+        match &self.data {
+            Some(d) => d.offsets.as_deref().map(Cow::Borrowed),
+            None => self.has_normals.then(|| Cow::Owned(self.from_entries(|e| e.off))),
+        }
     }
 
     pub fn grid(&self) -> Option<&GridIndex> {
         self.grid.as_ref()
     }
 
-    /// Correspondence of `y` (tree-centred frame): target slot, residual and (point-to-plane)
-    /// the target normal; `None` when nothing lies within `max_d2` or the residual is unusable.
-    #[inline]
-    fn correspond(&self, assoc: Association, method: Method, y: V3, max_d2: f64) -> Option<Corr> {
+    /// The KD-tree part when `assoc` needs it (KD-tree association, or a target without a grid);
+    /// `None` when the pass associates on the grid. Call once per pass, outside the parallel loop.
+    fn kd_for(&self, assoc: Association) -> Option<&KdPart> {
         match (assoc, &self.grid) {
-            (Association::Grid, Some(g)) => {
-                let p = add(y, self.tree.center());
+            (Association::Grid, Some(_)) => None,
+            _ => Some(self.kd()),
+        }
+    }
+
+    /// Correspondence of `y` (target-centred frame): original index, residual and
+    /// (point-to-plane) the target normal; `None` when nothing lies within `max_d2` or the
+    /// residual is unusable. `kd` from [`kd_for`](Self::kd_for).
+    #[inline]
+    fn correspond(&self, kd: Option<&KdPart>, method: Method, y: V3, max_d2: f64) -> Option<Corr> {
+        match (kd, &self.grid) {
+            (None, Some(g)) => {
+                let p = add(y, self.center);
                 let e = g.nearest(p, y, max_d2, method == Method::PointToPlane)?;
-                let r = match method {
-                    Method::PointToPoint => norm(sub(y, e.q)),
-                    Method::PointToPlane => dot(e.n, sub(y, e.q)) - e.off,
+                let d = sub(y, e.q);
+                let d2 = dot(d, d);
+                let (r, n) = match method {
+                    Method::PointToPoint => (d2.sqrt(), e.q),
+                    Method::PointToPlane => (dot(e.n, d) - e.off, e.n),
                 };
-                r.is_finite().then_some(Corr { slot: e.slot, r, n: e.n })
+                r.is_finite().then_some(Corr { index: e.index, r, n, d2 })
             }
-            _ => {
-                let (_, s) = self.tree.nearest_slot_centered(y, max_d2)?;
-                let r = residual(self, method, y, s as usize)?;
-                let n = match method {
-                    Method::PointToPlane => self.normals.as_ref().map_or([0.0; 3], |v| v[s as usize]),
-                    Method::PointToPoint => [0.0; 3],
+            (kd, _) => {
+                let kd = kd.unwrap_or_else(|| self.kd());
+                let (d2, s) = kd.tree.nearest_slot_centered(y, max_d2)?;
+                let s = s as usize;
+                let q = kd.tree.slot_point_centered(s);
+                let (r, n) = match method {
+                    Method::PointToPoint => (norm(sub(y, q)), q),
+                    Method::PointToPlane => {
+                        let n = kd.normals.as_ref()?[s];
+                        if n == [0.0; 3] {
+                            return None;
+                        }
+                        let off = kd.offsets.as_ref().map_or(0.0, |o| o[s]);
+                        (dot(n, sub(y, q)) - off, n)
+                    }
                 };
-                r.is_finite().then_some(Corr { slot: s, r, n })
+                r.is_finite().then_some(Corr { index: kd.tree.original_index(s), r, n, d2 })
             }
         }
     }
@@ -416,32 +668,19 @@ impl System {
     }
 }
 
-/// Correspondence of one source point: target slot and residual.
+/// Correspondence of one source point.
 #[derive(Clone, Copy)]
 struct Corr {
-    slot: u32,
+    /// Original index of the target point ([`NO_CORR`]: none).
+    index: u32,
     r: f64,
-    /// Target normal (point-to-plane).
+    /// Target normal (point-to-plane); the target point, centred (point-to-point).
     n: V3,
+    /// Squared distance to the target point (m²).
+    d2: f64,
 }
 const NO_CORR: u32 = u32::MAX;
-
-/// Residual of source point `y` (target-centred frame) against target slot `s`.
-#[inline(always)]
-fn residual(target: &Target, method: Method, y: V3, s: usize) -> Option<f64> {
-    let q = target.tree.slot_point_centered(s);
-    match method {
-        Method::PointToPoint => Some(norm(sub(y, q))),
-        Method::PointToPlane => {
-            let n = target.normals.as_ref()?[s];
-            if n == [0.0; 3] {
-                return None;
-            }
-            let off = target.offsets.as_ref().map_or(0.0, |o| o[s]);
-            Some(dot(n, sub(y, q)) - off)
-        }
-    }
-}
+const NONE: Corr = Corr { index: NO_CORR, r: 0.0, n: [0.0; 3], d2: f64::INFINITY };
 
 /// The Gauss–Newton system of `source` under `x ↦ m(x)` (source frame → target frame, the
 /// target's own coordinates, not centred) against `target`.
@@ -453,18 +692,14 @@ fn residual(target: &Target, method: Method, y: V3, s: usize) -> Option<f64> {
 #[allow(clippy::too_many_arguments)]
 pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Method, max_correspondence_distance: f64,
                         kernel: Kernel, scale: Option<f64>, assoc: Association) -> System {
-    let c = target.tree.center();
-    // y = R x + t − c in the tree's centred frame.
+    let c = target.center();
+    // y = R x + t − c in the target's centred frame.
     let mc = Rigid { r: m.r, t: sub(m.t, c) };
     let max_d2 = max_correspondence_distance * max_correspondence_distance;
+    let kd = target.kd_for(assoc);
     let corr: Vec<Corr> = source
         .par_chunks(QUERY_CHUNK)
-        .flat_map_iter(|xs| {
-            xs.iter().map(|x| {
-                let y = mc.apply(*x);
-                target.correspond(assoc, method, y, max_d2).unwrap_or(Corr { slot: NO_CORR, r: 0.0, n: [0.0; 3] })
-            })
-        })
+        .flat_map_iter(|xs| xs.iter().map(|x| target.correspond(kd, method, mc.apply(*x), max_d2).unwrap_or(NONE)))
         .collect();
     let tuning = kernel.tuning();
     let scale = match (kernel, scale) {
@@ -474,7 +709,7 @@ pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Metho
             // The median of an even subsample (every k-th pass point, ≥ MAD_SAMPLES of them) fixes
             // the scale to ~0.3 %, far inside what the kernel cares about.
             let k = (corr.len() / MAD_SAMPLES).max(1);
-            let mut a: Vec<f64> = corr.iter().step_by(k).filter(|c| c.slot != NO_CORR).map(|c| c.r.abs()).collect();
+            let mut a: Vec<f64> = corr.iter().step_by(k).filter(|c| c.index != NO_CORR).map(|c| c.r.abs()).collect();
             if a.is_empty() {
                 f64::INFINITY
             } else {
@@ -490,11 +725,10 @@ pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Metho
         .map(|(xs, cs)| {
             let mut s = System::default();
             for (x, cr) in xs.iter().zip(cs) {
-                if cr.slot == NO_CORR {
+                if cr.index == NO_CORR {
                     continue;
                 }
                 let y = mc.apply(*x);
-                let slot = cr.slot as usize;
                 s.count += 1;
                 s.sum_r2 += cr.r * cr.r;
                 s.sum_r += cr.r;
@@ -506,7 +740,7 @@ pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Metho
                         s.accumulate(&[a[0], a[1], a[2], n[0], n[1], n[2]], cr.r, w);
                     }
                     Method::PointToPoint => {
-                        let q = target.tree.slot_point_centered(slot);
+                        let q = cr.n;
                         let d = sub(y, q);
                         // rows of −[y]× (d(ω × y)/dω) beside the identity
                         let rows = [[0.0, y[2], -y[1], 1.0, 0.0, 0.0], [-y[2], 0.0, y[0], 0.0, 1.0, 0.0], [y[1], -y[0], 0.0, 0.0, 0.0, 1.0]];
@@ -531,32 +765,25 @@ pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Metho
 /// Signed residuals of every source point against the target's local surface (point-to-plane) or
 /// nearest point (point-to-point), `NaN` where no target point lies within `max_distance`; the
 /// original index of the target point, −1 where none; and the distance to it (m, `inf` where none).
-pub fn residuals(source: &[V3], m: &Rigid, target: &Target, method: Method, max_distance: f64) -> (Vec<f64>, Vec<i64>, Vec<f64>) {
-    let c = target.tree.center();
+/// `assoc` as in [`normal_equations`].
+pub fn residuals(source: &[V3], m: &Rigid, target: &Target, method: Method, max_distance: f64, assoc: Association)
+                 -> (Vec<f64>, Vec<i64>, Vec<f64>) {
+    let c = target.center();
     let mc = Rigid { r: m.r, t: sub(m.t, c) };
     let max_d2 = max_distance * max_distance;
-    let out: Vec<(f64, i64, f64)> = source
+    let kd = target.kd_for(assoc);
+    let out: Vec<Corr> = source
         .par_chunks(QUERY_CHUNK)
-        .flat_map_iter(|xs| {
-            xs.iter().map(|x| {
-                let y = mc.apply(*x);
-                match target.tree.nearest_slot_centered(y, max_d2) {
-                    Some((d2, s)) => match residual(target, method, y, s as usize) {
-                        Some(r) => (r, target.tree.original_index(s as usize) as i64, d2.sqrt()),
-                        None => (f64::NAN, -1, f64::INFINITY),
-                    },
-                    None => (f64::NAN, -1, f64::INFINITY),
-                }
-            })
-        })
+        .flat_map_iter(|xs| xs.iter().map(|x| target.correspond(kd, method, mc.apply(*x), max_d2).unwrap_or(NONE)))
         .collect();
     let mut r = Vec::with_capacity(out.len());
     let mut i = Vec::with_capacity(out.len());
     let mut d = Vec::with_capacity(out.len());
-    for (a, b, e) in out {
-        r.push(a);
-        i.push(b);
-        d.push(e);
+    for cr in out {
+        let found = cr.index != NO_CORR;
+        r.push(if found { cr.r } else { f64::NAN });
+        i.push(if found { cr.index as i64 } else { -1 });
+        d.push(if found { cr.d2.sqrt() } else { f64::INFINITY });
     }
     (r, i, d)
 }
@@ -666,7 +893,7 @@ impl<'a> Icp<'a> {
         let sc = [p0[0] + s[0] / n, p0[1] + s[1] / n, p0[2] + s[2] / n];
         let src = morton_sorted(source.iter().map(|p| sub(*p, sc)).collect());
         let coarse = if params.coarse_stride > 1 { src.iter().step_by(params.coarse_stride).copied().collect() } else { Vec::new() };
-        let tc = target.tree.center();
+        let tc = target.center();
         // y_c = R (x_c + sc) + t − tc
         let current = Rigid { r: init.r, t: sub(add(init.rotate(sc), init.t), tc) };
         Ok(Icp { source: src, coarse, source_center: sc, target, params, current, initial: current, iterations: 0, status: Status::Running, last: System::default() })
@@ -679,7 +906,7 @@ impl<'a> Icp<'a> {
         }
         let p = &self.params;
         // The source is centred: hand the pass the transform from centred source to the target's frame.
-        let tc = self.target.tree.center();
+        let tc = self.target.center();
         let m = Rigid { r: self.current.r, t: add(self.current.t, tc) };
         let coarse = !self.coarse.is_empty();
         let src = if coarse { &self.coarse } else { &self.source };
@@ -734,7 +961,7 @@ impl<'a> Icp<'a> {
 
     /// The current estimate of `T_target_source`.
     pub fn t_target_source(&self) -> Rigid {
-        let tc = self.target.tree.center();
+        let tc = self.target.center();
         let r = self.current.r;
         // p_t = R (p_s − sc) + t + tc
         let t = add(sub(self.current.t, Rigid { r, t: [0.0; 3] }.apply(self.source_center)), tc);
@@ -743,7 +970,7 @@ impl<'a> Icp<'a> {
 
     /// Centre of rotation of the information matrix (target frame): the target tree's centre.
     pub fn rotation_center(&self) -> V3 {
-        self.target.tree.center()
+        self.target.center()
     }
 
     pub fn num_source(&self) -> usize {

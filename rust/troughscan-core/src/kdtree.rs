@@ -282,7 +282,7 @@ impl KdTree {
     }
 }
 
-fn centroid(points: &[V3]) -> V3 {
+pub fn centroid(points: &[V3]) -> V3 {
     // Two-pass mean: a first point as pivot keeps the sum small for site coordinates.
     let p0 = points[0];
     let s = points

@@ -16,25 +16,37 @@ const EMPTY: u32 = u32::MAX;
 /// Rows per parallel task.
 const ROW_CHUNK: usize = 8;
 
-/// The cells of the `(2 half + 1)²` window around `(r0, c0)` on an `nrows × ncols` grid, as
-/// `row * ncols + col`, row by row: rows clipped at the grid's edges, columns wrapped around when
-/// `wrap` (a full turn) and clipped otherwise.
-#[inline]
-pub fn window_cells(r0: i64, c0: i64, half: usize, nrows: usize, ncols: usize, wrap: bool) -> impl Iterator<Item = usize> {
+/// Visit the cells of the `(2 half + 1)²` window around `(r0, c0)` on an `nrows × ncols` grid,
+/// as `row * ncols + col`, row by row: rows clipped at the grid's edges, columns wrapped around
+/// when `wrap` (a full turn) and clipped otherwise. (Plain loops: this is the inner loop of every
+/// grid lookup, and a chained iterator here cost half the time of an ICP pass.)
+#[inline(always)]
+pub fn for_each_window_cell(r0: i64, c0: i64, half: usize, nrows: usize, ncols: usize, wrap: bool, mut f: impl FnMut(usize)) {
     let h = half as i64;
     let (nr, nc) = (nrows as i64, ncols as i64);
-    ((r0 - h).max(0)..=(r0 + h).min(nr - 1)).flat_map(move |r| {
-        (c0 - h..=c0 + h).filter_map(move |c| {
+    let (rlo, rhi) = ((r0 - h).max(0), (r0 + h).min(nr - 1));
+    let (clo, chi) = (c0 - h, c0 + h);
+    if clo >= 0 && chi < nc {
+        for r in rlo..=rhi {
+            let base = r * nc;
+            for c in clo..=chi {
+                f((base + c) as usize);
+            }
+        }
+        return;
+    }
+    for r in rlo..=rhi {
+        for c in clo..=chi {
             let c = if wrap {
                 c.rem_euclid(nc)
             } else if c < 0 || c >= nc {
-                return None;
+                continue;
             } else {
                 c
             };
-            Some((r * nc + c) as usize)
-        })
-    })
+            f((r * nc + c) as usize);
+        }
+    }
 }
 
 /// The cell table of a grid: `cell[row * ncols + col]` = `value(i)` of the point `i` there,
@@ -120,17 +132,17 @@ impl<'a> ScanGrid<'a> {
                             return (f64::NAN, f64::INFINITY);
                         }
                         let mut best = (max_d2, EMPTY);
-                        for cell in window_cells(rf.round() as i64, cf.round() as i64, search_half, self.nrows, self.ncols, self.wrap) {
+                        for_each_window_cell(rf.round() as i64, cf.round() as i64, search_half, self.nrows, self.ncols, self.wrap, |cell| {
                             let k = self.cell[cell];
                             if k == EMPTY {
-                                continue;
+                                return;
                             }
                             let d = crate::geom::sub(q, self.points[k as usize]);
                             let d2 = dot(d, d);
                             if d2 < best.0 || (d2 == best.0 && best.1 == EMPTY) {
                                 best = (d2, k);
                             }
-                        }
+                        });
                         if best.1 == EMPTY {
                             return (f64::NAN, f64::INFINITY);
                         }
@@ -154,12 +166,12 @@ impl<'a> ScanGrid<'a> {
     fn neighbours(&self, i: usize, half: usize, max_range_jump: f64, out: &mut Vec<V3>) {
         out.clear();
         let range0 = self.range[i];
-        for cell in window_cells(self.rows[i] as i64, self.cols[i] as i64, half, self.nrows, self.ncols, self.wrap) {
+        for_each_window_cell(self.rows[i] as i64, self.cols[i] as i64, half, self.nrows, self.ncols, self.wrap, |cell| {
             let k = self.cell[cell];
             if k != EMPTY && (self.range[k as usize] - range0).abs() <= max_range_jump {
                 out.push(self.points[k as usize]);
             }
-        }
+        });
     }
 
     /// PCA normals from each point's `(2 half + 1)²` grid window, facing the scanner (origin).

@@ -1,4 +1,4 @@
-//! Registration kernels: `KdTree`, `IcpTarget` (a tree with normals: ICP, normal equations,
+//! Registration kernels: `KdTree`, `IcpTarget` (points with normals, a tree, a grid: ICP, normal equations,
 //! residuals), scan-grid normals and low-pass filter, point-pair alignment. Private: the Python
 //! classes in `troughscan.kdtree`, `troughscan.icp` and `troughscan.registration` own defaults and
 //! validation.
@@ -145,7 +145,8 @@ impl PyKdTree {
     }
 }
 
-/// A registration target: a KD-tree with optional normals and local-plane offsets.
+/// A registration target: points with optional normals and local-plane offsets, a KD-tree (built
+/// when first needed unless given) and an optional scanner grid.
 #[pyclass(module = "troughscan._core", frozen)]
 pub struct IcpTarget {
     target: Target,
@@ -177,22 +178,33 @@ fn status_name(s: Status) -> &'static str {
 #[pymethods]
 impl IcpTarget {
     #[new]
-    /// `grid`: (row, col, grid_shape, wrap, half_window) of a target scan in its scanner frame,
-    /// for projective association.
-    #[pyo3(signature = (tree, normals=None, offsets=None, grid=None))]
+    /// `points` (target frame) and, when already built on them, their `tree`; without one the
+    /// KD-tree is built when first needed. `grid`: (row, col, grid_shape, wrap, half_window) of a
+    /// target scan in its scanner frame, for projective association.
+    #[pyo3(signature = (points, normals=None, offsets=None, grid=None, tree=None))]
     #[allow(clippy::type_complexity)]
-    fn new(py: Python<'_>, tree: &PyKdTree, normals: Option<PyReadonlyArray2<f64>>, offsets: Option<PyReadonlyArray1<f64>>,
-           grid: Option<(PyReadonlyArray1<i32>, PyReadonlyArray1<i32>, (usize, usize), bool, usize)>) -> PyResult<Self> {
+    fn new(py: Python<'_>, points: PyReadonlyArray2<f64>, normals: Option<PyReadonlyArray2<f64>>, offsets: Option<PyReadonlyArray1<f64>>,
+           grid: Option<(PyReadonlyArray1<i32>, PyReadonlyArray1<i32>, (usize, usize), bool, usize)>, tree: Option<&PyKdTree>)
+           -> PyResult<Self> {
+        let p = rows3(&points, "points")?;
         let n = match &normals {
             Some(a) => Some(rows3(a, "normals")?),
             None => None,
         };
         let o = match &offsets {
-            Some(a) => Some(a.as_slice().map_err(|_| Error(CoreError::invalid("offsets", "must be contiguous")))?.to_vec()),
+            Some(a) => Some(a.as_slice().map_err(|_| Error(CoreError::invalid("offsets", "must be contiguous")))?),
             None => None,
         };
-        let tree = tree.tree.clone();
-        let target = py.detach(|| Target::new(tree, n.as_deref(), o.as_deref())).map_err(Error)?;
+        let target = match tree {
+            Some(t) if t.tree.len() != p.len() => {
+                return Err(Error(CoreError::invalid("tree", format!("built on {} points, not the {} given", t.tree.len(), p.len()))).into())
+            }
+            Some(t) => {
+                let tree = t.tree.clone();
+                py.detach(|| Target::new(tree, n.as_deref(), o)).map_err(Error)?
+            }
+            None => py.detach(|| Target::from_points(&p, n.as_deref(), o)).map_err(Error)?,
+        };
         let target = match &grid {
             None => target,
             Some((row, col, (nr, nc), wrap, half)) => {
@@ -204,8 +216,49 @@ impl IcpTarget {
         Ok(IcpTarget { target })
     }
 
+    /// A target scan thinned to every `stride`-th grid row and column, with grid normals and
+    /// projective association (see `Target::from_scan_grid`). Returns (target, index into the
+    /// given points (int64), row, col, grid_shape, wrap, num_finite) of the thinned scan.
+    #[staticmethod]
+    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
+    #[pyo3(signature = (points, row, col, grid_shape, wrap, stride, normal_half, max_range_jump, window))]
+    fn from_scan_grid<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
+                           grid_shape: (usize, usize), wrap: Option<bool>, stride: usize, normal_half: usize, max_range_jump: f64,
+                           window: usize)
+                           -> PyResult<(Self, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i32>>, Bound<'py, PyArray1<i32>>, (usize, usize),
+                                        bool, usize)> {
+        let p = rows3(&points, "points")?;
+        let r = row.as_slice().map_err(|_| Error(CoreError::invalid("row", "must be contiguous int32")))?;
+        let c = col.as_slice().map_err(|_| Error(CoreError::invalid("col", "must be contiguous int32")))?;
+        let (nr, nc) = grid_shape;
+        let (target, sub) = py
+            .detach(|| Target::from_scan_grid(&p, r, c, nr, nc, wrap, stride, normal_half, max_range_jump, window))
+            .map_err(Error)?;
+        let index = Array1::from(sub.index.iter().map(|&i| i as i64).collect::<Vec<_>>()).into_pyarray(py);
+        let (rows, cols) = (Array1::from(sub.rows).into_pyarray(py), Array1::from(sub.cols).into_pyarray(py));
+        Ok((IcpTarget { target }, index, rows, cols, (sub.nrows, sub.ncols), sub.wrap, sub.num_finite))
+    }
+
+    /// The target's points (target frame), in their original order (a copy).
+    fn points<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_array2(py.detach(|| self.target.points().into_owned())).into_pyarray(py)
+    }
+
+    /// The normals (zero rows: none) and the local-plane offsets, in the points' order, or None.
+    #[allow(clippy::type_complexity)]
+    fn normals<'py>(&self, py: Python<'py>) -> Option<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let n = self.target.normals()?.into_owned();
+        let o = self.target.offsets().map(|v| v.into_owned()).unwrap_or_else(|| vec![0.0; n.len()]);
+        Some((to_array2(n).into_pyarray(py), Array1::from(o).into_pyarray(py)))
+    }
+
     fn center(&self) -> Vec<f64> {
-        self.target.tree.center().to_vec()
+        self.target.center().to_vec()
+    }
+
+    /// The target's KD-tree (built now when it was not yet).
+    fn kdtree(&self, py: Python<'_>) -> PyKdTree {
+        PyKdTree { tree: py.detach(|| self.target.tree()) }
     }
 
     /// (el_top, del, az0, daz) fitted to the target grid (rad), or None.
@@ -277,18 +330,18 @@ impl IcpTarget {
 
     /// Signed residuals (NaN where unmatched), target indices (-1) and distances to them (inf) of
     /// `source` under the transform.
-    #[pyo3(signature = (source, T_target_source, method, max_distance))]
+    #[pyo3(signature = (source, T_target_source, method, max_distance, association="kdtree"))]
     #[allow(non_snake_case)]
     fn residuals<'py>(&self, py: Python<'py>, source: PyReadonlyArray2<f64>, T_target_source: PyReadonlyArray2<f64>,
-                      method: &str, max_distance: f64)
+                      method: &str, max_distance: f64, association: &str)
                       -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<f64>>)> {
         let src = rows3(&source, "source")?;
         let m = m4(&T_target_source, "T_target_source")?;
-        let meth = self::method(method)?;
+        let (meth, assoc) = (self::method(method)?, self::association(association)?);
         if meth == Method::PointToPlane && !self.target.has_normals() {
             return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
         }
-        let (r, i, d) = py.detach(|| icp::residuals(&src, &m, &self.target, meth, max_distance));
+        let (r, i, d) = py.detach(|| icp::residuals(&src, &m, &self.target, meth, max_distance, assoc));
         Ok((Array1::from(r).into_pyarray(py), Array1::from(i).into_pyarray(py), Array1::from(d).into_pyarray(py)))
     }
 }
