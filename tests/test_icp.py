@@ -220,3 +220,62 @@ def test_grid_target_bad_input(scan_pair):
         IcpTarget.from_grid(tgt.points, tgt.row, tgt.col, (int(tgt.grid_shape[0]) // 2, tgt.grid_shape[1]))
     with pytest.raises(InputError):
         IcpTarget.from_grid(tgt.points, tgt.row, tgt.col, tgt.grid_shape, window=9)
+
+
+def test_thinned_grid_target_is_the_subset_with_its_grid_normals(scan_pair):
+    """``from_grid(stride=k)`` (one Rust pass) equals thinning by hand and building the target
+    from the sub-grid: same points, same grid normals and offsets, same ICP result."""
+    from troughscan import _core
+
+    _, tgt, src, init, _ = scan_pair
+    pts = tgt.points.copy()
+    pts[::97] = np.nan  # non-finite points are dropped before thinning
+    k = 3
+    target = IcpTarget.from_grid(pts, tgt.row, tgt.col, tgt.grid_shape, stride=k, wrap=True)
+    keep = np.isfinite(pts).all(axis=1) & (tgt.row % k == 0) & (tgt.col % k == 0)
+    idx = np.flatnonzero(keep)
+    np.testing.assert_array_equal(target.index, idx)
+    np.testing.assert_allclose(target.points, pts[idx], rtol=0, atol=1e-12)  # (stored centred in Rust)
+    assert target.num_dropped == int((~np.isfinite(pts).all(axis=1)).sum())
+    sr, sc = (tgt.row[idx] // k).astype(np.int32), (tgt.col[idx] // k).astype(np.int32)
+    grid = (-(-tgt.grid_shape[0] // k), -(-tgt.grid_shape[1] // k))
+    assert target.grid_shape == grid
+    np.testing.assert_array_equal(target.row, sr)
+    n, _, o = _core.grid_normals(np.ascontiguousarray(pts[idx]), sr, sc, grid, 1, 0.05, True)
+    np.testing.assert_allclose(target.normals, np.asarray(n), atol=1e-12)
+    np.testing.assert_allclose(target.offsets, np.asarray(o), atol=1e-12)
+    by_hand = IcpTarget(pts[idx], np.asarray(n), np.asarray(o), row=sr, col=sc, grid_shape=grid, wrap=True)
+    a = icp(src.points, target, init, warn_degenerate=False)
+    b = icp(src.points, by_hand, init, warn_degenerate=False)
+    np.testing.assert_allclose(a.T_target_source, b.T_target_source, atol=1e-12)
+    with pytest.raises(InputError):
+        IcpTarget.from_grid(pts, tgt.row, tgt.col, tgt.grid_shape, stride=0)
+    with pytest.raises(InputError):
+        IcpTarget.from_grid(np.full_like(pts, np.nan), tgt.row, tgt.col, tgt.grid_shape)
+
+
+def test_gridded_target_kd_tree_and_distances(scan_pair):
+    """A gridded target's KD-tree (built when first needed) holds its points; grid and KD-tree
+    distances agree where the grid window holds the nearest point."""
+    _, tgt, src, init, _ = scan_pair
+    target = IcpTarget.from_grid(tgt.points, tgt.row, tgt.col, tgt.grid_shape)
+    q = src.points[::50]
+    d_grid = target.distances(q, init, 0.05)
+    d_kd = target.distances(q, init, 0.05, association="kdtree")
+    assert len(target.tree) == len(target)
+    ref, _ = target.tree.query(apply(init, q), 1, 0.05)
+    np.testing.assert_allclose(d_kd, ref, rtol=0, atol=1e-12)  # (transformed in another frame)
+    both = np.isfinite(d_grid) & np.isfinite(d_kd)
+    assert both.mean() > 0.3
+    # the grid's pick is a target point, so never nearer than the nearest one; mostly the same
+    assert np.all(d_grid[both] >= d_kd[both] - 1e-12)
+    assert np.mean(np.abs(d_grid[both] - d_kd[both]) < 1e-9) > 0.8
+    # KD-tree ICP on the same target: lands on the grid result within the noise (~0.1 mm)
+    kd = icp(src.points, target, init, association="kdtree", warn_degenerate=False)
+    gr = icp(src.points, target, init, association="grid", warn_degenerate=False)
+    _, d = errors(kd.T_target_source, gr.T_target_source, src.points.mean(axis=0))
+    assert d < 2e-4, d
+    with pytest.raises(InputError):
+        target.distances(q, init, -1.0)
+    with pytest.raises(InputError):
+        target.distances(q, init, 0.05, association="nearest")

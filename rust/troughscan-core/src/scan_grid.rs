@@ -81,8 +81,6 @@ pub struct ScanGrid<'a> {
     nrows: usize,
     ncols: usize,
     cell: Vec<u32>,
-    /// Range (distance from the scanner) of every point.
-    range: Vec<f64>,
     /// Columns wrap around (a full 360° scan).
     wrap: bool,
 }
@@ -101,8 +99,7 @@ impl<'a> ScanGrid<'a> {
             return Err(CoreError::invalid("points", "too many points"));
         }
         let cell = grid_cells(rows, cols, nrows, ncols, |i| i as u32)?;
-        let range = points.par_iter().map(|p| norm(*p)).collect();
-        Ok(ScanGrid { points, rows, cols, nrows, ncols, cell, range, wrap })
+        Ok(ScanGrid { points, rows, cols, nrows, ncols, cell, wrap })
     }
 
     /// The grid's directions fitted to its points (at most [`GRID_FIT_POINTS`] of them, evenly
@@ -165,11 +162,16 @@ impl<'a> ScanGrid<'a> {
     /// point `i`'s by at most `max_range_jump`, written to `out` (cleared first).
     fn neighbours(&self, i: usize, half: usize, max_range_jump: f64, out: &mut Vec<V3>) {
         out.clear();
-        let range0 = self.range[i];
+        // (ranges computed here rather than stored: a table for a full scan is 50 MB of memory
+        // to fill, a square root per neighbour is cheaper)
+        let range0 = norm(self.points[i]);
         for_each_window_cell(self.rows[i] as i64, self.cols[i] as i64, half, self.nrows, self.ncols, self.wrap, |cell| {
             let k = self.cell[cell];
-            if k != EMPTY && (self.range[k as usize] - range0).abs() <= max_range_jump {
-                out.push(self.points[k as usize]);
+            if k != EMPTY {
+                let q = self.points[k as usize];
+                if (norm(q) - range0).abs() <= max_range_jump {
+                    out.push(q);
+                }
             }
         });
     }

@@ -9,6 +9,7 @@ use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use rayon::prelude::*;
 
 use troughscan_core::icp::{self, Association, Icp, IcpParams, Kernel, Method, Rigid, Status, System, Target};
 use troughscan_core::kdtree;
@@ -360,17 +361,23 @@ fn grid_plane_residuals<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row
                              normal_half: usize, max_range_jump: f64)
                              -> PyResult<Vec<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)>> {
     let p = rows3(&points, "points")?;
-    if p.iter().any(|q| !(q[0].is_finite() && q[1].is_finite() && q[2].is_finite())) {
-        return Err(Error(CoreError::invalid("points", "contains NaN or inf")).into());
-    }
     if sources.len() != transforms.len() {
         return Err(Error(CoreError::invalid("transforms", "one transform per source")).into());
     }
     if !(max_distance > 0.0) || search_half > 8 || normal_half > 8 {
         return Err(Error(CoreError::invalid("max_distance", "must be > 0 (and the half windows <= 8)")).into());
     }
-    let grid = scan_grid_args(&p, &row, &col, grid_shape, wrap)?;
-    let angles = py.detach(|| grid.angles()).map_err(Error)?;
+    let (r, c) = grid_slices(&row, &col)?;
+    let (grid, angles) = py
+        .detach(|| {
+            if p.par_iter().any(|q| !(q[0].is_finite() && q[1].is_finite() && q[2].is_finite())) {
+                return Err(CoreError::invalid("points", "contains NaN or inf"));
+            }
+            let g = ScanGrid::new(&p, r, c, grid_shape.0, grid_shape.1, wrap)?;
+            let a = g.angles()?;
+            Ok((g, a))
+        })
+        .map_err(Error)?;
     let mut out = Vec::with_capacity(sources.len());
     for (s, t) in sources.iter().zip(&transforms) {
         let src = rows3(s, "sources")?;
@@ -382,11 +389,10 @@ fn grid_plane_residuals<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row
     Ok(out)
 }
 
-fn scan_grid_args<'a>(points: &'a [[f64; 3]], row: &'a PyReadonlyArray1<'a, i32>, col: &'a PyReadonlyArray1<'a, i32>,
-                      grid_shape: (usize, usize), wrap: bool) -> Result<ScanGrid<'a>, Error> {
+fn grid_slices<'a>(row: &'a PyReadonlyArray1<'a, i32>, col: &'a PyReadonlyArray1<'a, i32>) -> Result<(&'a [i32], &'a [i32]), Error> {
     let r = row.as_slice().map_err(|_| Error(CoreError::invalid("row", "must be contiguous int32")))?;
     let c = col.as_slice().map_err(|_| Error(CoreError::invalid("col", "must be contiguous int32")))?;
-    Ok(ScanGrid::new(points, r, c, grid_shape.0, grid_shape.1, wrap)?)
+    Ok((r, c))
 }
 
 /// Normals from the scan's row/column grid window, facing the scanner: (normals, variation, offset).
@@ -395,8 +401,10 @@ fn scan_grid_args<'a>(points: &'a [[f64; 3]], row: &'a PyReadonlyArray1<'a, i32>
 fn grid_normals<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
                      grid_shape: (usize, usize), half_window: usize, max_range_jump: f64, wrap: bool) -> PyResult<Arrays<'py>> {
     let p = rows3(&points, "points")?;
-    let g = scan_grid_args(&p, &row, &col, grid_shape, wrap)?;
-    let n = py.detach(|| g.normals(half_window, max_range_jump));
+    let (r, c) = grid_slices(&row, &col)?;
+    let n = py
+        .detach(|| ScanGrid::new(&p, r, c, grid_shape.0, grid_shape.1, wrap).map(|g| g.normals(half_window, max_range_jump)))
+        .map_err(Error)?;
     Ok(normals_out(py, n))
 }
 
@@ -406,8 +414,10 @@ fn grid_normals<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyRead
 fn grid_lowpass<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
                      grid_shape: (usize, usize), half_window: usize, max_range_jump: f64, wrap: bool) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let p = rows3(&points, "points")?;
-    let g = scan_grid_args(&p, &row, &col, grid_shape, wrap)?;
-    let f = py.detach(|| g.lowpass(half_window, max_range_jump));
+    let (r, c) = grid_slices(&row, &col)?;
+    let f = py
+        .detach(|| ScanGrid::new(&p, r, c, grid_shape.0, grid_shape.1, wrap).map(|g| g.lowpass(half_window, max_range_jump)))
+        .map_err(Error)?;
     Ok(to_array2(f).into_pyarray(py))
 }
 
