@@ -79,15 +79,15 @@ class _Prepared:
 def _prepare(k: int, scan: Scan, *, target_stride: int, source_points: int, residual_points: int,
              lowpass: bool, rng: np.random.Generator, multiview_stride: int = 3) -> _Prepared:
     pts = scan.points
-    finite = finite_rows(pts)
-    dropped = int((~finite).sum())
     has_grid = scan.row is not None and scan.col is not None and scan.grid_shape is not None
     if lowpass and not has_grid:
         raise InputError("lowpass", f"scan {k} ({scan.name!r}) has no row/column grid to filter on")
+    finite = None  # mask of the finite points, computed only when some are not
     if has_grid:
         rows, cols = (int(v) for v in scan.grid_shape)
         wrap = _is_full_turn(scan)
         if lowpass:
+            finite = finite_rows(pts)
             fi = np.flatnonzero(finite)
             filt = np.asarray(_core.grid_lowpass(np.ascontiguousarray(pts[fi]), np.ascontiguousarray(scan.row[fi], dtype=np.int32),
                                                  np.ascontiguousarray(scan.col[fi], dtype=np.int32), (rows, cols), 1, 0.05, wrap))
@@ -97,20 +97,25 @@ def _prepare(k: int, scan: Scan, *, target_stride: int, source_points: int, resi
         # range jump above 5 cm is a depth edge, not the surface); ICP onto this target associates
         # projectively (3×3 cells), not by KD-tree.
         target = IcpTarget.from_grid(pts, scan.row, scan.col, (rows, cols), stride=target_stride, wrap=wrap)
+        dropped = target.num_dropped
     else:
+        finite = finite_rows(pts)
         tp = np.ascontiguousarray(pts[finite])
         if tp.shape[0] > 1_000_000:
             tp = tp[np.sort(rng.choice(tp.shape[0], 1_000_000, replace=False))]
         target = IcpTarget(tp, viewpoint=[0.0, 0.0, 0.0])
+        dropped = int(pts.shape[0] - np.count_nonzero(finite))
+    if dropped and finite is None:
+        finite = finite_rows(pts)
     m = len(target)
     pick = np.sort(rng.choice(m, min(source_points, m), replace=False))
     # (a grid target's points are pts[target.index], in that order, kept in Rust)
     source = np.ascontiguousarray(pts[target.index[pick]] if has_grid else target.points[pick])
-    fin = np.flatnonzero(finite)
-    pick = np.sort(rng.choice(fin.shape[0], min(residual_points, fin.shape[0]), replace=False))
-    residual_source = np.ascontiguousarray(pts[fin[pick]])
+    n_fin = pts.shape[0] - dropped
+    pick = np.sort(rng.choice(n_fin, min(residual_points, n_fin), replace=False))
+    residual_source = np.ascontiguousarray(pts[pick] if not dropped else pts[np.flatnonzero(finite)[pick]])
     mv = np.ascontiguousarray(source[:: max(1, multiview_stride)])
-    return _Prepared(k, target, source, mv, residual_source, dropped, None if dropped == 0 else finite)
+    return _Prepared(k, target, source, mv, residual_source, dropped, finite if dropped else None)
 
 
 def _is_full_turn(scan: Scan) -> bool:

@@ -109,6 +109,11 @@ impl Rigid {
     }
 
     /// Whether each mapped point lies in the axis-aligned box `lo ≤ p ≤ hi` (false for NaN).
+    /// [`apply`](Self::apply) to each point, on this thread.
+    pub fn apply_many_seq(&self, points: &[V3]) -> Vec<V3> {
+        points.iter().map(|p| self.apply(*p)).collect()
+    }
+
     pub fn in_box_many(&self, points: &[V3], lo: V3, hi: V3) -> Vec<bool> {
         points
             .par_iter()
@@ -266,6 +271,37 @@ struct GridEntry {
 }
 
 impl GridIndex {
+    /// The cell `(row, col)` nearest the direction of `p` (target frame); `None` for no direction.
+    #[inline]
+    fn locate(&self, p: V3) -> Option<(i64, i64)> {
+        let (rf, cf) = self.angles.cell_of(p);
+        if !(rf.abs() < 1e9 && cf.abs() < 1e9) {
+            return None;
+        }
+        // round half up, without a libm call
+        const BIG: f64 = 1e9;
+        Some(((rf + 0.5 + BIG) as i64 - BIG as i64, (cf + 0.5 + BIG) as i64 - BIG as i64))
+    }
+
+    /// Ask the memory system for the probe cells of the window around `cell` (its rows' first
+    /// and last cells), so that they are in cache when [`nearest`](Self::nearest) reads them.
+    /// A hint only: no effect on any result.
+    #[inline]
+    fn prefetch(&self, cell: Option<(i64, i64)>) {
+        let Some((r0, c0)) = cell else { return };
+        let h = self.half as i64;
+        let (nr, nc) = (self.nrows as i64, self.ncols as i64);
+        let (clo, chi) = ((c0 - h).clamp(0, nc - 1), (c0 + h).clamp(0, nc - 1));
+        for r in (r0 - h).max(0)..=(r0 + h).min(nr - 1) {
+            for c in [clo, chi] {
+                let k = (r * nc + c) as usize;
+                if let Some(cell) = self.probe.get(k) {
+                    prefetch_read(cell);
+                }
+            }
+        }
+    }
+
     /// The grid `rows`/`cols` of every point (target frame, scanner at the origin), `centered`
     /// the same points shifted by the target's centre. Errors on mismatched lengths, cells outside
     /// the grid, two points in one cell, a grid whose angles cannot be fitted (fewer than two
@@ -318,14 +354,8 @@ impl GridIndex {
     /// compared in single precision (a few µm; the points are mm apart), the winner's distance is
     /// checked exactly.
     #[inline]
-    fn nearest(&self, p: V3, pc: V3, max_d2: f64, need_normal: bool) -> Option<&GridEntry> {
-        let (rf, cf) = self.angles.cell_of(p);
-        if !(rf.abs() < 1e9 && cf.abs() < 1e9) {
-            return None;
-        }
-        // nearest cell (round half up, without a libm call)
-        const BIG: f64 = 1e9;
-        let (r0, c0) = ((rf + 0.5 + BIG) as i64 - BIG as i64, (cf + 0.5 + BIG) as i64 - BIG as i64);
+    fn nearest(&self, cell: Option<(i64, i64)>, pc: V3, max_d2: f64, need_normal: bool) -> Option<&GridEntry> {
+        let (r0, c0) = cell?;
         let q = [pc[0] as f32, pc[1] as f32, pc[2] as f32];
         let need = if need_normal { HAS_NORMAL } else { 0 };
         // (the f32 gate is a hair wider than the exact one checked below)
@@ -575,25 +605,51 @@ impl Target {
         }
     }
 
-    /// Correspondence of `y` (target-centred frame): original index, residual and
-    /// (point-to-plane) the target normal; `None` when nothing lies within `max_d2` or the
-    /// residual is unusable. `kd` from [`kd_for`](Self::kd_for).
-    #[inline]
-    fn correspond(&self, kd: Option<&KdPart>, method: Method, y: V3, max_d2: f64) -> Option<Corr> {
+    /// Correspondences of `ys` (target-centred frame), one [`Corr`] each ([`NONE`] where
+    /// nothing lies within `max_d2` or the residual is unusable). `kd` from
+    /// [`kd_for`](Self::kd_for): `None` associates on the grid.
+    fn correspond_all(&self, kd: Option<&KdPart>, method: Method, ys: &[V3], max_d2: f64) -> Vec<Corr> {
         match (kd, &self.grid) {
             (None, Some(g)) => {
-                let p = add(y, self.center);
-                let e = g.nearest(p, y, max_d2, method == Method::PointToPlane)?;
-                let d = sub(y, e.q);
-                let d2 = dot(d, d);
-                let (r, n) = match method {
-                    Method::PointToPoint => (d2.sqrt(), e.q),
-                    Method::PointToPlane => (dot(e.n, d) - e.off, e.n),
-                };
-                r.is_finite().then_some(Corr { index: e.index, r, n, d2 })
+                // Cells first, then the searches with the windows a few queries ahead already
+                // requested from memory: the search is bound by memory latency, not arithmetic.
+                const AHEAD: usize = 8;
+                let cells: Vec<Option<(i64, i64)>> = ys.iter().map(|y| g.locate(add(*y, self.center))).collect();
+                for c in cells.iter().take(AHEAD) {
+                    g.prefetch(*c);
+                }
+                (0..ys.len())
+                    .map(|i| {
+                        if let Some(c) = cells.get(i + AHEAD) {
+                            g.prefetch(*c);
+                        }
+                        Self::grid_correspond(g, cells[i], ys[i], method, max_d2).unwrap_or(NONE)
+                    })
+                    .collect()
             }
             (kd, _) => {
                 let kd = kd.unwrap_or_else(|| self.kd());
+                ys.iter().map(|y| Self::kd_correspond(kd, method, *y, max_d2).unwrap_or(NONE)).collect()
+            }
+        }
+    }
+
+    #[inline]
+    fn grid_correspond(g: &GridIndex, cell: Option<(i64, i64)>, y: V3, method: Method, max_d2: f64) -> Option<Corr> {
+        let e = g.nearest(cell, y, max_d2, method == Method::PointToPlane)?;
+        let d = sub(y, e.q);
+        let d2 = dot(d, d);
+        let (r, n) = match method {
+            Method::PointToPoint => (d2.sqrt(), e.q),
+            Method::PointToPlane => (dot(e.n, d) - e.off, e.n),
+        };
+        r.is_finite().then_some(Corr { index: e.index, r, n, d2 })
+    }
+
+    #[inline]
+    fn kd_correspond(kd: &KdPart, method: Method, y: V3, max_d2: f64) -> Option<Corr> {
+        {
+            {
                 let (d2, s) = kd.tree.nearest_slot_centered(y, max_d2)?;
                 let s = s as usize;
                 let q = kd.tree.slot_point_centered(s);
@@ -668,6 +724,22 @@ impl System {
     }
 }
 
+/// A read hint for the cache line holding `v` (no effect on results; a no-op off x86-64).
+/// The crate's one `unsafe`: the intrinsic is marked so for its target feature (SSE, part of
+/// every x86-64), and a prefetch neither faults nor reads anything into the program.
+#[inline(always)]
+#[allow(unsafe_code)]
+fn prefetch_read<T>(v: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE is baseline on x86-64; `v` is a valid reference and a prefetch has no effect
+    // on memory or program state.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(v as *const T as *const i8);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = v;
+}
+
 /// Correspondence of one source point.
 #[derive(Clone, Copy)]
 struct Corr {
@@ -699,7 +771,7 @@ pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Metho
     let kd = target.kd_for(assoc);
     let corr: Vec<Corr> = source
         .par_chunks(QUERY_CHUNK)
-        .flat_map_iter(|xs| xs.iter().map(|x| target.correspond(kd, method, mc.apply(*x), max_d2).unwrap_or(NONE)))
+        .flat_map_iter(|xs| target.correspond_all(kd, method, &mc.apply_many_seq(xs), max_d2))
         .collect();
     let tuning = kernel.tuning();
     let scale = match (kernel, scale) {
@@ -774,7 +846,7 @@ pub fn residuals(source: &[V3], m: &Rigid, target: &Target, method: Method, max_
     let kd = target.kd_for(assoc);
     let out: Vec<Corr> = source
         .par_chunks(QUERY_CHUNK)
-        .flat_map_iter(|xs| xs.iter().map(|x| target.correspond(kd, method, mc.apply(*x), max_d2).unwrap_or(NONE)))
+        .flat_map_iter(|xs| target.correspond_all(kd, method, &mc.apply_many_seq(xs), max_d2))
         .collect();
     let mut r = Vec::with_capacity(out.len());
     let mut i = Vec::with_capacity(out.len());
