@@ -81,7 +81,7 @@ class IcpTarget:
         grid, in the scanner frame (beams leave the origin). With them :func:`icp` associates
         projectively (``association="auto"``/``"grid"``): the direction of each source point
         seen from the origin gives its cell in O(1) and the nearest point of a
-        ``(2 window + 1)²`` window of cells is its correspondence — several times cheaper than the
+        ``(2 window + 1)²`` window of cells is its correspondence — cheaper than the
         KD-tree. The grid's angles are fitted to the points (see :attr:`grid_angles`). Use
         :meth:`from_grid` to get grid normals too.
     grid_shape : (rows, cols), optional

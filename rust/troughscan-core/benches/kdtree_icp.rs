@@ -1,4 +1,5 @@
-//! KD-tree build and query, one ICP iteration (point-to-plane normal equations) on ~1M points.
+//! KD-tree build and query, one ICP iteration (point-to-plane normal equations) on ~1M points with
+//! KD-tree and with projective (scan-grid) association, and the grid target's preparation.
 
 use std::sync::Arc;
 
@@ -8,6 +9,27 @@ use troughscan_core::icp::{morton_sorted, normal_equations, Association, Kernel,
 use troughscan_core::kdtree::KdTree;
 use troughscan_core::normals::knn_normals;
 use troughscan_core::rng::Counter;
+
+/// A scan of a closed box room (walls at ±6 m, floor and ceiling at −2/+4 m) from the origin on a
+/// `rows × cols` (elevation, azimuth) grid, 2 mm range noise: points, rows, columns.
+fn grid_scene(rows: usize, cols: usize, seed: u64) -> (Vec<V3>, Vec<i32>, Vec<i32>) {
+    let r = Counter::new(seed, 0);
+    let (mut p, mut rr, mut cc) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..rows {
+        let el = 1.2 - 2.2 * i as f64 / rows as f64;
+        for j in 0..cols {
+            let az = std::f64::consts::TAU * j as f64 / cols as f64;
+            let d = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
+            let bound = [6.0, 6.0, if d[2] > 0.0 { 4.0 } else { 2.0 }];
+            let t = (0..3).filter(|&k| d[k] != 0.0).map(|k| bound[k] / d[k].abs()).fold(f64::INFINITY, f64::min);
+            let t = t + 0.002 * r.normal((i * cols + j) as u64, 0);
+            p.push([t * d[0], t * d[1], t * d[2]]);
+            rr.push(i as i32);
+            cc.push(j as i32);
+        }
+    }
+    (p, rr, cc)
+}
 
 /// A room-like cloud: floor, walls and a parabolic shell, noisy.
 fn scene(n: usize, seed: u64) -> Vec<V3> {
@@ -44,6 +66,17 @@ fn bench(c: &mut Criterion) {
     let m = Rigid::exp(&[0.001, 0.0, 0.002, 0.01, -0.01, 0.0]);
     g.bench_function("icp_iteration_point_to_plane_1M", |b| {
         b.iter(|| normal_equations(&src, &m, &target, Method::PointToPlane, 0.2, Kernel::Tukey, None, Association::KdTree))
+    });
+    // A 1M-point scan as a gridded target: thinning, grid normals and the grid index; then one
+    // iteration of 1M source points (the same scan moved slightly) associated on the grid.
+    let (gp, gr, gc) = grid_scene(800, 1280, 3);
+    g.bench_function("grid_target_prepare_1M", |b| {
+        b.iter(|| Target::from_scan_grid(&gp, &gr, &gc, 800, 1280, Some(true), 1, 1, 0.05, 1).expect("grid target"))
+    });
+    let (grid_target, _) = Target::from_scan_grid(&gp, &gr, &gc, 800, 1280, Some(true), 1, 1, 0.05, 1).expect("grid target");
+    let gsrc = morton_sorted(gp.clone());
+    g.bench_function("icp_iteration_point_to_plane_grid_1M", |b| {
+        b.iter(|| normal_equations(&gsrc, &m, &grid_target, Method::PointToPlane, 0.2, Kernel::Tukey, None, Association::Grid))
     });
     g.finish();
 }

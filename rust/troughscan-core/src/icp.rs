@@ -16,7 +16,8 @@
 //! scan on its scanner's (elevation, azimuth) grid, by projective association ([`GridIndex`]): the
 //! direction of the source point seen from the target scanner gives its grid cell in O(1), and the
 //! nearest point of a small window of cells around it is taken. On a 1M-point scan pair that is
-//! ~6× cheaper per iteration than the tree and converges to the same pose.
+//! cheaper per iteration than the tree (1.5× on a 1M-point scan, `cargo bench`), needs no tree at
+//! all (a gridded target builds its KD-tree only if asked), and converges to the same pose.
 
 use std::borrow::Cow;
 use std::sync::{Arc, OnceLock};
