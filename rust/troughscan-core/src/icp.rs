@@ -27,7 +27,7 @@ use rayon::prelude::*;
 
 use crate::error::CoreError;
 use crate::geom::{add, cross, dot, norm, sub, V3};
-use crate::kdtree::{centroid, KdTree, QUERY_CHUNK};
+use crate::kdtree::{centroid, check_points, KdTree, QUERY_CHUNK};
 use crate::normals::PcaNormal;
 use crate::scan_grid::{for_each_window_cell, grid_cells, GridAngles, ScanGrid};
 
@@ -308,15 +308,21 @@ impl GridIndex {
     /// the grid, two points in one cell, a grid whose angles cannot be fitted (fewer than two
     /// distinct rows or columns).
     #[allow(clippy::too_many_arguments)]
+    /// `cell`: the cell table of `rows`/`cols` ([`grid_cells`] with value `i` for point `i`)
+    /// when the caller has it already.
+    #[allow(clippy::too_many_arguments)]
     fn new(rows: &[i32], cols: &[i32], points: &[V3], center: V3, normals: Option<&[V3]>, offsets: Option<&[f64]>, nrows: usize,
-           ncols: usize, wrap: bool, half: usize) -> Result<GridIndex, CoreError> {
+           ncols: usize, wrap: bool, half: usize, cell: Option<Vec<u32>>) -> Result<GridIndex, CoreError> {
         if rows.len() != points.len() {
             return Err(CoreError::invalid("row", format!("{} row values for {} points", rows.len(), points.len())));
         }
         if half > 8 {
             return Err(CoreError::invalid("window", "half window must be <= 8 cells"));
         }
-        let mut cell = grid_cells(rows, cols, nrows, ncols, |i| i as u32)?;
+        let mut cell = match cell {
+            Some(c) => c,
+            None => grid_cells(rows, cols, nrows, ncols, |i| i as u32)?,
+        };
         let angles = GridAngles::fit_cells(rows, cols, &cell, ncols, |i| i as u32, |k| points[k as usize])?;
         // Cells now hold original indices: renumber them in grid order and pack the entries.
         let mut occupied: Vec<u32> = Vec::with_capacity(points.len());
@@ -399,15 +405,8 @@ impl Target {
     /// association), so a gridded target that only associates on its grid never builds one.
     /// Errors on no points, non-finite points and beyond 2³² − 1 points.
     pub fn from_points(points: &[V3], normals: Option<&[V3]>, offsets: Option<&[f64]>) -> Result<Self, CoreError> {
-        if points.is_empty() {
-            return Err(CoreError::invalid("points", "is empty (0 points)"));
-        }
-        if points.len() >= u32::MAX as usize {
-            return Err(CoreError::invalid("points", "more than 2^32 - 1 points"));
-        }
-        if let Some(i) = points.iter().position(|p| !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite())) {
-            return Err(CoreError::invalid("points", format!("point {i} is not finite")));
-        }
+        // (what the KD-tree, built later, needs)
+        check_points(points)?;
         Target::assemble(points.to_vec(), centroid(points), normals.map(<[V3]>::to_vec), offsets.map(<[f64]>::to_vec))
     }
 
@@ -475,13 +474,16 @@ impl Target {
         let sr: Vec<i32> = index.par_iter().map(|&i| rows[i as usize] / s).collect();
         let sc: Vec<i32> = index.par_iter().map(|&i| cols[i as usize] / s).collect();
         let (gr, gc) = (nrows.div_ceil(stride), ncols.div_ceil(stride));
-        let pn = ScanGrid::new(&sub, &sr, &sc, gr, gc, wrap)?.normals(normal_half, max_range_jump);
+        let scan_grid = ScanGrid::new(&sub, &sr, &sc, gr, gc, wrap)?;
+        let pn = scan_grid.normals(normal_half, max_range_jump);
+        // (its cell table is the grid index's: built once)
+        let cell = scan_grid.into_cells();
         let ok = |n: &PcaNormal| n.normal.iter().all(|v| v.is_finite()) && n.offset.is_finite();
         let normals: Vec<V3> = pn.par_iter().map(|n| if ok(n) { n.normal } else { [0.0; 3] }).collect();
         let offsets: Vec<f64> = pn.par_iter().map(|n| if ok(n) { n.offset } else { 0.0 }).collect();
         drop(pn);
         let center = centroid(&sub);
-        let target = Target::assemble(sub, center, Some(normals), Some(offsets))?.with_grid(&sr, &sc, gr, gc, wrap, window)?;
+        let target = Target::assemble(sub, center, Some(normals), Some(offsets))?.with_grid_cells(&sr, &sc, gr, gc, wrap, window, Some(cell))?;
         Ok((target, GridSubset { index, rows: sr, cols: sc, nrows: gr, ncols: gc, wrap, num_finite }))
     }
 
@@ -554,11 +556,18 @@ impl Target {
     /// point (indexed like the points), the grid shape, whether columns wrap (a full turn) and the
     /// half width of the searched window. The target frame must be the scanner frame (beams
     /// leave the origin).
-    pub fn with_grid(mut self, rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, wrap: bool, half: usize) -> Result<Self, CoreError> {
+    pub fn with_grid(self, rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, wrap: bool, half: usize) -> Result<Self, CoreError> {
+        self.with_grid_cells(rows, cols, nrows, ncols, wrap, half, None)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn with_grid_cells(mut self, rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, wrap: bool, half: usize,
+                       cell: Option<Vec<u32>>) -> Result<Self, CoreError> {
         let Some(d) = &self.data else {
             return Err(CoreError::invalid("grid", "the target has a grid already"));
         };
-        let g = GridIndex::new(rows, cols, &d.points, self.center, d.normals.as_deref(), d.offsets.as_deref(), nrows, ncols, wrap, half)?;
+        let g = GridIndex::new(rows, cols, &d.points, self.center, d.normals.as_deref(), d.offsets.as_deref(), nrows, ncols, wrap, half,
+                               cell)?;
         self.grid = Some(g);
         // (every point is on the grid: its entries hold them now)
         self.data = None;

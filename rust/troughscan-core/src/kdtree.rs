@@ -60,15 +60,7 @@ fn node_count(n: usize) -> usize {
 impl KdTree {
     /// Build the tree. Errors on an empty set, on non-finite coordinates and beyond 2³² − 1 points.
     pub fn build(points: &[V3]) -> Result<KdTree, CoreError> {
-        if points.is_empty() {
-            return Err(CoreError::invalid("points", "is empty (0 points)"));
-        }
-        if points.len() >= u32::MAX as usize {
-            return Err(CoreError::invalid("points", "more than 2^32 - 1 points"));
-        }
-        if let Some(i) = points.iter().position(|p| !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite())) {
-            return Err(CoreError::invalid("points", format!("point {i} is not finite")));
-        }
+        check_points(points)?;
         let center = centroid(points);
         let mut items: Vec<(V3, u32)> =
             points.par_iter().enumerate().map(|(i, p)| (sub(*p, center), i as u32)).collect();
@@ -280,6 +272,20 @@ impl KdTree {
         }
         rec(self, 0, [f64::NEG_INFINITY; 3], [f64::INFINITY; 3]);
     }
+}
+
+/// What [`KdTree::build`] accepts: at least one and fewer than 2³² − 1 points, all finite.
+pub fn check_points(points: &[V3]) -> Result<(), CoreError> {
+    if points.is_empty() {
+        return Err(CoreError::invalid("points", "is empty (0 points)"));
+    }
+    if points.len() >= u32::MAX as usize {
+        return Err(CoreError::invalid("points", "more than 2^32 - 1 points"));
+    }
+    if let Some(i) = points.iter().position(|p| !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite())) {
+        return Err(CoreError::invalid("points", format!("point {i} is not finite")));
+    }
+    Ok(())
 }
 
 pub fn centroid(points: &[V3]) -> V3 {

@@ -102,6 +102,11 @@ impl<'a> ScanGrid<'a> {
         Ok(ScanGrid { points, rows, cols, nrows, ncols, cell, wrap })
     }
 
+    /// The cell table: `cell[row * ncols + col]` = index of the point there, `u32::MAX` where none.
+    pub fn into_cells(self) -> Vec<u32> {
+        self.cell
+    }
+
     /// The grid's directions fitted to its points (at most [`GRID_FIT_POINTS`] of them, evenly
     /// spread): see [`GridAngles::fit`].
     pub fn angles(&self) -> Result<GridAngles, CoreError> {
