@@ -112,6 +112,14 @@ def test_lowpass_filter_keeps_the_poses(campaign):
     reg = register_scans(sub, reference=1, lowpass=True, scheme="star", **FAST)
     err = pose_errors(reg, sub)
     assert err[:, 0].max() < 0.005 and err[:, 1].max() < 0.8
+    # The residual statistics are of the raw points (on the raw full-resolution surfaces, with a
+    # region): filtered sources (noise down ~3× on a 3×3 window) would shrink σ by up to
+    # √((1 + 1/9)/2) ≈ 0.75; the raw points' σ moves only with the slightly different poses.
+    lp = register_scans(sub, reference=1, lowpass=True, scheme="star", residual_region=REGION, **FAST)
+    plain = register_scans(sub, reference=1, scheme="star", residual_region=REGION, **FAST)
+    for a, b in zip(lp.residuals, plain.residuals):
+        if b.count:
+            assert abs(a.sigma_mm / b.sigma_mm - 1.0) < 0.05, (a.sigma_mm, b.sigma_mm)
 
 
 def test_merge_has_scan_ids(campaign, registered):

@@ -113,7 +113,8 @@ def _prepare(k: int, scan: Scan, *, target_stride: int, source_points: int, resi
     source = np.ascontiguousarray(pts[target.index[pick]] if has_grid else target.points[pick])
     n_fin = pts.shape[0] - dropped
     pick = np.sort(rng.choice(n_fin, min(residual_points, n_fin), replace=False))
-    residual_source = np.ascontiguousarray(pts[pick] if not dropped else pts[np.flatnonzero(finite)[pick]])
+    raw = scan.points  # (the residual statistics are measured on the raw points, filtered or not)
+    residual_source = np.ascontiguousarray(raw[pick] if not dropped else raw[np.flatnonzero(finite)[pick]])
     mv = np.ascontiguousarray(source[:: max(1, multiview_stride)])
     return _Prepared(k, target, source, mv, residual_source, dropped, finite if dropped else None)
 
@@ -520,7 +521,9 @@ def register_scans(scans: Sequence[Scan], reference: int = 1, *, scheme: str = "
         See the module notes.
     lowpass : bool
         Apply the paper's mild low-pass filter on the scan grid (3×3 local plane, depth edges
-        excluded) before alignment. Residual statistics are always measured on the raw points.
+        excluded) before alignment. Residual statistics are measured from the raw points (to the
+        raw full-resolution scan surfaces when ``residual_region`` is given, else to the
+        registration targets, which are filtered too).
     max_correspondence_distance : sequence of float
         Coarse-to-fine schedule of the pairwise ICP (m); the last value is also the multi-view gate.
     min_overlap : float

@@ -1,7 +1,7 @@
-//! Iterative closest point: rigid registration of a source cloud onto a target [`KdTree`].
+//! Iterative closest point: rigid registration of a source cloud onto a [`Target`].
 //!
 //! Frames: the result is `T_target_source` (`p_target = T_target_source · p_source`). Internally
-//! the source is shifted to its centroid and the target to the tree's centre, so that site
+//! the source is shifted to its centroid and the target to its own (its centroid), so that site
 //! coordinates (1e6 m) neither cost precision nor make the normal equations ill-conditioned; the
 //! rotation of each Gauss–Newton step is about the target's centre.
 //!
@@ -1050,7 +1050,7 @@ impl<'a> Icp<'a> {
         Rigid { r, t }
     }
 
-    /// Centre of rotation of the information matrix (target frame): the target tree's centre.
+    /// Centre of rotation of the information matrix (target frame): the target's centre.
     pub fn rotation_center(&self) -> V3 {
         self.target.center()
     }
