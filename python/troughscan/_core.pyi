@@ -13,8 +13,8 @@ __version__: str
 class _SimulatedScan(TypedDict):
     points: npt.NDArray[np.float64]
     """(N, 3) measured points, scanner frame (m)."""
-    row: npt.NDArray[np.uint32]
-    col: npt.NDArray[np.uint32]
+    row: npt.NDArray[np.int32]
+    col: npt.NDArray[np.int32]
     intensity: npt.NDArray[np.float32]
     true_point: npt.NDArray[np.float64]
     """(N, 3) true hit points, world frame (m)."""

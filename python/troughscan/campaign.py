@@ -196,7 +196,7 @@ class Campaign:
                               flags=out["flags"], T_world_scan=st.T_world_scan.copy(),
                               range_offset=float(offsets[k]))
             scans.append(Scan(points=out["points"], T_world_scan=st.T_world_scan_approx.copy(),
-                              row=out["row"].astype(np.int32), col=out["col"].astype(np.int32),
+                              row=np.asarray(out["row"], dtype=np.int32), col=np.asarray(out["col"], dtype=np.int32),
                               intensity=out["intensity"], name=st.name, grid_shape=sc.grid_shape, truth=truth))
             if progress is not None:
                 progress(done + 1, len(chosen))

@@ -74,11 +74,60 @@ impl GridSpec {
     }
 }
 
-/// The nearest hit of every grid ray, row-major (`nrows × ncols`).
+/// The nearest hit of every grid ray: range `t` (m, `inf` where none) and triangle ([`NO_HIT`]).
+/// Kept in the column tiles the caster filled (`TILE` columns each, row-major inside a tile):
+/// [`t`](Self::t) and [`triangle`](Self::triangle) read one ray, [`into_row_major`](Self::into_row_major)
+/// assembles `nrows × ncols` arrays (a full scan's are 130 MB: not made unless asked for).
 #[derive(Clone, Debug)]
 pub struct GridHits {
-    pub t: Vec<f64>,
-    pub triangle: Vec<u32>,
+    nrows: usize,
+    ncols: usize,
+    tiles: Vec<(Vec<f64>, Vec<u32>)>,
+}
+
+impl GridHits {
+    #[inline(always)]
+    fn slot(&self, r: usize, c: usize) -> (usize, usize) {
+        let k = c / TILE;
+        let width = TILE.min(self.ncols - k * TILE);
+        (k, r * width + (c - k * TILE))
+    }
+
+    /// Range of ray `(r, c)` (m), `inf` where it hits nothing.
+    #[inline(always)]
+    pub fn t(&self, r: usize, c: usize) -> f64 {
+        let (k, i) = self.slot(r, c);
+        self.tiles[k].0[i]
+    }
+
+    /// Triangle hit by ray `(r, c)`, [`NO_HIT`] where none.
+    #[inline(always)]
+    pub fn triangle(&self, r: usize, c: usize) -> u32 {
+        let (k, i) = self.slot(r, c);
+        self.tiles[k].1[i]
+    }
+
+    /// `(nrows, ncols)`.
+    pub fn shape(&self) -> (usize, usize) {
+        (self.nrows, self.ncols)
+    }
+
+    /// Row-major `(t, triangle)` arrays.
+    pub fn into_row_major(self) -> (Vec<f64>, Vec<u32>) {
+        let n = self.nrows * self.ncols;
+        let mut t = vec![f64::INFINITY; n];
+        let mut triangle = vec![NO_HIT; n];
+        let ncols = self.ncols;
+        t.par_chunks_mut(ncols).zip(triangle.par_chunks_mut(ncols)).enumerate().for_each(|(r, (trow, irow))| {
+            for (k, (tb, ib)) in self.tiles.iter().enumerate() {
+                let c_base = k * TILE;
+                let width = TILE.min(ncols - c_base);
+                trow[c_base..c_base + width].copy_from_slice(&tb[r * width..(r + 1) * width]);
+                irow[c_base..c_base + width].copy_from_slice(&ib[r * width..(r + 1) * width]);
+            }
+        });
+        (t, triangle)
+    }
 }
 
 /// A triangle prepared in the scanner frame: edge normals and the triple product.
@@ -180,19 +229,7 @@ pub fn cast_grid(mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3], spec: &G
         })
         .collect();
 
-    // 4. Assemble row-major output.
-    let n = spec.nrows * spec.ncols;
-    let mut t = vec![f64::INFINITY; n];
-    let mut triangle = vec![NO_HIT; n];
-    t.par_chunks_mut(spec.ncols).zip(triangle.par_chunks_mut(spec.ncols)).enumerate().for_each(|(r, (trow, irow))| {
-        for (k, (tb, ib)) in tiles.iter().enumerate() {
-            let c_base = k * TILE;
-            let width = TILE.min(spec.ncols - c_base);
-            trow[c_base..c_base + width].copy_from_slice(&tb[r * width..(r + 1) * width]);
-            irow[c_base..c_base + width].copy_from_slice(&ib[r * width..(r + 1) * width]);
-        }
-    });
-    Ok(GridHits { t, triangle })
+    Ok(GridHits { nrows: spec.nrows, ncols: spec.ncols, tiles })
 }
 
 /// Prepare one triangle: edge normals, and its footprint as a row range and column spans.
@@ -373,15 +410,18 @@ mod tests {
         let mesh = room(10);
         let spec = GridSpec { el_top: FRAC_PI_2, del: PI / 180.0, nrows: 181, az0: 0.0, daz: PI / 90.0, ncols: 180 };
         let hits = cast_grid(&mesh, [0.0; 3], &ID, &spec).unwrap();
+        let (t, triangle) = hits.clone().into_row_major();
         // Closed room around the centre: every ray hits (poles and seam included).
-        assert!(hits.triangle.iter().all(|&t| t != NO_HIT));
+        assert!(triangle.iter().all(|&t| t != NO_HIT));
         let bvh = Bvh::build(mesh).unwrap();
         for r in 0..spec.nrows {
             for c in 0..spec.ncols {
                 let d = spec.direction(r, c);
                 let h = bvh.cast([0.0; 3], d, 0.0, f64::INFINITY).unwrap_or_else(|| panic!("bvh miss {r} {c} {d:?}"));
                 let i = r * spec.ncols + c;
-                assert!((h.t - hits.t[i]).abs() < 1e-9 * h.t, "ray ({r},{c}): {} vs {}", h.t, hits.t[i]);
+                assert!((h.t - t[i]).abs() < 1e-9 * h.t, "ray ({r},{c}): {} vs {}", h.t, t[i]);
+                assert_eq!(hits.t(r, c), t[i]);
+                assert_eq!(hits.triangle(r, c), triangle[i]);
             }
         }
     }
@@ -401,8 +441,7 @@ mod tests {
                 let d = spec.direction(r, cc);
                 let dw = [rot[0][0] * d[0] + rot[0][1] * d[1] + rot[0][2] * d[2], rot[1][0] * d[0] + rot[1][1] * d[1] + rot[1][2] * d[2], rot[2][0] * d[0] + rot[2][1] * d[1] + rot[2][2] * d[2]];
                 let h = bvh.cast(o, dw, 0.0, f64::INFINITY).unwrap();
-                let i = r * spec.ncols + cc;
-                assert!((h.t - hits.t[i]).abs() < 1e-9 * h.t);
+                assert!((h.t - hits.t(r, cc)).abs() < 1e-9 * h.t);
             }
         }
     }

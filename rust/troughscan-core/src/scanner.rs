@@ -95,8 +95,8 @@ pub struct ErrorModel {
 pub struct SimulatedScan {
     /// Measured points in the scanner frame, flat `[x0, y0, z0, x1, …]` (m).
     pub points: Vec<f64>,
-    pub row: Vec<u32>,
-    pub col: Vec<u32>,
+    pub row: Vec<i32>,
+    pub col: Vec<i32>,
     pub intensity: Vec<f32>,
     /// True hit points in the world frame, flat like `points` (m).
     pub true_point: Vec<f64>,
@@ -133,7 +133,7 @@ pub fn simulate(
     if let Some(&p) = scene.parts.iter().find(|&&p| p as usize >= scene.materials.len()) {
         return Err(CoreError::invalid("parts", format!("label {p} has no material")));
     }
-    if hits.t.len() != spec.nrows * spec.ncols {
+    if hits.shape() != (spec.nrows, spec.ncols) {
         return Err(CoreError::invalid("hits", "size does not match the grid"));
     }
     if model.quality == 0 {
@@ -188,8 +188,8 @@ pub fn simulate(
         for c in 0..spec.ncols {
             if let Some(px) = ctx.pixel(r, c) {
                 pts[3 * i..3 * i + 3].copy_from_slice(&px.point);
-                row[i] = r as u32;
-                col[i] = c as u32;
+                row[i] = r as i32;
+                col[i] = c as i32;
                 inten[i] = px.intensity;
                 tpt[3 * i..3 * i + 3].copy_from_slice(&px.true_point);
                 tri[i] = px.triangle;
@@ -263,12 +263,11 @@ impl Ctx<'_> {
     /// Does pixel `(r, c)` return at all? (triangle, range, world direction, |cos θ|)
     #[inline]
     fn geometry(&self, r: usize, c: usize) -> Option<(u32, f64, V3, f64)> {
-        let idx = r * self.spec.ncols + c;
-        let tri = self.hits.triangle[idx];
+        let tri = self.hits.triangle(r, c);
         if tri == NO_HIT {
             return None;
         }
-        let range = self.hits.t[idx];
+        let range = self.hits.t(r, c);
         if range < self.model.min_range || range > self.model.max_range {
             return None;
         }
@@ -364,7 +363,7 @@ impl Ctx<'_> {
 /// keeps this second difference small), or a neighbour has no return.
 fn at_depth_edge(hits: &GridHits, spec: &GridSpec, r: usize, c: usize, range: f64, threshold: f64) -> bool {
     let n = spec.ncols;
-    let at = |rr: usize, cc: usize| hits.t[rr * n + cc];
+    let at = |rr: usize, cc: usize| hits.t(rr, cc);
     let second = |a: f64, b: f64| !a.is_finite() || !b.is_finite() || (a + b - 2.0 * range).abs() > threshold;
     if r > 0 && r + 1 < spec.nrows && second(at(r - 1, c), at(r + 1, c)) {
         return true;

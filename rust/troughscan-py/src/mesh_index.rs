@@ -7,7 +7,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use troughscan_core::bvh::Bvh;
-use troughscan_core::grid_cast::{cast_grid, GridHits, GridSpec, NO_HIT};
+use troughscan_core::grid_cast::{cast_grid, GridSpec, NO_HIT};
 use troughscan_core::mesh::Mesh;
 use troughscan_core::scanner::{self, Beam, ErrorModel, Material, Multipath, Scene, Specular};
 use troughscan_core::CoreError;
@@ -109,7 +109,7 @@ impl MeshIndex {
         let rot = mat3(&r_world_scan, "r_world_scan")?;
         let spec = GridSpec { el_top, del, nrows, az0, daz, ncols };
         let hits = py.detach(|| cast_grid(&self.bvh.mesh, origin, &rot, &spec)).map_err(Error)?;
-        let GridHits { t, triangle } = hits;
+        let (t, triangle) = py.detach(|| hits.into_row_major());
         let tri: Vec<i64> = triangle.into_iter().map(|k| if k == NO_HIT { -1 } else { k as i64 }).collect();
         let t = Array2::from_shape_vec((nrows, ncols), t).expect("grid");
         let tri = Array2::from_shape_vec((nrows, ncols), tri).expect("grid");
