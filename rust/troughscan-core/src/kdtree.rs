@@ -311,7 +311,9 @@ fn build_rec(items: &mut [(V3, u32)], start: usize, nodes: &mut [Node], base: us
     }
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
-    for (p, _) in items.iter() {
+    // The extent from an even sample of ~4096 items picks the same longest side as all of them
+    // but for near-ties, and costs a fraction of a pass over a large node.
+    for (p, _) in items.iter().step_by((n / 4096).max(1)) {
         for d in 0..3 {
             lo[d] = lo[d].min(p[d]);
             hi[d] = hi[d].max(p[d]);
