@@ -238,16 +238,21 @@ class IcpTarget:
         grid window the point falls in, see :func:`icp`), otherwise the KD-tree does (exact)."""
         q = points_array(points, "points", allow_empty=True)
         M = np.eye(4) if T_target_source is None else transform_matrix(T_target_source, "T_target_source")
-        if association not in ("auto", "grid", "kdtree"):
-            raise InputError("association", f"must be 'auto', 'grid' or 'kdtree', got {association!r}")
-        if association == "grid" and not self.has_grid:
-            raise InputError("association", "'grid' needs an IcpTarget built with row/col/grid_shape")
-        assoc = "grid" if association != "kdtree" and self.has_grid else "kdtree"
+        assoc = self._association(association)
         md = math.inf if max_distance == math.inf else positive(max_distance, "max_distance")
         if not q.shape[0]:
             return np.zeros(0)
         _, _, d = self._inner.residuals(q, np.ascontiguousarray(M), "point_to_point", md, assoc)
         return np.asarray(d)
+
+    def _association(self, association: str) -> str:
+        """The kernel's association (``"grid"``/``"kdtree"``) for the user's ``"auto"``,
+        ``"grid"`` or ``"kdtree"`` on this target."""
+        if association not in ("auto", "grid", "kdtree"):
+            raise InputError("association", f"must be 'auto', 'grid' or 'kdtree', got {association!r}")
+        if association == "grid" and not self.has_grid:
+            raise InputError("association", "'grid' needs an IcpTarget built with row/col/grid_shape (IcpTarget.from_grid)")
+        return "grid" if association != "kdtree" and self.has_grid else "kdtree"
 
     @property
     def has_grid(self) -> bool:
@@ -440,11 +445,7 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
         tgt = target
     else:
         tgt = IcpTarget(target, target_normals)
-    if association not in ("auto", "grid", "kdtree"):
-        raise InputError("association", f"must be 'auto', 'grid' or 'kdtree', got {association!r}")
-    if association == "grid" and not tgt.has_grid:
-        raise InputError("association", "'grid' needs an IcpTarget built with row/col/grid_shape (IcpTarget.from_grid)")
-    assoc = "grid" if association != "kdtree" and tgt.has_grid else "kdtree"
+    assoc = tgt._association(association)
     if coarse_stride is None:
         coarse_stride = max(1, min(COARSE_STRIDE_MAX, src.shape[0] // COARSE_MIN_POINTS))
     elif isinstance(coarse_stride, bool) or not isinstance(coarse_stride, (int, np.integer)) or coarse_stride < 1:

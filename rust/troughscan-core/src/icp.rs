@@ -109,12 +109,12 @@ impl Rigid {
         points.par_iter().map(|p| self.apply(*p)).collect()
     }
 
-    /// Whether each mapped point lies in the axis-aligned box `lo ≤ p ≤ hi` (false for NaN).
     /// [`apply`](Self::apply) to each point, on this thread.
     pub fn apply_many_seq(&self, points: &[V3]) -> Vec<V3> {
         points.iter().map(|p| self.apply(*p)).collect()
     }
 
+    /// Whether each mapped point lies in the axis-aligned box `lo ≤ p ≤ hi` (false for NaN).
     pub fn in_box_many(&self, points: &[V3], lo: V3, hi: V3) -> Vec<bool> {
         points
             .par_iter()
@@ -272,18 +272,6 @@ struct GridEntry {
 }
 
 impl GridIndex {
-    /// The cell `(row, col)` nearest the direction of `p` (target frame); `None` for no direction.
-    #[inline]
-    fn locate(&self, p: V3) -> Option<(i64, i64)> {
-        let (rf, cf) = self.angles.cell_of(p);
-        if !(rf.abs() < 1e9 && cf.abs() < 1e9) {
-            return None;
-        }
-        // round half up, without a libm call
-        const BIG: f64 = 1e9;
-        Some(((rf + 0.5 + BIG) as i64 - BIG as i64, (cf + 0.5 + BIG) as i64 - BIG as i64))
-    }
-
     /// Ask the memory system for the probe cells of the window around `cell` (its rows' first
     /// and last cells), so that they are in cache when [`nearest`](Self::nearest) reads them.
     /// A hint only: no effect on any result.
@@ -303,13 +291,11 @@ impl GridIndex {
         }
     }
 
-    /// The grid `rows`/`cols` of every point (target frame, scanner at the origin), `centered`
-    /// the same points shifted by the target's centre. Errors on mismatched lengths, cells outside
-    /// the grid, two points in one cell, a grid whose angles cannot be fitted (fewer than two
-    /// distinct rows or columns).
-    #[allow(clippy::too_many_arguments)]
-    /// `cell`: the cell table of `rows`/`cols` ([`grid_cells`] with value `i` for point `i`)
-    /// when the caller has it already.
+    /// The grid `rows`/`cols` of every one of `points` (target frame, scanner at the origin), with
+    /// their normals and offsets; entries are stored shifted by `center`. `cell`: the cell table of
+    /// `rows`/`cols` ([`grid_cells`] with value `i` for point `i`) when the caller has it already.
+    /// Errors on mismatched lengths, cells outside the grid, two points in one cell, a grid whose
+    /// angles cannot be fitted (fewer than two distinct rows or columns).
     #[allow(clippy::too_many_arguments)]
     fn new(rows: &[i32], cols: &[i32], points: &[V3], center: V3, normals: Option<&[V3]>, offsets: Option<&[f64]>, nrows: usize,
            ncols: usize, wrap: bool, half: usize, cell: Option<Vec<u32>>) -> Result<GridIndex, CoreError> {
@@ -355,9 +341,10 @@ impl GridIndex {
         Ok(GridIndex { angles, nrows, ncols, wrap, half, probe, entries })
     }
 
-    /// Nearest point among the window's entries that `need_normal` allows, within `max_d2`.
-    /// `pc`: the query in the target's centred frame; `p`: the same in the target frame. Cells are
-    /// visited in a fixed order and ties keep the first: deterministic. The candidates are
+    /// Nearest point among the entries of the window around `cell` (from
+    /// [`GridAngles::nearest_cell`]) that `need_normal` allows, within `max_d2`. `pc`: the query
+    /// in the target's centred frame. Cells are visited in a fixed order and ties keep the first:
+    /// deterministic. The candidates are
     /// compared in single precision (a few µm; the points are mm apart), the winner's distance is
     /// checked exactly.
     #[inline]
@@ -429,25 +416,27 @@ impl Target {
             return Err(CoreError::invalid("points", "more than 2^32 - 1 points"));
         }
         let finite = |p: &V3| p[0].is_finite() && p[1].is_finite() && p[2].is_finite();
-        // One pass: the finite points on the thinned grid, and how many points are finite at all.
+        // One pass: the finite points on the thinned grid, how many points are finite at all, and
+        // the finite points' column range (for the default `wrap`).
         let s = stride as i32;
-        let parts: Vec<(usize, Vec<u32>)> = points
+        let parts: Vec<(usize, Vec<u32>, i32, i32)> = points
             .par_chunks(QUERY_CHUNK)
             .enumerate()
             .map(|(k, chunk)| {
                 let base = k * QUERY_CHUNK;
                 let mut kept = Vec::with_capacity(chunk.len() / (stride * stride) + 1);
-                let mut count = 0;
+                let (mut count, mut lo, mut hi) = (0, i32::MAX, i32::MIN);
                 for (j, p) in chunk.iter().enumerate() {
                     if finite(p) {
-                        count += 1;
                         let i = base + j;
+                        count += 1;
+                        (lo, hi) = (lo.min(cols[i]), hi.max(cols[i]));
                         if rows[i] % s == 0 && cols[i] % s == 0 {
                             kept.push(i as u32);
                         }
                     }
                 }
-                (count, kept)
+                (count, kept, lo, hi)
             })
             .collect();
         let num_finite = parts.iter().map(|p| p.0).sum::<usize>();
@@ -455,18 +444,13 @@ impl Target {
             return Err(CoreError::invalid("target", "has no finite points"));
         }
         let mut index = Vec::with_capacity(parts.iter().map(|p| p.1.len()).sum());
-        for (_, kept) in &parts {
+        let (mut lo, mut hi) = (i32::MAX, i32::MIN);
+        for (_, kept, l, h) in &parts {
             index.extend_from_slice(kept);
+            (lo, hi) = (lo.min(*l), hi.max(*h));
         }
         drop(parts);
-        let wrap = wrap.unwrap_or_else(|| {
-            let (lo, hi) = (0..points.len())
-                .into_par_iter()
-                .filter(|&i| finite(&points[i]))
-                .map(|i| (cols[i], cols[i]))
-                .reduce(|| (i32::MAX, i32::MIN), |a, b| (a.0.min(b.0), a.1.max(b.1)));
-            ncols > 0 && lo == 0 && hi as i64 == ncols as i64 - 1
-        });
+        let wrap = wrap.unwrap_or(ncols > 0 && lo == 0 && hi as i64 == ncols as i64 - 1);
         if index.is_empty() {
             return Err(CoreError::invalid("target", format!("has no finite points on every {stride}th row and column")));
         }
@@ -624,7 +608,7 @@ impl Target {
                 // Cells first, then the searches with the windows a few queries ahead already
                 // requested from memory: the search is bound by memory latency, not arithmetic.
                 const AHEAD: usize = 8;
-                let cells: Vec<Option<(i64, i64)>> = ys.iter().map(|y| g.locate(add(*y, self.center))).collect();
+                let cells: Vec<Option<(i64, i64)>> = ys.iter().map(|y| g.angles.nearest_cell(add(*y, self.center))).collect();
                 for c in cells.iter().take(AHEAD) {
                     g.prefetch(*c);
                 }
@@ -658,25 +642,21 @@ impl Target {
 
     #[inline]
     fn kd_correspond(kd: &KdPart, method: Method, y: V3, max_d2: f64) -> Option<Corr> {
-        {
-            {
-                let (d2, s) = kd.tree.nearest_slot_centered(y, max_d2)?;
-                let s = s as usize;
-                let q = kd.tree.slot_point_centered(s);
-                let (r, n) = match method {
-                    Method::PointToPoint => (norm(sub(y, q)), q),
-                    Method::PointToPlane => {
-                        let n = kd.normals.as_ref()?[s];
-                        if n == [0.0; 3] {
-                            return None;
-                        }
-                        let off = kd.offsets.as_ref().map_or(0.0, |o| o[s]);
-                        (dot(n, sub(y, q)) - off, n)
-                    }
-                };
-                r.is_finite().then_some(Corr { index: kd.tree.original_index(s), r, n, d2 })
+        let (d2, s) = kd.tree.nearest_slot_centered(y, max_d2)?;
+        let s = s as usize;
+        let q = kd.tree.slot_point_centered(s);
+        let (r, n) = match method {
+            Method::PointToPoint => (norm(sub(y, q)), q),
+            Method::PointToPlane => {
+                let n = kd.normals.as_ref()?[s];
+                if n == [0.0; 3] {
+                    return None;
+                }
+                let off = kd.offsets.as_ref().map_or(0.0, |o| o[s]);
+                (dot(n, sub(y, q)) - off, n)
             }
-        }
+        };
+        r.is_finite().then_some(Corr { index: kd.tree.original_index(s), r, n, d2 })
     }
 }
 

@@ -129,12 +129,11 @@ impl<'a> ScanGrid<'a> {
                 let mut nb = Vec::with_capacity((2 * normal_half + 1) * (2 * normal_half + 1));
                 qs.iter()
                     .map(|&q| {
-                        let (rf, cf) = angles.cell_of(q);
-                        if !(rf.abs() < 1e9 && cf.abs() < 1e9) {
+                        let Some((r0, c0)) = angles.nearest_cell(q) else {
                             return (f64::NAN, f64::INFINITY);
-                        }
+                        };
                         let mut best = (max_d2, EMPTY);
-                        for_each_window_cell(rf.round() as i64, cf.round() as i64, search_half, self.nrows, self.ncols, self.wrap, |cell| {
+                        for_each_window_cell(r0, c0, search_half, self.nrows, self.ncols, self.wrap, |cell| {
                             let k = self.cell[cell];
                             if k == EMPTY {
                                 return;
@@ -284,6 +283,19 @@ impl GridAngles {
             (k != EMPTY).then(|| point(k))
         };
         GridAngles::fit(&samples, right, ncols)
+    }
+
+    /// The cell `(row, col)` nearest the direction of `p` (scanner frame; it may lie outside the
+    /// grid), `None` for no direction (`p` at the origin or not finite).
+    #[inline(always)]
+    pub fn nearest_cell(&self, p: V3) -> Option<(i64, i64)> {
+        let (rf, cf) = self.cell_of(p);
+        if !(rf.abs() < 1e9 && cf.abs() < 1e9) {
+            return None;
+        }
+        // round half up, without a libm call
+        const BIG: f64 = 1e9;
+        Some(((rf + 0.5 + BIG) as i64 - BIG as i64, (cf + 0.5 + BIG) as i64 - BIG as i64))
     }
 
     /// Fractional (row, col) of the direction of `p` (scanner frame); the column is taken in

@@ -209,8 +209,7 @@ impl IcpTarget {
         let target = match &grid {
             None => target,
             Some((row, col, (nr, nc), wrap, half)) => {
-                let r = row.as_slice().map_err(|_| Error(CoreError::invalid("row", "must be contiguous int32")))?;
-                let c = col.as_slice().map_err(|_| Error(CoreError::invalid("col", "must be contiguous int32")))?;
+                let (r, c) = grid_slices(row, col)?;
                 py.detach(|| target.with_grid(r, c, *nr, *nc, *wrap, *half)).map_err(Error)?
             }
         };
@@ -229,8 +228,7 @@ impl IcpTarget {
                            -> PyResult<(Self, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i32>>, Bound<'py, PyArray1<i32>>, (usize, usize),
                                         bool, usize)> {
         let p = rows3(&points, "points")?;
-        let r = row.as_slice().map_err(|_| Error(CoreError::invalid("row", "must be contiguous int32")))?;
-        let c = col.as_slice().map_err(|_| Error(CoreError::invalid("col", "must be contiguous int32")))?;
+        let (r, c) = grid_slices(&row, &col)?;
         let (nr, nc) = grid_shape;
         let (target, sub) = py
             .detach(|| Target::from_scan_grid(&p, r, c, nr, nc, wrap, stride, normal_half, max_range_jump, window))
