@@ -86,9 +86,9 @@ def bench_closest(n, repeat):
 
 def bench_bestfit(n):
     from troughscan import inspect
-    from troughscan.collector import Collector
-    from troughscan.parts import Part
-    from troughscan.transforms import apply, invert, make, rotation_about_axis, rotation_angle_deg
+    from troughscan.collector.model import Collector
+    from troughscan.geometry.parts import Part
+    from troughscan.geometry.transforms import apply, invert, make, rotation_about_axis, rotation_angle_deg
 
     collector = Collector.paper_prototype()
     ref = collector.mesh(include_room=False).select(Part.structure())

@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _anchors import best_of, import_open3d  # noqa: E402
 
 import troughscan as ts  # noqa: E402
-from troughscan.scanner import cast_scan  # noqa: E402
+from troughscan.scanner.instrument import cast_scan  # noqa: E402
 
 
 def main() -> None:

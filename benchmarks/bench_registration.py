@@ -34,7 +34,7 @@ from _anchors import import_open3d  # noqa: E402
 
 
 def pose_error(T, T_true, at):
-    from troughscan.transforms import apply, invert, rotation_angle_deg
+    from troughscan.geometry.transforms import apply, invert, rotation_angle_deg
 
     E = invert(T_true) @ T
     return rotation_angle_deg(E[:3, :3]), 1e3 * float(np.linalg.norm(apply(T, at[None]) - apply(T_true, at[None])))
@@ -49,11 +49,11 @@ def main():
     args = ap.parse_args()
     os.environ.setdefault("RAYON_NUM_THREADS", str(args.threads))
 
-    from troughscan.icp import IcpTarget, icp
-    from troughscan.kdtree import KdTree
-    from troughscan.scanner import Scanner
-    from troughscan.simulate import simulate_campaign
-    from troughscan.transforms import invert
+    from troughscan.registration.icp import IcpTarget, icp
+    from troughscan.geometry.kdtree import KdTree
+    from troughscan.scanner.instrument import Scanner
+    from troughscan.scanner.simulate import simulate_campaign
+    from troughscan.geometry.transforms import invert
 
     t = time.perf_counter()
     # The pair: scans 2 (target) and 1 (source) of the campaign at 1/20 resolution, ~1.05M points
@@ -139,7 +139,7 @@ def main():
 
     # KD-tree: build on the target, 1M nearest-neighbour queries of the source placed by the true
     # pose (what ICP asks near convergence), within 0.2 m
-    from troughscan.transforms import apply
+    from troughscan.geometry.transforms import apply
 
     print(f"\n{'KD-tree':24s} {'build s':>8s} {'query s':>8s} {'queries/s':>10s}")
     q = apply(truth, src)
@@ -167,10 +167,10 @@ def main():
     print(f"{'scipy cKDTree':24s} {t1 - t0:8.3f} {t2 - t1:8.3f} {len(q) / (t2 - t1):10.3g}")
 
     if args.campaign:
-        from troughscan.collector import Collector
+        from troughscan.collector.model import Collector
 
         sim = simulate_campaign(seed=args.seed, stations=list(range(args.campaign)))
-        from troughscan.registration import collector_region, register_scans
+        from troughscan.registration.register import collector_region, register_scans
 
         t0 = time.perf_counter()
         rg = register_scans(sim.scans, reference=1, residual_region=collector_region(Collector.paper_prototype().to_dict()))

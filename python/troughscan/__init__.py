@@ -6,23 +6,28 @@ Frame: x optical axis (vertex → focus), y up, z along the collector, origin at
 vertex; metres and radians in code and files, millimetres in reports.
 """
 
-from .campaign import Campaign, PoseError, Station, level_pose
-from .collector import Collector
-from .errors import ConvergenceError, FileFormatError, InputError, MeshError, TroughscanError
-from .focus import FocusTable, StripFit, strip_focus
-from .icp import IcpResult, IcpTarget, align_point_pairs, icp
-from .io import read_cloud, read_mesh, read_scans, write_mesh, write_scans
-from .kdtree import KdTree
-from .loads import Dent, FocalLengthChange, GravitySag, LoadCase, NodalDisplacement, Torsion
-from .inspection import InspectionResult, inspect
-from .mesh import ClosestPoints, Feature, MeshIndex, RayHits, TriangleMesh
-from .parts import Part
-from .registration import Registration, register_scans
-from .scan import ArtifactFlag, Scan, ScanTruth
-from .scanner import ErrorModel, Material, Scanner, Specular
-from .simulate import SimulatedCampaign, simulate_campaign
+from importlib import metadata as _metadata
 
-__version__ = "0.1.0"
+from . import _moved
+from .scanner.campaign import Campaign, PoseError, Station, level_pose
+from .collector.model import Collector
+from .errors import ConvergenceError, FileFormatError, InputError, MeshError, TroughscanError
+from .focus.strips import FocusTable, StripFit, strip_focus
+from .registration.icp import IcpResult, IcpTarget, align_point_pairs, icp
+from .io import read_cloud, read_mesh, read_scans, write_mesh, write_scans
+from .geometry.kdtree import KdTree
+from .collector.loads import Dent, FocalLengthChange, GravitySag, LoadCase, NodalDisplacement, Torsion
+from .inspection.bestfit import InspectionResult, inspect
+from .geometry.mesh import ClosestPoints, Feature, MeshIndex, RayHits, TriangleMesh
+from .geometry.parts import Part
+from .registration.register import Registration, register_scans
+from .scanner.scan import ArtifactFlag, Scan, ScanTruth
+from .scanner.instrument import ErrorModel, Material, Scanner, Specular
+from .scanner.simulate import SimulatedCampaign, simulate_campaign
+
+__version__ = _metadata.version("troughscan")
+
+_moved.install()
 
 __all__ = [
     "ArtifactFlag", "Campaign", "ClosestPoints", "Feature", "InspectionResult", "inspect", "Collector", "ConvergenceError", "Dent", "ErrorModel", "FileFormatError",

@@ -184,7 +184,7 @@ def make_scan(path, points, **fields):
     every per-point array, counted in ``extra["invalid_count"]`` and reported by a warning, instead
     of failing the whole file.
     """
-    from ..scan import Scan
+    from ..scanner.scan import Scan
 
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:

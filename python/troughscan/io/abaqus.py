@@ -248,7 +248,7 @@ def _placement(coords: np.ndarray, placement: list) -> np.ndarray:
         a = np.asarray(placement[1][0:3])
         b = np.asarray(placement[1][3:6])
         ang = np.radians(placement[1][6])
-        from ..transforms import rotation_about_axis
+        from ..geometry.transforms import rotation_about_axis
 
         R = rotation_about_axis(b - a, ang)
         out = (out - a) @ R.T + a

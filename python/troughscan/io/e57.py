@@ -31,7 +31,7 @@ import uuid
 import numpy as np
 
 from ..errors import FileFormatError
-from ..scan import Scan
+from ..scanner.scan import Scan
 from ._atomic import atomic_path
 from ._common import (check_readable, check_stride, make_scan, normalise_color, normalise_intensity, point_properties,
                       safe_name)

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError, InputError
-from ..parts import Part
+from ..geometry.parts import Part
 from ._common import check_readable
 
 #: Extensions read by meshio (besides .inp, read by troughscan.io.abaqus, and .ply, by plyfile).

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError, InputError
-from ..parts import Part
+from ..geometry.parts import Part
 from ._atomic import atomic_path
 from .._validate import finite
 from .fe import FEModel, nodal_displacement, read_fe
@@ -58,7 +58,7 @@ def read_mesh(path, displacement=None, scale: float = 1.0, units=None, *, part=P
 
 def fe_to_mesh(model: FEModel, displacement=None, scale: float = 1.0, units=None):
     """Deform an :class:`FEModel` (``X + scale · U``), convert it to metres and keep its used nodes."""
-    from ..mesh import TriangleMesh
+    from ..geometry.mesh import TriangleMesh
 
     scale = finite(scale, "scale")
     nodes = model.nodes

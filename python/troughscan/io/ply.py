@@ -220,7 +220,7 @@ def read_mesh_ply(path):
 
     The face property ``part`` (uint8, :class:`~troughscan.parts.Part`) is kept when present.
     """
-    from ..mesh import TriangleMesh
+    from ..geometry.mesh import TriangleMesh
 
     ply = _read(path)
     if "vertex" not in ply or "face" not in ply:

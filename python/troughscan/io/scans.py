@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError, InputError
-from ..scan import Scan
+from ..scanner.scan import Scan
 from ._common import check_memory, check_readable, check_stride, point_properties, warn_empty
 from .units import check_cloud_units, scale_scans
 

@@ -1,0 +1,155 @@
+"""Figures of the strip parabola fits (paper Figs. 14 and 15), as PNG files written atomically.
+
+Matplotlib's object API with the Agg canvas is used directly (no pyplot, no global backend).
+Axes follow the paper: y (m) horizontal, x (m) vertical for a strip; z (m) against Δx (mm).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..io._atomic import atomic_path
+
+__all__ = ["plot_delta_x", "plot_strip", "save_focus_figures"]
+
+_MAX_DRAWN = 20000  # points drawn per strip (a 5 cm strip of the full cloud has ~36k)
+
+
+def _figure(width, height):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=120)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return path
+
+
+def _thin(n, rng):
+    idx = np.arange(n)
+    return idx if n <= _MAX_DRAWN else np.sort(rng.choice(n, _MAX_DRAWN, replace=False))
+
+
+def plot_strip(fit, path, *, title: str | None = None) -> Path:
+    """Fig. 14 for one strip: its points, the fitted parabola and the focus, and the residuals.
+
+    Parameters
+    ----------
+    fit : StripFit
+        A row of :func:`~troughscan.focus.strip_focus` (its ``strip_y``, ``strip_x``, ``inlier``).
+    path : path-like
+        PNG to write.
+    title : str, optional
+        Figure title; default names the strip's z and focal length.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    fig = _figure(8.0, 6.0)
+    ax, axr = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": (3, 1)})
+    rng = np.random.default_rng(0)
+    idx = _thin(fit.strip_y.size, rng)
+    y, x, inl = fit.strip_y[idx], fit.strip_x[idx], fit.inlier[idx]
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], ls="", marker="o", ms=4, color="0.6",
+                      label=f"rejected ({fit.outliers_removed})"),
+               Line2D([], [], ls="", marker="o", ms=4, color="tab:green",
+                      label=f"used ({fit.points_used})")]
+    ax.plot(y[~inl], x[~inl], ".", ms=1.5, color="0.6")
+    ax.plot(y[inl], x[inl], ".", ms=1.5, color="tab:green")
+    if fit.ok:
+        yi, xi = y[inl], x[inl]
+        ys = np.linspace(yi.min(), yi.max(), 400)
+        what = "reflective surface" if fit.method == "orthogonal" else "fitted parabola"
+        handles += ax.plot(ys, (fit.a * ys + fit.b) * ys + fit.c, "-", color="tab:red", lw=1.2,
+                           label=f"{what}: f = {fit.focal_length_mm:.2f} ± "
+                                 f"{fit.focal_length_sigma_mm:.2f} mm")
+        fy, fx = fit.focus_y_mm / 1e3, fit.focus_x_mm / 1e3
+        handles += ax.plot(fy, fx, "+", color="tab:red", ms=12, mew=2,
+                           label=f"focus (y, x) = ({fit.focus_y_mm:.2f}, {fit.focus_x_mm:.2f}) mm")
+        margin = 0.15
+        ax.set_xlim(min(yi.min(), fy) - margin, max(yi.max(), fy) + margin)
+        ax.set_ylim(min(xi.min(), fx) - margin, max(xi.max(), fx) + margin)
+        r = fit.residual[idx] * 1e3
+        axr.plot(y[~inl], r[~inl], ".", ms=1.5, color="0.6")
+        axr.plot(y[inl], r[inl], ".", ms=1.5, color="tab:green")
+        axr.axhline(0.0, color="tab:red", lw=0.8)
+        lim = max(5 * fit.rms_mm, 1.0)
+        axr.set_ylim(-lim, lim)
+    else:
+        ax.text(0.5, 0.5, fit.error, transform=ax.transAxes, ha="center", va="center", wrap=True,
+                fontsize=8, color="tab:red")
+    ax.legend(handles=handles, loc="lower right", fontsize=7)
+    ax.set_ylabel("x (m)")
+    ax.grid(alpha=0.3)
+    axr.set_xlabel("y (m)")
+    axr.set_ylabel("residual (mm)")
+    axr.grid(alpha=0.3)
+    ax.set_title(title or f"strip at z = {fit.z_m:g} m ({fit.method} fit)")
+    # fixed margins for the fixed 8 × 6 in layout (tight_layout costs as much as the drawing)
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.95, hspace=0.08)
+    return _save(fig, path)
+
+
+def plot_delta_x(table, path) -> Path:
+    """Fig. 15: focus Δx (mm) against z (m), with 1σ (and 2σ, thin) error bars.
+
+    Strips that could not be fitted are marked by a grey dashed line at their z.
+
+    Parameters
+    ----------
+    table : FocusTable
+    path : path-like
+        PNG to write.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    fig = _figure(7.0, 4.0)
+    ax = fig.subplots()
+    ok = [s for s in table if s.ok]
+    z = np.array([s.z_m for s in ok])
+    dx = np.array([s.delta_x_mm for s in ok])
+    sd = np.array([s.delta_x_sigma_mm for s in ok])
+    if ok:
+        ax.errorbar(z, dx, yerr=2 * sd, fmt="none", ecolor="tab:blue", elinewidth=0.8, capsize=2)
+        ax.errorbar(z, dx, yerr=sd, fmt="o-", color="tab:blue", elinewidth=2, capsize=4,
+                    label="Δx ± 1σ (thin: 2σ)")
+    failed = [s.z_m for s in table if not s.ok]
+    for i, zf in enumerate(failed):
+        ax.axvline(zf, color="0.6", ls="--", lw=0.8, label="no fit (see the table's error)" if i == 0 else None)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("z (m)")
+    ax.set_ylabel("focus Δx (mm)")
+    ax.set_title(f"focus displacement from the nominal {table.nominal_focal_length * 1e3:g} mm "
+                 f"({table.method} fit)")
+    ax.grid(alpha=0.3)
+    if ok or failed:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def save_focus_figures(table, out_dir) -> dict[str, Path]:
+    """Write ``focus_strip<i>.png`` (Fig. 14, i = 1 … the paper's strip number) for every strip and
+    ``focus_delta_x.png`` (Fig. 15) into ``out_dir``; return ``{name: path}``."""
+    out_dir = Path(out_dir)
+    paths = {}
+    for i, fit in enumerate(table, 1):
+        paths[f"strip{i}"] = plot_strip(fit, out_dir / f"focus_strip{i}.png",
+                                        title=f"strip{i}: z = {fit.z_m:g} m ({fit.method} fit)")
+    paths["delta_x"] = plot_delta_x(table, out_dir / "focus_delta_x.png")
+    return paths

@@ -1,0 +1,269 @@
+"""Triangle meshes and their acceleration structure (:class:`MeshIndex`, the Rust BVH).
+
+Frames: a mesh's vertices are in whatever frame the caller keeps them in; the collector scene is in
+the collector frame (x optical axis toward the focus, y up, z along the length, origin at the
+reflective vertex; metres).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._validate import index_array, points_array
+from ..errors import InputError, MeshError
+from .parts import Part
+
+
+@dataclass
+class TriangleMesh:
+    """An indexed triangle mesh with a part label per triangle.
+
+    Attributes
+    ----------
+    vertices : (N, 3) float64
+        Vertex positions (m).
+    triangles : (M, 3) int64
+        Vertex indices of each triangle, counter-clockwise seen from the side the normal points to.
+    parts : (M,) uint8
+        :class:`~troughscan.parts.Part` label of each triangle.
+    """
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    parts: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self):
+        self.vertices = points_array(self.vertices, "vertices")
+        self.triangles = index_array(self.triangles, "triangles", columns=3)
+        if self.triangles.shape[0] == 0:
+            raise MeshError("triangles", "mesh has no triangles")
+        if self.triangles.min() < 0 or self.triangles.max() >= self.vertices.shape[0]:
+            raise MeshError("triangles", f"indices must lie in [0, {self.vertices.shape[0] - 1}]")
+        if self.parts is None:
+            self.parts = np.zeros(self.triangles.shape[0], dtype=np.uint8)
+        self.parts = np.ascontiguousarray(self.parts, dtype=np.uint8)
+        if self.parts.shape != (self.triangles.shape[0],):
+            raise InputError("parts", f"expected shape ({self.triangles.shape[0]},), got {self.parts.shape}")
+
+    @property
+    def num_triangles(self) -> int:
+        return int(self.triangles.shape[0])
+
+    def face_normals(self) -> np.ndarray:
+        """Unit normals ``(M, 3)`` by the right-hand rule on the vertex order (zero for degenerate)."""
+        v = self.vertices
+        t = self.triangles
+        n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+        norm = np.linalg.norm(n, axis=1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(norm > 0, n / norm, 0.0)
+
+    def areas(self) -> np.ndarray:
+        """Triangle areas ``(M,)`` (m²)."""
+        v = self.vertices
+        t = self.triangles
+        return 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
+
+    def select(self, parts) -> "TriangleMesh":
+        """The sub-mesh of the triangles whose label is in ``parts`` (vertices re-indexed)."""
+        keep = np.isin(self.parts, np.asarray([int(p) for p in parts], dtype=np.uint8))
+        if not keep.any():
+            raise MeshError("parts", f"no triangle carries any of the labels {list(parts)}")
+        tri = self.triangles[keep]
+        used, inverse = np.unique(tri.ravel(), return_inverse=True)
+        return TriangleMesh(self.vertices[used], inverse.reshape(-1, 3), self.parts[keep])
+
+    @classmethod
+    def concatenate(cls, meshes) -> "TriangleMesh":
+        """Join meshes into one (vertex indices offset; no welding)."""
+        meshes = list(meshes)
+        if not meshes:
+            raise MeshError("meshes", "nothing to concatenate")
+        offsets = np.cumsum([0] + [m.vertices.shape[0] for m in meshes[:-1]])
+        return cls(
+            np.concatenate([m.vertices for m in meshes]),
+            np.concatenate([m.triangles + o for m, o in zip(meshes, offsets)]),
+            np.concatenate([m.parts for m in meshes]),
+        )
+
+    def index(self) -> "MeshIndex":
+        """Build the ray-casting / closest-point acceleration structure of this mesh."""
+        return MeshIndex(self.vertices, self.triangles)
+
+    def save(self, path) -> None:
+        """Write the mesh as binary PLY (float64 vertices, ``part`` per face); atomic."""
+        from ..io.ply import write_mesh_ply
+
+        write_mesh_ply(path, self)
+
+    @classmethod
+    def load(cls, path) -> "TriangleMesh":
+        """Read a mesh written by :meth:`save` (or any triangle PLY)."""
+        from ..io.ply import read_mesh_ply
+
+        return read_mesh_ply(path)
+
+
+@dataclass(frozen=True)
+class RayHits:
+    """Result of :meth:`MeshIndex.cast_rays`.
+
+    Attributes
+    ----------
+    t : (N,) float64
+        Distance along each ray to the nearest hit, in units of the direction's length (m for unit
+        directions); ``inf`` on a miss.
+    triangle : (N,) int64
+        Index of the triangle hit, ``-1`` on a miss.
+    normal : (N, 3) float64
+        Unit geometric normal of the triangle hit (right-hand rule on its vertex order), zero on a miss.
+    """
+
+    t: np.ndarray
+    triangle: np.ndarray
+    normal: np.ndarray
+
+    @property
+    def hit(self) -> np.ndarray:
+        return self.triangle >= 0
+
+
+class Feature(enum.IntEnum):
+    """Where on its triangle a closest point fell (:attr:`ClosestPoints.feature`)."""
+
+    NONE = -1  #: no triangle within ``max_distance``
+    FACE = 0  #: inside the face
+    EDGE = 1  #: on an edge
+    VERTEX = 2  #: on a vertex
+
+
+@dataclass(frozen=True)
+class ClosestPoints:
+    """Result of :meth:`MeshIndex.closest_points`.
+
+    Attributes
+    ----------
+    points : (N, 3) float64
+        Closest point on the mesh (m, the mesh's frame); NaN where none lies within ``max_distance``.
+    triangle : (N,) int64
+        Index of the triangle the closest point lies on; ``-1`` beyond ``max_distance``. Ties (a
+        point nearest a shared edge or vertex) go to the lowest index.
+    signed_distance : (N,) float64
+        Distance to the mesh (m), positive on the side the triangle normals point to (right-hand
+        rule on the vertex order), decided at edges and vertices by the angle-weighted
+        pseudo-normal; NaN beyond ``max_distance``. :func:`troughscan.inspect` orients its reference
+        so that the normals face the focus (+x): there positive means the measured point lies on
+        the focus side of the reference.
+    feature : (N,) int8
+        :class:`Feature` of the closest point (``-1`` beyond ``max_distance``).
+    boundary : (N,) bool
+        The closest point lies on the surface's open boundary (an edge used by one triangle, or a
+        vertex on one). Such points project off the surface: their sign is ill-defined and they
+        are usually excluded from deviation statistics.
+    """
+
+    points: np.ndarray
+    triangle: np.ndarray
+    signed_distance: np.ndarray
+    feature: np.ndarray
+    boundary: np.ndarray
+
+    @property
+    def found(self) -> np.ndarray:
+        """``(N,)`` bool: a triangle lies within ``max_distance``."""
+        return self.triangle >= 0
+
+    @property
+    def distance(self) -> np.ndarray:
+        """``(N,)`` unsigned distance (m)."""
+        return np.abs(self.signed_distance)
+
+
+class MeshIndex:
+    """A bounding-volume hierarchy over a triangle mesh (Rust, float64), built once.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float64
+        Vertex positions (m). NaN/inf rejected.
+    triangles : (M, 3) integer
+        Vertex indices. Degenerate (zero-area) triangles are kept but never hit.
+    """
+
+    def __init__(self, vertices, triangles):
+        vertices = points_array(vertices, "vertices")
+        triangles = index_array(triangles, "triangles", columns=3)
+        if triangles.shape[0] == 0:
+            raise MeshError("triangles", "mesh has no triangles")
+        from .. import _core
+
+        self._inner = _core.MeshIndex(vertices, triangles)
+        self.vertices = vertices
+        self.triangles = triangles
+
+    @property
+    def num_triangles(self) -> int:
+        return int(self.triangles.shape[0])
+
+    def nbytes(self) -> int:
+        """Bytes held by the Rust side (mesh copy plus BVH)."""
+        return int(self._inner.nbytes())
+
+    def cast_rays(self, origins, directions, *, t_max: float = np.inf) -> RayHits:
+        """Nearest hit of each ray ``origin + t·direction``, ``0 < t < t_max``.
+
+        Both faces of every triangle are hit (the test is double-sided). Rays that meet a shared
+        edge or vertex exactly hit exactly one of the triangles around it (watertight).
+        Runs in parallel with the GIL released.
+
+        Parameters
+        ----------
+        origins, directions : (N, 3) float64
+            Ray origins (m) and directions (any non-zero length; ``t`` is in units of it).
+        """
+        origins = points_array(origins, "origins", allow_empty=True)
+        directions = points_array(directions, "directions", allow_empty=True)
+        if origins.shape != directions.shape:
+            raise InputError("directions", f"shape {directions.shape} does not match origins {origins.shape}")
+        if directions.shape[0] and (np.einsum("ij,ij->i", directions, directions) == 0).any():
+            raise InputError("directions", "contains zero-length directions")
+        t, tri, normal = self._inner.cast_rays(origins, directions, float(t_max))
+        return RayHits(t, tri, normal)
+
+    def _surface(self):
+        """The closest-point structure (pseudo-normals, topology), built on first use."""
+        if getattr(self, "_surface_index", None) is None:
+            from .. import _core
+
+            self._surface_index = _core.SurfaceIndex(self._inner)
+        return self._surface_index
+
+    def closest_points(self, points, max_distance: float = np.inf) -> ClosestPoints:
+        """Closest point on the mesh of each point, with its signed distance and feature.
+
+        Exact (float64, every triangle considered), run in parallel with the GIL released;
+        the result does not depend on the number of threads. Degenerate (zero-area) triangles are
+        ignored.
+
+        Parameters
+        ----------
+        points : (N, 3) float64
+            Query points (m), in the mesh's frame.
+        max_distance : float
+            Points farther than this from every triangle get ``triangle = -1`` and NaN (m).
+            A finite bound also makes the search faster.
+
+        Returns
+        -------
+        ClosestPoints
+        """
+        from .._validate import positive
+
+        points = points_array(points, "points", allow_empty=True)
+        if max_distance != np.inf:
+            max_distance = positive(max_distance, "max_distance", allow_zero=True)
+        cp, tri, sd, feat, bnd = self._surface().closest_points(points, float(max_distance))
+        return ClosestPoints(cp, tri, sd, feat, bnd)

@@ -1,0 +1,208 @@
+"""Figures of an inspection (paper Figs. 10, 11, 16, 17): false-colour maps of the signed deviations,
+their histogram with a Gaussian fit, and where they exceed 3σ of the measurement uncertainty.
+
+The maps are *unrolled on the (z, y) plane and seen from behind* the collector, as the paper shows
+them: a viewer at the scanners (x < 0) looking toward the focus (+x) with y up has z increasing to
+the right. Points are binned into square pixels (default: about four points each, 1–10 cm) and each pixel shows the mean
+deviation of its points (mm), clipped to the display range (the statistics are not clipped); rib
+planes are marked. Matplotlib's object API with the Agg canvas, PNG files written atomically.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .._validate import points_array, positive
+from ..errors import InputError
+from ..focus.figures import _figure, _save
+
+__all__ = ["deviation_map", "deviation_histogram", "exceedance_map", "save_deviation_maps"]
+
+#: The paper's display ranges (mm): Figs. 10/16 and 11/17.
+PAPER_RANGES_MM = (20.0, 10.0)
+
+
+def _default_rib_z():
+    from ..collector.model import Collector
+
+    return Collector.paper_prototype().rib_z
+
+
+def _inputs(points_reference, deviation_m, analyzed):
+    P = points_array(points_reference, "points_reference")
+    d = np.asarray(deviation_m, dtype=np.float64)
+    if d.shape != (P.shape[0],):
+        raise InputError("deviation_m", f"expected shape ({P.shape[0]},), got {d.shape}")
+    a = np.isfinite(d) if analyzed is None else np.asarray(analyzed, dtype=bool)
+    if a.shape != d.shape:
+        raise InputError("analyzed", f"expected shape {d.shape}, got {a.shape}")
+    a = a & np.isfinite(d)
+    if not a.any():
+        raise InputError("analyzed", "no analysed point to draw")
+    return P[a], d[a] * 1e3
+
+
+def _pixel(P, pixel):
+    """The pixel size: as given, or (None) about four points per pixel, 1 cm to 10 cm."""
+    if pixel is not None:
+        return positive(pixel, "pixel")
+    area = np.ptp(P[:, 2]) * np.ptp(P[:, 1])
+    return float(np.clip(np.sqrt(4.0 * area / max(P.shape[0], 1)), 0.01, 0.10))
+
+
+def _grid(P, pixel):
+    """Pixel indices of points on the (z, y) plane and the image extent."""
+    z, y = P[:, 2], P[:, 1]
+    z0, y0 = np.floor(z.min() / pixel) * pixel, np.floor(y.min() / pixel) * pixel
+    nz = int(np.floor((z.max() - z0) / pixel)) + 1
+    ny = int(np.floor((y.max() - y0) / pixel)) + 1
+    iz = np.minimum(((z - z0) / pixel).astype(np.int64), nz - 1)
+    iy = np.minimum(((y - y0) / pixel).astype(np.int64), ny - 1)
+    return iy * nz + iz, (ny, nz), (z0, z0 + nz * pixel, y0, y0 + ny * pixel)
+
+
+def _mark_ribs(ax, rib_z, extent):
+    for k, z in enumerate(rib_z if rib_z is not None else ()):
+        if extent[0] - 0.05 <= z <= extent[1] + 0.05:
+            ax.axvline(z, color="black", lw=0.6, ls="--", alpha=0.6, label="rib" if k == 0 else None)
+
+
+def deviation_map(points_reference, deviation_m, analyzed=None, *, range_mm: float = 20.0, rib_z=None,
+                  pixel: float | None = None, title: str | None = None):
+    """False-colour map of the deviations on the (z, y) plane seen from behind.
+
+    Parameters
+    ----------
+    points_reference : (N, 3) float64
+        Points in the reference (collector) frame (m), i.e. aligned by ``T_reference_cloud``.
+    deviation_m : (N,) float64
+        Signed deviation of each point (m).
+    analyzed : (N,) bool, optional
+        Points to draw (default: finite deviations).
+    range_mm : float
+        Colour range ``[−range_mm, +range_mm]`` (mm); pixels beyond take the end colours.
+    rib_z : sequence of float, optional
+        Rib planes to mark (m); default the paper prototype's; ``()`` for none.
+    pixel : float, optional
+        Pixel size (m); default about four points per pixel, between 1 and 10 cm.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    range_mm = positive(range_mm, "range_mm")
+    P, d = _inputs(points_reference, deviation_m, analyzed)
+    pixel = _pixel(P, pixel)
+    idx, shape, extent = _grid(P, pixel)
+    n = np.bincount(idx, minlength=shape[0] * shape[1])
+    s = np.bincount(idx, weights=d, minlength=shape[0] * shape[1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        img = np.where(n > 0, s / n, np.nan).reshape(shape)
+    w = extent[1] - extent[0]
+    h = extent[3] - extent[2]
+    fig = _figure(min(16.0, 2.0 + 10.0 * w / max(w, h) * 1.2), 1.6 + 10.0 * h / max(w, h) * 1.2 * 0.9)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.set_facecolor("0.15")
+    im = ax.imshow(img, origin="lower", extent=extent, cmap="turbo", vmin=-range_mm, vmax=range_mm,
+                   interpolation="nearest", aspect="equal")
+    _mark_ribs(ax, _default_rib_z() if rib_z is None else rib_z, extent)
+    cb = fig.colorbar(im, ax=ax, extend="both", fraction=0.03, pad=0.02)
+    cb.set_label("deviation (mm)")
+    ax.set_xlabel("z (m) — seen from behind")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or f"Deviation from the reference, ±{range_mm:g} mm ({P.shape[0]:,} points, "
+                 f"{pixel * 100:g} cm pixels)")
+    fig.tight_layout()
+    return fig
+
+
+def deviation_histogram(deviation_m, analyzed=None, *, range_mm: float = 20.0, bins: int = 200):
+    """Histogram of the analysed deviations (mm) with the Gaussian of their mean and σ.
+
+    Counts beyond ``±range_mm`` are not drawn but stated in the legend (the statistics include
+    them).
+    """
+    range_mm = positive(range_mm, "range_mm")
+    d = np.asarray(deviation_m, dtype=np.float64)
+    a = np.isfinite(d) if analyzed is None else (np.asarray(analyzed, dtype=bool) & np.isfinite(d))
+    if not a.any():
+        raise InputError("analyzed", "no analysed point to draw")
+    d = d[a] * 1e3
+    mu, sigma = float(d.mean()), float(d.std())
+    fig = _figure(7.5, 4.5)
+    ax = fig.add_subplot(1, 1, 1)
+    edges = np.linspace(-range_mm, range_mm, bins + 1)
+    counts, _ = np.histogram(d, bins=edges)
+    width = edges[1] - edges[0]
+    ax.bar(edges[:-1], counts, width=width, align="edge", color="0.55", label="deviations")
+    x = np.linspace(-range_mm, range_mm, 600)
+    if sigma > 0:
+        g = d.size * width * np.exp(-0.5 * ((x - mu) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
+        ax.plot(x, g, color="C3", lw=1.5, label=f"Gaussian μ = {mu:.3f} mm, σ = {sigma:.3f} mm")
+    outside = int(np.sum(np.abs(d) > range_mm))
+    if outside:
+        ax.plot([], [], " ", label=f"{outside:,} points beyond ±{range_mm:g} mm not drawn")
+    ax.set_xlabel("deviation (mm)")
+    ax.set_ylabel("points per bin")
+    ax.set_title(f"Deviations of {d.size:,} analysed points")
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def exceedance_map(points_reference, deviation_m, analyzed=None, *, uncertainty_mm: float = 3.2, k: float = 3.0,
+                   rib_z=None, pixel: float | None = None):
+    """Where |deviation| exceeds ``k`` σ of the measurement uncertainty (§3.2.1: beyond 3σ a deviation is
+    a real deformation with 99.7 % confidence; the paper's σ ≈ 3.2 mm gives 9.6 mm).
+
+    Grey: pixels with analysed points all within ``±k σ``; red: a point above ``+k σ``; blue: below
+    ``−k σ``; purple: both.
+    """
+    uncertainty_mm = positive(uncertainty_mm, "uncertainty_mm")
+    k = positive(k, "k")
+    P, d = _inputs(points_reference, deviation_m, analyzed)
+    pixel = _pixel(P, pixel)
+    idx, shape, extent = _grid(P, pixel)
+    limit = k * uncertainty_mm
+    m = shape[0] * shape[1]
+    cover = np.bincount(idx, minlength=m) > 0
+    pos = np.bincount(idx[d > limit], minlength=m) > 0
+    neg = np.bincount(idx[d < -limit], minlength=m) > 0
+    rgb = np.full((m, 3), 0.15)
+    rgb[cover] = 0.8
+    rgb[pos & ~neg] = (0.85, 0.1, 0.1)
+    rgb[neg & ~pos] = (0.1, 0.3, 0.9)
+    rgb[pos & neg] = (0.6, 0.1, 0.7)
+    w = extent[1] - extent[0]
+    h = extent[3] - extent[2]
+    fig = _figure(min(16.0, 2.0 + 10.0 * w / max(w, h) * 1.2), 1.6 + 10.0 * h / max(w, h) * 1.2 * 0.9)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.imshow(rgb.reshape(shape + (3,)), origin="lower", extent=extent, interpolation="nearest", aspect="equal")
+    _mark_ribs(ax, _default_rib_z() if rib_z is None else rib_z, extent)
+    n_pos, n_neg = int(np.sum(d > limit)), int(np.sum(d < -limit))
+    ax.set_xlabel("z (m) — seen from behind")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"|deviation| > {k:g}σ = {limit:.1f} mm: {n_pos:,} points above (red), {n_neg:,} below (blue)")
+    fig.tight_layout()
+    return fig
+
+
+def save_deviation_maps(out_dir, points_reference, result, *, ranges_mm=PAPER_RANGES_MM, uncertainty_mm: float = 3.2,
+                        rib_z=None, pixel: float | None = None) -> list[Path]:
+    """Write the inspection figures of ``result`` (an :class:`~troughscan.inspection.InspectionResult`)
+    for the aligned points into ``out_dir``: ``deviation_map_{R}mm.png`` for each range,
+    ``deviation_histogram.png`` and ``deviation_3sigma.png``. Returns the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for r in ranges_mm:
+        fig = deviation_map(points_reference, result.deviation, result.analyzed, range_mm=r, rib_z=rib_z, pixel=pixel)
+        paths.append(_save(fig, out / f"deviation_map_{r:g}mm.png"))
+    fig = deviation_histogram(result.deviation, result.analyzed, range_mm=max(ranges_mm))
+    paths.append(_save(fig, out / "deviation_histogram.png"))
+    fig = exceedance_map(points_reference, result.deviation, result.analyzed, uncertainty_mm=uncertainty_mm,
+                         rib_z=rib_z, pixel=pixel)
+    paths.append(_save(fig, out / "deviation_3sigma.png"))
+    return paths

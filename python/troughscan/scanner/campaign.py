@@ -1,0 +1,208 @@
+"""The scan campaign: stations, their true and approximate poses, and the simulated scans.
+
+The paper's campaign (§3.1): 12 stations, one above and one below the vertex in each of the six
+bays between ribs, about 5 m behind the rear surface; upper ones 3.6 m above the floor on a
+scaffold, lower ones 1.6 m on a tripod. Scanner upright and level, heading arbitrary.
+
+Frames: a station's pose is ``T_world_scan`` (scanner frame → collector/world frame). The scanner
+frame has z up; the world has y up, so the pose's rotation maps scanner z to world y.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from .._validate import positive
+from ..errors import InputError
+from ..geometry.mesh import MeshIndex, TriangleMesh
+from ..geometry.parts import Part
+from .scan import Scan, ScanTruth
+from .instrument import Scanner
+from ..geometry.transforms import make, rotation_about_axis
+
+#: Scanner frame → world axes for a level scanner at heading 0: x→x, y→−z, z→y (right-handed).
+R_WORLD_SCAN_LEVEL = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def level_pose(origin_world, heading_rad: float) -> np.ndarray:
+    """``T_world_scan`` of an upright, level scanner at ``origin_world`` turned by ``heading_rad``
+    about the world vertical (y)."""
+    R = rotation_about_axis([0.0, 1.0, 0.0], heading_rad) @ R_WORLD_SCAN_LEVEL
+    return make(R, np.asarray(origin_world, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class PoseError:
+    """How far a field crew's approximate station poses are from the truth (1σ).
+
+    Attributes
+    ----------
+    translation : float
+        Per-axis position error (m); the paper's manual pre-alignment: centimetres.
+    heading_deg : float
+        Error about the vertical (degrees).
+    tilt_deg : float
+        Error of the levelling about the two horizontal axes (degrees).
+    """
+
+    translation: float = 0.03
+    heading_deg: float = 1.0
+    tilt_deg: float = 0.1
+
+    def perturb(self, T_world_scan: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        dR = (rotation_about_axis([0, 1, 0], math.radians(self.heading_deg) * rng.standard_normal())
+              @ rotation_about_axis([1, 0, 0], math.radians(self.tilt_deg) * rng.standard_normal())
+              @ rotation_about_axis([0, 0, 1], math.radians(self.tilt_deg) * rng.standard_normal()))
+        out = T_world_scan.copy()
+        out[:3, :3] = dR @ T_world_scan[:3, :3]
+        out[:3, 3] = T_world_scan[:3, 3] + self.translation * rng.standard_normal(3)
+        return out
+
+
+@dataclass(frozen=True)
+class Station:
+    """One scanner set-up: its name, true pose and the approximate pose a crew would know."""
+
+    name: str
+    T_world_scan: np.ndarray
+    T_world_scan_approx: np.ndarray
+
+    @property
+    def origin(self) -> np.ndarray:
+        return self.T_world_scan[:3, 3].copy()
+
+
+#: Peak bytes per grid pixel while one scan is simulated (grid hits, tiles, outputs, truth).
+BYTES_PER_PIXEL = 140
+
+
+def _check_memory(scanner: Scanner) -> None:
+    """Refuse a scan that cannot fit in memory, instead of letting the process be killed."""
+    import os
+
+    need = scanner.points_per_scan * BYTES_PER_PIXEL
+    try:
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return
+    if need > 0.8 * avail:
+        raise InputError("scanner", f"one scan at resolution 1/{scanner.resolution} ({scanner.points_per_scan:,} rays) "
+                                    f"needs about {need / 2**30:.1f} GiB, but only {avail / 2**30:.1f} GiB of memory is "
+                                    "available: crop elevation_range or use a coarser resolution")
+
+
+@dataclass
+class Campaign:
+    """Stations plus the scanner used at each.
+
+    Attributes
+    ----------
+    stations : list of Station
+    scanner : Scanner
+    """
+
+    stations: list
+    scanner: Scanner = field(default_factory=Scanner.focus3d_120s)
+
+    @classmethod
+    def paper(cls, collector, scanner: Optional[Scanner] = None, *, distance_behind: float = 5.0,
+              upper_height: float = 3.6, lower_height: float = 1.6, pose_error: PoseError = PoseError(),
+              seed: int = 0) -> "Campaign":
+        """The 12 stations of the paper (§3.1).
+
+        Stations are numbered bay by bay from z = −5 to z = +5, upper before lower: scan 1 is the
+        upper station of the first bay, scan 2 the lower one (the paper's reference scan).
+
+        Parameters
+        ----------
+        collector : Collector
+        distance_behind : float
+            Horizontal distance from the rear surface at the scanner's height to the scanner (m).
+        upper_height, lower_height : float
+            Scanner centre above the floor (m).
+        pose_error : PoseError
+            Spread of the approximate poses.
+        seed : int
+            Draws the headings and the approximate-pose errors.
+        """
+        distance_behind = positive(distance_behind, "distance_behind")
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5CA7]))
+        floor_y = -float(collector.vertex_height)
+        ribs = sorted(collector.rib_z)
+        bays = [(a + b) / 2 for a, b in zip(ribs[:-1], ribs[1:])]
+        stations = []
+        for k, z in enumerate(bays):
+            for level, h in (("upper", upper_height), ("lower", lower_height)):
+                y = floor_y + positive(h, f"{level}_height")
+                if abs(y) >= collector.aperture / 2:
+                    raise InputError(f"{level}_height", "station is not behind the shell")
+                x_rear = float(collector.surface_x(y)) - collector.rear_offset
+                heading = rng.uniform(-math.pi, math.pi)
+                T = level_pose([x_rear - distance_behind, y, z], heading)
+                stations.append(Station(f"scan_{len(stations) + 1:02d}", T, pose_error.perturb(T, rng)))
+        return cls(stations, scanner or Scanner.focus3d_120s())
+
+    def __len__(self) -> int:
+        return len(self.stations)
+
+    def simulate(self, scene: TriangleMesh, *, seed: int = 0, corner_z: Sequence[float] = (),
+                 index: Optional[MeshIndex] = None, progress: Optional[Callable[[int, int], None]] = None,
+                 stations: Optional[Sequence[int]] = None) -> list:
+        """Scan ``scene`` from every station.
+
+        Parameters
+        ----------
+        scene : TriangleMesh
+            The scene in the world (collector) frame, with part labels.
+        seed : int
+            Same seed → bit-identical scans, for any number of threads.
+        corner_z : sequence of float
+            z of the rib planes where rib/shell corners produce multipath outliers.
+        index : MeshIndex, optional
+            A prebuilt index of ``scene`` (reused across calls).
+        progress : callable(done, total), optional
+        stations : sequence of int, optional
+            0-based subset of stations to scan.
+
+        Returns
+        -------
+        list of Scan
+            Points in each scanner's frame, ``T_world_scan`` set to the *approximate* pose (what a
+            crew knows), ground truth (true pose included) in ``scan.truth``.
+        """
+        _check_memory(self.scanner)
+        index = index or scene.index()
+        if index.num_triangles != scene.num_triangles:
+            raise InputError("index", "was not built from this scene")
+        sc = self.scanner
+        materials = sc.materials_for_core()
+        grid = sc.core_grid()
+        chosen = list(range(len(self.stations))) if stations is None else [int(s) for s in stations]
+        offsets_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x0FF5]))
+        offsets = offsets_rng.uniform(-1.0, 1.0, len(self.stations)) * sc.errors.range_offset_max
+        scans = []
+        for done, k in enumerate(chosen):
+            st = self.stations[k]
+            model = sc.errors.to_core(quality=sc.quality, range_offset=offsets[k], corner_z=corner_z)
+            out = index._inner.simulate_scan(scene.parts, materials, list(st.origin),
+                                             np.ascontiguousarray(st.T_world_scan[:3, :3]), grid, model,
+                                             int(seed) & 0xFFFFFFFFFFFFFFFF, k)
+            truth = ScanTruth(point_world=out["true_point"], part=scene.parts[out["triangle"]],
+                              triangle=out["triangle"], incidence=out["incidence"], range=out["true_range"],
+                              flags=out["flags"], T_world_scan=st.T_world_scan.copy(),
+                              range_offset=float(offsets[k]))
+            scans.append(Scan(points=out["points"], T_world_scan=st.T_world_scan_approx.copy(),
+                              row=np.asarray(out["row"], dtype=np.int32), col=np.asarray(out["col"], dtype=np.int32),
+                              intensity=out["intensity"], name=st.name, grid_shape=sc.grid_shape, truth=truth))
+            if progress is not None:
+                progress(done + 1, len(chosen))
+        return scans
+
+    def to_dict(self) -> dict:
+        return {"stations": [{"name": s.name, "T_world_scan": s.T_world_scan.tolist(),
+                              "T_world_scan_approx": s.T_world_scan_approx.tolist()} for s in self.stations],
+                "scanner": self.scanner.to_dict()}
