@@ -30,7 +30,8 @@ from __future__ import annotations
 import uuid
 import numpy as np
 
-from ..errors import FileFormatError
+from ..errors import FileFormatError, InputError
+from ..geometry.transforms import matrix_to_quaternion, quaternion_to_matrix
 from ..scanner.scan import Scan
 from ._atomic import atomic_path
 from ._common import (check_readable, check_stride, make_scan, normalise_color, normalise_intensity, point_properties,
@@ -205,7 +206,10 @@ def _pose(path, scan, prefix) -> np.ndarray:
         rot = _child(pose, "rotation")
         if rot is not None:
             q = [_number(rot, k, d) for k, d in (("w", 1.0), ("x", 0.0), ("y", 0.0), ("z", 0.0))]
-            T[:3, :3] = quaternion_to_matrix(q, path)
+            try:
+                T[:3, :3] = quaternion_to_matrix(q)
+            except InputError as exc:
+                raise FileFormatError(path, f"pose rotation quaternion {q} is not a rotation") from None
         tr = _child(pose, "translation")
         if tr is not None:
             T[:3, 3] = [_number(tr, k, 0.0) for k in "xyz"]
@@ -394,41 +398,6 @@ def _narrow(values: np.ndarray, node) -> np.ndarray:
 # pose helpers
 
 
-def quaternion_to_matrix(q, path=None) -> np.ndarray:
-    """3×3 rotation matrix of a quaternion ``(w, x, y, z)`` (normalised first; Hamilton convention)."""
-    q = np.asarray(q, dtype=np.float64)
-    norm = np.linalg.norm(q)
-    if not np.isfinite(norm) or norm < 1e-12:
-        raise FileFormatError(path, f"pose rotation quaternion {q.tolist()} is not a rotation")
-    w, x, y, z = q / norm
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion ``(w, x, y, z)``, ``w ≥ 0``, of a 3×3 rotation matrix (Shepperd's method)."""
-    R = np.asarray(R, dtype=np.float64)
-    tr = np.trace(R)
-    if tr > 0:
-        s = 2.0 * np.sqrt(1.0 + tr)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    q = np.asarray(q)
-    q /= np.linalg.norm(q)
-    return -q if q[0] < 0 else q
-
-
 # --------------------------------------------------------------------------------------------------
 # writing
 
@@ -555,8 +524,6 @@ def _write_scan(imf, data3d, scan: Scan, chunk: int) -> None:
         row = np.asarray(scan.row, dtype=np.int64)
         col = np.asarray(scan.col, dtype=np.int64)
         if n and (row.min() < 0 or col.min() < 0):
-            from ..errors import InputError
-
             raise InputError("scans", f"scan {scan.name!r} has negative row/column indices")
         if scan.grid_shape is not None:
             rows, cols = int(scan.grid_shape[0]), int(scan.grid_shape[1])
@@ -590,9 +557,7 @@ def _write_scan(imf, data3d, scan: Scan, chunk: int) -> None:
             if arr.dtype.itemsize >= 8:
                 lo_v, hi_v = (int(arr.min()), int(arr.max())) if n else (0, 0)
                 if hi_v > np.iinfo(np.int64).max:
-                    from ..errors import InputError
-
-                    raise InputError("scans", f"property {name!r} does not fit E57's 64-bit integers")
+                            raise InputError("scans", f"property {name!r} does not fit E57's 64-bit integers")
             else:
                 info = np.iinfo(arr.dtype)
                 lo_v, hi_v = int(info.min), int(info.max)
@@ -638,5 +603,4 @@ def e57_scan_names(path) -> list[str]:
         imf.close()
 
 
-__all__ = ["read_e57", "write_e57", "e57_read_bytes", "e57_scan_names", "quaternion_to_matrix",
-           "matrix_to_quaternion", "NAMESPACE_URI"]
+__all__ = ["read_e57", "write_e57", "e57_read_bytes", "e57_scan_names", "NAMESPACE_URI"]

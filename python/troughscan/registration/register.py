@@ -42,7 +42,7 @@ from .._validate import finite_rows, positive
 from ..errors import ConvergenceError, InputError
 from .icp import IcpResult, IcpTarget, columns_wrap, icp
 from ..scanner.scan import Scan
-from ..geometry.transforms import apply, in_box, invert
+from ..geometry.transforms import apply, exp_twist, in_box, invert, skew
 
 SCHEMES = ("multiview", "star")
 
@@ -300,24 +300,6 @@ def _spanning_parents(ov: np.ndarray, reference: int, min_overlap: float) -> dic
 # Multi-view refinement
 
 
-def _skew(v) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def _exp(delta: np.ndarray) -> np.ndarray:
-    w = delta[:3]
-    th = float(np.linalg.norm(w))
-    K = _skew(w)
-    if th < 1e-8:
-        R = np.eye(3) + K + 0.5 * K @ K
-    else:
-        R = np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th ** 2 * (K @ K)
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = delta[3:]
-    return T
-
-
 def _multiview(prep: list, poses: list, edges: list, reference: int, *, max_correspondence_distance: float,
                max_iterations: int, rotation_eps: float, translation_eps: float, kernel: str):
     """Simultaneous point-to-plane refinement of all poses (reference fixed).
@@ -350,7 +332,7 @@ def _multiview(prep: list, poses: list, edges: list, reference: int, *, max_corr
             s = Rj @ prep[j].target.center + poses[j][:3, 3] - w0
             B = np.zeros((6, 6))
             B[:3, :3] = Rj
-            B[:3, 3:] = _skew(s) @ Rj
+            B[:3, 3:] = skew(s) @ Rj
             B[3:, 3:] = Rj
             A = B @ A_t @ B.T
             b = B @ b_t
@@ -377,7 +359,7 @@ def _multiview(prep: list, poses: list, edges: list, reference: int, *, max_corr
         step_r = step_t = 0.0
         for k in free:
             d = delta[6 * col[k]: 6 * col[k] + 6]
-            poses[k] = Tw @ _exp(d) @ Tw_inv @ poses[k]
+            poses[k] = Tw @ exp_twist(d) @ Tw_inv @ poses[k]
             # motion of the scan's data centre
             c = poses[k][:3, 3] - w0
             step_r = max(step_r, float(np.linalg.norm(d[:3])))
