@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from .loads import Dent, FocalLengthChange, LoadCase, Torsion
 from ..report.paper import NOMINAL_FOCAL_LENGTH_MM, TABLE_6
+from .loads import Dent, FocalLengthChange, LoadCase, Torsion
 
 
 def table_6_focal_knots(collector_length: float = 12.0) -> tuple:

@@ -15,7 +15,8 @@ A point of the structure is described by its *surface coordinates* ``(y_s, z, h)
 ``−t − rib_depth ≤ h`` on a rib). :meth:`Collector.mesh` builds every structure vertex as
 ``P(y_s) + h·n(y_s)``, so these coordinates are exact for the mesh's reference vertices.
 
-The scene mesh (:meth:`Collector.mesh`) and its part labels (:class:`~troughscan.parts.Part`):
+The scene mesh (:meth:`Collector.mesh`: the structure from :mod:`.meshing`, the room from
+:mod:`.room`) and its part labels (:class:`~troughscan.parts.Part`):
 
 - ``REFLECTIVE`` — the reflective face, normals toward the focus (+x side).
 - ``REAR`` — the rear face (offset by film + metal along −n, the face the scanners see; normals
@@ -36,31 +37,20 @@ opposite directions). The room box is welded and closed too, oriented inward.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, ClassVar
 
 import numpy as np
 
 from .._validate import finite, points_array, positive
+from ..defaults import FILM_THICKNESS_M, FOCAL_LENGTH_M, METAL_THICKNESS_M
 from ..errors import InputError
 from ..geometry.mesh import TriangleMesh
-from ..geometry.parts import Part
+from . import meshing
+from .meshing import DEFAULT_RESOLUTION, MAX_TRIANGLES
+from .room import DEFAULT_FEATURES, DEFAULT_ROOM_TILE, check_room, feature_boxes, room_mesh
 
-#: Default largest shell grid spacing (m): across the aperture (y), along the length (z).
-DEFAULT_RESOLUTION = (0.02, 0.05)
-#: Default edge length of the room's tiles (m).
-DEFAULT_ROOM_TILE = 1.0
-#: Refuse to build meshes larger than this (a resolution typo should not exhaust memory).
-MAX_TRIANGLES = 50_000_000
-
-# (x_min, x_max, z_min, z_max, height above the floor), metres. Two floor-to-ceiling pillars and a
-# cabinet behind the scanner stations, placed asymmetrically in z so that the room fixes z.
-_DEFAULT_FEATURES = (
-    (-8.4, -8.0, -7.2, -6.8, 100.0),
-    (-8.4, -8.0, 2.8, 3.2, 100.0),
-    (-8.0, -7.2, 5.0, 6.2, 1.2),
-)
+__all__ = ["Collector", "DEFAULT_RESOLUTION", "DEFAULT_ROOM_TILE", "MAX_TRIANGLES"]
 
 
 @dataclass(frozen=True)
@@ -103,19 +93,19 @@ class Collector:
         reaches it is a pillar). Default: two pillars and a cabinet behind the scanner stations.
     """
 
-    focal_length: float = 1.710
+    focal_length: float = FOCAL_LENGTH_M
     length: float = 12.0
     aperture: float = 5.77
     rib_z: tuple = (-6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0)
     rib_depth: float = 0.25
     rib_thickness: float = 0.010
-    film_thickness: float = 0.0001
-    metal_thickness: float = 0.0015
+    film_thickness: float = FILM_THICKNESS_M
+    metal_thickness: float = METAL_THICKNESS_M
     vertex_height: float = 3.2
     room_x: tuple = (-9.0, 6.0)
     room_z: tuple = (-10.0, 10.0)
     ceiling_height: float = 8.7
-    room_features: tuple = field(default=_DEFAULT_FEATURES)
+    room_features: tuple = field(default=DEFAULT_FEATURES)
 
     DEFAULT_RESOLUTION: ClassVar[tuple] = DEFAULT_RESOLUTION
 
@@ -128,7 +118,7 @@ class Collector:
         set_("rib_z", _sorted_floats(self.rib_z, "rib_z"))
         set_("room_x", _interval(self.room_x, "room_x"))
         set_("room_z", _interval(self.room_z, "room_z"))
-        set_("room_features", _features(self.room_features))
+        set_("room_features", feature_boxes(self.room_features))
         half_l = 0.5 * self.length
         if self.rib_z and (self.rib_z[0] < -half_l or self.rib_z[-1] > half_l):
             raise InputError("rib_z", f"every rib must lie within the shell, [{-half_l}, {half_l}] m; "
@@ -142,7 +132,7 @@ class Collector:
         if self.rear_offset + self.rib_depth >= 2.0 * self.focal_length:
             raise InputError("rib_depth", "rear offset + rib depth must be below the vertex curvature "
                              f"radius 2f = {2 * self.focal_length} m")
-        self._check_room()
+        check_room(self)
 
     # ------------------------------------------------------------------ constructors, I/O
     @classmethod
@@ -281,10 +271,7 @@ class Collector:
         equal intervals no longer than dz, and each rib into one); ``n_z`` the number of z
         intervals.
         """
-        dy_req, dz_req = _resolution(resolution, self)
-        n_y = 2 * math.ceil(self.aperture / (2.0 * dy_req) - 1e-9)
-        zs, _ = self._z_grid(dz_req)
-        return self.aperture / n_y, dz_req, n_y, zs.size - 1
+        return meshing.resolution_spacing(self, resolution)
 
     def chordal_error(self, resolution=None) -> float:
         """Largest distance between the meshed and the analytic reflective surface (m).
@@ -331,118 +318,13 @@ class Collector:
             ``include_room`` True and False, which is the order a
             :class:`~troughscan.loads.NodalDisplacement` must follow.
         """
-        dy, dz, n_y, n_z = self.resolution_spacing(resolution)
-        n_depth = max(1, math.ceil(self.rib_depth / dz - 1e-9))
-        est = 4 * n_y * n_z + (len(self.rib_z) * 4 * n_y * (n_depth + 1) if include_ribs else 0)
-        if est > MAX_TRIANGLES:
-            raise InputError("resolution", f"{resolution!r} would make about {est:.3g} triangles "
-                             f"(limit {MAX_TRIANGLES:.3g})")
-        V, T, P = self._structure(n_y, dz, n_depth, include_ribs)
-        if load is not None:
-            if not callable(getattr(load, "displacement", None)):
-                raise InputError("load", "expected a LoadCase or a displacement field from "
-                                 f"troughscan.loads, got {type(load).__name__}")
-            u = np.asarray(load.displacement(V, self), dtype=np.float64)
-            if u.shape != V.shape or not np.isfinite(u).all():
-                raise InputError("load", f"displacement must be finite with shape {V.shape}")
-            V = V + u
+        V, T, P = meshing.structure(self, resolution, load, include_ribs)
         if include_room:
-            room_tile = positive(room_tile, "room_tile")
-            RV, RT, RP = self._room(room_tile)
+            RV, RT, RP = room_mesh(self, positive(room_tile, "room_tile"))
             T = np.concatenate([T, RT + V.shape[0]])
             V = np.concatenate([V, RV])
             P = np.concatenate([P, RP])
         return TriangleMesh(V, T, P)
-
-    # ------------------------------------------------------------------ internals
-    def _z_grid(self, dz: float) -> tuple[np.ndarray, np.ndarray]:
-        """Grid z values (m) and, per rib, the index of its ``z_lo`` line (``z_hi`` is the next)."""
-        half_l = 0.5 * self.length
-        planes = self.rib_planes
-        breaks = np.unique(np.concatenate([[-half_l, half_l], planes.ravel()]))
-        rib_lo = set(planes[:, 0].tolist())
-        pieces = [breaks[:1]]
-        for a, b in zip(breaks[:-1], breaks[1:]):
-            n = 1 if a in rib_lo else max(1, math.ceil((b - a) / dz - 1e-9))
-            pieces.append(np.linspace(a, b, n + 1)[1:])
-        zs = np.concatenate(pieces)
-        return zs, np.searchsorted(zs, planes[:, 0])
-
-    def _structure(self, n_y: int, dz: float, n_depth: int, include_ribs: bool):
-        """Welded vertices, triangles and labels of shell + ribs (reference shape)."""
-        ys = np.linspace(-0.5 * self.aperture, 0.5 * self.aperture, n_y + 1)
-        zs, rib_j = self._z_grid(dz)
-        ny1, nz1 = ys.size, zs.size
-        nrm = self.surface_normal(ys)[:, :2]
-        prof = np.column_stack([self.surface_x(ys), ys])  # reflective profile P(y) in (x, y)
-        t = self.rear_offset
-        n_ribs = len(rib_j) if include_ribs else 0
-        n_grid = ny1 * nz1
-        n_layer = ny1 * n_depth
-        V = np.empty((2 * n_grid + 2 * n_ribs * n_layer, 3))
-        grid = V[: 2 * n_grid].reshape(2, ny1, nz1, 3)
-        for face, section in enumerate((prof, prof - t * nrm)):  # reflective, rear
-            grid[face, :, :, :2] = section[:, None, :]
-            grid[face, :, :, 2] = zs[None, :]
-        R = np.arange(n_grid).reshape(ny1, nz1)
-        B = R + n_grid
-        depth = t + self.rib_depth * np.arange(1, n_depth + 1) / n_depth  # (n_depth,)
-        layers = prof[:, None, :] - depth[None, :, None] * nrm[:, None, :]  # (ny1, n_depth, 2)
-
-        tris, labels = [], []
-
-        def add(idx, flip, part, keep=None):
-            tri = _grid_triangles(idx, flip, keep)
-            tris.append(tri)
-            labels.append(np.full(tri.shape[0], int(part), dtype=np.uint8))
-
-        # Orientation: a grid (a, b) of vertex ids gets normals along ∂a × ∂b. With the tangent
-        # τ(y) = (y/2f, 1, 0)/s: τ × e_z = +n, n × e_z = −τ, τ × n = −e_z.
-        add(R, False, Part.REFLECTIVE)
-        under_rib = np.ones((ny1 - 1, nz1 - 1), dtype=bool)
-        under_rib[:, rib_j[:n_ribs]] = False
-        add(B, True, Part.REAR, keep=under_rib)
-        add(np.stack([B[0], R[0]]), False, Part.REAR)  # rim y = −W/2, normal −τ
-        add(np.stack([B[-1], R[-1]]), True, Part.REAR)  # rim y = +W/2, normal +τ
-        add(np.column_stack([B[:, 0], R[:, 0]]), False, Part.REAR)  # end z = −L/2, normal −z
-        add(np.column_stack([B[:, -1], R[:, -1]]), True, Part.REAR)  # end z = +L/2, normal +z
-
-        base = 2 * n_grid
-        for r in range(n_ribs):
-            sides = []
-            for j in (rib_j[r], rib_j[r] + 1):
-                ids = base + np.arange(n_layer).reshape(ny1, n_depth)
-                V[base: base + n_layer, :2] = layers.reshape(-1, 2)
-                V[base: base + n_layer, 2] = zs[j]
-                base += n_layer
-                sides.append(np.column_stack([B[:, j], ids]))  # (ny1, n_depth+1), depth along −n
-            lo, hi = sides
-            add(lo, True, Part.RIB)  # τ × (−n) = +z, flipped to −z
-            add(hi, False, Part.RIB)
-            add(np.column_stack([lo[:, -1], hi[:, -1]]), True, Part.RIB)  # outer rim, −n
-            add(np.column_stack([lo[0], hi[0]]), True, Part.RIB)  # end cap y = −W/2, (−n) × z = +τ → −τ
-            add(np.column_stack([lo[-1], hi[-1]]), False, Part.RIB)  # end cap y = +W/2, +τ
-        return V, np.concatenate(tris), np.concatenate(labels)
-
-    def _room(self, tile: float):
-        """Vertices, triangles and labels of the room box (inward) and its features (outward)."""
-        y_floor = -self.vertex_height
-        y_ceil = self.ceiling_height - self.vertex_height
-        lo = np.array([self.room_x[0], y_floor, self.room_z[0]])
-        hi = np.array([self.room_x[1], y_ceil, self.room_z[1]])
-        V, T, is_floor = _box(lo, hi, tile, inward=True, skip=())
-        parts = [np.where(is_floor, int(Part.FLOOR), int(Part.WALL)).astype(np.uint8)]
-        verts, tris, n = [V], [T], V.shape[0]
-        for x0, x1, z0, z1, height in self.room_features:
-            top = min(y_floor + height, y_ceil)
-            skip = ("y-",) if top < y_ceil else ("y-", "y+")
-            FV, FT, _ = _box(np.array([x0, y_floor, z0]), np.array([x1, top, z1]), tile,
-                             inward=False, skip=skip)
-            verts.append(FV)
-            tris.append(FT + n)
-            parts.append(np.full(FT.shape[0], int(Part.WALL), dtype=np.uint8))
-            n += FV.shape[0]
-        return np.concatenate(verts), np.concatenate(tris), np.concatenate(parts)
 
     def structure_extent(self) -> np.ndarray:
         """``[[x_min, y_min], [x_max, y_max]]`` of the structure's cross-section (m)."""
@@ -452,91 +334,8 @@ class Collector:
         pts = np.concatenate([prof, outer])
         return np.stack([pts.min(axis=0), pts.max(axis=0)])
 
-    def _check_room(self) -> None:
-        (x_min, y_min), (x_max, y_max) = self.structure_extent()
-        half_l = 0.5 * self.length
-        if y_min <= -self.vertex_height:
-            raise InputError("vertex_height", f"the structure reaches y = {y_min:.4f} m, below the "
-                             f"floor at y = {-self.vertex_height} m")
-        if y_max >= self.ceiling_height - self.vertex_height:
-            raise InputError("ceiling_height", f"the structure reaches {y_max + self.vertex_height:.4f} m "
-                             "above the floor, above the ceiling")
-        if not (self.room_x[0] < x_min and x_max < self.room_x[1]):
-            raise InputError("room_x", f"the room {self.room_x} must contain the structure, "
-                             f"x from {x_min:.4f} to {x_max:.4f} m")
-        if not (self.room_z[0] < -half_l and half_l < self.room_z[1]):
-            raise InputError("room_z", f"the room {self.room_z} must contain the shell, z from "
-                             f"{-half_l} to {half_l} m")
-        for i, (x0, x1, z0, z1, _) in enumerate(self.room_features):
-            if not (self.room_x[0] <= x0 and x1 <= self.room_x[1] and self.room_z[0] <= z0
-                    and z1 <= self.room_z[1]):
-                raise InputError("room_features", f"feature {i} lies outside the room")
-            if x0 < x_max and x1 > x_min and z0 < half_l and z1 > -half_l:
-                raise InputError("room_features", f"feature {i} intersects the collector")
-
 
 # ---------------------------------------------------------------------- helpers
-def _grid_triangles(idx: np.ndarray, flip: bool, keep: np.ndarray | None = None) -> np.ndarray:
-    """Two triangles per cell of a structured grid of vertex ids ``idx`` (A+1, B+1).
-
-    Normals follow ``∂a × ∂b`` (a the first grid axis), reversed if ``flip``; ``keep`` (A, B) bool
-    selects cells."""
-    v00, v10, v11, v01 = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
-    if keep is not None:
-        v00, v10, v11, v01 = v00[keep], v10[keep], v11[keep], v01[keep]
-    first = np.stack([v00, v10, v11], axis=-1).reshape(-1, 3)
-    second = np.stack([v00, v11, v01], axis=-1).reshape(-1, 3)
-    tri = np.concatenate([first, second])
-    return tri[:, [0, 2, 1]] if flip else tri
-
-
-def _box(lo: np.ndarray, hi: np.ndarray, tile: float, *, inward: bool, skip=()):
-    """A welded axis-aligned box tiled into cells no larger than ``tile``.
-
-    Returns vertices, triangles and a per-triangle flag "on the y− face". Faces named ``"x-"``,
-    ``"y+"``… in ``skip`` are left out. Normals point out of the box, or into it if ``inward``."""
-    axes = [np.linspace(lo[k], hi[k], max(1, math.ceil((hi[k] - lo[k]) / tile - 1e-9)) + 1)
-            for k in range(3)]
-    verts, tris, floor, n = [], [], [], 0
-    for k in range(3):
-        a, b = (k + 1) % 3, (k + 2) % 3  # e_a × e_b = e_k
-        for side, value in (("-", lo[k]), ("+", hi[k])):
-            if "xyz"[k] + side in skip:
-                continue
-            ga, gb = np.meshgrid(axes[a], axes[b], indexing="ij")
-            P = np.empty(ga.shape + (3,))
-            P[..., a], P[..., b], P[..., k] = ga, gb, value
-            idx = n + np.arange(ga.size).reshape(ga.shape)
-            outward_is_plus = side == "+"
-            tri = _grid_triangles(idx, flip=(outward_is_plus == inward))
-            verts.append(P.reshape(-1, 3))
-            tris.append(tri)
-            floor.append(np.full(tri.shape[0], k == 1 and side == "-"))
-            n += ga.size
-    V = np.concatenate(verts)
-    # Faces share their edge coordinates bit for bit (same linspace per axis): weld exactly.
-    V, inverse = np.unique(V, axis=0, return_inverse=True)
-    T = inverse.reshape(-1)[np.concatenate(tris)]
-    return V, T, np.concatenate(floor)
-
-
-def _resolution(resolution, collector: Collector) -> tuple[float, float]:
-    if resolution is None:
-        return DEFAULT_RESOLUTION
-    if np.ndim(resolution) == 0:
-        h = positive(resolution, "resolution")
-        dy, dz = h, h
-    else:
-        values = list(np.asarray(resolution, dtype=object).ravel())
-        if len(values) != 2:
-            raise InputError("resolution", f"expected a spacing or (dy, dz) in metres, got {resolution!r}")
-        dy, dz = positive(values[0], "resolution"), positive(values[1], "resolution")
-    if dy > collector.aperture or dz > collector.length:
-        raise InputError("resolution", f"spacing {(dy, dz)} m exceeds the shell ({collector.aperture}, "
-                         f"{collector.length}) m")
-    return dy, dz
-
-
 def _sorted_floats(values: Any, name: str) -> tuple:
     try:
         arr = np.asarray(values, dtype=np.float64).reshape(-1)
@@ -557,23 +356,3 @@ def _interval(values: Any, name: str) -> tuple:
     if not lo < hi:
         raise InputError(name, f"expected min < max, got {values!r}")
     return (lo, hi)
-
-
-def _features(values: Any) -> tuple:
-    out = []
-    try:
-        items = list(values)
-    except TypeError:
-        raise InputError("room_features", f"expected a sequence of boxes, got {values!r}") from None
-    for i, item in enumerate(items):
-        try:
-            x0, x1, z0, z1, height = (float(v) for v in item)
-        except (TypeError, ValueError):
-            raise InputError("room_features", f"feature {i}: expected (x_min, x_max, z_min, z_max, "
-                             f"height), got {item!r}") from None
-        if not all(map(math.isfinite, (x0, x1, z0, z1, height))) or not (x0 < x1 and z0 < z1
-                                                                            and height > 0):
-            raise InputError("room_features", f"feature {i}: need finite x_min < x_max, z_min < z_max, "
-                             f"height > 0, got {item!r}")
-        out.append((x0, x1, z0, z1, height))
-    return tuple(out)
