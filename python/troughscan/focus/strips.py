@@ -30,7 +30,6 @@ the table are in millimetres with ``_mm`` in their names.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import json
@@ -48,8 +47,7 @@ from ..io._atomic import write_text_atomic
 from ..geometry.parts import Part
 
 __all__ = [
-    "PAPER_STRIP_Z", "FocusTable", "StripFit", "add_focus_subcommand", "focus_correction",
-    "parabola_focus", "run_focus_cli", "strip_focus",
+    "PAPER_STRIP_Z", "FocusTable", "StripFit", "focus_correction", "parabola_focus", "strip_focus",
 ]
 
 #: Centres of the paper's eight strips along the collector (m): strip1 … strip8 (§4.1.2, Fig. 13).
@@ -722,70 +720,3 @@ def _failed(row: StripFit, message: str) -> StripFit:
     out.inlier = np.zeros(row.strip_y.size, dtype=bool)
     out.outliers_removed = 0
     return out
-
-
-# --------------------------------------------------------------------------------------------------
-# CLI (hooked into ``troughscan`` by troughscan.cli)
-# --------------------------------------------------------------------------------------------------
-
-def _float_list(text: str) -> tuple[float, ...]:
-    try:
-        values = tuple(float(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
-    if not values:
-        raise argparse.ArgumentTypeError("expected at least one number")
-    return values
-
-
-def add_focus_subcommand(subparsers) -> argparse.ArgumentParser:
-    """Add ``troughscan focus CLOUD.ply --out DIR …`` to an argparse ``subparsers`` object."""
-    p = subparsers.add_parser(
-        "focus", help="strip parabola fits: focus and focal length along the collector (Table 6)",
-        description="Cut strips across a cloud in the collector frame (x optical axis, y up, z "
-                    "along; metres), fit a parabola to each and write DIR/focus.json, "
-                    "DIR/focus.csv and PNG figures.")
-    p.add_argument("cloud", metavar="CLOUD.ply",
-                   help="point cloud in the collector frame; a 'part' property drops ribs by label")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    p.add_argument("--z", type=_float_list, default=PAPER_STRIP_Z, metavar="Z1,Z2,...",
-                   help="strip centres (m), default the paper's 5.8,5.0,3.0,1.0,-1.0,-3.0,-5.0,-5.8;"
-                        " write --z=-5.8,... when the first is negative")
-    p.add_argument("--width", type=float, default=0.05, metavar="M", help="strip width (m)")
-    p.add_argument("--nominal-focal-length", type=float, default=1.71, metavar="M",
-                   help="design focal length (m), the reference of delta_x")
-    p.add_argument("--rear-offset", type=float, default=0.0016, metavar="M",
-                   help="scanned face behind the reflective face, metal + film (m)")
-    p.add_argument("--alignment-displacement", type=float, default=0.0, metavar="M",
-                   help="mean displacement left by the alignment, subtracted from the focus (m)")
-    p.add_argument("--method", choices=METHODS, default="orthogonal",
-                   help="orthogonal: fit the reflective surface modelling the rear offset "
-                        "(default); vertical: the paper's naive fit")
-    p.add_argument("--sigma-clip", type=float, default=3.0, metavar="K",
-                   help="outlier rejection threshold in σ")
-    p.add_argument("--bootstrap", type=int, default=0, metavar="B",
-                   help="bootstrap resamples per strip to check σ (0: off)")
-    p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
-    p.add_argument("--units", choices=("m", "mm"), default=None, help="units of the cloud file (default metres)")
-    p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=run_focus_cli)
-    return p
-
-
-def run_focus_cli(args: argparse.Namespace) -> int:
-    """Run ``troughscan focus``; returns 0 when every strip was fitted, 1 when some failed (their
-    rows carry the error; every file is written anyway)."""
-    from ..io.scans import read_points
-
-    cloud, props = read_points(args.cloud, units=args.units)
-    table = strip_focus(cloud, z=args.z, width=args.width,
-                        nominal_focal_length=args.nominal_focal_length,
-                        rear_offset=args.rear_offset,
-                        alignment_displacement=args.alignment_displacement, method=args.method,
-                        parts=props.get("part"), sigma_clip=args.sigma_clip,
-                        bootstrap=args.bootstrap, seed=args.seed)
-    paths = table.save(args.out)
-    if not args.quiet:
-        print(table.summary())
-        print("wrote " + ", ".join(str(p) for p in paths.values()))
-    return 0 if all(s.ok for s in table) else 1

@@ -1,0 +1,44 @@
+"""``troughscan demo``: the paper's whole study on the simulated prototype, with an HTML report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from ._options import add_config, add_out, add_quiet, add_resolution, add_seed
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``troughscan demo --out DIR [--quick] …`` to argparse ``subparsers``."""
+    p = subparsers.add_parser("demo", help="the paper's whole study on the simulated prototype, with an HTML report")
+    add_out(p)
+    add_resolution(p, default=None, help="scanner resolution 1/K (default 8; 32 with --quick)")
+    add_seed(p, default=None)
+    p.add_argument("--quick", action="store_true", help="coarse scans for a fast smoke run")
+    add_config(p, help="study configuration (TOML); see troughscan.config")
+    add_quiet(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``troughscan demo``; returns 0."""
+    from ..report.config import StudyConfig
+    from ..report.study import run_study
+
+    cfg = StudyConfig.load(args.config) if args.config else StudyConfig()
+    if args.seed is not None:
+        cfg.seed = args.seed
+    if args.quick:
+        cfg.quick = True
+    if args.resolution is not None:
+        cfg.scanner = {**cfg.scanner, "resolution": args.resolution}
+    say = (lambda msg: None) if args.quiet else (lambda msg: print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr))
+    t0 = time.perf_counter()
+    study = run_study(cfg, progress=say, bars=not args.quiet)
+    say("writing results and report")
+    path = study.write(args.out)
+    if not args.quiet:
+        print(f"study done in {time.perf_counter() - t0:.1f} s → {path}")
+    return 0

@@ -1,0 +1,43 @@
+"""``troughscan simulate``: the paper's 12-station scan campaign of the simulated prototype, written to files."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from ._options import add_out, add_quiet, add_resolution, add_seed
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``troughscan simulate --out DIR …`` to argparse ``subparsers``."""
+    p = subparsers.add_parser("simulate", help="simulate the paper's 12-station scan campaign")
+    add_out(p)
+    p.add_argument("--load", choices=("gravity", "torsion"), default="gravity")
+    add_resolution(p, default=8, help="scanner resolution 1/K (default 8)")
+    p.add_argument("--quality", type=int, default=4, help="scanner quality (default 4)")
+    add_seed(p)
+    p.add_argument("--truth", action="store_true", help="also write per-point ground truth properties")
+    p.add_argument("--format", choices=("ply", "e57"), default="ply",
+                   help="ply: one file per scan (default); e57: one scans.e57 holding every station")
+    add_quiet(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``troughscan simulate``; returns 0."""
+    from ..progress import progress_bar
+    from ..scanner.instrument import Scanner
+    from ..scanner.simulate import simulate_campaign
+
+    scanner = Scanner.focus3d_120s(resolution=args.resolution, quality=args.quality)
+    t0 = time.perf_counter()
+    with progress_bar(12, "scanning", not args.quiet) as bar:
+        sim = simulate_campaign(load=args.load, scanner=scanner, seed=args.seed, progress=bar)
+    t1 = time.perf_counter()
+    path = sim.write(args.out, truth=args.truth, format=args.format)
+    if not args.quiet:
+        n = sum(len(s) for s in sim.scans)
+        print(f"{len(sim.scans)} scans, {n:,} points, simulated in {t1 - t0:.1f} s, written in "
+              f"{time.perf_counter() - t1:.1f} s → {path}")
+    return 0
