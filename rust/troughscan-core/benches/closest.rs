@@ -2,9 +2,9 @@
 //! and one surface walk per point (what the best-fit iterations do between exact searches).
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use troughscan_core::closest::ClosestIndex;
+use troughscan_core::mesh::closest::ClosestIndex;
 use troughscan_core::mesh::trough_shell;
-use troughscan_core::rng::Counter;
+use troughscan_core::scanner::rng::Counter;
 
 fn bench(c: &mut Criterion) {
     let idx = ClosestIndex::from_mesh(trough_shell(290, 240, -6.0, 6.0)).unwrap();

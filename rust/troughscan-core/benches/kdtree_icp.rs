@@ -4,11 +4,13 @@
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use troughscan_core::geom::V3;
-use troughscan_core::icp::{morton_sorted, normal_equations, Association, Kernel, Method, Rigid, Target};
-use troughscan_core::kdtree::KdTree;
-use troughscan_core::normals::knn_normals;
-use troughscan_core::rng::Counter;
+use troughscan_core::geom::morton::morton_sorted;
+use troughscan_core::geom::{Rigid, V3};
+use troughscan_core::registration::icp::{normal_equations, Kernel, Method};
+use troughscan_core::registration::kdtree::KdTree;
+use troughscan_core::registration::normals::knn_normals;
+use troughscan_core::registration::target::{Association, Target};
+use troughscan_core::scanner::rng::Counter;
 
 /// A scan of a closed box room (walls at ±6 m, floor and ceiling at −2/+4 m) from the origin on a
 /// `rows × cols` (elevation, azimuth) grid, 2 mm range noise: points, rows, columns.
@@ -55,7 +57,7 @@ fn scene(n: usize, seed: u64) -> Vec<V3> {
 fn bench(c: &mut Criterion) {
     let tgt = scene(1_000_000, 1);
     // ICP visits its source along a Morton curve (Icp::new); do the same here.
-    let src = morton_sorted(scene(1_000_000, 2));
+    let src = morton_sorted(&scene(1_000_000, 2));
     let mut g = c.benchmark_group("kdtree_icp");
     g.sample_size(10);
     g.bench_function("kdtree_build_1M", |b| b.iter(|| KdTree::build(&tgt).expect("tree")));
@@ -74,7 +76,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| Target::from_scan_grid(&gp, &gr, &gc, 800, 1280, Some(true), 1, 1, 0.05, 1).expect("grid target"))
     });
     let (grid_target, _) = Target::from_scan_grid(&gp, &gr, &gc, 800, 1280, Some(true), 1, 1, 0.05, 1).expect("grid target");
-    let gsrc = morton_sorted(gp.clone());
+    let gsrc = morton_sorted(&gp);
     g.bench_function("icp_iteration_point_to_plane_grid_1M", |b| {
         b.iter(|| normal_equations(&gsrc, &m, &grid_target, Method::PointToPlane, 0.2, Kernel::Tukey, None, Association::Grid))
     });

@@ -2,10 +2,10 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::f64::consts::{FRAC_PI_4, TAU};
-use troughscan_core::bvh::Bvh;
-use troughscan_core::grid_cast::{cast_grid, GridSpec};
+use troughscan_core::mesh::bvh::Bvh;
 use troughscan_core::mesh::trough_shell;
-use troughscan_core::scanner::{simulate, Beam, ErrorModel, Material, Scene};
+use troughscan_core::scanner::grid_cast::{cast_grid, GridSpec};
+use troughscan_core::scanner::physics::{simulate, Beam, ErrorModel, Material, Scene};
 
 fn bench(c: &mut Criterion) {
     let mesh = trough_shell(300, 580, -6.0, 6.0); // ≈ 350k triangles

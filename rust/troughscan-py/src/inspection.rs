@@ -7,11 +7,11 @@ use pyo3::prelude::*;
 use rayon::prelude::*;
 use pyo3::types::PyDict;
 
-use troughscan_core::bestfit::{BestFit, BestFitParams};
-use troughscan_core::closest::{feature_of, ClosestHit, ClosestIndex, Feature};
-use troughscan_core::CoreError;
+use troughscan_core::inspection::bestfit::{BestFit, BestFitParams, Iteration};
+use troughscan_core::mesh::closest::{feature_of, ClosestHit, ClosestIndex, Feature, Region};
 
-use crate::errors::{rows3, Error, CHUNK};
+use crate::convert::{m6_array, mat4, rows3, rows6_array, shaped};
+use crate::errors::{Error, CHUNK};
 use crate::mesh_index::MeshIndex;
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -29,7 +29,7 @@ fn feature_code(h: &ClosestHit) -> i8 {
     region_code(h.region)
 }
 
-fn region_code(r: troughscan_core::closest::Region) -> i8 {
+fn region_code(r: Region) -> i8 {
     match feature_of(r) {
         Feature::Face => 0,
         Feature::Edge => 1,
@@ -59,20 +59,6 @@ fn columns(hits: &[Option<ClosestHit>]) -> (Vec<f64>, Vec<i64>, Vec<i8>, Vec<boo
         }
     }
     (d, t, f, b)
-}
-
-fn mat4(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<[[f64; 4]; 4], Error> {
-    let v = a.as_array();
-    if v.shape() != [4, 4] {
-        return Err(CoreError::invalid(name, "expected a 4x4 matrix").into());
-    }
-    let mut m = [[0.0; 4]; 4];
-    for (i, row) in m.iter_mut().enumerate() {
-        for (j, x) in row.iter_mut().enumerate() {
-            *x = v[[i, j]];
-        }
-    }
-    Ok(m)
 }
 
 #[pymethods]
@@ -154,7 +140,7 @@ impl SurfaceIndex {
             b.extend(b1);
         }
         Ok((
-            Array2::from_shape_vec((n, 3), cp).expect("n×3").into_pyarray(py),
+            shaped((n, 3), cp, "points")?.into_pyarray(py),
             Array1::from(t).into_pyarray(py),
             Array1::from(d).into_pyarray(py),
             Array1::from(f).into_pyarray(py),
@@ -192,11 +178,11 @@ impl SurfaceIndex {
         }
         let res = py.detach(|| fit.finish());
         let out = PyDict::new(py);
-        let t = Array2::from_shape_vec((4, 4), res.transform.iter().flatten().copied().collect()).expect("4x4");
+        let t = Array2::from_shape_fn((4, 4), |(i, j)| res.transform[i][j]);
         out.set_item("T_reference_cloud", t.into_pyarray(py))?;
         out.set_item("converged", res.converged)?;
         out.set_item("iterations", res.history.len())?;
-        let hist = |f: &dyn Fn(&troughscan_core::bestfit::Iteration) -> f64| Array1::from(res.history.iter().map(f).collect::<Vec<f64>>());
+        let hist = |f: &dyn Fn(&Iteration) -> f64| Array1::from(res.history.iter().map(f).collect::<Vec<f64>>());
         out.set_item("history_inliers", hist(&|h| h.inliers as f64).into_pyarray(py))?;
         out.set_item("history_in_gate", hist(&|h| h.in_gate as f64).into_pyarray(py))?;
         out.set_item("history_threshold", hist(&|h| h.threshold).into_pyarray(py))?;
@@ -225,11 +211,8 @@ impl SurfaceIndex {
         out.set_item("inlier", Array1::from(res.inlier).into_pyarray(py))?;
         out.set_item("centre", Array1::from(res.centre.to_vec()).into_pyarray(py))?;
         out.set_item("radius", res.radius)?;
-        let nm = Array2::from_shape_vec((6, 6), res.normal_matrix.iter().flatten().copied().collect()).expect("6x6");
-        out.set_item("normal_matrix", nm.into_pyarray(py))?;
-        let k = res.fixed_directions.len();
-        let fd = Array2::from_shape_vec((k, 6), res.fixed_directions.iter().flatten().copied().collect()).expect("k×6");
-        out.set_item("fixed_directions", fd.into_pyarray(py))?;
+        out.set_item("normal_matrix", m6_array(&res.normal_matrix).into_pyarray(py))?;
+        out.set_item("fixed_directions", rows6_array(&res.fixed_directions).into_pyarray(py))?;
         Ok(out)
     }
 }

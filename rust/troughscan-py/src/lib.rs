@@ -1,8 +1,10 @@
 //! The thin pyo3 layer: numpy in, numpy out, core errors mapped to Python exceptions, the GIL
-//! released around every parallel kernel. No algorithm lives here: one module per kernel family.
+//! released around every parallel kernel. No algorithm lives here: one module per kernel family,
+//! the conversions in [`convert`], the error mapping in [`errors`].
 
 use pyo3::prelude::*;
 
+mod convert;
 mod errors;
 mod inspection;
 mod mesh_index;
@@ -11,6 +13,7 @@ mod transforms;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    errors::import(m.py())?;
     m.add_class::<mesh_index::MeshIndex>()?;
     registration::register(m)?;
     inspection::register(m)?;

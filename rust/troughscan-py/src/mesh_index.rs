@@ -1,18 +1,18 @@
 //! `MeshIndex`: the BVH of a triangle mesh, its ray casting and the scanner simulation.
 
-use numpy::ndarray::{Array1, Array2};
+use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use troughscan_core::bvh::Bvh;
-use troughscan_core::grid_cast::{cast_grid, GridSpec, NO_HIT};
+use troughscan_core::mesh::bvh::Bvh;
 use troughscan_core::mesh::Mesh;
-use troughscan_core::scanner::{self, Beam, ErrorModel, Material, Multipath, Scene, Specular};
+use troughscan_core::scanner::grid_cast::{cast_grid, GridSpec, NO_HIT};
+use troughscan_core::scanner::physics::{self, Beam, ErrorModel, Material, Multipath, Scene, Specular};
 use troughscan_core::CoreError;
 
-use crate::errors::{mat3, rows3, to_array2, vec3, Error, CHUNK};
+use crate::convert::{mat3, points_array, rows3, shaped, slice1, vec3};
+use crate::errors::{Error, CHUNK};
 
 /// A triangle mesh with its BVH (float64). See `troughscan.MeshIndex`.
 #[pyclass(module = "troughscan._core", frozen)]
@@ -88,7 +88,7 @@ impl MeshIndex {
             py.check_signals()?;
             start = end;
         }
-        Ok((Array1::from(t).into_pyarray(py), Array1::from(tri).into_pyarray(py), to_array2(normal).into_pyarray(py)))
+        Ok((Array1::from(t).into_pyarray(py), Array1::from(tri).into_pyarray(py), points_array(normal)?.into_pyarray(py)))
     }
 
     /// Cast a scanner grid: returns (t, triangle) as (rows, cols) arrays; inf / -1 on a miss.
@@ -111,8 +111,8 @@ impl MeshIndex {
         let hits = py.detach(|| cast_grid(&self.bvh.mesh, origin, &rot, &spec)).map_err(Error)?;
         let (t, triangle) = py.detach(|| hits.into_row_major());
         let tri: Vec<i64> = triangle.into_iter().map(|k| if k == NO_HIT { -1 } else { k as i64 }).collect();
-        let t = Array2::from_shape_vec((nrows, ncols), t).expect("grid");
-        let tri = Array2::from_shape_vec((nrows, ncols), tri).expect("grid");
+        let t = shaped((nrows, ncols), t, "grid")?;
+        let tri = shaped((nrows, ncols), tri, "grid")?;
         Ok((t.into_pyarray(py), tri.into_pyarray(py)))
     }
 
@@ -133,24 +133,24 @@ impl MeshIndex {
         let origin = vec3(origin, "origin")?;
         let rot = mat3(&r_world_scan, "r_world_scan")?;
         let spec = GridSpec { el_top: grid.0, del: grid.1, nrows: grid.2, az0: grid.3, daz: grid.4, ncols: grid.5 };
-        let parts = parts.as_slice()?.to_vec();
+        let parts = slice1(&parts, "parts", "uint8")?.to_vec();
         let materials = parse_materials(materials)?;
         let model = parse_model(model)?;
         let sim = py
             .detach(|| {
                 let hits = cast_grid(&self.bvh.mesh, origin, &rot, &spec)?;
                 let scene = Scene { bvh: &self.bvh, parts: &parts, materials: &materials };
-                scanner::simulate(&scene, &hits, &spec, origin, &rot, &model, seed, scan_id)
+                physics::simulate(&scene, &hits, &spec, origin, &rot, &model, seed, scan_id)
             })
             .map_err(Error)?;
         let out = PyDict::new(py);
         let n = sim.row.len();
-        let flat = |v: Vec<f64>| Array2::from_shape_vec((n, 3), v).expect("n×3");
-        out.set_item("points", flat(sim.points).into_pyarray(py))?;
+        let flat = |v: Vec<f64>| shaped((n, 3), v, "points");
+        out.set_item("points", flat(sim.points)?.into_pyarray(py))?;
         out.set_item("row", Array1::from(sim.row).into_pyarray(py))?;
         out.set_item("col", Array1::from(sim.col).into_pyarray(py))?;
         out.set_item("intensity", Array1::from(sim.intensity).into_pyarray(py))?;
-        out.set_item("true_point", flat(sim.true_point).into_pyarray(py))?;
+        out.set_item("true_point", flat(sim.true_point)?.into_pyarray(py))?;
         let tri: Vec<i64> = sim.triangle.into_iter().map(|k| k as i64).collect();
         out.set_item("triangle", Array1::from(tri).into_pyarray(py))?;
         out.set_item("incidence", Array1::from(sim.incidence).into_pyarray(py))?;
@@ -160,19 +160,21 @@ impl MeshIndex {
     }
 }
 
+/// `d[key]` as a `T`; `InputError(key, …)` when missing or of the wrong type.
 fn get<'py, T: FromPyObjectOwned<'py>>(d: &Bound<'py, PyDict>, key: &'static str) -> PyResult<T> {
     match d.get_item(key)? {
         Some(v) => v.extract::<T>().map_err(|e| {
             let e: PyErr = e.into();
-            PyValueError::new_err(format!("{key}: {e}"))
+            Error(CoreError::invalid(key, e.to_string())).into()
         }),
-        None => Err(PyValueError::new_err(format!("missing key {key:?}"))),
+        None => Err(Error(CoreError::invalid(key, "missing")).into()),
     }
 }
 
-fn opt_dict<'py>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<Option<Bound<'py, PyDict>>> {
+/// `d[key]` as a dict, `None` when missing or `None`.
+fn opt_dict<'py>(d: &Bound<'py, PyDict>, key: &'static str) -> PyResult<Option<Bound<'py, PyDict>>> {
     match d.get_item(key)? {
-        Some(v) if !v.is_none() => Ok(Some(v.cast_into::<PyDict>().map_err(|_| PyValueError::new_err(format!("model[{key:?}] must be a dict or None")))?)),
+        Some(v) if !v.is_none() => Ok(Some(v.cast_into::<PyDict>().map_err(|_| Error(CoreError::invalid(key, "must be a dict or None")))?)),
         _ => Ok(None),
     }
 }
@@ -181,7 +183,7 @@ fn opt_dict<'py>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<Option<Bound<'py
 fn parse_materials(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Material>> {
     let mut out = Vec::new();
     for item in obj.try_iter()? {
-        let d = item?.cast_into::<PyDict>().map_err(|_| PyValueError::new_err("materials: expected a list of dicts"))?;
+        let d = item?.cast_into::<PyDict>().map_err(|_| Error(CoreError::invalid("materials", "expected a list of dicts")))?;
         let specular = match opt_dict(&d, "specular")? {
             Some(s) => Some(Specular { half_angle: get(&s, "half_angle")?, bias: get(&s, "bias")?, sigma: get(&s, "sigma")? }),
             None => None,

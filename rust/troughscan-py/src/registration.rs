@@ -5,47 +5,24 @@
 
 use std::sync::Arc;
 
-use numpy::ndarray::{Array1, Array2};
+use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rayon::prelude::*;
 
-use troughscan_core::icp::{self, Association, Icp, IcpParams, Kernel, Method, Rigid, Status, System, Target};
-use troughscan_core::kdtree;
-use troughscan_core::normals::{knn_normals, PcaNormal};
-use troughscan_core::scan_grid::ScanGrid;
+use troughscan_core::geom::kabsch;
+use troughscan_core::registration::icp::{self, Icp, IcpParams, Kernel, Method, Status, System};
+use troughscan_core::registration::kdtree;
+use troughscan_core::registration::normals::{knn_normals, PcaNormal};
+use troughscan_core::registration::scan_grid::ScanGrid;
+use troughscan_core::registration::target::{Association, Target};
 use troughscan_core::CoreError;
 
-use crate::errors::{rows3, to_array2, Error, CHUNK};
+use crate::convert::{m6_array, points_array, rigid, rigid_array, rows3, shaped, slice1, vec3};
+use crate::errors::{Error, CHUNK};
 
 type Arrays<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
-
-pub(crate) fn m4(a: &PyReadonlyArray2<f64>, name: &'static str) -> Result<Rigid, Error> {
-    let v = a.as_array();
-    if v.shape() != [4, 4] {
-        return Err(CoreError::invalid(name, "expected a 4x4 matrix").into());
-    }
-    if v.iter().any(|x| !x.is_finite()) {
-        return Err(CoreError::invalid(name, "contains NaN or inf").into());
-    }
-    let mut m = [[0.0; 4]; 4];
-    for i in 0..4 {
-        for j in 0..4 {
-            m[i][j] = v[[i, j]];
-        }
-    }
-    Ok(Rigid::from_m4(&m))
-}
-
-fn m4_array(r: &Rigid) -> Array2<f64> {
-    let m = r.to_m4();
-    Array2::from_shape_fn((4, 4), |(i, j)| m[i][j])
-}
-
-fn m6_array(m: &[[f64; 6]; 6]) -> Array2<f64> {
-    Array2::from_shape_fn((6, 6), |(i, j)| m[i][j])
-}
 
 fn method(name: &str) -> Result<Method, Error> {
     match name {
@@ -73,11 +50,11 @@ fn kernel(name: &str) -> Result<Kernel, Error> {
     }
 }
 
-fn normals_out(py: Python<'_>, n: Vec<PcaNormal>) -> Arrays<'_> {
+fn normals_out(py: Python<'_>, n: Vec<PcaNormal>) -> PyResult<Arrays<'_>> {
     let variation: Vec<f64> = n.iter().map(|x| x.variation).collect();
     let offset: Vec<f64> = n.iter().map(|x| x.offset).collect();
     let normal: Vec<[f64; 3]> = n.into_iter().map(|x| x.normal).collect();
-    (to_array2(normal).into_pyarray(py), Array1::from(variation).into_pyarray(py), Array1::from(offset).into_pyarray(py))
+    Ok((points_array(normal)?.into_pyarray(py), Array1::from(variation).into_pyarray(py), Array1::from(offset).into_pyarray(py)))
 }
 
 /// A static KD-tree over (N, 3) float64 points. See `troughscan.KdTree`.
@@ -120,8 +97,8 @@ impl PyKdTree {
             idx.extend(i);
             py.check_signals()?;
         }
-        let dist = Array2::from_shape_vec((n, k), dist).map_err(|e| Error(CoreError::invalid("k", e.to_string())))?;
-        let idx = Array2::from_shape_vec((n, k), idx).map_err(|e| Error(CoreError::invalid("k", e.to_string())))?;
+        let dist = shaped((n, k), dist, "k")?;
+        let idx = shaped((n, k), idx, "k")?;
         Ok((dist.into_pyarray(py), idx.into_pyarray(py)))
     }
 
@@ -136,13 +113,9 @@ impl PyKdTree {
         if !(max_radius > 0.0) {
             return Err(Error(CoreError::invalid("max_radius", "must be > 0")).into());
         }
-        let vp = match viewpoint {
-            Some(v) if v.len() == 3 => Some([v[0], v[1], v[2]]),
-            Some(_) => return Err(Error(CoreError::invalid("viewpoint", "expected 3 numbers")).into()),
-            None => None,
-        };
+        let vp = viewpoint.map(|v| vec3(v, "viewpoint")).transpose()?;
         let n = py.detach(|| knn_normals(&self.tree, &p, k, max_radius, vp));
-        Ok(normals_out(py, n))
+        normals_out(py, n)
     }
 }
 
@@ -155,12 +128,12 @@ pub struct IcpTarget {
 
 fn system_dict<'py>(py: Python<'py>, s: &System) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    d.set_item("h", m6_array(&s.h).into_pyarray(py))?;
-    d.set_item("g", Array1::from(s.g.to_vec()).into_pyarray(py))?;
-    d.set_item("information", m6_array(&s.information).into_pyarray(py))?;
-    d.set_item("count", s.count)?;
-    d.set_item("sum_r2", s.sum_r2)?;
-    d.set_item("sum_r", s.sum_r)?;
+    d.set_item("h", m6_array(&s.lsq.h).into_pyarray(py))?;
+    d.set_item("g", Array1::from(s.lsq.g.to_vec()).into_pyarray(py))?;
+    d.set_item("information", m6_array(&s.information.h).into_pyarray(py))?;
+    d.set_item("count", s.lsq.count)?;
+    d.set_item("sum_r2", s.lsq.sum_r2)?;
+    d.set_item("sum_r", s.lsq.sum_r)?;
     d.set_item("scale", s.scale)?;
     Ok(d)
 }
@@ -193,7 +166,7 @@ impl IcpTarget {
             None => None,
         };
         let o = match &offsets {
-            Some(a) => Some(a.as_slice().map_err(|_| Error(CoreError::invalid("offsets", "must be contiguous")))?),
+            Some(a) => Some(slice1(a, "offsets", "float64")?),
             None => None,
         };
         let target = match tree {
@@ -239,16 +212,17 @@ impl IcpTarget {
     }
 
     /// The target's points (target frame), in their original order (a copy).
-    fn points<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        to_array2(py.detach(|| self.target.points().into_owned())).into_pyarray(py)
+    fn points<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        Ok(points_array(py.detach(|| self.target.points().into_owned()))?.into_pyarray(py))
     }
 
     /// The normals (zero rows: none) and the local-plane offsets, in the points' order, or None.
     #[allow(clippy::type_complexity)]
-    fn normals<'py>(&self, py: Python<'py>) -> Option<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
-        let n = self.target.normals()?.into_owned();
+    fn normals<'py>(&self, py: Python<'py>) -> PyResult<Option<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)>> {
+        let Some(n) = self.target.normals() else { return Ok(None) };
+        let n = n.into_owned();
         let o = self.target.offsets().map(|v| v.into_owned()).unwrap_or_else(|| vec![0.0; n.len()]);
-        Some((to_array2(n).into_pyarray(py), Array1::from(o).into_pyarray(py)))
+        Ok(Some((points_array(n)?.into_pyarray(py), Array1::from(o).into_pyarray(py))))
     }
 
     fn center(&self) -> Vec<f64> {
@@ -275,7 +249,7 @@ impl IcpTarget {
                 kernel: &str, kernel_scale: Option<f64>, min_correspondences: usize, max_translation: f64,
                 max_rotation: f64, association: &str, coarse_stride: usize) -> PyResult<Bound<'py, PyDict>> {
         let src = rows3(&source, "source")?;
-        let init = m4(&init, "init")?;
+        let init = rigid(&init, "init")?;
         let params = IcpParams {
             method: self::method(method)?,
             max_correspondence_distance,
@@ -302,7 +276,7 @@ impl IcpTarget {
             }
         }
         let d = system_dict(py, &run.last)?;
-        d.set_item("T_target_source", m4_array(&run.t_target_source()).into_pyarray(py))?;
+        d.set_item("T_target_source", rigid_array(&run.t_target_source()).into_pyarray(py))?;
         d.set_item("status", status_name(run.status))?;
         d.set_item("iterations", run.iterations)?;
         d.set_item("num_source", run.num_source())?;
@@ -318,7 +292,7 @@ impl IcpTarget {
                              method: &str, max_correspondence_distance: f64, kernel: &str, kernel_scale: Option<f64>,
                              association: &str) -> PyResult<Bound<'py, PyDict>> {
         let src = rows3(&source, "source")?;
-        let m = m4(&T_target_source, "T_target_source")?;
+        let m = rigid(&T_target_source, "T_target_source")?;
         let (meth, kern, assoc) = (self::method(method)?, self::kernel(kernel)?, self::association(association)?);
         if meth == Method::PointToPlane && !self.target.has_normals() {
             return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
@@ -335,7 +309,7 @@ impl IcpTarget {
                       method: &str, max_distance: f64, association: &str)
                       -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<f64>>)> {
         let src = rows3(&source, "source")?;
-        let m = m4(&T_target_source, "T_target_source")?;
+        let m = rigid(&T_target_source, "T_target_source")?;
         let (meth, assoc) = (self::method(method)?, self::association(association)?);
         if meth == Method::PointToPlane && !self.target.has_normals() {
             return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
@@ -379,7 +353,7 @@ fn grid_plane_residuals<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row
     let mut out = Vec::with_capacity(sources.len());
     for (s, t) in sources.iter().zip(&transforms) {
         let src = rows3(s, "sources")?;
-        let m = m4(t, "transforms")?;
+        let m = rigid(t, "transforms")?;
         let (r, d) = py.detach(|| grid.plane_residuals(&angles, &m.apply_many(&src), search_half, normal_half, max_range_jump, max_distance));
         out.push((Array1::from(r).into_pyarray(py), Array1::from(d).into_pyarray(py)));
         py.check_signals()?;
@@ -388,9 +362,7 @@ fn grid_plane_residuals<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row
 }
 
 fn grid_slices<'a>(row: &'a PyReadonlyArray1<'a, i32>, col: &'a PyReadonlyArray1<'a, i32>) -> Result<(&'a [i32], &'a [i32]), Error> {
-    let r = row.as_slice().map_err(|_| Error(CoreError::invalid("row", "must be contiguous int32")))?;
-    let c = col.as_slice().map_err(|_| Error(CoreError::invalid("col", "must be contiguous int32")))?;
-    Ok((r, c))
+    Ok((slice1(row, "row", "int32")?, slice1(col, "col", "int32")?))
 }
 
 /// Normals from the scan's row/column grid window, facing the scanner: (normals, variation, offset).
@@ -403,7 +375,7 @@ fn grid_normals<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyRead
     let n = py
         .detach(|| ScanGrid::new(&p, r, c, grid_shape.0, grid_shape.1, wrap).map(|g| g.normals(half_window, max_range_jump)))
         .map_err(Error)?;
-    Ok(normals_out(py, n))
+    normals_out(py, n)
 }
 
 /// The mild low-pass filter on the scan grid (points moved along their beams).
@@ -416,7 +388,7 @@ fn grid_lowpass<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyRead
     let f = py
         .detach(|| ScanGrid::new(&p, r, c, grid_shape.0, grid_shape.1, wrap).map(|g| g.lowpass(half_window, max_range_jump)))
         .map_err(Error)?;
-    Ok(to_array2(f).into_pyarray(py))
+    Ok(points_array(f)?.into_pyarray(py))
 }
 
 /// Kabsch / Umeyama: (T_target_source 4x4, scale).
@@ -425,8 +397,8 @@ fn align_point_pairs<'py>(py: Python<'py>, source_points: PyReadonlyArray2<f64>,
                           with_scale: bool) -> PyResult<(Bound<'py, PyArray2<f64>>, f64)> {
     let s = rows3(&source_points, "source_points")?;
     let t = rows3(&target_points, "target_points")?;
-    let (r, scale) = icp::align_point_pairs(&s, &t, with_scale).map_err(Error)?;
-    let mut m = m4_array(&r);
+    let (r, scale) = kabsch::align_point_pairs(&s, &t, with_scale).map_err(Error)?;
+    let mut m = rigid_array(&r);
     for i in 0..3 {
         for j in 0..3 {
             m[[i, j]] *= scale;

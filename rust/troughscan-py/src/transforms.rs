@@ -6,17 +6,16 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
 use rayon::prelude::*;
 
-use crate::errors::{rows3, to_array2, vec3};
-use crate::registration::m4;
+use crate::convert::{points_array, rigid, rows3, vec3};
 
 /// `T_to_from` (4×4, finite) applied to (N, 3) points: `R p + t`.
 #[pyfunction]
 #[allow(non_snake_case)]
 fn apply_transform<'py>(py: Python<'py>, T_to_from: PyReadonlyArray2<f64>, points: PyReadonlyArray2<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let m = m4(&T_to_from, "T_to_from")?;
+    let m = rigid(&T_to_from, "T_to_from")?;
     let p = rows3(&points, "points")?;
     let out = py.detach(|| m.apply_many(&p));
-    Ok(to_array2(out).into_pyarray(py))
+    Ok(points_array(out)?.into_pyarray(py))
 }
 
 /// Whether each point mapped by `T_to_from` lies in the box `lo ≤ p ≤ hi` (false for NaN).
@@ -24,7 +23,7 @@ fn apply_transform<'py>(py: Python<'py>, T_to_from: PyReadonlyArray2<f64>, point
 #[allow(non_snake_case)]
 fn transformed_in_box<'py>(py: Python<'py>, T_to_from: PyReadonlyArray2<f64>, points: PyReadonlyArray2<f64>, lo: Vec<f64>,
                            hi: Vec<f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
-    let m = m4(&T_to_from, "T_to_from")?;
+    let m = rigid(&T_to_from, "T_to_from")?;
     let p = rows3(&points, "points")?;
     let (lo, hi) = (vec3(lo, "lo")?, vec3(hi, "hi")?);
     let out = py.detach(|| m.in_box_many(&p, lo, hi));

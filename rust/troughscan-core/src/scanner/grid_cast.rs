@@ -5,7 +5,7 @@
 //! bounding box is found, and only the rays inside it are tested (a z-buffer keeps the nearest).
 //! The grid is cut into column tiles processed in parallel; within a pixel the nearest hit wins
 //! and exact ties go to the lower triangle index, so the result does not depend on the number of
-//! threads. The per-ray test is the same watertight edge-function test as [`crate::geom`].
+//! threads. The per-ray test is the same watertight edge-function test as [`crate::geom::ray`].
 //!
 //! Scanner frame: origin at the scanner centre, z up (the scanner's vertical axis), azimuth
 //! measured from +x toward +y; direction `(cos el cos az, cos el sin az, sin el)`.
@@ -14,7 +14,8 @@ use rayon::prelude::*;
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 use crate::error::CoreError;
-use crate::geom::{cross, dot, norm, scale, sub, V3};
+use crate::geom::ray::edge_determinant;
+use crate::geom::{cross, dot, mat_t_vec, norm, scale, sub, V3};
 use crate::mesh::Mesh;
 
 /// Column tile width of the parallel rasteriser.
@@ -144,15 +145,7 @@ pub fn to_scanner_frame(mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3]) -
     mesh.vertices
         .par_iter()
         .with_min_len(4096)
-        .map(|&v| {
-            let d = sub(v, origin);
-            // Rᵀ d: column k of R dotted with d.
-            [
-                r_world_scan[0][0] * d[0] + r_world_scan[1][0] * d[1] + r_world_scan[2][0] * d[2],
-                r_world_scan[0][1] * d[0] + r_world_scan[1][1] * d[1] + r_world_scan[2][1] * d[2],
-                r_world_scan[0][2] * d[0] + r_world_scan[1][2] * d[1] + r_world_scan[2][2] * d[2],
-            ]
-        })
+        .map(|&v| mat_t_vec(r_world_scan, sub(v, origin)))
         .collect()
 }
 
@@ -206,13 +199,7 @@ pub fn cast_grid(mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3], spec: &G
                         let w0 = dot(d, p.e[0]);
                         let w1 = dot(d, p.e[1]);
                         let w2 = dot(d, p.e[2]);
-                        if (w0 < 0.0 || w1 < 0.0 || w2 < 0.0) && (w0 > 0.0 || w1 > 0.0 || w2 > 0.0) {
-                            continue;
-                        }
-                        let det = w0 + w1 + w2;
-                        if det == 0.0 {
-                            continue;
-                        }
+                        let Some(det) = edge_determinant(w0, w1, w2) else { continue };
                         let t = p.num / det;
                         if t <= 0.0 {
                             continue;
@@ -247,13 +234,8 @@ fn prepare(verts: &[V3], tri: [u32; 3], idx: u32, spec: &GridSpec) -> Option<(Pr
         return None;
     }
     let u = [scale(a, 1.0 / na), scale(b, 1.0 / nb), scale(c, 1.0 / nc)];
-    let det_z = e[0][2] + e[1][2] + e[2][2];
-    let contains = |sign: f64| {
-        let w = [sign * e[0][2], sign * e[1][2], sign * e[2][2]];
-        let mixed = (w[0] < 0.0 || w[1] < 0.0 || w[2] < 0.0) && (w[0] > 0.0 || w[1] > 0.0 || w[2] > 0.0);
-        let det = sign * det_z;
-        !mixed && det != 0.0 && num / det > 0.0
-    };
+    // Does the triangle contain a pole (the ray along ±z)?
+    let contains = |sign: f64| edge_determinant(sign * e[0][2], sign * e[1][2], sign * e[2][2]).is_some_and(|det| num / det > 0.0);
     let north = contains(1.0);
     let south = contains(-1.0);
 
@@ -362,7 +344,8 @@ fn prepare(verts: &[V3], tri: [u32; 3], idx: u32, spec: &GridSpec) -> Option<(Pr
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bvh::Bvh;
+    use crate::geom::mat_vec;
+    use crate::mesh::bvh::Bvh;
 
     const ID: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 
@@ -439,7 +422,7 @@ mod tests {
         for r in (0..spec.nrows).step_by(3) {
             for cc in (0..spec.ncols).step_by(3) {
                 let d = spec.direction(r, cc);
-                let dw = [rot[0][0] * d[0] + rot[0][1] * d[1] + rot[0][2] * d[2], rot[1][0] * d[0] + rot[1][1] * d[1] + rot[1][2] * d[2], rot[2][0] * d[0] + rot[2][1] * d[1] + rot[2][2] * d[2]];
+                let dw = mat_vec(&rot, d);
                 let h = bvh.cast(o, dw, 0.0, f64::INFINITY).unwrap();
                 assert!((h.t - hits.t(r, cc)).abs() < 1e-9 * h.t);
             }

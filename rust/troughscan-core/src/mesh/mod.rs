@@ -1,4 +1,11 @@
-//! An indexed triangle mesh (float64 vertices, u32 indices), validated on construction.
+//! The reference surface: an indexed triangle mesh (float64 vertices, u32 indices), validated on
+//! construction (this file); its bounding-volume hierarchy and ray casting ([`bvh`]); its edge
+//! adjacency, open boundary and orientation ([`topology`]); closest points with feature and sign
+//! ([`closest`]).
+
+pub mod bvh;
+pub mod closest;
+pub mod topology;
 
 use crate::error::CoreError;
 use crate::geom::{cross, norm, sub, V3};

@@ -1,39 +1,18 @@
-//! Small vector helpers and the watertight ray–triangle test shared by every ray caster.
+//! The watertight ray–triangle test shared by every ray caster.
 
-pub type V3 = [f64; 3];
+use super::{cross, dot, sub, V3};
 
+/// The edge-function sign test of a watertight ray–triangle test: with `w` the three edge
+/// functions, the ray passes through the triangle when they do not have mixed signs (zero
+/// counts as either sign, so a ray through a shared edge hits at least one of its two
+/// triangles). Returns their sum (the determinant) then, `None` on a miss or a zero determinant.
 #[inline(always)]
-pub fn sub(a: V3, b: V3) -> V3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-#[inline(always)]
-pub fn add(a: V3, b: V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-#[inline(always)]
-pub fn scale(a: V3, s: f64) -> V3 {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-#[inline(always)]
-pub fn dot(a: V3, b: V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-#[inline(always)]
-pub fn cross(a: V3, b: V3) -> V3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-#[inline(always)]
-pub fn norm(a: V3) -> f64 {
-    dot(a, a).sqrt()
-}
-#[inline]
-pub fn normalize(a: V3) -> V3 {
-    let n = norm(a);
-    if n > 0.0 {
-        scale(a, 1.0 / n)
-    } else {
-        [0.0; 3]
+pub fn edge_determinant(w0: f64, w1: f64, w2: f64) -> Option<f64> {
+    if (w0 < 0.0 || w1 < 0.0 || w2 < 0.0) && (w0 > 0.0 || w1 > 0.0 || w2 > 0.0) {
+        return None;
     }
+    let det = w0 + w1 + w2;
+    (det != 0.0).then_some(det)
 }
 
 /// Nearest-hit test of the ray `o + t d` against triangle `(v0, v1, v2)`; double-sided.
@@ -52,13 +31,7 @@ pub fn ray_triangle(o: V3, d: V3, v0: V3, v1: V3, v2: V3, t_min: f64, t_max: f64
     let w0 = dot(d, cross(b, c));
     let w1 = dot(d, cross(c, a));
     let w2 = dot(d, cross(a, b));
-    if (w0 < 0.0 || w1 < 0.0 || w2 < 0.0) && (w0 > 0.0 || w1 > 0.0 || w2 > 0.0) {
-        return None;
-    }
-    let det = w0 + w1 + w2;
-    if det == 0.0 {
-        return None;
-    }
+    let det = edge_determinant(w0, w1, w2)?;
     // Hit point relative to o is (w0 a + w1 b + w2 c) / det; its projection on d gives t.
     let num = w0 * dot(a, d) + w1 * dot(b, d) + w2 * dot(c, d);
     let t = num / (det * dot(d, d));

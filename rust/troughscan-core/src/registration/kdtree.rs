@@ -348,7 +348,7 @@ fn build_rec(items: &mut [(V3, u32)], start: usize, nodes: &mut [Node], base: us
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng;
+    use crate::scanner::rng;
 
     fn brute(points: &[V3], q: V3, k: usize, max_d2: f64) -> Vec<(f64, u32)> {
         let mut all: Vec<(f64, u32)> = points

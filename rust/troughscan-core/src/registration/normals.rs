@@ -3,12 +3,12 @@
 //! The normal is the eigenvector of the smallest eigenvalue of the neighbourhood covariance; the
 //! sign is chosen so that the normal faces a viewpoint (the scanner centre: a scanned surface is
 //! always seen from its front). The neighbourhood comes either from a [`KdTree`] (any cloud) or
-//! from the scanner's row/column grid ([`crate::scan_grid`], much faster on a raw scan).
+//! from the scanner's row/column grid ([`crate::registration::scan_grid`], much faster on a raw scan).
 
 use rayon::prelude::*;
 
 use crate::geom::{cross, dot, norm, scale, sub, V3};
-use crate::kdtree::{KdTree, QUERY_CHUNK};
+use crate::registration::kdtree::{KdTree, QUERY_CHUNK};
 
 /// Normal, surface variation `λ_min / (λ0 + λ1 + λ2)` (0 on a plane, 1/3 for isotropic noise)
 /// and `offset`: signed distance along the normal from the point to its neighbourhood's
@@ -151,7 +151,7 @@ pub fn knn_normals(tree: &KdTree, points: &[V3], k: usize, max_radius: f64, view
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Counter;
+    use crate::scanner::rng::Counter;
 
     #[test]
     fn eigenvector_of_known_matrices() {

@@ -6,7 +6,8 @@
 use rayon::prelude::*;
 
 use crate::error::CoreError;
-use crate::geom::{ray_triangle, V3};
+use crate::geom::ray::ray_triangle;
+use crate::geom::V3;
 use crate::mesh::Mesh;
 
 const LEAF_SIZE: usize = 4;
@@ -309,7 +310,7 @@ mod tests {
     #[test]
     fn agrees_with_brute_force() {
         let bvh = Bvh::build(grid_mesh(16)).unwrap();
-        let rng = crate::rng::Counter::new(3, 0);
+        let rng = crate::scanner::rng::Counter::new(3, 0);
         for k in 0..2000u64 {
             let o = [rng.uniform(k, 0) * 2.0 - 0.5, rng.uniform(k, 1) * 2.0 - 0.5, 1.0 + rng.uniform(k, 2)];
             let d = [rng.normal(k, 2), rng.normal(k, 3), -1.0];

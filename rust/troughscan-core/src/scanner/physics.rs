@@ -1,18 +1,18 @@
 //! The measurement physics of a phase-shift (AMCW) terrestrial laser scanner, applied to a cast
-//! grid ([`crate::grid_cast`]): which rays return a point, and with which error.
+//! grid ([`crate::scanner::grid_cast`]): which rays return a point, and with which error.
 //!
 //! Every term is switchable and documented on [`ErrorModel`]; its defaults live in the Python
-//! scanner profile. Random draws come from [`crate::rng::Counter`] keyed by (seed, scan, pixel),
+//! scanner profile. Random draws come from [`crate::scanner::rng::Counter`] keyed by (seed, scan, pixel),
 //! so a scan is bit-identical for any number of threads.
 
 use rayon::prelude::*;
 use std::f64::consts::PI;
 
-use crate::bvh::Bvh;
+use crate::mesh::bvh::Bvh;
 use crate::error::CoreError;
-use crate::geom::{add, cross, dot, normalize, scale, V3};
-use crate::grid_cast::{GridHits, GridSpec, NO_HIT};
-use crate::rng::Counter;
+use crate::geom::{add, cross, dot, mat_vec, normalize, scale, V3};
+use crate::scanner::grid_cast::{GridHits, GridSpec, NO_HIT};
+use crate::scanner::rng::Counter;
 
 /// Bits of [`SimulatedScan::flags`].
 pub const FLAG_MIXED: u8 = 1;
@@ -204,15 +204,6 @@ pub fn simulate(
     Ok(all)
 }
 
-#[inline]
-fn rotate(r: &[[f64; 3]; 3], v: V3) -> V3 {
-    [
-        r[0][0] * v[0] + r[0][1] * v[1] + r[0][2] * v[2],
-        r[1][0] * v[0] + r[1][1] * v[1] + r[1][2] * v[2],
-        r[2][0] * v[0] + r[2][1] * v[1] + r[2][2] * v[2],
-    ]
-}
-
 /// Received-signal proxy ρ cos θ / R² (R in m).
 #[inline]
 fn signal(rho: f64, cos_inc: f64, range: f64) -> f64 {
@@ -277,7 +268,7 @@ impl Ctx<'_> {
         }
         let (se, ce) = self.tables.el[r];
         let (sa, ca) = self.tables.az[c];
-        let d_world = rotate(self.rot, [ce * ca, ce * sa, se]);
+        let d_world = mat_vec(self.rot, [ce * ca, ce * sa, se]);
         let cos_inc = dot(self.tables.normals[tri as usize], d_world).abs().min(1.0);
         if cos_inc < self.model.max_incidence.cos() {
             return None;

@@ -10,9 +10,10 @@ use rayon::prelude::*;
 
 use crate::error::CoreError;
 use crate::geom::{add, dot, norm, scale, V3};
-use crate::normals::{pca_normal, PcaNormal};
+use crate::registration::normals::{pca_normal, PcaNormal};
 
-const EMPTY: u32 = u32::MAX;
+/// An empty cell of a cell table.
+pub const EMPTY: u32 = u32::MAX;
 /// Rows per parallel task.
 const ROW_CHUNK: usize = 8;
 
@@ -225,7 +226,7 @@ pub const GRID_FIT_POINTS: usize = 200_000;
 
 /// The directions of a scanner's (elevation, azimuth) grid: row `i` looks at elevation
 /// `el_top − i·del`, column `j` at azimuth `az0 + j·daz` (rad; the convention of
-/// [`crate::grid_cast::GridSpec`]).
+/// [`crate::scanner::grid_cast::GridSpec`]).
 #[derive(Clone, Copy, Debug)]
 pub struct GridAngles {
     pub el_top: f64,
@@ -377,7 +378,7 @@ mod tests {
 
     #[test]
     fn fast_atan2_is_close() {
-        let rng = crate::rng::Counter::new(9, 0);
+        let rng = crate::scanner::rng::Counter::new(9, 0);
         for i in 0..100_000u64 {
             let (y, x) = (rng.normal(i, 0), rng.normal(i, 1));
             assert!((fast_atan2(y, x) - y.atan2(x)).abs() < 2e-5, "{y} {x}");
@@ -418,7 +419,7 @@ mod tests {
 
     #[test]
     fn lowpass_reduces_noise_and_keeps_edges() {
-        let rng = crate::rng::Counter::new(3, 0);
+        let rng = crate::scanner::rng::Counter::new(3, 0);
         let noise = |k: usize| 0.003 * rng.normal(k as u64, 0);
         let (clean, _, _) = wall(40, 60, |_| 0.0);
         let (mut p, r, c) = wall(40, 60, noise);

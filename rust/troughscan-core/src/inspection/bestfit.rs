@@ -35,12 +35,14 @@
 //! **Determinism.** Points are processed in a fixed Morton order, in fixed chunks whose partial
 //! sums are added in chunk order: results do not depend on the number of threads.
 
-use nalgebra::{Matrix6, SymmetricEigen, Vector6};
 use rayon::prelude::*;
 
-use crate::closest::{morton_order, ClosestHit, ClosestIndex};
+use crate::geom::morton::morton_order;
+use crate::mesh::closest::{ClosestHit, ClosestIndex};
 use crate::error::CoreError;
-use crate::geom::{add, cross, dot, norm, scale, sub, V3};
+use crate::geom::lsq::Lsq6;
+use crate::geom::rigid::{orthonormalise, rodrigues};
+use crate::geom::{add, cross, dot, norm, scale, sub, Rigid, V3};
 
 /// Points per chunk of the reduction (fixed, for thread-count independence).
 const CHUNK: usize = 8192;
@@ -105,57 +107,6 @@ pub struct Iteration {
     pub fixed: usize,
 }
 
-/// Per-chunk sums of the normal equations.
-#[derive(Clone, Copy)]
-struct Sums {
-    h: [f64; 21],
-    g: [f64; 6],
-    r2: f64,
-    r: f64,
-    n: usize,
-}
-
-impl Sums {
-    const ZERO: Sums = Sums { h: [0.0; 21], g: [0.0; 6], r2: 0.0, r: 0.0, n: 0 };
-    #[inline(always)]
-    fn add_row(&mut self, j: &[f64; 6], r: f64) {
-        let mut k = 0;
-        for a in 0..6 {
-            for b in a..6 {
-                self.h[k] += j[a] * j[b];
-                k += 1;
-            }
-            self.g[a] += j[a] * r;
-        }
-        self.r2 += r * r;
-        self.r += r;
-        self.n += 1;
-    }
-    fn merge(&mut self, o: &Sums) {
-        for k in 0..21 {
-            self.h[k] += o.h[k];
-        }
-        for k in 0..6 {
-            self.g[k] += o.g[k];
-        }
-        self.r2 += o.r2;
-        self.r += o.r;
-        self.n += o.n;
-    }
-    fn matrix(&self) -> Matrix6<f64> {
-        let mut m = Matrix6::zeros();
-        let mut k = 0;
-        for a in 0..6 {
-            for b in a..6 {
-                m[(a, b)] = self.h[k];
-                m[(b, a)] = self.h[k];
-                k += 1;
-            }
-        }
-        m
-    }
-}
-
 /// The state of a best-fit run: call [`BestFit::iterate`] until it returns `false`.
 pub struct BestFit<'a> {
     index: &'a ClosestIndex,
@@ -165,8 +116,8 @@ pub struct BestFit<'a> {
     order: Vec<u32>,
     /// Each point's last triangle (u32::MAX: none within the gate at the last exact search).
     hint: Vec<u32>,
-    rot: [[f64; 3]; 3],
-    trans: V3,
+    /// The current `T_reference_cloud`.
+    pose: Rigid,
     c0: V3,
     radius: f64,
     max_radius: f64,
@@ -195,7 +146,7 @@ pub struct PointResult {
     pub signed_distance: f64,
     /// Closest triangle; `u32::MAX` beyond the gate.
     pub triangle: u32,
-    /// [`crate::closest::Region`] code of the closest point.
+    /// [`crate::mesh::closest::Region`] code of the closest point.
     pub region: u8,
     pub boundary: bool,
 }
@@ -254,9 +205,8 @@ impl<'a> BestFit<'a> {
         if !(0.0..1.0).contains(&params.min_eigenvalue_ratio) {
             return Err(CoreError::invalid("min_eigenvalue_ratio", "must be in [0, 1)"));
         }
-        let rot = [[init[0][0], init[0][1], init[0][2]], [init[1][0], init[1][1], init[1][2]], [init[2][0], init[2][1], init[2][2]]];
-        let trans = [init[0][3], init[1][3], init[2][3]];
-        if !rot.iter().flatten().chain(trans.iter()).all(|v| v.is_finite()) {
+        let pose = Rigid::from_m4(&init);
+        if !pose.r.iter().flatten().chain(pose.t.iter()).all(|v| v.is_finite()) {
             return Err(CoreError::invalid("init", "contains NaN or inf"));
         }
         let order = morton_order(cloud);
@@ -267,8 +217,7 @@ impl<'a> BestFit<'a> {
             points,
             order,
             hint: vec![u32::MAX; cloud.len()],
-            rot,
-            trans,
+            pose,
             c0: [0.0; 3],
             radius: 1.0,
             max_radius: 0.0,
@@ -315,18 +264,12 @@ impl<'a> BestFit<'a> {
 
     #[inline(always)]
     fn apply(&self, p: V3) -> V3 {
-        let r = &self.rot;
-        [
-            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + self.trans[0],
-            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + self.trans[1],
-            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + self.trans[2],
-        ]
+        self.pose.apply(p)
     }
 
     /// The current `T_reference_cloud`.
     pub fn transform(&self) -> [[f64; 4]; 4] {
-        let (r, t) = (&self.rot, &self.trans);
-        [[r[0][0], r[0][1], r[0][2], t[0]], [r[1][0], r[1][1], r[1][2], t[1]], [r[2][0], r[2][1], r[2][2], t[2]], [0.0, 0.0, 0.0, 1.0]]
+        self.pose.to_m4()
     }
 
     /// One iteration. Returns `Ok(true)` while more are needed.
@@ -336,7 +279,7 @@ impl<'a> BestFit<'a> {
         }
         let exact = self.exact_next;
         let mut sums = self.accumulate(exact);
-        if self.params.trim_sigma > 0.0 && self.history.is_empty() && sums.n > 0 {
+        if self.params.trim_sigma > 0.0 && self.history.is_empty() && sums.count > 0 {
             // The first pass only gives the scale: pair again (cheaply: the hints are exact and the
             // points have not moved) with the trimming threshold it implies.
             self.threshold = self.robust_threshold();
@@ -347,25 +290,26 @@ impl<'a> BestFit<'a> {
         if self.params.trim_sigma > 0.0 {
             self.threshold = self.robust_threshold();
         }
-        if sums.n == 0 {
+        if sums.count == 0 {
             self.done = true;
-            let what = if self.history.is_empty() { "no point of the cloud" } else { "no point any more" };
-            return Err(CoreError::invalid(
-                "cloud",
-                format!(
-                    "{what} lies within the gate of {} m of the reference{} (check the initial alignment `init`, the gate and the units)",
-                    self.params.gate,
-                    if self.params.exclude_boundary { " away from its open boundary" } else { "" }
-                ),
-            ));
+            return Err(self.lost_every_point());
         }
-        let (x, fixed) = self.solve(&sums);
+        let (x, fixed) = sums.solve_min_norm(self.params.min_eigenvalue_ratio);
         let step = x.norm();
-        let n = sums.n as f64;
-        self.history.push(Iteration { inliers: sums.n, in_gate, threshold, rms: (sums.r2 / n).sqrt(), mean: sums.r / n, step, exact, fixed: fixed.len() });
+        let n = sums.count as f64;
+        self.history.push(Iteration {
+            inliers: sums.count,
+            in_gate,
+            threshold,
+            rms: (sums.sum_r2 / n).sqrt(),
+            mean: sums.sum_r / n,
+            step,
+            exact,
+            fixed: fixed.len(),
+        });
         self.fixed_directions = fixed;
         if exact {
-            self.normal_matrix = to_rows(&sums.matrix());
+            self.normal_matrix = sums.rows();
         }
         if exact && step < self.params.tolerance {
             self.converged = true;
@@ -385,8 +329,26 @@ impl<'a> BestFit<'a> {
         Ok(true)
     }
 
+    /// The error when a pass finds no point within the gate: bad input at the first pass (the
+    /// initial alignment, the gate or the units are off), divergence later (the fit moved the
+    /// cloud out of the gate), with the iterations run and the last iteration's fitness and RMS.
+    fn lost_every_point(&self) -> CoreError {
+        let gate = self.params.gate;
+        let away = if self.params.exclude_boundary { " away from its open boundary" } else { "" };
+        let advice = "(check the initial alignment `init`, the gate and the units)";
+        let Some(last) = self.history.last() else {
+            return CoreError::invalid("cloud", format!("no point of the cloud lies within the gate of {gate} m of the reference{away} {advice}"));
+        };
+        CoreError::Diverged {
+            iterations: self.history.len(),
+            fitness: last.inliers as f64 / self.points.len() as f64,
+            rmse: last.rms,
+            reason: format!("best-fit diverged: no point any more lies within the gate of {gate} m of the reference{away} {advice}"),
+        }
+    }
+
     /// Pair every point, update its hint, and sum the normal equations.
-    fn accumulate(&mut self, exact: bool) -> Sums {
+    fn accumulate(&mut self, exact: bool) -> Lsq6 {
         let gate = self.params.gate;
         let gate2 = gate * gate;
         let excl = self.params.exclude_boundary;
@@ -395,12 +357,12 @@ impl<'a> BestFit<'a> {
         let index = this.index;
         let threshold = this.threshold;
         let binw = BINS as f64 / gate;
-        let partial: Vec<(Sums, Vec<u32>, Vec<PointResult>, Vec<u64>)> = this
+        let partial: Vec<(Lsq6, Vec<u32>, Vec<PointResult>, Vec<u64>)> = this
             .points
             .par_chunks(CHUNK)
             .zip(this.hint.par_chunks(CHUNK))
             .map(|(pts, hints)| {
-                let mut s = Sums::ZERO;
+                let mut s = Lsq6::ZERO;
                 let mut new_hints = Vec::with_capacity(pts.len());
                 let mut results = Vec::with_capacity(if exact { pts.len() } else { 0 });
                 let mut hist = vec![0u64; BINS];
@@ -438,13 +400,14 @@ impl<'a> BestFit<'a> {
                     }
                     let n = gradient(index, &hit, q);
                     let a = cross(sub(q, this.c0), n);
-                    s.add_row(&[a[0] / radius, a[1] / radius, a[2] / radius, n[0], n[1], n[2]], r);
+                    s.add_row(&[a[0] / radius, a[1] / radius, a[2] / radius, n[0], n[1], n[2]], r, 1.0);
+                    s.add_residual(r);
                 }
                 (s, new_hints, results, hist)
             })
             .collect();
         let mut hist = vec![0u64; BINS];
-        let mut total = Sums::ZERO;
+        let mut total = Lsq6::ZERO;
         let mut hints = Vec::with_capacity(self.hint.len());
         let mut results = Vec::with_capacity(if exact { self.hint.len() } else { 0 });
         for (s, h, r, hh) in partial {
@@ -484,7 +447,7 @@ impl<'a> BestFit<'a> {
     /// The exact closest triangle of `q` found from hint `h` by the surface walk, the walked
     /// triangle's competitors, or (for a point far from the surface) an exact search.
     #[inline]
-    fn walked(&self, q: V3, h: u32) -> Option<crate::closest::Near> {
+    fn walked(&self, q: V3, h: u32) -> Option<crate::mesh::closest::Near> {
         let mut w = self.index.walk(q, h, WALK_STEPS)?;
         if 4.0 * w.d2 > COMPETITOR_RADIUS * COMPETITOR_RADIUS {
             return Some(self.index.nearest_from(q, w, f64::INFINITY));
@@ -505,40 +468,13 @@ impl<'a> BestFit<'a> {
         Some(w)
     }
 
-    /// Minimum-norm Gauss–Newton step in the well-determined directions.
-    fn solve(&self, s: &Sums) -> (Vector6<f64>, Vec<[f64; 6]>) {
-        let h = s.matrix();
-        let g = Vector6::from_column_slice(&s.g);
-        let eig = SymmetricEigen::new(h);
-        let lmax = eig.eigenvalues.iter().cloned().fold(0.0f64, f64::max);
-        let mut x = Vector6::zeros();
-        let mut fixed = Vec::new();
-        for k in 0..6 {
-            let l = eig.eigenvalues[k];
-            let v = eig.eigenvectors.column(k);
-            if !(l > self.params.min_eigenvalue_ratio * lmax) || lmax <= 0.0 {
-                fixed.push([v[0], v[1], v[2], v[3], v[4], v[5]]);
-                continue;
-            }
-            x -= v * (v.dot(&g) / l);
-        }
-        (x, fixed)
-    }
-
     /// Apply the step: rotate by `omega` about `c0`, then translate by `t`.
     fn update(&mut self, omega: V3, t: V3) {
-        let dr = rodrigues(omega);
-        let mut rot = [[0.0; 3]; 3];
-        for i in 0..3 {
-            for j in 0..3 {
-                rot[i][j] = (0..3).map(|k| dr[i][k] * self.rot[k][j]).sum();
-            }
-        }
+        let dr = Rigid::rotation(rodrigues(omega));
+        let rot = dr.compose(&Rigid::rotation(self.pose.r)).r;
         // q' = dR (q − c0) + c0 + t with q = R p + T  ⇒  T' = dR (T − c0) + c0 + t.
-        let d = sub(self.trans, self.c0);
-        let rd = [dot(dr[0], d), dot(dr[1], d), dot(dr[2], d)];
-        self.trans = add(add(rd, self.c0), t);
-        self.rot = orthonormalise(rot);
+        let rd = dr.rotate(sub(self.pose.t, self.c0));
+        self.pose = Rigid { r: orthonormalise(rot), t: add(add(rd, self.c0), t) };
     }
 
     /// Run to the end (no interruption checks: the binding drives [`Self::iterate`] itself).
@@ -607,44 +543,11 @@ fn gradient(index: &ClosestIndex, hit: &ClosestHit, q: V3) -> V3 {
     index.triangle_normal(hit.triangle)
 }
 
-fn rodrigues(w: V3) -> [[f64; 3]; 3] {
-    let th = norm(w);
-    if th < 1e-300 {
-        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-    }
-    let k = scale(w, 1.0 / th);
-    let (s, c) = th.sin_cos();
-    let v = 1.0 - c;
-    [
-        [c + k[0] * k[0] * v, k[0] * k[1] * v - k[2] * s, k[0] * k[2] * v + k[1] * s],
-        [k[1] * k[0] * v + k[2] * s, c + k[1] * k[1] * v, k[1] * k[2] * v - k[0] * s],
-        [k[2] * k[0] * v - k[1] * s, k[2] * k[1] * v + k[0] * s, c + k[2] * k[2] * v],
-    ]
-}
-
-/// Gram–Schmidt on the rows, so that rounding never accumulates into a non-rotation.
-fn orthonormalise(r: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    let a = scale(r[0], 1.0 / norm(r[0]));
-    let b = sub(r[1], scale(a, dot(a, r[1])));
-    let b = scale(b, 1.0 / norm(b));
-    [a, b, cross(a, b)]
-}
-
-fn to_rows(m: &Matrix6<f64>) -> [[f64; 6]; 6] {
-    let mut out = [[0.0; 6]; 6];
-    for (i, row) in out.iter_mut().enumerate() {
-        for (j, v) in row.iter_mut().enumerate() {
-            *v = m[(i, j)];
-        }
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::mesh::Mesh;
-    use crate::rng::Counter;
+    use crate::scanner::rng::Counter;
 
     /// A parabolic trough x = y²/(4f) (f = 1.71 m), 4 m long, open: sliding along z is free.
     fn trough() -> Mesh {
@@ -668,8 +571,8 @@ mod tests {
         let truth = sample(20000, 4);
         // Move the cloud: rotate 0.3° about x and y, shift by (2, -3, 0) cm.
         let th = 0.3f64.to_radians();
-        let r = rodrigues([th, th, 0.0]);
-        let cloud: Vec<V3> = truth.iter().map(|&p| add([dot(r[0], p), dot(r[1], p), dot(r[2], p)], [0.02, -0.03, 0.0])).collect();
+        let r = Rigid { r: rodrigues([th, th, 0.0]), t: [0.02, -0.03, 0.0] };
+        let cloud: Vec<V3> = truth.iter().map(|&p| r.apply(p)).collect();
         let eye = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
         let fit = BestFit::new(&idx, &cloud, eye, BestFitParams::default()).unwrap();
         let res = fit.run().unwrap();
@@ -692,6 +595,6 @@ mod tests {
         let cloud: Vec<V3> = sample(100, 1).into_iter().map(|p| add(p, [5.0, 0.0, 0.0])).collect();
         let eye = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
         let err = BestFit::new(&idx, &cloud, eye, BestFitParams::default()).unwrap().run().err().unwrap();
-        assert!(err.to_string().contains("gate"));
+        assert!(matches!(&err, CoreError::InvalidInput { arg: "cloud", msg } if msg.contains("gate")), "{err:?}");
     }
 }

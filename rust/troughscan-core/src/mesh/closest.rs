@@ -24,11 +24,12 @@
 
 use rayon::prelude::*;
 
-use crate::bvh::{Bvh, Node};
+use crate::geom::morton::morton_order;
+use crate::mesh::bvh::{Bvh, Node};
 use crate::error::CoreError;
 use crate::geom::{add, cross, dot, norm, scale, sub, V3};
 use crate::mesh::Mesh;
-use crate::topology::{Topology, NO_NEIGHBOR};
+use crate::mesh::topology::{Topology, NO_NEIGHBOR};
 
 /// Where on its triangle a closest point fell.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -712,46 +713,10 @@ fn near_tri(t: &Tri, p: V3) -> Near {
     Near { d2: h * h, id: t.id, region: 0, v: vb * inv, w: vc * inv }
 }
 
-/// A permutation of `points` along a 63-bit Morton curve over their bounding box.
-pub fn morton_order(points: &[V3]) -> Vec<u32> {
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for p in points {
-        for k in 0..3 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
-    let ext = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f64, f64::max);
-    let s = if ext > 0.0 { ((1u64 << 21) - 1) as f64 / ext } else { 0.0 };
-    let mut keyed: Vec<(u64, u32)> = points
-        .par_iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let q = |k: usize| (((p[k] - lo[k]) * s) as u64).min((1 << 21) - 1);
-            (spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2, i as u32)
-        })
-        .collect();
-    keyed.par_sort_unstable();
-    keyed.into_iter().map(|(_, i)| i).collect()
-}
-
-/// Spread the low 21 bits of `x` to every third bit.
-#[inline]
-fn spread(mut x: u64) -> u64 {
-    x &= 0x1F_FFFF;
-    x = (x | x << 32) & 0x1F00000000FFFF;
-    x = (x | x << 16) & 0x1F0000FF0000FF;
-    x = (x | x << 8) & 0x100F00F00F00F00F;
-    x = (x | x << 4) & 0x10C30C30C30C30C3;
-    x = (x | x << 2) & 0x1249249249249249;
-    x
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Counter;
+    use crate::scanner::rng::Counter;
 
     /// A bumpy height field over the unit square: z = h(i, j), 2 n² triangles, normals +z-ish.
     fn bumpy(n: usize, seed: u64) -> Mesh {

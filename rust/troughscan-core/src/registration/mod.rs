@@ -1,0 +1,10 @@
+//! Registration of scans: a static KD-tree ([`kdtree`]), PCA normals ([`normals`]), the scan's
+//! row/column grid as a neighbourhood ([`scan_grid`]), the registration target ([`target`]) with
+//! projective association on a target scan's grid ([`grid_index`]), and ICP ([`icp`]).
+
+pub mod grid_index;
+pub mod icp;
+pub mod kdtree;
+pub mod normals;
+pub mod scan_grid;
+pub mod target;
