@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .._validate import finite
 from ..errors import FileFormatError, InputError
 from ..geometry.parts import Part
 from ._atomic import atomic_path
-from .._validate import finite
 from .fe import FEModel, nodal_displacement, read_fe
 from .units import resolve_mesh_units
 
