@@ -19,7 +19,8 @@ import pytest
 
 from troughscan.cli.focus import add_parser as add_focus_subcommand
 from troughscan.errors import InputError
-from troughscan.focus.strips import PAPER_STRIP_Z, focus_correction, parabola_focus, strip_focus
+from troughscan.focus.parabola import focus_correction, parabola_focus
+from troughscan.focus.strips import PAPER_STRIP_Z, strip_focus
 from troughscan.geometry.parts import Part
 
 T = 0.0016  # metal 1.5 mm + film 0.1 mm (Table 6)

@@ -22,6 +22,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _say(msg: str) -> None:
+    """A progress line on stderr, stamped with the wall-clock time."""
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``troughscan demo``; returns 0."""
     from ..report.config import StudyConfig
@@ -34,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
         cfg.quick = True
     if args.resolution is not None:
         cfg.scanner = {**cfg.scanner, "resolution": args.resolution}
-    say = (lambda msg: None) if args.quiet else (lambda msg: print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr))
+    say = (lambda msg: None) if args.quiet else _say
     t0 = time.perf_counter()
     study = run_study(cfg, progress=say, bars=not args.quiet)
     say("writing results and report")

@@ -5,7 +5,9 @@ Collector frame; metres in code, millimetres in tables.
 """
 
 from .figures import plot_delta_x, plot_strip, save_focus_figures
-from .strips import PAPER_STRIP_Z, FocusTable, StripFit, focus_correction, parabola_focus, strip_focus
+from .parabola import focus_correction, parabola_focus
+from .strips import PAPER_STRIP_Z, strip_focus
+from .table import FocusTable, StripFit
 
 __all__ = [
     "FocusTable", "PAPER_STRIP_Z", "StripFit", "focus_correction", "parabola_focus", "plot_delta_x",
