@@ -13,7 +13,8 @@ def _check_same(tree_pts, queries, k, max_distance):
     ir = np.where(np.isfinite(dr), ir, -1)
     np.testing.assert_allclose(d, dr, rtol=0, atol=1e-12)
     # Ties may be ordered differently; the distances of the chosen indices must agree.
-    chosen = np.where(i >= 0, np.linalg.norm(tree_pts[np.maximum(i, 0)] - (queries[:, None] if k > 1 else queries), axis=-1), np.inf)
+    offsets = tree_pts[np.maximum(i, 0)] - (queries[:, None] if k > 1 else queries)
+    chosen = np.where(i >= 0, np.linalg.norm(offsets, axis=-1), np.inf)
     np.testing.assert_allclose(chosen, dr, rtol=0, atol=1e-12)
     assert ((i >= 0) == (ir >= 0)).all()
 

@@ -12,13 +12,13 @@ import pytest
 from plyfile import PlyData
 
 from troughscan import FileFormatError, InputError, MeshError, TriangleMesh, inspect
-from troughscan.collector.model import Collector
-from troughscan.inspection.bestfit import (ReferenceWarning, prepare_reference, read_reference_mesh,
-                                   write_inspection_json)
-from troughscan.io.ply import write_points_ply
 from troughscan.collector.loads import Dent
+from troughscan.collector.model import Collector
 from troughscan.geometry.parts import Part
 from troughscan.geometry.transforms import apply, invert, make, rotation_about_axis, rotation_angle_deg
+from troughscan.inspection.reference import ReferenceWarning, prepare_reference
+from troughscan.io.inspection_files import read_reference_mesh, write_inspection_json
+from troughscan.io.ply import write_points_ply
 
 COLLECTOR = Collector.paper_prototype()
 DENT = Dent(amplitude=-0.008, center_yz=(0.8, 3.0), radius=0.3)
@@ -114,7 +114,8 @@ def test_coarse_to_fine_lands_on_the_all_points_fit(structure, dented):
             inspect(cloud[:1000], structure, coarse_stride=0)
     assert full.coarse_iterations == 0 and full.converged and result.converged
     assert result.iterations < full.iterations
-    moved = np.linalg.norm(apply(result.T_reference_cloud, cloud[::97]) - apply(full.T_reference_cloud, cloud[::97]), axis=1)
+    moved = np.linalg.norm(apply(result.T_reference_cloud, cloud[::97]) - apply(full.T_reference_cloud, cloud[::97]),
+                           axis=1)
     assert moved.max() < 2e-5, moved.max()
     both = result.analyzed & full.analyzed
     assert both.sum() > 0.9999 * full.analyzed.sum()

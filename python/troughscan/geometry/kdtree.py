@@ -38,11 +38,20 @@ class KdTree:
         self._inner = _core.KdTree(self._points)
 
     @classmethod
-    def _wrap(cls, points: np.ndarray, inner) -> "KdTree":
-        """A tree already built (``inner``, a ``_core.KdTree``) on ``points``."""
+    def from_native(cls, points: np.ndarray, native) -> "KdTree":
+        """A tree the native layer already built (``native``, a ``_core.KdTree``) on ``points``,
+        e.g. an ICP target's."""
         tree = cls.__new__(cls)
-        tree._points, tree._inner = points, inner
+        tree._points, tree._inner = points, native
         return tree
+
+    # The name registration used before :meth:`from_native` was public; goes with the next release.
+    _wrap = from_native
+
+    @property
+    def native(self):
+        """The compiled tree (``_core.KdTree``), for native kernels that take one (an ICP target)."""
+        return self._inner
 
     def __len__(self) -> int:
         return len(self._inner)

@@ -14,7 +14,6 @@ import numpy as np
 
 from .._validate import index_array, points_array
 from ..errors import InputError, MeshError
-from .parts import Part
 
 
 @dataclass
@@ -28,7 +27,7 @@ class TriangleMesh:
     triangles : (M, 3) int64
         Vertex indices of each triangle, counter-clockwise seen from the side the normal points to.
     parts : (M,) uint8
-        :class:`~troughscan.parts.Part` label of each triangle.
+        :class:`~troughscan.geometry.parts.Part` label of each triangle.
     """
 
     vertices: np.ndarray
@@ -128,6 +127,7 @@ class RayHits:
 
     @property
     def hit(self) -> np.ndarray:
+        """``(N,)`` bool: the ray hit a triangle."""
         return self.triangle >= 0
 
 
@@ -233,6 +233,36 @@ class MeshIndex:
         t, tri, normal = self._inner.cast_rays(origins, directions, float(t_max))
         return RayHits(t, tri, normal)
 
+    def cast_grid(self, origin, R_world_scan, grid):
+        """Cast a scanner's angular grid from ``origin`` (see :func:`troughscan.scanner.instrument.cast_scan`).
+
+        Parameters
+        ----------
+        origin : (3,) float
+            Scanner centre, mesh frame (m).
+        R_world_scan : (3, 3) float64
+            Rotation of the scanner frame into the mesh frame.
+        grid : tuple
+            ``(el_top, del, nrows, az0, daz, ncols)``: the scanner's grid (rad, counts).
+
+        Returns
+        -------
+        t, triangle : (nrows, ncols) float64 and int64
+            Range to the nearest hit (m) and the triangle hit; ``inf`` / ``-1`` on a miss.
+        """
+        return self._inner.cast_grid(list(origin), np.ascontiguousarray(R_world_scan), *grid)
+
+    def simulate_scan(self, parts, materials, origin, R_world_scan, grid, model, seed: int, scan_id: int) -> dict:
+        """Simulate one scan of this scene: cast the grid and apply the scanner physics (Rust).
+
+        The arguments are those of the native kernel (see :meth:`troughscan.scanner.campaign.Campaign.simulate`):
+        per-triangle ``parts`` labels, the ``materials`` table, the scanner centre ``origin`` (m) and
+        rotation ``R_world_scan`` in the mesh frame, the ``grid`` of :meth:`cast_grid`, the error ``model``,
+        the ``seed`` and the station's ``scan_id``. Returns the kernel's dictionary of arrays.
+        """
+        return self._inner.simulate_scan(parts, materials, list(origin), np.ascontiguousarray(R_world_scan), grid,
+                                         model, seed, scan_id)
+
     def _surface(self):
         """The closest-point structure (pseudo-normals, topology), built on first use."""
         if getattr(self, "_surface_index", None) is None:
@@ -240,6 +270,42 @@ class MeshIndex:
 
             self._surface_index = _core.SurfaceIndex(self._inner)
         return self._surface_index
+
+    def topology(self) -> dict:
+        """Counts of the surface topology: ``triangles``, ``degenerate_triangles``, ``edges``,
+        ``boundary_edges`` (used by one triangle), ``non_manifold_edges`` (by three or more) and
+        ``inconsistent_edges`` (shared by two triangles that traverse it in the same direction)."""
+        return self._surface().topology()
+
+    def orientation_flips(self) -> np.ndarray:
+        """``(M,)`` bool: the triangles to reverse for a consistent orientation, keeping in every
+        edge-connected part the normals of its larger area."""
+        return self._surface().orientation_flips()
+
+    def best_fit(self, cloud, T_reference_cloud, gate: float, max_iterations: int, tolerance: float,
+                 exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float) -> dict:
+        """Rigid best-fit of ``cloud`` to this mesh (Rust): the kernel of :func:`troughscan.inspect`,
+        which validates the arguments and documents them.
+
+        Parameters
+        ----------
+        cloud : (N, 3) float64
+            Points in the cloud frame (m), C-contiguous.
+        T_reference_cloud : (4, 4) float64
+            Initial transform, cloud frame → mesh (reference) frame.
+        gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma
+            As in :func:`troughscan.inspect` (m where a length).
+
+        Returns
+        -------
+        dict
+            The kernel's outcome: ``T_reference_cloud``, ``converged``, ``iterations``, the per-point
+            ``signed_distance``, ``triangle``, ``feature``, ``boundary``, ``inlier``, the rotation
+            ``centre`` and cloud ``radius`` (m), the scaled ``normal_matrix`` (6, 6), the
+            ``fixed_directions`` and the ``history_*`` arrays.
+        """
+        return self._surface().best_fit(cloud, np.ascontiguousarray(T_reference_cloud), gate, int(max_iterations),
+                                        tolerance, bool(exclude_boundary), min_eigenvalue_ratio, trim_sigma)
 
     def closest_points(self, points, max_distance: float = np.inf) -> ClosestPoints:
         """Closest point on the mesh of each point, with its signed distance and feature.

@@ -1,13 +1,15 @@
-"""The inspection stage (paper §3.3, §4.1): the reference mesh prepared for comparison, the rigid
-best-fit of the merged cloud to it, signed deviations, Tables 5/7 and the deviation maps.
+"""The inspection stage (paper §3.3, §4.1): the reference mesh prepared for comparison
+(:mod:`.reference`), the rigid best-fit of the merged cloud to it with the signed deviations and
+Tables 5/7 (:mod:`.bestfit`, whose :func:`inspect` is the stage's orchestrator) and the deviation
+maps (:mod:`.maps`). The stage's files are in :mod:`troughscan.io.inspection_files`.
 
 Deviations are positive toward the focus side; metres in code, millimetres in reports.
 """
 
-from .bestfit import (PARAMETERS, SCANNED_PARTS, DeviationStatistics, InspectionResult, ReferenceReport,
-                      ReferenceWarning, inspect, prepare_reference, read_reference_mesh, read_transform_json,
-                      write_inspection_json)
+from ..io.inspection_files import read_reference_mesh, read_transform_json, write_inspection_json
+from .bestfit import PARAMETERS, DeviationStatistics, InspectionResult, inspect
 from .maps import PAPER_RANGES_MM, deviation_histogram, deviation_map, exceedance_map, save_deviation_maps
+from .reference import SCANNED_PARTS, ReferenceReport, ReferenceWarning, prepare_reference
 
 __all__ = [
     "DeviationStatistics", "InspectionResult", "PAPER_RANGES_MM", "PARAMETERS", "ReferenceReport",

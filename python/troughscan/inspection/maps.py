@@ -3,9 +3,9 @@ their histogram with a Gaussian fit, and where they exceed 3σ of the measuremen
 
 The maps are *unrolled on the (z, y) plane and seen from behind* the collector, as the paper shows
 them: a viewer at the scanners (x < 0) looking toward the focus (+x) with y up has z increasing to
-the right. Points are binned into square pixels (default: about four points each, 1–10 cm) and each pixel shows the mean
-deviation of its points (mm), clipped to the display range (the statistics are not clipped); rib
-planes are marked. Matplotlib's object API with the Agg canvas, PNG files written atomically.
+the right. Points are binned into square pixels (default: about four points each, 1–10 cm) and each
+pixel shows the mean deviation of its points (mm), clipped to the display range (the statistics are
+not clipped); rib planes are marked. Matplotlib's object API with the Agg canvas, PNG files written atomically.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .._validate import points_array, positive
+from ..defaults import MEASUREMENT_SIGMA_MM
 from ..errors import InputError
 from ..focus.figures import _figure, _save
 
@@ -152,8 +153,8 @@ def deviation_histogram(deviation_m, analyzed=None, *, range_mm: float = 20.0, b
     return fig
 
 
-def exceedance_map(points_reference, deviation_m, analyzed=None, *, uncertainty_mm: float = 3.2, k: float = 3.0,
-                   rib_z=None, pixel: float | None = None):
+def exceedance_map(points_reference, deviation_m, analyzed=None, *, uncertainty_mm: float = MEASUREMENT_SIGMA_MM,
+                   k: float = 3.0, rib_z=None, pixel: float | None = None):
     """Where |deviation| exceeds ``k`` σ of the measurement uncertainty (§3.2.1: beyond 3σ a deviation is
     a real deformation with 99.7 % confidence; the paper's σ ≈ 3.2 mm gives 9.6 mm).
 
@@ -189,8 +190,9 @@ def exceedance_map(points_reference, deviation_m, analyzed=None, *, uncertainty_
     return fig
 
 
-def save_deviation_maps(out_dir, points_reference, result, *, ranges_mm=PAPER_RANGES_MM, uncertainty_mm: float = 3.2,
-                        rib_z=None, pixel: float | None = None) -> list[Path]:
+def save_deviation_maps(out_dir, points_reference, result, *, ranges_mm=PAPER_RANGES_MM,
+                        uncertainty_mm: float = MEASUREMENT_SIGMA_MM, rib_z=None,
+                        pixel: float | None = None) -> list[Path]:
     """Write the inspection figures of ``result`` (an :class:`~troughscan.inspection.InspectionResult`)
     for the aligned points into ``out_dir``: ``deviation_map_{R}mm.png`` for each range,
     ``deviation_histogram.png`` and ``deviation_3sigma.png``. Returns the paths."""
