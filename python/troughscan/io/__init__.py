@@ -8,8 +8,9 @@ Units (:mod:`.units`): metres in files unless ``units=`` says otherwise.
 """
 
 from ._common import EmptyCloudWarning
+from .displacements import Displacement, read_displacement_csv
 from .e57 import read_e57, write_e57
-from .fe import Displacement, FEModel, read_displacement_csv, read_fe
+from .fe import FEModel, read_fe
 from .las import read_las, write_las
 from .meshes import fe_to_mesh, read_mesh, write_mesh
 from .ply import read_mesh_ply, read_points_ply, read_scan_ply, write_mesh_ply, write_points_ply, write_scan_ply

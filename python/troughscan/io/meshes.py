@@ -16,7 +16,8 @@ from .._validate import finite
 from ..errors import FileFormatError, InputError
 from ..geometry.parts import Part
 from ._atomic import atomic_path
-from .fe import FEModel, nodal_displacement, read_fe
+from .displacements import nodal_displacement
+from .fe import FEModel, read_fe
 from .units import resolve_mesh_units
 
 #: Extensions :func:`write_mesh` writes (PLY through plyfile, the others through meshio).
@@ -32,7 +33,7 @@ def read_mesh(path, displacement=None, scale: float = 1.0, units=None, *, part=P
     path : path-like
         STL, OBJ, OFF, PLY, Abaqus ``.inp``, VTK/VTU or another meshio format. Shells and quads are
         triangulated (quadratic ones through their mid-side nodes), solids skinned, beams ignored
-        (see :mod:`troughscan.io.fe`).
+        (see :mod:`troughscan.io.fe` and :mod:`troughscan.io.displacements`).
     displacement : None, str, path-like, Displacement or (N, 3) array
         None: undeformed. A str naming a point-data field of the mesh (VTU, e.g. ``"U"``), or a path
         to a CSV/report of node label + ux uy uz (Abaqus: node labels; other formats: point indices,
