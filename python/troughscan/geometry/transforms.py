@@ -13,7 +13,6 @@ import numpy as np
 
 from ..errors import InputError
 
-
 #: From this many points on, :func:`apply` runs the parallel Rust kernel (numpy below it).
 PARALLEL_APPLY_POINTS = 50_000
 

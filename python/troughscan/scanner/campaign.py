@@ -11,6 +11,7 @@ frame has z up; the world has y up, so the pose's rotation maps scanner z to wor
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
@@ -19,10 +20,9 @@ import numpy as np
 from .._validate import positive
 from ..errors import InputError
 from ..geometry.mesh import MeshIndex, TriangleMesh
-from ..geometry.parts import Part
-from .scan import Scan, ScanTruth
-from .instrument import Scanner
 from ..geometry.transforms import make, rotation_about_axis
+from .instrument import Scanner
+from .scan import Scan, ScanTruth
 
 #: Scanner frame → world axes for a level scanner at heading 0: x→x, y→−z, z→y (right-handed).
 R_WORLD_SCAN_LEVEL = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -54,13 +54,12 @@ class PoseError:
     tilt_deg: float = 0.1
 
     def perturb(self, T_world_scan: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """An approximate pose: ``T_world_scan`` turned about the world axes (heading about y, tilt
+        about x and z, each a normal draw of its 1σ) and shifted by a normal draw per axis (m)."""
         dR = (rotation_about_axis([0, 1, 0], math.radians(self.heading_deg) * rng.standard_normal())
               @ rotation_about_axis([1, 0, 0], math.radians(self.tilt_deg) * rng.standard_normal())
               @ rotation_about_axis([0, 0, 1], math.radians(self.tilt_deg) * rng.standard_normal()))
-        out = T_world_scan.copy()
-        out[:3, :3] = dR @ T_world_scan[:3, :3]
-        out[:3, 3] = T_world_scan[:3, 3] + self.translation * rng.standard_normal(3)
-        return out
+        return make(dR @ T_world_scan[:3, :3], T_world_scan[:3, 3] + self.translation * rng.standard_normal(3))
 
 
 @dataclass(frozen=True)
@@ -73,6 +72,7 @@ class Station:
 
     @property
     def origin(self) -> np.ndarray:
+        """Scanner centre in the world frame (m), true pose."""
         return self.T_world_scan[:3, 3].copy()
 
 
@@ -82,8 +82,6 @@ BYTES_PER_PIXEL = 140
 
 def _check_memory(scanner: Scanner) -> None:
     """Refuse a scan that cannot fit in memory, instead of letting the process be killed."""
-    import os
-
     need = scanner.points_per_scan * BYTES_PER_PIXEL
     try:
         avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")

@@ -14,7 +14,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
-from .._validate import finite, positive
+import numpy as np
+
+from .._validate import finite, positive, transform_matrix
 from ..errors import InputError
 from ..geometry.parts import Part
 
@@ -338,9 +340,5 @@ def cast_scan(index, T_world_scan, scanner: Scanner):
     triangle : (rows, cols) int64
         Triangle hit, ``-1`` on a miss.
     """
-    import numpy as np
-
-    from .._validate import transform_matrix
-
     T = transform_matrix(T_world_scan, "T_world_scan")
     return index._inner.cast_grid(list(T[:3, 3]), np.ascontiguousarray(T[:3, :3]), *scanner.core_grid())

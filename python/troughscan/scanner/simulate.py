@@ -13,15 +13,15 @@ from typing import Optional
 
 import numpy as np
 
-from .campaign import Campaign
+from ..collector.loads import LoadCase
 from ..collector.model import Collector
 from ..errors import InputError
-from ..io._atomic import write_text_atomic
-from ..collector.loads import LoadCase
 from ..geometry.mesh import TriangleMesh
 from ..geometry.parts import Part
-from .scan import Scan
+from ..io._atomic import write_text_atomic
+from .campaign import Campaign
 from .instrument import Scanner
+from .scan import Scan
 
 LOAD_CASES = ("gravity", "torsion")
 
