@@ -14,8 +14,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
-import numpy as np
-
 from .._validate import finite, positive, transform_matrix
 from ..errors import InputError
 from ..geometry.parts import Part
@@ -341,4 +339,4 @@ def cast_scan(index, T_world_scan, scanner: Scanner):
         Triangle hit, ``-1`` on a miss.
     """
     T = transform_matrix(T_world_scan, "T_world_scan")
-    return index._inner.cast_grid(list(T[:3, 3]), np.ascontiguousarray(T[:3, :3]), *scanner.core_grid())
+    return index.cast_grid(T[:3, 3], T[:3, :3], scanner.core_grid())
