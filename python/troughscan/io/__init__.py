@@ -23,7 +23,7 @@ from .xyz import read_pts, read_xyz, write_pts, write_xyz
 __all__ = [
     "CLOUD_FORMATS", "Displacement", "EmptyCloudWarning", "FEModel", "UnitsError", "UnitsWarning", "cloud_format",
     "estimate_read_bytes", "fe_to_mesh", "merge_scans", "read_cloud", "read_displacement_csv", "read_e57", "read_fe",
-    "read_las", "read_mesh", "read_mesh_ply", "read_points", "read_points_ply", "read_pts", "read_scan_ply", "read_scans",
-    "read_xyz", "subsample", "write_e57", "write_las", "write_mesh", "write_mesh_ply", "write_points_ply",
+    "read_las", "read_mesh", "read_mesh_ply", "read_points", "read_points_ply", "read_pts", "read_scan_ply",
+    "read_scans", "read_xyz", "subsample", "write_e57", "write_las", "write_mesh", "write_mesh_ply", "write_points_ply",
     "write_pts", "write_scan_ply", "write_scans", "write_xyz",
 ]

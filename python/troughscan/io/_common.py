@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .._validate import finite_rows
-from ..errors import FileFormatError
+from ..errors import FileFormatError, InputError
 
 #: ``extra`` keys that are metadata, not per-point properties.
 META_KEYS = frozenset({"source", "invalid_count"})
@@ -53,6 +53,40 @@ def point_properties(scan) -> dict:
         if value.shape == (n,) and (value.dtype.kind in "biuf"):
             out[name] = value
     return out
+
+
+def frame_points(scan, frame: str):
+    """``(points, T_world_scan)`` to write for ``frame``: ``"scan"`` the scanner-frame points and
+    the pose, ``"world"`` the world-frame points and an identity pose (m)."""
+    if frame == "scan":
+        return scan.points, scan.T_world_scan
+    if frame == "world":
+        return scan.points_world(), np.eye(4)
+    raise InputError("frame", f"expected 'scan' or 'world', got {frame!r}")
+
+
+def standard_columns(scan, index_dtype=None) -> dict:
+    """The scan's standard per-point columns, whichever it has: ``intensity``, ``red green blue``
+    (uint8), ``row col`` (as ``index_dtype``, or as they are)."""
+    cols = {}
+    if scan.intensity is not None:
+        cols["intensity"] = np.asarray(scan.intensity)
+    if scan.color is not None:
+        c = np.asarray(scan.color, dtype=np.uint8)
+        cols["red"], cols["green"], cols["blue"] = c[:, 0], c[:, 1], c[:, 2]
+    if scan.row is not None and scan.col is not None:
+        cols["row"] = np.asarray(scan.row, dtype=index_dtype)
+        cols["col"] = np.asarray(scan.col, dtype=index_dtype)
+    return cols
+
+
+def is_number(tok: str) -> bool:
+    """Whether a text token parses as a float."""
+    try:
+        float(tok)
+        return True
+    except ValueError:
+        return False
 
 
 def pose_to_text(T: np.ndarray) -> str:
@@ -155,8 +189,6 @@ def format_bytes(n: float) -> str:
 
 def check_stride(stride) -> int:
     """Validate the ``stride`` (keep every k-th point) argument."""
-    from ..errors import InputError
-
     if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
         raise InputError("stride", f"must be an integer ≥ 1, got {stride!r}")
     return int(stride)

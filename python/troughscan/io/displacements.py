@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError, InputError
-from ._common import check_readable
+from ._common import check_readable, is_number
 from .fe import FEModel
 
 _UX = {"ux", "u1", "u-u1", "u.u1", "u_u1", "uu1", "u:0", "u_0", "dx", "disp_x", "dispx", "displacement_x",
@@ -47,14 +47,6 @@ class Displacement:
     instance: np.ndarray | None = None
 
 
-def _is_num(t: str) -> bool:
-    try:
-        float(t)
-        return True
-    except ValueError:
-        return False
-
-
 def read_displacement_csv(path) -> Displacement:
     """Read node label + ux uy uz from a CSV or an Abaqus report.
 
@@ -82,7 +74,7 @@ def read_displacement_csv(path) -> Displacement:
         delim = "," if "," in s else (";" if ";" in s else None)
         toks = [t.strip().strip('"') for t in (s.split(delim) if delim else s.split())]
         if cols is None:
-            numeric = [_is_num(t) for t in toks]
+            numeric = [is_number(t) for t in toks]
             if all(numeric):
                 if len(toks) < 4:
                     raise FileFormatError(path, f"line {no}: need node id, ux, uy, uz; got {len(toks)} columns")

@@ -26,7 +26,8 @@ import numpy as np
 
 from ..errors import FileFormatError, InputError
 from ._atomic import atomic_path
-from ._common import check_readable, check_stride, make_scan, normalise_color, point_properties, safe_name
+from ._common import (check_readable, check_stride, frame_points, make_scan, normalise_color, point_properties,
+                      safe_name)
 
 #: Default coordinate resolution written to LAS (m).
 DEFAULT_SCALE_M = 1e-5
@@ -211,10 +212,8 @@ def write_las(path, scan, *, frame: str = "scan", scale=None, compress=None, inp
     compress : bool, optional
         Force LAZ on/off; default from the extension.
     """
-    from .ply import _frame_points
-
     laspy = _laspy()
-    pts, T = _frame_points(scan, frame)
+    pts, T = frame_points(scan, frame)
     src = scan.extra.get("source") if isinstance(scan.extra.get("source"), dict) else {}
     if scale is None and src.get("format") in ("las", "laz") and "scale" in src and frame == "scan":
         scales = np.asarray(src["scale"], dtype=np.float64)

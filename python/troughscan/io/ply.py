@@ -18,8 +18,8 @@ from plyfile import PlyData, PlyElement
 
 from ..errors import FileFormatError, InputError
 from ._atomic import atomic_path
-from ._common import (check_readable, make_scan, normalise_color, normalise_intensity, point_properties, pose_from_text,
-                      pose_to_text, safe_name)
+from ._common import (check_readable, frame_points, make_scan, normalise_color, normalise_intensity, point_properties,
+                      pose_from_text, pose_to_text, safe_name, standard_columns)
 
 _COMMENT = "troughscan"
 _INTENSITY_NAMES = ("intensity", "scalar_intensity", "scalar_intensities", "reflectance")
@@ -122,16 +122,8 @@ def write_scan_ply(path, scan, *, binary: bool = True, frame: str = "scan", inpu
     ``frame="world"`` writes ``scan.points_world()`` and an identity pose (what viewers show
     registered).
     """
-    pts, T = _frame_points(scan, frame)
-    props = {}
-    if scan.intensity is not None:
-        props["intensity"] = np.asarray(scan.intensity)
-    if scan.color is not None:
-        c = np.asarray(scan.color, dtype=np.uint8)
-        props["red"], props["green"], props["blue"] = c[:, 0], c[:, 1], c[:, 2]
-    if scan.row is not None and scan.col is not None:
-        props["row"] = np.asarray(scan.row, dtype=np.int32)
-        props["col"] = np.asarray(scan.col, dtype=np.int32)
+    pts, T = frame_points(scan, frame)
+    props = standard_columns(scan, np.int32)
     for name, arr in point_properties(scan).items():
         key = safe_name(name)
         if key not in props and key not in ("x", "y", "z"):
@@ -142,14 +134,6 @@ def write_scan_ply(path, scan, *, binary: bool = True, frame: str = "scan", inpu
     if scan.grid_shape is not None:
         comments.append(f"{_COMMENT} grid_shape {int(scan.grid_shape[0])} {int(scan.grid_shape[1])}")
     write_points_ply(path, pts, props, binary=binary, comments=comments, inputs=inputs)
-
-
-def _frame_points(scan, frame: str):
-    if frame == "scan":
-        return scan.points, scan.T_world_scan
-    if frame == "world":
-        return scan.points_world(), np.eye(4)
-    raise InputError("frame", f"expected 'scan' or 'world', got {frame!r}")
 
 
 def read_scan_ply(path):

@@ -21,8 +21,8 @@ import numpy as np
 
 from ..errors import FileFormatError
 from ._atomic import atomic_path
-from ._common import (check_readable, make_scan, normalise_color, normalise_intensity, point_properties, pose_from_text,
-                      pose_to_text, safe_name)
+from ._common import (check_readable, frame_points, is_number, make_scan, normalise_color, normalise_intensity,
+                      point_properties, pose_from_text, pose_to_text, safe_name, standard_columns)
 
 _ALIASES = {
     "x": "x", "y": "y", "z": "z", "//x": "x",
@@ -38,14 +38,6 @@ def _sniff_delimiter(line: str):
     if ";" in line:
         return ";"
     return None
-
-
-def _is_number(tok: str) -> bool:
-    try:
-        float(tok)
-        return True
-    except ValueError:
-        return False
 
 
 def xyz_read_bytes(path) -> int:
@@ -87,7 +79,7 @@ def read_xyz(path):
                         meta[k.strip().lower()] = v.strip()
                     continue
                 toks = s.replace(",", " ").replace(";", " ").split()
-                if not all(_is_number(t) for t in toks):
+                if not all(is_number(t) for t in toks):
                     if names is None and first_data is None:
                         names = [t.lower() for t in toks]
                         header_lines += 1
@@ -176,17 +168,8 @@ def write_xyz(path, scan, *, frame: str = "scan", delimiter: str = " ", inputs=(
     Columns: ``x y z`` then ``intensity``, ``red green blue``, ``row col`` and the other per-point
     properties, whichever the scan has. ``frame`` as in :func:`~troughscan.io.ply.write_scan_ply`.
     """
-    from .ply import _frame_points
-
-    pts, T = _frame_points(scan, frame)
-    cols: dict[str, np.ndarray] = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}
-    if scan.intensity is not None:
-        cols["intensity"] = np.asarray(scan.intensity)
-    if scan.color is not None:
-        c = np.asarray(scan.color, dtype=np.uint8)
-        cols["red"], cols["green"], cols["blue"] = c[:, 0], c[:, 1], c[:, 2]
-    if scan.row is not None and scan.col is not None:
-        cols["row"], cols["col"] = np.asarray(scan.row), np.asarray(scan.col)
+    pts, T = frame_points(scan, frame)
+    cols: dict[str, np.ndarray] = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], **standard_columns(scan)}
     for name, arr in point_properties(scan).items():
         key = safe_name(name)
         if key not in cols and _ALIASES.get(key.lower(), key) not in cols:
