@@ -58,6 +58,17 @@ def xyz_read_bytes(path) -> int:
 def read_xyz(path):
     """Read an XYZ/TXT/CSV/ASC text cloud as one :class:`~troughscan.scan.Scan` (points in m as written)."""
     path = check_readable(path)
+    meta, names, header_lines, first_data = _read_header(path)
+    if "columns" in meta:
+        names = meta["columns"].split()
+    data = _load_table(path, names, header_lines, first_data)
+    names = _column_names(path, names, data.shape[1])
+    return _scan_from_table(path, data, names, meta)
+
+
+def _read_header(path):
+    """``(meta, names, header_lines, first_data)``: the ``# key: value`` header, the column names of
+    a ``//`` or text header line (or None), how many lines precede the data, the first data line."""
     meta: dict[str, str] = {}
     names = None
     header_lines = 0
@@ -89,18 +100,23 @@ def read_xyz(path):
                 break
     except UnicodeDecodeError:
         raise FileFormatError(path, "not a text point cloud (binary content)") from None
-    if "columns" in meta:
-        names = meta["columns"].split()
+    return meta, names, header_lines, first_data
+
+
+def _load_table(path, names, header_lines: int, first_data) -> np.ndarray:
+    """The numeric rows below the header, ``(N, ncol)`` float64."""
     delim = _sniff_delimiter(first_data) if first_data else None
     if first_data is None:
-        data = np.zeros((0, len(names) if names else 3))
-    else:
-        try:
-            data = np.loadtxt(path, dtype=np.float64, delimiter=delim, comments=("#", "//"), skiprows=header_lines,
-                              ndmin=2)
-        except ValueError as exc:
-            raise FileFormatError(path, f"malformed text cloud: {exc}") from None
-    ncol = data.shape[1]
+        return np.zeros((0, len(names) if names else 3))
+    try:
+        return np.loadtxt(path, dtype=np.float64, delimiter=delim, comments=("#", "//"), skiprows=header_lines,
+                          ndmin=2)
+    except ValueError as exc:
+        raise FileFormatError(path, f"malformed text cloud: {exc}") from None
+
+
+def _column_names(path, names, ncol: int) -> list:
+    """The column names: the header's, or the usual layouts by column count (x y z [intensity] [r g b])."""
     if names is None:
         names = {3: ["x", "y", "z"], 4: ["x", "y", "z", "intensity"], 6: ["x", "y", "z", "red", "green", "blue"],
                  7: ["x", "y", "z", "intensity", "red", "green", "blue"]}.get(ncol)
@@ -110,6 +126,11 @@ def read_xyz(path):
             raise FileFormatError(path, f"{ncol} columns per line; a point cloud needs at least x y z")
     if len(names) != ncol:
         raise FileFormatError(path, f"header names {len(names)} columns ({' '.join(names)}) but lines have {ncol}")
+    return names
+
+
+def _scan_from_table(path, data: np.ndarray, names: list, meta: dict):
+    """Map the named columns and the header to a Scan (standard columns, extras, pose, grid)."""
     canon = [_ALIASES.get(n, n) for n in names]
     idx = {n: i for i, n in enumerate(canon)}
     for c in "xyz":
