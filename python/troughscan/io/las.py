@@ -96,22 +96,7 @@ def read_las(path, *, stride: int = 1, chunk: int = 1 << 21):
             extra_dims = list(h.point_format.extra_dimension_names)
             has_rgb = all(d in dims for d in ("red", "green", "blue"))
             keep_std = [d for d in _STANDARD_EXTRA if d in dims]
-            pieces: dict[str, list] = {k: [] for k in ["xyz", "intensity", "rgb", *keep_std, *extra_dims]}
-            seen = 0
-            for pts in reader.chunk_iterator(chunk):
-                m = len(pts)
-                first = (-seen) % stride
-                sel = slice(first, m, stride)
-                seen += m
-                xyz = np.column_stack([np.asarray(getattr(pts, c), dtype=np.float64)[sel] for c in "xyz"])
-                pieces["xyz"].append(xyz)
-                pieces["intensity"].append(np.asarray(pts.intensity)[sel])
-                if has_rgb:
-                    pieces["rgb"].append(np.column_stack([np.asarray(pts[c])[sel] for c in ("red", "green", "blue")]))
-                for d in keep_std + extra_dims:
-                    pieces[d].append(np.asarray(pts[d])[sel].copy())
-            if seen != n:
-                raise FileFormatError(path, f"read {seen} of the {n} points the header announces (truncated?)")
+            pieces = _stream_points(path, reader, n, has_rgb, keep_std + extra_dims, stride, chunk)
             vlrs = list(h.vlrs)
         with open(path, "rb") as f:  # LAZ sets bit 7 of the point-format byte (offset 104)
             f.seek(104)
@@ -126,7 +111,47 @@ def read_las(path, *, stride: int = 1, chunk: int = 1 << 21):
         return np.concatenate(parts) if parts else np.zeros((0, *shape_tail))
 
     points = cat("xyz", (3,)).reshape(-1, 3)
-    T, name, grid_shape = np.eye(4), Path(path).stem, None
+    T, name, grid_shape = _troughscan_vlrs(vlrs, Path(path).stem)
+    source = {"path": str(path), "format": "laz" if compressed else "las",
+              "version": str(h.version), "point_format": int(h.point_format.id),
+              "scale": np.asarray(h.scales, dtype=np.float64).copy(),
+              "offset": np.asarray(h.offsets, dtype=np.float64).copy()}
+    if stride > 1:
+        source["stride"] = stride
+    inten = cat("intensity")
+    intensity = (inten.astype(np.float64) / 65535.0).astype(np.float32) if inten.size or n == 0 else None
+    color = normalise_color(cat("rgb", (3,)).astype(np.uint16)) if has_rgb else None
+    row, col, extra = _grid_and_extra(cat, extra_dims, keep_std, source)
+    return make_scan(path, points, T_world_scan=T, row=row, col=col, intensity=intensity, color=color, name=name,
+                     grid_shape=grid_shape, extra=extra)
+
+
+def _stream_points(path, reader, n: int, has_rgb: bool, other_dims: list, stride: int, chunk: int) -> dict:
+    """Every ``stride``-th point's coordinates (m), intensity, RGB and ``other_dims``, as lists of
+    chunk arrays by key (``"xyz"``, ``"intensity"``, ``"rgb"``, dimension names)."""
+    pieces: dict[str, list] = {k: [] for k in ["xyz", "intensity", "rgb", *other_dims]}
+    seen = 0
+    for pts in reader.chunk_iterator(chunk):
+        m = len(pts)
+        first = (-seen) % stride
+        sel = slice(first, m, stride)
+        seen += m
+        xyz = np.column_stack([np.asarray(getattr(pts, c), dtype=np.float64)[sel] for c in "xyz"])
+        pieces["xyz"].append(xyz)
+        pieces["intensity"].append(np.asarray(pts.intensity)[sel])
+        if has_rgb:
+            pieces["rgb"].append(np.column_stack([np.asarray(pts[c])[sel] for c in ("red", "green", "blue")]))
+        for d in other_dims:
+            pieces[d].append(np.asarray(pts[d])[sel].copy())
+    if seen != n:
+        raise FileFormatError(path, f"read {seen} of the {n} points the header announces (truncated?)")
+    return pieces
+
+
+def _troughscan_vlrs(vlrs, default_name: str):
+    """``(T_world_scan, name, grid_shape)`` from troughscan's VLRs (identity, ``default_name``, None
+    where absent)."""
+    T, name, grid_shape = np.eye(4), default_name, None
     for v in vlrs:
         if getattr(v, "user_id", "") != _VLR_USER:
             continue
@@ -137,15 +162,12 @@ def read_las(path, *, stride: int = 1, chunk: int = 1 << 21):
             name = data.decode("utf-8", "replace")
         elif v.record_id == _VLR_GRID and len(data) == 16:
             grid_shape = tuple(int(x) for x in struct.unpack("<2q", data))
-    source = {"path": str(path), "format": "laz" if compressed else "las",
-              "version": str(h.version), "point_format": int(h.point_format.id),
-              "scale": np.asarray(h.scales, dtype=np.float64).copy(),
-              "offset": np.asarray(h.offsets, dtype=np.float64).copy()}
-    if stride > 1:
-        source["stride"] = stride
-    inten = cat("intensity")
-    intensity = (inten.astype(np.float64) / 65535.0).astype(np.float32) if inten.size or n == 0 else None
-    color = normalise_color(cat("rgb", (3,)).astype(np.uint16)) if has_rgb else None
+    return T, name, grid_shape
+
+
+def _grid_and_extra(cat, extra_dims: list, keep_std: list, source: dict):
+    """``(row, col, extra)``: grid indices from the ``row``/``col`` extra dimensions (both or
+    neither), every other extra dimension and the non-zero standard fields in ``extra``."""
     extra = {"source": source}
     row = col = None
     for d in extra_dims:
@@ -166,8 +188,7 @@ def read_las(path, *, stride: int = 1, chunk: int = 1 << 21):
         if col is not None:
             extra["col"] = col
         row = col = None
-    return make_scan(path, points, T_world_scan=T, row=row, col=col, intensity=intensity, color=color, name=name,
-                grid_shape=grid_shape, extra=extra)
+    return row, col, extra
 
 
 def choose_quantisation(points: np.ndarray, scale=None) -> tuple[np.ndarray, np.ndarray]:
