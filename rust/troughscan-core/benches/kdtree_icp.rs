@@ -1,6 +1,9 @@
 //! KD-tree build and query, one ICP iteration (point-to-plane normal equations) on ~1M points with
 //! KD-tree and with projective (scan-grid) association, and the grid target's preparation.
 
+// A benchmark panics on a broken fixture: there is no caller to report to.
+#![allow(clippy::unwrap_used)]
+
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -23,7 +26,10 @@ fn grid_scene(rows: usize, cols: usize, seed: u64) -> (Vec<V3>, Vec<i32>, Vec<i3
             let az = std::f64::consts::TAU * j as f64 / cols as f64;
             let d = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
             let bound = [6.0, 6.0, if d[2] > 0.0 { 4.0 } else { 2.0 }];
-            let t = (0..3).filter(|&k| d[k] != 0.0).map(|k| bound[k] / d[k].abs()).fold(f64::INFINITY, f64::min);
+            let t = (0..3)
+                .filter(|&k| d[k] != 0.0)
+                .map(|k| bound[k] / d[k].abs())
+                .fold(f64::INFINITY, f64::min);
             let t = t + 0.002 * r.normal((i * cols + j) as u64, 0);
             p.push([t * d[0], t * d[1], t * d[2]]);
             rr.push(i as i32);
@@ -62,12 +68,28 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10);
     g.bench_function("kdtree_build_1M", |b| b.iter(|| KdTree::build(&tgt).expect("tree")));
     let tree = Arc::new(KdTree::build(&tgt).expect("tree"));
-    g.bench_function("kdtree_query_1M_k1", |b| b.iter(|| tree.query_many(&src, 1, 0.2).expect("query")));
-    let normals: Vec<V3> = knn_normals(&tree, &tgt, 10, 0.5, None).into_iter().map(|n| n.normal).collect();
+    g.bench_function("kdtree_query_1M_k1", |b| {
+        b.iter(|| tree.query_many(&src, 1, 0.2).expect("query"))
+    });
+    let normals: Vec<V3> = knn_normals(&tree, &tgt, 10, 0.5, None)
+        .into_iter()
+        .map(|n| n.normal)
+        .collect();
     let target = Target::new(tree.clone(), Some(&normals), None).expect("target");
     let m = Rigid::exp(&[0.001, 0.0, 0.002, 0.01, -0.01, 0.0]);
     g.bench_function("icp_iteration_point_to_plane_1M", |b| {
-        b.iter(|| normal_equations(&src, &m, &target, Method::PointToPlane, 0.2, Kernel::Tukey, None, Association::KdTree))
+        b.iter(|| {
+            normal_equations(
+                &src,
+                &m,
+                &target,
+                Method::PointToPlane,
+                0.2,
+                Kernel::Tukey,
+                None,
+                Association::KdTree,
+            )
+        })
     });
     // A 1M-point scan as a gridded target: thinning, grid normals and the grid index; then one
     // iteration of 1M source points (the same scan moved slightly) associated on the grid.
@@ -75,10 +97,22 @@ fn bench(c: &mut Criterion) {
     g.bench_function("grid_target_prepare_1M", |b| {
         b.iter(|| Target::from_scan_grid(&gp, &gr, &gc, 800, 1280, Some(true), 1, 1, 0.05, 1).expect("grid target"))
     });
-    let (grid_target, _) = Target::from_scan_grid(&gp, &gr, &gc, 800, 1280, Some(true), 1, 1, 0.05, 1).expect("grid target");
+    let (grid_target, _) =
+        Target::from_scan_grid(&gp, &gr, &gc, 800, 1280, Some(true), 1, 1, 0.05, 1).expect("grid target");
     let gsrc = morton_sorted(&gp);
     g.bench_function("icp_iteration_point_to_plane_grid_1M", |b| {
-        b.iter(|| normal_equations(&gsrc, &m, &grid_target, Method::PointToPlane, 0.2, Kernel::Tukey, None, Association::Grid))
+        b.iter(|| {
+            normal_equations(
+                &gsrc,
+                &m,
+                &grid_target,
+                Method::PointToPlane,
+                0.2,
+                Kernel::Tukey,
+                None,
+                Association::Grid,
+            )
+        })
     });
     g.finish();
 }

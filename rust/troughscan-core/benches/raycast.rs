@@ -1,5 +1,8 @@
 //! Ray casting of one scanner grid against a trough-like scene: grid rasteriser vs BVH walk.
 
+// A benchmark panics on a broken fixture: there is no caller to report to.
+#![allow(clippy::unwrap_used)]
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::f64::consts::{FRAC_PI_4, TAU};
 use troughscan_core::mesh::bvh::Bvh;
@@ -9,14 +12,23 @@ use troughscan_core::scanner::physics::{simulate, Beam, ErrorModel, Material, Sc
 
 fn bench(c: &mut Criterion) {
     let mesh = trough_shell(300, 580, -6.0, 6.0); // ≈ 350k triangles
-    // Scanner 5 m behind the vertex, z up mapped to world y up.
+                                                  // Scanner 5 m behind the vertex, z up mapped to world y up.
     let rot = [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]];
     let origin = [-5.0, 0.4, -1.0];
     let del = TAU / 5120.0;
-    let spec = GridSpec { el_top: FRAC_PI_4, del, nrows: (2.0 * FRAC_PI_4 / del) as usize + 1, az0: 0.0, daz: del, ncols: 5120 };
+    let spec = GridSpec {
+        el_top: FRAC_PI_4,
+        del,
+        nrows: (2.0 * FRAC_PI_4 / del) as usize + 1,
+        az0: 0.0,
+        daz: del,
+        ncols: 5120,
+    };
     let mut g = c.benchmark_group("raycast");
     g.sample_size(10);
-    g.bench_function("grid_1_8_scan", |b| b.iter(|| cast_grid(&mesh, origin, &rot, &spec).unwrap()));
+    g.bench_function("grid_1_8_scan", |b| {
+        b.iter(|| cast_grid(&mesh, origin, &rot, &spec).unwrap())
+    });
     let bvh = Bvh::build(mesh.clone()).unwrap();
     let dirs: Vec<[f64; 3]> = (0..200_000)
         .map(|k| {
@@ -25,14 +37,24 @@ fn bench(c: &mut Criterion) {
         })
         .collect();
     let origins = vec![origin; dirs.len()];
-    g.bench_function("bvh_200k_rays", |b| b.iter(|| bvh.cast_many(&origins, &dirs, f64::INFINITY)));
+    g.bench_function("bvh_200k_rays", |b| {
+        b.iter(|| bvh.cast_many(&origins, &dirs, f64::INFINITY))
+    });
     g.bench_function("bvh_build_350k", |b| b.iter(|| Bvh::build(mesh.clone()).unwrap()));
 
     // Scanner physics on the cast grid (noise, angles, mixed pixels at depth edges).
     let hits = cast_grid(&bvh.mesh, origin, &rot, &spec).unwrap();
     let parts = vec![0u8; bvh.mesh.triangles.len()];
-    let materials = [Material { reflectance: 0.5, noise_factor: 14.5, specular: None }];
-    let scene = Scene { bvh: &bvh, parts: &parts, materials: &materials };
+    let materials = [Material {
+        reflectance: 0.5,
+        noise_factor: 14.5,
+        specular: None,
+    }];
+    let scene = Scene {
+        bvh: &bvh,
+        parts: &parts,
+        materials: &materials,
+    };
     let model = ErrorModel {
         range_noise: true,
         noise_a: 0.124e-3,
@@ -40,14 +62,22 @@ fn bench(c: &mut Criterion) {
         quality: 4,
         range_offset: 0.0,
         angular_sigma: 3.5e-5,
-        beam: Some(Beam { exit_diameter: 3e-3, divergence: 0.19e-3, samples: 8, edge_threshold: 0.02, modulation_wavelength: 2.4 }),
+        beam: Some(Beam {
+            exit_diameter: 3e-3,
+            divergence: 0.19e-3,
+            samples: 8,
+            edge_threshold: 0.02,
+            modulation_wavelength: 2.4,
+        }),
         specular: false,
         multipath: None,
         min_range: 0.6,
         max_range: 120.0,
         max_incidence: 85f64.to_radians(),
     };
-    g.bench_function("scanner_physics_1_8_scan", |b| b.iter(|| simulate(&scene, &hits, &spec, origin, &rot, &model, 1, 0).unwrap()));
+    g.bench_function("scanner_physics_1_8_scan", |b| {
+        b.iter(|| simulate(&scene, &hits, &spec, origin, &rot, &model, 1, 0).unwrap())
+    });
     g.finish();
 }
 

@@ -11,10 +11,20 @@ pub enum CoreError {
     /// An iterative solver stopped short of an answer (too few correspondences, singular normal
     /// equations): `iterations` run, `fitness` (fraction of the points with a correspondence, 0..1)
     /// and `rmse` (RMS of their residuals, m) of the last pass, and why.
-    NotConverged { iterations: usize, fitness: f64, rmse: f64, reason: String },
+    NotConverged {
+        iterations: usize,
+        fitness: f64,
+        rmse: f64,
+        reason: String,
+    },
     /// An iterative solver ran away from its start: the pose left its bounds, or the points left
     /// the gate. Diagnostics as for [`CoreError::NotConverged`].
-    Diverged { iterations: usize, fitness: f64, rmse: f64, reason: String },
+    Diverged {
+        iterations: usize,
+        fitness: f64,
+        rmse: f64,
+        reason: String,
+    },
     /// The caller asked the work to stop (Ctrl-C).
     Interrupted,
 }
@@ -29,8 +39,22 @@ impl fmt::Display for CoreError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             CoreError::InvalidInput { arg, msg } => write!(f, "{arg}: {msg}"),
-            CoreError::NotConverged { iterations, fitness, rmse, reason } | CoreError::Diverged { iterations, fitness, rmse, reason } => {
-                write!(f, "{reason} (iterations={iterations}, fitness={fitness:.4}, inlier_rmse={rmse:.4} m)")
+            CoreError::NotConverged {
+                iterations,
+                fitness,
+                rmse,
+                reason,
+            }
+            | CoreError::Diverged {
+                iterations,
+                fitness,
+                rmse,
+                reason,
+            } => {
+                write!(
+                    f,
+                    "{reason} (iterations={iterations}, fitness={fitness:.4}, inlier_rmse={rmse:.4} m)"
+                )
             }
             CoreError::Interrupted => write!(f, "interrupted"),
         }

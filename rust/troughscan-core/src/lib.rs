@@ -22,6 +22,9 @@
 //!
 //! Units: metres and radians; float64 throughout.
 
+// A unit test panics on a broken fixture: that is its failure report.
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
 pub mod error;
 pub mod geom;
 pub mod inspection;

@@ -23,7 +23,9 @@ pub fn rows3<'a>(a: &'a PyReadonlyArray2<f64>, name: &'static str) -> Result<Cow
         debug_assert!(rest.is_empty());
         return Ok(Cow::Borrowed(rows));
     }
-    Ok(Cow::Owned(a.as_array().rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect()))
+    Ok(Cow::Owned(
+        a.as_array().rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect(),
+    ))
 }
 
 /// A 3×3 float64 array.
@@ -61,14 +63,20 @@ pub fn vec3(v: Vec<f64>, name: &'static str) -> Result<[f64; 3], Error> {
 }
 
 /// A contiguous 1-D array as a slice.
-pub fn slice1<'a, T: numpy::Element>(a: &'a PyReadonlyArray1<'a, T>, name: &'static str, what: &str) -> Result<&'a [T], Error> {
-    a.as_slice().map_err(|_| CoreError::invalid(name, format!("must be contiguous {what}")).into())
+pub fn slice1<'a, T: numpy::Element>(
+    a: &'a PyReadonlyArray1<'a, T>,
+    name: &'static str,
+    what: &str,
+) -> Result<&'a [T], Error> {
+    a.as_slice()
+        .map_err(|_| CoreError::invalid(name, format!("must be contiguous {what}")).into())
 }
 
 /// `(rows, cols)` values, row-major, as an array (`name`: what a wrong length would be blamed on).
 pub fn shaped<T>(shape: (usize, usize), v: Vec<T>, name: &'static str) -> Result<Array2<T>, Error> {
     let n = v.len();
-    Array2::from_shape_vec(shape, v).map_err(|_| CoreError::invalid(name, format!("{n} values do not fill shape {shape:?}")).into())
+    Array2::from_shape_vec(shape, v)
+        .map_err(|_| CoreError::invalid(name, format!("{n} values do not fill shape {shape:?}")).into())
 }
 
 /// Points as an (N, 3) array.

@@ -28,7 +28,18 @@ impl From<Error> for PyErr {
     fn from(e: Error) -> PyErr {
         match e.0 {
             CoreError::InvalidInput { arg, msg } => InputError::new_err((arg, msg)),
-            CoreError::NotConverged { iterations, fitness, rmse, reason } | CoreError::Diverged { iterations, fitness, rmse, reason } => {
+            CoreError::NotConverged {
+                iterations,
+                fitness,
+                rmse,
+                reason,
+            }
+            | CoreError::Diverged {
+                iterations,
+                fitness,
+                rmse,
+                reason,
+            } => {
                 Python::attach(|py| convergence_error(py, reason, iterations, fitness, rmse).unwrap_or_else(|err| err))
             }
             CoreError::Interrupted => PyKeyboardInterrupt::new_err("interrupted"),

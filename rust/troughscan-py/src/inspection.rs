@@ -4,8 +4,8 @@
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
-use rayon::prelude::*;
 use pyo3::types::PyDict;
+use rayon::prelude::*;
 
 use troughscan_core::inspection::bestfit::{BestFit, BestFitParams, Iteration};
 use troughscan_core::mesh::closest::{feature_of, ClosestHit, ClosestIndex, Feature, Region};
@@ -41,7 +41,12 @@ fn region_code(r: Region) -> i8 {
 /// −1 / false where there is none.
 fn columns(hits: &[Option<ClosestHit>]) -> (Vec<f64>, Vec<i64>, Vec<i8>, Vec<bool>) {
     let n = hits.len();
-    let (mut d, mut t, mut f, mut b) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+    let (mut d, mut t, mut f, mut b) = (
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+    );
     for h in hits {
         match h {
             Some(h) => {
@@ -96,7 +101,6 @@ impl SurfaceIndex {
     }
 
     /// (closest points (N,3), triangle (N,), signed distance (N,), feature (N,) int8, boundary (N,)).
-    #[allow(clippy::type_complexity)]
     fn closest_points<'py>(
         &self,
         py: Python<'py>,
@@ -128,10 +132,21 @@ impl SurfaceIndex {
         // Columns, converted in parallel by chunks.
         let parts: Vec<(Vec<f64>, (Vec<f64>, Vec<i64>, Vec<i8>, Vec<bool>))> = py.detach(|| {
             hits.par_chunks(1 << 16)
-                .map(|c| (c.iter().flat_map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect(), columns(c)))
+                .map(|c| {
+                    (
+                        c.iter().flat_map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect(),
+                        columns(c),
+                    )
+                })
                 .collect()
         });
-        let (mut cp, mut d, mut t, mut f, mut b) = (Vec::with_capacity(3 * n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        let (mut cp, mut d, mut t, mut f, mut b) = (
+            Vec::with_capacity(3 * n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        );
         for (c, (d1, t1, f1, b1)) in parts {
             cp.extend(c);
             d.extend(d1);
@@ -150,7 +165,6 @@ impl SurfaceIndex {
 
     /// Rigid best-fit of `cloud` (N,3, cloud frame) starting from `init` = T_reference_cloud.
     /// Returns a dict; Ctrl-C is honoured between iterations.
-    #[allow(clippy::too_many_arguments)]
     fn best_fit<'py>(
         &self,
         py: Python<'py>,
@@ -165,7 +179,14 @@ impl SurfaceIndex {
     ) -> PyResult<Bound<'py, PyDict>> {
         let pts = rows3(&cloud, "cloud")?;
         let init = mat4(&init, "init")?;
-        let params = BestFitParams { gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma };
+        let params = BestFitParams {
+            gate,
+            max_iterations,
+            tolerance,
+            exclude_boundary,
+            min_eigenvalue_ratio,
+            trim_sigma,
+        };
         let idx = &self.index;
         let mut fit = py.detach(|| BestFit::new(idx, &pts, init, params)).map_err(Error)?;
         drop(pts);
@@ -192,7 +213,12 @@ impl SurfaceIndex {
         out.set_item("history_exact", hist(&|h| h.exact as u8 as f64).into_pyarray(py))?;
         out.set_item("history_fixed", hist(&|h| h.fixed as f64).into_pyarray(py))?;
         let n = res.points.len();
-        let (mut d, mut tri, mut f, mut b) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        let (mut d, mut tri, mut f, mut b) = (
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        );
         for r in &res.points {
             d.push(r.signed_distance);
             if r.found() {

@@ -2,6 +2,10 @@
 //! released around every parallel kernel. No algorithm lives here: one module per kernel family,
 //! the conversions in [`convert`], the error mapping in [`errors`].
 
+// A binding's arguments, their names and its returned tuples are its Python signature
+// (`T_target_source` is a frame name, not a Rust constant).
+#![allow(clippy::too_many_arguments, clippy::type_complexity, non_snake_case)]
+
 use pyo3::prelude::*;
 
 mod convert;

@@ -25,7 +25,13 @@ pub struct Lsq6 {
 }
 
 impl Lsq6 {
-    pub const ZERO: Lsq6 = Lsq6 { h: [[0.0; 6]; 6], g: [0.0; 6], count: 0, sum_r2: 0.0, sum_r: 0.0 };
+    pub const ZERO: Lsq6 = Lsq6 {
+        h: [[0.0; 6]; 6],
+        g: [0.0; 6],
+        count: 0,
+        sum_r2: 0.0,
+        sum_r: 0.0,
+    };
 
     /// Count residual `r` in the statistics.
     #[inline(always)]
@@ -38,10 +44,10 @@ impl Lsq6 {
     /// Add the row `j` with residual `r` and weight `w`.
     #[inline(always)]
     pub fn add_row(&mut self, j: &[f64; 6], r: f64, w: f64) {
-        for a in 0..6 {
-            let wja = w * j[a];
-            for b in a..6 {
-                self.h[a][b] += wja * j[b];
+        for (a, &ja) in j.iter().enumerate() {
+            let wja = w * ja;
+            for (b, &jb) in j.iter().enumerate().skip(a) {
+                self.h[a][b] += wja * jb;
             }
             self.g[a] += wja * r;
         }
@@ -50,9 +56,9 @@ impl Lsq6 {
     /// Add `j jᵀ` to `h` alone (unit weight, no residual): the information matrix.
     #[inline(always)]
     pub fn add_outer(&mut self, j: &[f64; 6]) {
-        for a in 0..6 {
-            for b in a..6 {
-                self.h[a][b] += j[a] * j[b];
+        for (a, &ja) in j.iter().enumerate() {
+            for (b, &jb) in j.iter().enumerate().skip(a) {
+                self.h[a][b] += ja * jb;
             }
         }
     }

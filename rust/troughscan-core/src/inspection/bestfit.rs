@@ -37,12 +37,12 @@
 
 use rayon::prelude::*;
 
-use crate::geom::morton::morton_order;
-use crate::mesh::closest::{ClosestHit, ClosestIndex};
 use crate::error::CoreError;
 use crate::geom::lsq::Lsq6;
+use crate::geom::morton::morton_order;
 use crate::geom::rigid::{orthonormalise, rodrigues};
 use crate::geom::{add, cross, dot, norm, scale, sub, Rigid, V3};
+use crate::mesh::closest::{ClosestHit, ClosestIndex};
 
 /// Points per chunk of the reduction (fixed, for thread-count independence).
 const CHUNK: usize = 8192;
@@ -83,7 +83,14 @@ const BINS: usize = 4096;
 
 impl Default for BestFitParams {
     fn default() -> Self {
-        BestFitParams { gate: 0.20, max_iterations: 200, tolerance: 1e-6, exclude_boundary: true, min_eigenvalue_ratio: 1e-9, trim_sigma: 0.0 }
+        BestFitParams {
+            gate: 0.20,
+            max_iterations: 200,
+            tolerance: 1e-6,
+            exclude_boundary: true,
+            min_eigenvalue_ratio: 1e-9,
+            trim_sigma: 0.0,
+        }
     }
 }
 
@@ -106,6 +113,9 @@ pub struct Iteration {
     /// Number of directions held fixed at this step.
     pub fixed: usize,
 }
+
+/// One chunk's share of a pass: its sums, new hints, exact results (if exact) and |r| histogram.
+type ChunkPass = (Lsq6, Vec<u32>, Vec<PointResult>, Vec<u64>);
 
 /// The state of a best-fit run: call [`BestFit::iterate`] until it returns `false`.
 pub struct BestFit<'a> {
@@ -152,10 +162,20 @@ pub struct PointResult {
 }
 
 impl PointResult {
-    pub const NONE: PointResult = PointResult { signed_distance: f64::NAN, triangle: u32::MAX, region: 0, boundary: false };
+    pub const NONE: PointResult = PointResult {
+        signed_distance: f64::NAN,
+        triangle: u32::MAX,
+        region: 0,
+        boundary: false,
+    };
     fn of(hit: &Option<ClosestHit>) -> Self {
         match hit {
-            Some(h) => PointResult { signed_distance: h.signed_distance, triangle: h.triangle, region: h.region, boundary: h.boundary },
+            Some(h) => PointResult {
+                signed_distance: h.signed_distance,
+                triangle: h.triangle,
+                region: h.region,
+                boundary: h.boundary,
+            },
             None => Self::NONE,
         }
     }
@@ -183,7 +203,12 @@ pub struct BestFitResult {
 
 impl<'a> BestFit<'a> {
     /// Start from `init` = `T_reference_cloud` (4×4, rigid).
-    pub fn new(index: &'a ClosestIndex, cloud: &[V3], init: [[f64; 4]; 4], params: BestFitParams) -> Result<Self, CoreError> {
+    pub fn new(
+        index: &'a ClosestIndex,
+        cloud: &[V3],
+        init: [[f64; 4]; 4],
+        params: BestFitParams,
+    ) -> Result<Self, CoreError> {
         if cloud.is_empty() {
             return Err(CoreError::invalid("cloud", "is empty"));
         }
@@ -334,16 +359,25 @@ impl<'a> BestFit<'a> {
     /// cloud out of the gate), with the iterations run and the last iteration's fitness and RMS.
     fn lost_every_point(&self) -> CoreError {
         let gate = self.params.gate;
-        let away = if self.params.exclude_boundary { " away from its open boundary" } else { "" };
+        let away = if self.params.exclude_boundary {
+            " away from its open boundary"
+        } else {
+            ""
+        };
         let advice = "(check the initial alignment `init`, the gate and the units)";
         let Some(last) = self.history.last() else {
-            return CoreError::invalid("cloud", format!("no point of the cloud lies within the gate of {gate} m of the reference{away} {advice}"));
+            return CoreError::invalid(
+                "cloud",
+                format!("no point of the cloud lies within the gate of {gate} m of the reference{away} {advice}"),
+            );
         };
         CoreError::Diverged {
             iterations: self.history.len(),
             fitness: last.inliers as f64 / self.points.len() as f64,
             rmse: last.rms,
-            reason: format!("best-fit diverged: no point any more lies within the gate of {gate} m of the reference{away} {advice}"),
+            reason: format!(
+                "best-fit diverged: no point any more lies within the gate of {gate} m of the reference{away} {advice}"
+            ),
         }
     }
 
@@ -357,7 +391,7 @@ impl<'a> BestFit<'a> {
         let index = this.index;
         let threshold = this.threshold;
         let binw = BINS as f64 / gate;
-        let partial: Vec<(Lsq6, Vec<u32>, Vec<PointResult>, Vec<u64>)> = this
+        let partial: Vec<ChunkPass> = this
             .points
             .par_chunks(CHUNK)
             .zip(this.hint.par_chunks(CHUNK))
@@ -441,7 +475,9 @@ impl<'a> BestFit<'a> {
             }
             acc += c;
         }
-        (self.params.trim_sigma * 1.4826 * median).max(MIN_TRIM).min(self.params.gate)
+        (self.params.trim_sigma * 1.4826 * median)
+            .max(MIN_TRIM)
+            .min(self.params.gate)
     }
 
     /// The exact closest triangle of `q` found from hint `h` by the surface walk, the walked
@@ -474,7 +510,10 @@ impl<'a> BestFit<'a> {
         let rot = dr.compose(&Rigid::rotation(self.pose.r)).r;
         // q' = dR (q − c0) + c0 + t with q = R p + T  ⇒  T' = dR (T − c0) + c0 + t.
         let rd = dr.rotate(sub(self.pose.t, self.c0));
-        self.pose = Rigid { r: orthonormalise(rot), t: add(add(rd, self.c0), t) };
+        self.pose = Rigid {
+            r: orthonormalise(rot),
+            t: add(add(rd, self.c0), t),
+        };
     }
 
     /// Run to the end (no interruption checks: the binding drives [`Self::iterate`] itself).
@@ -499,7 +538,9 @@ impl<'a> BestFit<'a> {
                 .flat_map_iter(|(pts, hints)| {
                     let mut prev = u32::MAX;
                     pts.iter().zip(hints).map(move |(&p, &h)| {
-                        let r = this.index.closest(this.apply(p), gate, if h != u32::MAX { h } else { prev });
+                        let r = this
+                            .index
+                            .closest(this.apply(p), gate, if h != u32::MAX { h } else { prev });
                         if let Some(hit) = &r {
                             prev = hit.triangle;
                         }
@@ -571,9 +612,17 @@ mod tests {
         let truth = sample(20000, 4);
         // Move the cloud: rotate 0.3° about x and y, shift by (2, -3, 0) cm.
         let th = 0.3f64.to_radians();
-        let r = Rigid { r: rodrigues([th, th, 0.0]), t: [0.02, -0.03, 0.0] };
+        let r = Rigid {
+            r: rodrigues([th, th, 0.0]),
+            t: [0.02, -0.03, 0.0],
+        };
         let cloud: Vec<V3> = truth.iter().map(|&p| r.apply(p)).collect();
-        let eye = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+        let eye = [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
         let fit = BestFit::new(&idx, &cloud, eye, BestFitParams::default()).unwrap();
         let res = fit.run().unwrap();
         assert!(res.converged);
@@ -585,7 +634,10 @@ mod tests {
             let m = [0, 1, 2].map(|i| t[i][0] * p[0] + t[i][1] * p[1] + t[i][2] * p[2] + t[i][3]);
             // x and y are recovered; z may slide by the (fixed) amount it started with, 0 here
             // up to the rotation's z component.
-            assert!((m[0] - q[0]).abs() < 2e-4 && (m[1] - q[1]).abs() < 2e-4, "{m:?} vs {q:?}");
+            assert!(
+                (m[0] - q[0]).abs() < 2e-4 && (m[1] - q[1]).abs() < 2e-4,
+                "{m:?} vs {q:?}"
+            );
         }
     }
 
@@ -593,8 +645,20 @@ mod tests {
     fn no_point_within_the_gate_is_an_error() {
         let idx = ClosestIndex::from_mesh(trough()).unwrap();
         let cloud: Vec<V3> = sample(100, 1).into_iter().map(|p| add(p, [5.0, 0.0, 0.0])).collect();
-        let eye = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
-        let err = BestFit::new(&idx, &cloud, eye, BestFitParams::default()).unwrap().run().err().unwrap();
-        assert!(matches!(&err, CoreError::InvalidInput { arg: "cloud", msg } if msg.contains("gate")), "{err:?}");
+        let eye = [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        let err = BestFit::new(&idx, &cloud, eye, BestFitParams::default())
+            .unwrap()
+            .run()
+            .err()
+            .unwrap();
+        assert!(
+            matches!(&err, CoreError::InvalidInput { arg: "cloud", msg } if msg.contains("gate")),
+            "{err:?}"
+        );
     }
 }

@@ -45,12 +45,15 @@ struct Aabb {
 }
 
 impl Aabb {
-    const EMPTY: Aabb = Aabb { min: [f64::INFINITY; 3], max: [f64::NEG_INFINITY; 3] };
+    const EMPTY: Aabb = Aabb {
+        min: [f64::INFINITY; 3],
+        max: [f64::NEG_INFINITY; 3],
+    };
     #[inline]
     fn grow(&mut self, p: V3) {
-        for k in 0..3 {
-            self.min[k] = self.min[k].min(p[k]);
-            self.max[k] = self.max[k].max(p[k]);
+        for (k, &v) in p.iter().enumerate() {
+            self.min[k] = self.min[k].min(v);
+            self.max[k] = self.max[k].max(v);
         }
     }
     #[inline]
@@ -62,7 +65,11 @@ impl Aabb {
     }
     #[inline]
     fn area(&self) -> f64 {
-        let d = [self.max[0] - self.min[0], self.max[1] - self.min[1], self.max[2] - self.min[2]];
+        let d = [
+            self.max[0] - self.min[0],
+            self.max[1] - self.min[1],
+            self.max[2] - self.min[2],
+        ];
         if d[0] < 0.0 {
             return 0.0;
         }
@@ -89,7 +96,13 @@ impl Bvh {
             .collect();
         let centroids: Vec<V3> = boxes
             .iter()
-            .map(|b| [0.5 * (b.min[0] + b.max[0]), 0.5 * (b.min[1] + b.max[1]), 0.5 * (b.min[2] + b.max[2])])
+            .map(|b| {
+                [
+                    0.5 * (b.min[0] + b.max[0]),
+                    0.5 * (b.min[1] + b.max[1]),
+                    0.5 * (b.min[2] + b.max[2]),
+                ]
+            })
             .collect();
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut nodes: Vec<Node> = Vec::with_capacity(2 * n / LEAF_SIZE + 1);
@@ -161,7 +174,12 @@ impl Bvh {
 
     /// Cast many rays in parallel. `origins` and `dirs` have equal length.
     pub fn cast_many(&self, origins: &[V3], dirs: &[V3], t_max: f64) -> Vec<Option<Hit>> {
-        origins.par_iter().zip(dirs.par_iter()).with_min_len(1024).map(|(&o, &d)| self.cast(o, d, 0.0, t_max)).collect()
+        origins
+            .par_iter()
+            .zip(dirs.par_iter())
+            .with_min_len(1024)
+            .map(|(&o, &d)| self.cast(o, d, 0.0, t_max))
+            .collect()
     }
 }
 
@@ -200,7 +218,12 @@ fn build_node(boxes: &[Aabb], cent: &[V3], order: &mut [u32], lo: usize, hi: usi
         cb.grow(cent[i as usize]);
     }
     let me = nodes.len();
-    nodes.push(Node { bmin: bb.min, bmax: bb.max, first_or_right: lo as u32, count: (hi - lo) as u32 });
+    nodes.push(Node {
+        bmin: bb.min,
+        bmax: bb.max,
+        first_or_right: lo as u32,
+        count: (hi - lo) as u32,
+    });
     let n = hi - lo;
     if n <= LEAF_SIZE {
         return me;
@@ -209,8 +232,8 @@ fn build_node(boxes: &[Aabb], cent: &[V3], order: &mut [u32], lo: usize, hi: usi
     let mut best_cost = f64::INFINITY;
     let mut best_axis = usize::MAX;
     let mut best_split = 0usize;
-    for axis in 0..3 {
-        let extent = cb.max[axis] - cb.min[axis];
+    for (axis, (&c_lo, &c_hi)) in cb.min.iter().zip(&cb.max).enumerate() {
+        let extent = c_hi - c_lo;
         if extent <= 0.0 {
             continue;
         }
@@ -218,7 +241,7 @@ fn build_node(boxes: &[Aabb], cent: &[V3], order: &mut [u32], lo: usize, hi: usi
         let mut counts = [0usize; BINS];
         let k = BINS as f64 / extent;
         for &i in &order[lo..hi] {
-            let b = (((cent[i as usize][axis] - cb.min[axis]) * k) as usize).min(BINS - 1);
+            let b = (((cent[i as usize][axis] - c_lo) * k) as usize).min(BINS - 1);
             counts[b] += 1;
             bins[b].merge(&boxes[i as usize]);
         }
@@ -312,7 +335,11 @@ mod tests {
         let bvh = Bvh::build(grid_mesh(16)).unwrap();
         let rng = crate::scanner::rng::Counter::new(3, 0);
         for k in 0..2000u64 {
-            let o = [rng.uniform(k, 0) * 2.0 - 0.5, rng.uniform(k, 1) * 2.0 - 0.5, 1.0 + rng.uniform(k, 2)];
+            let o = [
+                rng.uniform(k, 0) * 2.0 - 0.5,
+                rng.uniform(k, 1) * 2.0 - 0.5,
+                1.0 + rng.uniform(k, 2),
+            ];
             let d = [rng.normal(k, 2), rng.normal(k, 3), -1.0];
             let got = bvh.cast(o, d, 0.0, f64::INFINITY);
             let mut best: Option<Hit> = None;
@@ -320,7 +347,10 @@ mod tests {
                 let [a, b, c] = bvh.mesh.corners(tri);
                 if let Some(t) = ray_triangle(o, d, a, b, c, 0.0, f64::INFINITY) {
                     if best.is_none_or(|h| t < h.t || (t == h.t && (tri as u32) < h.triangle)) {
-                        best = Some(Hit { t, triangle: tri as u32 });
+                        best = Some(Hit {
+                            t,
+                            triangle: tri as u32,
+                        });
                     }
                 }
             }

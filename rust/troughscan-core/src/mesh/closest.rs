@@ -24,12 +24,12 @@
 
 use rayon::prelude::*;
 
-use crate::geom::morton::morton_order;
-use crate::mesh::bvh::{Bvh, Node};
 use crate::error::CoreError;
+use crate::geom::morton::morton_order;
 use crate::geom::{add, cross, dot, norm, scale, sub, V3};
-use crate::mesh::Mesh;
+use crate::mesh::bvh::{Bvh, Node};
 use crate::mesh::topology::{Topology, NO_NEIGHBOR};
+use crate::mesh::Mesh;
 
 /// Where on its triangle a closest point fell.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -99,7 +99,13 @@ pub(crate) struct Near {
 }
 
 impl Near {
-    const NONE: Near = Near { d2: f64::INFINITY, id: u32::MAX, region: 0, v: 0.0, w: 0.0 };
+    const NONE: Near = Near {
+        d2: f64::INFINITY,
+        id: u32::MAX,
+        region: 0,
+        v: 0.0,
+        w: 0.0,
+    };
     #[inline(always)]
     pub(crate) fn better(&self, o: &Near) -> bool {
         self.d2 < o.d2 || (self.d2 == o.d2 && self.id < o.id)
@@ -148,7 +154,17 @@ impl ClosestIndex {
                 let nn = cross(ab, ac);
                 let l = norm(nn);
                 let n = if usable { scale(nn, 1.0 / l) } else { [0.0; 3] };
-                Tri { a, ab, ac, n, aa: dot(ab, ab), bc: dot(ab, ac), cc: dot(ac, ac), id, usable }
+                Tri {
+                    a,
+                    ab,
+                    ac,
+                    n,
+                    aa: dot(ab, ab),
+                    bc: dot(ab, ac),
+                    cc: dot(ac, ac),
+                    id,
+                    usable,
+                }
             })
             .collect();
         let mut slot = vec![0u32; nt];
@@ -158,7 +174,10 @@ impl ClosestIndex {
         let any_usable = tris.iter().any(|t| t.usable);
         let nodes = widen(&bvh.nodes);
         if depth(&nodes, 0) > MAX_DEPTH {
-            return Err(CoreError::invalid("mesh", format!("bounding-volume hierarchy deeper than {MAX_DEPTH} levels")));
+            return Err(CoreError::invalid(
+                "mesh",
+                format!("bounding-volume hierarchy deeper than {MAX_DEPTH} levels"),
+            ));
         }
         let mut idx = ClosestIndex {
             nodes,
@@ -188,7 +207,7 @@ impl ClosestIndex {
         let nt = self.mesh.triangles.len();
         let mut vn = vec![[0.0; 3]; self.mesh.vertices.len()];
         let mut en = vec![[[0.0; 3]; 3]; nt];
-        for t in 0..nt {
+        for (t, en_t) in en.iter_mut().enumerate() {
             if self.topology.degenerate[t] {
                 continue;
             }
@@ -201,7 +220,11 @@ impl ClosestIndex {
                 vn[tri[k] as usize] = add(vn[tri[k] as usize], scale(n, angle));
                 let o = self.topology.neighbor[t][k];
                 // Both faces at an edge subtend π there: equal weights.
-                en[t][k] = if o == NO_NEIGHBOR { n } else { add(n, self.triangle_normal(o)) };
+                en_t[k] = if o == NO_NEIGHBOR {
+                    n
+                } else {
+                    add(n, self.triangle_normal(o))
+                };
             }
         }
         let unit = |v: V3| {
@@ -327,7 +350,10 @@ impl ClosestIndex {
     /// `u32::MAX`) as the first bound. The answer does not depend on the hint.
     pub fn closest(&self, p: V3, max_distance: f64, hint: u32) -> Option<ClosestHit> {
         let bound2 = max_distance * max_distance;
-        let start = match (hint != u32::MAX && (hint as usize) < self.slot.len()).then(|| self.near_triangle(p, hint)).flatten() {
+        let start = match (hint != u32::MAX && (hint as usize) < self.slot.len())
+            .then(|| self.near_triangle(p, hint))
+            .flatten()
+        {
             Some(c) if c.d2 <= bound2 => c,
             _ => Near::NONE,
         };
@@ -345,15 +371,27 @@ impl ClosestIndex {
                 let d = c.d2.sqrt();
                 let (pn, boundary) = if r <= 3 {
                     let k = (r - 1) as usize;
-                    (self.edge_normal[c.id as usize][k], self.topology.boundary_edges[c.id as usize] >> k & 1 == 1)
+                    (
+                        self.edge_normal[c.id as usize][k],
+                        self.topology.boundary_edges[c.id as usize] >> k & 1 == 1,
+                    )
                 } else {
                     let v = self.mesh.triangles[c.id as usize][(r - 4) as usize];
-                    (self.vertex_normal[v as usize], self.topology.boundary_vertex[v as usize])
+                    (
+                        self.vertex_normal[v as usize],
+                        self.topology.boundary_vertex[v as usize],
+                    )
                 };
                 (if dot(sub(p, point), pn) < 0.0 { -d } else { d }, boundary)
             }
         };
-        ClosestHit { point, triangle: c.id, region: c.region, signed_distance, boundary }
+        ClosestHit {
+            point,
+            triangle: c.id,
+            region: c.region,
+            signed_distance,
+            boundary,
+        }
     }
 
     /// Descend the surface from triangle `start` to a strictly better triangle while there is one:
@@ -424,7 +462,9 @@ impl ClosestIndex {
                 }
                 let mut d2 = 0.0;
                 for a in 0..3 {
-                    let e = (node.lo[a][k] as f64 - hi[a]).max(lo[a] - node.hi[a][k] as f64).max(0.0);
+                    let e = (node.lo[a][k] as f64 - hi[a])
+                        .max(lo[a] - node.hi[a][k] as f64)
+                        .max(0.0);
                     d2 += e * e;
                 }
                 if d2 > r2 {
@@ -492,7 +532,11 @@ impl ClosestIndex {
                         }
                     }
                 }
-                cand.into_iter().zip(seen).filter(|&(_, s)| !s).map(|(c, _)| c).collect()
+                cand.into_iter()
+                    .zip(seen)
+                    .filter(|&(_, s)| !s)
+                    .map(|(c, _)| c)
+                    .collect()
             })
             .collect();
         let mut start = Vec::with_capacity(nt + 1);
@@ -562,16 +606,21 @@ struct Wide {
 }
 
 impl Wide {
-    const EMPTY: Wide = Wide { lo: [[f32::INFINITY; W]; 3], hi: [[f32::NEG_INFINITY; W]; 3], child: [0; W], count: [0; W] };
+    const EMPTY: Wide = Wide {
+        lo: [[f32::INFINITY; W]; 3],
+        hi: [[f32::NEG_INFINITY; W]; 3],
+        child: [0; W],
+        count: [0; W],
+    };
 
     /// Squared distances from `p` to the children's boxes (0 inside; inf for an unused child).
     #[inline(always)]
     fn box_d2(&self, p: V3) -> [f64; W] {
         let mut d2 = [0.0; W];
-        for a in 0..3 {
-            for k in 0..W {
-                let e = (self.lo[a][k] as f64 - p[a]).max(p[a] - self.hi[a][k] as f64).max(0.0);
-                d2[k] += e * e;
+        for (a, &pa) in p.iter().enumerate() {
+            for (k, d) in d2.iter_mut().enumerate() {
+                let e = (self.lo[a][k] as f64 - pa).max(pa - self.hi[a][k] as f64).max(0.0);
+                *d += e * e;
             }
         }
         d2
@@ -620,7 +669,11 @@ fn f32_up(x: f64) -> f32 {
 /// Depth of the subtree under wide node `i`.
 fn depth(nodes: &[Wide], i: usize) -> usize {
     let n = &nodes[i];
-    1 + (0..W).filter(|&k| n.count[k] == 0 && n.used(k)).map(|k| depth(nodes, n.child[k] as usize)).max().unwrap_or(0)
+    1 + (0..W)
+        .filter(|&k| n.count[k] == 0 && n.used(k))
+        .map(|k| depth(nodes, n.child[k] as usize))
+        .max()
+        .unwrap_or(0)
 }
 
 /// Re-pack the binary BVH as 4-wide [`Wide`] nodes (each takes the grandchildren of a binary
@@ -681,7 +734,13 @@ fn near_tri(t: &Tri, p: V3) -> Near {
         let q = sub(p, point(v, w));
         dot(q, q)
     };
-    let mk = |region: Region, v: f64, w: f64| Near { d2: dist2(v, w), id: t.id, region, v, w };
+    let mk = |region: Region, v: f64, w: f64| Near {
+        d2: dist2(v, w),
+        id: t.id,
+        region,
+        v,
+        w,
+    };
     if d1 <= 0.0 && d2 <= 0.0 {
         return mk(4, 0.0, 0.0);
     }
@@ -710,7 +769,13 @@ fn near_tri(t: &Tri, p: V3) -> Near {
     }
     let inv = 1.0 / (va + vb + vc);
     let h = dot(ap, t.n);
-    Near { d2: h * h, id: t.id, region: 0, v: vb * inv, w: vc * inv }
+    Near {
+        d2: h * h,
+        id: t.id,
+        region: 0,
+        v: vb * inv,
+        w: vc * inv,
+    }
 }
 
 #[cfg(test)]
@@ -742,7 +807,9 @@ mod tests {
             let [a, b, c] = m.corners(t);
             let n = m.face_normal(t);
             let q = sub(p, scale(n, dot(sub(p, a), n)));
-            let inside = [(a, b), (b, c), (c, a)].iter().all(|&(u, v)| dot(cross(sub(v, u), sub(q, u)), n) >= 0.0);
+            let inside = [(a, b), (b, c), (c, a)]
+                .iter()
+                .all(|&(u, v)| dot(cross(sub(v, u), sub(q, u)), n) >= 0.0);
             let mut cands = vec![];
             if inside {
                 cands.push(q);
@@ -769,7 +836,11 @@ mod tests {
         let rng = Counter::new(9, 1);
         let mut seen = [0usize; 3];
         for k in 0..3000u64 {
-            let p = [rng.uniform(k, 0) * 1.4 - 0.2, rng.uniform(k, 1) * 1.4 - 0.2, rng.normal(k, 2) * 0.2];
+            let p = [
+                rng.uniform(k, 0) * 1.4 - 0.2,
+                rng.uniform(k, 1) * 1.4 - 0.2,
+                rng.normal(k, 2) * 0.2,
+            ];
             let (d, c) = brute(&m, p);
             let h = idx.closest(p, f64::INFINITY, u32::MAX).unwrap();
             assert!((h.signed_distance.abs() - d).abs() < 1e-12, "point {k}");
@@ -799,8 +870,14 @@ mod tests {
         let p = [0.71, 0.33, 0.02];
         let exact = idx.closest(p, f64::INFINITY, u32::MAX).unwrap();
         // Start two triangles away.
-        let n1 = idx.topology.neighbor[exact.triangle as usize].into_iter().find(|&o| o != NO_NEIGHBOR).unwrap();
-        let n2 = idx.topology.neighbor[n1 as usize].into_iter().find(|&o| o != NO_NEIGHBOR && o != exact.triangle).unwrap();
+        let n1 = idx.topology.neighbor[exact.triangle as usize]
+            .into_iter()
+            .find(|&o| o != NO_NEIGHBOR)
+            .unwrap();
+        let n2 = idx.topology.neighbor[n1 as usize]
+            .into_iter()
+            .find(|&o| o != NO_NEIGHBOR && o != exact.triangle)
+            .unwrap();
         let w = idx.walk(p, n2, 16).unwrap();
         assert_eq!(w.id, exact.triangle);
     }

@@ -38,7 +38,11 @@ impl Mesh {
     #[inline(always)]
     pub fn corners(&self, tri: usize) -> [V3; 3] {
         let t = self.triangles[tri];
-        [self.vertices[t[0] as usize], self.vertices[t[1] as usize], self.vertices[t[2] as usize]]
+        [
+            self.vertices[t[0] as usize],
+            self.vertices[t[1] as usize],
+            self.vertices[t[2] as usize],
+        ]
     }
 
     /// Unit geometric normal by the right-hand rule on the vertex order (zero if degenerate).

@@ -86,7 +86,11 @@ impl Topology {
         let mut neighbor = vec![[NO_NEIGHBOR; 3]; nt];
         let mut boundary_edges = vec![0u8; nt];
         let mut boundary_vertex = vec![false; nv];
-        let mut report = TopologyReport { triangles: nt, degenerate_triangles: degenerate.iter().filter(|&&d| d).count(), ..Default::default() };
+        let mut report = TopologyReport {
+            triangles: nt,
+            degenerate_triangles: degenerate.iter().filter(|&&d| d).count(),
+            ..Default::default()
+        };
         let forward = |h: u32| {
             let (t, k) = ((h >> 2) as usize, (h & 3) as usize);
             let tri = mesh.triangles[t];
@@ -110,7 +114,12 @@ impl Topology {
                 }
                 2 => {
                     let (h0, h1) = (half[i].1, half[i + 1].1);
-                    let (t0, k0, t1, k1) = ((h0 >> 2) as usize, (h0 & 3) as usize, (h1 >> 2) as usize, (h1 & 3) as usize);
+                    let (t0, k0, t1, k1) = (
+                        (h0 >> 2) as usize,
+                        (h0 & 3) as usize,
+                        (h1 >> 2) as usize,
+                        (h1 & 3) as usize,
+                    );
                     neighbor[t0][k0] = t1 as u32;
                     neighbor[t1][k1] = t0 as u32;
                     if forward(h0) == forward(h1) {
@@ -144,7 +153,15 @@ impl Topology {
                 }
             }
         }
-        Ok(Topology { neighbor, boundary_edges, boundary_vertex, ring_start, ring, degenerate, report })
+        Ok(Topology {
+            neighbor,
+            boundary_edges,
+            boundary_vertex,
+            ring_start,
+            ring,
+            degenerate,
+            report,
+        })
     }
 
     /// Triangles around vertex `v`, in increasing index order.
@@ -201,7 +218,9 @@ impl Topology {
                     } else if state[o] != want {
                         return Err(CoreError::invalid(
                             "mesh",
-                            format!("the surface is not orientable: triangles {t} and {o} cannot be oriented consistently"),
+                            format!(
+                                "the surface is not orientable: triangles {t} and {o} cannot be oriented consistently"
+                            ),
                         ));
                     }
                 }
@@ -223,7 +242,11 @@ mod tests {
 
     fn square_pair(consistent: bool) -> Mesh {
         let v = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]];
-        let t = if consistent { vec![[0, 1, 2], [0, 2, 3]] } else { vec![[0, 1, 2], [0, 3, 2]] };
+        let t = if consistent {
+            vec![[0, 1, 2], [0, 2, 3]]
+        } else {
+            vec![[0, 1, 2], [0, 3, 2]]
+        };
         Mesh::new(v, t).unwrap()
     }
 

@@ -76,11 +76,26 @@ impl GridIndex {
     /// `rows`/`cols` ([`grid_cells`] with value `i` for point `i`) when the caller has it already.
     /// Errors on mismatched lengths, cells outside the grid, two points in one cell, a grid whose
     /// angles cannot be fitted (fewer than two distinct rows or columns).
+    // (the grid's shape and window, the points and their attributes: each argument is one of them)
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn new(rows: &[i32], cols: &[i32], points: &[V3], center: V3, normals: Option<&[V3]>, offsets: Option<&[f64]>, nrows: usize,
-           ncols: usize, wrap: bool, half: usize, cell: Option<Vec<u32>>) -> Result<GridIndex, CoreError> {
+    pub(crate) fn new(
+        rows: &[i32],
+        cols: &[i32],
+        points: &[V3],
+        center: V3,
+        normals: Option<&[V3]>,
+        offsets: Option<&[f64]>,
+        nrows: usize,
+        ncols: usize,
+        wrap: bool,
+        half: usize,
+        cell: Option<Vec<u32>>,
+    ) -> Result<GridIndex, CoreError> {
         if rows.len() != points.len() {
-            return Err(CoreError::invalid("row", format!("{} row values for {} points", rows.len(), points.len())));
+            return Err(CoreError::invalid(
+                "row",
+                format!("{} row values for {} points", rows.len(), points.len()),
+            ));
         }
         if half > 8 {
             return Err(CoreError::invalid("window", "half window must be <= 8 cells"));
@@ -102,7 +117,12 @@ impl GridIndex {
             .par_iter()
             .map(|&i| {
                 let i = i as usize;
-                GridEntry { q: sub(points[i], center), n: normals.map_or([0.0; 3], |v| v[i]), off: offsets.map_or(0.0, |v| v[i]), index: i as u32 }
+                GridEntry {
+                    q: sub(points[i], center),
+                    n: normals.map_or([0.0; 3], |v| v[i]),
+                    off: offsets.map_or(0.0, |v| v[i]),
+                    index: i as u32,
+                }
             })
             .collect();
         if entries.len() >= HAS_NORMAL as usize {
@@ -112,13 +132,27 @@ impl GridIndex {
             .par_iter()
             .map(|&k| {
                 if k == EMPTY {
-                    return ProbeCell { q: [f32::NAN; 3], tag: 0 };
+                    return ProbeCell {
+                        q: [f32::NAN; 3],
+                        tag: 0,
+                    };
                 }
                 let e = &entries[k as usize];
-                ProbeCell { q: [e.q[0] as f32, e.q[1] as f32, e.q[2] as f32], tag: k | if e.n == [0.0; 3] { 0 } else { HAS_NORMAL } }
+                ProbeCell {
+                    q: [e.q[0] as f32, e.q[1] as f32, e.q[2] as f32],
+                    tag: k | if e.n == [0.0; 3] { 0 } else { HAS_NORMAL },
+                }
             })
             .collect();
-        Ok(GridIndex { angles, nrows, ncols, wrap, half, probe, entries })
+        Ok(GridIndex {
+            angles,
+            nrows,
+            ncols,
+            wrap,
+            half,
+            probe,
+            entries,
+        })
     }
 
     /// Nearest point among the entries of the window around `cell` (from
@@ -128,7 +162,13 @@ impl GridIndex {
     /// compared in single precision (a few µm; the points are mm apart), the winner's distance is
     /// checked exactly.
     #[inline]
-    pub(crate) fn nearest(&self, cell: Option<(i64, i64)>, pc: V3, max_d2: f64, need_normal: bool) -> Option<&GridEntry> {
+    pub(crate) fn nearest(
+        &self,
+        cell: Option<(i64, i64)>,
+        pc: V3,
+        max_d2: f64,
+        need_normal: bool,
+    ) -> Option<&GridEntry> {
         let (r0, c0) = cell?;
         let q = [pc[0] as f32, pc[1] as f32, pc[2] as f32];
         let need = if need_normal { HAS_NORMAL } else { 0 };
@@ -152,7 +192,6 @@ impl GridIndex {
     }
 }
 
-
 /// A read hint for the cache line holding `v` (no effect on results; a no-op off x86-64).
 /// The crate's one `unsafe`: the intrinsic is marked so for its target feature (SSE, part of
 /// every x86-64), and a prefetch neither faults nor reads anything into the program.
@@ -168,4 +207,3 @@ fn prefetch_read<T>(v: &T) {
     #[cfg(not(target_arch = "x86_64"))]
     let _ = v;
 }
-

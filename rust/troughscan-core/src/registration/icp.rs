@@ -121,9 +121,18 @@ impl System {
 ///
 /// `assoc`: [`Association::Grid`] uses the target's scanner grid when it has one (and the KD-tree
 /// otherwise).
+// (one pass's full configuration: the Python multi-view refinement calls it directly)
 #[allow(clippy::too_many_arguments)]
-pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Method, max_correspondence_distance: f64,
-                        kernel: Kernel, scale: Option<f64>, assoc: Association) -> System {
+pub fn normal_equations(
+    source: &[V3],
+    m: &Rigid,
+    target: &Target,
+    method: Method,
+    max_correspondence_distance: f64,
+    kernel: Kernel,
+    scale: Option<f64>,
+    assoc: Association,
+) -> System {
     let mc = target.centred(m);
     let corr = target.correspond_many(source, &mc, method, max_correspondence_distance, assoc);
     let tuning = kernel.tuning();
@@ -134,7 +143,12 @@ pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Metho
             // The median of an even subsample (every k-th pass point, ≥ MAD_SAMPLES of them) fixes
             // the scale to ~0.3 %, far inside what the kernel cares about.
             let k = (corr.len() / MAD_SAMPLES).max(1);
-            let mut a: Vec<f64> = corr.iter().step_by(k).filter(|c| c.index != NO_CORR).map(|c| c.r.abs()).collect();
+            let mut a: Vec<f64> = corr
+                .iter()
+                .step_by(k)
+                .filter(|c| c.index != NO_CORR)
+                .map(|c| c.r.abs())
+                .collect();
             if a.is_empty() {
                 f64::INFINITY
             } else {
@@ -166,7 +180,11 @@ pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Metho
                         let q = cr.n;
                         let d = sub(y, q);
                         // rows of −[y]× (d(ω × y)/dω) beside the identity
-                        let rows = [[0.0, y[2], -y[1], 1.0, 0.0, 0.0], [-y[2], 0.0, y[0], 0.0, 1.0, 0.0], [y[1], -y[0], 0.0, 0.0, 0.0, 1.0]];
+                        let rows = [
+                            [0.0, y[2], -y[1], 1.0, 0.0, 0.0],
+                            [-y[2], 0.0, y[0], 0.0, 1.0, 0.0],
+                            [y[1], -y[0], 0.0, 0.0, 0.0, 1.0],
+                        ];
                         for k in 0..3 {
                             s.add_row(&rows[k], d[k], w);
                         }
@@ -189,8 +207,14 @@ pub fn normal_equations(source: &[V3], m: &Rigid, target: &Target, method: Metho
 /// nearest point (point-to-point), `NaN` where no target point lies within `max_distance`; the
 /// original index of the target point, −1 where none; and the distance to it (m, `inf` where none).
 /// `assoc` as in [`normal_equations`].
-pub fn residuals(source: &[V3], m: &Rigid, target: &Target, method: Method, max_distance: f64, assoc: Association)
-                 -> (Vec<f64>, Vec<i64>, Vec<f64>) {
+pub fn residuals(
+    source: &[V3],
+    m: &Rigid,
+    target: &Target,
+    method: Method,
+    max_distance: f64,
+    assoc: Association,
+) -> (Vec<f64>, Vec<i64>, Vec<f64>) {
     let out = target.correspond_many(source, &target.centred(m), method, max_distance, assoc);
     let mut r = Vec::with_capacity(out.len());
     let mut i = Vec::with_capacity(out.len());
@@ -242,7 +266,10 @@ impl IcpParams {
     pub fn validate(&self) -> Result<(), CoreError> {
         let pos = |v: f64| v.is_finite() && v > 0.0;
         if !pos(self.max_correspondence_distance) {
-            return Err(CoreError::invalid("max_correspondence_distance", "must be finite and > 0"));
+            return Err(CoreError::invalid(
+                "max_correspondence_distance",
+                "must be finite and > 0",
+            ));
         }
         if !(self.rotation_eps >= 0.0 && self.translation_eps >= 0.0) {
             return Err(CoreError::invalid("rotation_eps", "tolerances must be >= 0"));
@@ -294,20 +321,44 @@ impl<'a> Icp<'a> {
         if source.is_empty() {
             return Err(CoreError::invalid("source", "is empty (0 points)"));
         }
-        if source.iter().any(|p| !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite())) {
+        if source
+            .iter()
+            .any(|p| !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()))
+        {
             return Err(CoreError::invalid("source", "contains NaN or inf"));
         }
         if params.method == Method::PointToPlane && !target.has_normals() {
-            return Err(CoreError::invalid("target_normals", "point-to-plane needs target normals"));
+            return Err(CoreError::invalid(
+                "target_normals",
+                "point-to-plane needs target normals",
+            ));
         }
         let sc = mean(source);
         let centred: Vec<V3> = source.iter().map(|p| sub(*p, sc)).collect();
         let src = morton_sorted(&centred);
-        let coarse = if params.coarse_stride > 1 { src.iter().step_by(params.coarse_stride).copied().collect() } else { Vec::new() };
+        let coarse = if params.coarse_stride > 1 {
+            src.iter().step_by(params.coarse_stride).copied().collect()
+        } else {
+            Vec::new()
+        };
         let tc = target.center();
         // y_c = R (x_c + sc) + t − tc
-        let current = Rigid { r: init.r, t: sub(add(init.rotate(sc), init.t), tc) };
-        Ok(Icp { source: src, coarse, source_center: sc, target, params, current, initial: current, iterations: 0, status: Status::Running, last: System::default() })
+        let current = Rigid {
+            r: init.r,
+            t: sub(add(init.rotate(sc), init.t), tc),
+        };
+        Ok(Icp {
+            source: src,
+            coarse,
+            source_center: sc,
+            target,
+            params,
+            current,
+            initial: current,
+            iterations: 0,
+            status: Status::Running,
+            last: System::default(),
+        })
     }
 
     /// One Gauss–Newton iteration. Returns the status after it.
@@ -318,10 +369,22 @@ impl<'a> Icp<'a> {
         let p = &self.params;
         // The source is centred: hand the pass the transform from centred source to the target's frame.
         let tc = self.target.center();
-        let m = Rigid { r: self.current.r, t: add(self.current.t, tc) };
+        let m = Rigid {
+            r: self.current.r,
+            t: add(self.current.t, tc),
+        };
         let coarse = !self.coarse.is_empty();
         let src = if coarse { &self.coarse } else { &self.source };
-        let sys = normal_equations(src, &m, self.target, p.method, p.max_correspondence_distance, p.kernel, p.kernel_scale, p.association);
+        let sys = normal_equations(
+            src,
+            &m,
+            self.target,
+            p.method,
+            p.max_correspondence_distance,
+            p.kernel,
+            p.kernel_scale,
+            p.association,
+        );
         self.iterations += 1;
         let enough = sys.lsq.count >= p.min_correspondences.max(6);
         self.last = sys;
@@ -346,7 +409,10 @@ impl<'a> Icp<'a> {
         let rel = Rigid::rotation(transpose(&self.initial.r)).compose(&Rigid::rotation(self.current.r));
         if total_t > p.max_translation || rel.angle() > p.max_rotation {
             self.status = Status::Diverged;
-        } else if coarse && step_rot <= COARSE_EPS_FACTOR * p.rotation_eps && moved <= COARSE_EPS_FACTOR * p.translation_eps {
+        } else if coarse
+            && step_rot <= COARSE_EPS_FACTOR * p.rotation_eps
+            && moved <= COARSE_EPS_FACTOR * p.translation_eps
+        {
             // on to all points (not yet converged: the last system is the subset's)
             self.coarse = Vec::new();
             if self.iterations >= p.max_iterations {
@@ -375,7 +441,11 @@ impl<'a> Icp<'a> {
         let p = &self.params;
         let (iterations, count) = (self.iterations, self.last.lsq.count);
         let fitness = count as f64 / self.source.len() as f64;
-        let rmse = if count > 0 { (self.last.lsq.sum_r2 / count as f64).sqrt() } else { f64::NAN };
+        let rmse = if count > 0 {
+            (self.last.lsq.sum_r2 / count as f64).sqrt()
+        } else {
+            f64::NAN
+        };
         let reason = match self.status {
             Status::Running | Status::Converged | Status::MaxIterations => return None,
             Status::TooFewCorrespondences => format!(
@@ -393,7 +463,12 @@ impl<'a> Icp<'a> {
                 return Some(CoreError::Diverged { iterations, fitness, rmse, reason });
             }
         };
-        Some(CoreError::NotConverged { iterations, fitness, rmse, reason })
+        Some(CoreError::NotConverged {
+            iterations,
+            fitness,
+            rmse,
+            reason,
+        })
     }
 
     /// The current estimate of `T_target_source`.
@@ -443,9 +518,20 @@ mod tests {
     }
 
     fn params(method: Method) -> IcpParams {
-        IcpParams { method, max_correspondence_distance: 0.3, max_iterations: 60, rotation_eps: 1e-8, translation_eps: 1e-8,
-                    kernel: Kernel::Tukey, kernel_scale: None, min_correspondences: 10, max_translation: 3.0, max_rotation: 0.8,
-                    association: Association::KdTree, coarse_stride: 1 }
+        IcpParams {
+            method,
+            max_correspondence_distance: 0.3,
+            max_iterations: 60,
+            rotation_eps: 1e-8,
+            translation_eps: 1e-8,
+            kernel: Kernel::Tukey,
+            kernel_scale: None,
+            min_correspondences: 10,
+            max_translation: 3.0,
+            max_rotation: 0.8,
+            association: Association::KdTree,
+            coarse_stride: 1,
+        }
     }
 
     #[test]
@@ -457,33 +543,56 @@ mod tests {
         let inv = truth.inverse();
         // truth is about the world origin; express it about `off` for a realistic site pose
         let shift = |p: V3| sub(p, off);
-        let map = |seed: u64| -> Vec<V3> { corner(20000, seed, 0.0).into_iter().map(|p| add(inv.apply(shift(add(p, off))), off)).collect() };
+        let map = |seed: u64| -> Vec<V3> {
+            corner(20000, seed, 0.0)
+                .into_iter()
+                .map(|p| add(inv.apply(shift(add(p, off))), off))
+                .collect()
+        };
         let tree = Arc::new(KdTree::build(&tgt).unwrap());
-        let nrm: Vec<V3> = knn_normals(&tree, &tgt, 10, 1.0, None).into_iter().map(|n| n.normal).collect();
+        let nrm: Vec<V3> = knn_normals(&tree, &tgt, 10, 1.0, None)
+            .into_iter()
+            .map(|n| n.normal)
+            .collect();
         let target = Target::new(tree, Some(&nrm), None).unwrap();
         // T_target_source: p ↦ truth(p − off) + off
-        let expected = Rigid { r: truth.r, t: add(sub(truth.t, truth.rotate(off)), off) };
+        let expected = Rigid {
+            r: truth.r,
+            t: add(sub(truth.t, truth.rotate(off)), off),
+        };
         for method in [Method::PointToPoint, Method::PointToPlane] {
             // point-to-point needs the same samples to converge exactly; point-to-plane does not
             let src = map(if method == Method::PointToPoint { 1 } else { 2 });
             let mut icp = Icp::new(&src, &target, &Rigid::IDENTITY, params(method)).unwrap();
             let st = icp.run();
-            assert!(matches!(st, Ok(Status::Converged | Status::MaxIterations)), "{method:?} {st:?}");
+            assert!(
+                matches!(st, Ok(Status::Converged | Status::MaxIterations)),
+                "{method:?} {st:?}"
+            );
             let got = icp.t_target_source();
-            let err_r = (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| (got.r[i][j] - expected.r[i][j]).abs()).fold(0.0, f64::max);
+            let err_r = (0..3)
+                .flat_map(|i| (0..3).map(move |j| (i, j)))
+                .map(|(i, j)| (got.r[i][j] - expected.r[i][j]).abs())
+                .fold(0.0, f64::max);
             // translation error where the data are (a rotation error moves the origin, 1e6 m away)
             let err_t = norm(sub(got.apply(off), expected.apply(off)));
             // Point-to-plane on other samples of the curved bump keeps a second-order sampling
             // bias of order κ·spacing² ≈ 1e-5 m; the same samples converge to round-off.
             let tol = if method == Method::PointToPlane { 1e-5 } else { 1e-9 };
-            assert!(err_r < tol && err_t < tol, "{method:?}: {err_r} rad {err_t} m after {} iterations", icp.iterations);
+            assert!(
+                err_r < tol && err_t < tol,
+                "{method:?}: {err_r} rad {err_t} m after {} iterations",
+                icp.iterations
+            );
         }
     }
 
     #[test]
     fn plane_is_degenerate_and_no_overlap_is_reported() {
         let rng = Counter::new(4, 0);
-        let plane: Vec<V3> = (0..5000u64).map(|i| [rng.uniform(i, 0), rng.uniform(i, 1), 0.0]).collect();
+        let plane: Vec<V3> = (0..5000u64)
+            .map(|i| [rng.uniform(i, 0), rng.uniform(i, 1), 0.0])
+            .collect();
         let tree = Arc::new(KdTree::build(&plane).unwrap());
         let nrm = vec![[0.0, 0.0, 1.0]; plane.len()];
         let target = Target::new(tree, Some(&nrm), None).unwrap();
@@ -494,7 +603,10 @@ mod tests {
         let mut icp = Icp::new(&far, &target, &Rigid::IDENTITY, params(Method::PointToPlane)).unwrap();
         let err = icp.run().unwrap_err();
         assert_eq!(icp.status, Status::TooFewCorrespondences);
-        assert!(matches!(err, CoreError::NotConverged { iterations: 1, fitness, .. } if fitness == 0.0), "{err:?}");
+        assert!(
+            matches!(err, CoreError::NotConverged { iterations: 1, fitness, .. } if fitness == 0.0),
+            "{err:?}"
+        );
     }
 
     /// A full-turn scan of the inside of a box room from `origin` (world frame) on a grid of
@@ -511,13 +623,27 @@ mod tests {
                 }
                 let (el, az) = (60f64.to_radians() - i as f64 * step, j as f64 * step);
                 let d = r.rotate([el.cos() * az.cos(), el.cos() * az.sin(), el.sin()]);
-                let t = (0..3).map(|k| if d[k].abs() < 1e-12 { f64::INFINITY } else if d[k] > 0.0 { (hi[k] - origin[k]) / d[k] } else { (lo[k] - origin[k]) / d[k] }).fold(f64::INFINITY, f64::min);
+                let t = (0..3)
+                    .map(|k| {
+                        if d[k].abs() < 1e-12 {
+                            f64::INFINITY
+                        } else if d[k] > 0.0 {
+                            (hi[k] - origin[k]) / d[k]
+                        } else {
+                            (lo[k] - origin[k]) / d[k]
+                        }
+                    })
+                    .fold(f64::INFINITY, f64::min);
                 // a bump on the floor breaks the box's symmetries
                 let k = p.len() as u64;
                 let t = t + noise * rng.normal(k, 0);
                 let w = add(origin, [t * d[0], t * d[1], t * d[2]]);
                 // (along the beam, as a scanner measures: shortened by the bump's height / |d_z|)
-                let t = if w[2] < lo[2] + 1e-9 { t - 0.2 * (-(w[0] - 1.0).powi(2) - w[1].powi(2)).exp() / -d[2] } else { t };
+                let t = if w[2] < lo[2] + 1e-9 {
+                    t - 0.2 * (-(w[0] - 1.0).powi(2) - w[1].powi(2)).exp() / -d[2]
+                } else {
+                    t
+                };
                 let w = add(origin, [t * d[0], t * d[1], t * d[2]]);
                 // scanner frame: rᵀ (w − origin)
                 let q = sub(w, origin);
@@ -542,10 +668,18 @@ mod tests {
         let pn = g.normals(1, 0.05);
         let nrm: Vec<V3> = pn.iter().map(|n| n.normal).collect();
         let off: Vec<f64> = pn.iter().map(|n| n.offset).collect();
-        let target = Target::new(tree, Some(&nrm), Some(&off)).unwrap().with_grid(&tr, &tc, 120, 360, true, 1).unwrap();
+        let target = Target::new(tree, Some(&nrm), Some(&off))
+            .unwrap()
+            .with_grid(&tr, &tc, 120, 360, true, 1)
+            .unwrap();
         let gi = target.grid().unwrap();
         let ga = gi.angles;
-        assert!((ga.del - 1f64.to_radians()).abs() < 1e-9 && (ga.daz - 1f64.to_radians()).abs() < 1e-9, "{} {}", ga.del, ga.daz);
+        assert!(
+            (ga.del - 1f64.to_radians()).abs() < 1e-9 && (ga.daz - 1f64.to_radians()).abs() < 1e-9,
+            "{} {}",
+            ga.del,
+            ga.daz
+        );
         assert!((ga.el_top - 60f64.to_radians()).abs() < 1e-7 && ga.az0.abs() < 1e-7);
         let init = Rigid::exp(&[0.01, -0.005, 0.012, 0.03, -0.02, 0.02]).compose(&truth);
         let mut got = Vec::new();
@@ -560,9 +694,15 @@ mod tests {
             let t = icp.t_target_source();
             // error against the truth where the data are (2 mm noise, ~40k points: ≪ 1 mm)
             let err_t = norm(sub(t.apply([2.0, 1.0, 0.0]), truth.apply([2.0, 1.0, 0.0])));
-            let err_r = Rigid::rotation(transpose(&truth.r)).compose(&Rigid::rotation(t.r)).angle();
+            let err_r = Rigid::rotation(transpose(&truth.r))
+                .compose(&Rigid::rotation(t.r))
+                .angle();
             assert!(err_t < 2e-3 && err_r < 5e-4, "{assoc:?}: {err_t} m {err_r} rad");
-            assert!(icp.last.lsq.count as f64 > 0.5 * sp.len() as f64, "{assoc:?}: {} correspondences", icp.last.lsq.count);
+            assert!(
+                icp.last.lsq.count as f64 > 0.5 * sp.len() as f64,
+                "{assoc:?}: {} correspondences",
+                icp.last.lsq.count
+            );
             got.push(t);
         }
         // the two associations agree to a fraction of the noise-derived uncertainty
@@ -570,12 +710,35 @@ mod tests {
         assert!(d < 1e-3, "grid vs kd-tree: {d} m");
         // a target without a grid: Grid falls back to the KD-tree (same result bit for bit)
         let plain = Target::new(Arc::new(KdTree::build(&tp).unwrap()), Some(&nrm), Some(&off)).unwrap();
-        let a = normal_equations(&sp, &init, &plain, Method::PointToPlane, 0.2, Kernel::Tukey, None, Association::Grid);
-        let b = normal_equations(&sp, &init, &plain, Method::PointToPlane, 0.2, Kernel::Tukey, None, Association::KdTree);
+        let a = normal_equations(
+            &sp,
+            &init,
+            &plain,
+            Method::PointToPlane,
+            0.2,
+            Kernel::Tukey,
+            None,
+            Association::Grid,
+        );
+        let b = normal_equations(
+            &sp,
+            &init,
+            &plain,
+            Method::PointToPlane,
+            0.2,
+            Kernel::Tukey,
+            None,
+            Association::KdTree,
+        );
         assert_eq!(a.lsq.h, b.lsq.h);
         // bad grids
-        assert!(Target::new(Arc::new(KdTree::build(&tp).unwrap()), Some(&nrm), None).unwrap().with_grid(&tr[1..], &tc, 120, 360, true, 1).is_err());
-        assert!(Target::new(Arc::new(KdTree::build(&tp).unwrap()), Some(&nrm), None).unwrap().with_grid(&tr, &tc, 100, 360, true, 1).is_err());
+        assert!(Target::new(Arc::new(KdTree::build(&tp).unwrap()), Some(&nrm), None)
+            .unwrap()
+            .with_grid(&tr[1..], &tc, 120, 360, true, 1)
+            .is_err());
+        assert!(Target::new(Arc::new(KdTree::build(&tp).unwrap()), Some(&nrm), None)
+            .unwrap()
+            .with_grid(&tr, &tc, 100, 360, true, 1)
+            .is_err());
     }
 }
-

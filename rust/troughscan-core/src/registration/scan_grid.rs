@@ -22,7 +22,15 @@ const ROW_CHUNK: usize = 8;
 /// when `wrap` (a full turn) and clipped otherwise. (Plain loops: this is the inner loop of every
 /// grid lookup, and a chained iterator here cost half the time of an ICP pass.)
 #[inline(always)]
-pub fn for_each_window_cell(r0: i64, c0: i64, half: usize, nrows: usize, ncols: usize, wrap: bool, mut f: impl FnMut(usize)) {
+pub fn for_each_window_cell(
+    r0: i64,
+    c0: i64,
+    half: usize,
+    nrows: usize,
+    ncols: usize,
+    wrap: bool,
+    mut f: impl FnMut(usize),
+) {
     let h = half as i64;
     let (nr, nc) = (nrows as i64, ncols as i64);
     let (rlo, rhi) = ((r0 - h).max(0), (r0 + h).min(nr - 1));
@@ -53,21 +61,39 @@ pub fn for_each_window_cell(r0: i64, c0: i64, half: usize, nrows: usize, ncols: 
 /// The cell table of a grid: `cell[row * ncols + col]` = `value(i)` of the point `i` there,
 /// `u32::MAX` where none. Errors on mismatched lengths, an unusable shape, cells outside the grid
 /// and two points in one cell.
-pub fn grid_cells(rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, value: impl Fn(usize) -> u32) -> Result<Vec<u32>, CoreError> {
+pub fn grid_cells(
+    rows: &[i32],
+    cols: &[i32],
+    nrows: usize,
+    ncols: usize,
+    value: impl Fn(usize) -> u32,
+) -> Result<Vec<u32>, CoreError> {
     if rows.len() != cols.len() {
-        return Err(CoreError::invalid("row", format!("{} rows but {} cols", rows.len(), cols.len())));
+        return Err(CoreError::invalid(
+            "row",
+            format!("{} rows but {} cols", rows.len(), cols.len()),
+        ));
     }
     if nrows == 0 || ncols == 0 || nrows.saturating_mul(ncols) >= EMPTY as usize || rows.len() >= EMPTY as usize {
-        return Err(CoreError::invalid("grid_shape", format!("unusable grid shape ({nrows}, {ncols}) for {} points", rows.len())));
+        return Err(CoreError::invalid(
+            "grid_shape",
+            format!("unusable grid shape ({nrows}, {ncols}) for {} points", rows.len()),
+        ));
     }
     let mut cell = vec![EMPTY; nrows * ncols];
     for (i, (&r, &c)) in rows.iter().zip(cols).enumerate() {
         if r < 0 || c < 0 || r as usize >= nrows || c as usize >= ncols {
-            return Err(CoreError::invalid("row", format!("point {i} at ({r}, {c}) lies outside the grid ({nrows}, {ncols})")));
+            return Err(CoreError::invalid(
+                "row",
+                format!("point {i} at ({r}, {c}) lies outside the grid ({nrows}, {ncols})"),
+            ));
         }
         let k = r as usize * ncols + c as usize;
         if cell[k] != EMPTY {
-            return Err(CoreError::invalid("row", format!("two points share grid cell ({r}, {c})")));
+            return Err(CoreError::invalid(
+                "row",
+                format!("two points share grid cell ({r}, {c})"),
+            ));
         }
         cell[k] = value(i);
     }
@@ -89,18 +115,39 @@ pub struct ScanGrid<'a> {
 impl<'a> ScanGrid<'a> {
     /// Index `points` by their grid cells. Errors on mismatched lengths, out-of-range cells and
     /// two points in one cell.
-    pub fn new(points: &'a [V3], rows: &'a [i32], cols: &'a [i32], nrows: usize, ncols: usize, wrap: bool) -> Result<Self, CoreError> {
+    pub fn new(
+        points: &'a [V3],
+        rows: &'a [i32],
+        cols: &'a [i32],
+        nrows: usize,
+        ncols: usize,
+        wrap: bool,
+    ) -> Result<Self, CoreError> {
         if rows.len() != points.len() || cols.len() != points.len() {
-            return Err(CoreError::invalid("row", "row/col lengths differ from the number of points"));
+            return Err(CoreError::invalid(
+                "row",
+                "row/col lengths differ from the number of points",
+            ));
         }
         if nrows == 0 || ncols == 0 || nrows.saturating_mul(ncols) >= EMPTY as usize {
-            return Err(CoreError::invalid("grid_shape", format!("unusable grid shape ({nrows}, {ncols})")));
+            return Err(CoreError::invalid(
+                "grid_shape",
+                format!("unusable grid shape ({nrows}, {ncols})"),
+            ));
         }
         if points.len() >= EMPTY as usize {
             return Err(CoreError::invalid("points", "too many points"));
         }
         let cell = grid_cells(rows, cols, nrows, ncols, |i| i as u32)?;
-        Ok(ScanGrid { points, rows, cols, nrows, ncols, cell, wrap })
+        Ok(ScanGrid {
+            points,
+            rows,
+            cols,
+            nrows,
+            ncols,
+            cell,
+            wrap,
+        })
     }
 
     /// The cell table: `cell[row * ncols + col]` = index of the point there, `u32::MAX` where none.
@@ -111,7 +158,14 @@ impl<'a> ScanGrid<'a> {
     /// The grid's directions fitted to its points (at most [`GRID_FIT_POINTS`] of them, evenly
     /// spread): see [`GridAngles::fit`].
     pub fn angles(&self) -> Result<GridAngles, CoreError> {
-        GridAngles::fit_cells(self.rows, self.cols, &self.cell, self.ncols, |i| i as u32, |k| self.points[k as usize])
+        GridAngles::fit_cells(
+            self.rows,
+            self.cols,
+            &self.cell,
+            self.ncols,
+            |i| i as u32,
+            |k| self.points[k as usize],
+        )
     }
 
     /// Point-to-plane residuals of `queries` (scanner frame) against this scan's surface, found
@@ -121,8 +175,15 @@ impl<'a> ScanGrid<'a> {
     /// least-squares plane of the match's `(2 normal_half + 1)²` grid window — the local planes of
     /// [`normals`](Self::normals), evaluated only where asked. Returns (residual m, `NaN` where
     /// no match or no plane; distance to the match m, `inf` where none).
-    pub fn plane_residuals(&self, angles: &GridAngles, queries: &[V3], search_half: usize, normal_half: usize, max_range_jump: f64,
-                           max_distance: f64) -> (Vec<f64>, Vec<f64>) {
+    pub fn plane_residuals(
+        &self,
+        angles: &GridAngles,
+        queries: &[V3],
+        search_half: usize,
+        normal_half: usize,
+        max_range_jump: f64,
+        max_distance: f64,
+    ) -> (Vec<f64>, Vec<f64>) {
         let max_d2 = max_distance * max_distance;
         let out: Vec<(f64, f64)> = queries
             .par_chunks(4096)
@@ -170,21 +231,33 @@ impl<'a> ScanGrid<'a> {
         // (ranges computed here rather than stored: a table for a full scan is 50 MB of memory
         // to fill, a square root per neighbour is cheaper)
         let range0 = norm(self.points[i]);
-        for_each_window_cell(self.rows[i] as i64, self.cols[i] as i64, half, self.nrows, self.ncols, self.wrap, |cell| {
-            let k = self.cell[cell];
-            if k != EMPTY {
-                let q = self.points[k as usize];
-                if (norm(q) - range0).abs() <= max_range_jump {
-                    out.push(q);
+        for_each_window_cell(
+            self.rows[i] as i64,
+            self.cols[i] as i64,
+            half,
+            self.nrows,
+            self.ncols,
+            self.wrap,
+            |cell| {
+                let k = self.cell[cell];
+                if k != EMPTY {
+                    let q = self.points[k as usize];
+                    if (norm(q) - range0).abs() <= max_range_jump {
+                        out.push(q);
+                    }
                 }
-            }
-        });
+            },
+        );
     }
 
     /// PCA normals from each point's `(2 half + 1)²` grid window, facing the scanner (origin).
     /// `[0, 0, 0]` (variation NaN) where fewer than 3 neighbours remain.
     pub fn normals(&self, half: usize, max_range_jump: f64) -> Vec<PcaNormal> {
-        self.per_point(half, |i, nb| pca_normal(nb.iter().copied(), Some([0.0; 3]), self.points[i]).unwrap_or_default(), max_range_jump)
+        self.per_point(
+            half,
+            |i, nb| pca_normal(nb.iter().copied(), Some([0.0; 3]), self.points[i]).unwrap_or_default(),
+            max_range_jump,
+        )
     }
 
     /// The mild low-pass filter: each point moved along its beam onto the least-squares plane of
@@ -193,20 +266,31 @@ impl<'a> ScanGrid<'a> {
     /// plain mean of ranges, the plane fit is unbiased on slanted surfaces and one-sided windows.
     /// Points with fewer than 3 neighbours, or whose beam grazes the plane, are kept as they are.
     pub fn lowpass(&self, half: usize, max_range_jump: f64) -> Vec<V3> {
-        self.per_point(half, |i, nb| {
-            let p = self.points[i];
-            let Some(plane) = pca_normal(nb.iter().copied(), None, p) else { return p };
-            let rn = dot(plane.normal, p);
-            if !(rn.abs() > 0.1 * norm(p)) {
-                return p;
-            }
-            // p + s p lies on the plane: normal · (s p) = offset (the plane's distance from p).
-            add(p, scale(p, plane.offset / rn))
-        }, max_range_jump)
+        self.per_point(
+            half,
+            |i, nb| {
+                let p = self.points[i];
+                let Some(plane) = pca_normal(nb.iter().copied(), None, p) else {
+                    return p;
+                };
+                let rn = dot(plane.normal, p);
+                if !(rn.abs() > 0.1 * norm(p)) {
+                    return p;
+                }
+                // p + s p lies on the plane: normal · (s p) = offset (the plane's distance from p).
+                add(p, scale(p, plane.offset / rn))
+            },
+            max_range_jump,
+        )
     }
 
     /// Apply `f(i, neighbours of i)` to every point, in parallel over fixed blocks of points.
-    fn per_point<T: Send + Copy + Default, F: Fn(usize, &[V3]) -> T + Sync>(&self, half: usize, f: F, max_range_jump: f64) -> Vec<T> {
+    fn per_point<T: Send + Copy + Default, F: Fn(usize, &[V3]) -> T + Sync>(
+        &self,
+        half: usize,
+        f: F,
+        max_range_jump: f64,
+    ) -> Vec<T> {
         let mut out = vec![T::default(); self.points.len()];
         let block = ROW_CHUNK * self.ncols;
         out.par_chunks_mut(block).enumerate().for_each(|(b, o)| {
@@ -241,14 +325,26 @@ impl GridAngles {
     /// (row, col, point in the scanner frame); the azimuth step is first estimated as the median
     /// difference to the right neighbour (`right(row, col)`: the point at `(row, col + 1)`). Errors
     /// when the angles cannot be fitted (points on fewer than two rows or columns).
-    pub fn fit(samples: &[(i32, i32, V3)], right: impl Fn(i32, i32) -> Option<V3>, ncols: usize) -> Result<GridAngles, CoreError> {
+    pub fn fit(
+        samples: &[(i32, i32, V3)],
+        right: impl Fn(i32, i32) -> Option<V3>,
+        ncols: usize,
+    ) -> Result<GridAngles, CoreError> {
         let el = |p: &V3| p[2].atan2(p[0].hypot(p[1]));
         let az = |p: &V3| p[1].atan2(p[0]);
         let s: Vec<&(i32, i32, V3)> = samples.iter().filter(|(_, _, p)| norm(*p) > 0.0).collect();
-        let bad = || CoreError::invalid("row", "the grid's angles cannot be fitted (need points on two rows and two columns)");
+        let bad = || {
+            CoreError::invalid(
+                "row",
+                "the grid's angles cannot be fitted (need points on two rows and two columns)",
+            )
+        };
         let (el_top, slope) = fit_line(s.iter().map(|(r, _, p)| (*r as f64, el(p)))).ok_or_else(bad)?;
         let del = -slope;
-        let mut d: Vec<f64> = s.iter().filter_map(|(r, c, p)| right(*r, *c).map(|q| wrap_pi(az(&q) - az(p)))).collect();
+        let mut d: Vec<f64> = s
+            .iter()
+            .filter_map(|(r, c, p)| right(*r, *c).map(|q| wrap_pi(az(&q) - az(p))))
+            .collect();
         if d.is_empty() || !(del.is_finite() && del != 0.0) {
             return Err(bad());
         }
@@ -264,17 +360,32 @@ impl GridAngles {
         if !(daz.is_finite() && daz != 0.0 && el_top.is_finite() && az0.is_finite()) {
             return Err(bad());
         }
-        Ok(GridAngles { el_top, del, az0, daz, ncols })
+        Ok(GridAngles {
+            el_top,
+            del,
+            az0,
+            daz,
+            ncols,
+        })
     }
 
     /// [`fit`](Self::fit) on a filled cell table ([`grid_cells`], cell value `value(i)` for point
     /// `i`, `point(v)` the point of cell value `v`), from at most [`GRID_FIT_POINTS`] evenly spread
     /// points.
-    pub fn fit_cells(rows: &[i32], cols: &[i32], cell: &[u32], ncols: usize, value: impl Fn(usize) -> u32, point: impl Fn(u32) -> V3)
-                     -> Result<GridAngles, CoreError> {
+    pub fn fit_cells(
+        rows: &[i32],
+        cols: &[i32],
+        cell: &[u32],
+        ncols: usize,
+        value: impl Fn(usize) -> u32,
+        point: impl Fn(u32) -> V3,
+    ) -> Result<GridAngles, CoreError> {
         let n = rows.len();
         let stride = n.div_ceil(GRID_FIT_POINTS).max(1);
-        let samples: Vec<(i32, i32, V3)> = (0..n).step_by(stride).map(|i| (rows[i], cols[i], point(value(i)))).collect();
+        let samples: Vec<(i32, i32, V3)> = (0..n)
+            .step_by(stride)
+            .map(|i| (rows[i], cols[i], point(value(i))))
+            .collect();
         let right = |r: i32, c: i32| {
             let c1 = c as usize + 1;
             if c1 >= ncols {
@@ -296,7 +407,10 @@ impl GridAngles {
         }
         // round half up, without a libm call
         const BIG: f64 = 1e9;
-        Some(((rf + 0.5 + BIG) as i64 - BIG as i64, (cf + 0.5 + BIG) as i64 - BIG as i64))
+        Some((
+            (rf + 0.5 + BIG) as i64 - BIG as i64,
+            (cf + 0.5 + BIG) as i64 - BIG as i64,
+        ))
     }
 
     /// Fractional (row, col) of the direction of `p` (scanner frame); the column is taken in
@@ -326,7 +440,9 @@ fn fast_atan2(y: f64, x: f64) -> f64 {
     }
     let t = num / den;
     let t2 = t * t;
-    let mut a = t * (0.99997726 + t2 * (-0.33262347 + t2 * (0.19354346 + t2 * (-0.11643287 + t2 * (0.05265332 + t2 * -0.01172120)))));
+    let mut a = t
+        * (0.99997726
+            + t2 * (-0.33262347 + t2 * (0.19354346 + t2 * (-0.11643287 + t2 * (0.05265332 + t2 * -0.01172120)))));
     if swap {
         a = FRAC_PI_2 - a;
     }
@@ -370,7 +486,6 @@ fn fit_line(xy: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f64)> {
     Some((y0 + a - b * x0, b))
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -383,12 +498,18 @@ mod tests {
             let (y, x) = (rng.normal(i, 0), rng.normal(i, 1));
             assert!((fast_atan2(y, x) - y.atan2(x)).abs() < 2e-5, "{y} {x}");
         }
-        for (y, x) in [(0.0, 1.0), (1.0, 0.0), (0.0, -1.0), (-1.0, 0.0), (1.0, 1.0), (-1.0, -1.0)] {
+        for (y, x) in [
+            (0.0, 1.0),
+            (1.0, 0.0),
+            (0.0, -1.0),
+            (-1.0, 0.0),
+            (1.0, 1.0),
+            (-1.0, -1.0),
+        ] {
             assert!((fast_atan2(y, x) - f64::atan2(y, x)).abs() < 2e-5);
         }
         assert!(fast_atan2(f64::NAN, 1.0).is_nan());
     }
-
 
     /// A wall x = 5 scanned on a small grid from the origin.
     fn wall(nr: usize, nc: usize, noise: impl Fn(usize) -> f64) -> (Vec<V3>, Vec<i32>, Vec<i32>) {
@@ -455,7 +576,9 @@ mod tests {
         let (rf, cf) = a.cell_of(p[13 * 60 + 17]);
         assert!((rf - 13.0).abs() < 1e-3 && (cf - 17.0).abs() < 1e-3, "{rf} {cf}");
         // Points 3 mm behind the wall (x = 5.003), off the grid's rays; one far off, one behind the scanner.
-        let mut q: Vec<V3> = (0..50).map(|k| [5.003, -0.2 + 0.008 * k as f64, 0.1 - 0.003 * k as f64]).collect();
+        let mut q: Vec<V3> = (0..50)
+            .map(|k| [5.003, -0.2 + 0.008 * k as f64, 0.1 - 0.003 * k as f64])
+            .collect();
         q.push([6.0, 0.0, 0.0]);
         q.push([-5.0, 0.0, 0.0]);
         let (res, dist) = g.plane_residuals(&a, &q, 1, 1, 0.1, 0.1);

@@ -82,7 +82,12 @@ pub(crate) struct Corr {
     pub d2: f64,
 }
 pub(crate) const NO_CORR: u32 = u32::MAX;
-const NONE: Corr = Corr { index: NO_CORR, r: 0.0, n: [0.0; 3], d2: f64::INFINITY };
+const NONE: Corr = Corr {
+    index: NO_CORR,
+    r: 0.0,
+    n: [0.0; 3],
+    d2: f64::INFINITY,
+};
 
 impl Target {
     /// A target on `tree` (its points, in their original order, are the target's):
@@ -106,7 +111,12 @@ impl Target {
     pub fn from_points(points: &[V3], normals: Option<&[V3]>, offsets: Option<&[f64]>) -> Result<Self, CoreError> {
         // (what the KD-tree, built later, needs)
         check_points(points)?;
-        Target::assemble(points.to_vec(), centroid(points), normals.map(<[V3]>::to_vec), offsets.map(<[f64]>::to_vec))
+        Target::assemble(
+            points.to_vec(),
+            centroid(points),
+            normals.map(<[V3]>::to_vec),
+            offsets.map(<[f64]>::to_vec),
+        )
     }
 
     /// A target scan (scanner frame) thinned to every `stride`-th row and column of its grid:
@@ -115,11 +125,30 @@ impl Target {
     /// `max_range_jump` m left out), and projective association with a `(2 window + 1)²` search
     /// window. `wrap`: the columns wrap around (a full turn); `None`: when the finite points' columns
     /// span the whole grid. One pass, no temporaries beyond the thinned scan.
+    // (the scan, its grid and the thinning, normal and search parameters of one preparation)
     #[allow(clippy::too_many_arguments)]
-    pub fn from_scan_grid(points: &[V3], rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, wrap: Option<bool>, stride: usize,
-                          normal_half: usize, max_range_jump: f64, window: usize) -> Result<(Target, GridSubset), CoreError> {
+    pub fn from_scan_grid(
+        points: &[V3],
+        rows: &[i32],
+        cols: &[i32],
+        nrows: usize,
+        ncols: usize,
+        wrap: Option<bool>,
+        stride: usize,
+        normal_half: usize,
+        max_range_jump: f64,
+        window: usize,
+    ) -> Result<(Target, GridSubset), CoreError> {
         if rows.len() != points.len() || cols.len() != points.len() {
-            return Err(CoreError::invalid("row", format!("{} row and {} col values for {} points", rows.len(), cols.len(), points.len())));
+            return Err(CoreError::invalid(
+                "row",
+                format!(
+                    "{} row and {} col values for {} points",
+                    rows.len(),
+                    cols.len(),
+                    points.len()
+                ),
+            ));
         }
         if stride == 0 {
             return Err(CoreError::invalid("stride", "must be >= 1"));
@@ -164,7 +193,10 @@ impl Target {
         drop(parts);
         let wrap = wrap.unwrap_or(ncols > 0 && lo == 0 && hi as i64 == ncols as i64 - 1);
         if index.is_empty() {
-            return Err(CoreError::invalid("target", format!("has no finite points on every {stride}th row and column")));
+            return Err(CoreError::invalid(
+                "target",
+                format!("has no finite points on every {stride}th row and column"),
+            ));
         }
         let sub: Vec<V3> = index.par_iter().map(|&i| points[i as usize]).collect();
         let sr: Vec<i32> = index.par_iter().map(|&i| rows[i as usize] / s).collect();
@@ -179,30 +211,74 @@ impl Target {
         let offsets: Vec<f64> = pn.par_iter().map(|n| if ok(n) { n.offset } else { 0.0 }).collect();
         drop(pn);
         let center = centroid(&sub);
-        let target = Target::assemble(sub, center, Some(normals), Some(offsets))?.with_grid_cells(&sr, &sc, gr, gc, wrap, window, Some(cell))?;
-        Ok((target, GridSubset { index, rows: sr, cols: sc, nrows: gr, ncols: gc, wrap, num_finite }))
+        let target = Target::assemble(sub, center, Some(normals), Some(offsets))?.with_grid_cells(
+            &sr,
+            &sc,
+            gr,
+            gc,
+            wrap,
+            window,
+            Some(cell),
+        )?;
+        Ok((
+            target,
+            GridSubset {
+                index,
+                rows: sr,
+                cols: sc,
+                nrows: gr,
+                ncols: gc,
+                wrap,
+                num_finite,
+            },
+        ))
     }
 
-    fn assemble(points: Vec<V3>, center: V3, normals: Option<Vec<V3>>, offsets: Option<Vec<f64>>) -> Result<Self, CoreError> {
+    fn assemble(
+        points: Vec<V3>,
+        center: V3,
+        normals: Option<Vec<V3>>,
+        offsets: Option<Vec<f64>>,
+    ) -> Result<Self, CoreError> {
         let n = points.len();
         if let Some(nr) = &normals {
             if nr.len() != n {
-                return Err(CoreError::invalid("normals", format!("{} normals for {n} target points", nr.len())));
+                return Err(CoreError::invalid(
+                    "normals",
+                    format!("{} normals for {n} target points", nr.len()),
+                ));
             }
-            if nr.iter().any(|v| !(v[0].is_finite() && v[1].is_finite() && v[2].is_finite())) {
+            if nr
+                .iter()
+                .any(|v| !(v[0].is_finite() && v[1].is_finite() && v[2].is_finite()))
+            {
                 return Err(CoreError::invalid("normals", "contain NaN or inf"));
             }
         }
         if let Some(o) = &offsets {
             if o.len() != n {
-                return Err(CoreError::invalid("offsets", format!("{} offsets for {n} target points", o.len())));
+                return Err(CoreError::invalid(
+                    "offsets",
+                    format!("{} offsets for {n} target points", o.len()),
+                ));
             }
             if normals.is_none() {
                 return Err(CoreError::invalid("offsets", "need normals"));
             }
         }
         let offsets = offsets.map(|o| o.into_iter().map(|v| if v.is_finite() { v } else { 0.0 }).collect());
-        Ok(Target { center, len: n, has_normals: normals.is_some(), data: Some(PointData { points, normals, offsets }), kd: OnceLock::new(), grid: None })
+        Ok(Target {
+            center,
+            len: n,
+            has_normals: normals.is_some(),
+            data: Some(PointData {
+                points,
+                normals,
+                offsets,
+            }),
+            kd: OnceLock::new(),
+            grid: None,
+        })
     }
 
     fn kd_part(&self, tree: Arc<KdTree>) -> KdPart {
@@ -221,7 +297,7 @@ impl Target {
     }
 
     /// `f(entry)` of every grid entry, scattered to the original order.
-    fn from_entries<T: Copy + Default + Send>(&self, f: impl Fn(&GridEntry) -> T) -> Vec<T> {
+    fn scatter_entries<T: Copy + Default + Send>(&self, f: impl Fn(&GridEntry) -> T) -> Vec<T> {
         let g = self.grid.as_ref().expect("a target without its data has a grid");
         let mut out = vec![T::default(); self.len];
         for e in &g.entries {
@@ -252,18 +328,46 @@ impl Target {
     /// point (indexed like the points), the grid shape, whether columns wrap (a full turn) and the
     /// half width of the searched window. The target frame must be the scanner frame (beams
     /// leave the origin).
-    pub fn with_grid(self, rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, wrap: bool, half: usize) -> Result<Self, CoreError> {
+    pub fn with_grid(
+        self,
+        rows: &[i32],
+        cols: &[i32],
+        nrows: usize,
+        ncols: usize,
+        wrap: bool,
+        half: usize,
+    ) -> Result<Self, CoreError> {
         self.with_grid_cells(rows, cols, nrows, ncols, wrap, half, None)
     }
 
+    // (with_grid's arguments and the cell table when the caller has it)
     #[allow(clippy::too_many_arguments)]
-    fn with_grid_cells(mut self, rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, wrap: bool, half: usize,
-                       cell: Option<Vec<u32>>) -> Result<Self, CoreError> {
+    fn with_grid_cells(
+        mut self,
+        rows: &[i32],
+        cols: &[i32],
+        nrows: usize,
+        ncols: usize,
+        wrap: bool,
+        half: usize,
+        cell: Option<Vec<u32>>,
+    ) -> Result<Self, CoreError> {
         let Some(d) = &self.data else {
             return Err(CoreError::invalid("grid", "the target has a grid already"));
         };
-        let g = GridIndex::new(rows, cols, &d.points, self.center, d.normals.as_deref(), d.offsets.as_deref(), nrows, ncols, wrap, half,
-                               cell)?;
+        let g = GridIndex::new(
+            rows,
+            cols,
+            &d.points,
+            self.center,
+            d.normals.as_deref(),
+            d.offsets.as_deref(),
+            nrows,
+            ncols,
+            wrap,
+            half,
+            cell,
+        )?;
         self.grid = Some(g);
         // (every point is on the grid: its entries hold them now)
         self.data = None;
@@ -278,7 +382,7 @@ impl Target {
     pub fn points(&self) -> Cow<'_, [V3]> {
         match &self.data {
             Some(d) => Cow::Borrowed(&d.points),
-            None => Cow::Owned(self.from_entries(|e| add(e.q, self.center))),
+            None => Cow::Owned(self.scatter_entries(|e| add(e.q, self.center))),
         }
     }
 
@@ -286,7 +390,7 @@ impl Target {
     pub fn normals(&self) -> Option<Cow<'_, [V3]>> {
         match &self.data {
             Some(d) => d.normals.as_deref().map(Cow::Borrowed),
-            None => self.has_normals.then(|| Cow::Owned(self.from_entries(|e| e.n))),
+            None => self.has_normals.then(|| Cow::Owned(self.scatter_entries(|e| e.n))),
         }
     }
 
@@ -294,7 +398,7 @@ impl Target {
     pub fn offsets(&self) -> Option<Cow<'_, [f64]>> {
         match &self.data {
             Some(d) => d.offsets.as_deref().map(Cow::Borrowed),
-            None => self.has_normals.then(|| Cow::Owned(self.from_entries(|e| e.off))),
+            None => self.has_normals.then(|| Cow::Owned(self.scatter_entries(|e| e.off))),
         }
     }
 
@@ -314,15 +418,28 @@ impl Target {
     /// `m` (into the target frame) followed by the shift into the target's centred frame:
     /// `y = R x + t − center`.
     pub(crate) fn centred(&self, m: &Rigid) -> Rigid {
-        Rigid { r: m.r, t: sub(m.t, self.center) }
+        Rigid {
+            r: m.r,
+            t: sub(m.t, self.center),
+        }
     }
 
     /// Correspondences of every `source` point mapped by `mc` (from [`centred`](Self::centred))
     /// within `max_distance`, one [`Corr`] each, in fixed chunks (in parallel).
-    pub(crate) fn correspond_many(&self, source: &[V3], mc: &Rigid, method: Method, max_distance: f64, assoc: Association) -> Vec<Corr> {
+    pub(crate) fn correspond_many(
+        &self,
+        source: &[V3],
+        mc: &Rigid,
+        method: Method,
+        max_distance: f64,
+        assoc: Association,
+    ) -> Vec<Corr> {
         let max_d2 = max_distance * max_distance;
         let kd = self.kd_for(assoc);
-        source.par_chunks(QUERY_CHUNK).flat_map_iter(|xs| self.correspond_all(kd, method, &mc.apply_many_seq(xs), max_d2)).collect()
+        source
+            .par_chunks(QUERY_CHUNK)
+            .flat_map_iter(|xs| self.correspond_all(kd, method, &mc.apply_many_seq(xs), max_d2))
+            .collect()
     }
 
     /// Correspondences of `ys` (target-centred frame), one [`Corr`] each ([`NONE`] where
@@ -334,7 +451,8 @@ impl Target {
                 // Cells first, then the searches with the windows a few queries ahead already
                 // requested from memory: the search is bound by memory latency, not arithmetic.
                 const AHEAD: usize = 8;
-                let cells: Vec<Option<(i64, i64)>> = ys.iter().map(|y| g.angles.nearest_cell(add(*y, self.center))).collect();
+                let cells: Vec<Option<(i64, i64)>> =
+                    ys.iter().map(|y| g.angles.nearest_cell(add(*y, self.center))).collect();
                 for c in cells.iter().take(AHEAD) {
                     g.prefetch(*c);
                 }
@@ -349,7 +467,9 @@ impl Target {
             }
             (kd, _) => {
                 let kd = kd.unwrap_or_else(|| self.kd());
-                ys.iter().map(|y| Self::kd_correspond(kd, method, *y, max_d2).unwrap_or(NONE)).collect()
+                ys.iter()
+                    .map(|y| Self::kd_correspond(kd, method, *y, max_d2).unwrap_or(NONE))
+                    .collect()
             }
         }
     }
@@ -363,7 +483,12 @@ impl Target {
             Method::PointToPoint => (d2.sqrt(), e.q),
             Method::PointToPlane => (dot(e.n, d) - e.off, e.n),
         };
-        r.is_finite().then_some(Corr { index: e.index, r, n, d2 })
+        r.is_finite().then_some(Corr {
+            index: e.index,
+            r,
+            n,
+            d2,
+        })
     }
 
     #[inline]
@@ -382,7 +507,11 @@ impl Target {
                 (dot(n, sub(y, q)) - off, n)
             }
         };
-        r.is_finite().then_some(Corr { index: kd.tree.original_index(s), r, n, d2 })
+        r.is_finite().then_some(Corr {
+            index: kd.tree.original_index(s),
+            r,
+            n,
+            d2,
+        })
     }
 }
-

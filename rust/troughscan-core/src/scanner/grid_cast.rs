@@ -119,14 +119,17 @@ impl GridHits {
         let mut t = vec![f64::INFINITY; n];
         let mut triangle = vec![NO_HIT; n];
         let ncols = self.ncols;
-        t.par_chunks_mut(ncols).zip(triangle.par_chunks_mut(ncols)).enumerate().for_each(|(r, (trow, irow))| {
-            for (k, (tb, ib)) in self.tiles.iter().enumerate() {
-                let c_base = k * TILE;
-                let width = TILE.min(ncols - c_base);
-                trow[c_base..c_base + width].copy_from_slice(&tb[r * width..(r + 1) * width]);
-                irow[c_base..c_base + width].copy_from_slice(&ib[r * width..(r + 1) * width]);
-            }
-        });
+        t.par_chunks_mut(ncols)
+            .zip(triangle.par_chunks_mut(ncols))
+            .enumerate()
+            .for_each(|(r, (trow, irow))| {
+                for (k, (tb, ib)) in self.tiles.iter().enumerate() {
+                    let c_base = k * TILE;
+                    let width = TILE.min(ncols - c_base);
+                    trow[c_base..c_base + width].copy_from_slice(&tb[r * width..(r + 1) * width]);
+                    irow[c_base..c_base + width].copy_from_slice(&ib[r * width..(r + 1) * width]);
+                }
+            });
         (t, triangle)
     }
 }
@@ -150,7 +153,12 @@ pub fn to_scanner_frame(mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3]) -
 }
 
 /// Cast every ray of `spec` from `origin` with scanner orientation `r_world_scan`.
-pub fn cast_grid(mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3], spec: &GridSpec) -> Result<GridHits, CoreError> {
+pub fn cast_grid(
+    mesh: &Mesh,
+    origin: V3,
+    r_world_scan: &[[f64; 3]; 3],
+    spec: &GridSpec,
+) -> Result<GridHits, CoreError> {
     spec.validate()?;
     if !origin.iter().all(|c| c.is_finite()) {
         return Err(CoreError::invalid("origin", "not finite"));
@@ -159,7 +167,7 @@ pub fn cast_grid(mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3], spec: &G
     let ntiles = spec.ncols.div_ceil(TILE);
 
     // 1. Prepare triangles and their grid footprints (parallel), 2. bin them by tile.
-    let footprints: Vec<Option<(Prepared, Vec<(usize, usize)>)>> = (0..mesh.triangles.len())
+    let footprints: Vec<Option<Footprint>> = (0..mesh.triangles.len())
         .into_par_iter()
         .with_min_len(2048)
         .map(|i| prepare(&verts, mesh.triangles[i], i as u32, spec))
@@ -190,16 +198,18 @@ pub fn cast_grid(mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3], spec: &G
             let mut tb = vec![f64::INFINITY; spec.nrows * width];
             let mut ib = vec![NO_HIT; spec.nrows * width];
             for &(p, lo, hi) in bin {
-                for r in p.rows.0 as usize..=p.rows.1 as usize {
-                    let (se, ce) = el[r];
+                let (r0, r1) = (p.rows.0 as usize, p.rows.1 as usize);
+                for (&(se, ce), r) in el[r0..=r1].iter().zip(r0..) {
                     let row = r * width;
-                    for c in lo as usize..=hi as usize {
-                        let (sa, ca) = az[c];
+                    let (c0, c1) = (lo as usize, hi as usize);
+                    for (&(sa, ca), c) in az[c0..=c1].iter().zip(c0..) {
                         let d = [ce * ca, ce * sa, se];
                         let w0 = dot(d, p.e[0]);
                         let w1 = dot(d, p.e[1]);
                         let w2 = dot(d, p.e[2]);
-                        let Some(det) = edge_determinant(w0, w1, w2) else { continue };
+                        let Some(det) = edge_determinant(w0, w1, w2) else {
+                            continue;
+                        };
                         let t = p.num / det;
                         if t <= 0.0 {
                             continue;
@@ -216,11 +226,18 @@ pub fn cast_grid(mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3], spec: &G
         })
         .collect();
 
-    Ok(GridHits { nrows: spec.nrows, ncols: spec.ncols, tiles })
+    Ok(GridHits {
+        nrows: spec.nrows,
+        ncols: spec.ncols,
+        tiles,
+    })
 }
 
+/// A prepared triangle and the column spans `(first, last)` of its footprint.
+type Footprint = (Prepared, Vec<(usize, usize)>);
+
 /// Prepare one triangle: edge normals, and its footprint as a row range and column spans.
-fn prepare(verts: &[V3], tri: [u32; 3], idx: u32, spec: &GridSpec) -> Option<(Prepared, Vec<(usize, usize)>)> {
+fn prepare(verts: &[V3], tri: [u32; 3], idx: u32, spec: &GridSpec) -> Option<Footprint> {
     let a = verts[tri[0] as usize];
     let b = verts[tri[1] as usize];
     let c = verts[tri[2] as usize];
@@ -235,14 +252,25 @@ fn prepare(verts: &[V3], tri: [u32; 3], idx: u32, spec: &GridSpec) -> Option<(Pr
     }
     let u = [scale(a, 1.0 / na), scale(b, 1.0 / nb), scale(c, 1.0 / nc)];
     // Does the triangle contain a pole (the ray along ±z)?
-    let contains = |sign: f64| edge_determinant(sign * e[0][2], sign * e[1][2], sign * e[2][2]).is_some_and(|det| num / det > 0.0);
-    let north = contains(1.0);
-    let south = contains(-1.0);
+    let contains =
+        |sign: f64| edge_determinant(sign * e[0][2], sign * e[1][2], sign * e[2][2]).is_some_and(|det| num / det > 0.0);
+    let (north, south) = (contains(1.0), contains(-1.0));
+    let rows = row_range(&u, north, south, spec)?;
+    let full = north || south || u.iter().any(|v| v[0].hypot(v[1]) < 1e-12);
+    let spans = column_spans(&u, full, spec);
+    if spans.is_empty() {
+        return None;
+    }
+    Some((Prepared { e, num, tri: idx, rows }, spans))
+}
 
-    // Elevation range: vertices, plus the interior extremum of each great-circle edge.
+/// The grid rows `(first, last)` a triangle with unit vertex directions `u` can touch (one row of
+/// margin each side), `None` when none: its elevation range is that of the vertices, plus the
+/// interior extremum of each great-circle edge, and reaches ±90° when it contains a pole.
+fn row_range(u: &[V3; 3], north: bool, south: bool, spec: &GridSpec) -> Option<(u32, u32)> {
     let mut el_min = f64::INFINITY;
     let mut el_max = f64::NEG_INFINITY;
-    for v in &u {
+    for v in u {
         let el = v[2].clamp(-1.0, 1.0).asin();
         el_min = el_min.min(el);
         el_max = el_max.max(el);
@@ -285,11 +313,14 @@ fn prepare(verts: &[V3], tri: [u32; 3], idx: u32, spec: &GridSpec) -> Option<(Pr
     if r1 < 0.0 || r0 > last_row {
         return None;
     }
-    let rows = (r0.max(0.0) as u32, r1.min(last_row) as u32);
+    Some((r0.max(0.0) as u32, r1.min(last_row) as u32))
+}
 
-    // Azimuth range: a triangle that does not contain a pole spans < 180° of azimuth, and
-    // azimuth is monotonic along each of its edges, so the vertices bound it.
-    let full = north || south || u.iter().any(|v| v[0].hypot(v[1]) < 1e-12);
+/// The grid column spans `(first, last)` a triangle with unit vertex directions `u` can touch
+/// (one column of margin each side; all columns when `full`, a triangle around a pole). A
+/// triangle that does not contain a pole spans < 180° of azimuth, and azimuth is monotonic
+/// along each of its edges, so the vertices bound it.
+fn column_spans(u: &[V3; 3], full: bool, spec: &GridSpec) -> Vec<(usize, usize)> {
     let mut spans = Vec::with_capacity(2);
     let nc_f = spec.ncols as f64;
     let (j0, j1) = if full {
@@ -308,7 +339,10 @@ fn prepare(verts: &[V3], tri: [u32; 3], idx: u32, spec: &GridSpec) -> Option<(Pr
             lo = lo.min(d);
             hi = hi.max(d);
         }
-        (((az_ref + lo - spec.az0) / spec.daz).floor() - 1.0, ((az_ref + hi - spec.az0) / spec.daz).ceil() + 1.0)
+        (
+            ((az_ref + lo - spec.az0) / spec.daz).floor() - 1.0,
+            ((az_ref + hi - spec.az0) / spec.daz).ceil() + 1.0,
+        )
     };
     if spec.wraps() {
         if j1 - j0 + 1.0 >= nc_f {
@@ -335,10 +369,7 @@ fn prepare(verts: &[V3], tri: [u32; 3], idx: u32, spec: &GridSpec) -> Option<(Pr
             spans.push((a0.max(0.0) as usize, a1.min(nc_f - 1.0) as usize));
         }
     }
-    if spans.is_empty() {
-        return None;
-    }
-    Some((Prepared { e, num, tri: idx, rows }, spans))
+    spans
 }
 
 #[cfg(test)]
@@ -391,7 +422,14 @@ mod tests {
     #[test]
     fn grid_cast_matches_bvh_and_is_watertight() {
         let mesh = room(10);
-        let spec = GridSpec { el_top: FRAC_PI_2, del: PI / 180.0, nrows: 181, az0: 0.0, daz: PI / 90.0, ncols: 180 };
+        let spec = GridSpec {
+            el_top: FRAC_PI_2,
+            del: PI / 180.0,
+            nrows: 181,
+            az0: 0.0,
+            daz: PI / 90.0,
+            ncols: 180,
+        };
         let hits = cast_grid(&mesh, [0.0; 3], &ID, &spec).unwrap();
         let (t, triangle) = hits.clone().into_row_major();
         // Closed room around the centre: every ray hits (poles and seam included).
@@ -400,7 +438,9 @@ mod tests {
         for r in 0..spec.nrows {
             for c in 0..spec.ncols {
                 let d = spec.direction(r, c);
-                let h = bvh.cast([0.0; 3], d, 0.0, f64::INFINITY).unwrap_or_else(|| panic!("bvh miss {r} {c} {d:?}"));
+                let h = bvh
+                    .cast([0.0; 3], d, 0.0, f64::INFINITY)
+                    .unwrap_or_else(|| panic!("bvh miss {r} {c} {d:?}"));
                 let i = r * spec.ncols + c;
                 assert!((h.t - t[i]).abs() < 1e-9 * h.t, "ray ({r},{c}): {} vs {}", h.t, t[i]);
                 assert_eq!(hits.t(r, c), t[i]);
@@ -416,7 +456,14 @@ mod tests {
         let (s, c) = (30f64.to_radians()).sin_cos();
         let rot = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
         let o = [0.1, 0.2, 0.3];
-        let spec = GridSpec { el_top: 0.7, del: 0.01, nrows: 140, az0: -0.3, daz: 0.01, ncols: 157 };
+        let spec = GridSpec {
+            el_top: 0.7,
+            del: 0.01,
+            nrows: 140,
+            az0: -0.3,
+            daz: 0.01,
+            ncols: 157,
+        };
         let hits = cast_grid(&mesh, o, &rot, &spec).unwrap();
         let bvh = Bvh::build(mesh).unwrap();
         for r in (0..spec.nrows).step_by(3) {

@@ -8,9 +8,9 @@
 use rayon::prelude::*;
 use std::f64::consts::PI;
 
-use crate::mesh::bvh::Bvh;
 use crate::error::CoreError;
 use crate::geom::{add, cross, dot, mat_vec, normalize, scale, V3};
+use crate::mesh::bvh::Bvh;
 use crate::scanner::grid_cast::{GridHits, GridSpec, NO_HIT};
 use crate::scanner::rng::Counter;
 
@@ -115,6 +115,7 @@ pub struct Scene<'a> {
 }
 
 /// Turn the cast grid into measured points.
+// (the scene, the cast grid and the scanner's pose and model: each a separate input of one scan)
 #[allow(clippy::too_many_arguments)]
 pub fn simulate(
     scene: &Scene,
@@ -128,7 +129,10 @@ pub fn simulate(
 ) -> Result<SimulatedScan, CoreError> {
     let ntri = scene.bvh.mesh.triangles.len();
     if scene.parts.len() != ntri {
-        return Err(CoreError::invalid("parts", format!("expected {ntri} labels, got {}", scene.parts.len())));
+        return Err(CoreError::invalid(
+            "parts",
+            format!("expected {ntri} labels, got {}", scene.parts.len()),
+        ));
     }
     if let Some(&p) = scene.parts.iter().find(|&&p| p as usize >= scene.materials.len()) {
         return Err(CoreError::invalid("parts", format!("label {p} has no material")));
@@ -145,7 +149,16 @@ pub fn simulate(
         az: (0..spec.ncols).map(|c| spec.azimuth(c).sin_cos()).collect(),
         normals: (0..ntri).map(|t| scene.bvh.mesh.face_normal(t)).collect(),
     };
-    let ctx = Ctx { scene, tables: &tables, hits, spec, origin, rot: r_world_scan, model, rng: &rng };
+    let ctx = Ctx {
+        scene,
+        tables: &tables,
+        hits,
+        spec,
+        origin,
+        rot: r_world_scan,
+        model,
+        rng: &rng,
+    };
     // Pass 1: which pixels return (cheap geometry only); pass 2 fills preallocated slices, so
     // the output needs no concatenation and keeps row-major order for any thread count.
     let counts: Vec<usize> = (0..spec.nrows)
@@ -166,9 +179,19 @@ pub fn simulate(
     };
     let mut chunks = Vec::with_capacity(spec.nrows);
     {
-        let (mut p, mut rw, mut cl, mut it) = (&mut all.points[..], &mut all.row[..], &mut all.col[..], &mut all.intensity[..]);
-        let (mut tp, mut tr, mut ic, mut rg, mut fl) =
-            (&mut all.true_point[..], &mut all.triangle[..], &mut all.incidence[..], &mut all.true_range[..], &mut all.flags[..]);
+        let (mut p, mut rw, mut cl, mut it) = (
+            &mut all.points[..],
+            &mut all.row[..],
+            &mut all.col[..],
+            &mut all.intensity[..],
+        );
+        let (mut tp, mut tr, mut ic, mut rg, mut fl) = (
+            &mut all.true_point[..],
+            &mut all.triangle[..],
+            &mut all.incidence[..],
+            &mut all.true_range[..],
+            &mut all.flags[..],
+        );
         for &k in &counts {
             let (a, p2) = p.split_at_mut(3 * k);
             let (b, rw2) = rw.split_at_mut(k);
@@ -183,24 +206,27 @@ pub fn simulate(
             (p, rw, cl, it, tp, tr, ic, rg, fl) = (p2, rw2, cl2, it2, tp2, tr2, ic2, rg2, fl2);
         }
     }
-    chunks.into_par_iter().enumerate().for_each(|(r, (pts, row, col, inten, tpt, tri, inc, rng_, flg))| {
-        let mut i = 0;
-        for c in 0..spec.ncols {
-            if let Some(px) = ctx.pixel(r, c) {
-                pts[3 * i..3 * i + 3].copy_from_slice(&px.point);
-                row[i] = r as i32;
-                col[i] = c as i32;
-                inten[i] = px.intensity;
-                tpt[3 * i..3 * i + 3].copy_from_slice(&px.true_point);
-                tri[i] = px.triangle;
-                inc[i] = px.incidence;
-                rng_[i] = px.range;
-                flg[i] = px.flags;
-                i += 1;
+    chunks
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(r, (pts, row, col, inten, tpt, tri, inc, rng_, flg))| {
+            let mut i = 0;
+            for c in 0..spec.ncols {
+                if let Some(px) = ctx.pixel(r, c) {
+                    pts[3 * i..3 * i + 3].copy_from_slice(&px.point);
+                    row[i] = r as i32;
+                    col[i] = c as i32;
+                    inten[i] = px.intensity;
+                    tpt[3 * i..3 * i + 3].copy_from_slice(&px.true_point);
+                    tri[i] = px.triangle;
+                    inc[i] = px.incidence;
+                    rng_[i] = px.range;
+                    flg[i] = px.flags;
+                    i += 1;
+                }
             }
-        }
-        debug_assert_eq!(i, row.len());
-    });
+            debug_assert_eq!(i, row.len());
+        });
     Ok(all)
 }
 
@@ -278,76 +304,85 @@ impl Ctx<'_> {
 
     fn pixel(&self, r: usize, c: usize) -> Option<Pixel> {
         let (tri, range, d_world, cos_inc) = self.geometry(r, c)?;
-        let (scene, hits, spec, model, rng, origin) = (self.scene, self.hits, self.spec, self.model, self.rng, self.origin);
+        let (scene, hits, spec, model, rng, origin) =
+            (self.scene, self.hits, self.spec, self.model, self.rng, self.origin);
         let idx = r * spec.ncols + c;
         let part = scene.parts[tri as usize];
         let mat = &scene.materials[part as usize];
         let incidence = cos_inc.acos();
         let (se, ce) = self.tables.el[r];
         let (sa, ca) = self.tables.az[c];
-    let key = idx as u64;
-    let mut flags = 0u8;
-    let true_point = add(origin, scale(d_world, range));
+        let key = idx as u64;
+        let mut flags = 0u8;
+        let true_point = add(origin, scale(d_world, range));
 
-    // Mixed pixels: the footprint straddles a depth edge.
-    let mut measured = range;
-    if let Some(beam) = &model.beam {
-        if at_depth_edge(hits, spec, r, c, range, beam.edge_threshold) {
-            if let Some(mixed) = footprint_range(scene, origin, d_world, range, beam) {
-                if (mixed - range).abs() > 1e-4 {
-                    measured = mixed;
-                    flags |= FLAG_MIXED;
+        // Mixed pixels: the footprint straddles a depth edge.
+        let mut measured = range;
+        if let Some(beam) = &model.beam {
+            if at_depth_edge(hits, spec, r, c, range, beam.edge_threshold) {
+                if let Some(mixed) = footprint_range(scene, origin, d_world, range, beam) {
+                    if (mixed - range).abs() > 1e-4 {
+                        measured = mixed;
+                        flags |= FLAG_MIXED;
+                    }
                 }
             }
         }
-    }
 
-    let mut error = model.range_offset;
-    if model.range_noise {
-        let sigma = model.noise_a * signal(mat.reflectance, cos_inc.max(1e-3), range).powf(-model.noise_beta) * mat.noise_factor
-            / (model.quality as f64).sqrt();
-        error += sigma * rng.normal_pair(key, 0).0;
-    }
-    if model.specular {
-        if let Some(sp) = mat.specular {
-            if incidence < sp.half_angle {
-                error += sp.bias * (1.0 - incidence / sp.half_angle) + sp.sigma * rng.normal_pair(key, 0).1;
-                flags |= FLAG_SPECULAR;
+        let mut error = model.range_offset;
+        if model.range_noise {
+            let sigma = model.noise_a
+                * signal(mat.reflectance, cos_inc.max(1e-3), range).powf(-model.noise_beta)
+                * mat.noise_factor
+                / (model.quality as f64).sqrt();
+            error += sigma * rng.normal_pair(key, 0).0;
+        }
+        if model.specular {
+            if let Some(sp) = mat.specular {
+                if incidence < sp.half_angle {
+                    error += sp.bias * (1.0 - incidence / sp.half_angle) + sp.sigma * rng.normal_pair(key, 0).1;
+                    flags |= FLAG_SPECULAR;
+                }
             }
         }
-    }
-    if let Some(mp) = &model.multipath {
-        if part < 64 && (mp.part_mask >> part) & 1 == 1 {
-            let dist = mp.planes.iter().map(|(n, off)| (dot(*n, true_point) - off).abs()).fold(f64::INFINITY, f64::min);
-            if dist < mp.width && rng.uniform(key, 10) < mp.probability * (1.0 - dist / mp.width) {
-                error += mp.max_excess * rng.uniform(key, 11);
-                flags |= FLAG_MULTIPATH;
+        if let Some(mp) = &model.multipath {
+            if part < 64 && (mp.part_mask >> part) & 1 == 1 {
+                let dist = mp
+                    .planes
+                    .iter()
+                    .map(|(n, off)| (dot(*n, true_point) - off).abs())
+                    .fold(f64::INFINITY, f64::min);
+                if dist < mp.width && rng.uniform(key, 10) < mp.probability * (1.0 - dist / mp.width) {
+                    error += mp.max_excess * rng.uniform(key, 11);
+                    flags |= FLAG_MULTIPATH;
+                }
             }
         }
+        measured += error;
+
+        // Reported angles: the encoders' readings carry their own noise.
+        let ((se, ce), (sa, ca)) = if model.angular_sigma > 0.0 {
+            let (n_el, n_az) = rng.normal_pair(key, 1);
+            (
+                perturb((se, ce), model.angular_sigma * n_el),
+                perturb((sa, ca), model.angular_sigma * n_az),
+            )
+        } else {
+            ((se, ce), (sa, ca))
+        };
+        // Intensity: received signal on a log scale, 0 at 1e-6 and 1 at 1 (ρ cos θ / R²).
+        let s = signal(mat.reflectance, cos_inc, range);
+        Some(Pixel {
+            point: [measured * ce * ca, measured * ce * sa, measured * se],
+            intensity: ((s.log10() + 6.0) / 6.0).clamp(0.0, 1.0) as f32,
+            true_point,
+            triangle: tri,
+            incidence,
+            range,
+            flags,
+        })
     }
-    measured += error;
-
-    // Reported angles: the encoders' readings carry their own noise.
-    let ((se, ce), (sa, ca)) = if model.angular_sigma > 0.0 {
-        let (n_el, n_az) = rng.normal_pair(key, 1);
-        (perturb((se, ce), model.angular_sigma * n_el), perturb((sa, ca), model.angular_sigma * n_az))
-    } else {
-        ((se, ce), (sa, ca))
-    };
-    // Intensity: received signal on a log scale, 0 at 1e-6 and 1 at 1 (ρ cos θ / R²).
-    let s = signal(mat.reflectance, cos_inc, range);
-    Some(Pixel {
-        point: [measured * ce * ca, measured * ce * sa, measured * se],
-        intensity: ((s.log10() + 6.0) / 6.0).clamp(0.0, 1.0) as f32,
-        true_point,
-        triangle: tri,
-        incidence,
-        range,
-        flags,
-    })
 }
-}
-
 
 /// A depth edge: along a row or a column, the range departs from the straight-line prediction of
 /// its two neighbours by more than `threshold` (a smooth surface, even at grazing incidence,
@@ -373,7 +408,11 @@ fn at_depth_edge(hits: &GridHits, spec: &GridSpec, r: usize, c: usize, range: f6
 /// Gaussian beam (1/e² radius = footprint radius) on a golden-angle spiral.
 fn footprint_range(scene: &Scene, origin: V3, d: V3, range: f64, beam: &Beam) -> Option<f64> {
     let radius = 0.5 * (beam.exit_diameter + beam.divergence * range);
-    let helper = if d[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+    let helper = if d[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
     let u = normalize(cross(d, helper));
     let v = cross(d, u);
     let k = 4.0 * PI / beam.modulation_wavelength;
@@ -388,7 +427,9 @@ fn footprint_range(scene: &Scene, origin: V3, d: V3, range: f64, beam: &Beam) ->
         // A parallel sub-beam offset at the target: aim at the offset point at the central range.
         let target = add(add(origin, scale(d, range)), off);
         let dir = normalize([target[0] - origin[0], target[1] - origin[1], target[2] - origin[2]]);
-        let Some(h) = scene.bvh.cast(origin, dir, 0.0, f64::INFINITY) else { continue };
+        let Some(h) = scene.bvh.cast(origin, dir, 0.0, f64::INFINITY) else {
+            continue;
+        };
         let part = scene.parts[h.triangle as usize];
         let mat = &scene.materials[part as usize];
         let nrm = scene.bvh.mesh.face_normal(h.triangle as usize);

@@ -18,7 +18,9 @@ pub struct Counter {
 
 impl Counter {
     pub fn new(seed: u64, stream: u64) -> Self {
-        Counter { key: mix64(mix64(seed) ^ mix64(stream.wrapping_add(0x632B_E59B_D9B4_E019))) }
+        Counter {
+            key: mix64(mix64(seed) ^ mix64(stream.wrapping_add(0x632B_E59B_D9B4_E019))),
+        }
     }
 
     /// The 64 random bits of draw `(index, slot)`.
@@ -47,7 +49,10 @@ impl Counter {
     /// by inversion of the normal CDF ([`inverse_normal_cdf`]).
     #[inline(always)]
     pub fn normal_pair(&self, index: u64, slot: u64) -> (f64, f64) {
-        (inverse_normal_cdf(self.uniform(index, 2 * slot + 100)), inverse_normal_cdf(self.uniform(index, 2 * slot + 101)))
+        (
+            inverse_normal_cdf(self.uniform(index, 2 * slot + 100)),
+            inverse_normal_cdf(self.uniform(index, 2 * slot + 101)),
+        )
     }
 }
 
@@ -56,10 +61,35 @@ impl Counter {
 /// transcendental call.
 #[inline(always)]
 pub fn inverse_normal_cdf(p: f64) -> f64 {
-    const A: [f64; 6] = [-3.969683028665376e1, 2.209460984245205e2, -2.759285104469687e2, 1.383577518672690e2, -3.066479806614716e1, 2.506628277459239];
-    const B: [f64; 5] = [-5.447609879822406e1, 1.615858368580409e2, -1.556989798598866e2, 6.680131188771972e1, -1.328068155288572e1];
-    const C: [f64; 6] = [-7.784894002430293e-3, -3.223964580411365e-1, -2.400758277161838, -2.549732539343734, 4.374664141464968, 2.938163982698783];
-    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.383_577_518_672_69e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
     const P_LOW: f64 = 0.02425;
     if p > P_LOW && p < 1.0 - P_LOW {
         let q = p - 0.5;
@@ -70,7 +100,8 @@ pub fn inverse_normal_cdf(p: f64) -> f64 {
     }
     let tail = |p: f64| {
         let q = (-2.0 * p.ln()).sqrt();
-        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
     };
     if p <= P_LOW {
         tail(p)
@@ -103,7 +134,13 @@ mod tests {
     #[test]
     fn inverse_cdf_quantiles() {
         // Known quantiles of the standard normal; Acklam's approximation: |error| < 1.2e-9.
-        for (p, x) in [(0.5, 0.0), (0.975, 1.959963984540054), (0.8413447460685429, 1.0), (0.001, -3.090232306167814), (1e-10, -6.361340902404056)] {
+        for (p, x) in [
+            (0.5, 0.0),
+            (0.975, 1.959963984540054),
+            (0.8413447460685429, 1.0),
+            (0.001, -3.090232306167814),
+            (1e-10, -6.361340902404056),
+        ] {
             assert!((inverse_normal_cdf(p) - x).abs() < 1.2e-9 * x.abs().max(1.0), "p={p}");
         }
         let c = Counter::new(9, 1);
