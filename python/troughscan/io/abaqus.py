@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError
+from ..geometry.transforms import rotation_about_axis
 
 #: (regex on the Abaqus element type, VTK/meshio cell type, nodes per element or None)
 _TYPES = [
@@ -128,114 +129,135 @@ def read_inp(path) -> InpMesh:
         an undefined node, an instance of an undefined part.
     """
     path = Path(path)
-    top = _Container()
-    parts: dict[str, _Container] = {}
-    instances: list[tuple[str, str, list]] = []  # (instance, part, placement lines)
-    inst_elsets: dict[str, set] = {}  # assembly-level sets naming an instance: name -> {(instance, label)}
-    cur = top
-    mode = None
-    ctx: dict = {}
+    reader = _InpReader()
     saw_keyword = False
     for src, no, line in _lines(path):
         if line.startswith("*"):
             saw_keyword = True
-            keyword, params = _params(line)
-            mode = None
-            if keyword == "PART":
-                name = params.get("NAME", "").upper()
-                cur = parts.setdefault(name, _Container())
-            elif keyword in ("ENDPART", "ENDINSTANCE", "ENDASSEMBLY"):
-                cur = top
-            elif keyword == "ASSEMBLY":
-                cur = top
-            elif keyword == "INSTANCE":
-                inst = params.get("NAME", "")
-                part = params.get("PART", "").upper()
-                instances.append((inst, part, []))
-                mode = "instance"
-            elif keyword == "NODE" and "INPUT" not in params:
-                mode = "node"
-            elif keyword == "ELEMENT":
-                etype = params.get("TYPE", "")
-                if not etype:
-                    raise FileFormatError(src, f"line {no}: *ELEMENT without TYPE=")
-                cell, nn = element_topology(etype)
-                block: list = []
-                cur.elements.append((etype.upper(), block))
-                elset = params.get("ELSET", "").upper()
-                ctx = {"block": block, "nn": nn, "pending": [], "elset": elset}
-                if elset:
-                    cur.elsets.setdefault(elset, set())
-                mode = "element"
-            elif keyword == "ELSET" and "ELSET" in params:
-                name = params["ELSET"].upper()
-                if "INSTANCE" in params:  # assembly-level set of one instance's elements
-                    inst = params["INSTANCE"]
-                    target = inst_elsets.setdefault(name, set())
-                    ctx = {"add": (lambda v, t=target, i=inst: t.add((i, v))), "generate": "GENERATE" in params,
-                           "sets": {}, "set": set()}
-                else:
-                    target = cur.elsets.setdefault(name, set())
-                    ctx = {"add": target.add, "generate": "GENERATE" in params, "sets": cur.elsets, "set": target}
-                mode = "elset"
+            reader.keyword(src, no, line)
             continue
-        if mode is None:
+        if reader.mode is None:
             continue
-        toks = [t.strip() for t in line.split(",")]
         try:
-            if mode == "node":
-                vals = [t for t in toks if t]
-                if len(vals) < 3:
-                    raise ValueError("a node needs a label and at least 2 coordinates")
-                xyz = [float(v) for v in vals[1:4]] + [0.0] * (4 - len(vals[:4]))
-                cur.nodes[int(vals[0])] = xyz[:3]
-            elif mode == "element":
-                pending = ctx["pending"]
-                pending += [int(t) for t in toks if t]
-                nn = ctx["nn"]
-                complete = (len(pending) >= nn + 1) if nn else not line.endswith(",")
-                if complete:
-                    label, conn = pending[0], pending[1:]
-                    if nn and len(conn) != nn:
-                        raise ValueError(f"element {label} has {len(conn)} nodes, type needs {nn}")
-                    ctx["block"].append((label, conn))
-                    if ctx["elset"]:
-                        cur.elsets[ctx["elset"]].add(label)
-                    ctx["pending"] = []
-            elif mode == "elset":
-                vals = [t for t in toks if t]
-                if ctx["generate"]:
-                    a, b, *c = (int(v) for v in vals)
-                    for v in range(a, b + 1, c[0] if c else 1):
-                        ctx["add"](v)
-                else:
-                    for v in vals:
-                        if re.fullmatch(r"-?\d+", v):
-                            ctx["add"](int(v))
-                        else:  # a set of sets
-                            for m in ctx["sets"].get(v.upper(), set()):
-                                ctx["add"](m)
-            elif mode == "instance":
-                instances[-1][2].append([float(t) for t in toks if t])
+            reader.data(line)
         except ValueError as exc:
             raise FileFormatError(src, f"line {no}: malformed data line {line[:80]!r} ({exc})") from None
     if not saw_keyword:
         raise FileFormatError(path, "not an Abaqus input file (no *KEYWORD lines)")
+    return reader.mesh(path)
 
-    pieces = []  # (instance name, container, placement)
-    if instances:
-        for inst, part, placement in instances:
-            if part not in parts:
-                raise FileFormatError(path, f"instance {inst!r} refers to undefined part {part!r}")
-            pieces.append((inst, parts[part], placement))
-        if top.nodes or top.elements:
-            pieces.append(("", top, []))
-    else:
-        pieces = [(name, c, []) for name, c in parts.items()] + [("", top, [])]
-    mesh = _flatten(path, pieces)
-    for name, members in inst_elsets.items():
-        mesh.elsets.setdefault(name, set()).update(members)
-    return mesh
+
+class _InpReader:
+    """The state of reading an ``.inp`` file line by line: parts, instances, the container and the
+    kind of data lines the last keyword opened (``mode``)."""
+
+    def __init__(self):
+        self.top = _Container()
+        self.parts: dict[str, _Container] = {}
+        self.instances: list[tuple[str, str, list]] = []  # (instance, part, placement lines)
+        self.inst_elsets: dict[str, set] = {}  # assembly-level sets naming an instance: name -> {(instance, label)}
+        self.cur = self.top
+        self.mode = None
+        self.ctx: dict = {}
+
+    def keyword(self, src, no: int, line: str) -> None:
+        """A ``*KEYWORD`` line: switch container or open a block of data lines."""
+        keyword, params = _params(line)
+        cur = self.cur
+        self.mode = None
+        if keyword == "PART":
+            name = params.get("NAME", "").upper()
+            self.cur = self.parts.setdefault(name, _Container())
+        elif keyword in ("ENDPART", "ENDINSTANCE", "ENDASSEMBLY"):
+            self.cur = self.top
+        elif keyword == "ASSEMBLY":
+            self.cur = self.top
+        elif keyword == "INSTANCE":
+            inst = params.get("NAME", "")
+            part = params.get("PART", "").upper()
+            self.instances.append((inst, part, []))
+            self.mode = "instance"
+        elif keyword == "NODE" and "INPUT" not in params:
+            self.mode = "node"
+        elif keyword == "ELEMENT":
+            etype = params.get("TYPE", "")
+            if not etype:
+                raise FileFormatError(src, f"line {no}: *ELEMENT without TYPE=")
+            cell, nn = element_topology(etype)
+            block: list = []
+            cur.elements.append((etype.upper(), block))
+            elset = params.get("ELSET", "").upper()
+            self.ctx = {"block": block, "nn": nn, "pending": [], "elset": elset}
+            if elset:
+                cur.elsets.setdefault(elset, set())
+            self.mode = "element"
+        elif keyword == "ELSET" and "ELSET" in params:
+            name = params["ELSET"].upper()
+            if "INSTANCE" in params:  # assembly-level set of one instance's elements
+                inst = params["INSTANCE"]
+                target = self.inst_elsets.setdefault(name, set())
+                self.ctx = {"add": (lambda v, t=target, i=inst: t.add((i, v))), "generate": "GENERATE" in params,
+                            "sets": {}, "set": set()}
+            else:
+                target = cur.elsets.setdefault(name, set())
+                self.ctx = {"add": target.add, "generate": "GENERATE" in params, "sets": cur.elsets, "set": target}
+            self.mode = "elset"
+
+    def data(self, line: str) -> None:
+        """A data line of the open block; raises ValueError when malformed."""
+        cur, ctx = self.cur, self.ctx
+        toks = [t.strip() for t in line.split(",")]
+        if self.mode == "node":
+            vals = [t for t in toks if t]
+            if len(vals) < 3:
+                raise ValueError("a node needs a label and at least 2 coordinates")
+            xyz = [float(v) for v in vals[1:4]] + [0.0] * (4 - len(vals[:4]))
+            cur.nodes[int(vals[0])] = xyz[:3]
+        elif self.mode == "element":
+            pending = ctx["pending"]
+            pending += [int(t) for t in toks if t]
+            nn = ctx["nn"]
+            complete = (len(pending) >= nn + 1) if nn else not line.endswith(",")
+            if complete:
+                label, conn = pending[0], pending[1:]
+                if nn and len(conn) != nn:
+                    raise ValueError(f"element {label} has {len(conn)} nodes, type needs {nn}")
+                ctx["block"].append((label, conn))
+                if ctx["elset"]:
+                    cur.elsets[ctx["elset"]].add(label)
+                ctx["pending"] = []
+        elif self.mode == "elset":
+            vals = [t for t in toks if t]
+            if ctx["generate"]:
+                a, b, *c = (int(v) for v in vals)
+                for v in range(a, b + 1, c[0] if c else 1):
+                    ctx["add"](v)
+            else:
+                for v in vals:
+                    if re.fullmatch(r"-?\d+", v):
+                        ctx["add"](int(v))
+                    else:  # a set of sets
+                        for m in ctx["sets"].get(v.upper(), set()):
+                            ctx["add"](m)
+        elif self.mode == "instance":
+            self.instances[-1][2].append([float(t) for t in toks if t])
+
+    def mesh(self, path) -> InpMesh:
+        """The whole model: every instance placed (or every part, without an assembly), flattened."""
+        pieces = []  # (instance name, container, placement)
+        if self.instances:
+            for inst, part, placement in self.instances:
+                if part not in self.parts:
+                    raise FileFormatError(path, f"instance {inst!r} refers to undefined part {part!r}")
+                pieces.append((inst, self.parts[part], placement))
+            if self.top.nodes or self.top.elements:
+                pieces.append(("", self.top, []))
+        else:
+            pieces = [(name, c, []) for name, c in self.parts.items()] + [("", self.top, [])]
+        mesh = _flatten(path, pieces)
+        for name, members in self.inst_elsets.items():
+            mesh.elsets.setdefault(name, set()).update(members)
+        return mesh
 
 
 def _placement(coords: np.ndarray, placement: list) -> np.ndarray:
@@ -248,8 +270,6 @@ def _placement(coords: np.ndarray, placement: list) -> np.ndarray:
         a = np.asarray(placement[1][0:3])
         b = np.asarray(placement[1][3:6])
         ang = np.radians(placement[1][6])
-        from ..geometry.transforms import rotation_about_axis
-
         R = rotation_about_axis(b - a, ang)
         out = (out - a) @ R.T + a
     return out
