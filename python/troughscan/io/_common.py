@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validate import finite_rows
+from .._validate import finite_rows, transform_matrix
 from ..errors import FileFormatError, InputError
 
 #: ``extra`` keys that are metadata, not per-point properties.
@@ -102,10 +102,10 @@ def pose_from_text(text: str, path) -> np.ndarray:
         raise FileFormatError(path, f"unreadable T_world_scan {text!r}") from None
     if len(vals) != 16 or not np.isfinite(vals).all():
         raise FileFormatError(path, f"T_world_scan needs 16 finite numbers, got {text!r}")
-    T = np.array(vals, dtype=np.float64).reshape(4, 4)
-    if not np.allclose(T[3], [0, 0, 0, 1]) or not np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-6):
-        raise FileFormatError(path, "T_world_scan is not a rigid transform")
-    return T
+    try:
+        return transform_matrix(np.array(vals, dtype=np.float64).reshape(4, 4), "T_world_scan")
+    except InputError:
+        raise FileFormatError(path, "T_world_scan is not a rigid transform") from None
 
 
 def normalise_intensity(values: np.ndarray, limits=None) -> tuple[np.ndarray, tuple[float, float] | None]:
