@@ -112,3 +112,19 @@ def test_degenerate_triangles_never_hit():
 def test_memory_per_triangle(scene, scene_index):
     # The scene and its BVH within ~200 bytes per triangle (issue 2 §6).
     assert scene_index.nbytes() / scene.num_triangles < 200
+
+
+def test_topology_counts_the_edges_of_a_grid_and_finds_the_flipped_triangles():
+    n = 4
+    v, tris = grid_plane(n)
+    index = ts.MeshIndex(v, tris)
+    topo = index.topology()
+    # An n×n grid of split squares: n(n+1) edges each way plus n² diagonals, 4n on the rim.
+    assert (topo["triangles"], topo["edges"], topo["boundary_edges"]) == (2 * n * n, 2 * n * (n + 1) + n * n, 4 * n)
+    assert topo["inconsistent_edges"] == topo["non_manifold_edges"] == 0
+    assert not index.orientation_flips().any()
+    flipped = tris.copy()
+    flipped[[5, 10]] = flipped[[5, 10]][:, [0, 2, 1]]  # two interior triangles, no edge in common
+    bad = ts.MeshIndex(v, flipped)
+    assert bad.topology()["inconsistent_edges"] == 6  # the three edges of each
+    assert set(np.flatnonzero(bad.orientation_flips())) == {5, 10}

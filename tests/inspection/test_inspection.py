@@ -305,3 +305,22 @@ def test_bad_arguments(structure):
         inspect(pts, "mesh.ply")
     with pytest.raises(InputError, match="orient"):
         inspect(pts, structure, orient="maybe")
+
+
+def test_rotation_centre_is_the_former_spelling_of_rotation_center(dented):
+    result = dented[-1]
+    with pytest.warns(DeprecationWarning, match="rotation_center"):
+        old = result.rotation_centre
+    assert old is result.rotation_center and result.rotation_center.shape == (3,)
+
+
+def test_the_files_and_the_command_moved_out_of_bestfit_still_import_from_there():
+    import troughscan.inspection.bestfit as bestfit
+    from troughscan.cli import inspect as inspect_command
+    from troughscan.io import inspection_files
+
+    with pytest.warns(DeprecationWarning, match="io.inspection_files"):
+        assert bestfit.write_inspection_json is inspection_files.write_inspection_json
+    with pytest.warns(DeprecationWarning, match="cli.inspect"):
+        assert bestfit.add_inspect_subcommand is inspect_command.add_parser
+    assert not hasattr(bestfit, "no_such_name")

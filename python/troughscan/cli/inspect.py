@@ -1,5 +1,5 @@
 """``troughscan inspect``: best-fit a merged cloud to the reference mesh of its load case and map its
-deviations (paper §3.3, §4.1.1; Tables 5/7, Figs. 10/11)."""
+deviations (paper §4.1.1, §4.2; Tables 5/7, Figs. 10/11)."""
 
 from __future__ import annotations
 

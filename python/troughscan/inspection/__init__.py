@@ -1,4 +1,4 @@
-"""The inspection stage (paper §3.3, §4.1): the reference mesh prepared for comparison
+"""The inspection stage (paper §4.1.1, §4.2): the reference mesh prepared for comparison
 (:mod:`.reference`), the rigid best-fit of the merged cloud to it with the signed deviations and
 Tables 5/7 (:mod:`.bestfit`, whose :func:`inspect` is the stage's orchestrator) and the deviation
 maps (:mod:`.maps`). The stage's files are in :mod:`troughscan.io.inspection_files`.

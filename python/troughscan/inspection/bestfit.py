@@ -1,5 +1,5 @@
 """The rigid best-fit of a measured cloud to the reference mesh and the signed deviation of every
-point (Guidi et al. 2020, §3.3, §4.1.1 and §4.2; Tables 5 and 7): the inspection's orchestrator,
+point (Guidi et al. 2020, §4.1.1 and §4.2; Tables 5 and 7): the inspection's orchestrator,
 :func:`inspect`.
 
 This is the step PolyWorks IMInspect did in the paper: the merged cloud is roto-translated onto the
@@ -41,6 +41,7 @@ __all__ = [
 #: Names of the six best-fit parameters (rotation about the rotation center, then translation).
 PARAMETERS = ("rotation about x", "rotation about y", "rotation about z",
               "translation along x", "translation along y", "translation along z")
+
 
 @dataclass(frozen=True)
 class DeviationStatistics:
@@ -178,7 +179,6 @@ def _describe(v: np.ndarray) -> str:
     order = np.argsort(-np.abs(v))
     parts = [f"{PARAMETERS[i]} ({v[i]:+.2f})" for i in order if abs(v[i]) >= 0.2]
     return " + ".join(parts)
-
 
 
 #: Coarse-to-fine defaults of :func:`inspect`: the coarse stage fits every k-th point, k ≤

@@ -1,5 +1,5 @@
 """The reference mesh made fit for signed closest-point queries, the first step of the inspection
-(Guidi et al. 2020, §3.3): the finite-element model of the load case, kept to the faces the
+(Guidi et al. 2020, §3.2.2, §4.1.1): the finite-element model of the load case, kept to the faces the
 scanners saw, cleaned, consistently oriented and turned so that its normals face the focus.
 
 Frame and units: the reference is in the collector frame ("reference": x optical axis toward the
