@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from troughscan import FileFormatError, InputError, Part, Scan
-from troughscan.io import (EmptyCloudWarning, UnitsError, UnitsWarning, estimate_read_bytes, merge_scans,
-                           read_displacement_csv, read_fe, read_mesh, read_scans, write_mesh, write_scans)
+from troughscan.io import (EmptyCloudWarning, UnitsError, UnitsWarning, estimate_read_bytes, read_displacement_csv,
+                           read_fe, read_mesh, read_scans, write_mesh, write_scans)
+from troughscan.io.scans import concatenate_scans as merge_scans
 from troughscan.geometry.transforms import make, rotation_about_axis
 
 DATA = Path(__file__).parent.parent / "data"

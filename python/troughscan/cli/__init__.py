@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from ..errors import TroughscanError
-from . import demo, focus, report, simulate
+from . import demo, focus, inspect, register, report, simulate
 from ._options import CONFIG_SECTIONS, add_config_section
 
 __all__ = ["CONFIG_SECTIONS", "build_parser", "main"]
@@ -14,15 +14,12 @@ __all__ = ["CONFIG_SECTIONS", "build_parser", "main"]
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``troughscan`` parser, its subcommands in pipeline order."""
-    from ..inspection.bestfit import add_inspect_subcommand
-    from ..registration.register import add_register_subcommand
-
     p = argparse.ArgumentParser(prog="troughscan", description=__doc__)
     p.add_argument("--version", action="version", version=_version())
     sub = p.add_subparsers(dest="command", required=True)
     simulate.add_parser(sub)
-    add_register_subcommand(sub)
-    add_inspect_subcommand(sub)
+    register.add_parser(sub)
+    inspect.add_parser(sub)
     focus.add_parser(sub)
     demo.add_parser(sub)
     report.add_parser(sub)

@@ -14,7 +14,7 @@ extension               format    scans per file; exactness
 ======================  ========  ==========================================================
 
 Single-cloud formats given several scans write them merged in the world frame with a per-point
-``scan_index`` (see :func:`merge_scans`); given one scan they write its scanner-frame points and
+``scan_index`` (see :func:`concatenate_scans`); given one scan they write its scanner-frame points and
 keep its pose in the header (``frame="world"`` writes world coordinates instead).
 
 Units: files are metres unless ``units=`` says otherwise; with ``units=None`` a cloud whose extent
@@ -31,9 +31,16 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError, InputError
+from ..registration.merge import merge_scans
 from ..scanner.scan import Scan
 from ._common import check_memory, check_readable, check_stride, point_properties, warn_empty
 from .units import check_cloud_units, scale_scans
+
+# merge_scans (a registered campaign's merged cloud: world points and scan ids) is the
+# registration stage's, re-exported here; concatenate_scans is the file-level merge that keeps
+# every point and per-point property.
+__all__ = ["CLOUD_FORMATS", "cloud_format", "concatenate_scans", "estimate_read_bytes", "merge_scans", "read_cloud",
+           "read_points", "read_scans", "subsample", "write_scans"]
 
 #: Extension → format name of every point-cloud format :func:`read_scans` knows.
 CLOUD_FORMATS = {".e57": "e57", ".ply": "ply", ".las": "las", ".laz": "las", ".xyz": "xyz", ".txt": "xyz",
@@ -142,7 +149,7 @@ def read_cloud(path, units=None, *, stride: int = 1, max_bytes=None) -> Scan:
     scans = read_scans(path, units, stride=stride, max_bytes=max_bytes)
     if not scans:
         raise FileFormatError(path, "the file holds no scans")
-    return scans[0] if len(scans) == 1 else merge_scans(scans)
+    return scans[0] if len(scans) == 1 else concatenate_scans(scans)
 
 
 def read_points(path, units=None, *, stride: int = 1, max_bytes=None) -> tuple[np.ndarray, dict]:
@@ -174,8 +181,9 @@ def subsample(scan: Scan, stride: int) -> Scan:
                 extra=extra)
 
 
-def merge_scans(scans, name: str = "merged") -> Scan:
-    """Concatenate scans in the world frame (identity pose) with a per-point ``scan_index``.
+def concatenate_scans(scans, name: str = "merged") -> Scan:
+    """Concatenate scans in the world frame (identity pose) with a per-point ``scan_index``, each
+    mapped by its own ``T_world_scan``; every point is kept, finite or not.
 
     Intensity, colour, row/col and per-point properties are kept when every scan has them; row/col
     then refer to each point's own scan (``extra["scan_index"]``). ``extra["scan_names"]`` lists
@@ -249,7 +257,7 @@ def write_scans(path, scans, *, frame=None, binary: bool = True, las_scale=None,
         if frame == "scan":
             raise InputError("frame", f"{fmt.upper()} holds one cloud: several scans are written merged in "
                                       "the world frame (frame='world'); use E57 to keep each scan and pose")
-        scan, frame = merge_scans(scans), "scan"
+        scan, frame = concatenate_scans(scans), "scan"
     else:
         scan, frame = scans[0], frame or "scan"
     if fmt == "ply":

@@ -5,7 +5,7 @@ Vocabulary follows Open3D (``max_correspondence_distance``, ``fitness``, ``inlie
 ``T_target_source`` maps source coordinates to target coordinates,
 ``p_target = T_target_source @ p_source``. Metres and radians.
 
-The kernels are in Rust (``troughscan-core/src/icp.rs``): one parallel pass per iteration
+The kernels are in Rust (``rust/troughscan-core/src/registration/icp.rs``): one parallel pass per iteration
 computes correspondences, residuals, robust weights (IRLS with a scale re-estimated from the median
 absolute residual) and the 6×6 Gauss–Newton system; partial sums are added in a fixed order, so the
 result does not depend on the number of threads. Both clouds are shifted to their centroids
@@ -16,15 +16,19 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
-from typing import Optional, Union
 
 import numpy as np
 
 from .. import _core
 from .._validate import finite_rows, points_array, positive, transform_matrix
+from ..defaults import ICP_MAX_ITERATIONS
 from ..errors import ConvergenceError, InputError
 from ..geometry.kdtree import KdTree
+from .icp_result import IcpResult
+from .point_pairs import align_point_pairs
+
+# IcpResult and align_point_pairs live beside this module; their path here stays.
+__all__ = ["DegenerateGeometryWarning", "IcpResult", "IcpTarget", "align_point_pairs", "columns_wrap", "icp"]
 
 METHODS = ("point_to_plane", "point_to_point")
 KERNELS = ("tukey", "huber", "cauchy", "l2")
@@ -49,6 +53,11 @@ def columns_wrap(col, ncols: int) -> bool:
     first and the last column are neighbours."""
     col = np.asarray(col)
     return bool(col.size and int(ncols) > 0 and int(col.min()) == 0 and int(col.max()) == int(ncols) - 1)
+
+
+def _check_kernel(kernel: str) -> None:
+    if kernel not in KERNELS:
+        raise InputError("kernel", f"must be one of {KERNELS}, got {kernel!r}")
 
 
 def _check_window(window, name: str = "window") -> None:
@@ -101,7 +110,7 @@ class IcpTarget:
     """
 
     def __init__(self, points, normals=None, offsets=None, *, viewpoint=None, normal_neighbours: int = 16,
-                 row=None, col=None, grid_shape=None, wrap: Optional[bool] = None, window: int = 1):
+                 row=None, col=None, grid_shape=None, wrap: bool | None = None, window: int = 1):
         pts = points_array(points, "target", finite=False)
         keep = finite_rows(pts)
         self.num_dropped = int(keep.size - np.count_nonzero(keep))
@@ -119,7 +128,8 @@ class IcpTarget:
         else:
             normals = points_array(normals, "target_normals", finite=False)
             if normals.shape[0] != pts.shape[0]:
-                raise InputError("target_normals", f"expected {pts.shape[0]} rows (one per target point), got {normals.shape[0]}")
+                raise InputError("target_normals",
+                                 f"expected {pts.shape[0]} rows (one per target point), got {normals.shape[0]}")
             normals = np.array(take(normals), dtype=np.float64, order="C")  # (a copy: zeroed below)
             normals[~finite_rows(normals)] = 0.0
         if offsets is not None:
@@ -136,7 +146,8 @@ class IcpTarget:
             r = np.asarray(row).reshape(-1)
             c = np.asarray(col).reshape(-1)
             if r.shape[0] != pts.shape[0] or c.shape[0] != pts.shape[0]:
-                raise InputError("row", f"expected {pts.shape[0]} row and col values, got {r.shape[0]} and {c.shape[0]}")
+                raise InputError("row",
+                                 f"expected {pts.shape[0]} row and col values, got {r.shape[0]} and {c.shape[0]}")
             r = np.ascontiguousarray(take(r), dtype=np.int32)
             c = np.ascontiguousarray(take(c), dtype=np.int32)
             shape = tuple(int(v) for v in grid_shape)
@@ -148,14 +159,15 @@ class IcpTarget:
             grid = (r, c, shape, bool(wrap), int(window))
             self.row, self.col, self.grid_shape, self.wrap = r, c, shape, bool(wrap)
         try:
-            self._inner = _core.IcpTarget(self.points, normals, offsets, grid, None if self._tree is None else self._tree._inner)
+            tree = None if self._tree is None else self._tree._inner
+            self._inner = _core.IcpTarget(self.points, normals, offsets, grid, tree)
         except ValueError as exc:
             arg, _, msg = str(exc).partition(": ")
             raise InputError(arg, msg) from None
 
     @classmethod
-    def from_grid(cls, points, row, col, grid_shape, *, stride: int = 1, wrap: Optional[bool] = None, window: int = 1,
-                  normal_window: int = 1, max_range_jump: float = 0.05) -> "IcpTarget":
+    def from_grid(cls, points, row, col, grid_shape, *, stride: int = 1, wrap: bool | None = None, window: int = 1,
+                  normal_window: int = 1, max_range_jump: float = 0.05) -> IcpTarget:
         """A target scan (scanner frame) with its grid: normals and local-plane offsets from the
         ``(2 normal_window + 1)²`` grid window (neighbours across a range jump above
         ``max_range_jump`` m left out), and projective association in :func:`icp`.
@@ -177,8 +189,9 @@ class IcpTarget:
         _check_window(window)
         _check_window(normal_window, "normal_window")
         try:
-            out = _core.IcpTarget.from_scan_grid(pts, np.ascontiguousarray(r, dtype=np.int32), np.ascontiguousarray(c, dtype=np.int32),
-                                                 shape, None if wrap is None else bool(wrap), int(stride), int(normal_window),
+            out = _core.IcpTarget.from_scan_grid(pts, np.ascontiguousarray(r, dtype=np.int32),
+                                                 np.ascontiguousarray(c, dtype=np.int32), shape,
+                                                 None if wrap is None else bool(wrap), int(stride), int(normal_window),
                                                  float(positive(max_range_jump, "max_range_jump")), int(window))
         except ValueError as exc:
             arg, _, msg = str(exc).partition(": ")
@@ -206,7 +219,7 @@ class IcpTarget:
         return self._normals
 
     @property
-    def offsets(self) -> Optional[np.ndarray]:
+    def offsets(self) -> np.ndarray | None:
         """Signed distances from each point to its local plane (m), ``(M,)``, or ``None``."""
         if self._normals is None:
             self._fetch_normals()
@@ -236,14 +249,57 @@ class IcpTarget:
         its nearest target point, ``inf`` where none lies within ``max_distance``. With
         ``association="auto"`` a gridded target answers projectively (the nearest point of the
         grid window the point falls in, see :func:`icp`), otherwise the KD-tree does (exact)."""
+        return self._matches(points, T_target_source, max_distance, association, "point_to_point")[1]
+
+    def plane_residuals(self, points, T_target_source=None, max_distance: float = math.inf, *,
+                        association: str = "auto") -> tuple:
+        """Point-to-plane residuals of ``points`` (source frame, mapped by ``T_target_source``)
+        against the target's local planes.
+
+        Returns
+        -------
+        residuals : (N,) float64
+            Signed distance (m) along the matched point's normal to its local plane; NaN where no
+            target point lies within ``max_distance``.
+        distances : (N,) float64
+            Distance (m) to the matched target point, ``inf`` where unmatched.
+        """
+        return self._matches(points, T_target_source, max_distance, association, "point_to_plane")
+
+    def _matches(self, points, T_target_source, max_distance: float, association: str, method: str) -> tuple:
+        """``(residuals, distances)`` of ``points`` mapped by ``T_target_source`` (see :meth:`plane_residuals`)."""
         q = points_array(points, "points", allow_empty=True)
         M = np.eye(4) if T_target_source is None else transform_matrix(T_target_source, "T_target_source")
         assoc = self._association(association)
         md = math.inf if max_distance == math.inf else positive(max_distance, "max_distance")
         if not q.shape[0]:
-            return np.zeros(0)
-        _, _, d = self._inner.residuals(q, np.ascontiguousarray(M), "point_to_point", md, assoc)
-        return np.asarray(d)
+            return np.zeros(0), np.zeros(0)
+        r, _, d = self._inner.residuals(q, np.ascontiguousarray(M), method, md, assoc)
+        return np.asarray(r), np.asarray(d)
+
+    def normal_equations(self, points, T_target_source, max_correspondence_distance: float, *, kernel: str = "tukey",
+                         kernel_scale: float | None = None, association: str = "auto") -> tuple:
+        """One correspondence pass of point-to-plane ICP: the Gauss–Newton system of ``points``
+        (source frame) mapped by ``T_target_source``, robustly weighted by ``kernel``.
+
+        Returns
+        -------
+        H : (6, 6) float64
+            Σ w JᵀJ for the increment ``δ = [ω (rad), v (m)]`` of a left perturbation in the target
+            frame with rotation about :attr:`center`.
+        g : (6,) float64
+            Σ w Jᵀ r (m).
+        count : int
+            Correspondences within ``max_correspondence_distance`` (m).
+        """
+        q = points_array(points, "points")
+        M = transform_matrix(T_target_source, "T_target_source")
+        _check_kernel(kernel)
+        out = self._inner.normal_equations(q, np.ascontiguousarray(M), "point_to_plane",
+                                           positive(max_correspondence_distance, "max_correspondence_distance"), kernel,
+                                           None if kernel_scale is None else positive(kernel_scale, "kernel_scale"),
+                                           self._association(association))
+        return np.asarray(out["h"]), np.asarray(out["g"]), int(out["count"])
 
     def _association(self, association: str) -> str:
         """The kernel's association (``"grid"``/``"kdtree"``) for the user's ``"auto"``,
@@ -251,7 +307,8 @@ class IcpTarget:
         if association not in ("auto", "grid", "kdtree"):
             raise InputError("association", f"must be 'auto', 'grid' or 'kdtree', got {association!r}")
         if association == "grid" and not self.has_grid:
-            raise InputError("association", "'grid' needs an IcpTarget built with row/col/grid_shape (IcpTarget.from_grid)")
+            raise InputError("association",
+                             "'grid' needs an IcpTarget built with row/col/grid_shape (IcpTarget.from_grid)")
         return "grid" if association != "kdtree" and self.has_grid else "kdtree"
 
     @property
@@ -260,7 +317,7 @@ class IcpTarget:
         return self._inner.grid_angles() is not None
 
     @property
-    def grid_angles(self) -> Optional[tuple]:
+    def grid_angles(self) -> tuple | None:
         """``(el_top, del, az0, daz)`` (rad) fitted to the grid: row ``i`` at elevation
         ``el_top − i·del``, column ``j`` at azimuth ``az0 + j·daz``; ``None`` without a grid."""
         return self._inner.grid_angles()
@@ -269,110 +326,18 @@ class IcpTarget:
         return int(self.index.shape[0])
 
 
-@dataclass(frozen=True)
-class IcpResult:
-    """Outcome of :func:`icp`.
-
-    Attributes
-    ----------
-    T_target_source : (4, 4) float64
-        Estimated pose of the source in the target frame (Open3D: ``transformation``).
-    fitness : float
-        Fraction of (finite) source points with a correspondence within
-        ``max_correspondence_distance`` at the last iteration (0..1).
-    inlier_rmse : float
-        RMS of the residuals of those correspondences (m): point-to-plane distances, or
-        point-to-point distances.
-    num_iterations : int
-    converged : bool
-        The last step moved less than ``rotation_eps`` and ``translation_eps``. ``False`` means
-        ``max_iterations`` was reached first; the estimate is returned anyway.
-    information : (6, 6) float64
-        Σ JᵀJ over the last correspondences with unit weights, for the increment
-        ``δ = [ω (rad), v (m)]`` of a left perturbation ``exp(δ)·T_target_source`` with rotation
-        about :attr:`rotation_center` (m⁻² · m² = dimensionless for translations per point).
-    rotation_center : (3,) float64
-        Centre of the rotations of :attr:`information` (target frame, m): the target centroid.
-    num_correspondences : int
-    num_dropped : tuple of int
-        Non-finite rows dropped from (source, target).
-    kernel_scale : float
-        Robust scale at the last iteration (m); ``inf`` for ``kernel="l2"``.
-    lever_arm : float
-        RMS distance of the matched source points from :attr:`rotation_center` (m): rotations are
-        multiplied by it before the eigen-analysis so that both blocks are in metres.
-    method : str
-    association : str
-        ``"grid"`` (projective, on the target's scanner grid) or ``"kdtree"``.
-    """
-
-    T_target_source: np.ndarray
-    fitness: float
-    inlier_rmse: float
-    num_iterations: int
-    converged: bool
-    information: np.ndarray
-    rotation_center: np.ndarray
-    num_correspondences: int
-    num_dropped: tuple
-    kernel_scale: float
-    lever_arm: float
-    method: str
-    association: str = "kdtree"
-    _eig: tuple = field(repr=False, compare=False, default=None)
-
-    @property
-    def transformation(self) -> np.ndarray:
-        """Open3D's name of :attr:`T_target_source`."""
-        return self.T_target_source
-
-    def _eigen(self):
-        L = max(self.lever_arm, 1e-9)
-        S = np.diag([L, L, L, 1.0, 1.0, 1.0])
-        Si = np.linalg.inv(S)
-        Hs = Si @ self.information @ Si
-        w, V = np.linalg.eigh(0.5 * (Hs + Hs.T))
-        return w, V
-
-    @property
-    def eigenvalues(self) -> np.ndarray:
-        """Eigenvalues of the information matrix with rotations as arc length at
-        :attr:`lever_arm` (ascending; units: correspondences, i.e. m²/m²)."""
-        return self._eigen()[0]
-
-    @property
-    def weakest_direction(self) -> np.ndarray:
-        """Unit 6-vector ``[ω·lever_arm (m), v (m)]`` (target frame) of the smallest eigenvalue:
-        the pose change the overlap constrains least (a bare trough: translation along its axis)."""
-        v = self._eigen()[1][:, 0]
-        k = int(np.argmax(np.abs(v)))
-        return v * np.sign(v[k])
-
-    @property
-    def constraint_ratio(self) -> float:
-        """λ_min / λ_max of the scaled information matrix (1: isotropic, → 0: degenerate)."""
-        w = self.eigenvalues
-        return float(w[0] / w[-1]) if w[-1] > 0 else 0.0
-
-    @property
-    def pose_covariance(self) -> np.ndarray:
-        """A-posteriori covariance of ``δ = [ω, v]`` (rad², m²): ``inlier_rmse² · information⁻¹``
-        (independent residuals assumed; correlated scan noise makes the true spread larger)."""
-        return self.inlier_rmse ** 2 * np.linalg.inv(self.information)
-
-
 def _resolve_method(method: str) -> str:
     if method not in METHODS:
         raise InputError("method", f"must be one of {METHODS}, got {method!r}")
     return method
 
 
-def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str = "point_to_plane",
-        max_correspondence_distance: float = 0.2, max_iterations: int = 100, kernel: str = "tukey",
-        kernel_scale: Optional[float] = None, rotation_eps: float = 1e-6, translation_eps: float = 1e-6,
+def icp(source, target: np.ndarray | IcpTarget, init=None, *, method: str = "point_to_plane",
+        max_correspondence_distance: float = 0.2, max_iterations: int = ICP_MAX_ITERATIONS, kernel: str = "tukey",
+        kernel_scale: float | None = None, rotation_eps: float = 1e-6, translation_eps: float = 1e-6,
         min_correspondences: int = 30, target_normals=None, warn_degenerate: bool = True,
-        association: str = "auto", coarse_stride: Optional[int] = None) -> IcpResult:
-    """Register ``source`` onto ``target`` by iterative closest point.
+        association: str = "auto", coarse_stride: int | None = None) -> IcpResult:
+    """Register ``source`` onto ``target`` by iterative closest point (long: the parameters' documentation).
 
     Parameters
     ----------
@@ -389,6 +354,7 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
     max_correspondence_distance : float
         Pairs farther apart are not correspondences (m).
     max_iterations : int
+        Default :data:`troughscan.defaults.ICP_MAX_ITERATIONS`.
     kernel : "tukey" | "huber" | "cauchy" | "l2"
         Robust kernel (IRLS); outliers such as mixed pixels and multipath returns get low weight.
     kernel_scale : float, optional
@@ -430,26 +396,11 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
         Bad shapes, values or names.
     """
     method = _resolve_method(method)
-    if kernel not in KERNELS:
-        raise InputError("kernel", f"must be one of {KERNELS}, got {kernel!r}")
-    src = points_array(source, "source", finite=False)
-    keep = finite_rows(src)
-    n_drop_src = int(keep.size - np.count_nonzero(keep))
-    if n_drop_src:
-        src = np.ascontiguousarray(src[keep])
-    if src.shape[0] == 0:
-        raise InputError("source", "has no finite points")
-    if isinstance(target, IcpTarget):
-        if target_normals is not None:
-            raise InputError("target_normals", "give normals to the IcpTarget, not here")
-        tgt = target
-    else:
-        tgt = IcpTarget(target, target_normals)
+    _check_kernel(kernel)
+    src, n_drop_src = _finite_source(source)
+    tgt = _prepared_target(target, target_normals)
     assoc = tgt._association(association)
-    if coarse_stride is None:
-        coarse_stride = max(1, min(COARSE_STRIDE_MAX, src.shape[0] // COARSE_MIN_POINTS))
-    elif isinstance(coarse_stride, bool) or not isinstance(coarse_stride, (int, np.integer)) or coarse_stride < 1:
-        raise InputError("coarse_stride", f"must be an integer >= 1, got {coarse_stride!r}")
+    coarse_stride = _coarse_stride(coarse_stride, src.shape[0])
     T0 = np.eye(4) if init is None else transform_matrix(init, "init")
     mcd = positive(max_correspondence_distance, "max_correspondence_distance")
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
@@ -461,6 +412,49 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
                          positive(translation_eps, "translation_eps", allow_zero=True), kernel, kernel_scale,
                          int(min_correspondences), 10.0 * mcd, math.radians(45.0), assoc,
                          int(coarse_stride))
+    res = _result(out, src, method, assoc, (n_drop_src, tgt.num_dropped), mcd, int(min_correspondences))
+    if warn_degenerate and res.constraint_ratio < WEAK_CONSTRAINT_RATIO:
+        warnings.warn(f"ICP: weakly constrained direction {np.round(res.weakest_direction, 3).tolist()} "
+                      f"([rotation x lever arm, translation], target frame); constraint ratio "
+                      f"{res.constraint_ratio:.2e}", DegenerateGeometryWarning, stacklevel=2)
+    return res
+
+
+def _finite_source(source):
+    """The source's finite rows as a C-contiguous ``(N, 3)`` float64 array, and how many were dropped."""
+    src = points_array(source, "source", finite=False)
+    keep = finite_rows(src)
+    n_drop_src = int(keep.size - np.count_nonzero(keep))
+    if n_drop_src:
+        src = np.ascontiguousarray(src[keep])
+    if src.shape[0] == 0:
+        raise InputError("source", "has no finite points")
+    return src, n_drop_src
+
+
+def _prepared_target(target, target_normals) -> IcpTarget:
+    """``target`` as an :class:`IcpTarget` (built from an array and its optional normals)."""
+    if isinstance(target, IcpTarget):
+        if target_normals is not None:
+            raise InputError("target_normals", "give normals to the IcpTarget, not here")
+        return target
+    return IcpTarget(target, target_normals)
+
+
+def _coarse_stride(coarse_stride, num_source: int) -> int:
+    """The coarse stage's source stride: the largest up to ``COARSE_STRIDE_MAX`` keeping
+    ``COARSE_MIN_POINTS`` when not given."""
+    if coarse_stride is None:
+        return max(1, min(COARSE_STRIDE_MAX, num_source // COARSE_MIN_POINTS))
+    if isinstance(coarse_stride, bool) or not isinstance(coarse_stride, (int, np.integer)) or coarse_stride < 1:
+        raise InputError("coarse_stride", f"must be an integer >= 1, got {coarse_stride!r}")
+    return coarse_stride
+
+
+def _result(out: dict, src: np.ndarray, method: str, association: str, num_dropped: tuple, mcd: float,
+            min_correspondences: int) -> IcpResult:
+    """The :class:`IcpResult` of the kernel's outcome ``out``, or the :class:`ConvergenceError` of a
+    failed run (with the iterations, fitness and RMSE reached)."""
     count = int(out["count"])
     fitness = count / src.shape[0]
     rmse = math.sqrt(out["sum_r2"] / count) if count else float("nan")
@@ -468,7 +462,7 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
     iters = int(out["iterations"])
     if status == "too_few_correspondences":
         raise ConvergenceError(f"too few correspondences: {count} source points within max_correspondence_distance="
-                               f"{mcd:g} m of the target (need {max(int(min_correspondences), 6)}); no overlap, "
+                               f"{mcd:g} m of the target (need {max(min_correspondences, 6)}); no overlap, "
                                f"or init too far off", iterations=iters, fitness=fitness, inlier_rmse=rmse)
     if status == "degenerate":
         raise ConvergenceError("singular normal equations: the overlap does not constrain all six degrees of freedom",
@@ -481,45 +475,7 @@ def icp(source, target: Union[np.ndarray, IcpTarget], init=None, *, method: str 
     # Lever arm: RMS distance of the transformed source from the rotation centre.
     moved = src @ T[:3, :3].T + (T[:3, 3] - center)
     lever = float(np.sqrt(np.mean(np.einsum("ij,ij->i", moved, moved))))
-    res = IcpResult(T_target_source=T, fitness=fitness, inlier_rmse=rmse, num_iterations=iters,
-                    converged=status == "converged", information=np.asarray(out["information"]),
-                    rotation_center=center, num_correspondences=count, num_dropped=(n_drop_src, tgt.num_dropped),
-                    kernel_scale=float(out["scale"]), lever_arm=lever, method=method,
-                    association=assoc)
-    if warn_degenerate and res.constraint_ratio < WEAK_CONSTRAINT_RATIO:
-        warnings.warn(f"ICP: weakly constrained direction {np.round(res.weakest_direction, 3).tolist()} "
-                      f"([rotation x lever arm, translation], target frame); constraint ratio "
-                      f"{res.constraint_ratio:.2e}", DegenerateGeometryWarning, stacklevel=2)
-    return res
-
-
-def align_point_pairs(source_points, target_points, with_scale: bool = False) -> np.ndarray:
-    """Least-squares transform from ≥ 3 picked point pairs (Kabsch; Umeyama with scale).
-
-    The paper's manual pre-alignment: pick the same features in two scans, get
-    ``T_target_source``. Computed about the pairs' centroids (site coordinates are fine).
-
-    Parameters
-    ----------
-    source_points, target_points : (K, 3) array_like
-        Corresponding points (m), K ≥ 3, not collinear. NaN/inf raise :class:`InputError`.
-    with_scale : bool
-        Also fit a uniform scale (the 3×3 block is then ``s·R``).
-
-    Returns
-    -------
-    (4, 4) float64
-        ``T_target_source`` minimising Σ |T·source_i − target_i|².
-    """
-    s = points_array(source_points, "source_points")
-    t = points_array(target_points, "target_points")
-    if s.shape != t.shape:
-        raise InputError("target_points", f"shape {t.shape} differs from source_points {s.shape}")
-    if s.shape[0] < 3:
-        raise InputError("source_points", f"need at least 3 pairs, got {s.shape[0]}")
-    try:
-        T, _ = _core.align_point_pairs(s, t, bool(with_scale))
-    except ValueError as exc:  # the core names the argument: "arg: message"
-        arg, _, msg = str(exc).partition(": ")
-        raise InputError(arg, msg) from None
-    return np.asarray(T)
+    return IcpResult(T_target_source=T, fitness=fitness, inlier_rmse=rmse, iterations=iters,
+                     converged=status == "converged", information=np.asarray(out["information"]),
+                     rotation_center=center, num_correspondences=count, num_dropped=num_dropped,
+                     kernel_scale=float(out["scale"]), lever_arm=lever, method=method, association=association)

@@ -1,0 +1,52 @@
+"""Fig. 5a: the residual histogram of every registered scan with its Gaussian fit."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..io._atomic import atomic_path
+from .residuals import RESIDUAL_GATE
+
+
+def plot_residual_histograms(reg, path, names: Sequence[str] | None = None) -> None:
+    """Fig. 5a: the residual histogram of every scan of the :class:`Registration` ``reg`` with its
+    Gaussian fit, written atomically as PNG (residuals in mm, the gate's span)."""
+    # (imported here: matplotlib is slow to import and only the figures need it)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(reg.residuals)
+    cols = 4
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), squeeze=False)
+    edges = np.linspace(-1e3 * RESIDUAL_GATE, 1e3 * RESIDUAL_GATE, 81)
+    for k, ax in enumerate(axes.flat):
+        if k >= n:
+            ax.set_axis_off()
+            continue
+        r = reg.residuals[k]
+        label = names[k] if names is not None else f"scan {k}"
+        if r.count:
+            counts, _ = np.histogram(r.residuals_mm, bins=edges, density=True)
+            ax.stairs(counts, edges, fill=True, color="tab:blue", alpha=0.7)
+            x = np.linspace(edges[0], edges[-1], 400)
+            ax.plot(x, np.exp(-0.5 * ((x - r.mean_mm) / r.sigma_mm) ** 2) / (r.sigma_mm * math.sqrt(2 * math.pi)),
+                    color="tab:red", lw=1)
+            ax.set_title(f"{label}{' (ref)' if k == reg.reference else ''}: μ={r.mean_mm:+.3f}, σ={r.sigma_mm:.2f} mm",
+                         fontsize=8)
+        else:
+            ax.set_title(f"{label}: no overlap", fontsize=8)
+        ax.set_xlabel("residual (mm)", fontsize=7)
+        ax.tick_params(labelsize=6)
+    fig.suptitle("Residual alignment error of each scan against all others (Gaussian fit in red)", fontsize=9)
+    # fixed margins: tight_layout would re-measure every panel's text
+    fig.subplots_adjust(left=0.05, right=0.99, bottom=0.08, top=1.0 - 0.75 / (2.4 * rows), wspace=0.25, hspace=0.75)
+    with atomic_path(Path(path)) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)

@@ -1,0 +1,98 @@
+"""Preparing one scan for registration (paper §3.2.1): its ICP target, its samples and, on request,
+the paper's mild low-pass filter on the scan grid.
+
+A scan with a row/column grid becomes a grid target (every ``target_stride``-th row and column,
+normals from the 3×3 window of that grid, projective association); a scan without one becomes a
+KD-tree target. Frames: everything here is in the scanner frame (m).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import _core
+from .._validate import finite_rows
+from ..errors import InputError
+from ..scanner.scan import Scan
+from .icp import IcpTarget, columns_wrap
+
+#: A KD-tree target (a scan without a grid) keeps at most this many points, drawn at random.
+MAX_TREE_TARGET_POINTS = 1_000_000
+
+
+@dataclass
+class PreparedScan:
+    """What registration keeps of one scan: a target (tree, normals, local planes) and samples."""
+
+    index: int
+    target: IcpTarget
+    source: np.ndarray  # ICP sample, scanner frame, spatially ordered
+    multiview_source: np.ndarray  # every few of `source`: one per pair and iteration is plenty
+    residual_source: np.ndarray  # sample for the residual statistics, scanner frame
+    dropped: int
+    finite: np.ndarray | None  # mask of the scan's finite points; None: all are
+
+
+def has_grid(scan: Scan) -> bool:
+    """The scan carries its scanner's row/column grid."""
+    return scan.row is not None and scan.col is not None and scan.grid_shape is not None
+
+
+def is_full_turn(scan: Scan) -> bool:
+    """A 360° scan's columns wrap around (the first and the last column are neighbours)."""
+    return scan.grid_shape is not None and scan.col is not None and columns_wrap(scan.col, scan.grid_shape[1])
+
+
+def prepare_scan(k: int, scan: Scan, *, target_stride: int, source_points: int, residual_points: int,
+                 lowpass: bool, rng: np.random.Generator, multiview_stride: int = 3) -> PreparedScan:
+    """Target and samples of scan ``k`` (the samples drawn from ``rng``, in this order)."""
+    pts = scan.points
+    gridded = has_grid(scan)
+    if lowpass and not gridded:
+        raise InputError("lowpass", f"scan {k} ({scan.name!r}) has no row/column grid to filter on")
+    finite = None  # mask of the finite points, computed only when some are not
+    if gridded:
+        if lowpass:
+            finite = finite_rows(pts)
+            pts = _grid_lowpass(scan, pts, finite)
+        # Every target_stride-th row and column; normals from the 3×3 window of that grid (a
+        # range jump above 5 cm is a depth edge, not the surface); ICP onto this target associates
+        # projectively (3×3 cells), not by KD-tree.
+        target = IcpTarget.from_grid(pts, scan.row, scan.col, tuple(int(v) for v in scan.grid_shape),
+                                     stride=target_stride, wrap=is_full_turn(scan))
+        dropped = target.num_dropped
+    else:
+        finite = finite_rows(pts)
+        tp = np.ascontiguousarray(pts[finite])
+        if tp.shape[0] > MAX_TREE_TARGET_POINTS:
+            tp = tp[np.sort(rng.choice(tp.shape[0], MAX_TREE_TARGET_POINTS, replace=False))]
+        target = IcpTarget(tp, viewpoint=[0.0, 0.0, 0.0])
+        dropped = int(pts.shape[0] - np.count_nonzero(finite))
+    if dropped and finite is None:
+        finite = finite_rows(pts)
+    m = len(target)
+    pick = np.sort(rng.choice(m, min(source_points, m), replace=False))
+    # (a grid target's points are pts[target.index], in that order, kept in Rust)
+    source = np.ascontiguousarray(pts[target.index[pick]] if gridded else target.points[pick])
+    n_fin = pts.shape[0] - dropped
+    pick = np.sort(rng.choice(n_fin, min(residual_points, n_fin), replace=False))
+    raw = scan.points  # (the residual statistics are measured on the raw points, filtered or not)
+    residual_source = np.ascontiguousarray(raw[pick] if not dropped else raw[np.flatnonzero(finite)[pick]])
+    mv = np.ascontiguousarray(source[:: max(1, multiview_stride)])
+    return PreparedScan(k, target, source, mv, residual_source, dropped, finite if dropped else None)
+
+
+def _grid_lowpass(scan: Scan, pts: np.ndarray, finite: np.ndarray) -> np.ndarray:
+    """The scan's points with the finite ones replaced by their 3×3-window local-plane projection
+    on the scan grid (depth edges above 5 cm left out): the paper's mild low-pass filter."""
+    rows, cols = (int(v) for v in scan.grid_shape)
+    fi = np.flatnonzero(finite)
+    filt = np.asarray(_core.grid_lowpass(np.ascontiguousarray(pts[fi]),
+                                         np.ascontiguousarray(scan.row[fi], dtype=np.int32),
+                                         np.ascontiguousarray(scan.col[fi], dtype=np.int32), (rows, cols), 1, 0.05,
+                                         is_full_turn(scan)))
+    pts = pts.copy()
+    pts[fi] = filt
+    return pts
