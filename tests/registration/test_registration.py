@@ -12,7 +12,7 @@ import pytest
 from troughscan import ConvergenceError, InputError, Scan, register_scans
 from troughscan.collector.model import Collector
 from troughscan.io.ply import read_points_ply
-from troughscan.registration.register import collector_region, merge_scans
+from troughscan.registration.merge import collector_region, merge_scans
 from troughscan.scanner.instrument import Scanner
 from troughscan.scanner.simulate import simulate_campaign
 from troughscan.geometry.transforms import apply, invert, rotation_angle_deg

@@ -159,7 +159,7 @@ class IcpTarget:
             grid = (r, c, shape, bool(wrap), int(window))
             self.row, self.col, self.grid_shape, self.wrap = r, c, shape, bool(wrap)
         try:
-            tree = None if self._tree is None else self._tree._inner
+            tree = None if self._tree is None else self._tree.native
             self._inner = _core.IcpTarget(self.points, normals, offsets, grid, tree)
         except ValueError as exc:
             arg, _, msg = str(exc).partition(": ")
@@ -234,7 +234,7 @@ class IcpTarget:
         """The target's KD-tree (target frame). Built on first use: a gridded target whose ICP
         associates on its grid never needs one."""
         if self._tree is None:
-            self._tree = KdTree._wrap(self.points, self._inner.kdtree())
+            self._tree = KdTree.from_native(self.points, self._inner.kdtree())
         return self._tree
 
     @property
