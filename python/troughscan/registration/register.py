@@ -51,8 +51,8 @@ from .overlap import breadth_first_order, multiview_pairs, overlap_edges, overla
 from .prepare import prepare_scan
 from .residuals import RESIDUAL_GATE, ScanResiduals, residual_statistics, residual_targets
 
-# (merge_scans, collector_region, plot_residual_histograms and write_registration_json are
-# re-exported here: their earlier home, still imported from this path)
+# merge_scans, collector_region, plot_residual_histograms and write_registration_json are
+# re-exported: importable from this module for one more release (their home is beside it).
 __all__ = [
     "RESIDUAL_GATE", "SCHEMES", "STAGE_EPS_FACTOR", "Registration", "ScanResiduals", "collector_region", "merge_scans",
     "plot_residual_histograms", "register_scans", "write_registration_json",
