@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import troughscan as ts
-from troughscan.io.ply import read_mesh_ply, read_points_ply
 from troughscan.geometry.transforms import apply
+from troughscan.io.ply import read_mesh_ply, read_points_ply
 
 
 def run(*args):

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import troughscan as ts
-from troughscan.report.config import StudyConfig
 from troughscan.io.ply import write_points_ply
+from troughscan.report.config import StudyConfig
 
 
 def test_round_trip(tmp_path):

@@ -16,7 +16,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_resolution(p, default=None, help="scanner resolution 1/K (default 8; 32 with --quick)")
     add_seed(p, default=None)
     p.add_argument("--quick", action="store_true", help="coarse scans for a fast smoke run")
-    add_config(p, help="study configuration (TOML); see troughscan.config")
+    add_config(p, help="study configuration (TOML); see troughscan.report.config")
     add_quiet(p)
     p.set_defaults(func=run)
     return p

@@ -67,7 +67,7 @@ def strip_focus(cloud, z: Sequence[float] | float = PAPER_STRIP_Z, width: float 
                 alignment_displacement: float = 0.0, method: str = "orthogonal", parts=None,
                 sigma_clip: float | None = 3.0, bootstrap: int = 0, seed: int = 0, *,
                 gate: float = 0.1, min_points: int = 50) -> FocusTable:
-    """Fit a parabola to each strip of a cloud and report vertex, focus and focal length (Table 6).
+    """Fit a parabola to each strip of a cloud: vertex, focus, focal length (Table 6). Long for its docstring.
 
     For each centre ``z0`` the strip is the points with ``|z − z0| ≤ width/2``, projected on the
     x–y plane. Points that are not shell are dropped by their ``parts`` label (when given), then

@@ -1,5 +1,6 @@
-"""The report stage: the reference study run end to end (simulated truth beside the paper's
-values), the HTML report, the study configuration, and the paper's published tables.
+"""The report stage: the reference study run end to end (study), the simulated truth beside what
+was recovered (truth), the HTML report (html, study_report), the study configuration (config), and
+the paper's published tables (paper).
 
 ``report.paper`` is imported by earlier stages (the simulated prototype's as-built shape follows
 the paper's Table 6), so this package loads its heavier modules only when one of their names is
@@ -10,7 +11,8 @@ from importlib import import_module
 
 _EXPORTS = {
     "StudyConfig": "config", "HtmlReport": "html", "report_from_outputs": "html", "CaseResult": "study",
-    "StudyResult": "study", "run_case": "study", "run_study": "study", "write_study_report": "study_report",
+    "StudyResult": "study", "run_case": "study", "run_study": "study", "known_truth": "truth",
+    "write_study_report": "study_report",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -2,8 +2,9 @@
 as-built deviations and analysis parameters, so a run is reproducible and can be re-run from the
 parameters its report records (``troughscan demo --config FILE``).
 
-Every section is optional; what is missing takes the paper's defaults. Units: metres, degrees
-where the key says ``_deg``.
+Every section is optional; what is missing takes the paper's defaults (the shared ones, such as the
+focal length 1.710 m and the inspection gate 0.20 m, from :mod:`troughscan.defaults`). Units:
+metres, degrees where the key says ``_deg``.
 
 .. code-block:: toml
 
@@ -32,10 +33,11 @@ where the key says ``_deg``.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import tomllib
 
 from ..errors import FileFormatError, InputError
 

@@ -19,11 +19,15 @@ from typing import Iterable, Optional, Sequence
 from ..io._atomic import write_text_atomic
 
 _CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;color:#222}
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;
+color:#222}
 h1{border-bottom:2px solid #c60;padding-bottom:.2em}h2{margin-top:2em;border-bottom:1px solid #ccc}
-table{border-collapse:collapse;margin:1em 0;font-size:.92em}th,td{border:1px solid #bbb;padding:.25em .6em;text-align:right}
-th{background:#f3efe9}td:first-child,th:first-child{text-align:left}caption{caption-side:top;text-align:left;font-weight:600;padding:.3em 0}
-figure{margin:1em 0;display:inline-block;vertical-align:top;max-width:100%}figure img{max-width:100%;border:1px solid #ddd}
+table{border-collapse:collapse;margin:1em 0;font-size:.92em}
+th,td{border:1px solid #bbb;padding:.25em .6em;text-align:right}
+th{background:#f3efe9}td:first-child,th:first-child{text-align:left}
+caption{caption-side:top;text-align:left;font-weight:600;padding:.3em 0}
+figure{margin:1em 0;display:inline-block;vertical-align:top;max-width:100%}
+figure img{max-width:100%;border:1px solid #ddd}
 figcaption{font-size:.88em;color:#444;max-width:900px}.note{color:#555;font-size:.9em}.bad{color:#b00}.good{color:#070}
 code{background:#f5f5f5;padding:0 .2em}
 """
@@ -95,8 +99,16 @@ class HtmlReport:
         return path
 
 
-def _load_json(path: Path) -> Optional[dict]:
-    return json.loads(path.read_text()) if path.is_file() else None
+def _stage_json(stage_dir, name: str, argument: str) -> tuple[dict, Path]:
+    """The JSON file ``name`` of a stage's output directory and the directory; raises
+    :class:`~troughscan.errors.InputError` naming ``argument`` when the file is not there."""
+    from ..errors import InputError
+
+    d = Path(stage_dir)
+    path = d / name
+    if not path.is_file():
+        raise InputError(argument, f"{d} has no {name}")
+    return json.loads(path.read_text()), d
 
 
 def report_from_outputs(out_path, *, registration_dir=None, inspection_dir=None, focus_dir=None,
@@ -106,30 +118,19 @@ def report_from_outputs(out_path, *, registration_dir=None, inspection_dir=None,
     Any of the three may be omitted; each present one must hold its JSON file. Every PNG of a
     directory is embedded. No "known truth" section: that exists only for simulated studies.
     """
-    from . import paper
     from ..errors import InputError
+    from . import paper
 
     rep = HtmlReport(title)
     if not any((registration_dir, inspection_dir, focus_dir)):
         raise InputError("registration_dir", "give at least one of the register/inspect/focus output directories")
     if registration_dir is not None:
-        d = Path(registration_dir)
-        doc = _load_json(d / "registration.json")
-        if doc is None:
-            raise InputError("registration_dir", f"{d} has no registration.json")
-        add_registration_section(rep, doc, d)
+        add_registration_section(rep, *_stage_json(registration_dir, "registration.json", "registration_dir"))
     if inspection_dir is not None:
-        d = Path(inspection_dir)
-        doc = _load_json(d / "inspection.json")
-        if doc is None:
-            raise InputError("inspection_dir", f"{d} has no inspection.json")
+        doc, d = _stage_json(inspection_dir, "inspection.json", "inspection_dir")
         add_inspection_section(rep, doc, d, paper.TABLE_5, "Table 5")
     if focus_dir is not None:
-        d = Path(focus_dir)
-        doc = _load_json(d / "focus.json")
-        if doc is None:
-            raise InputError("focus_dir", f"{d} has no focus.json")
-        add_focus_section(rep, doc, d)
+        add_focus_section(rep, *_stage_json(focus_dir, "focus.json", "focus_dir"))
     return rep.write(out_path)
 
 

@@ -18,6 +18,7 @@ the reference scan's approximate pose frame (what registration gives); collector
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import platform
@@ -30,21 +31,22 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..collector.as_built import AsBuilt
-from ..scanner.campaign import Campaign, PoseError
+from ..collector.loads import Dent
 from ..collector.model import Collector
-from .config import StudyConfig
+from ..defaults import INSPECTION_GATE_M
 from ..errors import InputError
 from ..focus.strips import PAPER_STRIP_Z, strip_focus
-from ..io._atomic import write_text_atomic
-from ..collector.loads import Dent
 from ..geometry.parts import Part
+from ..io._atomic import write_text_atomic
 from ..progress import progress_bar
+from ..scanner.campaign import Campaign, PoseError
 from ..scanner.instrument import Scanner
 from ..scanner.simulate import load_case
-from ..geometry.transforms import apply, in_box, invert, rotation_angle_deg
+from .config import StudyConfig
+from .truth import known_truth, merged_truth
 
-#: The paper's table for each load case.
-PAPER_TABLE = {"gravity": ("Table 5", "TABLE_5"), "torsion": ("Table 7", "TABLE_7")}
+__all__ = ["CaseResult", "StudyResult", "build_as_built", "build_scanner", "run_case", "run_study"]
+
 #: Resolution 1/k of the quick mode (CI smoke runs).
 QUICK_RESOLUTION = 32
 #: Reference scan (0-based): the paper's scan 2.
@@ -110,14 +112,13 @@ def _jsonable(obj):
 
 
 def _write_case_files(case: CaseResult, out: Path, *, figures: bool) -> None:
-    from ..inspection.maps import save_deviation_maps
-    from ..registration.register import plot_residual_histograms, write_registration_json
+    """Each stage's files of one load case into ``out/registration``, ``out/inspection``, ``out/focus``."""
+    from ..inspection import save_deviation_maps, write_inspection_json
+    from ..registration import plot_residual_histograms, write_registration_json
 
     (out / "registration").mkdir(parents=True, exist_ok=True)
     write_registration_json(case.registration, out / "registration" / "registration.json")
     (out / "inspection").mkdir(parents=True, exist_ok=True)
-    from ..inspection.bestfit import write_inspection_json
-
     write_inspection_json(out / "inspection" / "inspection.json", case.inspection)
     (out / "focus").mkdir(parents=True, exist_ok=True)
     if figures:
@@ -186,55 +187,37 @@ def run_study(config: Optional[StudyConfig] = None, *, progress: Optional[Callab
 def run_case(name: str, cfg: StudyConfig, collector: Collector, scanner: Scanner, as_built: AsBuilt,
              say: Callable[[str], None], bars: bool = False) -> CaseResult:
     """One load case: reference, as built, scans, registration, inspection, focus, truth."""
-    from ..inspection.bestfit import inspect
-    from ..registration.register import merge_scans, register_scans
+    from ..registration import merge_scans, register_scans
 
     seconds = {}
-    t = time.perf_counter()
-    say(f"{name}: building the reference and the as-built collector")
-    ref_load = load_case(name)
-    reference = collector.mesh(load=ref_load).select(Part.structure())
-    scene = collector.mesh(load=as_built.load(ref_load))
-    st = dict(cfg.stations)
-    pe = st.pop("pose_error", None)
-    campaign = Campaign.paper(collector, scanner, seed=cfg.seed, pose_error=PoseError(**pe) if pe else PoseError(), **st)
-    say(f"{name}: scanning {len(campaign)} stations at 1/{scanner.resolution}")
-    with progress_bar(len(campaign), f"{name}: scanning", bars) as bar:
-        scans = campaign.simulate(scene, seed=cfg.seed, corner_z=collector.rib_z, progress=bar)
-    seconds["simulate"] = time.perf_counter() - t
+    with _timed(seconds, "simulate"):
+        say(f"{name}: building the reference and the as-built collector")
+        reference, scans = _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars)
 
-    t = time.perf_counter()
-    say(f"{name}: registering")
-    region = _collector_box(collector, margin=0.35)
-    reg_kw = {"reference": REFERENCE_SCAN, "residual_region": region, **cfg.registration}
-    with progress_bar(3 * len(scans) + 1, f"{name}: registering", bars, unit="step") as bar:
-        reg = register_scans(scans, progress=bar, **reg_kw)
-    seconds["registration"] = time.perf_counter() - t
+    with _timed(seconds, "registration"):
+        say(f"{name}: registering")
+        region = _collector_box(collector, margin=0.35)
+        reg_kw = {"reference": REFERENCE_SCAN, "residual_region": region, **cfg.registration}
+        with progress_bar(3 * len(scans) + 1, f"{name}: registering", bars, unit="step") as bar:
+            reg = register_scans(scans, progress=bar, **reg_kw)
 
-    t = time.perf_counter()
-    say(f"{name}: best-fit to the reference")
-    cloud, scan_id = merge_scans(scans, reg.T_world_scan, region=region)
-    truth_points, truth_parts = _merged_truth(scans, reg.T_world_scan, region)
-    ins_kw = {"gate": 0.20, **cfg.inspection}
-    with warnings.catch_warnings(record=True) as caught:
-        # The reference's preparation (normals turned to the focus side) is reported, not warned.
-        warnings.simplefilter("always")
-        ins = inspect(cloud, reference, **ins_kw)
-    notes = [str(w.message) for w in caught]
-    seconds["inspection"] = time.perf_counter() - t
+    with _timed(seconds, "inspection"):
+        say(f"{name}: best-fit to the reference")
+        cloud, _ = merge_scans(scans, reg.T_world_scan, region=region)
+        truth_points, truth_parts = merged_truth(scans, reg.T_world_scan, region)
+        ins, notes = _best_fit(cloud, reference, cfg)
 
-    t = time.perf_counter()
-    say(f"{name}: strip focus fits")
-    aligned = ins.aligned(cloud)
-    fkw = {"z": PAPER_STRIP_Z, "rear_offset": collector.rear_offset,
-           "alignment_displacement": float(ins.statistics.mean_mm) * 1e-3,
-           "nominal_focal_length": collector.focal_length, **cfg.focus}
-    foc = strip_focus(aligned, **fkw)
-    seconds["focus"] = time.perf_counter() - t
+    with _timed(seconds, "focus"):
+        say(f"{name}: strip focus fits")
+        aligned = ins.aligned(cloud)
+        fkw = {"z": PAPER_STRIP_Z, "rear_offset": collector.rear_offset,
+               "alignment_displacement": float(ins.statistics.mean_mm) * 1e-3,
+               "nominal_focal_length": collector.focal_length, **cfg.focus}
+        foc = strip_focus(aligned, **fkw)
 
-    t = time.perf_counter()
-    truth = _truth(name, scans, reg, ins, foc, reference, truth_points, truth_parts, aligned, as_built, collector, fkw)
-    seconds["truth"] = time.perf_counter() - t
+    with _timed(seconds, "truth"):
+        truth = known_truth(scans, reg, ins, foc, reference, truth_points, truth_parts, as_built, collector, fkw,
+                            reference_scan=REFERENCE_SCAN)
     seconds = {k: round(v, 2) for k, v in seconds.items()}
 
     summary = {"registration": reg.to_dict([s.name for s in scans]), "inspection": ins.summary(),
@@ -244,107 +227,44 @@ def run_case(name: str, cfg: StudyConfig, collector: Collector, scanner: Scanner
     return CaseResult(name, reg, ins, foc, summary, cloud, seconds)
 
 
+@contextlib.contextmanager
+def _timed(seconds: dict, stage: str):
+    """Record the wall time (s) of the ``with`` block as ``seconds[stage]``."""
+    t = time.perf_counter()
+    yield
+    seconds[stage] = time.perf_counter() - t
+
+
+def _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars):
+    """The reference mesh of the load case (structure only) and the scans of the as-built collector
+    from the paper's stations."""
+    ref_load = load_case(name)
+    reference = collector.mesh(load=ref_load).select(Part.structure())
+    scene = collector.mesh(load=as_built.load(ref_load))
+    st = dict(cfg.stations)
+    pe = st.pop("pose_error", None)
+    campaign = Campaign.paper(collector, scanner, seed=cfg.seed, pose_error=PoseError(**pe) if pe else PoseError(),
+                              **st)
+    say(f"{name}: scanning {len(campaign)} stations at 1/{scanner.resolution}")
+    with progress_bar(len(campaign), f"{name}: scanning", bars) as bar:
+        scans = campaign.simulate(scene, seed=cfg.seed, corner_z=collector.rib_z, progress=bar)
+    return reference, scans
+
+
+def _best_fit(cloud, reference, cfg):
+    """The inspection of the merged cloud against the reference, and its warnings as notes."""
+    from ..inspection import inspect
+
+    ins_kw = {"gate": INSPECTION_GATE_M, **cfg.inspection}
+    with warnings.catch_warnings(record=True) as caught:
+        # The reference's preparation (normals turned to the focus side) is reported, not warned.
+        warnings.simplefilter("always")
+        ins = inspect(cloud, reference, **ins_kw)
+    return ins, [str(w.message) for w in caught]
+
+
 def _collector_box(collector: Collector, margin: float):
     """World box around the structure, floor cut off (m): what the paper cropped to."""
-    from ..registration.register import collector_region
+    from ..registration import collector_region
 
     return collector_region(collector.to_dict(), margin=margin)
-
-
-def _merged_truth(scans, T_world_scan, region):
-    """The true hit point (collector frame) and part of every merged point, in merge order."""
-    pts, parts = [], []
-    for s, T in zip(scans, T_world_scan):
-        keep = in_box(T, s.points, region[0], region[1])  # the mask merge_scans applies
-        pts.append(s.truth.point_world[keep])
-        parts.append(s.truth.part[keep])
-    return np.concatenate(pts), np.concatenate(parts)
-
-
-def _pose_error(T_est: np.ndarray, T_true: np.ndarray, probe: np.ndarray) -> dict:
-    """Rotation error (deg) and the largest displacement of the probe points (mm)."""
-    dT = invert(T_true) @ T_est
-    disp = np.linalg.norm(apply(T_est, probe) - apply(T_true, probe), axis=1)
-    return {"rotation_deg": rotation_angle_deg(dT[:3, :3]), "max_displacement_mm": 1e3 * float(disp.max()),
-            "translation_mm": 1e3 * float(np.linalg.norm(dT[:3, 3]))}
-
-
-def _truth(name, scans, reg, ins, foc, reference, truth_points, truth_parts, aligned, as_built, collector, fkw) -> dict:
-    """Planted vs recovered: poses, best-fit transform, dents, focal lengths."""
-    half = collector.length / 2
-    w = collector.aperture / 2
-    probe = np.array([[collector.surface_x(y), y, z] for y in (-w, 0.0, w) for z in (-half, 0.0, half)])
-    ref = REFERENCE_SCAN
-    T_true = [s.truth.T_world_scan for s in scans]
-    poses = []
-    for k, s in enumerate(scans):
-        T_true_rel = invert(T_true[ref]) @ T_true[k]
-        e = _pose_error(reg.T_reference_scan(k), T_true_rel, apply(invert(T_true[k]), probe))
-        poses.append({"scan": s.name, **e})
-    # World (registration) frame = the reference scan's approximate pose; the true map to the
-    # collector frame follows from the reference scan's true pose.
-    T_collector_world = T_true[ref] @ invert(scans[ref].T_world_scan)
-    bestfit = _pose_error(ins.T_reference_cloud, T_collector_world, apply(invert(T_collector_world), probe))
-
-    # Deviation truth: signed distance of the noise-free hit points to the reference, both with
-    # the ideal alignment and with the alignment the best-fit found (which absorbs part of the
-    # as-built shape: the rigid fit of a non-rigid deviation). "measured − as aligned" is then
-    # what the measurement itself (noise, artifacts, registration) adds.
-    T_align_error = ins.T_reference_cloud @ invert(T_collector_world)
-    truth_aligned = apply(T_align_error, truth_points)
-    index = ins.reference_index if ins.reference_index is not None else _reference_index(reference)
-    ys, zs, _ = collector.surface_coordinates(truth_points)
-    dents = []
-    for d in as_built.dents:
-        yc, zc = d.center_yz
-        # Rear-face points whose surface coordinates lie within half the dent radius of its centre.
-        arc = np.abs(collector.arc_length(ys) - collector.arc_length(np.asarray(yc)))
-        inside = np.flatnonzero((np.hypot(arc, zs - zc) < 0.5 * d.radius) & ins.analyzed & (truth_parts == Part.REAR))
-        n = int(inside.size)
-
-        def mean_mm(v):
-            return 1e3 * float(np.nanmean(v)) if n else None
-
-        dents.append({"center_yz_m": [yc, zc], "radius_m": d.radius, "amplitude_mm": 1e3 * d.amplitude, "points": n,
-                      "true_mean_deviation_mm": mean_mm(index.closest_points(truth_points[inside]).signed_distance),
-                      "true_mean_deviation_as_aligned_mm":
-                          mean_mm(index.closest_points(truth_aligned[inside]).signed_distance),
-                      "measured_mean_deviation_mm": mean_mm(ins.deviation[inside]),
-                      "measured_sigma_mm": 1e3 * float(np.nanstd(ins.deviation[inside])) if n else None})
-    # Measured minus true deviation over (a fixed subsample of at most 10⁶ of) the analysed points.
-    analyzed = np.flatnonzero(ins.analyzed & np.isfinite(ins.deviation))
-    analyzed = analyzed[:: max(1, analyzed.size // 1_000_000)]
-    true_dev_aligned = index.closest_points(truth_aligned[analyzed]).signed_distance
-    ok = np.isfinite(true_dev_aligned)
-    err = ins.deviation[analyzed][ok] - true_dev_aligned[ok]
-
-    # Focal lengths: planted; the same fit on the noise-free points (ideal alignment, and as
-    # aligned), ribs removed by their labels and no outlier clipping (noise-free, a dent would
-    # otherwise be clipped as an outlier while the measurement cannot tell it from noise); the
-    # measurement.
-    truth_kw = {**fkw, "alignment_displacement": 0.0, "parts": truth_parts, "sigma_clip": None}
-    fit_ideal = strip_focus(truth_points, **truth_kw)
-    fit_aligned = strip_focus(truth_aligned, **truth_kw)
-    strips = []
-    for row, ideal, al in zip(foc.strips, fit_ideal.strips, fit_aligned.strips):
-        strips.append({"z_m": row.z_m, "planted_focal_length_mm": 1e3 * float(as_built.focal_length_at(row.z_m)),
-                       "noise_free_fit_focal_length_mm": ideal.focal_length_mm,
-                       "noise_free_fit_as_aligned_mm": al.focal_length_mm,
-                       "measured_focal_length_mm": row.focal_length_mm,
-                       "measured_sigma_mm": row.focal_length_sigma_mm,
-                       "error_vs_noise_free_as_aligned_mm": row.focal_length_mm - al.focal_length_mm,
-                       "error_vs_planted_mm": row.focal_length_mm - 1e3 * float(as_built.focal_length_at(row.z_m))})
-    return {"registration": poses, "bestfit": bestfit, "dents": dents, "focus": strips,
-            "deviation_error": {"mean_mm": 1e3 * float(err.mean()), "sigma_mm": 1e3 * float(err.std()),
-                                "median_abs_mm": 1e3 * float(np.median(np.abs(err))), "points": int(err.size),
-                                "note": "measured minus true deviation of the analysed points, both at the "
-                                        "best-fit alignment"},
-            "as_built": as_built.to_dict()}
-
-
-def _reference_index(reference):
-    """The MeshIndex of the reference prepared as the inspection prepares it (same sign)."""
-    from ..inspection.bestfit import prepare_reference
-
-    _, index, _ = prepare_reference(reference, warn=False)
-    return index

@@ -26,9 +26,8 @@ def write_study_report(study, out_dir) -> Path:
         prefix = f"{name}-"
         rep.heading(LOAD_CASE_TITLES.get(name, name), level=2, id=f"{prefix}case")
         add_registration_section(rep, s["registration"], out / name / "registration", prefix=prefix)
-        table_name, attr = {"gravity": ("Table 5", "TABLE_5"), "torsion": ("Table 7", "TABLE_7")}[name]
-        add_inspection_section(rep, s["inspection"], out / name / "inspection", getattr(paper, attr), table_name,
-                               prefix=prefix)
+        table_name, table = paper.INSPECTION_TABLES[name]
+        add_inspection_section(rep, s["inspection"], out / name / "inspection", table, table_name, prefix=prefix)
         add_focus_section(rep, s["focus"], out / name / "focus", prefix=prefix)
         _truth_section(rep, s["truth"], prefix)
     _run_section(rep, study)
@@ -54,8 +53,9 @@ def _truth_section(rep: HtmlReport, truth: dict, prefix: str) -> None:
     rep.table(f"{prefix}truth-dents", "Planted dents: mean deviation within half the dent radius",
               ["centre (y, z) m", "radius (m)", "amplitude (mm)", "points", "true mean (mm)",
                "true mean as aligned (mm)", "measured mean (mm)"],
-              [[f"({d['center_yz_m'][0]:.2f}, {d['center_yz_m'][1]:.2f})", d["radius_m"], d["amplitude_mm"], d["points"],
-                d["true_mean_deviation_mm"], d["true_mean_deviation_as_aligned_mm"], d["measured_mean_deviation_mm"]]
+              [[f"({d['center_yz_m'][0]:.2f}, {d['center_yz_m'][1]:.2f})", d["radius_m"], d["amplitude_mm"],
+                d["points"], d["true_mean_deviation_mm"], d["true_mean_deviation_as_aligned_mm"],
+                d["measured_mean_deviation_mm"]]
                for d in truth["dents"]])
     rep.table(f"{prefix}truth-focus", "Focal length per strip: planted, same fit on noise-free points, measured",
               ["z (m)", "planted f (mm)", "noise-free fit f (mm)", "noise-free as aligned (mm)", "measured f (mm)",

@@ -1,0 +1,151 @@
+"""The known truth of the simulated study: what each step planted beside what it recovered.
+
+Only a simulation can show this (paper §3 has no ground truth): the scans carry each point's true
+hit point and part, the campaign each scan's true pose, the as-built collector its planted dents
+and focal lengths. Compared here: the registered poses, the best-fit transform, the deviation of
+every analysed point, the dents and the strip focal lengths.
+
+Frames: world = the reference scan's approximate pose frame (what registration gives); collector =
+the reference frame. Lengths in mm in the returned dictionaries, angles in degrees.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..focus.strips import strip_focus
+from ..geometry.parts import Part
+from ..geometry.transforms import apply, in_box, invert, rotation_angle_deg
+
+__all__ = ["known_truth", "merged_truth", "pose_error"]
+
+
+def merged_truth(scans, T_world_scan, region):
+    """The true hit point (collector frame) and part of every merged point, in merge order."""
+    pts, parts = [], []
+    for s, T in zip(scans, T_world_scan):
+        keep = in_box(T, s.points, region[0], region[1])  # the mask merge_scans applies
+        pts.append(s.truth.point_world[keep])
+        parts.append(s.truth.part[keep])
+    return np.concatenate(pts), np.concatenate(parts)
+
+
+def pose_error(T_est: np.ndarray, T_true: np.ndarray, probe: np.ndarray) -> dict:
+    """Rotation error (deg) and the largest displacement of the probe points (mm)."""
+    dT = invert(T_true) @ T_est
+    disp = np.linalg.norm(apply(T_est, probe) - apply(T_true, probe), axis=1)
+    return {"rotation_deg": rotation_angle_deg(dT[:3, :3]), "max_displacement_mm": 1e3 * float(disp.max()),
+            "translation_mm": 1e3 * float(np.linalg.norm(dT[:3, 3]))}
+
+
+def known_truth(scans, reg, ins, foc, reference, truth_points, truth_parts, as_built, collector, fkw,
+                reference_scan: int) -> dict:
+    """Planted vs recovered: poses, best-fit transform, dents, focal lengths.
+
+    ``reference_scan`` is the 0-based index of the scan whose frame the registration is in;
+    ``fkw`` the keyword arguments the measurement's :func:`strip_focus` was given.
+    """
+    probe = _probe_points(collector)
+    T_true = [s.truth.T_world_scan for s in scans]
+    poses = _registration_truth(scans, reg, T_true, probe, reference_scan)
+    # World (registration) frame = the reference scan's approximate pose; the true map to the
+    # collector frame follows from the reference scan's true pose.
+    T_collector_world = T_true[reference_scan] @ invert(scans[reference_scan].T_world_scan)
+    bestfit = pose_error(ins.T_reference_cloud, T_collector_world, apply(invert(T_collector_world), probe))
+
+    # Deviation truth: signed distance of the noise-free hit points to the reference, both with
+    # the ideal alignment and with the alignment the best-fit found (which absorbs part of the
+    # as-built shape: the rigid fit of a non-rigid deviation). "measured − as aligned" is then
+    # what the measurement itself (noise, artifacts, registration) adds.
+    T_align_error = ins.T_reference_cloud @ invert(T_collector_world)
+    truth_aligned = apply(T_align_error, truth_points)
+    index = ins.reference_index if ins.reference_index is not None else _reference_index(reference)
+    dents = _dent_truth(as_built, collector, ins, index, truth_points, truth_aligned, truth_parts)
+    err = _deviation_error(ins, index, truth_aligned)
+    strips = _focus_truth(foc, as_built, truth_points, truth_aligned, truth_parts, fkw)
+    return {"registration": poses, "bestfit": bestfit, "dents": dents, "focus": strips,
+            "deviation_error": {"mean_mm": 1e3 * float(err.mean()), "sigma_mm": 1e3 * float(err.std()),
+                                "median_abs_mm": 1e3 * float(np.median(np.abs(err))), "points": int(err.size),
+                                "note": "measured minus true deviation of the analysed points, both at the "
+                                        "best-fit alignment"},
+            "as_built": as_built.to_dict()}
+
+
+def _probe_points(collector) -> np.ndarray:
+    """Nine points on the reflective surface (collector frame, m): both rims and the vertex line, at
+    both ends and the middle; a pose error is judged by how far it moves them."""
+    half = collector.length / 2
+    w = collector.aperture / 2
+    return np.array([[collector.surface_x(y), y, z] for y in (-w, 0.0, w) for z in (-half, 0.0, half)])
+
+
+def _registration_truth(scans, reg, T_true, probe, reference_scan: int) -> list:
+    """Each scan's registered pose relative to the reference scan against the true relative pose."""
+    poses = []
+    for k, s in enumerate(scans):
+        T_true_rel = invert(T_true[reference_scan]) @ T_true[k]
+        e = pose_error(reg.T_reference_scan(k), T_true_rel, apply(invert(T_true[k]), probe))
+        poses.append({"scan": s.name, **e})
+    return poses
+
+
+def _dent_truth(as_built, collector, ins, index, truth_points, truth_aligned, truth_parts) -> list:
+    """Each planted dent: true and measured mean deviation of the rear-face points near its centre."""
+    ys, zs, _ = collector.surface_coordinates(truth_points)
+    dents = []
+    for d in as_built.dents:
+        yc, zc = d.center_yz
+        # Rear-face points whose surface coordinates lie within half the dent radius of its centre.
+        arc = np.abs(collector.arc_length(ys) - collector.arc_length(np.asarray(yc)))
+        inside = np.flatnonzero((np.hypot(arc, zs - zc) < 0.5 * d.radius) & ins.analyzed & (truth_parts == Part.REAR))
+        n = int(inside.size)
+
+        def mean_mm(v):
+            return 1e3 * float(np.nanmean(v)) if n else None
+
+        dents.append({"center_yz_m": [yc, zc], "radius_m": d.radius, "amplitude_mm": 1e3 * d.amplitude, "points": n,
+                      "true_mean_deviation_mm": mean_mm(index.closest_points(truth_points[inside]).signed_distance),
+                      "true_mean_deviation_as_aligned_mm":
+                          mean_mm(index.closest_points(truth_aligned[inside]).signed_distance),
+                      "measured_mean_deviation_mm": mean_mm(ins.deviation[inside]),
+                      "measured_sigma_mm": 1e3 * float(np.nanstd(ins.deviation[inside])) if n else None})
+    return dents
+
+
+def _deviation_error(ins, index, truth_aligned) -> np.ndarray:
+    """Measured minus true deviation (m) over (a fixed subsample of at most 10⁶ of) the analysed points."""
+    analyzed = np.flatnonzero(ins.analyzed & np.isfinite(ins.deviation))
+    analyzed = analyzed[:: max(1, analyzed.size // 1_000_000)]
+    true_dev_aligned = index.closest_points(truth_aligned[analyzed]).signed_distance
+    ok = np.isfinite(true_dev_aligned)
+    return ins.deviation[analyzed][ok] - true_dev_aligned[ok]
+
+
+def _focus_truth(foc, as_built, truth_points, truth_aligned, truth_parts, fkw) -> list:
+    """Focal lengths per strip: planted; the same fit on the noise-free points (ideal alignment, and
+    as aligned); the measurement.
+
+    The noise-free fits drop the ribs by their labels and clip no outliers: noise-free, a dent would
+    otherwise be clipped as an outlier while the measurement cannot tell it from noise.
+    """
+    truth_kw = {**fkw, "alignment_displacement": 0.0, "parts": truth_parts, "sigma_clip": None}
+    fit_ideal = strip_focus(truth_points, **truth_kw)
+    fit_aligned = strip_focus(truth_aligned, **truth_kw)
+    strips = []
+    for row, ideal, al in zip(foc.strips, fit_ideal.strips, fit_aligned.strips):
+        strips.append({"z_m": row.z_m, "planted_focal_length_mm": 1e3 * float(as_built.focal_length_at(row.z_m)),
+                       "noise_free_fit_focal_length_mm": ideal.focal_length_mm,
+                       "noise_free_fit_as_aligned_mm": al.focal_length_mm,
+                       "measured_focal_length_mm": row.focal_length_mm,
+                       "measured_sigma_mm": row.focal_length_sigma_mm,
+                       "error_vs_noise_free_as_aligned_mm": row.focal_length_mm - al.focal_length_mm,
+                       "error_vs_planted_mm": row.focal_length_mm - 1e3 * float(as_built.focal_length_at(row.z_m))})
+    return strips
+
+
+def _reference_index(reference):
+    """The MeshIndex of the reference prepared as the inspection prepares it (same sign)."""
+    from ..inspection.reference import prepare_reference
+
+    _, index, _ = prepare_reference(reference, warn=False)
+    return index
