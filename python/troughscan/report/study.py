@@ -187,7 +187,7 @@ def run_study(config: Optional[StudyConfig] = None, *, progress: Optional[Callab
 def run_case(name: str, cfg: StudyConfig, collector: Collector, scanner: Scanner, as_built: AsBuilt,
              say: Callable[[str], None], bars: bool = False) -> CaseResult:
     """One load case: reference, as built, scans, registration, inspection, focus, truth."""
-    from ..registration import merge_scans, register_scans
+    from ..registration import collector_region, merge_scans, register_scans
 
     seconds = {}
     with _timed(seconds, "simulate"):
@@ -196,7 +196,8 @@ def run_case(name: str, cfg: StudyConfig, collector: Collector, scanner: Scanner
 
     with _timed(seconds, "registration"):
         say(f"{name}: registering")
-        region = _collector_box(collector, margin=0.35)
+        # World box around the structure, floor cut off (m): what the paper cropped to.
+        region = collector_region(collector, margin=0.35)
         reg_kw = {"reference": REFERENCE_SCAN, "residual_region": region, **cfg.registration}
         with progress_bar(3 * len(scans) + 1, f"{name}: registering", bars, unit="step") as bar:
             reg = register_scans(scans, progress=bar, **reg_kw)
@@ -261,10 +262,3 @@ def _best_fit(cloud, reference, cfg):
         warnings.simplefilter("always")
         ins = inspect(cloud, reference, **ins_kw)
     return ins, [str(w.message) for w in caught]
-
-
-def _collector_box(collector: Collector, margin: float):
-    """World box around the structure, floor cut off (m): what the paper cropped to."""
-    from ..registration import collector_region
-
-    return collector_region(collector.to_dict(), margin=margin)
