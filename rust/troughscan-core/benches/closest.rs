@@ -16,22 +16,14 @@ fn bench(c: &mut Criterion) {
         .map(|k| {
             let y = -2.885 + 5.77 * rng.uniform(k, 0);
             let z = -6.0 + 12.0 * rng.uniform(k, 1);
-            [
-                y * y / (4.0 * 1.71) + 0.02 * rng.normal(k, 2),
-                y + 0.02 * rng.normal(k, 3),
-                z + 0.02 * rng.normal(k, 4),
-            ]
+            [y * y / (4.0 * 1.71) + 0.02 * rng.normal(k, 2), y + 0.02 * rng.normal(k, 3), z + 0.02 * rng.normal(k, 4)]
         })
         .collect();
     let mut g = c.benchmark_group("closest");
     g.sample_size(10);
-    g.bench_function("exact_200k", |b| {
-        b.iter(|| idx.closest_many(&pts, f64::INFINITY).unwrap())
-    });
+    g.bench_function("exact_200k", |b| b.iter(|| idx.closest_many(&pts, f64::INFINITY).unwrap()));
     g.bench_function("gated_200k", |b| b.iter(|| idx.closest_many(&pts, 0.2).unwrap()));
-    g.bench_function("morton_order_200k", |b| {
-        b.iter(|| troughscan_core::geom::morton::morton_order(&pts))
-    });
+    g.bench_function("morton_order_200k", |b| b.iter(|| troughscan_core::geom::morton::morton_order(&pts)));
     g.finish();
 }
 

@@ -26,10 +26,7 @@ fn grid_scene(rows: usize, cols: usize, seed: u64) -> (Vec<V3>, Vec<i32>, Vec<i3
             let az = std::f64::consts::TAU * j as f64 / cols as f64;
             let d = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
             let bound = [6.0, 6.0, if d[2] > 0.0 { 4.0 } else { 2.0 }];
-            let t = (0..3)
-                .filter(|&k| d[k] != 0.0)
-                .map(|k| bound[k] / d[k].abs())
-                .fold(f64::INFINITY, f64::min);
+            let t = (0..3).filter(|&k| d[k] != 0.0).map(|k| bound[k] / d[k].abs()).fold(f64::INFINITY, f64::min);
             let t = t + 0.002 * r.normal((i * cols + j) as u64, 0);
             p.push([t * d[0], t * d[1], t * d[2]]);
             rr.push(i as i32);
@@ -68,27 +65,13 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10);
     g.bench_function("kdtree_build_1M", |b| b.iter(|| KdTree::build(&tgt).expect("tree")));
     let tree = Arc::new(KdTree::build(&tgt).expect("tree"));
-    g.bench_function("kdtree_query_1M_k1", |b| {
-        b.iter(|| tree.query_many(&src, 1, 0.2).expect("query"))
-    });
-    let normals: Vec<V3> = knn_normals(&tree, &tgt, 10, 0.5, None)
-        .into_iter()
-        .map(|n| n.normal)
-        .collect();
+    g.bench_function("kdtree_query_1M_k1", |b| b.iter(|| tree.query_many(&src, 1, 0.2).expect("query")));
+    let normals: Vec<V3> = knn_normals(&tree, &tgt, 10, 0.5, None).into_iter().map(|n| n.normal).collect();
     let target = Target::new(tree.clone(), Some(&normals), None).expect("target");
     let m = Rigid::exp(&[0.001, 0.0, 0.002, 0.01, -0.01, 0.0]);
     g.bench_function("icp_iteration_point_to_plane_1M", |b| {
         b.iter(|| {
-            normal_equations(
-                &src,
-                &m,
-                &target,
-                Method::PointToPlane,
-                0.2,
-                Kernel::Tukey,
-                None,
-                Association::KdTree,
-            )
+            normal_equations(&src, &m, &target, Method::PointToPlane, 0.2, Kernel::Tukey, None, Association::KdTree)
         })
     });
     // A 1M-point scan as a gridded target: thinning, grid normals and the grid index; then one
@@ -102,16 +85,7 @@ fn bench(c: &mut Criterion) {
     let gsrc = morton_sorted(&gp);
     g.bench_function("icp_iteration_point_to_plane_grid_1M", |b| {
         b.iter(|| {
-            normal_equations(
-                &gsrc,
-                &m,
-                &grid_target,
-                Method::PointToPlane,
-                0.2,
-                Kernel::Tukey,
-                None,
-                Association::Grid,
-            )
+            normal_equations(&gsrc, &m, &grid_target, Method::PointToPlane, 0.2, Kernel::Tukey, None, Association::Grid)
         })
     });
     g.finish();

@@ -26,9 +26,7 @@ fn bench(c: &mut Criterion) {
     };
     let mut g = c.benchmark_group("raycast");
     g.sample_size(10);
-    g.bench_function("grid_1_8_scan", |b| {
-        b.iter(|| cast_grid(&mesh, origin, &rot, &spec).unwrap())
-    });
+    g.bench_function("grid_1_8_scan", |b| b.iter(|| cast_grid(&mesh, origin, &rot, &spec).unwrap()));
     let bvh = Bvh::build(mesh.clone()).unwrap();
     let dirs: Vec<[f64; 3]> = (0..200_000)
         .map(|k| {
@@ -37,24 +35,14 @@ fn bench(c: &mut Criterion) {
         })
         .collect();
     let origins = vec![origin; dirs.len()];
-    g.bench_function("bvh_200k_rays", |b| {
-        b.iter(|| bvh.cast_many(&origins, &dirs, f64::INFINITY))
-    });
+    g.bench_function("bvh_200k_rays", |b| b.iter(|| bvh.cast_many(&origins, &dirs, f64::INFINITY)));
     g.bench_function("bvh_build_350k", |b| b.iter(|| Bvh::build(mesh.clone()).unwrap()));
 
     // Scanner physics on the cast grid (noise, angles, mixed pixels at depth edges).
     let hits = cast_grid(&bvh.mesh, origin, &rot, &spec).unwrap();
     let parts = vec![0u8; bvh.mesh.triangles.len()];
-    let materials = [Material {
-        reflectance: 0.5,
-        noise_factor: 14.5,
-        specular: None,
-    }];
-    let scene = Scene {
-        bvh: &bvh,
-        parts: &parts,
-        materials: &materials,
-    };
+    let materials = [Material { reflectance: 0.5, noise_factor: 14.5, specular: None }];
+    let scene = Scene { bvh: &bvh, parts: &parts, materials: &materials };
     let model = ErrorModel {
         range_noise: true,
         noise_a: 0.124e-3,

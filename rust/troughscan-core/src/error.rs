@@ -9,24 +9,26 @@ pub enum CoreError {
     /// An argument is invalid; `arg` names it.
     InvalidInput { arg: &'static str, msg: String },
     /// An iterative solver stopped short of an answer (too few correspondences, singular normal
-    /// equations): `iterations` run, `fitness` (fraction of the points with a correspondence, 0..1)
-    /// and `rmse` (RMS of their residuals, m) of the last pass, and why.
-    NotConverged {
-        iterations: usize,
-        fitness: f64,
-        rmse: f64,
-        reason: String,
-    },
+    /// equations).
+    NotConverged(Stopped),
     /// An iterative solver ran away from its start: the pose left its bounds, or the points left
-    /// the gate. Diagnostics as for [`CoreError::NotConverged`].
-    Diverged {
-        iterations: usize,
-        fitness: f64,
-        rmse: f64,
-        reason: String,
-    },
+    /// the gate.
+    Diverged(Stopped),
     /// The caller asked the work to stop (Ctrl-C).
     Interrupted,
+}
+
+/// Where an iterative solver stood when it gave up.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stopped {
+    /// Iterations run.
+    pub iterations: usize,
+    /// Fraction of the points with a correspondence at the last pass (0..1).
+    pub fitness: f64,
+    /// RMS of their residuals at the last pass (m; NaN without any).
+    pub rmse: f64,
+    /// Why, in a sentence.
+    pub reason: String,
 }
 
 impl CoreError {
@@ -39,23 +41,11 @@ impl fmt::Display for CoreError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             CoreError::InvalidInput { arg, msg } => write!(f, "{arg}: {msg}"),
-            CoreError::NotConverged {
-                iterations,
-                fitness,
-                rmse,
-                reason,
-            }
-            | CoreError::Diverged {
-                iterations,
-                fitness,
-                rmse,
-                reason,
-            } => {
-                write!(
-                    f,
-                    "{reason} (iterations={iterations}, fitness={fitness:.4}, inlier_rmse={rmse:.4} m)"
-                )
-            }
+            CoreError::NotConverged(s) | CoreError::Diverged(s) => write!(
+                f,
+                "{} (iterations={}, fitness={:.4}, inlier_rmse={:.4} m)",
+                s.reason, s.iterations, s.fitness, s.rmse
+            ),
             CoreError::Interrupted => write!(f, "interrupted"),
         }
     }

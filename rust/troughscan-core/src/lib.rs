@@ -32,4 +32,4 @@ pub mod mesh;
 pub mod registration;
 pub mod scanner;
 
-pub use error::CoreError;
+pub use error::{CoreError, Stopped};

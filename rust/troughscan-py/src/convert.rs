@@ -23,9 +23,7 @@ pub fn rows3<'a>(a: &'a PyReadonlyArray2<f64>, name: &'static str) -> Result<Cow
         debug_assert!(rest.is_empty());
         return Ok(Cow::Borrowed(rows));
     }
-    Ok(Cow::Owned(
-        a.as_array().rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect(),
-    ))
+    Ok(Cow::Owned(a.as_array().rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect()))
 }
 
 /// A 3×3 float64 array.
@@ -64,12 +62,9 @@ pub fn vec3(v: Vec<f64>, name: &'static str) -> Result<[f64; 3], Error> {
 
 /// A contiguous 1-D array as a slice.
 pub fn slice1<'a, T: numpy::Element>(
-    a: &'a PyReadonlyArray1<'a, T>,
-    name: &'static str,
-    what: &str,
+    a: &'a PyReadonlyArray1<'a, T>, name: &'static str, what: &str,
 ) -> Result<&'a [T], Error> {
-    a.as_slice()
-        .map_err(|_| CoreError::invalid(name, format!("must be contiguous {what}")).into())
+    a.as_slice().map_err(|_| CoreError::invalid(name, format!("must be contiguous {what}")).into())
 }
 
 /// `(rows, cols)` values, row-major, as an array (`name`: what a wrong length would be blamed on).

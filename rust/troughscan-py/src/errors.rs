@@ -5,7 +5,7 @@ use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use troughscan_core::CoreError;
+use troughscan_core::{CoreError, Stopped};
 
 pyo3::import_exception!(troughscan.errors, InputError);
 pyo3::import_exception!(troughscan.errors, ConvergenceError);
@@ -28,19 +28,8 @@ impl From<Error> for PyErr {
     fn from(e: Error) -> PyErr {
         match e.0 {
             CoreError::InvalidInput { arg, msg } => InputError::new_err((arg, msg)),
-            CoreError::NotConverged {
-                iterations,
-                fitness,
-                rmse,
-                reason,
-            }
-            | CoreError::Diverged {
-                iterations,
-                fitness,
-                rmse,
-                reason,
-            } => {
-                Python::attach(|py| convergence_error(py, reason, iterations, fitness, rmse).unwrap_or_else(|err| err))
+            CoreError::NotConverged(s) | CoreError::Diverged(s) => {
+                Python::attach(|py| convergence_error(py, s).unwrap_or_else(|err| err))
             }
             CoreError::Interrupted => PyKeyboardInterrupt::new_err("interrupted"),
         }
@@ -49,12 +38,12 @@ impl From<Error> for PyErr {
 
 /// `ConvergenceError(reason, iterations=…, fitness=…, inlier_rmse=…)` (its diagnostics are
 /// keyword-only, so it is built by calling the class).
-fn convergence_error(py: Python<'_>, reason: String, iterations: usize, fitness: f64, rmse: f64) -> PyResult<PyErr> {
+fn convergence_error(py: Python<'_>, s: Stopped) -> PyResult<PyErr> {
     let kwargs = PyDict::new(py);
-    kwargs.set_item("iterations", iterations)?;
-    kwargs.set_item("fitness", fitness)?;
-    kwargs.set_item("inlier_rmse", rmse)?;
-    let err = py.get_type::<ConvergenceError>().call((reason,), Some(&kwargs))?;
+    kwargs.set_item("iterations", s.iterations)?;
+    kwargs.set_item("fitness", s.fitness)?;
+    kwargs.set_item("inlier_rmse", s.rmse)?;
+    let err = py.get_type::<ConvergenceError>().call((s.reason,), Some(&kwargs))?;
     Ok(PyErr::from_value(err))
 }
 

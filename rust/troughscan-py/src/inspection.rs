@@ -41,12 +41,8 @@ fn region_code(r: Region) -> i8 {
 /// −1 / false where there is none.
 fn columns(hits: &[Option<ClosestHit>]) -> (Vec<f64>, Vec<i64>, Vec<i8>, Vec<bool>) {
     let n = hits.len();
-    let (mut d, mut t, mut f, mut b) = (
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-    );
+    let (mut d, mut t, mut f, mut b) =
+        (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
     for h in hits {
         match h {
             Some(h) => {
@@ -102,10 +98,7 @@ impl SurfaceIndex {
 
     /// (closest points (N,3), triangle (N,), signed distance (N,), feature (N,) int8, boundary (N,)).
     fn closest_points<'py>(
-        &self,
-        py: Python<'py>,
-        points: PyReadonlyArray2<f64>,
-        max_distance: f64,
+        &self, py: Python<'py>, points: PyReadonlyArray2<f64>, max_distance: f64,
     ) -> PyResult<(
         Bound<'py, PyArray2<f64>>,
         Bound<'py, PyArray1<i64>>,
@@ -132,12 +125,7 @@ impl SurfaceIndex {
         // Columns, converted in parallel by chunks.
         let parts: Vec<(Vec<f64>, (Vec<f64>, Vec<i64>, Vec<i8>, Vec<bool>))> = py.detach(|| {
             hits.par_chunks(1 << 16)
-                .map(|c| {
-                    (
-                        c.iter().flat_map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect(),
-                        columns(c),
-                    )
-                })
+                .map(|c| (c.iter().flat_map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect(), columns(c)))
                 .collect()
         });
         let (mut cp, mut d, mut t, mut f, mut b) = (
@@ -166,27 +154,13 @@ impl SurfaceIndex {
     /// Rigid best-fit of `cloud` (N,3, cloud frame) starting from `init` = T_reference_cloud.
     /// Returns a dict; Ctrl-C is honoured between iterations.
     fn best_fit<'py>(
-        &self,
-        py: Python<'py>,
-        cloud: PyReadonlyArray2<f64>,
-        init: PyReadonlyArray2<f64>,
-        gate: f64,
-        max_iterations: usize,
-        tolerance: f64,
-        exclude_boundary: bool,
-        min_eigenvalue_ratio: f64,
-        trim_sigma: f64,
+        &self, py: Python<'py>, cloud: PyReadonlyArray2<f64>, init: PyReadonlyArray2<f64>, gate: f64,
+        max_iterations: usize, tolerance: f64, exclude_boundary: bool, min_eigenvalue_ratio: f64, trim_sigma: f64,
     ) -> PyResult<Bound<'py, PyDict>> {
         let pts = rows3(&cloud, "cloud")?;
         let init = mat4(&init, "init")?;
-        let params = BestFitParams {
-            gate,
-            max_iterations,
-            tolerance,
-            exclude_boundary,
-            min_eigenvalue_ratio,
-            trim_sigma,
-        };
+        let params =
+            BestFitParams { gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma };
         let idx = &self.index;
         let mut fit = py.detach(|| BestFit::new(idx, &pts, init, params)).map_err(Error)?;
         drop(pts);
@@ -213,12 +187,8 @@ impl SurfaceIndex {
         out.set_item("history_exact", hist(&|h| h.exact as u8 as f64).into_pyarray(py))?;
         out.set_item("history_fixed", hist(&|h| h.fixed as f64).into_pyarray(py))?;
         let n = res.points.len();
-        let (mut d, mut tri, mut f, mut b) = (
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-        );
+        let (mut d, mut tri, mut f, mut b) =
+            (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
         for r in &res.points {
             d.push(r.signed_distance);
             if r.found() {

@@ -34,11 +34,9 @@ impl MeshIndex {
             let mut tri = [0u32; 3];
             for k in 0..3 {
                 if r[k] < 0 || r[k] > u32::MAX as i64 {
-                    return Err(Error(CoreError::invalid(
-                        "triangles",
-                        format!("triangle {i} has index {}", r[k]),
-                    ))
-                    .into());
+                    return Err(
+                        Error(CoreError::invalid("triangles", format!("triangle {i} has index {}", r[k]))).into()
+                    );
                 }
                 tri[k] = r[k] as u32;
             }
@@ -55,16 +53,8 @@ impl MeshIndex {
 
     /// (t, triangle, normal) of the nearest hit of each ray; inf / -1 / 0 on a miss.
     fn cast_rays<'py>(
-        &self,
-        py: Python<'py>,
-        origins: PyReadonlyArray2<f64>,
-        directions: PyReadonlyArray2<f64>,
-        t_max: f64,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<i64>>,
-        Bound<'py, PyArray2<f64>>,
-    )> {
+        &self, py: Python<'py>, origins: PyReadonlyArray2<f64>, directions: PyReadonlyArray2<f64>, t_max: f64,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray2<f64>>)> {
         let o = rows3(&origins, "origins")?;
         let d = rows3(&directions, "directions")?;
         if o.len() != d.len() {
@@ -104,35 +94,15 @@ impl MeshIndex {
 
     /// Cast a scanner grid: returns (t, triangle) as (rows, cols) arrays; inf / -1 on a miss.
     fn cast_grid<'py>(
-        &self,
-        py: Python<'py>,
-        origin: Vec<f64>,
-        r_world_scan: PyReadonlyArray2<f64>,
-        el_top: f64,
-        del: f64,
-        nrows: usize,
-        az0: f64,
-        daz: f64,
-        ncols: usize,
+        &self, py: Python<'py>, origin: Vec<f64>, r_world_scan: PyReadonlyArray2<f64>, el_top: f64, del: f64,
+        nrows: usize, az0: f64, daz: f64, ncols: usize,
     ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>)> {
         let origin = vec3(origin, "origin")?;
         let rot = mat3(&r_world_scan, "r_world_scan")?;
-        let spec = GridSpec {
-            el_top,
-            del,
-            nrows,
-            az0,
-            daz,
-            ncols,
-        };
-        let hits = py
-            .detach(|| cast_grid(&self.bvh.mesh, origin, &rot, &spec))
-            .map_err(Error)?;
+        let spec = GridSpec { el_top, del, nrows, az0, daz, ncols };
+        let hits = py.detach(|| cast_grid(&self.bvh.mesh, origin, &rot, &spec)).map_err(Error)?;
         let (t, triangle) = py.detach(|| hits.into_row_major());
-        let tri: Vec<i64> = triangle
-            .into_iter()
-            .map(|k| if k == NO_HIT { -1 } else { k as i64 })
-            .collect();
+        let tri: Vec<i64> = triangle.into_iter().map(|k| if k == NO_HIT { -1 } else { k as i64 }).collect();
         let t = shaped((nrows, ncols), t, "grid")?;
         let tri = shaped((nrows, ncols), tri, "grid")?;
         Ok((t.into_pyarray(py), tri.into_pyarray(py)))
@@ -140,38 +110,20 @@ impl MeshIndex {
 
     /// Simulate one scan: cast the grid and apply the scanner physics. Returns a dict of arrays.
     fn simulate_scan<'py>(
-        &self,
-        py: Python<'py>,
-        parts: PyReadonlyArray1<u8>,
-        materials: &Bound<'py, PyAny>,
-        origin: Vec<f64>,
-        r_world_scan: PyReadonlyArray2<f64>,
-        grid: (f64, f64, usize, f64, f64, usize),
-        model: &Bound<'py, PyDict>,
-        seed: u64,
-        scan_id: u64,
+        &self, py: Python<'py>, parts: PyReadonlyArray1<u8>, materials: &Bound<'py, PyAny>, origin: Vec<f64>,
+        r_world_scan: PyReadonlyArray2<f64>, grid: (f64, f64, usize, f64, f64, usize), model: &Bound<'py, PyDict>,
+        seed: u64, scan_id: u64,
     ) -> PyResult<Bound<'py, PyDict>> {
         let origin = vec3(origin, "origin")?;
         let rot = mat3(&r_world_scan, "r_world_scan")?;
-        let spec = GridSpec {
-            el_top: grid.0,
-            del: grid.1,
-            nrows: grid.2,
-            az0: grid.3,
-            daz: grid.4,
-            ncols: grid.5,
-        };
+        let spec = GridSpec { el_top: grid.0, del: grid.1, nrows: grid.2, az0: grid.3, daz: grid.4, ncols: grid.5 };
         let parts = slice1(&parts, "parts", "uint8")?.to_vec();
         let materials = parse_materials(materials)?;
         let model = parse_model(model)?;
         let sim = py
             .detach(|| {
                 let hits = cast_grid(&self.bvh.mesh, origin, &rot, &spec)?;
-                let scene = Scene {
-                    bvh: &self.bvh,
-                    parts: &parts,
-                    materials: &materials,
-                };
+                let scene = Scene { bvh: &self.bvh, parts: &parts, materials: &materials };
                 physics::simulate(&scene, &hits, &spec, origin, &rot, &model, seed, scan_id)
             })
             .map_err(Error)?;
@@ -207,9 +159,7 @@ fn get<'py, T: FromPyObjectOwned<'py>>(d: &Bound<'py, PyDict>, key: &'static str
 fn opt_dict<'py>(d: &Bound<'py, PyDict>, key: &'static str) -> PyResult<Option<Bound<'py, PyDict>>> {
     match d.get_item(key)? {
         Some(v) if !v.is_none() => {
-            Ok(Some(v.cast_into::<PyDict>().map_err(|_| {
-                Error(CoreError::invalid(key, "must be a dict or None"))
-            })?))
+            Ok(Some(v.cast_into::<PyDict>().map_err(|_| Error(CoreError::invalid(key, "must be a dict or None")))?))
         }
         _ => Ok(None),
     }
@@ -223,18 +173,12 @@ fn parse_materials(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Material>> {
             .cast_into::<PyDict>()
             .map_err(|_| Error(CoreError::invalid("materials", "expected a list of dicts")))?;
         let specular = match opt_dict(&d, "specular")? {
-            Some(s) => Some(Specular {
-                half_angle: get(&s, "half_angle")?,
-                bias: get(&s, "bias")?,
-                sigma: get(&s, "sigma")?,
-            }),
+            Some(s) => {
+                Some(Specular { half_angle: get(&s, "half_angle")?, bias: get(&s, "bias")?, sigma: get(&s, "sigma")? })
+            }
             None => None,
         };
-        out.push(Material {
-            reflectance: get(&d, "reflectance")?,
-            noise_factor: get(&d, "noise_factor")?,
-            specular,
-        });
+        out.push(Material { reflectance: get(&d, "reflectance")?, noise_factor: get(&d, "noise_factor")?, specular });
     }
     Ok(out)
 }

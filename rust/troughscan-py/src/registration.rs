@@ -22,21 +22,16 @@ use troughscan_core::CoreError;
 use crate::convert::{m6_array, points_array, rigid, rigid_array, rows3, shaped, slice1, vec3};
 use crate::errors::{Error, CHUNK};
 
-type Arrays<'py> = (
-    Bound<'py, PyArray2<f64>>,
-    Bound<'py, PyArray1<f64>>,
-    Bound<'py, PyArray1<f64>>,
-);
+type Arrays<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
 fn method(name: &str) -> Result<Method, Error> {
     match name {
         "point_to_plane" => Ok(Method::PointToPlane),
         "point_to_point" => Ok(Method::PointToPoint),
-        _ => Err(CoreError::invalid(
-            "method",
-            format!("expected 'point_to_plane' or 'point_to_point', got {name:?}"),
-        )
-        .into()),
+        _ => {
+            Err(CoreError::invalid("method", format!("expected 'point_to_plane' or 'point_to_point', got {name:?}"))
+                .into())
+        }
     }
 }
 
@@ -54,11 +49,10 @@ fn kernel(name: &str) -> Result<Kernel, Error> {
         "huber" => Ok(Kernel::Huber),
         "tukey" => Ok(Kernel::Tukey),
         "cauchy" => Ok(Kernel::Cauchy),
-        _ => Err(CoreError::invalid(
-            "kernel",
-            format!("expected 'tukey', 'huber', 'cauchy' or 'l2', got {name:?}"),
-        )
-        .into()),
+        _ => {
+            Err(CoreError::invalid("kernel", format!("expected 'tukey', 'huber', 'cauchy' or 'l2', got {name:?}"))
+                .into())
+        }
     }
 }
 
@@ -102,20 +96,14 @@ impl PyKdTree {
 
     /// (distances (N, k), indices (N, k)); inf / -1 beyond max_distance.
     fn query<'py>(
-        &self,
-        py: Python<'py>,
-        points: PyReadonlyArray2<f64>,
-        k: usize,
-        max_distance: f64,
+        &self, py: Python<'py>, points: PyReadonlyArray2<f64>, k: usize, max_distance: f64,
     ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>)> {
         let q = rows3(&points, "points")?;
         let n = q.len();
         let mut dist = Vec::with_capacity(n * k);
         let mut idx = Vec::with_capacity(n * k);
         for chunk in q.chunks(CHUNK.max(1)) {
-            let (d, i) = py
-                .detach(|| self.tree.query_many(chunk, k, max_distance))
-                .map_err(Error)?;
+            let (d, i) = py.detach(|| self.tree.query_many(chunk, k, max_distance)).map_err(Error)?;
             dist.extend(d);
             idx.extend(i);
             py.check_signals()?;
@@ -128,12 +116,7 @@ impl PyKdTree {
     /// PCA normals of the tree's own points (given again, in the same order) from k neighbours.
     #[pyo3(signature = (points, k, max_radius, viewpoint=None))]
     fn knn_normals<'py>(
-        &self,
-        py: Python<'py>,
-        points: PyReadonlyArray2<f64>,
-        k: usize,
-        max_radius: f64,
-        viewpoint: Option<Vec<f64>>,
+        &self, py: Python<'py>, points: PyReadonlyArray2<f64>, k: usize, max_radius: f64, viewpoint: Option<Vec<f64>>,
     ) -> PyResult<Arrays<'py>> {
         let p = rows3(&points, "points")?;
         if p.len() != self.tree.len() {
@@ -186,17 +169,9 @@ impl IcpTarget {
     /// target scan in its scanner frame, for projective association.
     #[pyo3(signature = (points, normals=None, offsets=None, grid=None, tree=None))]
     fn new(
-        py: Python<'_>,
-        points: PyReadonlyArray2<f64>,
-        normals: Option<PyReadonlyArray2<f64>>,
+        py: Python<'_>, points: PyReadonlyArray2<f64>, normals: Option<PyReadonlyArray2<f64>>,
         offsets: Option<PyReadonlyArray1<f64>>,
-        grid: Option<(
-            PyReadonlyArray1<i32>,
-            PyReadonlyArray1<i32>,
-            (usize, usize),
-            bool,
-            usize,
-        )>,
+        grid: Option<(PyReadonlyArray1<i32>, PyReadonlyArray1<i32>, (usize, usize), bool, usize)>,
         tree: Option<&PyKdTree>,
     ) -> PyResult<Self> {
         let p = rows3(&points, "points")?;
@@ -226,8 +201,7 @@ impl IcpTarget {
             None => target,
             Some((row, col, (nr, nc), wrap, half)) => {
                 let (r, c) = grid_slices(row, col)?;
-                py.detach(|| target.with_grid(r, c, *nr, *nc, *wrap, *half))
-                    .map_err(Error)?
+                py.detach(|| target.with_grid(r, c, *nr, *nc, *wrap, *half)).map_err(Error)?
             }
         };
         Ok(IcpTarget { target })
@@ -239,15 +213,8 @@ impl IcpTarget {
     #[staticmethod]
     #[pyo3(signature = (points, row, col, grid_shape, wrap, stride, normal_half, max_range_jump, window))]
     fn from_scan_grid<'py>(
-        py: Python<'py>,
-        points: PyReadonlyArray2<f64>,
-        row: PyReadonlyArray1<i32>,
-        col: PyReadonlyArray1<i32>,
-        grid_shape: (usize, usize),
-        wrap: Option<bool>,
-        stride: usize,
-        normal_half: usize,
-        max_range_jump: f64,
+        py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
+        grid_shape: (usize, usize), wrap: Option<bool>, stride: usize, normal_half: usize, max_range_jump: f64,
         window: usize,
     ) -> PyResult<(
         Self,
@@ -265,19 +232,8 @@ impl IcpTarget {
             .detach(|| Target::from_scan_grid(&p, r, c, nr, nc, wrap, stride, normal_half, max_range_jump, window))
             .map_err(Error)?;
         let index = Array1::from(sub.index.iter().map(|&i| i as i64).collect::<Vec<_>>()).into_pyarray(py);
-        let (rows, cols) = (
-            Array1::from(sub.rows).into_pyarray(py),
-            Array1::from(sub.cols).into_pyarray(py),
-        );
-        Ok((
-            IcpTarget { target },
-            index,
-            rows,
-            cols,
-            (sub.nrows, sub.ncols),
-            sub.wrap,
-            sub.num_finite,
-        ))
+        let (rows, cols) = (Array1::from(sub.rows).into_pyarray(py), Array1::from(sub.cols).into_pyarray(py));
+        Ok((IcpTarget { target }, index, rows, cols, (sub.nrows, sub.ncols), sub.wrap, sub.num_finite))
     }
 
     /// The target's points (target frame), in their original order (a copy).
@@ -287,22 +243,14 @@ impl IcpTarget {
 
     /// The normals (zero rows: none) and the local-plane offsets, in the points' order, or None.
     fn normals<'py>(
-        &self,
-        py: Python<'py>,
+        &self, py: Python<'py>,
     ) -> PyResult<Option<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)>> {
         let Some(n) = self.target.normals() else {
             return Ok(None);
         };
         let n = n.into_owned();
-        let o = self
-            .target
-            .offsets()
-            .map(|v| v.into_owned())
-            .unwrap_or_else(|| vec![0.0; n.len()]);
-        Ok(Some((
-            points_array(n)?.into_pyarray(py),
-            Array1::from(o).into_pyarray(py),
-        )))
+        let o = self.target.offsets().map(|v| v.into_owned()).unwrap_or_else(|| vec![0.0; n.len()]);
+        Ok(Some((points_array(n)?.into_pyarray(py), Array1::from(o).into_pyarray(py))))
     }
 
     fn center(&self) -> Vec<f64> {
@@ -311,16 +259,12 @@ impl IcpTarget {
 
     /// The target's KD-tree (built now when it was not yet).
     fn kdtree(&self, py: Python<'_>) -> PyKdTree {
-        PyKdTree {
-            tree: py.detach(|| self.target.tree()),
-        }
+        PyKdTree { tree: py.detach(|| self.target.tree()) }
     }
 
     /// (el_top, del, az0, daz) fitted to the target grid (rad), or None.
     fn grid_angles(&self) -> Option<(f64, f64, f64, f64)> {
-        self.target
-            .grid()
-            .map(|g| (g.angles.el_top, g.angles.del, g.angles.az0, g.angles.daz))
+        self.target.grid().map(|g| (g.angles.el_top, g.angles.del, g.angles.az0, g.angles.daz))
     }
 
     /// Run ICP; returns a dict (T_target_source, status, iterations, last system, rotation_center).
@@ -328,22 +272,10 @@ impl IcpTarget {
                         translation_eps, kernel, kernel_scale, min_correspondences, max_translation, max_rotation,
                         association="kdtree", coarse_stride=1))]
     fn icp<'py>(
-        &self,
-        py: Python<'py>,
-        source: PyReadonlyArray2<f64>,
-        init: PyReadonlyArray2<f64>,
-        method: &str,
-        max_correspondence_distance: f64,
-        max_iterations: usize,
-        rotation_eps: f64,
-        translation_eps: f64,
-        kernel: &str,
-        kernel_scale: Option<f64>,
-        min_correspondences: usize,
-        max_translation: f64,
-        max_rotation: f64,
-        association: &str,
-        coarse_stride: usize,
+        &self, py: Python<'py>, source: PyReadonlyArray2<f64>, init: PyReadonlyArray2<f64>, method: &str,
+        max_correspondence_distance: f64, max_iterations: usize, rotation_eps: f64, translation_eps: f64, kernel: &str,
+        kernel_scale: Option<f64>, min_correspondences: usize, max_translation: f64, max_rotation: f64,
+        association: &str, coarse_stride: usize,
     ) -> PyResult<Bound<'py, PyDict>> {
         let src = rows3(&source, "source")?;
         let init = rigid(&init, "init")?;
@@ -364,9 +296,7 @@ impl IcpTarget {
         if max_iterations == 0 {
             return Err(Error(CoreError::invalid("max_iterations", "must be >= 1")).into());
         }
-        let mut run = py
-            .detach(|| Icp::new(&src, &self.target, &init, params))
-            .map_err(Error)?;
+        let mut run = py.detach(|| Icp::new(&src, &self.target, &init, params)).map_err(Error)?;
         loop {
             let st = py.detach(|| run.step());
             py.check_signals()?;
@@ -387,37 +317,17 @@ impl IcpTarget {
     #[pyo3(signature = (source, T_target_source, method, max_correspondence_distance, kernel, kernel_scale=None,
                         association="kdtree"))]
     fn normal_equations<'py>(
-        &self,
-        py: Python<'py>,
-        source: PyReadonlyArray2<f64>,
-        T_target_source: PyReadonlyArray2<f64>,
-        method: &str,
-        max_correspondence_distance: f64,
-        kernel: &str,
-        kernel_scale: Option<f64>,
-        association: &str,
+        &self, py: Python<'py>, source: PyReadonlyArray2<f64>, T_target_source: PyReadonlyArray2<f64>, method: &str,
+        max_correspondence_distance: f64, kernel: &str, kernel_scale: Option<f64>, association: &str,
     ) -> PyResult<Bound<'py, PyDict>> {
         let src = rows3(&source, "source")?;
         let m = rigid(&T_target_source, "T_target_source")?;
-        let (meth, kern, assoc) = (
-            self::method(method)?,
-            self::kernel(kernel)?,
-            self::association(association)?,
-        );
+        let (meth, kern, assoc) = (self::method(method)?, self::kernel(kernel)?, self::association(association)?);
         if meth == Method::PointToPlane && !self.target.has_normals() {
             return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
         }
         let s = py.detach(|| {
-            icp::normal_equations(
-                &src,
-                &m,
-                &self.target,
-                meth,
-                max_correspondence_distance,
-                kern,
-                kernel_scale,
-                assoc,
-            )
+            icp::normal_equations(&src, &m, &self.target, meth, max_correspondence_distance, kern, kernel_scale, assoc)
         });
         system_dict(py, &s)
     }
@@ -426,18 +336,9 @@ impl IcpTarget {
     /// `source` under the transform.
     #[pyo3(signature = (source, T_target_source, method, max_distance, association="kdtree"))]
     fn residuals<'py>(
-        &self,
-        py: Python<'py>,
-        source: PyReadonlyArray2<f64>,
-        T_target_source: PyReadonlyArray2<f64>,
-        method: &str,
-        max_distance: f64,
-        association: &str,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<i64>>,
-        Bound<'py, PyArray1<f64>>,
-    )> {
+        &self, py: Python<'py>, source: PyReadonlyArray2<f64>, T_target_source: PyReadonlyArray2<f64>, method: &str,
+        max_distance: f64, association: &str,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<f64>>)> {
         let src = rows3(&source, "source")?;
         let m = rigid(&T_target_source, "T_target_source")?;
         let (meth, assoc) = (self::method(method)?, self::association(association)?);
@@ -445,11 +346,7 @@ impl IcpTarget {
             return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
         }
         let (r, i, d) = py.detach(|| icp::residuals(&src, &m, &self.target, meth, max_distance, assoc));
-        Ok((
-            Array1::from(r).into_pyarray(py),
-            Array1::from(i).into_pyarray(py),
-            Array1::from(d).into_pyarray(py),
-        ))
+        Ok((Array1::from(r).into_pyarray(py), Array1::from(i).into_pyarray(py), Array1::from(d).into_pyarray(py)))
     }
 }
 
@@ -461,17 +358,9 @@ impl IcpTarget {
 #[pyo3(signature = (points, row, col, grid_shape, wrap, sources, transforms, max_distance, search_half=1, normal_half=1,
                     max_range_jump=0.05))]
 fn grid_plane_residuals<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<f64>,
-    row: PyReadonlyArray1<i32>,
-    col: PyReadonlyArray1<i32>,
-    grid_shape: (usize, usize),
-    wrap: bool,
-    sources: Vec<PyReadonlyArray2<'py, f64>>,
-    transforms: Vec<PyReadonlyArray2<'py, f64>>,
-    max_distance: f64,
-    search_half: usize,
-    normal_half: usize,
+    py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
+    grid_shape: (usize, usize), wrap: bool, sources: Vec<PyReadonlyArray2<'py, f64>>,
+    transforms: Vec<PyReadonlyArray2<'py, f64>>, max_distance: f64, search_half: usize, normal_half: usize,
     max_range_jump: f64,
 ) -> PyResult<Vec<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)>> {
     let p = rows3(&points, "points")?;
@@ -479,18 +368,12 @@ fn grid_plane_residuals<'py>(
         return Err(Error(CoreError::invalid("transforms", "one transform per source")).into());
     }
     if !(max_distance > 0.0) || search_half > 8 || normal_half > 8 {
-        return Err(Error(CoreError::invalid(
-            "max_distance",
-            "must be > 0 (and the half windows <= 8)",
-        ))
-        .into());
+        return Err(Error(CoreError::invalid("max_distance", "must be > 0 (and the half windows <= 8)")).into());
     }
     let (r, c) = grid_slices(&row, &col)?;
     let (grid, angles) = py
         .detach(|| {
-            if p.par_iter()
-                .any(|q| !(q[0].is_finite() && q[1].is_finite() && q[2].is_finite()))
-            {
+            if p.par_iter().any(|q| !(q[0].is_finite() && q[1].is_finite() && q[2].is_finite())) {
                 return Err(CoreError::invalid("points", "contains NaN or inf"));
             }
             let g = ScanGrid::new(&p, r, c, grid_shape.0, grid_shape.1, wrap)?;
@@ -503,14 +386,7 @@ fn grid_plane_residuals<'py>(
         let src = rows3(s, "sources")?;
         let m = rigid(t, "transforms")?;
         let (r, d) = py.detach(|| {
-            grid.plane_residuals(
-                &angles,
-                &m.apply_many(&src),
-                search_half,
-                normal_half,
-                max_range_jump,
-                max_distance,
-            )
+            grid.plane_residuals(&angles, &m.apply_many(&src), search_half, normal_half, max_range_jump, max_distance)
         });
         out.push((Array1::from(r).into_pyarray(py), Array1::from(d).into_pyarray(py)));
         py.check_signals()?;
@@ -519,32 +395,30 @@ fn grid_plane_residuals<'py>(
 }
 
 fn grid_slices<'a>(
-    row: &'a PyReadonlyArray1<'a, i32>,
-    col: &'a PyReadonlyArray1<'a, i32>,
+    row: &'a PyReadonlyArray1<'a, i32>, col: &'a PyReadonlyArray1<'a, i32>,
 ) -> Result<(&'a [i32], &'a [i32]), Error> {
     Ok((slice1(row, "row", "int32")?, slice1(col, "col", "int32")?))
+}
+
+/// `f` of the scan grid of `points` (GIL released).
+fn on_scan_grid<T: Send>(
+    py: Python<'_>, (points, row, col): (PyReadonlyArray2<f64>, PyReadonlyArray1<i32>, PyReadonlyArray1<i32>),
+    grid_shape: (usize, usize), wrap: bool, f: impl FnOnce(&ScanGrid) -> T + Send,
+) -> PyResult<T> {
+    let p = rows3(&points, "points")?;
+    let (r, c) = grid_slices(&row, &col)?;
+    let out = py.detach(|| ScanGrid::new(&p, r, c, grid_shape.0, grid_shape.1, wrap).map(|g| f(&g)));
+    Ok(out.map_err(Error)?)
 }
 
 /// Normals from the scan's row/column grid window, facing the scanner: (normals, variation, offset).
 #[pyfunction]
 #[pyo3(signature = (points, row, col, grid_shape, half_window, max_range_jump, wrap))]
 fn grid_normals<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<f64>,
-    row: PyReadonlyArray1<i32>,
-    col: PyReadonlyArray1<i32>,
-    grid_shape: (usize, usize),
-    half_window: usize,
-    max_range_jump: f64,
-    wrap: bool,
+    py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
+    grid_shape: (usize, usize), half_window: usize, max_range_jump: f64, wrap: bool,
 ) -> PyResult<Arrays<'py>> {
-    let p = rows3(&points, "points")?;
-    let (r, c) = grid_slices(&row, &col)?;
-    let n = py
-        .detach(|| {
-            ScanGrid::new(&p, r, c, grid_shape.0, grid_shape.1, wrap).map(|g| g.normals(half_window, max_range_jump))
-        })
-        .map_err(Error)?;
+    let n = on_scan_grid(py, (points, row, col), grid_shape, wrap, |g| g.normals(half_window, max_range_jump))?;
     normals_out(py, n)
 }
 
@@ -552,32 +426,17 @@ fn grid_normals<'py>(
 #[pyfunction]
 #[pyo3(signature = (points, row, col, grid_shape, half_window, max_range_jump, wrap))]
 fn grid_lowpass<'py>(
-    py: Python<'py>,
-    points: PyReadonlyArray2<f64>,
-    row: PyReadonlyArray1<i32>,
-    col: PyReadonlyArray1<i32>,
-    grid_shape: (usize, usize),
-    half_window: usize,
-    max_range_jump: f64,
-    wrap: bool,
+    py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
+    grid_shape: (usize, usize), half_window: usize, max_range_jump: f64, wrap: bool,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let p = rows3(&points, "points")?;
-    let (r, c) = grid_slices(&row, &col)?;
-    let f = py
-        .detach(|| {
-            ScanGrid::new(&p, r, c, grid_shape.0, grid_shape.1, wrap).map(|g| g.lowpass(half_window, max_range_jump))
-        })
-        .map_err(Error)?;
+    let f = on_scan_grid(py, (points, row, col), grid_shape, wrap, |g| g.lowpass(half_window, max_range_jump))?;
     Ok(points_array(f)?.into_pyarray(py))
 }
 
 /// Kabsch / Umeyama: (T_target_source 4x4, scale).
 #[pyfunction]
 fn align_point_pairs<'py>(
-    py: Python<'py>,
-    source_points: PyReadonlyArray2<f64>,
-    target_points: PyReadonlyArray2<f64>,
-    with_scale: bool,
+    py: Python<'py>, source_points: PyReadonlyArray2<f64>, target_points: PyReadonlyArray2<f64>, with_scale: bool,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, f64)> {
     let s = rows3(&source_points, "source_points")?;
     let t = rows3(&target_points, "target_points")?;

@@ -11,9 +11,7 @@ use crate::convert::{points_array, rigid, rows3, vec3};
 /// `T_to_from` (4×4, finite) applied to (N, 3) points: `R p + t`.
 #[pyfunction]
 fn apply_transform<'py>(
-    py: Python<'py>,
-    T_to_from: PyReadonlyArray2<f64>,
-    points: PyReadonlyArray2<f64>,
+    py: Python<'py>, T_to_from: PyReadonlyArray2<f64>, points: PyReadonlyArray2<f64>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let m = rigid(&T_to_from, "T_to_from")?;
     let p = rows3(&points, "points")?;
@@ -24,11 +22,7 @@ fn apply_transform<'py>(
 /// Whether each point mapped by `T_to_from` lies in the box `lo ≤ p ≤ hi` (false for NaN).
 #[pyfunction]
 fn transformed_in_box<'py>(
-    py: Python<'py>,
-    T_to_from: PyReadonlyArray2<f64>,
-    points: PyReadonlyArray2<f64>,
-    lo: Vec<f64>,
-    hi: Vec<f64>,
+    py: Python<'py>, T_to_from: PyReadonlyArray2<f64>, points: PyReadonlyArray2<f64>, lo: Vec<f64>, hi: Vec<f64>,
 ) -> PyResult<Bound<'py, PyArray1<bool>>> {
     let m = rigid(&T_to_from, "T_to_from")?;
     let p = rows3(&points, "points")?;
@@ -41,11 +35,8 @@ fn transformed_in_box<'py>(
 #[pyfunction]
 fn finite_rows<'py>(py: Python<'py>, points: PyReadonlyArray2<f64>) -> PyResult<Bound<'py, PyArray1<bool>>> {
     let p = rows3(&points, "points")?;
-    let out: Vec<bool> = py.detach(|| {
-        p.par_iter()
-            .map(|q| q[0].is_finite() && q[1].is_finite() && q[2].is_finite())
-            .collect()
-    });
+    let out: Vec<bool> =
+        py.detach(|| p.par_iter().map(|q| q[0].is_finite() && q[1].is_finite() && q[2].is_finite()).collect());
     Ok(Array1::from(out).into_pyarray(py))
 }
 

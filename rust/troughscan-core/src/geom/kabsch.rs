@@ -15,10 +15,7 @@ pub fn align_point_pairs(source: &[V3], target: &[V3], with_scale: bool) -> Resu
         ));
     }
     if source.len() < 3 {
-        return Err(CoreError::invalid(
-            "source_points",
-            format!("need at least 3 pairs, got {}", source.len()),
-        ));
+        return Err(CoreError::invalid("source_points", format!("need at least 3 pairs, got {}", source.len())));
     }
     let (cs, ct) = (mean(source), mean(target));
     let mut cov = nalgebra::Matrix3::<f64>::zeros();
@@ -51,11 +48,7 @@ pub fn align_point_pairs(source: &[V3], target: &[V3], with_scale: bool) -> Resu
     let d = if (u * vt).determinant() < 0.0 { -1.0 } else { 1.0 };
     let s_mat = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, 1.0, d));
     let rm = u * s_mat * vt;
-    let scale = if with_scale {
-        (sv[0] + sv[1] + d * sv[2]) / var_s
-    } else {
-        1.0
-    };
+    let scale = if with_scale { (sv[0] + sv[1] + d * sv[2]) / var_s } else { 1.0 };
     let r: M3 = [
         [rm[(0, 0)], rm[(0, 1)], rm[(0, 2)]],
         [rm[(1, 0)], rm[(1, 1)], rm[(1, 2)]],
@@ -75,15 +68,7 @@ mod tests {
 
     fn cloud(n: u64, seed: u64) -> Vec<V3> {
         let rng = Counter::new(seed, 0);
-        (0..n)
-            .map(|i| {
-                [
-                    2.0 * rng.uniform(i, 0),
-                    2.0 * rng.uniform(i, 1),
-                    2.0 * rng.uniform(i, 2),
-                ]
-            })
-            .collect()
+        (0..n).map(|i| [2.0 * rng.uniform(i, 0), 2.0 * rng.uniform(i, 1), 2.0 * rng.uniform(i, 2)]).collect()
     }
 
     #[test]

@@ -25,13 +25,7 @@ pub struct Lsq6 {
 }
 
 impl Lsq6 {
-    pub const ZERO: Lsq6 = Lsq6 {
-        h: [[0.0; 6]; 6],
-        g: [0.0; 6],
-        count: 0,
-        sum_r2: 0.0,
-        sum_r: 0.0,
-    };
+    pub const ZERO: Lsq6 = Lsq6 { h: [[0.0; 6]; 6], g: [0.0; 6], count: 0, sum_r2: 0.0, sum_r: 0.0 };
 
     /// Count residual `r` in the statistics.
     #[inline(always)]

@@ -35,11 +35,7 @@ pub fn dot(a: V3, b: V3) -> f64 {
 }
 #[inline(always)]
 pub fn cross(a: V3, b: V3) -> V3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 #[inline(always)]
 pub fn norm(a: V3) -> f64 {
@@ -72,11 +68,7 @@ pub fn mat_t_vec(r: &M3, v: V3) -> V3 {
 }
 
 pub fn transpose(r: &M3) -> M3 {
-    [
-        [r[0][0], r[1][0], r[2][0]],
-        [r[0][1], r[1][1], r[2][1]],
-        [r[0][2], r[1][2], r[2][2]],
-    ]
+    [[r[0][0], r[1][0], r[2][0]], [r[0][1], r[1][1], r[2][1]], [r[0][2], r[1][2], r[2][2]]]
 }
 
 /// Mean of `points` (at least one), summed in order relative to the first point so that site

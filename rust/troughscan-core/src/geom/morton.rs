@@ -17,11 +17,7 @@ pub fn morton_order(points: &[V3]) -> Vec<u32> {
         }
     }
     let ext = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f64, f64::max);
-    let s = if ext > 0.0 {
-        ((1u64 << 21) - 1) as f64 / ext
-    } else {
-        0.0
-    };
+    let s = if ext > 0.0 { ((1u64 << 21) - 1) as f64 / ext } else { 0.0 };
     let mut keyed: Vec<(u64, u32)> = points
         .par_iter()
         .enumerate()

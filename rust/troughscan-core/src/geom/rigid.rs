@@ -20,10 +20,7 @@ pub struct Rigid {
 }
 
 impl Rigid {
-    pub const IDENTITY: Rigid = Rigid {
-        r: IDENTITY3,
-        t: [0.0; 3],
-    };
+    pub const IDENTITY: Rigid = Rigid { r: IDENTITY3, t: [0.0; 3] };
 
     /// The rotation `r` alone.
     pub fn rotation(r: M3) -> Rigid {
@@ -33,10 +30,7 @@ impl Rigid {
     /// The inverse transform `x = Rᵀ (y − t)`.
     pub fn inverse(&self) -> Rigid {
         let r = transpose(&self.r);
-        Rigid {
-            r,
-            t: sub([0.0; 3], mat_vec(&r, self.t)),
-        }
+        Rigid { r, t: sub([0.0; 3], mat_vec(&r, self.t)) }
     }
 
     #[inline(always)]
@@ -79,20 +73,13 @@ impl Rigid {
                 *v = (0..3).map(|k| self.r[i][k] * other.r[k][j]).sum();
             }
         }
-        Rigid {
-            r,
-            t: self.apply(other.t),
-        }
+        Rigid { r, t: self.apply(other.t) }
     }
 
     /// From a 4×4 homogeneous matrix (row-major).
     pub fn from_m4(m: &[[f64; 4]; 4]) -> Rigid {
         Rigid {
-            r: [
-                [m[0][0], m[0][1], m[0][2]],
-                [m[1][0], m[1][1], m[1][2]],
-                [m[2][0], m[2][1], m[2][2]],
-            ],
+            r: [[m[0][0], m[0][1], m[0][2]], [m[1][0], m[1][1], m[1][2]], [m[2][0], m[2][1], m[2][2]]],
             t: [m[0][3], m[1][3], m[2][3]],
         }
     }
@@ -124,10 +111,7 @@ impl Rigid {
                 r[i][j] = if i == j { 1.0 } else { 0.0 } + a * k[i][j] + b * kk;
             }
         }
-        Rigid {
-            r,
-            t: [delta[3], delta[4], delta[5]],
-        }
+        Rigid { r, t: [delta[3], delta[4], delta[5]] }
     }
 
     /// Rotation angle (rad).
@@ -147,21 +131,9 @@ pub fn rodrigues(w: V3) -> M3 {
     let (s, c) = th.sin_cos();
     let v = 1.0 - c;
     [
-        [
-            c + k[0] * k[0] * v,
-            k[0] * k[1] * v - k[2] * s,
-            k[0] * k[2] * v + k[1] * s,
-        ],
-        [
-            k[1] * k[0] * v + k[2] * s,
-            c + k[1] * k[1] * v,
-            k[1] * k[2] * v - k[0] * s,
-        ],
-        [
-            k[2] * k[0] * v - k[1] * s,
-            k[2] * k[1] * v + k[0] * s,
-            c + k[2] * k[2] * v,
-        ],
+        [c + k[0] * k[0] * v, k[0] * k[1] * v - k[2] * s, k[0] * k[2] * v + k[1] * s],
+        [k[1] * k[0] * v + k[2] * s, c + k[1] * k[1] * v, k[1] * k[2] * v - k[0] * s],
+        [k[2] * k[0] * v - k[1] * s, k[2] * k[1] * v + k[0] * s, c + k[2] * k[2] * v],
     ]
 }
 

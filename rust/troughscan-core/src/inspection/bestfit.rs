@@ -37,7 +37,7 @@
 
 use rayon::prelude::*;
 
-use crate::error::CoreError;
+use crate::error::{CoreError, Stopped};
 use crate::geom::lsq::Lsq6;
 use crate::geom::morton::morton_order;
 use crate::geom::rigid::{orthonormalise, rodrigues};
@@ -162,12 +162,8 @@ pub struct PointResult {
 }
 
 impl PointResult {
-    pub const NONE: PointResult = PointResult {
-        signed_distance: f64::NAN,
-        triangle: u32::MAX,
-        region: 0,
-        boundary: false,
-    };
+    pub const NONE: PointResult =
+        PointResult { signed_distance: f64::NAN, triangle: u32::MAX, region: 0, boundary: false };
     fn of(hit: &Option<ClosestHit>) -> Self {
         match hit {
             Some(h) => PointResult {
@@ -202,12 +198,10 @@ pub struct BestFitResult {
 }
 
 impl<'a> BestFit<'a> {
-    /// Start from `init` = `T_reference_cloud` (4×4, rigid).
+    /// Start from `init` = `T_reference_cloud` (4×4, rigid). (One function: the checks of the
+    /// input, then the parametrisation's centre and scale in two fixed-chunk passes.)
     pub fn new(
-        index: &'a ClosestIndex,
-        cloud: &[V3],
-        init: [[f64; 4]; 4],
-        params: BestFitParams,
+        index: &'a ClosestIndex, cloud: &[V3], init: [[f64; 4]; 4], params: BestFitParams,
     ) -> Result<Self, CoreError> {
         if cloud.is_empty() {
             return Err(CoreError::invalid("cloud", "is empty"));
@@ -359,11 +353,7 @@ impl<'a> BestFit<'a> {
     /// cloud out of the gate), with the iterations run and the last iteration's fitness and RMS.
     fn lost_every_point(&self) -> CoreError {
         let gate = self.params.gate;
-        let away = if self.params.exclude_boundary {
-            " away from its open boundary"
-        } else {
-            ""
-        };
+        let away = if self.params.exclude_boundary { " away from its open boundary" } else { "" };
         let advice = "(check the initial alignment `init`, the gate and the units)";
         let Some(last) = self.history.last() else {
             return CoreError::invalid(
@@ -371,14 +361,14 @@ impl<'a> BestFit<'a> {
                 format!("no point of the cloud lies within the gate of {gate} m of the reference{away} {advice}"),
             );
         };
-        CoreError::Diverged {
+        CoreError::Diverged(Stopped {
             iterations: self.history.len(),
             fitness: last.inliers as f64 / self.points.len() as f64,
             rmse: last.rms,
             reason: format!(
                 "best-fit diverged: no point any more lies within the gate of {gate} m of the reference{away} {advice}"
             ),
-        }
+        })
     }
 
     /// Pair every point, update its hint, and sum the normal equations.
@@ -475,9 +465,7 @@ impl<'a> BestFit<'a> {
             }
             acc += c;
         }
-        (self.params.trim_sigma * 1.4826 * median)
-            .max(MIN_TRIM)
-            .min(self.params.gate)
+        (self.params.trim_sigma * 1.4826 * median).max(MIN_TRIM).min(self.params.gate)
     }
 
     /// The exact closest triangle of `q` found from hint `h` by the surface walk, the walked
@@ -510,10 +498,7 @@ impl<'a> BestFit<'a> {
         let rot = dr.compose(&Rigid::rotation(self.pose.r)).r;
         // q' = dR (q − c0) + c0 + t with q = R p + T  ⇒  T' = dR (T − c0) + c0 + t.
         let rd = dr.rotate(sub(self.pose.t, self.c0));
-        self.pose = Rigid {
-            r: orthonormalise(rot),
-            t: add(add(rd, self.c0), t),
-        };
+        self.pose = Rigid { r: orthonormalise(rot), t: add(add(rd, self.c0), t) };
     }
 
     /// Run to the end (no interruption checks: the binding drives [`Self::iterate`] itself).
@@ -538,9 +523,7 @@ impl<'a> BestFit<'a> {
                 .flat_map_iter(|(pts, hints)| {
                     let mut prev = u32::MAX;
                     pts.iter().zip(hints).map(move |(&p, &h)| {
-                        let r = this
-                            .index
-                            .closest(this.apply(p), gate, if h != u32::MAX { h } else { prev });
+                        let r = this.index.closest(this.apply(p), gate, if h != u32::MAX { h } else { prev });
                         if let Some(hit) = &r {
                             prev = hit.triangle;
                         }
@@ -585,80 +568,5 @@ fn gradient(index: &ClosestIndex, hit: &ClosestHit, q: V3) -> V3 {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::mesh::Mesh;
-    use crate::scanner::rng::Counter;
-
-    /// A parabolic trough x = y²/(4f) (f = 1.71 m), 4 m long, open: sliding along z is free.
-    fn trough() -> Mesh {
-        crate::mesh::trough_shell(300, 40, -2.0, 2.0) // chordal error 0.014 mm
-    }
-
-    fn sample(n: u64, seed: u64) -> Vec<V3> {
-        let rng = Counter::new(seed, 0);
-        (0..n)
-            .map(|k| {
-                let y = -2.8 + 5.6 * rng.uniform(k, 0);
-                let z = -1.9 + 3.8 * rng.uniform(k, 1);
-                [y * y / (4.0 * 1.71) + 0.001 * rng.normal(k, 2), y, z]
-            })
-            .collect()
-    }
-
-    #[test]
-    fn undoes_a_rigid_offset_and_holds_the_free_slide_fixed() {
-        let idx = ClosestIndex::from_mesh(trough()).unwrap();
-        let truth = sample(20000, 4);
-        // Move the cloud: rotate 0.3° about x and y, shift by (2, -3, 0) cm.
-        let th = 0.3f64.to_radians();
-        let r = Rigid {
-            r: rodrigues([th, th, 0.0]),
-            t: [0.02, -0.03, 0.0],
-        };
-        let cloud: Vec<V3> = truth.iter().map(|&p| r.apply(p)).collect();
-        let eye = [
-            [1.0, 0.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0, 0.0],
-            [0.0, 0.0, 1.0, 0.0],
-            [0.0, 0.0, 0.0, 1.0],
-        ];
-        let fit = BestFit::new(&idx, &cloud, eye, BestFitParams::default()).unwrap();
-        let res = fit.run().unwrap();
-        assert!(res.converged);
-        // Sliding along z is free on an open cylinder: it must be reported and held fixed.
-        assert_eq!(res.fixed_directions.len(), 1);
-        assert!(res.fixed_directions[0][5].abs() > 0.99);
-        let t = res.transform;
-        for (p, q) in cloud.iter().zip(&truth) {
-            let m = [0, 1, 2].map(|i| t[i][0] * p[0] + t[i][1] * p[1] + t[i][2] * p[2] + t[i][3]);
-            // x and y are recovered; z may slide by the (fixed) amount it started with, 0 here
-            // up to the rotation's z component.
-            assert!(
-                (m[0] - q[0]).abs() < 2e-4 && (m[1] - q[1]).abs() < 2e-4,
-                "{m:?} vs {q:?}"
-            );
-        }
-    }
-
-    #[test]
-    fn no_point_within_the_gate_is_an_error() {
-        let idx = ClosestIndex::from_mesh(trough()).unwrap();
-        let cloud: Vec<V3> = sample(100, 1).into_iter().map(|p| add(p, [5.0, 0.0, 0.0])).collect();
-        let eye = [
-            [1.0, 0.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0, 0.0],
-            [0.0, 0.0, 1.0, 0.0],
-            [0.0, 0.0, 0.0, 1.0],
-        ];
-        let err = BestFit::new(&idx, &cloud, eye, BestFitParams::default())
-            .unwrap()
-            .run()
-            .err()
-            .unwrap();
-        assert!(
-            matches!(&err, CoreError::InvalidInput { arg: "cloud", msg } if msg.contains("gate")),
-            "{err:?}"
-        );
-    }
-}
+#[path = "bestfit_tests.rs"]
+mod tests;

@@ -45,10 +45,7 @@ struct Aabb {
 }
 
 impl Aabb {
-    const EMPTY: Aabb = Aabb {
-        min: [f64::INFINITY; 3],
-        max: [f64::NEG_INFINITY; 3],
-    };
+    const EMPTY: Aabb = Aabb { min: [f64::INFINITY; 3], max: [f64::NEG_INFINITY; 3] };
     #[inline]
     fn grow(&mut self, p: V3) {
         for (k, &v) in p.iter().enumerate() {
@@ -65,11 +62,7 @@ impl Aabb {
     }
     #[inline]
     fn area(&self) -> f64 {
-        let d = [
-            self.max[0] - self.min[0],
-            self.max[1] - self.min[1],
-            self.max[2] - self.min[2],
-        ];
+        let d = [self.max[0] - self.min[0], self.max[1] - self.min[1], self.max[2] - self.min[2]];
         if d[0] < 0.0 {
             return 0.0;
         }
@@ -96,13 +89,7 @@ impl Bvh {
             .collect();
         let centroids: Vec<V3> = boxes
             .iter()
-            .map(|b| {
-                [
-                    0.5 * (b.min[0] + b.max[0]),
-                    0.5 * (b.min[1] + b.max[1]),
-                    0.5 * (b.min[2] + b.max[2]),
-                ]
-            })
+            .map(|b| [0.5 * (b.min[0] + b.max[0]), 0.5 * (b.min[1] + b.max[1]), 0.5 * (b.min[2] + b.max[2])])
             .collect();
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut nodes: Vec<Node> = Vec::with_capacity(2 * n / LEAF_SIZE + 1);
@@ -174,12 +161,7 @@ impl Bvh {
 
     /// Cast many rays in parallel. `origins` and `dirs` have equal length.
     pub fn cast_many(&self, origins: &[V3], dirs: &[V3], t_max: f64) -> Vec<Option<Hit>> {
-        origins
-            .par_iter()
-            .zip(dirs.par_iter())
-            .with_min_len(1024)
-            .map(|(&o, &d)| self.cast(o, d, 0.0, t_max))
-            .collect()
+        origins.par_iter().zip(dirs.par_iter()).with_min_len(1024).map(|(&o, &d)| self.cast(o, d, 0.0, t_max)).collect()
     }
 }
 
@@ -210,6 +192,8 @@ fn slab(node: &Node, o: V3, inv: V3, t_far: f64) -> Option<f64> {
     }
 }
 
+/// One node of the binned-SAH build and, recursively, its children. (One function: the
+/// binning, the cost sweep and the partition share the node's bounds and bins.)
 fn build_node(boxes: &[Aabb], cent: &[V3], order: &mut [u32], lo: usize, hi: usize, nodes: &mut Vec<Node>) -> usize {
     let mut bb = Aabb::EMPTY;
     let mut cb = Aabb::EMPTY;
@@ -218,12 +202,7 @@ fn build_node(boxes: &[Aabb], cent: &[V3], order: &mut [u32], lo: usize, hi: usi
         cb.grow(cent[i as usize]);
     }
     let me = nodes.len();
-    nodes.push(Node {
-        bmin: bb.min,
-        bmax: bb.max,
-        first_or_right: lo as u32,
-        count: (hi - lo) as u32,
-    });
+    nodes.push(Node { bmin: bb.min, bmax: bb.max, first_or_right: lo as u32, count: (hi - lo) as u32 });
     let n = hi - lo;
     if n <= LEAF_SIZE {
         return me;
@@ -335,11 +314,7 @@ mod tests {
         let bvh = Bvh::build(grid_mesh(16)).unwrap();
         let rng = crate::scanner::rng::Counter::new(3, 0);
         for k in 0..2000u64 {
-            let o = [
-                rng.uniform(k, 0) * 2.0 - 0.5,
-                rng.uniform(k, 1) * 2.0 - 0.5,
-                1.0 + rng.uniform(k, 2),
-            ];
+            let o = [rng.uniform(k, 0) * 2.0 - 0.5, rng.uniform(k, 1) * 2.0 - 0.5, 1.0 + rng.uniform(k, 2)];
             let d = [rng.normal(k, 2), rng.normal(k, 3), -1.0];
             let got = bvh.cast(o, d, 0.0, f64::INFINITY);
             let mut best: Option<Hit> = None;
@@ -347,10 +322,7 @@ mod tests {
                 let [a, b, c] = bvh.mesh.corners(tri);
                 if let Some(t) = ray_triangle(o, d, a, b, c, 0.0, f64::INFINITY) {
                     if best.is_none_or(|h| t < h.t || (t == h.t && (tri as u32) < h.triangle)) {
-                        best = Some(Hit {
-                            t,
-                            triangle: tri as u32,
-                        });
+                        best = Some(Hit { t, triangle: tri as u32 });
                     }
                 }
             }

@@ -27,8 +27,9 @@ use rayon::prelude::*;
 use crate::error::CoreError;
 use crate::geom::morton::morton_order;
 use crate::geom::{add, cross, dot, norm, scale, sub, V3};
-use crate::mesh::bvh::{Bvh, Node};
+use crate::mesh::bvh::Bvh;
 use crate::mesh::topology::{Topology, NO_NEIGHBOR};
+use crate::mesh::wide::{depth, widen, Wide, W};
 use crate::mesh::Mesh;
 
 /// Where on its triangle a closest point fell.
@@ -99,13 +100,7 @@ pub(crate) struct Near {
 }
 
 impl Near {
-    const NONE: Near = Near {
-        d2: f64::INFINITY,
-        id: u32::MAX,
-        region: 0,
-        v: 0.0,
-        w: 0.0,
-    };
+    const NONE: Near = Near { d2: f64::INFINITY, id: u32::MAX, region: 0, v: 0.0, w: 0.0 };
     #[inline(always)]
     pub(crate) fn better(&self, o: &Near) -> bool {
         self.d2 < o.d2 || (self.d2 == o.d2 && self.id < o.id)
@@ -154,17 +149,7 @@ impl ClosestIndex {
                 let nn = cross(ab, ac);
                 let l = norm(nn);
                 let n = if usable { scale(nn, 1.0 / l) } else { [0.0; 3] };
-                Tri {
-                    a,
-                    ab,
-                    ac,
-                    n,
-                    aa: dot(ab, ab),
-                    bc: dot(ab, ac),
-                    cc: dot(ac, ac),
-                    id,
-                    usable,
-                }
+                Tri { a, ab, ac, n, aa: dot(ab, ab), bc: dot(ab, ac), cc: dot(ac, ac), id, usable }
             })
             .collect();
         let mut slot = vec![0u32; nt];
@@ -220,11 +205,7 @@ impl ClosestIndex {
                 vn[tri[k] as usize] = add(vn[tri[k] as usize], scale(n, angle));
                 let o = self.topology.neighbor[t][k];
                 // Both faces at an edge subtend π there: equal weights.
-                en_t[k] = if o == NO_NEIGHBOR {
-                    n
-                } else {
-                    add(n, self.triangle_normal(o))
-                };
+                en_t[k] = if o == NO_NEIGHBOR { n } else { add(n, self.triangle_normal(o)) };
             }
         }
         let unit = |v: V3| {
@@ -371,27 +352,15 @@ impl ClosestIndex {
                 let d = c.d2.sqrt();
                 let (pn, boundary) = if r <= 3 {
                     let k = (r - 1) as usize;
-                    (
-                        self.edge_normal[c.id as usize][k],
-                        self.topology.boundary_edges[c.id as usize] >> k & 1 == 1,
-                    )
+                    (self.edge_normal[c.id as usize][k], self.topology.boundary_edges[c.id as usize] >> k & 1 == 1)
                 } else {
                     let v = self.mesh.triangles[c.id as usize][(r - 4) as usize];
-                    (
-                        self.vertex_normal[v as usize],
-                        self.topology.boundary_vertex[v as usize],
-                    )
+                    (self.vertex_normal[v as usize], self.topology.boundary_vertex[v as usize])
                 };
                 (if dot(sub(p, point), pn) < 0.0 { -d } else { d }, boundary)
             }
         };
-        ClosestHit {
-            point,
-            triangle: c.id,
-            region: c.region,
-            signed_distance,
-            boundary,
-        }
+        ClosestHit { point, triangle: c.id, region: c.region, signed_distance, boundary }
     }
 
     /// Descend the surface from triangle `start` to a strictly better triangle while there is one:
@@ -462,9 +431,7 @@ impl ClosestIndex {
                 }
                 let mut d2 = 0.0;
                 for a in 0..3 {
-                    let e = (node.lo[a][k] as f64 - hi[a])
-                        .max(lo[a] - node.hi[a][k] as f64)
-                        .max(0.0);
+                    let e = (node.lo[a][k] as f64 - hi[a]).max(lo[a] - node.hi[a][k] as f64).max(0.0);
                     d2 += e * e;
                 }
                 if d2 > r2 {
@@ -532,11 +499,7 @@ impl ClosestIndex {
                         }
                     }
                 }
-                cand.into_iter()
-                    .zip(seen)
-                    .filter(|&(_, s)| !s)
-                    .map(|(c, _)| c)
-                    .collect()
+                cand.into_iter().zip(seen).filter(|&(_, s)| !s).map(|(c, _)| c).collect()
             })
             .collect();
         let mut start = Vec::with_capacity(nt + 1);
@@ -588,56 +551,6 @@ impl ClosestIndex {
     }
 }
 
-/// Children per node of the query hierarchy.
-const W: usize = 4;
-
-/// A node of the query hierarchy holding the boxes of its (up to four) children, coordinates
-/// stored per axis so the four box distances vectorise. The boxes are f32, rounded outward so
-/// that each contains the float64 box: pruning stays conservative. A child is a leaf when its
-/// `count` is non-zero (`child` is then its first slot in `tris`), else an index into the node
-/// array; an unused child has an empty box (lo = +inf, hi = −inf).
-#[derive(Clone, Copy, Debug)]
-#[repr(C, align(64))]
-struct Wide {
-    lo: [[f32; W]; 3],
-    hi: [[f32; W]; 3],
-    child: [u32; W],
-    count: [u32; W],
-}
-
-impl Wide {
-    const EMPTY: Wide = Wide {
-        lo: [[f32::INFINITY; W]; 3],
-        hi: [[f32::NEG_INFINITY; W]; 3],
-        child: [0; W],
-        count: [0; W],
-    };
-
-    /// Squared distances from `p` to the children's boxes (0 inside; inf for an unused child).
-    #[inline(always)]
-    fn box_d2(&self, p: V3) -> [f64; W] {
-        let mut d2 = [0.0; W];
-        for (a, &pa) in p.iter().enumerate() {
-            for (k, d) in d2.iter_mut().enumerate() {
-                let e = (self.lo[a][k] as f64 - pa).max(pa - self.hi[a][k] as f64).max(0.0);
-                *d += e * e;
-            }
-        }
-        d2
-    }
-
-    fn used(&self, k: usize) -> bool {
-        self.hi[0][k] >= self.lo[0][k]
-    }
-
-    fn set_box(&mut self, k: usize, n: &Node) {
-        for a in 0..3 {
-            self.lo[a][k] = f32_down(n.bmin[a]);
-            self.hi[a][k] = f32_up(n.bmax[a]);
-        }
-    }
-}
-
 /// Bounding box of a prepared triangle.
 #[inline]
 fn tri_box(t: &Tri) -> (V3, V3) {
@@ -645,82 +558,6 @@ fn tri_box(t: &Tri) -> (V3, V3) {
     let lo = [0, 1, 2].map(|k| t.a[k].min(b[k]).min(c[k]));
     let hi = [0, 1, 2].map(|k| t.a[k].max(b[k]).max(c[k]));
     (lo, hi)
-}
-
-/// Largest f32 ≤ x.
-fn f32_down(x: f64) -> f32 {
-    let f = x as f32;
-    if (f as f64) <= x {
-        f
-    } else if f > 0.0 {
-        f32::from_bits(f.to_bits() - 1)
-    } else if f == 0.0 {
-        -f32::from_bits(1)
-    } else {
-        f32::from_bits(f.to_bits() + 1)
-    }
-}
-
-/// Smallest f32 ≥ x.
-fn f32_up(x: f64) -> f32 {
-    -f32_down(-x)
-}
-
-/// Depth of the subtree under wide node `i`.
-fn depth(nodes: &[Wide], i: usize) -> usize {
-    let n = &nodes[i];
-    1 + (0..W)
-        .filter(|&k| n.count[k] == 0 && n.used(k))
-        .map(|k| depth(nodes, n.child[k] as usize))
-        .max()
-        .unwrap_or(0)
-}
-
-/// Re-pack the binary BVH as 4-wide [`Wide`] nodes (each takes the grandchildren of a binary
-/// node), depth first, the root first.
-fn widen(nodes: &[Node]) -> Vec<Wide> {
-    let mut out = Vec::with_capacity(nodes.len() / 3 + 1);
-    if nodes[0].count > 0 {
-        let mut w = Wide::EMPTY;
-        w.set_box(0, &nodes[0]);
-        w.child[0] = nodes[0].first_or_right;
-        w.count[0] = nodes[0].count;
-        out.push(w);
-        return out;
-    }
-    fn rec(nodes: &[Node], i: usize, out: &mut Vec<Wide>) -> u32 {
-        let me = out.len();
-        let mut kids = vec![i + 1, nodes[i].first_or_right as usize];
-        // Open inner children until there are four (or only leaves).
-        while kids.len() < W {
-            match kids.iter().position(|&c| nodes[c].count == 0) {
-                Some(j) => {
-                    let c = kids.remove(j);
-                    kids.push(c + 1);
-                    kids.push(nodes[c].first_or_right as usize);
-                }
-                None => break,
-            }
-        }
-        let mut w = Wide::EMPTY;
-        for (k, &c) in kids.iter().enumerate() {
-            w.set_box(k, &nodes[c]);
-            if nodes[c].count > 0 {
-                w.child[k] = nodes[c].first_or_right;
-                w.count[k] = nodes[c].count;
-            }
-        }
-        out.push(w);
-        for (k, &c) in kids.iter().enumerate() {
-            if nodes[c].count == 0 {
-                let j = rec(nodes, c, out);
-                out[me].child[k] = j;
-            }
-        }
-        me as u32
-    }
-    rec(nodes, 0, &mut out);
-    out
 }
 
 /// Closest point of a usable triangle to `p`: Voronoi regions of the vertices, edges and face.
@@ -734,13 +571,7 @@ fn near_tri(t: &Tri, p: V3) -> Near {
         let q = sub(p, point(v, w));
         dot(q, q)
     };
-    let mk = |region: Region, v: f64, w: f64| Near {
-        d2: dist2(v, w),
-        id: t.id,
-        region,
-        v,
-        w,
-    };
+    let mk = |region: Region, v: f64, w: f64| Near { d2: dist2(v, w), id: t.id, region, v, w };
     if d1 <= 0.0 && d2 <= 0.0 {
         return mk(4, 0.0, 0.0);
     }
@@ -769,116 +600,9 @@ fn near_tri(t: &Tri, p: V3) -> Near {
     }
     let inv = 1.0 / (va + vb + vc);
     let h = dot(ap, t.n);
-    Near {
-        d2: h * h,
-        id: t.id,
-        region: 0,
-        v: vb * inv,
-        w: vc * inv,
-    }
+    Near { d2: h * h, id: t.id, region: 0, v: vb * inv, w: vc * inv }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::scanner::rng::Counter;
-
-    /// A bumpy height field over the unit square: z = h(i, j), 2 n² triangles, normals +z-ish.
-    fn bumpy(n: usize, seed: u64) -> Mesh {
-        height_field(n, seed, 0.05, 0.0)
-    }
-
-    /// z = amp·N(0,1) per vertex + wave·sin(3x)·cos(2y).
-    fn height_field(n: usize, seed: u64, amp: f64, wave: f64) -> Mesh {
-        let rng = Counter::new(seed, 0);
-        Mesh::grid(n, n, |i, j| {
-            let k = (j * (n + 1) + i) as u64;
-            let (x, y) = (i as f64 / n as f64, j as f64 / n as f64);
-            [x, y, amp * rng.normal(k, 0) + wave * (3.0 * x).sin() * (2.0 * y).cos()]
-        })
-        .unwrap()
-    }
-
-    /// Brute force by a different route: project on the plane, keep it if inside (barycentric
-    /// by areas), else the nearest of the three segments.
-    fn brute(m: &Mesh, p: V3) -> (f64, V3) {
-        let mut best = (f64::INFINITY, [0.0; 3]);
-        for t in 0..m.triangles.len() {
-            let [a, b, c] = m.corners(t);
-            let n = m.face_normal(t);
-            let q = sub(p, scale(n, dot(sub(p, a), n)));
-            let inside = [(a, b), (b, c), (c, a)]
-                .iter()
-                .all(|&(u, v)| dot(cross(sub(v, u), sub(q, u)), n) >= 0.0);
-            let mut cands = vec![];
-            if inside {
-                cands.push(q);
-            }
-            for (u, v) in [(a, b), (b, c), (c, a)] {
-                let e = sub(v, u);
-                let s = (dot(sub(p, u), e) / dot(e, e)).clamp(0.0, 1.0);
-                cands.push(add(u, scale(e, s)));
-            }
-            for c in cands {
-                let d = norm(sub(p, c));
-                if d < best.0 {
-                    best = (d, c);
-                }
-            }
-        }
-        best
-    }
-
-    #[test]
-    fn agrees_with_brute_force_and_is_hint_independent() {
-        let m = bumpy(6, 1);
-        let idx = ClosestIndex::from_mesh(m.clone()).unwrap();
-        let rng = Counter::new(9, 1);
-        let mut seen = [0usize; 3];
-        for k in 0..3000u64 {
-            let p = [
-                rng.uniform(k, 0) * 1.4 - 0.2,
-                rng.uniform(k, 1) * 1.4 - 0.2,
-                rng.normal(k, 2) * 0.2,
-            ];
-            let (d, c) = brute(&m, p);
-            let h = idx.closest(p, f64::INFINITY, u32::MAX).unwrap();
-            assert!((h.signed_distance.abs() - d).abs() < 1e-12, "point {k}");
-            assert!(norm(sub(h.point, c)) < 1e-9, "point {k}");
-            for hint in [0u32, 17, 71] {
-                assert_eq!(idx.closest(p, f64::INFINITY, hint), Some(h));
-            }
-            seen[feature_of(h.region) as usize] += 1;
-        }
-        assert!(seen.iter().all(|&s| s > 100), "{seen:?}");
-    }
-
-    #[test]
-    fn max_distance_and_batch() {
-        let idx = ClosestIndex::from_mesh(bumpy(4, 2)).unwrap();
-        let pts = vec![[0.5, 0.5, 3.0], [0.5, 0.5, 0.4], [0.3, 0.2, -0.5]];
-        let got = idx.closest_many(&pts, 1.0).unwrap();
-        assert!(got[0].is_none());
-        assert!(got[1].unwrap().signed_distance > 0.0);
-        assert!(got[2].unwrap().signed_distance < 0.0);
-        assert!(idx.closest_many(&pts, -1.0).is_err());
-    }
-
-    #[test]
-    fn walk_reaches_the_nearest_on_a_smooth_surface() {
-        let idx = ClosestIndex::from_mesh(height_field(20, 3, 0.0, 0.1)).unwrap();
-        let p = [0.71, 0.33, 0.02];
-        let exact = idx.closest(p, f64::INFINITY, u32::MAX).unwrap();
-        // Start two triangles away.
-        let n1 = idx.topology.neighbor[exact.triangle as usize]
-            .into_iter()
-            .find(|&o| o != NO_NEIGHBOR)
-            .unwrap();
-        let n2 = idx.topology.neighbor[n1 as usize]
-            .into_iter()
-            .find(|&o| o != NO_NEIGHBOR && o != exact.triangle)
-            .unwrap();
-        let w = idx.walk(p, n2, 16).unwrap();
-        assert_eq!(w.id, exact.triangle);
-    }
-}
+#[path = "closest_tests.rs"]
+mod tests;

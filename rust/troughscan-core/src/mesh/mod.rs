@@ -1,11 +1,12 @@
 //! The reference surface: an indexed triangle mesh (float64 vertices, u32 indices), validated on
 //! construction (this file); its bounding-volume hierarchy and ray casting ([`bvh`]); its edge
 //! adjacency, open boundary and orientation ([`topology`]); closest points with feature and sign
-//! ([`closest`]).
+//! ([`closest`], on the 4-wide query hierarchy of [`wide`]).
 
 pub mod bvh;
 pub mod closest;
 pub mod topology;
+pub mod wide;
 
 use crate::error::CoreError;
 use crate::geom::{cross, norm, sub, V3};
@@ -27,10 +28,7 @@ impl Mesh {
         }
         let n = vertices.len() as u64;
         if let Some(i) = triangles.iter().position(|t| t.iter().any(|&k| k as u64 >= n)) {
-            return Err(CoreError::invalid(
-                "triangles",
-                format!("triangle {i} references a vertex index ≥ {n}"),
-            ));
+            return Err(CoreError::invalid("triangles", format!("triangle {i} references a vertex index ≥ {n}")));
         }
         Ok(Mesh { vertices, triangles })
     }
@@ -38,11 +36,7 @@ impl Mesh {
     #[inline(always)]
     pub fn corners(&self, tri: usize) -> [V3; 3] {
         let t = self.triangles[tri];
-        [
-            self.vertices[t[0] as usize],
-            self.vertices[t[1] as usize],
-            self.vertices[t[2] as usize],
-        ]
+        [self.vertices[t[0] as usize], self.vertices[t[1] as usize], self.vertices[t[2] as usize]]
     }
 
     /// Unit geometric normal by the right-hand rule on the vertex order (zero if degenerate).

@@ -60,6 +60,8 @@ pub struct TopologyReport {
 }
 
 impl Topology {
+    /// Build the adjacency. (One function: the half-edge sort, the edge classification and the
+    /// vertex rings share the degenerate flags and fill one report.)
     pub fn build(mesh: &Mesh) -> Result<Self, CoreError> {
         let nt = mesh.triangles.len();
         let nv = mesh.vertices.len();
@@ -114,12 +116,8 @@ impl Topology {
                 }
                 2 => {
                     let (h0, h1) = (half[i].1, half[i + 1].1);
-                    let (t0, k0, t1, k1) = (
-                        (h0 >> 2) as usize,
-                        (h0 & 3) as usize,
-                        (h1 >> 2) as usize,
-                        (h1 & 3) as usize,
-                    );
+                    let (t0, k0, t1, k1) =
+                        ((h0 >> 2) as usize, (h0 & 3) as usize, (h1 >> 2) as usize, (h1 & 3) as usize);
                     neighbor[t0][k0] = t1 as u32;
                     neighbor[t1][k1] = t0 as u32;
                     if forward(h0) == forward(h1) {
@@ -153,15 +151,7 @@ impl Topology {
                 }
             }
         }
-        Ok(Topology {
-            neighbor,
-            boundary_edges,
-            boundary_vertex,
-            ring_start,
-            ring,
-            degenerate,
-            report,
-        })
+        Ok(Topology { neighbor, boundary_edges, boundary_vertex, ring_start, ring, degenerate, report })
     }
 
     /// Triangles around vertex `v`, in increasing index order.
@@ -242,11 +232,7 @@ mod tests {
 
     fn square_pair(consistent: bool) -> Mesh {
         let v = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]];
-        let t = if consistent {
-            vec![[0, 1, 2], [0, 2, 3]]
-        } else {
-            vec![[0, 1, 2], [0, 3, 2]]
-        };
+        let t = if consistent { vec![[0, 1, 2], [0, 2, 3]] } else { vec![[0, 1, 2], [0, 3, 2]] };
         Mesh::new(v, t).unwrap()
     }
 

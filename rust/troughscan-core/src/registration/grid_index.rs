@@ -8,7 +8,8 @@ use rayon::prelude::*;
 
 use crate::error::CoreError;
 use crate::geom::{dot, sub, V3};
-use crate::registration::scan_grid::{for_each_window_cell, grid_cells, GridAngles, EMPTY};
+use crate::registration::grid_angles::GridAngles;
+use crate::registration::scan_grid::{for_each_window_cell, grid_cells, EMPTY};
 
 /// A dense (row, col) lookup of a gridded target scan, with the grid's angles.
 ///
@@ -79,23 +80,11 @@ impl GridIndex {
     // (the grid's shape and window, the points and their attributes: each argument is one of them)
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn new(
-        rows: &[i32],
-        cols: &[i32],
-        points: &[V3],
-        center: V3,
-        normals: Option<&[V3]>,
-        offsets: Option<&[f64]>,
-        nrows: usize,
-        ncols: usize,
-        wrap: bool,
-        half: usize,
-        cell: Option<Vec<u32>>,
+        rows: &[i32], cols: &[i32], points: &[V3], center: V3, normals: Option<&[V3]>, offsets: Option<&[f64]>,
+        nrows: usize, ncols: usize, wrap: bool, half: usize, cell: Option<Vec<u32>>,
     ) -> Result<GridIndex, CoreError> {
         if rows.len() != points.len() {
-            return Err(CoreError::invalid(
-                "row",
-                format!("{} row values for {} points", rows.len(), points.len()),
-            ));
+            return Err(CoreError::invalid("row", format!("{} row values for {} points", rows.len(), points.len())));
         }
         if half > 8 {
             return Err(CoreError::invalid("window", "half window must be <= 8 cells"));
@@ -132,10 +121,7 @@ impl GridIndex {
             .par_iter()
             .map(|&k| {
                 if k == EMPTY {
-                    return ProbeCell {
-                        q: [f32::NAN; 3],
-                        tag: 0,
-                    };
+                    return ProbeCell { q: [f32::NAN; 3], tag: 0 };
                 }
                 let e = &entries[k as usize];
                 ProbeCell {
@@ -144,15 +130,7 @@ impl GridIndex {
                 }
             })
             .collect();
-        Ok(GridIndex {
-            angles,
-            nrows,
-            ncols,
-            wrap,
-            half,
-            probe,
-            entries,
-        })
+        Ok(GridIndex { angles, nrows, ncols, wrap, half, probe, entries })
     }
 
     /// Nearest point among the entries of the window around `cell` (from
@@ -163,11 +141,7 @@ impl GridIndex {
     /// checked exactly.
     #[inline]
     pub(crate) fn nearest(
-        &self,
-        cell: Option<(i64, i64)>,
-        pc: V3,
-        max_d2: f64,
-        need_normal: bool,
+        &self, cell: Option<(i64, i64)>, pc: V3, max_d2: f64, need_normal: bool,
     ) -> Option<&GridEntry> {
         let (r0, c0) = cell?;
         let q = [pc[0] as f32, pc[1] as f32, pc[2] as f32];

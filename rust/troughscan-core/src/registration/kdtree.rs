@@ -62,20 +62,12 @@ impl KdTree {
     pub fn build(points: &[V3]) -> Result<KdTree, CoreError> {
         check_points(points)?;
         let center = centroid(points);
-        let mut items: Vec<(V3, u32)> = points
-            .par_iter()
-            .enumerate()
-            .map(|(i, p)| (sub(*p, center), i as u32))
-            .collect();
+        let mut items: Vec<(V3, u32)> =
+            points.par_iter().enumerate().map(|(i, p)| (sub(*p, center), i as u32)).collect();
         let mut nodes = vec![Node::default(); node_count(points.len())];
         build_rec(&mut items, 0, &mut nodes, 0);
         let (pts, idx) = items.into_iter().unzip();
-        Ok(KdTree {
-            pts,
-            idx,
-            nodes,
-            center,
-        })
+        Ok(KdTree { pts, idx, nodes, center })
     }
 
     pub fn len(&self) -> usize {
@@ -107,8 +99,15 @@ impl KdTree {
     /// [`nearest`](Self::nearest) for a query already shifted by `-center()`.
     #[inline]
     pub fn nearest_centered(&self, q: V3, max_d2: f64) -> Option<(f64, u32)> {
-        self.nearest_slot_centered(q, max_d2)
-            .map(|(d2, s)| (d2, self.idx[s as usize]))
+        self.nearest_slot_centered(q, max_d2).map(|(d2, s)| (d2, self.idx[s as usize]))
+    }
+
+    /// Squared distance from the point of slot `s` to `q` (both shifted by `-center()`).
+    #[inline(always)]
+    fn slot_d2(&self, s: usize, q: V3) -> f64 {
+        let p = self.pts[s];
+        let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+        d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
     }
 
     /// Stored point of internal slot `s`, shifted by `-center()`.
@@ -150,9 +149,7 @@ impl KdTree {
                 let node = self.nodes[ni as usize];
                 if node.dim == LEAF {
                     for s in node.a as usize..node.b as usize {
-                        let p = self.pts[s];
-                        let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-                        let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                        let d2 = self.slot_d2(s, q);
                         if d2 < best.0 || (d2 == best.0 && self.idx[s] < best.1) {
                             best = (d2, self.idx[s]);
                             best_slot = s as u32;
@@ -196,9 +193,7 @@ impl KdTree {
                 let node = self.nodes[ni as usize];
                 if node.dim == LEAF {
                     for s in node.a as usize..node.b as usize {
-                        let p = self.pts[s];
-                        let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-                        let cand = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2], self.idx[s]);
+                        let cand = (self.slot_d2(s, q), self.idx[s]);
                         let w = worst(out);
                         if cand.0 < w.0 || (cand.0 == w.0 && cand.1 < w.1) {
                             // insertion into the sorted list, (d², index) lexicographic
@@ -291,10 +286,7 @@ pub fn check_points(points: &[V3]) -> Result<(), CoreError> {
     if points.len() >= u32::MAX as usize {
         return Err(CoreError::invalid("points", "more than 2^32 - 1 points"));
     }
-    if let Some(i) = points
-        .iter()
-        .position(|p| !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()))
-    {
+    if let Some(i) = points.iter().position(|p| !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite())) {
         return Err(CoreError::invalid("points", format!("point {i} is not finite")));
     }
     Ok(())
@@ -305,11 +297,7 @@ pub fn centroid(points: &[V3]) -> V3 {
     let p0 = points[0];
     let s = points
         .par_chunks(QUERY_CHUNK)
-        .map(|c| {
-            c.iter().fold([0.0; 3], |a, p| {
-                [a[0] + (p[0] - p0[0]), a[1] + (p[1] - p0[1]), a[2] + (p[2] - p0[2])]
-            })
-        })
+        .map(|c| c.iter().fold([0.0; 3], |a, p| [a[0] + (p[0] - p0[0]), a[1] + (p[1] - p0[1]), a[2] + (p[2] - p0[2])]))
         .collect::<Vec<_>>()
         .into_iter()
         .fold([0.0; 3], |a, b| [a[0] + b[0], a[1] + b[1], a[2] + b[2]]);
@@ -322,12 +310,7 @@ pub fn centroid(points: &[V3]) -> V3 {
 fn build_rec(items: &mut [(V3, u32)], start: usize, nodes: &mut [Node], base: usize) {
     let n = items.len();
     if n <= LEAF_SIZE {
-        nodes[0] = Node {
-            split: 0.0,
-            a: start as u32,
-            b: (start + n) as u32,
-            dim: LEAF,
-        };
+        nodes[0] = Node { split: 0.0, a: start as u32, b: (start + n) as u32, dim: LEAF };
         return;
     }
     let mut lo = [f64::INFINITY; 3];
@@ -352,12 +335,7 @@ fn build_rec(items: &mut [(V3, u32)], start: usize, nodes: &mut [Node], base: us
     items.select_nth_unstable_by(m, |a, b| a.0[dim].total_cmp(&b.0[dim]));
     let split = items[m].0[dim];
     let n_left = node_count(m);
-    nodes[0] = Node {
-        split,
-        a: (base + 1 + n_left) as u32,
-        b: 0,
-        dim: dim as u8,
-    };
+    nodes[0] = Node { split, a: (base + 1 + n_left) as u32, b: 0, dim: dim as u8 };
     let (left_nodes, right_nodes) = nodes[1..].split_at_mut(n_left);
     let (left, right) = items.split_at_mut(m);
     if n >= PAR_BUILD {
@@ -393,9 +371,7 @@ mod tests {
 
     fn cloud(n: usize, seed: u64) -> Vec<V3> {
         let c = rng::Counter::new(seed, 0);
-        (0..n as u64)
-            .map(|i| [c.uniform(i, 0), c.uniform(i, 1), c.uniform(i, 2)])
-            .collect()
+        (0..n as u64).map(|i| [c.uniform(i, 0), c.uniform(i, 1), c.uniform(i, 2)]).collect()
     }
 
     fn same(a: &[(f64, u32)], b: &[(f64, u32)]) -> bool {
@@ -441,10 +417,7 @@ mod tests {
     fn site_coordinates_keep_precision() {
         let pts = cloud(2000, 3);
         let off = [4.5e6, 5.3e6, 300.0];
-        let shifted: Vec<V3> = pts
-            .iter()
-            .map(|p| [p[0] + off[0], p[1] + off[1], p[2] + off[2]])
-            .collect();
+        let shifted: Vec<V3> = pts.iter().map(|p| [p[0] + off[0], p[1] + off[1], p[2] + off[2]]).collect();
         let a = KdTree::build(&pts).unwrap();
         let b = KdTree::build(&shifted).unwrap();
         for q in cloud(100, 4) {
@@ -460,9 +433,7 @@ mod tests {
     fn max_distance_and_bad_input() {
         let pts = cloud(100, 5);
         let t = KdTree::build(&pts).unwrap();
-        let (d, i) = t
-            .query_many(&[[10.0, 10.0, 10.0], [f64::NAN, 0.0, 0.0]], 2, 1.0)
-            .unwrap();
+        let (d, i) = t.query_many(&[[10.0, 10.0, 10.0], [f64::NAN, 0.0, 0.0]], 2, 1.0).unwrap();
         assert!(d.iter().all(|x| x.is_infinite()) && i.iter().all(|&x| x == -1));
         assert!(KdTree::build(&[]).is_err());
         assert!(KdTree::build(&[[0.0, f64::NAN, 0.0]]).is_err());

@@ -1,7 +1,8 @@
 //! Registration of scans: a static KD-tree ([`kdtree`]), PCA normals ([`normals`]), the scan's
-//! row/column grid as a neighbourhood ([`scan_grid`]), the registration target ([`target`]) with
+//! row/column grid as a neighbourhood ([`scan_grid`]) and its fitted directions ([`grid_angles`]), the registration target ([`target`]) with
 //! projective association on a target scan's grid ([`grid_index`]), and ICP ([`icp`]).
 
+pub mod grid_angles;
 pub mod grid_index;
 pub mod icp;
 pub mod kdtree;

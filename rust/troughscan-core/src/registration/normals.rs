@@ -22,11 +22,7 @@ pub struct PcaNormal {
 
 impl Default for PcaNormal {
     fn default() -> Self {
-        PcaNormal {
-            normal: [0.0; 3],
-            variation: f64::NAN,
-            offset: 0.0,
-        }
+        PcaNormal { normal: [0.0; 3], variation: f64::NAN, offset: 0.0 }
     }
 }
 
@@ -52,16 +48,8 @@ pub fn smallest_eigenvector(c: [f64; 6]) -> (V3, f64, f64) {
     let phi = r.acos() / 3.0;
     let l_max = q + 2.0 * p * phi.cos();
     let l_min = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
-    let rows = [
-        [a00 - l_min, a01, a02],
-        [a01, a11 - l_min, a12],
-        [a02, a12, a22 - l_min],
-    ];
-    let cands = [
-        cross(rows[0], rows[1]),
-        cross(rows[0], rows[2]),
-        cross(rows[1], rows[2]),
-    ];
+    let rows = [[a00 - l_min, a01, a02], [a01, a11 - l_min, a12], [a02, a12, a22 - l_min]];
+    let cands = [cross(rows[0], rows[1]), cross(rows[0], rows[2]), cross(rows[1], rows[2])];
     let (mut best, mut best_n2) = (cands[0], dot(cands[0], cands[0]));
     for v in &cands[1..] {
         let n2 = dot(*v, *v);
@@ -122,11 +110,7 @@ pub fn pca_normal(neighbours: impl Iterator<Item = V3> + Clone, viewpoint: Optio
             normal = scale(normal, -1.0);
         }
     }
-    Some(PcaNormal {
-        normal,
-        variation: l_min / tr,
-        offset: dot(normal, m),
-    })
+    Some(PcaNormal { normal, variation: l_min / tr, offset: dot(normal, m) })
 }
 
 /// Normals of every point of `points` from its `k` nearest neighbours in `tree` (built on the
@@ -188,20 +172,11 @@ mod tests {
             .map(|i| {
                 let a = rng.uniform(i, 0) - 0.5;
                 let b = rng.uniform(i, 1) - 0.5;
-                [
-                    1e6 + a * u[0] + b * w[0],
-                    2e6 + a * u[1] + b * w[1],
-                    a * u[2] + b * w[2],
-                ]
+                [1e6 + a * u[0] + b * w[0], 2e6 + a * u[1] + b * w[1], a * u[2] + b * w[2]]
             })
             .collect();
         let at = pts[0];
-        let r = pca_normal(
-            pts.iter().copied(),
-            Some([at[0] - 10.0, at[1] - 10.0, at[2] - 10.0]),
-            at,
-        )
-        .unwrap();
+        let r = pca_normal(pts.iter().copied(), Some([at[0] - 10.0, at[1] - 10.0, at[2] - 10.0]), at).unwrap();
         assert!((dot(r.normal, nrm) + 1.0).abs() < 1e-9, "{:?}", r.normal);
         assert!(r.variation < 1e-12);
     }

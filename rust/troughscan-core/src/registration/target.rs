@@ -82,12 +82,7 @@ pub(crate) struct Corr {
     pub d2: f64,
 }
 pub(crate) const NO_CORR: u32 = u32::MAX;
-const NONE: Corr = Corr {
-    index: NO_CORR,
-    r: 0.0,
-    n: [0.0; 3],
-    d2: f64::INFINITY,
-};
+const NONE: Corr = Corr { index: NO_CORR, r: 0.0, n: [0.0; 3], d2: f64::INFINITY };
 
 impl Target {
     /// A target on `tree` (its points, in their original order, are the target's):
@@ -111,12 +106,7 @@ impl Target {
     pub fn from_points(points: &[V3], normals: Option<&[V3]>, offsets: Option<&[f64]>) -> Result<Self, CoreError> {
         // (what the KD-tree, built later, needs)
         check_points(points)?;
-        Target::assemble(
-            points.to_vec(),
-            centroid(points),
-            normals.map(<[V3]>::to_vec),
-            offsets.map(<[f64]>::to_vec),
-        )
+        Target::assemble(points.to_vec(), centroid(points), normals.map(<[V3]>::to_vec), offsets.map(<[f64]>::to_vec))
     }
 
     /// A target scan (scanner frame) thinned to every `stride`-th row and column of its grid:
@@ -124,30 +114,18 @@ impl Target {
     /// `(2 normal_half + 1)²` window of the thinned grid (neighbours across a range jump above
     /// `max_range_jump` m left out), and projective association with a `(2 window + 1)²` search
     /// window. `wrap`: the columns wrap around (a full turn); `None`: when the finite points' columns
-    /// span the whole grid. One pass, no temporaries beyond the thinned scan.
+    /// span the whole grid. One pass, no temporaries beyond the thinned scan. (One function for
+    /// that reason: each step hands its buffers to the next and drops them.)
     // (the scan, its grid and the thinning, normal and search parameters of one preparation)
     #[allow(clippy::too_many_arguments)]
     pub fn from_scan_grid(
-        points: &[V3],
-        rows: &[i32],
-        cols: &[i32],
-        nrows: usize,
-        ncols: usize,
-        wrap: Option<bool>,
-        stride: usize,
-        normal_half: usize,
-        max_range_jump: f64,
-        window: usize,
+        points: &[V3], rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, wrap: Option<bool>, stride: usize,
+        normal_half: usize, max_range_jump: f64, window: usize,
     ) -> Result<(Target, GridSubset), CoreError> {
         if rows.len() != points.len() || cols.len() != points.len() {
             return Err(CoreError::invalid(
                 "row",
-                format!(
-                    "{} row and {} col values for {} points",
-                    rows.len(),
-                    cols.len(),
-                    points.len()
-                ),
+                format!("{} row and {} col values for {} points", rows.len(), cols.len(), points.len()),
             ));
         }
         if stride == 0 {
@@ -220,47 +198,24 @@ impl Target {
             window,
             Some(cell),
         )?;
-        Ok((
-            target,
-            GridSubset {
-                index,
-                rows: sr,
-                cols: sc,
-                nrows: gr,
-                ncols: gc,
-                wrap,
-                num_finite,
-            },
-        ))
+        Ok((target, GridSubset { index, rows: sr, cols: sc, nrows: gr, ncols: gc, wrap, num_finite }))
     }
 
     fn assemble(
-        points: Vec<V3>,
-        center: V3,
-        normals: Option<Vec<V3>>,
-        offsets: Option<Vec<f64>>,
+        points: Vec<V3>, center: V3, normals: Option<Vec<V3>>, offsets: Option<Vec<f64>>,
     ) -> Result<Self, CoreError> {
         let n = points.len();
         if let Some(nr) = &normals {
             if nr.len() != n {
-                return Err(CoreError::invalid(
-                    "normals",
-                    format!("{} normals for {n} target points", nr.len()),
-                ));
+                return Err(CoreError::invalid("normals", format!("{} normals for {n} target points", nr.len())));
             }
-            if nr
-                .iter()
-                .any(|v| !(v[0].is_finite() && v[1].is_finite() && v[2].is_finite()))
-            {
+            if nr.iter().any(|v| !(v[0].is_finite() && v[1].is_finite() && v[2].is_finite())) {
                 return Err(CoreError::invalid("normals", "contain NaN or inf"));
             }
         }
         if let Some(o) = &offsets {
             if o.len() != n {
-                return Err(CoreError::invalid(
-                    "offsets",
-                    format!("{} offsets for {n} target points", o.len()),
-                ));
+                return Err(CoreError::invalid("offsets", format!("{} offsets for {n} target points", o.len())));
             }
             if normals.is_none() {
                 return Err(CoreError::invalid("offsets", "need normals"));
@@ -271,11 +226,7 @@ impl Target {
             center,
             len: n,
             has_normals: normals.is_some(),
-            data: Some(PointData {
-                points,
-                normals,
-                offsets,
-            }),
+            data: Some(PointData { points, normals, offsets }),
             kd: OnceLock::new(),
             grid: None,
         })
@@ -329,13 +280,7 @@ impl Target {
     /// half width of the searched window. The target frame must be the scanner frame (beams
     /// leave the origin).
     pub fn with_grid(
-        self,
-        rows: &[i32],
-        cols: &[i32],
-        nrows: usize,
-        ncols: usize,
-        wrap: bool,
-        half: usize,
+        self, rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, wrap: bool, half: usize,
     ) -> Result<Self, CoreError> {
         self.with_grid_cells(rows, cols, nrows, ncols, wrap, half, None)
     }
@@ -343,13 +288,7 @@ impl Target {
     // (with_grid's arguments and the cell table when the caller has it)
     #[allow(clippy::too_many_arguments)]
     fn with_grid_cells(
-        mut self,
-        rows: &[i32],
-        cols: &[i32],
-        nrows: usize,
-        ncols: usize,
-        wrap: bool,
-        half: usize,
+        mut self, rows: &[i32], cols: &[i32], nrows: usize, ncols: usize, wrap: bool, half: usize,
         cell: Option<Vec<u32>>,
     ) -> Result<Self, CoreError> {
         let Some(d) = &self.data else {
@@ -418,21 +357,13 @@ impl Target {
     /// `m` (into the target frame) followed by the shift into the target's centred frame:
     /// `y = R x + t − center`.
     pub(crate) fn centred(&self, m: &Rigid) -> Rigid {
-        Rigid {
-            r: m.r,
-            t: sub(m.t, self.center),
-        }
+        Rigid { r: m.r, t: sub(m.t, self.center) }
     }
 
     /// Correspondences of every `source` point mapped by `mc` (from [`centred`](Self::centred))
     /// within `max_distance`, one [`Corr`] each, in fixed chunks (in parallel).
     pub(crate) fn correspond_many(
-        &self,
-        source: &[V3],
-        mc: &Rigid,
-        method: Method,
-        max_distance: f64,
-        assoc: Association,
+        &self, source: &[V3], mc: &Rigid, method: Method, max_distance: f64, assoc: Association,
     ) -> Vec<Corr> {
         let max_d2 = max_distance * max_distance;
         let kd = self.kd_for(assoc);
@@ -467,9 +398,7 @@ impl Target {
             }
             (kd, _) => {
                 let kd = kd.unwrap_or_else(|| self.kd());
-                ys.iter()
-                    .map(|y| Self::kd_correspond(kd, method, *y, max_d2).unwrap_or(NONE))
-                    .collect()
+                ys.iter().map(|y| Self::kd_correspond(kd, method, *y, max_d2).unwrap_or(NONE)).collect()
             }
         }
     }
@@ -483,12 +412,7 @@ impl Target {
             Method::PointToPoint => (d2.sqrt(), e.q),
             Method::PointToPlane => (dot(e.n, d) - e.off, e.n),
         };
-        r.is_finite().then_some(Corr {
-            index: e.index,
-            r,
-            n,
-            d2,
-        })
+        r.is_finite().then_some(Corr { index: e.index, r, n, d2 })
     }
 
     #[inline]
@@ -507,11 +431,6 @@ impl Target {
                 (dot(n, sub(y, q)) - off, n)
             }
         };
-        r.is_finite().then_some(Corr {
-            index: kd.tree.original_index(s),
-            r,
-            n,
-            d2,
-        })
+        r.is_finite().then_some(Corr { index: kd.tree.original_index(s), r, n, d2 })
     }
 }

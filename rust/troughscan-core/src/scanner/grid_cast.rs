@@ -119,17 +119,14 @@ impl GridHits {
         let mut t = vec![f64::INFINITY; n];
         let mut triangle = vec![NO_HIT; n];
         let ncols = self.ncols;
-        t.par_chunks_mut(ncols)
-            .zip(triangle.par_chunks_mut(ncols))
-            .enumerate()
-            .for_each(|(r, (trow, irow))| {
-                for (k, (tb, ib)) in self.tiles.iter().enumerate() {
-                    let c_base = k * TILE;
-                    let width = TILE.min(ncols - c_base);
-                    trow[c_base..c_base + width].copy_from_slice(&tb[r * width..(r + 1) * width]);
-                    irow[c_base..c_base + width].copy_from_slice(&ib[r * width..(r + 1) * width]);
-                }
-            });
+        t.par_chunks_mut(ncols).zip(triangle.par_chunks_mut(ncols)).enumerate().for_each(|(r, (trow, irow))| {
+            for (k, (tb, ib)) in self.tiles.iter().enumerate() {
+                let c_base = k * TILE;
+                let width = TILE.min(ncols - c_base);
+                trow[c_base..c_base + width].copy_from_slice(&tb[r * width..(r + 1) * width]);
+                irow[c_base..c_base + width].copy_from_slice(&ib[r * width..(r + 1) * width]);
+            }
+        });
         (t, triangle)
     }
 }
@@ -145,19 +142,12 @@ struct Prepared {
 
 /// Map mesh vertices to the scanner frame: `p_scan = Rᵀ (v − o)` with `R = R_world_scan`.
 pub fn to_scanner_frame(mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3]) -> Vec<V3> {
-    mesh.vertices
-        .par_iter()
-        .with_min_len(4096)
-        .map(|&v| mat_t_vec(r_world_scan, sub(v, origin)))
-        .collect()
+    mesh.vertices.par_iter().with_min_len(4096).map(|&v| mat_t_vec(r_world_scan, sub(v, origin))).collect()
 }
 
 /// Cast every ray of `spec` from `origin` with scanner orientation `r_world_scan`.
 pub fn cast_grid(
-    mesh: &Mesh,
-    origin: V3,
-    r_world_scan: &[[f64; 3]; 3],
-    spec: &GridSpec,
+    mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3], spec: &GridSpec,
 ) -> Result<GridHits, CoreError> {
     spec.validate()?;
     if !origin.iter().all(|c| c.is_finite()) {
@@ -226,11 +216,7 @@ pub fn cast_grid(
         })
         .collect();
 
-    Ok(GridHits {
-        nrows: spec.nrows,
-        ncols: spec.ncols,
-        tiles,
-    })
+    Ok(GridHits { nrows: spec.nrows, ncols: spec.ncols, tiles })
 }
 
 /// A prepared triangle and the column spans `(first, last)` of its footprint.
@@ -339,10 +325,7 @@ fn column_spans(u: &[V3; 3], full: bool, spec: &GridSpec) -> Vec<(usize, usize)>
             lo = lo.min(d);
             hi = hi.max(d);
         }
-        (
-            ((az_ref + lo - spec.az0) / spec.daz).floor() - 1.0,
-            ((az_ref + hi - spec.az0) / spec.daz).ceil() + 1.0,
-        )
+        (((az_ref + lo - spec.az0) / spec.daz).floor() - 1.0, ((az_ref + hi - spec.az0) / spec.daz).ceil() + 1.0)
     };
     if spec.wraps() {
         if j1 - j0 + 1.0 >= nc_f {
@@ -422,14 +405,7 @@ mod tests {
     #[test]
     fn grid_cast_matches_bvh_and_is_watertight() {
         let mesh = room(10);
-        let spec = GridSpec {
-            el_top: FRAC_PI_2,
-            del: PI / 180.0,
-            nrows: 181,
-            az0: 0.0,
-            daz: PI / 90.0,
-            ncols: 180,
-        };
+        let spec = GridSpec { el_top: FRAC_PI_2, del: PI / 180.0, nrows: 181, az0: 0.0, daz: PI / 90.0, ncols: 180 };
         let hits = cast_grid(&mesh, [0.0; 3], &ID, &spec).unwrap();
         let (t, triangle) = hits.clone().into_row_major();
         // Closed room around the centre: every ray hits (poles and seam included).
@@ -438,9 +414,7 @@ mod tests {
         for r in 0..spec.nrows {
             for c in 0..spec.ncols {
                 let d = spec.direction(r, c);
-                let h = bvh
-                    .cast([0.0; 3], d, 0.0, f64::INFINITY)
-                    .unwrap_or_else(|| panic!("bvh miss {r} {c} {d:?}"));
+                let h = bvh.cast([0.0; 3], d, 0.0, f64::INFINITY).unwrap_or_else(|| panic!("bvh miss {r} {c} {d:?}"));
                 let i = r * spec.ncols + c;
                 assert!((h.t - t[i]).abs() < 1e-9 * h.t, "ray ({r},{c}): {} vs {}", h.t, t[i]);
                 assert_eq!(hits.t(r, c), t[i]);
@@ -456,14 +430,7 @@ mod tests {
         let (s, c) = (30f64.to_radians()).sin_cos();
         let rot = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
         let o = [0.1, 0.2, 0.3];
-        let spec = GridSpec {
-            el_top: 0.7,
-            del: 0.01,
-            nrows: 140,
-            az0: -0.3,
-            daz: 0.01,
-            ncols: 157,
-        };
+        let spec = GridSpec { el_top: 0.7, del: 0.01, nrows: 140, az0: -0.3, daz: 0.01, ncols: 157 };
         let hits = cast_grid(&mesh, o, &rot, &spec).unwrap();
         let bvh = Bvh::build(mesh).unwrap();
         for r in (0..spec.nrows).step_by(3) {

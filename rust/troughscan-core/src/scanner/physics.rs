@@ -114,25 +114,17 @@ pub struct Scene<'a> {
     pub materials: &'a [Material],
 }
 
-/// Turn the cast grid into measured points.
+/// Turn the cast grid into measured points. (One function: the two passes over the grid and
+/// the row slices of the preallocated outputs that let the second pass write in place.)
 // (the scene, the cast grid and the scanner's pose and model: each a separate input of one scan)
 #[allow(clippy::too_many_arguments)]
 pub fn simulate(
-    scene: &Scene,
-    hits: &GridHits,
-    spec: &GridSpec,
-    origin: V3,
-    r_world_scan: &[[f64; 3]; 3],
-    model: &ErrorModel,
-    seed: u64,
-    scan_id: u64,
+    scene: &Scene, hits: &GridHits, spec: &GridSpec, origin: V3, r_world_scan: &[[f64; 3]; 3], model: &ErrorModel,
+    seed: u64, scan_id: u64,
 ) -> Result<SimulatedScan, CoreError> {
     let ntri = scene.bvh.mesh.triangles.len();
     if scene.parts.len() != ntri {
-        return Err(CoreError::invalid(
-            "parts",
-            format!("expected {ntri} labels, got {}", scene.parts.len()),
-        ));
+        return Err(CoreError::invalid("parts", format!("expected {ntri} labels, got {}", scene.parts.len())));
     }
     if let Some(&p) = scene.parts.iter().find(|&&p| p as usize >= scene.materials.len()) {
         return Err(CoreError::invalid("parts", format!("label {p} has no material")));
@@ -149,16 +141,7 @@ pub fn simulate(
         az: (0..spec.ncols).map(|c| spec.azimuth(c).sin_cos()).collect(),
         normals: (0..ntri).map(|t| scene.bvh.mesh.face_normal(t)).collect(),
     };
-    let ctx = Ctx {
-        scene,
-        tables: &tables,
-        hits,
-        spec,
-        origin,
-        rot: r_world_scan,
-        model,
-        rng: &rng,
-    };
+    let ctx = Ctx { scene, tables: &tables, hits, spec, origin, rot: r_world_scan, model, rng: &rng };
     // Pass 1: which pixels return (cheap geometry only); pass 2 fills preallocated slices, so
     // the output needs no concatenation and keeps row-major order for any thread count.
     let counts: Vec<usize> = (0..spec.nrows)
@@ -179,12 +162,8 @@ pub fn simulate(
     };
     let mut chunks = Vec::with_capacity(spec.nrows);
     {
-        let (mut p, mut rw, mut cl, mut it) = (
-            &mut all.points[..],
-            &mut all.row[..],
-            &mut all.col[..],
-            &mut all.intensity[..],
-        );
+        let (mut p, mut rw, mut cl, mut it) =
+            (&mut all.points[..], &mut all.row[..], &mut all.col[..], &mut all.intensity[..]);
         let (mut tp, mut tr, mut ic, mut rg, mut fl) = (
             &mut all.true_point[..],
             &mut all.triangle[..],
@@ -206,27 +185,24 @@ pub fn simulate(
             (p, rw, cl, it, tp, tr, ic, rg, fl) = (p2, rw2, cl2, it2, tp2, tr2, ic2, rg2, fl2);
         }
     }
-    chunks
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(r, (pts, row, col, inten, tpt, tri, inc, rng_, flg))| {
-            let mut i = 0;
-            for c in 0..spec.ncols {
-                if let Some(px) = ctx.pixel(r, c) {
-                    pts[3 * i..3 * i + 3].copy_from_slice(&px.point);
-                    row[i] = r as i32;
-                    col[i] = c as i32;
-                    inten[i] = px.intensity;
-                    tpt[3 * i..3 * i + 3].copy_from_slice(&px.true_point);
-                    tri[i] = px.triangle;
-                    inc[i] = px.incidence;
-                    rng_[i] = px.range;
-                    flg[i] = px.flags;
-                    i += 1;
-                }
+    chunks.into_par_iter().enumerate().for_each(|(r, (pts, row, col, inten, tpt, tri, inc, rng_, flg))| {
+        let mut i = 0;
+        for c in 0..spec.ncols {
+            if let Some(px) = ctx.pixel(r, c) {
+                pts[3 * i..3 * i + 3].copy_from_slice(&px.point);
+                row[i] = r as i32;
+                col[i] = c as i32;
+                inten[i] = px.intensity;
+                tpt[3 * i..3 * i + 3].copy_from_slice(&px.true_point);
+                tri[i] = px.triangle;
+                inc[i] = px.incidence;
+                rng_[i] = px.range;
+                flg[i] = px.flags;
+                i += 1;
             }
-            debug_assert_eq!(i, row.len());
-        });
+        }
+        debug_assert_eq!(i, row.len());
+    });
     Ok(all)
 }
 
@@ -347,11 +323,8 @@ impl Ctx<'_> {
         }
         if let Some(mp) = &model.multipath {
             if part < 64 && (mp.part_mask >> part) & 1 == 1 {
-                let dist = mp
-                    .planes
-                    .iter()
-                    .map(|(n, off)| (dot(*n, true_point) - off).abs())
-                    .fold(f64::INFINITY, f64::min);
+                let dist =
+                    mp.planes.iter().map(|(n, off)| (dot(*n, true_point) - off).abs()).fold(f64::INFINITY, f64::min);
                 if dist < mp.width && rng.uniform(key, 10) < mp.probability * (1.0 - dist / mp.width) {
                     error += mp.max_excess * rng.uniform(key, 11);
                     flags |= FLAG_MULTIPATH;
@@ -363,10 +336,7 @@ impl Ctx<'_> {
         // Reported angles: the encoders' readings carry their own noise.
         let ((se, ce), (sa, ca)) = if model.angular_sigma > 0.0 {
             let (n_el, n_az) = rng.normal_pair(key, 1);
-            (
-                perturb((se, ce), model.angular_sigma * n_el),
-                perturb((sa, ca), model.angular_sigma * n_az),
-            )
+            (perturb((se, ce), model.angular_sigma * n_el), perturb((sa, ca), model.angular_sigma * n_az))
         } else {
             ((se, ce), (sa, ca))
         };
@@ -408,11 +378,7 @@ fn at_depth_edge(hits: &GridHits, spec: &GridSpec, r: usize, c: usize, range: f6
 /// Gaussian beam (1/e² radius = footprint radius) on a golden-angle spiral.
 fn footprint_range(scene: &Scene, origin: V3, d: V3, range: f64, beam: &Beam) -> Option<f64> {
     let radius = 0.5 * (beam.exit_diameter + beam.divergence * range);
-    let helper = if d[0].abs() < 0.9 {
-        [1.0, 0.0, 0.0]
-    } else {
-        [0.0, 1.0, 0.0]
-    };
+    let helper = if d[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
     let u = normalize(cross(d, helper));
     let v = cross(d, u);
     let k = 4.0 * PI / beam.modulation_wavelength;

@@ -1,0 +1,92 @@
+//! Tests of the closest-point queries: brute force agreement, hint independence, the distance
+//! bound, the surface walk.
+
+use super::*;
+use crate::scanner::rng::Counter;
+
+/// A bumpy height field over the unit square: z = h(i, j), 2 n² triangles, normals +z-ish.
+fn bumpy(n: usize, seed: u64) -> Mesh {
+    height_field(n, seed, 0.05, 0.0)
+}
+
+/// z = amp·N(0,1) per vertex + wave·sin(3x)·cos(2y).
+fn height_field(n: usize, seed: u64, amp: f64, wave: f64) -> Mesh {
+    let rng = Counter::new(seed, 0);
+    Mesh::grid(n, n, |i, j| {
+        let k = (j * (n + 1) + i) as u64;
+        let (x, y) = (i as f64 / n as f64, j as f64 / n as f64);
+        [x, y, amp * rng.normal(k, 0) + wave * (3.0 * x).sin() * (2.0 * y).cos()]
+    })
+    .unwrap()
+}
+
+/// Brute force by a different route: project on the plane, keep it if inside (barycentric
+/// by areas), else the nearest of the three segments.
+fn brute(m: &Mesh, p: V3) -> (f64, V3) {
+    let mut best = (f64::INFINITY, [0.0; 3]);
+    for t in 0..m.triangles.len() {
+        let [a, b, c] = m.corners(t);
+        let n = m.face_normal(t);
+        let q = sub(p, scale(n, dot(sub(p, a), n)));
+        let inside = [(a, b), (b, c), (c, a)].iter().all(|&(u, v)| dot(cross(sub(v, u), sub(q, u)), n) >= 0.0);
+        let mut cands = vec![];
+        if inside {
+            cands.push(q);
+        }
+        for (u, v) in [(a, b), (b, c), (c, a)] {
+            let e = sub(v, u);
+            let s = (dot(sub(p, u), e) / dot(e, e)).clamp(0.0, 1.0);
+            cands.push(add(u, scale(e, s)));
+        }
+        for c in cands {
+            let d = norm(sub(p, c));
+            if d < best.0 {
+                best = (d, c);
+            }
+        }
+    }
+    best
+}
+
+#[test]
+fn agrees_with_brute_force_and_is_hint_independent() {
+    let m = bumpy(6, 1);
+    let idx = ClosestIndex::from_mesh(m.clone()).unwrap();
+    let rng = Counter::new(9, 1);
+    let mut seen = [0usize; 3];
+    for k in 0..3000u64 {
+        let p = [rng.uniform(k, 0) * 1.4 - 0.2, rng.uniform(k, 1) * 1.4 - 0.2, rng.normal(k, 2) * 0.2];
+        let (d, c) = brute(&m, p);
+        let h = idx.closest(p, f64::INFINITY, u32::MAX).unwrap();
+        assert!((h.signed_distance.abs() - d).abs() < 1e-12, "point {k}");
+        assert!(norm(sub(h.point, c)) < 1e-9, "point {k}");
+        for hint in [0u32, 17, 71] {
+            assert_eq!(idx.closest(p, f64::INFINITY, hint), Some(h));
+        }
+        seen[feature_of(h.region) as usize] += 1;
+    }
+    assert!(seen.iter().all(|&s| s > 100), "{seen:?}");
+}
+
+#[test]
+fn max_distance_and_batch() {
+    let idx = ClosestIndex::from_mesh(bumpy(4, 2)).unwrap();
+    let pts = vec![[0.5, 0.5, 3.0], [0.5, 0.5, 0.4], [0.3, 0.2, -0.5]];
+    let got = idx.closest_many(&pts, 1.0).unwrap();
+    assert!(got[0].is_none());
+    assert!(got[1].unwrap().signed_distance > 0.0);
+    assert!(got[2].unwrap().signed_distance < 0.0);
+    assert!(idx.closest_many(&pts, -1.0).is_err());
+}
+
+#[test]
+fn walk_reaches_the_nearest_on_a_smooth_surface() {
+    let idx = ClosestIndex::from_mesh(height_field(20, 3, 0.0, 0.1)).unwrap();
+    let p = [0.71, 0.33, 0.02];
+    let exact = idx.closest(p, f64::INFINITY, u32::MAX).unwrap();
+    // Start two triangles away.
+    let n1 = idx.topology.neighbor[exact.triangle as usize].into_iter().find(|&o| o != NO_NEIGHBOR).unwrap();
+    let n2 = idx.topology.neighbor[n1 as usize].into_iter().find(|&o| o != NO_NEIGHBOR && o != exact.triangle).unwrap();
+    let w = idx.walk(p, n2, 16).unwrap();
+    assert_eq!(w.id, exact.triangle);
+}
