@@ -30,10 +30,13 @@ def test_collector_region_takes_a_collector_or_its_dict():
 
 
 def test_one_merge_scans_on_every_documented_path():
-    from troughscan.io import merge_scans as io_merge
+    from troughscan.io import concatenate_scans
     from troughscan.registration.register import merge_scans as old_path
 
-    assert ts.registration.merge_scans is io_merge is old_path
+    assert ts.registration.merge_scans is old_path
+    with pytest.warns(DeprecationWarning, match="concatenate_scans"):
+        from troughscan.io import merge_scans as io_old_name
+    assert io_old_name is concatenate_scans
 
 
 def test_icp_result_iterations_and_its_old_name():

@@ -31,16 +31,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError, InputError
-from ..registration.merge import merge_scans
 from ..scanner.scan import Scan
 from ._common import check_memory, check_readable, check_stride, point_properties, warn_empty
 from .units import check_cloud_units, scale_scans
 
-# merge_scans (a registered campaign's merged cloud: world points and scan ids) is the
-# registration stage's, re-exported here; concatenate_scans is the file-level merge that keeps
-# every point and per-point property.
-__all__ = ["CLOUD_FORMATS", "cloud_format", "concatenate_scans", "estimate_read_bytes", "merge_scans", "read_cloud",
-           "read_points", "read_scans", "subsample", "write_scans"]
+__all__ = ["CLOUD_FORMATS", "cloud_format", "concatenate_scans", "estimate_read_bytes", "read_cloud", "read_points",
+           "read_scans", "subsample", "write_scans"]
 
 #: Extension → format name of every point-cloud format :func:`read_scans` knows.
 CLOUD_FORMATS = {".e57": "e57", ".ply": "ply", ".las": "las", ".laz": "las", ".xyz": "xyz", ".txt": "xyz",
