@@ -57,7 +57,7 @@ def bench_closest(n, repeat):
     V, T = trough_shell()
     t0 = time.perf_counter()
     idx = MeshIndex(V, T)
-    idx._surface()
+    idx.closest_points(np.zeros((1, 3)))  # builds the closest-point structure
     t_build = time.perf_counter() - t0
     t0 = time.perf_counter()
     scene = o3d.t.geometry.RaycastingScene()

@@ -21,7 +21,7 @@ REAR_OFFSET_M = FILM_THICKNESS_M + METAL_THICKNESS_M
 MEASUREMENT_SIGMA_MM = 3.2
 
 #: Best-fit gate of the inspection (m): points farther than ±20 cm from the reference are left out
-#: (paper §3.3).
+#: (paper §4.1.1).
 INSPECTION_GATE_M = 0.20
 
 #: Iteration limit of one ICP run.

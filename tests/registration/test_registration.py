@@ -197,7 +197,7 @@ def test_grid_plane_residuals_agree_with_the_kd_tree(campaign):
     cols = np.ascontiguousarray(tgt.col, dtype=np.int32)
     ((r_grid, d_grid),) = _core.grid_plane_residuals(tgt.points, rows, cols, tuple(tgt.grid_shape), wrap, [q], [M], 0.1)
     exact = IcpTarget.from_grid(tgt.points, tgt.row, tgt.col, tgt.grid_shape)
-    r_kd, _, d_kd = exact._inner.residuals(q, np.ascontiguousarray(M), "point_to_plane", 0.1)
+    r_kd, d_kd = exact.plane_residuals(q, M, 0.1, association="kdtree")
     both = np.isfinite(r_grid) & np.isfinite(r_kd)
     # nearly every point matched by the tree is matched on the grid
     assert both.sum() > 0.97 * np.isfinite(r_kd).sum() > 1000

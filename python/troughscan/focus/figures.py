@@ -1,6 +1,5 @@
 """Figures of the strip parabola fits (paper Figs. 14 and 15), as PNG files written atomically.
 
-Matplotlib's object API with the Agg canvas is used directly (no pyplot, no global backend).
 Axes follow the paper: y (m) horizontal, x (m) vertical for a strip; z (m) against Δx (mm).
 """
 
@@ -10,27 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io._atomic import atomic_path
+from ..io.figures import new_figure, save_png
 
 __all__ = ["plot_delta_x", "plot_strip", "save_focus_figures"]
 
 _MAX_DRAWN = 20000  # points drawn per strip (a 5 cm strip of the full cloud has ~36k)
-
-
-def _figure(width, height):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=120)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig, path) -> Path:
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    return path
 
 
 def _thin(n, rng):
@@ -55,7 +38,7 @@ def plot_strip(fit, path, *, title: str | None = None) -> Path:
     Path
         ``path``.
     """
-    fig = _figure(8.0, 6.0)
+    fig = new_figure(8.0, 6.0)
     ax, axr = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": (3, 1)})
     rng = np.random.default_rng(0)
     idx = _thin(fit.strip_y.size, rng)
@@ -99,7 +82,7 @@ def plot_strip(fit, path, *, title: str | None = None) -> Path:
     ax.set_title(title or f"strip at z = {fit.z_m:g} m ({fit.method} fit)")
     # fixed margins for the fixed 8 × 6 in layout (tight_layout costs as much as the drawing)
     fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.95, hspace=0.08)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_delta_x(table, path) -> Path:
@@ -118,7 +101,7 @@ def plot_delta_x(table, path) -> Path:
     Path
         ``path``.
     """
-    fig = _figure(7.0, 4.0)
+    fig = new_figure(7.0, 4.0)
     ax = fig.subplots()
     ok = [s for s in table if s.ok]
     z = np.array([s.z_m for s in ok])
@@ -140,7 +123,7 @@ def plot_delta_x(table, path) -> Path:
     if ok or failed:
         ax.legend(fontsize=8)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def save_focus_figures(table, out_dir) -> dict[str, Path]:

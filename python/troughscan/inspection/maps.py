@@ -17,7 +17,7 @@ import numpy as np
 from .._validate import points_array, positive
 from ..defaults import MEASUREMENT_SIGMA_MM
 from ..errors import InputError
-from ..focus.figures import _figure, _save
+from ..io.figures import new_figure, save_png
 
 __all__ = ["deviation_map", "deviation_histogram", "exceedance_map", "save_deviation_maps"]
 
@@ -103,7 +103,7 @@ def deviation_map(points_reference, deviation_m, analyzed=None, *, range_mm: flo
         img = np.where(n > 0, s / n, np.nan).reshape(shape)
     w = extent[1] - extent[0]
     h = extent[3] - extent[2]
-    fig = _figure(min(16.0, 2.0 + 10.0 * w / max(w, h) * 1.2), 1.6 + 10.0 * h / max(w, h) * 1.2 * 0.9)
+    fig = new_figure(min(16.0, 2.0 + 10.0 * w / max(w, h) * 1.2), 1.6 + 10.0 * h / max(w, h) * 1.2 * 0.9)
     ax = fig.add_subplot(1, 1, 1)
     ax.set_facecolor("0.15")
     im = ax.imshow(img, origin="lower", extent=extent, cmap="turbo", vmin=-range_mm, vmax=range_mm,
@@ -132,7 +132,7 @@ def deviation_histogram(deviation_m, analyzed=None, *, range_mm: float = 20.0, b
         raise InputError("analyzed", "no analysed point to draw")
     d = d[a] * 1e3
     mu, sigma = float(d.mean()), float(d.std())
-    fig = _figure(7.5, 4.5)
+    fig = new_figure(7.5, 4.5)
     ax = fig.add_subplot(1, 1, 1)
     edges = np.linspace(-range_mm, range_mm, bins + 1)
     counts, _ = np.histogram(d, bins=edges)
@@ -178,7 +178,7 @@ def exceedance_map(points_reference, deviation_m, analyzed=None, *, uncertainty_
     rgb[pos & neg] = (0.6, 0.1, 0.7)
     w = extent[1] - extent[0]
     h = extent[3] - extent[2]
-    fig = _figure(min(16.0, 2.0 + 10.0 * w / max(w, h) * 1.2), 1.6 + 10.0 * h / max(w, h) * 1.2 * 0.9)
+    fig = new_figure(min(16.0, 2.0 + 10.0 * w / max(w, h) * 1.2), 1.6 + 10.0 * h / max(w, h) * 1.2 * 0.9)
     ax = fig.add_subplot(1, 1, 1)
     ax.imshow(rgb.reshape(shape + (3,)), origin="lower", extent=extent, interpolation="nearest", aspect="equal")
     _mark_ribs(ax, _default_rib_z() if rib_z is None else rib_z, extent)
@@ -201,10 +201,10 @@ def save_deviation_maps(out_dir, points_reference, result, *, ranges_mm=PAPER_RA
     paths = []
     for r in ranges_mm:
         fig = deviation_map(points_reference, result.deviation, result.analyzed, range_mm=r, rib_z=rib_z, pixel=pixel)
-        paths.append(_save(fig, out / f"deviation_map_{r:g}mm.png"))
+        paths.append(save_png(fig, out / f"deviation_map_{r:g}mm.png"))
     fig = deviation_histogram(result.deviation, result.analyzed, range_mm=max(ranges_mm))
-    paths.append(_save(fig, out / "deviation_histogram.png"))
+    paths.append(save_png(fig, out / "deviation_histogram.png"))
     fig = exceedance_map(points_reference, result.deviation, result.analyzed, uncertainty_mm=uncertainty_mm,
                          rib_z=rib_z, pixel=pixel)
-    paths.append(_save(fig, out / "deviation_3sigma.png"))
+    paths.append(save_png(fig, out / "deviation_3sigma.png"))
     return paths

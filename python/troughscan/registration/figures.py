@@ -4,27 +4,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from pathlib import Path
-
 import numpy as np
 
-from ..io._atomic import atomic_path
+from ..io.figures import new_figure, save_png
 from .residuals import RESIDUAL_GATE
 
 
 def plot_residual_histograms(reg, path, names: Sequence[str] | None = None) -> None:
     """Fig. 5a: the residual histogram of every scan of the :class:`Registration` ``reg`` with its
     Gaussian fit, written atomically as PNG (residuals in mm, the gate's span)."""
-    # (imported here: matplotlib is slow to import and only the figures need it)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     n = len(reg.residuals)
     cols = 4
     rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), squeeze=False)
+    fig = new_figure(3.2 * cols, 2.4 * rows, dpi=100)
+    axes = fig.subplots(rows, cols, squeeze=False)
     edges = np.linspace(-1e3 * RESIDUAL_GATE, 1e3 * RESIDUAL_GATE, 81)
     for k, ax in enumerate(axes.flat):
         if k >= n:
@@ -47,6 +40,4 @@ def plot_residual_histograms(reg, path, names: Sequence[str] | None = None) -> N
     fig.suptitle("Residual alignment error of each scan against all others (Gaussian fit in red)", fontsize=9)
     # fixed margins: tight_layout would re-measure every panel's text
     fig.subplots_adjust(left=0.05, right=0.99, bottom=0.08, top=1.0 - 0.75 / (2.4 * rows), wspace=0.25, hspace=0.75)
-    with atomic_path(Path(path)) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    save_png(fig, path, dpi=110)
