@@ -8,22 +8,17 @@ vertex; metres and radians in code and files, millimetres in reports.
 
 from importlib import metadata as _metadata
 
-from . import _moved
-from .scanner.campaign import Campaign, PoseError, Station, level_pose
-from .collector.model import Collector
+from . import _moved, defaults, report
+from .collector import Collector, Dent, FocalLengthChange, GravitySag, LoadCase, NodalDisplacement, Torsion
 from .errors import ConvergenceError, FileFormatError, InputError, MeshError, TroughscanError
-from .focus.strips import FocusTable, StripFit, strip_focus
-from .registration.icp import IcpResult, IcpTarget, align_point_pairs, icp
+from .focus import FocusTable, StripFit, strip_focus
+from .geometry import ClosestPoints, Feature, KdTree, MeshIndex, Part, RayHits, TriangleMesh
+from .inspection import InspectionResult, inspect
 from .io import read_cloud, read_mesh, read_scans, write_mesh, write_scans
-from .geometry.kdtree import KdTree
-from .collector.loads import Dent, FocalLengthChange, GravitySag, LoadCase, NodalDisplacement, Torsion
-from .inspection.bestfit import InspectionResult, inspect
-from .geometry.mesh import ClosestPoints, Feature, MeshIndex, RayHits, TriangleMesh
-from .geometry.parts import Part
-from .registration.register import Registration, register_scans
-from .scanner.scan import ArtifactFlag, Scan, ScanTruth
-from .scanner.instrument import ErrorModel, Material, Scanner, Specular
-from .scanner.simulate import SimulatedCampaign, simulate_campaign
+from .registration import IcpResult, IcpTarget, Registration, align_point_pairs, register_scans
+from .registration.icp import icp
+from .scanner import (ArtifactFlag, Campaign, ErrorModel, Material, PoseError, Scan, Scanner, ScanTruth,
+                      SimulatedCampaign, Specular, Station, level_pose, simulate_campaign)
 
 __version__ = _metadata.version("troughscan")
 
