@@ -28,7 +28,7 @@ import numpy as np
 from .._validate import points_array, transform_matrix
 from .._validate import positive as positive_number
 from ..defaults import BESTFIT_MAX_ITERATIONS, INSPECTION_GATE_M
-from ..errors import ConvergenceError, InputError
+from ..errors import InputError
 from ..geometry.mesh import MeshIndex
 from ..geometry.transforms import apply
 from .reference import SCANNED_PARTS, ReferenceReport, ReferenceWarning, prepare_reference
@@ -303,17 +303,10 @@ def _checked_options(cloud, max_iterations, trim_sigma, min_eigenvalue_ratio, co
 
 def _best_fit(index: MeshIndex, points: np.ndarray, T_reference_cloud: np.ndarray, tolerance: float, *, gate: float,
               max_iterations: int, exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float) -> dict:
-    """One run of the native best-fit from ``T_reference_cloud``, its errors as troughscan's: a fit
-    that lost every point diverged (:class:`ConvergenceError`), anything else is bad input."""
-    try:
-        return index.best_fit(points, T_reference_cloud, gate, max_iterations, tolerance, exclude_boundary,
-                              min_eigenvalue_ratio, trim_sigma)
-    except ValueError as exc:
-        msg = str(exc)
-        arg, _, text = msg.partition(": ")
-        if arg == "cloud" and "no point any more" in text:
-            raise ConvergenceError(f"best-fit diverged: {text}") from None
-        raise InputError(arg if text else "cloud", text or msg) from None
+    """One run of the native best-fit from ``T_reference_cloud`` (the core raises :class:`InputError`
+    for bad input and :class:`ConvergenceError` for a fit that lost every point)."""
+    return index.best_fit(points, T_reference_cloud, gate, max_iterations, tolerance, exclude_boundary,
+                          min_eigenvalue_ratio, trim_sigma)
 
 
 def _coarse_stage(fit, cloud: np.ndarray, T0: np.ndarray, stride: int, tolerance: float) -> tuple[np.ndarray, int]:

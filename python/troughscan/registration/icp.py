@@ -158,12 +158,8 @@ class IcpTarget:
             _check_window(window)
             grid = (r, c, shape, bool(wrap), int(window))
             self.row, self.col, self.grid_shape, self.wrap = r, c, shape, bool(wrap)
-        try:
-            tree = None if self._tree is None else self._tree.native
-            self._inner = _core.IcpTarget(self.points, normals, offsets, grid, tree)
-        except ValueError as exc:
-            arg, _, msg = str(exc).partition(": ")
-            raise InputError(arg, msg) from None
+        tree = None if self._tree is None else self._tree.native
+        self._inner = _core.IcpTarget(self.points, normals, offsets, grid, tree)
 
     @classmethod
     def from_grid(cls, points, row, col, grid_shape, *, stride: int = 1, wrap: bool | None = None, window: int = 1,
@@ -188,14 +184,10 @@ class IcpTarget:
             raise InputError("stride", f"must be an integer >= 1, got {stride!r}")
         _check_window(window)
         _check_window(normal_window, "normal_window")
-        try:
-            out = _core.IcpTarget.from_scan_grid(pts, np.ascontiguousarray(r, dtype=np.int32),
-                                                 np.ascontiguousarray(c, dtype=np.int32), shape,
-                                                 None if wrap is None else bool(wrap), int(stride), int(normal_window),
-                                                 float(positive(max_range_jump, "max_range_jump")), int(window))
-        except ValueError as exc:
-            arg, _, msg = str(exc).partition(": ")
-            raise InputError(arg, msg) from None
+        out = _core.IcpTarget.from_scan_grid(pts, np.ascontiguousarray(r, dtype=np.int32),
+                                             np.ascontiguousarray(c, dtype=np.int32), shape,
+                                             None if wrap is None else bool(wrap), int(stride), int(normal_window),
+                                             float(positive(max_range_jump, "max_range_jump")), int(window))
         self = cls.__new__(cls)
         self._inner, self.index, self.row, self.col, self.grid_shape, self.wrap, num_finite = out
         self.num_dropped = int(pts.shape[0] - num_finite)

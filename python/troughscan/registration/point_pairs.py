@@ -34,9 +34,5 @@ def align_point_pairs(source_points, target_points, with_scale: bool = False) ->
         raise InputError("target_points", f"shape {t.shape} differs from source_points {s.shape}")
     if s.shape[0] < 3:
         raise InputError("source_points", f"need at least 3 pairs, got {s.shape[0]}")
-    try:
-        T, _ = _core.align_point_pairs(s, t, bool(with_scale))
-    except ValueError as exc:  # the core names the argument: "arg: message"
-        arg, _, msg = str(exc).partition(": ")
-        raise InputError(arg, msg) from None
+    T, _ = _core.align_point_pairs(s, t, bool(with_scale))
     return np.asarray(T)
