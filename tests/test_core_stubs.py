@@ -1,7 +1,8 @@
 """The hand-written stubs ``troughscan/_core.pyi`` against the live extension module.
 
 Checked: the module's public classes and functions (and ``__version__``) are exactly those the stub
-declares, each class's methods are exactly the stub's, and the parameter names (their kinds, which have
+declares, each class's methods are exactly the stub's, so are its read-only attributes (pyo3 getters,
+annotated names in the stub), and the parameter names (their kinds, which have
 defaults, and literal defaults) agree wherever the runtime exposes a signature (pyo3's
 ``__text_signature__``). A runtime parameter named after a Python keyword (``del``) must be spelled
 with a trailing underscore in the stub and be positional-only there, since no call can pass it by name.
@@ -75,6 +76,10 @@ def _stub_methods(cls_node: ast.ClassDef) -> dict[str, ast.FunctionDef]:
     return {n: node for n, node in _stub_members(cls_node.body).items() if isinstance(node, ast.FunctionDef)}
 
 
+def _stub_attributes(cls_node: ast.ClassDef) -> set[str]:
+    return {n for n, node in _stub_members(cls_node.body).items() if isinstance(node, (ast.AnnAssign, ast.Assign))}
+
+
 def _stub_default(node):
     if node is None:
         return _NO_DEFAULT
@@ -116,6 +121,11 @@ def _runtime_methods(cls: type) -> dict[str, object]:
     """Methods the class itself defines: public ones and special methods (``__len__``…)."""
     return {n: v for n, v in vars(cls).items()
             if callable(v) and _is_public(n) and n not in _CLASS_BOILERPLATE}
+
+
+def _runtime_attributes(cls: type) -> set[str]:
+    """Attributes the class itself defines as data descriptors (pyo3 getters)."""
+    return {n for n, v in vars(cls).items() if _is_public(n) and not _is_dunder(n) and inspect.isdatadescriptor(v)}
 
 
 def _params_from_text(text: str) -> list[tuple[str, inspect._ParameterKind, object]]:
@@ -227,6 +237,16 @@ def test_class_methods_match(name):
     stub = set(_stub_methods(node)) - _CLASS_BOILERPLATE
     assert not runtime - stub, f"{name}: methods missing from the stub: {sorted(runtime - stub)}"
     assert not stub - runtime, f"{name}: stub methods absent at runtime: {sorted(stub - runtime)}"
+
+
+@pytest.mark.parametrize("name", sorted(RUNTIME_CLASSES))
+def test_class_attributes_match(name):
+    node = STUB_CLASSES.get(name)
+    if node is None:
+        pytest.fail(f"class {name} missing from {STUB_PATH.name}")
+    runtime, stub = _runtime_attributes(RUNTIME_CLASSES[name]), _stub_attributes(node)
+    assert not runtime - stub, f"{name}: attributes missing from the stub: {sorted(runtime - stub)}"
+    assert not stub - runtime, f"{name}: stub attributes absent at runtime: {sorted(stub - runtime)}"
 
 
 def test_constructors_declared():

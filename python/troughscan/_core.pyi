@@ -1,27 +1,14 @@
 """Type stubs of the Rust extension (``rust/troughscan-py``). Private: use the Python API."""
 
 from collections.abc import Iterable, Sequence
-from typing import Any, Literal, TypedDict, final
+from typing import Any, Literal, NoReturn, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
 
-# Result dicts of the kernels: stub-only types, not attributes of the module.
-
-class _SimulatedScan(TypedDict):
-    points: npt.NDArray[np.float64]
-    """(N, 3) measured points, scanner frame (m)."""
-    row: npt.NDArray[np.int32]
-    col: npt.NDArray[np.int32]
-    intensity: npt.NDArray[np.float32]
-    true_point: npt.NDArray[np.float64]
-    """(N, 3) true hit points, world frame (m)."""
-    triangle: npt.NDArray[np.int64]
-    incidence: npt.NDArray[np.float64]
-    true_range: npt.NDArray[np.float64]
-    flags: npt.NDArray[np.uint8]
+# Result dicts of the registration kernels: stub-only types, not attributes of the module.
 
 class _System(TypedDict):
     h: npt.NDArray[np.float64]
@@ -42,7 +29,30 @@ class _IcpOutcome(_System):
     num_source: int
     rotation_center: list[float]
 
-class _Topology(TypedDict):
+# Result classes of the kernels: built by the extension only (no constructor from Python).
+
+@final
+class SimulatedScan:
+    """One simulated scan: the measured points on their grid cells and the truth behind each."""
+
+    def __init__(self) -> NoReturn: ...
+    points: npt.NDArray[np.float64]
+    """(N, 3) measured points, scanner frame (m)."""
+    row: npt.NDArray[np.int32]
+    col: npt.NDArray[np.int32]
+    intensity: npt.NDArray[np.float32]
+    true_point: npt.NDArray[np.float64]
+    """(N, 3) true hit points, world frame (m)."""
+    triangle: npt.NDArray[np.int64]
+    incidence: npt.NDArray[np.float64]
+    true_range: npt.NDArray[np.float64]
+    flags: npt.NDArray[np.uint8]
+
+@final
+class TopologyReport:
+    """Counts of a surface's topology."""
+
+    def __init__(self) -> NoReturn: ...
     triangles: int
     degenerate_triangles: int
     edges: int
@@ -50,7 +60,11 @@ class _Topology(TypedDict):
     non_manifold_edges: int
     inconsistent_edges: int
 
-class _BestFit(TypedDict):
+@final
+class BestFit:
+    """The outcome of ``SurfaceIndex.best_fit``."""
+
+    def __init__(self) -> NoReturn: ...
     T_reference_cloud: npt.NDArray[np.float64]
     converged: bool
     iterations: int
@@ -95,7 +109,7 @@ class MeshIndex:
         self, parts: npt.NDArray[np.uint8], materials: Iterable[dict[str, Any]], origin: Sequence[float],
         r_world_scan: npt.NDArray[np.float64], grid: tuple[float, float, int, float, float, int],
         model: dict[str, Any], seed: int, scan_id: int,
-    ) -> _SimulatedScan:
+    ) -> SimulatedScan:
         """Simulate one scan: cast the grid (el_top, del, nrows, az0, daz, ncols) and apply the scanner physics."""
 
 @final
@@ -195,7 +209,7 @@ class SurfaceIndex:
 
     def __init__(self, mesh_index: MeshIndex) -> None: ...
     def nbytes(self) -> int: ...
-    def topology(self) -> _Topology:
+    def topology(self) -> TopologyReport:
         """Counts of the surface topology."""
     def orientation_flips(self) -> npt.NDArray[np.bool_]:
         """Which triangles to flip for a consistent orientation (one bool per triangle)."""
@@ -208,7 +222,7 @@ class SurfaceIndex:
     def best_fit(
         self, cloud: npt.NDArray[np.float64], init: npt.NDArray[np.float64], gate: float, max_iterations: int,
         tolerance: float, exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float,
-    ) -> _BestFit:
+    ) -> BestFit:
         """Rigid best-fit of ``cloud`` (cloud frame) starting from ``init`` = T_reference_cloud."""
 
 def apply_transform(T_to_from: npt.NDArray[np.float64], points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:

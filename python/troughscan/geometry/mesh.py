@@ -252,13 +252,13 @@ class MeshIndex:
         """
         return self._inner.cast_grid(list(origin), np.ascontiguousarray(R_world_scan), *grid)
 
-    def simulate_scan(self, parts, materials, origin, R_world_scan, grid, model, seed: int, scan_id: int) -> dict:
+    def simulate_scan(self, parts, materials, origin, R_world_scan, grid, model, seed: int, scan_id: int):
         """Simulate one scan of this scene: cast the grid and apply the scanner physics (Rust).
 
         The arguments are those of the native kernel (see :meth:`troughscan.scanner.campaign.Campaign.simulate`):
         per-triangle ``parts`` labels, the ``materials`` table, the scanner centre ``origin`` (m) and
         rotation ``R_world_scan`` in the mesh frame, the ``grid`` of :meth:`cast_grid`, the error ``model``,
-        the ``seed`` and the station's ``scan_id``. Returns the kernel's dictionary of arrays.
+        the ``seed`` and the station's ``scan_id``. Returns the kernel's :class:`troughscan._core.SimulatedScan`.
         """
         return self._inner.simulate_scan(parts, materials, list(origin), np.ascontiguousarray(R_world_scan), grid,
                                          model, seed, scan_id)
@@ -275,7 +275,9 @@ class MeshIndex:
         """Counts of the surface topology: ``triangles``, ``degenerate_triangles``, ``edges``,
         ``boundary_edges`` (used by one triangle), ``non_manifold_edges`` (by three or more) and
         ``inconsistent_edges`` (shared by two triangles that traverse it in the same direction)."""
-        return self._surface().topology()
+        r = self._surface().topology()
+        return {k: getattr(r, k) for k in ("triangles", "degenerate_triangles", "edges", "boundary_edges",
+                                           "non_manifold_edges", "inconsistent_edges")}
 
     def orientation_flips(self) -> np.ndarray:
         """``(M,)`` bool: the triangles to reverse for a consistent orientation, keeping in every
@@ -283,7 +285,7 @@ class MeshIndex:
         return self._surface().orientation_flips()
 
     def best_fit(self, cloud, T_reference_cloud, gate: float, max_iterations: int, tolerance: float,
-                 exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float) -> dict:
+                 exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float):
         """Rigid best-fit of ``cloud`` to this mesh (Rust): the kernel of :func:`troughscan.inspect`,
         which validates the arguments and documents them.
 
@@ -298,7 +300,7 @@ class MeshIndex:
 
         Returns
         -------
-        dict
+        troughscan._core.BestFit
             The kernel's outcome: ``T_reference_cloud``, ``converged``, ``iterations``, the per-point
             ``signed_distance``, ``triangle``, ``feature``, ``boundary``, ``inlier``, the rotation
             ``centre`` and cloud ``radius`` (m), the scaled ``normal_matrix`` (6, 6), the

@@ -21,7 +21,7 @@ import importlib
 import warnings
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
@@ -32,6 +32,9 @@ from ..errors import InputError
 from ..geometry.mesh import MeshIndex
 from ..geometry.transforms import apply
 from .reference import SCANNED_PARTS, ReferenceReport, ReferenceWarning, prepare_reference
+
+if TYPE_CHECKING:
+    from .._core import BestFit
 
 __all__ = [
     "InspectionResult", "ReferenceReport", "ReferenceWarning", "DeviationStatistics", "SCANNED_PARTS",
@@ -269,17 +272,17 @@ def inspect(cloud, reference_mesh, gate: float = INSPECTION_GATE_M, init=None, *
                   min_eigenvalue_ratio=ratio, trim_sigma=trim_sigma)
     T0, coarse_iterations = _coarse_stage(fit, cloud, T0, coarse_stride, tolerance)
     out = fit(cloud, T0, tolerance)
-    analyzed = out["inlier"]
-    deviation = out["signed_distance"]
+    analyzed = out.inlier
+    deviation = out.signed_distance
     stats = DeviationStatistics.of(deviation[analyzed])
-    if not out["converged"]:
-        warnings.warn(RuntimeWarning(f"best-fit stopped after {out['iterations']} iterations without "
-                                     f"converging (last step {out['history_step'][-1]:.3g} m)"), stacklevel=2)
+    if not out.converged:
+        warnings.warn(RuntimeWarning(f"best-fit stopped after {out.iterations} iterations without "
+                                     f"converging (last step {out.history_step[-1]:.3g} m)"), stacklevel=2)
     return InspectionResult(
-        T_reference_cloud=out["T_reference_cloud"], iterations=int(out["iterations"]), converged=bool(out["converged"]),
-        deviation=deviation, analyzed=analyzed, feature=out["feature"], boundary=out["boundary"],
-        triangle=out["triangle"], statistics=stats, rotation_center=out["centre"],
-        fixed_directions=out["fixed_directions"], history=_history(out), reference=report, gate=gate,
+        T_reference_cloud=out.T_reference_cloud, iterations=int(out.iterations), converged=bool(out.converged),
+        deviation=deviation, analyzed=analyzed, feature=out.feature, boundary=out.boundary,
+        triangle=out.triangle, statistics=stats, rotation_center=out.centre,
+        fixed_directions=out.fixed_directions, history=_history(out), reference=report, gate=gate,
         coarse_iterations=coarse_iterations, reference_index=index, **_precision(out, stats, ratio))
 
 
@@ -302,7 +305,7 @@ def _checked_options(cloud, max_iterations, trim_sigma, min_eigenvalue_ratio, co
 
 
 def _best_fit(index: MeshIndex, points: np.ndarray, T_reference_cloud: np.ndarray, tolerance: float, *, gate: float,
-              max_iterations: int, exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float) -> dict:
+              max_iterations: int, exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float) -> BestFit:
     """One run of the native best-fit from ``T_reference_cloud`` (the core raises :class:`InputError`
     for bad input and :class:`ConvergenceError` for a fit that lost every point)."""
     return index.best_fit(points, T_reference_cloud, gate, max_iterations, tolerance, exclude_boundary,
@@ -316,17 +319,17 @@ def _coarse_stage(fit, cloud: np.ndarray, T0: np.ndarray, stride: int, tolerance
     if stride <= 1:
         return T0, 0
     pre = fit(np.ascontiguousarray(cloud[::stride]), T0, COARSE_TOLERANCE_FACTOR * tolerance)
-    return pre["T_reference_cloud"], int(pre["iterations"])
+    return pre.T_reference_cloud, int(pre.iterations)
 
 
-def _precision(out: dict, stats: DeviationStatistics, min_eigenvalue_ratio: float) -> dict:
+def _precision(out: BestFit, stats: DeviationStatistics, min_eigenvalue_ratio: float) -> dict:
     """How well the fit is determined, from the normal matrix of its last exact step: the information
     matrix in physical parameters, its eigen-decomposition in scaled ones, the weakest direction and
     the 1σ parameter uncertainties (NaN where a fixed direction touches the parameter)."""
     # Information matrix in physical parameters: x_scaled = S x with S = diag(L, L, L, 1, 1, 1).
-    L = float(out["radius"])
+    L = float(out.radius)
     S = np.array([L, L, L, 1.0, 1.0, 1.0])
-    H_scaled = out["normal_matrix"]
+    H_scaled = out.normal_matrix
     info = H_scaled * np.outer(S, S)
     evals, evecs = np.linalg.eigh(H_scaled)
     weakest = evecs[:, 0] * np.sign(evecs[np.argmax(np.abs(evecs[:, 0])), 0])
@@ -342,11 +345,11 @@ def _precision(out: dict, stats: DeviationStatistics, min_eigenvalue_ratio: floa
             "_radius": L}
 
 
-def _history(out: dict) -> dict:
+def _history(out: BestFit) -> dict:
     """The per-iteration history of the native fit under :attr:`InspectionResult.history`'s names."""
-    return {"inliers": out["history_inliers"].astype(np.int64), "in_gate": out["history_in_gate"].astype(np.int64),
-            "threshold_m": out["history_threshold"], "rms_m": out["history_rms"],
-            "mean_m": out["history_mean"], "step_m": out["history_step"], "exact": out["history_exact"] > 0}
+    return {"inliers": out.history_inliers.astype(np.int64), "in_gate": out.history_in_gate.astype(np.int64),
+            "threshold_m": out.history_threshold, "rms_m": out.history_rms,
+            "mean_m": out.history_mean, "step_m": out.history_step, "exact": out.history_exact > 0}
 
 
 #: Names that lived here before the stage's files and command line moved out; importable from here

@@ -189,13 +189,13 @@ class Campaign:
             out = index._inner.simulate_scan(scene.parts, materials, list(st.origin),
                                              np.ascontiguousarray(st.T_world_scan[:3, :3]), grid, model,
                                              int(seed) & 0xFFFFFFFFFFFFFFFF, k)
-            truth = ScanTruth(point_world=out["true_point"], part=scene.parts[out["triangle"]],
-                              triangle=out["triangle"], incidence=out["incidence"], range=out["true_range"],
-                              flags=out["flags"], T_world_scan=st.T_world_scan.copy(),
+            truth = ScanTruth(point_world=out.true_point, part=scene.parts[out.triangle],
+                              triangle=out.triangle, incidence=out.incidence, range=out.true_range,
+                              flags=out.flags, T_world_scan=st.T_world_scan.copy(),
                               range_offset=float(offsets[k]))
-            scans.append(Scan(points=out["points"], T_world_scan=st.T_world_scan_approx.copy(),
-                              row=np.asarray(out["row"], dtype=np.int32), col=np.asarray(out["col"], dtype=np.int32),
-                              intensity=out["intensity"], name=st.name, grid_shape=sc.grid_shape, truth=truth))
+            scans.append(Scan(points=out.points, T_world_scan=st.T_world_scan_approx.copy(),
+                              row=np.asarray(out.row, dtype=np.int32), col=np.asarray(out.col, dtype=np.int32),
+                              intensity=out.intensity, name=st.name, grid_shape=sc.grid_shape, truth=truth))
             if progress is not None:
                 progress(done + 1, len(chosen))
         return scans

@@ -4,7 +4,6 @@
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 use rayon::prelude::*;
 
 use troughscan_core::inspection::bestfit::{BestFit, BestFitParams, Iteration};
@@ -16,7 +15,46 @@ use crate::mesh_index::MeshIndex;
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SurfaceIndex>()?;
+    m.add_class::<TopologyReport>()?;
+    m.add_class::<BestFitResult>()?;
     Ok(())
+}
+
+/// Counts of a surface's topology (see `SurfaceIndex.topology`).
+#[pyclass(module = "troughscan._core", name = "TopologyReport", frozen, get_all)]
+pub struct TopologyReport {
+    triangles: usize,
+    degenerate_triangles: usize,
+    edges: usize,
+    boundary_edges: usize,
+    non_manifold_edges: usize,
+    inconsistent_edges: usize,
+}
+
+/// The outcome of `SurfaceIndex.best_fit`: the transform, how the fit stopped, its per-iteration
+/// history, the per-point closest hits and the normal matrix of its last exact step.
+#[pyclass(module = "troughscan._core", name = "BestFit", frozen, get_all)]
+pub struct BestFitResult {
+    T_reference_cloud: Py<PyArray2<f64>>,
+    converged: bool,
+    iterations: usize,
+    history_inliers: Py<PyArray1<f64>>,
+    history_in_gate: Py<PyArray1<f64>>,
+    history_threshold: Py<PyArray1<f64>>,
+    history_rms: Py<PyArray1<f64>>,
+    history_mean: Py<PyArray1<f64>>,
+    history_step: Py<PyArray1<f64>>,
+    history_exact: Py<PyArray1<f64>>,
+    history_fixed: Py<PyArray1<f64>>,
+    signed_distance: Py<PyArray1<f64>>,
+    triangle: Py<PyArray1<i64>>,
+    feature: Py<PyArray1<i8>>,
+    boundary: Py<PyArray1<bool>>,
+    inlier: Py<PyArray1<bool>>,
+    centre: Py<PyArray1<f64>>,
+    radius: f64,
+    normal_matrix: Py<PyArray2<f64>>,
+    fixed_directions: Py<PyArray2<f64>>,
 }
 
 /// A mesh prepared for closest-point queries (its BVH, pseudo-normals and topology).
@@ -75,18 +113,17 @@ impl SurfaceIndex {
         self.index.nbytes()
     }
 
-    /// Counts of the surface topology: triangles, degenerate_triangles, edges, boundary_edges,
-    /// non_manifold_edges, inconsistent_edges.
-    fn topology<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    /// Counts of the surface topology.
+    fn topology(&self) -> TopologyReport {
         let r = self.index.topology.report;
-        let d = PyDict::new(py);
-        d.set_item("triangles", r.triangles)?;
-        d.set_item("degenerate_triangles", r.degenerate_triangles)?;
-        d.set_item("edges", r.edges)?;
-        d.set_item("boundary_edges", r.boundary_edges)?;
-        d.set_item("non_manifold_edges", r.non_manifold_edges)?;
-        d.set_item("inconsistent_edges", r.inconsistent_edges)?;
-        Ok(d)
+        TopologyReport {
+            triangles: r.triangles,
+            degenerate_triangles: r.degenerate_triangles,
+            edges: r.edges,
+            boundary_edges: r.boundary_edges,
+            non_manifold_edges: r.non_manifold_edges,
+            inconsistent_edges: r.inconsistent_edges,
+        }
     }
 
     /// Which triangles to flip for a consistent orientation (bool per triangle).
@@ -152,11 +189,11 @@ impl SurfaceIndex {
     }
 
     /// Rigid best-fit of `cloud` (N,3, cloud frame) starting from `init` = T_reference_cloud.
-    /// Returns a dict; Ctrl-C is honoured between iterations.
+    /// Ctrl-C is honoured between iterations.
     fn best_fit<'py>(
         &self, py: Python<'py>, cloud: PyReadonlyArray2<f64>, init: PyReadonlyArray2<f64>, gate: f64,
         max_iterations: usize, tolerance: f64, exclude_boundary: bool, min_eigenvalue_ratio: f64, trim_sigma: f64,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    ) -> PyResult<BestFitResult> {
         let pts = rows3(&cloud, "cloud")?;
         let init = mat4(&init, "init")?;
         let params =
@@ -172,20 +209,10 @@ impl SurfaceIndex {
             }
         }
         let res = py.detach(|| fit.finish());
-        let out = PyDict::new(py);
         let t = Array2::from_shape_fn((4, 4), |(i, j)| res.transform[i][j]);
-        out.set_item("T_reference_cloud", t.into_pyarray(py))?;
-        out.set_item("converged", res.converged)?;
-        out.set_item("iterations", res.history.len())?;
-        let hist = |f: &dyn Fn(&Iteration) -> f64| Array1::from(res.history.iter().map(f).collect::<Vec<f64>>());
-        out.set_item("history_inliers", hist(&|h| h.inliers as f64).into_pyarray(py))?;
-        out.set_item("history_in_gate", hist(&|h| h.in_gate as f64).into_pyarray(py))?;
-        out.set_item("history_threshold", hist(&|h| h.threshold).into_pyarray(py))?;
-        out.set_item("history_rms", hist(&|h| h.rms).into_pyarray(py))?;
-        out.set_item("history_mean", hist(&|h| h.mean).into_pyarray(py))?;
-        out.set_item("history_step", hist(&|h| h.step).into_pyarray(py))?;
-        out.set_item("history_exact", hist(&|h| h.exact as u8 as f64).into_pyarray(py))?;
-        out.set_item("history_fixed", hist(&|h| h.fixed as f64).into_pyarray(py))?;
+        let hist = |f: &dyn Fn(&Iteration) -> f64| {
+            Array1::from(res.history.iter().map(f).collect::<Vec<f64>>()).into_pyarray(py).unbind()
+        };
         let n = res.points.len();
         let (mut d, mut tri, mut f, mut b) =
             (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
@@ -200,15 +227,27 @@ impl SurfaceIndex {
             }
             b.push(r.boundary);
         }
-        out.set_item("signed_distance", Array1::from(d).into_pyarray(py))?;
-        out.set_item("triangle", Array1::from(tri).into_pyarray(py))?;
-        out.set_item("feature", Array1::from(f).into_pyarray(py))?;
-        out.set_item("boundary", Array1::from(b).into_pyarray(py))?;
-        out.set_item("inlier", Array1::from(res.inlier).into_pyarray(py))?;
-        out.set_item("centre", Array1::from(res.centre.to_vec()).into_pyarray(py))?;
-        out.set_item("radius", res.radius)?;
-        out.set_item("normal_matrix", m6_array(&res.normal_matrix).into_pyarray(py))?;
-        out.set_item("fixed_directions", rows6_array(&res.fixed_directions).into_pyarray(py))?;
-        Ok(out)
+        Ok(BestFitResult {
+            T_reference_cloud: t.into_pyarray(py).unbind(),
+            converged: res.converged,
+            iterations: res.history.len(),
+            history_inliers: hist(&|h| h.inliers as f64),
+            history_in_gate: hist(&|h| h.in_gate as f64),
+            history_threshold: hist(&|h| h.threshold),
+            history_rms: hist(&|h| h.rms),
+            history_mean: hist(&|h| h.mean),
+            history_step: hist(&|h| h.step),
+            history_exact: hist(&|h| h.exact as u8 as f64),
+            history_fixed: hist(&|h| h.fixed as f64),
+            signed_distance: Array1::from(d).into_pyarray(py).unbind(),
+            triangle: Array1::from(tri).into_pyarray(py).unbind(),
+            feature: Array1::from(f).into_pyarray(py).unbind(),
+            boundary: Array1::from(b).into_pyarray(py).unbind(),
+            inlier: Array1::from(res.inlier).into_pyarray(py).unbind(),
+            centre: Array1::from(res.centre.to_vec()).into_pyarray(py).unbind(),
+            radius: res.radius,
+            normal_matrix: m6_array(&res.normal_matrix).into_pyarray(py).unbind(),
+            fixed_directions: rows6_array(&res.fixed_directions).into_pyarray(py).unbind(),
+        })
     }
 }

@@ -19,6 +19,7 @@ mod transforms;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::import(m.py())?;
     m.add_class::<mesh_index::MeshIndex>()?;
+    m.add_class::<mesh_index::SimulatedScan>()?;
     registration::register(m)?;
     inspection::register(m)?;
     transforms::register(m)?;

@@ -14,6 +14,21 @@ use troughscan_core::CoreError;
 use crate::convert::{mat3, points_array, rows3, shaped, slice1, vec3};
 use crate::errors::{Error, CHUNK};
 
+/// One simulated scan (see `MeshIndex.simulate_scan`): the measured points (scanner frame) on
+/// their grid cells, and the truth behind each.
+#[pyclass(module = "troughscan._core", frozen, get_all)]
+pub struct SimulatedScan {
+    points: Py<PyArray2<f64>>,
+    row: Py<PyArray1<i32>>,
+    col: Py<PyArray1<i32>>,
+    intensity: Py<PyArray1<f32>>,
+    true_point: Py<PyArray2<f64>>,
+    triangle: Py<PyArray1<i64>>,
+    incidence: Py<PyArray1<f64>>,
+    true_range: Py<PyArray1<f64>>,
+    flags: Py<PyArray1<u8>>,
+}
+
 /// A triangle mesh with its BVH (float64). See `troughscan.MeshIndex`.
 #[pyclass(module = "troughscan._core", frozen)]
 pub struct MeshIndex {
@@ -108,12 +123,12 @@ impl MeshIndex {
         Ok((t.into_pyarray(py), tri.into_pyarray(py)))
     }
 
-    /// Simulate one scan: cast the grid and apply the scanner physics. Returns a dict of arrays.
+    /// Simulate one scan: cast the grid and apply the scanner physics.
     fn simulate_scan<'py>(
         &self, py: Python<'py>, parts: PyReadonlyArray1<u8>, materials: &Bound<'py, PyAny>, origin: Vec<f64>,
         r_world_scan: PyReadonlyArray2<f64>, grid: (f64, f64, usize, f64, f64, usize), model: &Bound<'py, PyDict>,
         seed: u64, scan_id: u64,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    ) -> PyResult<SimulatedScan> {
         let origin = vec3(origin, "origin")?;
         let rot = mat3(&r_world_scan, "r_world_scan")?;
         let spec = GridSpec { el_top: grid.0, del: grid.1, nrows: grid.2, az0: grid.3, daz: grid.4, ncols: grid.5 };
@@ -127,20 +142,20 @@ impl MeshIndex {
                 physics::simulate(&scene, &hits, &spec, origin, &rot, &model, seed, scan_id)
             })
             .map_err(Error)?;
-        let out = PyDict::new(py);
         let n = sim.row.len();
         let flat = |v: Vec<f64>| shaped((n, 3), v, "points");
-        out.set_item("points", flat(sim.points)?.into_pyarray(py))?;
-        out.set_item("row", Array1::from(sim.row).into_pyarray(py))?;
-        out.set_item("col", Array1::from(sim.col).into_pyarray(py))?;
-        out.set_item("intensity", Array1::from(sim.intensity).into_pyarray(py))?;
-        out.set_item("true_point", flat(sim.true_point)?.into_pyarray(py))?;
         let tri: Vec<i64> = sim.triangle.into_iter().map(|k| k as i64).collect();
-        out.set_item("triangle", Array1::from(tri).into_pyarray(py))?;
-        out.set_item("incidence", Array1::from(sim.incidence).into_pyarray(py))?;
-        out.set_item("true_range", Array1::from(sim.true_range).into_pyarray(py))?;
-        out.set_item("flags", Array1::from(sim.flags).into_pyarray(py))?;
-        Ok(out)
+        Ok(SimulatedScan {
+            points: flat(sim.points)?.into_pyarray(py).unbind(),
+            row: Array1::from(sim.row).into_pyarray(py).unbind(),
+            col: Array1::from(sim.col).into_pyarray(py).unbind(),
+            intensity: Array1::from(sim.intensity).into_pyarray(py).unbind(),
+            true_point: flat(sim.true_point)?.into_pyarray(py).unbind(),
+            triangle: Array1::from(tri).into_pyarray(py).unbind(),
+            incidence: Array1::from(sim.incidence).into_pyarray(py).unbind(),
+            true_range: Array1::from(sim.true_range).into_pyarray(py).unbind(),
+            flags: Array1::from(sim.flags).into_pyarray(py).unbind(),
+        })
     }
 }
 
