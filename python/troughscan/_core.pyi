@@ -1,7 +1,7 @@
 """Type stubs of the Rust extension (``rust/troughscan-py``). Private: use the Python API."""
 
-from collections.abc import Iterable, Sequence
-from typing import Any, Literal, NoReturn, TypedDict, final
+from collections.abc import Sequence
+from typing import Literal, NoReturn, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
@@ -105,12 +105,61 @@ class MeshIndex:
         nrows: int, az0: float, daz: float, ncols: int,
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
         """Cast a scanner grid: (t, triangle) as (nrows, ncols) arrays; inf / -1 on a miss."""
-    def simulate_scan(
-        self, parts: npt.NDArray[np.uint8], materials: Iterable[dict[str, Any]], origin: Sequence[float],
-        r_world_scan: npt.NDArray[np.float64], grid: tuple[float, float, int, float, float, int],
-        model: dict[str, Any], seed: int, scan_id: int,
-    ) -> SimulatedScan:
-        """Simulate one scan: cast the grid (el_top, del, nrows, az0, daz, ncols) and apply the scanner physics."""
+
+# Scanner parameters: typed values built with keyword arguments (``troughscan.scanner`` builds them).
+
+@final
+class ScanSpecular:
+    """Near-normal specular artifacts of a material (``half_angle`` rad, ``bias`` and ``sigma`` m)."""
+
+    def __init__(self, *, half_angle: float, bias: float, sigma: float) -> None: ...
+
+@final
+class ScanMaterial:
+    """How one part of the scene returns the beam."""
+
+    def __init__(self, *, reflectance: float, noise_factor: float, specular: ScanSpecular | None = None) -> None: ...
+
+@final
+class ScanBeam:
+    """The beam footprint and its mixed pixels at depth edges (m, rad)."""
+
+    def __init__(
+        self, *, exit_diameter: float, divergence: float, samples: int, edge_threshold: float,
+        modulation_wavelength: float,
+    ) -> None: ...
+
+@final
+class ScanMultipath:
+    """Multipath at rib/shell corners: corner planes ``(unit normal, offset)`` in the world frame."""
+
+    def __init__(
+        self, *, planes: Sequence[tuple[Sequence[float], float]], width: float, probability: float,
+        max_excess: float, part_mask: int,
+    ) -> None: ...
+
+@final
+class ScannerErrorModel:
+    """The error model of one scan (angles in radians, lengths in metres)."""
+
+    def __init__(
+        self, *, range_noise: bool, noise_a: float, noise_beta: float, quality: int, range_offset: float,
+        angular_sigma: float, beam: ScanBeam | None = None, specular: bool, multipath: ScanMultipath | None = None,
+        min_range: float, max_range: float, max_incidence: float,
+    ) -> None: ...
+
+@final
+class ScanGrid:
+    """A scanner grid: row ``i`` at elevation ``el_top − i·el_step``, column ``j`` at azimuth
+    ``az0 + j·az_step`` (rad)."""
+
+    def __init__(self, *, el_top: float, el_step: float, nrows: int, az0: float, az_step: float, ncols: int) -> None: ...
+
+def simulate_scan(
+    mesh_index: MeshIndex, parts: npt.NDArray[np.uint8], materials: Sequence[ScanMaterial], origin: Sequence[float],
+    R_world_scan: npt.NDArray[np.float64], grid: ScanGrid, model: ScannerErrorModel, seed: int, scan_id: int,
+) -> SimulatedScan:
+    """Simulate one scan: cast ``grid`` against ``mesh_index`` and apply the scanner physics."""
 
 @final
 class KdTree:

@@ -208,6 +208,12 @@ class MeshIndex:
     def num_triangles(self) -> int:
         return int(self.triangles.shape[0])
 
+    @property
+    def native(self):
+        """The native ``troughscan._core.MeshIndex`` (for the kernels of other stages, e.g. the
+        scanner's ``_core.simulate_scan``)."""
+        return self._inner
+
     def nbytes(self) -> int:
         """Bytes held by the Rust side (mesh copy plus BVH)."""
         return int(self._inner.nbytes())
@@ -251,17 +257,6 @@ class MeshIndex:
             Range to the nearest hit (m) and the triangle hit; ``inf`` / ``-1`` on a miss.
         """
         return self._inner.cast_grid(list(origin), np.ascontiguousarray(R_world_scan), *grid)
-
-    def simulate_scan(self, parts, materials, origin, R_world_scan, grid, model, seed: int, scan_id: int):
-        """Simulate one scan of this scene: cast the grid and apply the scanner physics (Rust).
-
-        The arguments are those of the native kernel (see :meth:`troughscan.scanner.campaign.Campaign.simulate`):
-        per-triangle ``parts`` labels, the ``materials`` table, the scanner centre ``origin`` (m) and
-        rotation ``R_world_scan`` in the mesh frame, the ``grid`` of :meth:`cast_grid`, the error ``model``,
-        the ``seed`` and the station's ``scan_id``. Returns the kernel's :class:`troughscan._core.SimulatedScan`.
-        """
-        return self._inner.simulate_scan(parts, materials, list(origin), np.ascontiguousarray(R_world_scan), grid,
-                                         model, seed, scan_id)
 
     def _surface(self):
         """The closest-point structure (pseudo-normals, topology), built on first use."""

@@ -17,6 +17,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
+from .. import _core
 from .._validate import positive
 from ..errors import InputError
 from ..geometry.mesh import MeshIndex, TriangleMesh
@@ -178,7 +179,7 @@ class Campaign:
             raise InputError("index", "was not built from this scene")
         sc = self.scanner
         materials = sc.materials_for_core()
-        grid = sc.core_grid()
+        grid = sc.grid_for_core()
         chosen = list(range(len(self.stations))) if stations is None else [int(s) for s in stations]
         offsets_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x0FF5]))
         offsets = offsets_rng.uniform(-1.0, 1.0, len(self.stations)) * sc.errors.range_offset_max
@@ -186,9 +187,9 @@ class Campaign:
         for done, k in enumerate(chosen):
             st = self.stations[k]
             model = sc.errors.to_core(quality=sc.quality, range_offset=offsets[k], corner_z=corner_z)
-            out = index._inner.simulate_scan(scene.parts, materials, list(st.origin),
-                                             np.ascontiguousarray(st.T_world_scan[:3, :3]), grid, model,
-                                             int(seed) & 0xFFFFFFFFFFFFFFFF, k)
+            out = _core.simulate_scan(index.native, scene.parts, materials, list(st.origin),
+                                      np.ascontiguousarray(st.T_world_scan[:3, :3]), grid, model,
+                                      int(seed) & 0xFFFFFFFFFFFFFFFF, k)
             truth = ScanTruth(point_world=out.true_point, part=scene.parts[out.triangle],
                               triangle=out.triangle, incidence=out.incidence, range=out.true_range,
                               flags=out.flags, T_world_scan=st.T_world_scan.copy(),

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
+from .. import _core
 from .._validate import finite, positive, transform_matrix
 from ..errors import InputError
 from ..geometry.parts import Part
@@ -75,12 +76,14 @@ class Material:
         """
         return cls(reflectance=0.5, noise_factor=16.0, specular=Specular())
 
-    def to_core(self) -> dict:
+    def to_core(self) -> _core.ScanMaterial:
+        """This material as the Rust kernel's typed value (angles in radians)."""
         sp = None
         if self.specular is not None:
-            sp = {"half_angle": math.radians(self.specular.half_angle_deg), "bias": float(self.specular.bias),
-                  "sigma": float(self.specular.sigma)}
-        return {"reflectance": float(self.reflectance), "noise_factor": float(self.noise_factor), "specular": sp}
+            sp = _core.ScanSpecular(half_angle=math.radians(self.specular.half_angle_deg),
+                                    bias=float(self.specular.bias), sigma=float(self.specular.sigma))
+        return _core.ScanMaterial(reflectance=float(self.reflectance), noise_factor=float(self.noise_factor),
+                                  specular=sp)
 
 
 def paper_materials() -> dict[Part, Material]:
@@ -193,24 +196,28 @@ class ErrorModel:
         s = reflectance * max(math.cos(incidence_rad), 1e-3) / range_m**2
         return self.noise_a * s ** (-self.noise_beta) * noise_factor / math.sqrt(quality)
 
-    def to_core(self, *, quality: int, range_offset: float, corner_z=(), structure_parts=(Part.REAR,)) -> dict:
+    def to_core(self, *, quality: int, range_offset: float, corner_z=(),
+                structure_parts=(Part.REAR,)) -> _core.ScannerErrorModel:
+        """The error model of one scan as the Rust kernel's typed value: this model at ``quality``
+        with the scan's systematic ``range_offset`` (m), multipath at the rib planes ``z = corner_z``
+        on the ``structure_parts`` (angles in radians)."""
         beam = None
         if self.mixed_pixels:
-            beam = {"exit_diameter": self.beam_exit_diameter, "divergence": self.beam_divergence,
-                    "samples": int(self.beam_samples), "edge_threshold": self.edge_threshold,
-                    "modulation_wavelength": self.modulation_wavelength}
+            beam = _core.ScanBeam(exit_diameter=float(self.beam_exit_diameter), divergence=float(self.beam_divergence),
+                                  samples=int(self.beam_samples), edge_threshold=float(self.edge_threshold),
+                                  modulation_wavelength=float(self.modulation_wavelength))
         mp = None
         if self.multipath and len(corner_z):
-            mp = {"planes": [([0.0, 0.0, 1.0], float(z)) for z in corner_z], "width": self.multipath_width,
-                  "probability": self.multipath_probability, "max_excess": self.multipath_max_excess,
-                  "part_mask": sum(1 << int(p) for p in structure_parts)}
-        return {
-            "range_noise": bool(self.range_noise), "noise_a": self.noise_a, "noise_beta": self.noise_beta,
-            "quality": int(quality), "range_offset": float(range_offset),
-            "angular_sigma": math.radians(self.angular_sigma_deg), "beam": beam, "specular": bool(self.specular),
-            "multipath": mp, "min_range": self.min_range, "max_range": self.max_range,
-            "max_incidence": math.radians(self.max_incidence_deg),
-        }
+            mp = _core.ScanMultipath(planes=[([0.0, 0.0, 1.0], float(z)) for z in corner_z],
+                                     width=float(self.multipath_width), probability=float(self.multipath_probability),
+                                     max_excess=float(self.multipath_max_excess),
+                                     part_mask=sum(1 << int(p) for p in structure_parts))
+        return _core.ScannerErrorModel(
+            range_noise=bool(self.range_noise), noise_a=float(self.noise_a), noise_beta=float(self.noise_beta),
+            quality=int(quality), range_offset=float(range_offset),
+            angular_sigma=math.radians(self.angular_sigma_deg), beam=beam, specular=bool(self.specular),
+            multipath=mp, min_range=float(self.min_range), max_range=float(self.max_range),
+            max_incidence=math.radians(self.max_incidence_deg))
 
 
 @dataclass(frozen=True)
@@ -302,7 +309,12 @@ class Scanner:
         rows, cols = self.grid_shape
         return (math.radians(FULL_ELEVATION_RANGE[1]) - r0 * step, step, rows, 0.0, step, cols)
 
-    def materials_for_core(self) -> list[dict]:
+    def grid_for_core(self) -> _core.ScanGrid:
+        """The grid of :meth:`core_grid` as the Rust kernel's typed value."""
+        el_top, el_step, nrows, az0, az_step, ncols = self.core_grid()
+        return _core.ScanGrid(el_top=el_top, el_step=el_step, nrows=nrows, az0=az0, az_step=az_step, ncols=ncols)
+
+    def materials_for_core(self) -> list[_core.ScanMaterial]:
         """Materials as a list indexed by part label."""
         return [self.materials[p].to_core() for p in sorted(Part, key=int)]
 

@@ -13,13 +13,14 @@ mod errors;
 mod inspection;
 mod mesh_index;
 mod registration;
+mod scanner;
 mod transforms;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::import(m.py())?;
     m.add_class::<mesh_index::MeshIndex>()?;
-    m.add_class::<mesh_index::SimulatedScan>()?;
+    scanner::register(m)?;
     registration::register(m)?;
     inspection::register(m)?;
     transforms::register(m)?;

@@ -1,33 +1,17 @@
-//! `MeshIndex`: the BVH of a triangle mesh, its ray casting and the scanner simulation.
+//! `MeshIndex`: the BVH of a triangle mesh and its ray casting (the scanner simulation that casts
+//! against it is in [`crate::scanner`]).
 
 use numpy::ndarray::Array1;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 
 use troughscan_core::mesh::bvh::Bvh;
 use troughscan_core::mesh::Mesh;
 use troughscan_core::scanner::grid_cast::{cast_grid, GridSpec, NO_HIT};
-use troughscan_core::scanner::physics::{self, Beam, ErrorModel, Material, Multipath, Scene, Specular};
 use troughscan_core::CoreError;
 
-use crate::convert::{mat3, points_array, rows3, shaped, slice1, vec3};
+use crate::convert::{mat3, points_array, rows3, shaped, vec3};
 use crate::errors::{Error, CHUNK};
-
-/// One simulated scan (see `MeshIndex.simulate_scan`): the measured points (scanner frame) on
-/// their grid cells, and the truth behind each.
-#[pyclass(module = "troughscan._core", frozen, get_all)]
-pub struct SimulatedScan {
-    points: Py<PyArray2<f64>>,
-    row: Py<PyArray1<i32>>,
-    col: Py<PyArray1<i32>>,
-    intensity: Py<PyArray1<f32>>,
-    true_point: Py<PyArray2<f64>>,
-    triangle: Py<PyArray1<i64>>,
-    incidence: Py<PyArray1<f64>>,
-    true_range: Py<PyArray1<f64>>,
-    flags: Py<PyArray1<u8>>,
-}
 
 /// A triangle mesh with its BVH (float64). See `troughscan.MeshIndex`.
 #[pyclass(module = "troughscan._core", frozen)]
@@ -122,122 +106,4 @@ impl MeshIndex {
         let tri = shaped((nrows, ncols), tri, "grid")?;
         Ok((t.into_pyarray(py), tri.into_pyarray(py)))
     }
-
-    /// Simulate one scan: cast the grid and apply the scanner physics.
-    fn simulate_scan<'py>(
-        &self, py: Python<'py>, parts: PyReadonlyArray1<u8>, materials: &Bound<'py, PyAny>, origin: Vec<f64>,
-        r_world_scan: PyReadonlyArray2<f64>, grid: (f64, f64, usize, f64, f64, usize), model: &Bound<'py, PyDict>,
-        seed: u64, scan_id: u64,
-    ) -> PyResult<SimulatedScan> {
-        let origin = vec3(origin, "origin")?;
-        let rot = mat3(&r_world_scan, "r_world_scan")?;
-        let spec = GridSpec { el_top: grid.0, del: grid.1, nrows: grid.2, az0: grid.3, daz: grid.4, ncols: grid.5 };
-        let parts = slice1(&parts, "parts", "uint8")?.to_vec();
-        let materials = parse_materials(materials)?;
-        let model = parse_model(model)?;
-        let sim = py
-            .detach(|| {
-                let hits = cast_grid(&self.bvh.mesh, origin, &rot, &spec)?;
-                let scene = Scene { bvh: &self.bvh, parts: &parts, materials: &materials };
-                physics::simulate(&scene, &hits, &spec, origin, &rot, &model, seed, scan_id)
-            })
-            .map_err(Error)?;
-        let n = sim.row.len();
-        let flat = |v: Vec<f64>| shaped((n, 3), v, "points");
-        let tri: Vec<i64> = sim.triangle.into_iter().map(|k| k as i64).collect();
-        Ok(SimulatedScan {
-            points: flat(sim.points)?.into_pyarray(py).unbind(),
-            row: Array1::from(sim.row).into_pyarray(py).unbind(),
-            col: Array1::from(sim.col).into_pyarray(py).unbind(),
-            intensity: Array1::from(sim.intensity).into_pyarray(py).unbind(),
-            true_point: flat(sim.true_point)?.into_pyarray(py).unbind(),
-            triangle: Array1::from(tri).into_pyarray(py).unbind(),
-            incidence: Array1::from(sim.incidence).into_pyarray(py).unbind(),
-            true_range: Array1::from(sim.true_range).into_pyarray(py).unbind(),
-            flags: Array1::from(sim.flags).into_pyarray(py).unbind(),
-        })
-    }
-}
-
-/// `d[key]` as a `T`; `InputError(key, …)` when missing or of the wrong type.
-fn get<'py, T: FromPyObjectOwned<'py>>(d: &Bound<'py, PyDict>, key: &'static str) -> PyResult<T> {
-    match d.get_item(key)? {
-        Some(v) => v.extract::<T>().map_err(|e| {
-            let e: PyErr = e.into();
-            Error(CoreError::invalid(key, e.to_string())).into()
-        }),
-        None => Err(Error(CoreError::invalid(key, "missing")).into()),
-    }
-}
-
-/// `d[key]` as a dict, `None` when missing or `None`.
-fn opt_dict<'py>(d: &Bound<'py, PyDict>, key: &'static str) -> PyResult<Option<Bound<'py, PyDict>>> {
-    match d.get_item(key)? {
-        Some(v) if !v.is_none() => {
-            Ok(Some(v.cast_into::<PyDict>().map_err(|_| Error(CoreError::invalid(key, "must be a dict or None")))?))
-        }
-        _ => Ok(None),
-    }
-}
-
-/// Materials: a list of dicts {reflectance, noise_factor, specular: None | {half_angle, bias, sigma}}.
-fn parse_materials(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Material>> {
-    let mut out = Vec::new();
-    for item in obj.try_iter()? {
-        let d = item?
-            .cast_into::<PyDict>()
-            .map_err(|_| Error(CoreError::invalid("materials", "expected a list of dicts")))?;
-        let specular = match opt_dict(&d, "specular")? {
-            Some(s) => {
-                Some(Specular { half_angle: get(&s, "half_angle")?, bias: get(&s, "bias")?, sigma: get(&s, "sigma")? })
-            }
-            None => None,
-        };
-        out.push(Material { reflectance: get(&d, "reflectance")?, noise_factor: get(&d, "noise_factor")?, specular });
-    }
-    Ok(out)
-}
-
-fn parse_model(d: &Bound<'_, PyDict>) -> PyResult<ErrorModel> {
-    let beam = match opt_dict(d, "beam")? {
-        Some(b) => Some(Beam {
-            exit_diameter: get(&b, "exit_diameter")?,
-            divergence: get(&b, "divergence")?,
-            samples: get(&b, "samples")?,
-            edge_threshold: get(&b, "edge_threshold")?,
-            modulation_wavelength: get(&b, "modulation_wavelength")?,
-        }),
-        None => None,
-    };
-    let multipath = match opt_dict(d, "multipath")? {
-        Some(m) => {
-            let planes: Vec<(Vec<f64>, f64)> = get(&m, "planes")?;
-            let mut p = Vec::with_capacity(planes.len());
-            for (n, off) in planes {
-                p.push((vec3(n, "multipath.planes")?, off));
-            }
-            Some(Multipath {
-                planes: p,
-                width: get(&m, "width")?,
-                probability: get(&m, "probability")?,
-                max_excess: get(&m, "max_excess")?,
-                part_mask: get(&m, "part_mask")?,
-            })
-        }
-        None => None,
-    };
-    Ok(ErrorModel {
-        range_noise: get(d, "range_noise")?,
-        noise_a: get(d, "noise_a")?,
-        noise_beta: get(d, "noise_beta")?,
-        quality: get(d, "quality")?,
-        range_offset: get(d, "range_offset")?,
-        angular_sigma: get(d, "angular_sigma")?,
-        beam,
-        specular: get(d, "specular")?,
-        multipath,
-        min_range: get(d, "min_range")?,
-        max_range: get(d, "max_range")?,
-        max_incidence: get(d, "max_incidence")?,
-    })
 }
