@@ -8,8 +8,9 @@ import time
 def import_open3d():
     """Open3D's wheel needs libusb at import: load the libusb-package copy first."""
     try:
-        import libusb_package  # noqa: F401
         import ctypes
+
+        import libusb_package  # noqa: F401
 
         path = libusb_package.get_library_path()
         if path:

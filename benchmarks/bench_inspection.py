@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -79,9 +79,11 @@ def bench_closest(n, repeat):
             best_o3d = min(best_o3d, time.perf_counter() - t0)
         d_o3d = np.linalg.norm(ans["points"].numpy().astype(np.float64) - P, axis=1)
         agree = np.max(np.abs(d_o3d - res.distance))
-        print(f"σ = {sigma * 1e3:g} mm, {n:,} points: troughscan {n / best_ts / 1e6:.2f} M points/s (float64), "
-              f"Open3D {n / best_o3d / 1e6:.2f} M points/s (float32), ratio {best_o3d / best_ts:.2f}; "
-              f"max |Δdistance| {agree:.2e} m")
+        print(
+            f"σ = {sigma * 1e3:g} mm, {n:,} points: troughscan {n / best_ts / 1e6:.2f} M points/s (float64), "
+            f"Open3D {n / best_o3d / 1e6:.2f} M points/s (float32), ratio {best_o3d / best_ts:.2f}; "
+            f"max |Δdistance| {agree:.2e} m"
+        )
 
 
 def bench_bestfit(n):
@@ -114,9 +116,11 @@ def bench_bestfit(n):
     E = r.T_reference_cloud @ invert(T_true)
     err = np.abs(apply(E, cloud[::100]) - apply(np.eye(4), cloud[::100]))
     exact = int(np.sum(r.history["exact"]))
-    print(f"best-fit of {n:,} points: {dt:.1f} s, {r.iterations} iterations ({exact} with exact search), "
-          f"converged={r.converged}; {r.statistics.points_analyzed:,} analysed, RMS {r.statistics.rms_mm:.3f} mm; "
-          f"rotation error {rotation_angle_deg(E[:3, :3]):.5f}°, max point error {err.max() * 1e3:.3f} mm")
+    print(
+        f"best-fit of {n:,} points: {dt:.1f} s, {r.iterations} iterations ({exact} with exact search), "
+        f"converged={r.converged}; {r.statistics.points_analyzed:,} analysed, RMS {r.statistics.rms_mm:.3f} mm; "
+        f"rotation error {rotation_angle_deg(E[:3, :3]):.5f}°, max point error {err.max() * 1e3:.3f} mm"
+    )
 
 
 def main():
@@ -127,8 +131,10 @@ def main():
     p.add_argument("--skip-open3d", action="store_true")
     p.add_argument("--skip-bestfit", action="store_true")
     a = p.parse_args()
-    print(f"{os.cpu_count()} CPUs, RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'all')}, "
-          f"load average {os.getloadavg()[0]:.2f}")
+    print(
+        f"{os.cpu_count()} CPUs, RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'all')}, "
+        f"load average {os.getloadavg()[0]:.2f}"
+    )
     if not a.skip_open3d:
         bench_closest(a.points, a.repeat)
     if not a.skip_bestfit:

@@ -8,7 +8,6 @@ Prints the rate of each and the ratio; also times the whole 12-station campaign 
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from pathlib import Path
@@ -16,9 +15,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _anchors import best_of, import_open3d  # noqa: E402
-
 import troughscan as ts  # noqa: E402
+from _anchors import best_of, import_open3d  # noqa: E402
 from troughscan.scanner.instrument import cast_scan  # noqa: E402
 
 
@@ -41,13 +39,15 @@ def main() -> None:
     az = az0 + daz * np.arange(ncols)
     ce, se = np.cos(el)[:, None], np.sin(el)[:, None]
     d_scan = np.stack([ce * np.cos(az)[None, :], ce * np.sin(az)[None, :], np.broadcast_to(se, (nrows, ncols))], -1)
-    d_world = (d_scan.reshape(-1, 3) @ T[:3, :3].T)
+    d_world = d_scan.reshape(-1, 3) @ T[:3, :3].T
     o = np.broadcast_to(T[:3, 3], d_world.shape)
 
     o3d = import_open3d()
     t0 = time.perf_counter()
     rs = o3d.t.geometry.RaycastingScene()
-    rs.add_triangles(o3d.core.Tensor(scene.vertices.astype(np.float32)), o3d.core.Tensor(scene.triangles.astype(np.uint32)))
+    rs.add_triangles(
+        o3d.core.Tensor(scene.vertices.astype(np.float32)), o3d.core.Tensor(scene.triangles.astype(np.uint32))
+    )
     rays = o3d.core.Tensor(np.hstack([o, d_world]).astype(np.float32))
     t_o3d_setup = time.perf_counter() - t0
     rs.cast_rays(rays)  # warm-up builds Embree's BVH

@@ -22,9 +22,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
-
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -49,11 +48,11 @@ def main():
     args = ap.parse_args()
     os.environ.setdefault("RAYON_NUM_THREADS", str(args.threads))
 
-    from troughscan.registration.icp import IcpTarget, icp
     from troughscan.geometry.kdtree import KdTree
+    from troughscan.geometry.transforms import invert
+    from troughscan.registration.icp import IcpTarget, icp
     from troughscan.scanner.instrument import Scanner
     from troughscan.scanner.simulate import simulate_campaign
-    from troughscan.geometry.transforms import invert
 
     t = time.perf_counter()
     # The pair: scans 2 (target) and 1 (source) of the campaign at 1/20 resolution, ~1.05M points
@@ -65,8 +64,10 @@ def main():
     init = invert(tgt_scan.T_world_scan) @ src_scan.T_world_scan
     truth = invert(tgt_scan.truth.T_world_scan) @ src_scan.truth.T_world_scan
     at = src.mean(axis=0)
-    print(f"pair: {len(src):,} source / {len(tgt):,} target points; initial error "
-          "%.3f° %.1f mm" % pose_error(init, truth, at))
+    print(
+        f"pair: {len(src):,} source / {len(tgt):,} target points; initial error "
+        "%.3f° %.1f mm" % pose_error(init, truth, at)
+    )
     rows = []
 
     # troughscan, as registration runs it: the target keeps its scan grid (normals from the 3×3
@@ -76,14 +77,30 @@ def main():
     t1 = time.perf_counter()
     r = icp(src, target, init, max_correspondence_distance=0.2)
     t2 = time.perf_counter()
-    rows.append(("troughscan point_to_plane (grid)", t1 - t0, t2 - t1, r.num_iterations, *pose_error(r.T_target_source, truth, at)))
+    rows.append(
+        (
+            "troughscan point_to_plane (grid)",
+            t1 - t0,
+            t2 - t1,
+            r.num_iterations,
+            *pose_error(r.T_target_source, truth, at),
+        )
+    )
     # troughscan from the bare cloud, like the anchors get it: kNN normals (16), KD-tree association.
     t0 = time.perf_counter()
     target = IcpTarget(tgt, viewpoint=[0, 0, 0], normal_neighbours=16)
     t1 = time.perf_counter()
     r = icp(src, target, init, max_correspondence_distance=0.2)
     t2 = time.perf_counter()
-    rows.append(("troughscan point_to_plane (kd-tree)", t1 - t0, t2 - t1, r.num_iterations, *pose_error(r.T_target_source, truth, at)))
+    rows.append(
+        (
+            "troughscan point_to_plane (kd-tree)",
+            t1 - t0,
+            t2 - t1,
+            r.num_iterations,
+            *pose_error(r.T_target_source, truth, at),
+        )
+    )
 
     try:
         o3d = import_open3d()
@@ -100,15 +117,16 @@ def main():
         t1 = time.perf_counter()
         prep = t1 - t0  # the same normals serve both estimators
         crit = reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=100)
-        for name, est in (("Open3D point_to_plane", reg.TransformationEstimationPointToPlane()),
-                          ("Open3D point_to_plane Tukey(1 cm)", reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=0.01)))):
+        for name, est in (
+            ("Open3D point_to_plane", reg.TransformationEstimationPointToPlane()),
+            ("Open3D point_to_plane Tukey(1 cm)", reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=0.01))),
+        ):
             t1 = time.perf_counter()
             res = reg.registration_icp(ps, pt, 0.2, init, est, crit)
             t2 = time.perf_counter()
             # Open3D does not report iterations in Python; count them by re-running one at a time is
             # too slow: report -1.
-            rows.append((name, prep, t2 - t1, -1,
-                         *pose_error(np.asarray(res.transformation), truth, at)))
+            rows.append((name, prep, t2 - t1, -1, *pose_error(np.asarray(res.transformation), truth, at)))
 
     try:
         import small_gicp
@@ -124,18 +142,31 @@ def main():
         stree = small_gicp.KdTree(ss, num_threads=args.threads)
         small_gicp.estimate_covariances(ss, stree, num_neighbors=16, num_threads=args.threads)
         t1 = time.perf_counter()
-        res = small_gicp.align(st, ss, tree, init, registration_type="GICP", max_correspondence_distance=0.2,
-                               num_threads=args.threads, max_iterations=100, rotation_epsilon=1e-6,
-                               translation_epsilon=1e-6)
+        res = small_gicp.align(
+            st,
+            ss,
+            tree,
+            init,
+            registration_type="GICP",
+            max_correspondence_distance=0.2,
+            num_threads=args.threads,
+            max_iterations=100,
+            rotation_epsilon=1e-6,
+            translation_epsilon=1e-6,
+        )
         t2 = time.perf_counter()
         rows.append(("small_gicp GICP", t1 - t0, t2 - t1, res.iterations, *pose_error(res.T_target_source, truth, at)))
 
     base_reg, base_all = rows[0][2], rows[0][1] + rows[0][2]
-    print(f"\n{'tool':36s} {'prep s':>7s} {'reg s':>7s} {'iters':>5s} {'rot °':>9s} {'trans mm':>9s} "
-          f"{'reg / troughscan':>17s} {'prep+reg / troughscan':>22s}")
+    print(
+        f"\n{'tool':36s} {'prep s':>7s} {'reg s':>7s} {'iters':>5s} {'rot °':>9s} {'trans mm':>9s} "
+        f"{'reg / troughscan':>17s} {'prep+reg / troughscan':>22s}"
+    )
     for name, prep, reg_s, it, rot, tr in rows:
-        print(f"{name:36s} {prep:7.2f} {reg_s:7.2f} {it:5d} {rot:9.5f} {tr:9.3f} {reg_s / base_reg:17.2f} "
-              f"{(prep + reg_s) / base_all:22.2f}")
+        print(
+            f"{name:36s} {prep:7.2f} {reg_s:7.2f} {it:5d} {rot:9.5f} {tr:9.3f} {reg_s / base_reg:17.2f} "
+            f"{(prep + reg_s) / base_all:22.2f}"
+        )
 
     # KD-tree: build on the target, 1M nearest-neighbour queries of the source placed by the true
     # pose (what ICP asks near convergence), within 0.2 m
@@ -173,16 +204,23 @@ def main():
         from troughscan.registration.register import collector_region, register_scans
 
         t0 = time.perf_counter()
-        rg = register_scans(sim.scans, reference=1, residual_region=collector_region(Collector.paper_prototype().to_dict()))
+        rg = register_scans(
+            sim.scans, reference=1, residual_region=collector_region(Collector.paper_prototype().to_dict())
+        )
         dt = time.perf_counter() - t0
         ref = sim.scans[1].truth.T_world_scan
-        errs = [pose_error(rg.T_reference_scan(k), invert(ref) @ s.truth.T_world_scan, s.points[::50].mean(axis=0))
-                for k, s in enumerate(sim.scans)]
-        print(f"\nregister_scans: {len(sim.scans)} scans ({sum(len(s) for s in sim.scans):,} points) in {dt:.1f} s "
-              f"({', '.join(f'{k} {v:.1f}' for k, v in rg.seconds.items())}); worst pose error "
-              f"{max(e[0] for e in errs):.4f}° {max(e[1] for e in errs):.3f} mm; residual σ "
-              f"{min(r.sigma_mm for r in rg.residuals):.2f}–{max(r.sigma_mm for r in rg.residuals):.2f} mm "
-              f"(robust {min(r.sigma_robust_mm for r in rg.residuals):.2f}–{max(r.sigma_robust_mm for r in rg.residuals):.2f})")
+        errs = [
+            pose_error(rg.T_reference_scan(k), invert(ref) @ s.truth.T_world_scan, s.points[::50].mean(axis=0))
+            for k, s in enumerate(sim.scans)
+        ]
+        print(
+            f"\nregister_scans: {len(sim.scans)} scans ({sum(len(s) for s in sim.scans):,} points) in {dt:.1f} s "
+            f"({', '.join(f'{k} {v:.1f}' for k, v in rg.seconds.items())}); worst pose error "
+            f"{max(e[0] for e in errs):.4f}° {max(e[1] for e in errs):.3f} mm; residual σ "
+            f"{min(r.sigma_mm for r in rg.residuals):.2f}–{max(r.sigma_mm for r in rg.residuals):.2f} mm "
+            f"(robust {min(r.sigma_robust_mm for r in rg.residuals):.2f}–"
+            f"{max(r.sigma_robust_mm for r in rg.residuals):.2f})"
+        )
 
 
 if __name__ == "__main__":

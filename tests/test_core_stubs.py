@@ -40,6 +40,7 @@ def _is_public(name: str) -> bool:
 
 # --- the stub -----------------------------------------------------------------------------------
 
+
 def _stub_members(body) -> dict[str, ast.AST]:
     """Public names declared in a module or class body: classes, functions, annotated variables."""
     out = {}
@@ -93,7 +94,9 @@ def _stub_default(node):
 
 def _stub_params(fn: ast.FunctionDef, *, method: bool) -> list[tuple[str, inspect._ParameterKind, object]]:
     a = fn.args
-    positional = [(arg, P.POSITIONAL_ONLY) for arg in a.posonlyargs] + [(arg, P.POSITIONAL_OR_KEYWORD) for arg in a.args]
+    positional = [(arg, P.POSITIONAL_ONLY) for arg in a.posonlyargs] + [
+        (arg, P.POSITIONAL_OR_KEYWORD) for arg in a.args
+    ]
     defaults = [None] * (len(positional) - len(a.defaults)) + list(a.defaults)
     params = [(arg.arg, kind, _stub_default(d)) for (arg, kind), d in zip(positional, defaults)]
     if a.vararg:
@@ -110,6 +113,7 @@ def _stub_params(fn: ast.FunctionDef, *, method: bool) -> list[tuple[str, inspec
 
 # --- the runtime --------------------------------------------------------------------------------
 
+
 def _runtime_top() -> dict[str, object]:
     names = {n for n in dir(_core) if not n.startswith("_")} | set(getattr(_core, "__all__", ()))
     if hasattr(_core, "__version__"):
@@ -119,8 +123,7 @@ def _runtime_top() -> dict[str, object]:
 
 def _runtime_methods(cls: type) -> dict[str, object]:
     """Methods the class itself defines: public ones and special methods (``__len__``…)."""
-    return {n: v for n, v in vars(cls).items()
-            if callable(v) and _is_public(n) and n not in _CLASS_BOILERPLATE}
+    return {n: v for n, v in vars(cls).items() if callable(v) and _is_public(n) and n not in _CLASS_BOILERPLATE}
 
 
 def _runtime_attributes(cls: type) -> set[str]:
@@ -199,6 +202,7 @@ def _signature_cases():
 
 # --- tests --------------------------------------------------------------------------------------
 
+
 def test_stub_has_no_duplicate_declarations():
     dups = {n for n, k in Counter(_declared_names(STUB.body)).items() if k > 1}
     for node in STUB_CLASSES.values():
@@ -208,8 +212,12 @@ def test_stub_has_no_duplicate_declarations():
 
 def test_module_members_match():
     runtime, stub = set(RUNTIME_TOP), set(STUB_TOP)
-    assert not runtime - stub, f"exposed by troughscan._core but missing from {STUB_PATH.name}: {sorted(runtime - stub)}"
-    assert not stub - runtime, f"declared in {STUB_PATH.name} but absent from troughscan._core: {sorted(stub - runtime)}"
+    assert not runtime - stub, (
+        f"exposed by troughscan._core but missing from {STUB_PATH.name}: {sorted(runtime - stub)}"
+    )
+    assert not stub - runtime, (
+        f"declared in {STUB_PATH.name} but absent from troughscan._core: {sorted(stub - runtime)}"
+    )
 
 
 def test_member_kinds_match():
@@ -220,7 +228,9 @@ def test_member_kinds_match():
         if isinstance(node, ast.ClassDef):
             assert isinstance(obj, type), f"{name} is a class in the stub, {type(obj).__name__} at runtime"
         elif isinstance(node, ast.FunctionDef):
-            assert callable(obj) and not isinstance(obj, type), f"{name} is a function in the stub, {type(obj).__name__} at runtime"
+            assert callable(obj) and not isinstance(obj, type), (
+                f"{name} is a function in the stub, {type(obj).__name__} at runtime"
+            )
         else:
             assert not callable(obj), f"{name} is a variable in the stub, {type(obj).__name__} at runtime"
             ann = getattr(node, "annotation", None)
@@ -277,6 +287,7 @@ def test_signature_matches(obj, node, method):
             assert skind == rkind, f"{sname}: {skind.description} in the stub, {rkind.description} at runtime"
         assert (sdef is _NO_DEFAULT) == (rdef is _NO_DEFAULT), (
             f"{sname}: {'no default' if sdef is _NO_DEFAULT else 'a default'} in the stub, "
-            f"{'none' if rdef is _NO_DEFAULT else repr(rdef)} at runtime")
+            f"{'none' if rdef is _NO_DEFAULT else repr(rdef)} at runtime"
+        )
         if _ANY_DEFAULT not in (sdef, rdef) and _NO_DEFAULT not in (sdef, rdef):
             assert sdef == rdef, f"{sname}: default {sdef!r} in the stub, {rdef!r} at runtime"

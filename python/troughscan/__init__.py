@@ -8,7 +8,9 @@ vertex; metres and radians in code and files, millimetres in reports.
 
 from importlib import metadata as _metadata
 
-from . import _moved, defaults, report
+from . import _moved
+from . import defaults as defaults  # the shared defaults, as ts.defaults
+from . import report as report  # the study and its report, as ts.report
 from .collector import Collector, Dent, FocalLengthChange, GravitySag, LoadCase, NodalDisplacement, Torsion
 from .errors import ConvergenceError, FileFormatError, InputError, MeshError, TroughscanError
 from .focus import FocusTable, StripFit, strip_focus
@@ -17,18 +19,74 @@ from .inspection import InspectionResult, inspect
 from .io import read_cloud, read_mesh, read_scans, write_mesh, write_scans
 from .registration import IcpResult, IcpTarget, Registration, align_point_pairs, register_scans
 from .registration.icp import icp
-from .scanner import (ArtifactFlag, Campaign, ErrorModel, Material, PoseError, Scan, Scanner, ScanTruth,
-                      SimulatedCampaign, Specular, Station, level_pose, simulate_campaign)
+from .scanner import (
+    ArtifactFlag,
+    Campaign,
+    ErrorModel,
+    Material,
+    PoseError,
+    Scan,
+    Scanner,
+    ScanTruth,
+    SimulatedCampaign,
+    Specular,
+    Station,
+    level_pose,
+    simulate_campaign,
+)
 
 __version__ = _metadata.version("troughscan")
 
 _moved.install()
 
 __all__ = [
-    "ArtifactFlag", "Campaign", "ClosestPoints", "Feature", "InspectionResult", "inspect", "Collector", "ConvergenceError", "Dent", "ErrorModel", "FileFormatError",
-    "FocalLengthChange", "FocusTable", "GravitySag", "IcpResult", "IcpTarget", "InputError", "KdTree", "LoadCase",
-    "Material", "MeshError", "MeshIndex", "NodalDisplacement", "Part", "PoseError", "RayHits", "Registration",
-    "Scan", "ScanTruth", "Scanner", "SimulatedCampaign", "Specular", "Station", "StripFit", "Torsion",
-    "TriangleMesh", "TroughscanError", "__version__", "align_point_pairs", "icp", "level_pose", "read_cloud",
-    "read_mesh", "read_scans", "register_scans", "simulate_campaign", "strip_focus", "write_mesh", "write_scans",
+    "ArtifactFlag",
+    "Campaign",
+    "ClosestPoints",
+    "Feature",
+    "InspectionResult",
+    "inspect",
+    "Collector",
+    "ConvergenceError",
+    "Dent",
+    "ErrorModel",
+    "FileFormatError",
+    "FocalLengthChange",
+    "FocusTable",
+    "GravitySag",
+    "IcpResult",
+    "IcpTarget",
+    "InputError",
+    "KdTree",
+    "LoadCase",
+    "Material",
+    "MeshError",
+    "MeshIndex",
+    "NodalDisplacement",
+    "Part",
+    "PoseError",
+    "RayHits",
+    "Registration",
+    "Scan",
+    "ScanTruth",
+    "Scanner",
+    "SimulatedCampaign",
+    "Specular",
+    "Station",
+    "StripFit",
+    "Torsion",
+    "TriangleMesh",
+    "TroughscanError",
+    "__version__",
+    "align_point_pairs",
+    "icp",
+    "level_pose",
+    "read_cloud",
+    "read_mesh",
+    "read_scans",
+    "register_scans",
+    "simulate_campaign",
+    "strip_focus",
+    "write_mesh",
+    "write_scans",
 ]

@@ -101,8 +101,16 @@ class MeshIndex:
         """(t, triangle, normal (N, 3)) of the nearest hit of each ray; inf / -1 / 0 on a miss."""
     # The runtime parameter is named ``del`` (a Python keyword): positional-only here.
     def cast_grid(
-        self, origin: Sequence[float], r_world_scan: npt.NDArray[np.float64], el_top: float, del_: float, /,
-        nrows: int, az0: float, daz: float, ncols: int,
+        self,
+        origin: Sequence[float],
+        r_world_scan: npt.NDArray[np.float64],
+        el_top: float,
+        del_: float,
+        /,
+        nrows: int,
+        az0: float,
+        daz: float,
+        ncols: int,
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
         """Cast a scanner grid: (t, triangle) as (nrows, ncols) arrays; inf / -1 on a miss."""
 
@@ -125,7 +133,12 @@ class ScanBeam:
     """The beam footprint and its mixed pixels at depth edges (m, rad)."""
 
     def __init__(
-        self, *, exit_diameter: float, divergence: float, samples: int, edge_threshold: float,
+        self,
+        *,
+        exit_diameter: float,
+        divergence: float,
+        samples: int,
+        edge_threshold: float,
         modulation_wavelength: float,
     ) -> None: ...
 
@@ -134,8 +147,13 @@ class ScanMultipath:
     """Multipath at rib/shell corners: corner planes ``(unit normal, offset)`` in the world frame."""
 
     def __init__(
-        self, *, planes: Sequence[tuple[Sequence[float], float]], width: float, probability: float,
-        max_excess: float, part_mask: int,
+        self,
+        *,
+        planes: Sequence[tuple[Sequence[float], float]],
+        width: float,
+        probability: float,
+        max_excess: float,
+        part_mask: int,
     ) -> None: ...
 
 @final
@@ -143,9 +161,20 @@ class ScannerErrorModel:
     """The error model of one scan (angles in radians, lengths in metres)."""
 
     def __init__(
-        self, *, range_noise: bool, noise_a: float, noise_beta: float, quality: int, range_offset: float,
-        angular_sigma: float, beam: ScanBeam | None = None, specular: bool, multipath: ScanMultipath | None = None,
-        min_range: float, max_range: float, max_incidence: float,
+        self,
+        *,
+        range_noise: bool,
+        noise_a: float,
+        noise_beta: float,
+        quality: int,
+        range_offset: float,
+        angular_sigma: float,
+        beam: ScanBeam | None = None,
+        specular: bool,
+        multipath: ScanMultipath | None = None,
+        min_range: float,
+        max_range: float,
+        max_incidence: float,
     ) -> None: ...
 
 @final
@@ -153,11 +182,20 @@ class ScanGrid:
     """A scanner grid: row ``i`` at elevation ``el_top − i·el_step``, column ``j`` at azimuth
     ``az0 + j·az_step`` (rad)."""
 
-    def __init__(self, *, el_top: float, el_step: float, nrows: int, az0: float, az_step: float, ncols: int) -> None: ...
+    def __init__(
+        self, *, el_top: float, el_step: float, nrows: int, az0: float, az_step: float, ncols: int
+    ) -> None: ...
 
 def simulate_scan(
-    mesh_index: MeshIndex, parts: npt.NDArray[np.uint8], materials: Sequence[ScanMaterial], origin: Sequence[float],
-    R_world_scan: npt.NDArray[np.float64], grid: ScanGrid, model: ScannerErrorModel, seed: int, scan_id: int,
+    mesh_index: MeshIndex,
+    parts: npt.NDArray[np.uint8],
+    materials: Sequence[ScanMaterial],
+    origin: Sequence[float],
+    R_world_scan: npt.NDArray[np.float64],
+    grid: ScanGrid,
+    model: ScannerErrorModel,
+    seed: int,
+    scan_id: int,
 ) -> SimulatedScan:
     """Simulate one scan: cast ``grid`` against ``mesh_index`` and apply the scanner physics."""
 
@@ -184,16 +222,27 @@ class IcpTarget:
     (built when first needed unless given) and an optional scanner grid."""
 
     def __init__(
-        self, points: npt.NDArray[np.float64], normals: npt.NDArray[np.float64] | None = None,
+        self,
+        points: npt.NDArray[np.float64],
+        normals: npt.NDArray[np.float64] | None = None,
         offsets: npt.NDArray[np.float64] | None = None,
         grid: tuple[npt.NDArray[np.int32], npt.NDArray[np.int32], tuple[int, int], bool, int] | None = None,
         tree: KdTree | None = None,
     ) -> None: ...
     @staticmethod
     def from_scan_grid(
-        points: npt.NDArray[np.float64], row: npt.NDArray[np.int32], col: npt.NDArray[np.int32], grid_shape: tuple[int, int],
-        wrap: bool | None, stride: int, normal_half: int, max_range_jump: float, window: int,
-    ) -> tuple[IcpTarget, npt.NDArray[np.int64], npt.NDArray[np.int32], npt.NDArray[np.int32], tuple[int, int], bool, int]:
+        points: npt.NDArray[np.float64],
+        row: npt.NDArray[np.int32],
+        col: npt.NDArray[np.int32],
+        grid_shape: tuple[int, int],
+        wrap: bool | None,
+        stride: int,
+        normal_half: int,
+        max_range_jump: float,
+        window: int,
+    ) -> tuple[
+        IcpTarget, npt.NDArray[np.int64], npt.NDArray[np.int32], npt.NDArray[np.int32], tuple[int, int], bool, int
+    ]:
         """A target scan thinned to every ``stride``-th grid row and column, with grid normals and
         projective association: (target, index, row, col, grid_shape, wrap, num_finite) of the
         thinned scan."""
@@ -207,28 +256,57 @@ class IcpTarget:
     def grid_angles(self) -> tuple[float, float, float, float] | None:
         """(el_top, del, az0, daz) fitted to the target grid (rad), or None."""
     def icp(
-        self, source: npt.NDArray[np.float64], init: npt.NDArray[np.float64], method: str,
-        max_correspondence_distance: float, max_iterations: int, rotation_eps: float, translation_eps: float,
-        kernel: str, kernel_scale: float | None, min_correspondences: int, max_translation: float, max_rotation: float,
-        association: str = "kdtree", coarse_stride: int = 1,
+        self,
+        source: npt.NDArray[np.float64],
+        init: npt.NDArray[np.float64],
+        method: str,
+        max_correspondence_distance: float,
+        max_iterations: int,
+        rotation_eps: float,
+        translation_eps: float,
+        kernel: str,
+        kernel_scale: float | None,
+        min_correspondences: int,
+        max_translation: float,
+        max_rotation: float,
+        association: str = "kdtree",
+        coarse_stride: int = 1,
     ) -> _IcpOutcome:
         """Run ICP. method: 'point_to_plane' | 'point_to_point'; kernel: 'tukey' | 'huber' | 'cauchy' | 'l2'."""
     def normal_equations(
-        self, source: npt.NDArray[np.float64], T_target_source: npt.NDArray[np.float64], method: str,
-        max_correspondence_distance: float, kernel: str, kernel_scale: float | None = None, association: str = "kdtree",
+        self,
+        source: npt.NDArray[np.float64],
+        T_target_source: npt.NDArray[np.float64],
+        method: str,
+        max_correspondence_distance: float,
+        kernel: str,
+        kernel_scale: float | None = None,
+        association: str = "kdtree",
     ) -> _System:
         """The Gauss–Newton system of ``source`` mapped by ``T_target_source`` (one correspondence pass)."""
     def residuals(
-        self, source: npt.NDArray[np.float64], T_target_source: npt.NDArray[np.float64], method: str, max_distance: float,
+        self,
+        source: npt.NDArray[np.float64],
+        T_target_source: npt.NDArray[np.float64],
+        method: str,
+        max_distance: float,
         association: str = "kdtree",
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
         """Signed residuals (NaN where unmatched), target indices (-1) and distances to them (inf) of
         ``source`` under the transform."""
 
 def grid_plane_residuals(
-    points: npt.NDArray[np.float64], row: npt.NDArray[np.int32], col: npt.NDArray[np.int32], grid_shape: tuple[int, int],
-    wrap: bool, sources: list[npt.NDArray[np.float64]], transforms: list[npt.NDArray[np.float64]], max_distance: float,
-    search_half: int = 1, normal_half: int = 1, max_range_jump: float = 0.05,
+    points: npt.NDArray[np.float64],
+    row: npt.NDArray[np.int32],
+    col: npt.NDArray[np.int32],
+    grid_shape: tuple[int, int],
+    wrap: bool,
+    sources: list[npt.NDArray[np.float64]],
+    transforms: list[npt.NDArray[np.float64]],
+    max_distance: float,
+    search_half: int = 1,
+    normal_half: int = 1,
+    max_range_jump: float = 0.05,
 ) -> list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]:
     """Residuals of several point sets against one scan's surface on its own grid (scanner frame):
     each ``sources[k]`` mapped by ``transforms[k]`` (``T_scan_source``), matched projectively on the
@@ -236,14 +314,24 @@ def grid_plane_residuals(
     distances to the matched point (inf))`` per source."""
 
 def grid_normals(
-    points: npt.NDArray[np.float64], row: npt.NDArray[np.int32], col: npt.NDArray[np.int32], grid_shape: tuple[int, int],
-    half_window: int, max_range_jump: float, wrap: bool,
+    points: npt.NDArray[np.float64],
+    row: npt.NDArray[np.int32],
+    col: npt.NDArray[np.int32],
+    grid_shape: tuple[int, int],
+    half_window: int,
+    max_range_jump: float,
+    wrap: bool,
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Normals from the scan's row/column grid window, facing the scanner: (normals, variation, offset)."""
 
 def grid_lowpass(
-    points: npt.NDArray[np.float64], row: npt.NDArray[np.int32], col: npt.NDArray[np.int32], grid_shape: tuple[int, int],
-    half_window: int, max_range_jump: float, wrap: bool,
+    points: npt.NDArray[np.float64],
+    row: npt.NDArray[np.int32],
+    col: npt.NDArray[np.int32],
+    grid_shape: tuple[int, int],
+    half_window: int,
+    max_range_jump: float,
+    wrap: bool,
 ) -> npt.NDArray[np.float64]:
     """The mild low-pass filter on the scan grid (points moved along their beams), (N, 3)."""
 
@@ -265,12 +353,24 @@ class SurfaceIndex:
     def closest_points(
         self, points: npt.NDArray[np.float64], max_distance: float
     ) -> tuple[
-        npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.int8], npt.NDArray[np.bool_]
+        npt.NDArray[np.float64],
+        npt.NDArray[np.int64],
+        npt.NDArray[np.float64],
+        npt.NDArray[np.int8],
+        npt.NDArray[np.bool_],
     ]:
-        """(closest points (N, 3), triangle, signed distance, feature, boundary); NaN / -1 / NaN / -1 / False if none."""
+        """(closest points (N, 3), triangle, signed distance, feature, boundary);
+        NaN / -1 / NaN / -1 / False if none."""
     def best_fit(
-        self, cloud: npt.NDArray[np.float64], init: npt.NDArray[np.float64], gate: float, max_iterations: int,
-        tolerance: float, exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float,
+        self,
+        cloud: npt.NDArray[np.float64],
+        init: npt.NDArray[np.float64],
+        gate: float,
+        max_iterations: int,
+        tolerance: float,
+        exclude_boundary: bool,
+        min_eigenvalue_ratio: float,
+        trim_sigma: float,
     ) -> BestFit:
         """Rigid best-fit of ``cloud`` (cloud frame) starting from ``init`` = T_reference_cloud."""
 

@@ -42,13 +42,13 @@ class ConvergenceError(TroughscanError):
         RMS of the inlier residuals at the last iteration (m).
     """
 
-    def __init__(self, message: str, *, iterations: int = 0, fitness: float = float("nan"),
-                 inlier_rmse: float = float("nan")):
+    def __init__(
+        self, message: str, *, iterations: int = 0, fitness: float = float("nan"), inlier_rmse: float = float("nan")
+    ):
         self.iterations = iterations
         self.fitness = fitness
         self.inlier_rmse = inlier_rmse
-        super().__init__(f"{message} (iterations={iterations}, fitness={fitness:.4g}, "
-                         f"inlier_rmse={inlier_rmse:.4g} m)")
+        super().__init__(f"{message} (iterations={iterations}, fitness={fitness:.4g}, inlier_rmse={inlier_rmse:.4g} m)")
 
 
 class FileFormatError(TroughscanError, ValueError):

@@ -32,9 +32,12 @@ def grid_blocks(collector=C, resolution=None):
 
 def distance_to_parabola(p, f, window=0.02):
     """True distance (m) from a point (x, y) to the profile x = y²/(4f), by 1-D minimisation."""
-    res = minimize_scalar(lambda s: (p[0] - s * s / (4 * f)) ** 2 + (p[1] - s) ** 2,
-                          bounds=(p[1] - window, p[1] + window), method="bounded",
-                          options={"xatol": 1e-13})
+    res = minimize_scalar(
+        lambda s: (p[0] - s * s / (4 * f)) ** 2 + (p[1] - s) ** 2,
+        bounds=(p[1] - window, p[1] + window),
+        method="bounded",
+        options={"xatol": 1e-13},
+    )
     return np.sqrt(res.fun)
 
 
@@ -232,8 +235,13 @@ def test_ribs_lie_in_their_planes_and_reach_rib_depth(scene):
     assert h.max() == pytest.approx(-C.rear_offset, abs=1e-13)
     assert h.min() == pytest.approx(-C.rear_offset - C.rib_depth, abs=1e-13)
     # the outer rim strip faces away from the focus
-    outer = ~in_plane & np.all(np.isclose(C.surface_coordinates(scene.vertices[rib_tri].reshape(-1, 3))[2]
-                                          .reshape(-1, 3), -C.rear_offset - C.rib_depth), axis=1)
+    outer = ~in_plane & np.all(
+        np.isclose(
+            C.surface_coordinates(scene.vertices[rib_tri].reshape(-1, 3))[2].reshape(-1, 3),
+            -C.rear_offset - C.rib_depth,
+        ),
+        axis=1,
+    )
     y_s, _, _ = C.surface_coordinates(scene.vertices[rib_tri[outer]].mean(axis=1))
     dots = np.einsum("ij,ij->i", normals[outer], C.surface_normal(y_s))
     assert outer.sum() == 7 * 2 * 290 and dots.max() < -0.9999
@@ -304,46 +312,52 @@ def test_to_dict_round_trips_through_json():
     assert exc.value.argument == "data"
 
 
-@pytest.mark.parametrize("kwargs, argument", [
-    ({"focal_length": -1.71}, "focal_length"),
-    ({"focal_length": 0.0}, "focal_length"),
-    ({"focal_length": float("nan")}, "focal_length"),
-    ({"focal_length": "long"}, "focal_length"),
-    ({"length": 0.0}, "length"),
-    ({"aperture": -5.77}, "aperture"),
-    ({"rib_depth": 0.0}, "rib_depth"),
-    ({"rib_depth": 4.0}, "rib_depth"),
-    ({"rib_thickness": -0.01}, "rib_thickness"),
-    ({"rib_z": (-2.0, -1.995)}, "rib_thickness"),
-    ({"rib_z": (0.0, 7.0)}, "rib_z"),
-    ({"rib_z": (0.0, float("inf"))}, "rib_z"),
-    ({"film_thickness": -1e-4}, "film_thickness"),
-    ({"metal_thickness": 0.0}, "metal_thickness"),
-    ({"vertex_height": 2.9}, "vertex_height"),
-    ({"ceiling_height": 5.0}, "ceiling_height"),
-    ({"room_x": (-0.1, 6.0)}, "room_x"),
-    ({"room_x": (6.0, -9.0)}, "room_x"),
-    ({"room_z": (-5.0, 10.0)}, "room_z"),
-    ({"room_features": ((-1.0, 0.5, -1.0, 1.0, 2.0),)}, "room_features"),
-    ({"room_features": ((-8.0, -8.5, 0.0, 1.0, 2.0),)}, "room_features"),
-    ({"room_features": ((-20.0, -19.0, 0.0, 1.0, 2.0),)}, "room_features"),
-])
+@pytest.mark.parametrize(
+    "kwargs, argument",
+    [
+        ({"focal_length": -1.71}, "focal_length"),
+        ({"focal_length": 0.0}, "focal_length"),
+        ({"focal_length": float("nan")}, "focal_length"),
+        ({"focal_length": "long"}, "focal_length"),
+        ({"length": 0.0}, "length"),
+        ({"aperture": -5.77}, "aperture"),
+        ({"rib_depth": 0.0}, "rib_depth"),
+        ({"rib_depth": 4.0}, "rib_depth"),
+        ({"rib_thickness": -0.01}, "rib_thickness"),
+        ({"rib_z": (-2.0, -1.995)}, "rib_thickness"),
+        ({"rib_z": (0.0, 7.0)}, "rib_z"),
+        ({"rib_z": (0.0, float("inf"))}, "rib_z"),
+        ({"film_thickness": -1e-4}, "film_thickness"),
+        ({"metal_thickness": 0.0}, "metal_thickness"),
+        ({"vertex_height": 2.9}, "vertex_height"),
+        ({"ceiling_height": 5.0}, "ceiling_height"),
+        ({"room_x": (-0.1, 6.0)}, "room_x"),
+        ({"room_x": (6.0, -9.0)}, "room_x"),
+        ({"room_z": (-5.0, 10.0)}, "room_z"),
+        ({"room_features": ((-1.0, 0.5, -1.0, 1.0, 2.0),)}, "room_features"),
+        ({"room_features": ((-8.0, -8.5, 0.0, 1.0, 2.0),)}, "room_features"),
+        ({"room_features": ((-20.0, -19.0, 0.0, 1.0, 2.0),)}, "room_features"),
+    ],
+)
 def test_bad_collector_parameters_name_the_argument(kwargs, argument):
     with pytest.raises(InputError) as exc:
         Collector(**kwargs)
     assert exc.value.argument == argument
 
 
-@pytest.mark.parametrize("kwargs, argument", [
-    ({"resolution": 0.0}, "resolution"),
-    ({"resolution": -0.02}, "resolution"),
-    ({"resolution": (0.02,)}, "resolution"),
-    ({"resolution": (0.02, float("nan"))}, "resolution"),
-    ({"resolution": 1e-5}, "resolution"),  # would exhaust memory
-    ({"resolution": (10.0, 0.05)}, "resolution"),
-    ({"load": "gravity"}, "load"),
-    ({"room_tile": 0.0}, "room_tile"),
-])
+@pytest.mark.parametrize(
+    "kwargs, argument",
+    [
+        ({"resolution": 0.0}, "resolution"),
+        ({"resolution": -0.02}, "resolution"),
+        ({"resolution": (0.02,)}, "resolution"),
+        ({"resolution": (0.02, float("nan"))}, "resolution"),
+        ({"resolution": 1e-5}, "resolution"),  # would exhaust memory
+        ({"resolution": (10.0, 0.05)}, "resolution"),
+        ({"load": "gravity"}, "load"),
+        ({"room_tile": 0.0}, "room_tile"),
+    ],
+)
 def test_bad_mesh_arguments_name_the_argument(kwargs, argument):
     with pytest.raises(InputError) as exc:
         C.mesh(**kwargs)

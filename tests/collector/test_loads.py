@@ -6,10 +6,17 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq, minimize_scalar
 
+from troughscan.collector.loads import (
+    Dent,
+    FocalLengthChange,
+    GravitySag,
+    LoadCase,
+    NodalDisplacement,
+    Torsion,
+    field_from_dict,
+)
 from troughscan.collector.model import Collector
 from troughscan.errors import InputError
-from troughscan.collector.loads import (Dent, FocalLengthChange, GravitySag, LoadCase, NodalDisplacement, Torsion,
-                              field_from_dict)
 from troughscan.geometry.parts import Part
 
 C = Collector.paper_prototype()
@@ -36,9 +43,12 @@ def on_surface(y, z, h=0.0):
 
 
 def distance_to_parabola(p, f, window=0.02):
-    res = minimize_scalar(lambda s: (p[0] - s * s / (4 * f)) ** 2 + (p[1] - s) ** 2,
-                          bounds=(p[1] - window, p[1] + window), method="bounded",
-                          options={"xatol": 1e-13})
+    res = minimize_scalar(
+        lambda s: (p[0] - s * s / (4 * f)) ** 2 + (p[1] - s) ** 2,
+        bounds=(p[1] - window, p[1] + window),
+        method="bounded",
+        options={"xatol": 1e-13},
+    )
     return np.sqrt(res.fun)
 
 
@@ -100,14 +110,16 @@ def test_gravity_sag_formula_at_known_points():
     pts = on_surface([0.0, 0.0, W2, -W2, 0.0, 1.0], [0.0, -6.0, 6.0, -6.0, 1.0, -5.0])
     u = g.displacement(pts, C)
     np.testing.assert_array_equal(u[:, [0, 2]], 0.0)
-    expected = -np.array([
-        0.004,  # midspan, on a rib plane: beam only
-        0.0,  # support
-        0.002,  # rim droop at a support
-        0.002,
-        0.004 * beam(7 / 12) + 0.001,  # mid-bay between ribs at 0 and 2: full panel sag
-        0.004 * beam(1 / 12) + 0.002 * (1 / W2) ** 2 + 0.001,
-    ])
+    expected = -np.array(
+        [
+            0.004,  # midspan, on a rib plane: beam only
+            0.0,  # support
+            0.002,  # rim droop at a support
+            0.002,
+            0.004 * beam(7 / 12) + 0.001,  # mid-bay between ribs at 0 and 2: full panel sag
+            0.004 * beam(1 / 12) + 0.002 * (1 / W2) ** 2 + 0.001,
+        ]
+    )
     np.testing.assert_allclose(u[:, 1], expected, rtol=1e-13, atol=1e-18)
     assert beam(0.5) == pytest.approx(1.0)
 
@@ -188,8 +200,9 @@ def test_dent_moves_rear_and_reflective_faces_together():
     dent = Dent(0.006, center_yz=(-0.5, 3.0), radius=0.4)
     y = np.linspace(-0.9, -0.1, 17)
     z = np.full_like(y, 3.1)
-    np.testing.assert_allclose(dent.displacement(on_surface(y, z, -T), C),
-                               dent.displacement(on_surface(y, z), C), atol=1e-16)
+    np.testing.assert_allclose(
+        dent.displacement(on_surface(y, z, -T), C), dent.displacement(on_surface(y, z), C), atol=1e-16
+    )
 
 
 def test_dent_in_the_mesh_is_limited_to_its_radius():
@@ -246,9 +259,15 @@ def test_named_load_cases_resemble_the_paper(structure):
 
 
 def test_fields_and_load_cases_round_trip_through_json(structure):
-    items = [Torsion(0.004, axis_xy=(0.5, 0.0)), Torsion(-0.001, fixed_end_z=6.0, torque_end_z=-6.0),
-             GravitySag(0.002, 0.001, 0.0005), FocalLengthChange(1.72), FocalLengthChange(KNOTS),
-             Dent(-0.007, (0.8, -1.0), 0.35), NodalDisplacement(np.full(structure.shape, 1e-4))]
+    items = [
+        Torsion(0.004, axis_xy=(0.5, 0.0)),
+        Torsion(-0.001, fixed_end_z=6.0, torque_end_z=-6.0),
+        GravitySag(0.002, 0.001, 0.0005),
+        FocalLengthChange(1.72),
+        FocalLengthChange(KNOTS),
+        Dent(-0.007, (0.8, -1.0), 0.35),
+        NodalDisplacement(np.full(structure.shape, 1e-4)),
+    ]
     for item in items:
         back = field_from_dict(json.loads(json.dumps(item.to_dict())))
         assert type(back) is type(item)
@@ -261,27 +280,30 @@ def test_fields_and_load_cases_round_trip_through_json(structure):
     assert exc.value.argument == "focal_length"
 
 
-@pytest.mark.parametrize("make, argument", [
-    (lambda: Torsion(float("nan")), "angle_rad"),
-    (lambda: Torsion(0.01, fixed_end_z=1.0, torque_end_z=1.0), "torque_end_z"),
-    (lambda: Torsion(0.01, axis_xy=(0.4,)), "axis_xy"),
-    (lambda: GravitySag(midspan_sag=float("inf")), "midspan_sag"),
-    (lambda: FocalLengthChange(-1.7), "focal_length"),
-    (lambda: FocalLengthChange(0.0), "focal_length"),
-    (lambda: FocalLengthChange([(1.0, 1.7), (0.0, 1.71)]), "focal_length"),
-    (lambda: FocalLengthChange([(0.0, 1.7), (1.0, -1.71)]), "focal_length"),
-    (lambda: FocalLengthChange([1.7, 1.71, 1.72]), "focal_length"),
-    (lambda: FocalLengthChange(lambda z: -1.0 + 0 * z).displacement([[0, 0, 0]], C), "focal_length"),
-    (lambda: Dent(0.01, (0.0, 0.0), 0.0), "radius"),
-    (lambda: Dent(0.01, (0.0,), 0.3), "center_yz"),
-    (lambda: Dent("deep", (0.0, 0.0), 0.3), "amplitude"),
-    (lambda: NodalDisplacement(np.zeros((5, 2))), "displacement"),
-    (lambda: LoadCase([GravitySag(), 3.0]), "fields"),
-    (lambda: field_from_dict({"type": "Earthquake"}), "data"),
-    (lambda: field_from_dict({"type": "Dent", "amplitude": 0.01}), "data"),
-    (lambda: GravitySag().displacement(np.zeros((4, 2)), C), "points"),
-    (lambda: GravitySag().displacement(np.zeros((4, 3)), None), "collector"),
-])
+@pytest.mark.parametrize(
+    "make, argument",
+    [
+        (lambda: Torsion(float("nan")), "angle_rad"),
+        (lambda: Torsion(0.01, fixed_end_z=1.0, torque_end_z=1.0), "torque_end_z"),
+        (lambda: Torsion(0.01, axis_xy=(0.4,)), "axis_xy"),
+        (lambda: GravitySag(midspan_sag=float("inf")), "midspan_sag"),
+        (lambda: FocalLengthChange(-1.7), "focal_length"),
+        (lambda: FocalLengthChange(0.0), "focal_length"),
+        (lambda: FocalLengthChange([(1.0, 1.7), (0.0, 1.71)]), "focal_length"),
+        (lambda: FocalLengthChange([(0.0, 1.7), (1.0, -1.71)]), "focal_length"),
+        (lambda: FocalLengthChange([1.7, 1.71, 1.72]), "focal_length"),
+        (lambda: FocalLengthChange(lambda z: -1.0 + 0 * z).displacement([[0, 0, 0]], C), "focal_length"),
+        (lambda: Dent(0.01, (0.0, 0.0), 0.0), "radius"),
+        (lambda: Dent(0.01, (0.0,), 0.3), "center_yz"),
+        (lambda: Dent("deep", (0.0, 0.0), 0.3), "amplitude"),
+        (lambda: NodalDisplacement(np.zeros((5, 2))), "displacement"),
+        (lambda: LoadCase([GravitySag(), 3.0]), "fields"),
+        (lambda: field_from_dict({"type": "Earthquake"}), "data"),
+        (lambda: field_from_dict({"type": "Dent", "amplitude": 0.01}), "data"),
+        (lambda: GravitySag().displacement(np.zeros((4, 2)), C), "points"),
+        (lambda: GravitySag().displacement(np.zeros((4, 3)), None), "collector"),
+    ],
+)
 def test_bad_load_input_names_the_argument(make, argument):
     with pytest.raises(InputError) as exc:
         make()

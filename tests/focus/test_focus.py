@@ -54,7 +54,7 @@ def rear_strip(rng, z0, n=None, *, width=0.05, noise=NOISE, rib_fraction=0.0, ou
     m_max = HALF_APERTURE / (2 * 1.71)
     while need > 0:  # uniform in arc length, by rejection
         y = rng.uniform(-HALF_APERTURE, HALF_APERTURE, 2 * need)
-        keep = rng.uniform(size=y.size) < np.sqrt(1 + (y / 3.42) ** 2) / np.sqrt(1 + m_max ** 2)
+        keep = rng.uniform(size=y.size) < np.sqrt(1 + (y / 3.42) ** 2) / np.sqrt(1 + m_max**2)
         ys.append(y[keep][:need])
         need -= ys[-1].size
     y = np.concatenate(ys)
@@ -79,17 +79,17 @@ def room_points(rng, z0, n, width=0.05):
     """Floor (y = −3.2 m) and back-wall (x = −6 m) points in the strip."""
     z = rng.uniform(z0 - width / 2, z0 + width / 2, n)
     floor = np.column_stack([rng.uniform(-6, 4, n // 2), np.full(n // 2, -3.2), z[: n // 2]])
-    wall = np.column_stack([np.full(n - n // 2, -6.0), rng.uniform(-3.2, 3, n - n // 2), z[n // 2:]])
-    return np.vstack([floor, wall]), np.r_[np.full(n // 2, int(Part.FLOOR)),
-                                            np.full(n - n // 2, int(Part.WALL))].astype(np.uint8)
+    wall = np.column_stack([np.full(n - n // 2, -6.0), rng.uniform(-3.2, 3, n - n // 2), z[n // 2 :]])
+    return np.vstack([floor, wall]), np.r_[
+        np.full(n // 2, int(Part.FLOOR)), np.full(n - n // 2, int(Part.WALL))
+    ].astype(np.uint8)
 
 
 def paper_cloud(seed, *, noise=NOISE, rib_fraction=0.03, outlier_fraction=0.01, room=2000):
     rng = np.random.default_rng(seed)
     pts, labels = [], []
     for z0 in PAPER_STRIP_Z:
-        p, lab = rear_strip(rng, z0, noise=noise, rib_fraction=rib_fraction,
-                            outlier_fraction=outlier_fraction)
+        p, lab = rear_strip(rng, z0, noise=noise, rib_fraction=rib_fraction, outlier_fraction=outlier_fraction)
         q, qlab = room_points(rng, z0, room)
         pts += [p, q]
         labels += [lab, qlab]
@@ -99,8 +99,11 @@ def paper_cloud(seed, *, noise=NOISE, rib_fraction=0.03, outlier_fraction=0.01, 
 
 
 def _truth(z0):
-    return {"focal_length_mm": f_true(z0) * 1e3, "focus_x_mm": (x0_true(z0) + f_true(z0)) * 1e3,
-            "vertex_y_mm": y0_true(z0) * 1e3}
+    return {
+        "focal_length_mm": f_true(z0) * 1e3,
+        "focus_x_mm": (x0_true(z0) + f_true(z0)) * 1e3,
+        "vertex_y_mm": y0_true(z0) * 1e3,
+    }
 
 
 @pytest.fixture(scope="module")
@@ -111,6 +114,7 @@ def noisy_cloud():
 # --------------------------------------------------------------------------------------------------
 # Accuracy
 # --------------------------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("use_parts", [False, True])
 def test_paper_density_accuracy(noisy_cloud, use_parts):
@@ -182,8 +186,7 @@ def test_sigma_is_honest_over_seeds():
     truth = _truth(z0)
     errs = {"focal_length_mm": [], "focus_x_mm": []}
     for seed in range(n_seeds):
-        pts, _ = rear_strip(np.random.default_rng(1000 + seed), z0, n=1500, rib_fraction=0.05,
-                            outlier_fraction=0.02)
+        pts, _ = rear_strip(np.random.default_rng(1000 + seed), z0, n=1500, rib_fraction=0.05, outlier_fraction=0.02)
         s = strip_focus(pts, z=[z0])[0]
         assert s.ok, s.error
         for key in errs:
@@ -202,8 +205,15 @@ def test_bootstrap_agrees_with_covariance():
     s = strip_focus(pts, z=[-1.0], bootstrap=200, seed=7)[0]
     assert s.bootstrap == 200
     tol = 4 / math.sqrt(2 * 200)
-    for key in ("a_sigma", "b_sigma", "c_sigma", "vertex_y_sigma_mm", "focus_x_sigma_mm",
-                "focal_length_sigma_mm", "delta_x_sigma_mm"):
+    for key in (
+        "a_sigma",
+        "b_sigma",
+        "c_sigma",
+        "vertex_y_sigma_mm",
+        "focus_x_sigma_mm",
+        "focal_length_sigma_mm",
+        "delta_x_sigma_mm",
+    ):
         boot = getattr(s, key.replace("_sigma", "_sigma_boot"))
         assert boot == pytest.approx(getattr(s, key), rel=tol), key
     again = strip_focus(pts, z=[-1.0], bootstrap=200, seed=7)[0]
@@ -239,10 +249,10 @@ def test_table6_corrections():
     """
     x, _, z, ftt, dx = (np.array(c) for c in zip(*TABLE6))
     assert tuple(z) == PAPER_STRIP_Z
-    ours_ftt, ours_dx = focus_correction(x / 1e3, thickness=0.0015 + 0.0001,
-                                         alignment_displacement=0.000197, nominal_focal_length=1.71)
-    _, dx_from_ftt = focus_correction(ftt / 1e3, thickness=0.0, alignment_displacement=0.0,
-                                      nominal_focal_length=1.71)
+    ours_ftt, ours_dx = focus_correction(
+        x / 1e3, thickness=0.0015 + 0.0001, alignment_displacement=0.000197, nominal_focal_length=1.71
+    )
+    _, dx_from_ftt = focus_correction(ftt / 1e3, thickness=0.0, alignment_displacement=0.0, nominal_focal_length=1.71)
     np.testing.assert_allclose(dx_from_ftt * 1e3, dx, rtol=0, atol=1e-9)
     np.testing.assert_allclose(ours_ftt * 1e3, x - 1.797, rtol=0, atol=1e-9)
     np.testing.assert_allclose(ours_ftt * 1e3, ftt, rtol=0, atol=0.01 + 1e-9)
@@ -255,7 +265,7 @@ def test_table6_corrections():
 def test_parabola_focus_formulas():
     """Vertex y = −b/(2a), focus x = (1 − b² + 4ac)/(4a), f = 1/(4a) on a shifted parabola."""
     f, y0, x0 = 1.71, 0.3, -0.02
-    a, b, c = 1 / (4 * f), -2 * y0 / (4 * f), x0 + y0 ** 2 / (4 * f)
+    a, b, c = 1 / (4 * f), -2 * y0 / (4 * f), x0 + y0**2 / (4 * f)
     g = parabola_focus(a, b, c)
     assert float(g["vertex_y"]) == pytest.approx(y0)
     assert float(g["vertex_x"]) == pytest.approx(x0)
@@ -268,8 +278,7 @@ def test_corrections_applied_by_strip_focus():
     rng = np.random.default_rng(4)
     pts, _ = rear_strip(rng, 1.0, n=4000)
     for method, thickness in (("orthogonal", 0.0), ("vertical", T)):
-        s = strip_focus(pts, z=[1.0], method=method, alignment_displacement=0.000197,
-                        nominal_focal_length=1.71)[0]
+        s = strip_focus(pts, z=[1.0], method=method, alignment_displacement=0.000197, nominal_focal_length=1.71)[0]
         assert s.focus_to_trough_mm == pytest.approx(s.focus_x_mm - (thickness + 0.000197) * 1e3)
         assert s.delta_x_mm == pytest.approx(s.focus_to_trough_mm - 1710.0)
         assert s.delta_x_sigma_mm == s.focus_x_sigma_mm
@@ -279,12 +288,22 @@ def test_corrections_applied_by_strip_focus():
 # Bad input: per-strip errors, never a made-up focus; InputError for malformed arguments
 # --------------------------------------------------------------------------------------------------
 
+
 def _assert_failed(s, words):
     assert not s.ok and any(w in s.error for w in words), s.error
     assert s.points_used == 0
     row = s.to_json_dict()
-    for key in ("a", "b", "c", "vertex_y_mm", "focus_x_mm", "focal_length_mm",
-                "focal_length_sigma_mm", "focus_to_trough_mm", "delta_x_mm"):
+    for key in (
+        "a",
+        "b",
+        "c",
+        "vertex_y_mm",
+        "focus_x_mm",
+        "focal_length_mm",
+        "focal_length_sigma_mm",
+        "focus_to_trough_mm",
+        "delta_x_mm",
+    ):
         assert row[key] is None and math.isnan(getattr(s, key))
 
 
@@ -293,7 +312,7 @@ def test_bad_strips_are_reported_not_invented():
     good, _ = rear_strip(rng, 1.0, n=3000)
     few, _ = rear_strip(rng, 3.0, n=20)
     ys = rng.uniform(-0.25, 0.25, 500)  # convex: passes the gate near the vertex, a < 0
-    convex = np.column_stack([-0.5 * ys ** 2, ys, rng.uniform(4.975, 5.025, 500)])
+    convex = np.column_stack([-0.5 * ys**2, ys, rng.uniform(4.975, 5.025, 500)])
     table = strip_focus(np.vstack([good, few, convex]), z=[1.0, 3.0, 5.0, -5.0])
     assert table[0].ok
     _assert_failed(table[1], ["too few points"])
@@ -315,20 +334,23 @@ def test_cloud_not_in_collector_frame():
     _assert_failed(strip_focus(flat, z=[1.0])[0], ["no parabola"])  # a ≈ 0: f → ∞ is refused
 
 
-@pytest.mark.parametrize("kwargs, argument", [
-    (dict(cloud=np.zeros((10, 2))), "cloud"),
-    (dict(cloud=np.full((10, 3), np.nan)), "cloud"),
-    (dict(z=[]), "z"),
-    (dict(z=[1.0, np.inf]), "z"),
-    (dict(width=0.0), "width"),
-    (dict(nominal_focal_length=-1.71), "nominal_focal_length"),
-    (dict(rear_offset=-0.001), "rear_offset"),
-    (dict(method="least-squares"), "method"),
-    (dict(parts=np.zeros(3, dtype=np.uint8)), "parts"),
-    (dict(parts=np.zeros(100, dtype=float)), "parts"),
-    (dict(sigma_clip=0.0), "sigma_clip"),
-    (dict(bootstrap=-1), "bootstrap"),
-])
+@pytest.mark.parametrize(
+    "kwargs, argument",
+    [
+        (dict(cloud=np.zeros((10, 2))), "cloud"),
+        (dict(cloud=np.full((10, 3), np.nan)), "cloud"),
+        (dict(z=[]), "z"),
+        (dict(z=[1.0, np.inf]), "z"),
+        (dict(width=0.0), "width"),
+        (dict(nominal_focal_length=-1.71), "nominal_focal_length"),
+        (dict(rear_offset=-0.001), "rear_offset"),
+        (dict(method="least-squares"), "method"),
+        (dict(parts=np.zeros(3, dtype=np.uint8)), "parts"),
+        (dict(parts=np.zeros(100, dtype=float)), "parts"),
+        (dict(sigma_clip=0.0), "sigma_clip"),
+        (dict(bootstrap=-1), "bootstrap"),
+    ],
+)
 def test_malformed_arguments_raise(kwargs, argument):
     args = dict(cloud=np.zeros((100, 3)))
     args.update(kwargs)
@@ -341,9 +363,21 @@ def test_malformed_arguments_raise(kwargs, argument):
 # Outputs: JSON, CSV, figures, CLI
 # --------------------------------------------------------------------------------------------------
 
-ISSUE_KEYS = ["z_m", "points_used", "outliers_removed", "a", "b", "c", "vertex_y_mm", "focus_x_mm",
-              "focus_y_mm", "focal_length_mm", "focal_length_sigma_mm", "focus_to_trough_mm",
-              "delta_x_mm"]
+ISSUE_KEYS = [
+    "z_m",
+    "points_used",
+    "outliers_removed",
+    "a",
+    "b",
+    "c",
+    "vertex_y_mm",
+    "focus_x_mm",
+    "focus_y_mm",
+    "focal_length_mm",
+    "focal_length_sigma_mm",
+    "focus_to_trough_mm",
+    "delta_x_mm",
+]
 
 
 def test_cli_writes_json_csv_and_figures(tmp_path):
@@ -359,8 +393,9 @@ def test_cli_writes_json_csv_and_figures(tmp_path):
     parser = argparse.ArgumentParser(prog="troughscan")
     add_focus_subcommand(parser.add_subparsers(dest="command"))
     out = tmp_path / "out"
-    args = parser.parse_args(["focus", str(cloud_path), "--out", str(out), "--z=-3,1,4",
-                              "--alignment-displacement", "0.000197"])
+    args = parser.parse_args(
+        ["focus", str(cloud_path), "--out", str(out), "--z=-3,1,4", "--alignment-displacement", "0.000197"]
+    )
     assert args.func(args) == 1  # the strip at z = 4 m is empty
 
     doc = json.loads((out / "focus.json").read_text())

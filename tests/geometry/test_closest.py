@@ -163,7 +163,8 @@ def test_results_do_not_depend_on_the_thread_count():
     digests = []
     for threads in ("1", "2", "3"):
         env = dict(os.environ, RAYON_NUM_THREADS=threads)
-        out = subprocess.run([sys.executable, "-c", _THREADS_SCRIPT, here], env=env, capture_output=True, text=True,
-                             check=True)
+        out = subprocess.run(
+            [sys.executable, "-c", _THREADS_SCRIPT, here], env=env, capture_output=True, text=True, check=True
+        )
         digests.append(out.stdout.strip())
     assert len(set(digests)) == 1

@@ -98,7 +98,7 @@ def test_statistics_outside_the_dent_match_the_noise(dented):
     assert abs(dev.std() - 0.003) < 0.05e-3
     s = result.statistics
     assert s.points_analyzed == int(result.analyzed.sum()) > 1_990_000
-    assert abs(s.rms_mm ** 2 - (s.mean_mm ** 2 + s.sigma_mm ** 2)) < 1e-9
+    assert abs(s.rms_mm**2 - (s.mean_mm**2 + s.sigma_mm**2)) < 1e-9
     assert s.max_mm > 12.0 and s.min_mm < -12.0  # not clipped to any display range
 
 
@@ -114,8 +114,9 @@ def test_coarse_to_fine_lands_on_the_all_points_fit(structure, dented):
             inspect(cloud[:1000], structure, coarse_stride=0)
     assert full.coarse_iterations == 0 and full.converged and result.converged
     assert result.iterations < full.iterations
-    moved = np.linalg.norm(apply(result.T_reference_cloud, cloud[::97]) - apply(full.T_reference_cloud, cloud[::97]),
-                           axis=1)
+    moved = np.linalg.norm(
+        apply(result.T_reference_cloud, cloud[::97]) - apply(full.T_reference_cloud, cloud[::97]), axis=1
+    )
     assert moved.max() < 2e-5, moved.max()
     both = result.analyzed & full.analyzed
     assert both.sum() > 0.9999 * full.analyzed.sum()
@@ -237,24 +238,55 @@ def test_cli_writes_the_table_the_cloud_and_the_maps(tmp_path, structure):
     T_init = make(np.eye(3), [0.004, 0.0, 0.0])
     write_points_ply(tmp_path / "cloud.ply", apply(invert(T_init), pts), {"intensity": np.ones(60_000, np.float32)})
     (tmp_path / "T.json").write_text(json.dumps({"T_reference_cloud": T_init.tolist()}))
-    rc = main(["inspect", str(tmp_path / "cloud.ply"), "--reference", str(tmp_path / "reference.ply"),
-               "--out", str(tmp_path / "out"), "--init", str(tmp_path / "T.json"), "--quiet"])
+    rc = main(
+        [
+            "inspect",
+            str(tmp_path / "cloud.ply"),
+            "--reference",
+            str(tmp_path / "reference.ply"),
+            "--out",
+            str(tmp_path / "out"),
+            "--init",
+            str(tmp_path / "T.json"),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     doc = json.loads((tmp_path / "out" / "inspection.json").read_text())
-    assert set(doc) == {"points_analyzed", "mean_mm", "sigma_mm", "rms_mm", "max_mm", "min_mm", "iterations",
-                        "converged", "T_reference_cloud"}
+    assert set(doc) == {
+        "points_analyzed",
+        "mean_mm",
+        "sigma_mm",
+        "rms_mm",
+        "max_mm",
+        "min_mm",
+        "iterations",
+        "converged",
+        "T_reference_cloud",
+    }
     assert abs(doc["sigma_mm"] - 3.0) < 0.1 and doc["converged"]
     ply = PlyData.read(str(tmp_path / "out" / "aligned.ply"))
     v = ply["vertex"].data
     assert v.dtype["deviation"] == np.float64 and "intensity" in v.dtype.names
     assert np.nanstd(v["deviation"]) == pytest.approx(0.003, rel=0.05)
-    for name in ("deviation_map_20mm.png", "deviation_map_10mm.png", "deviation_histogram.png",
-                 "deviation_3sigma.png"):
+    for name in ("deviation_map_20mm.png", "deviation_map_10mm.png", "deviation_histogram.png", "deviation_3sigma.png"):
         assert (tmp_path / "out" / name).stat().st_size > 10_000
     # A reference that is not a mesh file: exit code 2 and the file named.
     (tmp_path / "bad.stl").write_text("no")
-    assert main(["inspect", str(tmp_path / "cloud.ply"), "--reference", str(tmp_path / "bad.stl"),
-                 "--out", str(tmp_path / "out2"), "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "inspect",
+                str(tmp_path / "cloud.ply"),
+                "--reference",
+                str(tmp_path / "bad.stl"),
+                "--out",
+                str(tmp_path / "out2"),
+                "--quiet",
+            ]
+        )
+        == 2
+    )
 
 
 _THREADS_SCRIPT = r"""
@@ -280,8 +312,9 @@ def test_best_fit_does_not_depend_on_the_thread_count():
     outs = set()
     for threads in ("1", "2", "3"):
         env = dict(os.environ, RAYON_NUM_THREADS=threads)
-        out = subprocess.run([sys.executable, "-c", _THREADS_SCRIPT, here], env=env, capture_output=True,
-                             text=True, check=True)
+        out = subprocess.run(
+            [sys.executable, "-c", _THREADS_SCRIPT, here], env=env, capture_output=True, text=True, check=True
+        )
         outs.add(out.stdout.strip())
     assert len(outs) == 1
 

@@ -9,16 +9,25 @@ import numpy as np
 import pytest
 
 from troughscan import FileFormatError, InputError, Part, Scan
-from troughscan.io import (EmptyCloudWarning, UnitsError, UnitsWarning, estimate_read_bytes, read_displacement_csv,
-                           read_fe, read_mesh, read_scans, write_mesh, write_scans)
-from troughscan.io.scans import concatenate_scans as merge_scans
 from troughscan.geometry.transforms import make, rotation_about_axis
+from troughscan.io import (
+    EmptyCloudWarning,
+    UnitsError,
+    UnitsWarning,
+    estimate_read_bytes,
+    read_displacement_csv,
+    read_fe,
+    read_mesh,
+    read_scans,
+    write_mesh,
+    write_scans,
+)
+from troughscan.io.scans import concatenate_scans as merge_scans
 
 DATA = Path(__file__).parent.parent / "data"
 #: Third-party E57 files (copied from the project's shared data with their licence terms, see
 #: tests/data/e57/README.md), so that the reader is always tested against files nobody here wrote.
 E57_DIR = DATA / "e57"
-
 
 
 def read_quiet(path, **kw):
@@ -30,13 +39,21 @@ def read_quiet(path, **kw):
 def simulated_scan(n=2000, seed=0, name="station 03", georef=True) -> Scan:
     """A scan like the simulator's: grid indices, float32 intensity, a georeferenced pose."""
     rng = np.random.default_rng(seed)
-    T = make(rotation_about_axis([0.1, -0.2, 1.0], 0.83),
-             [512345.678901, 4123456.789012, 301.2345] if georef else [1.5, -2.0, 3.6])
-    return Scan(points=rng.normal(size=(n, 3)) * [5.0, 5.0, 1.5] + [6.0, 0.0, 0.0], T_world_scan=T,
-                row=rng.integers(0, 2169, n).astype(np.int32), col=rng.integers(0, 5120, n).astype(np.int32),
-                intensity=rng.random(n).astype(np.float32), color=rng.integers(0, 256, (n, 3)).astype(np.uint8),
-                name=name, grid_shape=(2169, 5120),
-                extra={"part": rng.integers(0, 5, n).astype(np.uint8), "range_true_m": rng.random(n) * 20.0})
+    T = make(
+        rotation_about_axis([0.1, -0.2, 1.0], 0.83),
+        [512345.678901, 4123456.789012, 301.2345] if georef else [1.5, -2.0, 3.6],
+    )
+    return Scan(
+        points=rng.normal(size=(n, 3)) * [5.0, 5.0, 1.5] + [6.0, 0.0, 0.0],
+        T_world_scan=T,
+        row=rng.integers(0, 2169, n).astype(np.int32),
+        col=rng.integers(0, 5120, n).astype(np.int32),
+        intensity=rng.random(n).astype(np.float32),
+        color=rng.integers(0, 256, (n, 3)).astype(np.uint8),
+        name=name,
+        grid_shape=(2169, 5120),
+        extra={"part": rng.integers(0, 5, n).astype(np.uint8), "range_true_m": rng.random(n) * 20.0},
+    )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -145,8 +162,10 @@ def test_e57_campaign_round_trip_is_bit_exact_and_readable_by_pye57(tmp_path):
     assert np.array_equal(d["rowIndex"], scans[0].row)
 
 
-@pytest.mark.parametrize("name,kw", [("c.ply", {}), ("c_ascii.ply", {"binary": False}), ("c.xyz", {}),
-                                     ("c.txt", {}), ("c.csv", {}), ("c.e57", {})])
+@pytest.mark.parametrize(
+    "name,kw",
+    [("c.ply", {}), ("c_ascii.ply", {"binary": False}), ("c.xyz", {}), ("c.txt", {}), ("c.csv", {}), ("c.e57", {})],
+)
 def test_single_scan_round_trip_is_bit_exact(tmp_path, name, kw):
     s = simulated_scan(seed=3)
     write_scans(tmp_path / name, s, **kw)
@@ -223,8 +242,21 @@ def test_foreign_ply_float32_and_cloudcompare_names(tmp_path):
 
     n = 50
     rng = np.random.default_rng(10)
-    v = np.empty(n, dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("scalar_Intensity", "f4"), ("red", "u1"),
-                           ("green", "u1"), ("blue", "u1"), ("nx", "f4"), ("ny", "f4"), ("nz", "f4")])
+    v = np.empty(
+        n,
+        dtype=[
+            ("x", "f4"),
+            ("y", "f4"),
+            ("z", "f4"),
+            ("scalar_Intensity", "f4"),
+            ("red", "u1"),
+            ("green", "u1"),
+            ("blue", "u1"),
+            ("nx", "f4"),
+            ("ny", "f4"),
+            ("nz", "f4"),
+        ],
+    )
     for k in ("x", "y", "z", "nx", "ny", "nz"):
         v[k] = rng.normal(size=n)
     v["scalar_Intensity"] = rng.integers(0, 256, n)
@@ -280,11 +312,20 @@ def test_bad_files_give_file_format_errors_naming_the_file(tmp_path):
     laz = (tmp_path / "good.laz").read_bytes()
     cases = {
         "unknown.foo": b"1 2 3\n",
-        "zero.e57": b"", "zero.ply": b"", "zero.las": b"", "zero.xyz": b"",
-        "ply_named.e57": ply, "e57_named.las": b"ASTM-E57" + bytes(2000), "text_named.ply": b"hello\n",
-        "cut.ply": ply[: len(ply) // 2], "cut.las": las[: len(las) // 2], "cut.laz": laz[: len(laz) // 2],
-        "bad_line.xyz": b"1 2 3\n4 five 6\n", "two_cols.xyz": b"1 2\n3 4\n",
-        "short.pts": b"5\n1 2 3\n4 5 6\n", "bad.pts": b"x y z\n",
+        "zero.e57": b"",
+        "zero.ply": b"",
+        "zero.las": b"",
+        "zero.xyz": b"",
+        "ply_named.e57": ply,
+        "e57_named.las": b"ASTM-E57" + bytes(2000),
+        "text_named.ply": b"hello\n",
+        "cut.ply": ply[: len(ply) // 2],
+        "cut.las": las[: len(las) // 2],
+        "cut.laz": laz[: len(laz) // 2],
+        "bad_line.xyz": b"1 2 3\n4 five 6\n",
+        "two_cols.xyz": b"1 2\n3 4\n",
+        "short.pts": b"5\n1 2 3\n4 5 6\n",
+        "bad.pts": b"x y z\n",
         "binary.xyz": bytes(range(256)) * 4,
         "noz.ply": b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n1 2\n",
     }
@@ -361,13 +402,25 @@ def test_displacement_table_errors(tmp_path):
 
 
 SOLIDS = {
-    "C3D8": ("1,0,0,0\n2,1,0,0\n3,1,1,0\n4,0,1,0\n5,0,0,1\n6,1,0,1\n7,1,1,1\n8,0,1,1\n",
-             "1, 1,2,3,4,5,6,7,8\n", 12, 1.0),
-    "C3D6": ("1,0,0,0\n2,1,0,0\n3,1,1,0\n4,0,1,0\n5,0,0,1\n6,1,0,1\n7,1,1,1\n8,0,1,1\n",
-             "1, 1,2,3,5,6,7\n2, 1,3,4,5,7,8\n", 12, 1.0),  # two wedges: the shared diagonal face is internal
+    "C3D8": (
+        "1,0,0,0\n2,1,0,0\n3,1,1,0\n4,0,1,0\n5,0,0,1\n6,1,0,1\n7,1,1,1\n8,0,1,1\n",
+        "1, 1,2,3,4,5,6,7,8\n",
+        12,
+        1.0,
+    ),
+    "C3D6": (
+        "1,0,0,0\n2,1,0,0\n3,1,1,0\n4,0,1,0\n5,0,0,1\n6,1,0,1\n7,1,1,1\n8,0,1,1\n",
+        "1, 1,2,3,5,6,7\n2, 1,3,4,5,7,8\n",
+        12,
+        1.0,
+    ),  # two wedges: the shared diagonal face is internal
     "C3D4": ("1,0,0,0\n2,1,0,0\n3,0,1,0\n4,0,0,1\n", "1, 1,2,3,4\n", 4, 1.0 / 6.0),
-    "C3D10": ("1,0,0,0\n2,1,0,0\n3,0,1,0\n4,0,0,1\n5,.5,0,0\n6,.5,.5,0\n7,0,.5,0\n8,0,0,.5\n9,.5,0,.5\n10,0,.5,.5\n",
-              "1, 1,2,3,4,5,6,7,8,9,10\n", 16, 1.0 / 6.0),
+    "C3D10": (
+        "1,0,0,0\n2,1,0,0\n3,0,1,0\n4,0,0,1\n5,.5,0,0\n6,.5,.5,0\n7,0,.5,0\n8,0,0,.5\n9,.5,0,.5\n10,0,.5,.5\n",
+        "1, 1,2,3,4,5,6,7,8,9,10\n",
+        16,
+        1.0 / 6.0,
+    ),
 }
 
 
@@ -390,7 +443,9 @@ def test_hex20_skin_uses_mid_side_nodes(tmp_path):
     nodes = "".join(f"{i + 1}, {x:.17g}, {y:.17g}, {z:.17g}\n" for i, (x, y, z) in enumerate(pts.tolist()))
     conn = ", ".join(str(i + 1) for i in range(20))
     p = tmp_path / "hex20.inp"
-    p.write_text(f"*Node\n{nodes}*Element, type=C3D20R\n1, {conn[:conn.index('16') - 1]}\n{conn[conn.index('16'):]}\n")
+    p.write_text(
+        f"*Node\n{nodes}*Element, type=C3D20R\n1, {conn[: conn.index('16') - 1]}\n{conn[conn.index('16') :]}\n"
+    )
     mesh = read_mesh(p)
     assert mesh.num_triangles == 36 and mesh.vertices.shape[0] == 20
     assert _signed_volume(mesh) == pytest.approx(1.0, rel=1e-12)
@@ -398,9 +453,11 @@ def test_hex20_skin_uses_mid_side_nodes(tmp_path):
 
 def test_abaqus_instances_are_placed(tmp_path):
     p = tmp_path / "asm.inp"
-    p.write_text("*Part, name=Panel\n*Node\n1,0,0,0\n2,1,0,0\n3,1,1,0\n4,0,1,0\n*Element, type=S4R, elset=RIBS\n"
-                 "1,1,2,3,4\n*End Part\n*Assembly, name=A\n*Instance, name=Panel-1, part=Panel\n 10., 0., 0.\n"
-                 " 0., 0., 0., 0., 0., 1., 90.\n*End Instance\n*End Assembly\n")
+    p.write_text(
+        "*Part, name=Panel\n*Node\n1,0,0,0\n2,1,0,0\n3,1,1,0\n4,0,1,0\n*Element, type=S4R, elset=RIBS\n"
+        "1,1,2,3,4\n*End Part\n*Assembly, name=A\n*Instance, name=Panel-1, part=Panel\n 10., 0., 0.\n"
+        " 0., 0., 0., 0., 0., 1., 90.\n*End Instance\n*End Assembly\n"
+    )
     mesh = read_mesh(p)
     # translated by +10 x, then rotated 90° about z through the origin: (x, y) -> (-y, x)
     assert np.allclose(np.sort(mesh.vertices[:, 1]), [10, 10, 11, 11], atol=1e-12)
@@ -411,12 +468,29 @@ def test_abaqus_instances_are_placed(tmp_path):
 def test_vtu_point_data_displacement_and_quadratic_shells(tmp_path):
     import meshio
 
-    pts = np.array([[0, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0], [1, 0, 0.1], [2, 1, 0.1], [1, 2, 0.1], [0, 1, 0.1],
-                    [3, 0, 0], [3, 2, 0], [0, 3, 0]], float)
+    pts = np.array(
+        [
+            [0, 0, 0],
+            [2, 0, 0],
+            [2, 2, 0],
+            [0, 2, 0],
+            [1, 0, 0.1],
+            [2, 1, 0.1],
+            [1, 2, 0.1],
+            [0, 1, 0.1],
+            [3, 0, 0],
+            [3, 2, 0],
+            [0, 3, 0],
+        ],
+        float,
+    )
     U = np.zeros_like(pts)
     U[:, 2] = np.arange(len(pts)) * 0.01
-    cells = [("quad8", np.array([[0, 1, 2, 3, 4, 5, 6, 7]])), ("triangle", np.array([[1, 8, 9]])),
-             ("line", np.array([[3, 10]]))]
+    cells = [
+        ("quad8", np.array([[0, 1, 2, 3, 4, 5, 6, 7]])),
+        ("triangle", np.array([[1, 8, 9]])),
+        ("line", np.array([[3, 10]])),
+    ]
     meshio.write(str(tmp_path / "fe.vtu"), meshio.Mesh(pts, cells, point_data={"U": U}))
     model = read_fe(tmp_path / "fe.vtu")
     assert model.triangles.shape == (7, 3) and model.ignored == {"line": 1}
@@ -444,10 +518,15 @@ def test_mesh_write_read_round_trip(tmp_path, ext):
 
 
 def test_bad_mesh_files(tmp_path):
-    cases = {"x.foo": b"solid", "empty.stl": b"", "junk.vtu": b"<not xml", "junk.inp": b"hello\n",
-             "undefined_node.inp": b"*Node\n1,0,0,0\n*Element, type=S3\n1,1,2,3\n",
-             "beams.inp": b"*Node\n1,0,0,0\n2,1,0,0\n*Element, type=B31\n1,1,2\n",
-             "badnode.inp": b"*Node\n1,0,zero,0\n"}
+    cases = {
+        "x.foo": b"solid",
+        "empty.stl": b"",
+        "junk.vtu": b"<not xml",
+        "junk.inp": b"hello\n",
+        "undefined_node.inp": b"*Node\n1,0,0,0\n*Element, type=S3\n1,1,2,3\n",
+        "beams.inp": b"*Node\n1,0,0,0\n2,1,0,0\n*Element, type=B31\n1,1,2\n",
+        "badnode.inp": b"*Node\n1,0,zero,0\n",
+    }
     for name, data in cases.items():
         (tmp_path / name).write_bytes(data)
         with pytest.raises(FileFormatError, match=name.replace(".", r"\.")):

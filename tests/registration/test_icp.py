@@ -1,14 +1,13 @@
 """ICP and point-pair alignment against known transforms."""
 
 import math
-import warnings
 
 import numpy as np
 import pytest
 
 from troughscan import ConvergenceError, IcpTarget, InputError, align_point_pairs, icp
-from troughscan.registration.icp import DegenerateGeometryWarning
 from troughscan.geometry.transforms import apply, invert, make, rotation_about_axis, rotation_angle_deg
+from troughscan.registration.icp import DegenerateGeometryWarning
 
 SIGMA = 0.002  # point noise (m)
 
@@ -178,7 +177,7 @@ def test_grid_association_agrees_with_the_kd_tree(scan_pair):
     # associations agree far inside it (~2 µm) and are equally close to the truth.
     cov = out["kdtree"].pose_covariance
     lever = out["kdtree"].lever_arm
-    sd = math.sqrt(np.trace(cov[3:, 3:]) + lever ** 2 * np.trace(cov[:3, :3]))
+    sd = math.sqrt(np.trace(cov[3:, 3:]) + lever**2 * np.trace(cov[:3, :3]))
     assert tr_g < 1e-3 and rot_g < 0.01, (rot_g, tr_g)  # the paper's accuracy goal
     _, d = errors(out["grid"].T_target_source, out["kdtree"].T_target_source, at)
     assert d < sd, (d, sd, tr_g, tr_k, rot_g, rot_k)

@@ -11,11 +11,11 @@ import pytest
 
 from troughscan import ConvergenceError, InputError, Scan, register_scans
 from troughscan.collector.model import Collector
+from troughscan.geometry.transforms import apply, invert, rotation_angle_deg
 from troughscan.io.ply import read_points_ply
 from troughscan.registration.merge import collector_region, merge_scans
 from troughscan.scanner.instrument import Scanner
 from troughscan.scanner.simulate import simulate_campaign
-from troughscan.geometry.transforms import apply, invert, rotation_angle_deg
 
 # 1/32 resolution keeps the 12-scan campaign small (0.4 M points per scan); the full-density
 # targets (stride 1) then match the point density the default stride 3 gives at the paper's 1/8.
@@ -30,8 +30,10 @@ def campaign():
 
 @pytest.fixture(scope="module")
 def registered(campaign):
-    return {scheme: register_scans(campaign.scans, reference=1, scheme=scheme, residual_region=REGION, **FAST)
-            for scheme in ("star", "multiview")}
+    return {
+        scheme: register_scans(campaign.scans, reference=1, scheme=scheme, residual_region=REGION, **FAST)
+        for scheme in ("star", "multiview")
+    }
 
 
 def pose_errors(reg, scans):
@@ -43,15 +45,30 @@ def pose_errors(reg, scans):
         est = reg.T_reference_scan(k)
         tru = invert(ref) @ s.truth.T_world_scan
         c = s.points[::20].mean(axis=0)[None]
-        out.append((rotation_angle_deg((invert(tru) @ est)[:3, :3]),
-                    1e3 * float(np.linalg.norm(apply(est, c) - apply(tru, c)))))
+        out.append(
+            (
+                rotation_angle_deg((invert(tru) @ est)[:3, :3]),
+                1e3 * float(np.linalg.norm(apply(est, c) - apply(tru, c))),
+            )
+        )
     return np.array(out)
 
 
 def test_poses_recovered_to_paper_accuracy(campaign, registered):
     # The approximate poses start centimetres and about a degree off.
-    start = pose_errors(type("R", (), {"reference": 1, "T_reference_scan": lambda self, k: invert(
-        campaign.scans[1].T_world_scan) @ campaign.scans[k].T_world_scan})(), campaign.scans)
+    start = pose_errors(
+        type(
+            "R",
+            (),
+            {
+                "reference": 1,
+                "T_reference_scan": lambda self, k: (
+                    invert(campaign.scans[1].T_world_scan) @ campaign.scans[k].T_world_scan
+                ),
+            },
+        )(),
+        campaign.scans,
+    )
     assert start[:, 0].max() > 0.5 and start[:, 1].max() > 30
     for scheme, reg in registered.items():
         err = pose_errors(reg, campaign.scans)
@@ -135,8 +152,12 @@ def test_bad_input_and_no_overlap(campaign):
         register_scans(scans, reference=3)
     with pytest.raises(InputError, match="scheme"):
         register_scans(scans, scheme="chain")
-    far = Scan(points=scans[2].points, T_world_scan=scans[2].T_world_scan @ np.diag([1.0, 1, 1, 1]) + np.array(
-        [[0, 0, 0, 500.0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0]]), name="lost")
+    far = Scan(
+        points=scans[2].points,
+        T_world_scan=scans[2].T_world_scan @ np.diag([1.0, 1, 1, 1])
+        + np.array([[0, 0, 0, 500.0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0]]),
+        name="lost",
+    )
     with pytest.raises(ConvergenceError, match="overlap"):
         register_scans([scans[0], scans[1], far], **FAST)
 
@@ -156,8 +177,9 @@ def test_results_do_not_depend_on_thread_count():
     outs = []
     for threads in ("1", "2"):
         env = dict(os.environ, RAYON_NUM_THREADS=threads)
-        outs.append(subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True,
-                                   check=True).stdout)
+        outs.append(
+            subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, check=True).stdout
+        )
     assert outs[0] == outs[1]
 
 
@@ -171,7 +193,9 @@ def test_cli_register(tmp_path):
     doc = json.loads((out / "registration.json").read_text())
     assert doc["reference_scan"] == 1 and len(doc["scans"]) == 3
     for k, e in enumerate(doc["scans"]):
-        assert {"file", "T_world_scan", "residual_mean_mm", "residual_sigma_mm", "overlap_points", "converged"} <= set(e)
+        assert {"file", "T_world_scan", "residual_mean_mm", "residual_sigma_mm", "overlap_points", "converged"} <= set(
+            e
+        )
         est = invert(np.array(doc["scans"][1]["T_world_scan"])) @ np.array(e["T_world_scan"])
         tru = invert(sim.scans[1].truth.T_world_scan) @ sim.scans[k].truth.T_world_scan
         assert rotation_angle_deg((invert(tru) @ est)[:3, :3]) < 0.01

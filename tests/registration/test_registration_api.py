@@ -16,8 +16,13 @@ def plane_scene(n, seed):
     rng = np.random.default_rng(seed)
     k = n // 3
     a, b = rng.uniform(0, 4, (2, 3, k))
-    pts = np.concatenate([np.column_stack([a[0], b[0], np.zeros(k)]), np.column_stack([a[1], np.zeros(k), b[1]]),
-                          np.column_stack([np.zeros(k), a[2], b[2]])])
+    pts = np.concatenate(
+        [
+            np.column_stack([a[0], b[0], np.zeros(k)]),
+            np.column_stack([a[1], np.zeros(k), b[1]]),
+            np.column_stack([np.zeros(k), a[2], b[2]]),
+        ]
+    )
     return pts + rng.normal(0, 0.001, pts.shape)
 
 

@@ -8,17 +8,42 @@ from html.parser import HTMLParser
 import pytest
 
 REG_KEYS = {"file", "T_world_scan", "residual_mean_mm", "residual_sigma_mm", "overlap_points", "converged"}
-INSP_KEYS = {"points_analyzed", "mean_mm", "sigma_mm", "rms_mm", "max_mm", "min_mm", "iterations", "converged",
-             "T_reference_cloud"}
-FOCUS_KEYS = {"z_m", "points_used", "outliers_removed", "a", "b", "c", "vertex_y_mm", "focus_x_mm", "focus_y_mm",
-              "focal_length_mm", "focal_length_sigma_mm", "focus_to_trough_mm", "delta_x_mm"}
+INSP_KEYS = {
+    "points_analyzed",
+    "mean_mm",
+    "sigma_mm",
+    "rms_mm",
+    "max_mm",
+    "min_mm",
+    "iterations",
+    "converged",
+    "T_reference_cloud",
+}
+FOCUS_KEYS = {
+    "z_m",
+    "points_used",
+    "outliers_removed",
+    "a",
+    "b",
+    "c",
+    "vertex_y_mm",
+    "focus_x_mm",
+    "focus_y_mm",
+    "focal_length_mm",
+    "focal_length_sigma_mm",
+    "focus_to_trough_mm",
+    "delta_x_mm",
+}
 
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    r = subprocess.run([sys.executable, "-m", "troughscan.cli", "demo", "--quick", "--out", str(out), "--quiet"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "troughscan.cli", "demo", "--quick", "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     return out, json.loads((out / "results.json").read_text())
 
@@ -88,9 +113,15 @@ def test_report_has_every_table_and_figure(demo):
     for case, table in (("gravity", "table5"), ("torsion", "table7")):
         for t in ("table3", table, "table6", "truth-poses", "truth-dents", "truth-focus", "truth-bestfit"):
             assert f"{case}-{t}" in p.tables, f"{case}-{t}"
-        for f in ("fig5-residual_histograms", "deviation-deviation_map_20mm", "deviation-deviation_map_10mm",
-                  "deviation-deviation_histogram", "deviation-deviation_3sigma", "fig14_15-focus_strip1",
-                  "fig14_15-focus_delta_x"):
+        for f in (
+            "fig5-residual_histograms",
+            "deviation-deviation_map_20mm",
+            "deviation-deviation_map_10mm",
+            "deviation-deviation_histogram",
+            "deviation-deviation_3sigma",
+            "fig14_15-focus_strip1",
+            "fig14_15-focus_delta_x",
+        ):
             fid = f"{case}-{f}"
             assert fid in p.figures, fid
             assert p.images[fid].startswith("data:image/png;base64,") and len(p.images[fid]) > 1000
@@ -101,14 +132,32 @@ def test_report_has_every_table_and_figure(demo):
 def test_report_command_from_stage_outputs(demo, tmp_path):
     out, _ = demo
     target = tmp_path / "report.html"
-    r = subprocess.run([sys.executable, "-m", "troughscan.cli", "report", "--out", str(target),
-                        "--registration", str(out / "gravity" / "registration"),
-                        "--inspection", str(out / "gravity" / "inspection"),
-                        "--focus", str(out / "gravity" / "focus"), "--quiet"], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "troughscan.cli",
+            "report",
+            "--out",
+            str(target),
+            "--registration",
+            str(out / "gravity" / "registration"),
+            "--inspection",
+            str(out / "gravity" / "inspection"),
+            "--focus",
+            str(out / "gravity" / "focus"),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     p = _Collect()
     p.feed(target.read_text())
     assert {"table3", "table5", "table6"} <= p.tables
-    r = subprocess.run([sys.executable, "-m", "troughscan.cli", "report", "--out", str(target),
-                        "--focus", str(tmp_path / "missing")], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "troughscan.cli", "report", "--out", str(target), "--focus", str(tmp_path / "missing")],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode != 0 and "focus.json" in r.stderr

@@ -1,6 +1,5 @@
 """The Focus3D-class scanner: grid, error model, occlusion, determinism, the paper material."""
 
-import hashlib
 import math
 import os
 import subprocess
@@ -10,10 +9,10 @@ import numpy as np
 import pytest
 
 import troughscan as ts
-from troughscan.scanner.campaign import Campaign, Station, level_pose
-from troughscan.registration.register import collector_region
-from troughscan.scanner.instrument import ErrorModel, Material, Scanner, cast_scan, datasheet_materials
 from troughscan.geometry.transforms import apply
+from troughscan.registration.register import collector_region
+from troughscan.scanner.campaign import Campaign, Station, level_pose
+from troughscan.scanner.instrument import ErrorModel, Material, Scanner, cast_scan
 
 TABLE_2 = {1: (17353, 40960), 2: (8676, 20480), 4: (4338, 10240), 5: (3470, 8192), 8: (2169, 5120)}
 
@@ -38,8 +37,16 @@ def test_cropped_grid_rows():
     assert rows == pytest.approx(90.0 / s.step_deg, abs=1.0)
 
 
-@pytest.mark.parametrize("kw", [dict(resolution=3), dict(quality=0), dict(elevation_range=(-70, 10)),
-                                dict(elevation_range=(10, 95)), dict(elevation_range=(20, 10))])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(resolution=3),
+        dict(quality=0),
+        dict(elevation_range=(-70, 10)),
+        dict(elevation_range=(10, 95)),
+        dict(elevation_range=(20, 10)),
+    ],
+)
 def test_bad_scanner_parameters(kw):
     with pytest.raises(ts.InputError):
         Scanner.focus3d_120s(**kw)
@@ -60,11 +67,16 @@ def plane_scene(distance):
 
 @pytest.mark.parametrize("distance,reflectance", [(10.0, 0.9), (25.0, 0.1)])
 def test_plane_scan_recovers_configured_noise(distance, reflectance):
-    errors = ErrorModel(range_noise=True, range_offset_max=0.0, angular_sigma_deg=0.0, mixed_pixels=False,
-                        specular=False, multipath=False)
+    errors = ErrorModel(
+        range_noise=True,
+        range_offset_max=0.0,
+        angular_sigma_deg=0.0,
+        mixed_pixels=False,
+        specular=False,
+        multipath=False,
+    )
     mats = {p: Material(reflectance) for p in ts.Part}
-    scanner = Scanner.focus3d_120s(resolution=16, quality=1, elevation_range=(-20, 20), errors=errors,
-                                   materials=mats)
+    scanner = Scanner.focus3d_120s(resolution=16, quality=1, elevation_range=(-20, 20), errors=errors, materials=mats)
     T = level_pose([0.0, 0.0, 0.0], 0.0)
     # Scanner frame z up → world y; its x looks along world x at azimuth 0.
     camp = Campaign([Station("plane", T, T)], scanner)
@@ -109,8 +121,9 @@ def test_ideal_hits_lie_on_the_mesh(ideal_scans, scene):
         n = np.cross(b - a, c - a)
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         assert np.abs(np.einsum("ij,ij->i", tr.point_world - a, n)).max() < 1e-9
-        np.testing.assert_allclose(np.linalg.norm(tr.point_world - tr.T_world_scan[:3, 3], axis=1), tr.range,
-                                   rtol=1e-12)
+        np.testing.assert_allclose(
+            np.linalg.norm(tr.point_world - tr.T_world_scan[:3, 3], axis=1), tr.range, rtol=1e-12
+        )
 
 
 def test_grid_cast_agrees_with_bvh(ideal_scans, scene_index, rng):
@@ -135,7 +148,7 @@ def test_no_rear_face_point_is_hidden_behind_a_rib(ideal_scans, collector):
         rear = tr.part == ts.Part.REAR
         p = tr.point_world[rear]
         o = tr.T_world_scan[:3, 3]
-        inside_z = (np.abs(p[:, 2]) < collector.length / 2 - 1e-6)
+        inside_z = np.abs(p[:, 2]) < collector.length / 2 - 1e-6
         for lo, hi in collector.rib_planes:
             under = (p[:, 2] > lo + 1e-6) & (p[:, 2] < hi - 1e-6) & inside_z
             assert not under.any()
@@ -145,8 +158,11 @@ def test_no_rear_face_point_is_hidden_behind_a_rib(ideal_scans, collector):
                 q = o + s[cross, None] * (p[cross] - o)
                 # the plate spans from the rear face back by rib_depth (along -x, approx.)
                 x_rear = collector.surface_x(q[:, 1]) - collector.rear_offset
-                blocked = (q[:, 0] < x_rear - 1e-3) & (q[:, 0] > x_rear - collector.rib_depth * 0.9) & (
-                    np.abs(q[:, 1]) < collector.aperture / 2 - 0.01)
+                blocked = (
+                    (q[:, 0] < x_rear - 1e-3)
+                    & (q[:, 0] > x_rear - collector.rib_depth * 0.9)
+                    & (np.abs(q[:, 1]) < collector.aperture / 2 - 0.01)
+                )
                 assert not blocked.any(), f"{blocked.sum()} rear points seen through rib at z={zr}"
         # The station sees many rear points and parts of several ribs.
         assert rear.sum() > 10000

@@ -19,33 +19,58 @@ from ._options import UNITS, add_out, add_quiet, add_units
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add ``troughscan inspect CLOUD.ply --reference MESH --out DIR …`` to an argparse ``subparsers`` object."""
     p = subparsers.add_parser(
-        "inspect", help="best-fit a cloud to the reference mesh and map its deviations (Tables 5/7)",
+        "inspect",
+        help="best-fit a cloud to the reference mesh and map its deviations (Tables 5/7)",
         description="Best-fit a merged cloud to the reference mesh of its load case (RMS point-to-"
-                    "surface distance, points within the gate), then write DIR/inspection.json, "
-                    "DIR/aligned.ply (the cloud in the reference frame with a float64 'deviation' "
-                    "property in m, NaN beyond the gate) and PNG deviation maps.")
+        "surface distance, points within the gate), then write DIR/inspection.json, "
+        "DIR/aligned.ply (the cloud in the reference frame with a float64 'deviation' "
+        "property in m, NaN beyond the gate) and PNG deviation maps.",
+    )
     p.add_argument("cloud", metavar="CLOUD", help="merged point cloud: PLY, E57, LAS/LAZ, XYZ/PTS/TXT")
-    p.add_argument("--reference", required=True, metavar="MESH",
-                   help="reference mesh: PLY, STL, OBJ, OFF, Abaqus .inp, VTK/VTU")
+    p.add_argument(
+        "--reference", required=True, metavar="MESH", help="reference mesh: PLY, STL, OBJ, OFF, Abaqus .inp, VTK/VTU"
+    )
     add_out(p, metavar="DIR")
-    p.add_argument("--gate", type=float, default=INSPECTION_GATE_M, metavar="M",
-                   help=f"gate (m), default {INSPECTION_GATE_M:.2f}")
+    p.add_argument(
+        "--gate", type=float, default=INSPECTION_GATE_M, metavar="M", help=f"gate (m), default {INSPECTION_GATE_M:.2f}"
+    )
     p.add_argument("--init", metavar="T.json", help="initial T_reference_cloud (4x4 JSON)")
     p.add_argument("--max-iterations", type=int, default=BESTFIT_MAX_ITERATIONS, metavar="N")
-    p.add_argument("--trim-sigma", type=float, default=3.0, metavar="K",
-                   help="fit only points within K robust σ (default 3; 0: all points within the gate, "
-                        "the paper's plain least squares)")
-    p.add_argument("--parts", choices=("scanned", "all"), default="scanned",
-                   help="scanned: rear face and ribs when the mesh carries part labels (default)")
-    p.add_argument("--uncertainty-mm", type=float, default=MEASUREMENT_SIGMA_MM, metavar="MM",
-                   help=f"1σ measurement uncertainty for the 3σ map (default {MEASUREMENT_SIGMA_MM:g}, §3.2.1)")
+    p.add_argument(
+        "--trim-sigma",
+        type=float,
+        default=3.0,
+        metavar="K",
+        help="fit only points within K robust σ (default 3; 0: all points within the gate, "
+        "the paper's plain least squares)",
+    )
+    p.add_argument(
+        "--parts",
+        choices=("scanned", "all"),
+        default="scanned",
+        help="scanned: rear face and ribs when the mesh carries part labels (default)",
+    )
+    p.add_argument(
+        "--uncertainty-mm",
+        type=float,
+        default=MEASUREMENT_SIGMA_MM,
+        metavar="MM",
+        help=f"1σ measurement uncertainty for the 3σ map (default {MEASUREMENT_SIGMA_MM:g}, §3.2.1)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG maps")
-    p.add_argument("--displacement", metavar="FILE|FIELD",
-                   help="nodal displacement of an FE reference: CSV of node id, ux, uy, uz, or a VTU point-data field")
+    p.add_argument(
+        "--displacement",
+        metavar="FILE|FIELD",
+        help="nodal displacement of an FE reference: CSV of node id, ux, uy, uz, or a VTU point-data field",
+    )
     p.add_argument("--scale", type=float, default=1.0, help="scale factor of the displacement (default 1)")
     add_units(p)
-    p.add_argument("--mesh-units", choices=UNITS, default=None,
-                   help="units of the mesh file (default: detected; an extent > 200 is taken as mm)")
+    p.add_argument(
+        "--mesh-units",
+        choices=UNITS,
+        default=None,
+        help="units of the mesh file (default: detected; an extent > 200 is taken as mm)",
+    )
     add_quiet(p)
     p.set_defaults(func=run)
     return p
@@ -59,21 +84,32 @@ def run(args: argparse.Namespace) -> int:
     cloud, props = read_points(args.cloud, units=args.units)
     if cloud.shape[0] == 0:
         raise FileFormatError(args.cloud, "the cloud holds no points")
-    mesh = read_reference_mesh(args.reference, displacement=args.displacement, scale=args.scale,
-                               units=args.mesh_units)
+    mesh = read_reference_mesh(args.reference, displacement=args.displacement, scale=args.scale, units=args.mesh_units)
     init = read_transform_json(args.init) if args.init else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        result = inspect(cloud, mesh, gate=args.gate, init=init, max_iterations=args.max_iterations,
-                         parts=args.parts, trim_sigma=args.trim_sigma)
+        result = inspect(
+            cloud,
+            mesh,
+            gate=args.gate,
+            init=init,
+            max_iterations=args.max_iterations,
+            parts=args.parts,
+            trim_sigma=args.trim_sigma,
+        )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_inspection_json(out / "inspection.json", result)
     aligned = result.aligned(cloud)
     extra = {k: v for k, v in props.items() if k not in ("deviation", "analyzed")}
     extra.update({"deviation": result.deviation.astype(np.float64), "analyzed": result.analyzed.astype(np.uint8)})
-    write_points_ply(out / "aligned.ply", aligned, extra, inputs=(args.cloud, args.reference),
-                     comments=["troughscan inspect: reference frame, metres; deviation in m (NaN beyond the gate)"])
+    write_points_ply(
+        out / "aligned.ply",
+        aligned,
+        extra,
+        inputs=(args.cloud, args.reference),
+        comments=["troughscan inspect: reference frame, metres; deviation in m (NaN beyond the gate)"],
+    )
     figures = []
     if not args.no_figures:
         from ..inspection.maps import save_deviation_maps
@@ -89,9 +125,13 @@ def run(args: argparse.Namespace) -> int:
 def _print_summary(result, out: Path, figures) -> None:
     """The paper's Table 5/7 row of ``result``, its convergence and weakest direction, and the files written."""
     s = result.statistics
-    print(f"{s.points_analyzed:,} points analysed, mean {s.mean_mm:.3f} mm, σ {s.sigma_mm:.3f} mm, "
-          f"RMS {s.rms_mm:.3f} mm, max {s.max_mm:.2f} mm, min {s.min_mm:.2f} mm; "
-          f"{result.iterations} iterations, {'converged' if result.converged else 'NOT converged'}")
-    print(f"weakest direction: {result.describe_weakest_direction()}"
-          + (f"; {len(result.fixed_directions)} direction(s) held fixed" if len(result.fixed_directions) else ""))
+    print(
+        f"{s.points_analyzed:,} points analysed, mean {s.mean_mm:.3f} mm, σ {s.sigma_mm:.3f} mm, "
+        f"RMS {s.rms_mm:.3f} mm, max {s.max_mm:.2f} mm, min {s.min_mm:.2f} mm; "
+        f"{result.iterations} iterations, {'converged' if result.converged else 'NOT converged'}"
+    )
+    print(
+        f"weakest direction: {result.describe_weakest_direction()}"
+        + (f"; {len(result.fixed_directions)} direction(s) held fixed" if len(result.fixed_directions) else "")
+    )
     print(f"→ {out / 'inspection.json'}, {out / 'aligned.ply'}" + "".join(f", {f.name}" for f in figures))

@@ -11,25 +11,41 @@ from ..registration.register import SCHEMES
 from ._options import add_out, add_quiet, add_seed, add_units
 
 #: What ``troughscan register --help`` says the command reads and writes.
-DESCRIPTION = ("Read CAMPAIGN.json ({\"scans\": [{\"file\", \"T_world_scan_approx\"}]}, files relative to it), "
-               "register every scan into the reference scan's frame and write DIR/merged.ply (world frame, 'scan' "
-               "property, 0-based), DIR/registration.json and DIR/residual_histograms.png.")
+DESCRIPTION = (
+    'Read CAMPAIGN.json ({"scans": [{"file", "T_world_scan_approx"}]}, files relative to it), '
+    "register every scan into the reference scan's frame and write DIR/merged.ply (world frame, 'scan' "
+    "property, 0-based), DIR/registration.json and DIR/residual_histograms.png."
+)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add ``troughscan register CAMPAIGN.json --out DIR [--reference K]`` to argparse ``subparsers``."""
-    p = subparsers.add_parser("register", description=DESCRIPTION,
-                              help="register the scans of a campaign into one frame (ICP; Table 3, Fig. 5)")
-    p.add_argument("campaign", metavar="CAMPAIGN.json",
-                   help="campaign JSON, or a multi-scan file (E57) whose header poses are the approximate poses")
+    p = subparsers.add_parser(
+        "register",
+        description=DESCRIPTION,
+        help="register the scans of a campaign into one frame (ICP; Table 3, Fig. 5)",
+    )
+    p.add_argument(
+        "campaign",
+        metavar="CAMPAIGN.json",
+        help="campaign JSON, or a multi-scan file (E57) whose header poses are the approximate poses",
+    )
     add_out(p, metavar="DIR")
-    p.add_argument("--reference", type=int, default=1, metavar="K",
-                   help="0-based index of the reference scan (default 1: the paper's scan 2)")
+    p.add_argument(
+        "--reference",
+        type=int,
+        default=1,
+        metavar="K",
+        help="0-based index of the reference scan (default 1: the paper's scan 2)",
+    )
     p.add_argument("--scheme", choices=SCHEMES, default="multiview")
     p.add_argument("--lowpass", action="store_true", help="mild low-pass filter on the scan grid before alignment")
-    p.add_argument("--all-points", action="store_true",
-                   help="statistics and merged cloud over everything (default: the collector box when the "
-                        "campaign describes the collector)")
+    p.add_argument(
+        "--all-points",
+        action="store_true",
+        help="statistics and merged cloud over everything (default: the collector box when the "
+        "campaign describes the collector)",
+    )
     p.add_argument("--merge-stride", type=int, default=1, metavar="S", help="keep every S-th point in merged.ply")
     add_seed(p)
     add_units(p, "the scan files")
@@ -58,18 +74,35 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with progress_bar(3 * len(scans) + 1, "registering", not args.quiet) as bar:
-        reg = register_scans(scans, reference=args.reference, scheme=args.scheme, lowpass=args.lowpass,
-                             residual_region=region, seed=args.seed, progress=bar)
+        reg = register_scans(
+            scans,
+            reference=args.reference,
+            scheme=args.scheme,
+            lowpass=args.lowpass,
+            residual_region=region,
+            seed=args.seed,
+            progress=bar,
+        )
     t1 = time.perf_counter()
     pts, ids = merge_scans(scans, reg.T_world_scan, region=region, stride=max(1, args.merge_stride))
     inputs = [path] + [path.parent / f.split("#")[0] for f in files]
-    write_points_ply(out / "merged.ply", pts, {"scan": ids}, inputs=inputs,
-                     comments=["troughscan registered campaign", "frame: world (reference scan's pose), metres",
-                               f"reference_scan {reg.reference} (0-based)"])
+    write_points_ply(
+        out / "merged.ply",
+        pts,
+        {"scan": ids},
+        inputs=inputs,
+        comments=[
+            "troughscan registered campaign",
+            "frame: world (reference scan's pose), metres",
+            f"reference_scan {reg.reference} (0-based)",
+        ],
+    )
     write_registration_json(reg, out / "registration.json", files)
     plot_residual_histograms(reg, out / "residual_histograms.png", names=[Path(f).stem for f in files])
     if not args.quiet:
-        print(f"{len(scans)} scans registered ({reg.scheme}) in {t1 - t0:.1f} s; residual σ "
-              f"{min(r.sigma_mm for r in reg.residuals):.2f}–{max(r.sigma_mm for r in reg.residuals):.2f} mm, "
-              f"uncertainty {reg.uncertainty_mm:.2f} mm → {out}")
+        print(
+            f"{len(scans)} scans registered ({reg.scheme}) in {t1 - t0:.1f} s; residual σ "
+            f"{min(r.sigma_mm for r in reg.residuals):.2f}–{max(r.sigma_mm for r in reg.residuals):.2f} mm, "
+            f"uncertainty {reg.uncertainty_mm:.2f} mm → {out}"
+        )
     return 0 if all(reg.converged) else 1

@@ -23,8 +23,9 @@ def run(args: argparse.Namespace) -> int:
     """Run ``troughscan report``; returns 0."""
     from ..report.html import report_from_outputs
 
-    path = report_from_outputs(args.out, registration_dir=args.registration, inspection_dir=args.inspection,
-                               focus_dir=args.focus)
+    path = report_from_outputs(
+        args.out, registration_dir=args.registration, inspection_dir=args.inspection, focus_dir=args.focus
+    )
     if not args.quiet:
         print(f"report → {path}")
     return 0

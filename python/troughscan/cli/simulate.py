@@ -17,8 +17,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--quality", type=int, default=4, help="scanner quality (default 4)")
     add_seed(p)
     p.add_argument("--truth", action="store_true", help="also write per-point ground truth properties")
-    p.add_argument("--format", choices=("ply", "e57"), default="ply",
-                   help="ply: one file per scan (default); e57: one scans.e57 holding every station")
+    p.add_argument(
+        "--format",
+        choices=("ply", "e57"),
+        default="ply",
+        help="ply: one file per scan (default); e57: one scans.e57 holding every station",
+    )
     add_quiet(p)
     p.set_defaults(func=run)
     return p
@@ -38,6 +42,8 @@ def run(args: argparse.Namespace) -> int:
     path = sim.write(args.out, truth=args.truth, format=args.format)
     if not args.quiet:
         n = sum(len(s) for s in sim.scans)
-        print(f"{len(sim.scans)} scans, {n:,} points, simulated in {t1 - t0:.1f} s, written in "
-              f"{time.perf_counter() - t1:.1f} s → {path}")
+        print(
+            f"{len(sim.scans)} scans, {n:,} points, simulated in {t1 - t0:.1f} s, written in "
+            f"{time.perf_counter() - t1:.1f} s → {path}"
+        )
     return 0

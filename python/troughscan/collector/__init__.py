@@ -10,6 +10,16 @@ from .loads import Dent, DisplacementField, FocalLengthChange, GravitySag, LoadC
 from .model import DEFAULT_RESOLUTION, DEFAULT_ROOM_TILE, MAX_TRIANGLES, Collector
 
 __all__ = [
-    "AsBuilt", "Collector", "DEFAULT_RESOLUTION", "DEFAULT_ROOM_TILE", "Dent", "DisplacementField",
-    "FocalLengthChange", "GravitySag", "LoadCase", "MAX_TRIANGLES", "NodalDisplacement", "Torsion",
+    "AsBuilt",
+    "Collector",
+    "DEFAULT_RESOLUTION",
+    "DEFAULT_ROOM_TILE",
+    "Dent",
+    "DisplacementField",
+    "FocalLengthChange",
+    "GravitySag",
+    "LoadCase",
+    "MAX_TRIANGLES",
+    "NodalDisplacement",
+    "Torsion",
 ]

@@ -70,5 +70,8 @@ class AsBuilt:
         return LoadCase(fields, name=f"{reference.name}_as_built")
 
     def to_dict(self) -> dict:
-        return {"focal_knots": [list(k) for k in self.focal_knots], "dents": [d.to_dict() for d in self.dents],
-                "torsion_stiffness_ratio": float(self.torsion_stiffness_ratio)}
+        return {
+            "focal_knots": [list(k) for k in self.focal_knots],
+            "dents": [d.to_dict() for d in self.dents],
+            "torsion_stiffness_ratio": float(self.torsion_stiffness_ratio),
+        }

@@ -47,7 +47,7 @@ def _pair(value: Any, name: str) -> tuple[float, float]:
 class DisplacementField:
     """Base of the load fields: ``displacement(X, collector) -> (N, 3)`` metres."""
 
-    def displacement(self, points, collector: "Collector") -> np.ndarray:  # pragma: no cover
+    def displacement(self, points, collector: Collector) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
 
     def to_dict(self) -> dict:
@@ -59,7 +59,7 @@ class DisplacementField:
     def _params(self) -> dict:  # pragma: no cover
         raise NotImplementedError
 
-    def __add__(self, other) -> "LoadCase":
+    def __add__(self, other) -> LoadCase:
         return LoadCase([self]) + other
 
 
@@ -123,7 +123,7 @@ class Torsion(DisplacementField):
         if self.fixed_end_z is not None and self.fixed_end_z == self.torque_end_z:
             raise InputError("torque_end_z", "must differ from fixed_end_z")
 
-    def ends(self, collector: "Collector") -> tuple[float, float]:
+    def ends(self, collector: Collector) -> tuple[float, float]:
         """``(z_fixed, z_torque)`` resolved for ``collector`` (m)."""
         z_fixed = -0.5 * collector.length if self.fixed_end_z is None else self.fixed_end_z
         z_torque = 0.5 * collector.length if self.torque_end_z is None else self.torque_end_z
@@ -131,13 +131,13 @@ class Torsion(DisplacementField):
             raise InputError("torque_end_z", f"resolves to the fixed end z = {z_fixed} m")
         return z_fixed, z_torque
 
-    def twist(self, z, collector: "Collector") -> np.ndarray:
+    def twist(self, z, collector: Collector) -> np.ndarray:
         """Rotation angle φ(z) (rad)."""
         z_fixed, z_torque = self.ends(collector)
         s = (np.asarray(z, dtype=np.float64) - z_fixed) / (z_torque - z_fixed)
         return self.angle_rad * np.clip(s, 0.0, 1.0)
 
-    def displacement(self, points, collector: "Collector") -> np.ndarray:
+    def displacement(self, points, collector: Collector) -> np.ndarray:
         X = _reference(points, collector)
         xa, ya = collector.rotation_axis_xy if self.axis_xy is None else self.axis_xy
         phi = self.twist(X[:, 2], collector)
@@ -150,9 +150,12 @@ class Torsion(DisplacementField):
         return u
 
     def _params(self) -> dict:
-        return {"angle_rad": self.angle_rad, "fixed_end_z": self.fixed_end_z,
-                "torque_end_z": self.torque_end_z,
-                "axis_xy": None if self.axis_xy is None else list(self.axis_xy)}
+        return {
+            "angle_rad": self.angle_rad,
+            "fixed_end_z": self.fixed_end_z,
+            "torque_end_z": self.torque_end_z,
+            "axis_xy": None if self.axis_xy is None else list(self.axis_xy),
+        }
 
 
 @_register
@@ -188,7 +191,7 @@ class GravitySag(DisplacementField):
         for name in ("midspan_sag", "rim_droop", "panel_sag"):
             object.__setattr__(self, name, finite(getattr(self, name), name))
 
-    def displacement(self, points, collector: "Collector") -> np.ndarray:
+    def displacement(self, points, collector: Collector) -> np.ndarray:
         X = _reference(points, collector)
         y, z, _ = collector.surface_coordinates(X)
         xi = np.clip((z + 0.5 * collector.length) / collector.length, 0.0, 1.0)
@@ -205,8 +208,7 @@ class GravitySag(DisplacementField):
         return u
 
     def _params(self) -> dict:
-        return {"midspan_sag": self.midspan_sag, "rim_droop": self.rim_droop,
-                "panel_sag": self.panel_sag}
+        return {"midspan_sag": self.midspan_sag, "rim_droop": self.rim_droop, "panel_sag": self.panel_sag}
 
 
 @_register
@@ -267,7 +269,7 @@ class FocalLengthChange(DisplacementField):
         knots = np.asarray(f)
         return np.interp(z, knots[:, 0], knots[:, 1])
 
-    def displacement(self, points, collector: "Collector") -> np.ndarray:
+    def displacement(self, points, collector: Collector) -> np.ndarray:
         X = _reference(points, collector)
         y_s, z, _ = collector.surface_coordinates(X)
         fz = self.focal_length_at(z)
@@ -322,7 +324,7 @@ class Dent(DisplacementField):
         d = np.asarray(d, dtype=np.float64)
         return np.where(d < self.radius, 0.5 * (1.0 + np.cos(np.pi * np.minimum(d / self.radius, 1.0))), 0.0)
 
-    def displacement(self, points, collector: "Collector") -> np.ndarray:
+    def displacement(self, points, collector: Collector) -> np.ndarray:
         X = _reference(points, collector)
         y_s, z, _ = collector.surface_coordinates(X)
         y_c, z_c = self.center_yz
@@ -355,12 +357,15 @@ class NodalDisplacement(DisplacementField):
     def __init__(self, displacement):
         object.__setattr__(self, "displacement_array", points_array(displacement, "displacement"))
 
-    def displacement(self, points, collector: "Collector") -> np.ndarray:
+    def displacement(self, points, collector: Collector) -> np.ndarray:
         X = _reference(points, collector)
         n = self.displacement_array.shape[0]
         if X.shape[0] != n:
-            raise InputError("displacement", f"has {n} rows but the mesh has {X.shape[0]} structure "
-                             "vertices: it applies only to a mesh of the same resolution")
+            raise InputError(
+                "displacement",
+                f"has {n} rows but the mesh has {X.shape[0]} structure "
+                "vertices: it applies only to a mesh of the same resolution",
+            )
         return self.displacement_array.copy()
 
     def _params(self) -> dict:
@@ -394,25 +399,25 @@ class LoadCase(DisplacementField):
         object.__setattr__(self, "fields", items)
 
     @classmethod
-    def gravity(cls) -> "LoadCase":
+    def gravity(cls) -> LoadCase:
         """The paper's first case, gravity only: :class:`GravitySag` with its defaults
         (3 mm beam sag at midspan, 2 mm rim droop, 1 mm panel sag)."""
         return cls([GravitySag()], name="gravity")
 
     @classmethod
-    def gravity_torsion(cls, angle_rad: float = GRAVITY_TORSION_ANGLE_RAD) -> "LoadCase":
+    def gravity_torsion(cls, angle_rad: float = GRAVITY_TORSION_ANGLE_RAD) -> LoadCase:
         """The paper's second case: gravity plus a twist, z = −L/2 fixed and the torque applied
         at z = +L/2, rotating that end by ``angle_rad`` (default 3 mrad: ≈ 8 mm at the rims)."""
         return cls([GravitySag(), Torsion(angle_rad)], name="gravity_torsion")
 
-    def displacement(self, points, collector: "Collector") -> np.ndarray:
+    def displacement(self, points, collector: Collector) -> np.ndarray:
         X = _reference(points, collector)
         u = np.zeros_like(X)
         for f in self.fields:
             u += f.displacement(X, collector)
         return u
 
-    def __add__(self, other) -> "LoadCase":
+    def __add__(self, other) -> LoadCase:
         if isinstance(other, LoadCase):
             return LoadCase(self.fields + other.fields, name=self.name)
         if isinstance(other, DisplacementField):
@@ -423,7 +428,7 @@ class LoadCase(DisplacementField):
         return {"name": self.name, "fields": [f.to_dict() for f in self.fields]}
 
     @classmethod
-    def from_dict(cls, data: dict) -> "LoadCase":
+    def from_dict(cls, data: dict) -> LoadCase:
         """Inverse of :meth:`to_dict`."""
         if not isinstance(data, dict) or "fields" not in data:
             raise InputError("data", f"expected a dict with 'name' and 'fields', got {data!r}")

@@ -36,8 +36,9 @@ def structure(collector: Collector, resolution=None, load=None, include_ribs: bo
     n_depth = max(1, math.ceil(collector.rib_depth / dz - 1e-9))
     est = 4 * n_y * n_z + (len(collector.rib_z) * 4 * n_y * (n_depth + 1) if include_ribs else 0)
     if est > MAX_TRIANGLES:
-        raise InputError("resolution", f"{resolution!r} would make about {est:.3g} triangles "
-                         f"(limit {MAX_TRIANGLES:.3g})")
+        raise InputError(
+            "resolution", f"{resolution!r} would make about {est:.3g} triangles (limit {MAX_TRIANGLES:.3g})"
+        )
     V, T, P = _reference_structure(collector, n_y, dz, n_depth, include_ribs)
     if load is not None:
         V = V + _load_displacement(load, V, collector)
@@ -47,8 +48,9 @@ def structure(collector: Collector, resolution=None, load=None, include_ribs: bo
 def _load_displacement(load, V: np.ndarray, collector: Collector) -> np.ndarray:
     """The load case's displacement (m) at the reference structure vertices ``V``, checked."""
     if not callable(getattr(load, "displacement", None)):
-        raise InputError("load", "expected a LoadCase or a displacement field from "
-                         f"troughscan.loads, got {type(load).__name__}")
+        raise InputError(
+            "load", f"expected a LoadCase or a displacement field from troughscan.loads, got {type(load).__name__}"
+        )
     u = np.asarray(load.displacement(V, collector), dtype=np.float64)
     if u.shape != V.shape or not np.isfinite(u).all():
         raise InputError("load", f"displacement must be finite with shape {V.shape}")
@@ -120,8 +122,8 @@ def _reference_structure(collector: Collector, n_y: int, dz: float, n_depth: int
         sides = []
         for j in (rib_j[r], rib_j[r] + 1):
             ids = base + np.arange(n_layer).reshape(ny1, n_depth)
-            V[base: base + n_layer, :2] = layers.reshape(-1, 2)
-            V[base: base + n_layer, 2] = zs[j]
+            V[base : base + n_layer, :2] = layers.reshape(-1, 2)
+            V[base : base + n_layer, 2] = zs[j]
             base += n_layer
             sides.append(np.column_stack([B[:, j], ids]))  # (ny1, n_depth+1), depth along −n
         _rib_faces(out, *sides)
@@ -173,8 +175,7 @@ def tiled_box(lo: np.ndarray, hi: np.ndarray, tile: float, *, inward: bool, skip
 
     Returns vertices, triangles and a per-triangle flag "on the y− face". Faces named ``"x-"``,
     ``"y+"``… in ``skip`` are left out. Normals point out of the box, or into it if ``inward``."""
-    axes = [np.linspace(lo[k], hi[k], max(1, math.ceil((hi[k] - lo[k]) / tile - 1e-9)) + 1)
-            for k in range(3)]
+    axes = [np.linspace(lo[k], hi[k], max(1, math.ceil((hi[k] - lo[k]) / tile - 1e-9)) + 1) for k in range(3)]
     verts, tris, floor, n = [], [], [], 0
     for k in range(3):
         a, b = (k + 1) % 3, (k + 2) % 3  # e_a × e_b = e_k
@@ -210,6 +211,7 @@ def _resolution(resolution, collector: Collector) -> tuple[float, float]:
             raise InputError("resolution", f"expected a spacing or (dy, dz) in metres, got {resolution!r}")
         dy, dz = positive(values[0], "resolution"), positive(values[1], "resolution")
     if dy > collector.aperture or dz > collector.length:
-        raise InputError("resolution", f"spacing {(dy, dz)} m exceeds the shell ({collector.aperture}, "
-                         f"{collector.length}) m")
+        raise InputError(
+            "resolution", f"spacing {(dy, dz)} m exceeds the shell ({collector.aperture}, {collector.length}) m"
+        )
     return dy, dz

@@ -111,8 +111,16 @@ class Collector:
 
     def __post_init__(self):
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen)
-        for name in ("focal_length", "length", "aperture", "rib_depth", "rib_thickness",
-                     "metal_thickness", "vertex_height", "ceiling_height"):
+        for name in (
+            "focal_length",
+            "length",
+            "aperture",
+            "rib_depth",
+            "rib_thickness",
+            "metal_thickness",
+            "vertex_height",
+            "ceiling_height",
+        ):
             set_(name, positive(getattr(self, name), name))
         set_("film_thickness", positive(self.film_thickness, "film_thickness", allow_zero=True))
         set_("rib_z", _sorted_floats(self.rib_z, "rib_z"))
@@ -121,22 +129,22 @@ class Collector:
         set_("room_features", feature_boxes(self.room_features))
         half_l = 0.5 * self.length
         if self.rib_z and (self.rib_z[0] < -half_l or self.rib_z[-1] > half_l):
-            raise InputError("rib_z", f"every rib must lie within the shell, [{-half_l}, {half_l}] m; "
-                             f"got {self.rib_z}")
+            raise InputError("rib_z", f"every rib must lie within the shell, [{-half_l}, {half_l}] m; got {self.rib_z}")
         planes = self.rib_planes
         if planes.shape[0] > 1 and np.any(planes[1:, 0] <= planes[:-1, 1]):
-            raise InputError("rib_thickness", f"ribs {self.rib_z} of thickness {self.rib_thickness} m "
-                             "overlap or touch")
+            raise InputError("rib_thickness", f"ribs {self.rib_z} of thickness {self.rib_thickness} m overlap or touch")
         if self.rib_thickness >= self.length:
             raise InputError("rib_thickness", f"must be smaller than length ({self.length} m)")
         if self.rear_offset + self.rib_depth >= 2.0 * self.focal_length:
-            raise InputError("rib_depth", "rear offset + rib depth must be below the vertex curvature "
-                             f"radius 2f = {2 * self.focal_length} m")
+            raise InputError(
+                "rib_depth",
+                f"rear offset + rib depth must be below the vertex curvature radius 2f = {2 * self.focal_length} m",
+            )
         check_room(self)
 
     # ------------------------------------------------------------------ constructors, I/O
     @classmethod
-    def paper_prototype(cls) -> "Collector":
+    def paper_prototype(cls) -> Collector:
         """The 12 m prototype of the paper (all defaults; see DOMAIN.md)."""
         return cls()
 
@@ -150,7 +158,7 @@ class Collector:
         return d
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Collector":
+    def from_dict(cls, data: dict) -> Collector:
         """Inverse of :meth:`to_dict`; missing keys take their defaults, unknown keys are refused."""
         if not isinstance(data, dict):
             raise InputError("data", f"expected a dict, got {type(data).__name__}")
@@ -166,7 +174,7 @@ class Collector:
             kwargs["room_features"] = tuple(tuple(f) for f in kwargs["room_features"])
         return cls(**kwargs)
 
-    def replace(self, **changes) -> "Collector":
+    def replace(self, **changes) -> Collector:
         """A copy with some parameters changed (validated again)."""
         return replace(self, **changes)
 
@@ -224,8 +232,10 @@ class Collector:
         f = self.focal_length
         x, y = X[:, 0], X[:, 1]
         if np.any(x >= 2.0 * f):
-            raise InputError("points", f"surface coordinates need x < 2f = {2 * f} m (foot point "
-                             "not unique beyond the centre of curvature)")
+            raise InputError(
+                "points",
+                f"surface coordinates need x < 2f = {2 * f} m (foot point not unique beyond the centre of curvature)",
+            )
         c1 = 1.0 - x / (2.0 * f)  # > 0
         k = 1.0 / (8.0 * f * f)
         u = y.copy()
@@ -287,8 +297,14 @@ class Collector:
         dy, _, _, _ = self.resolution_spacing(resolution)
         return dy * dy / (8.0 * 2.0 * self.focal_length)
 
-    def mesh(self, resolution=None, load=None, include_room: bool = True, include_ribs: bool = True,
-             room_tile: float = DEFAULT_ROOM_TILE) -> TriangleMesh:
+    def mesh(
+        self,
+        resolution=None,
+        load=None,
+        include_room: bool = True,
+        include_ribs: bool = True,
+        room_tile: float = DEFAULT_ROOM_TILE,
+    ) -> TriangleMesh:
         """The whole scene as one triangle mesh in the collector frame (m), optionally loaded.
 
         Parameters

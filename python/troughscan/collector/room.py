@@ -46,8 +46,7 @@ def room_mesh(collector: Collector, tile: float):
     for x0, x1, z0, z1, height in collector.room_features:
         top = min(y_floor + height, y_ceil)
         skip = ("y-",) if top < y_ceil else ("y-", "y+")
-        FV, FT, _ = tiled_box(np.array([x0, y_floor, z0]), np.array([x1, top, z1]), tile,
-                              inward=False, skip=skip)
+        FV, FT, _ = tiled_box(np.array([x0, y_floor, z0]), np.array([x1, top, z1]), tile, inward=False, skip=skip)
         verts.append(FV)
         tris.append(FT + n)
         parts.append(np.full(FT.shape[0], int(Part.WALL), dtype=np.uint8))
@@ -60,20 +59,30 @@ def check_room(collector: Collector) -> None:
     (x_min, y_min), (x_max, y_max) = collector.structure_extent()
     half_l = 0.5 * collector.length
     if y_min <= -collector.vertex_height:
-        raise InputError("vertex_height", f"the structure reaches y = {y_min:.4f} m, below the "
-                         f"floor at y = {-collector.vertex_height} m")
+        raise InputError(
+            "vertex_height",
+            f"the structure reaches y = {y_min:.4f} m, below the floor at y = {-collector.vertex_height} m",
+        )
     if y_max >= collector.ceiling_height - collector.vertex_height:
-        raise InputError("ceiling_height", f"the structure reaches {y_max + collector.vertex_height:.4f} m "
-                         "above the floor, above the ceiling")
+        raise InputError(
+            "ceiling_height",
+            f"the structure reaches {y_max + collector.vertex_height:.4f} m above the floor, above the ceiling",
+        )
     if not (collector.room_x[0] < x_min and x_max < collector.room_x[1]):
-        raise InputError("room_x", f"the room {collector.room_x} must contain the structure, "
-                         f"x from {x_min:.4f} to {x_max:.4f} m")
+        raise InputError(
+            "room_x", f"the room {collector.room_x} must contain the structure, x from {x_min:.4f} to {x_max:.4f} m"
+        )
     if not (collector.room_z[0] < -half_l and half_l < collector.room_z[1]):
-        raise InputError("room_z", f"the room {collector.room_z} must contain the shell, z from "
-                         f"{-half_l} to {half_l} m")
+        raise InputError(
+            "room_z", f"the room {collector.room_z} must contain the shell, z from {-half_l} to {half_l} m"
+        )
     for i, (x0, x1, z0, z1, _) in enumerate(collector.room_features):
-        if not (collector.room_x[0] <= x0 and x1 <= collector.room_x[1] and collector.room_z[0] <= z0
-                and z1 <= collector.room_z[1]):
+        if not (
+            collector.room_x[0] <= x0
+            and x1 <= collector.room_x[1]
+            and collector.room_z[0] <= z0
+            and z1 <= collector.room_z[1]
+        ):
             raise InputError("room_features", f"feature {i} lies outside the room")
         if x0 < x_max and x1 > x_min and z0 < half_l and z1 > -half_l:
             raise InputError("room_features", f"feature {i} intersects the collector")
@@ -90,11 +99,12 @@ def feature_boxes(values: Any) -> tuple:
         try:
             x0, x1, z0, z1, height = (float(v) for v in item)
         except (TypeError, ValueError):
-            raise InputError("room_features", f"feature {i}: expected (x_min, x_max, z_min, z_max, "
-                             f"height), got {item!r}") from None
-        if not all(map(math.isfinite, (x0, x1, z0, z1, height))) or not (x0 < x1 and z0 < z1
-                                                                            and height > 0):
-            raise InputError("room_features", f"feature {i}: need finite x_min < x_max, z_min < z_max, "
-                             f"height > 0, got {item!r}")
+            raise InputError(
+                "room_features", f"feature {i}: expected (x_min, x_max, z_min, z_max, height), got {item!r}"
+            ) from None
+        if not all(map(math.isfinite, (x0, x1, z0, z1, height))) or not (x0 < x1 and z0 < z1 and height > 0):
+            raise InputError(
+                "room_features", f"feature {i}: need finite x_min < x_max, z_min < z_max, height > 0, got {item!r}"
+            )
         out.append((x0, x1, z0, z1, height))
     return tuple(out)

@@ -10,6 +10,13 @@ from .strips import PAPER_STRIP_Z, strip_focus
 from .table import FocusTable, StripFit
 
 __all__ = [
-    "FocusTable", "PAPER_STRIP_Z", "StripFit", "focus_correction", "parabola_focus", "plot_delta_x",
-    "plot_strip", "save_focus_figures", "strip_focus",
+    "FocusTable",
+    "PAPER_STRIP_Z",
+    "StripFit",
+    "focus_correction",
+    "parabola_focus",
+    "plot_delta_x",
+    "plot_strip",
+    "save_focus_figures",
+    "strip_focus",
 ]

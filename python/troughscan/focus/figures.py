@@ -45,22 +45,34 @@ def plot_strip(fit, path, *, title: str | None = None) -> Path:
     y, x, inl = fit.strip_y[idx], fit.strip_x[idx], fit.inlier[idx]
     from matplotlib.lines import Line2D
 
-    handles = [Line2D([], [], ls="", marker="o", ms=4, color="0.6",
-                      label=f"rejected ({fit.outliers_removed})"),
-               Line2D([], [], ls="", marker="o", ms=4, color="tab:green",
-                      label=f"used ({fit.points_used})")]
+    handles = [
+        Line2D([], [], ls="", marker="o", ms=4, color="0.6", label=f"rejected ({fit.outliers_removed})"),
+        Line2D([], [], ls="", marker="o", ms=4, color="tab:green", label=f"used ({fit.points_used})"),
+    ]
     ax.plot(y[~inl], x[~inl], ".", ms=1.5, color="0.6")
     ax.plot(y[inl], x[inl], ".", ms=1.5, color="tab:green")
     if fit.ok:
         yi, xi = y[inl], x[inl]
         ys = np.linspace(yi.min(), yi.max(), 400)
         what = "reflective surface" if fit.method == "orthogonal" else "fitted parabola"
-        handles += ax.plot(ys, (fit.a * ys + fit.b) * ys + fit.c, "-", color="tab:red", lw=1.2,
-                           label=f"{what}: f = {fit.focal_length_mm:.2f} ± "
-                                 f"{fit.focal_length_sigma_mm:.2f} mm")
+        handles += ax.plot(
+            ys,
+            (fit.a * ys + fit.b) * ys + fit.c,
+            "-",
+            color="tab:red",
+            lw=1.2,
+            label=f"{what}: f = {fit.focal_length_mm:.2f} ± {fit.focal_length_sigma_mm:.2f} mm",
+        )
         fy, fx = fit.focus_y_mm / 1e3, fit.focus_x_mm / 1e3
-        handles += ax.plot(fy, fx, "+", color="tab:red", ms=12, mew=2,
-                           label=f"focus (y, x) = ({fit.focus_y_mm:.2f}, {fit.focus_x_mm:.2f}) mm")
+        handles += ax.plot(
+            fy,
+            fx,
+            "+",
+            color="tab:red",
+            ms=12,
+            mew=2,
+            label=f"focus (y, x) = ({fit.focus_y_mm:.2f}, {fit.focus_x_mm:.2f}) mm",
+        )
         margin = 0.15
         ax.set_xlim(min(yi.min(), fy) - margin, max(yi.max(), fy) + margin)
         ax.set_ylim(min(xi.min(), fx) - margin, max(xi.max(), fx) + margin)
@@ -71,8 +83,17 @@ def plot_strip(fit, path, *, title: str | None = None) -> Path:
         lim = max(5 * fit.rms_mm, 1.0)
         axr.set_ylim(-lim, lim)
     else:
-        ax.text(0.5, 0.5, fit.error, transform=ax.transAxes, ha="center", va="center", wrap=True,
-                fontsize=8, color="tab:red")
+        ax.text(
+            0.5,
+            0.5,
+            fit.error,
+            transform=ax.transAxes,
+            ha="center",
+            va="center",
+            wrap=True,
+            fontsize=8,
+            color="tab:red",
+        )
     ax.legend(handles=handles, loc="lower right", fontsize=7)
     ax.set_ylabel("x (m)")
     ax.grid(alpha=0.3)
@@ -109,16 +130,14 @@ def plot_delta_x(table, path) -> Path:
     sd = np.array([s.delta_x_sigma_mm for s in ok])
     if ok:
         ax.errorbar(z, dx, yerr=2 * sd, fmt="none", ecolor="tab:blue", elinewidth=0.8, capsize=2)
-        ax.errorbar(z, dx, yerr=sd, fmt="o-", color="tab:blue", elinewidth=2, capsize=4,
-                    label="Δx ± 1σ (thin: 2σ)")
+        ax.errorbar(z, dx, yerr=sd, fmt="o-", color="tab:blue", elinewidth=2, capsize=4, label="Δx ± 1σ (thin: 2σ)")
     failed = [s.z_m for s in table if not s.ok]
     for i, zf in enumerate(failed):
         ax.axvline(zf, color="0.6", ls="--", lw=0.8, label="no fit (see the table's error)" if i == 0 else None)
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_xlabel("z (m)")
     ax.set_ylabel("focus Δx (mm)")
-    ax.set_title(f"focus displacement from the nominal {table.nominal_focal_length * 1e3:g} mm "
-                 f"({table.method} fit)")
+    ax.set_title(f"focus displacement from the nominal {table.nominal_focal_length * 1e3:g} mm ({table.method} fit)")
     ax.grid(alpha=0.3)
     if ok or failed:
         ax.legend(fontsize=8)
@@ -132,7 +151,8 @@ def save_focus_figures(table, out_dir) -> dict[str, Path]:
     out_dir = Path(out_dir)
     paths = {}
     for i, fit in enumerate(table, 1):
-        paths[f"strip{i}"] = plot_strip(fit, out_dir / f"focus_strip{i}.png",
-                                        title=f"strip{i}: z = {fit.z_m:g} m ({fit.method} fit)")
+        paths[f"strip{i}"] = plot_strip(
+            fit, out_dir / f"focus_strip{i}.png", title=f"strip{i}: z = {fit.z_m:g} m ({fit.method} fit)"
+        )
     paths["delta_x"] = plot_delta_x(table, out_dir / "focus_delta_x.png")
     return paths

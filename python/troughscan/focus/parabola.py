@@ -37,10 +37,16 @@ __all__ = ["focus_correction", "parabola_focus"]
 #: unit suffix, scale from SI). ``a``, ``b``, ``c`` are reported in SI (1/m, 1, m); the positions
 #: and lengths in millimetres.
 QUANTITIES = (
-    ("a", "", 1.0), ("b", "", 1.0), ("c", "", 1.0),
-    ("vertex_x", "_mm", 1e3), ("vertex_y", "_mm", 1e3),
-    ("focus_x", "_mm", 1e3), ("focus_y", "_mm", 1e3),
-    ("focal_length", "_mm", 1e3), ("focus_to_trough", "_mm", 1e3), ("delta_x", "_mm", 1e3),
+    ("a", "", 1.0),
+    ("b", "", 1.0),
+    ("c", "", 1.0),
+    ("vertex_x", "_mm", 1e3),
+    ("vertex_y", "_mm", 1e3),
+    ("focus_x", "_mm", 1e3),
+    ("focus_y", "_mm", 1e3),
+    ("focal_length", "_mm", 1e3),
+    ("focus_to_trough", "_mm", 1e3),
+    ("delta_x", "_mm", 1e3),
 )
 
 
@@ -51,6 +57,7 @@ class FitError(Exception):
 # --------------------------------------------------------------------------------------------------
 # The parabola and the paper's corrections
 # --------------------------------------------------------------------------------------------------
+
 
 def parabola_focus(a, b, c):
     """Vertex, focus and focal length of the parabola ``x = a·y² + b·y + c``.
@@ -74,8 +81,13 @@ def parabola_focus(a, b, c):
         vertex_x = c - b * b / (4.0 * a)
         focal_length = 1.0 / (4.0 * a)
         focus_x = (1.0 - b * b + 4.0 * a * c) / (4.0 * a)
-    return {"vertex_x": vertex_x, "vertex_y": vertex_y, "focus_x": focus_x, "focus_y": vertex_y,
-            "focal_length": focal_length}
+    return {
+        "vertex_x": vertex_x,
+        "vertex_y": vertex_y,
+        "focus_x": focus_x,
+        "focus_y": vertex_y,
+        "focal_length": focal_length,
+    }
 
 
 def focus_correction(focus_x, *, thickness, alignment_displacement, nominal_focal_length=FOCAL_LENGTH_M):
@@ -112,11 +124,16 @@ def derived_quantities(theta, thickness, alignment_displacement, nominal_focal_l
     theta = np.asarray(theta, dtype=np.float64)
     a, b, c = theta[..., 0], theta[..., 1], theta[..., 2]
     geo = parabola_focus(a, b, c)
-    ftt, dx = focus_correction(geo["focus_x"], thickness=thickness,
-                               alignment_displacement=alignment_displacement,
-                               nominal_focal_length=nominal_focal_length)
-    return np.stack([a, b, c, geo["vertex_x"], geo["vertex_y"], geo["focus_x"], geo["focus_y"],
-                     geo["focal_length"], ftt, dx], axis=-1)
+    ftt, dx = focus_correction(
+        geo["focus_x"],
+        thickness=thickness,
+        alignment_displacement=alignment_displacement,
+        nominal_focal_length=nominal_focal_length,
+    )
+    return np.stack(
+        [a, b, c, geo["vertex_x"], geo["vertex_y"], geo["focus_x"], geo["focus_y"], geo["focal_length"], ftt, dx],
+        axis=-1,
+    )
 
 
 def derived_quantity_gradient(theta):
@@ -125,16 +142,26 @@ def derived_quantity_gradient(theta):
     d_vertex_x = (b * b / (4 * a * a), -b / (2 * a), 1.0)
     d_vertex_y = (b / (2 * a * a), -1 / (2 * a), 0.0)
     d_focus_x = ((b * b - 1) / (4 * a * a), -b / (2 * a), 1.0)
-    return np.array([
-        (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0),
-        d_vertex_x, d_vertex_y, d_focus_x, d_vertex_y,
-        (-1 / (4 * a * a), 0.0, 0.0), d_focus_x, d_focus_x,
-    ])
+    return np.array(
+        [
+            (1.0, 0.0, 0.0),
+            (0.0, 1.0, 0.0),
+            (0.0, 0.0, 1.0),
+            d_vertex_x,
+            d_vertex_y,
+            d_focus_x,
+            d_vertex_y,
+            (-1 / (4 * a * a), 0.0, 0.0),
+            d_focus_x,
+            d_focus_x,
+        ]
+    )
 
 
 # --------------------------------------------------------------------------------------------------
 # Residual models: vertical (the paper) and orthogonal with the rear-face offset (ours)
 # --------------------------------------------------------------------------------------------------
+
 
 class VerticalModel:
     """The paper's fit: residual ``x − (a·y² + b·y + c)`` along x (m)."""
@@ -207,10 +234,10 @@ def gate_distance(y, x, theta, offset):
 # Levenberg–Marquardt and the covariance of its solution
 # --------------------------------------------------------------------------------------------------
 
+
 def lm_fit(model, theta0):
     """Levenberg–Marquardt fit; returns the solution, raises :class:`FitError` on failure."""
-    res = least_squares(model.residuals, theta0, jac=model.jacobian, method="lm",
-                        xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    res = least_squares(model.residuals, theta0, jac=model.jacobian, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
     if res.status <= 0 or not np.all(np.isfinite(res.x)):
         raise FitError(f"Levenberg–Marquardt did not converge: {res.message}")
     return res.x
@@ -222,7 +249,9 @@ def covariance(model, theta, n):
     J = model.jacobian(theta)
     _, sv, vt = np.linalg.svd(J, full_matrices=False)
     if sv[-1] <= sv[0] * 1e-12:
-        raise FitError("degenerate fit: the points do not constrain a, b and c (singular "
-                          "normal matrix; does the strip span enough of y?)")
+        raise FitError(
+            "degenerate fit: the points do not constrain a, b and c (singular "
+            "normal matrix; does the strip span enough of y?)"
+        )
     s2 = float(r @ r) / (n - 3)
     return (vt.T / sv**2) @ vt * s2, math.sqrt(float(r @ r) / n)

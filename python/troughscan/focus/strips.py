@@ -22,7 +22,7 @@ the table are in millimetres with ``_mm`` in their names.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -62,11 +62,23 @@ _PLAUSIBLE_FACTOR = 2.0
 # The strip fits of a cloud (Table 6)
 # --------------------------------------------------------------------------------------------------
 
-def strip_focus(cloud, z: Sequence[float] | float = PAPER_STRIP_Z, width: float = 0.05,
-                nominal_focal_length: float = FOCAL_LENGTH_M, rear_offset: float = REAR_OFFSET_M,
-                alignment_displacement: float = 0.0, method: str = "orthogonal", parts=None,
-                sigma_clip: float | None = 3.0, bootstrap: int = 0, seed: int = 0, *,
-                gate: float = 0.1, min_points: int = 50) -> FocusTable:
+
+def strip_focus(
+    cloud,
+    z: Sequence[float] | float = PAPER_STRIP_Z,
+    width: float = 0.05,
+    nominal_focal_length: float = FOCAL_LENGTH_M,
+    rear_offset: float = REAR_OFFSET_M,
+    alignment_displacement: float = 0.0,
+    method: str = "orthogonal",
+    parts=None,
+    sigma_clip: float | None = 3.0,
+    bootstrap: int = 0,
+    seed: int = 0,
+    *,
+    gate: float = 0.1,
+    min_points: int = 50,
+) -> FocusTable:
     """Fit a parabola to each strip of a cloud: vertex, focus, focal length (Table 6). Long for its docstring.
 
     For each centre ``z0`` the strip is the points with ``|z − z0| ≤ width/2``, projected on the
@@ -163,17 +175,32 @@ def strip_focus(cloud, z: Sequence[float] | float = PAPER_STRIP_Z, width: float 
         row = _cut_strip(pts, z0, width, is_shell, method)
         try:
             _check_strip_points(row, pts, width, min_points)
-            _fit_strip(row, row.strip_y, row.strip_x, offset=rear_offset, thickness=thickness,
-                       nominal_focal_length=nominal_focal_length,
-                       alignment_displacement=alignment_displacement, gate=gate,
-                       sigma_clip=sigma_clip, min_points=min_points, bootstrap=bootstrap,
-                       rng=np.random.default_rng([seed, i]))
+            _fit_strip(
+                row,
+                row.strip_y,
+                row.strip_x,
+                offset=rear_offset,
+                thickness=thickness,
+                nominal_focal_length=nominal_focal_length,
+                alignment_displacement=alignment_displacement,
+                gate=gate,
+                sigma_clip=sigma_clip,
+                min_points=min_points,
+                bootstrap=bootstrap,
+                rng=np.random.default_rng([seed, i]),
+            )
         except FitError as exc:
             row = _failed(row, str(exc))
         strips.append(row)
-    return FocusTable(strips=strips, method=method, width=width,
-                      nominal_focal_length=nominal_focal_length, rear_offset=rear_offset,
-                      alignment_displacement=alignment_displacement, sigma_clip=sigma_clip)
+    return FocusTable(
+        strips=strips,
+        method=method,
+        width=width,
+        nominal_focal_length=nominal_focal_length,
+        rear_offset=rear_offset,
+        alignment_displacement=alignment_displacement,
+        sigma_clip=sigma_clip,
+    )
 
 
 def _strip_centres(z) -> np.ndarray:
@@ -190,8 +217,9 @@ def _shell_points(parts, n: int) -> np.ndarray:
     """Which of the ``n`` points are shell by their :class:`Part` label; raises :class:`InputError`."""
     parts = np.asarray(parts)
     if parts.shape != (n,) or not np.issubdtype(parts.dtype, np.integer):
-        raise InputError("parts", f"expected ({n},) integer part labels, got "
-                                  f"{parts.dtype} array of shape {parts.shape}")
+        raise InputError(
+            "parts", f"expected ({n},) integer part labels, got {parts.dtype} array of shape {parts.shape}"
+        )
     return np.isin(parts, [int(p) for p in Part.shell()])
 
 
@@ -199,6 +227,7 @@ def _shell_points(parts, n: int) -> np.ndarray:
 # One strip, in the paper's order: cut it, drop the ribs, keep the points near the nominal surface,
 # reject the outliers, fit the parabola, read its vertex and focus, correct the focus; each with 1σ
 # --------------------------------------------------------------------------------------------------
+
 
 def _cut_strip(pts, z0, width, is_shell, method) -> StripFit:
     """The row of the strip ``|z − z0| ≤ width/2`` with its shell points projected on the x–y plane.
@@ -223,14 +252,30 @@ def _check_strip_points(row: StripFit, pts, width, min_points) -> None:
     if row.points_in_strip == 0:
         raise FitError(
             f"empty z range: no points within z = {row.z_m:g} ± {width / 2:g} m (the cloud "
-            f"spans z = {pts[:, 2].min():.3f} … {pts[:, 2].max():.3f} m)")
+            f"spans z = {pts[:, 2].min():.3f} … {pts[:, 2].max():.3f} m)"
+        )
     if row.strip_y.size < min_points:
-        raise FitError(f"too few points: {row.strip_y.size} shell points in the strip, need "
-                       f"at least {min_points} (widen the strip?)")
+        raise FitError(
+            f"too few points: {row.strip_y.size} shell points in the strip, need "
+            f"at least {min_points} (widen the strip?)"
+        )
 
 
-def _fit_strip(row, y, x, *, offset, thickness, nominal_focal_length, alignment_displacement,
-               gate, sigma_clip, min_points, bootstrap, rng):
+def _fit_strip(
+    row,
+    y,
+    x,
+    *,
+    offset,
+    thickness,
+    nominal_focal_length,
+    alignment_displacement,
+    gate,
+    sigma_clip,
+    min_points,
+    bootstrap,
+    rng,
+):
     """Fill ``row`` (a :class:`StripFit`) from the strip's projected points ``y``, ``x`` (m)."""
     a_nominal = 1.0 / (4.0 * nominal_focal_length)
     near = _near_nominal_surface(y, x, a_nominal, offset, nominal_focal_length, gate, min_points)
@@ -243,14 +288,18 @@ def _fit_strip(row, y, x, *, offset, thickness, nominal_focal_length, alignment_
 
     row.inlier = np.zeros(y.size, dtype=bool)
     row.inlier[np.flatnonzero(near)[inlier]] = True
-    row.residual = (gate_distance(y, x, theta, offset) if row.method == "orthogonal"
-                    else x - ((theta[0] * y + theta[1]) * y + theta[2]))
+    row.residual = (
+        gate_distance(y, x, theta, offset)
+        if row.method == "orthogonal"
+        else x - ((theta[0] * y + theta[1]) * y + theta[2])
+    )
     row.residual[near] = make_model(every_candidate).residuals(theta)
     row.points_used = n
     row.outliers_removed = int(y.size - n)
     row.rms_mm = rms * 1e3
-    corr = dict(thickness=thickness, alignment_displacement=alignment_displacement,
-                nominal_focal_length=nominal_focal_length)
+    corr = dict(
+        thickness=thickness, alignment_displacement=alignment_displacement, nominal_focal_length=nominal_focal_length
+    )
     _record_quantities(row, theta, cov, corr, make_model, inlier, bootstrap, rng)
 
 
@@ -264,7 +313,8 @@ def _near_nominal_surface(y, x, a_nominal, offset, nominal_focal_length, gate, m
             f"{gate * 1e3:g} mm of the nominal rear surface ({offset * 1e3:g} mm behind "
             f"x = y²/(4·{nominal_focal_length:g} m)); need {min_points}. Is the cloud in the "
             "collector frame (x optical axis toward the focus, y up, z along, origin at the "
-            "reflective vertex, metres)?")
+            "reflective vertex, metres)?"
+        )
     return near
 
 
@@ -272,12 +322,16 @@ def _residual_model(method, yc, xc, a_nominal, offset):
     """``(make_model, theta0)``: the residual model of ``method`` over a mask or indices of the
     candidates ``yc``, ``xc`` (m), and the nominal parabola as the start of the fit."""
     if method == "orthogonal":
+
         def make_model(mask):
             return OrthogonalModel(yc[mask], xc[mask], offset)
+
         theta0 = np.array([a_nominal, 0.0, 0.0])
     else:
+
         def make_model(mask):
             return VerticalModel(yc[mask], xc[mask])
+
         theta0 = np.array([a_nominal, 0.0, -offset])
     return make_model, theta0
 
@@ -317,8 +371,10 @@ def _clean(model_all, make_model, theta, sigma_clip, min_points):
                 scale = math.sqrt(float(r_in @ r_in) / max(r_in.size - 3, 1))
             new = np.abs(r - centre) <= max(sigma_clip * scale, _CLIP_FLOOR)
             if new.sum() < min_points:
-                raise FitError(f"only {int(new.sum())} points left after {sigma_clip:g}σ outlier "
-                                  f"rejection; need at least {min_points}")
+                raise FitError(
+                    f"only {int(new.sum())} points left after {sigma_clip:g}σ outlier "
+                    f"rejection; need at least {min_points}"
+                )
             if np.array_equal(new, inlier):
                 break
             inlier = new
@@ -328,15 +384,15 @@ def _clean(model_all, make_model, theta, sigma_clip, min_points):
 def _check_plausible(theta, nominal_focal_length) -> None:
     """Raise :class:`FitError` unless ``theta`` opens toward the focus with a focal length near the nominal."""
     if not theta[0] > 0:
-        raise FitError(f"degenerate fit: a = {theta[0]:.4g} 1/m ≤ 0, no parabola opening "
-                       "toward +x (the focus side)")
+        raise FitError(f"degenerate fit: a = {theta[0]:.4g} 1/m ≤ 0, no parabola opening toward +x (the focus side)")
     focal_length = 1.0 / (4.0 * theta[0])
-    if not nominal_focal_length / _PLAUSIBLE_FACTOR <= focal_length <= (
-            nominal_focal_length * _PLAUSIBLE_FACTOR):
-        raise FitError(f"no parabola of this collector: the fitted focal length "
-                       f"{focal_length:.4g} m is not within a factor {_PLAUSIBLE_FACTOR:g} of "
-                       f"the nominal {nominal_focal_length:g} m (a flat or foreign surface "
-                       "cut by the gate?)")
+    if not nominal_focal_length / _PLAUSIBLE_FACTOR <= focal_length <= (nominal_focal_length * _PLAUSIBLE_FACTOR):
+        raise FitError(
+            f"no parabola of this collector: the fitted focal length "
+            f"{focal_length:.4g} m is not within a factor {_PLAUSIBLE_FACTOR:g} of "
+            f"the nominal {nominal_focal_length:g} m (a flat or foreign surface "
+            "cut by the gate?)"
+        )
 
 
 def _record_quantities(row, theta, cov, corr, make_model, inlier, bootstrap, rng) -> None:
@@ -366,8 +422,13 @@ def _record_quantities(row, theta, cov, corr, make_model, inlier, bootstrap, rng
 
 def _failed(row: StripFit, message: str) -> StripFit:
     """A copy of ``row`` with every fitted number NaN, no inliers, and ``error`` set."""
-    out = StripFit(z_m=row.z_m, method=row.method, points_in_strip=row.points_in_strip,
-                   parts_removed=row.parts_removed, error=message)
+    out = StripFit(
+        z_m=row.z_m,
+        method=row.method,
+        points_in_strip=row.points_in_strip,
+        parts_removed=row.parts_removed,
+        error=message,
+    )
     out.strip_y, out.strip_x = row.strip_y, row.strip_x
     out.inlier = np.zeros(row.strip_y.size, dtype=bool)
     out.outliers_removed = 0

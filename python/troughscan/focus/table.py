@@ -11,9 +11,9 @@ import csv
 import io
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -108,8 +108,7 @@ class StripFit:
     error: str | None = None
     strip_y: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False, compare=False)
     strip_x: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False, compare=False)
-    inlier: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool), repr=False,
-                               compare=False)
+    inlier: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool), repr=False, compare=False)
     residual: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False, compare=False)
 
     @property
@@ -138,12 +137,25 @@ class StripFit:
 _ARRAY_FIELDS = ("strip_y", "strip_x", "inlier", "residual")
 #: The columns of the paper's Table 6 (with the point counts and the focal length's σ), first in
 #: each JSON row, in order; the other fields follow in field order.
-_TABLE_6_KEYS = ("z_m", "points_used", "outliers_removed", "a", "b", "c", "vertex_y_mm", "focus_x_mm",
-                 "focus_y_mm", "focal_length_mm", "focal_length_sigma_mm", "focus_to_trough_mm",
-                 "delta_x_mm")
+_TABLE_6_KEYS = (
+    "z_m",
+    "points_used",
+    "outliers_removed",
+    "a",
+    "b",
+    "c",
+    "vertex_y_mm",
+    "focus_x_mm",
+    "focus_y_mm",
+    "focal_length_mm",
+    "focal_length_sigma_mm",
+    "focus_to_trough_mm",
+    "delta_x_mm",
+)
 #: Column order of the JSON rows and of the CSV.
-_COLUMNS = _TABLE_6_KEYS + tuple(f.name for f in fields(StripFit)
-                                 if f.name not in _ARRAY_FIELDS and f.name not in _TABLE_6_KEYS)
+_COLUMNS = _TABLE_6_KEYS + tuple(
+    f.name for f in fields(StripFit) if f.name not in _ARRAY_FIELDS and f.name not in _TABLE_6_KEYS
+)
 
 
 @dataclass
@@ -193,8 +205,9 @@ class FocusTable:
         w.writerow(_COLUMNS)
         for s in self.strips:
             row = s.to_json_dict()
-            w.writerow(["nan" if row[k] is None and k != "error" else
-                        ("" if row[k] is None else row[k]) for k in _COLUMNS])
+            w.writerow(
+                ["nan" if row[k] is None and k != "error" else ("" if row[k] is None else row[k]) for k in _COLUMNS]
+            )
         write_text_atomic(path, buf.getvalue())
 
     def save(self, out_dir) -> dict[str, Path]:
@@ -210,15 +223,18 @@ class FocusTable:
 
     def summary(self) -> str:
         """A plain-text Table 6: z, points, focus x, focal length ± σ, Δx ± σ (mm)."""
-        lines = [f"strip focus ({self.method} fit, width {self.width * 1e3:g} mm, nominal "
-                 f"{self.nominal_focal_length * 1e3:g} mm, rear offset {self.rear_offset * 1e3:g} mm)",
-                 f"{'strip':>5} {'z_m':>6} {'points':>7} {'focus_x_mm':>11} {'focal_length_mm':>20}"
-                 f" {'delta_x_mm':>15}"]
+        lines = [
+            f"strip focus ({self.method} fit, width {self.width * 1e3:g} mm, nominal "
+            f"{self.nominal_focal_length * 1e3:g} mm, rear offset {self.rear_offset * 1e3:g} mm)",
+            f"{'strip':>5} {'z_m':>6} {'points':>7} {'focus_x_mm':>11} {'focal_length_mm':>20} {'delta_x_mm':>15}",
+        ]
         for i, s in enumerate(self.strips, 1):
             if not s.ok:
                 lines.append(f"{i:>5} {s.z_m:>6.2f} {s.points_used:>7}  error: {s.error}")
                 continue
-            lines.append(f"{i:>5} {s.z_m:>6.2f} {s.points_used:>7} {s.focus_x_mm:>11.2f} "
-                         f"{s.focal_length_mm:>11.2f} ± {s.focal_length_sigma_mm:<6.2f} "
-                         f"{s.delta_x_mm:>7.2f} ± {s.delta_x_sigma_mm:.2f}")
+            lines.append(
+                f"{i:>5} {s.z_m:>6.2f} {s.points_used:>7} {s.focus_x_mm:>11.2f} "
+                f"{s.focal_length_mm:>11.2f} ± {s.focal_length_sigma_mm:<6.2f} "
+                f"{s.delta_x_mm:>7.2f} ± {s.delta_x_sigma_mm:.2f}"
+            )
         return "\n".join(lines)

@@ -8,7 +8,6 @@ so site coordinates (1e6 m) keep full precision.
 from __future__ import annotations
 
 import math
-from typing import Optional
 
 import numpy as np
 
@@ -38,7 +37,7 @@ class KdTree:
         self._inner = _core.KdTree(self._points)
 
     @classmethod
-    def from_native(cls, points: np.ndarray, native) -> "KdTree":
+    def from_native(cls, points: np.ndarray, native) -> KdTree:
         """A tree the native layer already built (``native``, a ``_core.KdTree``) on ``points``,
         e.g. an ICP target's."""
         tree = cls.__new__(cls)
@@ -102,7 +101,7 @@ class KdTree:
             return d[:, 0], i[:, 0]
         return d, i
 
-    def normals(self, k: int = 16, max_radius: float = math.inf, viewpoint: Optional[np.ndarray] = None):
+    def normals(self, k: int = 16, max_radius: float = math.inf, viewpoint: np.ndarray | None = None):
         """PCA normals of the tree's own points from their ``k`` nearest neighbours.
 
         Parameters

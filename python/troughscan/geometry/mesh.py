@@ -66,7 +66,7 @@ class TriangleMesh:
         t = self.triangles
         return 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
 
-    def select(self, parts) -> "TriangleMesh":
+    def select(self, parts) -> TriangleMesh:
         """The sub-mesh of the triangles whose label is in ``parts`` (vertices re-indexed)."""
         keep = np.isin(self.parts, np.asarray([int(p) for p in parts], dtype=np.uint8))
         if not keep.any():
@@ -76,7 +76,7 @@ class TriangleMesh:
         return TriangleMesh(self.vertices[used], inverse.reshape(-1, 3), self.parts[keep])
 
     @classmethod
-    def concatenate(cls, meshes) -> "TriangleMesh":
+    def concatenate(cls, meshes) -> TriangleMesh:
         """Join meshes into one (vertex indices offset; no welding)."""
         meshes = list(meshes)
         if not meshes:
@@ -88,7 +88,7 @@ class TriangleMesh:
             np.concatenate([m.parts for m in meshes]),
         )
 
-    def index(self) -> "MeshIndex":
+    def index(self) -> MeshIndex:
         """Build the ray-casting / closest-point acceleration structure of this mesh."""
         return MeshIndex(self.vertices, self.triangles)
 
@@ -99,7 +99,7 @@ class TriangleMesh:
         write_mesh_ply(path, self)
 
     @classmethod
-    def load(cls, path) -> "TriangleMesh":
+    def load(cls, path) -> TriangleMesh:
         """Read a mesh written by :meth:`save` (or any triangle PLY)."""
         from ..io.ply import read_mesh_ply
 
@@ -271,16 +271,34 @@ class MeshIndex:
         ``boundary_edges`` (used by one triangle), ``non_manifold_edges`` (by three or more) and
         ``inconsistent_edges`` (shared by two triangles that traverse it in the same direction)."""
         r = self._surface().topology()
-        return {k: getattr(r, k) for k in ("triangles", "degenerate_triangles", "edges", "boundary_edges",
-                                           "non_manifold_edges", "inconsistent_edges")}
+        return {
+            k: getattr(r, k)
+            for k in (
+                "triangles",
+                "degenerate_triangles",
+                "edges",
+                "boundary_edges",
+                "non_manifold_edges",
+                "inconsistent_edges",
+            )
+        }
 
     def orientation_flips(self) -> np.ndarray:
         """``(M,)`` bool: the triangles to reverse for a consistent orientation, keeping in every
         edge-connected part the normals of its larger area."""
         return self._surface().orientation_flips()
 
-    def best_fit(self, cloud, T_reference_cloud, gate: float, max_iterations: int, tolerance: float,
-                 exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float):
+    def best_fit(
+        self,
+        cloud,
+        T_reference_cloud,
+        gate: float,
+        max_iterations: int,
+        tolerance: float,
+        exclude_boundary: bool,
+        min_eigenvalue_ratio: float,
+        trim_sigma: float,
+    ):
         """Rigid best-fit of ``cloud`` to this mesh (Rust): the kernel of :func:`troughscan.inspect`,
         which validates the arguments and documents them.
 
@@ -301,8 +319,16 @@ class MeshIndex:
             ``centre`` and cloud ``radius`` (m), the scaled ``normal_matrix`` (6, 6), the
             ``fixed_directions`` and the ``history_*`` arrays.
         """
-        return self._surface().best_fit(cloud, np.ascontiguousarray(T_reference_cloud), gate, int(max_iterations),
-                                        tolerance, bool(exclude_boundary), min_eigenvalue_ratio, trim_sigma)
+        return self._surface().best_fit(
+            cloud,
+            np.ascontiguousarray(T_reference_cloud),
+            gate,
+            int(max_iterations),
+            tolerance,
+            bool(exclude_boundary),
+            min_eigenvalue_ratio,
+            trim_sigma,
+        )
 
     def closest_points(self, points, max_distance: float = np.inf) -> ClosestPoints:
         """Closest point on the mesh of each point, with its signed distance and feature.

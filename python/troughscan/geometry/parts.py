@@ -19,11 +19,11 @@ class Part(enum.IntEnum):
     WALL = 4  #: the room walls and ceiling
 
     @classmethod
-    def shell(cls) -> tuple["Part", ...]:
+    def shell(cls) -> tuple[Part, ...]:
         """Parts that belong to the collector shell."""
         return (cls.REFLECTIVE, cls.REAR)
 
     @classmethod
-    def structure(cls) -> tuple["Part", ...]:
+    def structure(cls) -> tuple[Part, ...]:
         """Parts that move with the collector under load (shell and ribs)."""
         return (cls.REFLECTIVE, cls.REAR, cls.RIB)

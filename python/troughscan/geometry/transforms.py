@@ -21,8 +21,13 @@ def apply(T_to_from: np.ndarray, points_from: np.ndarray) -> np.ndarray:
     """Map ``(N, 3)`` points with a 4×4 transform (float64): ``R p + t``."""
     points_from = np.asarray(points_from, dtype=np.float64)
     T_to_from = np.asarray(T_to_from, dtype=np.float64)
-    if points_from.ndim == 2 and points_from.shape[1] == 3 and points_from.shape[0] >= PARALLEL_APPLY_POINTS \
-            and T_to_from.shape == (4, 4) and np.isfinite(T_to_from).all():
+    if (
+        points_from.ndim == 2
+        and points_from.shape[1] == 3
+        and points_from.shape[0] >= PARALLEL_APPLY_POINTS
+        and T_to_from.shape == (4, 4)
+        and np.isfinite(T_to_from).all()
+    ):
         from .. import _core
 
         return _core.apply_transform(T_to_from, np.ascontiguousarray(points_from))
@@ -36,7 +41,12 @@ def in_box(T_to_from: np.ndarray, points_from: np.ndarray, lo, hi) -> np.ndarray
     T_to_from = np.asarray(T_to_from, dtype=np.float64)
     lo = np.asarray(lo, dtype=np.float64).reshape(3)
     hi = np.asarray(hi, dtype=np.float64).reshape(3)
-    if points_from.ndim == 2 and points_from.shape[1] == 3 and np.isfinite(T_to_from).all() and T_to_from.shape == (4, 4):
+    if (
+        points_from.ndim == 2
+        and points_from.shape[1] == 3
+        and np.isfinite(T_to_from).all()
+        and T_to_from.shape == (4, 4)
+    ):
         from .. import _core
 
         return _core.transformed_in_box(T_to_from, np.ascontiguousarray(points_from), lo.tolist(), hi.tolist())
@@ -91,7 +101,7 @@ def exp_twist(delta: np.ndarray) -> np.ndarray:
     if th < 1e-8:
         R = np.eye(3) + K + 0.5 * K @ K
     else:
-        R = np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th ** 2 * (K @ K)
+        R = np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / th**2 * (K @ K)
     return make(R, delta[3:])
 
 
@@ -108,11 +118,13 @@ def quaternion_to_matrix(q) -> np.ndarray:
     if not np.isfinite(norm) or norm < 1e-12:
         raise InputError("q", f"quaternion {q.tolist()} is not a rotation")
     w, x, y, z = q / norm
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:

@@ -12,8 +12,20 @@ from .maps import PAPER_RANGES_MM, deviation_histogram, deviation_map, exceedanc
 from .reference import SCANNED_PARTS, ReferenceReport, ReferenceWarning, prepare_reference
 
 __all__ = [
-    "DeviationStatistics", "InspectionResult", "PAPER_RANGES_MM", "PARAMETERS", "ReferenceReport",
-    "ReferenceWarning", "SCANNED_PARTS", "deviation_histogram", "deviation_map", "exceedance_map", "inspect",
-    "prepare_reference", "read_reference_mesh", "read_transform_json", "save_deviation_maps",
+    "DeviationStatistics",
+    "InspectionResult",
+    "PAPER_RANGES_MM",
+    "PARAMETERS",
+    "ReferenceReport",
+    "ReferenceWarning",
+    "SCANNED_PARTS",
+    "deviation_histogram",
+    "deviation_map",
+    "exceedance_map",
+    "inspect",
+    "prepare_reference",
+    "read_reference_mesh",
+    "read_transform_json",
+    "save_deviation_maps",
     "write_inspection_json",
 ]

@@ -21,7 +21,7 @@ import importlib
 import warnings
 from dataclasses import dataclass, field
 from functools import partial
-from typing import TYPE_CHECKING, Optional
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -37,13 +37,24 @@ if TYPE_CHECKING:
     from .._core import BestFit
 
 __all__ = [
-    "InspectionResult", "ReferenceReport", "ReferenceWarning", "DeviationStatistics", "SCANNED_PARTS",
-    "inspect", "prepare_reference",
+    "InspectionResult",
+    "ReferenceReport",
+    "ReferenceWarning",
+    "DeviationStatistics",
+    "SCANNED_PARTS",
+    "inspect",
+    "prepare_reference",
 ]
 
 #: Names of the six best-fit parameters (rotation about the rotation center, then translation).
-PARAMETERS = ("rotation about x", "rotation about y", "rotation about z",
-              "translation along x", "translation along y", "translation along z")
+PARAMETERS = (
+    "rotation about x",
+    "rotation about y",
+    "rotation about z",
+    "translation along x",
+    "translation along y",
+    "translation along z",
+)
 
 
 @dataclass(frozen=True)
@@ -65,7 +76,7 @@ class DeviationStatistics:
     min_mm: float
 
     @classmethod
-    def of(cls, deviation_m: np.ndarray) -> "DeviationStatistics":
+    def of(cls, deviation_m: np.ndarray) -> DeviationStatistics:
         d = np.asarray(deviation_m, dtype=np.float64) * 1e3
         if d.size == 0:
             raise InputError("deviation", "no analysed point")
@@ -73,8 +84,14 @@ class DeviationStatistics:
         return cls(int(d.size), mean, float(d.std()), float(np.sqrt(np.mean(d * d))), float(d.max()), float(d.min()))
 
     def to_dict(self) -> dict:
-        return {"points_analyzed": self.points_analyzed, "mean_mm": self.mean_mm, "sigma_mm": self.sigma_mm,
-                "rms_mm": self.rms_mm, "max_mm": self.max_mm, "min_mm": self.min_mm}
+        return {
+            "points_analyzed": self.points_analyzed,
+            "mean_mm": self.mean_mm,
+            "sigma_mm": self.sigma_mm,
+            "rms_mm": self.rms_mm,
+            "max_mm": self.max_mm,
+            "min_mm": self.min_mm,
+        }
 
 
 @dataclass
@@ -153,7 +170,7 @@ class InspectionResult:
     _radius: float = field(default=1.0, repr=False)
     coarse_iterations: int = 0
     #: The prepared reference's index the fit measured against (same sign convention).
-    reference_index: Optional[MeshIndex] = field(default=None, repr=False, compare=False)
+    reference_index: MeshIndex | None = field(default=None, repr=False, compare=False)
 
     @property
     def rotation_centre(self) -> np.ndarray:
@@ -173,8 +190,13 @@ class InspectionResult:
         """The dictionary written to ``inspection.json`` (keys of the paper's Tables 5/7 plus the
         iterations, convergence and transform)."""
         d = self.statistics.to_dict()
-        d.update({"iterations": int(self.iterations), "converged": bool(self.converged),
-                  "T_reference_cloud": self.T_reference_cloud.tolist()})
+        d.update(
+            {
+                "iterations": int(self.iterations),
+                "converged": bool(self.converged),
+                "T_reference_cloud": self.T_reference_cloud.tolist(),
+            }
+        )
         return d
 
 
@@ -192,10 +214,22 @@ COARSE_MIN_POINTS = 250_000
 COARSE_TOLERANCE_FACTOR = 100.0
 
 
-def inspect(cloud, reference_mesh, gate: float = INSPECTION_GATE_M, init=None, *,
-            max_iterations: int = BESTFIT_MAX_ITERATIONS, tolerance: float = 1e-6, exclude_boundary: bool = True,
-            parts="scanned", orient: str = "fix", positive: str = "focus", trim_sigma: float = 3.0,
-            min_eigenvalue_ratio: float = 1e-9, coarse_stride: Optional[int] = None) -> InspectionResult:
+def inspect(
+    cloud,
+    reference_mesh,
+    gate: float = INSPECTION_GATE_M,
+    init=None,
+    *,
+    max_iterations: int = BESTFIT_MAX_ITERATIONS,
+    tolerance: float = 1e-6,
+    exclude_boundary: bool = True,
+    parts="scanned",
+    orient: str = "fix",
+    positive: str = "focus",
+    trim_sigma: float = 3.0,
+    min_eigenvalue_ratio: float = 1e-9,
+    coarse_stride: int | None = None,
+) -> InspectionResult:
     """Best-fit ``cloud`` to ``reference_mesh`` and measure the signed deviation of every point.
 
     (Long because this docstring documents every option; the body is the paper's steps, each named.)
@@ -264,26 +298,52 @@ def inspect(cloud, reference_mesh, gate: float = INSPECTION_GATE_M, init=None, *
     cloud = points_array(cloud, "cloud")
     gate = positive_number(gate, "gate")
     tolerance = positive_number(tolerance, "tolerance")
-    trim_sigma, ratio, coarse_stride = _checked_options(cloud, max_iterations, trim_sigma, min_eigenvalue_ratio,
-                                                        coarse_stride)
+    trim_sigma, ratio, coarse_stride = _checked_options(
+        cloud, max_iterations, trim_sigma, min_eigenvalue_ratio, coarse_stride
+    )
     T0 = np.eye(4) if init is None else transform_matrix(init, "init")  # the manual pre-alignment
     _, index, report = prepare_reference(reference_mesh, parts=parts, orient=orient, positive=positive)
-    fit = partial(_best_fit, index, gate=gate, max_iterations=max_iterations, exclude_boundary=exclude_boundary,
-                  min_eigenvalue_ratio=ratio, trim_sigma=trim_sigma)
+    fit = partial(
+        _best_fit,
+        index,
+        gate=gate,
+        max_iterations=max_iterations,
+        exclude_boundary=exclude_boundary,
+        min_eigenvalue_ratio=ratio,
+        trim_sigma=trim_sigma,
+    )
     T0, coarse_iterations = _coarse_stage(fit, cloud, T0, coarse_stride, tolerance)
     out = fit(cloud, T0, tolerance)
     analyzed = out.inlier
     deviation = out.signed_distance
     stats = DeviationStatistics.of(deviation[analyzed])
     if not out.converged:
-        warnings.warn(RuntimeWarning(f"best-fit stopped after {out.iterations} iterations without "
-                                     f"converging (last step {out.history_step[-1]:.3g} m)"), stacklevel=2)
+        warnings.warn(
+            RuntimeWarning(
+                f"best-fit stopped after {out.iterations} iterations without "
+                f"converging (last step {out.history_step[-1]:.3g} m)"
+            ),
+            stacklevel=2,
+        )
     return InspectionResult(
-        T_reference_cloud=out.T_reference_cloud, iterations=int(out.iterations), converged=bool(out.converged),
-        deviation=deviation, analyzed=analyzed, feature=out.feature, boundary=out.boundary,
-        triangle=out.triangle, statistics=stats, rotation_center=out.centre,
-        fixed_directions=out.fixed_directions, history=_history(out), reference=report, gate=gate,
-        coarse_iterations=coarse_iterations, reference_index=index, **_precision(out, stats, ratio))
+        T_reference_cloud=out.T_reference_cloud,
+        iterations=int(out.iterations),
+        converged=bool(out.converged),
+        deviation=deviation,
+        analyzed=analyzed,
+        feature=out.feature,
+        boundary=out.boundary,
+        triangle=out.triangle,
+        statistics=stats,
+        rotation_center=out.centre,
+        fixed_directions=out.fixed_directions,
+        history=_history(out),
+        reference=report,
+        gate=gate,
+        coarse_iterations=coarse_iterations,
+        reference_index=index,
+        **_precision(out, stats, ratio),
+    )
 
 
 def _checked_options(cloud, max_iterations, trim_sigma, min_eigenvalue_ratio, coarse_stride):
@@ -304,12 +364,23 @@ def _checked_options(cloud, max_iterations, trim_sigma, min_eigenvalue_ratio, co
     return trim_sigma, ratio, coarse_stride
 
 
-def _best_fit(index: MeshIndex, points: np.ndarray, T_reference_cloud: np.ndarray, tolerance: float, *, gate: float,
-              max_iterations: int, exclude_boundary: bool, min_eigenvalue_ratio: float, trim_sigma: float) -> BestFit:
+def _best_fit(
+    index: MeshIndex,
+    points: np.ndarray,
+    T_reference_cloud: np.ndarray,
+    tolerance: float,
+    *,
+    gate: float,
+    max_iterations: int,
+    exclude_boundary: bool,
+    min_eigenvalue_ratio: float,
+    trim_sigma: float,
+) -> BestFit:
     """One run of the native best-fit from ``T_reference_cloud`` (the core raises :class:`InputError`
     for bad input and :class:`ConvergenceError` for a fit that lost every point)."""
-    return index.best_fit(points, T_reference_cloud, gate, max_iterations, tolerance, exclude_boundary,
-                          min_eigenvalue_ratio, trim_sigma)
+    return index.best_fit(
+        points, T_reference_cloud, gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma
+    )
 
 
 def _coarse_stage(fit, cloud: np.ndarray, T0: np.ndarray, stride: int, tolerance: float) -> tuple[np.ndarray, int]:
@@ -335,21 +406,32 @@ def _precision(out: BestFit, stats: DeviationStatistics, min_eigenvalue_ratio: f
     weakest = evecs[:, 0] * np.sign(evecs[np.argmax(np.abs(evecs[:, 0])), 0])
     # Covariance σ² H⁺ in the determined directions; a parameter touched by a fixed direction is NaN.
     keep = evals > min_eigenvalue_ratio * evals.max() if evals.max() > 0 else np.zeros(6, bool)
-    sigma2 = stats.rms_mm ** 2 * 1e-6
+    sigma2 = stats.rms_mm**2 * 1e-6
     cov_scaled = (evecs[:, keep] / evals[keep]) @ evecs[:, keep].T * sigma2
     psig = np.sqrt(np.diag(cov_scaled)) / S
     if (~keep).any():
         touched = np.any(np.abs(evecs[:, ~keep]) > 1e-3, axis=1)
         psig[touched] = np.nan
-    return {"information": info, "eigenvalues": evals, "weakest_direction": weakest, "parameter_sigma": psig,
-            "_radius": L}
+    return {
+        "information": info,
+        "eigenvalues": evals,
+        "weakest_direction": weakest,
+        "parameter_sigma": psig,
+        "_radius": L,
+    }
 
 
 def _history(out: BestFit) -> dict:
     """The per-iteration history of the native fit under :attr:`InspectionResult.history`'s names."""
-    return {"inliers": out.history_inliers.astype(np.int64), "in_gate": out.history_in_gate.astype(np.int64),
-            "threshold_m": out.history_threshold, "rms_m": out.history_rms,
-            "mean_m": out.history_mean, "step_m": out.history_step, "exact": out.history_exact > 0}
+    return {
+        "inliers": out.history_inliers.astype(np.int64),
+        "in_gate": out.history_in_gate.astype(np.int64),
+        "threshold_m": out.history_threshold,
+        "rms_m": out.history_rms,
+        "mean_m": out.history_mean,
+        "step_m": out.history_step,
+        "exact": out.history_exact > 0,
+    }
 
 
 #: Names that lived here before the stage's files and command line moved out; importable from here
@@ -367,6 +449,9 @@ def __getattr__(name):
     if name not in _MOVED:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     module, new = _MOVED[name]
-    warnings.warn(f"troughscan.inspection.bestfit.{name} moved to {module}.{new}; the old path goes in the next "
-                  "release", DeprecationWarning, stacklevel=2)
+    warnings.warn(
+        f"troughscan.inspection.bestfit.{name} moved to {module}.{new}; the old path goes in the next release",
+        DeprecationWarning,
+        stacklevel=2,
+    )
     return getattr(importlib.import_module(module), new)

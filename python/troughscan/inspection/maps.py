@@ -70,8 +70,16 @@ def _mark_ribs(ax, rib_z, extent):
             ax.axvline(z, color="black", lw=0.6, ls="--", alpha=0.6, label="rib" if k == 0 else None)
 
 
-def deviation_map(points_reference, deviation_m, analyzed=None, *, range_mm: float = 20.0, rib_z=None,
-                  pixel: float | None = None, title: str | None = None):
+def deviation_map(
+    points_reference,
+    deviation_m,
+    analyzed=None,
+    *,
+    range_mm: float = 20.0,
+    rib_z=None,
+    pixel: float | None = None,
+    title: str | None = None,
+):
     """False-colour map of the deviations on the (z, y) plane seen from behind.
 
     Parameters
@@ -106,15 +114,24 @@ def deviation_map(points_reference, deviation_m, analyzed=None, *, range_mm: flo
     fig = new_figure(min(16.0, 2.0 + 10.0 * w / max(w, h) * 1.2), 1.6 + 10.0 * h / max(w, h) * 1.2 * 0.9)
     ax = fig.add_subplot(1, 1, 1)
     ax.set_facecolor("0.15")
-    im = ax.imshow(img, origin="lower", extent=extent, cmap="turbo", vmin=-range_mm, vmax=range_mm,
-                   interpolation="nearest", aspect="equal")
+    im = ax.imshow(
+        img,
+        origin="lower",
+        extent=extent,
+        cmap="turbo",
+        vmin=-range_mm,
+        vmax=range_mm,
+        interpolation="nearest",
+        aspect="equal",
+    )
     _mark_ribs(ax, _default_rib_z() if rib_z is None else rib_z, extent)
     cb = fig.colorbar(im, ax=ax, extend="both", fraction=0.03, pad=0.02)
     cb.set_label("deviation (mm)")
     ax.set_xlabel("z (m) — seen from behind")
     ax.set_ylabel("y (m)")
-    ax.set_title(title or f"Deviation from the reference, ±{range_mm:g} mm ({P.shape[0]:,} points, "
-                 f"{pixel * 100:g} cm pixels)")
+    ax.set_title(
+        title or f"Deviation from the reference, ±{range_mm:g} mm ({P.shape[0]:,} points, {pixel * 100:g} cm pixels)"
+    )
     fig.tight_layout()
     return fig
 
@@ -153,8 +170,16 @@ def deviation_histogram(deviation_m, analyzed=None, *, range_mm: float = 20.0, b
     return fig
 
 
-def exceedance_map(points_reference, deviation_m, analyzed=None, *, uncertainty_mm: float = MEASUREMENT_SIGMA_MM,
-                   k: float = 3.0, rib_z=None, pixel: float | None = None):
+def exceedance_map(
+    points_reference,
+    deviation_m,
+    analyzed=None,
+    *,
+    uncertainty_mm: float = MEASUREMENT_SIGMA_MM,
+    k: float = 3.0,
+    rib_z=None,
+    pixel: float | None = None,
+):
     """Where |deviation| exceeds ``k`` σ of the measurement uncertainty (§3.2.1: beyond 3σ a deviation is
     a real deformation with 99.7 % confidence; the paper's σ ≈ 3.2 mm gives 9.6 mm).
 
@@ -190,9 +215,16 @@ def exceedance_map(points_reference, deviation_m, analyzed=None, *, uncertainty_
     return fig
 
 
-def save_deviation_maps(out_dir, points_reference, result, *, ranges_mm=PAPER_RANGES_MM,
-                        uncertainty_mm: float = MEASUREMENT_SIGMA_MM, rib_z=None,
-                        pixel: float | None = None) -> list[Path]:
+def save_deviation_maps(
+    out_dir,
+    points_reference,
+    result,
+    *,
+    ranges_mm=PAPER_RANGES_MM,
+    uncertainty_mm: float = MEASUREMENT_SIGMA_MM,
+    rib_z=None,
+    pixel: float | None = None,
+) -> list[Path]:
     """Write the inspection figures of ``result`` (an :class:`~troughscan.inspection.InspectionResult`)
     for the aligned points into ``out_dir``: ``deviation_map_{R}mm.png`` for each range,
     ``deviation_histogram.png`` and ``deviation_3sigma.png``. Returns the paths."""
@@ -204,7 +236,8 @@ def save_deviation_maps(out_dir, points_reference, result, *, ranges_mm=PAPER_RA
         paths.append(save_png(fig, out / f"deviation_map_{r:g}mm.png"))
     fig = deviation_histogram(result.deviation, result.analyzed, range_mm=max(ranges_mm))
     paths.append(save_png(fig, out / "deviation_histogram.png"))
-    fig = exceedance_map(points_reference, result.deviation, result.analyzed, uncertainty_mm=uncertainty_mm,
-                         rib_z=rib_z, pixel=pixel)
+    fig = exceedance_map(
+        points_reference, result.deviation, result.analyzed, uncertainty_mm=uncertainty_mm, rib_z=rib_z, pixel=pixel
+    )
     paths.append(save_png(fig, out / "deviation_3sigma.png"))
     return paths

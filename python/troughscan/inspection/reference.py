@@ -85,17 +85,22 @@ class ReferenceReport:
         if self.duplicate_triangles:
             out.append(f"removed {self.duplicate_triangles} duplicate triangles")
         if self.flipped_triangles:
-            out.append(f"{self.inconsistent_edges} edges had inconsistent orientation: flipped "
-                       f"{self.flipped_triangles} triangles so that every connected part keeps the "
-                       "normals of its larger area")
+            out.append(
+                f"{self.inconsistent_edges} edges had inconsistent orientation: flipped "
+                f"{self.flipped_triangles} triangles so that every connected part keeps the "
+                "normals of its larger area"
+            )
         if self.turned_to_focus:
-            out.append(f"reversed {self.turned_to_focus} triangles so that the normals face the focus "
-                       "side (+x): positive deviations lie toward the focus")
+            out.append(
+                f"reversed {self.turned_to_focus} triangles so that the normals face the focus "
+                "side (+x): positive deviations lie toward the focus"
+            )
         return out
 
 
-def prepare_reference(mesh: TriangleMesh, *, parts="scanned", orient: str = "fix", positive: str = "focus",
-                      warn: bool = True) -> tuple[TriangleMesh, MeshIndex, ReferenceReport]:
+def prepare_reference(
+    mesh: TriangleMesh, *, parts="scanned", orient: str = "fix", positive: str = "focus", warn: bool = True
+) -> tuple[TriangleMesh, MeshIndex, ReferenceReport]:
     """Make a reference mesh fit for signed closest-point queries.
 
     Steps, each reported in the returned :class:`ReferenceReport` (and as a
@@ -137,9 +142,12 @@ def prepare_reference(mesh: TriangleMesh, *, parts="scanned", orient: str = "fix
     flipped = 0
     if topo["inconsistent_edges"]:
         if orient == "raise":
-            raise MeshError("reference_mesh", f"{topo['inconsistent_edges']} edges are shared by two "
-                            "triangles with opposite normals (inconsistent orientation); pass "
-                            "orient='fix' to re-orient")
+            raise MeshError(
+                "reference_mesh",
+                f"{topo['inconsistent_edges']} edges are shared by two "
+                "triangles with opposite normals (inconsistent orientation); pass "
+                "orient='fix' to re-orient",
+            )
         flips = index.orientation_flips()
         flipped = int(flips.sum())
         clean = _reversed(clean, flips)
@@ -151,8 +159,18 @@ def prepare_reference(mesh: TriangleMesh, *, parts="scanned", orient: str = "fix
         if turned:
             clean = _reversed(clean, turn)
             index = clean.index()
-    report = ReferenceReport(kept, clean.num_triangles, welded, degenerate, duplicate, int(topo["inconsistent_edges"]),
-                             flipped, turned, int(topo["boundary_edges"]), int(topo["non_manifold_edges"]))
+    report = ReferenceReport(
+        kept,
+        clean.num_triangles,
+        welded,
+        degenerate,
+        duplicate,
+        int(topo["inconsistent_edges"]),
+        flipped,
+        turned,
+        int(topo["boundary_edges"]),
+        int(topo["non_manifold_edges"]),
+    )
     if warn:
         for msg in report.messages():
             warnings.warn(ReferenceWarning(f"reference mesh: {msg}"), stacklevel=3)

@@ -3,8 +3,9 @@
 Point clouds (:mod:`.scans`): :func:`read_scans` / :func:`write_scans` for E57, PLY, LAS/LAZ,
 XYZ/TXT/CSV/ASC and PTS, format from the extension; :func:`estimate_read_bytes` for the memory a
 read needs; :func:`concatenate_scans` joins scans into one world-frame cloud with every per-point
-property (a registered campaign's merged cloud is :func:`troughscan.registration.merge_scans`). Reference meshes (:mod:`.meshes`): :func:`read_mesh` for STL/OBJ/OFF/PLY, Abaqus
-``.inp`` and VTK/VTU (deformed by a nodal displacement field), :func:`write_mesh`.
+property (a registered campaign's merged cloud is :func:`troughscan.registration.merge_scans`).
+Reference meshes (:mod:`.meshes`): :func:`read_mesh` for STL/OBJ/OFF/PLY, Abaqus ``.inp`` and
+VTK/VTU (deformed by a nodal displacement field), :func:`write_mesh`.
 Units (:mod:`.units`): metres in files unless ``units=`` says otherwise.
 """
 
@@ -15,17 +16,54 @@ from .fe import FEModel, read_fe
 from .las import read_las, write_las
 from .meshes import fe_to_mesh, read_mesh, write_mesh
 from .ply import read_mesh_ply, read_points_ply, read_scan_ply, write_mesh_ply, write_points_ply, write_scan_ply
-from .scans import (CLOUD_FORMATS, cloud_format, concatenate_scans, estimate_read_bytes, read_cloud, read_points,
-                    read_scans, subsample, write_scans)
+from .scans import (
+    CLOUD_FORMATS,
+    cloud_format,
+    concatenate_scans,
+    estimate_read_bytes,
+    read_cloud,
+    read_points,
+    read_scans,
+    subsample,
+    write_scans,
+)
 from .units import UnitsError, UnitsWarning
 from .xyz import read_pts, read_xyz, write_pts, write_xyz
 
 __all__ = [
-    "CLOUD_FORMATS", "Displacement", "EmptyCloudWarning", "FEModel", "UnitsError", "UnitsWarning", "cloud_format",
-    "concatenate_scans", "estimate_read_bytes", "fe_to_mesh", "read_cloud", "read_displacement_csv", "read_e57", "read_fe",
-    "read_las", "read_mesh", "read_mesh_ply", "read_points", "read_points_ply", "read_pts", "read_scan_ply",
-    "read_scans", "read_xyz", "subsample", "write_e57", "write_las", "write_mesh", "write_mesh_ply", "write_points_ply",
-    "write_pts", "write_scan_ply", "write_scans", "write_xyz",
+    "CLOUD_FORMATS",
+    "Displacement",
+    "EmptyCloudWarning",
+    "FEModel",
+    "UnitsError",
+    "UnitsWarning",
+    "cloud_format",
+    "concatenate_scans",
+    "estimate_read_bytes",
+    "fe_to_mesh",
+    "read_cloud",
+    "read_displacement_csv",
+    "read_e57",
+    "read_fe",
+    "read_las",
+    "read_mesh",
+    "read_mesh_ply",
+    "read_points",
+    "read_points_ply",
+    "read_pts",
+    "read_scan_ply",
+    "read_scans",
+    "read_xyz",
+    "subsample",
+    "write_e57",
+    "write_las",
+    "write_mesh",
+    "write_mesh_ply",
+    "write_points_ply",
+    "write_pts",
+    "write_scan_ply",
+    "write_scans",
+    "write_xyz",
 ]
 
 
@@ -35,8 +73,12 @@ def __getattr__(name):
     if name == "merge_scans":
         import warnings
 
-        warnings.warn("troughscan.io.merge_scans is now troughscan.io.concatenate_scans (the merged cloud of a "
-                      "registered campaign is troughscan.registration.merge_scans); the old name goes in the next "
-                      "release", DeprecationWarning, stacklevel=2)
+        warnings.warn(
+            "troughscan.io.merge_scans is now troughscan.io.concatenate_scans (the merged cloud of a "
+            "registered campaign is troughscan.registration.merge_scans); the old name goes in the next "
+            "release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
         return concatenate_scans
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

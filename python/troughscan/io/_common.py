@@ -173,9 +173,11 @@ def check_memory(path, need: int, max_bytes) -> None:
     limit = default_max_bytes() if max_bytes is None else int(max_bytes)
     if need > limit:
         raise FileFormatError(
-            path, f"reading it needs about {format_bytes(need)} of memory, more than the limit "
+            path,
+            f"reading it needs about {format_bytes(need)} of memory, more than the limit "
             f"{format_bytes(limit)} (max_bytes); pass a larger max_bytes, or stride=k to keep every "
-            f"k-th point")
+            f"k-th point",
+        )
 
 
 def format_bytes(n: float) -> str:

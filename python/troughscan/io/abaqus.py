@@ -30,8 +30,12 @@ from ..geometry.transforms import rotation_about_axis
 
 #: (regex on the Abaqus element type, VTK/meshio cell type, nodes per element or None)
 _TYPES = [
-    (r"^C3D4", "tetra", 4), (r"^C3D10", "tetra10", 10), (r"^(C3D8|SC8)", "hexahedron", 8),
-    (r"^C3D20", "hexahedron20", 20), (r"^(C3D6|SC6)", "wedge", 6), (r"^C3D15", "wedge15", 15),
+    (r"^C3D4", "tetra", 4),
+    (r"^C3D10", "tetra10", 10),
+    (r"^(C3D8|SC8)", "hexahedron", 8),
+    (r"^C3D20", "hexahedron20", 20),
+    (r"^(C3D6|SC6)", "wedge", 6),
+    (r"^C3D15", "wedge15", 15),
     (r"^C3D5", "pyramid", 5),
     (r"^(STRI65|M3D6|CPS6|CPE6|CAX6|DS6|SFM3D6)", "triangle6", 6),
     (r"^(S3|STRI3|M3D3|R3D3|SFM3D3|CPS3|CPE3|CAX3|DS3)", "triangle", 3),
@@ -196,8 +200,12 @@ class _InpReader:
             if "INSTANCE" in params:  # assembly-level set of one instance's elements
                 inst = params["INSTANCE"]
                 target = self.inst_elsets.setdefault(name, set())
-                self.ctx = {"add": (lambda v, t=target, i=inst: t.add((i, v))), "generate": "GENERATE" in params,
-                            "sets": {}, "set": set()}
+                self.ctx = {
+                    "add": (lambda v, t=target, i=inst: t.add((i, v))),
+                    "generate": "GENERATE" in params,
+                    "sets": {},
+                    "set": set(),
+                }
             else:
                 target = cur.elsets.setdefault(name, set())
                 self.ctx = {"add": target.add, "generate": "GENERATE" in params, "sets": cur.elsets, "set": target}

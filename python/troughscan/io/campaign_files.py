@@ -39,7 +39,7 @@ def load_campaign(path: Path, units=None):
         raise FileFormatError(path, f"cannot read campaign JSON ({exc})") from None
     entries = doc.get("scans") if isinstance(doc, dict) else None
     if not isinstance(entries, list) or not entries:
-        raise FileFormatError(path, "expected {\"scans\": [{\"file\", \"T_world_scan_approx\"}, ...]}")
+        raise FileFormatError(path, 'expected {"scans": [{"file", "T_world_scan_approx"}, ...]}')
     scans, files, cache = [], [], {}
     for k, e in enumerate(entries):
         scan, file = _campaign_entry(path, k, e, cache, units)

@@ -18,12 +18,57 @@ from ..errors import FileFormatError, InputError
 from ._common import check_readable, is_number
 from .fe import FEModel
 
-_UX = {"ux", "u1", "u-u1", "u.u1", "u_u1", "uu1", "u:0", "u_0", "dx", "disp_x", "dispx", "displacement_x",
-       "displacementx", "displacement:0", "u_x"}
-_UY = {"uy", "u2", "u-u2", "u.u2", "u_u2", "uu2", "u:1", "u_1", "dy", "disp_y", "dispy", "displacement_y",
-       "displacementy", "displacement:1", "u_y"}
-_UZ = {"uz", "u3", "u-u3", "u.u3", "u_u3", "uu3", "u:2", "u_2", "dz", "disp_z", "dispz", "displacement_z",
-       "displacementz", "displacement:2", "u_z"}
+_UX = {
+    "ux",
+    "u1",
+    "u-u1",
+    "u.u1",
+    "u_u1",
+    "uu1",
+    "u:0",
+    "u_0",
+    "dx",
+    "disp_x",
+    "dispx",
+    "displacement_x",
+    "displacementx",
+    "displacement:0",
+    "u_x",
+}
+_UY = {
+    "uy",
+    "u2",
+    "u-u2",
+    "u.u2",
+    "u_u2",
+    "uu2",
+    "u:1",
+    "u_1",
+    "dy",
+    "disp_y",
+    "dispy",
+    "displacement_y",
+    "displacementy",
+    "displacement:1",
+    "u_y",
+}
+_UZ = {
+    "uz",
+    "u3",
+    "u-u3",
+    "u.u3",
+    "u_u3",
+    "uu3",
+    "u:2",
+    "u_2",
+    "dz",
+    "disp_z",
+    "dispz",
+    "displacement_z",
+    "displacementz",
+    "displacement:2",
+    "u_z",
+}
 _ID = re.compile(r"^(node(label|id|no|number|_?id|_?label)?|label|id|nid|node_id|point_?id)$")
 _SUMMARY = ("minimum", "maximum", "at", "total", "max", "min")
 
@@ -101,8 +146,11 @@ def read_displacement_csv(path) -> Displacement:
         except (ValueError, IndexError) as exc:
             raise FileFormatError(path, f"line {no}: malformed displacement row {s[:80]!r} ({exc})") from None
     if cols is None:
-        raise FileFormatError(path, "no displacement columns found: need a header naming node label and "
-                                    f"U1/U2/U3 (or ux/uy/uz), or numeric rows 'id ux uy uz' (header: {header})")
+        raise FileFormatError(
+            path,
+            "no displacement columns found: need a header naming node label and "
+            f"U1/U2/U3 (or ux/uy/uz), or numeric rows 'id ux uy uz' (header: {header})",
+        )
     if not rows:
         raise FileFormatError(path, "no displacement rows")
     arr = np.asarray(rows, dtype=np.float64)
@@ -154,28 +202,40 @@ def nodal_displacement(model: FEModel, displacement) -> np.ndarray:
         if displacement in model.point_data:
             U = np.asarray(model.point_data[displacement], dtype=np.float64)
             if U.ndim == 1 or U.shape[0] != model.nodes.shape[0] or U.shape[1] not in (2, 3):
-                raise FileFormatError(path, f"point-data field {displacement!r} has shape {U.shape}, "
-                                            f"expected ({model.nodes.shape[0]}, 3)")
+                raise FileFormatError(
+                    path, f"point-data field {displacement!r} has shape {U.shape}, expected ({model.nodes.shape[0]}, 3)"
+                )
             return nodal_displacement(model, U)
-        raise FileFormatError(path, f"displacement {displacement!r}: no such file, and no such point-data field "
-                                    f"(fields: {sorted(model.point_data) or 'none'})")
-    raise InputError("displacement", f"expected None, a field name, a file path or an (N, 3) array, "
-                                     f"got {type(displacement).__name__}")
+        raise FileFormatError(
+            path,
+            f"displacement {displacement!r}: no such file, and no such point-data field "
+            f"(fields: {sorted(model.point_data) or 'none'})",
+        )
+    raise InputError(
+        "displacement",
+        f"expected None, a field name, a file path or an (N, 3) array, got {type(displacement).__name__}",
+    )
 
 
 def _map_table(model: FEModel, table: Displacement, table_path) -> np.ndarray:
     n = model.nodes.shape[0]
     if model.node_ids is not None:
         if table.instance is not None and model.node_instance is not None:
-            keys = {(str(i).upper(), int(lab)): k for k, (i, lab) in
-                    enumerate(zip(model.node_instance.tolist(), model.node_ids.tolist(), strict=True))}
-            rows = [keys.get((str(i).upper(), int(lab)), -1)
-                    for i, lab in zip(table.instance.tolist(), table.node_ids.tolist(), strict=True)]
+            keys = {
+                (str(i).upper(), int(lab)): k
+                for k, (i, lab) in enumerate(zip(model.node_instance.tolist(), model.node_ids.tolist(), strict=True))
+            }
+            rows = [
+                keys.get((str(i).upper(), int(lab)), -1)
+                for i, lab in zip(table.instance.tolist(), table.node_ids.tolist(), strict=True)
+            ]
         else:
             labels = model.node_ids
             if np.unique(labels).size != labels.size:
-                raise FileFormatError(table_path, "node labels repeat across part instances; the table needs a "
-                                                  "'Part Instance Name' column")
+                raise FileFormatError(
+                    table_path,
+                    "node labels repeat across part instances; the table needs a 'Part Instance Name' column",
+                )
             lookup = {int(lab): k for k, lab in enumerate(labels.tolist())}
             rows = [lookup.get(int(lab), -1) for lab in table.node_ids.tolist()]
         index = np.asarray(rows, dtype=np.int64)
@@ -189,8 +249,10 @@ def _map_table(model: FEModel, table: Displacement, table_path) -> np.ndarray:
             index = np.full(ids.shape, -1)
     unknown = index < 0
     if unknown.any():
-        raise FileFormatError(table_path, f"{int(unknown.sum())} node labels are not in the mesh "
-                                          f"(first: {int(table.node_ids[unknown][0])})")
+        raise FileFormatError(
+            table_path,
+            f"{int(unknown.sum())} node labels are not in the mesh (first: {int(table.node_ids[unknown][0])})",
+        )
     U = np.zeros((n, 3))
     have = np.zeros(n, bool)
     U[index] = table.values

@@ -30,8 +30,23 @@ from ..geometry.parts import Part
 from ._common import check_readable
 
 #: Extensions read by meshio (besides .inp, read by troughscan.io.abaqus, and .ply, by plyfile).
-MESHIO_EXTENSIONS = (".vtu", ".vtk", ".stl", ".obj", ".off", ".msh", ".mesh", ".xdmf", ".med", ".bdf", ".nas",
-                     ".dat", ".f3grid", ".su2", ".ugrid")
+MESHIO_EXTENSIONS = (
+    ".vtu",
+    ".vtk",
+    ".stl",
+    ".obj",
+    ".off",
+    ".msh",
+    ".mesh",
+    ".xdmf",
+    ".med",
+    ".bdf",
+    ".nas",
+    ".dat",
+    ".f3grid",
+    ".su2",
+    ".ugrid",
+)
 SURFACE_CELLS = ("triangle", "triangle6", "quad", "quad8", "quad9", "polygon")
 SOLID_CELLS = ("tetra", "tetra10", "hexahedron", "hexahedron20", "wedge", "wedge15", "pyramid")
 
@@ -51,8 +66,10 @@ _SOLID_FACES = {
 }
 _QUADRATIC = {
     "tetra10": ("tetra", [(0, 1), (1, 2), (2, 0), (0, 3), (1, 3), (2, 3)]),
-    "hexahedron20": ("hexahedron", [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5),
-                                    (2, 6), (3, 7)]),
+    "hexahedron20": (
+        "hexahedron",
+        [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)],
+    ),
     "wedge15": ("wedge", [(0, 1), (1, 2), (2, 0), (3, 4), (4, 5), (5, 3), (0, 3), (1, 4), (2, 5)]),
 }
 _NODE_ID_FIELDS = ("node_id", "nodeid", "node_ids", "globalnodeid", "global_node_id", "node_label", "nodelabel")
@@ -104,8 +121,9 @@ def mesh_format(path) -> str:
         return "ply"
     if ext in MESHIO_EXTENSIONS:
         return "meshio"
-    raise FileFormatError(path, f"unknown mesh extension {ext or '(none)'!r}; known: .inp .ply "
-                                f"{' '.join(MESHIO_EXTENSIONS)}")
+    raise FileFormatError(
+        path, f"unknown mesh extension {ext or '(none)'!r}; known: .inp .ply {' '.join(MESHIO_EXTENSIONS)}"
+    )
 
 
 def read_fe(path, *, part=Part.REFLECTIVE, solids: str = "skin") -> FEModel:
@@ -141,9 +159,16 @@ def read_fe(path, *, part=Part.REFLECTIVE, solids: str = "skin") -> FEModel:
         inp = read_inp(path)
         blocks = [(cell, conn) for _, cell, conn, _, _ in inp.blocks]
         ribs = _rib_members(inp.elsets)
-        rib = np.concatenate([
-            np.fromiter(((inst, int(lab)) in ribs for lab in labels), bool, count=len(labels))
-            for _, _, _, labels, inst in inp.blocks]) if inp.blocks else np.zeros(0, bool)
+        rib = (
+            np.concatenate(
+                [
+                    np.fromiter(((inst, int(lab)) in ribs for lab in labels), bool, count=len(labels))
+                    for _, _, _, labels, inst in inp.blocks
+                ]
+            )
+            if inp.blocks
+            else np.zeros(0, bool)
+        )
         elem_part = np.where(rib, int(Part.RIB), part).astype(np.uint8)
         model = _surface(path, inp.nodes, blocks, elem_part, solids)
         model.node_ids = inp.node_labels
@@ -193,7 +218,7 @@ def _read_meshio(path, part: int, solids: str) -> FEModel:
                     elem_part[starts[b] + np.asarray(idx, dtype=np.int64)] = int(Part.RIB)
     if "part" in (m.cell_data or {}):
         for b, arr in enumerate(m.cell_data["part"]):
-            elem_part[starts[b]:starts[b] + sizes[b]] = np.asarray(arr).astype(np.uint8).ravel()
+            elem_part[starts[b] : starts[b] + sizes[b]] = np.asarray(arr).astype(np.uint8).ravel()
     model = _surface(path, pts, blocks, elem_part, solids)
     model.point_data = {k: np.asarray(v) for k, v in (m.point_data or {}).items()}
     for k, v in model.point_data.items():
@@ -231,8 +256,9 @@ def _surface(path, nodes, blocks, elem_part, solids) -> FEModel:
         raise FileFormatError(path, f"no surface elements to make a mesh of (ignored: {ignored or 'nothing'})")
     tri = np.concatenate(tris).astype(np.int64)
     own = np.concatenate(owners)
-    return FEModel(np.asarray(nodes, dtype=np.float64), tri, elem_part[own], ignored=ignored, skinned=skinned,
-                   path=str(path))
+    return FEModel(
+        np.asarray(nodes, dtype=np.float64), tri, elem_part[own], ignored=ignored, skinned=skinned, path=str(path)
+    )
 
 
 def triangulate_cells(nodes: np.ndarray, cell: str, conn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -266,7 +292,7 @@ def triangulate_cells(nodes: np.ndarray, cell: str, conn: np.ndarray) -> tuple[n
 def _solid_faces(nodes, cell, conn, owner):
     base, edges = _QUADRATIC.get(cell, (cell, None))
     mid = {tuple(sorted(e)): i + len(_corner_count(base)) for i, e in enumerate(edges)} if edges else None
-    centroid = nodes[conn[:, :len(_corner_count(base))]].mean(axis=1)
+    centroid = nodes[conn[:, : len(_corner_count(base))]].mean(axis=1)
     out = []
     for face in _SOLID_FACES[base]:
         corners = conn[:, list(face)]

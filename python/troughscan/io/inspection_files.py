@@ -24,14 +24,14 @@ if TYPE_CHECKING:
 __all__ = ["read_reference_mesh", "read_transform_json", "write_inspection_json"]
 
 
-def read_reference_mesh(path, displacement=None, scale: float = 1.0, units=None) -> "TriangleMesh":
+def read_reference_mesh(path, displacement=None, scale: float = 1.0, units=None) -> TriangleMesh:
     """Read a reference mesh with :func:`troughscan.io.read_mesh`: PLY (keeps ``part`` labels),
     STL, OBJ, OFF, Abaqus ``.inp``, VTK/VTU, optionally deformed by a nodal displacement field
     (``X + scale·U``). Errors name the file."""
     return read_mesh(path, displacement=displacement, scale=scale, units=units)
 
 
-def write_inspection_json(path, result: "InspectionResult") -> Path:
+def write_inspection_json(path, result: InspectionResult) -> Path:
     """Write :meth:`InspectionResult.summary` as JSON, atomically."""
     path = Path(path)
     write_text_atomic(path, json.dumps(result.summary(), indent=1) + "\n")

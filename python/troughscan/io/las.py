@@ -26,8 +26,7 @@ import numpy as np
 
 from ..errors import FileFormatError, InputError
 from ._atomic import atomic_path
-from ._common import (check_readable, check_stride, frame_points, make_scan, normalise_color, point_properties,
-                      safe_name)
+from ._common import check_readable, check_stride, frame_points, make_scan, normalise_color, point_properties, safe_name
 
 #: Default coordinate resolution written to LAS (m).
 DEFAULT_SCALE_M = 1e-5
@@ -35,8 +34,16 @@ DEFAULT_SCALE_M = 1e-5
 _VLR_USER = "troughscan"
 _VLR_POSE, _VLR_NAME, _VLR_GRID = 1, 2, 3
 _INT32_MAX = 2**31 - 1
-_STANDARD_EXTRA = ("classification", "gps_time", "user_data", "point_source_id", "return_number",
-                   "number_of_returns", "scan_angle", "scan_angle_rank")
+_STANDARD_EXTRA = (
+    "classification",
+    "gps_time",
+    "user_data",
+    "point_source_id",
+    "return_number",
+    "number_of_returns",
+    "scan_angle",
+    "scan_angle_rank",
+)
 
 
 def _laspy():
@@ -112,18 +119,32 @@ def read_las(path, *, stride: int = 1, chunk: int = 1 << 21):
 
     points = cat("xyz", (3,)).reshape(-1, 3)
     T, name, grid_shape = _troughscan_vlrs(vlrs, Path(path).stem)
-    source = {"path": str(path), "format": "laz" if compressed else "las",
-              "version": str(h.version), "point_format": int(h.point_format.id),
-              "scale": np.asarray(h.scales, dtype=np.float64).copy(),
-              "offset": np.asarray(h.offsets, dtype=np.float64).copy()}
+    source = {
+        "path": str(path),
+        "format": "laz" if compressed else "las",
+        "version": str(h.version),
+        "point_format": int(h.point_format.id),
+        "scale": np.asarray(h.scales, dtype=np.float64).copy(),
+        "offset": np.asarray(h.offsets, dtype=np.float64).copy(),
+    }
     if stride > 1:
         source["stride"] = stride
     inten = cat("intensity")
     intensity = (inten.astype(np.float64) / 65535.0).astype(np.float32) if inten.size or n == 0 else None
     color = normalise_color(cat("rgb", (3,)).astype(np.uint16)) if has_rgb else None
     row, col, extra = _grid_and_extra(cat, extra_dims, keep_std, source)
-    return make_scan(path, points, T_world_scan=T, row=row, col=col, intensity=intensity, color=color, name=name,
-                     grid_shape=grid_shape, extra=extra)
+    return make_scan(
+        path,
+        points,
+        T_world_scan=T,
+        row=row,
+        col=col,
+        intensity=intensity,
+        color=color,
+        name=name,
+        grid_shape=grid_shape,
+        extra=extra,
+    )
 
 
 def _stream_points(path, reader, n: int, has_rgb: bool, other_dims: list, stride: int, chunk: int) -> dict:
@@ -210,8 +231,10 @@ def choose_quantisation(points: np.ndarray, scale=None) -> tuple[np.ndarray, np.
         if np.all((hi - offset) / s < _INT32_MAX - 1):
             break
         if scale is not None:
-            raise InputError("scale", f"{s} m is too fine for a cloud spanning {float((hi - lo).max()):.6g} m "
-                                      "in LAS's 32-bit integers")
+            raise InputError(
+                "scale",
+                f"{s} m is too fine for a cloud spanning {float((hi - lo).max()):.6g} m in LAS's 32-bit integers",
+            )
         s *= 10.0
     return np.full(3, s), offset
 

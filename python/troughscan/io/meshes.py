@@ -24,8 +24,7 @@ from .units import resolve_mesh_units
 MESH_WRITE_FORMATS = {".ply": "ply", ".stl": "stl", ".obj": "obj", ".vtu": "vtu", ".vtk": "vtk", ".off": "off"}
 
 
-def read_mesh(path, displacement=None, scale: float = 1.0, units=None, *, part=Part.REFLECTIVE,
-              solids: str = "skin"):
+def read_mesh(path, displacement=None, scale: float = 1.0, units=None, *, part=Part.REFLECTIVE, solids: str = "skin"):
     """Read a reference mesh, optionally deformed by a nodal displacement field.
 
     Parameters
@@ -81,8 +80,9 @@ def write_mesh(path, mesh, *, inputs=()) -> None:
     """
     ext = Path(path).suffix.lower()
     if ext not in MESH_WRITE_FORMATS:
-        raise FileFormatError(path, f"unknown mesh extension {ext or '(none)'!r}; writable: "
-                                    f"{' '.join(sorted(MESH_WRITE_FORMATS))}")
+        raise FileFormatError(
+            path, f"unknown mesh extension {ext or '(none)'!r}; writable: {' '.join(sorted(MESH_WRITE_FORMATS))}"
+        )
     if ext == ".ply":
         from .ply import write_mesh_ply
 

@@ -18,8 +18,18 @@ from plyfile import PlyData, PlyElement
 
 from ..errors import FileFormatError, InputError
 from ._atomic import atomic_path
-from ._common import (check_readable, frame_points, make_scan, normalise_color, normalise_intensity, point_properties,
-                      pose_from_text, pose_to_text, safe_name, standard_columns)
+from ._common import (
+    check_readable,
+    frame_points,
+    make_scan,
+    normalise_color,
+    normalise_intensity,
+    point_properties,
+    pose_from_text,
+    pose_to_text,
+    safe_name,
+    standard_columns,
+)
 
 _COMMENT = "troughscan"
 _INTENSITY_NAMES = ("intensity", "scalar_intensity", "scalar_intensities", "reflectance")
@@ -28,8 +38,9 @@ _ROW_NAMES = ("row", "row_index", "rowindex")
 _COL_NAMES = ("col", "column", "col_index", "column_index", "columnindex")
 
 
-def write_points_ply(path, points: np.ndarray, properties: dict | None = None, *, binary: bool = True,
-                     comments=(), inputs=()) -> None:
+def write_points_ply(
+    path, points: np.ndarray, properties: dict | None = None, *, binary: bool = True, comments=(), inputs=()
+) -> None:
     """Write ``(N, 3)`` float64 points and per-point properties (name → (N,) array) atomically.
 
     Parameters
@@ -107,8 +118,10 @@ def ply_read_bytes(path) -> int:
     total = 0
     for el in ply.elements:
         # list properties (mesh faces) are counted as 3 indices plus their count
-        rec = sum(np.dtype(p.val_dtype).itemsize * (3 if hasattr(p, "len_dtype") else 1) + 8 * hasattr(p, "len_dtype")
-                  for p in el.properties)
+        rec = sum(
+            np.dtype(p.val_dtype).itemsize * (3 if hasattr(p, "len_dtype") else 1) + 8 * hasattr(p, "len_dtype")
+            for p in el.properties
+        )
         total += el.count * rec
         if el.name == "vertex":
             total += el.count * 24 * 2
@@ -158,9 +171,12 @@ def read_scan_ply(path):
                     grid_shape = (r, c)
                 except ValueError:
                     raise FileFormatError(path, f"bad grid_shape comment {parts[2]!r}") from None
-    source = {"path": str(path), "format": "ply", "encoding": ply.text and "ascii" or
-              ("binary_big_endian" if ply.byte_order == ">" else "binary_little_endian"),
-              "coordinate_dtype": str(ply["vertex"].data.dtype["x"])}
+    source = {
+        "path": str(path),
+        "format": "ply",
+        "encoding": ply.text and "ascii" or ("binary_big_endian" if ply.byte_order == ">" else "binary_little_endian"),
+        "coordinate_dtype": str(ply["vertex"].data.dtype["x"]),
+    }
 
     intensity = None
     for key in _INTENSITY_NAMES:
@@ -184,8 +200,18 @@ def read_scan_ply(path):
         col = props.pop(ck).astype(np.int32)
     extra = {"source": source}
     extra.update(props)
-    return make_scan(path, pts, T_world_scan=T, row=row, col=col, intensity=intensity, color=color, name=name,
-                grid_shape=grid_shape, extra=extra)
+    return make_scan(
+        path,
+        pts,
+        T_world_scan=T,
+        row=row,
+        col=col,
+        intensity=intensity,
+        color=color,
+        name=name,
+        grid_shape=grid_shape,
+        extra=extra,
+    )
 
 
 def write_mesh_ply(path, mesh, *, inputs=()) -> None:

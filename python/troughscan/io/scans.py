@@ -35,20 +35,39 @@ from ..scanner.scan import Scan
 from ._common import check_memory, check_readable, check_stride, point_properties, warn_empty
 from .units import check_cloud_units, scale_scans
 
-__all__ = ["CLOUD_FORMATS", "cloud_format", "concatenate_scans", "estimate_read_bytes", "read_cloud", "read_points",
-           "read_scans", "subsample", "write_scans"]
+__all__ = [
+    "CLOUD_FORMATS",
+    "cloud_format",
+    "concatenate_scans",
+    "estimate_read_bytes",
+    "read_cloud",
+    "read_points",
+    "read_scans",
+    "subsample",
+    "write_scans",
+]
 
 #: Extension → format name of every point-cloud format :func:`read_scans` knows.
-CLOUD_FORMATS = {".e57": "e57", ".ply": "ply", ".las": "las", ".laz": "las", ".xyz": "xyz", ".txt": "xyz",
-                 ".csv": "xyz", ".asc": "xyz", ".pts": "pts"}
+CLOUD_FORMATS = {
+    ".e57": "e57",
+    ".ply": "ply",
+    ".las": "las",
+    ".laz": "las",
+    ".xyz": "xyz",
+    ".txt": "xyz",
+    ".csv": "xyz",
+    ".asc": "xyz",
+    ".pts": "pts",
+}
 
 
 def cloud_format(path) -> str:
     """Format name for ``path`` from its extension, or :class:`FileFormatError` if unknown."""
     ext = Path(path).suffix.lower()
     if ext not in CLOUD_FORMATS:
-        raise FileFormatError(path, f"unknown point-cloud extension {ext or '(none)'!r}; "
-                                    f"known: {' '.join(sorted(CLOUD_FORMATS))}")
+        raise FileFormatError(
+            path, f"unknown point-cloud extension {ext or '(none)'!r}; known: {' '.join(sorted(CLOUD_FORMATS))}"
+        )
     return CLOUD_FORMATS[ext]
 
 
@@ -170,11 +189,17 @@ def subsample(scan: Scan, stride: int) -> Scan:
     sl = slice(None, None, check_stride(stride))
     n = len(scan)
     extra = {k: (v[sl] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v) for k, v in scan.extra.items()}
-    return Scan(points=scan.points[sl], T_world_scan=scan.T_world_scan,
-                row=None if scan.row is None else scan.row[sl], col=None if scan.col is None else scan.col[sl],
-                intensity=None if scan.intensity is None else scan.intensity[sl],
-                color=None if scan.color is None else scan.color[sl], name=scan.name, grid_shape=scan.grid_shape,
-                extra=extra)
+    return Scan(
+        points=scan.points[sl],
+        T_world_scan=scan.T_world_scan,
+        row=None if scan.row is None else scan.row[sl],
+        col=None if scan.col is None else scan.col[sl],
+        intensity=None if scan.intensity is None else scan.intensity[sl],
+        color=None if scan.color is None else scan.color[sl],
+        name=scan.name,
+        grid_shape=scan.grid_shape,
+        extra=extra,
+    )
 
 
 def concatenate_scans(scans, name: str = "merged") -> Scan:
@@ -199,9 +224,15 @@ def concatenate_scans(scans, name: str = "merged") -> Scan:
     extra = {k: np.concatenate([p[k] for p in props]) for k in sorted(shared)}
     extra["scan_index"] = np.concatenate([np.full(len(s), i, idx_dtype) for i, s in enumerate(scans)])
     extra["scan_names"] = [s.name for s in scans]
-    return Scan(points=np.concatenate([s.points_world() for s in scans]) if scans else np.zeros((0, 3)),
-                row=common(lambda s: s.row), col=common(lambda s: s.col),
-                intensity=common(lambda s: s.intensity), color=common(lambda s: s.color), name=name, extra=extra)
+    return Scan(
+        points=np.concatenate([s.points_world() for s in scans]) if scans else np.zeros((0, 3)),
+        row=common(lambda s: s.row),
+        col=common(lambda s: s.col),
+        intensity=common(lambda s: s.intensity),
+        color=common(lambda s: s.color),
+        name=name,
+        extra=extra,
+    )
 
 
 def write_scans(path, scans, *, frame=None, binary: bool = True, las_scale=None, inputs=()) -> None:
@@ -251,8 +282,11 @@ def write_scans(path, scans, *, frame=None, binary: bool = True, las_scale=None,
         return
     if len(scans) > 1:
         if frame == "scan":
-            raise InputError("frame", f"{fmt.upper()} holds one cloud: several scans are written merged in "
-                                      "the world frame (frame='world'); use E57 to keep each scan and pose")
+            raise InputError(
+                "frame",
+                f"{fmt.upper()} holds one cloud: several scans are written merged in "
+                "the world frame (frame='world'); use E57 to keep each scan and pose",
+            )
         scan, frame = concatenate_scans(scans), "scan"
     else:
         scan, frame = scans[0], frame or "scan"
@@ -267,10 +301,17 @@ def write_scans(path, scans, *, frame=None, binary: bool = True, las_scale=None,
     else:
         from .xyz import write_xyz
 
-        write_xyz(path, scan, frame=frame, delimiter="," if Path(path).suffix.lower() == ".csv" else " ",
-                  inputs=inputs)
+        write_xyz(path, scan, frame=frame, delimiter="," if Path(path).suffix.lower() == ".csv" else " ", inputs=inputs)
 
 
 def _to_world(scan: Scan) -> Scan:
-    return Scan(points=scan.points_world(), row=scan.row, col=scan.col, intensity=scan.intensity, color=scan.color,
-                name=scan.name, grid_shape=scan.grid_shape, extra=dict(scan.extra))
+    return Scan(
+        points=scan.points_world(),
+        row=scan.row,
+        col=scan.col,
+        intensity=scan.intensity,
+        color=scan.color,
+        name=scan.name,
+        grid_shape=scan.grid_shape,
+        extra=dict(scan.extra),
+    )

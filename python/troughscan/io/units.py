@@ -84,9 +84,11 @@ def check_cloud_units(path, point_sets, units) -> float:
     extent = max((robust_extent(p) for p in point_sets), default=0.0)
     if extent > CLOUD_MM_EXTENT_M:
         raise UnitsError(
-            path, f"the cloud spans {extent:.6g} units, which looks like millimetres, not metres "
+            path,
+            f"the cloud spans {extent:.6g} units, which looks like millimetres, not metres "
             f"(a terrestrial scan in metres spans < {CLOUD_MM_EXTENT_M:g} m); pass units='mm' "
-            f"(CLI: --units mm) to convert, or units='m' if it really is in metres")
+            f"(CLI: --units mm) to convert, or units='m' if it really is in metres",
+        )
     return 1.0
 
 
@@ -101,7 +103,9 @@ def resolve_mesh_units(path, vertices: np.ndarray, units) -> float:
         warnings.warn(
             f"{path}: the mesh spans {extent:.6g} units, which looks like millimetres; converting "
             f"to metres (pass units='m' to keep it as it is, or units='mm' to silence this)",
-            UnitsWarning, stacklevel=3)
+            UnitsWarning,
+            stacklevel=3,
+        )
         return UNIT_TO_M["mm"]
     return 1.0
 

@@ -21,14 +21,38 @@ import numpy as np
 
 from ..errors import FileFormatError
 from ._atomic import atomic_path
-from ._common import (check_readable, frame_points, is_number, make_scan, normalise_color, normalise_intensity,
-                      point_properties, pose_from_text, pose_to_text, safe_name, standard_columns)
+from ._common import (
+    check_readable,
+    frame_points,
+    is_number,
+    make_scan,
+    normalise_color,
+    normalise_intensity,
+    point_properties,
+    pose_from_text,
+    pose_to_text,
+    safe_name,
+    standard_columns,
+)
 
 _ALIASES = {
-    "x": "x", "y": "y", "z": "z", "//x": "x",
-    "intensity": "intensity", "i": "intensity", "scalar_intensity": "intensity", "reflectance": "intensity",
-    "r": "red", "red": "red", "g": "green", "green": "green", "b": "blue", "blue": "blue",
-    "row": "row", "col": "col", "column": "col",
+    "x": "x",
+    "y": "y",
+    "z": "z",
+    "//x": "x",
+    "intensity": "intensity",
+    "i": "intensity",
+    "scalar_intensity": "intensity",
+    "reflectance": "intensity",
+    "r": "red",
+    "red": "red",
+    "g": "green",
+    "green": "green",
+    "b": "blue",
+    "blue": "blue",
+    "row": "row",
+    "col": "col",
+    "column": "col",
 }
 
 
@@ -74,7 +98,7 @@ def _read_header(path):
     header_lines = 0
     first_data = None
     try:
-        with open(path, "r", encoding="utf-8", errors="strict") as f:
+        with open(path, encoding="utf-8", errors="strict") as f:
             for line in f:
                 s = line.strip()
                 if not s:
@@ -109,8 +133,7 @@ def _load_table(path, names, header_lines: int, first_data) -> np.ndarray:
     if first_data is None:
         return np.zeros((0, len(names) if names else 3))
     try:
-        return np.loadtxt(path, dtype=np.float64, delimiter=delim, comments=("#", "//"), skiprows=header_lines,
-                          ndmin=2)
+        return np.loadtxt(path, dtype=np.float64, delimiter=delim, comments=("#", "//"), skiprows=header_lines, ndmin=2)
     except ValueError as exc:
         raise FileFormatError(path, f"malformed text cloud: {exc}") from None
 
@@ -118,8 +141,12 @@ def _load_table(path, names, header_lines: int, first_data) -> np.ndarray:
 def _column_names(path, names, ncol: int) -> list:
     """The column names: the header's, or the usual layouts by column count (x y z [intensity] [r g b])."""
     if names is None:
-        names = {3: ["x", "y", "z"], 4: ["x", "y", "z", "intensity"], 6: ["x", "y", "z", "red", "green", "blue"],
-                 7: ["x", "y", "z", "intensity", "red", "green", "blue"]}.get(ncol)
+        names = {
+            3: ["x", "y", "z"],
+            4: ["x", "y", "z", "intensity"],
+            6: ["x", "y", "z", "red", "green", "blue"],
+            7: ["x", "y", "z", "intensity", "red", "green", "blue"],
+        }.get(ncol)
         if names is None:
             names = ["x", "y", "z", "intensity"] + [f"col{k}" for k in range(4, ncol)] if ncol > 4 else None
         if names is None:
@@ -173,8 +200,18 @@ def _scan_from_table(path, data: np.ndarray, names: list, meta: dict):
             grid_shape = (r, c)
         except ValueError:
             raise FileFormatError(path, f"bad grid_shape header {meta['grid_shape']!r}") from None
-    return make_scan(path, pts, T_world_scan=T, row=row, col=col, intensity=intensity, color=color,
-                name=meta.get("name", Path(path).stem), grid_shape=grid_shape, extra=extra)
+    return make_scan(
+        path,
+        pts,
+        T_world_scan=T,
+        row=row,
+        col=col,
+        intensity=intensity,
+        color=color,
+        name=meta.get("name", Path(path).stem),
+        grid_shape=grid_shape,
+        extra=extra,
+    )
 
 
 def _fmt_column(arr: np.ndarray) -> list[str]:
@@ -195,9 +232,11 @@ def write_xyz(path, scan, *, frame: str = "scan", delimiter: str = " ", inputs=(
         key = safe_name(name)
         if key not in cols and _ALIASES.get(key.lower(), key) not in cols:
             cols[key] = arr
-    header = ["# troughscan point cloud: coordinates in metres",
-              f"# name: {scan.name}",
-              f"# T_world_scan: {pose_to_text(T)}"]
+    header = [
+        "# troughscan point cloud: coordinates in metres",
+        f"# name: {scan.name}",
+        f"# T_world_scan: {pose_to_text(T)}",
+    ]
     if scan.grid_shape is not None:
         header.append(f"# grid_shape: {int(scan.grid_shape[0])} {int(scan.grid_shape[1])}")
     header.append("# dtypes: " + " ".join(f"{k}={np.asarray(v).dtype}" for k, v in cols.items()))
@@ -237,7 +276,7 @@ def read_pts(path):
         if len(toks) != 1 or not toks[0].isdigit():
             raise FileFormatError(path, f"line {i + 1}: expected the point count of a PTS block, got {s[:80]!r}")
         count = int(toks[0])
-        body = lines[i + 1:i + 1 + count]
+        body = lines[i + 1 : i + 1 + count]
         if len(body) < count:
             raise FileFormatError(path, f"block {block} announces {count} points but the file ends after {len(body)}")
         try:
@@ -251,10 +290,17 @@ def read_pts(path):
         if ncol in (4, 7):
             intensity = ((np.clip(data[:, 3], -2048, 2047) + 2048.0) / 4095.0).astype(np.float32)
         if ncol in (6, 7):
-            color = normalise_color(data[:, ncol - 3:].astype(np.int64))
-        scans.append(make_scan(path, np.ascontiguousarray(data[:, :3]), intensity=intensity, color=color,
-                          name=f"{path.stem}_{block}",
-                          extra={"source": {"path": str(path), "format": "pts", "block": block}}))
+            color = normalise_color(data[:, ncol - 3 :].astype(np.int64))
+        scans.append(
+            make_scan(
+                path,
+                np.ascontiguousarray(data[:, :3]),
+                intensity=intensity,
+                color=color,
+                name=f"{path.stem}_{block}",
+                extra={"source": {"path": str(path), "format": "pts", "block": block}},
+            )
+        )
         i += 1 + count
         block += 1
     if not scans:
@@ -273,8 +319,9 @@ def write_pts(path, scans, *, inputs=()) -> None:
             cols = [_fmt_column(pts[:, k]) for k in range(3)]
             has_rgb = scan.color is not None
             if scan.intensity is not None or has_rgb:
-                inten = (np.asarray(scan.intensity, dtype=np.float64) if scan.intensity is not None
-                         else np.ones(len(scan)))
+                inten = (
+                    np.asarray(scan.intensity, dtype=np.float64) if scan.intensity is not None else np.ones(len(scan))
+                )
                 cols.append([str(v) for v in np.rint(np.clip(inten, 0, 1) * 4095.0 - 2048.0).astype(np.int64).tolist()])
             if has_rgb:
                 c = np.asarray(scan.color, dtype=np.uint8)

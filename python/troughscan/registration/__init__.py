@@ -14,7 +14,17 @@ from .register import SCHEMES, Registration, register_scans
 from .residuals import RESIDUAL_GATE, ScanResiduals
 
 __all__ = [
-    "DegenerateGeometryWarning", "IcpResult", "IcpTarget", "RESIDUAL_GATE", "Registration", "SCHEMES",
-    "ScanResiduals", "align_point_pairs", "collector_region", "merge_scans", "plot_residual_histograms",
-    "register_scans", "write_registration_json",
+    "DegenerateGeometryWarning",
+    "IcpResult",
+    "IcpTarget",
+    "RESIDUAL_GATE",
+    "Registration",
+    "SCHEMES",
+    "ScanResiduals",
+    "align_point_pairs",
+    "collector_region",
+    "merge_scans",
+    "plot_residual_histograms",
+    "register_scans",
+    "write_registration_json",
 ]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+
 import numpy as np
 
 from ..io.figures import new_figure, save_png
@@ -29,10 +30,16 @@ def plot_residual_histograms(reg, path, names: Sequence[str] | None = None) -> N
             counts, _ = np.histogram(r.residuals_mm, bins=edges, density=True)
             ax.stairs(counts, edges, fill=True, color="tab:blue", alpha=0.7)
             x = np.linspace(edges[0], edges[-1], 400)
-            ax.plot(x, np.exp(-0.5 * ((x - r.mean_mm) / r.sigma_mm) ** 2) / (r.sigma_mm * math.sqrt(2 * math.pi)),
-                    color="tab:red", lw=1)
-            ax.set_title(f"{label}{' (ref)' if k == reg.reference else ''}: μ={r.mean_mm:+.3f}, σ={r.sigma_mm:.2f} mm",
-                         fontsize=8)
+            ax.plot(
+                x,
+                np.exp(-0.5 * ((x - r.mean_mm) / r.sigma_mm) ** 2) / (r.sigma_mm * math.sqrt(2 * math.pi)),
+                color="tab:red",
+                lw=1,
+            )
+            ax.set_title(
+                f"{label}{' (ref)' if k == reg.reference else ''}: μ={r.mean_mm:+.3f}, σ={r.sigma_mm:.2f} mm",
+                fontsize=8,
+            )
         else:
             ax.set_title(f"{label}: no overlap", fontsize=8)
         ax.set_xlabel("residual (mm)", fontsize=7)

@@ -109,8 +109,20 @@ class IcpTarget:
         Non-finite rows of the ``points`` given.
     """
 
-    def __init__(self, points, normals=None, offsets=None, *, viewpoint=None, normal_neighbours: int = 16,
-                 row=None, col=None, grid_shape=None, wrap: bool | None = None, window: int = 1):
+    def __init__(
+        self,
+        points,
+        normals=None,
+        offsets=None,
+        *,
+        viewpoint=None,
+        normal_neighbours: int = 16,
+        row=None,
+        col=None,
+        grid_shape=None,
+        wrap: bool | None = None,
+        window: int = 1,
+    ):
         pts = points_array(points, "target", finite=False)
         keep = finite_rows(pts)
         self.num_dropped = int(keep.size - np.count_nonzero(keep))
@@ -128,8 +140,9 @@ class IcpTarget:
         else:
             normals = points_array(normals, "target_normals", finite=False)
             if normals.shape[0] != pts.shape[0]:
-                raise InputError("target_normals",
-                                 f"expected {pts.shape[0]} rows (one per target point), got {normals.shape[0]}")
+                raise InputError(
+                    "target_normals", f"expected {pts.shape[0]} rows (one per target point), got {normals.shape[0]}"
+                )
             normals = np.array(take(normals), dtype=np.float64, order="C")  # (a copy: zeroed below)
             normals[~finite_rows(normals)] = 0.0
         if offsets is not None:
@@ -146,8 +159,9 @@ class IcpTarget:
             r = np.asarray(row).reshape(-1)
             c = np.asarray(col).reshape(-1)
             if r.shape[0] != pts.shape[0] or c.shape[0] != pts.shape[0]:
-                raise InputError("row",
-                                 f"expected {pts.shape[0]} row and col values, got {r.shape[0]} and {c.shape[0]}")
+                raise InputError(
+                    "row", f"expected {pts.shape[0]} row and col values, got {r.shape[0]} and {c.shape[0]}"
+                )
             r = np.ascontiguousarray(take(r), dtype=np.int32)
             c = np.ascontiguousarray(take(c), dtype=np.int32)
             shape = tuple(int(v) for v in grid_shape)
@@ -162,8 +176,19 @@ class IcpTarget:
         self._inner = _core.IcpTarget(self.points, normals, offsets, grid, tree)
 
     @classmethod
-    def from_grid(cls, points, row, col, grid_shape, *, stride: int = 1, wrap: bool | None = None, window: int = 1,
-                  normal_window: int = 1, max_range_jump: float = 0.05) -> IcpTarget:
+    def from_grid(
+        cls,
+        points,
+        row,
+        col,
+        grid_shape,
+        *,
+        stride: int = 1,
+        wrap: bool | None = None,
+        window: int = 1,
+        normal_window: int = 1,
+        max_range_jump: float = 0.05,
+    ) -> IcpTarget:
         """A target scan (scanner frame) with its grid: normals and local-plane offsets from the
         ``(2 normal_window + 1)²`` grid window (neighbours across a range jump above
         ``max_range_jump`` m left out), and projective association in :func:`icp`.
@@ -184,10 +209,17 @@ class IcpTarget:
             raise InputError("stride", f"must be an integer >= 1, got {stride!r}")
         _check_window(window)
         _check_window(normal_window, "normal_window")
-        out = _core.IcpTarget.from_scan_grid(pts, np.ascontiguousarray(r, dtype=np.int32),
-                                             np.ascontiguousarray(c, dtype=np.int32), shape,
-                                             None if wrap is None else bool(wrap), int(stride), int(normal_window),
-                                             float(positive(max_range_jump, "max_range_jump")), int(window))
+        out = _core.IcpTarget.from_scan_grid(
+            pts,
+            np.ascontiguousarray(r, dtype=np.int32),
+            np.ascontiguousarray(c, dtype=np.int32),
+            shape,
+            None if wrap is None else bool(wrap),
+            int(stride),
+            int(normal_window),
+            float(positive(max_range_jump, "max_range_jump")),
+            int(window),
+        )
         self = cls.__new__(cls)
         self._inner, self.index, self.row, self.col, self.grid_shape, self.wrap, num_finite = out
         self.num_dropped = int(pts.shape[0] - num_finite)
@@ -235,16 +267,18 @@ class IcpTarget:
         the rotation centre of :attr:`IcpResult.information`."""
         return np.asarray(self._inner.center())
 
-    def distances(self, points, T_target_source=None, max_distance: float = math.inf, *,
-                  association: str = "auto") -> np.ndarray:
+    def distances(
+        self, points, T_target_source=None, max_distance: float = math.inf, *, association: str = "auto"
+    ) -> np.ndarray:
         """Distance (m) from each of ``points`` (source frame, mapped by ``T_target_source``) to
         its nearest target point, ``inf`` where none lies within ``max_distance``. With
         ``association="auto"`` a gridded target answers projectively (the nearest point of the
         grid window the point falls in, see :func:`icp`), otherwise the KD-tree does (exact)."""
         return self._matches(points, T_target_source, max_distance, association, "point_to_point")[1]
 
-    def plane_residuals(self, points, T_target_source=None, max_distance: float = math.inf, *,
-                        association: str = "auto") -> tuple:
+    def plane_residuals(
+        self, points, T_target_source=None, max_distance: float = math.inf, *, association: str = "auto"
+    ) -> tuple:
         """Point-to-plane residuals of ``points`` (source frame, mapped by ``T_target_source``)
         against the target's local planes.
 
@@ -269,8 +303,16 @@ class IcpTarget:
         r, _, d = self._inner.residuals(q, np.ascontiguousarray(M), method, md, assoc)
         return np.asarray(r), np.asarray(d)
 
-    def normal_equations(self, points, T_target_source, max_correspondence_distance: float, *, kernel: str = "tukey",
-                         kernel_scale: float | None = None, association: str = "auto") -> tuple:
+    def normal_equations(
+        self,
+        points,
+        T_target_source,
+        max_correspondence_distance: float,
+        *,
+        kernel: str = "tukey",
+        kernel_scale: float | None = None,
+        association: str = "auto",
+    ) -> tuple:
         """One correspondence pass of point-to-plane ICP: the Gauss–Newton system of ``points``
         (source frame) mapped by ``T_target_source``, robustly weighted by ``kernel``.
 
@@ -287,10 +329,15 @@ class IcpTarget:
         q = points_array(points, "points")
         M = transform_matrix(T_target_source, "T_target_source")
         _check_kernel(kernel)
-        out = self._inner.normal_equations(q, np.ascontiguousarray(M), "point_to_plane",
-                                           positive(max_correspondence_distance, "max_correspondence_distance"), kernel,
-                                           None if kernel_scale is None else positive(kernel_scale, "kernel_scale"),
-                                           self._association(association))
+        out = self._inner.normal_equations(
+            q,
+            np.ascontiguousarray(M),
+            "point_to_plane",
+            positive(max_correspondence_distance, "max_correspondence_distance"),
+            kernel,
+            None if kernel_scale is None else positive(kernel_scale, "kernel_scale"),
+            self._association(association),
+        )
         return np.asarray(out["h"]), np.asarray(out["g"]), int(out["count"])
 
     def _association(self, association: str) -> str:
@@ -299,8 +346,9 @@ class IcpTarget:
         if association not in ("auto", "grid", "kdtree"):
             raise InputError("association", f"must be 'auto', 'grid' or 'kdtree', got {association!r}")
         if association == "grid" and not self.has_grid:
-            raise InputError("association",
-                             "'grid' needs an IcpTarget built with row/col/grid_shape (IcpTarget.from_grid)")
+            raise InputError(
+                "association", "'grid' needs an IcpTarget built with row/col/grid_shape (IcpTarget.from_grid)"
+            )
         return "grid" if association != "kdtree" and self.has_grid else "kdtree"
 
     @property
@@ -324,11 +372,24 @@ def _resolve_method(method: str) -> str:
     return method
 
 
-def icp(source, target: np.ndarray | IcpTarget, init=None, *, method: str = "point_to_plane",
-        max_correspondence_distance: float = 0.2, max_iterations: int = ICP_MAX_ITERATIONS, kernel: str = "tukey",
-        kernel_scale: float | None = None, rotation_eps: float = 1e-6, translation_eps: float = 1e-6,
-        min_correspondences: int = 30, target_normals=None, warn_degenerate: bool = True,
-        association: str = "auto", coarse_stride: int | None = None) -> IcpResult:
+def icp(
+    source,
+    target: np.ndarray | IcpTarget,
+    init=None,
+    *,
+    method: str = "point_to_plane",
+    max_correspondence_distance: float = 0.2,
+    max_iterations: int = ICP_MAX_ITERATIONS,
+    kernel: str = "tukey",
+    kernel_scale: float | None = None,
+    rotation_eps: float = 1e-6,
+    translation_eps: float = 1e-6,
+    min_correspondences: int = 30,
+    target_normals=None,
+    warn_degenerate: bool = True,
+    association: str = "auto",
+    coarse_stride: int | None = None,
+) -> IcpResult:
     """Register ``source`` onto ``target`` by iterative closest point (long: the parameters' documentation).
 
     Parameters
@@ -399,16 +460,31 @@ def icp(source, target: np.ndarray | IcpTarget, init=None, *, method: str = "poi
         raise InputError("max_iterations", f"must be an integer >= 1, got {max_iterations!r}")
     if kernel_scale is not None:
         kernel_scale = positive(kernel_scale, "kernel_scale")
-    out = tgt._inner.icp(src, np.ascontiguousarray(T0), method, mcd, int(max_iterations),
-                         positive(rotation_eps, "rotation_eps", allow_zero=True),
-                         positive(translation_eps, "translation_eps", allow_zero=True), kernel, kernel_scale,
-                         int(min_correspondences), 10.0 * mcd, math.radians(45.0), assoc,
-                         int(coarse_stride))
+    out = tgt._inner.icp(
+        src,
+        np.ascontiguousarray(T0),
+        method,
+        mcd,
+        int(max_iterations),
+        positive(rotation_eps, "rotation_eps", allow_zero=True),
+        positive(translation_eps, "translation_eps", allow_zero=True),
+        kernel,
+        kernel_scale,
+        int(min_correspondences),
+        10.0 * mcd,
+        math.radians(45.0),
+        assoc,
+        int(coarse_stride),
+    )
     res = _result(out, src, method, assoc, (n_drop_src, tgt.num_dropped), mcd, int(min_correspondences))
     if warn_degenerate and res.constraint_ratio < WEAK_CONSTRAINT_RATIO:
-        warnings.warn(f"ICP: weakly constrained direction {np.round(res.weakest_direction, 3).tolist()} "
-                      f"([rotation x lever arm, translation], target frame); constraint ratio "
-                      f"{res.constraint_ratio:.2e}", DegenerateGeometryWarning, stacklevel=2)
+        warnings.warn(
+            f"ICP: weakly constrained direction {np.round(res.weakest_direction, 3).tolist()} "
+            f"([rotation x lever arm, translation], target frame); constraint ratio "
+            f"{res.constraint_ratio:.2e}",
+            DegenerateGeometryWarning,
+            stacklevel=2,
+        )
     return res
 
 
@@ -443,8 +519,9 @@ def _coarse_stride(coarse_stride, num_source: int) -> int:
     return coarse_stride
 
 
-def _result(out: dict, src: np.ndarray, method: str, association: str, num_dropped: tuple, mcd: float,
-            min_correspondences: int) -> IcpResult:
+def _result(
+    out: dict, src: np.ndarray, method: str, association: str, num_dropped: tuple, mcd: float, min_correspondences: int
+) -> IcpResult:
     """The :class:`IcpResult` of the kernel's outcome ``out``, or the :class:`ConvergenceError` of a
     failed run (with the iterations, fitness and RMSE reached)."""
     count = int(out["count"])
@@ -453,21 +530,45 @@ def _result(out: dict, src: np.ndarray, method: str, association: str, num_dropp
     status = out["status"]
     iters = int(out["iterations"])
     if status == "too_few_correspondences":
-        raise ConvergenceError(f"too few correspondences: {count} source points within max_correspondence_distance="
-                               f"{mcd:g} m of the target (need {max(min_correspondences, 6)}); no overlap, "
-                               f"or init too far off", iterations=iters, fitness=fitness, inlier_rmse=rmse)
+        raise ConvergenceError(
+            f"too few correspondences: {count} source points within max_correspondence_distance="
+            f"{mcd:g} m of the target (need {max(min_correspondences, 6)}); no overlap, "
+            f"or init too far off",
+            iterations=iters,
+            fitness=fitness,
+            inlier_rmse=rmse,
+        )
     if status == "degenerate":
-        raise ConvergenceError("singular normal equations: the overlap does not constrain all six degrees of freedom",
-                               iterations=iters, fitness=fitness, inlier_rmse=rmse)
+        raise ConvergenceError(
+            "singular normal equations: the overlap does not constrain all six degrees of freedom",
+            iterations=iters,
+            fitness=fitness,
+            inlier_rmse=rmse,
+        )
     if status == "diverged":
-        raise ConvergenceError("diverged: the pose moved beyond 10 x max_correspondence_distance or 45 degrees "
-                               "from init", iterations=iters, fitness=fitness, inlier_rmse=rmse)
+        raise ConvergenceError(
+            "diverged: the pose moved beyond 10 x max_correspondence_distance or 45 degrees from init",
+            iterations=iters,
+            fitness=fitness,
+            inlier_rmse=rmse,
+        )
     T = np.asarray(out["T_target_source"])
     center = np.asarray(out["rotation_center"])
     # Lever arm: RMS distance of the transformed source from the rotation centre.
     moved = src @ T[:3, :3].T + (T[:3, 3] - center)
     lever = float(np.sqrt(np.mean(np.einsum("ij,ij->i", moved, moved))))
-    return IcpResult(T_target_source=T, fitness=fitness, inlier_rmse=rmse, iterations=iters,
-                     converged=status == "converged", information=np.asarray(out["information"]),
-                     rotation_center=center, num_correspondences=count, num_dropped=num_dropped,
-                     kernel_scale=float(out["scale"]), lever_arm=lever, method=method, association=association)
+    return IcpResult(
+        T_target_source=T,
+        fitness=fitness,
+        inlier_rmse=rmse,
+        iterations=iters,
+        converged=status == "converged",
+        information=np.asarray(out["information"]),
+        rotation_center=center,
+        num_correspondences=count,
+        num_dropped=num_dropped,
+        kernel_scale=float(out["scale"]),
+        lever_arm=lever,
+        method=method,
+        association=association,
+    )

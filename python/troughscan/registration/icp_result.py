@@ -107,4 +107,4 @@ class IcpResult:
     def pose_covariance(self) -> np.ndarray:
         """A-posteriori covariance of ``δ = [ω, v]`` (rad², m²): ``inlier_rmse² · information⁻¹``
         (independent residuals assumed; correlated scan noise makes the true spread larger)."""
-        return self.inlier_rmse ** 2 * np.linalg.inv(self.information)
+        return self.inlier_rmse**2 * np.linalg.inv(self.information)

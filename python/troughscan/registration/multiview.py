@@ -17,8 +17,18 @@ from ..geometry.transforms import exp_twist, invert, skew
 MIN_EDGE_CORRESPONDENCES = 30
 
 
-def refine_poses(prep: list, poses: list, edges: list, reference: int, *, max_correspondence_distance: float,
-                 max_iterations: int, rotation_eps: float, translation_eps: float, kernel: str):
+def refine_poses(
+    prep: list,
+    poses: list,
+    edges: list,
+    reference: int,
+    *,
+    max_correspondence_distance: float,
+    max_iterations: int,
+    rotation_eps: float,
+    translation_eps: float,
+    kernel: str,
+):
     """Simultaneous point-to-plane refinement of all poses (reference fixed).
 
     For an edge (i → j) the residual of a point of i against j's local plane depends only on the
@@ -59,11 +69,16 @@ def refine_poses(prep: list, poses: list, edges: list, reference: int, *, max_co
         try:
             delta = np.linalg.solve(H, -g)
         except np.linalg.LinAlgError:
-            raise ConvergenceError("multi-view refinement: singular joint system (a scan is not constrained)",
-                                   iterations=it, fitness=float("nan"), inlier_rmse=float("nan")) from None
+            raise ConvergenceError(
+                "multi-view refinement: singular joint system (a scan is not constrained)",
+                iterations=it,
+                fitness=float("nan"),
+                inlier_rmse=float("nan"),
+            ) from None
         if not np.isfinite(delta).all():
-            raise ConvergenceError("multi-view refinement diverged", iterations=it, fitness=float("nan"),
-                                   inlier_rmse=float("nan"))
+            raise ConvergenceError(
+                "multi-view refinement diverged", iterations=it, fitness=float("nan"), inlier_rmse=float("nan")
+            )
         step_r, step_t = _apply_step(poses, delta, free, col, w0)
         iters = it + 1
         if step_r <= rotation_eps and step_t <= translation_eps:
@@ -72,8 +87,9 @@ def refine_poses(prep: list, poses: list, edges: list, reference: int, *, max_co
     return poses, iters, converged
 
 
-def _joint_system(prep: list, poses: list, edges: list, col: dict, w0: np.ndarray, max_correspondence_distance: float,
-                  kernel: str):
+def _joint_system(
+    prep: list, poses: list, edges: list, col: dict, w0: np.ndarray, max_correspondence_distance: float, kernel: str
+):
     """The joint Gauss–Newton system ``(H, g)`` of the free poses (world perturbations about ``w0``)."""
     H = np.zeros((6 * len(col), 6 * len(col)))
     g = np.zeros(6 * len(col))
@@ -85,22 +101,30 @@ def _joint_system(prep: list, poses: list, edges: list, col: dict, w0: np.ndarra
             if a not in col:
                 continue
             ia = 6 * col[a]
-            g[ia:ia + 6] += sa * b
+            g[ia : ia + 6] += sa * b
             for c, sc in ((i, 1.0), (j, -1.0)):
                 if c not in col:
                     continue
                 ic = 6 * col[c]
-                H[ia:ia + 6, ic:ic + 6] += sa * sc * A
+                H[ia : ia + 6, ic : ic + 6] += sa * sc * A
     return H, g
 
 
-def _edge_system(prep_i, prep_j, pose_i: np.ndarray, pose_j: np.ndarray, w0: np.ndarray,
-                 max_correspondence_distance: float, kernel: str):
+def _edge_system(
+    prep_i,
+    prep_j,
+    pose_i: np.ndarray,
+    pose_j: np.ndarray,
+    w0: np.ndarray,
+    max_correspondence_distance: float,
+    kernel: str,
+):
     """Edge (i → j)'s normal equations ``(A, b)`` for a world perturbation of pose i about ``w0``,
     or ``(None, None)`` with too few correspondences."""
     M = invert(pose_j) @ pose_i
-    A_t, b_t, count = prep_j.target.normal_equations(prep_i.multiview_source, M, max_correspondence_distance,
-                                                     kernel=kernel)
+    A_t, b_t, count = prep_j.target.normal_equations(
+        prep_i.multiview_source, M, max_correspondence_distance, kernel=kernel
+    )
     if count < MIN_EDGE_CORRESPONDENCES:
         return None, None
     # j's centred frame → world (rotations about w0): the adjoint of the shift and rotation.
@@ -120,7 +144,7 @@ def _apply_step(poses: list, delta: np.ndarray, free: list, col: dict, w0: np.nd
     Tw[:3, 3], Tw_inv[:3, 3] = w0, -w0
     step_r = step_t = 0.0
     for k in free:
-        d = delta[6 * col[k]: 6 * col[k] + 6]
+        d = delta[6 * col[k] : 6 * col[k] + 6]
         poses[k] = Tw @ exp_twist(d) @ Tw_inv @ poses[k]
         c = poses[k][:3, 3] - w0
         step_r = max(step_r, float(np.linalg.norm(d[:3])))

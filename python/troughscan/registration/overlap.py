@@ -52,9 +52,13 @@ def spanning_parents(ov: np.ndarray, reference: int, min_overlap: float) -> dict
         o, k, p = best
         if o < min_overlap:
             missing = sorted(set(range(n)) - placed)
-            raise ConvergenceError(f"scans {missing} overlap no placed scan (best overlap {o:.3f} < "
-                                   f"min_overlap={min_overlap}); check their approximate poses",
-                                   iterations=0, fitness=float(o), inlier_rmse=float("nan"))
+            raise ConvergenceError(
+                f"scans {missing} overlap no placed scan (best overlap {o:.3f} < "
+                f"min_overlap={min_overlap}); check their approximate poses",
+                iterations=0,
+                fitness=float(o),
+                inlier_rmse=float("nan"),
+            )
         parent[k] = p
         placed.add(k)
     return parent
@@ -78,8 +82,9 @@ def breadth_first_order(parent: dict, reference: int) -> list:
 def overlap_edges(ov: np.ndarray, min_overlap: float) -> list:
     """``[(i, j, overlap of i on j)]`` of every pair overlapping at least ``min_overlap`` both ways."""
     n = ov.shape[0]
-    return [(i, j, float(ov[i, j])) for i in range(n) for j in range(n)
-            if i != j and min(ov[i, j], ov[j, i]) >= min_overlap]
+    return [
+        (i, j, float(ov[i, j])) for i in range(n) for j in range(n) if i != j and min(ov[i, j], ov[j, i]) >= min_overlap
+    ]
 
 
 def multiview_pairs(ov: np.ndarray, parent: dict, reference: int, min_overlap: float, max_neighbours: int) -> list:

@@ -45,8 +45,17 @@ def is_full_turn(scan: Scan) -> bool:
     return scan.grid_shape is not None and scan.col is not None and columns_wrap(scan.col, scan.grid_shape[1])
 
 
-def prepare_scan(k: int, scan: Scan, *, target_stride: int, source_points: int, residual_points: int,
-                 lowpass: bool, rng: np.random.Generator, multiview_stride: int = 3) -> PreparedScan:
+def prepare_scan(
+    k: int,
+    scan: Scan,
+    *,
+    target_stride: int,
+    source_points: int,
+    residual_points: int,
+    lowpass: bool,
+    rng: np.random.Generator,
+    multiview_stride: int = 3,
+) -> PreparedScan:
     """Target and samples of scan ``k`` (the samples drawn from ``rng``, in this order)."""
     pts = scan.points
     gridded = has_grid(scan)
@@ -60,8 +69,14 @@ def prepare_scan(k: int, scan: Scan, *, target_stride: int, source_points: int, 
         # Every target_stride-th row and column; normals from the 3×3 window of that grid (a
         # range jump above 5 cm is a depth edge, not the surface); ICP onto this target associates
         # projectively (3×3 cells), not by KD-tree.
-        target = IcpTarget.from_grid(pts, scan.row, scan.col, tuple(int(v) for v in scan.grid_shape),
-                                     stride=target_stride, wrap=is_full_turn(scan))
+        target = IcpTarget.from_grid(
+            pts,
+            scan.row,
+            scan.col,
+            tuple(int(v) for v in scan.grid_shape),
+            stride=target_stride,
+            wrap=is_full_turn(scan),
+        )
         dropped = target.num_dropped
     else:
         finite = finite_rows(pts)
@@ -89,10 +104,17 @@ def _grid_lowpass(scan: Scan, pts: np.ndarray, finite: np.ndarray) -> np.ndarray
     on the scan grid (depth edges above 5 cm left out): the paper's mild low-pass filter."""
     rows, cols = (int(v) for v in scan.grid_shape)
     fi = np.flatnonzero(finite)
-    filt = np.asarray(_core.grid_lowpass(np.ascontiguousarray(pts[fi]),
-                                         np.ascontiguousarray(scan.row[fi], dtype=np.int32),
-                                         np.ascontiguousarray(scan.col[fi], dtype=np.int32), (rows, cols), 1, 0.05,
-                                         is_full_turn(scan)))
+    filt = np.asarray(
+        _core.grid_lowpass(
+            np.ascontiguousarray(pts[fi]),
+            np.ascontiguousarray(scan.row[fi], dtype=np.int32),
+            np.ascontiguousarray(scan.col[fi], dtype=np.int32),
+            (rows, cols),
+            1,
+            0.05,
+            is_full_turn(scan),
+        )
+    )
     pts = pts.copy()
     pts[fi] = filt
     return pts

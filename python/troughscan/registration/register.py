@@ -54,8 +54,16 @@ from .residuals import RESIDUAL_GATE, ScanResiduals, residual_statistics, residu
 # merge_scans, collector_region, plot_residual_histograms and write_registration_json are
 # re-exported: importable from this module for one more release (their home is beside it).
 __all__ = [
-    "RESIDUAL_GATE", "SCHEMES", "STAGE_EPS_FACTOR", "Registration", "ScanResiduals", "collector_region", "merge_scans",
-    "plot_residual_histograms", "register_scans", "write_registration_json",
+    "RESIDUAL_GATE",
+    "SCHEMES",
+    "STAGE_EPS_FACTOR",
+    "Registration",
+    "ScanResiduals",
+    "collector_region",
+    "merge_scans",
+    "plot_residual_histograms",
+    "register_scans",
+    "write_registration_json",
 ]
 
 SCHEMES = ("multiview", "star")
@@ -123,30 +131,59 @@ class Registration:
         (:func:`troughscan.io.registration_files.write_registration_json`)."""
         scans = []
         for k, T in enumerate(self.T_world_scan):
-            d = {"file": None if files is None else str(files[k]), "T_world_scan": np.asarray(T).tolist(),
-                 "converged": bool(self.converged[k]),
-                 "dropped_points": int(self.dropped_points[k]) if self.dropped_points else 0}
+            d = {
+                "file": None if files is None else str(files[k]),
+                "T_world_scan": np.asarray(T).tolist(),
+                "converged": bool(self.converged[k]),
+                "dropped_points": int(self.dropped_points[k]) if self.dropped_points else 0,
+            }
             d.update(self.residuals[k].to_dict())
             pw = next((v for (i, _), v in self.pairwise.items() if i == k), None)
             if pw is not None:
-                d.update({"icp_fitness": pw.fitness, "icp_inlier_rmse_mm": 1e3 * pw.inlier_rmse,
-                          "icp_iterations": pw.iterations, "icp_constraint_ratio": pw.constraint_ratio})
+                d.update(
+                    {
+                        "icp_fitness": pw.fitness,
+                        "icp_inlier_rmse_mm": 1e3 * pw.inlier_rmse,
+                        "icp_iterations": pw.iterations,
+                        "icp_constraint_ratio": pw.constraint_ratio,
+                    }
+                )
             scans.append(d)
-        return {"reference_scan": int(self.reference), "numbering": "0-based", "scheme": self.scheme,
-                "multiview_iterations": int(self.multiview_iterations), "scans": scans,
-                "uncertainty_mm": self.uncertainty_mm, "deformation_threshold_mm": self.deformation_threshold_mm,
-                "residual_gate_mm": 1e3 * RESIDUAL_GATE,
-                "edges": [{"source": int(i), "target": int(j), "overlap": float(o)} for i, j, o in self.edges],
-                "seconds": {k: round(v, 3) for k, v in self.seconds.items()},
-                "frame": "world = the reference scan's given T_world_scan; metres"}
+        return {
+            "reference_scan": int(self.reference),
+            "numbering": "0-based",
+            "scheme": self.scheme,
+            "multiview_iterations": int(self.multiview_iterations),
+            "scans": scans,
+            "uncertainty_mm": self.uncertainty_mm,
+            "deformation_threshold_mm": self.deformation_threshold_mm,
+            "residual_gate_mm": 1e3 * RESIDUAL_GATE,
+            "edges": [{"source": int(i), "target": int(j), "overlap": float(o)} for i, j, o in self.edges],
+            "seconds": {k: round(v, 3) for k, v in self.seconds.items()},
+            "frame": "world = the reference scan's given T_world_scan; metres",
+        }
 
 
-def register_scans(scans: Sequence[Scan], reference: int = 1, *, scheme: str = "multiview", lowpass: bool = False,
-                   max_correspondence_distance: Sequence[float] = (0.2, 0.05), min_overlap: float = 0.05,
-                   max_neighbours: int = 4, target_stride: int = 3, source_points: int = 100_000,
-                   residual_points: int = 100_000, residual_region=None, multiview_iterations: int = 30,
-                   rotation_eps: float = 1e-7, translation_eps: float = 1e-6, kernel: str = "tukey", seed: int = 0,
-                   progress: Callable[[int, int], None] | None = None) -> Registration:
+def register_scans(
+    scans: Sequence[Scan],
+    reference: int = 1,
+    *,
+    scheme: str = "multiview",
+    lowpass: bool = False,
+    max_correspondence_distance: Sequence[float] = (0.2, 0.05),
+    min_overlap: float = 0.05,
+    max_neighbours: int = 4,
+    target_stride: int = 3,
+    source_points: int = 100_000,
+    residual_points: int = 100_000,
+    residual_region=None,
+    multiview_iterations: int = 30,
+    rotation_eps: float = 1e-7,
+    translation_eps: float = 1e-6,
+    kernel: str = "tukey",
+    seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+) -> Registration:
     """Register a scan campaign into the reference scan's frame (long: the parameters' documentation).
 
     Parameters
@@ -196,8 +233,9 @@ def register_scans(scans: Sequence[Scan], reference: int = 1, *, scheme: str = "
     ConvergenceError
         A scan overlaps no other, or an ICP fails (with iterations, fitness and RMSE).
     """
-    scans, schedule, residual_region = _checked_inputs(scans, reference, scheme, max_correspondence_distance,
-                                                       residual_region)
+    scans, schedule, residual_region = _checked_inputs(
+        scans, reference, scheme, max_correspondence_distance, residual_region
+    )
     n = len(scans)
     clock = _StageClock(progress, total_steps=3 * n + (1 if scheme == "multiview" else 0))
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x4E6]))
@@ -205,8 +243,17 @@ def register_scans(scans: Sequence[Scan], reference: int = 1, *, scheme: str = "
     with clock.stage("prepare"):
         prep = []
         for k, s in enumerate(scans):
-            prep.append(prepare_scan(k, s, target_stride=int(target_stride), source_points=int(source_points),
-                                     residual_points=int(residual_points), lowpass=lowpass, rng=rng))
+            prep.append(
+                prepare_scan(
+                    k,
+                    s,
+                    target_stride=int(target_stride),
+                    source_points=int(source_points),
+                    residual_points=int(residual_points),
+                    lowpass=lowpass,
+                    rng=rng,
+                )
+            )
             clock.tick()
 
     with clock.stage("overlap"):
@@ -215,29 +262,54 @@ def register_scans(scans: Sequence[Scan], reference: int = 1, *, scheme: str = "
         parent = spanning_parents(ov, reference, min_overlap)
 
     with clock.stage("star"):
-        pairwise, converged = _register_star(prep, poses, parent, reference, schedule, rotation_eps=rotation_eps,
-                                             translation_eps=translation_eps, kernel=kernel, tick=clock.tick)
+        pairwise, converged = _register_star(
+            prep,
+            poses,
+            parent,
+            reference,
+            schedule,
+            rotation_eps=rotation_eps,
+            translation_eps=translation_eps,
+            kernel=kernel,
+            tick=clock.tick,
+        )
 
     mv_iters = 0
     if scheme == "multiview":
         with clock.stage("multiview"):
             pairs = multiview_pairs(ov, parent, reference, min_overlap, max_neighbours)
-            poses, mv_iters, mv_conv = refine_poses(prep, poses, pairs, reference,
-                                                    max_correspondence_distance=schedule[-1],
-                                                    max_iterations=int(multiview_iterations),
-                                                    rotation_eps=rotation_eps, translation_eps=translation_eps,
-                                                    kernel=kernel)
+            poses, mv_iters, mv_conv = refine_poses(
+                prep,
+                poses,
+                pairs,
+                reference,
+                max_correspondence_distance=schedule[-1],
+                max_iterations=int(multiview_iterations),
+                rotation_eps=rotation_eps,
+                translation_eps=translation_eps,
+                kernel=kernel,
+            )
             converged = [c and mv_conv for c in converged]
             converged[reference] = True
         clock.tick()
 
     with clock.stage("residuals"):
-        residuals = residual_statistics(prep, poses, ov, residual_region, min_overlap,
-                                        residual_targets(scans, prep, residual_region))
+        residuals = residual_statistics(
+            prep, poses, ov, residual_region, min_overlap, residual_targets(scans, prep, residual_region)
+        )
         clock.tick(n)
-    return Registration(reference=int(reference), T_world_scan=poses, scheme=scheme, converged=converged,
-                        pairwise=pairwise, edges=overlap_edges(ov, min_overlap), residuals=residuals,
-                        multiview_iterations=mv_iters, seconds=clock.finish(), dropped_points=[p.dropped for p in prep])
+    return Registration(
+        reference=int(reference),
+        T_world_scan=poses,
+        scheme=scheme,
+        converged=converged,
+        pairwise=pairwise,
+        edges=overlap_edges(ov, min_overlap),
+        residuals=residuals,
+        multiview_iterations=mv_iters,
+        seconds=clock.finish(),
+        dropped_points=[p.dropped for p in prep],
+    )
 
 
 def _checked_inputs(scans, reference, scheme, max_correspondence_distance, residual_region):
@@ -263,8 +335,18 @@ def _checked_inputs(scans, reference, scheme, max_correspondence_distance, resid
     return scans, schedule, residual_region
 
 
-def _register_star(prep: list, poses: list, parent: dict, reference: int, schedule: list, *, rotation_eps: float,
-                   translation_eps: float, kernel: str, tick: Callable[[], None]):
+def _register_star(
+    prep: list,
+    poses: list,
+    parent: dict,
+    reference: int,
+    schedule: list,
+    *,
+    rotation_eps: float,
+    translation_eps: float,
+    kernel: str,
+    tick: Callable[[], None],
+):
     """The star: each scan registered by pairwise ICP onto its parent (the reference for every scan
     that overlaps it), breadth-first so that a parent is placed before its children. ``poses``
     (``T_world_scan``) are updated in place; returns the pairwise results ``{(k, parent): IcpResult}``
@@ -273,8 +355,16 @@ def _register_star(prep: list, poses: list, parent: dict, reference: int, schedu
     converged = [True] * len(prep)
     for k in breadth_first_order(parent, reference):
         p = parent[k]
-        res = _pairwise_icp(prep, k, p, invert(poses[p]) @ poses[k], schedule, rotation_eps=rotation_eps,
-                            translation_eps=translation_eps, kernel=kernel)
+        res = _pairwise_icp(
+            prep,
+            k,
+            p,
+            invert(poses[p]) @ poses[k],
+            schedule,
+            rotation_eps=rotation_eps,
+            translation_eps=translation_eps,
+            kernel=kernel,
+        )
         pairwise[(k, p)] = res
         converged[k] = bool(res.converged)
         poses[k] = poses[p] @ res.T_target_source
@@ -282,8 +372,17 @@ def _register_star(prep: list, poses: list, parent: dict, reference: int, schedu
     return pairwise, converged
 
 
-def _pairwise_icp(prep: list, k: int, p: int, T: np.ndarray, schedule: list, *, rotation_eps: float,
-                  translation_eps: float, kernel: str) -> IcpResult:
+def _pairwise_icp(
+    prep: list,
+    k: int,
+    p: int,
+    T: np.ndarray,
+    schedule: list,
+    *,
+    rotation_eps: float,
+    translation_eps: float,
+    kernel: str,
+) -> IcpResult:
     """Scan ``k``'s sample onto scan ``p``'s target from ``T`` (``T_p_k``), coarse to fine along
     ``schedule``; a failure names both scans."""
     res = None
@@ -291,11 +390,23 @@ def _pairwise_icp(prep: list, k: int, p: int, T: np.ndarray, schedule: list, *, 
         # (a stage before the last need not converge tightly: the next one starts from it)
         loose = 1.0 if stage == len(schedule) - 1 else STAGE_EPS_FACTOR
         try:
-            res = icp(prep[k].source, prep[p].target, T, max_correspondence_distance=mcd, kernel=kernel,
-                      rotation_eps=loose * rotation_eps, translation_eps=loose * translation_eps, warn_degenerate=False)
+            res = icp(
+                prep[k].source,
+                prep[p].target,
+                T,
+                max_correspondence_distance=mcd,
+                kernel=kernel,
+                rotation_eps=loose * rotation_eps,
+                translation_eps=loose * translation_eps,
+                warn_degenerate=False,
+            )
         except ConvergenceError as exc:
-            raise ConvergenceError(f"scan {k} onto scan {p}: {exc}", iterations=exc.iterations,
-                                   fitness=exc.fitness, inlier_rmse=exc.inlier_rmse) from None
+            raise ConvergenceError(
+                f"scan {k} onto scan {p}: {exc}",
+                iterations=exc.iterations,
+                fitness=exc.fitness,
+                inlier_rmse=exc.inlier_rmse,
+            ) from None
         T = res.T_target_source
     return res
 

@@ -71,10 +71,17 @@ class ScanResiduals:
     residuals_mm: np.ndarray = field(repr=False)
 
     def to_dict(self) -> dict:
-        return {"residual_mean_mm": self.mean_mm, "residual_sigma_mm": self.sigma_mm, "overlap_points": self.count,
-                "residual_sigma_robust_mm": self.sigma_robust_mm, "skewness": self.skewness,
-                "excess_kurtosis": self.excess_kurtosis, "ks_statistic": self.ks_statistic,
-                "gaussian": self.gaussian, "outlier_fraction": self.outlier_fraction}
+        return {
+            "residual_mean_mm": self.mean_mm,
+            "residual_sigma_mm": self.sigma_mm,
+            "overlap_points": self.count,
+            "residual_sigma_robust_mm": self.sigma_robust_mm,
+            "skewness": self.skewness,
+            "excess_kurtosis": self.excess_kurtosis,
+            "ks_statistic": self.ks_statistic,
+            "gaussian": self.gaussian,
+            "outlier_fraction": self.outlier_fraction,
+        }
 
     @classmethod
     def from_residuals(cls, matched: np.ndarray) -> ScanResiduals:
@@ -83,8 +90,18 @@ class ScanResiduals:
 
         inside = matched[np.abs(matched) <= RESIDUAL_GATE]
         if inside.size < MIN_RESIDUALS:
-            return cls(float("nan"), float("nan"), int(inside.size), float("nan"), float("nan"), float("nan"),
-                       float("nan"), False, float("nan"), inside.astype(np.float32) * 1e3)
+            return cls(
+                float("nan"),
+                float("nan"),
+                int(inside.size),
+                float("nan"),
+                float("nan"),
+                float("nan"),
+                float("nan"),
+                False,
+                float("nan"),
+                inside.astype(np.float32) * 1e3,
+            )
         mean = float(inside.mean())
         sd = float(inside.std(ddof=1))
         mad = float(1.4826 * np.median(np.abs(inside - np.median(inside))))
@@ -92,9 +109,18 @@ class ScanResiduals:
         ks = float(stats.kstest(z, "norm").statistic)
         skew = float(stats.skew(inside))
         kurt = float(stats.kurtosis(inside))
-        return cls(1e3 * mean, 1e3 * sd, int(inside.size), 1e3 * mad, skew, kurt, ks,
-                   bool(ks < 0.03 and abs(skew) < 0.25), float(1.0 - inside.size / max(matched.size, 1)),
-                   (inside * 1e3).astype(np.float32))
+        return cls(
+            1e3 * mean,
+            1e3 * sd,
+            int(inside.size),
+            1e3 * mad,
+            skew,
+            kurt,
+            ks,
+            bool(ks < 0.03 and abs(skew) < 0.25),
+            float(1.0 - inside.size / max(matched.size, 1)),
+            (inside * 1e3).astype(np.float32),
+        )
 
 
 @dataclass
@@ -111,8 +137,9 @@ class GridSurface:
         """``[(signed residual m, NaN unmatched; distance to the matched point m)]`` of each source
         mapped by its ``M`` (``T_scan_source``), matched projectively on the grid."""
         try:
-            return _core.grid_plane_residuals(self.points, self.row, self.col, self.grid_shape, self.wrap, sources, Ms,
-                                              max_distance)
+            return _core.grid_plane_residuals(
+                self.points, self.row, self.col, self.grid_shape, self.wrap, sources, Ms, max_distance
+            )
         except ValueError as exc:
             raise InputError("scans", f"residuals on a scan grid: {exc}") from None
 
@@ -135,9 +162,15 @@ def residual_targets(scans: Sequence[Scan], prep: list, region) -> list:
             continue
         finite = prep[k].finite
         take = (lambda a: a) if finite is None else (lambda a, m=finite: a[m])
-        out.append(GridSurface(np.ascontiguousarray(take(s.points)), np.ascontiguousarray(take(s.row), dtype=np.int32),
-                               np.ascontiguousarray(take(s.col), dtype=np.int32), tuple(int(v) for v in s.grid_shape),
-                               is_full_turn(s)))
+        out.append(
+            GridSurface(
+                np.ascontiguousarray(take(s.points)),
+                np.ascontiguousarray(take(s.row), dtype=np.int32),
+                np.ascontiguousarray(take(s.col), dtype=np.int32),
+                tuple(int(v) for v in s.grid_shape),
+                is_full_turn(s),
+            )
+        )
     return out
 
 
@@ -152,8 +185,9 @@ def _residuals_onto(target, sources: list, Ms: list, max_distance: float) -> lis
     return [target.plane_residuals(src, M, max_distance, association="kdtree") for src, M in zip(sources, Ms)]
 
 
-def residual_statistics(prep: list, poses: list, overlaps: np.ndarray, region, min_overlap: float,
-                        targets: list | None = None) -> list:
+def residual_statistics(
+    prep: list, poses: list, overlaps: np.ndarray, region, min_overlap: float, targets: list | None = None
+) -> list:
     """Per scan: the residuals of its residual sample (inside ``region``) to the nearest other
     overlapping scan's surface, with their statistics (:class:`ScanResiduals`)."""
     srcs = [_in_region(p.residual_source, poses[i], region) for i, p in enumerate(prep)]
@@ -169,8 +203,9 @@ def _in_region(src: np.ndarray, T_world_scan: np.ndarray, region) -> np.ndarray:
     return np.ascontiguousarray(src[in_box(T_world_scan, src, lo, hi)])
 
 
-def _nearest_surface_residuals(srcs: list, poses: list, overlaps: np.ndarray, min_overlap: float,
-                               targets: list) -> list:
+def _nearest_surface_residuals(
+    srcs: list, poses: list, overlaps: np.ndarray, min_overlap: float, targets: list
+) -> list:
     """Per scan: the residual (m, NaN unmatched) of each sample point to the nearest surface of
     the other scans it overlaps."""
     n = len(srcs)
@@ -182,8 +217,9 @@ def _nearest_surface_residuals(srcs: list, poses: list, overlaps: np.ndarray, mi
         who = [i for i in range(n) if i != j and overlaps[i, j] >= min_overlap and srcs[i].shape[0]]
         if not who:
             continue
-        res = _residuals_onto(targets[j], [srcs[i] for i in who], [invert(poses[j]) @ poses[i] for i in who],
-                              MATCH_DISTANCE)
+        res = _residuals_onto(
+            targets[j], [srcs[i] for i in who], [invert(poses[j]) @ poses[i] for i in who], MATCH_DISTANCE
+        )
         for i, (r, d) in zip(who, res):
             better = np.isfinite(r) & (d < best_d[i])
             best_r[i][better] = r[better]

@@ -10,8 +10,14 @@ asked for.
 from importlib import import_module
 
 _EXPORTS = {
-    "StudyConfig": "config", "HtmlReport": "html", "report_from_outputs": "html", "CaseResult": "study",
-    "StudyResult": "study", "run_case": "study", "run_study": "study", "known_truth": "truth",
+    "StudyConfig": "config",
+    "HtmlReport": "html",
+    "report_from_outputs": "html",
+    "CaseResult": "study",
+    "StudyResult": "study",
+    "run_case": "study",
+    "run_study": "study",
+    "known_truth": "truth",
     "write_study_report": "study_report",
 }
 

@@ -72,14 +72,14 @@ class StudyConfig:
         self.load_cases = tuple(self.load_cases)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "StudyConfig":
+    def from_dict(cls, d: dict) -> StudyConfig:
         unknown = sorted(set(d) - set(_TOP))
         if unknown:
             raise InputError("config", f"unknown keys {unknown}; expected some of {list(_TOP)}")
         return cls(**d)
 
     @classmethod
-    def load(cls, path) -> "StudyConfig":
+    def load(cls, path) -> StudyConfig:
         path = Path(path)
         try:
             data = tomllib.loads(path.read_text())
@@ -93,8 +93,12 @@ class StudyConfig:
             raise FileFormatError(path, str(exc)) from None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"seed": int(self.seed), "load_cases": list(self.load_cases), "quick": bool(self.quick),
-                **{name: dict(getattr(self, name)) for name in _SECTIONS}}
+        return {
+            "seed": int(self.seed),
+            "load_cases": list(self.load_cases),
+            "quick": bool(self.quick),
+            **{name: dict(getattr(self, name)) for name in _SECTIONS},
+        }
 
     def to_toml(self) -> str:
         import tomli_w

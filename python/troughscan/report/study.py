@@ -24,9 +24,9 @@ import math
 import platform
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Optional
 
 import numpy as np
 
@@ -124,8 +124,12 @@ def _write_case_files(case: CaseResult, out: Path, *, figures: bool) -> None:
     if figures:
         names = [Path(str(e["file"])).stem for e in case.summary["registration"]["scans"]]
         plot_residual_histograms(case.registration, out / "registration" / "residual_histograms.png", names=names)
-        save_deviation_maps(out / "inspection", case.inspection.aligned(case.cloud), case.inspection,
-                            uncertainty_mm=case.registration.uncertainty_mm)
+        save_deviation_maps(
+            out / "inspection",
+            case.inspection.aligned(case.cloud),
+            case.inspection,
+            uncertainty_mm=case.registration.uncertainty_mm,
+        )
         case.focus.save(out / "focus")
     else:
         case.focus.save_json(out / "focus" / "focus.json")
@@ -136,8 +140,11 @@ def build_scanner(cfg: StudyConfig) -> Scanner:
     if cfg.quick:
         sc.setdefault("resolution", QUICK_RESOLUTION)
     er = sc.pop("elevation_range_deg", (-45.0, 45.0))
-    return Scanner.focus3d_120s(resolution=int(sc.pop("resolution", 8)), quality=int(sc.pop("quality", 4)),
-                                elevation_range=None if er is None else tuple(er))
+    return Scanner.focus3d_120s(
+        resolution=int(sc.pop("resolution", 8)),
+        quality=int(sc.pop("quality", 4)),
+        elevation_range=None if er is None else tuple(er),
+    )
 
 
 def build_as_built(cfg: StudyConfig) -> AsBuilt:
@@ -154,8 +161,9 @@ def build_as_built(cfg: StudyConfig) -> AsBuilt:
     return AsBuilt(**kw)
 
 
-def run_study(config: Optional[StudyConfig] = None, *, progress: Optional[Callable[[str], None]] = None,
-              bars: bool = False) -> StudyResult:
+def run_study(
+    config: StudyConfig | None = None, *, progress: Callable[[str], None] | None = None, bars: bool = False
+) -> StudyResult:
     """Run the study described by ``config`` (default: the paper's, at resolution 1/8).
 
     ``progress(message)`` is called at the start of each stage; ``bars`` draws progress bars on
@@ -166,8 +174,11 @@ def run_study(config: Optional[StudyConfig] = None, *, progress: Optional[Callab
     cfg = config or StudyConfig()
     say = progress or (lambda msg: None)
     t0 = time.perf_counter()
-    collector = Collector.from_dict({**Collector.paper_prototype().to_dict(), **cfg.collector}) if cfg.collector \
+    collector = (
+        Collector.from_dict({**Collector.paper_prototype().to_dict(), **cfg.collector})
+        if cfg.collector
         else Collector.paper_prototype()
+    )
     scanner = build_scanner(cfg)
     as_built = build_as_built(cfg)
     cases = {}
@@ -176,16 +187,31 @@ def run_study(config: Optional[StudyConfig] = None, *, progress: Optional[Callab
     import numpy
     import scipy
 
-    run = {"troughscan_version": __version__, "numpy_version": numpy.__version__, "scipy_version": scipy.__version__,
-           "python": platform.python_version(), "machine": platform.machine(), "seed": int(cfg.seed),
-           "resolution": int(scanner.resolution), "quality": int(scanner.quality), "quick": bool(cfg.quick),
-           "seconds_total": round(time.perf_counter() - t0, 2),
-           "seconds": {n: c.seconds for n, c in cases.items()}}
+    run = {
+        "troughscan_version": __version__,
+        "numpy_version": numpy.__version__,
+        "scipy_version": scipy.__version__,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "seed": int(cfg.seed),
+        "resolution": int(scanner.resolution),
+        "quality": int(scanner.quality),
+        "quick": bool(cfg.quick),
+        "seconds_total": round(time.perf_counter() - t0, 2),
+        "seconds": {n: c.seconds for n, c in cases.items()},
+    }
     return StudyResult(cfg, cases, run)
 
 
-def run_case(name: str, cfg: StudyConfig, collector: Collector, scanner: Scanner, as_built: AsBuilt,
-             say: Callable[[str], None], bars: bool = False) -> CaseResult:
+def run_case(
+    name: str,
+    cfg: StudyConfig,
+    collector: Collector,
+    scanner: Scanner,
+    as_built: AsBuilt,
+    say: Callable[[str], None],
+    bars: bool = False,
+) -> CaseResult:
     """One load case: reference, as built, scans, registration, inspection, focus, truth."""
     from ..registration import collector_region, merge_scans, register_scans
 
@@ -211,20 +237,40 @@ def run_case(name: str, cfg: StudyConfig, collector: Collector, scanner: Scanner
     with _timed(seconds, "focus"):
         say(f"{name}: strip focus fits")
         aligned = ins.aligned(cloud)
-        fkw = {"z": PAPER_STRIP_Z, "rear_offset": collector.rear_offset,
-               "alignment_displacement": float(ins.statistics.mean_mm) * 1e-3,
-               "nominal_focal_length": collector.focal_length, **cfg.focus}
+        fkw = {
+            "z": PAPER_STRIP_Z,
+            "rear_offset": collector.rear_offset,
+            "alignment_displacement": float(ins.statistics.mean_mm) * 1e-3,
+            "nominal_focal_length": collector.focal_length,
+            **cfg.focus,
+        }
         foc = strip_focus(aligned, **fkw)
 
     with _timed(seconds, "truth"):
-        truth = known_truth(scans, reg, ins, foc, reference, truth_points, truth_parts, as_built, collector, fkw,
-                            reference_scan=REFERENCE_SCAN)
+        truth = known_truth(
+            scans,
+            reg,
+            ins,
+            foc,
+            reference,
+            truth_points,
+            truth_parts,
+            as_built,
+            collector,
+            fkw,
+            reference_scan=REFERENCE_SCAN,
+        )
     seconds = {k: round(v, 2) for k, v in seconds.items()}
 
-    summary = {"registration": reg.to_dict([s.name for s in scans]), "inspection": ins.summary(),
-               "focus": foc.to_json_dict(), "truth": truth, "seconds": seconds,
-               "points": {"scanned": int(sum(len(s) for s in scans)), "merged_collector": int(len(cloud))},
-               "notes": notes}
+    summary = {
+        "registration": reg.to_dict([s.name for s in scans]),
+        "inspection": ins.summary(),
+        "focus": foc.to_json_dict(),
+        "truth": truth,
+        "seconds": seconds,
+        "points": {"scanned": int(sum(len(s) for s in scans)), "merged_collector": int(len(cloud))},
+        "notes": notes,
+    }
     return CaseResult(name, reg, ins, foc, summary, cloud, seconds)
 
 
@@ -244,8 +290,9 @@ def _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars):
     scene = collector.mesh(load=as_built.load(ref_load))
     st = dict(cfg.stations)
     pe = st.pop("pose_error", None)
-    campaign = Campaign.paper(collector, scanner, seed=cfg.seed, pose_error=PoseError(**pe) if pe else PoseError(),
-                              **st)
+    campaign = Campaign.paper(
+        collector, scanner, seed=cfg.seed, pose_error=PoseError(**pe) if pe else PoseError(), **st
+    )
     say(f"{name}: scanning {len(campaign)} stations at 1/{scanner.resolution}")
     with progress_bar(len(campaign), f"{name}: scanning", bars) as bar:
         scans = campaign.simulate(scene, seed=cfg.seed, corner_z=collector.rib_z, progress=bar)

@@ -34,12 +34,16 @@ def pose_error(T_est: np.ndarray, T_true: np.ndarray, probe: np.ndarray) -> dict
     """Rotation error (deg) and the largest displacement of the probe points (mm)."""
     dT = invert(T_true) @ T_est
     disp = np.linalg.norm(apply(T_est, probe) - apply(T_true, probe), axis=1)
-    return {"rotation_deg": rotation_angle_deg(dT[:3, :3]), "max_displacement_mm": 1e3 * float(disp.max()),
-            "translation_mm": 1e3 * float(np.linalg.norm(dT[:3, 3]))}
+    return {
+        "rotation_deg": rotation_angle_deg(dT[:3, :3]),
+        "max_displacement_mm": 1e3 * float(disp.max()),
+        "translation_mm": 1e3 * float(np.linalg.norm(dT[:3, 3])),
+    }
 
 
-def known_truth(scans, reg, ins, foc, reference, truth_points, truth_parts, as_built, collector, fkw,
-                reference_scan: int) -> dict:
+def known_truth(
+    scans, reg, ins, foc, reference, truth_points, truth_parts, as_built, collector, fkw, reference_scan: int
+) -> dict:
     """Planted vs recovered: poses, best-fit transform, dents, focal lengths.
 
     ``reference_scan`` is the 0-based index of the scan whose frame the registration is in;
@@ -63,12 +67,20 @@ def known_truth(scans, reg, ins, foc, reference, truth_points, truth_parts, as_b
     dents = _dent_truth(as_built, collector, ins, index, truth_points, truth_aligned, truth_parts)
     err = _deviation_error(ins, index, truth_aligned)
     strips = _focus_truth(foc, as_built, truth_points, truth_aligned, truth_parts, fkw)
-    return {"registration": poses, "bestfit": bestfit, "dents": dents, "focus": strips,
-            "deviation_error": {"mean_mm": 1e3 * float(err.mean()), "sigma_mm": 1e3 * float(err.std()),
-                                "median_abs_mm": 1e3 * float(np.median(np.abs(err))), "points": int(err.size),
-                                "note": "measured minus true deviation of the analysed points, both at the "
-                                        "best-fit alignment"},
-            "as_built": as_built.to_dict()}
+    return {
+        "registration": poses,
+        "bestfit": bestfit,
+        "dents": dents,
+        "focus": strips,
+        "deviation_error": {
+            "mean_mm": 1e3 * float(err.mean()),
+            "sigma_mm": 1e3 * float(err.std()),
+            "median_abs_mm": 1e3 * float(np.median(np.abs(err))),
+            "points": int(err.size),
+            "note": "measured minus true deviation of the analysed points, both at the best-fit alignment",
+        },
+        "as_built": as_built.to_dict(),
+    }
 
 
 def _probe_points(collector) -> np.ndarray:
@@ -100,15 +112,23 @@ def _dent_truth(as_built, collector, ins, index, truth_points, truth_aligned, tr
         inside = np.flatnonzero((np.hypot(arc, zs - zc) < 0.5 * d.radius) & ins.analyzed & (truth_parts == Part.REAR))
         n = int(inside.size)
 
-        def mean_mm(v):
+        def mean_mm(v, n=n):
             return 1e3 * float(np.nanmean(v)) if n else None
 
-        dents.append({"center_yz_m": [yc, zc], "radius_m": d.radius, "amplitude_mm": 1e3 * d.amplitude, "points": n,
-                      "true_mean_deviation_mm": mean_mm(index.closest_points(truth_points[inside]).signed_distance),
-                      "true_mean_deviation_as_aligned_mm":
-                          mean_mm(index.closest_points(truth_aligned[inside]).signed_distance),
-                      "measured_mean_deviation_mm": mean_mm(ins.deviation[inside]),
-                      "measured_sigma_mm": 1e3 * float(np.nanstd(ins.deviation[inside])) if n else None})
+        dents.append(
+            {
+                "center_yz_m": [yc, zc],
+                "radius_m": d.radius,
+                "amplitude_mm": 1e3 * d.amplitude,
+                "points": n,
+                "true_mean_deviation_mm": mean_mm(index.closest_points(truth_points[inside]).signed_distance),
+                "true_mean_deviation_as_aligned_mm": mean_mm(
+                    index.closest_points(truth_aligned[inside]).signed_distance
+                ),
+                "measured_mean_deviation_mm": mean_mm(ins.deviation[inside]),
+                "measured_sigma_mm": 1e3 * float(np.nanstd(ins.deviation[inside])) if n else None,
+            }
+        )
     return dents
 
 
@@ -133,13 +153,18 @@ def _focus_truth(foc, as_built, truth_points, truth_aligned, truth_parts, fkw) -
     fit_aligned = strip_focus(truth_aligned, **truth_kw)
     strips = []
     for row, ideal, al in zip(foc.strips, fit_ideal.strips, fit_aligned.strips):
-        strips.append({"z_m": row.z_m, "planted_focal_length_mm": 1e3 * float(as_built.focal_length_at(row.z_m)),
-                       "noise_free_fit_focal_length_mm": ideal.focal_length_mm,
-                       "noise_free_fit_as_aligned_mm": al.focal_length_mm,
-                       "measured_focal_length_mm": row.focal_length_mm,
-                       "measured_sigma_mm": row.focal_length_sigma_mm,
-                       "error_vs_noise_free_as_aligned_mm": row.focal_length_mm - al.focal_length_mm,
-                       "error_vs_planted_mm": row.focal_length_mm - 1e3 * float(as_built.focal_length_at(row.z_m))})
+        strips.append(
+            {
+                "z_m": row.z_m,
+                "planted_focal_length_mm": 1e3 * float(as_built.focal_length_at(row.z_m)),
+                "noise_free_fit_focal_length_mm": ideal.focal_length_mm,
+                "noise_free_fit_as_aligned_mm": al.focal_length_mm,
+                "measured_focal_length_mm": row.focal_length_mm,
+                "measured_sigma_mm": row.focal_length_sigma_mm,
+                "error_vs_noise_free_as_aligned_mm": row.focal_length_mm - al.focal_length_mm,
+                "error_vs_planted_mm": row.focal_length_mm - 1e3 * float(as_built.focal_length_at(row.z_m)),
+            }
+        )
     return strips
 
 

@@ -5,14 +5,43 @@ Scanner frame: origin at the scanner centre, z up, azimuth from +x toward +y; me
 """
 
 from .campaign import BYTES_PER_PIXEL, R_WORLD_SCAN_LEVEL, Campaign, PoseError, Station, level_pose
-from .instrument import (BASE_STEP_DEG, FULL_ELEVATION_RANGE, RESOLUTIONS, ErrorModel, Material, Scanner, Specular,
-                         cast_scan, datasheet_materials, paper_materials)
+from .instrument import (
+    BASE_STEP_DEG,
+    FULL_ELEVATION_RANGE,
+    RESOLUTIONS,
+    ErrorModel,
+    Material,
+    Scanner,
+    Specular,
+    cast_scan,
+    datasheet_materials,
+    paper_materials,
+)
 from .scan import ArtifactFlag, Scan, ScanTruth
 from .simulate import LOAD_CASES, SimulatedCampaign, load_case, simulate_campaign
 
 __all__ = [
-    "ArtifactFlag", "BASE_STEP_DEG", "BYTES_PER_PIXEL", "Campaign", "ErrorModel", "FULL_ELEVATION_RANGE",
-    "LOAD_CASES", "Material", "PoseError", "RESOLUTIONS", "R_WORLD_SCAN_LEVEL", "Scan", "ScanTruth", "Scanner",
-    "SimulatedCampaign", "Specular", "Station", "cast_scan", "datasheet_materials", "level_pose", "load_case",
-    "paper_materials", "simulate_campaign",
+    "ArtifactFlag",
+    "BASE_STEP_DEG",
+    "BYTES_PER_PIXEL",
+    "Campaign",
+    "ErrorModel",
+    "FULL_ELEVATION_RANGE",
+    "LOAD_CASES",
+    "Material",
+    "PoseError",
+    "RESOLUTIONS",
+    "R_WORLD_SCAN_LEVEL",
+    "Scan",
+    "ScanTruth",
+    "Scanner",
+    "SimulatedCampaign",
+    "Specular",
+    "Station",
+    "cast_scan",
+    "datasheet_materials",
+    "level_pose",
+    "load_case",
+    "paper_materials",
+    "simulate_campaign",
 ]

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -57,9 +57,11 @@ class PoseError:
     def perturb(self, T_world_scan: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """An approximate pose: ``T_world_scan`` turned about the world axes (heading about y, tilt
         about x and z, each a normal draw of its 1σ) and shifted by a normal draw per axis (m)."""
-        dR = (rotation_about_axis([0, 1, 0], math.radians(self.heading_deg) * rng.standard_normal())
-              @ rotation_about_axis([1, 0, 0], math.radians(self.tilt_deg) * rng.standard_normal())
-              @ rotation_about_axis([0, 0, 1], math.radians(self.tilt_deg) * rng.standard_normal()))
+        dR = (
+            rotation_about_axis([0, 1, 0], math.radians(self.heading_deg) * rng.standard_normal())
+            @ rotation_about_axis([1, 0, 0], math.radians(self.tilt_deg) * rng.standard_normal())
+            @ rotation_about_axis([0, 0, 1], math.radians(self.tilt_deg) * rng.standard_normal())
+        )
         return make(dR @ T_world_scan[:3, :3], T_world_scan[:3, 3] + self.translation * rng.standard_normal(3))
 
 
@@ -89,9 +91,12 @@ def _check_memory(scanner: Scanner) -> None:
     except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
         return
     if need > 0.8 * avail:
-        raise InputError("scanner", f"one scan at resolution 1/{scanner.resolution} ({scanner.points_per_scan:,} rays) "
-                                    f"needs about {need / 2**30:.1f} GiB, but only {avail / 2**30:.1f} GiB of memory is "
-                                    "available: crop elevation_range or use a coarser resolution")
+        raise InputError(
+            "scanner",
+            f"one scan at resolution 1/{scanner.resolution} ({scanner.points_per_scan:,} rays) "
+            f"needs about {need / 2**30:.1f} GiB, but only {avail / 2**30:.1f} GiB of memory is "
+            "available: crop elevation_range or use a coarser resolution",
+        )
 
 
 @dataclass
@@ -108,9 +113,17 @@ class Campaign:
     scanner: Scanner = field(default_factory=Scanner.focus3d_120s)
 
     @classmethod
-    def paper(cls, collector, scanner: Optional[Scanner] = None, *, distance_behind: float = 5.0,
-              upper_height: float = 3.6, lower_height: float = 1.6, pose_error: PoseError = PoseError(),
-              seed: int = 0) -> "Campaign":
+    def paper(
+        cls,
+        collector,
+        scanner: Scanner | None = None,
+        *,
+        distance_behind: float = 5.0,
+        upper_height: float = 3.6,
+        lower_height: float = 1.6,
+        pose_error: PoseError = PoseError(),
+        seed: int = 0,
+    ) -> Campaign:
         """The 12 stations of the paper (§3.1).
 
         Stations are numbered bay by bay from z = −5 to z = +5, upper before lower: scan 1 is the
@@ -134,7 +147,7 @@ class Campaign:
         ribs = sorted(collector.rib_z)
         bays = [(a + b) / 2 for a, b in zip(ribs[:-1], ribs[1:])]
         stations = []
-        for k, z in enumerate(bays):
+        for z in bays:
             for level, h in (("upper", upper_height), ("lower", lower_height)):
                 y = floor_y + positive(h, f"{level}_height")
                 if abs(y) >= collector.aperture / 2:
@@ -148,9 +161,16 @@ class Campaign:
     def __len__(self) -> int:
         return len(self.stations)
 
-    def simulate(self, scene: TriangleMesh, *, seed: int = 0, corner_z: Sequence[float] = (),
-                 index: Optional[MeshIndex] = None, progress: Optional[Callable[[int, int], None]] = None,
-                 stations: Optional[Sequence[int]] = None) -> list:
+    def simulate(
+        self,
+        scene: TriangleMesh,
+        *,
+        seed: int = 0,
+        corner_z: Sequence[float] = (),
+        index: MeshIndex | None = None,
+        progress: Callable[[int, int], None] | None = None,
+        stations: Sequence[int] | None = None,
+    ) -> list:
         """Scan ``scene`` from every station.
 
         Parameters
@@ -187,21 +207,52 @@ class Campaign:
         for done, k in enumerate(chosen):
             st = self.stations[k]
             model = sc.errors.to_core(quality=sc.quality, range_offset=offsets[k], corner_z=corner_z)
-            out = _core.simulate_scan(index.native, scene.parts, materials, list(st.origin),
-                                      np.ascontiguousarray(st.T_world_scan[:3, :3]), grid, model,
-                                      int(seed) & 0xFFFFFFFFFFFFFFFF, k)
-            truth = ScanTruth(point_world=out.true_point, part=scene.parts[out.triangle],
-                              triangle=out.triangle, incidence=out.incidence, range=out.true_range,
-                              flags=out.flags, T_world_scan=st.T_world_scan.copy(),
-                              range_offset=float(offsets[k]))
-            scans.append(Scan(points=out.points, T_world_scan=st.T_world_scan_approx.copy(),
-                              row=np.asarray(out.row, dtype=np.int32), col=np.asarray(out.col, dtype=np.int32),
-                              intensity=out.intensity, name=st.name, grid_shape=sc.grid_shape, truth=truth))
+            out = _core.simulate_scan(
+                index.native,
+                scene.parts,
+                materials,
+                list(st.origin),
+                np.ascontiguousarray(st.T_world_scan[:3, :3]),
+                grid,
+                model,
+                int(seed) & 0xFFFFFFFFFFFFFFFF,
+                k,
+            )
+            truth = ScanTruth(
+                point_world=out.true_point,
+                part=scene.parts[out.triangle],
+                triangle=out.triangle,
+                incidence=out.incidence,
+                range=out.true_range,
+                flags=out.flags,
+                T_world_scan=st.T_world_scan.copy(),
+                range_offset=float(offsets[k]),
+            )
+            scans.append(
+                Scan(
+                    points=out.points,
+                    T_world_scan=st.T_world_scan_approx.copy(),
+                    row=np.asarray(out.row, dtype=np.int32),
+                    col=np.asarray(out.col, dtype=np.int32),
+                    intensity=out.intensity,
+                    name=st.name,
+                    grid_shape=sc.grid_shape,
+                    truth=truth,
+                )
+            )
             if progress is not None:
                 progress(done + 1, len(chosen))
         return scans
 
     def to_dict(self) -> dict:
-        return {"stations": [{"name": s.name, "T_world_scan": s.T_world_scan.tolist(),
-                              "T_world_scan_approx": s.T_world_scan_approx.tolist()} for s in self.stations],
-                "scanner": self.scanner.to_dict()}
+        return {
+            "stations": [
+                {
+                    "name": s.name,
+                    "T_world_scan": s.T_world_scan.tolist(),
+                    "T_world_scan_approx": s.T_world_scan_approx.tolist(),
+                }
+                for s in self.stations
+            ],
+            "scanner": self.scanner.to_dict(),
+        }

@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Optional
 
 from .. import _core
 from .._validate import finite, positive, transform_matrix
@@ -56,7 +55,7 @@ class Material:
 
     reflectance: float
     noise_factor: float = 1.0
-    specular: Optional[Specular] = None
+    specular: Specular | None = None
 
     def __post_init__(self):
         if not (0.0 <= float(self.reflectance) <= 1.0):
@@ -64,11 +63,11 @@ class Material:
         positive(self.noise_factor, "noise_factor")
 
     @classmethod
-    def diffuse(cls, reflectance: float) -> "Material":
+    def diffuse(cls, reflectance: float) -> Material:
         return cls(reflectance)
 
     @classmethod
-    def paper_metal(cls) -> "Material":
+    def paper_metal(cls) -> Material:
         """The partially specular metal rear face of the paper.
 
         Its noise factor is calibrated so that overlapping scans of the paper campaign disagree
@@ -80,10 +79,14 @@ class Material:
         """This material as the Rust kernel's typed value (angles in radians)."""
         sp = None
         if self.specular is not None:
-            sp = _core.ScanSpecular(half_angle=math.radians(self.specular.half_angle_deg),
-                                    bias=float(self.specular.bias), sigma=float(self.specular.sigma))
-        return _core.ScanMaterial(reflectance=float(self.reflectance), noise_factor=float(self.noise_factor),
-                                  specular=sp)
+            sp = _core.ScanSpecular(
+                half_angle=math.radians(self.specular.half_angle_deg),
+                bias=float(self.specular.bias),
+                sigma=float(self.specular.sigma),
+            )
+        return _core.ScanMaterial(
+            reflectance=float(self.reflectance), noise_factor=float(self.noise_factor), specular=sp
+        )
 
 
 def paper_materials() -> dict[Part, Material]:
@@ -172,8 +175,18 @@ class ErrorModel:
     max_incidence_deg: float = 85.0
 
     def __post_init__(self):
-        for name in ("noise_a", "noise_beta", "beam_exit_diameter", "beam_divergence", "edge_threshold",
-                     "modulation_wavelength", "multipath_width", "min_range", "max_range", "max_incidence_deg"):
+        for name in (
+            "noise_a",
+            "noise_beta",
+            "beam_exit_diameter",
+            "beam_divergence",
+            "edge_threshold",
+            "modulation_wavelength",
+            "multipath_width",
+            "min_range",
+            "max_range",
+            "max_incidence_deg",
+        ):
             positive(getattr(self, name), name)
         for name in ("range_offset_max", "angular_sigma_deg", "multipath_max_excess"):
             positive(getattr(self, name), name, allow_zero=True)
@@ -185,39 +198,62 @@ class ErrorModel:
             raise InputError("beam_samples", "must be ≥ 1")
 
     @classmethod
-    def ideal(cls) -> "ErrorModel":
+    def ideal(cls) -> ErrorModel:
         """No error at all: points exactly on the surface (for testing geometry)."""
-        return cls(range_noise=False, range_offset_max=0.0, angular_sigma_deg=0.0, mixed_pixels=False,
-                   specular=False, multipath=False)
+        return cls(
+            range_noise=False,
+            range_offset_max=0.0,
+            angular_sigma_deg=0.0,
+            mixed_pixels=False,
+            specular=False,
+            multipath=False,
+        )
 
-    def noise_sigma(self, reflectance: float, incidence_rad: float, range_m: float, quality: int = 1,
-                    noise_factor: float = 1.0) -> float:
+    def noise_sigma(
+        self, reflectance: float, incidence_rad: float, range_m: float, quality: int = 1, noise_factor: float = 1.0
+    ) -> float:
         """The ranging noise 1σ (m) of one return, as the Rust kernel computes it."""
         s = reflectance * max(math.cos(incidence_rad), 1e-3) / range_m**2
         return self.noise_a * s ** (-self.noise_beta) * noise_factor / math.sqrt(quality)
 
-    def to_core(self, *, quality: int, range_offset: float, corner_z=(),
-                structure_parts=(Part.REAR,)) -> _core.ScannerErrorModel:
+    def to_core(
+        self, *, quality: int, range_offset: float, corner_z=(), structure_parts=(Part.REAR,)
+    ) -> _core.ScannerErrorModel:
         """The error model of one scan as the Rust kernel's typed value: this model at ``quality``
         with the scan's systematic ``range_offset`` (m), multipath at the rib planes ``z = corner_z``
         on the ``structure_parts`` (angles in radians)."""
         beam = None
         if self.mixed_pixels:
-            beam = _core.ScanBeam(exit_diameter=float(self.beam_exit_diameter), divergence=float(self.beam_divergence),
-                                  samples=int(self.beam_samples), edge_threshold=float(self.edge_threshold),
-                                  modulation_wavelength=float(self.modulation_wavelength))
+            beam = _core.ScanBeam(
+                exit_diameter=float(self.beam_exit_diameter),
+                divergence=float(self.beam_divergence),
+                samples=int(self.beam_samples),
+                edge_threshold=float(self.edge_threshold),
+                modulation_wavelength=float(self.modulation_wavelength),
+            )
         mp = None
         if self.multipath and len(corner_z):
-            mp = _core.ScanMultipath(planes=[([0.0, 0.0, 1.0], float(z)) for z in corner_z],
-                                     width=float(self.multipath_width), probability=float(self.multipath_probability),
-                                     max_excess=float(self.multipath_max_excess),
-                                     part_mask=sum(1 << int(p) for p in structure_parts))
+            mp = _core.ScanMultipath(
+                planes=[([0.0, 0.0, 1.0], float(z)) for z in corner_z],
+                width=float(self.multipath_width),
+                probability=float(self.multipath_probability),
+                max_excess=float(self.multipath_max_excess),
+                part_mask=sum(1 << int(p) for p in structure_parts),
+            )
         return _core.ScannerErrorModel(
-            range_noise=bool(self.range_noise), noise_a=float(self.noise_a), noise_beta=float(self.noise_beta),
-            quality=int(quality), range_offset=float(range_offset),
-            angular_sigma=math.radians(self.angular_sigma_deg), beam=beam, specular=bool(self.specular),
-            multipath=mp, min_range=float(self.min_range), max_range=float(self.max_range),
-            max_incidence=math.radians(self.max_incidence_deg))
+            range_noise=bool(self.range_noise),
+            noise_a=float(self.noise_a),
+            noise_beta=float(self.noise_beta),
+            quality=int(quality),
+            range_offset=float(range_offset),
+            angular_sigma=math.radians(self.angular_sigma_deg),
+            beam=beam,
+            specular=bool(self.specular),
+            multipath=mp,
+            min_range=float(self.min_range),
+            max_range=float(self.max_range),
+            max_incidence=math.radians(self.max_incidence_deg),
+        )
 
 
 @dataclass(frozen=True)
@@ -230,7 +266,7 @@ class Scanner:
     name: str = "Faro Focus3D 120S"
     resolution: int = 8
     quality: int = 4
-    elevation_range: Optional[tuple[float, float]] = (-45.0, 45.0)
+    elevation_range: tuple[float, float] | None = (-45.0, 45.0)
     errors: ErrorModel = field(default_factory=ErrorModel)
     materials: dict = field(default_factory=paper_materials)
 
@@ -242,25 +278,35 @@ class Scanner:
         if self.elevation_range is not None:
             lo, hi = (finite(v, "elevation_range") for v in self.elevation_range)
             if not (FULL_ELEVATION_RANGE[0] <= lo < hi <= FULL_ELEVATION_RANGE[1]):
-                raise InputError("elevation_range",
-                                 f"must satisfy -62.5 ≤ low < high ≤ 90 (degrees), got {self.elevation_range!r}")
+                raise InputError(
+                    "elevation_range", f"must satisfy -62.5 ≤ low < high ≤ 90 (degrees), got {self.elevation_range!r}"
+                )
         missing = [p.name for p in Part if p not in self.materials]
         if missing:
             raise InputError("materials", f"no material for parts {missing}")
 
     @classmethod
-    def focus3d_120s(cls, resolution: int = 8, quality: int = 4,
-                     elevation_range: Optional[tuple[float, float]] = (-45.0, 45.0),
-                     errors: Optional[ErrorModel] = None, materials: Optional[dict] = None) -> "Scanner":
+    def focus3d_120s(
+        cls,
+        resolution: int = 8,
+        quality: int = 4,
+        elevation_range: tuple[float, float] | None = (-45.0, 45.0),
+        errors: ErrorModel | None = None,
+        materials: dict | None = None,
+    ) -> Scanner:
         """The Faro Focus3D 120S with the paper's settings (1/8, quality 4, ±45° elevation).
 
         ``elevation_range=None`` gives the full −62.5°…+90° field.
         """
-        return cls(resolution=resolution, quality=quality,
-                   elevation_range=None if elevation_range is None else tuple(elevation_range),
-                   errors=errors or ErrorModel(), materials=materials or paper_materials())
+        return cls(
+            resolution=resolution,
+            quality=quality,
+            elevation_range=None if elevation_range is None else tuple(elevation_range),
+            errors=errors or ErrorModel(),
+            materials=materials or paper_materials(),
+        )
 
-    def with_(self, **changes) -> "Scanner":
+    def with_(self, **changes) -> Scanner:
         """A copy with some fields changed."""
         return dataclasses.replace(self, **changes)
 
@@ -320,24 +366,33 @@ class Scanner:
 
     def to_dict(self) -> dict:
         return {
-            "name": self.name, "resolution": int(self.resolution), "quality": int(self.quality),
+            "name": self.name,
+            "resolution": int(self.resolution),
+            "quality": int(self.quality),
             "elevation_range_deg": None if self.elevation_range is None else list(self.elevation_range),
-            "grid_shape": list(self.grid_shape), "step_deg": self.step_deg,
+            "grid_shape": list(self.grid_shape),
+            "step_deg": self.step_deg,
             "errors": dataclasses.asdict(self.errors),
             "materials": {p.name.lower(): dataclasses.asdict(m) for p, m in self.materials.items()},
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Scanner":
+    def from_dict(cls, d: dict) -> Scanner:
         mats = {}
         for name, m in d.get("materials", {}).items():
             sp = m.get("specular")
-            mats[Part[name.upper()]] = Material(m["reflectance"], m.get("noise_factor", 1.0),
-                                                Specular(**sp) if sp else None)
+            mats[Part[name.upper()]] = Material(
+                m["reflectance"], m.get("noise_factor", 1.0), Specular(**sp) if sp else None
+            )
         er = d.get("elevation_range_deg")
-        return cls(name=d.get("name", "Faro Focus3D 120S"), resolution=d.get("resolution", 8),
-                   quality=d.get("quality", 4), elevation_range=None if er is None else tuple(er),
-                   errors=ErrorModel(**d.get("errors", {})), materials=mats or paper_materials())
+        return cls(
+            name=d.get("name", "Faro Focus3D 120S"),
+            resolution=d.get("resolution", 8),
+            quality=d.get("quality", 4),
+            elevation_range=None if er is None else tuple(er),
+            errors=ErrorModel(**d.get("errors", {})),
+            materials=mats or paper_materials(),
+        )
 
 
 def cast_scan(index, T_world_scan, scanner: Scanner):

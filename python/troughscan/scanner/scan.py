@@ -8,7 +8,6 @@ frame: ``p_world = T_world_scan @ p_scan``. Metres, radians.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 
@@ -88,13 +87,13 @@ class Scan:
 
     points: np.ndarray
     T_world_scan: np.ndarray = field(default_factory=lambda: np.eye(4))
-    row: Optional[np.ndarray] = None
-    col: Optional[np.ndarray] = None
-    intensity: Optional[np.ndarray] = None
-    color: Optional[np.ndarray] = None
+    row: np.ndarray | None = None
+    col: np.ndarray | None = None
+    intensity: np.ndarray | None = None
+    color: np.ndarray | None = None
     name: str = ""
-    grid_shape: Optional[tuple[int, int]] = None
-    truth: Optional[ScanTruth] = None
+    grid_shape: tuple[int, int] | None = None
+    truth: ScanTruth | None = None
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -116,6 +115,6 @@ class Scan:
         """Scanner centre in the world frame (m)."""
         return self.T_world_scan[:3, 3].copy()
 
-    def points_world(self, T_world_scan: Optional[np.ndarray] = None) -> np.ndarray:
+    def points_world(self, T_world_scan: np.ndarray | None = None) -> np.ndarray:
         """Points mapped to the world frame with ``T_world_scan`` (default: the scan's own pose)."""
         return apply(self.T_world_scan if T_world_scan is None else T_world_scan, self.points)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -83,16 +82,26 @@ class SimulatedCampaign:
             fname = "scans.e57" if format == "e57" else f"{scan.name}.ply"
             if format == "ply":
                 write_scans(out / fname, scan)
-            entry = {"file": fname, "T_world_scan": self.scans[k].truth.T_world_scan.tolist(),
-                     "T_world_scan_approx": scan.T_world_scan.tolist(), "points": len(scan),
-                     "range_offset_m": self.scans[k].truth.range_offset}
+            entry = {
+                "file": fname,
+                "T_world_scan": self.scans[k].truth.T_world_scan.tolist(),
+                "T_world_scan_approx": scan.T_world_scan.tolist(),
+                "points": len(scan),
+                "range_offset_m": self.scans[k].truth.range_offset,
+            }
             if format == "e57":
                 entry["scan_index"] = k
             entries.append(entry)
         self.reference.save(out / "reference.ply")
-        doc = {"scans": entries, "collector": self.collector.to_dict(), "scanner": self.campaign.scanner.to_dict(),
-               "load": self.load.to_dict(), "seed": int(self.seed), "reference": "reference.ply",
-               "frame": "collector: x optical axis (vertex to focus), y up, z along; metres"}
+        doc = {
+            "scans": entries,
+            "collector": self.collector.to_dict(),
+            "scanner": self.campaign.scanner.to_dict(),
+            "load": self.load.to_dict(),
+            "seed": int(self.seed),
+            "reference": "reference.ply",
+            "frame": "collector: x optical axis (vertex to focus), y up, z along; metres",
+        }
         path = out / "campaign.json"
         write_text_atomic(path, json.dumps(doc, indent=1))
         return path
@@ -103,15 +112,35 @@ def _export_scan(scan: Scan, truth: bool) -> Scan:
     extra = {}
     if truth and scan.truth is not None:
         tp = scan.truth.point_world
-        extra = {"true_x": tp[:, 0], "true_y": tp[:, 1], "true_z": tp[:, 2],
-                 "part": scan.truth.part.astype(np.uint8), "flags": scan.truth.flags.astype(np.uint8)}
-    return Scan(points=scan.points, T_world_scan=scan.T_world_scan, row=scan.row, col=scan.col,
-                intensity=scan.intensity, name=scan.name, grid_shape=scan.grid_shape, extra=extra)
+        extra = {
+            "true_x": tp[:, 0],
+            "true_y": tp[:, 1],
+            "true_z": tp[:, 2],
+            "part": scan.truth.part.astype(np.uint8),
+            "flags": scan.truth.flags.astype(np.uint8),
+        }
+    return Scan(
+        points=scan.points,
+        T_world_scan=scan.T_world_scan,
+        row=scan.row,
+        col=scan.col,
+        intensity=scan.intensity,
+        name=scan.name,
+        grid_shape=scan.grid_shape,
+        extra=extra,
+    )
 
 
-def simulate_campaign(collector: Optional[Collector] = None, *, load: str | LoadCase = "gravity",
-                      scanner: Optional[Scanner] = None, seed: int = 0, resolution=None,
-                      progress=None, stations=None) -> SimulatedCampaign:
+def simulate_campaign(
+    collector: Collector | None = None,
+    *,
+    load: str | LoadCase = "gravity",
+    scanner: Scanner | None = None,
+    seed: int = 0,
+    resolution=None,
+    progress=None,
+    stations=None,
+) -> SimulatedCampaign:
     """Simulate the paper's 12-station campaign of ``collector`` under ``load``.
 
     Parameters

@@ -12,8 +12,24 @@ from ...errors import FileFormatError, InputError
 from ...geometry.transforms import make, quaternion_to_matrix
 from ...scanner.scan import Scan
 from .._common import check_stride, make_scan, normalise_color, normalise_intensity, pose_from_text
-from ._nodes import (CARTESIAN, COLOR, INVALID_STATE, MAPPED, SPHERICAL, cast, child, children, data3d_node,
-                     field_dtype, first_line, libe57, number, open_e57, our_prefix, string)
+from ._nodes import (
+    CARTESIAN,
+    COLOR,
+    INVALID_STATE,
+    MAPPED,
+    SPHERICAL,
+    cast,
+    child,
+    children,
+    data3d_node,
+    field_dtype,
+    first_line,
+    libe57,
+    number,
+    open_e57,
+    our_prefix,
+    string,
+)
 
 
 def e57_read_bytes(path) -> int:
@@ -72,8 +88,10 @@ def read_e57(path, *, stride: int = 1, chunk: int = 1 << 20) -> list[Scan]:
     try:
         data3d = data3d_node(path, imf)
         prefix = our_prefix(imf)
-        return [_read_scan(path, imf, cast(data3d.get(i)), i, stride, max(1, int(chunk)), prefix)
-                for i in range(data3d.childCount())]
+        return [
+            _read_scan(path, imf, cast(data3d.get(i)), i, stride, max(1, int(chunk)), prefix)
+            for i in range(data3d.childCount())
+        ]
     except lib.E57Exception as exc:
         raise FileFormatError(path, f"corrupt or truncated E57 data: {first_line(exc)}") from None
     finally:
@@ -149,8 +167,18 @@ def _read_scan(path, imf, scan, index: int, stride: int, chunk: int, prefix) -> 
             continue
         key = k.split(":", 1)[1] if prefix and k.startswith(prefix + ":") else k
         extra[key] = _narrow(take(out[k]), layout.proto[k])
-    return make_scan(path, xyz, T_world_scan=_pose(path, scan, prefix), row=row, col=col, intensity=intensity,
-                     color=color, name=layout.name, grid_shape=grid_shape, extra=extra)
+    return make_scan(
+        path,
+        xyz,
+        T_world_scan=_pose(path, scan, prefix),
+        row=row,
+        col=col,
+        intensity=intensity,
+        color=color,
+        name=layout.name,
+        grid_shape=grid_shape,
+        extra=extra,
+    )
 
 
 def _layout(path, scan, index: int) -> _Layout:
@@ -167,8 +195,11 @@ def _layout(path, scan, index: int) -> _Layout:
     elif all(k in proto for k in SPHERICAL):
         coords, invalid_field = SPHERICAL, "sphericalInvalidState"
     else:
-        raise FileFormatError(path, f"scan {index} ({name!r}) has neither cartesianX/Y/Z nor "
-                                    f"sphericalRange/Azimuth/Elevation fields (has {sorted(proto)})")
+        raise FileFormatError(
+            path,
+            f"scan {index} ({name!r}) has neither cartesianX/Y/Z nor "
+            f"sphericalRange/Azimuth/Elevation fields (has {sorted(proto)})",
+        )
 
     def wanted(k):
         if k in CARTESIAN or k in SPHERICAL:
@@ -177,8 +208,11 @@ def _layout(path, scan, index: int) -> _Layout:
             return k == invalid_field
         return True
 
-    fields = [k for k, v in proto.items()
-              if isinstance(v, (lib.FloatNode, lib.IntegerNode, lib.ScaledIntegerNode)) and wanted(k)]
+    fields = [
+        k
+        for k, v in proto.items()
+        if isinstance(v, (lib.FloatNode, lib.IntegerNode, lib.ScaledIntegerNode)) and wanted(k)
+    ]
     skipped = sorted(set(proto) - set(fields))
     return _Layout(name, points_node, n, proto, coords, invalid_field, fields, skipped)
 
@@ -205,7 +239,7 @@ def _stream_fields(path, imf, layout: _Layout, index: int, stride: int, chunk: i
                 sel = slice(first, got, stride)
                 m = len(range(first, got, stride))
                 for k in fields:
-                    out[k][filled:filled + m] = bufs[k][sel]
+                    out[k][filled : filled + m] = bufs[k][sel]
                 filled += m
                 got_total += got
         finally:
@@ -238,9 +272,14 @@ def _local_points(out: dict, layout: _Layout):
 
 def _source(path, scan, index: int, layout: _Layout, stride: int) -> dict:
     """Where the scan came from (``extra["source"]``)."""
-    source = {"path": str(path), "format": "e57", "index": index, "guid": string(scan, "guid", ""),
-              "point_count_in_file": layout.n,
-              "coordinates": "cartesian" if layout.coords is CARTESIAN else "spherical"}
+    source = {
+        "path": str(path),
+        "format": "e57",
+        "index": index,
+        "guid": string(scan, "guid", ""),
+        "point_count_in_file": layout.n,
+        "coordinates": "cartesian" if layout.coords is CARTESIAN else "spherical",
+    }
     for key in ("sensorVendor", "sensorModel", "sensorSerialNumber", "description"):
         if string(scan, key, ""):
             source[key] = string(scan, key, "")
@@ -264,8 +303,11 @@ def _intensity(scan, layout: _Layout, take, out: dict, source: dict):
             limits = None
     node = layout.proto["intensity"]
     if limits is None and isinstance(node, (lib.IntegerNode, lib.ScaledIntegerNode)):
-        limits = ((node.scaledMinimum(), node.scaledMaximum()) if isinstance(node, lib.ScaledIntegerNode)
-                  else (node.minimum(), node.maximum()))
+        limits = (
+            (node.scaledMinimum(), node.scaledMaximum())
+            if isinstance(node, lib.ScaledIntegerNode)
+            else (node.minimum(), node.maximum())
+        )
     intensity, used = normalise_intensity(take(out["intensity"]), limits)
     if used is not None:
         source["intensity_limits"] = used

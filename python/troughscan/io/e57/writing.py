@@ -226,8 +226,10 @@ def _write_points(imf, cv, columns: dict, n: int, chunk: int) -> None:
     """Stream the ``n`` points' columns into the compressed vector ``cv``, ``chunk`` at a time."""
     lib = libe57()
     cap = max(1, min(chunk, n))
-    bufs = {k: np.empty(cap, dtype=I64 if v.dtype.kind in "iu" and v.dtype.itemsize == 8 else v.dtype)
-            for k, v in columns.items()}
+    bufs = {
+        k: np.empty(cap, dtype=I64 if v.dtype.kind in "iu" and v.dtype.itemsize == 8 else v.dtype)
+        for k, v in columns.items()
+    }
     vec = lib.VectorSourceDestBuffer()
     for k in columns:
         vec.append(lib.SourceDestBuffer(imf, k, bufs[k], cap, True, True))
@@ -236,7 +238,7 @@ def _write_points(imf, cv, columns: dict, n: int, chunk: int) -> None:
         for start in range(0, n, cap):
             m = min(cap, n - start)
             for k, v in columns.items():
-                bufs[k][:m] = v[start:start + m]
+                bufs[k][:m] = v[start : start + m]
             writer.write(m)
     finally:
         writer.close()
