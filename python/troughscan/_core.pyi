@@ -1,7 +1,7 @@
 """Type stubs of the Rust extension (``rust/troughscan-py``). Private: use the Python API."""
 
 from collections.abc import Sequence
-from typing import Literal, NoReturn, TypedDict, final
+from typing import Literal, NoReturn, final
 
 import numpy as np
 import numpy.typing as npt
@@ -10,7 +10,13 @@ __version__: str
 
 # Result dicts of the registration kernels: stub-only types, not attributes of the module.
 
-class _System(TypedDict):
+# Result classes of the kernels: built by the extension only (no constructor from Python).
+
+@final
+class NormalEquations:
+    """The Gauss–Newton system of one correspondence pass, for ``δ = [ω (rad), v (m)]``."""
+
+    def __init__(self) -> NoReturn: ...
     h: npt.NDArray[np.float64]
     """(6, 6) Σ w JᵀJ (robust weights)."""
     g: npt.NDArray[np.float64]
@@ -22,14 +28,17 @@ class _System(TypedDict):
     sum_r: float
     scale: float
 
-class _IcpOutcome(_System):
+@final
+class IcpOutcome:
+    """The end of an ICP run: the pose, how the run ended, the system of its last pass."""
+
+    def __init__(self) -> NoReturn: ...
     T_target_source: npt.NDArray[np.float64]
     status: Literal["converged", "max_iterations", "too_few_correspondences", "degenerate", "diverged"]
     iterations: int
     num_source: int
     rotation_center: list[float]
-
-# Result classes of the kernels: built by the extension only (no constructor from Python).
+    system: NormalEquations
 
 @final
 class SimulatedScan:
@@ -271,7 +280,7 @@ class IcpTarget:
         max_rotation: float,
         association: str = "kdtree",
         coarse_stride: int = 1,
-    ) -> _IcpOutcome:
+    ) -> IcpOutcome:
         """Run ICP. method: 'point_to_plane' | 'point_to_point'; kernel: 'tukey' | 'huber' | 'cauchy' | 'l2'."""
     def normal_equations(
         self,
@@ -282,7 +291,7 @@ class IcpTarget:
         kernel: str,
         kernel_scale: float | None = None,
         association: str = "kdtree",
-    ) -> _System:
+    ) -> NormalEquations:
         """The Gauss–Newton system of ``source`` mapped by ``T_target_source`` (one correspondence pass)."""
     def residuals(
         self,

@@ -63,9 +63,9 @@ def test_target_plane_residuals_and_normal_equations_match_the_native_layer():
     q = np.ascontiguousarray(pts[::5] + [0.0, 0.0, 0.003])
     M = np.eye(4)
     r, d = target.plane_residuals(q, M, 0.1, association="kdtree")
-    r_native, _, d_native = target._inner.residuals(q, M, "point_to_plane", 0.1)
+    r_native, _, d_native = target.native.residuals(q, M, "point_to_plane", 0.1)
     assert np.array_equal(r, r_native, equal_nan=True) and np.array_equal(d, d_native)
     H, g, count = target.normal_equations(q, M, 0.1, kernel="l2")
-    native = target._inner.normal_equations(q, M, "point_to_plane", 0.1, "l2", None, "kdtree")
-    assert count == native["count"] > 0.9 * q.shape[0]
-    assert np.array_equal(H, native["h"]) and np.array_equal(g, native["g"]) and H.shape == (6, 6)
+    native = target.native.normal_equations(q, M, "point_to_plane", 0.1, "l2", None, "kdtree")
+    assert count == native.count > 0.9 * q.shape[0]
+    assert np.array_equal(H, native.h) and np.array_equal(g, native.g) and H.shape == (6, 6)

@@ -19,6 +19,7 @@ import warnings
 
 import numpy as np
 
+from .. import _core
 from .._validate import finite_rows, points_array, positive, transform_matrix
 from ..defaults import ICP_MAX_ITERATIONS
 from ..errors import ConvergenceError, InputError
@@ -200,15 +201,22 @@ def _coarse_stride(coarse_stride, num_source: int) -> int:
 
 
 def _result(
-    out: dict, src: np.ndarray, method: str, association: str, num_dropped: tuple, mcd: float, min_correspondences: int
+    out: _core.IcpOutcome,
+    src: np.ndarray,
+    method: str,
+    association: str,
+    num_dropped: tuple,
+    mcd: float,
+    min_correspondences: int,
 ) -> IcpResult:
     """The :class:`IcpResult` of the kernel's outcome ``out``, or the :class:`ConvergenceError` of a
     failed run (with the iterations, fitness and RMSE reached)."""
-    count = int(out["count"])
+    system = out.system
+    count = int(system.count)
     fitness = count / src.shape[0]
-    rmse = math.sqrt(out["sum_r2"] / count) if count else float("nan")
-    status = out["status"]
-    iters = int(out["iterations"])
+    rmse = math.sqrt(system.sum_r2 / count) if count else float("nan")
+    status = out.status
+    iters = int(out.iterations)
     if status == "too_few_correspondences":
         raise ConvergenceError(
             f"too few correspondences: {count} source points within max_correspondence_distance="
@@ -232,8 +240,8 @@ def _result(
             fitness=fitness,
             inlier_rmse=rmse,
         )
-    T = np.asarray(out["T_target_source"])
-    center = np.asarray(out["rotation_center"])
+    T = np.asarray(out.T_target_source)
+    center = np.asarray(out.rotation_center)
     # Lever arm: RMS distance of the transformed source from the rotation centre.
     moved = src @ T[:3, :3].T + (T[:3, 3] - center)
     lever = float(np.sqrt(np.mean(np.einsum("ij,ij->i", moved, moved))))
@@ -243,11 +251,11 @@ def _result(
         inlier_rmse=rmse,
         iterations=iters,
         converged=status == "converged",
-        information=np.asarray(out["information"]),
+        information=np.asarray(system.information),
         rotation_center=center,
         num_correspondences=count,
         num_dropped=num_dropped,
-        kernel_scale=float(out["scale"]),
+        kernel_scale=float(system.scale),
         lever_arm=lever,
         method=method,
         association=association,

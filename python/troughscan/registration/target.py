@@ -308,7 +308,7 @@ class IcpTarget:
             None if kernel_scale is None else positive(kernel_scale, "kernel_scale"),
             self.resolve_association(association),
         )
-        return np.asarray(out["h"]), np.asarray(out["g"]), int(out["count"])
+        return np.asarray(out.h), np.asarray(out.g), int(out.count)
 
     def resolve_association(self, association: str) -> str:
         """The kernel's association (``"grid"``/``"kdtree"``) for the user's ``"auto"``,

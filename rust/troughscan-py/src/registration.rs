@@ -8,7 +8,6 @@ use std::sync::Arc;
 use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 use rayon::prelude::*;
 
 use troughscan_core::geom::kabsch;
@@ -138,16 +137,50 @@ pub struct IcpTarget {
     target: Target,
 }
 
-fn system_dict<'py>(py: Python<'py>, s: &System) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("h", m6_array(&s.lsq.h).into_pyarray(py))?;
-    d.set_item("g", Array1::from(s.lsq.g.to_vec()).into_pyarray(py))?;
-    d.set_item("information", m6_array(&s.information.h).into_pyarray(py))?;
-    d.set_item("count", s.lsq.count)?;
-    d.set_item("sum_r2", s.lsq.sum_r2)?;
-    d.set_item("sum_r", s.lsq.sum_r)?;
-    d.set_item("scale", s.scale)?;
-    Ok(d)
+/// The Gauss–Newton system of one correspondence pass (see `IcpTarget.normal_equations`): for the
+/// increment `δ = [ω (rad), v (m)]` of a left perturbation in the target frame.
+#[pyclass(module = "troughscan._core", frozen, get_all)]
+pub struct NormalEquations {
+    /// (6, 6) Σ w JᵀJ (robust weights).
+    h: Py<PyArray2<f64>>,
+    /// (6,) Σ w Jᵀ r.
+    g: Py<PyArray1<f64>>,
+    /// (6, 6) Σ JᵀJ with unit weights.
+    information: Py<PyArray2<f64>>,
+    count: usize,
+    sum_r2: f64,
+    sum_r: f64,
+    scale: f64,
+}
+
+impl NormalEquations {
+    fn new(py: Python<'_>, s: &System) -> Self {
+        NormalEquations {
+            h: m6_array(&s.lsq.h).into_pyarray(py).unbind(),
+            g: Array1::from(s.lsq.g.to_vec()).into_pyarray(py).unbind(),
+            information: m6_array(&s.information.h).into_pyarray(py).unbind(),
+            count: s.lsq.count,
+            sum_r2: s.lsq.sum_r2,
+            sum_r: s.lsq.sum_r,
+            scale: s.scale,
+        }
+    }
+}
+
+/// The end of an ICP run (see `IcpTarget.icp`): the pose, how the run ended and the system of its
+/// last pass.
+#[pyclass(module = "troughscan._core", frozen, get_all)]
+pub struct IcpOutcome {
+    /// (4, 4) the estimated transform.
+    T_target_source: Py<PyArray2<f64>>,
+    /// "converged", "max_iterations", "too_few_correspondences", "degenerate" or "diverged".
+    status: &'static str,
+    iterations: usize,
+    num_source: usize,
+    /// (3,) the centre the rotation is expressed about (target frame, m).
+    rotation_center: Vec<f64>,
+    /// The normal equations of the last pass.
+    system: Py<NormalEquations>,
 }
 
 fn status_name(s: Status) -> &'static str {
@@ -267,7 +300,7 @@ impl IcpTarget {
         self.target.grid().map(|g| (g.angles.el_top, g.angles.del, g.angles.az0, g.angles.daz))
     }
 
-    /// Run ICP; returns a dict (T_target_source, status, iterations, last system, rotation_center).
+    /// Run ICP; returns its `IcpOutcome` (pose, status, iterations, last system, rotation centre).
     #[pyo3(signature = (source, init, method, max_correspondence_distance, max_iterations, rotation_eps,
                         translation_eps, kernel, kernel_scale, min_correspondences, max_translation, max_rotation,
                         association="kdtree", coarse_stride=1))]
@@ -276,7 +309,7 @@ impl IcpTarget {
         max_correspondence_distance: f64, max_iterations: usize, rotation_eps: f64, translation_eps: f64, kernel: &str,
         kernel_scale: Option<f64>, min_correspondences: usize, max_translation: f64, max_rotation: f64,
         association: &str, coarse_stride: usize,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    ) -> PyResult<IcpOutcome> {
         let src = rows3(&source, "source")?;
         let init = rigid(&init, "init")?;
         let params = IcpParams {
@@ -304,13 +337,14 @@ impl IcpTarget {
                 break;
             }
         }
-        let d = system_dict(py, &run.last)?;
-        d.set_item("T_target_source", rigid_array(&run.t_target_source()).into_pyarray(py))?;
-        d.set_item("status", status_name(run.status))?;
-        d.set_item("iterations", run.iterations)?;
-        d.set_item("num_source", run.num_source())?;
-        d.set_item("rotation_center", run.rotation_center().to_vec())?;
-        Ok(d)
+        Ok(IcpOutcome {
+            T_target_source: rigid_array(&run.t_target_source()).into_pyarray(py).unbind(),
+            status: status_name(run.status),
+            iterations: run.iterations,
+            num_source: run.num_source(),
+            rotation_center: run.rotation_center().to_vec(),
+            system: Py::new(py, NormalEquations::new(py, &run.last))?,
+        })
     }
 
     /// The Gauss–Newton system of `source` mapped by `T_target_source` (one correspondence pass).
@@ -319,7 +353,7 @@ impl IcpTarget {
     fn normal_equations<'py>(
         &self, py: Python<'py>, source: PyReadonlyArray2<f64>, T_target_source: PyReadonlyArray2<f64>, method: &str,
         max_correspondence_distance: f64, kernel: &str, kernel_scale: Option<f64>, association: &str,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    ) -> PyResult<NormalEquations> {
         let src = rows3(&source, "source")?;
         let m = rigid(&T_target_source, "T_target_source")?;
         let (meth, kern, assoc) = (self::method(method)?, self::kernel(kernel)?, self::association(association)?);
@@ -329,7 +363,7 @@ impl IcpTarget {
         let s = py.detach(|| {
             icp::normal_equations(&src, &m, &self.target, meth, max_correspondence_distance, kern, kernel_scale, assoc)
         });
-        system_dict(py, &s)
+        Ok(NormalEquations::new(py, &s))
     }
 
     /// Signed residuals (NaN where unmatched), target indices (-1) and distances to them (inf) of
@@ -453,6 +487,8 @@ fn align_point_pairs<'py>(
 pub fn register(m: &Bound<PyModule>) -> PyResult<()> {
     m.add_class::<PyKdTree>()?;
     m.add_class::<IcpTarget>()?;
+    m.add_class::<IcpOutcome>()?;
+    m.add_class::<NormalEquations>()?;
     m.add_function(wrap_pyfunction!(grid_normals, m)?)?;
     m.add_function(wrap_pyfunction!(grid_plane_residuals, m)?)?;
     m.add_function(wrap_pyfunction!(grid_lowpass, m)?)?;
