@@ -44,9 +44,6 @@ class KdTree:
         tree._points, tree._inner = points, native
         return tree
 
-    # The name registration used before :meth:`from_native` was public; goes with the next release.
-    _wrap = from_native
-
     @property
     def native(self):
         """The compiled tree (``_core.KdTree``), for native kernels that take one (an ICP target)."""

@@ -16,7 +16,7 @@ from .. import _core
 from .._validate import finite_rows
 from ..errors import InputError
 from ..scanner.scan import Scan
-from .icp import IcpTarget, columns_wrap
+from .target import IcpTarget, columns_wrap
 
 #: A KD-tree target (a scan without a grid) keeps at most this many points, drawn at random.
 MAX_TREE_TARGET_POINTS = 1_000_000
