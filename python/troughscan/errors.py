@@ -29,6 +29,28 @@ class MeshError(InputError):
     """A mesh is empty, degenerate or inconsistent."""
 
 
+class ResourceError(TroughscanError, MemoryError):
+    """An operation would need more memory (or another resource) than is available.
+
+    Raised instead of letting an allocation sized from user input abort the interpreter;
+    the message says what was asked for, e.g. ``"KdTree.query: k=10**9 neighbours of 1000
+    points needs 160 GB, 12.3 GB available"``. Also a built-in ``MemoryError`` so that
+    generic callers can catch it as such.
+
+    Attributes
+    ----------
+    needed_bytes : int or None
+        Bytes the operation would have allocated, when known.
+    available_bytes : int or None
+        Bytes available at the time of the request, when known.
+    """
+
+    def __init__(self, message: str, *, needed_bytes: int | None = None, available_bytes: int | None = None):
+        self.needed_bytes = needed_bytes
+        self.available_bytes = available_bytes
+        super().__init__(message)
+
+
 class ConvergenceError(TroughscanError):
     """An iterative solver did not converge to a trustworthy answer.
 
