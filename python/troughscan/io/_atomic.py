@@ -7,19 +7,21 @@ import os
 import tempfile
 from pathlib import Path
 
+from ..errors import InputError
+
 
 @contextlib.contextmanager
 def atomic_path(path, *, inputs=()):
     """Yield a temporary path in the target's directory; on success rename it to ``path``.
 
     Refuses to write over any of ``inputs`` (files the caller read), so an input is never
-    overwritten.
+    overwritten (:class:`~troughscan.errors.InputError` naming ``path``).
     """
     path = Path(path)
     for inp in inputs:
         try:
             if Path(inp).resolve() == path.resolve():
-                raise ValueError(f"{path}: refusing to overwrite an input file")
+                raise InputError("path", f"refusing to overwrite an input file ({path})")
         except OSError:
             pass
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -37,7 +39,7 @@ def atomic_path(path, *, inputs=()):
         raise
 
 
-def write_text_atomic(path, text: str) -> None:
-    """Write a text file atomically."""
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text(text)
+def write_text_atomic(path, text: str, *, inputs=()) -> None:
+    """Write a UTF-8 text file atomically, never over one of ``inputs``."""
+    with atomic_path(path, inputs=inputs) as tmp:
+        Path(tmp).write_text(text, encoding="utf-8")
