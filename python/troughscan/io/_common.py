@@ -80,6 +80,16 @@ def standard_columns(scan, index_dtype=None) -> dict:
     return cols
 
 
+def checked_scan(scan, name: str = "scan"):
+    """``scan`` validated for writing (:meth:`~troughscan.scanner.scan.Scan.validate`: its fields
+    may have been reassigned since it was built), or :class:`InputError` naming ``name``."""
+    from ..scanner.scan import Scan
+
+    if not isinstance(scan, Scan):
+        raise InputError(name, f"expected a Scan, got {type(scan).__name__}")
+    return scan.validate()
+
+
 def is_number(tok: str) -> bool:
     """Whether a text token parses as a float."""
     try:

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FileFormatError
+from .._validate import transform_matrix
+from ..errors import FileFormatError, InputError
 from ..scanner.scan import Scan
 from .scans import read_scans
 
@@ -34,12 +35,16 @@ def load_campaign(path: Path, units=None):
     if path.suffix.lower() != ".json":
         return _load_multi_scan_file(path, units)
     try:
-        doc = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as exc:
         raise FileFormatError(path, f"cannot read campaign JSON ({exc})") from None
-    entries = doc.get("scans") if isinstance(doc, dict) else None
+    if not isinstance(doc, dict):
+        raise FileFormatError(path, 'expected an object {"scans": [{"file", "T_world_scan_approx"}, ...]}')
+    entries = doc.get("scans")
     if not isinstance(entries, list) or not entries:
-        raise FileFormatError(path, 'expected {"scans": [{"file", "T_world_scan_approx"}, ...]}')
+        raise FileFormatError(path, 'scans: expected a non-empty list [{"file", "T_world_scan_approx"}, ...]')
+    if "collector" in doc and not isinstance(doc["collector"], dict):
+        raise FileFormatError(path, f"collector: expected an object, got {_short(doc['collector'])}")
     scans, files, cache = [], [], {}
     for k, e in enumerate(entries):
         scan, file = _campaign_entry(path, k, e, cache, units)
@@ -59,24 +64,46 @@ def _load_multi_scan_file(path: Path, units):
 
 def _campaign_entry(path: Path, k: int, e, cache: dict, units):
     """Scan ``k`` of the campaign JSON at ``path`` (its file read once into ``cache``) and its file name."""
-    if not isinstance(e, dict) or "file" not in e:
-        raise FileFormatError(path, f"scans[{k}] lacks 'file'")
-    f = (path.parent / e["file"]).resolve()
+    where = f"scans[{k}]"
+    if not isinstance(e, dict):
+        raise FileFormatError(path, f"{where}: expected an object with 'file' and 'T_world_scan_approx'")
+    file = e.get("file")
+    if not isinstance(file, str) or not file.strip():
+        raise FileFormatError(path, f"{where}.file: expected a file name (a non-empty string), got {file!r}")
+    index = e.get("scan_index", 0)
+    if isinstance(index, bool) or not isinstance(index, int) or index < 0:
+        raise FileFormatError(path, f"{where}.scan_index: expected an integer ≥ 0, got {index!r}")
+    key = "T_world_scan_approx" if "T_world_scan_approx" in e else "T_world_scan_approximate"
+    if key not in e:
+        raise FileFormatError(path, f"{where} lacks 'T_world_scan_approx'")
+    T = pose_from_json(path, e[key], f"{where}.{key}")
+    f = (path.parent / file).resolve()
     if f not in cache:
         cache[f] = read_scans(f, units)
-    index = int(e.get("scan_index", 0))
-    if not 0 <= index < len(cache[f]):
-        raise FileFormatError(path, f"scans[{k}]: {e['file']} has no scan {index}")
+    if index >= len(cache[f]):
+        raise FileFormatError(path, f"{where}.scan_index: {file} has no scan {index} (it holds {len(cache[f])})")
     scan = cache[f][index]
-    T = e.get("T_world_scan_approx", e.get("T_world_scan_approximate"))
-    if T is None:
-        raise FileFormatError(path, f"scans[{k}] lacks 'T_world_scan_approx'")
-    T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.isfinite(T).all():
-        raise FileFormatError(path, f"scans[{k}].T_world_scan_approx is not a finite 4x4 matrix")
     scan.T_world_scan = T
     _fill_grid_shape(scan)
-    return scan, e["file"] if "scan_index" not in e else f"{e['file']}#{index}"
+    return scan, file if "scan_index" not in e else f"{file}#{index}"
+
+
+def pose_from_json(path, value, key: str) -> np.ndarray:
+    """A 4×4 rigid ``T_<to>_<from>`` from a JSON value (4 lists of 4 numbers), or
+    :class:`FileFormatError` naming ``key``."""
+    rows_ok = isinstance(value, list) and len(value) == 4
+    rows_ok = rows_ok and all(isinstance(r, list) and len(r) == 4 for r in value)
+    if not rows_ok or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for r in value for v in r):
+        raise FileFormatError(path, f"{key}: expected a 4x4 matrix of numbers (4 lists of 4), got {_short(value)}")
+    try:
+        return transform_matrix(np.array(value, dtype=np.float64), key)
+    except InputError as exc:
+        raise FileFormatError(path, str(exc)) from None
+
+
+def _short(value) -> str:
+    text = json.dumps(value) if not isinstance(value, float) else repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _fill_grid_shape(scan: Scan) -> None:

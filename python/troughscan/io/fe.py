@@ -174,6 +174,12 @@ def read_fe(path, *, part=Part.REFLECTIVE, solids: str = "skin") -> FEModel:
         model.node_ids = inp.node_labels
         model.node_instance = inp.node_instance
         return model
+    if path.suffix.lower() in (".obj", ".off"):
+        from .obj_off import read_obj, read_off
+
+        points, blocks = (read_obj if path.suffix.lower() == ".obj" else read_off)(path)
+        elem_part = np.full(sum(conn.shape[0] for _, conn in blocks), part, dtype=np.uint8)
+        return _surface(path, points, blocks, elem_part, solids)
     return _read_meshio(path, part, solids)
 
 

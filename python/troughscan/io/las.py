@@ -26,7 +26,16 @@ import numpy as np
 
 from ..errors import FileFormatError, InputError
 from ._atomic import atomic_path
-from ._common import check_readable, check_stride, frame_points, make_scan, normalise_color, point_properties, safe_name
+from ._common import (
+    check_readable,
+    check_stride,
+    checked_scan,
+    frame_points,
+    make_scan,
+    normalise_color,
+    point_properties,
+    safe_name,
+)
 
 #: Default coordinate resolution written to LAS (m).
 DEFAULT_SCALE_M = 1e-5
@@ -257,7 +266,7 @@ def write_las(path, scan, *, frame: str = "scan", scale=None, compress=None, inp
         Force LAZ on/off; default from the extension.
     """
     laspy = _laspy()
-    pts, T = frame_points(scan, frame)
+    pts, T = frame_points(checked_scan(scan), frame)
     src = scan.extra.get("source") if isinstance(scan.extra.get("source"), dict) else {}
     if scale is None and src.get("format") in ("las", "laz") and "scale" in src and frame == "scan":
         scales = np.asarray(src["scale"], dtype=np.float64)

@@ -11,6 +11,7 @@ use the names other tools read: ``intensity`` (float32 0..1), ``red/green/blue``
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ from ..errors import FileFormatError, InputError
 from ._atomic import atomic_path
 from ._common import (
     check_readable,
+    checked_scan,
     frame_points,
     make_scan,
     normalise_color,
@@ -135,7 +137,7 @@ def write_scan_ply(path, scan, *, binary: bool = True, frame: str = "scan", inpu
     ``frame="world"`` writes ``scan.points_world()`` and an identity pose (what viewers show
     registered).
     """
-    pts, T = frame_points(scan, frame)
+    pts, T = frame_points(checked_scan(scan), frame)
     props = standard_columns(scan, np.int32)
     for name, arr in point_properties(scan).items():
         key = safe_name(name)
@@ -143,10 +145,28 @@ def write_scan_ply(path, scan, *, binary: bool = True, frame: str = "scan", inpu
             props[key] = arr
     comments = [f"{_COMMENT} T_world_scan {pose_to_text(T)}"]
     if scan.name:
-        comments.append(f"{_COMMENT} name {scan.name}")
+        comments.append(f"{_COMMENT} name {_name_to_comment(scan.name)}")
     if scan.grid_shape is not None:
         comments.append(f"{_COMMENT} grid_shape {int(scan.grid_shape[0])} {int(scan.grid_shape[1])}")
     write_points_ply(path, pts, props, binary=binary, comments=comments, inputs=inputs)
+
+
+def _name_to_comment(name: str) -> str:
+    """The scan name as PLY header text: as it is when plain ASCII, else JSON-quoted (``"st\\u00e4tion"``),
+    since PLY headers are ASCII and a comment is one line."""
+    plain = name.isascii() and name.isprintable() and not name.startswith('"') and name == name.strip()
+    return name if plain else json.dumps(name)
+
+
+def _name_from_comment(text: str) -> str:
+    if text.startswith('"'):
+        try:
+            name = json.loads(text)
+        except ValueError:
+            return text
+        if isinstance(name, str):
+            return name
+    return text
 
 
 def read_scan_ply(path):
@@ -164,7 +184,7 @@ def read_scan_ply(path):
             if parts[1] == "T_world_scan":
                 T = pose_from_text(parts[2], path)
             elif parts[1] == "name":
-                name = parts[2]
+                name = _name_from_comment(parts[2])
             elif parts[1] == "grid_shape":
                 try:
                     r, c = (int(v) for v in parts[2].split())

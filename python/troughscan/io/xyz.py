@@ -23,6 +23,7 @@ from ..errors import FileFormatError
 from ._atomic import atomic_path
 from ._common import (
     check_readable,
+    checked_scan,
     frame_points,
     is_number,
     make_scan,
@@ -226,7 +227,7 @@ def write_xyz(path, scan, *, frame: str = "scan", delimiter: str = " ", inputs=(
     Columns: ``x y z`` then ``intensity``, ``red green blue``, ``row col`` and the other per-point
     properties, whichever the scan has. ``frame`` as in :func:`~troughscan.io.ply.write_scan_ply`.
     """
-    pts, T = frame_points(scan, frame)
+    pts, T = frame_points(checked_scan(scan), frame)
     cols: dict[str, np.ndarray] = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], **standard_columns(scan)}
     for name, arr in point_properties(scan).items():
         key = safe_name(name)
@@ -248,7 +249,7 @@ def write_xyz(path, scan, *, frame: str = "scan", delimiter: str = " ", inputs=(
         for start in range(0, n, step):
             sl = slice(start, min(n, start + step))
             strs = [_fmt_column(np.asarray(v)[sl]) for v in cols.values()]
-            f.write("\n".join(delimiter.join(t) for t in zip(*strs)))
+            f.write("\n".join(delimiter.join(t) for t in zip(*strs, strict=True)))
             f.write("\n")
 
 
@@ -312,7 +313,7 @@ def read_pts(path):
 
 def write_pts(path, scans, *, inputs=()) -> None:
     """Write scans as Leica PTS blocks (world-frame coordinates; intensity −2048..2047)."""
-    scans = list(scans)
+    scans = [checked_scan(s, f"scans[{k}]") for k, s in enumerate(scans)]
     with atomic_path(path, inputs=inputs) as tmp, open(tmp, "w", encoding="utf-8") as f:
         for scan in scans:
             pts = scan.points_world()
@@ -328,4 +329,4 @@ def write_pts(path, scans, *, inputs=()) -> None:
                 cols += [_fmt_column(c[:, k]) for k in range(3)]
             f.write(f"{len(scan)}\n")
             if len(scan):
-                f.write("\n".join(" ".join(t) for t in zip(*cols)) + "\n")
+                f.write("\n".join(" ".join(t) for t in zip(*cols, strict=True)) + "\n")

@@ -11,9 +11,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import points_array
+from .._validate import points_array, transform_matrix
 from ..errors import InputError
 from ..geometry.transforms import apply
+
+#: Largest row/column index a scan can hold: every format stores them as signed 32-bit integers.
+MAX_GRID_INDEX = 2**31 - 1
 
 
 class ArtifactFlag:
@@ -97,15 +100,44 @@ class Scan:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> Scan:
+        """Check (and normalise the dtypes of) every field; returns ``self``.
+
+        Run on construction and by every writer (fields may have been reassigned since): points
+        finite ``(N, 3)``; ``row``/``col`` both or neither, integers in ``[0, 2**31)`` (within
+        ``grid_shape`` when it is given) stored as int32; ``intensity`` finite in [0, 1];
+        ``color`` ``(N, 3)`` integers 0..255 stored as uint8; ``T_world_scan`` a finite 4×4 rigid
+        transform (orthonormal rotation, det +1, last row 0 0 0 1); ``grid_shape`` two positive
+        integers; ``name`` one line of text.
+
+        Raises
+        ------
+        InputError
+            Naming the offending field.
+        """
         self.points = points_array(self.points, "points", allow_empty=True)
         n = self.points.shape[0]
-        for name in ("row", "col", "intensity"):
-            v = getattr(self, name)
-            if v is not None and np.asarray(v).shape != (n,):
-                raise InputError(name, f"expected shape ({n},), got {np.asarray(v).shape}")
-        self.T_world_scan = np.asarray(self.T_world_scan, dtype=np.float64)
-        if self.T_world_scan.shape != (4, 4):
-            raise InputError("T_world_scan", f"expected a 4x4 matrix, got {self.T_world_scan.shape}")
+        self.T_world_scan = transform_matrix(self.T_world_scan, "T_world_scan")
+        if not isinstance(self.name, str):
+            raise InputError("name", f"expected a str, got {type(self.name).__name__}")
+        if any(not ch.isprintable() for ch in self.name):
+            raise InputError("name", f"must be one line of printable text, got {self.name!r}")
+        self.grid_shape = _grid_shape(self.grid_shape)
+        if (self.row is None) != (self.col is None):
+            raise InputError("row" if self.row is None else "col", "row and col go together: give both or neither")
+        if self.row is not None:
+            rows, cols = self.grid_shape or (MAX_GRID_INDEX + 1, MAX_GRID_INDEX + 1)
+            self.row = _grid_index(self.row, "row", n, rows)
+            self.col = _grid_index(self.col, "col", n, cols)
+        if self.intensity is not None:
+            self.intensity = _intensity(self.intensity, n)
+        if self.color is not None:
+            self.color = _color(self.color, n)
+        if not isinstance(self.extra, dict):
+            raise InputError("extra", f"expected a dict, got {type(self.extra).__name__}")
+        return self
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -118,3 +150,59 @@ class Scan:
     def points_world(self, T_world_scan: np.ndarray | None = None) -> np.ndarray:
         """Points mapped to the world frame with ``T_world_scan`` (default: the scan's own pose)."""
         return apply(self.T_world_scan if T_world_scan is None else T_world_scan, self.points)
+
+
+def _per_point(value, name: str, n: int, tail=()) -> np.ndarray:
+    """``value`` as a numeric array of shape ``(n, *tail)`` or :class:`InputError` naming ``name``."""
+    arr = np.asarray(value)
+    if arr.shape != (n, *tail):
+        raise InputError(name, f"expected shape {(n, *tail)} (one per point), got {arr.shape}")
+    if arr.dtype.kind not in "biuf":
+        raise InputError(name, f"expected numbers, got dtype {arr.dtype}")
+    return arr
+
+
+def _grid_index(value, name: str, n: int, size: int) -> np.ndarray:
+    """Grid indices as int32, each in ``[0, size)``."""
+    arr = _per_point(value, name, n)
+    if arr.dtype.kind == "f" and not (np.isfinite(arr).all() and np.all(np.mod(arr, 1) == 0)):
+        raise InputError(name, "grid indices must be whole numbers")
+    if arr.size and (arr.min() < 0 or arr.max() >= size):
+        raise InputError(name, f"grid indices must lie in [0, {size - 1}], got {arr.min()}..{arr.max()}")
+    return arr if arr.dtype == np.int32 else arr.astype(np.int32)
+
+
+def _intensity(value, n: int) -> np.ndarray:
+    """Return intensities 0..1 (float dtype kept; integers become float32)."""
+    arr = _per_point(value, "intensity", n)
+    if arr.dtype.kind != "f":
+        arr = arr.astype(np.float32)
+    if arr.size and not (np.isfinite(arr).all() and arr.min() >= 0.0 and arr.max() <= 1.0):
+        raise InputError("intensity", "must be finite and within [0, 1] (readers normalise raw intensities)")
+    return arr
+
+
+def _color(value, n: int) -> np.ndarray:
+    """RGB as ``(n, 3)`` uint8 from any integer (or whole-number) array with values 0..255."""
+    arr = _per_point(value, "color", n, (3,))
+    if arr.dtype == np.uint8:
+        return arr
+    if arr.dtype.kind == "f" and not (np.isfinite(arr).all() and np.all(np.mod(arr, 1) == 0)):
+        raise InputError("color", "RGB channels must be whole numbers 0..255")
+    if arr.size and (arr.min() < 0 or arr.max() > 255):
+        raise InputError("color", f"RGB channels must lie in 0..255, got {arr.min()}..{arr.max()}")
+    return arr.astype(np.uint8)
+
+
+def _grid_shape(value) -> tuple[int, int] | None:
+    """``(rows, cols)`` as two positive ints, or None."""
+    if value is None:
+        return None
+    try:
+        rows, cols = (int(v) for v in value)
+        ok = all(float(v) == int(v) for v in value)
+    except (TypeError, ValueError, OverflowError):
+        raise InputError("grid_shape", f"expected (rows, cols), got {value!r}") from None
+    if not ok or rows < 1 or cols < 1 or rows > MAX_GRID_INDEX + 1 or cols > MAX_GRID_INDEX + 1:
+        raise InputError("grid_shape", f"expected two positive integers (rows, cols), got {value!r}")
+    return rows, cols

@@ -131,6 +131,25 @@ def _export_scan(scan: Scan, truth: bool) -> Scan:
     )
 
 
+def oriented_reference(structure: TriangleMesh) -> TriangleMesh:
+    """The loaded structure with its normals the way the inspection reads them: the scanned rear
+    face's toward the focus (+x), so a positive deviation lies on the focus side.
+
+    The structure is one closed, consistently oriented surface whose meshing points the normals
+    outward (the rear face's toward the scanners, −x); reversing every triangle keeps it consistent
+    and makes the rear face's area-weighted mean normal +x. Then
+    :func:`~troughscan.inspection.reference.prepare_reference` has nothing to reverse when it reads
+    the written ``reference.ply`` back (it used to reverse every scanned triangle, with a warning).
+    """
+    rear = structure.parts == int(Part.REAR)
+    if not rear.any():
+        return structure
+    mean_nx = float((structure.face_normals()[rear, 0] * structure.areas()[rear]).sum())
+    if mean_nx >= 0.0:
+        return structure
+    return TriangleMesh(structure.vertices, structure.triangles[:, [0, 2, 1]], structure.parts)
+
+
 def simulate_campaign(
     collector: Collector | None = None,
     *,
@@ -159,7 +178,7 @@ def simulate_campaign(
     collector = collector or Collector.paper_prototype()
     lc = load_case(load) if isinstance(load, str) else load
     scene = collector.mesh(resolution=resolution, load=lc)
-    reference = scene.select(Part.structure())
+    reference = oriented_reference(scene.select(Part.structure()))
     campaign = Campaign.paper(collector, scanner, seed=seed)
     scans = campaign.simulate(scene, seed=seed, corner_z=collector.rib_z, progress=progress, stations=stations)
     return SimulatedCampaign(collector, lc, scene, reference, campaign, scans, seed)

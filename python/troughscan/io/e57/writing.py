@@ -13,7 +13,7 @@ from ...errors import InputError
 from ...geometry.transforms import matrix_to_quaternion
 from ...scanner.scan import Scan
 from .._atomic import atomic_path
-from .._common import point_properties, pose_to_text, safe_name
+from .._common import checked_scan, point_properties, pose_to_text, safe_name
 from ._nodes import CARTESIAN, COLOR, I64, NAMESPACE_PREFIX, NAMESPACE_URI, cast, libe57
 
 
@@ -30,7 +30,7 @@ def write_e57(path, scans, *, inputs=(), chunk: int = 1 << 20) -> None:
         Files the caller read; refusing to write over them.
     """
     lib = libe57()
-    scans = list(scans)
+    scans = [checked_scan(s, f"scans[{k}]") for k, s in enumerate(scans)]
     with atomic_path(path, inputs=inputs) as tmp:
         imf = lib.ImageFile(str(tmp), "w")
         try:
