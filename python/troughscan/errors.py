@@ -51,6 +51,14 @@ class ResourceError(TroughscanError, MemoryError):
         super().__init__(message)
 
 
+class InternalError(TroughscanError, RuntimeError):
+    """A bug in troughscan itself: a Rust kernel failed an internal check (a panic) on this input.
+
+    Raised instead of letting the panic reach Python as pyo3's ``PanicException`` (a
+    ``BaseException``). The message names the call; please report it with the input that caused it.
+    """
+
+
 class ConvergenceError(TroughscanError):
     """An iterative solver did not converge to a trustworthy answer.
 
