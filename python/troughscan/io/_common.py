@@ -13,6 +13,7 @@ Conventions of a :class:`~troughscan.scan.Scan` read from a file:
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import warnings
@@ -206,6 +207,42 @@ def check_stride(stride) -> int:
     return int(stride)
 
 
+def grid_steps(stride: int) -> tuple[int, int]:
+    """``(r, c)``: a strided read of a gridded scan keeps every ``r``-th row and ``c``-th column,
+    ``r · c = stride`` with ``r ≤ c`` the divisor nearest √stride (4 → 2×2, 8 → 2×4, 3 → 1×3)."""
+    r = max(d for d in range(1, int(math.isqrt(stride)) + 1) if stride % d == 0)
+    return r, stride // r
+
+
+def kept_by_stride(start: int, count: int, stride: int, row=None, col=None) -> np.ndarray:
+    """Indices (within a block of ``count`` points starting at point ``start`` of the file) that a
+    strided read keeps: with grid indices, the points on every ``r``-th row and ``c``-th column
+    (:func:`grid_steps`), so the kept points still form a scanner grid; without, every
+    ``stride``-th point."""
+    if stride == 1:
+        return np.arange(count)
+    if row is not None and col is not None:
+        r, c = grid_steps(stride)
+        return np.flatnonzero((np.asarray(row) % r == 0) & (np.asarray(col) % c == 0))
+    return np.arange((-start) % stride, count, stride)
+
+
+def coarsen_grid(scan, stride: int):
+    """Renumber the grid of a scan whose points :func:`kept_by_stride` chose: rows ``row // r``,
+    columns ``col // c``, ``grid_shape`` ``(⌈rows/r⌉, ⌈cols/c⌉)`` — the scan as a coarser
+    resolution would have recorded it (neighbours on the grid stay neighbours). Returns ``scan``."""
+    if stride == 1 or scan.row is None or scan.col is None:
+        return scan
+    r, c = grid_steps(stride)
+    scan.row = (scan.row // r).astype(np.int32)
+    scan.col = (scan.col // c).astype(np.int32)
+    if scan.grid_shape is not None:
+        scan.grid_shape = (-(-int(scan.grid_shape[0]) // r), -(-int(scan.grid_shape[1]) // c))
+    if isinstance(scan.extra.get("source"), dict):
+        scan.extra["source"]["grid_stride"] = (r, c)
+    return scan.validate()
+
+
 def warn_empty(path, what: str) -> None:
     warnings.warn(f"{path}: {what}", EmptyCloudWarning, stacklevel=3)
 
@@ -248,4 +285,7 @@ def make_scan(path, points, **fields):
                 extra[k] = v[ok]
         extra["invalid_count"] = int(extra.get("invalid_count") or 0) + bad
         fields["extra"] = extra
-    return Scan(points=pts, **fields)
+    try:
+        return Scan(points=pts, **fields)
+    except InputError as exc:  # what the file holds is not a valid scan: the file's fault, not the caller's
+        raise FileFormatError(path, f"invalid scan data: {exc}") from None

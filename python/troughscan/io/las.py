@@ -30,7 +30,9 @@ from ._common import (
     check_readable,
     check_stride,
     checked_scan,
+    coarsen_grid,
     frame_points,
+    kept_by_stride,
     make_scan,
     normalise_color,
     point_properties,
@@ -92,7 +94,9 @@ def read_las(path, *, stride: int = 1, chunk: int = 1 << 21):
     path : path-like
         ``.las`` or ``.laz``.
     stride : int
-        Keep every ``stride``-th point, applied while streaming chunks.
+        Keep about one point in ``stride``, applied while streaming chunks: every ``r``-th row and
+        ``c``-th column when the file has troughscan's ``row``/``col`` dimensions (renumbered to that
+        coarser grid; see :func:`troughscan.io.read_scans`), else every ``stride``-th point.
     chunk : int
         Points decoded per block.
 
@@ -142,7 +146,7 @@ def read_las(path, *, stride: int = 1, chunk: int = 1 << 21):
     intensity = (inten.astype(np.float64) / 65535.0).astype(np.float32) if inten.size or n == 0 else None
     color = normalise_color(cat("rgb", (3,)).astype(np.uint16)) if has_rgb else None
     row, col, extra = _grid_and_extra(cat, extra_dims, keep_std, source)
-    return make_scan(
+    scan = make_scan(
         path,
         points,
         T_world_scan=T,
@@ -154,6 +158,7 @@ def read_las(path, *, stride: int = 1, chunk: int = 1 << 21):
         grid_shape=grid_shape,
         extra=extra,
     )
+    return coarsen_grid(scan, stride)
 
 
 def _stream_points(path, reader, n: int, has_rgb: bool, other_dims: list, stride: int, chunk: int) -> dict:
@@ -161,10 +166,11 @@ def _stream_points(path, reader, n: int, has_rgb: bool, other_dims: list, stride
     chunk arrays by key (``"xyz"``, ``"intensity"``, ``"rgb"``, dimension names)."""
     pieces: dict[str, list] = {k: [] for k in ["xyz", "intensity", "rgb", *other_dims]}
     seen = 0
+    gridded = "row" in other_dims and "col" in other_dims
     for pts in reader.chunk_iterator(chunk):
         m = len(pts)
-        first = (-seen) % stride
-        sel = slice(first, m, stride)
+        grid = (np.asarray(pts["row"]), np.asarray(pts["col"])) if gridded else (None, None)
+        sel = kept_by_stride(seen, m, stride, *grid)
         seen += m
         xyz = np.column_stack([np.asarray(getattr(pts, c), dtype=np.float64)[sel] for c in "xyz"])
         pieces["xyz"].append(xyz)

@@ -32,7 +32,15 @@ import numpy as np
 
 from ..errors import FileFormatError, InputError
 from ..scanner.scan import Scan
-from ._common import check_memory, check_readable, check_stride, point_properties, warn_empty
+from ._common import (
+    check_memory,
+    check_readable,
+    check_stride,
+    coarsen_grid,
+    kept_by_stride,
+    point_properties,
+    warn_empty,
+)
 from .units import check_cloud_units, scale_scans
 
 __all__ = [
@@ -104,7 +112,10 @@ def read_scans(path, units=None, *, stride: int = 1, max_bytes=None) -> list[Sca
         Unit of the file's coordinates; the scans are returned in metres. ``None``: metres, and a
         millimetre-looking extent raises :class:`~troughscan.io.units.UnitsError`.
     stride : int
-        Keep every ``stride``-th point (streamed for E57 and LAS; applied after reading otherwise).
+        Keep about one point in ``stride`` (streamed for E57 and LAS; applied after reading
+        otherwise). A scan with row/column indices keeps every ``r``-th row and ``c``-th column of its
+        grid (``r · c = stride``, 4 → 2×2) with the indices and ``grid_shape`` renumbered to that
+        coarser grid, so strided scans can still be registered; otherwise every ``stride``-th point.
     max_bytes : int, optional
         Refuse reads needing more memory than this (default 80 % of physical memory).
 
@@ -185,21 +196,31 @@ def read_points(path, units=None, *, stride: int = 1, max_bytes=None) -> tuple[n
 
 
 def subsample(scan: Scan, stride: int) -> Scan:
-    """Every ``stride``-th point of ``scan`` with all its per-point data (a new Scan)."""
-    sl = slice(None, None, check_stride(stride))
+    """About one point in ``stride`` of ``scan`` with all its per-point data (a new Scan).
+
+    A scan with row/column indices keeps every ``r``-th row and ``c``-th column of its grid
+    (``r · c = stride``, :func:`~troughscan.io._common.grid_steps`) renumbered to the coarser grid,
+    as a coarser scanner resolution would have recorded it, so it can still be registered; a scan
+    without keeps every ``stride``-th point.
+    """
+    stride = check_stride(stride)
     n = len(scan)
-    extra = {k: (v[sl] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v) for k, v in scan.extra.items()}
-    return Scan(
-        points=scan.points[sl],
+    keep = kept_by_stride(0, n, stride, scan.row, scan.col)
+    extra = {k: (v[keep] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v) for k, v in scan.extra.items()}
+    if isinstance(extra.get("source"), dict):
+        extra["source"] = dict(extra["source"])
+    out = Scan(
+        points=scan.points[keep],
         T_world_scan=scan.T_world_scan,
-        row=None if scan.row is None else scan.row[sl],
-        col=None if scan.col is None else scan.col[sl],
-        intensity=None if scan.intensity is None else scan.intensity[sl],
-        color=None if scan.color is None else scan.color[sl],
+        row=None if scan.row is None else scan.row[keep],
+        col=None if scan.col is None else scan.col[keep],
+        intensity=None if scan.intensity is None else scan.intensity[keep],
+        color=None if scan.color is None else scan.color[keep],
         name=scan.name,
         grid_shape=scan.grid_shape,
         extra=extra,
     )
+    return coarsen_grid(out, stride)
 
 
 def concatenate_scans(scans, name: str = "merged") -> Scan:

@@ -11,7 +11,15 @@ import numpy as np
 from ...errors import FileFormatError, InputError
 from ...geometry.transforms import make, quaternion_to_matrix
 from ...scanner.scan import Scan
-from .._common import check_stride, make_scan, normalise_color, normalise_intensity, pose_from_text
+from .._common import (
+    check_stride,
+    coarsen_grid,
+    kept_by_stride,
+    make_scan,
+    normalise_color,
+    normalise_intensity,
+    pose_from_text,
+)
 from ._nodes import (
     CARTESIAN,
     COLOR,
@@ -65,7 +73,9 @@ def read_e57(path, *, stride: int = 1, chunk: int = 1 << 20) -> list[Scan]:
     path : path-like
         The ``.e57`` file.
     stride : int
-        Keep every ``stride``-th point (1 = all), applied while streaming.
+        Keep about one point in ``stride`` (1 = all), applied while streaming: every ``r``-th row
+        and ``c``-th column of a scan with grid indices (renumbered to that coarser grid; see
+        :func:`troughscan.io.read_scans`), else every ``stride``-th point.
     chunk : int
         Points decoded per block (bounds temporary memory).
 
@@ -167,17 +177,20 @@ def _read_scan(path, imf, scan, index: int, stride: int, chunk: int, prefix) -> 
             continue
         key = k.split(":", 1)[1] if prefix and k.startswith(prefix + ":") else k
         extra[key] = _narrow(take(out[k]), layout.proto[k])
-    return make_scan(
-        path,
-        xyz,
-        T_world_scan=_pose(path, scan, prefix),
-        row=row,
-        col=col,
-        intensity=intensity,
-        color=color,
-        name=layout.name,
-        grid_shape=grid_shape,
-        extra=extra,
+    return coarsen_grid(
+        make_scan(
+            path,
+            xyz,
+            T_world_scan=_pose(path, scan, prefix),
+            row=row,
+            col=col,
+            intensity=intensity,
+            color=color,
+            name=layout.name,
+            grid_shape=grid_shape,
+            extra=extra,
+        ),
+        stride,
     )
 
 
@@ -221,13 +234,13 @@ def _stream_fields(path, imf, layout: _Layout, index: int, stride: int, chunk: i
     """Every ``stride``-th value of each read field (name → array), decoded ``chunk`` points at a time."""
     lib = libe57()
     n, proto, fields = layout.n, layout.proto, layout.fields
-    n_out = (n + stride - 1) // stride
-    out = {k: np.empty(n_out, dtype=field_dtype(proto[k])) for k in fields}
+    gridded = "rowIndex" in fields and "columnIndex" in fields
+    pieces: dict[str, list] = {k: [] for k in fields}
     bufs = {k: np.empty(min(chunk, max(n, 1)), dtype=field_dtype(proto[k])) for k in fields}
     vec = lib.VectorSourceDestBuffer()
     for k in fields:
         vec.append(lib.SourceDestBuffer(imf, k, bufs[k], bufs[k].shape[0], True, True))
-    got_total, filled = 0, 0
+    got_total = 0
     if n:
         reader = layout.points_node.reader(vec)
         try:
@@ -235,18 +248,16 @@ def _stream_fields(path, imf, layout: _Layout, index: int, stride: int, chunk: i
                 got = int(reader.read())
                 if got == 0:
                     break
-                first = (-got_total) % stride  # first index in this block that is a multiple of stride
-                sel = slice(first, got, stride)
-                m = len(range(first, got, stride))
+                grid = (bufs["rowIndex"][:got], bufs["columnIndex"][:got]) if gridded else (None, None)
+                keep = kept_by_stride(got_total, got, stride, *grid)
                 for k in fields:
-                    out[k][filled : filled + m] = bufs[k][sel]
-                filled += m
+                    pieces[k].append(bufs[k][:got][keep])
                 got_total += got
         finally:
             reader.close()
     if got_total != n:
         raise FileFormatError(path, f"scan {index} ({layout.name!r}): read {got_total} of {n} points (truncated?)")
-    return out
+    return {k: np.concatenate(v) if v else np.empty(0, dtype=field_dtype(proto[k])) for k, v in pieces.items()}
 
 
 def _local_points(out: dict, layout: _Layout):
