@@ -1,6 +1,8 @@
 """Figures of the strip parabola fits (paper Figs. 14 and 15), as PNG files written atomically.
 
-Axes follow the paper: y (m) horizontal, x (m) vertical for a strip; z (m) against Δx (mm).
+Axes follow the paper: y (m) horizontal, x (m) vertical for a strip; z (m) against Δx (mm). Every
+default title can start with the measured data's ``name`` (the campaign or its scans), so a
+figure taken out of its report still says what it shows.
 """
 
 from __future__ import annotations
@@ -21,7 +23,12 @@ def _thin(n, rng):
     return idx if n <= _MAX_DRAWN else np.sort(rng.choice(n, _MAX_DRAWN, replace=False))
 
 
-def plot_strip(fit, path, *, title: str | None = None) -> Path:
+def _titled(name: str | None, text: str) -> str:
+    """``text`` led by the data's ``name`` (``"name: text"``), or ``text`` alone."""
+    return f"{name}: {text}" if name else text
+
+
+def plot_strip(fit, path, *, title: str | None = None, name: str | None = None) -> Path:
     """Fig. 14 for one strip: its points, the fitted parabola and the focus, and the residuals.
 
     Parameters
@@ -31,7 +38,9 @@ def plot_strip(fit, path, *, title: str | None = None) -> Path:
     path : path-like
         PNG to write.
     title : str, optional
-        Figure title; default names the strip's z and focal length.
+        Figure title; default names the strip's z and fit, led by ``name``.
+    name : str, optional
+        The measured data's name (campaign, scans).
 
     Returns
     -------
@@ -100,13 +109,13 @@ def plot_strip(fit, path, *, title: str | None = None) -> Path:
     axr.set_xlabel("y (m)")
     axr.set_ylabel("residual (mm)")
     axr.grid(alpha=0.3)
-    ax.set_title(title or f"strip at z = {fit.z_m:g} m ({fit.method} fit)")
+    ax.set_title(title or _titled(name, f"strip at z = {fit.z_m:g} m ({fit.method} fit)"))
     # fixed margins for the fixed 8 × 6 in layout (tight_layout costs as much as the drawing)
     fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.95, hspace=0.08)
     return save_png(fig, path)
 
 
-def plot_delta_x(table, path) -> Path:
+def plot_delta_x(table, path, *, name: str | None = None) -> Path:
     """Fig. 15: focus Δx (mm) against z (m), with 1σ (and 2σ, thin) error bars.
 
     Strips that could not be fitted are marked by a grey dashed line at their z.
@@ -116,6 +125,8 @@ def plot_delta_x(table, path) -> Path:
     table : FocusTable
     path : path-like
         PNG to write.
+    name : str, optional
+        The measured data's name (campaign, scans), leading the title.
 
     Returns
     -------
@@ -137,7 +148,8 @@ def plot_delta_x(table, path) -> Path:
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_xlabel("z (m)")
     ax.set_ylabel("focus Δx (mm)")
-    ax.set_title(f"focus displacement from the nominal {table.nominal_focal_length * 1e3:g} mm ({table.method} fit)")
+    nominal = f"{table.nominal_focal_length * 1e3:g} mm"
+    ax.set_title(_titled(name, f"focus displacement from the nominal {nominal} ({table.method} fit)"))
     ax.grid(alpha=0.3)
     if ok or failed:
         ax.legend(fontsize=8)
@@ -145,14 +157,15 @@ def plot_delta_x(table, path) -> Path:
     return save_png(fig, path)
 
 
-def save_focus_figures(table, out_dir) -> dict[str, Path]:
+def save_focus_figures(table, out_dir, *, name: str | None = None) -> dict[str, Path]:
     """Write ``focus_strip<i>.png`` (Fig. 14, i = 1 … the paper's strip number) for every strip and
-    ``focus_delta_x.png`` (Fig. 15) into ``out_dir``; return ``{name: path}``."""
+    ``focus_delta_x.png`` (Fig. 15) into ``out_dir``, each title led by ``name`` (the measured
+    data's name); return ``{figure: path}``."""
     out_dir = Path(out_dir)
     paths = {}
     for i, fit in enumerate(table, 1):
         paths[f"strip{i}"] = plot_strip(
-            fit, out_dir / f"focus_strip{i}.png", title=f"strip{i}: z = {fit.z_m:g} m ({fit.method} fit)"
+            fit, out_dir / f"focus_strip{i}.png", title=_titled(name, f"strip{i}: z = {fit.z_m:g} m ({fit.method} fit)")
         )
-    paths["delta_x"] = plot_delta_x(table, out_dir / "focus_delta_x.png")
+    paths["delta_x"] = plot_delta_x(table, out_dir / "focus_delta_x.png", name=name)
     return paths

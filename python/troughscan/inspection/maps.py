@@ -5,7 +5,9 @@ The maps are *unrolled on the (z, y) plane and seen from behind* the collector, 
 them: a viewer at the scanners (x < 0) looking toward the focus (+x) with y up has z increasing to
 the right. Points are binned into square pixels (default: about four points each, 1–10 cm) and each
 pixel shows the mean deviation of its points (mm), clipped to the display range (the statistics are
-not clipped); rib planes are marked. Matplotlib's object API with the Agg canvas, PNG files written atomically.
+not clipped); rib planes are marked. Every title can start with the measured data's ``name`` (the
+campaign or its scans, e.g. ``"site.e57, scans 1–12"``), so a figure taken out of its report still
+says what it shows. Matplotlib's object API with the Agg canvas, PNG files written atomically.
 """
 
 from __future__ import annotations
@@ -64,6 +66,11 @@ def _grid(P, pixel):
     return iy * nz + iz, (ny, nz), (z0, z0 + nz * pixel, y0, y0 + ny * pixel)
 
 
+def _titled(name: str | None, text: str) -> str:
+    """``text`` led by the data's ``name`` (``"name: text"``), or ``text`` alone."""
+    return f"{name}: {text}" if name else text
+
+
 def _mark_ribs(ax, rib_z, extent):
     for k, z in enumerate(rib_z if rib_z is not None else ()):
         if extent[0] - 0.05 <= z <= extent[1] + 0.05:
@@ -79,6 +86,7 @@ def deviation_map(
     rib_z=None,
     pixel: float | None = None,
     title: str | None = None,
+    name: str | None = None,
 ):
     """False-colour map of the deviations on the (z, y) plane seen from behind.
 
@@ -96,6 +104,10 @@ def deviation_map(
         Rib planes to mark (m); default the paper prototype's; ``()`` for none.
     pixel : float, optional
         Pixel size (m); default about four points per pixel, between 1 and 10 cm.
+    title : str, optional
+        The whole title; default the range, point count and pixel size, led by ``name``.
+    name : str, optional
+        The measured data's name (campaign, scans) leading the default title.
 
     Returns
     -------
@@ -130,17 +142,22 @@ def deviation_map(
     ax.set_xlabel("z (m) — seen from behind")
     ax.set_ylabel("y (m)")
     ax.set_title(
-        title or f"Deviation from the reference, ±{range_mm:g} mm ({P.shape[0]:,} points, {pixel * 100:g} cm pixels)"
+        title
+        or _titled(
+            name, f"deviation from the reference, ±{range_mm:g} mm ({P.shape[0]:,} points, {pixel * 100:g} cm pixels)"
+        )
     )
     fig.tight_layout()
     return fig
 
 
-def deviation_histogram(deviation_m, analyzed=None, *, range_mm: float = 20.0, bins: int = 200):
+def deviation_histogram(
+    deviation_m, analyzed=None, *, range_mm: float = 20.0, bins: int = 200, name: str | None = None
+):
     """Histogram of the analysed deviations (mm) with the Gaussian of their mean and σ.
 
     Counts beyond ``±range_mm`` are not drawn but stated in the legend (the statistics include
-    them).
+    them). ``name``: the measured data's name, leading the title.
     """
     range_mm = positive(range_mm, "range_mm")
     d = np.asarray(deviation_m, dtype=np.float64)
@@ -164,7 +181,7 @@ def deviation_histogram(deviation_m, analyzed=None, *, range_mm: float = 20.0, b
         ax.plot([], [], " ", label=f"{outside:,} points beyond ±{range_mm:g} mm not drawn")
     ax.set_xlabel("deviation (mm)")
     ax.set_ylabel("points per bin")
-    ax.set_title(f"Deviations of {d.size:,} analysed points")
+    ax.set_title(_titled(name, f"deviations of {d.size:,} analysed points"))
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     return fig
@@ -179,6 +196,7 @@ def exceedance_map(
     k: float = 3.0,
     rib_z=None,
     pixel: float | None = None,
+    name: str | None = None,
 ):
     """Where |deviation| exceeds ``k`` σ of the measurement uncertainty (§3.2.1: beyond 3σ a deviation is
     a real deformation with 99.7 % confidence; the paper's σ ≈ 3.2 mm gives 9.6 mm).
@@ -210,7 +228,9 @@ def exceedance_map(
     n_pos, n_neg = int(np.sum(d > limit)), int(np.sum(d < -limit))
     ax.set_xlabel("z (m) — seen from behind")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"|deviation| > {k:g}σ = {limit:.1f} mm: {n_pos:,} points above (red), {n_neg:,} below (blue)")
+    ax.set_title(
+        _titled(name, f"|deviation| > {k:g}σ = {limit:.1f} mm: {n_pos:,} points above (red), {n_neg:,} below (blue)")
+    )
     fig.tight_layout()
     return fig
 
@@ -224,20 +244,30 @@ def save_deviation_maps(
     uncertainty_mm: float = MEASUREMENT_SIGMA_MM,
     rib_z=None,
     pixel: float | None = None,
+    name: str | None = None,
 ) -> list[Path]:
     """Write the inspection figures of ``result`` (an :class:`~troughscan.inspection.InspectionResult`)
     for the aligned points into ``out_dir``: ``deviation_map_{R}mm.png`` for each range,
-    ``deviation_histogram.png`` and ``deviation_3sigma.png``. Returns the paths."""
+    ``deviation_histogram.png`` and ``deviation_3sigma.png``, each title led by ``name`` (the
+    measured data's name). Returns the paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for r in ranges_mm:
-        fig = deviation_map(points_reference, result.deviation, result.analyzed, range_mm=r, rib_z=rib_z, pixel=pixel)
+        fig = deviation_map(
+            points_reference, result.deviation, result.analyzed, range_mm=r, rib_z=rib_z, pixel=pixel, name=name
+        )
         paths.append(save_png(fig, out / f"deviation_map_{r:g}mm.png"))
-    fig = deviation_histogram(result.deviation, result.analyzed, range_mm=max(ranges_mm))
+    fig = deviation_histogram(result.deviation, result.analyzed, range_mm=max(ranges_mm), name=name)
     paths.append(save_png(fig, out / "deviation_histogram.png"))
     fig = exceedance_map(
-        points_reference, result.deviation, result.analyzed, uncertainty_mm=uncertainty_mm, rib_z=rib_z, pixel=pixel
+        points_reference,
+        result.deviation,
+        result.analyzed,
+        uncertainty_mm=uncertainty_mm,
+        rib_z=rib_z,
+        pixel=pixel,
+        name=name,
     )
     paths.append(save_png(fig, out / "deviation_3sigma.png"))
     return paths

@@ -11,21 +11,38 @@ from ..io.figures import new_figure, save_png
 from .residuals import RESIDUAL_GATE
 
 
+def scan_labels(names: Sequence[str] | None, n: int) -> list[str]:
+    """The title of each of ``n`` scans' panels: its name (a station's name, a file's stem), with
+    the scan's number (from 1, as in the paper's Table 3) when the name does not tell the scans
+    apart (the scans of one E57 file share its stem); ``scan k`` when there are no names."""
+    if names is None:
+        return [f"scan {k + 1}" for k in range(n)]
+    from ..errors import InputError
+
+    names = [str(v) for v in names]
+    if len(names) != n:
+        raise InputError("names", f"expected {n} scan names, got {len(names)}")
+    counts = {v: names.count(v) for v in names}
+    return [v if v and counts[v] == 1 else f"{v or 'scan'} #{k + 1}" for k, v in enumerate(names)]
+
+
 def plot_residual_histograms(reg, path, names: Sequence[str] | None = None) -> None:
     """Fig. 5a: the residual histogram of every scan of the :class:`Registration` ``reg`` with its
-    Gaussian fit, written atomically as PNG (residuals in mm, the gate's span)."""
+    Gaussian fit, written atomically as PNG (residuals in mm, the gate's span). Each panel's title
+    names its scan (:func:`scan_labels` of ``names``, the scans' names in scan order)."""
     n = len(reg.residuals)
     cols = 4
     rows = (n + cols - 1) // cols
     fig = new_figure(3.2 * cols, 2.4 * rows, dpi=100)
     axes = fig.subplots(rows, cols, squeeze=False)
     edges = np.linspace(-1e3 * RESIDUAL_GATE, 1e3 * RESIDUAL_GATE, 81)
+    labels = scan_labels(names, n)
     for k, ax in enumerate(axes.flat):
         if k >= n:
             ax.set_axis_off()
             continue
         r = reg.residuals[k]
-        label = names[k] if names is not None else f"scan {k}"
+        label = labels[k]
         if r.count:
             counts, _ = np.histogram(r.residuals_mm, bins=edges, density=True)
             ax.stairs(counts, edges, fill=True, color="tab:blue", alpha=0.7)

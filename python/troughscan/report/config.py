@@ -29,6 +29,10 @@ metres, degrees where the key says ``_deg``.
     [registration]         # register_scans keyword arguments
     [inspection]           # inspect keyword arguments (gate = 0.20, ...)
     [focus]                # strip_focus keyword arguments (z = [...], width = 0.05, ...)
+
+    [tolerances]           # the report's verdict (Tolerances; millimetres)
+    rms_deviation_mm = 5.0 # RMS deviation from the reference, overall and per strip
+    abs_delta_x_mm = 10.0  # |Δx| of the focus, per strip and the worst strip
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ import tomllib
 
 from ..errors import FileFormatError, InputError
 
-_SECTIONS = ("collector", "scanner", "stations", "as_built", "registration", "inspection", "focus")
+_SECTIONS = ("collector", "scanner", "stations", "as_built", "registration", "inspection", "focus", "tolerances")
 _TOP = ("seed", "load_cases", "quick") + _SECTIONS
 
 
@@ -59,6 +63,7 @@ class StudyConfig:
     registration: dict = field(default_factory=dict)
     inspection: dict = field(default_factory=dict)
     focus: dict = field(default_factory=dict)
+    tolerances: dict = field(default_factory=dict)
 
     def __post_init__(self):
         from ..scanner.simulate import LOAD_CASES
@@ -70,6 +75,7 @@ class StudyConfig:
             if not isinstance(getattr(self, name), dict):
                 raise InputError(name, "must be a table")
         self.load_cases = tuple(self.load_cases)
+        Tolerances.from_dict(self.tolerances)  # checked here: a typo fails when the file is read
 
     @classmethod
     def from_dict(cls, d: dict) -> StudyConfig:
@@ -118,3 +124,44 @@ def _drop_none(d):
     if isinstance(d, (list, tuple)):
         return [_drop_none(v) for v in d]
     return d
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """What a measured collector must meet for the report's verdict (millimetres).
+
+    Parameters
+    ----------
+    rms_deviation_mm : float
+        Largest RMS of the signed deviations from the reference (best-fit, Table 5/7), over the
+        whole cloud and over each focus strip's points. Default 5 mm (above the paper's 4.6 mm).
+    abs_delta_x_mm : float
+        Largest |Δx| of the focus from the design focal length (Table 6), per strip. Default 10 mm.
+    """
+
+    rms_deviation_mm: float = 5.0
+    abs_delta_x_mm: float = 10.0
+
+    def __post_init__(self):
+        from .._validate import positive
+
+        for name in ("rms_deviation_mm", "abs_delta_x_mm"):
+            object.__setattr__(self, name, positive(getattr(self, name), name))
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Tolerances:
+        """From the ``[tolerances]`` table (missing keys take the defaults); unknown keys are an
+        :class:`~troughscan.errors.InputError`."""
+        names = ("rms_deviation_mm", "abs_delta_x_mm")
+        unknown = sorted(set(d) - set(names))
+        if unknown:
+            raise InputError("tolerances", f"unknown keys {unknown}; expected some of {list(names)}")
+        return cls(**d)
+
+    @classmethod
+    def from_config(cls, config: StudyConfig | None) -> Tolerances:
+        """The tolerances of a study configuration (the defaults when ``config`` is None)."""
+        return cls() if config is None else cls.from_dict(config.tolerances)
+
+    def to_dict(self) -> dict[str, float]:
+        return {"rms_deviation_mm": self.rms_deviation_mm, "abs_delta_x_mm": self.abs_delta_x_mm}

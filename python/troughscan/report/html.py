@@ -1,9 +1,10 @@
 """The HTML report: one self-contained page (figures embedded as base64 PNG, no external
-resources) with the paper's tables beside ours.
+resources), and the sections of the paper's tables (Table 3, Table 5/7, Table 6) that both
+reports share, with the paper's values beside ours when asked (``compare_paper``).
 
-:class:`HtmlReport` is a small builder; :func:`report_from_outputs` assembles the page from the
-JSON and PNG outputs of ``troughscan register``, ``inspect`` and ``focus`` (the ``troughscan
-report`` command).
+:class:`HtmlReport` is a small builder that also keeps every table it renders (:attr:`HtmlReport.tables`,
+for the CSV files); :func:`report_from_outputs` assembles the user's report from the outputs of
+``troughscan register``, ``inspect`` and ``focus`` (:mod:`troughscan.report.user_report`).
 """
 
 from __future__ import annotations
@@ -11,12 +12,13 @@ from __future__ import annotations
 import base64
 import datetime as _dt
 import html
-import json
 import math
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from ..errors import InputError
 from ..io._atomic import write_text_atomic
+from .tables import Table
 
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;
@@ -62,6 +64,8 @@ class HtmlReport:
     def __init__(self, title: str):
         self.title = title
         self._body: list[str] = []
+        #: Every table added, in order, its numbers unformatted (for the CSV files).
+        self.tables: list[Table] = []
 
     def heading(self, text: str, level: int = 2, id: str | None = None) -> None:
         ident = f' id="{html.escape(id)}"' if id else ""
@@ -71,19 +75,29 @@ class HtmlReport:
         c = f' class="{cls}"' if cls else ""
         self._body.append(f"<p{c}>{html.escape(text)}</p>")
 
-    def table(self, id: str, caption: str, columns: Sequence[str], rows: Iterable[Sequence]) -> None:
+    def table(self, id: str, caption: str, columns: Sequence[str], rows: Iterable[Sequence], note: str = "") -> None:
+        """A ``<table id=…>`` with its caption; ``note`` (HTML-escaped) is appended to the caption
+        in smaller type. Values are formatted by kind (integers with thousands separators, floats
+        to 3 decimals); :attr:`tables` keeps them as given."""
+        rows = [list(r) for r in rows]
+        self.tables.append(Table(id, caption, list(columns), rows))
+        extra = f' <span class="note">{html.escape(note)}</span>' if note else ""
         head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)
         body = "".join("<tr>" + "".join(f"<td>{_fmt(v)}</td>" for v in r) + "</tr>" for r in rows)
         self._body.append(
-            f'<table id="{html.escape(id)}"><caption>{html.escape(caption)}</caption>'
+            f'<table id="{html.escape(id)}"><caption>{html.escape(caption)}{extra}</caption>'
             f"<thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
         )
+
+    def raw(self, markup: str) -> None:
+        """Append ``markup`` as it is (HTML built by the caller, escaped there)."""
+        self._body.append(markup)
 
     def figure(self, id: str, png, caption: str) -> None:
         """Embed a PNG given as a path or as bytes."""
         data = Path(png).read_bytes() if not isinstance(png, (bytes, bytearray)) else bytes(png)
         if data[:8] != b"\x89PNG\r\n\x1a\n":
-            raise ValueError(f"figure {id!r}: not a PNG image")
+            raise InputError("png", f"figure {id!r}: not a PNG image")
         b64 = base64.b64encode(data).decode("ascii")
         self._body.append(
             f'<figure id="{html.escape(id)}"><img alt="{html.escape(caption)}" '
@@ -106,138 +120,91 @@ class HtmlReport:
         return path
 
 
-def _stage_json(stage_dir, name: str, argument: str) -> tuple[dict, Path]:
-    """The JSON file ``name`` of a stage's output directory and the directory; raises
-    :class:`~troughscan.errors.InputError` naming ``argument`` when the file is not there."""
-    from ..errors import InputError
-
-    d = Path(stage_dir)
-    path = d / name
-    if not path.is_file():
-        raise InputError(argument, f"{d} has no {name}")
-    return json.loads(path.read_text()), d
-
-
-def report_from_outputs(
-    out_path, *, registration_dir=None, inspection_dir=None, focus_dir=None, title: str = "troughscan report"
-) -> Path:
-    """Assemble the report from the output directories of ``register``, ``inspect`` and ``focus``.
-
-    Any of the three may be omitted; each present one must hold its JSON file. Every PNG of a
-    directory is embedded. No "known truth" section: that exists only for simulated studies.
-    """
-    from ..errors import InputError
-    from . import paper
-
-    rep = HtmlReport(title)
-    if not any((registration_dir, inspection_dir, focus_dir)):
-        raise InputError("registration_dir", "give at least one of the register/inspect/focus output directories")
-    if registration_dir is not None:
-        add_registration_section(rep, *_stage_json(registration_dir, "registration.json", "registration_dir"))
-    if inspection_dir is not None:
-        doc, d = _stage_json(inspection_dir, "inspection.json", "inspection_dir")
-        add_inspection_section(rep, doc, d, paper.TABLE_5, "Table 5")
-    if focus_dir is not None:
-        add_focus_section(rep, *_stage_json(focus_dir, "focus.json", "focus_dir"))
-    return rep.write(out_path)
-
-
-def add_registration_section(rep: HtmlReport, doc: dict, fig_dir: Path | None, prefix: str = "") -> None:
-    """Table 3 (ours beside the paper's) and the residual histograms (Fig. 5a)."""
+def add_registration_section(
+    rep: HtmlReport, doc: dict, fig_dir: Path | None, prefix: str = "", *, compare_paper: bool = False
+) -> None:
+    """Table 3 and the residual histograms (Fig. 5a) of a ``registration.json`` document; with
+    ``compare_paper`` the paper's mean and σ beside ours. Scans are numbered from 1 and named by
+    their file (``file#k``: the k-th scan, 0-based, of a multi-scan file)."""
     from . import paper
 
     rep.heading("Registration (paper §3.2.1, Table 3, Fig. 5)", id=f"{prefix}registration")
     ref = doc.get("reference_scan")
     rows = []
     for k, s in enumerate(doc.get("scans", []), start=1):
-        p = paper.TABLE_3.get(k, (None, None))
-        rows.append(
-            [
-                k,
-                s.get("residual_mean_mm"),
-                s.get("residual_sigma_mm"),
-                s.get("overlap_points"),
-                s.get("converged"),
-                p[0],
-                p[1],
-            ]
-        )
+        row = [k, s.get("file") or "", s.get("residual_mean_mm"), s.get("residual_sigma_mm")]
+        row += [s.get("overlap_points"), s.get("converged")]
+        if compare_paper:
+            row += list(paper.TABLE_3.get(k, (None, None)))
+        rows.append(row)
+    columns = ["scan", "file", "mean (mm)", "σ (mm)", "overlap points", "converged"]
+    if compare_paper:
+        columns += ["paper mean (mm)", "paper σ (mm)"]
     ref_text = "—" if ref is None else f"{int(ref) + 1} (0-based index {int(ref)})"
     rep.table(
         f"{prefix}table3",
         f"Table 3 — residual alignment error of each scan against all others in their "
         f"overlaps; scans numbered from 1 as in the paper; reference scan {ref_text}",
-        ["scan", "mean (mm)", "σ (mm)", "overlap points", "converged", "paper mean (mm)", "paper σ (mm)"],
+        columns,
         rows,
     )
     _embed_pngs(rep, fig_dir, prefix + "fig5", "Residual histograms (Fig. 5a)")
 
 
+#: The quantities of Table 5/7 (``inspection.json`` key, label).
+INSPECTION_QUANTITIES = (
+    ("points_analyzed", "analysed 3D points"),
+    ("mean_mm", "mean deviation (mm)"),
+    ("sigma_mm", "σ (mm)"),
+    ("rms_mm", "RMS deviation (mm)"),
+    ("max_mm", "max error (mm)"),
+    ("min_mm", "min error (mm)"),
+    ("iterations", "iterations"),
+)
+
+
 def add_inspection_section(
-    rep: HtmlReport, doc: dict, fig_dir: Path | None, paper_table: dict, name: str, prefix: str = ""
+    rep: HtmlReport,
+    doc: dict,
+    fig_dir: Path | None,
+    name: str = "Table 5",
+    prefix: str = "",
+    *,
+    paper_table: dict | None = None,
 ) -> None:
-    """Table 5/7 (ours beside the paper's) and the deviation maps (Figs. 10/11, 16/17)."""
+    """Table 5/7 (``name``) of an ``inspection.json`` document and the deviation maps (Figs.
+    10/11, 16/17); ``paper_table`` (one of :data:`troughscan.report.paper.INSPECTION_TABLES`)
+    adds the paper's column."""
     rep.heading(f"Inspection: best-fit to the reference ({name})", id=f"{prefix}inspection")
-    keys = [
-        ("points_analyzed", "analysed 3D points"),
-        ("mean_mm", "mean deviation (mm)"),
-        ("sigma_mm", "σ (mm)"),
-        ("rms_mm", "RMS deviation (mm)"),
-        ("max_mm", "max error (mm)"),
-        ("min_mm", "min error (mm)"),
-        ("iterations", "iterations"),
+    columns = ["quantity", "troughscan"] + (["paper"] if paper_table is not None else [])
+    rows = [
+        [label, doc.get(k)] + ([paper_table.get(k)] if paper_table is not None else [])
+        for k, label in INSPECTION_QUANTITIES
     ]
-    rows = [[label, doc.get(k), paper_table.get(k)] for k, label in keys]
-    rep.table(
-        f"{prefix}{name.lower().replace(' ', '')}",
-        f"{name} — best-fit of the cloud to the reference model",
-        ["quantity", "troughscan", "paper"],
-        rows,
-    )
+    caption = f"{name} — best-fit of the cloud to the reference model"
+    rep.table(f"{prefix}{name.lower().replace(' ', '')}", caption, columns, rows)
     _embed_pngs(rep, fig_dir, prefix + "deviation", "Deviation maps")
 
 
-def add_focus_section(rep: HtmlReport, doc: dict, fig_dir: Path | None, prefix: str = "") -> None:
-    """Table 6 (ours beside the paper's), strip fits (Fig. 14) and Δx along z (Fig. 15)."""
+def add_focus_section(
+    rep: HtmlReport, doc: dict, fig_dir: Path | None, prefix: str = "", *, compare_paper: bool = False
+) -> None:
+    """Table 6 of a ``focus.json`` document, strip fits (Fig. 14) and Δx along z (Fig. 15); with
+    ``compare_paper`` the paper's focus x and Δx beside ours."""
     from . import paper
 
     rep.heading("Focus: strip parabola fits (paper §4.1.2, Table 6, Figs. 14–15)", id=f"{prefix}focus")
     rows = []
     for s in doc.get("strips", []):
-        p = paper.TABLE_6.get(round(float(s.get("z_m", float("nan"))), 1), (None,) * 4)
-        rows.append(
-            [
-                s.get("z_m"),
-                s.get("points_used"),
-                s.get("focus_x_mm"),
-                s.get("focus_y_mm"),
-                s.get("focal_length_mm"),
-                s.get("focal_length_sigma_mm"),
-                s.get("focus_to_trough_mm"),
-                s.get("delta_x_mm"),
-                p[0],
-                p[3],
-                s.get("error") or "",
-            ]
-        )
-    rep.table(
-        f"{prefix}table6",
-        "Table 6 — parabola fits of the strips",
-        [
-            "z (m)",
-            "points",
-            "focus x (mm)",
-            "focus y (mm)",
-            "f (mm)",
-            "σ f (mm)",
-            "focus to trough (mm)",
-            "Δx (mm)",
-            "paper x (mm)",
-            "paper Δx (mm)",
-            "error",
-        ],
-        rows,
-    )
+        row = [s.get(k) for k in ("z_m", "points_used", "focus_x_mm", "focus_y_mm", "focal_length_mm")]
+        row += [s.get(k) for k in ("focal_length_sigma_mm", "focus_to_trough_mm", "delta_x_mm")]
+        if compare_paper:
+            p = paper.TABLE_6.get(round(float(s.get("z_m", float("nan"))), 1), (None,) * 4)
+            row += [p[0], p[3]]
+        rows.append(row + [s.get("error") or ""])
+    columns = ["z (m)", "points", "focus x (mm)", "focus y (mm)", "f (mm)", "σ f (mm)", "focus to trough (mm)"]
+    columns += ["Δx (mm)"] + (["paper x (mm)", "paper Δx (mm)"] if compare_paper else []) + ["error"]
+    rep.table(f"{prefix}table6", "Table 6 — parabola fits of the strips", columns, rows)
     _embed_pngs(rep, fig_dir, prefix + "fig14_15", "Strip fits and focus displacement")
 
 
@@ -246,3 +213,29 @@ def _embed_pngs(rep: HtmlReport, fig_dir: Path | None, id_prefix: str, caption: 
         return
     for png in sorted(Path(fig_dir).glob("*.png")):
         rep.figure(f"{id_prefix}-{png.stem}", png, f"{caption}: {png.stem}")
+
+
+def report_from_outputs(
+    out_path,
+    *,
+    registration_dir=None,
+    inspection_dir=None,
+    focus_dir=None,
+    title: str = "troughscan report",
+    compare_paper: bool = False,
+    tolerances=None,
+) -> Path:
+    """The user's report from the output folders of ``register``, ``inspect`` and ``focus``;
+    returns the HTML path. See :func:`troughscan.report.user_report.write_user_report` (this is it,
+    returning only the page's path)."""
+    from .user_report import write_user_report
+
+    return write_user_report(
+        out_path,
+        registration_dir=registration_dir,
+        inspection_dir=inspection_dir,
+        focus_dir=focus_dir,
+        title=title,
+        compare_paper=compare_paper,
+        tolerances=tolerances,
+    ).html

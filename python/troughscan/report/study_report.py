@@ -27,10 +27,10 @@ def write_study_report(study, out_dir) -> Path:
         s = case.summary
         prefix = f"{name}-"
         rep.heading(LOAD_CASE_TITLES.get(name, name), level=2, id=f"{prefix}case")
-        add_registration_section(rep, s["registration"], out / name / "registration", prefix=prefix)
+        add_registration_section(rep, s["registration"], out / name / "registration", prefix, compare_paper=True)
         table_name, table = paper.INSPECTION_TABLES[name]
-        add_inspection_section(rep, s["inspection"], out / name / "inspection", table, table_name, prefix=prefix)
-        add_focus_section(rep, s["focus"], out / name / "focus", prefix=prefix)
+        add_inspection_section(rep, s["inspection"], out / name / "inspection", table_name, prefix, paper_table=table)
+        add_focus_section(rep, s["focus"], out / name / "focus", prefix, compare_paper=True)
         _truth_section(rep, s["truth"], prefix)
     _run_section(rep, study)
     return rep.write(out / "report.html")
