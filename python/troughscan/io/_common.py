@@ -174,6 +174,25 @@ def physical_memory_bytes() -> int:
         return 16 * 2**30
 
 
+def available_memory_bytes() -> int | None:
+    """Bytes this process can still use: the smaller of the system's ``MemAvailable`` and what the
+    cgroup's ``memory.max`` leaves (the rule of the core's allocation checks); None off Linux."""
+    found = []
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    found.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        with open("/sys/fs/cgroup/memory.max") as f_max, open("/sys/fs/cgroup/memory.current") as f_cur:
+            found.append(max(0, int(f_max.read().strip()) - int(f_cur.read().strip())))
+    except (OSError, ValueError):  # no cgroup v2 limit ("max" is not a number)
+        pass
+    return min(found) if found else None
+
+
 def default_max_bytes() -> int:
     """Default limit on the memory one read may need: 80 % of physical memory."""
     return int(0.8 * physical_memory_bytes())

@@ -4,7 +4,18 @@ model), one scan and its ground truth, the campaign of stations, and the simulat
 Scanner frame: origin at the scanner centre, z up, azimuth from +x toward +y; metres, radians.
 """
 
-from .campaign import BYTES_PER_PIXEL, R_WORLD_SCAN_LEVEL, Campaign, PoseError, Station, level_pose
+from .campaign import (
+    BYTES_PER_PIXEL,
+    KEPT_BYTES_PER_POINT,
+    R_WORLD_SCAN_LEVEL,
+    TRANSIENT_BYTES_PER_RAY,
+    Campaign,
+    PoseError,
+    Station,
+    campaign_peak_bytes,
+    check_campaign_memory,
+    level_pose,
+)
 from .instrument import (
     BASE_STEP_DEG,
     FULL_ELEVATION_RANGE,
@@ -27,6 +38,7 @@ __all__ = [
     "Campaign",
     "ErrorModel",
     "FULL_ELEVATION_RANGE",
+    "KEPT_BYTES_PER_POINT",
     "LOAD_CASES",
     "Material",
     "PoseError",
@@ -38,7 +50,10 @@ __all__ = [
     "SimulatedCampaign",
     "Specular",
     "Station",
+    "TRANSIENT_BYTES_PER_RAY",
+    "campaign_peak_bytes",
     "cast_scan",
+    "check_campaign_memory",
     "datasheet_materials",
     "level_pose",
     "load_case",

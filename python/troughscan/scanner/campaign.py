@@ -11,7 +11,6 @@ frame has z up; the world has y up, so the pose's rotation maps scanner z to wor
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -19,10 +18,11 @@ import numpy as np
 
 from .. import _core
 from .._validate import positive
-from ..errors import InputError
+from ..errors import InputError, ResourceError
 from ..geometry.mesh import MeshIndex, TriangleMesh
 from ..geometry.transforms import make, rotation_about_axis
-from .instrument import Scanner
+from ..io._common import available_memory_bytes
+from .instrument import RESOLUTIONS, Scanner
 from .scan import Scan, ScanTruth
 
 #: Scanner frame → world axes for a level scanner at heading 0: x→x, y→−z, z→y (right-handed).
@@ -79,24 +79,52 @@ class Station:
         return self.T_world_scan[:3, 3].copy()
 
 
-#: Peak bytes per grid pixel while one scan is simulated (grid hits, tiles, outputs, truth).
-BYTES_PER_PIXEL = 140
+#: Bytes per point a simulated scan keeps until the campaign is written: the Scan's points (24),
+#: row and col (4 + 4) and intensity (4), and its truth's true point (24), part (1), triangle (8),
+#: incidence (8), range (8) and flags (1). Measured: 90 B per point kept (VmRSS, 1/32, 1–3 scans).
+KEPT_BYTES_PER_POINT = 86
+
+#: Transient bytes per grid pixel (ray) while one scan is simulated on top of what is kept (the
+#: core's per-ray hits and outputs, then their copies into numpy arrays). Measured 129–134 B/ray
+#: (VmHWM − VmRSS, 1/32, 1–3 scans); writing a scan (PLY, E57, with truth) peaks lower.
+TRANSIENT_BYTES_PER_RAY = 140
+
+#: Former name of :data:`TRANSIENT_BYTES_PER_RAY` (kept for one release).
+BYTES_PER_PIXEL = TRANSIENT_BYTES_PER_RAY
 
 
-def _check_memory(scanner: Scanner) -> None:
-    """Refuse a scan that cannot fit in memory, instead of letting the process be killed."""
-    need = scanner.points_per_scan * BYTES_PER_PIXEL
-    try:
-        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+def campaign_peak_bytes(scanner: Scanner, scans: int) -> int:
+    """Bytes a campaign of ``scans`` scans with ``scanner`` holds at its peak: every scan kept (each
+    ray counted as a point, the worst case) while the last one is simulated. The scene and its
+    index come on top (a few hundred MB at the default meshing)."""
+    rays = scanner.points_per_scan
+    return int(scans * rays * KEPT_BYTES_PER_POINT + rays * TRANSIENT_BYTES_PER_RAY)
+
+
+def check_campaign_memory(scanner: Scanner, scans: int, available: int | None = None) -> None:
+    """Refuse, before any work, a campaign whose peak (:func:`campaign_peak_bytes`) exceeds 80 % of
+    the memory available (``available`` bytes; default what the system and its cgroup leave).
+
+    Raises
+    ------
+    ResourceError
+        Saying what the resolution needs, what is available and the finest resolution that fits.
+    """
+    if available is None:
+        available = available_memory_bytes()
+        if available is None:  # pragma: no cover - not Linux
+            return
+    need = campaign_peak_bytes(scanner, scans)
+    if need <= 0.8 * available:
         return
-    if need > 0.8 * avail:
-        raise InputError(
-            "scanner",
-            f"one scan at resolution 1/{scanner.resolution} ({scanner.points_per_scan:,} rays) "
-            f"needs about {need / 2**30:.1f} GiB, but only {avail / 2**30:.1f} GiB of memory is "
-            "available: crop elevation_range or use a coarser resolution",
-        )
+    fits = [k for k in RESOLUTIONS if campaign_peak_bytes(scanner.with_(resolution=k), scans) <= 0.8 * available]
+    hint = f"use --resolution {fits[0]} (resolution={fits[0]})" if fits else "crop elevation_range"
+    raise ResourceError(
+        f"--resolution {scanner.resolution}: {scans} scans of {scanner.points_per_scan:,} rays need "
+        f"~{need / 1e9:.1f} GB at the peak, {available / 1e9:.1f} GB available; {hint}",
+        needed_bytes=need,
+        available_bytes=int(available),
+    )
 
 
 @dataclass
@@ -193,14 +221,14 @@ class Campaign:
             Points in each scanner's frame, ``T_world_scan`` set to the *approximate* pose (what a
             crew knows), ground truth (true pose included) in ``scan.truth``.
         """
-        _check_memory(self.scanner)
+        chosen = list(range(len(self.stations))) if stations is None else [int(s) for s in stations]
+        check_campaign_memory(self.scanner, len(chosen))
         index = index or scene.index()
         if index.num_triangles != scene.num_triangles:
             raise InputError("index", "was not built from this scene")
         sc = self.scanner
         materials = sc.materials_for_core()
         grid = sc.grid_for_core()
-        chosen = list(range(len(self.stations))) if stations is None else [int(s) for s in stations]
         offsets_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x0FF5]))
         offsets = offsets_rng.uniform(-1.0, 1.0, len(self.stations)) * sc.errors.range_offset_max
         scans = []

@@ -18,7 +18,7 @@ from ..errors import InputError
 from ..geometry.mesh import TriangleMesh
 from ..geometry.parts import Part
 from ..io._atomic import write_text_atomic
-from .campaign import Campaign
+from .campaign import Campaign, check_campaign_memory
 from .instrument import Scanner
 from .scan import Scan
 
@@ -174,9 +174,18 @@ def simulate_campaign(
     resolution : mesh resolution (see :meth:`Collector.mesh`).
     progress : callable(done, total), optional
     stations : 0-based subset of stations, optional
+
+    Raises
+    ------
+    ResourceError
+        Before any work, when the campaign would not fit in memory
+        (:func:`~troughscan.scanner.campaign.check_campaign_memory`).
     """
     collector = collector or Collector.paper_prototype()
     lc = load_case(load) if isinstance(load, str) else load
+    # Refuse before meshing what cannot fit: the paper's campaign is two stations per bay.
+    scanner = scanner or Scanner.focus3d_120s()
+    check_campaign_memory(scanner, 2 * (len(collector.rib_z) - 1) if stations is None else len(stations))
     scene = collector.mesh(resolution=resolution, load=lc)
     reference = oriented_reference(scene.select(Part.structure()))
     campaign = Campaign.paper(collector, scanner, seed=seed)
