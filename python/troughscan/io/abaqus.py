@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FileFormatError
+from ..errors import FileFormatError, InputError
 from ..geometry.transforms import rotation_about_axis
 
 #: (regex on the Abaqus element type, VTK/meshio cell type, nodes per element or None)
@@ -316,3 +316,36 @@ def _flatten(path, pieces) -> InpMesh:
     if not labels:
         raise FileFormatError(path, "no *NODE data")
     return InpMesh(np.concatenate(labels), np.concatenate(insts), np.concatenate(coords), blocks, elsets)
+
+
+def write_inp(path, mesh, *, inputs=()) -> None:
+    """Write a :class:`~troughscan.geometry.mesh.TriangleMesh` as an Abaqus input file, atomically.
+
+    ``*NODE`` labels 1…N (node k is vertex k − 1), coordinates in metres written with ``repr`` (a
+    read back is bit-exact); one ``*ELEMENT, TYPE=S3`` block, element labels 1…M in triangle order;
+    one ``*ELSET`` per part label named after its :class:`~troughscan.geometry.parts.Part`
+    (``REAR``, ``RIB``, …), which :func:`~troughscan.io.fe.read_fe` labels back.
+    """
+    from .._validate import index_array, points_array
+    from ..geometry.parts import Part
+    from ._atomic import atomic_path
+
+    verts = points_array(mesh.vertices, "mesh.vertices")
+    tris = index_array(mesh.triangles, "mesh.triangles", columns=3)
+    if tris.size and (tris.min() < 0 or tris.max() >= verts.shape[0]):
+        raise InputError("mesh.triangles", f"vertex indices outside [0, {verts.shape[0] - 1}]")
+    parts = np.asarray(mesh.parts)
+    lines = ["*HEADING", "troughscan reference mesh: metres", "*NODE"]
+    lines += [f"{k + 1}, {x!r}, {y!r}, {z!r}" for k, (x, y, z) in enumerate(verts.tolist())]
+    lines.append("*ELEMENT, TYPE=S3, ELSET=SURFACE")
+    lines += [f"{e + 1}, {a + 1}, {b + 1}, {c + 1}" for e, (a, b, c) in enumerate(tris.tolist())]
+    for label in np.unique(parts):
+        try:
+            name = Part(int(label)).name
+        except ValueError:
+            name = f"PART{int(label)}"
+        members = (np.flatnonzero(parts == label) + 1).tolist()
+        lines.append(f"*ELSET, ELSET={name}")
+        lines += [", ".join(map(str, members[i : i + 16])) for i in range(0, len(members), 16)]
+    with atomic_path(path, inputs=inputs) as tmp:
+        Path(tmp).write_text("\n".join(lines) + "\n", encoding="utf-8")

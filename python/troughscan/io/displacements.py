@@ -92,6 +92,40 @@ class Displacement:
     instance: np.ndarray | None = None
 
 
+def write_displacement_csv(path, displacement: Displacement, *, inputs=()) -> None:
+    """Write a nodal displacement table as CSV (``Node Label, U-U1, U-U2, U-U3``, with ``Part
+    Instance Name`` first when the table has instances), values with ``repr`` (a read back with
+    :func:`read_displacement_csv` is bit-exact), atomically.
+
+    Raises
+    ------
+    InputError
+        Labels not integers, values not a finite ``(K, 3)`` array matching them, duplicate labels,
+        instance names that a CSV cell cannot hold.
+    """
+    from .._validate import index_array, points_array
+    from ._atomic import atomic_path
+
+    ids = index_array(displacement.node_ids, "node_ids").ravel()
+    values = points_array(displacement.values, "values")
+    if values.shape[0] != ids.shape[0]:
+        raise InputError("values", f"expected {ids.shape[0]} rows (one per node label), got {values.shape[0]}")
+    inst = displacement.instance
+    keys = list(zip(inst, ids.tolist())) if inst is not None else ids.tolist()
+    if len(set(keys)) != len(keys):
+        raise InputError("node_ids", "duplicate node labels")
+    header = "Node Label, U-U1, U-U2, U-U3"
+    rows = [f"{i}, {x!r}, {y!r}, {z!r}" for i, (x, y, z) in zip(ids.tolist(), values.tolist())]
+    if inst is not None:
+        names = [str(n) for n in inst]
+        if len(names) != len(rows) or any(("," in n or '"' in n or not n.isprintable()) for n in names):
+            raise InputError("instance", "one printable name per row, without commas or quotes")
+        header = "Part Instance Name, " + header
+        rows = [f"{n}, {r}" for n, r in zip(names, rows)]
+    with atomic_path(path, inputs=inputs) as tmp:
+        Path(tmp).write_text(header + "\n" + "\n".join(rows) + "\n", encoding="utf-8")
+
+
 def read_displacement_csv(path) -> Displacement:
     """Read node label + ux uy uz from a CSV or an Abaqus report.
 

@@ -12,8 +12,10 @@ OFF, Gmsh and the other meshio formats with meshio; PLY with plyfile) and reduce
   :attr:`FEModel.ignored`.
 
 Per-triangle :class:`~troughscan.parts.Part` labels come from a cell-data array ``part`` (what
-:func:`~troughscan.io.meshes.write_mesh` writes) or else from element sets whose name contains
-``RIB`` (→ ``Part.RIB``); all other triangles get the ``part`` argument (default ``REFLECTIVE``).
+:func:`~troughscan.io.meshes.write_mesh` writes), from Abaqus element sets named like a part
+(``REAR``, ``RIB``, …: what :func:`~troughscan.io.abaqus.write_inp` writes) or else from element sets
+whose name contains ``RIB`` (→ ``Part.RIB``); all other triangles get the ``part`` argument
+(default ``REFLECTIVE``).
 
 Nodal displacements of a model are read and mapped in :mod:`troughscan.io.displacements`.
 """
@@ -158,18 +160,10 @@ def read_fe(path, *, part=Part.REFLECTIVE, solids: str = "skin") -> FEModel:
 
         inp = read_inp(path)
         blocks = [(cell, conn) for _, cell, conn, _, _ in inp.blocks]
-        ribs = _rib_members(inp.elsets)
-        rib = (
-            np.concatenate(
-                [
-                    np.fromiter(((inst, int(lab)) in ribs for lab in labels), bool, count=len(labels))
-                    for _, _, _, labels, inst in inp.blocks
-                ]
-            )
-            if inp.blocks
-            else np.zeros(0, bool)
-        )
-        elem_part = np.where(rib, int(Part.RIB), part).astype(np.uint8)
+        labels = [(inst, int(lab)) for _, _, _, block_labels, inst in inp.blocks for lab in block_labels]
+        elem_part = np.full(len(labels), part, dtype=np.uint8)
+        for value, members in _part_members(inp.elsets).items():
+            elem_part[np.fromiter((key in members for key in labels), bool, count=len(labels))] = value
         model = _surface(path, inp.nodes, blocks, elem_part, solids)
         model.node_ids = inp.node_labels
         model.node_instance = inp.node_instance
@@ -183,11 +177,17 @@ def read_fe(path, *, part=Part.REFLECTIVE, solids: str = "skin") -> FEModel:
     return _read_meshio(path, part, solids)
 
 
-def _rib_members(elsets) -> set:
-    out = set()
+def _part_members(elsets) -> dict:
+    """Part label → element keys of the element sets that name it: a set named exactly like a
+    :class:`~troughscan.geometry.parts.Part` (what :func:`~troughscan.io.abaqus.write_inp` writes)
+    gets that part; any other set whose name contains ``RIB`` is a rib."""
+    out: dict[int, set] = {}
+    names = {p.name: int(p) for p in Part}
     for name, members in elsets.items():
-        if "RIB" in name.upper():
-            out |= members
+        upper = name.upper()
+        value = names.get(upper, int(Part.RIB) if "RIB" in upper else None)
+        if value is not None:
+            out.setdefault(value, set()).update(members)
     return out
 
 

@@ -20,8 +20,16 @@ from .displacements import nodal_displacement
 from .fe import FEModel, read_fe
 from .units import resolve_mesh_units
 
-#: Extensions :func:`write_mesh` writes (PLY through plyfile, the others through meshio).
-MESH_WRITE_FORMATS = {".ply": "ply", ".stl": "stl", ".obj": "obj", ".vtu": "vtu", ".vtk": "vtk", ".off": "off"}
+#: Extensions :func:`write_mesh` writes (PLY through plyfile, Abaqus by troughscan, the others through meshio).
+MESH_WRITE_FORMATS = {
+    ".ply": "ply",
+    ".inp": "inp",
+    ".stl": "stl",
+    ".obj": "obj",
+    ".vtu": "vtu",
+    ".vtk": "vtk",
+    ".off": "off",
+}
 
 
 def read_mesh(path, displacement=None, scale: float = 1.0, units=None, *, part=Part.REFLECTIVE, solids: str = "skin"):
@@ -76,7 +84,8 @@ def write_mesh(path, mesh, *, inputs=()) -> None:
     """Write a :class:`~troughscan.mesh.TriangleMesh` (metres) atomically.
 
     PLY keeps float64 vertices and the per-face ``part``; VTU/VTK keep float64 and ``part`` as cell
-    data; STL is float32 (not exact) and OBJ/OFF are text without parts.
+    data; Abaqus ``.inp`` keeps float64 (``repr``) and the parts as element sets; STL is float32 (not
+    exact) and OBJ/OFF are text without parts.
     """
     ext = Path(path).suffix.lower()
     if ext not in MESH_WRITE_FORMATS:
@@ -87,6 +96,11 @@ def write_mesh(path, mesh, *, inputs=()) -> None:
         from .ply import write_mesh_ply
 
         write_mesh_ply(path, mesh, inputs=inputs)
+        return
+    if ext == ".inp":
+        from .abaqus import write_inp
+
+        write_inp(path, mesh, inputs=inputs)
         return
     import meshio
 
