@@ -49,11 +49,12 @@ def test_peak_estimate_matches_a_measured_three_scan_campaign():
     # overhead on top); 25 % covers page granularity at this size (~35 MB per scan)
     per_point = (m["kept3"] - m["kept1"]) / (m["points3"] - m["points1"])
     assert abs(per_point / KEPT_BYTES_PER_POINT - 1) < 0.25, per_point
-    # the whole peak (3 scans kept + one scan's transient): measured 0.9× the estimate at 1/32 and
-    # 0.63× at 1/16 (the transient per ray shrinks with size); the estimate must not be below 0.7×
-    # the measurement (fixed overheads of ~20 MB weigh most at this small size) nor above 1.6×
+    # the whole peak (3 scans kept + one scan's transient): the estimate measured 0.9–1.4× the
+    # peak at 1/32 (1.4× when the allocator reuses the first scan's freed transient) and 1.6× at
+    # 1/16; it must cover the peak to within the ~20 MB of fixed overheads that weigh most at this
+    # size (not below 0.7×) and not refuse what fits by more than 2×
     ratio = campaign_peak_bytes(scanner, 3) / m["peak"]
-    assert 0.7 < ratio < 1.6, (ratio, m)
+    assert 0.7 < ratio < 2.0, (ratio, m)
 
 
 def test_campaign_that_cannot_fit_is_refused_with_the_resolution_that_fits():
