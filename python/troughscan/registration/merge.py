@@ -27,8 +27,10 @@ def merge_scans(scans: Sequence[Scan], T_world_scan: Sequence[np.ndarray], *, re
     scans : sequence of Scan
     T_world_scan : sequence of (4, 4)
         Registered poses.
-    region : ((3,), (3,)), optional
-        World-frame box to keep.
+    region : ((3,), (3,)) or CollectorBox, optional
+        What to keep: a world-frame box ``(lo, hi)``, or an oriented box with a ``mask(points,
+        T_cloud_points)`` method such as :class:`troughscan.alignment.CollectorBox` (a box in the
+        collector frame and its pose in the world frame; see :func:`region_mask`).
     stride : int
         Keep every ``stride``-th point of each scan.
 
@@ -43,7 +45,7 @@ def merge_scans(scans: Sequence[Scan], T_world_scan: Sequence[np.ndarray], *, re
     for k, (s, T) in enumerate(zip(scans, T_world_scan)):
         p = s.points[:: int(stride)]
         if region is not None:
-            p = apply(T, p[in_box(T, p, region[0], region[1])])  # (non-finite points fall out)
+            p = apply(T, p[region_mask(region, T, p)])  # (non-finite points fall out)
         else:
             p = apply(T, p[finite_rows(p)])
         pts.append(p)
@@ -51,9 +53,33 @@ def merge_scans(scans: Sequence[Scan], T_world_scan: Sequence[np.ndarray], *, re
     return np.concatenate(pts), np.concatenate(ids)
 
 
+def region_mask(region, T_world_points: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``(N,)`` bool: which ``points`` (mapped to the world frame by ``T_world_points``) lie in
+    ``region`` — a world-frame axis-aligned box ``(lo, hi)`` (m), or an oriented box that answers
+    ``region.mask(points, T_world_points)`` itself (:class:`troughscan.alignment.CollectorBox`).
+    Non-finite points are outside."""
+    if hasattr(region, "mask"):
+        return region.mask(points, T_world_points)
+    lo, hi = region
+    return in_box(T_world_points, points, lo, hi)
+
+
+def collector_bounds(extent_lo, extent_hi, margin: float = 0.1, floor_y: float | None = None):
+    """The collector box ``(lo, hi)`` (collector frame, m) around a structure's extent
+    ``extent_lo ≤ p ≤ extent_hi`` grown by ``margin`` on every side, and cut
+    :data:`FLOOR_CLEARANCE` above the floor when its height ``floor_y`` is known: the one rule
+    behind :func:`collector_region` and :class:`troughscan.alignment.CollectorBox`."""
+    lo = np.asarray(extent_lo, dtype=np.float64).reshape(3) - margin
+    hi = np.asarray(extent_hi, dtype=np.float64).reshape(3) + margin
+    if floor_y is not None:
+        lo[1] = max(lo[1], float(floor_y) + FLOOR_CLEARANCE)
+    return lo, hi
+
+
 def collector_region(collector: Collector | dict, margin: float = 0.1):
     """World-frame box ``(lo, hi)`` around the collector structure (m), with ``margin``: the
-    paper's overlap statistics and merged cloud are of the trough.
+    paper's overlap statistics and merged cloud are of the trough. (World = collector frame, as in
+    a simulated campaign; for any other frame use :class:`troughscan.alignment.CollectorBox`.)
 
     ``collector`` is a :class:`~troughscan.collector.model.Collector`, or (for one more release)
     its dict form, e.g. a campaign's ``collector`` entry. The floor is cut off (8 cm above it):
@@ -63,5 +89,4 @@ def collector_region(collector: Collector | dict, margin: float = 0.1):
     c = collector if isinstance(collector, Collector) else Collector.from_dict(collector)
     (x0, y0), (x1, y1) = c.structure_extent()
     half = 0.5 * c.length
-    y_lo = max(y0 - margin, -c.vertex_height + FLOOR_CLEARANCE)
-    return (np.array([x0 - margin, y_lo, -half - margin]), np.array([x1 + margin, y1 + margin, half + margin]))
+    return collector_bounds([x0, y0, -half], [x1, y1, half], margin, floor_y=-c.vertex_height)

@@ -9,6 +9,10 @@ from .. import _core
 from .._validate import points_array
 from ..errors import InputError
 
+#: Points whose second singular value (about their centroid) is below this fraction of the first
+#: lie on a line (within ~1e-6 rad): the rotation about it is undetermined.
+COLLINEAR_RATIO = 1e-6
+
 
 def align_point_pairs(source_points, target_points, with_scale: bool = False) -> np.ndarray:
     """Least-squares transform from ≥ 3 picked point pairs (Kabsch; Umeyama with scale).
@@ -34,5 +38,11 @@ def align_point_pairs(source_points, target_points, with_scale: bool = False) ->
         raise InputError("target_points", f"shape {t.shape} differs from source_points {s.shape}")
     if s.shape[0] < 3:
         raise InputError("source_points", f"need at least 3 pairs, got {s.shape[0]}")
+    for name, pts in (("source_points", s), ("target_points", t)):
+        sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+        if sv[1] <= COLLINEAR_RATIO * max(sv[0], 1e-300):
+            raise InputError(
+                name, f"the {s.shape[0]} points are collinear (or coincide): they fix no rotation about their line"
+            )
     T, _ = _core.align_point_pairs(s, t, bool(with_scale))
     return np.asarray(T)

@@ -212,9 +212,12 @@ def register_scans(
         Targets use every ``target_stride``-th grid row and column.
     source_points, residual_points : int
         Sample sizes per scan for ICP and for the residual statistics.
-    residual_region : ((3,), (3,)) array_like, optional
-        World-frame box ``(lo, hi)`` to which the residual statistics are restricted (e.g. the
-        collector, as in the paper); default all overlap.
+    residual_region : ((3,), (3,)) array_like or CollectorBox, optional
+        World-frame box ``(lo, hi)``, or an oriented box (:class:`troughscan.alignment.CollectorBox`
+        posed in the world frame), to which the residual statistics are restricted (e.g. the
+        collector, as in the paper); default all overlap. For a box known only after the alignment,
+        :func:`troughscan.registration.residuals.campaign_residuals` recomputes the statistics
+        without re-running ICP.
     multiview_iterations : int
     rotation_eps, translation_eps : float
         Convergence of each ICP and of the multi-view refinement (rad, m per step).
@@ -324,8 +327,11 @@ def _checked_inputs(scans, reference, scheme, max_correspondence_distance, resid
     if scheme not in SCHEMES:
         raise InputError("scheme", f"must be one of {SCHEMES}, got {scheme!r}")
     schedule = [positive(v, "max_correspondence_distance") for v in np.atleast_1d(max_correspondence_distance)]
-    if residual_region is not None:
-        lo, hi = (np.asarray(v, dtype=np.float64).reshape(3) for v in residual_region)
+    if residual_region is not None and not hasattr(residual_region, "mask"):  # (an oriented box checks itself)
+        try:
+            lo, hi = (np.asarray(v, dtype=np.float64).reshape(3) for v in residual_region)
+        except (TypeError, ValueError):
+            raise InputError("residual_region", "expected a box (lo, hi) of two 3-vectors or a CollectorBox") from None
         residual_region = (lo, hi)
     for k, s in enumerate(scans):
         if not isinstance(s, Scan):

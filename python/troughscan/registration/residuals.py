@@ -16,9 +16,11 @@ import numpy as np
 
 from .. import _core
 from ..errors import InputError
-from ..geometry.transforms import in_box, invert
+from ..geometry.transforms import invert
 from ..scanner.scan import Scan
-from .prepare import has_grid, is_full_turn
+from .merge import region_mask
+from .overlap import overlap_graph
+from .prepare import has_grid, is_full_turn, prepare_scan
 
 #: Residuals beyond this are not alignment error but outliers (mixed pixels, multipath up to
 #: +20 mm; the paper's colour maps span ±20 mm) and are left out of the statistics (m).
@@ -196,11 +198,11 @@ def residual_statistics(
 
 
 def _in_region(src: np.ndarray, T_world_scan: np.ndarray, region) -> np.ndarray:
-    """The sample points (scanner frame) whose world position lies inside ``region`` (all without one)."""
+    """The sample points (scanner frame) whose world position lies inside ``region`` (all without
+    one): a world-frame ``(lo, hi)`` or an oriented box (:func:`.merge.region_mask`)."""
     if region is None:
         return src
-    lo, hi = region
-    return np.ascontiguousarray(src[in_box(T_world_scan, src, lo, hi)])
+    return np.ascontiguousarray(src[region_mask(region, T_world_scan, src)])
 
 
 def _nearest_surface_residuals(
@@ -225,3 +227,65 @@ def _nearest_surface_residuals(
             best_r[i][better] = r[better]
             best_d[i][better] = d[better]
     return best_r
+
+
+def campaign_residuals(
+    scans: Sequence[Scan],
+    T_world_scan: Sequence[np.ndarray],
+    region,
+    *,
+    target_stride: int = 3,
+    source_points: int = 100_000,
+    residual_points: int = 100_000,
+    min_overlap: float = 0.05,
+    lowpass: bool = False,
+    seed: int = 0,
+) -> list:
+    """Table 3 of an already-registered campaign, restricted to a region known only now (e.g. the
+    collector box found by the alignment), without running ICP again.
+
+    Each scan is prepared as :func:`~troughscan.registration.register_scans` prepares it (same
+    ``seed``, ``target_stride``, ``source_points``, ``residual_points`` and ``lowpass`` → the same
+    residual samples), the overlap graph is measured at the given poses, and the residuals of every scan to the nearest
+    overlapping scan's full-resolution surface inside ``region`` give its :class:`ScanResiduals`.
+
+    Parameters
+    ----------
+    scans : sequence of Scan
+        Points in each scanner's frame (m).
+    T_world_scan : sequence of (4, 4)
+        The registered poses (e.g. :attr:`Registration.T_world_scan`).
+    region : ((3,), (3,)) or CollectorBox
+        A world-frame box ``(lo, hi)`` (m) or an oriented box such as
+        :class:`troughscan.alignment.CollectorBox` posed in the world frame.
+    target_stride, source_points, residual_points, min_overlap, lowpass, seed
+        As in :func:`~troughscan.registration.register_scans` (pass the same to reproduce its samples).
+
+    Returns
+    -------
+    list of ScanResiduals
+        One per scan, in order.
+    """
+    scans = list(scans)
+    poses = [np.asarray(T, dtype=np.float64) for T in T_world_scan]
+    if len(poses) != len(scans) or len(scans) < 2:
+        raise InputError(
+            "T_world_scan", f"need one pose per scan and at least 2 scans, got {len(poses)} for {len(scans)}"
+        )
+    if region is None:
+        raise InputError("region", "is required (the box the residuals are restricted to)")
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x4E6]))
+    prep = [
+        prepare_scan(
+            k,
+            s,
+            target_stride=int(target_stride),
+            source_points=int(source_points),
+            residual_points=int(residual_points),
+            lowpass=lowpass,
+            rng=rng,
+        )
+        for k, s in enumerate(scans)
+    ]
+    overlaps = overlap_graph(prep, poses)
+    return residual_statistics(prep, poses, overlaps, region, min_overlap, residual_targets(scans, prep, region))
