@@ -13,7 +13,7 @@ import numpy as np
 
 from ..io.figures import new_figure, save_png
 
-__all__ = ["plot_delta_x", "plot_strip", "save_focus_figures"]
+__all__ = ["delta_x_figure", "plot_delta_x", "plot_strip", "save_focus_figures", "strip_figure"]
 
 _MAX_DRAWN = 20000  # points drawn per strip (a 5 cm strip of the full cloud has ~36k)
 
@@ -47,6 +47,11 @@ def plot_strip(fit, path, *, title: str | None = None, name: str | None = None) 
     Path
         ``path``.
     """
+    return save_png(strip_figure(fit, title=title, name=name), path)
+
+
+def strip_figure(fit, *, title: str | None = None, name: str | None = None):
+    """The matplotlib ``Figure`` of :func:`plot_strip` (not written)."""
     fig = new_figure(8.0, 6.0)
     ax, axr = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": (3, 1)})
     rng = np.random.default_rng(0)
@@ -112,7 +117,7 @@ def plot_strip(fit, path, *, title: str | None = None, name: str | None = None) 
     ax.set_title(title or _titled(name, f"strip at z = {fit.z_m:g} m ({fit.method} fit)"))
     # fixed margins for the fixed 8 × 6 in layout (tight_layout costs as much as the drawing)
     fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.95, hspace=0.08)
-    return save_png(fig, path)
+    return fig
 
 
 def plot_delta_x(table, path, *, name: str | None = None) -> Path:
@@ -133,6 +138,11 @@ def plot_delta_x(table, path, *, name: str | None = None) -> Path:
     Path
         ``path``.
     """
+    return save_png(delta_x_figure(table, name=name), path)
+
+
+def delta_x_figure(table, *, name: str | None = None):
+    """The matplotlib ``Figure`` of :func:`plot_delta_x` (not written)."""
     fig = new_figure(7.0, 4.0)
     ax = fig.subplots()
     ok = [s for s in table if s.ok]
@@ -154,7 +164,7 @@ def plot_delta_x(table, path, *, name: str | None = None) -> Path:
     if ok or failed:
         ax.legend(fontsize=8)
     fig.tight_layout()
-    return save_png(fig, path)
+    return fig
 
 
 def save_focus_figures(table, out_dir, *, name: str | None = None) -> dict[str, Path]:

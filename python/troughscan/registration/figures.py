@@ -30,6 +30,11 @@ def plot_residual_histograms(reg, path, names: Sequence[str] | None = None) -> N
     """Fig. 5a: the residual histogram of every scan of the :class:`Registration` ``reg`` with its
     Gaussian fit, written atomically as PNG (residuals in mm, the gate's span). Each panel's title
     names its scan (:func:`scan_labels` of ``names``, the scans' names in scan order)."""
+    save_png(residual_histograms_figure(reg, names), path, dpi=110)
+
+
+def residual_histograms_figure(reg, names: Sequence[str] | None = None):
+    """The matplotlib ``Figure`` of :func:`plot_residual_histograms` (not written)."""
     n = len(reg.residuals)
     cols = 4
     rows = (n + cols - 1) // cols
@@ -64,4 +69,4 @@ def plot_residual_histograms(reg, path, names: Sequence[str] | None = None) -> N
     fig.suptitle("Residual alignment error of each scan against all others (Gaussian fit in red)", fontsize=9)
     # fixed margins: tight_layout would re-measure every panel's text
     fig.subplots_adjust(left=0.05, right=0.99, bottom=0.08, top=1.0 - 0.75 / (2.4 * rows), wspace=0.25, hspace=0.75)
-    save_png(fig, path, dpi=110)
+    return fig

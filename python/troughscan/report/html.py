@@ -174,15 +174,35 @@ def add_inspection_section(
 ) -> None:
     """Table 5/7 (``name``) of an ``inspection.json`` document and the deviation maps (Figs.
     10/11, 16/17); ``paper_table`` (one of :data:`troughscan.report.paper.INSPECTION_TABLES`)
-    adds the paper's column."""
+    adds the paper's column.
+
+    The ``troughscan`` column holds every analysed point (within the best-fit's gate, the flat
+    keys of ``inspection.json``); when the document also has the points within the reporting
+    range (``statistics.within_reporting_range``: the paper's inspection software reported within
+    ±20 mm), they get a column of their own, each column headed by its range and count.
+    """
     rep.heading(f"Inspection: best-fit to the reference ({name})", id=f"{prefix}inspection")
-    columns = ["quantity", "troughscan"] + (["paper"] if paper_table is not None else [])
-    rows = [
-        [label, doc.get(k)] + ([paper_table.get(k)] if paper_table is not None else [])
-        for k, label in INSPECTION_QUANTITIES
-    ]
+    stats = doc.get("statistics") if isinstance(doc.get("statistics"), dict) else {}
+    ranged = stats.get("within_reporting_range") if isinstance(stats.get("within_reporting_range"), dict) else None
+    columns = ["quantity", "troughscan"]
+    if ranged is not None:
+        columns += [f"within ±{stats.get('reporting_range_mm', float('nan')):g} mm"]
+    columns += ["paper"] if paper_table is not None else []
+    rows = []
+    for k, label in INSPECTION_QUANTITIES:
+        row = [label, doc.get(k)]
+        if ranged is not None:
+            row.append(ranged.get(k, doc.get(k) if k == "iterations" else None))
+        rows.append(row + ([paper_table.get(k)] if paper_table is not None else []))
     caption = f"{name} — best-fit of the cloud to the reference model"
-    rep.table(f"{prefix}{name.lower().replace(' ', '')}", caption, columns, rows)
+    note = ""
+    if ranged is not None:
+        note = (
+            f"troughscan: every analysed point (within the ±{stats.get('gate_mm', float('nan')):g} mm gate); "
+            f"within ±{stats.get('reporting_range_mm', float('nan')):g} mm: those the paper's inspection software "
+            "reported (its max/min read ±20.00 mm)."
+        )
+    rep.table(f"{prefix}{name.lower().replace(' ', '')}", caption, columns, rows, note=note)
     _embed_pngs(rep, fig_dir, prefix + "deviation", "Deviation maps")
 
 
