@@ -4,11 +4,13 @@ figures (registration Fig. 5a, inspection Figs. 10/11, focus Figs. 14/15).
 Matplotlib's object API with the Agg canvas is used directly (no pyplot, no global backend), and
 matplotlib is imported on the first figure only.
 
-The PNGs are palette images (8-bit indexed, an adaptive palette of at most 256 colours, no
-dithering): a deviation map is at most a 256-entry colour map plus the greys of the text, so the
-palette keeps every pixel edge sharp at a quarter to a fifth of the bytes of the RGBA file (the
-reports embed every figure; the demo's report was 99.8 % PNG). ``palette=False`` writes the full
-RGBA image.
+The PNGs are palette images (8-bit indexed, an adaptive palette of at most 256 colours by
+maximum coverage, no dithering): same pixels and layout, every pixel edge sharp, at a quarter to a
+fifth of the bytes of the RGBA file (the reports embed every figure; the demo's report was 99.8 %
+PNG). The price is a colour error of at most about 11 of 255 per channel: near colours merge, so a
+deviation map keeps about 50 of its colour map's 256 steps (0.4 mm at ±10 mm, 0.8 mm at ±20 mm, far
+below the ~3 mm point noise) and its colour bar shows those steps. ``palette=False`` writes the
+full RGBA image.
 """
 
 from __future__ import annotations
