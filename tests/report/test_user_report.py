@@ -276,6 +276,7 @@ def test_every_table_has_a_csv_equal_to_its_numbers(stages, tmp_path):
     focus = json.loads((stages["focus"] / "focus.json").read_text())
     for r, s in zip(rows["table6"], focus["strips"], strict=True):
         assert float(r["z (m)"]) == s["z_m"] and float(r["Δx (mm)"]) == s["delta_x_mm"]
+        assert float(r["σ Δx statistical (mm)"]) == s["delta_x_sigma_mm"]
     margins = [float(r["margin (mm)"]) for r in rows["verdict"]]
     assert margins == [c.margin for c in rep.verdict.checks]
     # The tables folder is a run folder: its manifest lists every CSV with its SHA-256.

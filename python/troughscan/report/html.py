@@ -206,24 +206,39 @@ def add_inspection_section(
     _embed_pngs(rep, fig_dir, prefix + "deviation", "Deviation maps")
 
 
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def add_focus_section(
     rep: HtmlReport, doc: dict, fig_dir: Path | None, prefix: str = "", *, compare_paper: bool = False
 ) -> None:
     """Table 6 of a ``focus.json`` document, strip fits (Fig. 14) and Δx along z (Fig. 15); with
-    ``compare_paper`` the paper's focus x and Δx beside ours."""
+    ``compare_paper`` the paper's focus x and Δx beside ours.
+
+    Δx comes with its statistical 1σ (the strip fit's) and, when the document has the alignment
+    budget (``delta_x_sigma_alignment_mm``, ``delta_x_sigma_total_mm``), its alignment part and
+    total.
+    """
     from . import paper
 
     rep.heading("Focus: strip parabola fits (paper §4.1.2, Table 6, Figs. 14–15)", id=f"{prefix}focus")
+    strips = doc.get("strips", [])
+    budget = any(_finite(s.get("delta_x_sigma_total_mm")) for s in strips)
     rows = []
-    for s in doc.get("strips", []):
+    for s in strips:
         row = [s.get(k) for k in ("z_m", "points_used", "focus_x_mm", "focus_y_mm", "focal_length_mm")]
-        row += [s.get(k) for k in ("focal_length_sigma_mm", "focus_to_trough_mm", "delta_x_mm")]
+        row += [s.get(k) for k in ("focal_length_sigma_mm", "focus_to_trough_mm", "delta_x_mm", "delta_x_sigma_mm")]
+        if budget:
+            row += [s.get("delta_x_sigma_alignment_mm"), s.get("delta_x_sigma_total_mm")]
         if compare_paper:
             p = paper.TABLE_6.get(round(float(s.get("z_m", float("nan"))), 1), (None,) * 4)
             row += [p[0], p[3]]
         rows.append(row + [s.get("error") or ""])
     columns = ["z (m)", "points", "focus x (mm)", "focus y (mm)", "f (mm)", "σ f (mm)", "focus to trough (mm)"]
-    columns += ["Δx (mm)"] + (["paper x (mm)", "paper Δx (mm)"] if compare_paper else []) + ["error"]
+    columns += ["Δx (mm)", "σ Δx statistical (mm)"]
+    columns += ["σ Δx alignment (mm)", "σ Δx total (mm)"] if budget else []
+    columns += (["paper x (mm)", "paper Δx (mm)"] if compare_paper else []) + ["error"]
     rep.table(f"{prefix}table6", "Table 6 — parabola fits of the strips", columns, rows)
     _embed_pngs(rep, fig_dir, prefix + "fig14_15", "Strip fits and focus displacement")
 
