@@ -148,7 +148,10 @@ def test_an_input_in_the_output_folder_is_refused_before_work_a_subfolder_is_fin
         RunFolder(inp.parent, command="report", inputs=[inp.parent])
     run = RunFolder(tmp_path / "reg" / "insp", command="inspect", inputs=[inp])
     with pytest.raises(InputError, match="would replace"):
-        run.add_input(tmp_path / "reg" / "insp" / "init.json")
+        run.add_input(_input(tmp_path / "reg" / "insp", "init.json"))
+    with pytest.raises(FileFormatError, match="no such file"):
+        run.add_input(tmp_path / "absent.json")
+    (tmp_path / "reg" / "insp" / "init.json").unlink()
     _run(tmp_path / "reg" / "insp", inputs=[inp])
     assert inp.read_bytes() == b"0 0 0\n1 2 3\n"
 

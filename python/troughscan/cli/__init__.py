@@ -1,21 +1,37 @@
-"""The ``troughscan`` command line: one subcommand per pipeline stage, one module per subcommand."""
+"""The ``troughscan`` command line: one subcommand per pipeline stage, one module per subcommand.
+
+Every error ends the command with one line on stderr, ``troughscan <command>: error: <what>
+(<where>)``, and a non-zero exit status (2; 130 when interrupted; 3 for an internal error);
+``--debug`` prints the traceback before it.
+"""
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+import traceback
+import warnings
 
-from ..errors import TroughscanError
+from ..errors import FileFormatError, InputError, TroughscanError
 from . import demo, focus, inspect, register, report, simulate
-from ._options import CONFIG_SECTIONS, add_config_section
+from ._options import CONFIG_ALIASES, CONFIG_SECTIONS, HelpFormatter, add_config_section, add_debug
 
 __all__ = ["CONFIG_SECTIONS", "build_parser", "main"]
+
+#: Exit status of a refused input or a failed file operation (argparse's own for a bad option).
+EXIT_ERROR = 2
+#: Exit status of an error troughscan did not foresee (a bug: please report it with --debug).
+EXIT_INTERNAL = 3
+#: Exit status after Ctrl-C (128 + SIGINT).
+EXIT_INTERRUPTED = 130
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``troughscan`` parser, its subcommands in pipeline order."""
-    p = argparse.ArgumentParser(prog="troughscan", description=__doc__)
+    p = argparse.ArgumentParser(prog="troughscan", description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("--version", action="version", version=_version())
+    add_debug(p)
     sub = p.add_subparsers(dest="command", required=True)
     simulate.add_parser(sub)
     register.add_parser(sub)
@@ -25,6 +41,12 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_parser(sub)
     for name in CONFIG_SECTIONS:
         add_config_section(sub.choices[name], name)
+    for sp in sub.choices.values():
+        sp.formatter_class = HelpFormatter
+        # SUPPRESS: `troughscan --debug CMD` and `troughscan CMD --debug` both work.
+        add_debug(sp, default=argparse.SUPPRESS)
+    # report writes one file, not a folder: the inputs it reads are its folder options.
+    sub.choices["report"].set_defaults(_input_folders=("registration", "inspection", "focus"))
     return p
 
 
@@ -38,37 +60,99 @@ def _apply_config(parser: argparse.ArgumentParser, args: argparse.Namespace, arg
     """Fill the options the user did not give from the ``--config`` file's section.
 
     A key of the section must name an option of the subcommand (its long name with ``_`` for
-    ``-``); an unknown key is an error, so a typo never silently does nothing.
+    ``-``, or the library keyword it stands for); an unknown key is an error, so a typo never
+    silently does nothing. A value goes through the option's own parser (units, plausible range).
     """
-    from ..errors import InputError
     from ..report.config import StudyConfig
 
     section = CONFIG_SECTIONS[args.command]
     values = getattr(StudyConfig.load(args.config), section)
-    given = {a.split("=")[0].lstrip("-").replace("-", "_") for a in (argv or sys.argv[1:]) if a.startswith("--")}
+    aliases = CONFIG_ALIASES.get(args.command, {})
+    given = {a.split("=")[0].lstrip("-").replace("-", "_") for a in argv if a.startswith("--")}
+    given |= {aliases[g] for g in given if g in aliases}
+    actions = {a.dest: a for a in _subparser(parser, args.command)._actions}
     for key, value in values.items():
-        if not hasattr(args, key) or key in ("func", "command", "config"):
+        dest = aliases.get(key, key)
+        if not hasattr(args, dest) or dest in ("func", "command", "config") or dest.startswith("_"):
             raise InputError("config", f"[{section}] {key!r} is not an option of `troughscan {args.command}`")
-        if key not in given:
-            if isinstance(value, list) and key == "z":
-                value = tuple(float(v) for v in value)
-            setattr(args, key, value)
+        if dest in given:
+            continue
+        kind = getattr(actions.get(dest), "type", None)
+        if kind is not None and value is not None:
+            try:
+                value = kind(value if isinstance(value, (list, tuple)) else str(value))
+            except (argparse.ArgumentTypeError, ValueError) as exc:
+                raise InputError("config", f"[{section}] {key}: {exc}") from None
+        setattr(args, dest, value)
+
+
+def _subparser(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return action.choices[command]
+
+
+def _check_output_file(args: argparse.Namespace) -> None:
+    """For a subcommand writing one file (``report``): refuse an ``--out`` that is an input."""
+    from ..io.run_folder import check_output_file
+
+    folders = [getattr(args, k) for k in args._input_folders if getattr(args, k, None)]
+    check_output_file(args.out, folders)
+
+
+_PARTIAL = re.compile(r"\.([^/]+)\.partial-\d+")
+
+
+def describe_error(exc: BaseException, args: argparse.Namespace | None = None) -> str:
+    """``exc`` as one line, ``<what> (<where>)``: where is the file, or the option, concerned."""
+    if isinstance(exc, FileFormatError):
+        what, where = str(exc), exc.path
+        if what.startswith(f"{where}: "):
+            what = what[len(where) + 2 :]
+    elif isinstance(exc, InputError):
+        what, where = str(exc), exc.argument
+        if what.startswith(f"{where}: "):
+            what = what[len(where) + 2 :]
+        if args is not None and hasattr(args, where) or where in ("out", "config"):
+            where = "--" + where.replace("_", "-")
+    elif isinstance(exc, OSError):
+        what = exc.strerror or str(exc)
+        names = [n for n in (exc.filename, exc.filename2) if n is not None]
+        # A file inside the temporary folder is named as the folder it becomes.
+        where = " → ".join(_PARTIAL.sub(r"\1", str(n)) for n in names)
+    elif isinstance(exc, TroughscanError):
+        what, where = str(exc), ""
+    else:
+        what, where = f"internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)", ""
+    what = " ".join(str(what).split())  # one line
+    return f"{what} ({where})" if where else what
 
 
 def main(argv=None) -> int:
-    """Run ``troughscan``; returns the exit status (2 on a troughscan error, 130 when interrupted)."""
+    """Run ``troughscan``; returns the exit status: 0, 1 (the command's own "finished, but": not
+    converged, a strip not fitted), 2 (an error: one line on stderr), 3 (an internal error),
+    130 (interrupted)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    with warnings.catch_warnings(record=True) as deprecations:
+        warnings.simplefilter("always", DeprecationWarning)
+        args = parser.parse_args(argv)
+    args._argv = argv
+    for w in deprecations:
+        print(f"troughscan {args.command}: {w.category.__name__}: {w.message}", file=sys.stderr)
     try:
         if getattr(args, "config", None) and args.command in CONFIG_SECTIONS:
             _apply_config(parser, args, argv)
+        if hasattr(args, "_input_folders"):
+            _check_output_file(args)
         return int(args.func(args) or 0)
-    except TroughscanError as exc:
-        print(f"troughscan {args.command}: error: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print(f"troughscan {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except Exception as exc:
+        if getattr(args, "debug", False):
+            traceback.print_exc()
+        print(f"troughscan {args.command}: error: {describe_error(exc, args)}", file=sys.stderr)
+        return EXIT_ERROR if isinstance(exc, (TroughscanError, OSError)) else EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

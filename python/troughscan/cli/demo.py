@@ -6,15 +6,16 @@ import argparse
 import sys
 import time
 
-from ._options import add_config, add_out, add_quiet, add_resolution, add_seed
+from ._options import add_config, add_out, add_overwrite, add_quiet, add_resolution, add_seed, run_folder
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add ``troughscan demo --out DIR [--quick] …`` to argparse ``subparsers``."""
     p = subparsers.add_parser("demo", help="the paper's whole study on the simulated prototype, with an HTML report")
-    add_out(p)
+    add_out(p, metavar="DIR", help="output folder (a new one, an empty one, or an earlier run's with --overwrite)")
+    add_overwrite(p)
     add_resolution(p, default=None, help="scanner resolution 1/K (default 8; 32 with --quick)")
-    add_seed(p, default=None)
+    add_seed(p, default=None, help="random seed, an integer ≥ 0 (default: the configuration's, 0)")
     p.add_argument("--quick", action="store_true", help="coarse scans for a fast smoke run")
     add_config(p, help="study configuration (TOML); see troughscan.report.config")
     add_quiet(p)
@@ -40,10 +41,20 @@ def run(args: argparse.Namespace) -> int:
     if args.resolution is not None:
         cfg.scanner = {**cfg.scanner, "resolution": args.resolution}
     say = (lambda msg: None) if args.quiet else _say
-    t0 = time.perf_counter()
-    study = run_study(cfg, progress=say, bars=not args.quiet)
-    say("writing results and report")
-    path = study.write(args.out)
+    with run_folder(args, inputs=[args.config]) as folder:
+        t0 = time.perf_counter()
+        study = run_study(cfg, progress=say, bars=not args.quiet)
+        say("writing results and report")
+        path = folder.final / study.write(folder.path).relative_to(folder.path)
+        folder.results.update(
+            {
+                name: {
+                    "uncertainty_mm": case.registration.uncertainty_mm,
+                    "mean_deviation_mm": case.inspection.statistics.mean_mm,
+                }
+                for name, case in study.cases.items()
+            }
+        )
     if not args.quiet:
         print(f"study done in {time.perf_counter() - t0:.1f} s → {path}")
     return 0

@@ -6,7 +6,23 @@ import argparse
 
 from ..defaults import FOCAL_LENGTH_M, REAR_OFFSET_M
 from ..focus.strips import METHODS, PAPER_STRIP_Z, strip_focus
-from ._options import add_out, add_quiet, add_seed, add_units, float_list
+from ._flow import inspection_displacement
+from ._options import (
+    ALIGNMENT_DISPLACEMENT,
+    FOCAL_LENGTH,
+    REAR_OFFSET,
+    STRIP_CENTRE,
+    STRIP_WIDTH,
+    LengthList,
+    add_length,
+    add_out,
+    add_overwrite,
+    add_quiet,
+    add_seed,
+    add_units,
+    count,
+    run_folder,
+)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -16,41 +32,35 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="strip parabola fits: focus and focal length along the collector (Table 6)",
         description="Cut strips across a cloud in the collector frame (x optical axis, y up, z "
         "along; metres), fit a parabola to each and write DIR/focus.json, "
-        "DIR/focus.csv and PNG figures.",
+        "DIR/focus.csv, PNG figures and DIR/manifest.json. A cloud from a `troughscan inspect` folder "
+        "(aligned.ply) brings its alignment displacement (the mean deviation).",
     )
     p.add_argument(
         "cloud", metavar="CLOUD.ply", help="point cloud in the collector frame; a 'part' property drops ribs by label"
     )
-    add_out(p, metavar="DIR")
+    add_out(p, metavar="DIR", help="output folder (a new one, an empty one, or an earlier run's with --overwrite)")
+    add_overwrite(p)
     p.add_argument(
         "--z",
-        type=float_list,
+        type=LengthList(STRIP_CENTRE),
         default=PAPER_STRIP_Z,
         metavar="Z1,Z2,...",
-        help="strip centres (m), default the paper's 5.8,5.0,3.0,1.0,-1.0,-3.0,-5.0,-5.8;"
-        " write --z=-5.8,... when the first is negative",
+        help="strip centres along the collector, lengths with unit or bare metres; default the paper's "
+        "5.8,5.0,3.0,1.0,-1.0,-3.0,-5.0,-5.8; write --z=-5.8,... when the first is negative",
     )
-    p.add_argument("--width", type=float, default=0.05, metavar="M", help="strip width (m)")
-    p.add_argument(
-        "--nominal-focal-length",
-        type=float,
-        default=FOCAL_LENGTH_M,
-        metavar="M",
-        help="design focal length (m), the reference of delta_x",
+    add_length(p, "--width", STRIP_WIDTH, 0.05, "strip width along the collector (the paper's 5 cm)")
+    add_length(
+        p, "--nominal-focal-length", FOCAL_LENGTH, FOCAL_LENGTH_M, "design focal length, the reference of delta_x"
     )
-    p.add_argument(
-        "--rear-offset",
-        type=float,
-        default=REAR_OFFSET_M,
-        metavar="M",
-        help="scanned face behind the reflective face, metal + film (m)",
-    )
+    add_length(p, "--rear-offset", REAR_OFFSET, REAR_OFFSET_M, "scanned face behind the reflective face, metal + film")
     p.add_argument(
         "--alignment-displacement",
-        type=float,
-        default=0.0,
-        metavar="M",
-        help="mean displacement left by the alignment, subtracted from the focus (m)",
+        type=ALIGNMENT_DISPLACEMENT,
+        default=None,
+        metavar="LENGTH",
+        help="mean displacement left by the alignment, subtracted from the focus; a length with unit "
+        "(0.2mm) or bare metres (default: the mean deviation of the inspection when CLOUD is a "
+        "`troughscan inspect` folder's aligned.ply, else 0)",
     )
     p.add_argument(
         "--method",
@@ -59,9 +69,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="orthogonal: fit the reflective surface modelling the rear offset "
         "(default); vertical: the paper's naive fit",
     )
-    p.add_argument("--sigma-clip", type=float, default=3.0, metavar="K", help="outlier rejection threshold in σ")
     p.add_argument(
-        "--bootstrap", type=int, default=0, metavar="B", help="bootstrap resamples per strip to check σ (0: off)"
+        "--sigma-clip", type=float, default=3.0, metavar="K", help="outlier rejection threshold in σ (default 3)"
+    )
+    p.add_argument(
+        "--bootstrap", type=count(0), default=0, metavar="B", help="bootstrap resamples per strip to check σ (0: off)"
     )
     add_seed(p, help="bootstrap seed")
     add_units(p)
@@ -75,22 +87,46 @@ def run(args: argparse.Namespace) -> int:
     rows carry the error; every file is written anyway)."""
     from ..io.scans import read_points
 
-    cloud, props = read_points(args.cloud, units=args.units)
-    table = strip_focus(
-        cloud,
-        z=args.z,
-        width=args.width,
-        nominal_focal_length=args.nominal_focal_length,
-        rear_offset=args.rear_offset,
-        alignment_displacement=args.alignment_displacement,
-        method=args.method,
-        parts=props.get("part"),
-        sigma_clip=args.sigma_clip,
-        bootstrap=args.bootstrap,
-        seed=args.seed,
-    )
-    paths = table.save(args.out)
+    displacement, source, note = _alignment_displacement(args)
+    with run_folder(args, inputs=[args.cloud, source]) as folder:
+        cloud, props = read_points(args.cloud, units=args.units)
+        table = strip_focus(
+            cloud,
+            z=args.z,
+            width=args.width,
+            nominal_focal_length=args.nominal_focal_length,
+            rear_offset=args.rear_offset,
+            alignment_displacement=displacement,
+            method=args.method,
+            parts=props.get("part"),
+            sigma_clip=args.sigma_clip,
+            bootstrap=args.bootstrap,
+            seed=args.seed,
+        )
+        paths = table.save(folder.path)
+        fitted = [s for s in table if s.ok]
+        folder.results.update(
+            {
+                "alignment_displacement_m": displacement,
+                "alignment_displacement_source": note,
+                "strips": len(table.strips),
+                "strips_fitted": len(fitted),
+                "delta_x_mm": [s.delta_x_mm for s in fitted],
+            }
+        )
     if not args.quiet:
+        print(f"alignment displacement {1e3 * displacement:+.3f} mm, {note}")
         print(table.summary())
-        print("wrote " + ", ".join(str(p) for p in paths.values()))
+        print("wrote " + ", ".join(str(folder.final / p.name) for p in paths.values()))
     return 0 if all(s.ok for s in table) else 1
+
+
+def _alignment_displacement(args: argparse.Namespace):
+    """The alignment displacement (m) subtracted from the focus, the file it came from, and a note
+    saying which: ``--alignment-displacement``, the inspection beside the cloud, or none (0)."""
+    if args.alignment_displacement is not None:
+        return args.alignment_displacement, None, "given by --alignment-displacement"
+    found = inspection_displacement(args.cloud)
+    if found is not None:
+        return found.value, found.source, f"the inspection's mean deviation, from {found.source}"
+    return 0.0, None, "none (no inspection beside the cloud)"

@@ -13,7 +13,19 @@ from ..defaults import BESTFIT_MAX_ITERATIONS, INSPECTION_GATE_M, MEASUREMENT_SI
 from ..errors import FileFormatError
 from ..inspection.bestfit import inspect
 from ..io.inspection_files import read_reference_mesh, read_transform_json, write_inspection_json
-from ._options import UNITS, add_out, add_quiet, add_units
+from ._flow import alignment_displacement_m, registration_uncertainty
+from ._options import (
+    GATE,
+    UNCERTAINTY_MM,
+    UNITS,
+    add_length,
+    add_out,
+    add_overwrite,
+    add_quiet,
+    add_units,
+    count,
+    run_folder,
+)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -24,18 +36,30 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         description="Best-fit a merged cloud to the reference mesh of its load case (RMS point-to-"
         "surface distance, points within the gate), then write DIR/inspection.json, "
         "DIR/aligned.ply (the cloud in the reference frame with a float64 'deviation' "
-        "property in m, NaN beyond the gate) and PNG deviation maps.",
+        "property in m, NaN beyond the gate), PNG deviation maps and DIR/manifest.json (results: "
+        "mean_deviation_mm, which `troughscan focus` of DIR/aligned.ply takes as its alignment "
+        "displacement). A cloud from a `troughscan register` folder brings its measurement "
+        "uncertainty for the 3σ map.",
     )
     p.add_argument("cloud", metavar="CLOUD", help="merged point cloud: PLY, E57, LAS/LAZ, XYZ/PTS/TXT")
     p.add_argument(
         "--reference", required=True, metavar="MESH", help="reference mesh: PLY, STL, OBJ, OFF, Abaqus .inp, VTK/VTU"
     )
-    add_out(p, metavar="DIR")
+    add_out(p, metavar="DIR", help="output folder (a new one, an empty one, or an earlier run's with --overwrite)")
+    add_overwrite(p)
+    add_length(p, "--gate", GATE, INSPECTION_GATE_M, "best-fit gate: points farther from the reference are left out")
     p.add_argument(
-        "--gate", type=float, default=INSPECTION_GATE_M, metavar="M", help=f"gate (m), default {INSPECTION_GATE_M:.2f}"
+        "--init",
+        metavar="T.json",
+        help="initial T_reference_cloud (4x4 JSON, or an earlier inspection.json) (default: identity)",
     )
-    p.add_argument("--init", metavar="T.json", help="initial T_reference_cloud (4x4 JSON)")
-    p.add_argument("--max-iterations", type=int, default=BESTFIT_MAX_ITERATIONS, metavar="N")
+    p.add_argument(
+        "--max-iterations",
+        type=count(1),
+        default=BESTFIT_MAX_ITERATIONS,
+        metavar="N",
+        help="iteration limit of the best-fit",
+    )
     p.add_argument(
         "--trim-sigma",
         type=float,
@@ -52,10 +76,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--uncertainty-mm",
-        type=float,
-        default=MEASUREMENT_SIGMA_MM,
-        metavar="MM",
-        help=f"1σ measurement uncertainty for the 3σ map (default {MEASUREMENT_SIGMA_MM:g}, §3.2.1)",
+        type=UNCERTAINTY_MM,
+        default=None,
+        metavar="LENGTH",
+        help="1σ measurement uncertainty for the 3σ map, bare numbers in mm (default: the registration's "
+        "uncertainty_mm when CLOUD is a `troughscan register` folder's merged.ply, else "
+        f"{MEASUREMENT_SIGMA_MM:g} mm, §3.2.1)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG maps")
     p.add_argument(
@@ -63,7 +89,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="FILE|FIELD",
         help="nodal displacement of an FE reference: CSV of node id, ux, uy, uz, or a VTU point-data field",
     )
-    p.add_argument("--scale", type=float, default=1.0, help="scale factor of the displacement (default 1)")
+    p.add_argument("--scale", type=float, default=1.0, metavar="S", help="scale factor of the displacement (default 1)")
     add_units(p)
     p.add_argument(
         "--mesh-units",
@@ -81,45 +107,75 @@ def run(args: argparse.Namespace) -> int:
     from ..io.ply import write_points_ply
     from ..io.scans import read_points
 
-    cloud, props = read_points(args.cloud, units=args.units)
-    if cloud.shape[0] == 0:
-        raise FileFormatError(args.cloud, "the cloud holds no points")
-    mesh = read_reference_mesh(args.reference, displacement=args.displacement, scale=args.scale, units=args.mesh_units)
-    init = read_transform_json(args.init) if args.init else None
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        result = inspect(
-            cloud,
-            mesh,
-            gate=args.gate,
-            init=init,
-            max_iterations=args.max_iterations,
-            parts=args.parts,
-            trim_sigma=args.trim_sigma,
+    uncertainty_mm, source, note = _uncertainty(args)
+    displacement = args.displacement if args.displacement and Path(args.displacement).is_file() else None
+    inputs = [args.cloud, args.reference, displacement, args.init, source]
+    with run_folder(args, inputs) as folder:
+        init = read_transform_json(args.init) if args.init else None
+        cloud, props = read_points(args.cloud, units=args.units)
+        if cloud.shape[0] == 0:
+            raise FileFormatError(args.cloud, "the cloud holds no points")
+        mesh = read_reference_mesh(
+            args.reference, displacement=args.displacement, scale=args.scale, units=args.mesh_units
         )
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_inspection_json(out / "inspection.json", result)
-    aligned = result.aligned(cloud)
-    extra = {k: v for k, v in props.items() if k not in ("deviation", "analyzed")}
-    extra.update({"deviation": result.deviation.astype(np.float64), "analyzed": result.analyzed.astype(np.uint8)})
-    write_points_ply(
-        out / "aligned.ply",
-        aligned,
-        extra,
-        inputs=(args.cloud, args.reference),
-        comments=["troughscan inspect: reference frame, metres; deviation in m (NaN beyond the gate)"],
-    )
-    figures = []
-    if not args.no_figures:
-        from ..inspection.maps import save_deviation_maps
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = inspect(
+                cloud,
+                mesh,
+                gate=args.gate,
+                init=init,
+                max_iterations=args.max_iterations,
+                parts=args.parts,
+                trim_sigma=args.trim_sigma,
+            )
+        out = folder.path
+        write_inspection_json(out / "inspection.json", result)
+        aligned = result.aligned(cloud)
+        extra = {k: v for k, v in props.items() if k not in ("deviation", "analyzed")}
+        extra.update({"deviation": result.deviation.astype(np.float64), "analyzed": result.analyzed.astype(np.uint8)})
+        write_points_ply(
+            out / "aligned.ply",
+            aligned,
+            extra,
+            inputs=(args.cloud, args.reference),
+            comments=["troughscan inspect: reference frame, metres; deviation in m (NaN beyond the gate)"],
+        )
+        figures = []
+        if not args.no_figures:
+            from ..inspection.maps import save_deviation_maps
 
-        figures = save_deviation_maps(out, aligned, result, uncertainty_mm=args.uncertainty_mm)
+            figures = save_deviation_maps(out, aligned, result, uncertainty_mm=uncertainty_mm)
+        s = result.statistics
+        folder.results.update(
+            {
+                "mean_deviation_mm": s.mean_mm,
+                "alignment_displacement_m": alignment_displacement_m(s.mean_mm),
+                "sigma_mm": s.sigma_mm,
+                "rms_mm": s.rms_mm,
+                "points_analyzed": s.points_analyzed,
+                "converged": bool(result.converged),
+                "uncertainty_mm": uncertainty_mm,
+                "uncertainty_source": note,
+            }
+        )
     if not args.quiet:
         for w in caught:
             print(f"warning: {w.message}")
-        _print_summary(result, out, figures)
+        print(f"3σ map: measurement uncertainty {uncertainty_mm:.2f} mm (1σ), {note}")
+        _print_summary(result, folder.final, figures)
     return 0 if result.converged else 1
+
+
+def _uncertainty(args: argparse.Namespace) -> tuple[float, Path | None, str]:
+    """The 1σ measurement uncertainty (mm) for the 3σ map, the file it came from, and a note saying
+    which: ``--uncertainty-mm``, the registration beside the cloud, or the paper's bound."""
+    if args.uncertainty_mm is not None:
+        return args.uncertainty_mm, None, "given by --uncertainty-mm"
+    found = registration_uncertainty(args.cloud)
+    if found is not None:
+        return found.value, found.source, f"the registration's, from {found.source}"
+    return MEASUREMENT_SIGMA_MM, None, "the default (paper §3.2.1: < 3.2 mm); no registration beside the cloud"
 
 
 def _print_summary(result, out: Path, figures) -> None:

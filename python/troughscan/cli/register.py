@@ -5,21 +5,37 @@ from __future__ import annotations
 
 import argparse
 import time
+import warnings
 from pathlib import Path
 
 from ..registration.register import SCHEMES
-from ._options import add_out, add_quiet, add_seed, add_units
+from ._options import add_out, add_overwrite, add_quiet, add_seed, add_units, count, run_folder
 
 #: What ``troughscan register --help`` says the command reads and writes.
 DESCRIPTION = (
     'Read CAMPAIGN.json ({"scans": [{"file", "T_world_scan_approx"}]}, files relative to it), '
     "register every scan into the reference scan's frame and write DIR/merged.ply (world frame, 'scan' "
-    "property, 0-based), DIR/registration.json and DIR/residual_histograms.png."
+    "property, 0-based), DIR/registration.json, DIR/residual_histograms.png and DIR/manifest.json "
+    "(results: uncertainty_mm, which `troughscan inspect` of DIR/merged.ply takes for its 3σ map)."
 )
 
 
+class _DeprecatedReference(argparse.Action):
+    """``register --reference K``: the old spelling of ``--reference-scan K``, accepted for one
+    release with a DeprecationWarning (it shared its name with ``inspect --reference MESH``)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        warnings.warn(
+            "`troughscan register --reference K` is now `--reference-scan K` (a scan index; "
+            "`inspect --reference` is a mesh); the old spelling goes in the next release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        setattr(namespace, self.dest, values)
+
+
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Add ``troughscan register CAMPAIGN.json --out DIR [--reference K]`` to argparse ``subparsers``."""
+    """Add ``troughscan register CAMPAIGN.json --out DIR [--reference-scan K]`` to argparse ``subparsers``."""
     p = subparsers.add_parser(
         "register",
         description=DESCRIPTION,
@@ -30,15 +46,24 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="CAMPAIGN.json",
         help="campaign JSON, or a multi-scan file (E57) whose header poses are the approximate poses",
     )
-    add_out(p, metavar="DIR")
+    add_out(p, metavar="DIR", help="output folder (a new one, an empty one, or an earlier run's with --overwrite)")
+    add_overwrite(p)
     p.add_argument(
-        "--reference",
-        type=int,
+        "--reference-scan",
+        type=count(0),
         default=1,
         metavar="K",
-        help="0-based index of the reference scan (default 1: the paper's scan 2)",
+        help="0-based index of the reference scan, whose frame is the world (default 1: the paper's scan 2)",
     )
-    p.add_argument("--scheme", choices=SCHEMES, default="multiview")
+    p.add_argument(
+        "--reference", dest="reference_scan", type=count(0), action=_DeprecatedReference, help=argparse.SUPPRESS
+    )
+    p.add_argument(
+        "--scheme",
+        choices=SCHEMES,
+        default="multiview",
+        help="star: each scan to the reference (the paper's); multiview: then all together",
+    )
     p.add_argument("--lowpass", action="store_true", help="mild low-pass filter on the scan grid before alignment")
     p.add_argument(
         "--all-points",
@@ -46,7 +71,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="statistics and merged cloud over everything (default: the collector box when the "
         "campaign describes the collector)",
     )
-    p.add_argument("--merge-stride", type=int, default=1, metavar="S", help="keep every S-th point in merged.ply")
+    p.add_argument("--merge-stride", type=count(1), default=1, metavar="S", help="keep every S-th point in merged.ply")
     add_seed(p)
     add_units(p, "the scan files")
     add_quiet(p)
@@ -66,43 +91,51 @@ def run(args: argparse.Namespace) -> int:
     from ..registration.register import register_scans
 
     path = Path(args.campaign)
-    doc, scans, files = load_campaign(path, args.units)
-    region = None
-    if not args.all_points and isinstance(doc.get("collector"), dict):
-        region = collector_region(doc["collector"])
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    with progress_bar(3 * len(scans) + 1, "registering", not args.quiet) as bar:
-        reg = register_scans(
-            scans,
-            reference=args.reference,
-            scheme=args.scheme,
-            lowpass=args.lowpass,
-            residual_region=region,
-            seed=args.seed,
-            progress=bar,
+    with run_folder(args, inputs=[path]) as folder:
+        doc, scans, files = load_campaign(path, args.units)
+        inputs = [path] + [folder.add_input(path.parent / f.split("#")[0]) for f in files]
+        region = None
+        if not args.all_points and isinstance(doc.get("collector"), dict):
+            region = collector_region(doc["collector"])
+        t0 = time.perf_counter()
+        with progress_bar(3 * len(scans) + 1, "registering", not args.quiet) as bar:
+            reg = register_scans(
+                scans,
+                reference=args.reference_scan,
+                scheme=args.scheme,
+                lowpass=args.lowpass,
+                residual_region=region,
+                seed=args.seed,
+                progress=bar,
+            )
+        t1 = time.perf_counter()
+        pts, ids = merge_scans(scans, reg.T_world_scan, region=region, stride=args.merge_stride)
+        write_points_ply(
+            folder.path / "merged.ply",
+            pts,
+            {"scan": ids},
+            inputs=inputs,
+            comments=[
+                "troughscan registered campaign",
+                "frame: world (reference scan's pose), metres",
+                f"reference_scan {reg.reference} (0-based)",
+            ],
         )
-    t1 = time.perf_counter()
-    pts, ids = merge_scans(scans, reg.T_world_scan, region=region, stride=max(1, args.merge_stride))
-    inputs = [path] + [path.parent / f.split("#")[0] for f in files]
-    write_points_ply(
-        out / "merged.ply",
-        pts,
-        {"scan": ids},
-        inputs=inputs,
-        comments=[
-            "troughscan registered campaign",
-            "frame: world (reference scan's pose), metres",
-            f"reference_scan {reg.reference} (0-based)",
-        ],
-    )
-    write_registration_json(reg, out / "registration.json", files)
-    plot_residual_histograms(reg, out / "residual_histograms.png", names=[Path(f).stem for f in files])
+        write_registration_json(reg, folder.path / "registration.json", files)
+        plot_residual_histograms(reg, folder.path / "residual_histograms.png", names=[Path(f).stem for f in files])
+        sigmas = [r.sigma_mm for r in reg.residuals]
+        folder.results.update(
+            {
+                "uncertainty_mm": reg.uncertainty_mm,
+                "residual_sigma_mm": [min(sigmas), max(sigmas)],
+                "reference_scan": int(reg.reference),
+                "scans": len(scans),
+                "converged": bool(all(reg.converged)),
+            }
+        )
     if not args.quiet:
         print(
             f"{len(scans)} scans registered ({reg.scheme}) in {t1 - t0:.1f} s; residual σ "
-            f"{min(r.sigma_mm for r in reg.residuals):.2f}–{max(r.sigma_mm for r in reg.residuals):.2f} mm, "
-            f"uncertainty {reg.uncertainty_mm:.2f} mm → {out}"
+            f"{min(sigmas):.2f}–{max(sigmas):.2f} mm, uncertainty {reg.uncertainty_mm:.2f} mm → {folder.final}"
         )
     return 0 if all(reg.converged) else 1

@@ -5,16 +5,17 @@ from __future__ import annotations
 import argparse
 import time
 
-from ._options import add_out, add_quiet, add_resolution, add_seed
+from ._options import add_out, add_overwrite, add_quiet, add_resolution, add_seed, count, run_folder
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add ``troughscan simulate --out DIR …`` to argparse ``subparsers``."""
     p = subparsers.add_parser("simulate", help="simulate the paper's 12-station scan campaign")
-    add_out(p)
-    p.add_argument("--load", choices=("gravity", "torsion"), default="gravity")
+    add_out(p, metavar="DIR", help="output folder (a new one, an empty one, or an earlier run's with --overwrite)")
+    add_overwrite(p)
+    p.add_argument("--load", choices=("gravity", "torsion"), default="gravity", help="load case of the collector")
     add_resolution(p, default=8, help="scanner resolution 1/K (default 8)")
-    p.add_argument("--quality", type=int, default=4, help="scanner quality (default 4)")
+    p.add_argument("--quality", type=count(1), default=4, metavar="Q", help="scanner quality (default 4)")
     add_seed(p)
     p.add_argument("--truth", action="store_true", help="also write per-point ground truth properties")
     p.add_argument(
@@ -35,11 +36,14 @@ def run(args: argparse.Namespace) -> int:
     from ..scanner.simulate import simulate_campaign
 
     scanner = Scanner.focus3d_120s(resolution=args.resolution, quality=args.quality)
-    t0 = time.perf_counter()
-    with progress_bar(12, "scanning", not args.quiet) as bar:
-        sim = simulate_campaign(load=args.load, scanner=scanner, seed=args.seed, progress=bar)
-    t1 = time.perf_counter()
-    path = sim.write(args.out, truth=args.truth, format=args.format)
+    with run_folder(args) as folder:
+        t0 = time.perf_counter()
+        with progress_bar(12, "scanning", not args.quiet) as bar:
+            sim = simulate_campaign(load=args.load, scanner=scanner, seed=args.seed, progress=bar)
+        t1 = time.perf_counter()
+        sim.write(folder.path, truth=args.truth, format=args.format)
+        folder.results.update({"scans": len(sim.scans), "points": sum(len(s) for s in sim.scans)})
+    path = folder.final / "campaign.json"
     if not args.quiet:
         n = sum(len(s) for s in sim.scans)
         print(

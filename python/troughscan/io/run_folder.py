@@ -318,8 +318,11 @@ class RunFolder(_Unit):
             raise InputError("out", f"{self.final} is an existing file, not a folder; choose another --out")
 
     def _check_input(self, path) -> None:
-        """Refuse an input that lies in the output folder: renaming the new folder into place
-        would replace it (``--out`` naming an input's own folder; a subfolder is fine)."""
+        """Refuse an input that does not exist (:class:`FileFormatError`), or that lies in the output
+        folder: renaming the new folder into place would replace it (``--out`` naming an input's own
+        folder; a subfolder is fine)."""
+        if not Path(path).exists():
+            raise FileFormatError(path, "no such file")
         r, target = _resolve(Path(path)), _resolve(self.final)
         if r == target:
             raise InputError("out", f"{self.final} is an input of this run ({path}); choose another --out")

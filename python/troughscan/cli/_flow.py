@@ -1,0 +1,93 @@
+"""Results that flow from one stage's folder to the next (issue 12, item 3).
+
+A stage run on a file of an earlier stage's folder takes the number it needs from that folder, so
+nothing is copied by hand: ``inspect`` on ``register``'s ``merged.ply`` takes the a-posteriori
+measurement uncertainty (1σ, mm) for its 3σ map; ``focus`` on ``inspect``'s ``aligned.ply`` takes
+the alignment displacement (the mean deviation, in metres). The folder's ``manifest.json``
+(``results``) is read first; a folder written before manifests falls back to the stage's own JSON
+(``registration.json``, ``inspection.json``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import FileFormatError, TroughscanError
+from ..io.run_folder import MANIFEST, read_manifest
+
+
+@dataclass(frozen=True)
+class StageValue:
+    """A number taken from an earlier stage's folder, and the file it was read from."""
+
+    value: float
+    source: Path
+
+
+def from_stage_folder(cloud, *, command: str, result: str, stage_file: str, stage_key: str) -> StageValue | None:
+    """The number ``result`` of the ``command`` run whose folder holds ``cloud``, or ``None``.
+
+    Read from the folder's manifest (``results[result]``, when the manifest is ``command``'s and
+    lists ``cloud`` among its outputs), else from ``stage_file``'s ``stage_key`` when that file is
+    beside ``cloud``. A value that is there but not a finite number is a :class:`FileFormatError`.
+    """
+    cloud = Path(cloud)
+    folder = cloud.parent
+    if (folder / MANIFEST).is_file():
+        try:
+            doc = read_manifest(folder)
+        except TroughscanError:
+            doc = None
+        if doc is not None and doc.get("command") == command:
+            listed = {o.get("path") for o in doc["outputs"] if isinstance(o, dict)}
+            if cloud.name in listed and result in doc["results"]:
+                return StageValue(_number(doc["results"][result], folder / MANIFEST, result), folder / MANIFEST)
+    path = folder / stage_file
+    if not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise FileFormatError(path, f"cannot read it for {stage_key!r} ({exc})") from None
+    if not isinstance(doc, dict) or stage_key not in doc:
+        return None
+    return StageValue(_number(doc[stage_key], path, stage_key), path)
+
+
+def _number(value, path: Path, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise FileFormatError(path, f"{key}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def registration_uncertainty(cloud) -> StageValue | None:
+    """The a-posteriori measurement uncertainty (1σ, mm; paper §3.2.1) of the registration whose
+    folder holds ``cloud`` (``register``'s ``merged.ply``), or ``None``."""
+    found = from_stage_folder(
+        cloud, command="register", result="uncertainty_mm", stage_file="registration.json", stage_key="uncertainty_mm"
+    )
+    if found is not None and found.value <= 0:
+        raise FileFormatError(found.source, f"uncertainty_mm: must be positive, got {found.value!r}")
+    return found
+
+
+def alignment_displacement_m(mean_deviation_mm: float) -> float:
+    """The alignment displacement ``strip_focus`` subtracts from the focus (m) from the mean
+    deviation of the best-fit (mm): the same sign — a cloud lying on average toward the focus side
+    of the reference moves the fitted focus that way too — and metres (paper §4.1.2: the mean
+    0.197 mm of Table 5 is subtracted as 0.000197 m)."""
+    return float(mean_deviation_mm) * 1e-3
+
+
+def inspection_displacement(cloud) -> StageValue | None:
+    """The alignment displacement (m) of the inspection whose folder holds ``cloud`` (``inspect``'s
+    ``aligned.ply``): its mean deviation, by :func:`alignment_displacement_m`; or ``None``."""
+    found = from_stage_folder(
+        cloud, command="inspect", result="mean_deviation_mm", stage_file="inspection.json", stage_key="mean_mm"
+    )
+    if found is None:
+        return None
+    return StageValue(alignment_displacement_m(found.value), found.source)
