@@ -250,6 +250,8 @@ def test_a_check_that_was_not_measured_fails():
     v = verdict(None, {"strips": [{"z_m": 1.0, "delta_x_mm": None}, {"z_m": 2.0, "delta_x_mm": 3.0}]})
     assert [c.passed for c in v.checks] == [False, True, False]
     assert "not measured" in v.summary()
+    nothing = verdict(None, None)
+    assert not nothing.passed and nothing.results()["verdict"] == "none" and nothing.summary().startswith("No verdict")
 
 
 def test_every_table_has_a_csv_equal_to_its_numbers(stages, tmp_path):

@@ -99,7 +99,7 @@ def _strip_rms(path: Path, focus_doc: dict) -> list:
 def add_verdict_section(rep: HtmlReport, v: Verdict, prefix: str = "") -> None:
     """The verdict: PASS/FAIL in one sentence, then every check with its margin."""
     rep.heading("Verdict against the tolerances", id=f"{prefix}verdict")
-    rep.paragraph(v.summary(), cls="good" if v.passed else "bad")
+    rep.paragraph(v.summary(), cls="note" if not v.checks else ("good" if v.passed else "bad"))
     t = v.tolerances
     rep.table(
         f"{prefix}verdict",

@@ -75,11 +75,12 @@ class Verdict:
         return [c for c in self.checks if not c.passed]
 
     def results(self) -> dict:
-        """Headline numbers for a manifest's ``results``: ``verdict`` ("pass"/"fail"), ``checks``,
+        """Headline numbers for a manifest's ``results``: ``verdict`` ("pass"/"fail"; "none" when
+        there was nothing to check), ``checks``,
         ``failed``, ``smallest_margin_mm`` (None when nothing was measured) and the tolerances."""
         margins = [c.margin for c in self.checks if c.margin is not None]
         return {
-            "verdict": "pass" if self.passed else "fail",
+            "verdict": "none" if not self.checks else ("pass" if self.passed else "fail"),
             "checks": len(self.checks),
             "failed": len(self.failed),
             "smallest_margin_mm": min(margins) if margins else None,
