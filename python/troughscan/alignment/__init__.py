@@ -34,8 +34,8 @@ Frames: clouds in their own frame, the model and the box's ``lo``/``hi`` in the 
 metres.
 """
 
-from .align import METHODS, Alignment, Candidate, align_to_reference
-from .crop import CROP_MARGIN, Crop, CollectorBox, parse_crop
+from .align import METHODS, Alignment, AlignmentModel, Candidate, align_to_reference
+from .crop import CROP_MARGIN, CollectorBox, Crop, parse_crop
 from .pairs import pairs_transform, read_point_pairs
 from .trough import TroughFrame, find_trough, thin_cloud
 
@@ -43,6 +43,7 @@ __all__ = [
     "CROP_MARGIN",
     "METHODS",
     "Alignment",
+    "AlignmentModel",
     "Candidate",
     "CollectorBox",
     "Crop",

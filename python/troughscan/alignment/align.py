@@ -33,10 +33,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
-from .._validate import points_array, positive, transform_matrix
+from .._validate import points_array, transform_matrix
+from .._validate import positive as positive_number
 from ..defaults import INSPECTION_GATE_M
 from ..errors import ConvergenceError, InputError
 from ..geometry.kdtree import KdTree
@@ -44,7 +46,7 @@ from ..geometry.mesh import TriangleMesh
 from ..geometry.transforms import apply, invert, make
 from ..inspection.bestfit import InspectionResult, inspect
 from ..inspection.reference import prepare_reference
-from .crop import CROP_MARGIN, Crop, CollectorBox
+from .crop import CROP_MARGIN, CollectorBox, Crop
 from .pairs import pairs_transform
 from .trough import VOXEL, TroughFrame, find_trough, thin_cloud
 
@@ -57,8 +59,8 @@ HALF_TURN_X = make(np.diag([1.0, -1.0, -1.0]), np.zeros(3))
 MODEL_SAMPLE_SPACING = 0.03
 
 #: The short best-fit that refines and scores a candidate (thinned cloud): iterations and tolerance (m).
-SHORT_FIT_ITERATIONS = 40
-SHORT_FIT_TOLERANCE = 1e-5
+SHORT_FIT_ITERATIONS = 12
+SHORT_FIT_TOLERANCE = 1e-4
 
 #: A candidate fitting fewer than this share of the best candidate's points is out of the running.
 MIN_CANDIDATE_SHARE = 0.8
@@ -170,9 +172,62 @@ class Alignment:
         }
 
 
+@dataclass(frozen=True, eq=False)
+class AlignmentModel:
+    """The reference model as the alignment uses it, prepared once for many clouds.
+
+    Attributes
+    ----------
+    mesh : TriangleMesh
+        The prepared reference (scanned parts, consistent orientation, normals toward the focus;
+        :func:`~troughscan.inspection.reference.prepare_reference`), collector frame (m).
+    index : MeshIndex
+        Its closest-point index.
+    samples : (M, 3) float64
+        Its surface sampled by area and thinned like a cloud (m).
+    box : CollectorBox
+        The collector box around the structure (collector frame).
+    voxel : float
+        The thinning voxel (m).
+    """
+
+    mesh: TriangleMesh
+    index: object
+    samples: np.ndarray
+    box: CollectorBox
+    voxel: float
+
+    @classmethod
+    def of(
+        cls,
+        reference: TriangleMesh,
+        *,
+        voxel: float = VOXEL,
+        margin: float = CROP_MARGIN,
+        floor_y: float | None = None,
+        parts="scanned",
+        orient: str = "fix",
+        positive: str = "focus",
+    ) -> AlignmentModel:
+        """Prepare ``reference`` (collector frame, m) for :func:`align_to_reference`; ``margin`` and
+        ``floor_y`` shape the box (:meth:`CollectorBox.from_mesh`), ``parts``, ``orient`` and
+        ``positive`` the preparation."""
+        if not isinstance(reference, TriangleMesh):
+            raise InputError("reference", f"expected a TriangleMesh, got {type(reference).__name__}")
+        voxel = positive_number(voxel, "voxel")
+        mesh, index, _ = prepare_reference(reference, parts=parts, orient=orient, positive=positive, warn=False)
+        samples = thin_cloud(_surface_samples(mesh, MODEL_SAMPLE_SPACING), voxel)
+        return cls(mesh, index, samples, CollectorBox.from_mesh(reference, margin, floor_y=floor_y), voxel)
+
+    @cached_property
+    def trough(self) -> TroughFrame:
+        """The trough found in the model by the same analysis as in a cloud (:func:`find_trough`)."""
+        return find_trough(self.samples, voxel=self.voxel, thinned=True)
+
+
 def align_to_reference(
     cloud,
-    reference: TriangleMesh,
+    reference: TriangleMesh | AlignmentModel,
     *,
     init=None,
     pairs=None,
@@ -192,8 +247,10 @@ def align_to_reference(
     ----------
     cloud : (N, 3) array_like
         The registered cloud (m), in any frame; the room may be in it.
-    reference : TriangleMesh
-        The reference model (collector frame, m), as :func:`troughscan.inspect` takes it.
+    reference : TriangleMesh or AlignmentModel
+        The reference model (collector frame, m), as :func:`troughscan.inspect` takes it, or prepared
+        once for many clouds (:meth:`AlignmentModel.of`; ``voxel``, ``margin``, ``floor_y`` and the
+        preparation options are then its own).
     init : (4, 4) array_like, optional
         A start ``T_reference_cloud`` (method "init").
     pairs : (cloud_points, reference_points) or path, optional
@@ -219,7 +276,9 @@ def align_to_reference(
         Automatic method: largest relative difference between the focal lengths of the trough found
         in the cloud and in the model.
     **inspect_options
-        Passed to :func:`troughscan.inspect` for the final fit (e.g. ``trim_sigma``, ``tolerance``).
+        Passed to :func:`troughscan.inspect` for the final fit (e.g. ``trim_sigma``, ``tolerance``);
+        ``parts``, ``orient`` and ``positive`` prepare the reference
+        (:func:`~troughscan.inspection.reference.prepare_reference`).
 
     Returns
     -------
@@ -234,15 +293,14 @@ def align_to_reference(
     """
     t0 = time.perf_counter()
     cloud = points_array(cloud, "cloud")
-    if not isinstance(reference, TriangleMesh):
-        raise InputError("reference", f"expected a TriangleMesh, got {type(reference).__name__}")
     if init is not None and pairs is not None:
         raise InputError("init", "give either init or pairs, not both")
-    gate = positive(gate, "gate")
-    model, index, _ = prepare_reference(reference, warn=False)
+    gate = positive_number(gate, "gate")
+    if not isinstance(reference, AlignmentModel):
+        prep = {k: inspect_options.pop(k) for k in ("parts", "orient", "positive") if k in inspect_options}
+        reference = AlignmentModel.of(reference, voxel=voxel, margin=margin, floor_y=floor_y, **prep)
+    index, box, voxel = reference.index, reference.box, reference.voxel
     thinned = thin_cloud(cloud, voxel)
-    samples = thin_cloud(_surface_samples(model, MODEL_SAMPLE_SPACING), voxel)
-    box = CollectorBox.from_mesh(reference, margin, floor_y=floor_y)
 
     trough = model_trough = None
     candidates: list = []
@@ -253,7 +311,7 @@ def align_to_reference(
     else:
         method = "auto"
         trough = find_trough(thinned, voxel=voxel, thinned=True)
-        model_trough = find_trough(samples, voxel=voxel, thinned=True)
+        model_trough = reference.trough
         _check_shape(trough, model_trough, focal_tolerance)
         candidates = _scored_candidates(thinned, index, box, trough, model_trough, gate)
         T_start = candidates[0].T_reference_cloud
@@ -263,12 +321,10 @@ def align_to_reference(
     crop = box.posed(invert(T_start)).crop(cloud)
     coarse_seconds = time.perf_counter() - t0
     if crop.kept == 0:
-        raise ConvergenceError(
-            f"alignment ({method}): no point of the cloud lies in the collector box at the start pose"
-        )
-    ins = _final_fit(cloud[crop.mask], reference, gate, T_start, inspect_options, method)
+        raise ConvergenceError(f"alignment ({method}): no cloud point lies in the collector box at the start pose")
+    ins = _final_fit(cloud[crop.mask], reference.mesh, gate, T_start, inspect_options, method)
     fitness = float(ins.analyzed.mean())
-    coverage = _coverage(samples, apply(ins.T_reference_cloud, thinned), voxel)
+    coverage = _coverage(reference.samples, apply(ins.T_reference_cloud, thinned), voxel)
     weak_ratio = float(ins.eigenvalues[0] / ins.eigenvalues[-1]) if ins.eigenvalues[-1] > 0 else 0.0
     result = Alignment(
         T_reference_cloud=ins.T_reference_cloud,
@@ -307,7 +363,8 @@ def _check_shape(trough: TroughFrame, model: TroughFrame, focal_tolerance: float
     if rel > focal_tolerance:
         raise ConvergenceError(
             f"alignment (auto): the trough found in the cloud has focal length {trough.focal_length:.3f} m, "
-            f"the model's {model.focal_length:.3f} m ({100 * rel:.0f} % apart, tolerance {100 * focal_tolerance:.0f} %): "
+            f"the model's {model.focal_length:.3f} m ({100 * rel:.0f} % apart, "
+            f"tolerance {100 * focal_tolerance:.0f} %): "
             "not the modelled collector; pass pairs or init"
         )
 
@@ -341,10 +398,11 @@ def _short_fit(thinned: np.ndarray, index, box: CollectorBox, T: np.ndarray, gat
     return np.asarray(out.T_reference_cloud), np.asarray(out.signed_distance)[np.asarray(out.inlier)]
 
 
-def _final_fit(points, reference, gate, T_start, options: dict, method: str) -> InspectionResult:
-    """The full best-fit from the start pose; a fit that loses every point is this method's failure."""
+def _final_fit(points, model, gate, T_start, options: dict, method: str) -> InspectionResult:
+    """The full best-fit of ``points`` to the prepared ``model`` (kept as prepared: all its parts, its
+    normals' sign) from the start pose; a fit that loses every point is this method's failure."""
     try:
-        return inspect(points, reference, gate, init=T_start, **options)
+        return inspect(points, model, gate, init=T_start, parts="all", positive="normals", **options)
     except ConvergenceError as exc:
         raise ConvergenceError(
             f"alignment ({method}): the best-fit from the start pose failed: {exc}", iterations=exc.iterations

@@ -239,8 +239,8 @@ def _collector_axis(normals: np.ndarray, local_axis: np.ndarray):
 
 def _cross_section(q: np.ndarray, voxel: float) -> np.ndarray:
     """Mask of the shell's cross-section among the curved points projected along the axis (2-D, m):
-    the connected group of occupied voxel-sized cells (links up to 2.5 cells) with the most cells. Seen along the axis the
-    shell is one long arc however many bays its ribs divide it into, while the edges of a room
+    the connected group of occupied voxel-sized cells (links up to 2.5 cells) with the most cells.
+    Seen along the axis the shell is one long arc however many bays its ribs divide it into, while the edges of a room
     parallel to it (wall–floor, wall–ceiling) fold into small blobs."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
