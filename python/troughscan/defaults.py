@@ -24,6 +24,11 @@ MEASUREMENT_SIGMA_MM = 3.2
 #: (paper §4.1.1).
 INSPECTION_GATE_M = 0.20
 
+#: Reporting range of the inspection's statistics (m): the paper's Tables 5/7 read Max/Min Error
+#: ±20.00 mm, so its inspection software reported the points within ±20 mm, while the best-fit
+#: used every point within the gate (paper §4.1.1, Tables 5 and 7).
+INSPECTION_REPORTING_RANGE_M = 0.020
+
 #: Iteration limit of one ICP run.
 ICP_MAX_ITERATIONS = 100
 

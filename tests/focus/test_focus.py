@@ -322,16 +322,20 @@ def test_bad_strips_are_reported_not_invented():
 
 
 def test_cloud_not_in_collector_frame():
-    """The same strip seen in a scanner-like frame (z up, 5 m away): no parabola, say so."""
+    """The same strip seen in a scanner-like frame (z up, 5 m away): no parabola, and the call says to
+    align first instead of returning rows of errors; a flat surface is refused the same way."""
     rng = np.random.default_rng(7)
     pts, _ = rear_strip(rng, 1.0, n=3000)
     scanner = np.column_stack([pts[:, 0] + 5.0, pts[:, 2], pts[:, 1]])  # y ↔ z, shifted
-    table = strip_focus(scanner, z=[-1.0, 0.0, 1.0], width=0.5)
-    for s in table:
-        _assert_failed(s, ["no parabola", "empty z range", "too few points"])
-    assert any("collector frame" in s.error for s in table)
+    with pytest.raises(InputError, match="no strip could be fitted.*Align it to the reference first") as info:
+        strip_focus(scanner, z=[-1.0, 0.0, 1.0], width=0.5)
+    assert info.value.argument == "cloud"
     flat = np.column_stack([np.zeros(3000), rng.uniform(-2.8, 2.8, 3000), rng.uniform(0.98, 1.02, 3000)])
-    _assert_failed(strip_focus(flat, z=[1.0])[0], ["no parabola"])  # a ≈ 0: f → ∞ is refused
+    with pytest.raises(InputError, match="collector frame"):
+        strip_focus(flat, z=[1.0])  # a ≈ 0: f → ∞ is refused
+    # Opted out, the same cloud gives rows of errors, never numbers.
+    for s in strip_focus(scanner, z=[-1.0, 0.0, 1.0], width=0.5, check_frame=False):
+        _assert_failed(s, ["no parabola", "empty z range", "too few points"])
 
 
 @pytest.mark.parametrize(
@@ -414,3 +418,56 @@ def test_cli_writes_json_csv_and_figures(tmp_path):
     for name in ("focus_strip1.png", "focus_strip2.png", "focus_strip3.png", "focus_delta_x.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(out.glob(".*.tmp"))  # atomic writes leave nothing behind
+
+
+# --------------------------------------------------------------------------------------------------
+# Plausibility: a cloud out of the collector frame, a width that cannot be meant, progress
+# --------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def two_strips():
+    rng = np.random.default_rng(21)
+    a, _ = rear_strip(rng, 1.0, n=4000)
+    b, _ = rear_strip(rng, -3.0, n=4000)
+    return np.vstack([a, b])
+
+
+def test_width_in_the_wrong_unit_is_refused(two_strips):
+    """`--width 50` meant as mm is 50 m, wider than the whole cloud; 0.05 mm is narrower than the
+    point spacing (4000 points over 6.6 m × 5 cm: ≈ 9 mm)."""
+    for width, words in ((50.0, "wider than the whole cloud"), (5e-5, "narrower than the point spacing")):
+        with pytest.raises(InputError, match=words) as info:
+            strip_focus(two_strips, z=[1.0, -3.0], width=width)
+        assert info.value.argument == "width"
+    assert all(s.ok for s in strip_focus(two_strips, z=[1.0, -3.0], width=0.05))
+
+
+@pytest.mark.parametrize(
+    "move, words",
+    [
+        (lambda p: p + [0.093, 0.0, 0.0], "vertex x"),  # the issue's Δx = −93 mm, the other way
+        (lambda p: p @ np.array([[1, 0.026, 0], [-0.026, 1, 0], [0, 0, 1]]).T, "vertex y"),  # 1.5° about z
+        (lambda p: p * [1.0, 1.1, 1.0], "focal length"),  # a collector 10 % wider: f × 1.21
+    ],
+)
+def test_a_cloud_out_of_the_collector_frame_is_refused(two_strips, move, words):
+    """Moved by 9 cm, turned by 1.5° or of another shape, the strips still find a parabola within the
+    gate; the frame check refuses them (limits 20 mm, 50 mm, 5 %) with the hint to align first."""
+    with pytest.raises(InputError, match=f"{words}.*Align it to the reference first") as info:
+        strip_focus(move(two_strips), z=[1.0, -3.0])
+    assert info.value.argument == "cloud"
+    assert all(s.ok for s in strip_focus(move(two_strips), z=[1.0, -3.0], check_frame=False))
+
+
+def test_a_strip_scattering_beyond_3_sigma_is_refused():
+    """15 mm noise (the RMS limit is 3 × 3.2 mm) is not a trough's scan."""
+    pts, _ = rear_strip(np.random.default_rng(22), 1.0, n=6000, noise=0.015)
+    with pytest.raises(InputError, match="residual RMS"):
+        strip_focus(pts, z=[1.0], sigma_clip=None)
+
+
+def test_progress_is_reported_per_strip(two_strips):
+    calls = []
+    strip_focus(two_strips, z=[1.0, -3.0, 5.0], progress=lambda done, total: calls.append((done, total)))
+    assert calls == [(1, 3), (2, 3), (3, 3)]

@@ -263,7 +263,10 @@ def test_cli_writes_the_table_the_cloud_and_the_maps(tmp_path, structure):
         "iterations",
         "converged",
         "T_reference_cloud",
+        "statistics",
+        "pose",
     }
+    assert set(doc["statistics"]) >= {"gate_mm", "reporting_range_mm", "within_gate", "within_reporting_range"}
     assert abs(doc["sigma_mm"] - 3.0) < 0.1 and doc["converged"]
     ply = PlyData.read(str(tmp_path / "out" / "aligned.ply"))
     v = ply["vertex"].data
@@ -357,3 +360,51 @@ def test_the_files_and_the_command_moved_out_of_bestfit_still_import_from_there(
     with pytest.warns(DeprecationWarning, match="cli.inspect"):
         assert bestfit.add_inspect_subcommand is inspect_command.add_parser
     assert not hasattr(bestfit, "no_such_name")
+
+
+def test_statistics_within_the_reporting_range_and_the_gate(structure, tmp_path):
+    """Tables 5/7 both ways: 3 mm noise plus 1 % multipath-like outliers +25…+60 mm off the surface.
+    Within the gate (±20 cm) the outliers count and widen σ; within the reporting range (±20 mm, the
+    paper's) they are left out and σ is the noise's: 3 mm to within 0.1 mm (the rim and rib corners
+    narrow it a little, as above; the sampling error of σ over 300k points is 0.004 mm)."""
+    rng = np.random.default_rng(31)
+    truth = sample_scanned(structure, 300_000, rng)
+    cloud = truth + rng.normal(0.0, 0.003, truth.shape)
+    outlier = rng.random(truth.shape[0]) < 0.01
+    normal_y = COLLECTOR.surface_normal(truth[outlier, 1])  # toward the focus on the shell
+    cloud[outlier] = truth[outlier] + rng.uniform(0.025, 0.060, (outlier.sum(), 1)) * normal_y
+    steps = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ReferenceWarning)
+        result = inspect(cloud, structure, progress=lambda done, total: steps.append((done, total)))
+    assert steps == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    s = result.statistics
+    gate, rep = s.within_gate, s.within_reporting_range
+    beyond = result.analyzed & (np.abs(result.deviation) > 0.020)
+    assert s.beyond_reporting_range == int(beyond.sum()) == gate.points_analyzed - rep.points_analyzed
+    assert 0.5 * outlier.sum() < s.beyond_reporting_range <= outlier.sum() + 10  # rib-side outliers may miss
+    assert np.array_equal(result.within_reporting_range, result.analyzed & ~beyond)
+    assert abs(rep.sigma_mm - 3.0) < 0.1 and gate.sigma_mm > 3.5
+    assert -20.0 <= rep.min_mm and rep.max_mm <= 20.0 and gate.max_mm > 25.0
+    assert (s.points_analyzed, s.mean_mm, s.sigma_mm, s.max_mm) == (
+        gate.points_analyzed,
+        gate.mean_mm,
+        gate.sigma_mm,
+        gate.max_mm,
+    )
+    assert (s.gate_mm, s.reporting_range_mm) == (200.0, 20.0)
+    doc = json.loads(write_inspection_json(tmp_path / "inspection.json", result).read_text())
+    assert doc["sigma_mm"] == gate.sigma_mm  # the top-level keys stay the gate's
+    assert doc["statistics"]["within_reporting_range"]["points_analyzed"] == rep.points_analyzed
+    assert doc["statistics"]["within_gate"]["points_analyzed"] == gate.points_analyzed
+    assert np.allclose(doc["pose"]["covariance"], result.covariance)
+    # The pose's covariance is s²·H⁻¹ (all six determined here): its diagonal is parameter_sigma².
+    assert np.allclose(np.sqrt(np.diag(result.covariance)), result.parameter_sigma, rtol=1e-9)
+    # A narrower reporting range counts fewer points; one wider than the gate is refused.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ReferenceWarning)
+        narrow = inspect(cloud, structure, reporting_range=0.010, init=result.T_reference_cloud)
+        assert narrow.statistics.within_reporting_range.points_analyzed < rep.points_analyzed
+        with pytest.raises(InputError) as info:
+            inspect(cloud, structure, gate=0.05, reporting_range=0.06)
+    assert info.value.argument == "reporting_range"

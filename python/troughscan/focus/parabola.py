@@ -51,7 +51,16 @@ QUANTITIES = (
 
 
 class FitError(Exception):
-    """A strip that cannot be fitted; becomes the strip row's ``error``."""
+    """A strip that cannot be fitted; becomes the strip row's ``error``.
+
+    ``frame`` marks a failure that says the cloud may not be in the collector frame (no points near
+    the design surface, no parabola opening toward the focus, a focal length far from the design's)
+    rather than something local to the strip (too few points, no convergence).
+    """
+
+    def __init__(self, message: str, *, frame: bool = False):
+        super().__init__(message)
+        self.frame = frame
 
 
 # --------------------------------------------------------------------------------------------------

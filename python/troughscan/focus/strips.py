@@ -22,14 +22,15 @@ the table are in millimetres with ``_mm`` in their names.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from .._validate import finite, points_array, positive
-from ..defaults import FOCAL_LENGTH_M, REAR_OFFSET_M
+from ..defaults import FOCAL_LENGTH_M, INSPECTION_REPORTING_RANGE_M, MEASUREMENT_SIGMA_MM, REAR_OFFSET_M
 from ..errors import InputError
 from ..geometry.parts import Part
+from .budget import alignment_budget
 from .parabola import (
     QUANTITIES,
     FitError,
@@ -57,6 +58,29 @@ _MAX_CLIP_ITERATIONS = 50
 #: (e.g. a flat surface near the vertex that passed the gate) and is reported as an error.
 _PLAUSIBLE_FACTOR = 2.0
 
+# The frame check (``check_frame``): what a strip of a trough in the collector frame looks like.
+#: Largest |vertex x| (m): after the best-fit the reflective vertex lies on the model's vertex line to
+#: within the deviations the inspection reports (±20 mm, its reporting range).
+PLAUSIBLE_VERTEX_X = INSPECTION_REPORTING_RANGE_M
+#: Largest |vertex y| (m): the vertex y of a parabola turned by φ about z moves by ≈ 2f·φ (60 mm per
+#: degree for f = 1.71 m); a load's twist moves it by millimetres (the demo's torsion: < 10 mm), so
+#: 50 mm is a frame turned by ~0.8°, not a deformation.
+PLAUSIBLE_VERTEX_Y = 0.05
+#: Largest relative change of the focal length from the nominal: a trough's focal length deviates by
+#: millimetres (the paper: +2.5…+12.5 mm of 1710, < 1 %); 5 % is another collector or a wrong scale.
+PLAUSIBLE_FOCAL_CHANGE = 0.05
+#: Largest residual RMS (mm): three times the campaign's measurement σ (< 3.2 mm, paper §3.2.1), the
+#: paper's threshold of a real deformation; a fit scattering more is not fitting this surface.
+PLAUSIBLE_RMS_MM = 3.0 * MEASUREMENT_SIGMA_MM
+#: Width (m) of the band around each strip centre in which the point spacing is measured.
+_SPACING_PROBE = 0.1
+_ALIGN_FIRST = (
+    "Is the cloud in the collector frame (x optical axis toward the focus, y up, z along the collector, "
+    "origin at the reflective vertex, metres)? Align it to the reference first: `troughscan inspect CLOUD "
+    "--reference MODEL` writes aligned.ply (from Python: inspect(cloud, reference).aligned(cloud)); "
+    "check_frame=False skips this check"
+)
+
 
 # --------------------------------------------------------------------------------------------------
 # The strip fits of a cloud (Table 6)
@@ -78,6 +102,9 @@ def strip_focus(
     *,
     gate: float = 0.1,
     min_points: int = 50,
+    alignment=None,
+    check_frame: bool = True,
+    progress: Callable[[int, int], None] | None = None,
 ) -> FocusTable:
     """Fit a parabola to each strip of a cloud: vertex, focus, focal length (Table 6). Long for its docstring.
 
@@ -131,6 +158,22 @@ def strip_focus(
         candidates (floor, walls, the far parts of ribs); it must exceed the expected deformation.
     min_points : int
         Fewest points a strip needs at every stage.
+    alignment : InspectionResult or BestFitPose, optional
+        The best-fit that put ``cloud`` into the collector frame (``cloud`` being its aligned cloud):
+        with it every strip's Δx (and vertex y) gets the alignment part of its uncertainty budget
+        and a total σ (:mod:`troughscan.focus.budget`; ``*_sigma_pose_mm``,
+        ``*_alignment_shift_mm``, ``*_sigma_alignment_mm``, ``*_sigma_total_mm``). Without it those
+        are NaN: Δx's σ is then the statistical one only, which takes the frame as exact.
+    check_frame : bool
+        Refuse a cloud that is not in the collector frame instead of returning plausible-looking
+        numbers (default True): every fitted strip's reflective vertex must lie within
+        :data:`PLAUSIBLE_VERTEX_X` / :data:`PLAUSIBLE_VERTEX_Y` of x = y = 0, its focal length within
+        :data:`PLAUSIBLE_FOCAL_CHANGE` of the nominal, its residual RMS below
+        :data:`PLAUSIBLE_RMS_MM`; and when no strip could be fitted, none may have failed for want
+        of points near the design surface.
+    progress : callable(done, total), optional
+        Called after each strip (and the budget), as :func:`troughscan.register_scans` takes it.
+        Quiet by default.
 
     Returns
     -------
@@ -144,7 +187,10 @@ def strip_focus(
     ------
     InputError
         A malformed argument: ``cloud`` not ``(N, 3)`` finite, ``parts`` not ``(N,)`` integers,
-        no or non-finite ``z``, a non-positive width or focal length, an unknown ``method``, …
+        no or non-finite ``z``, a non-positive width or focal length, an unknown ``method``, …; a
+        ``width`` narrower than the cloud's point spacing or wider than the cloud itself (a width
+        given in millimetres); with ``check_frame``, a ``cloud`` not in the collector frame (argument
+        ``"cloud"``, with a hint to align it first).
 
     Notes
     -----
@@ -168,9 +214,11 @@ def strip_focus(
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
             raise InputError(name, f"expected an integer ≥ {lo}, got {v!r}")
     is_shell = None if parts is None else _shell_points(parts, pts.shape[0])
+    _check_width(pts, zs, width, nominal_focal_length, rear_offset, gate, min_points)
     thickness = rear_offset if method == "vertical" else 0.0
+    steps = len(zs) + (alignment is not None)
 
-    strips = []
+    strips, frame_failures = [], []
     for i, z0 in enumerate(zs):
         row = _cut_strip(pts, z0, width, is_shell, method)
         try:
@@ -191,7 +239,20 @@ def strip_focus(
             )
         except FitError as exc:
             row = _failed(row, str(exc))
+            if exc.frame:
+                frame_failures.append(row)
         strips.append(row)
+        if progress is not None:
+            progress(i + 1, steps)
+    if check_frame:
+        _check_frame(strips, frame_failures, nominal_focal_length)
+    budget = {}
+    if alignment is not None:
+        budget = alignment_budget(
+            strips, pts, alignment, nominal_focal_length=nominal_focal_length, rear_offset=rear_offset
+        )
+        if progress is not None:
+            progress(steps, steps)
     return FocusTable(
         strips=strips,
         method=method,
@@ -200,7 +261,72 @@ def strip_focus(
         rear_offset=rear_offset,
         alignment_displacement=alignment_displacement,
         sigma_clip=sigma_clip,
+        alignment_budget=budget,
     )
+
+
+def _check_width(pts, zs, width, nominal_focal_length, rear_offset, gate, min_points) -> None:
+    """Refuse a strip ``width`` (m) that cannot mean a strip of this cloud: wider than the cloud's largest
+    extent (a width in millimetres), or narrower than the spacing of the points on the shell.
+
+    The spacing is measured around each strip centre in a probe band ``max(width, 0.1 m)`` wide (a
+    band that holds many points at any scanner resolution): n points near the design surface over an
+    arc of length L in a band of width P have spacing ``s ≈ √(P·L/n)`` (uniform density); when the
+    median over the strips exceeds ``width``, a strip would hold at most one row of points.
+    """
+    extent = float(np.max(pts.max(axis=0) - pts.min(axis=0)))
+    if width > extent:
+        raise InputError(
+            "width",
+            f"{width:g} m is wider than the whole cloud ({extent:.3g} m at most): widths are in metres "
+            "(the paper's strips are 0.05 = 5 cm)",
+        )
+    probe = max(width, _SPACING_PROBE)
+    near = np.abs(gate_distance(pts[:, 1], pts[:, 0], (1.0 / (4.0 * nominal_focal_length), 0.0, 0.0), rear_offset))
+    on_shell = pts[near <= gate]
+    spacings = []
+    for z0 in zs:
+        y = on_shell[np.abs(on_shell[:, 2] - z0) <= probe / 2, 1]
+        if y.size < min_points:
+            continue
+        arc = float(np.ptp(y)) * math.sqrt(1.0 + (float(np.max(np.abs(y))) / (2.0 * nominal_focal_length)) ** 2)
+        spacings.append(math.sqrt(probe * arc / y.size))
+    if spacings and float(np.median(spacings)) > width:
+        raise InputError(
+            "width",
+            f"{width:g} m is narrower than the point spacing (≈ {float(np.median(spacings)):.3g} m on the "
+            "shell): a strip would hold at most one row of points; widths are in metres (0.05 = 5 cm)",
+        )
+
+
+def _check_frame(strips, frame_failures, nominal_focal_length) -> None:
+    """Raise :class:`InputError` (``"cloud"``, with the hint to align first) when a fitted strip does not
+    look like a strip of the trough in the collector frame, or when nothing was fitted and some strip
+    found no points near the design surface."""
+    bad = []
+    for s in strips:
+        if not s.ok:
+            continue
+        why = []
+        if abs(s.vertex_x_mm) > 1e3 * PLAUSIBLE_VERTEX_X:
+            why.append(f"vertex x {s.vertex_x_mm:.1f} mm (|x| ≤ {1e3 * PLAUSIBLE_VERTEX_X:g})")
+        if abs(s.vertex_y_mm) > 1e3 * PLAUSIBLE_VERTEX_Y:
+            why.append(f"vertex y {s.vertex_y_mm:.1f} mm (|y| ≤ {1e3 * PLAUSIBLE_VERTEX_Y:g})")
+        change = s.focal_length_mm / (1e3 * nominal_focal_length) - 1.0
+        if abs(change) > PLAUSIBLE_FOCAL_CHANGE:
+            why.append(f"focal length {s.focal_length_mm:.1f} mm ({100 * change:+.1f} % of the nominal)")
+        if s.rms_mm > PLAUSIBLE_RMS_MM:
+            why.append(f"residual RMS {s.rms_mm:.1f} mm (≤ {PLAUSIBLE_RMS_MM:g})")
+        if why:
+            bad.append(f"z = {s.z_m:g} m: " + ", ".join(why))
+    if bad:
+        raise InputError(
+            "cloud", "the strips do not lie on a trough near the design: " + "; ".join(bad) + ". " + _ALIGN_FIRST
+        )
+    if frame_failures and not any(s.ok for s in strips):
+        raise InputError(
+            "cloud", f"no strip could be fitted ({frame_failures[0].error.split('. Is the cloud')[0]}). {_ALIGN_FIRST}"
+        )
 
 
 def _strip_centres(z) -> np.ndarray:
@@ -313,7 +439,8 @@ def _near_nominal_surface(y, x, a_nominal, offset, nominal_focal_length, gate, m
             f"{gate * 1e3:g} mm of the nominal rear surface ({offset * 1e3:g} mm behind "
             f"x = y²/(4·{nominal_focal_length:g} m)); need {min_points}. Is the cloud in the "
             "collector frame (x optical axis toward the focus, y up, z along, origin at the "
-            "reflective vertex, metres)?"
+            "reflective vertex, metres)?",
+            frame=True,
         )
     return near
 
@@ -384,14 +511,17 @@ def _clean(model_all, make_model, theta, sigma_clip, min_points):
 def _check_plausible(theta, nominal_focal_length) -> None:
     """Raise :class:`FitError` unless ``theta`` opens toward the focus with a focal length near the nominal."""
     if not theta[0] > 0:
-        raise FitError(f"degenerate fit: a = {theta[0]:.4g} 1/m ≤ 0, no parabola opening toward +x (the focus side)")
+        raise FitError(
+            f"degenerate fit: a = {theta[0]:.4g} 1/m ≤ 0, no parabola opening toward +x (the focus side)", frame=True
+        )
     focal_length = 1.0 / (4.0 * theta[0])
     if not nominal_focal_length / _PLAUSIBLE_FACTOR <= focal_length <= (nominal_focal_length * _PLAUSIBLE_FACTOR):
         raise FitError(
             f"no parabola of this collector: the fitted focal length "
             f"{focal_length:.4g} m is not within a factor {_PLAUSIBLE_FACTOR:g} of "
             f"the nominal {nominal_focal_length:g} m (a flat or foreign surface "
-            "cut by the gate?)"
+            "cut by the gate?)",
+            frame=True,
         )
 
 

@@ -56,6 +56,16 @@ class StripFit:
     focus_to_trough_mm, delta_x_mm : float
         The paper's corrected focus and its deviation from the nominal focal length, see
         :func:`focus_correction`.
+    delta_x_sigma_mm : float
+        The statistical 1σ of Δx: the strip fit's covariance (the frame taken as exact).
+    delta_x_sigma_pose_mm, delta_x_alignment_shift_mm, delta_x_sigma_alignment_mm, delta_x_sigma_total_mm : float
+        The alignment part of Δx's budget (:mod:`troughscan.focus.budget`; NaN unless
+        :func:`strip_focus` was given the best-fit as ``alignment``): the pose covariance propagated
+        to the strip's vertex; the shift the rigid best-fit is modelled to have put into Δx by
+        absorbing the measured focal-length change (signed: Δx reads that much high); their
+        combination ``√(pose² + shift²)``; and the total ``√(statistical² + alignment²)``.
+    vertex_y_sigma_pose_mm, vertex_y_alignment_shift_mm, vertex_y_sigma_alignment_mm, vertex_y_sigma_total_mm : float
+        The same for the vertex y (the axis).
     error : str or None
         Why the strip has no fit, or None.
     strip_y, strip_x : ndarray
@@ -103,6 +113,14 @@ class StripFit:
     focal_length_sigma_boot_mm: float = _NAN
     focus_to_trough_sigma_boot_mm: float = _NAN
     delta_x_sigma_boot_mm: float = _NAN
+    delta_x_sigma_pose_mm: float = _NAN
+    delta_x_alignment_shift_mm: float = _NAN
+    delta_x_sigma_alignment_mm: float = _NAN
+    delta_x_sigma_total_mm: float = _NAN
+    vertex_y_sigma_pose_mm: float = _NAN
+    vertex_y_alignment_shift_mm: float = _NAN
+    vertex_y_sigma_alignment_mm: float = _NAN
+    vertex_y_sigma_total_mm: float = _NAN
     bootstrap: int = 0
     rms_mm: float = _NAN
     error: str | None = None
@@ -172,6 +190,8 @@ class FocusTable:
     rear_offset: float
     alignment_displacement: float
     sigma_clip: float | None
+    #: The alignment model's facts (:func:`troughscan.focus.budget.alignment_budget`); empty without one.
+    alignment_budget: dict = field(default_factory=dict)
 
     def __iter__(self) -> Iterator[StripFit]:
         return iter(self.strips)
@@ -191,6 +211,7 @@ class FocusTable:
             "rear_offset_mm": self.rear_offset * 1e3,
             "alignment_displacement_mm": self.alignment_displacement * 1e3,
             "sigma_clip": self.sigma_clip,
+            "alignment_budget": self.alignment_budget,
             "strips": [s.to_json_dict() for s in self.strips],
         }
 
@@ -222,11 +243,14 @@ class FocusTable:
         return paths
 
     def summary(self) -> str:
-        """A plain-text Table 6: z, points, focus x, focal length ± σ, Δx ± σ (mm)."""
+        """A plain-text Table 6: z, points, focus x, focal length ± σ, Δx ± statistical σ (mm), and
+        with an alignment budget the alignment σ and the total σ of Δx."""
+        budget = any(math.isfinite(s.delta_x_sigma_total_mm) for s in self.strips)
         lines = [
             f"strip focus ({self.method} fit, width {self.width * 1e3:g} mm, nominal "
             f"{self.nominal_focal_length * 1e3:g} mm, rear offset {self.rear_offset * 1e3:g} mm)",
-            f"{'strip':>5} {'z_m':>6} {'points':>7} {'focus_x_mm':>11} {'focal_length_mm':>20} {'delta_x_mm':>15}",
+            f"{'strip':>5} {'z_m':>6} {'points':>7} {'focus_x_mm':>11} {'focal_length_mm':>20} {'delta_x_mm':>15}"
+            + (f" {'σ_alignment':>11} {'σ_total':>8}" if budget else ""),
         ]
         for i, s in enumerate(self.strips, 1):
             if not s.ok:
@@ -236,5 +260,6 @@ class FocusTable:
                 f"{i:>5} {s.z_m:>6.2f} {s.points_used:>7} {s.focus_x_mm:>11.2f} "
                 f"{s.focal_length_mm:>11.2f} ± {s.focal_length_sigma_mm:<6.2f} "
                 f"{s.delta_x_mm:>7.2f} ± {s.delta_x_sigma_mm:.2f}"
+                + (f" {s.delta_x_sigma_alignment_mm:>11.2f} {s.delta_x_sigma_total_mm:>8.2f}" if budget else "")
             )
         return "\n".join(lines)

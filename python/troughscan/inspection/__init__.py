@@ -7,13 +7,15 @@ Deviations are positive toward the focus side; metres in code, millimetres in re
 """
 
 from ..io.inspection_files import read_reference_mesh, read_transform_json, write_inspection_json
-from .bestfit import PARAMETERS, DeviationStatistics, InspectionResult, inspect
+from .bestfit import PARAMETERS, BestFitPose, DeviationStatistics, InspectionResult, InspectionStatistics, inspect
 from .maps import PAPER_RANGES_MM, deviation_histogram, deviation_map, exceedance_map, save_deviation_maps
 from .reference import SCANNED_PARTS, ReferenceReport, ReferenceWarning, prepare_reference
 
 __all__ = [
+    "BestFitPose",
     "DeviationStatistics",
     "InspectionResult",
+    "InspectionStatistics",
     "PAPER_RANGES_MM",
     "PARAMETERS",
     "ReferenceReport",

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import importlib
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 from typing import TYPE_CHECKING
@@ -27,7 +28,7 @@ import numpy as np
 
 from .._validate import points_array, transform_matrix
 from .._validate import positive as positive_number
-from ..defaults import BESTFIT_MAX_ITERATIONS, INSPECTION_GATE_M
+from ..defaults import BESTFIT_MAX_ITERATIONS, INSPECTION_GATE_M, INSPECTION_REPORTING_RANGE_M
 from ..errors import InputError
 from ..geometry.mesh import MeshIndex
 from ..geometry.transforms import apply
@@ -37,10 +38,12 @@ if TYPE_CHECKING:
     from .._core import BestFit
 
 __all__ = [
+    "BestFitPose",
     "InspectionResult",
     "ReferenceReport",
     "ReferenceWarning",
     "DeviationStatistics",
+    "InspectionStatistics",
     "SCANNED_PARTS",
     "inspect",
     "prepare_reference",
@@ -59,12 +62,10 @@ PARAMETERS = (
 
 @dataclass(frozen=True)
 class DeviationStatistics:
-    """The paper's Tables 5 and 7: statistics of the signed deviations of the analysed points.
+    """Statistics of a set of signed deviations: one row of the paper's Tables 5 and 7 (mm).
 
-    Points analysed are those within the gate (|deviation| ≤ gate) whose closest point is not on
-    the open boundary of the reference (unless boundary points were included). ``max_mm`` and
-    ``min_mm`` are the extreme deviations of those points, not clipped to any display range
-    (the colour maps clip; these do not). σ is the population standard deviation, so
+    ``max_mm`` and ``min_mm`` are the extreme deviations of the points counted, not clipped to any
+    display range (the colour maps clip; these do not). σ is the population standard deviation, so
     ``rms² = mean² + σ²``.
     """
 
@@ -77,6 +78,7 @@ class DeviationStatistics:
 
     @classmethod
     def of(cls, deviation_m: np.ndarray) -> DeviationStatistics:
+        """The statistics of ``deviation_m`` (m), reported in mm; :class:`InputError` when empty."""
         d = np.asarray(deviation_m, dtype=np.float64) * 1e3
         if d.size == 0:
             raise InputError("deviation", "no analysed point")
@@ -92,6 +94,162 @@ class DeviationStatistics:
             "max_mm": self.max_mm,
             "min_mm": self.min_mm,
         }
+
+
+@dataclass(frozen=True)
+class InspectionStatistics:
+    """Tables 5 and 7 two ways: over the best-fit gate and over the reporting range.
+
+    The paper's inspection software fitted every point within the ±20 cm gate but reported its
+    statistics within ±20 mm: its Max/Min Error read ±20.00 mm (Tables 5, 7). Both are kept here,
+    each with its count:
+
+    ``within_gate``
+        Every analysed point: within the gate (|deviation| ≤ ``gate_mm``) and not projecting onto
+        the reference's open boundary. These are the points the fit saw (``trim_sigma`` aside) and
+        the figures troughscan reported before the reporting range was added.
+    ``within_reporting_range``
+        The analysed points with |deviation| ≤ ``reporting_range_mm``: the paper's way of reading
+        Tables 5/7 (its max/min can be at most ± the range).
+
+    The flat attributes ``points_analyzed``, ``mean_mm``, ``sigma_mm``, ``rms_mm``, ``max_mm``,
+    ``min_mm`` are those of ``within_gate`` (the keys ``inspection.json`` has always had).
+    """
+
+    within_gate: DeviationStatistics
+    within_reporting_range: DeviationStatistics
+    gate_mm: float
+    reporting_range_mm: float
+
+    @classmethod
+    def of(cls, deviation_m: np.ndarray, gate: float, reporting_range: float) -> InspectionStatistics:
+        """From the deviations of the analysed points (m), the gate and the reporting range (m)."""
+        d = np.asarray(deviation_m, dtype=np.float64)
+        inside = d[np.abs(d) <= reporting_range]
+        if inside.size == 0:
+            raise InputError(
+                "reporting_range", f"no analysed point lies within ±{reporting_range * 1e3:g} mm of the reference"
+            )
+        return cls(DeviationStatistics.of(d), DeviationStatistics.of(inside), 1e3 * gate, 1e3 * reporting_range)
+
+    # The gate's figures under the flat names (the fit's statistics; inspection.json's top-level keys).
+    @property
+    def points_analyzed(self) -> int:
+        return self.within_gate.points_analyzed
+
+    @property
+    def mean_mm(self) -> float:
+        return self.within_gate.mean_mm
+
+    @property
+    def sigma_mm(self) -> float:
+        return self.within_gate.sigma_mm
+
+    @property
+    def rms_mm(self) -> float:
+        return self.within_gate.rms_mm
+
+    @property
+    def max_mm(self) -> float:
+        return self.within_gate.max_mm
+
+    @property
+    def min_mm(self) -> float:
+        return self.within_gate.min_mm
+
+    @property
+    def beyond_reporting_range(self) -> int:
+        """Analysed points (within the gate) with |deviation| > the reporting range."""
+        return self.within_gate.points_analyzed - self.within_reporting_range.points_analyzed
+
+    def to_dict(self) -> dict:
+        """The gate's figures under the flat keys (as always) and both sets, named, with their ranges."""
+        return {
+            **self.within_gate.to_dict(),
+            "statistics": {
+                "gate_mm": self.gate_mm,
+                "reporting_range_mm": self.reporting_range_mm,
+                "within_gate": self.within_gate.to_dict(),
+                "within_reporting_range": self.within_reporting_range.to_dict(),
+                "beyond_reporting_range": self.beyond_reporting_range,
+                "note": (
+                    "within_gate: every analysed point (|deviation| <= gate, off the open boundary), the "
+                    "top-level keys; within_reporting_range: those with |deviation| <= the reporting range, "
+                    "the paper's way of reading Tables 5/7 (its Max/Min Error read ±20.00 mm)"
+                ),
+            },
+        }
+
+
+@dataclass(frozen=True)
+class BestFitPose:
+    """The best-fit's pose and how well the data determine it: what the focus stage's uncertainty
+    budget (:mod:`troughscan.focus.budget`) needs from the inspection, and what ``inspection.json``
+    keeps of it (under ``"pose"``).
+
+    Parameters are the six of :data:`PARAMETERS`: a small rotation ω (rad) about
+    ``rotation_center`` followed by a translation t (m), both in the reference (collector) frame.
+
+    Attributes
+    ----------
+    T_reference_cloud : (4, 4) float64
+        The fitted transform, cloud frame → reference frame.
+    rotation_center : (3,) float64
+        Center of the rotation parameters, reference frame (m).
+    information : (6, 6) float64
+        Normal matrix ``Σ JᵀJ`` of the point-to-surface residuals over the points the fit used
+        (``J = [(p − c) × n, n]``; m²·points, m·points, points).
+    covariance : (6, 6) float64
+        ``s²·H⁺`` (rad², rad·m, m²): the statistical part of the pose's uncertainty.
+    residual_sigma_mm : float
+        ``s``: the RMS deviation of the analysed points (mm).
+    """
+
+    T_reference_cloud: np.ndarray
+    rotation_center: np.ndarray
+    information: np.ndarray
+    covariance: np.ndarray
+    residual_sigma_mm: float
+
+    def __post_init__(self):
+        for name, shape in (("rotation_center", (3,)), ("information", (6, 6)), ("covariance", (6, 6))):
+            v = np.asarray(getattr(self, name), dtype=np.float64)
+            if v.shape != shape or not np.isfinite(v).all():
+                raise InputError(name, f"expected a finite {shape} array, got shape {v.shape}")
+            object.__setattr__(self, name, v)
+        object.__setattr__(self, "T_reference_cloud", transform_matrix(self.T_reference_cloud, "T_reference_cloud"))
+
+    @property
+    def points(self) -> float:
+        """Points the fit used: the trace of the translation block of :attr:`information` (Σ|n|²)."""
+        return float(np.trace(self.information[3:, 3:]))
+
+    def to_dict(self) -> dict:
+        """The ``"pose"`` entry of ``inspection.json`` (plain lists; units in the names)."""
+        sigma = np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))
+        return {
+            "parameters": list(PARAMETERS),
+            "units": "rad about rotation_center_m (reference frame), then m",
+            "rotation_center_m": self.rotation_center.tolist(),
+            "information": self.information.tolist(),
+            "covariance": self.covariance.tolist(),
+            "parameter_sigma": sigma.tolist(),
+            "residual_sigma_mm": float(self.residual_sigma_mm),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict, T_reference_cloud) -> BestFitPose:
+        """The inverse of :meth:`to_dict` (with the transform kept beside it in ``inspection.json``)."""
+        try:
+            return cls(
+                T_reference_cloud,
+                d["rotation_center_m"],
+                d["information"],
+                d["covariance"],
+                float(d["residual_sigma_mm"]),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError("pose", f"not a best-fit pose ({exc!r})") from None
 
 
 @dataclass
@@ -119,7 +277,11 @@ class InspectionResult:
         The closest point lies on the reference's open boundary.
     triangle : (N,) int64
         Closest triangle of the prepared reference (−1 beyond the gate).
-    statistics : DeviationStatistics
+    statistics : InspectionStatistics
+        Tables 5/7 over the gate (``within_gate``, also under the flat names) and over the
+        reporting range (``within_reporting_range``, the paper's way), each with its count.
+    within_reporting_range : (N,) bool
+        Analysed points with |deviation| ≤ :attr:`reporting_range`.
     information : (6, 6) float64
         Normal (information) matrix ``Σ JᵀJ`` of the last exact step in the parameters
         (ω rad about :attr:`rotation_center`, t m): the inverse covariance of the fit up to σ².
@@ -140,6 +302,13 @@ class InspectionResult:
     parameter_sigma : (6,) float64
         1σ uncertainty of each parameter from the residual scatter (rad, rad, rad, m, m, m); NaN
         for a parameter in a fixed direction.
+    covariance : (6, 6) float64
+        Covariance of the six parameters (rad, m; rotation about :attr:`rotation_center`):
+        ``s²·H⁺`` with H the information matrix and s the RMS deviation of the analysed points, in
+        the determined directions (a fixed direction contributes nothing: its σ is NaN in
+        :attr:`parameter_sigma`). It assumes independent point errors, so it is the statistical
+        part of the pose's uncertainty only: what a rigid fit absorbs of a non-rigid shape is not
+        in it (see :mod:`troughscan.focus.budget`).
     history : dict of (iterations,) arrays
         Per iteration: ``inliers`` (points the fit used), ``in_gate`` (points within the gate),
         ``threshold_m`` (trimming threshold used), ``rms_m`` and ``mean_m`` (of the fitted points),
@@ -147,6 +316,8 @@ class InspectionResult:
     reference : ReferenceReport
     gate : float
         The gate (m).
+    reporting_range : float
+        The reporting range of :attr:`statistics` ``.within_reporting_range`` (m).
     """
 
     T_reference_cloud: np.ndarray
@@ -157,7 +328,7 @@ class InspectionResult:
     feature: np.ndarray
     boundary: np.ndarray
     triangle: np.ndarray
-    statistics: DeviationStatistics
+    statistics: InspectionStatistics
     information: np.ndarray
     rotation_center: np.ndarray
     eigenvalues: np.ndarray
@@ -167,6 +338,9 @@ class InspectionResult:
     history: dict
     reference: ReferenceReport
     gate: float
+    covariance: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
+    reporting_range: float = INSPECTION_REPORTING_RANGE_M
+    within_reporting_range: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)
     _radius: float = field(default=1.0, repr=False)
     coarse_iterations: int = 0
     #: The prepared reference's index the fit measured against (same sign convention).
@@ -178,6 +352,13 @@ class InspectionResult:
         warnings.warn("InspectionResult.rotation_centre is now rotation_center", DeprecationWarning, stacklevel=2)
         return self.rotation_center
 
+    @property
+    def pose(self) -> BestFitPose:
+        """The fitted pose with its information matrix and covariance (for the focus budget)."""
+        return BestFitPose(
+            self.T_reference_cloud, self.rotation_center, self.information, self.covariance, self.statistics.rms_mm
+        )
+
     def describe_weakest_direction(self) -> str:
         """The weakest direction in words, e.g. ``"translation along z (1.00)"``."""
         return _describe(self.weakest_direction)
@@ -187,14 +368,16 @@ class InspectionResult:
         return apply(self.T_reference_cloud, points_array(cloud, "cloud"))
 
     def summary(self) -> dict:
-        """The dictionary written to ``inspection.json`` (keys of the paper's Tables 5/7 plus the
-        iterations, convergence and transform)."""
+        """The dictionary written to ``inspection.json``: the paper's Tables 5/7 (the gate's figures
+        under the flat keys, both sets under ``statistics``), the iterations, convergence, the
+        transform and the pose's statistical uncertainty (``pose``: what the focus budget needs)."""
         d = self.statistics.to_dict()
         d.update(
             {
                 "iterations": int(self.iterations),
                 "converged": bool(self.converged),
                 "T_reference_cloud": self.T_reference_cloud.tolist(),
+                "pose": self.pose.to_dict(),
             }
         )
         return d
@@ -229,6 +412,8 @@ def inspect(
     trim_sigma: float = 3.0,
     min_eigenvalue_ratio: float = 1e-9,
     coarse_stride: int | None = None,
+    reporting_range: float = INSPECTION_REPORTING_RANGE_M,
+    progress: Callable[[int, int], None] | None = None,
 ) -> InspectionResult:
     """Best-fit ``cloud`` to ``reference_mesh`` and measure the signed deviation of every point.
 
@@ -279,6 +464,15 @@ def inspect(
         coarse stage only saves the early iterations, when the cloud still moves by millimetres.
         Default: the largest stride up to 8 that keeps ≥ 250 000 points (1, i.e. off, below
         500 000 points).
+    reporting_range : float
+        Half-width (m) of the range whose points the paper's Tables 5/7 report: the statistics are
+        given over it (``statistics.within_reporting_range``) beside those over the gate. Default
+        :data:`troughscan.defaults.INSPECTION_REPORTING_RANGE_M` (±20 mm); it must not exceed
+        ``gate``.
+    progress : callable(done, total), optional
+        Called after each step (the reference prepared, the coarse fit, the fit over all points, the
+        statistics), as :func:`troughscan.register_scans` takes it (e.g. a
+        :func:`troughscan.progress.progress_bar` callback). Quiet by default.
 
     Returns
     -------
@@ -297,12 +491,17 @@ def inspect(
     """
     cloud = points_array(cloud, "cloud")
     gate = positive_number(gate, "gate")
+    reporting_range = positive_number(reporting_range, "reporting_range")
+    if reporting_range > gate:
+        raise InputError("reporting_range", f"{reporting_range:g} m exceeds the gate {gate:g} m")
     tolerance = positive_number(tolerance, "tolerance")
+    tick = _steps(progress, 4)
     trim_sigma, ratio, coarse_stride = _checked_options(
         cloud, max_iterations, trim_sigma, min_eigenvalue_ratio, coarse_stride
     )
     T0 = np.eye(4) if init is None else transform_matrix(init, "init")  # the manual pre-alignment
     _, index, report = prepare_reference(reference_mesh, parts=parts, orient=orient, positive=positive)
+    tick()
     fit = partial(
         _best_fit,
         index,
@@ -313,10 +512,13 @@ def inspect(
         trim_sigma=trim_sigma,
     )
     T0, coarse_iterations = _coarse_stage(fit, cloud, T0, coarse_stride, tolerance)
+    tick()
     out = fit(cloud, T0, tolerance)
+    tick()
     analyzed = out.inlier
     deviation = out.signed_distance
-    stats = DeviationStatistics.of(deviation[analyzed])
+    stats = InspectionStatistics.of(deviation[analyzed], gate, reporting_range)
+    within_reporting_range = analyzed & (np.abs(np.where(analyzed, deviation, np.inf)) <= reporting_range)
     if not out.converged:
         warnings.warn(
             RuntimeWarning(
@@ -325,6 +527,8 @@ def inspect(
             ),
             stacklevel=2,
         )
+    precision = _precision(out, stats, ratio)
+    tick()
     return InspectionResult(
         T_reference_cloud=out.T_reference_cloud,
         iterations=int(out.iterations),
@@ -340,9 +544,11 @@ def inspect(
         history=_history(out),
         reference=report,
         gate=gate,
+        reporting_range=reporting_range,
+        within_reporting_range=within_reporting_range,
         coarse_iterations=coarse_iterations,
         reference_index=index,
-        **_precision(out, stats, ratio),
+        **precision,
     )
 
 
@@ -393,7 +599,20 @@ def _coarse_stage(fit, cloud: np.ndarray, T0: np.ndarray, stride: int, tolerance
     return pre.T_reference_cloud, int(pre.iterations)
 
 
-def _precision(out: BestFit, stats: DeviationStatistics, min_eigenvalue_ratio: float) -> dict:
+def _steps(progress: Callable[[int, int], None] | None, total: int) -> Callable[[], None]:
+    """A ``tick()`` that reports ``progress(done, total)`` after each of ``total`` steps (no-op without
+    ``progress``)."""
+    done = [0]
+
+    def tick() -> None:
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], total)
+
+    return tick
+
+
+def _precision(out: BestFit, stats: InspectionStatistics, min_eigenvalue_ratio: float) -> dict:
     """How well the fit is determined, from the normal matrix of its last exact step: the information
     matrix in physical parameters, its eigen-decomposition in scaled ones, the weakest direction and
     the 1σ parameter uncertainties (NaN where a fixed direction touches the parameter)."""
@@ -417,6 +636,7 @@ def _precision(out: BestFit, stats: DeviationStatistics, min_eigenvalue_ratio: f
         "eigenvalues": evals,
         "weakest_direction": weakest,
         "parameter_sigma": psig,
+        "covariance": cov_scaled / np.outer(S, S),
         "_radius": L,
     }
 

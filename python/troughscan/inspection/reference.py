@@ -191,8 +191,7 @@ def _kept_parts(mesh: TriangleMesh, parts) -> tuple | None:
 def _welded_and_cleaned(mesh: TriangleMesh) -> tuple[TriangleMesh, int, int, int]:
     """``mesh`` with bit-identical vertices welded (unused ones drop out) and its degenerate and
     duplicate triangles removed; with the counts of welded vertices, degenerate and duplicate triangles."""
-    verts, inverse = np.unique(mesh.vertices, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    verts, inverse = _unique_rows(mesh.vertices)
     tri = inverse[mesh.triangles]
     welded = mesh.vertices.shape[0] - verts.shape[0]
     # Degenerate triangles, by the core's criterion.
@@ -201,7 +200,7 @@ def _welded_and_cleaned(mesh: TriangleMesh) -> tuple[TriangleMesh, int, int, int
     longest2 = np.max([np.einsum("ij,ij->i", e, e) for e in (b - a, c - a, c - b)], axis=0)
     degenerate = ~(twice_area > _DEGENERATE * longest2)
     # Duplicates: the same vertex set, in any order; the first occurrence stays.
-    _, first = np.unique(np.sort(tri, axis=1), axis=0, return_index=True)
+    _, first = np.unique(_row_keys(np.sort(tri, axis=1), verts.shape[0]), return_index=True)
     unique = np.zeros(tri.shape[0], dtype=bool)
     unique[first] = True
     duplicate = ~unique & ~degenerate
@@ -212,6 +211,32 @@ def _welded_and_cleaned(mesh: TriangleMesh) -> tuple[TriangleMesh, int, int, int
     used, inv2 = np.unique(tri.ravel(), return_inverse=True)
     clean = TriangleMesh(verts[used], inv2.reshape(-1, 3), mesh.parts[keep])
     return clean, int(welded), int(degenerate.sum()), int(duplicate.sum())
+
+
+def _unique_rows(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct rows of ``points`` (M, 3) in lexicographic order and, per row, its index among
+    them: ``np.unique(points, axis=0, return_inverse=True)`` by one lexsort (that call sorts a
+    structured view, several times slower on a mesh of 10⁵–10⁶ vertices)."""
+    order = np.lexsort(points.T[::-1])
+    ordered = points[order]
+    new = np.empty(len(points), dtype=bool)
+    new[:1] = True
+    new[1:] = np.any(ordered[1:] != ordered[:-1], axis=1)
+    inverse = np.empty(len(points), dtype=np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    return ordered[new], inverse
+
+
+def _row_keys(rows: np.ndarray, base: int) -> np.ndarray:
+    """One int64 per row of non-negative integers < ``base`` (the row's digits in that base), so that
+    ``np.unique`` of rows is a 1-D unique; the rows themselves when the keys would overflow."""
+    rows = np.asarray(rows, dtype=np.int64)
+    if base ** rows.shape[1] >= 2**63:
+        return np.unique(rows, axis=0, return_inverse=True)[1].reshape(-1)
+    key = np.zeros(rows.shape[0], dtype=np.int64)
+    for j in range(rows.shape[1]):
+        key = key * base + rows[:, j]
+    return key
 
 
 def _reversed(mesh: TriangleMesh, which: np.ndarray) -> TriangleMesh:
@@ -230,7 +255,7 @@ def _components_facing_away_from_focus(mesh: TriangleMesh) -> np.ndarray:
     T = mesh.triangles
     m = T.shape[0]
     edges = np.sort(np.concatenate([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]]), axis=1)
-    _, edge_id = np.unique(edges, axis=0, return_inverse=True)
+    _, edge_id = np.unique(_row_keys(edges, int(T.max()) + 1), return_inverse=True)
     edge_id = edge_id.reshape(-1)
     tri_id = np.tile(np.arange(m), 3)
     # Triangles and edges as one bipartite graph: its components are the edge-connected parts.

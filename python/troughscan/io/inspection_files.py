@@ -1,6 +1,8 @@
 """The inspection stage's files: the reference mesh it reads, the initial transform (``--init``) and
-the ``inspection.json`` it writes (the paper's Tables 5/7 with the iterations, convergence and
-``T_reference_cloud``, the 4×4 map of cloud points into the reference frame; metres, deviations in mm).
+the ``inspection.json`` it writes (the paper's Tables 5/7 over the gate and over the reporting range,
+the iterations, convergence, ``T_reference_cloud`` — the 4×4 map of cloud points into the reference
+frame — and the pose's information matrix and covariance; metres, deviations in mm), and the pose read
+back for the focus stage's uncertainty budget.
 """
 
 from __future__ import annotations
@@ -19,9 +21,9 @@ from .meshes import read_mesh
 
 if TYPE_CHECKING:
     from ..geometry.mesh import TriangleMesh
-    from ..inspection.bestfit import InspectionResult
+    from ..inspection.bestfit import BestFitPose, InspectionResult
 
-__all__ = ["read_reference_mesh", "read_transform_json", "write_inspection_json"]
+__all__ = ["read_best_fit_pose", "read_reference_mesh", "read_transform_json", "write_inspection_json"]
 
 
 def read_reference_mesh(path, displacement=None, scale: float = 1.0, units=None) -> TriangleMesh:
@@ -50,5 +52,26 @@ def read_transform_json(path) -> np.ndarray:
         doc = doc.get("T_reference_cloud", doc.get("T"))
     try:
         return transform_matrix(doc, "init")
+    except InputError as exc:
+        raise FileFormatError(path, str(exc)) from None
+
+
+def read_best_fit_pose(path) -> BestFitPose:
+    """The best-fit's pose with its information matrix and covariance from an ``inspection.json``
+    (its ``T_reference_cloud`` and ``pose`` entries): what
+    :func:`troughscan.strip_focus` takes as ``alignment`` for the alignment part of Δx's budget."""
+    from ..inspection.bestfit import BestFitPose
+
+    path = check_readable(path)
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise FileFormatError(path, f"not readable JSON ({exc})") from None
+    if not isinstance(doc, dict) or "pose" not in doc or "T_reference_cloud" not in doc:
+        raise FileFormatError(
+            path, "no 'pose' and 'T_reference_cloud' entries (written by troughscan inspect before the pose was kept?)"
+        )
+    try:
+        return BestFitPose.from_dict(doc["pose"], doc["T_reference_cloud"])
     except InputError as exc:
         raise FileFormatError(path, str(exc)) from None

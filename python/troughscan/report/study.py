@@ -244,7 +244,8 @@ def run_case(
             "nominal_focal_length": collector.focal_length,
             **cfg.focus,
         }
-        foc = strip_focus(aligned, **fkw)
+        # The best-fit as the alignment: Δx gets its alignment part and a total σ (focus.budget).
+        foc = strip_focus(aligned, alignment=ins, **fkw)
 
     with _timed(seconds, "truth"):
         truth = known_truth(

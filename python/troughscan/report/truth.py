@@ -3,7 +3,8 @@
 Only a simulation can show this (paper §3 has no ground truth): the scans carry each point's true
 hit point and part, the campaign each scan's true pose, the as-built collector its planted dents
 and focal lengths. Compared here: the registered poses, the best-fit transform, the deviation of
-every analysed point, the dents and the strip focal lengths.
+every analysed point, the dents, the strip focal lengths and the strips' Δx against their uncertainty
+budget (statistical and alignment parts, :mod:`troughscan.focus.budget`).
 
 Frames: world = the reference scan's approximate pose frame (what registration gives); collector =
 the reference frame. Lengths in mm in the returned dictionaries, angles in degrees.
@@ -17,7 +18,12 @@ from ..focus.strips import strip_focus
 from ..geometry.parts import Part
 from ..geometry.transforms import apply, in_box, invert, rotation_angle_deg
 
-__all__ = ["known_truth", "merged_truth", "pose_error"]
+__all__ = ["DELTA_X_COVERAGE_K", "known_truth", "merged_truth", "pose_error"]
+
+#: Coverage factor of the Δx check: the error must lie within k total standard uncertainties. k = 2 is
+#: the usual expanded uncertainty (≈ 95 % two-sided for a normal error); the budget counts the
+#: modelled alignment shift as one standard uncertainty, so a shift predicted exactly uses one of the two.
+DELTA_X_COVERAGE_K = 2.0
 
 
 def merged_truth(scans, T_world_scan, region):
@@ -68,6 +74,7 @@ def known_truth(
     err = _deviation_error(ins, index, truth_aligned)
     strips = _focus_truth(foc, as_built, truth_points, truth_aligned, truth_parts, fkw)
     return {
+        "delta_x_budget": _delta_x_coverage(strips),
         "registration": poses,
         "bestfit": bestfit,
         "dents": dents,
@@ -142,11 +149,14 @@ def _deviation_error(ins, index, truth_aligned) -> np.ndarray:
 
 
 def _focus_truth(foc, as_built, truth_points, truth_aligned, truth_parts, fkw) -> list:
-    """Focal lengths per strip: planted; the same fit on the noise-free points (ideal alignment, and
-    as aligned); the measurement.
+    """Focal lengths and Δx per strip: planted; the same fit on the noise-free points (ideal alignment,
+    and as aligned); the measurement with its budget.
 
     The noise-free fits drop the ribs by their labels and clip no outliers: noise-free, a dent would
-    otherwise be clipped as an outlier while the measurement cannot tell it from noise.
+    otherwise be clipped as an outlier while the measurement cannot tell it from noise. The planted
+    Δx is the noise-free fit's at the ideal alignment (the as-built reflector's focus in the true
+    collector frame, its dents and the load included), with no alignment displacement to subtract;
+    "as aligned" minus planted is what the best-fit's frame put into Δx.
     """
     truth_kw = {**fkw, "alignment_displacement": 0.0, "parts": truth_parts, "sigma_clip": None}
     fit_ideal = strip_focus(truth_points, **truth_kw)
@@ -163,9 +173,50 @@ def _focus_truth(foc, as_built, truth_points, truth_aligned, truth_parts, fkw) -
                 "measured_sigma_mm": row.focal_length_sigma_mm,
                 "error_vs_noise_free_as_aligned_mm": row.focal_length_mm - al.focal_length_mm,
                 "error_vs_planted_mm": row.focal_length_mm - 1e3 * float(as_built.focal_length_at(row.z_m)),
+                **_delta_x_truth(row, ideal, al),
             }
         )
     return strips
+
+
+def _delta_x_truth(row, ideal, aligned) -> dict:
+    """One strip's Δx: planted, as aligned (noise-free), measured, and the measured error against the
+    budget (mm); the error in total σ."""
+    error = row.delta_x_mm - ideal.delta_x_mm
+    total = row.delta_x_sigma_total_mm
+    return {
+        "planted_delta_x_mm": ideal.delta_x_mm,
+        "noise_free_as_aligned_delta_x_mm": aligned.delta_x_mm,
+        "measured_delta_x_mm": row.delta_x_mm,
+        "delta_x_error_mm": error,
+        "delta_x_frame_error_mm": aligned.delta_x_mm - ideal.delta_x_mm,
+        "delta_x_sigma_statistical_mm": row.delta_x_sigma_mm,
+        "delta_x_alignment_shift_mm": row.delta_x_alignment_shift_mm,
+        "delta_x_sigma_alignment_mm": row.delta_x_sigma_alignment_mm,
+        "delta_x_sigma_total_mm": total,
+        "delta_x_error_in_total_sigma": error / total if np.isfinite(total) and total > 0 else float("nan"),
+    }
+
+
+def _delta_x_coverage(strips: list) -> dict:
+    """Whether the budget covers every strip's Δx error: ``|error| ≤ k·σ_total``, k =
+    :data:`DELTA_X_COVERAGE_K`; and, for contrast, with the statistical σ alone."""
+    ok = [s for s in strips if np.isfinite(s["delta_x_error_mm"])]
+    k = DELTA_X_COVERAGE_K
+    covered = [abs(s["delta_x_error_mm"]) <= k * s["delta_x_sigma_total_mm"] for s in ok]
+    statistical = [abs(s["delta_x_error_mm"]) <= k * s["delta_x_sigma_statistical_mm"] for s in ok]
+    return {
+        "coverage_factor_k": k,
+        "strips": len(ok),
+        "covered_by_total_sigma": int(sum(covered)),
+        "covered_by_statistical_sigma": int(sum(statistical)),
+        "all_covered": bool(ok) and all(covered),
+        "max_error_in_total_sigma": max((abs(s["delta_x_error_in_total_sigma"]) for s in ok), default=float("nan")),
+        "note": (
+            "measured minus planted Δx (the noise-free fit of the as-built reflector in the true frame) "
+            "against k × the total σ (statistical ⊕ alignment)"
+        ),
+    }
 
 
 def _reference_index(reference):
