@@ -68,7 +68,7 @@ def measure(design, seed):
     cloud = apply(invert(T_true), truth + rng.normal(0.0, NOISE, truth.shape))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ReferenceWarning)
-        ins = inspect(cloud, design)
+        ins = inspect(cloud, design, coarse_stride=4)  # the coarse stage only saves the early iterations
     table = strip_focus(
         ins.aligned(cloud),
         alignment=ins,
