@@ -106,8 +106,7 @@ def alignment_budget(strips, cloud: np.ndarray, pose, *, nominal_focal_length: f
     y = p[:, 1]
     f_z = np.interp(p[:, 2], z_knots, f_knots)
     d = (y * y / 4.0) * (1.0 / f_z - 1.0 / nominal_focal_length) * n[:, 0]
-    J = np.hstack([np.cross(p - c, n), n])
-    theta = -_pinv(H) @ (J.T @ d)
+    theta = -_pinv(H) @ _jacobian_times(p - c, n, d)
 
     for s in fitted:
         vertex = np.array([s.vertex_x_mm * 1e-3, s.vertex_y_mm * 1e-3, s.z_m])
@@ -135,6 +134,16 @@ def alignment_budget(strips, cloud: np.ndarray, pose, *, nominal_focal_length: f
         "shell_points": int(p.shape[0]),
         "focal_length_knots_m": [[float(a), float(b)] for a, b in zip(z_knots, f_knots)],
     }
+
+
+def _jacobian_times(r: np.ndarray, n: np.ndarray, d: np.ndarray, chunk: int = 1_000_000) -> np.ndarray:
+    """``Jᵀd`` (6,) with rows ``Jᵢ = [rᵢ × nᵢ, nᵢ]``, summed in chunks (no N × 6 array for 10⁷ points)."""
+    out = np.zeros(6)
+    for i in range(0, r.shape[0], chunk):
+        nd = n[i : i + chunk] * d[i : i + chunk, None]
+        out[:3] += np.cross(r[i : i + chunk], nd).sum(axis=0)
+        out[3:] += nd.sum(axis=0)
+    return out
 
 
 def _pose_matrices(pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
