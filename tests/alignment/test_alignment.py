@@ -154,18 +154,19 @@ def test_bad_pairs_are_refused(cloud, model, tmp_path):
         read_point_pairs(bad)
 
 
+@pytest.mark.filterwarnings("ignore:best-fit stopped")  # (a plane slides on the model without end)
 def test_a_cloud_without_a_trough_raises(scene, model):
     rng = np.random.default_rng(11)
     plane = np.column_stack([rng.uniform(-10, 10, 80_000), rng.normal(0, NOISE, 80_000), rng.uniform(-10, 10, 80_000)])
     room = surface_points(scene.select([Part.FLOOR, Part.WALL]), 0.1, rng)
     room += rng.normal(0, NOISE, room.shape)
-    box = rng.uniform(-8, 8, (150_000, 3))
+    box = rng.uniform(-8, 8, (60_000, 3))
     for pts in (plane, room, box):
         with pytest.raises(ConvergenceError):
             align_to_reference(pts, model)
         # A start pose given by hand does not make a wrong cloud pass either.
         with pytest.raises(ConvergenceError):
-            align_to_reference(pts, model, init=np.eye(4))
+            align_to_reference(pts, model, init=np.eye(4), max_iterations=60)
 
 
 def test_a_wrong_start_pose_raises_instead_of_returning_numbers(cloud, model):

@@ -7,9 +7,9 @@ inspection that the paper did by picking common points by hand (§3.2.2), here a
     the trough found in the cloud and in the model by the same shape analysis
     (:func:`~troughscan.alignment.trough.find_trough`: axis, vertex line, optical axis, mid-length),
     frame matched to frame; the trough's own symmetry (a half turn about its optical axis swaps the
-    ends and mirrors it top to bottom) leaves two candidates, each refined by a short best-fit of the
-    thinned cloud and scored against the model by the robust σ of its deviations — a loaded trough is
-    not symmetric (gravity sags it downward), the wrong candidate fits it worse;
+    ends and mirrors it top to bottom) leaves two candidates, scored against the model by the robust
+    σ of the thinned cloud's deviations (after a short best-fit of each when the scores are close) —
+    a loaded trough is not symmetric (gravity sags it downward), the wrong candidate fits it worse;
 ``"pairs"``
     picked point pairs (:mod:`.pairs`, Kabsch), as the paper did;
 ``"init"``
@@ -58,9 +58,13 @@ HALF_TURN_X = make(np.diag([1.0, -1.0, -1.0]), np.zeros(3))
 #: Model samples per square metre of its scanned surface (spacing ~3 cm), thinned like the cloud.
 MODEL_SAMPLE_SPACING = 0.03
 
-#: The short best-fit that refines and scores a candidate (thinned cloud): iterations and tolerance (m).
+#: The short best-fit that refines close candidates before scoring them again (thinned cloud):
+#: iterations and tolerance (m).
 SHORT_FIT_ITERATIONS = 12
 SHORT_FIT_TOLERANCE = 1e-4
+
+#: The better candidate as matched wins outright when the other's score is this many times worse.
+QUICK_MARGIN = 1.3
 
 #: A candidate fitting fewer than this share of the best candidate's points is out of the running.
 MIN_CANDIDATE_SHARE = 0.8
@@ -76,13 +80,13 @@ class Candidate:
     Attributes
     ----------
     T_reference_cloud : (4, 4) float64
-        The pose after the short fit.
+        The pose as matched, or after a short best-fit when the quick scores were too close.
     half_turn : bool
         The candidate turned half about the trough's optical axis (ends swapped).
     robust_sigma_mm : float
-        1.4826 × median |deviation| of the thinned points the fit used (mm): the score, lower is better.
+        1.4826 × median |deviation| of the thinned points within the gate (mm): the score, lower is better.
     points : int
-        Thinned points within the gate at the end of the short fit.
+        Thinned points within the gate.
     """
 
     T_reference_cloud: np.ndarray
@@ -315,8 +319,6 @@ def align_to_reference(
         _check_shape(trough, model_trough, focal_tolerance)
         candidates = _scored_candidates(thinned, index, box, trough, model_trough, gate)
         T_start = candidates[0].T_reference_cloud
-    if method != "auto":
-        T_start = _short_fit(thinned, index, box, T_start, gate)[0]
 
     crop = box.posed(invert(T_start)).crop(cloud)
     coarse_seconds = time.perf_counter() - t0
@@ -370,18 +372,46 @@ def _check_shape(trough: TroughFrame, model: TroughFrame, focal_tolerance: float
 
 
 def _scored_candidates(thinned, index, box, trough: TroughFrame, model: TroughFrame, gate: float) -> list:
-    """The two frame matches (as found; turned half about the optical axis), each refined by a short
-    best-fit and scored; the best first (fewest-points candidates dropped from the race)."""
-    out = []
-    for half in (False, True):
-        T = model.T_cloud_trough @ (HALF_TURN_X if half else np.eye(4)) @ invert(trough.T_cloud_trough)
+    """The two frame matches (as found; turned half about the optical axis), scored; the best first
+    (candidates with too few points dropped from the race).
+
+    Each is scored first as matched (closest points, cheap); when the two scores are closer than
+    :data:`QUICK_MARGIN` — the frame match's own error (a few hundredths of a degree, a centimetre
+    along the axis) can hide the model's asymmetry — both are refined by a short best-fit and
+    scored again."""
+    starts = [
+        (half, model.T_cloud_trough @ (HALF_TURN_X if half else np.eye(4)) @ invert(trough.T_cloud_trough))
+        for half in (False, True)
+    ]
+    ranked = _ranked([Candidate(T, half, *_score(_deviations(thinned, index, box, T, gate))) for half, T in starts])
+    if ranked[1].robust_sigma_mm >= QUICK_MARGIN * ranked[0].robust_sigma_mm:
+        return ranked
+    refined = []
+    for half, T in starts:
         T_fit, dev = _short_fit(thinned, index, box, T, gate)
-        sigma = 1.4826e3 * float(np.median(np.abs(dev))) if dev.size else np.inf
-        out.append(Candidate(T_fit, half, sigma, int(dev.size)))
-    most = max(c.points for c in out)
+        refined.append(Candidate(T_fit, half, *_score(dev)))
+    return _ranked(refined)
+
+
+def _score(dev: np.ndarray) -> tuple[float, int]:
+    """``(robust σ in mm, points)`` of a candidate's deviations (m): 1.4826 × median |deviation|."""
+    return (1.4826e3 * float(np.median(np.abs(dev))) if dev.size else np.inf), int(dev.size)
+
+
+def _ranked(candidates: list) -> list:
+    most = max(c.points for c in candidates)
     if most == 0:
         raise ConvergenceError("alignment (auto): no thinned point lies within the gate of the model at any candidate")
-    return sorted(out, key=lambda c: (c.points < MIN_CANDIDATE_SHARE * most, c.robust_sigma_mm))
+    return sorted(candidates, key=lambda c: (c.points < MIN_CANDIDATE_SHARE * most, c.robust_sigma_mm))
+
+
+def _deviations(thinned: np.ndarray, index, box: CollectorBox, T: np.ndarray, gate: float) -> np.ndarray:
+    """Signed distances (m) to the model of the thinned points in the box at ``T``, within the gate."""
+    pts = thinned[box.mask(thinned, T)]
+    if pts.shape[0] == 0:
+        return np.empty(0)
+    d = index.closest_points(apply(T, pts), gate).signed_distance
+    return d[np.isfinite(d)]
 
 
 def _short_fit(thinned: np.ndarray, index, box: CollectorBox, T: np.ndarray, gate: float):
