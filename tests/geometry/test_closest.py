@@ -135,12 +135,16 @@ def test_bad_points(sheet):
     assert sheet.index().closest_points(np.zeros((0, 3))).triangle.shape == (0,)
 
 
-def test_degenerate_triangles_are_ignored():
+def test_degenerate_triangles_count_by_their_edges():
     V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [2, 2, 0], [3, 3, 0]], float)
-    T = np.array([[0, 1, 2], [3, 4, 5]])  # the second is collinear: zero area
-    res = MeshIndex(V, T).closest_points(np.array([[3.0, 3.0, 0.1]]))
-    assert res.triangle[0] == 0
-    assert np.isclose(res.distance[0], np.linalg.norm([3.0 - 0.5, 3.0 - 0.5, 0.1]))
+    T = np.array([[0, 1, 2], [3, 4, 5]])  # the second is collinear: zero area, a segment
+    res = MeshIndex(V, T).closest_points(np.array([[3.0, 3.0, 0.1], [2.0, 2.0, -0.2], [0.2, 0.2, 0.3]]))
+    assert res.triangle.tolist() == [1, 1, 0]
+    np.testing.assert_allclose(res.distance, [0.1, 0.2, 0.3], atol=1e-12)
+    np.testing.assert_allclose(res.points[:2], [[3, 3, 0], [2, 2, 0]], atol=1e-12)
+    assert res.feature.tolist() == [Feature.VERTEX, Feature.VERTEX, Feature.FACE]
+    # An isolated segment has no side: flagged as its sign is not defined.
+    assert res.boundary[:2].all()
 
 
 _THREADS_SCRIPT = r"""

@@ -46,8 +46,12 @@ def test_beyond_max_distance_is_minus_one_and_inf():
     t = KdTree(np.zeros((1, 3)))
     d, i = t.query([[0.0, 0.0, 2.0], [0.0, 0.0, 0.5]], max_distance=1.0)
     assert i.tolist() == [-1, 0] and np.isinf(d[0]) and d[1] == 0.5
-    d, i = t.query([[0.0, 0.0, 0.0]], k=3)
+    t3 = KdTree([[0.0, 0.0, 0.0], [0.0, 0.0, 5.0], [0.0, 0.0, -7.0]])
+    d, i = t3.query([[0.0, 0.0, 0.0]], k=3, max_distance=1.0)
     assert i.tolist() == [[0, -1, -1]] and np.isinf(d[0, 1:]).all()
+    # More neighbours than the tree holds cannot exist: refused, not padded.
+    with pytest.raises(InputError, match=r"k: must be <= the number of points in the tree \(1\)"):
+        t.query([[0.0, 0.0, 0.0]], k=3)
     d, i = t.query([[np.nan, 0.0, 0.0]])
     assert i[0] == -1 and np.isinf(d[0])
 

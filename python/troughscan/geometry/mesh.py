@@ -190,7 +190,9 @@ class MeshIndex:
     vertices : (N, 3) float64
         Vertex positions (m). NaN/inf rejected.
     triangles : (M, 3) integer
-        Vertex indices. Degenerate (zero-area) triangles are kept but never hit.
+        Vertex indices. Degenerate triangles are kept: a zero-area one is never hit by a ray; for
+        closest points every degenerate triangle (a sliver whose smallest altitude is below 1e-12
+        of its longest edge) counts by its edges and vertices.
     """
 
     def __init__(self, vertices, triangles):
@@ -229,6 +231,8 @@ class MeshIndex:
         ----------
         origins, directions : (N, 3) float64
             Ray origins (m) and directions (any non-zero length; ``t`` is in units of it).
+        t_max : float
+            Hits at ``t ≥ t_max`` are ignored; > 0, ``inf`` (the default) for none. NaN is refused.
         """
         origins = points_array(origins, "origins", allow_empty=True)
         directions = points_array(directions, "directions", allow_empty=True)
@@ -236,7 +240,13 @@ class MeshIndex:
             raise InputError("directions", f"shape {directions.shape} does not match origins {origins.shape}")
         if directions.shape[0] and (np.einsum("ij,ij->i", directions, directions) == 0).any():
             raise InputError("directions", "contains zero-length directions")
-        t, tri, normal = self._inner.cast_rays(origins, directions, float(t_max))
+        try:
+            t_max = float(t_max)
+        except (TypeError, ValueError):
+            raise InputError("t_max", f"expected a number, got {t_max!r}") from None
+        if not t_max > 0:
+            raise InputError("t_max", f"must be > 0 (inf: unbounded), got {t_max!r}")
+        t, tri, normal = self._inner.cast_rays(origins, directions, t_max)
         return RayHits(t, tri, normal)
 
     def cast_grid(self, origin, R_world_scan, grid):
@@ -334,8 +344,13 @@ class MeshIndex:
         """Closest point on the mesh of each point, with its signed distance and feature.
 
         Exact (float64, every triangle considered), run in parallel with the GIL released;
-        the result does not depend on the number of threads. Degenerate (zero-area) triangles are
-        ignored.
+        the result does not depend on the number of threads. Degenerate triangles (slivers, see
+        the class) count by the nearest point of their edges; where they carry no pseudo-normal
+        the result is flagged ``boundary`` (sign ill-defined).
+
+        **Ties**: of the triangles at equal float64 distance the lowest index wins. Distances to a
+        shared vertex or edge are computed the same way for every triangle around it (bit-identical),
+        so a point nearest a shared feature always reports its lowest-index triangle.
 
         Parameters
         ----------

@@ -54,7 +54,7 @@ class IcpTarget:
     viewpoint : (3,) array_like, optional
         Where the target was seen from (target frame), to orient estimated normals.
     normal_neighbours : int
-        Neighbourhood for estimated normals.
+        Neighbourhood for estimated normals (an integer ≥ 3; at most every target point is used).
     row, col : (M,) array_like of int, optional
         Grid cell of every point when the target is a scan on its scanner's (elevation, azimuth)
         grid, in the scanner frame (beams leave the origin). With them :func:`icp` associates
@@ -93,6 +93,12 @@ class IcpTarget:
         wrap: bool | None = None,
         window: int = 1,
     ):
+        if normals is None and (
+            isinstance(normal_neighbours, bool)
+            or not isinstance(normal_neighbours, (int, np.integer))
+            or normal_neighbours < 3
+        ):
+            raise InputError("normal_neighbours", f"must be an integer >= 3, got {normal_neighbours!r}")
         pts = points_array(points, "target", finite=False)
         keep = finite_rows(pts)
         self.num_dropped = int(keep.size - np.count_nonzero(keep))

@@ -16,6 +16,9 @@ pub enum CoreError {
     Diverged(Stopped),
     /// The caller asked the work to stop (Ctrl-C).
     Interrupted,
+    /// An allocation sized from the input would not fit in the memory available (see
+    /// [`crate::memory`]): `needed` bytes for `what`, `available` when known.
+    OutOfMemory { what: String, needed: u128, available: Option<u64> },
 }
 
 /// Where an iterative solver stood when it gave up.
@@ -35,6 +38,15 @@ impl CoreError {
     pub fn invalid(arg: &'static str, msg: impl Into<String>) -> Self {
         CoreError::InvalidInput { arg, msg: msg.into() }
     }
+
+    pub fn out_of_memory(what: &str, needed: u128, available: Option<u64>) -> Self {
+        CoreError::OutOfMemory { what: what.to_string(), needed, available }
+    }
+}
+
+/// Bytes as gigabytes with two decimals.
+fn gb(bytes: u128) -> String {
+    format!("{:.2} GB", bytes as f64 / 1e9)
 }
 
 impl fmt::Display for CoreError {
@@ -47,6 +59,10 @@ impl fmt::Display for CoreError {
                 s.reason, s.iterations, s.fitness, s.rmse
             ),
             CoreError::Interrupted => write!(f, "interrupted"),
+            CoreError::OutOfMemory { what, needed, available } => match available {
+                Some(a) => write!(f, "{what} needs {}, {} available", gb(*needed), gb(*a as u128)),
+                None => write!(f, "{what} needs {}, more than can be allocated", gb(*needed)),
+            },
         }
     }
 }

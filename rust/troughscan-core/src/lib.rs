@@ -18,7 +18,8 @@
 //!   point-to-point / point-to-plane ICP with robust kernels and the normal equations the
 //!   multi-view refinement assembles.
 //! - [`inspection`]: rigid best-fit of a cloud to a reference mesh (point-to-surface RMS).
-//! - [`error`]: the one error type, [`CoreError`].
+//! - [`error`]: the one error type, [`CoreError`]; [`memory`]: allocations sized from user input,
+//!   checked against the memory available instead of aborting.
 //!
 //! Units: metres and radians; float64 throughout.
 
@@ -28,6 +29,7 @@
 pub mod error;
 pub mod geom;
 pub mod inspection;
+pub mod memory;
 pub mod mesh;
 pub mod registration;
 pub mod scanner;

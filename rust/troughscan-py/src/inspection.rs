@@ -10,7 +10,7 @@ use troughscan_core::inspection::bestfit::{BestFit, BestFitParams, Iteration};
 use troughscan_core::mesh::closest::{feature_of, ClosestHit, ClosestIndex, Feature, Region};
 
 use crate::convert::{m6_array, mat4, rows3, rows6_array, shaped};
-use crate::errors::{Error, CHUNK};
+use crate::errors::{guard, Error, CHUNK};
 use crate::mesh_index::MeshIndex;
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -104,9 +104,11 @@ fn columns(hits: &[Option<ClosestHit>]) -> (Vec<f64>, Vec<i64>, Vec<i8>, Vec<boo
 impl SurfaceIndex {
     #[new]
     fn new(py: Python<'_>, mesh_index: PyRef<'_, MeshIndex>) -> PyResult<Self> {
-        let bvh = &mesh_index.bvh;
-        let index = py.detach(|| ClosestIndex::new(bvh)).map_err(Error)?;
-        Ok(SurfaceIndex { index })
+        guard("SurfaceIndex.new", || {
+            let bvh = &mesh_index.bvh;
+            let index = py.detach(|| ClosestIndex::new(bvh)).map_err(Error)?;
+            Ok(SurfaceIndex { index })
+        })
     }
 
     fn nbytes(&self) -> usize {
@@ -128,9 +130,11 @@ impl SurfaceIndex {
 
     /// Which triangles to flip for a consistent orientation (bool per triangle).
     fn orientation_flips<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<bool>>> {
-        let idx = &self.index;
-        let flips = py.detach(|| idx.topology.orientation_flips(&idx.mesh)).map_err(Error)?;
-        Ok(Array1::from(flips).into_pyarray(py))
+        guard("SurfaceIndex.orientation_flips", || {
+            let idx = &self.index;
+            let flips = py.detach(|| idx.topology.orientation_flips(&idx.mesh)).map_err(Error)?;
+            Ok(Array1::from(flips).into_pyarray(py))
+        })
     }
 
     /// (closest points (N,3), triangle (N,), signed distance (N,), feature (N,) int8, boundary (N,)).
@@ -143,49 +147,51 @@ impl SurfaceIndex {
         Bound<'py, PyArray1<i8>>,
         Bound<'py, PyArray1<bool>>,
     )> {
-        let p = rows3(&points, "points")?;
-        let n = p.len();
-        let mut hits = Vec::with_capacity(n);
-        let mut start = 0;
-        while start < n {
-            let end = (start + CHUNK).min(n);
-            let idx = &self.index;
-            let chunk = &p[start..end];
-            hits.extend(py.detach(|| idx.closest_many(chunk, max_distance)).map_err(Error)?);
-            py.check_signals()?;
-            start = end;
-        }
-        if n == 0 {
-            // Still validate the arguments.
-            self.index.closest_many(&[], max_distance).map_err(Error)?;
-        }
-        // Columns, converted in parallel by chunks.
-        let parts: Vec<(Vec<f64>, (Vec<f64>, Vec<i64>, Vec<i8>, Vec<bool>))> = py.detach(|| {
-            hits.par_chunks(1 << 16)
-                .map(|c| (c.iter().flat_map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect(), columns(c)))
-                .collect()
-        });
-        let (mut cp, mut d, mut t, mut f, mut b) = (
-            Vec::with_capacity(3 * n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-        );
-        for (c, (d1, t1, f1, b1)) in parts {
-            cp.extend(c);
-            d.extend(d1);
-            t.extend(t1);
-            f.extend(f1);
-            b.extend(b1);
-        }
-        Ok((
-            shaped((n, 3), cp, "points")?.into_pyarray(py),
-            Array1::from(t).into_pyarray(py),
-            Array1::from(d).into_pyarray(py),
-            Array1::from(f).into_pyarray(py),
-            Array1::from(b).into_pyarray(py),
-        ))
+        guard("SurfaceIndex.closest_points", || {
+            let p = rows3(&points, "points")?;
+            let n = p.len();
+            let mut hits = Vec::with_capacity(n);
+            let mut start = 0;
+            while start < n {
+                let end = (start + CHUNK).min(n);
+                let idx = &self.index;
+                let chunk = &p[start..end];
+                hits.extend(py.detach(|| idx.closest_many(chunk, max_distance)).map_err(Error)?);
+                py.check_signals()?;
+                start = end;
+            }
+            if n == 0 {
+                // Still validate the arguments.
+                self.index.closest_many(&[], max_distance).map_err(Error)?;
+            }
+            // Columns, converted in parallel by chunks.
+            let parts: Vec<(Vec<f64>, (Vec<f64>, Vec<i64>, Vec<i8>, Vec<bool>))> = py.detach(|| {
+                hits.par_chunks(1 << 16)
+                    .map(|c| (c.iter().flat_map(|h| h.map_or([f64::NAN; 3], |h| h.point)).collect(), columns(c)))
+                    .collect()
+            });
+            let (mut cp, mut d, mut t, mut f, mut b) = (
+                Vec::with_capacity(3 * n),
+                Vec::with_capacity(n),
+                Vec::with_capacity(n),
+                Vec::with_capacity(n),
+                Vec::with_capacity(n),
+            );
+            for (c, (d1, t1, f1, b1)) in parts {
+                cp.extend(c);
+                d.extend(d1);
+                t.extend(t1);
+                f.extend(f1);
+                b.extend(b1);
+            }
+            Ok((
+                shaped((n, 3), cp, "points")?.into_pyarray(py),
+                Array1::from(t).into_pyarray(py),
+                Array1::from(d).into_pyarray(py),
+                Array1::from(f).into_pyarray(py),
+                Array1::from(b).into_pyarray(py),
+            ))
+        })
     }
 
     /// Rigid best-fit of `cloud` (N,3, cloud frame) starting from `init` = T_reference_cloud.
@@ -194,60 +200,62 @@ impl SurfaceIndex {
         &self, py: Python<'py>, cloud: PyReadonlyArray2<f64>, init: PyReadonlyArray2<f64>, gate: f64,
         max_iterations: usize, tolerance: f64, exclude_boundary: bool, min_eigenvalue_ratio: f64, trim_sigma: f64,
     ) -> PyResult<BestFitResult> {
-        let pts = rows3(&cloud, "cloud")?;
-        let init = mat4(&init, "init")?;
-        let params =
-            BestFitParams { gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma };
-        let idx = &self.index;
-        let mut fit = py.detach(|| BestFit::new(idx, &pts, init, params)).map_err(Error)?;
-        drop(pts);
-        loop {
-            let more = py.detach(|| fit.iterate()).map_err(Error)?;
-            py.check_signals()?;
-            if !more {
-                break;
+        guard("SurfaceIndex.best_fit", || {
+            let pts = rows3(&cloud, "cloud")?;
+            let init = mat4(&init, "init")?;
+            let params =
+                BestFitParams { gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma };
+            let idx = &self.index;
+            let mut fit = py.detach(|| BestFit::new(idx, &pts, init, params)).map_err(Error)?;
+            drop(pts);
+            loop {
+                let more = py.detach(|| fit.iterate()).map_err(Error)?;
+                py.check_signals()?;
+                if !more {
+                    break;
+                }
             }
-        }
-        let res = py.detach(|| fit.finish());
-        let t = Array2::from_shape_fn((4, 4), |(i, j)| res.transform[i][j]);
-        let hist = |f: &dyn Fn(&Iteration) -> f64| {
-            Array1::from(res.history.iter().map(f).collect::<Vec<f64>>()).into_pyarray(py).unbind()
-        };
-        let n = res.points.len();
-        let (mut d, mut tri, mut f, mut b) =
-            (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
-        for r in &res.points {
-            d.push(r.signed_distance);
-            if r.found() {
-                tri.push(r.triangle as i64);
-                f.push(region_code(r.region));
-            } else {
-                tri.push(-1);
-                f.push(-1);
+            let res = py.detach(|| fit.finish());
+            let t = Array2::from_shape_fn((4, 4), |(i, j)| res.transform[i][j]);
+            let hist = |f: &dyn Fn(&Iteration) -> f64| {
+                Array1::from(res.history.iter().map(f).collect::<Vec<f64>>()).into_pyarray(py).unbind()
+            };
+            let n = res.points.len();
+            let (mut d, mut tri, mut f, mut b) =
+                (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+            for r in &res.points {
+                d.push(r.signed_distance);
+                if r.found() {
+                    tri.push(r.triangle as i64);
+                    f.push(region_code(r.region));
+                } else {
+                    tri.push(-1);
+                    f.push(-1);
+                }
+                b.push(r.boundary);
             }
-            b.push(r.boundary);
-        }
-        Ok(BestFitResult {
-            T_reference_cloud: t.into_pyarray(py).unbind(),
-            converged: res.converged,
-            iterations: res.history.len(),
-            history_inliers: hist(&|h| h.inliers as f64),
-            history_in_gate: hist(&|h| h.in_gate as f64),
-            history_threshold: hist(&|h| h.threshold),
-            history_rms: hist(&|h| h.rms),
-            history_mean: hist(&|h| h.mean),
-            history_step: hist(&|h| h.step),
-            history_exact: hist(&|h| h.exact as u8 as f64),
-            history_fixed: hist(&|h| h.fixed as f64),
-            signed_distance: Array1::from(d).into_pyarray(py).unbind(),
-            triangle: Array1::from(tri).into_pyarray(py).unbind(),
-            feature: Array1::from(f).into_pyarray(py).unbind(),
-            boundary: Array1::from(b).into_pyarray(py).unbind(),
-            inlier: Array1::from(res.inlier).into_pyarray(py).unbind(),
-            centre: Array1::from(res.centre.to_vec()).into_pyarray(py).unbind(),
-            radius: res.radius,
-            normal_matrix: m6_array(&res.normal_matrix).into_pyarray(py).unbind(),
-            fixed_directions: rows6_array(&res.fixed_directions).into_pyarray(py).unbind(),
+            Ok(BestFitResult {
+                T_reference_cloud: t.into_pyarray(py).unbind(),
+                converged: res.converged,
+                iterations: res.history.len(),
+                history_inliers: hist(&|h| h.inliers as f64),
+                history_in_gate: hist(&|h| h.in_gate as f64),
+                history_threshold: hist(&|h| h.threshold),
+                history_rms: hist(&|h| h.rms),
+                history_mean: hist(&|h| h.mean),
+                history_step: hist(&|h| h.step),
+                history_exact: hist(&|h| h.exact as u8 as f64),
+                history_fixed: hist(&|h| h.fixed as f64),
+                signed_distance: Array1::from(d).into_pyarray(py).unbind(),
+                triangle: Array1::from(tri).into_pyarray(py).unbind(),
+                feature: Array1::from(f).into_pyarray(py).unbind(),
+                boundary: Array1::from(b).into_pyarray(py).unbind(),
+                inlier: Array1::from(res.inlier).into_pyarray(py).unbind(),
+                centre: Array1::from(res.centre.to_vec()).into_pyarray(py).unbind(),
+                radius: res.radius,
+                normal_matrix: m6_array(&res.normal_matrix).into_pyarray(py).unbind(),
+                fixed_directions: rows6_array(&res.fixed_directions).into_pyarray(py).unbind(),
+            })
         })
     }
 }

@@ -8,10 +8,10 @@ use pyo3::prelude::*;
 use troughscan_core::mesh::bvh::Bvh;
 use troughscan_core::mesh::Mesh;
 use troughscan_core::scanner::grid_cast::{cast_grid, GridSpec, NO_HIT};
-use troughscan_core::CoreError;
+use troughscan_core::{memory, CoreError};
 
 use crate::convert::{mat3, points_array, rows3, shaped, vec3};
-use crate::errors::{Error, CHUNK};
+use crate::errors::{guard, Error, CHUNK};
 
 /// A triangle mesh with its BVH (float64). See `troughscan.MeshIndex`.
 #[pyclass(module = "troughscan._core", frozen)]
@@ -23,27 +23,29 @@ pub struct MeshIndex {
 impl MeshIndex {
     #[new]
     fn new(py: Python<'_>, vertices: PyReadonlyArray2<f64>, triangles: PyReadonlyArray2<i64>) -> PyResult<Self> {
-        let v = rows3(&vertices, "vertices")?.into_owned();
-        let t = triangles.as_array();
-        if t.ncols() != 3 {
-            return Err(Error(CoreError::invalid("triangles", "expected shape (M, 3)")).into());
-        }
-        let mut tris = Vec::with_capacity(t.nrows());
-        for (i, r) in t.rows().into_iter().enumerate() {
-            let mut tri = [0u32; 3];
-            for k in 0..3 {
-                if r[k] < 0 || r[k] > u32::MAX as i64 {
-                    return Err(
-                        Error(CoreError::invalid("triangles", format!("triangle {i} has index {}", r[k]))).into()
-                    );
-                }
-                tri[k] = r[k] as u32;
+        guard("MeshIndex.new", || {
+            let v = rows3(&vertices, "vertices")?.into_owned();
+            let t = triangles.as_array();
+            if t.ncols() != 3 {
+                return Err(Error(CoreError::invalid("triangles", "expected shape (M, 3)")).into());
             }
-            tris.push(tri);
-        }
-        let mesh = Mesh::new(v, tris).map_err(Error)?;
-        let bvh = py.detach(|| Bvh::build(mesh)).map_err(Error)?;
-        Ok(MeshIndex { bvh })
+            let mut tris = Vec::with_capacity(t.nrows());
+            for (i, r) in t.rows().into_iter().enumerate() {
+                let mut tri = [0u32; 3];
+                for k in 0..3 {
+                    if r[k] < 0 || r[k] > u32::MAX as i64 {
+                        return Err(
+                            Error(CoreError::invalid("triangles", format!("triangle {i} has index {}", r[k]))).into()
+                        );
+                    }
+                    tri[k] = r[k] as u32;
+                }
+                tris.push(tri);
+            }
+            let mesh = Mesh::new(v, tris).map_err(Error)?;
+            let bvh = py.detach(|| Bvh::build(mesh)).map_err(Error)?;
+            Ok(MeshIndex { bvh })
+        })
     }
 
     fn nbytes(&self) -> usize {
@@ -54,41 +56,48 @@ impl MeshIndex {
     fn cast_rays<'py>(
         &self, py: Python<'py>, origins: PyReadonlyArray2<f64>, directions: PyReadonlyArray2<f64>, t_max: f64,
     ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray2<f64>>)> {
-        let o = rows3(&origins, "origins")?;
-        let d = rows3(&directions, "directions")?;
-        if o.len() != d.len() {
-            return Err(Error(CoreError::invalid("directions", "length differs from origins")).into());
-        }
-        let n = o.len();
-        let mut t = Vec::with_capacity(n);
-        let mut tri = Vec::with_capacity(n);
-        let mut normal = Vec::with_capacity(n);
-        let mut start = 0;
-        while start < n {
-            let end = (start + CHUNK).min(n);
-            let hits = py.detach(|| self.bvh.cast_many(&o[start..end], &d[start..end], t_max));
-            for h in hits {
-                match h {
-                    Some(h) => {
-                        t.push(h.t);
-                        tri.push(h.triangle as i64);
-                        normal.push(self.bvh.mesh.face_normal(h.triangle as usize));
-                    }
-                    None => {
-                        t.push(f64::INFINITY);
-                        tri.push(-1);
-                        normal.push([0.0; 3]);
+        guard("MeshIndex.cast_rays", || {
+            let o = rows3(&origins, "origins")?;
+            let d = rows3(&directions, "directions")?;
+            if o.len() != d.len() {
+                return Err(Error(CoreError::invalid("directions", "length differs from origins")).into());
+            }
+            if !(t_max > 0.0) {
+                return Err(
+                    Error(CoreError::invalid("t_max", format!("must be > 0 (inf: unbounded), got {t_max}"))).into()
+                );
+            }
+            let n = o.len();
+            let mut t = Vec::with_capacity(n);
+            let mut tri = Vec::with_capacity(n);
+            let mut normal = Vec::with_capacity(n);
+            let mut start = 0;
+            while start < n {
+                let end = (start + CHUNK).min(n);
+                let hits = py.detach(|| self.bvh.cast_many(&o[start..end], &d[start..end], t_max));
+                for h in hits {
+                    match h {
+                        Some(h) => {
+                            t.push(h.t);
+                            tri.push(h.triangle as i64);
+                            normal.push(self.bvh.mesh.face_normal(h.triangle as usize));
+                        }
+                        None => {
+                            t.push(f64::INFINITY);
+                            tri.push(-1);
+                            normal.push([0.0; 3]);
+                        }
                     }
                 }
+                py.check_signals()?;
+                start = end;
             }
-            py.check_signals()?;
-            start = end;
-        }
-        Ok((
-            Array1::from(t).into_pyarray(py),
-            Array1::from(tri).into_pyarray(py),
-            points_array(normal)?.into_pyarray(py),
-        ))
+            Ok((
+                Array1::from(t).into_pyarray(py),
+                Array1::from(tri).into_pyarray(py),
+                points_array(normal)?.into_pyarray(py),
+            ))
+        })
     }
 
     /// Cast a scanner grid: returns (t, triangle) as (rows, cols) arrays; inf / -1 on a miss.
@@ -96,14 +105,19 @@ impl MeshIndex {
         &self, py: Python<'py>, origin: Vec<f64>, r_world_scan: PyReadonlyArray2<f64>, el_top: f64, del: f64,
         nrows: usize, az0: f64, daz: f64, ncols: usize,
     ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>)> {
-        let origin = vec3(origin, "origin")?;
-        let rot = mat3(&r_world_scan, "r_world_scan")?;
-        let spec = GridSpec { el_top, del, nrows, az0, daz, ncols };
-        let hits = py.detach(|| cast_grid(&self.bvh.mesh, origin, &rot, &spec)).map_err(Error)?;
-        let (t, triangle) = py.detach(|| hits.into_row_major());
-        let tri: Vec<i64> = triangle.into_iter().map(|k| if k == NO_HIT { -1 } else { k as i64 }).collect();
-        let t = shaped((nrows, ncols), t, "grid")?;
-        let tri = shaped((nrows, ncols), tri, "grid")?;
-        Ok((t.into_pyarray(py), tri.into_pyarray(py)))
+        guard("MeshIndex.cast_grid", || {
+            let origin = vec3(origin, "origin")?;
+            let rot = mat3(&r_world_scan, "r_world_scan")?;
+            let spec = GridSpec { el_top, del, nrows, az0, daz, ncols };
+            spec.validate().map_err(Error)?;
+            // the hits by tile, their row-major copy and the triangles as int64
+            memory::check(nrows as u128 * ncols as u128 * (12 + 12 + 8), "the cast grid").map_err(Error)?;
+            let hits = py.detach(|| cast_grid(&self.bvh.mesh, origin, &rot, &spec)).map_err(Error)?;
+            let (t, triangle) = py.detach(|| hits.into_row_major());
+            let tri: Vec<i64> = triangle.into_iter().map(|k| if k == NO_HIT { -1 } else { k as i64 }).collect();
+            let t = shaped((nrows, ncols), t, "grid")?;
+            let tri = shaped((nrows, ncols), tri, "grid")?;
+            Ok((t.into_pyarray(py), tri.into_pyarray(py)))
+        })
     }
 }

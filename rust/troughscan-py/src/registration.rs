@@ -14,12 +14,13 @@ use troughscan_core::geom::kabsch;
 use troughscan_core::registration::icp::{self, Icp, IcpParams, Kernel, Method, Status, System};
 use troughscan_core::registration::kdtree;
 use troughscan_core::registration::normals::{knn_normals, PcaNormal};
+use troughscan_core::registration::scan_grid::check_half_window;
 use troughscan_core::registration::scan_grid::ScanGrid;
 use troughscan_core::registration::target::{Association, Target};
-use troughscan_core::CoreError;
+use troughscan_core::{memory, CoreError};
 
 use crate::convert::{m6_array, points_array, rigid, rigid_array, rows3, shaped, slice1, vec3};
-use crate::errors::{Error, CHUNK};
+use crate::errors::{guard, Error, CHUNK};
 
 type Arrays<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
@@ -76,9 +77,11 @@ pub struct PyKdTree {
 impl PyKdTree {
     #[new]
     fn new(py: Python<'_>, points: PyReadonlyArray2<f64>) -> PyResult<Self> {
-        let p = rows3(&points, "points")?;
-        let tree = py.detach(|| kdtree::KdTree::build(&p)).map_err(Error)?;
-        Ok(PyKdTree { tree: Arc::new(tree) })
+        guard("KdTree.new", || {
+            let p = rows3(&points, "points")?;
+            let tree = py.detach(|| kdtree::KdTree::build(&p)).map_err(Error)?;
+            Ok(PyKdTree { tree: Arc::new(tree) })
+        })
     }
 
     fn __len__(&self) -> usize {
@@ -97,19 +100,22 @@ impl PyKdTree {
     fn query<'py>(
         &self, py: Python<'py>, points: PyReadonlyArray2<f64>, k: usize, max_distance: f64,
     ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>)> {
-        let q = rows3(&points, "points")?;
-        let n = q.len();
-        let mut dist = Vec::with_capacity(n * k);
-        let mut idx = Vec::with_capacity(n * k);
-        for chunk in q.chunks(CHUNK.max(1)) {
-            let (d, i) = py.detach(|| self.tree.query_many(chunk, k, max_distance)).map_err(Error)?;
-            dist.extend(d);
-            idx.extend(i);
-            py.check_signals()?;
-        }
-        let dist = shaped((n, k), dist, "k")?;
-        let idx = shaped((n, k), idx, "k")?;
-        Ok((dist.into_pyarray(py), idx.into_pyarray(py)))
+        guard("KdTree.query", || {
+            let q = rows3(&points, "points")?;
+            let n = q.len();
+            // k within the tree and the (n, k) result within memory, before anything is allocated.
+            self.tree.check_query(n, k, max_distance).map_err(Error)?;
+            let what = "KD-tree query results";
+            let mut dist = memory::filled(n * k, f64::INFINITY, what).map_err(Error)?;
+            let mut idx = memory::filled(n * k, -1i64, what).map_err(Error)?;
+            for ((chunk, d), i) in q.chunks(CHUNK).zip(dist.chunks_mut(CHUNK * k)).zip(idx.chunks_mut(CHUNK * k)) {
+                py.detach(|| self.tree.query_into(chunk, k, max_distance, d, i)).map_err(Error)?;
+                py.check_signals()?;
+            }
+            let dist = shaped((n, k), dist, "k")?;
+            let idx = shaped((n, k), idx, "k")?;
+            Ok((dist.into_pyarray(py), idx.into_pyarray(py)))
+        })
     }
 
     /// PCA normals of the tree's own points (given again, in the same order) from k neighbours.
@@ -117,16 +123,21 @@ impl PyKdTree {
     fn knn_normals<'py>(
         &self, py: Python<'py>, points: PyReadonlyArray2<f64>, k: usize, max_radius: f64, viewpoint: Option<Vec<f64>>,
     ) -> PyResult<Arrays<'py>> {
-        let p = rows3(&points, "points")?;
-        if p.len() != self.tree.len() {
-            return Err(Error(CoreError::invalid("points", "must be the points the tree was built on")).into());
-        }
-        if !(max_radius > 0.0) {
-            return Err(Error(CoreError::invalid("max_radius", "must be > 0")).into());
-        }
-        let vp = viewpoint.map(|v| vec3(v, "viewpoint")).transpose()?;
-        let n = py.detach(|| knn_normals(&self.tree, &p, k, max_radius, vp));
-        normals_out(py, n)
+        guard("KdTree.knn_normals", || {
+            let p = rows3(&points, "points")?;
+            if p.len() != self.tree.len() {
+                return Err(Error(CoreError::invalid("points", "must be the points the tree was built on")).into());
+            }
+            if !(max_radius > 0.0) {
+                return Err(Error(CoreError::invalid("max_radius", "must be > 0")).into());
+            }
+            if k == 0 {
+                return Err(Error(CoreError::invalid("k", "must be >= 1")).into());
+            }
+            let vp = viewpoint.map(|v| vec3(v, "viewpoint")).transpose()?;
+            let n = py.detach(|| knn_normals(&self.tree, &p, k, max_radius, vp));
+            normals_out(py, n)
+        })
     }
 }
 
@@ -207,37 +218,39 @@ impl IcpTarget {
         grid: Option<(PyReadonlyArray1<i32>, PyReadonlyArray1<i32>, (usize, usize), bool, usize)>,
         tree: Option<&PyKdTree>,
     ) -> PyResult<Self> {
-        let p = rows3(&points, "points")?;
-        let n = match &normals {
-            Some(a) => Some(rows3(a, "normals")?),
-            None => None,
-        };
-        let o = match &offsets {
-            Some(a) => Some(slice1(a, "offsets", "float64")?),
-            None => None,
-        };
-        let target = match tree {
-            Some(t) if t.tree.len() != p.len() => {
-                return Err(Error(CoreError::invalid(
-                    "tree",
-                    format!("built on {} points, not the {} given", t.tree.len(), p.len()),
-                ))
-                .into())
-            }
-            Some(t) => {
-                let tree = t.tree.clone();
-                py.detach(|| Target::new(tree, n.as_deref(), o)).map_err(Error)?
-            }
-            None => py.detach(|| Target::from_points(&p, n.as_deref(), o)).map_err(Error)?,
-        };
-        let target = match &grid {
-            None => target,
-            Some((row, col, (nr, nc), wrap, half)) => {
-                let (r, c) = grid_slices(row, col)?;
-                py.detach(|| target.with_grid(r, c, *nr, *nc, *wrap, *half)).map_err(Error)?
-            }
-        };
-        Ok(IcpTarget { target })
+        guard("IcpTarget.new", || {
+            let p = rows3(&points, "points")?;
+            let n = match &normals {
+                Some(a) => Some(rows3(a, "normals")?),
+                None => None,
+            };
+            let o = match &offsets {
+                Some(a) => Some(slice1(a, "offsets", "float64")?),
+                None => None,
+            };
+            let target = match tree {
+                Some(t) if t.tree.len() != p.len() => {
+                    return Err(Error(CoreError::invalid(
+                        "tree",
+                        format!("built on {} points, not the {} given", t.tree.len(), p.len()),
+                    ))
+                    .into())
+                }
+                Some(t) => {
+                    let tree = t.tree.clone();
+                    py.detach(|| Target::new(tree, n.as_deref(), o)).map_err(Error)?
+                }
+                None => py.detach(|| Target::from_points(&p, n.as_deref(), o)).map_err(Error)?,
+            };
+            let target = match &grid {
+                None => target,
+                Some((row, col, (nr, nc), wrap, half)) => {
+                    let (r, c) = grid_slices(row, col)?;
+                    py.detach(|| target.with_grid(r, c, *nr, *nc, *wrap, *half)).map_err(Error)?
+                }
+            };
+            Ok(IcpTarget { target })
+        })
     }
 
     /// A target scan thinned to every `stride`-th grid row and column, with grid normals and
@@ -258,32 +271,39 @@ impl IcpTarget {
         bool,
         usize,
     )> {
-        let p = rows3(&points, "points")?;
-        let (r, c) = grid_slices(&row, &col)?;
-        let (nr, nc) = grid_shape;
-        let (target, sub) = py
-            .detach(|| Target::from_scan_grid(&p, r, c, nr, nc, wrap, stride, normal_half, max_range_jump, window))
-            .map_err(Error)?;
-        let index = Array1::from(sub.index.iter().map(|&i| i as i64).collect::<Vec<_>>()).into_pyarray(py);
-        let (rows, cols) = (Array1::from(sub.rows).into_pyarray(py), Array1::from(sub.cols).into_pyarray(py));
-        Ok((IcpTarget { target }, index, rows, cols, (sub.nrows, sub.ncols), sub.wrap, sub.num_finite))
+        guard("IcpTarget.from_scan_grid", || {
+            let p = rows3(&points, "points")?;
+            let (r, c) = grid_slices(&row, &col)?;
+            let (nr, nc) = grid_shape;
+            let (target, sub) = py
+                .detach(|| Target::from_scan_grid(&p, r, c, nr, nc, wrap, stride, normal_half, max_range_jump, window))
+                .map_err(Error)?;
+            let index = Array1::from(sub.index.iter().map(|&i| i as i64).collect::<Vec<_>>()).into_pyarray(py);
+            let (rows, cols) = (Array1::from(sub.rows).into_pyarray(py), Array1::from(sub.cols).into_pyarray(py));
+            Ok((IcpTarget { target }, index, rows, cols, (sub.nrows, sub.ncols), sub.wrap, sub.num_finite))
+        })
     }
 
     /// The target's points (target frame), in their original order (a copy).
     fn points<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        Ok(points_array(py.detach(|| self.target.points().into_owned()))?.into_pyarray(py))
+        guard(
+            "IcpTarget.points",
+            || Ok(points_array(py.detach(|| self.target.points().into_owned()))?.into_pyarray(py)),
+        )
     }
 
     /// The normals (zero rows: none) and the local-plane offsets, in the points' order, or None.
     fn normals<'py>(
         &self, py: Python<'py>,
     ) -> PyResult<Option<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)>> {
-        let Some(n) = self.target.normals() else {
-            return Ok(None);
-        };
-        let n = n.into_owned();
-        let o = self.target.offsets().map(|v| v.into_owned()).unwrap_or_else(|| vec![0.0; n.len()]);
-        Ok(Some((points_array(n)?.into_pyarray(py), Array1::from(o).into_pyarray(py))))
+        guard("IcpTarget.normals", || {
+            let Some(n) = self.target.normals() else {
+                return Ok(None);
+            };
+            let n = n.into_owned();
+            let o = self.target.offsets().map(|v| v.into_owned()).unwrap_or_else(|| vec![0.0; n.len()]);
+            Ok(Some((points_array(n)?.into_pyarray(py), Array1::from(o).into_pyarray(py))))
+        })
     }
 
     fn center(&self) -> Vec<f64> {
@@ -291,8 +311,8 @@ impl IcpTarget {
     }
 
     /// The target's KD-tree (built now when it was not yet).
-    fn kdtree(&self, py: Python<'_>) -> PyKdTree {
-        PyKdTree { tree: py.detach(|| self.target.tree()) }
+    fn kdtree(&self, py: Python<'_>) -> PyResult<PyKdTree> {
+        guard("IcpTarget.kdtree", || Ok(PyKdTree { tree: py.detach(|| self.target.tree()) }))
     }
 
     /// (el_top, del, az0, daz) fitted to the target grid (rad), or None.
@@ -310,40 +330,42 @@ impl IcpTarget {
         kernel_scale: Option<f64>, min_correspondences: usize, max_translation: f64, max_rotation: f64,
         association: &str, coarse_stride: usize,
     ) -> PyResult<IcpOutcome> {
-        let src = rows3(&source, "source")?;
-        let init = rigid(&init, "init")?;
-        let params = IcpParams {
-            method: self::method(method)?,
-            max_correspondence_distance,
-            max_iterations,
-            rotation_eps,
-            translation_eps,
-            kernel: self::kernel(kernel)?,
-            kernel_scale,
-            min_correspondences,
-            max_translation,
-            max_rotation,
-            association: self::association(association)?,
-            coarse_stride: coarse_stride.max(1),
-        };
-        if max_iterations == 0 {
-            return Err(Error(CoreError::invalid("max_iterations", "must be >= 1")).into());
-        }
-        let mut run = py.detach(|| Icp::new(&src, &self.target, &init, params)).map_err(Error)?;
-        loop {
-            let st = py.detach(|| run.step());
-            py.check_signals()?;
-            if st != Status::Running {
-                break;
+        guard("IcpTarget.icp", || {
+            let src = rows3(&source, "source")?;
+            let init = rigid(&init, "init")?;
+            let params = IcpParams {
+                method: self::method(method)?,
+                max_correspondence_distance,
+                max_iterations,
+                rotation_eps,
+                translation_eps,
+                kernel: self::kernel(kernel)?,
+                kernel_scale,
+                min_correspondences,
+                max_translation,
+                max_rotation,
+                association: self::association(association)?,
+                coarse_stride: coarse_stride.max(1),
+            };
+            if max_iterations == 0 {
+                return Err(Error(CoreError::invalid("max_iterations", "must be >= 1")).into());
             }
-        }
-        Ok(IcpOutcome {
-            T_target_source: rigid_array(&run.t_target_source()).into_pyarray(py).unbind(),
-            status: status_name(run.status),
-            iterations: run.iterations,
-            num_source: run.num_source(),
-            rotation_center: run.rotation_center().to_vec(),
-            system: Py::new(py, NormalEquations::new(py, &run.last))?,
+            let mut run = py.detach(|| Icp::new(&src, &self.target, &init, params)).map_err(Error)?;
+            loop {
+                let st = py.detach(|| run.step());
+                py.check_signals()?;
+                if st != Status::Running {
+                    break;
+                }
+            }
+            Ok(IcpOutcome {
+                T_target_source: rigid_array(&run.t_target_source()).into_pyarray(py).unbind(),
+                status: status_name(run.status),
+                iterations: run.iterations,
+                num_source: run.num_source(),
+                rotation_center: run.rotation_center().to_vec(),
+                system: Py::new(py, NormalEquations::new(py, &run.last))?,
+            })
         })
     }
 
@@ -354,16 +376,27 @@ impl IcpTarget {
         &self, py: Python<'py>, source: PyReadonlyArray2<f64>, T_target_source: PyReadonlyArray2<f64>, method: &str,
         max_correspondence_distance: f64, kernel: &str, kernel_scale: Option<f64>, association: &str,
     ) -> PyResult<NormalEquations> {
-        let src = rows3(&source, "source")?;
-        let m = rigid(&T_target_source, "T_target_source")?;
-        let (meth, kern, assoc) = (self::method(method)?, self::kernel(kernel)?, self::association(association)?);
-        if meth == Method::PointToPlane && !self.target.has_normals() {
-            return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
-        }
-        let s = py.detach(|| {
-            icp::normal_equations(&src, &m, &self.target, meth, max_correspondence_distance, kern, kernel_scale, assoc)
-        });
-        Ok(NormalEquations::new(py, &s))
+        guard("IcpTarget.normal_equations", || {
+            let src = rows3(&source, "source")?;
+            let m = rigid(&T_target_source, "T_target_source")?;
+            let (meth, kern, assoc) = (self::method(method)?, self::kernel(kernel)?, self::association(association)?);
+            if meth == Method::PointToPlane && !self.target.has_normals() {
+                return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
+            }
+            let s = py.detach(|| {
+                icp::normal_equations(
+                    &src,
+                    &m,
+                    &self.target,
+                    meth,
+                    max_correspondence_distance,
+                    kern,
+                    kernel_scale,
+                    assoc,
+                )
+            });
+            Ok(NormalEquations::new(py, &s))
+        })
     }
 
     /// Signed residuals (NaN where unmatched), target indices (-1) and distances to them (inf) of
@@ -373,14 +406,16 @@ impl IcpTarget {
         &self, py: Python<'py>, source: PyReadonlyArray2<f64>, T_target_source: PyReadonlyArray2<f64>, method: &str,
         max_distance: f64, association: &str,
     ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<f64>>)> {
-        let src = rows3(&source, "source")?;
-        let m = rigid(&T_target_source, "T_target_source")?;
-        let (meth, assoc) = (self::method(method)?, self::association(association)?);
-        if meth == Method::PointToPlane && !self.target.has_normals() {
-            return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
-        }
-        let (r, i, d) = py.detach(|| icp::residuals(&src, &m, &self.target, meth, max_distance, assoc));
-        Ok((Array1::from(r).into_pyarray(py), Array1::from(i).into_pyarray(py), Array1::from(d).into_pyarray(py)))
+        guard("IcpTarget.residuals", || {
+            let src = rows3(&source, "source")?;
+            let m = rigid(&T_target_source, "T_target_source")?;
+            let (meth, assoc) = (self::method(method)?, self::association(association)?);
+            if meth == Method::PointToPlane && !self.target.has_normals() {
+                return Err(Error(CoreError::invalid("target", "point-to-plane needs target normals")).into());
+            }
+            let (r, i, d) = py.detach(|| icp::residuals(&src, &m, &self.target, meth, max_distance, assoc));
+            Ok((Array1::from(r).into_pyarray(py), Array1::from(i).into_pyarray(py), Array1::from(d).into_pyarray(py)))
+        })
     }
 }
 
@@ -397,35 +432,44 @@ fn grid_plane_residuals<'py>(
     transforms: Vec<PyReadonlyArray2<'py, f64>>, max_distance: f64, search_half: usize, normal_half: usize,
     max_range_jump: f64,
 ) -> PyResult<Vec<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)>> {
-    let p = rows3(&points, "points")?;
-    if sources.len() != transforms.len() {
-        return Err(Error(CoreError::invalid("transforms", "one transform per source")).into());
-    }
-    if !(max_distance > 0.0) || search_half > 8 || normal_half > 8 {
-        return Err(Error(CoreError::invalid("max_distance", "must be > 0 (and the half windows <= 8)")).into());
-    }
-    let (r, c) = grid_slices(&row, &col)?;
-    let (grid, angles) = py
-        .detach(|| {
-            if p.par_iter().any(|q| !(q[0].is_finite() && q[1].is_finite() && q[2].is_finite())) {
-                return Err(CoreError::invalid("points", "contains NaN or inf"));
-            }
-            let g = ScanGrid::new(&p, r, c, grid_shape.0, grid_shape.1, wrap)?;
-            let a = g.angles()?;
-            Ok((g, a))
-        })
-        .map_err(Error)?;
-    let mut out = Vec::with_capacity(sources.len());
-    for (s, t) in sources.iter().zip(&transforms) {
-        let src = rows3(s, "sources")?;
-        let m = rigid(t, "transforms")?;
-        let (r, d) = py.detach(|| {
-            grid.plane_residuals(&angles, &m.apply_many(&src), search_half, normal_half, max_range_jump, max_distance)
-        });
-        out.push((Array1::from(r).into_pyarray(py), Array1::from(d).into_pyarray(py)));
-        py.check_signals()?;
-    }
-    Ok(out)
+    guard("grid_plane_residuals", || {
+        let p = rows3(&points, "points")?;
+        if sources.len() != transforms.len() {
+            return Err(Error(CoreError::invalid("transforms", "one transform per source")).into());
+        }
+        if !(max_distance > 0.0) || search_half > 8 || normal_half > 8 {
+            return Err(Error(CoreError::invalid("max_distance", "must be > 0 (and the half windows <= 8)")).into());
+        }
+        let (r, c) = grid_slices(&row, &col)?;
+        let (grid, angles) = py
+            .detach(|| {
+                if p.par_iter().any(|q| !(q[0].is_finite() && q[1].is_finite() && q[2].is_finite())) {
+                    return Err(CoreError::invalid("points", "contains NaN or inf"));
+                }
+                let g = ScanGrid::new(&p, r, c, grid_shape.0, grid_shape.1, wrap)?;
+                let a = g.angles()?;
+                Ok((g, a))
+            })
+            .map_err(Error)?;
+        let mut out = Vec::with_capacity(sources.len());
+        for (s, t) in sources.iter().zip(&transforms) {
+            let src = rows3(s, "sources")?;
+            let m = rigid(t, "transforms")?;
+            let (r, d) = py.detach(|| {
+                grid.plane_residuals(
+                    &angles,
+                    &m.apply_many(&src),
+                    search_half,
+                    normal_half,
+                    max_range_jump,
+                    max_distance,
+                )
+            });
+            out.push((Array1::from(r).into_pyarray(py), Array1::from(d).into_pyarray(py)));
+            py.check_signals()?;
+        }
+        Ok(out)
+    })
 }
 
 fn grid_slices<'a>(
@@ -452,8 +496,11 @@ fn grid_normals<'py>(
     py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
     grid_shape: (usize, usize), half_window: usize, max_range_jump: f64, wrap: bool,
 ) -> PyResult<Arrays<'py>> {
-    let n = on_scan_grid(py, (points, row, col), grid_shape, wrap, |g| g.normals(half_window, max_range_jump))?;
-    normals_out(py, n)
+    guard("grid_normals", || {
+        check_half_window(half_window, "half_window").map_err(Error)?;
+        let n = on_scan_grid(py, (points, row, col), grid_shape, wrap, |g| g.normals(half_window, max_range_jump))?;
+        normals_out(py, n)
+    })
 }
 
 /// The mild low-pass filter on the scan grid (points moved along their beams).
@@ -463,8 +510,11 @@ fn grid_lowpass<'py>(
     py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
     grid_shape: (usize, usize), half_window: usize, max_range_jump: f64, wrap: bool,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let f = on_scan_grid(py, (points, row, col), grid_shape, wrap, |g| g.lowpass(half_window, max_range_jump))?;
-    Ok(points_array(f)?.into_pyarray(py))
+    guard("grid_lowpass", || {
+        check_half_window(half_window, "half_window").map_err(Error)?;
+        let f = on_scan_grid(py, (points, row, col), grid_shape, wrap, |g| g.lowpass(half_window, max_range_jump))?;
+        Ok(points_array(f)?.into_pyarray(py))
+    })
 }
 
 /// Kabsch / Umeyama: (T_target_source 4x4, scale).
@@ -472,16 +522,18 @@ fn grid_lowpass<'py>(
 fn align_point_pairs<'py>(
     py: Python<'py>, source_points: PyReadonlyArray2<f64>, target_points: PyReadonlyArray2<f64>, with_scale: bool,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, f64)> {
-    let s = rows3(&source_points, "source_points")?;
-    let t = rows3(&target_points, "target_points")?;
-    let (r, scale) = kabsch::align_point_pairs(&s, &t, with_scale).map_err(Error)?;
-    let mut m = rigid_array(&r);
-    for i in 0..3 {
-        for j in 0..3 {
-            m[[i, j]] *= scale;
+    guard("align_point_pairs", || {
+        let s = rows3(&source_points, "source_points")?;
+        let t = rows3(&target_points, "target_points")?;
+        let (r, scale) = kabsch::align_point_pairs(&s, &t, with_scale).map_err(Error)?;
+        let mut m = rigid_array(&r);
+        for i in 0..3 {
+            for j in 0..3 {
+                m[[i, j]] *= scale;
+            }
         }
-    }
-    Ok((m.into_pyarray(py), scale))
+        Ok((m.into_pyarray(py), scale))
+    })
 }
 
 pub fn register(m: &Bound<PyModule>) -> PyResult<()> {

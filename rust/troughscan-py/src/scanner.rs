@@ -11,7 +11,7 @@ use troughscan_core::scanner::grid_cast::{cast_grid, GridSpec};
 use troughscan_core::scanner::physics::{self, Beam, ErrorModel, Material, Multipath, Scene, Specular};
 
 use crate::convert::{mat3, shaped, slice1, vec3};
-use crate::errors::Error;
+use crate::errors::{guard, Error};
 use crate::mesh_index::MeshIndex;
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -53,11 +53,13 @@ impl ScanSpecular {
     #[new]
     #[pyo3(signature = (*, half_angle, bias, sigma))]
     fn new(half_angle: &Bound<'_, PyAny>, bias: &Bound<'_, PyAny>, sigma: &Bound<'_, PyAny>) -> PyResult<Self> {
-        Ok(ScanSpecular(Specular {
-            half_angle: arg(half_angle, "half_angle")?,
-            bias: arg(bias, "bias")?,
-            sigma: arg(sigma, "sigma")?,
-        }))
+        guard("ScanSpecular.new", || {
+            Ok(ScanSpecular(Specular {
+                half_angle: arg(half_angle, "half_angle")?,
+                bias: arg(bias, "bias")?,
+                sigma: arg(sigma, "sigma")?,
+            }))
+        })
     }
 }
 
@@ -73,13 +75,18 @@ impl ScanMaterial {
     fn new(
         reflectance: &Bound<'_, PyAny>, noise_factor: &Bound<'_, PyAny>, specular: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        Ok(ScanMaterial(Material {
-            reflectance: arg(reflectance, "reflectance")?,
-            noise_factor: arg(noise_factor, "noise_factor")?,
-            specular: opt_arg::<PyRef<'_, ScanSpecular>>(specular, "specular")?.map(|s| s.0),
-        }))
+        guard("ScanMaterial.new", || {
+            Ok(ScanMaterial(Material {
+                reflectance: arg(reflectance, "reflectance")?,
+                noise_factor: arg(noise_factor, "noise_factor")?,
+                specular: opt_arg::<PyRef<'_, ScanSpecular>>(specular, "specular")?.map(|s| s.0),
+            }))
+        })
     }
 }
+
+/// Most sub-beams a mixed pixel is sampled with (each is one more ray cast per edge pixel).
+const MAX_BEAM_SAMPLES: usize = 4096;
 
 /// The beam footprint and the mixed pixels it makes at depth edges (m, rad).
 #[pyclass(module = "troughscan._core", frozen)]
@@ -93,13 +100,23 @@ impl ScanBeam {
         exit_diameter: &Bound<'_, PyAny>, divergence: &Bound<'_, PyAny>, samples: &Bound<'_, PyAny>,
         edge_threshold: &Bound<'_, PyAny>, modulation_wavelength: &Bound<'_, PyAny>,
     ) -> PyResult<Self> {
-        Ok(ScanBeam(Beam {
-            exit_diameter: arg(exit_diameter, "exit_diameter")?,
-            divergence: arg(divergence, "divergence")?,
-            samples: arg(samples, "samples")?,
-            edge_threshold: arg(edge_threshold, "edge_threshold")?,
-            modulation_wavelength: arg(modulation_wavelength, "modulation_wavelength")?,
-        }))
+        guard("ScanBeam.new", || {
+            let samples: usize = arg(samples, "samples")?;
+            if !(1..=MAX_BEAM_SAMPLES).contains(&samples) {
+                return Err(Error(CoreError::invalid(
+                    "samples",
+                    format!("must be between 1 and {MAX_BEAM_SAMPLES} sub-beams, got {samples}"),
+                ))
+                .into());
+            }
+            Ok(ScanBeam(Beam {
+                exit_diameter: arg(exit_diameter, "exit_diameter")?,
+                divergence: arg(divergence, "divergence")?,
+                samples,
+                edge_threshold: arg(edge_threshold, "edge_threshold")?,
+                modulation_wavelength: arg(modulation_wavelength, "modulation_wavelength")?,
+            }))
+        })
     }
 }
 
@@ -117,14 +134,16 @@ impl ScanMultipath {
         planes: &Bound<'_, PyAny>, width: &Bound<'_, PyAny>, probability: &Bound<'_, PyAny>,
         max_excess: &Bound<'_, PyAny>, part_mask: &Bound<'_, PyAny>,
     ) -> PyResult<Self> {
-        let planes: Vec<(Vec<f64>, f64)> = arg(planes, "planes")?;
-        let (width, probability) = (arg(width, "width")?, arg(probability, "probability")?);
-        let (max_excess, part_mask) = (arg(max_excess, "max_excess")?, arg(part_mask, "part_mask")?);
-        let mut p = Vec::with_capacity(planes.len());
-        for (n, off) in planes {
-            p.push((vec3(n, "planes")?, off));
-        }
-        Ok(ScanMultipath(Multipath { planes: p, width, probability, max_excess, part_mask }))
+        guard("ScanMultipath.new", || {
+            let planes: Vec<(Vec<f64>, f64)> = arg(planes, "planes")?;
+            let (width, probability) = (arg(width, "width")?, arg(probability, "probability")?);
+            let (max_excess, part_mask) = (arg(max_excess, "max_excess")?, arg(part_mask, "part_mask")?);
+            let mut p = Vec::with_capacity(planes.len());
+            for (n, off) in planes {
+                p.push((vec3(n, "planes")?, off));
+            }
+            Ok(ScanMultipath(Multipath { planes: p, width, probability, max_excess, part_mask }))
+        })
     }
 }
 
@@ -145,20 +164,22 @@ impl ScannerErrorModel {
         beam: Option<&Bound<'_, PyAny>>, specular: &Bound<'_, PyAny>, multipath: Option<&Bound<'_, PyAny>>,
         min_range: &Bound<'_, PyAny>, max_range: &Bound<'_, PyAny>, max_incidence: &Bound<'_, PyAny>,
     ) -> PyResult<Self> {
-        Ok(ScannerErrorModel(ErrorModel {
-            range_noise: arg(range_noise, "range_noise")?,
-            noise_a: arg(noise_a, "noise_a")?,
-            noise_beta: arg(noise_beta, "noise_beta")?,
-            quality: arg(quality, "quality")?,
-            range_offset: arg(range_offset, "range_offset")?,
-            angular_sigma: arg(angular_sigma, "angular_sigma")?,
-            beam: opt_arg::<PyRef<'_, ScanBeam>>(beam, "beam")?.map(|b| b.0),
-            specular: arg(specular, "specular")?,
-            multipath: opt_arg::<PyRef<'_, ScanMultipath>>(multipath, "multipath")?.map(|m| m.0.clone()),
-            min_range: arg(min_range, "min_range")?,
-            max_range: arg(max_range, "max_range")?,
-            max_incidence: arg(max_incidence, "max_incidence")?,
-        }))
+        guard("ScannerErrorModel.new", || {
+            Ok(ScannerErrorModel(ErrorModel {
+                range_noise: arg(range_noise, "range_noise")?,
+                noise_a: arg(noise_a, "noise_a")?,
+                noise_beta: arg(noise_beta, "noise_beta")?,
+                quality: arg(quality, "quality")?,
+                range_offset: arg(range_offset, "range_offset")?,
+                angular_sigma: arg(angular_sigma, "angular_sigma")?,
+                beam: opt_arg::<PyRef<'_, ScanBeam>>(beam, "beam")?.map(|b| b.0),
+                specular: arg(specular, "specular")?,
+                multipath: opt_arg::<PyRef<'_, ScanMultipath>>(multipath, "multipath")?.map(|m| m.0.clone()),
+                min_range: arg(min_range, "min_range")?,
+                max_range: arg(max_range, "max_range")?,
+                max_incidence: arg(max_incidence, "max_incidence")?,
+            }))
+        })
     }
 }
 
@@ -175,14 +196,16 @@ impl ScanGrid {
         el_top: &Bound<'_, PyAny>, el_step: &Bound<'_, PyAny>, nrows: &Bound<'_, PyAny>, az0: &Bound<'_, PyAny>,
         az_step: &Bound<'_, PyAny>, ncols: &Bound<'_, PyAny>,
     ) -> PyResult<Self> {
-        Ok(ScanGrid(GridSpec {
-            el_top: arg(el_top, "el_top")?,
-            del: arg(el_step, "el_step")?,
-            nrows: arg(nrows, "nrows")?,
-            az0: arg(az0, "az0")?,
-            daz: arg(az_step, "az_step")?,
-            ncols: arg(ncols, "ncols")?,
-        }))
+        guard("ScanGrid.new", || {
+            Ok(ScanGrid(GridSpec {
+                el_top: arg(el_top, "el_top")?,
+                del: arg(el_step, "el_step")?,
+                nrows: arg(nrows, "nrows")?,
+                az0: arg(az0, "az0")?,
+                daz: arg(az_step, "az_step")?,
+                ncols: arg(ncols, "ncols")?,
+            }))
+        })
     }
 }
 
@@ -211,32 +234,34 @@ fn simulate_scan<'py>(
     materials: Vec<PyRef<'py, ScanMaterial>>, origin: Vec<f64>, R_world_scan: PyReadonlyArray2<f64>,
     grid: PyRef<'py, ScanGrid>, model: PyRef<'py, ScannerErrorModel>, seed: u64, scan_id: u64,
 ) -> PyResult<SimulatedScan> {
-    let origin = vec3(origin, "origin")?;
-    let rot = mat3(&R_world_scan, "R_world_scan")?;
-    let parts = slice1(&parts, "parts", "uint8")?.to_vec();
-    let materials: Vec<Material> = materials.iter().map(|m| m.0.clone()).collect();
-    let spec = &grid.0;
-    let model = &model.0;
-    let bvh = &mesh_index.bvh;
-    let sim = py
-        .detach(|| {
-            let hits = cast_grid(&bvh.mesh, origin, &rot, spec)?;
-            let scene = Scene { bvh, parts: &parts, materials: &materials };
-            physics::simulate(&scene, &hits, spec, origin, &rot, model, seed, scan_id)
+    guard("simulate_scan", || {
+        let origin = vec3(origin, "origin")?;
+        let rot = mat3(&R_world_scan, "R_world_scan")?;
+        let parts = slice1(&parts, "parts", "uint8")?.to_vec();
+        let materials: Vec<Material> = materials.iter().map(|m| m.0.clone()).collect();
+        let spec = &grid.0;
+        let model = &model.0;
+        let bvh = &mesh_index.bvh;
+        let sim = py
+            .detach(|| {
+                let hits = cast_grid(&bvh.mesh, origin, &rot, spec)?;
+                let scene = Scene { bvh, parts: &parts, materials: &materials };
+                physics::simulate(&scene, &hits, spec, origin, &rot, model, seed, scan_id)
+            })
+            .map_err(Error)?;
+        let n = sim.row.len();
+        let flat = |v: Vec<f64>| shaped((n, 3), v, "points");
+        let tri: Vec<i64> = sim.triangle.into_iter().map(|k| k as i64).collect();
+        Ok(SimulatedScan {
+            points: flat(sim.points)?.into_pyarray(py).unbind(),
+            row: Array1::from(sim.row).into_pyarray(py).unbind(),
+            col: Array1::from(sim.col).into_pyarray(py).unbind(),
+            intensity: Array1::from(sim.intensity).into_pyarray(py).unbind(),
+            true_point: flat(sim.true_point)?.into_pyarray(py).unbind(),
+            triangle: Array1::from(tri).into_pyarray(py).unbind(),
+            incidence: Array1::from(sim.incidence).into_pyarray(py).unbind(),
+            true_range: Array1::from(sim.true_range).into_pyarray(py).unbind(),
+            flags: Array1::from(sim.flags).into_pyarray(py).unbind(),
         })
-        .map_err(Error)?;
-    let n = sim.row.len();
-    let flat = |v: Vec<f64>| shaped((n, 3), v, "points");
-    let tri: Vec<i64> = sim.triangle.into_iter().map(|k| k as i64).collect();
-    Ok(SimulatedScan {
-        points: flat(sim.points)?.into_pyarray(py).unbind(),
-        row: Array1::from(sim.row).into_pyarray(py).unbind(),
-        col: Array1::from(sim.col).into_pyarray(py).unbind(),
-        intensity: Array1::from(sim.intensity).into_pyarray(py).unbind(),
-        true_point: flat(sim.true_point)?.into_pyarray(py).unbind(),
-        triangle: Array1::from(tri).into_pyarray(py).unbind(),
-        incidence: Array1::from(sim.incidence).into_pyarray(py).unbind(),
-        true_range: Array1::from(sim.true_range).into_pyarray(py).unbind(),
-        flags: Array1::from(sim.flags).into_pyarray(py).unbind(),
     })
 }

@@ -15,10 +15,21 @@
 //! rim, nearly in the surface's plane): such results carry `boundary = true` so a caller can
 //! exclude them.
 //!
-//! **Determinism.** Each query returns the minimum over all triangles of the pair (squared
-//! distance, triangle index), so ties go to the lower index and the answer does not depend on the
-//! traversal order, the hint, the batch order or the number of threads. Pruning is conservative
-//! by a relative 1e-9 of the squared bound.
+//! **Degenerate triangles** (slivers: smallest altitude below 1e-12 of the longest edge, see
+//! [`crate::mesh::topology::is_degenerate`]) have no normal but still occupy space: their closest
+//! point is the nearest point of their three edges (a vertex when they collapse to one), exactly
+//! as a ray cast hits them. Their sign comes from the pseudo-normals of their vertices; where
+//! none exists (an isolated sliver) the result is flagged `boundary` (sign ill-defined).
+//!
+//! **Determinism and ties.** Each query returns the minimum over all triangles of the pair
+//! (squared distance, triangle index), so ties go to the lower index and the answer does not
+//! depend on the traversal order, the hint, the batch order or the number of threads. Pruning is
+//! conservative (a relative 1e-9 of the squared bound plus the rounding of the plane distance).
+//! For ties to be exact the distances are computed canonically: a vertex's distance from its
+//! coordinates, an edge's from its endpoints taken in one fixed order (lexicographic), whichever
+//! triangle they belong to, and a face's as `((p − a)·N)² / |N|²` with the unnormalised normal
+//! `N` (exact on a grid of small integers). Every triangle around a shared vertex or edge thus
+//! reports the bit-identical distance, and the lowest index wins.
 //!
 //! float64 throughout; metres.
 
@@ -77,10 +88,15 @@ impl ClosestHit {
 #[derive(Clone, Copy, Debug)]
 struct Tri {
     a: V3,
+    b: V3,
+    c: V3,
     ab: V3,
     ac: V3,
-    /// Unit normal.
+    /// Unit normal (zero if degenerate).
     n: V3,
+    /// `ab × ac` and its squared length.
+    nn: V3,
+    nn2: f64,
     aa: f64,
     bc: f64,
     cc: f64,
@@ -94,13 +110,12 @@ pub(crate) struct Near {
     pub d2: f64,
     pub id: u32,
     pub region: Region,
-    /// Barycentric weights of b and c: the point is a + v ab + w ac.
-    pub v: f64,
-    pub w: f64,
+    /// The closest point (m).
+    pub q: V3,
 }
 
 impl Near {
-    const NONE: Near = Near { d2: f64::INFINITY, id: u32::MAX, region: 0, v: 0.0, w: 0.0 };
+    const NONE: Near = Near { d2: f64::INFINITY, id: u32::MAX, region: 0, q: [0.0; 3] };
     #[inline(always)]
     pub(crate) fn better(&self, o: &Near) -> bool {
         self.d2 < o.d2 || (self.d2 == o.d2 && self.id < o.id)
@@ -129,8 +144,6 @@ pub struct ClosestIndex {
     edge_normal: Vec<[V3; 3]>,
     /// Angle-weighted pseudo-normal of each vertex (unit).
     vertex_normal: Vec<V3>,
-    /// The mesh has at least one usable triangle.
-    any_usable: bool,
 }
 
 impl ClosestIndex {
@@ -149,14 +162,14 @@ impl ClosestIndex {
                 let nn = cross(ab, ac);
                 let l = norm(nn);
                 let n = if usable { scale(nn, 1.0 / l) } else { [0.0; 3] };
-                Tri { a, ab, ac, n, aa: dot(ab, ab), bc: dot(ab, ac), cc: dot(ac, ac), id, usable }
+                let (aa, bc, cc, nn2) = (dot(ab, ab), dot(ab, ac), dot(ac, ac), dot(nn, nn));
+                Tri { a, b, c, ab, ac, n, nn, nn2, aa, bc, cc, id, usable }
             })
             .collect();
         let mut slot = vec![0u32; nt];
         for (s, &id) in bvh.order.iter().enumerate() {
             slot[id as usize] = s as u32;
         }
-        let any_usable = tris.iter().any(|t| t.usable);
         let nodes = widen(&bvh.nodes);
         if depth(&nodes, 0) > MAX_DEPTH {
             return Err(CoreError::invalid(
@@ -164,16 +177,8 @@ impl ClosestIndex {
                 format!("bounding-volume hierarchy deeper than {MAX_DEPTH} levels"),
             ));
         }
-        let mut idx = ClosestIndex {
-            nodes,
-            tris,
-            slot,
-            mesh,
-            topology,
-            edge_normal: Vec::new(),
-            vertex_normal: Vec::new(),
-            any_usable,
-        };
+        let mut idx =
+            ClosestIndex { nodes, tris, slot, mesh, topology, edge_normal: Vec::new(), vertex_normal: Vec::new() };
         idx.pseudo_normals();
         Ok(idx)
     }
@@ -216,7 +221,18 @@ impl ClosestIndex {
                 v
             }
         };
-        self.vertex_normal = vn.into_iter().map(unit).collect();
+        let vn: Vec<V3> = vn.into_iter().map(unit).collect();
+        // A degenerate triangle's edge lies where its vertices are: the side from theirs (zero
+        // where neither has one).
+        for (t, en_t) in en.iter_mut().enumerate() {
+            if self.topology.degenerate[t] {
+                let tri = self.mesh.triangles[t];
+                for (k, e) in en_t.iter_mut().enumerate() {
+                    *e = add(vn[tri[k] as usize], vn[tri[(k + 1) % 3] as usize]);
+                }
+            }
+        }
+        self.vertex_normal = vn;
         self.edge_normal = en.into_iter().map(|e| [unit(e[0]), unit(e[1]), unit(e[2])]).collect();
     }
 
@@ -235,11 +251,10 @@ impl ClosestIndex {
             + self.topology.neighbor.len() * 12
     }
 
-    /// Closest point of triangle `id` (a mesh index) to `p`; `None` if it is degenerate.
+    /// Closest point of triangle `id` (a mesh index) to `p` (degenerate ones too: on their edges).
     #[inline]
     pub(crate) fn near_triangle(&self, p: V3, id: u32) -> Option<Near> {
-        let t = &self.tris[self.slot[id as usize] as usize];
-        t.usable.then(|| near_tri(t, p))
+        Some(near_any(&self.tris[self.slot[id as usize] as usize], p))
     }
 
     /// Exact nearest triangle within `sqrt(bound2)`, starting from `best` (which must be a true
@@ -280,14 +295,17 @@ impl ClosestIndex {
                 if node.count[k] > 0 {
                     let s0 = node.child[k] as usize;
                     for t in &self.tris[s0..s0 + node.count[k] as usize] {
-                        if !t.usable || t.id == skip {
+                        if t.id == skip {
                             continue;
                         }
-                        let h = dot(sub(p, t.a), t.n);
-                        if h * h > limit * PRUNE {
+                        // The plane's distance bounds the triangle's from below, up to the
+                        // rounding of `h` (a few ulps of |p − a|): a tie is never pruned.
+                        let ap = sub(p, t.a);
+                        let h = dot(ap, t.n).abs() - 1e-12 * (ap[0].abs() + ap[1].abs() + ap[2].abs());
+                        if h > 0.0 && h * h > limit * PRUNE {
                             continue;
                         }
-                        let c = near_tri(t, p);
+                        let c = near_any(t, p);
                         if c.d2 <= bound2 && c.better(&best) {
                             best = c;
                             limit = best.d2;
@@ -345,19 +363,28 @@ impl ClosestIndex {
     /// The closest point, its sign and boundary flag from a triangle's `Near`.
     pub(crate) fn finish(&self, p: V3, c: &Near) -> ClosestHit {
         let t = &self.tris[self.slot[c.id as usize] as usize];
-        let point = add(t.a, add(scale(t.ab, c.v), scale(t.ac, c.w)));
+        let point = c.q;
         let (signed_distance, boundary) = match c.region {
             0 => (dot(sub(p, t.a), t.n), false),
             r => {
                 let d = c.d2.sqrt();
+                let tri = self.mesh.triangles[c.id as usize];
                 let (pn, boundary) = if r <= 3 {
                     let k = (r - 1) as usize;
-                    (self.edge_normal[c.id as usize][k], self.topology.boundary_edges[c.id as usize] >> k & 1 == 1)
+                    let on_rim = if t.usable {
+                        self.topology.boundary_edges[c.id as usize] >> k & 1 == 1
+                    } else {
+                        let bv = &self.topology.boundary_vertex;
+                        bv[tri[k] as usize] || bv[tri[(k + 1) % 3] as usize]
+                    };
+                    (self.edge_normal[c.id as usize][k], on_rim)
                 } else {
-                    let v = self.mesh.triangles[c.id as usize][(r - 4) as usize];
+                    let v = tri[(r - 4) as usize];
                     (self.vertex_normal[v as usize], self.topology.boundary_vertex[v as usize])
                 };
-                (if dot(sub(p, point), pn) < 0.0 { -d } else { d }, boundary)
+                // No pseudo-normal (an isolated sliver): no side to tell.
+                let undefined = pn == [0.0; 3];
+                (if dot(sub(p, point), pn) < 0.0 { -d } else { d }, boundary || undefined)
             }
         };
         ClosestHit { point, triangle: c.id, region: c.region, signed_distance, boundary }
@@ -440,9 +467,6 @@ impl ClosestIndex {
                 if node.count[k] > 0 {
                     let s0 = node.child[k] as usize;
                     for t in &self.tris[s0..s0 + node.count[k] as usize] {
-                        if !t.usable {
-                            continue;
-                        }
                         let (tl, th) = tri_box(t);
                         let mut d2 = 0.0;
                         for a in 0..3 {
@@ -525,9 +549,6 @@ impl ClosestIndex {
         if let Some(i) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
             return Err(CoreError::invalid("points", format!("point {i} is not finite")));
         }
-        if !self.any_usable {
-            return Err(CoreError::invalid("mesh", "every triangle is degenerate"));
-        }
         let order = morton_order(points);
         let sorted: Vec<Option<ClosestHit>> = order
             .par_chunks(1024)
@@ -554,53 +575,119 @@ impl ClosestIndex {
 /// Bounding box of a prepared triangle.
 #[inline]
 fn tri_box(t: &Tri) -> (V3, V3) {
-    let (b, c) = (add(t.a, t.ab), add(t.a, t.ac));
+    let (b, c) = (t.b, t.c);
     let lo = [0, 1, 2].map(|k| t.a[k].min(b[k]).min(c[k]));
     let hi = [0, 1, 2].map(|k| t.a[k].max(b[k]).max(c[k]));
     (lo, hi)
 }
 
-/// Closest point of a usable triangle to `p`: Voronoi regions of the vertices, edges and face.
+/// Squared distance from `p` to `q`.
+#[inline(always)]
+fn dist2(p: V3, q: V3) -> f64 {
+    let d = sub(p, q);
+    dot(d, d)
+}
+
+/// `u ≤ v` lexicographically (finite coordinates).
+#[inline(always)]
+fn lex_le(u: V3, v: V3) -> bool {
+    u[0] < v[0] || (u[0] == v[0] && (u[1] < v[1] || (u[1] == v[1] && u[2] <= v[2])))
+}
+
+/// Closest point of the segment `uv` to `p` and its squared distance, computed from the endpoints
+/// in lexicographic order, so that every triangle sharing the edge (in either direction) gets the
+/// bit-identical answer; an endpoint exactly when the projection falls on or beyond it.
+#[inline(always)]
+fn near_segment(p: V3, u: V3, v: V3) -> (f64, V3) {
+    let (u, v) = if lex_le(u, v) { (u, v) } else { (v, u) };
+    let e = sub(v, u);
+    let ee = dot(e, e);
+    let s = if ee > 0.0 { dot(sub(p, u), e) / ee } else { 0.0 };
+    let q = if !(s > 0.0) {
+        u
+    } else if s >= 1.0 {
+        v
+    } else {
+        add(u, scale(e, s))
+    };
+    (dist2(p, q), q)
+}
+
+/// Closest point of any triangle to `p`.
+#[inline(always)]
+fn near_any(t: &Tri, p: V3) -> Near {
+    if t.usable {
+        near_tri(t, p)
+    } else {
+        near_degenerate(t, p)
+    }
+}
+
+/// Closest point of a degenerate triangle: the nearest point of its three edges (the first edge on
+/// a tie); a vertex region where that point is one of its corners (a collinear triangle's middle
+/// corner included), an edge region otherwise.
+fn near_degenerate(t: &Tri, p: V3) -> Near {
+    let corners = [t.a, t.b, t.c];
+    let mut best = Near { id: t.id, ..Near::NONE };
+    for k in 0..3 {
+        let (d2, q) = near_segment(p, corners[k], corners[(k + 1) % 3]);
+        if k == 0 || d2 < best.d2 {
+            best = Near { d2, id: t.id, region: 1 + k as Region, q };
+        }
+    }
+    if let Some(k) = corners.iter().position(|&c| c == best.q) {
+        best.region = 4 + k as Region;
+    }
+    best
+}
+
+/// Closest point of a usable triangle to `p`: Voronoi regions of the vertices, edges and face
+/// (the classification of Ericson; the distances computed canonically, see the module notes).
 #[inline(always)]
 fn near_tri(t: &Tri, p: V3) -> Near {
     let ap = sub(p, t.a);
     let d1 = dot(t.ab, ap);
     let d2 = dot(t.ac, ap);
-    let point = |v: f64, w: f64| add(t.a, add(scale(t.ab, v), scale(t.ac, w)));
-    let dist2 = |v: f64, w: f64| {
-        let q = sub(p, point(v, w));
-        dot(q, q)
+    let vertex = |region: Region, q: V3| Near { d2: dist2(p, q), id: t.id, region, q };
+    let edge = |region: Region, u: V3, v: V3| {
+        let (d2, q) = near_segment(p, u, v);
+        Near { d2, id: t.id, region, q }
     };
-    let mk = |region: Region, v: f64, w: f64| Near { d2: dist2(v, w), id: t.id, region, v, w };
     if d1 <= 0.0 && d2 <= 0.0 {
-        return mk(4, 0.0, 0.0);
+        return vertex(4, t.a);
     }
     let d3 = d1 - t.aa;
     let d4 = d2 - t.bc;
     if d3 >= 0.0 && d4 <= d3 {
-        return mk(5, 1.0, 0.0);
+        return vertex(5, t.b);
     }
     let vc = d1 * d4 - d3 * d2;
     if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        return mk(1, d1 / t.aa, 0.0);
+        return edge(1, t.a, t.b);
     }
     let d5 = d1 - t.bc;
     let d6 = d2 - t.cc;
     if d6 >= 0.0 && d5 <= d6 {
-        return mk(6, 0.0, 1.0);
+        return vertex(6, t.c);
     }
     let vb = d5 * d2 - d1 * d6;
     if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        return mk(3, 0.0, d2 / t.cc);
+        return edge(3, t.c, t.a);
     }
     let va = d3 * d6 - d5 * d4;
     if va <= 0.0 && d4 - d3 >= 0.0 && d5 - d6 >= 0.0 {
-        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        return mk(2, 1.0 - w, w);
+        return edge(2, t.b, t.c);
     }
     let inv = 1.0 / (va + vb + vc);
-    let h = dot(ap, t.n);
-    Near { d2: h * h, id: t.id, region: 0, v: vb * inv, w: vc * inv }
+    let q = add(t.a, add(scale(t.ab, vb * inv), scale(t.ac, vc * inv)));
+    // ((p − a)·N)² / |N|²: exact on small-integer grids, so parallel faces at equal distances tie.
+    let num = dot(ap, t.nn);
+    let mut d2 = num * num / t.nn2;
+    if !d2.is_finite() {
+        let h = dot(ap, t.n);
+        d2 = h * h;
+    }
+    Near { d2, id: t.id, region: 0, q }
 }
 
 #[cfg(test)]

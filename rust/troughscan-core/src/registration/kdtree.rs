@@ -1,21 +1,34 @@
 //! A static 3-D KD-tree over float64 points: exact k-nearest-neighbour queries with a distance bound.
 //!
-//! Layout: the points are copied, shifted to their centroid (site coordinates of 1e6 m keep full
-//! precision in the distance arithmetic) and reordered so that every leaf is a contiguous bucket of
-//! at most [`LEAF_SIZE`] points. Nodes are stored in pre-order; the shape of the tree depends on
+//! Layout: the points are copied as given and reordered so that every leaf is a contiguous bucket
+//! of at most [`LEAF_SIZE`] points. Nodes are stored in pre-order; the shape of the tree depends on
 //! the number of points only (every split is at the median by count), so each subtree owns a known,
 //! contiguous range of the node array and the two halves are built in parallel without locks.
+//!
+//! **Exact.** Distances are computed from the coordinates as given, `Σ (q − p)²` in that order,
+//! so a query's answer is exactly the brute-force minimum over all points of (squared distance,
+//! original index) in float64, whatever the coordinates: site coordinates (1e6 m), one far
+//! outlier (1e15 m), exact ties on a grid. (An earlier version stored the points shifted to their
+//! centroid: one outlier moved that centre far from every other point and the shift rounded them
+//! all.) The pruning bound `(q_d − split)²` never exceeds the squared distance of a point beyond
+//! the split in float arithmetic (subtraction, squaring and adding non-negative terms are
+//! monotone), so no point that wins, or ties, is ever pruned. Coordinates are limited to
+//! ±[`MAX_COORDINATE`] so that squared distances stay finite.
 //!
 //! Many points sharing a coordinate (a scan line, a floor at one height) are no problem: splits are
 //! by position in the sorted order, never by value, so the tree stays balanced whatever the ties.
 //!
-//! Results are deterministic: equal distances are broken by the smaller original index, so a
-//! query's answer does not depend on the tree's shape or on the number of threads.
+//! **Ties.** Equal distances are broken by the smaller original index, so a query's answer does
+//! not depend on the tree's shape or on the number of threads.
+//!
+//! [`KdTree::center`] (the centroid) is kept for the registration target, whose ICP works in
+//! coordinates relative to it; the tree itself does not use it.
 
 use rayon::prelude::*;
 
 use crate::error::CoreError;
 use crate::geom::{sub, V3};
+use crate::memory;
 
 /// Maximum number of points in a leaf bucket.
 pub const LEAF_SIZE: usize = 12;
@@ -25,6 +38,9 @@ pub const QUERY_CHUNK: usize = 4096;
 const PAR_BUILD: usize = 1 << 15;
 /// Marks a leaf in [`Node::dim`].
 const LEAF: u8 = 3;
+/// Largest coordinate magnitude accepted (m): 3·(2·1e150)² < f64::MAX, so every squared distance
+/// between accepted points is finite.
+pub const MAX_COORDINATE: f64 = 1e150;
 
 #[derive(Clone, Copy, Debug, Default)]
 struct Node {
@@ -40,7 +56,7 @@ struct Node {
 
 /// The KD-tree. Build once with [`KdTree::build`], query from many threads.
 pub struct KdTree {
-    /// Points shifted by `-center`, in leaf order.
+    /// Points as given, in leaf order.
     pts: Vec<V3>,
     /// Original index of each point in `pts`.
     idx: Vec<u32>,
@@ -58,13 +74,19 @@ fn node_count(n: usize) -> usize {
 }
 
 impl KdTree {
-    /// Build the tree. Errors on an empty set, on non-finite coordinates and beyond 2³² − 1 points.
+    /// Build the tree. Errors on an empty set, on non-finite coordinates or beyond
+    /// ±[`MAX_COORDINATE`], beyond 2³² − 1 points, and when the copy would not fit in memory.
     pub fn build(points: &[V3]) -> Result<KdTree, CoreError> {
         check_points(points)?;
         let center = centroid(points);
-        let mut items: Vec<(V3, u32)> =
-            points.par_iter().enumerate().map(|(i, p)| (sub(*p, center), i as u32)).collect();
-        let mut nodes = vec![Node::default(); node_count(points.len())];
+        let n_nodes = node_count(points.len());
+        // The items, then the points and indices they are split into, and the nodes.
+        memory::check(
+            2 * memory::bytes_of::<(V3, u32)>(points.len()) + memory::bytes_of::<Node>(n_nodes),
+            "the KD-tree",
+        )?;
+        let mut items: Vec<(V3, u32)> = points.par_iter().enumerate().map(|(i, p)| (*p, i as u32)).collect();
+        let mut nodes = vec![Node::default(); n_nodes];
         build_rec(&mut items, 0, &mut nodes, 0);
         let (pts, idx) = items.into_iter().unzip();
         Ok(KdTree { pts, idx, nodes, center })
@@ -78,7 +100,8 @@ impl KdTree {
         self.pts.is_empty()
     }
 
-    /// The shift applied to the stored points (their centroid).
+    /// The points' centroid: the origin of the registration target's centred coordinates (the
+    /// tree stores and compares the points as given).
     pub fn center(&self) -> V3 {
         self.center
     }
@@ -92,28 +115,28 @@ impl KdTree {
     /// Returns `(squared distance, original index)`.
     #[inline]
     pub fn nearest(&self, q: V3, max_d2: f64) -> Option<(f64, u32)> {
-        let q = sub(q, self.center);
-        self.nearest_centered(q, max_d2)
+        self.nearest_slot(q, max_d2).map(|(d2, s)| (d2, self.idx[s as usize]))
     }
 
-    /// [`nearest`](Self::nearest) for a query already shifted by `-center()`.
-    #[inline]
-    pub fn nearest_centered(&self, q: V3, max_d2: f64) -> Option<(f64, u32)> {
-        self.nearest_slot_centered(q, max_d2).map(|(d2, s)| (d2, self.idx[s as usize]))
-    }
-
-    /// Squared distance from the point of slot `s` to `q` (both shifted by `-center()`).
+    /// Squared distance from the point of slot `s` to `q`: `Σ (q − p)²`, the order a brute force
+    /// over `(q − p)²` sums in.
     #[inline(always)]
     fn slot_d2(&self, s: usize, q: V3) -> f64 {
         let p = self.pts[s];
-        let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+        let d = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
         d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
     }
 
-    /// Stored point of internal slot `s`, shifted by `-center()`.
+    /// Stored point of internal slot `s` (as given).
+    #[inline(always)]
+    pub fn slot_point(&self, s: usize) -> V3 {
+        self.pts[s]
+    }
+
+    /// Stored point of internal slot `s`, relative to [`center`](Self::center).
     #[inline(always)]
     pub fn slot_point_centered(&self, s: usize) -> V3 {
-        self.pts[s]
+        sub(self.pts[s], self.center)
     }
 
     /// Original index of the point in internal slot `s`.
@@ -127,10 +150,21 @@ impl KdTree {
         self.idx.par_iter().map(|&i| values[i as usize]).collect()
     }
 
-    /// Nearest neighbour as `(squared distance, slot)`, query shifted by `-center()`. Ties are
-    /// broken by the smaller original index.
+    /// Nearest neighbour as `(squared distance, slot)` of a query given relative to
+    /// [`center`](Self::center) (the registration target's coordinates); the squared distance is
+    /// measured in those coordinates too.
     #[inline]
     pub fn nearest_slot_centered(&self, q: V3, max_d2: f64) -> Option<(f64, u32)> {
+        let c = self.center;
+        let (_, s) = self.nearest_slot([q[0] + c[0], q[1] + c[1], q[2] + c[2]], max_d2)?;
+        let d = sub(q, self.slot_point_centered(s as usize));
+        Some((d[0] * d[0] + d[1] * d[1] + d[2] * d[2], s))
+    }
+
+    /// Nearest neighbour as `(squared distance, slot)` (caller's frame). Ties are broken by the
+    /// smaller original index.
+    #[inline]
+    pub fn nearest_slot(&self, q: V3, max_d2: f64) -> Option<(f64, u32)> {
         if !(q[0].is_finite() && q[1].is_finite() && q[2].is_finite()) {
             return None;
         }
@@ -181,7 +215,6 @@ impl KdTree {
         if k == 0 || !(q[0].is_finite() && q[1].is_finite() && q[2].is_finite()) {
             return;
         }
-        let q = sub(q, self.center);
         let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
         stack.push((0, 0.0));
         let worst = |out: &Vec<(f64, u32)>| if out.len() == k { out[k - 1] } else { (max_d2, u32::MAX) };
@@ -217,19 +250,44 @@ impl KdTree {
         }
     }
 
-    /// Batch query, parallel in fixed chunks: `(distances, indices)` row-major `(n, k)`, Euclidean
-    /// distances, `inf` / `-1` where fewer than `k` points lie within `max_distance`.
-    pub fn query_many(&self, queries: &[V3], k: usize, max_distance: f64) -> Result<(Vec<f64>, Vec<i64>), CoreError> {
+    /// Check the arguments of a batch query of `n_queries` points: `1 ≤ k ≤ len()`, `max_distance ≥ 0`
+    /// (not NaN), the `(n_queries, k)` result within memory.
+    pub fn check_query(&self, n_queries: usize, k: usize, max_distance: f64) -> Result<(), CoreError> {
         if k == 0 {
             return Err(CoreError::invalid("k", "must be >= 1"));
+        }
+        if k > self.len() {
+            return Err(CoreError::invalid(
+                "k",
+                format!("must be <= the number of points in the tree ({}), got {k}", self.len()),
+            ));
         }
         if max_distance.is_nan() || max_distance < 0.0 {
             return Err(CoreError::invalid("max_distance", "must be >= 0"));
         }
+        // distances (f64) and indices (i64)
+        memory::check(16 * n_queries as u128 * k as u128, &format!("a KD-tree query of {n_queries} points, k={k}"))
+    }
+
+    /// Batch query into row-major `(n, k)` buffers (see [`query_many`](Self::query_many)), parallel
+    /// in fixed chunks. Arguments as [`check_query`](Self::check_query) accepts; query rows with a
+    /// coordinate beyond ±[`MAX_COORDINATE`] are refused, rows with NaN have no neighbours.
+    pub fn query_into(
+        &self, queries: &[V3], k: usize, max_distance: f64, dist: &mut [f64], index: &mut [i64],
+    ) -> Result<(), CoreError> {
+        self.check_query(0, k, max_distance)?;
+        if dist.len() != queries.len() * k || index.len() != queries.len() * k {
+            return Err(CoreError::invalid("k", "result buffers do not hold (n, k) values"));
+        }
+        if let Some(i) = queries.iter().position(|q| q.iter().any(|c| c.abs() > MAX_COORDINATE && c.is_finite())) {
+            return Err(CoreError::invalid(
+                "points",
+                format!("point {i} has a coordinate beyond ±{MAX_COORDINATE:e} m (squared distances would overflow)"),
+            ));
+        }
         let max_d2 = max_distance * max_distance;
-        let n = queries.len();
-        let mut dist = vec![f64::INFINITY; n * k];
-        let mut index = vec![-1i64; n * k];
+        dist.fill(f64::INFINITY);
+        index.fill(-1);
         dist.par_chunks_mut(QUERY_CHUNK * k)
             .zip(index.par_chunks_mut(QUERY_CHUNK * k))
             .zip(queries.par_chunks(QUERY_CHUNK))
@@ -250,6 +308,20 @@ impl KdTree {
                     }
                 }
             });
+        Ok(())
+    }
+
+    /// Batch query, parallel in fixed chunks: `(distances, indices)` row-major `(n, k)`, Euclidean
+    /// distances, `inf` / `-1` where fewer than `k` points lie within `max_distance`. Equal
+    /// distances: the smaller index first. `1 ≤ k ≤ len()`; a result that would not fit in memory
+    /// is [`CoreError::OutOfMemory`].
+    pub fn query_many(&self, queries: &[V3], k: usize, max_distance: f64) -> Result<(Vec<f64>, Vec<i64>), CoreError> {
+        self.check_query(queries.len(), k, max_distance)?;
+        let n = queries.len() * k;
+        let what = "KD-tree query results";
+        let mut dist = memory::filled(n, f64::INFINITY, what)?;
+        let mut index = memory::filled(n, -1i64, what)?;
+        self.query_into(queries, k, max_distance, &mut dist, &mut index)?;
         Ok((dist, index))
     }
 
@@ -278,7 +350,8 @@ impl KdTree {
     }
 }
 
-/// What [`KdTree::build`] accepts: at least one and fewer than 2³² − 1 points, all finite.
+/// What [`KdTree::build`] accepts: at least one and fewer than 2³² − 1 points, all finite and
+/// within ±[`MAX_COORDINATE`].
 pub fn check_points(points: &[V3]) -> Result<(), CoreError> {
     if points.is_empty() {
         return Err(CoreError::invalid("points", "is empty (0 points)"));
@@ -287,7 +360,13 @@ pub fn check_points(points: &[V3]) -> Result<(), CoreError> {
         return Err(CoreError::invalid("points", "more than 2^32 - 1 points"));
     }
     if let Some(i) = points.iter().position(|p| !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite())) {
-        return Err(CoreError::invalid("points", format!("point {i} is not finite")));
+        return Err(CoreError::invalid("points", format!("point {i} is not finite (NaN or inf)")));
+    }
+    if let Some(i) = points.iter().position(|p| p.iter().any(|c| c.abs() > MAX_COORDINATE)) {
+        return Err(CoreError::invalid(
+            "points",
+            format!("point {i} has a coordinate beyond ±{MAX_COORDINATE:e} m (squared distances would overflow)"),
+        ));
     }
     Ok(())
 }
@@ -439,9 +518,61 @@ mod tests {
         assert!(KdTree::build(&[[0.0, f64::NAN, 0.0]]).is_err());
         assert!(t.query_many(&[[0.0; 3]], 0, 1.0).is_err());
         assert!(t.query_many(&[[0.0; 3]], 1, -1.0).is_err());
-        // More neighbours asked than points exist: the rest is padded.
-        let (d, i) = t.query_many(&[[0.5; 3]], 150, f64::INFINITY).unwrap();
+        assert!(t.query_many(&[[0.0; 3]], 1, f64::NAN).is_err());
+        // Every point, but not more neighbours than points exist.
+        let (d, i) = t.query_many(&[[0.5; 3]], 100, f64::INFINITY).unwrap();
         assert_eq!(i.iter().filter(|&&x| x >= 0).count(), 100);
-        assert!(d[99].is_finite() && d[100].is_infinite());
+        assert!(d[99].is_finite());
+        match t.query_many(&[[0.5; 3]], 101, f64::INFINITY) {
+            Err(CoreError::InvalidInput { arg: "k", msg }) => assert!(msg.contains("100"), "{msg}"),
+            other => panic!("{other:?}"),
+        }
+        // k = 2^63 (the binding's usize) is refused before any allocation.
+        assert!(matches!(t.query_many(&[[0.5; 3]], 1 << 63, 1.0), Err(CoreError::InvalidInput { arg: "k", .. })));
+        // A result that cannot fit is refused, not attempted.
+        assert!(matches!(t.check_query(1 << 60, 100, 1.0), Err(CoreError::OutOfMemory { .. })));
+        // Coordinates beyond MAX_COORDINATE: squared distances would overflow.
+        assert!(KdTree::build(&[[0.0, 2e150, 0.0]]).is_err());
+        assert!(t.query_many(&[[0.0, -2e150, 0.0]], 1, f64::INFINITY).is_err());
+    }
+
+    #[test]
+    fn one_far_outlier_changes_nothing() {
+        // The centroid of these points is ~1e12 m from all but one: answers must not depend on it.
+        let mut pts = cloud(1000, 6);
+        pts.push([1e15, -1e15, 1e15]);
+        let t = KdTree::build(&pts).unwrap();
+        t.check_invariants();
+        let mut out = Vec::new();
+        for q in cloud(200, 7).into_iter().chain([[1e15, -1e15, 1e15 + 1.0]]) {
+            for k in [1, 4] {
+                t.knn(q, k, f64::INFINITY, &mut out);
+                let b = brute(&pts, q, k, f64::INFINITY);
+                assert_eq!(out, b, "{q:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn exact_ties_go_to_the_lowest_index() {
+        // An integer grid, shuffled, with duplicates: many queries are equidistant from several
+        // points, exactly (small integers and halves are exact in float64).
+        let c = rng::Counter::new(8, 0);
+        let pts: Vec<V3> = (0..3000u64)
+            .map(|i| {
+                [(c.uniform(i, 0) * 9.0).floor(), (c.uniform(i, 1) * 9.0).floor(), (c.uniform(i, 2) * 3.0).floor()]
+            })
+            .collect();
+        let t = KdTree::build(&pts).unwrap();
+        let mut out = Vec::new();
+        for i in 0..400u64 {
+            let q = [(c.uniform(i, 3) * 18.0).floor() / 2.0, (c.uniform(i, 4) * 18.0).floor() / 2.0, 0.5];
+            for k in [1, 3, 30] {
+                t.knn(q, k, f64::INFINITY, &mut out);
+                assert_eq!(out, brute(&pts, q, k, f64::INFINITY));
+            }
+            let nn = t.nearest(q, f64::INFINITY).unwrap();
+            assert_eq!(nn, brute(&pts, q, 1, f64::INFINITY)[0]);
+        }
     }
 }

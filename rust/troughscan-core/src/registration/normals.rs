@@ -114,14 +114,15 @@ pub fn pca_normal(neighbours: impl Iterator<Item = V3> + Clone, viewpoint: Optio
 }
 
 /// Normals of every point of `points` from its `k` nearest neighbours in `tree` (built on the
-/// same points) within `max_radius`; `[0, 0, 0]` where fewer than 3 neighbours are found.
+/// same points) within `max_radius` (`k` is taken as at least 3 and at most the number of points); `[0, 0, 0]` where fewer than 3 neighbours are found.
 /// The points are visited in the tree's leaf order (neighbouring queries touch neighbouring
 /// memory), and the results scattered back to the input order.
 pub fn knn_normals(tree: &KdTree, points: &[V3], k: usize, max_radius: f64, viewpoint: Option<V3>) -> Vec<PcaNormal> {
-    let k = k.max(3);
+    // At most every point of the tree: a larger k can mean nothing more (and must not size a
+    // buffer from it).
+    let k = k.max(3).min(tree.len());
     let max_d2 = max_radius * max_radius;
     let n = points.len().min(tree.len());
-    let center = tree.center();
     let by_slot: Vec<PcaNormal> = (0..n)
         .into_par_iter()
         .chunks(QUERY_CHUNK)
@@ -131,9 +132,7 @@ pub fn knn_normals(tree: &KdTree, points: &[V3], k: usize, max_radius: f64, view
             slots
                 .into_iter()
                 .map(|s| {
-                    let c = tree.slot_point_centered(s);
-                    let p = [c[0] + center[0], c[1] + center[1], c[2] + center[2]];
-                    tree.knn(p, k, max_d2, &mut buf);
+                    tree.knn(tree.slot_point(s), k, max_d2, &mut buf);
                     nb.clear();
                     nb.extend(buf.iter().map(|&(_, i)| points[i as usize]));
                     pca_normal(nb.iter().copied(), viewpoint, points[tree.original_index(s) as usize])

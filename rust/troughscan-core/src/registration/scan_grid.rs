@@ -10,6 +10,7 @@ use rayon::prelude::*;
 
 use crate::error::CoreError;
 use crate::geom::{add, dot, norm, scale, V3};
+use crate::memory;
 use crate::registration::grid_angles::GridAngles;
 use crate::registration::normals::{pca_normal, PcaNormal};
 
@@ -17,6 +18,17 @@ use crate::registration::normals::{pca_normal, PcaNormal};
 pub const EMPTY: u32 = u32::MAX;
 /// Rows per parallel task.
 const ROW_CHUNK: usize = 8;
+/// Largest half window of a grid neighbourhood: `(2·8 + 1)² = 289` cells around a point, far
+/// beyond any useful normal or filter window (the paper's is 3×3).
+pub const MAX_HALF_WINDOW: usize = 8;
+
+/// Refuse a half window (`name`) beyond [`MAX_HALF_WINDOW`].
+pub fn check_half_window(half: usize, name: &'static str) -> Result<(), CoreError> {
+    if half > MAX_HALF_WINDOW {
+        return Err(CoreError::invalid(name, format!("half window must be <= {MAX_HALF_WINDOW} cells, got {half}")));
+    }
+    Ok(())
+}
 
 /// Visit the cells of the `(2 half + 1)²` window around `(r0, c0)` on an `nrows × ncols` grid,
 /// as `row * ncols + col`, row by row: rows clipped at the grid's edges, columns wrapped around
@@ -68,7 +80,7 @@ pub fn grid_cells(
             format!("unusable grid shape ({nrows}, {ncols}) for {} points", rows.len()),
         ));
     }
-    let mut cell = vec![EMPTY; nrows * ncols];
+    let mut cell = memory::filled(nrows * ncols, EMPTY, "the scan grid's cell table")?;
     for (i, (&r, &c)) in rows.iter().zip(cols).enumerate() {
         if r < 0 || c < 0 || r as usize >= nrows || c as usize >= ncols {
             return Err(CoreError::invalid(
@@ -346,5 +358,27 @@ mod tests {
         assert!(ScanGrid::new(&p, &[0, 5], &[0, 0], 2, 2, false).is_err());
         assert!(ScanGrid::new(&p, &[0], &[0, 0], 2, 2, false).is_err());
         assert!(ScanGrid::new(&p, &[0, 1], &[0, 0], 0, 2, false).is_err());
+        assert!(check_half_window(MAX_HALF_WINDOW, "half_window").is_ok());
+        assert!(matches!(
+            check_half_window(1 << 40, "half_window"),
+            Err(CoreError::InvalidInput { arg: "half_window", .. })
+        ));
+    }
+
+    #[test]
+    fn thinning_and_windows_are_checked_before_use() {
+        use crate::registration::target::Target;
+        let p = vec![[1.0, 0.0, 0.0], [1.0, 0.1, 0.0]];
+        let (r, c) = ([0, 0], [0, 1]);
+        let run = |stride, half| Target::from_scan_grid(&p, &r, &c, 1, 2, Some(false), stride, half, 0.05, 1);
+        for (stride, half, arg) in
+            [(0, 1, "stride"), (3, 1, "stride"), (1 << 33, 1, "stride"), (1, 1 << 40, "normal_half")]
+        {
+            match run(stride, half) {
+                Err(CoreError::InvalidInput { arg: a, .. }) => assert_eq!(a, arg),
+                Err(e) => panic!("{e}"),
+                Ok(_) => panic!("stride {stride} half {half} accepted"),
+            }
+        }
     }
 }

@@ -13,7 +13,7 @@ use crate::registration::grid_index::{GridEntry, GridIndex};
 use crate::registration::icp::Method;
 use crate::registration::kdtree::{centroid, check_points, KdTree, QUERY_CHUNK};
 use crate::registration::normals::PcaNormal;
-use crate::registration::scan_grid::ScanGrid;
+use crate::registration::scan_grid::{check_half_window, ScanGrid};
 
 /// A registration target: its points with (optionally) normals and the offsets of their local
 /// planes (see [`crate::registration::normals::PcaNormal`]), a KD-tree (built on first use when not given) and,
@@ -92,7 +92,7 @@ impl Target {
         let c = tree.center();
         let mut points = vec![[0.0; 3]; tree.len()];
         for s in 0..tree.len() {
-            points[tree.original_index(s) as usize] = add(tree.slot_point_centered(s), c);
+            points[tree.original_index(s) as usize] = tree.slot_point(s);
         }
         let t = Target::assemble(points, c, normals.map(<[V3]>::to_vec), offsets.map(<[f64]>::to_vec))?;
         let kd = t.kd_part(tree);
@@ -128,9 +128,13 @@ impl Target {
                 format!("{} row and {} col values for {} points", rows.len(), cols.len(), points.len()),
             ));
         }
-        if stride == 0 {
-            return Err(CoreError::invalid("stride", "must be >= 1"));
+        if stride == 0 || stride > nrows.max(ncols).max(1) || stride > i32::MAX as usize {
+            return Err(CoreError::invalid(
+                "stride",
+                format!("must be >= 1 and <= the larger grid dimension ({}), got {stride}", nrows.max(ncols)),
+            ));
         }
+        check_half_window(normal_half, "normal_half")?;
         if points.len() >= u32::MAX as usize {
             return Err(CoreError::invalid("points", "more than 2^32 - 1 points"));
         }

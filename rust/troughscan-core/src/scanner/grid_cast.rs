@@ -16,6 +16,7 @@ use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use crate::error::CoreError;
 use crate::geom::ray::edge_determinant;
 use crate::geom::{cross, dot, mat_t_vec, norm, scale, sub, V3};
+use crate::memory;
 use crate::mesh::Mesh;
 
 /// Column tile width of the parallel rasteriser.
@@ -39,6 +40,9 @@ impl GridSpec {
     pub fn validate(&self) -> Result<(), CoreError> {
         if !(self.del > 0.0 && self.daz > 0.0 && self.del.is_finite() && self.daz.is_finite()) {
             return Err(CoreError::invalid("grid", "angular steps must be positive and finite"));
+        }
+        if !(self.el_top.is_finite() && self.az0.is_finite()) {
+            return Err(CoreError::invalid("grid", "the first elevation and azimuth must be finite"));
         }
         if self.nrows == 0 || self.ncols == 0 {
             return Err(CoreError::invalid("grid", "grid has no rows or no columns"));
@@ -153,6 +157,11 @@ pub fn cast_grid(
     if !origin.iter().all(|c| c.is_finite()) {
         return Err(CoreError::invalid("origin", "not finite"));
     }
+    if !r_world_scan.iter().flatten().all(|c| c.is_finite()) {
+        return Err(CoreError::invalid("R_world_scan", "contains NaN or inf"));
+    }
+    // range (f64) and triangle (u32) of every cell
+    memory::check(spec.nrows as u128 * spec.ncols as u128 * 12, "the scanner grid's hits")?;
     let verts = to_scanner_frame(mesh, origin, r_world_scan);
     let ntiles = spec.ncols.div_ceil(TILE);
 
@@ -440,6 +449,21 @@ mod tests {
                 let h = bvh.cast(o, dw, 0.0, f64::INFINITY).unwrap();
                 assert!((h.t - hits.t(r, cc)).abs() < 1e-9 * h.t);
             }
+        }
+    }
+
+    #[test]
+    fn grid_values_are_checked() {
+        let good = GridSpec { el_top: 0.5, del: 0.01, nrows: 10, az0: 0.0, daz: 0.01, ncols: 10 };
+        assert!(good.validate().is_ok());
+        for bad in [
+            GridSpec { el_top: f64::NAN, ..good },
+            GridSpec { az0: f64::INFINITY, ..good },
+            GridSpec { del: f64::NAN, ..good },
+            GridSpec { nrows: 0, ..good },
+            GridSpec { nrows: 1 << 20, ncols: 1 << 20, daz: 1e-7, del: 1e-7, ..good },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
         }
     }
 }

@@ -10,6 +10,7 @@ use std::f64::consts::PI;
 
 use crate::error::CoreError;
 use crate::geom::{add, cross, dot, mat_vec, normalize, scale, V3};
+use crate::memory;
 use crate::mesh::bvh::Bvh;
 use crate::scanner::grid_cast::{GridHits, GridSpec, NO_HIT};
 use crate::scanner::rng::Counter;
@@ -149,6 +150,8 @@ pub fn simulate(
         .map(|r| (0..spec.ncols).filter(|&c| ctx.geometry(r, c).is_some()).count())
         .collect();
     let n: usize = counts.iter().sum();
+    // points, true points (3 f64), incidence, range (f64), row, col, intensity, triangle (4 B), flags
+    memory::check(n as u128 * (6 * 8 + 2 * 8 + 4 * 4 + 1), &format!("the simulated scan of {n} points"))?;
     let mut all = SimulatedScan {
         points: vec![0.0; 3 * n],
         row: vec![0; n],
