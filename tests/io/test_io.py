@@ -205,8 +205,11 @@ def test_las_round_trip_is_exact_to_the_quantisation(tmp_path, ext):
     write_scans(tmp_path / f"b.{ext}", b)
     (c,) = read_scans(tmp_path / f"b.{ext}")
     assert np.array_equal(c.points, b.points)
+    # a strided read of a gridded scan keeps every column of 3 (r × c = 1 × 3), renumbered
     (st,) = read_scans(tmp_path / f"a.{ext}", stride=3)
-    assert np.array_equal(st.points, b.points[::3])
+    keep = b.col % 3 == 0
+    assert np.array_equal(st.points, b.points[keep]) and np.array_equal(st.col, b.col[keep] // 3)
+    assert st.grid_shape == (b.grid_shape[0], -(-b.grid_shape[1] // 3))
 
 
 def test_las_offset_keeps_utm_coordinates_to_the_scale(tmp_path):

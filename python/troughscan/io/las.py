@@ -27,10 +27,12 @@ import numpy as np
 from ..errors import FileFormatError, InputError
 from ._atomic import atomic_path
 from ._common import (
+    available_memory_bytes,
     check_readable,
     check_stride,
     checked_scan,
     coarsen_grid,
+    format_bytes,
     frame_points,
     kept_by_stride,
     make_scan,
@@ -71,11 +73,104 @@ def _open(path):
         sig = f.read(4)
     if sig != b"LASF":
         raise FileFormatError(path, f"not a LAS/LAZ file (signature {sig!r}, expected b'LASF')")
+    _check_header_counts(path)
     laspy = _laspy()
     try:
         return path, laspy.open(str(path))
     except Exception as exc:
         raise FileFormatError(path, f"not a readable LAS/LAZ file ({type(exc).__name__}: {exc})") from None
+
+
+def _check_header_counts(path: Path) -> None:
+    """Refuse a header whose counts the file cannot hold, before laspy reads them: it loops over the
+    announced VLRs and EVLRs (a corrupt count of 1.7e9 VLRs ran for minutes, growing gigabytes)."""
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        head = f.read(375)
+    if len(head) < 227:
+        raise FileFormatError(path, f"truncated LAS header ({len(head)} bytes, at least 227 needed)")
+    header_size, data_offset, n_vlr = struct.unpack_from("<HII", head, 94)
+    fmt, record_len, legacy_count = struct.unpack_from("<BHI", head, 104)
+    if not 227 <= header_size <= data_offset <= size:
+        raise FileFormatError(
+            path, f"header size {header_size} and point data offset {data_offset} do not fit the file ({size} bytes)"
+        )
+    if n_vlr * 54 > data_offset - header_size:  # a VLR header alone is 54 bytes
+        raise FileFormatError(path, f"header announces {n_vlr} VLRs, more than fit before the point data")
+    count = legacy_count
+    if head[25] >= 4 and len(head) >= 255:  # LAS 1.4: extended VLRs and the 64-bit point count
+        evlr_start, n_evlr, count = struct.unpack_from("<QIQ", head, 235)
+        count = count or legacy_count
+        if n_evlr and (evlr_start > size or n_evlr * 60 > size - evlr_start):
+            raise FileFormatError(path, f"header announces {n_evlr} extended VLRs that the file cannot hold")
+    if fmt & 0x80:
+        _check_laz_chunk_table(path, header_size, n_vlr, data_offset, count, size)
+    elif count * record_len > size - data_offset:  # uncompressed: records are fixed-size
+        raise FileFormatError(
+            path, f"header announces {count} points of {record_len} bytes, more than the file's {size} bytes hold"
+        )
+
+
+def _check_laz_chunk_table(path: Path, header_size: int, n_vlr: int, data_offset: int, count: int, size: int) -> None:
+    """Refuse a LAZ chunk table the file cannot hold: the decompressor allocates what the table
+    announces (its number of chunks, each chunk's bytes) before reading it, and corrupt counts
+    (4e9 chunks: 68 GB; one chunk of 89 GB) aborted the process.
+
+    LAZ: the point data starts with the int64 offset of the chunk table (−1: stored in the file's
+    last 8 bytes); the table starts with ``version`` (uint32, 0) and ``number_of_chunks`` (uint32),
+    then the compressed (points, bytes) of every chunk, decoded here with the ``laszip`` VLR.
+    """
+    import lazrs
+
+    with open(path, "rb") as f:
+        head = f.read(data_offset + 8)
+        (table,) = struct.unpack_from("<q", head, data_offset) if len(head) >= data_offset + 8 else (None,)
+        if table == -1 and size >= 8:
+            f.seek(size - 8)
+            (table,) = struct.unpack("<q", f.read(8))
+        if table is None or not data_offset + 8 <= table <= size - 8:
+            raise FileFormatError(path, f"LAZ chunk table offset {table} outside the point data (file: {size} bytes)")
+        f.seek(table)
+        version, chunks = struct.unpack("<II", f.read(8))
+        # every chunk holds at least one point and at least one byte of the file
+        if version != 0 or chunks > min(max(count, 1), size - data_offset):
+            raise FileFormatError(path, f"corrupt LAZ chunk table (version {version}, {chunks} chunks, {count} points)")
+        record = _laszip_vlr(head, header_size, n_vlr, data_offset)
+        if record is None:
+            raise FileFormatError(path, "compressed (LAZ) point data without its 'laszip encoded' VLR")
+        f.seek(data_offset)
+        try:
+            vlr = lazrs.LazVlr(record)
+            entries = lazrs.read_chunk_table(f, vlr)
+        except Exception as exc:  # lazrs raises its own errors (LazrsError, ValueError, OSError)
+            raise FileFormatError(path, f"corrupt LAZ chunk table ({type(exc).__name__}: {exc})") from None
+    if entries is None:
+        return
+    if sum(b for _, b in entries) > size - data_offset:
+        raise FileFormatError(path, "corrupt LAZ chunk table (its chunks do not fit the file)")
+    # the decompressor allocates a whole chunk (chunk_size points) however few points the file has
+    largest = max([p for p, _ in entries] + [0 if vlr.uses_variable_size_chunks() else int(vlr.chunk_size())])
+    need, available = largest * int(vlr.item_size()), available_memory_bytes()
+    if available is not None and need > 0.5 * available:
+        raise FileFormatError(
+            path,
+            f"LAZ chunks of {largest} points need {format_bytes(need)} each to decompress, "
+            f"{format_bytes(available)} available (a corrupt chunk size?)",
+        )
+
+
+def _laszip_vlr(head: bytes, header_size: int, n_vlr: int, data_offset: int) -> bytes | None:
+    """The record data of the ``laszip encoded`` VLR (id 22204), or None."""
+    p = header_size
+    for _ in range(n_vlr):
+        if p + 54 > data_offset:
+            return None
+        user_id = head[p + 2 : p + 18].split(b"\0")[0]
+        record_id, length = struct.unpack_from("<HH", head, p + 18)
+        if user_id == b"laszip encoded" and record_id == 22204:
+            return head[p + 54 : p + 54 + length]
+        p += 54 + length
+    return None
 
 
 def las_read_bytes(path) -> int:

@@ -168,7 +168,7 @@ def _scan_from_table(path, data: np.ndarray, names: list, meta: dict):
     source = {"path": str(path), "format": "xyz", "columns": names}
     used = {"x", "y", "z"}
     intensity = None
-    dtypes = dict(t.split("=") for t in meta.get("dtypes", "").split() if "=" in t)
+    dtypes = _header_dtypes(path, meta.get("dtypes", ""))
     if "intensity" in idx:
         raw = data[:, idx["intensity"]]
         if dtypes.get("intensity") == "float32":
@@ -213,6 +213,23 @@ def _scan_from_table(path, data: np.ndarray, names: list, meta: dict):
         grid_shape=grid_shape,
         extra=extra,
     )
+
+
+def _header_dtypes(path, text: str) -> dict:
+    """The ``# dtypes: name=dtype …`` header as name → numeric numpy dtype."""
+    out = {}
+    for tok in text.split():
+        name, sep, value = tok.partition("=")
+        if not sep:
+            continue
+        try:
+            dt = np.dtype(value)
+        except TypeError:
+            raise FileFormatError(path, f"dtypes header: {tok!r} is not a numpy dtype") from None
+        if dt.kind not in "biuf":
+            raise FileFormatError(path, f"dtypes header: {tok!r} is not a numeric dtype")
+        out[name] = dt
+    return out
 
 
 def _fmt_column(arr: np.ndarray) -> list[str]:
