@@ -137,10 +137,7 @@ def local_curvature(points: np.ndarray, neighbours: int | None = None):
     safe = np.where(valid, idx, np.arange(points.shape[0])[:, None])
     nb = points[safe] - points[:, None, :]
     centred = (nb - nb.mean(axis=1, keepdims=True)) * valid[..., None]
-    spread, frames = np.linalg.eigh(centred.transpose(0, 2, 1) @ centred)
-    normals = np.ascontiguousarray(frames[:, :, 0])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        variation = spread[:, 0] / spread.sum(axis=1)
+    normals = np.ascontiguousarray(np.linalg.eigh(centred.transpose(0, 2, 1) @ centred)[1][:, :, 0])
     n_j = normals[safe]
     # Align each neighbour's normal with the point's own (PCA normals have no sign); neighbours on
     # another face (a rib's side beside the shell, the other wall at a corner) are left out.
@@ -161,7 +158,7 @@ def local_curvature(points: np.ndarray, neighbours: int | None = None):
     bad = (normals == 0).all(axis=1) | (valid.sum(axis=1) < 6)
     curvature[bad] = np.nan
     cylindricity[bad] = np.nan
-    return normals, curvature, axis, cylindricity, variation
+    return normals, curvature, axis, cylindricity
 
 
 def find_trough(points, *, voxel: float = VOXEL, thinned: bool = False) -> TroughFrame:
@@ -185,7 +182,7 @@ def find_trough(points, *, voxel: float = VOXEL, thinned: bool = False) -> Troug
     p = points_array(points, "cloud") if thinned else thin_cloud(points, voxel)
     if p.shape[0] < MIN_SHELL_POINTS:
         raise ConvergenceError(f"no trough found: only {p.shape[0]} points after thinning to {voxel} m voxels")
-    normals, kappa, local_axis, cyl, variation = local_curvature(p)
+    normals, kappa, local_axis, cyl = local_curvature(p)
     curved = (kappa >= CURVATURE_RANGE[0]) & (kappa <= CURVATURE_RANGE[1]) & (cyl >= MIN_CYLINDRICITY)
     if curved.sum() < MIN_SHELL_POINTS:
         raise ConvergenceError(
