@@ -169,8 +169,9 @@ def strip_focus(
         numbers (default True): every fitted strip's reflective vertex must lie within
         :data:`PLAUSIBLE_VERTEX_X` / :data:`PLAUSIBLE_VERTEX_Y` of x = y = 0, its focal length within
         :data:`PLAUSIBLE_FOCAL_CHANGE` of the nominal, its residual RMS below
-        :data:`PLAUSIBLE_RMS_MM`; and when no strip could be fitted, none may have failed for want
-        of points near the design surface.
+        :data:`PLAUSIBLE_RMS_MM`; and when no strip could be fitted, none may have failed for a
+        reason that points to the frame (no points near the design surface, no parabola opening
+        toward the focus, a focal length far from the nominal).
     progress : callable(done, total), optional
         Called after each strip (and the budget), as :func:`troughscan.register_scans` takes it.
         Quiet by default.
