@@ -18,10 +18,20 @@ from fuzz_cases import KINDS, build_corpus, corrupt, run_case  # noqa: E402
 EXAMPLES = 25
 
 
+class Corpus(dict):
+    """Reader name → (target, seed bytes), in ``folder``; a short repr for hypothesis' reports."""
+
+    def __init__(self, folder: Path):
+        super().__init__({t.name: (t, (folder / t.filename).read_bytes()) for t in build_corpus(folder)})
+        self.folder = folder
+
+    def __repr__(self) -> str:
+        return f"Corpus({self.folder})"
+
+
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("fuzz")
-    return folder, {t.name: (t, (folder / t.filename).read_bytes()) for t in build_corpus(folder)}
+    return Corpus(tmp_path_factory.mktemp("fuzz"))
 
 
 NAMES = [
@@ -32,7 +42,7 @@ NAMES = [
 
 
 def test_every_reader_is_fuzzed(corpus):
-    assert sorted(corpus[1]) == sorted(NAMES)
+    assert sorted(corpus) == sorted(NAMES)
 
 
 def test_corruptions_change_the_bytes_as_documented():
@@ -44,6 +54,20 @@ def test_corruptions_change_the_bytes_as_documented():
     assert corrupt(data, "overwrite", 0, 7, 1) == b"\x07\x07" + data[2:]
     assert corrupt(data, "text_number", 0, 1, 5) == data.replace(b"345", b"999999999999")
     assert corrupt(data, "binary_number", 4, 4, 1) == data[:4] + (2**32 - 1).to_bytes(4, "little") + data[8:]
+
+
+@pytest.mark.xfail(
+    strict=True,  # fails once fixed, so the mark goes with the bug
+    reason="outside the I/O package: _validate.transform_matrix's np.asarray raises a bare ValueError on a "
+    "ragged list (found by this fuzz: a deleted byte run in init.json)",
+)
+def test_ragged_init_transform_is_a_file_format_error(tmp_path):
+    from troughscan.errors import FileFormatError
+    from troughscan.io.inspection_files import read_transform_json
+
+    (tmp_path / "init.json").write_text('{"T_reference_cloud": [[1, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}')
+    with pytest.raises(FileFormatError):
+        read_transform_json(tmp_path / "init.json")
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -61,10 +85,9 @@ def test_corruptions_change_the_bytes_as_documented():
     length=st.integers(0, 63),
 )
 def test_corrupted_file_gives_a_result_or_a_troughscan_error(corpus, name, kind, pos, value, length):
-    folder, targets = corpus
-    target, seed = targets[name]
+    target, seed = corpus[name]
     # run_case lets anything but a TroughscanError propagate: hypothesis reports the corruption
-    assert run_case(target, seed, folder, kind, pos, value, length) in ("ok",) + ERRORS
+    assert run_case(target, seed, corpus.folder, kind, pos, value, length) in ("ok",) + ERRORS
 
 
 ERRORS = ("FileFormatError", "InputError", "ResourceError", "UnitsError", "MeshError", "ConvergenceError")
