@@ -302,3 +302,17 @@ def test_a_bad_file_an_existing_file_as_out_and_debug(tmp_path, capsys):
     assert err.startswith("Traceback") and err.strip().splitlines()[-1].startswith("troughscan focus: error: ")
     assert run_cli("focus", bad, "--out", tmp_path / "f", "--debug") == 2
     assert "Traceback" in capsys.readouterr().err
+
+
+def test_ctrl_c_exits_130_and_leaves_nothing(inspect_dir, tmp_path, monkeypatch, capsys):
+    import troughscan.cli.focus as focus_cli
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(focus_cli, "strip_focus", interrupted)
+    assert (
+        run_cli("focus", inspect_dir / "aligned.ply", "--out", tmp_path / "f", "--alignment-displacement", "0") == 130
+    )
+    assert capsys.readouterr().err.strip() == "troughscan focus: interrupted"
+    assert not any(tmp_path.iterdir())

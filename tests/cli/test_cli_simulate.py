@@ -76,3 +76,17 @@ def test_simulate_e57_campaign(tmp_path):
         assert e["file"] == "scans.e57" and len(scan) == e["points"]
         np.testing.assert_array_equal(scan.T_world_scan, np.array(e["T_world_scan_approx"]))
         assert scan.row is not None and scan.intensity is not None
+
+
+def test_simulate_writes_a_run_folder_and_refuses_a_second_run(sim_dir):
+    from troughscan.io.run_folder import verify_outputs
+
+    doc = verify_outputs(sim_dir)
+    assert doc["command"] == "simulate" and doc["options"]["seed"] == 5 and doc["inputs"] == []
+    names = {o["path"] for o in doc["outputs"]}
+    assert {"campaign.json", "reference.ply"} | {f"scan_{k:02d}.ply" for k in range(1, 13)} == names
+    assert doc["results"]["scans"] == 12
+    # The torsion run into the gravity run's folder: refused before simulating anything.
+    r = run("simulate", "--out", str(sim_dir), "--resolution", "32", "--load", "torsion", "--quiet")
+    assert r.returncode == 2 and "earlier `troughscan simulate` run" in r.stderr and len(r.stderr.splitlines()) == 1
+    assert verify_outputs(sim_dir) == doc

@@ -121,6 +121,8 @@ def describe_error(exc: BaseException, args: argparse.Namespace | None = None) -
         where = " → ".join(_PARTIAL.sub(r"\1", str(n)) for n in names)
     elif isinstance(exc, TroughscanError):
         what, where = str(exc), ""
+    elif isinstance(exc, MemoryError):
+        what, where = f"out of memory{f': {exc}' if str(exc) else ''}; try a coarser resolution or a stride", ""
     else:
         what, where = f"internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)", ""
     what = " ".join(str(what).split())  # one line
@@ -152,7 +154,7 @@ def main(argv=None) -> int:
         if getattr(args, "debug", False):
             traceback.print_exc()
         print(f"troughscan {args.command}: error: {describe_error(exc, args)}", file=sys.stderr)
-        return EXIT_ERROR if isinstance(exc, (TroughscanError, OSError)) else EXIT_INTERNAL
+        return EXIT_ERROR if isinstance(exc, (TroughscanError, OSError, MemoryError)) else EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover
