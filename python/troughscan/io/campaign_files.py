@@ -43,8 +43,8 @@ def load_campaign(path: Path, units=None):
     entries = doc.get("scans")
     if not isinstance(entries, list) or not entries:
         raise FileFormatError(path, 'scans: expected a non-empty list [{"file", "T_world_scan_approx"}, ...]')
-    if "collector" in doc and not isinstance(doc["collector"], dict):
-        raise FileFormatError(path, f"collector: expected an object, got {_short(doc['collector'])}")
+    if "collector" in doc:
+        _check_collector(path, doc["collector"])
     scans, files, cache = [], [], {}
     for k, e in enumerate(entries):
         scan, file = _campaign_entry(path, k, e, cache, units)
@@ -86,6 +86,19 @@ def _campaign_entry(path: Path, k: int, e, cache: dict, units):
     scan.T_world_scan = T
     _fill_grid_shape(scan)
     return scan, file if "scan_index" not in e else f"{file}#{index}"
+
+
+def _check_collector(path: Path, value) -> None:
+    """The campaign's ``collector`` entry must build a :class:`~troughscan.collector.model.Collector`
+    (what ``register`` crops the overlap statistics with)."""
+    from ..collector.model import Collector
+
+    if not isinstance(value, dict):
+        raise FileFormatError(path, f"collector: expected an object, got {_short(value)}")
+    try:
+        Collector.from_dict(value)
+    except (InputError, TypeError, ValueError) as exc:  # TypeError: e.g. a number where a list belongs
+        raise FileFormatError(path, f"collector: {exc}") from None
 
 
 def pose_from_json(path, value, key: str) -> np.ndarray:
