@@ -18,6 +18,7 @@ import pytest
 from troughscan.cli import main
 from troughscan.defaults import MEASUREMENT_SIGMA_MM
 from troughscan.focus.strips import strip_focus
+from troughscan.io.inspection_files import read_best_fit_pose
 from troughscan.io.ply import write_points_ply
 from troughscan.io.run_folder import RunFolder, read_manifest, verify_outputs
 from troughscan.io.scans import read_points
@@ -134,11 +135,18 @@ def test_focus_takes_the_alignment_displacement_with_the_demos_sign(inspect_dir,
     dx0 = [s["delta_x_mm"] for s in json.loads((tmp_path / "f0" / "focus.json").read_text())["strips"]]
     # The mean deviation is subtracted from the focus (paper §4.1.2: 0.197 mm of Table 5).
     np.testing.assert_allclose(dx, np.array(dx0) - mean_mm, atol=1e-9)
-    # The demo's own convention (report/study.py): alignment_displacement = mean_mm · 1e-3.
+    # The demo's own convention (report/study.py): alignment_displacement = mean_mm · 1e-3 and the
+    # best-fit as the alignment of Δx's budget (here read back from inspection.json).
     pts, props = read_points(inspect_dir / "aligned.ply")
-    demo = strip_focus(pts, z=(1.0, -1.0), alignment_displacement=float(mean_mm) * 1e-3, parts=props.get("part"))
+    pose = read_best_fit_pose(inspect_dir / "inspection.json")
+    demo = strip_focus(
+        pts, z=(1.0, -1.0), alignment_displacement=float(mean_mm) * 1e-3, alignment=pose, parts=props.get("part")
+    )
     np.testing.assert_allclose(dx, [s.delta_x_mm for s in demo], atol=1e-9)
     assert doc["results"]["delta_x_mm"] == pytest.approx(dx, abs=1e-12)
+    total = doc["results"]["delta_x_sigma_total_mm"]
+    assert np.all(np.isfinite(total)) and total == pytest.approx([s.delta_x_sigma_total_mm for s in demo], abs=1e-9)
+    assert doc["results"]["alignment_budget_from"] == str(inspect_dir / "inspection.json")
 
 
 # --- the overwrite cases: each refused before any work, the input untouched -------------
@@ -198,11 +206,14 @@ def test_inspect_into_its_own_inputs_folder(register_dir, campaign_dir, capsys):
 
 
 def test_a_second_run_is_refused_then_replaces_with_overwrite(inspect_dir, tmp_path, capsys):
-    cloud = inspect_dir / "aligned.ply"
+    cloud = tmp_path / "aligned.ply"  # alone: no inspection beside it, so no Δx budget (NaN → null)
+    shutil.copy(inspect_dir / "aligned.ply", cloud)
     out = tmp_path / "f"
     args = ("focus", cloud, "--out", out, "--z", STRIPS, "--quiet", "--alignment-displacement", "0")
     assert run_cli(*args, "--width", "5cm") == 0
     first = verify_outputs(out)
+    assert first["results"]["delta_x_sigma_total_mm"] == [None, None]
+    assert first["results"]["alignment_budget_from"] is None
     assert run_cli(*args, "--width", "4cm") == 2
     assert "earlier `troughscan focus` run" in _one_error_line(capsys, "focus")
     assert verify_outputs(out) == first
@@ -252,7 +263,9 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(inspect_dir, tmp_path, monke
 
     monkeypatch.setattr(table, "write_text_atomic", full)
     out = tmp_path / "f"
-    rc = run_cli("focus", inspect_dir / "aligned.ply", "--out", out, "--z", STRIPS, "--alignment-displacement", "0")
+    rc = run_cli(
+        "focus", inspect_dir / "aligned.ply", "--out", out, "--z", STRIPS, "--alignment-displacement", "0", "--quiet"
+    )
     line = _one_error_line(capsys, "focus")
     assert rc == 2 and line == f"troughscan focus: error: No space left on device ({out / 'focus.json'})"
     assert not any(tmp_path.iterdir())
@@ -312,7 +325,10 @@ def test_ctrl_c_exits_130_and_leaves_nothing(inspect_dir, tmp_path, monkeypatch,
 
     monkeypatch.setattr(focus_cli, "strip_focus", interrupted)
     assert (
-        run_cli("focus", inspect_dir / "aligned.ply", "--out", tmp_path / "f", "--alignment-displacement", "0") == 130
+        run_cli(
+            "focus", inspect_dir / "aligned.ply", "--out", tmp_path / "f", "--quiet", "--alignment-displacement", "0"
+        )
+        == 130
     )
     assert capsys.readouterr().err.strip() == "troughscan focus: interrupted"
     assert not any(tmp_path.iterdir())

@@ -79,6 +79,13 @@ def test_manifest_follows_the_contract(tmp_path):
     assert sha256_file(inp) == file_record(inp)["sha256"]
 
 
+def test_results_are_strict_json(tmp_path):
+    import numpy as np
+
+    _run(tmp_path / "run", results={"sigma_mm": [np.float64(0.5), float("nan")], "n": np.int64(3), "inf": np.inf})
+    assert read_manifest(tmp_path / "run")["results"] == {"sigma_mm": [0.5, None], "n": 3, "inf": None}
+
+
 def test_read_manifest_refuses_absent_and_corrupt(tmp_path):
     with pytest.raises(FileFormatError, match="no manifest"):
         read_manifest(tmp_path)

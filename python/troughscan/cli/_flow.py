@@ -3,7 +3,8 @@
 A stage run on a file of an earlier stage's folder takes the number it needs from that folder, so
 nothing is copied by hand: ``inspect`` on ``register``'s ``merged.ply`` takes the a-posteriori
 measurement uncertainty (1σ, mm) for its 3σ map; ``focus`` on ``inspect``'s ``aligned.ply`` takes
-the alignment displacement (the mean deviation, in metres). The folder's ``manifest.json``
+the alignment displacement (the mean deviation, in metres) and the best-fit's pose with its
+covariance (for the alignment part of Δx's uncertainty budget). The folder's ``manifest.json``
 (``results``) is read first; a folder written before manifests falls back to the stage's own JSON
 (``registration.json``, ``inspection.json``).
 """
@@ -27,6 +28,18 @@ class StageValue:
     source: Path
 
 
+def _stage_manifest(cloud: Path, command: str) -> dict | None:
+    """The manifest of the ``command`` run whose folder holds ``cloud`` among its outputs, or None."""
+    if not (cloud.parent / MANIFEST).is_file():
+        return None
+    try:
+        doc = read_manifest(cloud.parent)
+    except TroughscanError:
+        return None
+    listed = {o.get("path") for o in doc["outputs"] if isinstance(o, dict)}
+    return doc if doc.get("command") == command and cloud.name in listed else None
+
+
 def from_stage_folder(cloud, *, command: str, result: str, stage_file: str, stage_key: str) -> StageValue | None:
     """The number ``result`` of the ``command`` run whose folder holds ``cloud``, or ``None``.
 
@@ -36,15 +49,9 @@ def from_stage_folder(cloud, *, command: str, result: str, stage_file: str, stag
     """
     cloud = Path(cloud)
     folder = cloud.parent
-    if (folder / MANIFEST).is_file():
-        try:
-            doc = read_manifest(folder)
-        except TroughscanError:
-            doc = None
-        if doc is not None and doc.get("command") == command:
-            listed = {o.get("path") for o in doc["outputs"] if isinstance(o, dict)}
-            if cloud.name in listed and result in doc["results"]:
-                return StageValue(_number(doc["results"][result], folder / MANIFEST, result), folder / MANIFEST)
+    doc = _stage_manifest(cloud, command)
+    if doc is not None and result in doc["results"]:
+        return StageValue(_number(doc["results"][result], folder / MANIFEST, result), folder / MANIFEST)
     path = folder / stage_file
     if not path.is_file():
         return None
@@ -91,3 +98,23 @@ def inspection_displacement(cloud) -> StageValue | None:
     if found is None:
         return None
     return StageValue(alignment_displacement_m(found.value), found.source)
+
+
+def inspection_pose(cloud):
+    """The best-fit pose (:class:`~troughscan.inspection.bestfit.BestFitPose`, with its information
+    and covariance) of the inspection that wrote ``cloud`` (its ``aligned.ply``) and the
+    ``inspection.json`` it was read from; ``(None, None)`` when ``cloud`` is not an inspection's
+    output or its ``inspection.json`` predates the kept pose."""
+    from ..io.inspection_files import read_best_fit_pose
+
+    cloud = Path(cloud)
+    path = cloud.parent / "inspection.json"
+    if not path.is_file() or (_stage_manifest(cloud, "inspect") is None and cloud.name != "aligned.ply"):
+        return None, None
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise FileFormatError(path, f"cannot read it for the best-fit pose ({exc})") from None
+    if not isinstance(doc, dict) or "pose" not in doc:
+        return None, None
+    return read_best_fit_pose(path), path

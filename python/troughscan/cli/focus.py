@@ -6,7 +6,7 @@ import argparse
 
 from ..defaults import FOCAL_LENGTH_M, REAR_OFFSET_M
 from ..focus.strips import METHODS, PAPER_STRIP_Z, strip_focus
-from ._flow import inspection_displacement
+from ._flow import inspection_displacement, inspection_pose
 from ._options import (
     ALIGNMENT_DISPLACEMENT,
     FOCAL_LENGTH,
@@ -33,7 +33,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         description="Cut strips across a cloud in the collector frame (x optical axis, y up, z "
         "along; metres), fit a parabola to each and write DIR/focus.json, "
         "DIR/focus.csv, PNG figures and DIR/manifest.json. A cloud from a `troughscan inspect` folder "
-        "(aligned.ply) brings its alignment displacement (the mean deviation).",
+        "(aligned.ply) brings its alignment displacement (the mean deviation) and the best-fit's pose, "
+        "which gives each strip's Δx its alignment σ (the uncertainty budget).",
     )
     p.add_argument(
         "cloud", metavar="CLOUD.ply", help="point cloud in the collector frame; a 'part' property drops ribs by label"
@@ -86,36 +87,45 @@ def run(args: argparse.Namespace) -> int:
     """Run ``troughscan focus``; returns 0 when every strip was fitted, 1 when some failed (their
     rows carry the error; every file is written anyway)."""
     from ..io.scans import read_points
+    from ..progress import progress_bar
 
     displacement, source, note = _alignment_displacement(args)
-    with run_folder(args, inputs=[args.cloud, source]) as folder:
+    pose, pose_source = inspection_pose(args.cloud)
+    with run_folder(args, inputs=[args.cloud, source, pose_source]) as folder:
         cloud, props = read_points(args.cloud, units=args.units)
-        table = strip_focus(
-            cloud,
-            z=args.z,
-            width=args.width,
-            nominal_focal_length=args.nominal_focal_length,
-            rear_offset=args.rear_offset,
-            alignment_displacement=displacement,
-            method=args.method,
-            parts=props.get("part"),
-            sigma_clip=args.sigma_clip,
-            bootstrap=args.bootstrap,
-            seed=args.seed,
-        )
+        with progress_bar(len(args.z) + (pose is not None), "strip fits", not args.quiet, unit="step") as bar:
+            table = strip_focus(
+                cloud,
+                z=args.z,
+                width=args.width,
+                nominal_focal_length=args.nominal_focal_length,
+                rear_offset=args.rear_offset,
+                alignment_displacement=displacement,
+                alignment=pose,
+                method=args.method,
+                parts=props.get("part"),
+                sigma_clip=args.sigma_clip,
+                bootstrap=args.bootstrap,
+                seed=args.seed,
+                progress=bar,
+            )
         paths = table.save(folder.path)
         fitted = [s for s in table if s.ok]
         folder.results.update(
             {
                 "alignment_displacement_m": displacement,
                 "alignment_displacement_source": note,
+                "alignment_budget_from": None if pose_source is None else str(pose_source),
                 "strips": len(table.strips),
                 "strips_fitted": len(fitted),
                 "delta_x_mm": [s.delta_x_mm for s in fitted],
+                "delta_x_sigma_total_mm": [s.delta_x_sigma_total_mm for s in fitted],
             }
         )
     if not args.quiet:
         print(f"alignment displacement {1e3 * displacement:+.3f} mm, {note}")
+        if pose_source is not None:
+            print(f"Δx budget: the best-fit pose and covariance from {pose_source}")
         print(table.summary())
         print("wrote " + ", ".join(str(folder.final / p.name) for p in paths.values()))
     return 0 if all(s.ok for s in table) else 1

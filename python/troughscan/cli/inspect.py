@@ -106,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``troughscan inspect``; returns 0 (converged) or 1 (stopped unconverged; files written)."""
     from ..io.ply import write_points_ply
     from ..io.scans import read_points
+    from ..progress import progress_bar
 
     uncertainty_mm, source, note = _uncertainty(args)
     displacement = args.displacement if args.displacement and Path(args.displacement).is_file() else None
@@ -118,7 +119,10 @@ def run(args: argparse.Namespace) -> int:
         mesh = read_reference_mesh(
             args.reference, displacement=args.displacement, scale=args.scale, units=args.mesh_units
         )
-        with warnings.catch_warnings(record=True) as caught:
+        with (
+            warnings.catch_warnings(record=True) as caught,
+            progress_bar(4, "best-fit", not args.quiet, unit="step") as bar,
+        ):
             warnings.simplefilter("always")
             result = inspect(
                 cloud,
@@ -128,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
                 max_iterations=args.max_iterations,
                 parts=args.parts,
                 trim_sigma=args.trim_sigma,
+                progress=bar,
             )
         out = folder.path
         write_inspection_json(out / "inspection.json", result)

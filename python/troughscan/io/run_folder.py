@@ -31,6 +31,7 @@ import errno
 import fcntl
 import hashlib
 import json
+import math
 import os
 import platform
 import shutil
@@ -60,7 +61,7 @@ FORMAT = "troughscan-run/1"
 #: The manifest's file name inside a run folder.
 MANIFEST = "manifest.json"
 #: Distributions whose version the manifest records (``null`` when not installed).
-VERSIONED = ("numpy", "scipy", "matplotlib", "pye57", "laspy", "meshio", "tomli")
+VERSIONED = ("numpy", "scipy", "matplotlib", "pillow", "pye57", "laspy", "meshio")
 
 _CHUNK = 1 << 20
 
@@ -177,17 +178,20 @@ def _now() -> str:
 
 
 def _jsonable(value):
-    """``value`` with tuples as lists, paths as strings and numpy scalars as Python numbers."""
+    """``value`` as strict JSON: tuples as lists, paths as strings, numpy scalars as Python numbers,
+    NaN and infinities as ``null``."""
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
     if isinstance(value, Path):
         return str(value)
+    if hasattr(value, "item") and not isinstance(value, (bool, int, float, str)):  # numpy scalar
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
-    if hasattr(value, "item"):  # numpy scalar
-        return value.item()
     return str(value)
 
 
