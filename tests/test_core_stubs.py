@@ -115,7 +115,9 @@ def _stub_params(fn: ast.FunctionDef, *, method: bool) -> list[tuple[str, inspec
 
 
 def _runtime_top() -> dict[str, object]:
-    names = {n for n in dir(_core) if not n.startswith("_")} | set(getattr(_core, "__all__", ()))
+    # (pyo3 lists every added function in ``__all__``, private ones such as ``_panic_check`` too)
+    listed = {n for n in getattr(_core, "__all__", ()) if _is_public(n)}
+    names = {n for n in dir(_core) if not n.startswith("_")} | listed
     if hasattr(_core, "__version__"):
         names.add("__version__")
     return {n: getattr(_core, n) for n in names}
@@ -291,3 +293,15 @@ def test_signature_matches(obj, node, method):
         )
         if _ANY_DEFAULT not in (sdef, rdef) and _NO_DEFAULT not in (sdef, rdef):
             assert sdef == rdef, f"{sname}: default {sdef!r} in the stub, {rdef!r} at runtime"
+
+
+def test_a_rust_panic_reaches_python_as_internal_error_not_panic_exception():
+    # The last line of every binding (errors::guard): a panic, on the calling thread or in a
+    # rayon worker, is troughscan's InternalError (an Exception), not pyo3's PanicException
+    # (a BaseException that `except Exception` would not catch).
+    from troughscan.errors import InternalError, TroughscanError
+
+    for in_worker in (False, True):
+        with pytest.raises(InternalError, match=r"_panic_check: internal error \(boom\)") as info:
+            _core._panic_check("boom", in_worker)
+        assert isinstance(info.value, TroughscanError) and isinstance(info.value, Exception)

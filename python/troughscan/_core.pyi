@@ -107,7 +107,8 @@ class MeshIndex:
     def cast_rays(
         self, origins: npt.NDArray[np.float64], directions: npt.NDArray[np.float64], t_max: float
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
-        """(t, triangle, normal (N, 3)) of the nearest hit of each ray; inf / -1 / 0 on a miss."""
+        """(t, triangle, normal (N, 3)) of the nearest hit of each ray; inf / -1 / 0 on a miss.
+        ``t_max`` > 0 (inf: unbounded); NaN raises InputError."""
     # The runtime parameter is named ``del`` (a Python keyword): positional-only here.
     def cast_grid(
         self,
@@ -219,11 +220,13 @@ class KdTree:
     def query(
         self, points: npt.NDArray[np.float64], k: int, max_distance: float
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
-        """(distances (N, k), indices (N, k)); inf / -1 beyond max_distance."""
+        """(distances (N, k), indices (N, k)); inf / -1 beyond max_distance; equal distances lower
+        index first. 1 <= k <= len(self) (InputError), the result within memory (ResourceError)."""
     def knn_normals(
         self, points: npt.NDArray[np.float64], k: int, max_radius: float, viewpoint: Sequence[float] | None = None
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """(normals (N, 3), variation, offset) of the tree's own points (given again, same order)."""
+        """(normals (N, 3), variation, offset) of the tree's own points (given again, same order);
+        k >= 1, taken as at least 3 and at most len(self)."""
 
 @final
 class IcpTarget:
@@ -393,3 +396,7 @@ def transformed_in_box(
 
 def finite_rows(points: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
     """Whether every coordinate of each (N, 3) point is finite."""
+
+def _panic_check(message: str, in_worker: bool) -> None:
+    """Panic on purpose (on this thread or a worker): the test that a Rust panic reaches Python as
+    ``troughscan.errors.InternalError``. Private."""

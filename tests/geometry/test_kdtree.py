@@ -92,3 +92,15 @@ def test_normals_face_the_viewpoint():
     n, var = KdTree(pts).normals(k=10, viewpoint=[5.0, 5.0, 0.0])
     np.testing.assert_allclose(n, np.tile([1 / np.sqrt(2), 1 / np.sqrt(2), 0.0], (4000, 1)), atol=1e-9)
     assert np.nanmax(var) < 1e-12
+
+
+def test_a_result_too_large_for_memory_is_a_resource_error_before_any_allocation():
+    # 3e5 queries × k = 3e5 neighbours: 1.4 TB of distances and indices, refused up front (the
+    # inputs are 7 MB each; nothing of the result is allocated).
+    from troughscan.errors import ResourceError
+
+    pts = np.random.default_rng(5).uniform(0, 1, (300_000, 3))
+    with pytest.raises(ResourceError, match=r"needs 1440\.00 GB, .* available") as info:
+        KdTree(pts).query(pts, k=300_000)
+    assert isinstance(info.value, MemoryError)
+    assert info.value.needed_bytes == 16 * 300_000**2

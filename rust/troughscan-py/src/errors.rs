@@ -96,3 +96,19 @@ pub fn import(py: Python<'_>) -> PyResult<()> {
     }
     Ok(())
 }
+
+/// Panic on purpose, on the calling thread or in a worker thread (`in_worker`), inside [`guard`]:
+/// the check that a panic reaches Python as `InternalError` (private; used by the test suite).
+#[pyfunction]
+pub fn _panic_check(py: Python<'_>, message: String, in_worker: bool) -> PyResult<()> {
+    guard("_panic_check", || {
+        py.detach(|| {
+            if in_worker {
+                rayon::join(|| panic!("{message}"), || ());
+            } else {
+                panic!("{message}");
+            }
+        });
+        Ok(())
+    })
+}

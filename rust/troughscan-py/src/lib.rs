@@ -24,6 +24,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     registration::register(m)?;
     inspection::register(m)?;
     transforms::register(m)?;
+    m.add_function(wrap_pyfunction!(errors::_panic_check, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
