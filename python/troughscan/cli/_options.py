@@ -234,7 +234,10 @@ def add_config(p: argparse.ArgumentParser, help: str) -> None:
 
 def add_config_section(p: argparse.ArgumentParser, command: str) -> None:
     """``--config FILE.toml`` for a stage subcommand: defaults from its section of the study configuration."""
-    add_config(p, help=f"study configuration: defaults from its [{CONFIG_SECTIONS[command]}] table")
+    add_config(
+        p,
+        help=f"study configuration: its [{CONFIG_SECTIONS[command]}] table sets the options not given (default: none)",
+    )
 
 
 def float_list(text: str) -> tuple[float, ...]:
