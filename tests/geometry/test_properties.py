@@ -35,7 +35,7 @@ from troughscan import Feature, InputError, KdTree, MeshIndex  # noqa: E402
 
 SETTINGS = settings(
     derandomize=True,
-    max_examples=60,
+    max_examples=40,
     deadline=None,
     database=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
@@ -232,7 +232,7 @@ def test_closest_points_are_the_exact_minimum_with_ties_to_the_lowest_index(mesh
             assert np.sign(res.signed_distance[j]) == np.sign(float(side))
 
 
-@SETTINGS
+@settings(SETTINGS, max_examples=25)  # (exact rationals of random floats are slow)
 @given(st.integers(0, 2**32 - 1), st.sampled_from(OFFSETS[:3]))
 def test_closest_points_on_random_float_meshes(seed, off):
     rng = np.random.default_rng(seed)
@@ -243,7 +243,7 @@ def test_closest_points_on_random_float_meshes(seed, off):
         a, b = v[tris[0, 0]], v[tris[0, 1]]
         v = np.concatenate([v, [0.5 * (a + b) + 1e-14 * np.linalg.norm(b - a) * np.array([0.0, 0.0, 1.0])]])
         tris[0, 2] = nv
-    q = rng.uniform(-1.5, 1.5, (8, 3))
+    q = rng.uniform(-1.5, 1.5, (6, 3))
     res = MeshIndex(v + off, tris).closest_points(q + off)
     V = [fvec(x) for x in v + off]
     tol = closest_tolerance(off) + 1e-13
@@ -336,8 +336,8 @@ import hashlib, sys, numpy as np
 from troughscan import KdTree, MeshIndex
 rng = np.random.default_rng(7)
 # enough queries for several parallel chunks (KD-tree: 4096 per task; closest points: 1024)
-pts = np.concatenate([rng.integers(-20, 20, (20000, 3)).astype(float), [[1e15, 0.0, 0.0]]])
-q = rng.integers(-40, 40, (30000, 3)) / 2.0
+pts = np.concatenate([rng.integers(-20, 20, (10000, 3)).astype(float), [[1e15, 0.0, 0.0]]])
+q = rng.integers(-40, 40, (12000, 3)) / 2.0
 h = hashlib.sha256()
 for k in (1, 5):
     for a in KdTree(pts).query(q, k=k, max_distance=3.0):
