@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import troughscan as ts
+from troughscan.errors import ResourceError
 from troughscan.geometry.transforms import apply
 from troughscan.registration.register import collector_region
 from troughscan.scanner.campaign import Campaign, Station, level_pose
@@ -268,5 +269,5 @@ def test_a_scan_too_large_for_memory_is_refused(scene, scene_index, collector):
     # Full field at 1/1: 711 M rays, ~90 GiB to simulate: a clear error, not an OOM kill.
     scanner = Scanner.focus3d_120s(resolution=1, elevation_range=None)
     camp = Campaign.paper(collector, scanner)
-    with pytest.raises(ts.InputError, match="GiB"):
+    with pytest.raises(ResourceError, match=r"--resolution 1: 1 scans of .* need ~\d+\.\d GB"):
         camp.simulate(scene, index=scene_index, stations=[0])

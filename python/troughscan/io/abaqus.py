@@ -151,6 +151,20 @@ def read_inp(path) -> InpMesh:
     return reader.mesh(path)
 
 
+#: Largest node or element label read (Abaqus labels are positive 32-bit integers).
+MAX_LABEL = 2**31 - 1
+#: Most labels one ``*ELSET, GENERATE`` line may list (a corrupt bound would loop for hours).
+MAX_GENERATED = 10**7
+
+
+def _label(text: str) -> int:
+    """A node or element label: an integer in ``[1, MAX_LABEL]``, else ValueError."""
+    v = int(text)
+    if not 1 <= v <= MAX_LABEL:
+        raise ValueError(f"label {text!r} outside [1, {MAX_LABEL}]")
+    return v
+
+
 class _InpReader:
     """The state of reading an ``.inp`` file line by line: parts, instances, the container and the
     kind of data lines the last keyword opened (``mode``)."""
@@ -220,10 +234,10 @@ class _InpReader:
             if len(vals) < 3:
                 raise ValueError("a node needs a label and at least 2 coordinates")
             xyz = [float(v) for v in vals[1:4]] + [0.0] * (4 - len(vals[:4]))
-            cur.nodes[int(vals[0])] = xyz[:3]
+            cur.nodes[_label(vals[0])] = xyz[:3]
         elif self.mode == "element":
             pending = ctx["pending"]
-            pending += [int(t) for t in toks if t]
+            pending += [_label(t) for t in toks if t]
             nn = ctx["nn"]
             complete = (len(pending) >= nn + 1) if nn else not line.endswith(",")
             if complete:
@@ -237,13 +251,16 @@ class _InpReader:
         elif self.mode == "elset":
             vals = [t for t in toks if t]
             if ctx["generate"]:
-                a, b, *c = (int(v) for v in vals)
-                for v in range(a, b + 1, c[0] if c else 1):
+                a, b, *c = (_label(v) for v in vals)
+                members = range(a, b + 1, c[0] if c else 1)
+                if len(members) > MAX_GENERATED:
+                    raise ValueError(f"GENERATE {a}, {b} lists {len(members)} labels, more than {MAX_GENERATED}")
+                for v in members:
                     ctx["add"](v)
             else:
                 for v in vals:
                     if re.fullmatch(r"-?\d+", v):
-                        ctx["add"](int(v))
+                        ctx["add"](_label(v))
                     else:  # a set of sets
                         for m in ctx["sets"].get(v.upper(), set()):
                             ctx["add"](m)

@@ -224,7 +224,7 @@ def _header_dtypes(path, text: str) -> dict:
             continue
         try:
             dt = np.dtype(value)
-        except TypeError:
+        except (TypeError, ValueError, SyntaxError):  # numpy parses some strings as Python expressions
             raise FileFormatError(path, f"dtypes header: {tok!r} is not a numpy dtype") from None
         if dt.kind not in "biuf":
             raise FileFormatError(path, f"dtypes header: {tok!r} is not a numeric dtype")
