@@ -5,17 +5,23 @@ XYZ/TXT/CSV/ASC and PTS, format from the extension; :func:`estimate_read_bytes` 
 read needs; :func:`concatenate_scans` joins scans into one world-frame cloud with every per-point
 property (a registered campaign's merged cloud is :func:`troughscan.registration.merge_scans`).
 Reference meshes (:mod:`.meshes`): :func:`read_mesh` for STL/OBJ/OFF/PLY, Abaqus ``.inp`` and
-VTK/VTU (deformed by a nodal displacement field), :func:`write_mesh`.
+VTK/VTU (deformed by a nodal displacement field), :func:`write_mesh` (also ``.inp``: :func:`write_inp`);
+nodal displacements :func:`read_displacement_csv` / :func:`write_displacement_csv`. OBJ/OFF are read
+line by line (:func:`read_obj`, :func:`read_off`: every error names its line). Stage files:
+:func:`read_registration_json` (every key its readers use checked).
 Units (:mod:`.units`): metres in files unless ``units=`` says otherwise.
 """
 
 from ._common import EmptyCloudWarning
-from .displacements import Displacement, read_displacement_csv
+from .abaqus import write_inp
+from .displacements import Displacement, read_displacement_csv, write_displacement_csv
 from .e57 import read_e57, write_e57
 from .fe import FEModel, read_fe
 from .las import read_las, write_las
 from .meshes import fe_to_mesh, read_mesh, write_mesh
+from .obj_off import read_obj, read_off
 from .ply import read_mesh_ply, read_points_ply, read_scan_ply, write_mesh_ply, write_points_ply, write_scan_ply
+from .registration_files import read_registration_json
 from .scans import (
     CLOUD_FORMATS,
     cloud_format,
@@ -48,14 +54,19 @@ __all__ = [
     "read_las",
     "read_mesh",
     "read_mesh_ply",
+    "read_obj",
+    "read_off",
     "read_points",
     "read_points_ply",
     "read_pts",
+    "read_registration_json",
     "read_scan_ply",
     "read_scans",
     "read_xyz",
     "subsample",
+    "write_displacement_csv",
     "write_e57",
+    "write_inp",
     "write_las",
     "write_mesh",
     "write_mesh_ply",
