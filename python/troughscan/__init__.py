@@ -1,7 +1,8 @@
 """troughscan — laser-scanner shape measurement of parabolic trough solar collectors.
 
 The pipeline of Guidi et al. (Energies 2020, 13, 5607) as one package:
-collector → scanner → registration → inspection → focus → report.
+collector → scanner → registration → alignment → inspection → focus → report;
+:func:`run_campaign` runs a site campaign through all of them (``troughscan run``).
 Frame: x optical axis (vertex → focus), y up, z along the collector, origin at the reflective
 vertex; metres and radians in code and files, millimetres in reports.
 """
@@ -11,12 +12,22 @@ from importlib import metadata as _metadata
 from . import _moved
 from . import defaults as defaults  # the shared defaults, as ts.defaults
 from . import report as report  # the study and its report, as ts.report
+from .alignment import Alignment, CollectorBox, align_to_reference
 from .collector import Collector, Dent, FocalLengthChange, GravitySag, LoadCase, NodalDisplacement, Torsion
-from .errors import ConvergenceError, FileFormatError, InputError, MeshError, TroughscanError
+from .errors import (
+    ConvergenceError,
+    FileFormatError,
+    InputError,
+    InternalError,
+    MeshError,
+    ResourceError,
+    TroughscanError,
+)
 from .focus import FocusTable, StripFit, strip_focus
 from .geometry import ClosestPoints, Feature, KdTree, MeshIndex, Part, RayHits, TriangleMesh
 from .inspection import InspectionResult, inspect
 from .io import read_cloud, read_mesh, read_scans, write_mesh, write_scans
+from .pipeline import CampaignRun, run_campaign
 from .registration import IcpResult, IcpTarget, Registration, align_point_pairs, register_scans
 from .registration.icp import icp
 from .scanner import (
@@ -40,7 +51,10 @@ __version__ = _metadata.version("troughscan")
 _moved.install()
 
 __all__ = [
+    "Alignment",
     "ArtifactFlag",
+    "CampaignRun",
+    "CollectorBox",
     "Campaign",
     "ClosestPoints",
     "Feature",
@@ -57,6 +71,7 @@ __all__ = [
     "IcpResult",
     "IcpTarget",
     "InputError",
+    "InternalError",
     "KdTree",
     "LoadCase",
     "Material",
@@ -67,6 +82,7 @@ __all__ = [
     "PoseError",
     "RayHits",
     "Registration",
+    "ResourceError",
     "Scan",
     "ScanTruth",
     "Scanner",
@@ -79,12 +95,14 @@ __all__ = [
     "TroughscanError",
     "__version__",
     "align_point_pairs",
+    "align_to_reference",
     "icp",
     "level_pose",
     "read_cloud",
     "read_mesh",
     "read_scans",
     "register_scans",
+    "run_campaign",
     "simulate_campaign",
     "strip_focus",
     "write_mesh",

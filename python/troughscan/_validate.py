@@ -55,7 +55,10 @@ def index_array(value: Any, name: str, *, columns: int | None = None) -> np.ndar
 
 def transform_matrix(value: Any, name: str) -> np.ndarray:
     """Return ``value`` as a 4×4 float64 rigid homogeneous transform or raise."""
-    arr = np.asarray(value, dtype=np.float64) if value is not None else None
+    try:
+        arr = np.asarray(value, dtype=np.float64) if value is not None else None
+    except (TypeError, ValueError):
+        raise InputError(name, f"expected a 4x4 matrix of numbers, got {type(value).__name__}") from None
     if arr is None or arr.shape != (4, 4):
         raise InputError(name, f"expected a 4x4 matrix, got {None if arr is None else arr.shape}")
     if not np.isfinite(arr).all():

@@ -56,12 +56,8 @@ def test_corruptions_change_the_bytes_as_documented():
     assert corrupt(data, "binary_number", 4, 4, 1) == data[:4] + (2**32 - 1).to_bytes(4, "little") + data[8:]
 
 
-@pytest.mark.xfail(
-    strict=True,  # fails once fixed, so the mark goes with the bug
-    reason="outside the I/O package: _validate.transform_matrix's np.asarray raises a bare ValueError on a "
-    "ragged list (found by this fuzz: a deleted byte run in init.json)",
-)
 def test_ragged_init_transform_is_a_file_format_error(tmp_path):
+    """Found by this fuzz: a deleted byte run in init.json made a ragged list, once a bare ValueError."""
     from troughscan.errors import FileFormatError
     from troughscan.io.inspection_files import read_transform_json
 

@@ -143,6 +143,7 @@ REAR_OFFSET = Length("rear offset", 0.0, 0.05)
 ALIGNMENT_DISPLACEMENT = Length("alignment displacement", 0.0, 0.1, signed=True)
 GATE = Length("gate", 0.005, 2.0)
 UNCERTAINTY_MM = Length("measurement uncertainty", 0.01, 50.0, unit="mm")
+CROP_MARGIN = Length("crop margin", 0.0, 2.0)
 
 
 def seed(text) -> int:
@@ -225,6 +226,21 @@ def add_length(p: argparse.ArgumentParser, flag: str, length: Length, default, h
         help=f"{help}; a length with unit (5cm, 50mm, 2m; bare numbers in {unit}) (default: {shown})",
         **kw,
     )
+
+
+def add_crop(p: argparse.ArgumentParser) -> None:
+    """``--crop auto|none|x0,x1,y0,y1,z0,z1`` and ``--crop-margin L``: the collector box the cloud is
+    cut to once in the collector frame (:func:`troughscan.pipeline.collector_box`)."""
+    from ..pipeline import CROP_MARGIN_M
+
+    p.add_argument(
+        "--crop",
+        default="auto",
+        metavar="auto|none|x0,x1,y0,y1,z0,z1",
+        help="the collector box: the model's extent plus --crop-margin, cut 8 cm above the floor found in "
+        "the data (auto), none, or given in the collector frame (metres)",
+    )
+    add_length(p, "--crop-margin", CROP_MARGIN, CROP_MARGIN_M, "margin of the automatic box around the structure")
 
 
 def add_config(p: argparse.ArgumentParser, help: str) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from ..defaults import FOCAL_LENGTH_M, REAR_OFFSET_M
 from ..focus.strips import METHODS, PAPER_STRIP_Z, strip_focus
@@ -109,19 +110,7 @@ def run(args: argparse.Namespace) -> int:
                 seed=args.seed,
                 progress=bar,
             )
-        paths = table.save(folder.path)
-        fitted = [s for s in table if s.ok]
-        folder.results.update(
-            {
-                "alignment_displacement_m": displacement,
-                "alignment_displacement_source": note,
-                "alignment_budget_from": None if pose_source is None else str(pose_source),
-                "strips": len(table.strips),
-                "strips_fitted": len(fitted),
-                "delta_x_mm": [s.delta_x_mm for s in fitted],
-                "delta_x_sigma_total_mm": [s.delta_x_sigma_total_mm for s in fitted],
-            }
-        )
+        paths = write_outputs(folder, table, displacement, note, pose_source, name=Path(args.cloud).stem)
     if not args.quiet:
         print(f"alignment displacement {1e3 * displacement:+.3f} mm, {note}")
         if pose_source is not None:
@@ -129,6 +118,30 @@ def run(args: argparse.Namespace) -> int:
         print(table.summary())
         print("wrote " + ", ".join(str(folder.final / p.name) for p in paths.values()))
     return 0 if all(s.ok for s in table) else 1
+
+
+def write_outputs(folder, table, displacement: float, displacement_note: str, pose_source=None, *, name=None) -> dict:
+    """Write a focus stage folder: Table 6 (``focus.json``, ``focus.csv``) and its figures
+    (Figs. 14/15; ``name`` leads their titles), and its headline numbers into ``folder.results``;
+    returns the paths written by kind.
+
+    ``displacement`` is the alignment displacement subtracted from the focus (m) and
+    ``displacement_note`` where it came from; ``pose_source`` the file of the best-fit pose whose
+    covariance went into the Δx budget, if any."""
+    paths = table.save(folder.path, name=name)
+    fitted = [s for s in table if s.ok]
+    folder.results.update(
+        {
+            "alignment_displacement_m": displacement,
+            "alignment_displacement_source": displacement_note,
+            "alignment_budget_from": None if pose_source is None else str(pose_source),
+            "strips": len(table.strips),
+            "strips_fitted": len(fitted),
+            "delta_x_mm": [s.delta_x_mm for s in fitted],
+            "delta_x_sigma_total_mm": [s.delta_x_sigma_total_mm for s in fitted],
+        }
+    )
+    return paths
 
 
 def _alignment_displacement(args: argparse.Namespace):

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..defaults import BESTFIT_MAX_ITERATIONS, INSPECTION_GATE_M, MEASUREMENT_SIGMA_MM
-from ..errors import FileFormatError
+from ..errors import FileFormatError, InputError
 from ..inspection.bestfit import inspect
 from ..io.inspection_files import read_reference_mesh, read_transform_json, write_inspection_json
 from ._flow import alignment_displacement_m, registration_uncertainty
@@ -18,6 +18,7 @@ from ._options import (
     GATE,
     UNCERTAINTY_MM,
     UNITS,
+    add_crop,
     add_length,
     add_out,
     add_overwrite,
@@ -48,6 +49,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_out(p, metavar="DIR", help="output folder (a new one, an empty one, or an earlier run's with --overwrite)")
     add_overwrite(p)
     add_length(p, "--gate", GATE, INSPECTION_GATE_M, "best-fit gate: points farther from the reference are left out")
+    add_crop(p)
     p.add_argument(
         "--init",
         metavar="T.json",
@@ -104,7 +106,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``troughscan inspect``; returns 0 (converged) or 1 (stopped unconverged; files written)."""
-    from ..io.ply import write_points_ply
     from ..io.scans import read_points
     from ..progress import progress_bar
 
@@ -119,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
         mesh = read_reference_mesh(
             args.reference, displacement=args.displacement, scale=args.scale, units=args.mesh_units
         )
+        cloud, props, crop = _cropped(args, cloud, props, mesh, init)
         with (
             warnings.catch_warnings(record=True) as caught,
             progress_bar(4, "best-fit", not args.quiet, unit="step") as bar,
@@ -134,42 +136,103 @@ def run(args: argparse.Namespace) -> int:
                 trim_sigma=args.trim_sigma,
                 progress=bar,
             )
-        out = folder.path
-        write_inspection_json(out / "inspection.json", result)
-        aligned = result.aligned(cloud)
-        extra = {k: v for k, v in props.items() if k not in ("deviation", "analyzed")}
-        extra.update({"deviation": result.deviation.astype(np.float64), "analyzed": result.analyzed.astype(np.uint8)})
-        write_points_ply(
-            out / "aligned.ply",
-            aligned,
-            extra,
+        figures = write_outputs(
+            folder,
+            cloud,
+            props,
+            result,
+            uncertainty_mm,
+            note,
             inputs=(args.cloud, args.reference),
-            comments=["troughscan inspect: reference frame, metres; deviation in m (NaN beyond the gate)"],
+            figures=not args.no_figures,
+            name=Path(args.cloud).stem,
         )
-        figures = []
-        if not args.no_figures:
-            from ..inspection.maps import save_deviation_maps
-
-            figures = save_deviation_maps(out, aligned, result, uncertainty_mm=uncertainty_mm)
-        s = result.statistics
-        folder.results.update(
-            {
-                "mean_deviation_mm": s.mean_mm,
-                "alignment_displacement_m": alignment_displacement_m(s.mean_mm),
-                "sigma_mm": s.sigma_mm,
-                "rms_mm": s.rms_mm,
-                "points_analyzed": s.points_analyzed,
-                "converged": bool(result.converged),
-                "uncertainty_mm": uncertainty_mm,
-                "uncertainty_source": note,
-            }
-        )
+        folder.results["crop"] = crop
     if not args.quiet:
         for w in caught:
             print(f"warning: {w.message}")
         print(f"3σ map: measurement uncertainty {uncertainty_mm:.2f} mm (1σ), {note}")
         _print_summary(result, folder.final, figures)
     return 0 if result.converged else 1
+
+
+def write_outputs(folder, cloud, props, result, uncertainty_mm, uncertainty_note, *, inputs, figures=True, name=None):
+    """Write an inspection's stage folder: ``inspection.json``, ``aligned.ply`` (the cloud in the
+    reference frame with its ``props`` and the float64 ``deviation`` in m, NaN beyond the gate, and
+    ``deviation_mm`` in mm as the scalar field a viewer shows), ``aligned.las`` (the same as LAS, for
+    CloudCompare and the vendors' tools), the deviation maps (``figures``; 3σ map with
+    ``uncertainty_mm``) and its headline numbers into ``folder.results``; returns the figure paths.
+
+    ``folder`` is a :class:`~troughscan.io.run_folder.RunFolder` or a stage of one; ``inputs`` the
+    files read (never written over); ``name`` leads the figures' titles."""
+    from ..io.las import write_las
+    from ..io.ply import write_points_ply
+    from ..scanner.scan import Scan
+
+    out = folder.path
+    write_inspection_json(out / "inspection.json", result)
+    aligned = result.aligned(cloud)
+    deviation_mm = (1e3 * result.deviation).astype(np.float64)
+    extra = {k: v for k, v in props.items() if k not in ("deviation", "deviation_mm", "analyzed")}
+    extra.update(
+        {
+            "deviation": result.deviation.astype(np.float64),
+            "deviation_mm": deviation_mm,
+            "analyzed": result.analyzed.astype(np.uint8),
+        }
+    )
+    write_points_ply(
+        out / "aligned.ply",
+        aligned,
+        extra,
+        inputs=inputs,
+        comments=[
+            "troughscan inspect: reference frame, metres; deviation in m, deviation_mm in mm (NaN beyond the gate)"
+        ],
+    )
+    write_las(out / "aligned.las", Scan(points=aligned, name="aligned", extra=dict(extra)), inputs=inputs)
+    paths = []
+    if figures:
+        from ..inspection.maps import save_deviation_maps
+
+        paths = save_deviation_maps(out, aligned, result, uncertainty_mm=uncertainty_mm, name=name)
+    s = result.statistics
+    folder.results.update(
+        {
+            "mean_deviation_mm": s.mean_mm,
+            "alignment_displacement_m": alignment_displacement_m(s.mean_mm),
+            "sigma_mm": s.sigma_mm,
+            "rms_mm": s.rms_mm,
+            "points_analyzed": s.points_analyzed,
+            "converged": bool(result.converged),
+            "uncertainty_mm": uncertainty_mm,
+            "uncertainty_source": uncertainty_note,
+        }
+    )
+    return paths
+
+
+def _cropped(args: argparse.Namespace, cloud, props: dict, mesh, init):
+    """The cloud and its properties cut to the collector box (``--crop``) at the start pose
+    (``--init`` or the identity), and what was kept and cut."""
+    from ..geometry.transforms import invert
+    from ..pipeline import collector_box
+
+    T0 = np.eye(4) if init is None else np.asarray(init, dtype=np.float64)
+    box, floor_y = collector_box(args.crop, mesh, args.crop_margin, cloud, T0)
+    crop = {"mode": args.crop, "kept": int(cloud.shape[0]), "cut": 0, "floor_y_m": floor_y, "box": None}
+    if box is None:
+        return cloud, props, crop
+    box = box.posed(invert(T0))
+    keep = box.mask(cloud)
+    if not keep.any():
+        raise InputError(
+            "crop",
+            f"no point of {args.cloud} lies in the collector box at the start pose: the cloud is not in the "
+            "collector frame; align it first (`troughscan run`, or --init T.json) or pass --crop none",
+        )
+    crop.update(kept=int(keep.sum()), cut=int((~keep).sum()), box=box.to_dict())
+    return cloud[keep], {k: v[keep] for k, v in props.items()}, crop
 
 
 def _uncertainty(args: argparse.Namespace) -> tuple[float, Path | None, str]:

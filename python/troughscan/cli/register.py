@@ -83,10 +83,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``troughscan register``; returns 0 when every scan converged, 1 otherwise (files are
     written anyway, with ``converged: false``)."""
     from ..io.campaign_files import load_campaign
-    from ..io.ply import write_points_ply
-    from ..io.registration_files import write_registration_json
     from ..progress import progress_bar
-    from ..registration.figures import plot_residual_histograms
     from ..registration.merge import collector_region, merge_scans
     from ..registration.register import register_scans
 
@@ -110,32 +107,48 @@ def run(args: argparse.Namespace) -> int:
             )
         t1 = time.perf_counter()
         pts, ids = merge_scans(scans, reg.T_world_scan, region=region, stride=args.merge_stride)
-        write_points_ply(
-            folder.path / "merged.ply",
-            pts,
-            {"scan": ids},
-            inputs=inputs,
-            comments=[
-                "troughscan registered campaign",
-                "frame: world (reference scan's pose), metres",
-                f"reference_scan {reg.reference} (0-based)",
-            ],
-        )
-        write_registration_json(reg, folder.path / "registration.json", files)
-        plot_residual_histograms(reg, folder.path / "residual_histograms.png", names=[Path(f).stem for f in files])
-        sigmas = [r.sigma_mm for r in reg.residuals]
-        folder.results.update(
-            {
-                "uncertainty_mm": reg.uncertainty_mm,
-                "residual_sigma_mm": [min(sigmas), max(sigmas)],
-                "reference_scan": int(reg.reference),
-                "scans": len(scans),
-                "converged": bool(all(reg.converged)),
-            }
-        )
+        sigmas = write_outputs(folder, reg, scans, files, pts, ids, inputs)
     if not args.quiet:
         print(
             f"{len(scans)} scans registered ({reg.scheme}) in {t1 - t0:.1f} s; residual σ "
             f"{min(sigmas):.2f}–{max(sigmas):.2f} mm, uncertainty {reg.uncertainty_mm:.2f} mm → {folder.final}"
         )
     return 0 if all(reg.converged) else 1
+
+
+def write_outputs(folder, reg, scans, files, points, scan_id, inputs) -> list[float]:
+    """Write a registration's stage folder: ``merged.ply`` (``points`` in the world frame with their
+    0-based ``scan_id``), ``registration.json`` and the residual histograms (Fig. 5a), and its
+    headline numbers into ``folder.results``; returns the per-scan residual σ (mm).
+
+    ``folder`` is a :class:`~troughscan.io.run_folder.RunFolder` or a stage of one; ``files`` the
+    scan files as the campaign lists them; ``inputs`` the files read (never written over)."""
+    from ..io.ply import write_points_ply
+    from ..io.registration_files import write_registration_json
+    from ..registration.figures import plot_residual_histograms
+
+    write_points_ply(
+        folder.path / "merged.ply",
+        points,
+        {"scan": scan_id},
+        inputs=inputs,
+        comments=[
+            "troughscan registered campaign",
+            "frame: world (reference scan's pose), metres",
+            f"reference_scan {reg.reference} (0-based)",
+        ],
+    )
+    write_registration_json(reg, folder.path / "registration.json", files)
+    names = [s.name or Path(f).stem for s, f in zip(scans, files)]
+    plot_residual_histograms(reg, folder.path / "residual_histograms.png", names=names)
+    sigmas = [r.sigma_mm for r in reg.residuals]
+    folder.results.update(
+        {
+            "uncertainty_mm": reg.uncertainty_mm,
+            "residual_sigma_mm": [min(sigmas), max(sigmas)],
+            "reference_scan": int(reg.reference),
+            "scans": len(scans),
+            "converged": bool(all(reg.converged)),
+        }
+    )
+    return sigmas

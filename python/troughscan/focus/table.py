@@ -231,15 +231,16 @@ class FocusTable:
             )
         write_text_atomic(path, buf.getvalue())
 
-    def save(self, out_dir) -> dict[str, Path]:
-        """Write ``focus.json``, ``focus.csv`` and the figures into ``out_dir``; return the paths."""
+    def save(self, out_dir, name: str | None = None) -> dict[str, Path]:
+        """Write ``focus.json``, ``focus.csv`` and the figures into ``out_dir`` (``name``, e.g. the
+        cloud's, leads the figures' titles); return the paths."""
         from .figures import save_focus_figures
 
         out_dir = Path(out_dir)
         paths = {"json": out_dir / "focus.json", "csv": out_dir / "focus.csv"}
         self.save_json(paths["json"])
         self.to_csv(paths["csv"])
-        paths.update(save_focus_figures(self, out_dir))
+        paths.update(save_focus_figures(self, out_dir, name=name))
         return paths
 
     def summary(self) -> str:
