@@ -182,3 +182,21 @@ def test_inspect_crops_the_room_it_is_given(tmp_path, rng):
     assert abs(auto["rms_mm"] - 3.0) < 0.15
     none = _json(tmp_path / "none" / "manifest.json")["results"]
     assert none["crop"]["cut"] == 0 and none["rms_mm"] > auto["rms_mm"]
+
+
+def test_registered_scans_skip_the_icp_and_give_the_same_tables(e57_campaign, run_dir):
+    """Scans whose poses are final (here: the run's own registration) go through ``run_campaign``
+    with ``registered=True``: no ICP, and the same Tables 3 and 5 (the same poses, the same box)."""
+    from troughscan.pipeline import run_campaign
+
+    _, scans, _ = load_campaign(e57_campaign / "scans.e57")
+    reg = _json(run_dir / "registration" / "registration.json")
+    for s, r in zip(scans, reg["scans"]):
+        s.T_world_scan = np.array(r["T_world_scan"])
+    mesh = read_reference_mesh(e57_campaign / "reference.ply")
+    result = run_campaign(scans, mesh, registered=True, focal_length=1.71)
+    assert result.registration.scheme == "given" and result.registration.pairwise == {}
+    for a, b in zip(result.registration.residuals, reg["scans"]):
+        assert abs(a.sigma_mm - b["residual_sigma_mm"]) < 1e-9
+    got = _json(run_dir / "inspection" / "inspection.json")
+    assert abs(result.inspection.statistics.rms_mm - got["rms_mm"]) < 1e-6

@@ -228,6 +228,27 @@ def add_length(p: argparse.ArgumentParser, flag: str, length: Length, default, h
     )
 
 
+def add_reference_mesh(p: argparse.ArgumentParser) -> None:
+    """``--reference MESH`` (required), ``--displacement``, ``--scale`` and ``--mesh-units``: the
+    reference model and the FE displacement that deforms it
+    (:func:`troughscan.io.inspection_files.read_reference_mesh`)."""
+    p.add_argument(
+        "--reference", required=True, metavar="MESH", help="reference mesh: PLY, STL, OBJ, OFF, Abaqus .inp, VTK/VTU"
+    )
+    p.add_argument(
+        "--displacement",
+        metavar="FILE|FIELD",
+        help="nodal displacement of an FE reference: CSV of node id, ux, uy, uz, or a VTU point-data field",
+    )
+    p.add_argument("--scale", type=float, default=1.0, metavar="S", help="scale factor of the displacement (default 1)")
+    p.add_argument(
+        "--mesh-units",
+        choices=UNITS,
+        default=None,
+        help="units of the mesh file (default: detected; an extent > 200 is taken as mm)",
+    )
+
+
 def add_crop(p: argparse.ArgumentParser) -> None:
     """``--crop auto|none|x0,x1,y0,y1,z0,z1`` and ``--crop-margin L``: the collector box the cloud is
     cut to once in the collector frame (:func:`troughscan.pipeline.collector_box`)."""

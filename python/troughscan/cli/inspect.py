@@ -17,12 +17,12 @@ from ._flow import alignment_displacement_m, registration_uncertainty
 from ._options import (
     GATE,
     UNCERTAINTY_MM,
-    UNITS,
     add_crop,
     add_length,
     add_out,
     add_overwrite,
     add_quiet,
+    add_reference_mesh,
     add_units,
     count,
     run_folder,
@@ -43,9 +43,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "uncertainty for the 3σ map.",
     )
     p.add_argument("cloud", metavar="CLOUD", help="merged point cloud: PLY, E57, LAS/LAZ, XYZ/PTS/TXT")
-    p.add_argument(
-        "--reference", required=True, metavar="MESH", help="reference mesh: PLY, STL, OBJ, OFF, Abaqus .inp, VTK/VTU"
-    )
+    add_reference_mesh(p)
     add_out(p, metavar="DIR", help="output folder (a new one, an empty one, or an earlier run's with --overwrite)")
     add_overwrite(p)
     add_length(p, "--gate", GATE, INSPECTION_GATE_M, "best-fit gate: points farther from the reference are left out")
@@ -86,19 +84,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         f"{MEASUREMENT_SIGMA_MM:g} mm, §3.2.1)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG maps")
-    p.add_argument(
-        "--displacement",
-        metavar="FILE|FIELD",
-        help="nodal displacement of an FE reference: CSV of node id, ux, uy, uz, or a VTU point-data field",
-    )
-    p.add_argument("--scale", type=float, default=1.0, metavar="S", help="scale factor of the displacement (default 1)")
     add_units(p)
-    p.add_argument(
-        "--mesh-units",
-        choices=UNITS,
-        default=None,
-        help="units of the mesh file (default: detected; an extent > 200 is taken as mm)",
-    )
     add_quiet(p)
     p.set_defaults(func=run)
     return p

@@ -108,11 +108,18 @@ def run(args: argparse.Namespace) -> int:
         t1 = time.perf_counter()
         pts, ids = merge_scans(scans, reg.T_world_scan, region=region, stride=args.merge_stride)
         sigmas = write_outputs(folder, reg, scans, files, pts, ids, inputs)
+        scope = "the collector box" if region is not None else "all overlap, the room included"
+        folder.results["residual_scope"] = scope
     if not args.quiet:
         print(
             f"{len(scans)} scans registered ({reg.scheme}) in {t1 - t0:.1f} s; residual σ "
             f"{min(sigmas):.2f}–{max(sigmas):.2f} mm, uncertainty {reg.uncertainty_mm:.2f} mm → {folder.final}"
         )
+        if region is None and not args.all_points:
+            print(
+                "note: Table 3 and merged.ply cover all overlap, the room included (the campaign does not "
+                "describe the collector); `troughscan run` measures them inside the collector box"
+            )
     return 0 if all(reg.converged) else 1
 
 

@@ -26,13 +26,13 @@ from ._options import (
     REAR_OFFSET,
     STRIP_CENTRE,
     STRIP_WIDTH,
-    UNITS,
     LengthList,
     add_crop,
     add_length,
     add_out,
     add_overwrite,
     add_quiet,
+    add_reference_mesh,
     add_seed,
     add_units,
     count,
@@ -54,18 +54,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "command can re-run), report.html and report_tables/.",
     )
     p.add_argument("scans", metavar="SCANS", help="an E57 holding every station, or a campaign JSON")
-    p.add_argument(
-        "--reference", required=True, metavar="MESH", help="reference model: PLY, STL, OBJ, OFF, Abaqus .inp, VTK/VTU"
-    )
     add_out(p, metavar="DIR", help="output folder (a new one, an empty one, or an earlier run's with --overwrite)")
     add_overwrite(p)
-    p.add_argument(
-        "--displacement",
-        metavar="FILE|FIELD",
-        help="nodal displacement of an FE reference: CSV of node id, ux, uy, uz, or a VTU point-data field",
-    )
-    p.add_argument("--scale", type=float, default=1.0, help="scale factor of the displacement")
-    p.add_argument("--mesh-units", choices=UNITS, default=None, help="units of the mesh file (default: detected)")
+    add_reference_mesh(p)
     p.add_argument(
         "--registered",
         action="store_true",
@@ -93,8 +84,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--focal-length",
         FOCAL_LENGTH,
         None,
-        f"design focal length, the reference of Δx (default: {FOCAL_LENGTH_M} m when the model's own surface "
-        "agrees within 1 %; else it must be given)",
+        f"design focal length, the reference of Δx; when not given, {FOCAL_LENGTH_M} m if the model's own "
+        "surface agrees within 1 %%, else the run stops and asks for it",
     )
     p.add_argument("--compare-paper", action="store_true", help="the paper's values beside ours in the report")
     add_seed(p)

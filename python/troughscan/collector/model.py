@@ -167,12 +167,17 @@ class Collector:
         if unknown:
             raise InputError("data", f"unknown collector parameters {unknown}")
         kwargs = dict(data)
-        for key in ("rib_z", "room_x", "room_z"):
-            if key in kwargs:
-                kwargs[key] = tuple(kwargs[key])
-        if "room_features" in kwargs:
-            kwargs["room_features"] = tuple(tuple(f) for f in kwargs["room_features"])
-        return cls(**kwargs)
+        try:
+            for key in ("rib_z", "room_x", "room_z"):
+                if key in kwargs:
+                    kwargs[key] = tuple(kwargs[key])
+            if "room_features" in kwargs:
+                kwargs["room_features"] = tuple(tuple(f) for f in kwargs["room_features"])
+            return cls(**kwargs)
+        except InputError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise InputError("data", f"collector parameters of the wrong type ({exc})") from None
 
     def replace(self, **changes) -> Collector:
         """A copy with some parameters changed (validated again)."""

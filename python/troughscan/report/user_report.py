@@ -65,6 +65,10 @@ def _stage_json(stage: str, folder) -> dict:
     path = Path(folder) / name
     if not path.is_file():
         raise InputError(argument, f"{folder} has no {name}")
+    if stage == "registration":
+        from ..io.registration_files import read_registration_json
+
+        return read_registration_json(path)
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (ValueError, UnicodeDecodeError) as exc:
