@@ -59,7 +59,7 @@ def no_focus_figures(monkeypatch):
     """Figs. 14/15 are the figures' tests' business; here they would be most of the time."""
     import troughscan.focus.figures as figures
 
-    monkeypatch.setattr(figures, "save_focus_figures", lambda table, out_dir: {})
+    monkeypatch.setattr(figures, "save_focus_figures", lambda table, out_dir, name=None: {})
 
 
 @pytest.fixture
@@ -237,7 +237,7 @@ def test_a_killed_run_leaves_the_old_folder_whole(inspect_dir, tmp_path):
         import troughscan.focus.figures as figures
         import troughscan.io.run_folder as rf
         from troughscan.cli import main
-        figures.save_focus_figures = lambda table, out_dir: {{}}
+        figures.save_focus_figures = lambda table, out_dir, name=None: {{}}
         rf._write_manifest = lambda *a, **k: os.kill(os.getpid(), signal.SIGKILL)
         main({[*args, "--overwrite", "--width", "4cm"]!r})
         """

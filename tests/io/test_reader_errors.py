@@ -95,7 +95,10 @@ I4 = np.eye(4).tolist()
         ({"scans": [{"file": "s.ply", "scan_index": "0", "T_world_scan_approx": I4}]}, r"scan_index: expected an int"),
         ({"scans": [{"file": "s.ply", "scan_index": 2, "T_world_scan_approx": I4}]}, r"s\.ply has no scan 2"),
         ({"scans": [{"file": "s.ply", "T_world_scan_approx": I4}], "collector": 5}, r"collector: expected an object"),
-        ({"scans": [{"file": "s.ply", "T_world_scan_approx": I4}], "collector": {"rib_z": 5}}, r"collector: 'int'"),
+        (
+            {"scans": [{"file": "s.ply", "T_world_scan_approx": I4}], "collector": {"rib_z": 5}},
+            r"collector: rib_z: expected a list, got int 5",
+        ),
         ({"scans": [{"file": "s.ply", "T_world_scan_approx": I4}], "collector": {"x": 5}}, r"collector: .*unknown"),
         ({"scans": [{"file": "s.ply", "T_world_scan_approx": I4}], "collector": {"length": "a"}}, r"collector: length"),
     ],

@@ -168,6 +168,9 @@ class Collector:
             raise InputError("data", f"unknown collector parameters {unknown}")
         kwargs = dict(data)
         try:
+            for key in ("rib_z", "room_x", "room_z", "room_features"):
+                if key in kwargs and not isinstance(kwargs[key], (list, tuple)):
+                    raise InputError(key, f"expected a list, got {type(kwargs[key]).__name__} {kwargs[key]!r}")
             for key in ("rib_z", "room_x", "room_z"):
                 if key in kwargs:
                     kwargs[key] = tuple(kwargs[key])
