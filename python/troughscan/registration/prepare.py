@@ -45,6 +45,33 @@ def is_full_turn(scan: Scan) -> bool:
     return scan.grid_shape is not None and scan.col is not None and columns_wrap(scan.col, scan.grid_shape[1])
 
 
+def prepare_campaign(
+    scans, *, seed: int, target_stride: int, source_points: int, residual_points: int, lowpass: bool, tick=None
+) -> list[PreparedScan]:
+    """Every scan of a campaign prepared in order (:func:`prepare_scan`), its samples drawn from one
+    generator seeded by ``seed``: the one place the seed becomes samples, so that
+    :func:`~troughscan.registration.register_scans` and
+    :func:`~troughscan.registration.residuals.campaign_residuals` draw the same ones. ``tick()`` is
+    called after each scan (progress)."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x4E6]))
+    prep = []
+    for k, s in enumerate(scans):
+        prep.append(
+            prepare_scan(
+                k,
+                s,
+                target_stride=int(target_stride),
+                source_points=int(source_points),
+                residual_points=int(residual_points),
+                lowpass=lowpass,
+                rng=rng,
+            )
+        )
+        if tick is not None:
+            tick()
+    return prep
+
+
 def prepare_scan(
     k: int,
     scan: Scan,

@@ -48,7 +48,7 @@ from .icp import IcpResult, icp
 from .merge import collector_region, merge_scans
 from .multiview import refine_poses
 from .overlap import breadth_first_order, multiview_pairs, overlap_edges, overlap_graph, spanning_parents
-from .prepare import prepare_scan
+from .prepare import prepare_campaign
 from .residuals import RESIDUAL_GATE, ScanResiduals, residual_statistics, residual_targets
 
 # merge_scans, collector_region, plot_residual_histograms and write_registration_json are
@@ -241,23 +241,17 @@ def register_scans(
     )
     n = len(scans)
     clock = _StageClock(progress, total_steps=3 * n + (1 if scheme == "multiview" else 0))
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x4E6]))
 
     with clock.stage("prepare"):
-        prep = []
-        for k, s in enumerate(scans):
-            prep.append(
-                prepare_scan(
-                    k,
-                    s,
-                    target_stride=int(target_stride),
-                    source_points=int(source_points),
-                    residual_points=int(residual_points),
-                    lowpass=lowpass,
-                    rng=rng,
-                )
-            )
-            clock.tick()
+        prep = prepare_campaign(
+            scans,
+            seed=seed,
+            target_stride=target_stride,
+            source_points=source_points,
+            residual_points=residual_points,
+            lowpass=lowpass,
+            tick=clock.tick,
+        )
 
     with clock.stage("overlap"):
         poses = [np.asarray(s.T_world_scan, dtype=np.float64).copy() for s in scans]

@@ -20,7 +20,7 @@ from ..geometry.transforms import invert
 from ..scanner.scan import Scan
 from .merge import region_mask
 from .overlap import overlap_graph
-from .prepare import has_grid, is_full_turn, prepare_scan
+from .prepare import has_grid, is_full_turn, prepare_campaign
 
 #: Residuals beyond this are not alignment error but outliers (mixed pixels, multipath up to
 #: +20 mm; the paper's colour maps span ±20 mm) and are left out of the statistics (m).
@@ -274,18 +274,13 @@ def campaign_residuals(
         )
     if region is None:
         raise InputError("region", "is required (the box the residuals are restricted to)")
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x4E6]))
-    prep = [
-        prepare_scan(
-            k,
-            s,
-            target_stride=int(target_stride),
-            source_points=int(source_points),
-            residual_points=int(residual_points),
-            lowpass=lowpass,
-            rng=rng,
-        )
-        for k, s in enumerate(scans)
-    ]
+    prep = prepare_campaign(
+        scans,
+        seed=seed,
+        target_stride=target_stride,
+        source_points=source_points,
+        residual_points=residual_points,
+        lowpass=lowpass,
+    )
     overlaps = overlap_graph(prep, poses)
     return residual_statistics(prep, poses, overlaps, region, min_overlap, residual_targets(scans, prep, region))
