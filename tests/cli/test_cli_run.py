@@ -200,3 +200,24 @@ def test_registered_scans_skip_the_icp_and_give_the_same_tables(e57_campaign, ru
         assert abs(a.sigma_mm - b["residual_sigma_mm"]) < 1e-9
     got = _json(run_dir / "inspection" / "inspection.json")
     assert abs(result.inspection.statistics.rms_mm - got["rms_mm"]) < 1e-6
+
+
+@pytest.mark.parametrize("crop", ["1,2,3", "0,1,0,1,1,0", "a,b"])
+@pytest.mark.parametrize("command", ["run", "inspect"])
+def test_a_bad_crop_is_refused_before_any_work(command, crop, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(
+            [
+                command,
+                str(tmp_path / "absent.e57"),
+                "--reference",
+                "absent.ply",
+                "--out",
+                str(tmp_path / "o"),
+                "--crop",
+                crop,
+            ]
+        )
+    assert exc.value.code == 2
+    assert "--crop" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

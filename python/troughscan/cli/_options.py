@@ -249,6 +249,22 @@ def add_reference_mesh(p: argparse.ArgumentParser) -> None:
     )
 
 
+def crop_spec(text) -> str:
+    """An argparse ``type`` for ``--crop``: ``auto``, ``none`` or six numbers ``x0,x1,y0,y1,z0,z1``
+    (m, lower below upper), checked when the command line is read, before any work."""
+    from ..alignment import parse_crop
+    from ..errors import TroughscanError
+
+    text = str(text)
+    if text.strip().lower() in ("auto", "none"):
+        return text.strip().lower()
+    try:
+        parse_crop(text)
+    except TroughscanError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def add_crop(p: argparse.ArgumentParser) -> None:
     """``--crop auto|none|x0,x1,y0,y1,z0,z1`` and ``--crop-margin L``: the collector box the cloud is
     cut to once in the collector frame (:func:`troughscan.pipeline.collector_box`)."""
@@ -256,6 +272,7 @@ def add_crop(p: argparse.ArgumentParser) -> None:
 
     p.add_argument(
         "--crop",
+        type=crop_spec,
         default="auto",
         metavar="auto|none|x0,x1,y0,y1,z0,z1",
         help="the collector box: the model's extent plus --crop-margin, cut 8 cm above the floor found in "
