@@ -35,6 +35,7 @@ from .alignment import Alignment, CollectorBox, align_to_reference, parse_crop
 from .alignment.align import _surface_samples as surface_samples
 from .defaults import FOCAL_LENGTH_M, INSPECTION_GATE_M, REAR_OFFSET_M
 from .errors import InputError
+from .focus.parabola import alignment_displacement_m
 from .focus.strips import FocusTable, strip_focus
 from .geometry.mesh import TriangleMesh
 from .geometry.parts import Part
@@ -239,7 +240,7 @@ def run_campaign(
             width=width,
             nominal_focal_length=nominal,
             rear_offset=rear_offset,
-            alignment_displacement=float(ins.statistics.mean_mm) * 1e-3,
+            alignment_displacement=alignment_displacement_m(ins.statistics.mean_mm),
             alignment=ins,
             progress=bar,
         )

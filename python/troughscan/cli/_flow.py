@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import FileFormatError, TroughscanError
+from ..focus.parabola import alignment_displacement_m
 from ..io.run_folder import MANIFEST, read_manifest
 
 
@@ -79,14 +80,6 @@ def registration_uncertainty(cloud) -> StageValue | None:
     if found is not None and found.value <= 0:
         raise FileFormatError(found.source, f"uncertainty_mm: must be positive, got {found.value!r}")
     return found
-
-
-def alignment_displacement_m(mean_deviation_mm: float) -> float:
-    """The alignment displacement ``strip_focus`` subtracts from the focus (m) from the mean
-    deviation of the best-fit (mm): the same sign — a cloud lying on average toward the focus side
-    of the reference moves the fitted focus that way too — and metres (paper §4.1.2: the mean
-    0.197 mm of Table 5 is subtracted as 0.000197 m)."""
-    return float(mean_deviation_mm) * 1e-3
 
 
 def inspection_displacement(cloud) -> StageValue | None:

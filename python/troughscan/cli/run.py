@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..defaults import FOCAL_LENGTH_M, INSPECTION_GATE_M, REAR_OFFSET_M
+from ..focus.parabola import alignment_displacement_m
 from ._options import (
     FOCAL_LENGTH,
     GATE,
@@ -155,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
             )
         aligned = stage.path / "aligned.ply"
         with unit.stage("focus", command="focus", inputs=[aligned]) as stage:
-            shift = float(result.inspection.statistics.mean_mm) * 1e-3
+            shift = alignment_displacement_m(result.inspection.statistics.mean_mm)
             focus.write_outputs(
                 stage,
                 result.focus,

@@ -99,6 +99,14 @@ def parabola_focus(a, b, c):
     }
 
 
+def alignment_displacement_m(mean_deviation_mm: float) -> float:
+    """The alignment displacement ``strip_focus`` subtracts from the focus (m) from the mean
+    deviation of the best-fit (mm): the same sign — a cloud lying on average toward the focus side
+    of the reference moves the fitted focus that way too — and metres (paper §4.1.2: the mean
+    0.197 mm of Table 5 is subtracted as 0.000197 m)."""
+    return float(mean_deviation_mm) * 1e-3
+
+
 def focus_correction(focus_x, *, thickness, alignment_displacement, nominal_focal_length=FOCAL_LENGTH_M):
     """The paper's correction of a fitted focus (Table 6): focus-to-trough distance and Δx.
 

@@ -35,6 +35,7 @@ from ..collector.loads import Dent
 from ..collector.model import Collector
 from ..defaults import INSPECTION_GATE_M
 from ..errors import InputError
+from ..focus.parabola import alignment_displacement_m
 from ..focus.strips import PAPER_STRIP_Z, strip_focus
 from ..geometry.parts import Part
 from ..io._atomic import write_text_atomic
@@ -240,7 +241,7 @@ def run_case(
         fkw = {
             "z": PAPER_STRIP_Z,
             "rear_offset": collector.rear_offset,
-            "alignment_displacement": float(ins.statistics.mean_mm) * 1e-3,
+            "alignment_displacement": alignment_displacement_m(ins.statistics.mean_mm),
             "nominal_focal_length": collector.focal_length,
             **cfg.focus,
         }
