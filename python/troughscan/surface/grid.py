@@ -16,7 +16,8 @@ coordinate), not arc length.
 The grid stores ``d`` and its first derivatives ``d_y = ∂d/∂y``, ``d_z = ∂d/∂z`` (m/m) at the nodes;
 between nodes ``d`` is the bicubic Hermite interpolant of those values and derivatives, with the
 cross derivative ``∂²d/∂y∂z`` at a node taken as the mean of the central differences of ``d_y``
-along z and of ``d_z`` along y (one-sided at the edges). The interpolant is C¹: its slope, and so
+along z and of ``d_z`` along y (second-order one-sided at the edges, so every cubic
+polynomial d(y, z) is reproduced exactly). The interpolant is C¹: its slope, and so
 the reflected ray, is continuous across cells. Every consumer (Python :meth:`evaluate`, the Rust
 tracer, the exports) uses this same interpolant.
 """
@@ -61,7 +62,11 @@ def _field(values, name: str, shape: tuple[int, int]) -> np.ndarray:
 
 def _cross_derivative(d_y: np.ndarray, d_z: np.ndarray, dy: float, dz: float) -> np.ndarray:
     """∂²d/∂y∂z at the nodes: mean of ∂(d_y)/∂z and ∂(d_z)/∂y by central differences."""
-    return 0.5 * (np.gradient(d_y, dz, axis=1) + np.gradient(d_z, dy, axis=0))
+
+    def diff(a, h, axis):
+        return np.gradient(a, h, axis=axis, edge_order=2 if a.shape[axis] > 2 else 1)
+
+    return 0.5 * (diff(d_y, dz, 1) + diff(d_z, dy, 0))
 
 
 def _hermite(t: np.ndarray, h: float):
