@@ -195,18 +195,26 @@ class DeviationGrid:
     def points_and_normals(self) -> tuple[np.ndarray, np.ndarray]:
         """The surface points ``S`` and unit normals (toward the focus) at the nodes, each
         ``(ny, nz, 3)`` in the collector frame (m), exact to first order in d/f for the normal."""
-        f = self.focal_length
         Y, Z = np.meshgrid(self.y, self.z, indexing="ij")
+        return self.surface_at(Y, Z)
+
+    def surface_at(self, y, z) -> tuple[np.ndarray, np.ndarray]:
+        """The surface point ``S(y, z)`` and its unit normal (toward the focus) at foot points
+        ``(y, z)`` (m, broadcast together, inside the grid), each ``shape + (3,)`` in the collector
+        frame (m), from the interpolant (:meth:`evaluate`); at the nodes it is :meth:`points_and_normals`."""
+        f = self.focal_length
+        d, d_y, d_z = self.evaluate(y, z)
+        Y, Z = np.broadcast_arrays(np.asarray(y, dtype=np.float64), np.asarray(z, dtype=np.float64))
         w = -Y / (2 * f)
         s = np.sqrt(1 + w * w)
         n = np.stack([1 / s, w / s, np.zeros_like(Y)], axis=-1)
         P = np.stack([Y * Y / (4 * f), Y, Z], axis=-1)
-        S = P + self.deviation[..., None] * n
+        S = P + d[..., None] * n
         # Tangents of S: ∂S/∂y = P_y + d_y n + d n_y, ∂S/∂z = e_z + d_z n.
         P_y = np.stack([Y / (2 * f), np.ones_like(Y), np.zeros_like(Y)], axis=-1)
         n_y = np.stack([(Y / (4 * f * f)) / s**3 * -1, -1 / (2 * f) / s**3, np.zeros_like(Y)], axis=-1)
-        S_y = P_y + self.slope_y[..., None] * n + self.deviation[..., None] * n_y
-        S_z = np.stack([np.zeros_like(Y), np.zeros_like(Y), np.ones_like(Y)], axis=-1) + self.slope_z[..., None] * n
+        S_y = P_y + d_y[..., None] * n + d[..., None] * n_y
+        S_z = np.stack([np.zeros_like(Y), np.zeros_like(Y), np.ones_like(Y)], axis=-1) + d_z[..., None] * n
         N = np.cross(S_y, S_z)  # toward the focus: at the vertex e_y × e_z = +e_x
         N /= np.linalg.norm(N, axis=-1, keepdims=True)
         return S, N
