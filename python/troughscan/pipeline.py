@@ -33,6 +33,7 @@ import numpy as np
 from ._validate import positive
 from .alignment import Alignment, CollectorBox, align_to_reference, parse_crop
 from .alignment.align import _surface_samples as surface_samples
+from .collector.model import Collector
 from .defaults import FOCAL_LENGTH_M, INSPECTION_GATE_M, REAR_OFFSET_M
 from .errors import InputError
 from .focus.parabola import alignment_displacement_m
@@ -351,15 +352,63 @@ def strip_centres(reference: TriangleMesh, *, inset: float = STRIP_END_INSET) ->
     z0, z1 = float(z.min()) + inset, float(z.max()) - inset
     if not z1 > z0:
         raise InputError("reference", f"the model is {z.max() - z.min():.3f} m long: too short for strips")
-    ribs = reference.parts == int(Part.RIB)
     centres = np.linspace(z1, z0, 8)
-    if ribs.any():
-        rz = np.sort(reference.vertices[np.unique(reference.triangles[ribs]), 2])
-        groups = np.split(rz, np.flatnonzero(np.diff(rz) > RIB_GAP) + 1)
-        rib_z = np.array([0.5 * (g.min() + g.max()) for g in groups])
+    rib_z = model_rib_z(reference)
+    if rib_z.size:
         mid = 0.5 * (rib_z[1:] + rib_z[:-1])
         centres = np.concatenate([[z1], mid[(mid < z1) & (mid > z0)], [z0]])
     return tuple(float(round(c, 2)) for c in sorted(centres, reverse=True))
+
+
+def model_rib_z(reference: TriangleMesh) -> np.ndarray:
+    """The mid-planes of the model's ribs along z (m, collector frame, increasing): its RIB-labelled
+    vertices grouped by gaps wider than :data:`RIB_GAP`; empty for a model without rib labels."""
+    ribs = reference.parts == int(Part.RIB)
+    if not ribs.any():
+        return np.zeros(0)
+    rz = np.sort(reference.vertices[np.unique(reference.triangles[ribs]), 2])
+    groups = np.split(rz, np.flatnonzero(np.diff(rz) > RIB_GAP) + 1)
+    return np.array([0.5 * (g.min() + g.max()) for g in groups])
+
+
+def collector_from_model(reference: TriangleMesh, focal_length: float, rear_offset: float) -> Collector:
+    """The :class:`~troughscan.collector.Collector` a site's model describes, for the surface and optics
+    stages: the design focal length (m), the reflective face's (else the shell's) aperture ``2·max|y|``
+    and length ``2·max|z|`` (m, collector frame: origin at the reflective vertex and mid-length), its
+    ribs (:func:`model_rib_z`) and the scanned face's offset behind the reflective one (m, as metal; no
+    film). Its room is only what the class requires (a box around the structure): nothing scans it.
+    """
+    face = reference.parts == int(Part.REFLECTIVE)
+    if not face.any():
+        face = np.isin(reference.parts, [int(p) for p in Part.shell()])
+    tri = reference.triangles[face] if face.any() else reference.triangles
+    v = reference.vertices[np.unique(tri)]
+    half_w = float(np.abs(v[:, 1]).max())
+    z_lo, z_hi = float(v[:, 2].min()), float(v[:, 2].max())
+    if abs(z_lo + z_hi) > 0.02 * (z_hi - z_lo):
+        raise InputError(
+            "reference",
+            f"the model's shell spans z from {z_lo:.3f} to {z_hi:.3f} m; the collector frame has its origin at "
+            "mid-length (DOMAIN.md), which the surface model's grid assumes",
+        )
+    half_l = max(abs(z_lo), abs(z_hi))
+    rib_z = tuple(float(np.clip(r, -half_l, half_l)) for r in model_rib_z(reference))
+    f = positive(focal_length, "focal_length")
+    depth = Collector.rib_depth
+    reach = half_w + positive(rear_offset, "rear_offset") + depth + 1.0
+    return Collector(
+        focal_length=f,
+        length=2 * half_l,
+        aperture=2 * half_w,
+        rib_z=rib_z,
+        film_thickness=0.0,
+        metal_thickness=rear_offset,
+        vertex_height=reach,
+        room_x=(-reach - 1.0, 2 * f + 1.0),
+        room_z=(-half_l - 1.0, half_l + 1.0),
+        ceiling_height=2 * reach + 1.0,
+        room_features=(),
+    )
 
 
 def model_focal_length(reference: TriangleMesh, z: Sequence[float], width: float, rear_offset: float) -> float:

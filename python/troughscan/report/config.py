@@ -29,6 +29,8 @@ metres, degrees where the key says ``_deg``.
     [registration]         # register_scans keyword arguments
     [inspection]           # inspect keyword arguments (gate = 0.20, ...)
     [focus]                # strip_focus keyword arguments (z = [...], width = 0.05, ...)
+    [surface]              # fit_surface keyword arguments, and samples = N posterior samples for the optics
+    [optics]               # intercept_factor keyword arguments (rays = ..., receiver_diameter = 0.07, ...)
 
     [tolerances]           # the report's verdict (Tolerances; millimetres)
     rms_deviation_mm = 5.0 # RMS deviation from the reference, overall and per strip
@@ -45,7 +47,18 @@ import tomllib
 
 from ..errors import FileFormatError, InputError
 
-_SECTIONS = ("collector", "scanner", "stations", "as_built", "registration", "inspection", "focus", "tolerances")
+_SECTIONS = (
+    "collector",
+    "scanner",
+    "stations",
+    "as_built",
+    "registration",
+    "inspection",
+    "focus",
+    "surface",
+    "optics",
+    "tolerances",
+)
 _TOP = ("seed", "load_cases", "quick") + _SECTIONS
 
 
@@ -63,6 +76,8 @@ class StudyConfig:
     registration: dict = field(default_factory=dict)
     inspection: dict = field(default_factory=dict)
     focus: dict = field(default_factory=dict)
+    surface: dict = field(default_factory=dict)
+    optics: dict = field(default_factory=dict)
     tolerances: dict = field(default_factory=dict)
 
     def __post_init__(self):

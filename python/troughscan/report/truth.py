@@ -18,7 +18,14 @@ from ..focus.strips import strip_focus
 from ..geometry.parts import Part
 from ..geometry.transforms import apply, in_box, invert, rotation_angle_deg
 
-__all__ = ["DELTA_X_COVERAGE_K", "known_truth", "merged_truth", "pose_error"]
+__all__ = [
+    "DELTA_X_COVERAGE_K",
+    "best_fit_frame",
+    "known_truth",
+    "merged_truth",
+    "pose_error",
+    "true_collector_pose",
+]
 
 #: Coverage factor of the Δx check: the error must lie within k total standard uncertainties. k = 2 is
 #: the usual expanded uncertainty (≈ 95 % two-sided for a normal error); the budget counts the
@@ -58,16 +65,14 @@ def known_truth(
     probe = _probe_points(collector)
     T_true = [s.truth.T_world_scan for s in scans]
     poses = _registration_truth(scans, reg, T_true, probe, reference_scan)
-    # World (registration) frame = the reference scan's approximate pose; the true map to the
-    # collector frame follows from the reference scan's true pose.
-    T_collector_world = T_true[reference_scan] @ invert(scans[reference_scan].T_world_scan)
+    T_collector_world = true_collector_pose(scans, reference_scan)
     bestfit = pose_error(ins.T_reference_cloud, T_collector_world, apply(invert(T_collector_world), probe))
 
     # Deviation truth: signed distance of the noise-free hit points to the reference, both with
     # the ideal alignment and with the alignment the best-fit found (which absorbs part of the
     # as-built shape: the rigid fit of a non-rigid deviation). "measured − as aligned" is then
     # what the measurement itself (noise, artifacts, registration) adds.
-    T_align_error = ins.T_reference_cloud @ invert(T_collector_world)
+    T_align_error = best_fit_frame(scans, ins, reference_scan)
     truth_aligned = apply(T_align_error, truth_points)
     index = ins.reference_index if ins.reference_index is not None else _reference_index(reference)
     dents = _dent_truth(as_built, collector, ins, index, truth_points, truth_aligned, truth_parts)
@@ -88,6 +93,18 @@ def known_truth(
         },
         "as_built": as_built.to_dict(),
     }
+
+
+def true_collector_pose(scans, reference_scan: int) -> np.ndarray:
+    """``T_collector_world`` (4×4): the world (registration) frame is the reference scan's
+    approximate pose; the true map to the collector frame follows from that scan's true pose."""
+    return scans[reference_scan].truth.T_world_scan @ invert(scans[reference_scan].T_world_scan)
+
+
+def best_fit_frame(scans, ins, reference_scan: int) -> np.ndarray:
+    """``T_aligned_collector`` (4×4): the true collector frame → the frame the best-fit put the cloud in
+    (the aligned cloud, the surface fitted to it); the identity for a perfect alignment."""
+    return ins.T_reference_cloud @ invert(true_collector_pose(scans, reference_scan))
 
 
 def _probe_points(collector) -> np.ndarray:
