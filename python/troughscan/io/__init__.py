@@ -10,6 +10,9 @@ nodal displacements :func:`read_displacement_csv` / :func:`write_displacement_cs
 line by line (:func:`read_obj`, :func:`read_off`: every error names its line). Stage files:
 :func:`read_registration_json` (every key its readers use checked).
 Units (:mod:`.units`): metres in files unless ``units=`` says otherwise.
+Exports of a surface as a complete optical system (sun, mirror, receiver, optics:
+:class:`OpticalSystem`): :func:`write_soltrace` (NREL SolTrace ``.stinput`` with cubic-spline
+strip profiles) and :func:`write_tonatiuh` (Tonatiuh++ ``.tnhpp`` with an OBJ mirror).
 """
 
 from ._common import EmptyCloudWarning
@@ -20,6 +23,7 @@ from .fe import FEModel, read_fe
 from .las import read_las, write_las
 from .meshes import fe_to_mesh, read_mesh, write_mesh
 from .obj_off import read_obj, read_off
+from .optical_system import OpticalSystem
 from .ply import read_mesh_ply, read_points_ply, read_scan_ply, write_mesh_ply, write_points_ply, write_scan_ply
 from .registration_files import read_registration_json
 from .scans import (
@@ -33,6 +37,8 @@ from .scans import (
     subsample,
     write_scans,
 )
+from .soltrace import write_soltrace
+from .tonatiuh import write_tonatiuh
 from .units import UnitsError, UnitsWarning
 from .xyz import read_pts, read_xyz, write_pts, write_xyz
 
@@ -41,6 +47,7 @@ __all__ = [
     "Displacement",
     "EmptyCloudWarning",
     "FEModel",
+    "OpticalSystem",
     "UnitsError",
     "UnitsWarning",
     "cloud_format",
@@ -74,6 +81,8 @@ __all__ = [
     "write_pts",
     "write_scan_ply",
     "write_scans",
+    "write_soltrace",
+    "write_tonatiuh",
     "write_xyz",
 ]
 

@@ -35,7 +35,7 @@ import numpy as np
 from .._validate import finite, positive
 from ..errors import InputError
 
-__all__ = ["SUNSHAPES", "OpticalSystem", "buie_radiance"]
+__all__ = ["SUNSHAPES", "OpticalSystem", "buie_energy_csr", "buie_radiance", "buie_table"]
 
 #: Sunshapes both exports can describe.
 SUNSHAPES = ("pillbox", "gaussian", "buie")
@@ -46,25 +46,52 @@ BUIE_DISC_RADIUS = 4.65e-3
 BUIE_MAX_ANGLE = 43.6e-3
 
 
+def _buie_phi(t_mrad: np.ndarray, chi: float) -> np.ndarray:
+    """Buie's profile at angles in mrad for the model parameter χ (not yet the CSR)."""
+    kappa = 0.9 * np.log(13.5 * chi) * chi**-0.3
+    gamma = 2.2 * np.log(0.52 * chi) * chi**0.43 - 0.1
+    disc = np.cos(0.326 * t_mrad) / np.cos(0.308 * t_mrad)
+    # The aureole's power law is only used beyond the disc; where it is not, it may overflow.
+    with np.errstate(over="ignore", divide="ignore"):
+        aureole = np.exp(kappa) * np.power(np.maximum(t_mrad, BUIE_DISC_RADIUS * 1e3), gamma)
+    out = np.where(t_mrad <= BUIE_DISC_RADIUS * 1e3 * (1 + 1e-12), disc, aureole)  # the disc's edge: disc
+    return np.where(t_mrad <= BUIE_MAX_ANGLE * 1e3 * (1 + 1e-12), out, 0.0)  # the table's last angle included
+
+
+def buie_energy_csr(csr: float) -> float:
+    """The share of the sun's energy in the aureole of Buie's profile with parameter ``csr``
+    (small-angle solid angle θ dθ; Gauss–Legendre on the disc and on the aureole). Buie's χ is
+    called the CSR but is not exactly that share (χ 0.1 → 0.100, χ 0.02 → 0.0058): troughscan's
+    tracer and SolTrace use χ, Tonatiuh++'s ``SunBuie`` takes the share (and maps it back to χ)."""
+    chi = _check_csr(csr)
+    x, w = np.polynomial.legendre.leggauss(200)
+
+    def integral(a, b):
+        t = 0.5 * (b - a) * x + 0.5 * (a + b)
+        return 0.5 * (b - a) * float(np.sum(w * _buie_phi(t, chi) * t))
+
+    disc = integral(0.0, BUIE_DISC_RADIUS * 1e3)
+    aureole = integral(BUIE_DISC_RADIUS * 1e3, BUIE_MAX_ANGLE * 1e3)
+    return aureole / (disc + aureole)
+
+
+def _check_csr(csr) -> float:
+    c = finite(csr, "csr")
+    if not 0.0 < c < 1.0:
+        raise InputError("csr", f"the circumsolar ratio must be in (0, 1), got {csr!r}")
+    return c
+
+
 def buie_radiance(theta, csr: float) -> np.ndarray:
     """Buie et al. (2003) sunshape: radiance relative to the sun's centre at angles ``theta``
-    (rad) from the centre, circumsolar ratio ``csr`` (0 < χ < 1).
+    (rad) from the centre, circumsolar ratio ``csr`` (Buie's χ, as troughscan's tracer and SolTrace
+    take it; see :func:`buie_energy_csr`).
 
     ``φ(θ) = cos(0.326 θ)/cos(0.308 θ)`` on the disc (θ ≤ 4.65 mrad, θ in mrad) and
     ``e^κ θ^γ`` in the aureole, ``κ = 0.9 ln(13.5 χ) χ^−0.3``,
     ``γ = 2.2 ln(0.52 χ) χ^0.43 − 0.1``; zero beyond 43.6 mrad.
     """
-    chi = finite(csr, "csr")
-    if not 0.0 < chi < 1.0:
-        raise InputError("csr", f"the circumsolar ratio must be in (0, 1), got {csr!r}")
-    t = np.asarray(theta, dtype=np.float64) * 1e3
-    kappa = 0.9 * np.log(13.5 * chi) * chi**-0.3
-    gamma = 2.2 * np.log(0.52 * chi) * chi**0.43 - 0.1
-    disc = np.cos(0.326 * t) / np.cos(0.308 * t)
-    with np.errstate(divide="ignore"):
-        aureole = np.exp(kappa) * np.power(np.maximum(t, 1e-300), gamma)
-    out = np.where(t <= BUIE_DISC_RADIUS * 1e3, disc, aureole)
-    return np.where(t <= BUIE_MAX_ANGLE * 1e3, out, 0.0)
+    return _buie_phi(np.asarray(theta, dtype=np.float64) * 1e3, _check_csr(csr))
 
 
 def buie_table(csr: float) -> tuple[np.ndarray, np.ndarray]:
@@ -91,14 +118,15 @@ class OpticalSystem:
 
     Attributes
     ----------
-    sun : {"pillbox", "gaussian", "buie"}
-        Sunshape (see the module docstring).
+    sun : {"pillbox", "gaussian", "buie"} or troughscan.optics.Sun
+        Sunshape (see the module docstring); a :class:`troughscan.optics.Sun` sets the shape and its
+        parameter (half-angle, σ or CSR) at once.
     sun_half_angle : float
         Pillbox half-angle (rad).
     sun_sigma : float
         Gaussian sun σ per axis (rad); the default is the pillbox's per-axis RMS (4.65/2 mrad).
     csr : float
-        Buie circumsolar ratio (0 < χ < 1).
+        Buie circumsolar ratio χ (0 < χ < 1).
     incidence, tracking_error : float
         Sun direction: incidence angle θ and tracking error τ (rad), see :meth:`sun_direction`.
     receiver_diameter : float
@@ -134,6 +162,14 @@ class OpticalSystem:
     seed: int = 1
 
     def __post_init__(self):
+        if not isinstance(self.sun, str) and hasattr(self.sun, "shape") and hasattr(self.sun, "parameter"):
+            # a troughscan.optics.Sun: its shape and parameter
+            shape, value = self.sun.shape, self.sun.parameter
+            key = {"pillbox": "sun_half_angle", "gaussian": "sun_sigma", "buie": "csr"}.get(shape)
+            if key is None:
+                raise InputError("sun", f"unknown sunshape {shape!r}")
+            object.__setattr__(self, "sun", shape)
+            object.__setattr__(self, key, value)
         if self.sun not in SUNSHAPES:
             raise InputError("sun", f"expected one of {', '.join(SUNSHAPES)}, got {self.sun!r}")
         half = positive(self.sun_half_angle, "sun_half_angle")
@@ -142,7 +178,7 @@ class OpticalSystem:
             if value > 0.05:
                 raise InputError(name, f"{value!r} rad is beyond any sun (did you give mrad? 4.65 mrad = 4.65e-3)")
         if self.sun == "buie":
-            buie_radiance(0.0, self.csr)  # checks csr
+            object.__setattr__(self, "csr", _check_csr(self.csr))
         for name in ("incidence", "tracking_error"):
             v = finite(getattr(self, name), name)
             if abs(v) >= np.pi / 2:
@@ -154,7 +190,7 @@ class OpticalSystem:
         if self.receiver_position is not None:
             try:
                 x, y = (finite(v, "receiver_position") for v in self.receiver_position)
-            except TypeError:
+            except (TypeError, ValueError):
                 raise InputError("receiver_position", f"expected (x, y) in m, got {self.receiver_position!r}") from None
             object.__setattr__(self, "receiver_position", (x, y))
         if self.receiver_length is not None:

@@ -130,7 +130,7 @@ def _grid(grid):
     return grid
 
 
-def strip_profile(grid, z: float, *, knots_per_cell: int = 2) -> tuple[np.ndarray, np.ndarray, float, float]:
+def strip_profile(grid, z: float, *, knots_per_cell: int = 4) -> tuple[np.ndarray, np.ndarray, float, float]:
     """The surface's profile across the aperture at ``z`` as SolTrace's ``.csi`` knots.
 
     Returns ``(x, h, slope_first, slope_last)``: knot abscissae ``x`` = the surface points' y and
@@ -215,7 +215,7 @@ def write_soltrace(
     system: OpticalSystem | None = None,
     *,
     strip_width: float = 0.25,
-    knots_per_cell: int = 2,
+    knots_per_cell: int = 4,
     inputs=(),
 ) -> SolTraceExport:
     """Write ``grid`` with ``system`` as a SolTrace system: ``path`` (``.stinput``) and one
@@ -233,7 +233,10 @@ def write_soltrace(
     strip_width : float
         Largest strip length along z (m); the grid's z extent is cut into equal strips.
     knots_per_cell : int
-        Spline knots per grid cell across the aperture (the knots sample the grid's interpolant).
+        Spline knots per grid cell across the aperture (the knots sample the grid's interpolant;
+        SolTrace's C² spline spreads the C¹ interpolant's second-derivative jumps J at the grid
+        nodes over a knot spacing h, slope error ≈ 0.14 J h: 4 knots per 5 cm cell keep a 6 mm
+        dent within 0.01 mrad).
     inputs : iterable of path-like
         Files the caller read, never overwritten.
     """
