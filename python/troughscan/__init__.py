@@ -45,6 +45,7 @@ from .scanner import (
     level_pose,
     simulate_campaign,
 )
+from .surface import DeviationGrid, SurfaceModel, fit_surface
 
 __version__ = _metadata.version("troughscan")
 
@@ -62,6 +63,7 @@ __all__ = [
     "inspect",
     "Collector",
     "ConvergenceError",
+    "DeviationGrid",
     "Dent",
     "ErrorModel",
     "FileFormatError",
@@ -90,12 +92,14 @@ __all__ = [
     "Specular",
     "Station",
     "StripFit",
+    "SurfaceModel",
     "Torsion",
     "TriangleMesh",
     "TroughscanError",
     "__version__",
     "align_point_pairs",
     "align_to_reference",
+    "fit_surface",
     "icp",
     "level_pose",
     "read_cloud",

@@ -400,3 +400,49 @@ def finite_rows(points: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
 def _panic_check(message: str, in_worker: bool) -> None:
     """Panic on purpose (on this thread or a worker): the test that a Rust panic reaches Python as
     ``troughscan.errors.InternalError``. Private."""
+
+# ---------------------------------------------------------------------- surface model (troughscan.surface)
+def surface_bin(
+    points: npt.NDArray[np.float64],
+    focal_length: float,
+    rear_offset: float,
+    y0: float,
+    dy: float,
+    ny: int,
+    z0: float,
+    dz: float,
+    nz: int,
+    gate: float,
+    clip: float,
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Per-cell (received, kept, mean d, sum of squares), each (ny, nz), of the reflective deviation
+    d = h + rear_offset of (N, 3) points (collector frame, m) with median/MAD rejection at ``clip``."""
+
+def surface_gram(
+    phi_y: npt.NDArray[np.float64],
+    phi_z: npt.NDArray[np.float64],
+    weight: npt.NDArray[np.float64],
+    value: npt.NDArray[np.float64],
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float]:
+    """(G₀, r₀, q₀) = (Σ w φφᵀ, Σ w v φ, Σ w v²) of the separable basis φ = phi_y ⊗ phi_z over (ny, nz) cells."""
+
+def surface_evidence(
+    gram: npt.NDArray[np.float64],
+    r: npt.NDArray[np.float64],
+    q: float,
+    n_cells: int,
+    sum_log_n: float,
+    prior: npt.NDArray[np.float64],
+    noise_var: float,
+) -> tuple[float, npt.NDArray[np.float64], float]:
+    """(log marginal likelihood of the cell means, ∂/∂prior, ∂/∂noise_var)."""
+
+def surface_posterior(
+    gram: npt.NDArray[np.float64], r: npt.NDArray[np.float64], prior: npt.NDArray[np.float64], noise_var: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float]:
+    """(posterior mean of the weights, inverse Cholesky factor L⁻¹ of the precision, log|A|)."""
+
+def surface_grid_variance(
+    factor: npt.NDArray[np.float64], phi_y: npt.NDArray[np.float64], phi_z: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
+    """(ny, nz) Σ_k (phi_y R_k phi_zᵀ)² with R_k row k of ``factor`` as an (a, b) matrix."""

@@ -33,5 +33,6 @@ pub mod memory;
 pub mod mesh;
 pub mod registration;
 pub mod scanner;
+pub mod surface;
 
 pub use error::{CoreError, Stopped};

@@ -14,6 +14,7 @@ mod inspection;
 mod mesh_index;
 mod registration;
 mod scanner;
+mod surface;
 mod transforms;
 
 #[pymodule]
@@ -24,6 +25,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     registration::register(m)?;
     inspection::register(m)?;
     transforms::register(m)?;
+    surface::register(m)?;
     m.add_function(wrap_pyfunction!(errors::_panic_check, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
