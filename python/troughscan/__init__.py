@@ -27,6 +27,7 @@ from .focus import FocusTable, StripFit, strip_focus
 from .geometry import ClosestPoints, Feature, KdTree, MeshIndex, Part, RayHits, TriangleMesh
 from .inspection import InspectionResult, inspect
 from .io import read_cloud, read_mesh, read_scans, write_mesh, write_scans
+from .optics import InterceptResult, Sun, intercept_factor
 from .pipeline import CampaignRun, run_campaign
 from .registration import IcpResult, IcpTarget, Registration, align_point_pairs, register_scans
 from .registration.icp import icp
@@ -73,6 +74,7 @@ __all__ = [
     "IcpResult",
     "IcpTarget",
     "InputError",
+    "InterceptResult",
     "InternalError",
     "KdTree",
     "LoadCase",
@@ -93,6 +95,7 @@ __all__ = [
     "Station",
     "StripFit",
     "SurfaceModel",
+    "Sun",
     "Torsion",
     "TriangleMesh",
     "TroughscanError",
@@ -101,6 +104,7 @@ __all__ = [
     "align_to_reference",
     "fit_surface",
     "icp",
+    "intercept_factor",
     "level_pose",
     "read_cloud",
     "read_mesh",

@@ -401,6 +401,53 @@ def _panic_check(message: str, in_worker: bool) -> None:
     """Panic on purpose (on this thread or a worker): the test that a Rust panic reaches Python as
     ``troughscan.errors.InternalError``. Private."""
 
+# ---------------------------------------------------------------- optics (the intercept-factor ray tracer)
+
+@final
+class TraceSurface:
+    """A DeviationGrid prepared for the ray tracer: node axes (m), fields (ny, nz) and the grid's
+    cross derivative; the same bicubic Hermite interpolant."""
+
+    def __init__(
+        self,
+        y: npt.NDArray[np.float64],
+        z: npt.NDArray[np.float64],
+        focal_length: float,
+        deviation: npt.NDArray[np.float64],
+        slope_y: npt.NDArray[np.float64],
+        slope_z: npt.NDArray[np.float64],
+        cross: npt.NDArray[np.float64],
+    ) -> None: ...
+    def evaluate(
+        self, y: npt.NDArray[np.float64], z: npt.NDArray[np.float64]
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """(d, ∂d/∂y, ∂d/∂z) of the tracer's interpolant at the points (m)."""
+    def intersect(self, origins: npt.NDArray[np.float64], directions: npt.NDArray[np.float64]) -> dict[str, object]:
+        """Rays o + t·u (u toward the sun) met with the surface: points, normals (N, 3), foot (N, 2),
+        status (0 hit, 1 off the mirror, 2 unconverged)."""
+
+def trace_intercept(
+    surface: TraceSurface,
+    *,
+    sun_vector: list[float],
+    sunshape_name: str,
+    sunshape_parameter: float,
+    slope_error: float,
+    receiver_point: list[float],
+    receiver_axis: list[float],
+    receiver_radius: float,
+    receiver_range: tuple[float, float],
+    shading_radius: float | None,
+    rays: int,
+    seed: int,
+    strips: int,
+    bands: int,
+    flux_angle_bins: int,
+    flux_axial_bins: int,
+) -> dict[str, object]:
+    """Trace sun rays over the surface to the receiver tube: counts (drawn, on_mirror, blocked, hits,
+    misses, end_losses, unconverged) and tallies (strip_rays, strip_hits, band_rays, band_hits, flux)."""
+
 # ---------------------------------------------------------------------- surface model (troughscan.surface)
 def surface_bin(
     points: npt.NDArray[np.float64],

@@ -18,6 +18,8 @@
 //!   point-to-point / point-to-plane ICP with robust kernels and the normal equations the
 //!   multi-view refinement assembles.
 //! - [`inspection`]: rigid best-fit of a cloud to a reference mesh (point-to-surface RMS).
+//! - [`optics`]: the Monte-Carlo ray tracer of sun rays on a measured reflector to the receiver
+//!   tube (intercept factor).
 //! - [`error`]: the one error type, [`CoreError`]; [`memory`]: allocations sized from user input,
 //!   checked against the memory available instead of aborting.
 //!
@@ -31,6 +33,7 @@ pub mod geom;
 pub mod inspection;
 pub mod memory;
 pub mod mesh;
+pub mod optics;
 pub mod registration;
 pub mod scanner;
 pub mod surface;

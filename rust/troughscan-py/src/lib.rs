@@ -12,6 +12,7 @@ mod convert;
 mod errors;
 mod inspection;
 mod mesh_index;
+mod optics;
 mod registration;
 mod scanner;
 mod surface;
@@ -24,6 +25,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     scanner::register(m)?;
     registration::register(m)?;
     inspection::register(m)?;
+    optics::register(m)?;
     transforms::register(m)?;
     surface::register(m)?;
     m.add_function(wrap_pyfunction!(errors::_panic_check, m)?)?;

@@ -1,0 +1,28 @@
+"""Optics: what the measured shape costs — the intercept factor γ of the reflector by Monte-Carlo
+ray trace (Rust), with its uncertainty, its loss against the design, the flux on the receiver, the
+focus deviation map and the acceptance angle.
+
+- :mod:`.sun`: the sunshapes (pillbox, Gaussian, Buie).
+- :mod:`.trace`: one trace (the receiver, the sun vector, the counts).
+- :mod:`.intercept`: :func:`intercept_factor`, the stage's orchestrator, and its result.
+- :mod:`.outputs`: ``optics.json`` and the figures.
+"""
+
+from .intercept import Acceptance, InterceptResult, acceptance_angles, focus_deviation, intercept_factor
+from .outputs import write_outputs
+from .sun import Sun
+from .trace import Receiver, Tally, sun_vector, trace
+
+__all__ = [
+    "Acceptance",
+    "InterceptResult",
+    "Receiver",
+    "Sun",
+    "Tally",
+    "acceptance_angles",
+    "focus_deviation",
+    "intercept_factor",
+    "sun_vector",
+    "trace",
+    "write_outputs",
+]

@@ -1,0 +1,144 @@
+"""The optics stage's files: ``optics.json`` (the intercept factor, its uncertainty, the design's,
+the loss, rays and rays/s, per strip and band, acceptance) and its figures as PNG (flux on the
+receiver, FDx map, γ per strip, acceptance curve), written atomically (troughscan.io)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..io._atomic import write_text_atomic
+from ..io.figures import new_figure, save_png
+
+__all__ = ["FIGURES", "save_figures", "write_outputs"]
+
+#: The figure files, by kind.
+FIGURES = {
+    "flux": "optics_flux.png",
+    "fdx": "optics_fdx.png",
+    "strips": "optics_strips.png",
+    "acceptance": "optics_acceptance.png",
+}
+
+
+def _titled(name, text):
+    return f"{name}: {text}" if name else text
+
+
+def _strict(value):
+    """``value`` with NaN/inf as None (strict JSON)."""
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_outputs(stage_or_dir, result, *, name: str | None = None, figures: bool = True) -> dict[str, Path]:
+    """Write ``optics.json`` and the figures of ``result`` (an
+    :class:`~troughscan.optics.InterceptResult`) into ``stage_or_dir`` (a run/stage folder, whose
+    ``results`` get the headline numbers, or a plain directory); ``name`` leads the figure titles.
+    Returns the paths written by kind."""
+    folder = getattr(stage_or_dir, "path", stage_or_dir)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    doc = _strict(result.to_dict())
+    paths = {"json": folder / "optics.json"}
+    write_text_atomic(paths["json"], json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    if figures:
+        paths.update(save_figures(result, folder, name=name))
+    results = getattr(stage_or_dir, "results", None)
+    if results is not None:
+        results.update(
+            {
+                k: doc[k]
+                for k in (
+                    "intercept_factor",
+                    "intercept_factor_se",
+                    "intercept_factor_sigma",
+                    "intercept_factor_design",
+                    "intercept_factor_loss",
+                    "rays",
+                    "rays_per_second",
+                )
+            }
+        )
+        results["acceptance_half_width_mrad"] = {k: v["half_width_mrad"] for k, v in doc["acceptance"].items()}
+    return paths
+
+
+def save_figures(result, folder, *, name: str | None = None) -> dict[str, Path]:
+    """The four figures of the optics stage into ``folder``; returns their paths by kind."""
+    folder = Path(folder)
+    paths = {}
+    label = result.grid.label or "surface"
+
+    fig = new_figure(8.0, 4.5)
+    ax = fig.add_subplot()
+    c = result.flux_concentration
+    _, (s0, s1) = result.receiver.resolved(result.grid)
+    im = ax.imshow(c, origin="lower", aspect="auto", extent=(s0, s1, -180, 180), cmap="inferno")
+    fig.colorbar(im, ax=ax, label="local concentration (flux / DNI)")
+    ax.set_xlabel("position along the receiver (m)")
+    ax.set_ylabel("angle around the tube (°, 0 facing the vertex)")
+    ax.set_title(_titled(name, f"flux on the receiver ({label}), γ = {result.gamma:.4f}"))
+    paths["flux"] = save_png(fig, folder / FIGURES["flux"])
+
+    fig = new_figure(8.0, 4.5)
+    ax = fig.add_subplot()
+    g = result.grid
+    fdx = 1e3 * result.fdx
+    lim = max(float(np.abs(fdx).max()), 1e-3)
+    im = ax.imshow(
+        fdx,
+        origin="lower",
+        aspect="auto",
+        extent=(g.z[0], g.z[-1], g.y[0], g.y[-1]),
+        cmap="RdBu_r",
+        vmin=-lim,
+        vmax=lim,
+    )
+    fig.colorbar(im, ax=ax, label="FDx (mm)")
+    ax.set_xlabel("z (m)")
+    ax.set_ylabel("aperture y (m)")
+    ax.set_title(
+        _titled(name, f"focus deviation FDx ({label}); receiver radius {1e3 * result.receiver.diameter / 2:g} mm")
+    )
+    paths["fdx"] = save_png(fig, folder / FIGURES["fdx"])
+
+    fig = new_figure(8.0, 4.0)
+    ax = fig.add_subplot()
+    ax.plot(result.strip_z, result.strip_gamma, "o-", label=label)
+    ax.axhline(result.gamma_design, color="0.5", ls="--", label=f"design γ = {result.gamma_design:.4f}")
+    ax.set_xlabel("strip centre z (m)")
+    ax.set_ylabel("intercept factor γ")
+    ax.legend()
+    ax.set_title(_titled(name, "intercept factor per strip along the collector"))
+    paths["strips"] = save_png(fig, folder / FIGURES["strips"])
+
+    fig = new_figure(8.0, 4.0)
+    ax = fig.add_subplot()
+    if result.tracking_errors.size:
+        ax.plot(1e3 * result.tracking_errors, result.gamma_tracking, "o-", label=label)
+        peak = float(np.max(result.gamma_tracking))
+        for a in result.acceptance:
+            ax.axhline(a.level * peak, color="0.6", ls=":", lw=1)
+            ax.annotate(
+                f"{round(100 * a.level)} %: ±{1e3 * a.half_width:.2f} mrad",
+                (1e3 * a.plus, a.level * peak),
+                fontsize=8,
+            )
+    ax.set_xlabel("tracking error (mrad)")
+    ax.set_ylabel("intercept factor γ")
+    if result.tracking_errors.size:
+        ax.legend()
+    else:
+        ax.text(0.5, 0.5, "no acceptance curve traced", transform=ax.transAxes, ha="center")
+    ax.set_title(_titled(name, "acceptance: γ against tracking error"))
+    paths["acceptance"] = save_png(fig, folder / FIGURES["acceptance"])
+    return paths

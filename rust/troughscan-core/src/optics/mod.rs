@@ -1,0 +1,330 @@
+//! The optics of a measured trough: a Monte-Carlo ray tracer of sun rays reflected by a
+//! [`surface::DeviationSurface`] onto a receiver tube, for the intercept factor γ (the fraction of
+//! the rays on the mirror that reach the tube).
+//!
+//! One ray, in the order [`trace`] follows it:
+//! 1. its line is drawn uniformly over the plane x = 0 (a rectangle covering the mirror's shadow
+//!    along every sun direction the sunshape allows; a constant Jacobian, so uniform over the
+//!    aperture projected along the ray), its direction toward the sun the central sun vector turned
+//!    by the sunshape ([`sun`]);
+//! 2. it meets the mirror ([`surface`]; a foot point off the grid is not a ray on the mirror and is
+//!    not counted);
+//! 3. optionally a cylinder about the receiver axis (the tube, or its glass envelope) shades it on
+//!    its way in (`blocked`);
+//! 4. it reflects about the surface's true normal, turned by a residual Gaussian slope error of σ
+//!    per axis as SolTrace applies it (`surfacenormalerrors.cpp`: two independent N(0, σ) angles
+//!    perturb the normal, so σ is per axis and the reflected ray's transverse spread is 2σ);
+//! 5. it hits the tube, leaves past its end (end loss) or misses ([`receiver`]).
+//!
+//! Every ray's random numbers are a pure function of (seed, chunk, index in chunk) (the
+//! counter-based generator of [`crate::scanner::rng`]) and the tallies are integer counts summed
+//! in chunk order, so a trace is bit-identical for any number of threads. Mirror reflectivity is
+//! not sampled: it scales the energy, not which rays hit (the caller applies it).
+//!
+//! Units: metres and radians; frame: the collector frame.
+
+pub mod receiver;
+pub mod sun;
+pub mod surface;
+
+use std::ops::Range;
+
+use rayon::prelude::*;
+
+use crate::error::CoreError;
+use crate::geom::{dot, V3};
+use crate::scanner::rng::Counter;
+use receiver::{Fate, Receiver};
+use sun::{perpendicular_frame, tilt, Sunshape};
+use surface::{DeviationSurface, Intersection};
+
+/// Rays per chunk: the unit of work, and of the random streams (chunk k draws from stream k).
+pub const CHUNK_RAYS: u64 = 1 << 16;
+/// Most bins of any tally axis.
+const MAX_BINS: usize = 4096;
+
+/// What to trace.
+#[derive(Clone, Debug)]
+pub struct TraceSpec {
+    /// Central sun vector (toward the sun; normalised here).
+    pub sun: V3,
+    pub sunshape: Sunshape,
+    /// Residual slope error σ per axis (rad), Gaussian.
+    pub slope_error: f64,
+    pub receiver: Receiver,
+    /// Radius (m) of the cylinder about the receiver axis that shades incoming rays; `None`: no
+    /// shading modelled.
+    pub shading_radius: Option<f64>,
+    /// Rays drawn over the sampling rectangle, and the seed of their streams.
+    pub rays: u64,
+    pub seed: u64,
+    /// Tally bins: strips along z and bands across the aperture (over the grid), the flux on the
+    /// tube by angle (over [−π, π)) and by axial position (over the tube's length).
+    pub strips: usize,
+    pub bands: usize,
+    pub flux_angle_bins: usize,
+    pub flux_axial_bins: usize,
+}
+
+/// Counts of a trace. `on_mirror = blocked + hits + misses + end_losses + unconverged`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Tally {
+    pub drawn: u64,
+    pub on_mirror: u64,
+    pub blocked: u64,
+    pub hits: u64,
+    pub misses: u64,
+    pub end_losses: u64,
+    pub unconverged: u64,
+    /// Rays on the mirror and hits, by strip of the foot point's z and by band of its y.
+    pub strip_rays: Vec<u64>,
+    pub strip_hits: Vec<u64>,
+    pub band_rays: Vec<u64>,
+    pub band_hits: Vec<u64>,
+    /// Hits on the tube, row-major (angle bin, axial bin).
+    pub flux: Vec<u64>,
+}
+
+impl Tally {
+    fn zeros(spec: &TraceSpec) -> Self {
+        Tally {
+            strip_rays: vec![0; spec.strips],
+            strip_hits: vec![0; spec.strips],
+            band_rays: vec![0; spec.bands],
+            band_hits: vec![0; spec.bands],
+            flux: vec![0; spec.flux_angle_bins * spec.flux_axial_bins],
+            ..Default::default()
+        }
+    }
+
+    /// Add `other`'s counts to these.
+    pub fn add(&mut self, other: &Tally) {
+        self.drawn += other.drawn;
+        self.on_mirror += other.on_mirror;
+        self.blocked += other.blocked;
+        self.hits += other.hits;
+        self.misses += other.misses;
+        self.end_losses += other.end_losses;
+        self.unconverged += other.unconverged;
+        let sum = |a: &mut Vec<u64>, b: &Vec<u64>| a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+        sum(&mut self.strip_rays, &other.strip_rays);
+        sum(&mut self.strip_hits, &other.strip_hits);
+        sum(&mut self.band_rays, &other.band_rays);
+        sum(&mut self.band_hits, &other.band_hits);
+        sum(&mut self.flux, &other.flux);
+    }
+}
+
+/// Chunks of [`CHUNK_RAYS`] that `rays` rays take.
+pub fn chunk_count(rays: u64) -> u64 {
+    rays.div_ceil(CHUNK_RAYS)
+}
+
+/// The rectangle of the plane x = 0 that every ray reaching the mirror crosses: `(y_lo, y_hi,
+/// z_lo, z_hi)` (m).
+fn sampling_rectangle(surface: &DeviationSurface, s: V3, e1: V3, e2: V3, max_angle: f64) -> [f64; 4] {
+    let (y_lo, y_hi) = surface.y_range();
+    let (z_lo, z_hi) = surface.z_range();
+    let f = surface.focal_length;
+    let x_hi = y_lo.abs().max(y_hi.abs()).powi(2) / (4.0 * f) + surface.max_deviation + 1e-3;
+    let x_lo = -surface.max_deviation - 1e-3;
+    // The slopes u_y/u_x, u_z/u_x over the cone of the sunshape (its rim, sampled finely, widened
+    // by 1 % of the cone for the chords between samples).
+    let (mut ry, mut rz) = ([f64::INFINITY, f64::NEG_INFINITY], [f64::INFINITY, f64::NEG_INFINITY]);
+    for k in 0..=256 {
+        let phi = std::f64::consts::TAU * k as f64 / 256.0;
+        let a = if k == 256 { 0.0 } else { max_angle * 1.01 };
+        let u = tilt(s, e1, e2, a * phi.cos(), a * phi.sin());
+        ry = [ry[0].min(u[1] / u[0]), ry[1].max(u[1] / u[0])];
+        rz = [rz[0].min(u[2] / u[0]), rz[1].max(u[2] / u[0])];
+    }
+    let bound = |lo: f64, hi: f64, r: [f64; 2]| {
+        let mut b = [f64::INFINITY, f64::NEG_INFINITY];
+        for p in [lo, hi] {
+            for x in [x_lo, x_hi] {
+                for q in r {
+                    let v = p - x * q;
+                    b = [b[0].min(v), b[1].max(v)];
+                }
+            }
+        }
+        [b[0] - 1e-6, b[1] + 1e-6]
+    };
+    let [a, b] = bound(y_lo, y_hi, ry);
+    let [c, d] = bound(z_lo, z_hi, rz);
+    [a, b, c, d]
+}
+
+/// Check a spec against the surface before tracing.
+pub fn validate(spec: &TraceSpec) -> Result<(), CoreError> {
+    let n = crate::geom::norm(spec.sun);
+    if !(n > 0.0) || spec.sun.iter().any(|v| !v.is_finite()) {
+        return Err(CoreError::invalid("sun", "the sun vector must be finite and non-zero"));
+    }
+    if !(spec.sun[0] / n > 0.17) {
+        return Err(CoreError::invalid("incidence", "the sun must be within 80° of the optical axis (s_x > 0.17)"));
+    }
+    if !(spec.slope_error >= 0.0 && spec.slope_error < 0.05) {
+        return Err(CoreError::invalid("slope_error", format!("must be in [0, 0.05) rad, got {}", spec.slope_error)));
+    }
+    if let Some(r) = spec.shading_radius {
+        if !(r > 0.0 && r < 1.0) {
+            return Err(CoreError::invalid("shading_diameter", format!("radius must be in (0, 1) m, got {r}")));
+        }
+    }
+    if spec.rays == 0 {
+        return Err(CoreError::invalid("rays", "must be at least 1"));
+    }
+    for (v, name) in [
+        (spec.strips, "strips"),
+        (spec.bands, "bands"),
+        (spec.flux_angle_bins, "flux_angle_bins"),
+        (spec.flux_axial_bins, "flux_axial_bins"),
+    ] {
+        if !(1..=MAX_BINS).contains(&v) {
+            return Err(CoreError::invalid(name, format!("must be 1 to {MAX_BINS} bins, got {v}")));
+        }
+    }
+    Ok(())
+}
+
+/// Trace the chunks `chunks` (of [`chunk_count`]`(spec.rays)`) of the spec's rays, in parallel.
+pub fn trace(surface: &DeviationSurface, spec: &TraceSpec, chunks: Range<u64>) -> Result<Tally, CoreError> {
+    validate(spec)?;
+    let s = crate::geom::normalize(spec.sun);
+    let (e1, e2) = perpendicular_frame(s);
+    let rect = sampling_rectangle(surface, s, e1, e2, spec.sunshape.max_angle());
+    let end = chunks.end.min(chunk_count(spec.rays));
+    let tallies: Vec<Tally> =
+        (chunks.start..end).into_par_iter().map(|c| trace_chunk(surface, spec, c, s, e1, e2, rect)).collect();
+    let mut total = Tally::zeros(spec);
+    for t in &tallies {
+        total.add(t);
+    }
+    Ok(total)
+}
+
+#[inline(always)]
+fn bin(v: f64, lo: f64, hi: f64, n: usize) -> usize {
+    (((v - lo) / (hi - lo) * n as f64).max(0.0) as usize).min(n - 1)
+}
+
+fn trace_chunk(
+    surface: &DeviationSurface, spec: &TraceSpec, chunk: u64, s: V3, e1: V3, e2: V3, rect: [f64; 4],
+) -> Tally {
+    let mut t = Tally::zeros(spec);
+    let rng = Counter::new(spec.seed, chunk);
+    let first = chunk * CHUNK_RAYS;
+    let n = CHUNK_RAYS.min(spec.rays - first);
+    let (y_lo, y_hi) = surface.y_range();
+    let (z_lo, z_hi) = surface.z_range();
+    let rec = &spec.receiver;
+    for i in 0..n {
+        let o =
+            [0.0, rect[0] + (rect[1] - rect[0]) * rng.uniform(i, 0), rect[2] + (rect[3] - rect[2]) * rng.uniform(i, 1)];
+        let (a, b) = spec.sunshape.offset(&rng, i);
+        let u = tilt(s, e1, e2, a, b);
+        t.drawn += 1;
+        let hit = match surface.intersect(o, u) {
+            Intersection::Hit(h) => h,
+            Intersection::OffMirror => continue,
+            Intersection::Unconverged => {
+                t.on_mirror += 1;
+                t.unconverged += 1;
+                continue;
+            }
+        };
+        t.on_mirror += 1;
+        let strip = bin(hit.z, z_lo, z_hi, spec.strips);
+        let band = bin(hit.y, y_lo, y_hi, spec.bands);
+        t.strip_rays[strip] += 1;
+        t.band_rays[band] += 1;
+        if let Some(r) = spec.shading_radius {
+            if rec.cylinder_t(hit.point, u, r).is_some() {
+                t.blocked += 1;
+                continue;
+            }
+        }
+        let mut normal = hit.normal;
+        if spec.slope_error > 0.0 {
+            let (n1, n2) = perpendicular_frame(normal);
+            let (ga, gb) = rng.normal_pair(i, 0);
+            normal = tilt(normal, n1, n2, spec.slope_error * ga, spec.slope_error * gb);
+        }
+        // Incoming v = −u reflected: r = v − 2 (v·n) n.
+        let vn = -dot(u, normal);
+        let r = [-u[0] - 2.0 * vn * normal[0], -u[1] - 2.0 * vn * normal[1], -u[2] - 2.0 * vn * normal[2]];
+        match rec.fate(hit.point, r) {
+            Fate::Hit { s: axial, angle } => {
+                t.hits += 1;
+                t.strip_hits[strip] += 1;
+                t.band_hits[band] += 1;
+                let ka = bin(angle, -std::f64::consts::PI, std::f64::consts::PI, spec.flux_angle_bins);
+                let kz = bin(axial, rec.s_min, rec.s_max, spec.flux_axial_bins);
+                t.flux[ka * spec.flux_axial_bins + kz] += 1;
+            }
+            Fate::EndLoss => t.end_losses += 1,
+            Fate::Miss => t.misses += 1,
+        }
+    }
+    t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn design(f: f64, width: f64, length: f64) -> DeviationSurface {
+        let y = [-width / 2.0, width / 2.0];
+        let z = [-length / 2.0, length / 2.0];
+        DeviationSurface::new(&y, &z, f, &[0.0; 4], &[0.0; 4], &[0.0; 4], &[0.0; 4]).unwrap()
+    }
+
+    fn spec(rays: u64, slope_error: f64) -> TraceSpec {
+        TraceSpec {
+            sun: sun::sun_vector(0.0, 0.0),
+            sunshape: Sunshape::pillbox(4.65e-3).unwrap(),
+            slope_error,
+            receiver: Receiver::new([1.71, 0.0, 0.0], [0.0, 0.0, 1.0], 0.035, -6.5, 6.5).unwrap(),
+            shading_radius: None,
+            rays,
+            seed: 7,
+            strips: 12,
+            bands: 10,
+            flux_angle_bins: 36,
+            flux_axial_bins: 12,
+        }
+    }
+
+    #[test]
+    fn every_ray_on_the_mirror_is_accounted_for() {
+        let s = design(1.71, 5.77, 12.0);
+        let sp = spec(200_000, 4e-3);
+        let t = trace(&s, &sp, 0..chunk_count(sp.rays)).unwrap();
+        assert_eq!(t.drawn, sp.rays);
+        assert_eq!(t.on_mirror, t.blocked + t.hits + t.misses + t.end_losses + t.unconverged);
+        assert_eq!(t.strip_rays.iter().sum::<u64>(), t.on_mirror);
+        assert_eq!(t.flux.iter().sum::<u64>(), t.hits);
+        // The sampling rectangle is barely wider than the mirror's shadow.
+        assert!(t.on_mirror as f64 > 0.99 * t.drawn as f64);
+    }
+
+    #[test]
+    fn a_perfect_parabola_with_a_pillbox_sun_loses_nothing() {
+        // 70 mm at 2.93 m (the rim) subtends ±11.9 mrad > 4.65 mrad: every ray hits.
+        let s = design(1.71, 5.77, 12.0);
+        let sp = spec(100_000, 0.0);
+        let t = trace(&s, &sp, 0..chunk_count(sp.rays)).unwrap();
+        assert_eq!(t.hits, t.on_mirror);
+    }
+
+    #[test]
+    fn chunks_traced_apart_sum_to_the_whole() {
+        let s = design(1.71, 5.77, 12.0);
+        let sp = spec(300_000, 3e-3);
+        let whole = trace(&s, &sp, 0..chunk_count(sp.rays)).unwrap();
+        let mut parts = trace(&s, &sp, 0..2).unwrap();
+        parts.add(&trace(&s, &sp, 2..chunk_count(sp.rays)).unwrap());
+        assert_eq!(whole, parts);
+    }
+}
