@@ -23,7 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 import troughscan as ts  # noqa: E402
 from _anchors import best_of, import_open3d  # noqa: E402
-from troughscan.optics import Receiver, Sun, trace  # noqa: E402
+from troughscan.optics import MirrorOptics, Receiver, Sun, trace  # noqa: E402
 from troughscan.surface import DeviationGrid  # noqa: E402
 
 F, APERTURE, LENGTH, DIAMETER = 1.71, 5.77, 12.0, 0.07
@@ -65,7 +65,15 @@ def troughscan_rate(sun: Sun, rays: int, slope_error: float, repeat: int):
 
     surface = prepare_surface(grid)
     t, tally = best_of(
-        lambda: trace(grid, sun=sun, receiver=receiver, rays=rays, seed=1, slope_error=slope_error, surface=surface),
+        lambda: trace(
+            grid,
+            sun=sun,
+            receiver=receiver,
+            rays=rays,
+            seed=1,
+            mirror=MirrorOptics(slope_error=slope_error),
+            surface=surface,
+        ),
         repeat,
     )
     return tally.drawn / t, t, tally

@@ -20,7 +20,7 @@ from scipy.special import ndtr
 
 import troughscan as ts
 from troughscan.errors import InputError
-from troughscan.optics import Receiver, Sun, trace
+from troughscan.optics import MirrorOptics, Receiver, Sun, trace
 from troughscan.surface import DeviationGrid
 
 F, W, L, D = 1.71, 5.77, 12.0, 0.07
@@ -91,7 +91,14 @@ def within_3_se(measured, predicted, n):
 
 @pytest.mark.parametrize("sigma_mrad", [0, 1, 2, 3, 4])
 def test_perfect_parabola_matches_the_semi_analytic_gamma(sigma_mrad):
-    t = trace(design(), sun=Sun.pillbox(), receiver=LONG, rays=400_000, seed=11, slope_error=1e-3 * sigma_mrad)
+    t = trace(
+        design(),
+        sun=Sun.pillbox(),
+        receiver=LONG,
+        rays=400_000,
+        seed=11,
+        mirror=MirrorOptics(slope_error=1e-3 * sigma_mrad),
+    )
     predicted = gamma_parabola(1e-3 * sigma_mrad)
     ok, se = within_3_se(t.gamma, predicted, t.on_mirror)
     assert ok, f"σ {sigma_mrad} mrad: γ {t.gamma:.5f} vs {predicted:.5f} (3 SE = {3 * se:.5f})"
@@ -180,11 +187,12 @@ def test_every_ray_is_accounted_for():
 
 _DETERMINISM = """
 import json, numpy as np
-from troughscan.optics import Receiver, Sun, trace
+from troughscan.optics import MirrorOptics, Receiver, Sun, trace
 from troughscan.surface import DeviationGrid
 g = DeviationGrid.from_function(lambda Y, Z: (1e-3 * np.sin(Y) * np.cos(Z), 1e-3 * np.cos(Y) * np.cos(Z),
     -1e-3 * np.sin(Y) * np.sin(Z)), focal_length=1.71, aperture=5.77, length=12.0, spacing=0.3)
-t = trace(g, sun=Sun.buie(0.1), receiver=Receiver(), rays=500_000, seed=9, slope_error=2e-3)
+t = trace(g, sun=Sun.buie(0.1), receiver=Receiver(), rays=500_000, seed=9,
+          mirror=MirrorOptics(slope_error=2e-3, specularity_error=1e-3))
 print(json.dumps([t.hits, t.misses, t.end_losses, t.flux.tolist(), t.strip_hits.tolist()]))
 """
 
@@ -259,6 +267,7 @@ def test_posterior_samples_give_a_measurement_sigma():
         ({"receiver_diameter": 0.0}, "receiver_diameter"),
         ({"receiver_diameter": 70.0}, "receiver_diameter"),
         ({"reflectivity": 1.5}, "reflectivity"),
+        ({"specularity_error": -1e-3}, "specularity_error"),
         ({"sun": "pillbox"}, "sun"),
     ],
 )
@@ -273,6 +282,8 @@ def test_bad_sunshapes_and_surfaces_are_input_errors():
         Sun("square", 1.0)
     with pytest.raises(InputError):
         Sun.buie(1.2)
+    with pytest.raises(InputError):
+        Sun.buie(0.0)
     with pytest.raises(InputError):
         Sun.pillbox(float("nan"))
     with pytest.raises(InputError):
@@ -293,7 +304,9 @@ def test_bad_sunshapes_and_surfaces_are_input_errors():
         sun_vector=[1.0, 0.0, 0.0],
         sunshape_name="pillbox",
         sunshape_parameter=DELTA,
+        sunshape_table=None,
         slope_error=0.0,
+        specularity_error=0.0,
         receiver_point=[F, 0, 0],
         receiver_axis=[0, 0, 1],
         receiver_radius=0.035,
@@ -308,6 +321,10 @@ def test_bad_sunshapes_and_surfaces_are_input_errors():
     )
     for bad in (
         {"sunshape_name": "disc"},
+        {"sunshape_name": "table"},
+        {"sunshape_table": ([0.0, 1e-3], [1.0, 1.0])},
+        {"sunshape_name": "table", "sunshape_table": ([0.0, 1e-3], [1.0, -1.0])},
+        {"specularity_error": float("nan")},
         {"receiver_axis": [1, 0, 0]},
         {"strips": 0},
         {"receiver_range": (1.0, 0.0)},

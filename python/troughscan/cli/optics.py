@@ -6,12 +6,17 @@ from __future__ import annotations
 import argparse
 import math
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
+from ..optics.sun import SUNSHAPES
 from ._options import Length, add_length, add_out, add_overwrite, add_quiet, add_seed, count, run_folder
 
-#: The plausible range of a receiver tube's outer diameter.
+__all__ = ["OpticalSetup", "add_optics_options", "add_parser", "load_surface", "optical_setup", "run"]
+
+#: The plausible ranges of a receiver tube's outer diameter and length.
 RECEIVER_DIAMETER = Length("receiver diameter", 0.005, 0.5)
+RECEIVER_LENGTH = Length("receiver length", 0.1, 500.0)
 
 _ANGLE = re.compile(r"^\s*([+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?)\s*(mrad|rad|deg|°)?\s*$")
 _TO_RAD = {"mrad": 1e-3, "rad": 1.0, "deg": math.pi / 180, "°": math.pi / 180}
@@ -45,21 +50,30 @@ def ray_count(text) -> int:
     return int(value)
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Add ``troughscan optics SURFACE --out DIR …`` to an argparse ``subparsers`` object."""
-    p = subparsers.add_parser(
-        "optics",
-        help="intercept factor of a surface by ray trace: γ, loss against the design, flux, FDx, acceptance",
-        description="Trace sun rays over a reflective surface (collector frame) to the receiver tube on the "
-        "design focal line and write DIR/optics.json (intercept_factor, its Monte-Carlo error and measurement "
-        "sigma, the design's, per strip, acceptance), PNG figures and DIR/manifest.json. SURFACE is a "
-        "DeviationGrid .npz, or a surface model (its .npz or the `troughscan surface` folder holding it).",
-    )
-    p.add_argument("surface", metavar="SURFACE", help="DeviationGrid .npz, surface model .npz or folder")
-    add_out(p, metavar="DIR", help="output folder (a new one, an empty one, or an earlier run's with --overwrite)")
-    add_overwrite(p)
+@dataclass(frozen=True)
+class OpticalSetup:
+    """What :func:`add_optics_options` reads: the sun, the receiver, the mirror's optics, the sun's
+    direction (incidence θ, tracking error τ; rad) and the trace's rays and seed."""
+
+    sun: object
+    receiver: object
+    mirror: object
+    incidence: float
+    tracking_error: float
+    rays: int
+    seed: int
+
+
+def add_optics_options(p: argparse.ArgumentParser, *, rays: int = 1_000_000) -> None:
+    """The options of an optical system, shared by ``troughscan optics`` and ``troughscan export``:
+    ``--receiver-diameter``, ``--receiver-length``, ``--sun`` with ``--half-angle``/``--sigma``/``--csr``,
+    ``--slope-error``, ``--specularity-error``, ``--reflectivity``, ``--tracking-error``,
+    ``--incidence``, ``--rays`` and ``--seed``; :func:`optical_setup` builds them."""
     add_length(p, "--receiver-diameter", RECEIVER_DIAMETER, 0.07, "outer diameter of the receiver tube")
-    p.add_argument("--sun", choices=("pillbox", "gaussian", "buie"), default="pillbox", help="sunshape")
+    add_length(
+        p, "--receiver-length", RECEIVER_LENGTH, None, "length of the tube, centred at z = 0 (default: the mirror's)"
+    )
+    p.add_argument("--sun", choices=SUNSHAPES, default="pillbox", help="sunshape")
     p.add_argument(
         "--half-angle",
         type=angle("mrad", 0.1, signed=False),
@@ -70,20 +84,27 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--sigma",
         type=angle("mrad", 0.05, signed=False),
-        default=2.5e-3,
+        default=2.325e-3,
         metavar="ANGLE",
-        help="gaussian sunshape σ per axis, bare numbers in mrad (default: 2.5 mrad)",
+        help="gaussian sunshape σ per axis, bare numbers in mrad (default: 2.325 mrad)",
     )
-    p.add_argument("--csr", type=float, default=0.1, metavar="CSR", help="Buie circumsolar ratio, 0 ≤ CSR < 1")
-    p.add_argument("--rays", type=ray_count, default=1_000_000, metavar="N", help="rays to trace, e.g. 1e7")
-    add_seed(p, help="ray seed, an integer ≥ 0")
+    p.add_argument("--csr", type=float, default=0.1, metavar="CSR", help="Buie circumsolar ratio χ, 0 < CSR < 1")
     p.add_argument(
         "--slope-error",
         type=angle("mrad", 0.05, signed=False),
         default=0.0,
         metavar="ANGLE",
-        help="residual slope error σ per axis below the surface's resolution, bare numbers in mrad (default: 0)",
+        help="residual slope error σ per axis on the normal, below the surface's resolution; bare numbers in "
+        "mrad (default: 0)",
     )
+    p.add_argument(
+        "--specularity-error",
+        type=angle("mrad", 0.05, signed=False),
+        default=0.0,
+        metavar="ANGLE",
+        help="specularity error σ per axis on the reflected ray, bare numbers in mrad (default: 0)",
+    )
+    p.add_argument("--reflectivity", type=float, default=1.0, metavar="R", help="mirror reflectivity, 0…1")
     p.add_argument(
         "--tracking-error",
         type=angle("mrad", 0.2),
@@ -98,7 +119,41 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="ANGLE",
         help="incidence angle along the collector, bare numbers in degrees (default: 0)",
     )
-    p.add_argument("--reflectivity", type=float, default=1.0, metavar="R", help="mirror reflectivity, 0…1")
+    p.add_argument("--rays", type=ray_count, default=rays, metavar="N", help="rays to trace, e.g. 1e7")
+    add_seed(p, help="ray seed, an integer ≥ 0")
+
+
+def optical_setup(args: argparse.Namespace) -> OpticalSetup:
+    """The :class:`OpticalSetup` of the options :func:`add_optics_options` added."""
+    from ..optics import MirrorOptics, Receiver, Sun
+
+    parameter = {"pillbox": args.half_angle, "gaussian": args.sigma, "buie": args.csr}[args.sun]
+    length = None if args.receiver_length is None else (-args.receiver_length / 2, args.receiver_length / 2)
+    return OpticalSetup(
+        sun=Sun(args.sun, parameter),
+        receiver=Receiver(diameter=args.receiver_diameter, length=length),
+        mirror=MirrorOptics(args.reflectivity, args.slope_error, args.specularity_error),
+        incidence=args.incidence,
+        tracking_error=args.tracking_error,
+        rays=args.rays,
+        seed=args.seed,
+    )
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``troughscan optics SURFACE --out DIR …`` to an argparse ``subparsers`` object."""
+    p = subparsers.add_parser(
+        "optics",
+        help="intercept factor of a surface by ray trace: γ, loss against the design, flux, FDx, acceptance",
+        description="Trace sun rays over a reflective surface (collector frame) to the receiver tube on the "
+        "design focal line and write DIR/optics.json (intercept_factor, its Monte-Carlo error and measurement "
+        "sigma, the design's, per strip, acceptance), PNG figures and DIR/manifest.json. SURFACE is a "
+        "DeviationGrid .npz, or a surface model (its .npz or the `troughscan surface` folder holding it).",
+    )
+    p.add_argument("surface", metavar="SURFACE", help="DeviationGrid .npz, surface model .npz or folder")
+    add_out(p, metavar="DIR", help="output folder (a new one, an empty one, or an earlier run's with --overwrite)")
+    add_overwrite(p)
+    add_optics_options(p)
     p.add_argument(
         "--samples", type=count(0), default=None, metavar="K", help="posterior samples of a surface model (default 16)"
     )
@@ -132,22 +187,22 @@ def load_surface(path):
 
 def run(args: argparse.Namespace) -> int:
     """Run ``troughscan optics``; returns 0."""
-    from ..optics import Sun, intercept_factor, write_outputs
+    from ..optics import intercept_factor, write_outputs
 
-    parameter = {"pillbox": args.half_angle, "gaussian": args.sigma, "buie": args.csr}[args.sun]
-    sun = Sun(args.sun, parameter)
+    setup = optical_setup(args)
     with run_folder(args, inputs=[args.surface]) as folder:
         surface = load_surface(args.surface)
         result = intercept_factor(
             surface,
-            receiver_diameter=args.receiver_diameter,
-            sun=sun,
-            rays=args.rays,
-            seed=args.seed,
-            slope_error=args.slope_error,
-            tracking_error=args.tracking_error,
-            incidence=args.incidence,
-            reflectivity=args.reflectivity,
+            sun=setup.sun,
+            rays=setup.rays,
+            seed=setup.seed,
+            slope_error=setup.mirror.slope_error,
+            specularity_error=setup.mirror.specularity_error,
+            reflectivity=setup.mirror.reflectivity,
+            tracking_error=setup.tracking_error,
+            incidence=setup.incidence,
+            receiver=setup.receiver,
             samples=args.samples,
             curves=not args.no_curves,
         )
@@ -157,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"intercept factor γ = {result.gamma:.4f} ± {result.gamma_se:.4f} (Monte Carlo){sigma}; "
             f"design {result.gamma_design:.4f}, loss Δγ = {result.loss:+.4f}; {result.tally.on_mirror} rays "
-            f"at {result.rays_per_second:.3g} rays/s ({sun.describe()})"
+            f"at {result.rays_per_second:.3g} rays/s ({setup.sun.describe()})"
         )
         for a in result.acceptance:
             print(f"acceptance at {round(100 * a.level)} % of peak: ±{1e3 * a.half_width:.2f} mrad")

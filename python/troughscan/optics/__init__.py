@@ -10,16 +10,20 @@ focus deviation map and the acceptance angle.
 
 from .intercept import Acceptance, InterceptResult, acceptance_angles, focus_deviation, intercept_factor
 from .outputs import write_outputs
-from .sun import Sun
-from .trace import Receiver, Tally, sun_vector, trace
+from .sun import Sun, buie_energy_csr, buie_radiance, buie_table
+from .trace import MirrorOptics, Receiver, Tally, sun_vector, trace
 
 __all__ = [
     "Acceptance",
     "InterceptResult",
+    "MirrorOptics",
     "Receiver",
     "Sun",
     "Tally",
     "acceptance_angles",
+    "buie_energy_csr",
+    "buie_radiance",
+    "buie_table",
     "focus_deviation",
     "intercept_factor",
     "sun_vector",

@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import InputError
 from ..surface.grid import DeviationGrid
 from .sun import Sun
-from .trace import Receiver, Tally, prepare_surface, sun_vector, trace
+from .trace import MirrorOptics, Receiver, Tally, prepare_surface, sun_vector, trace
 
 __all__ = ["Acceptance", "InterceptResult", "acceptance_angles", "focus_deviation", "intercept_factor"]
 
@@ -116,6 +116,8 @@ class InterceptResult:
         The acceptance curve γ(τ) (rad); ``acceptance``: its 95 % and 90 % crossings.
     added_slope_errors, gamma_slope : arrays
         γ with a slope error added in quadrature (rad, per axis).
+    grid, receiver, sun, mirror : the traced surface and optical system; ``rays``, ``seed``,
+        ``tracking_error``, ``incidence`` (rad) as given; ``seconds`` of the main trace.
     """
 
     gamma: float
@@ -134,10 +136,9 @@ class InterceptResult:
     sun: Sun
     rays: int
     seed: int
-    slope_error: float
+    mirror: MirrorOptics
     tracking_error: float
     incidence: float
-    reflectivity: float
     seconds: float
     tracking_errors: np.ndarray = field(default_factory=lambda: np.zeros(0))
     gamma_tracking: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -182,7 +183,7 @@ class InterceptResult:
         length = float(self.grid.z[-1] - self.grid.z[0])
         area = width * length * math.cos(self.incidence)
         bin_area = (self.receiver.diameter / 2) * (2 * math.pi / na) * ((s1 - s0) / nz)
-        return t.flux * (self.reflectivity * area / max(t.on_mirror, 1) / bin_area)
+        return t.flux * (self.mirror.reflectivity * area / max(t.on_mirror, 1) / bin_area)
 
     def to_dict(self) -> dict:
         """JSON-able summary (units in the keys)."""
@@ -196,7 +197,7 @@ class InterceptResult:
             "intercept_factor_design_se": self.gamma_design_se,
             "intercept_factor_loss": self.loss,
             "intercept_factor_loss_se": self.loss_se,
-            "energy_on_receiver_fraction": self.reflectivity * self.gamma,
+            "energy_on_receiver_fraction": self.mirror.reflectivity * self.gamma,
             "rays": int(t.on_mirror),
             "rays_drawn": int(t.drawn),
             "hits": int(t.hits),
@@ -216,10 +217,11 @@ class InterceptResult:
                 if self.receiver.shading_diameter is None
                 else 1e3 * self.receiver.shading_diameter,
             },
-            "slope_error_mrad": 1e3 * self.slope_error,
+            "slope_error_mrad": 1e3 * self.mirror.slope_error,
+            "specularity_error_mrad": 1e3 * self.mirror.specularity_error,
+            "reflectivity": self.mirror.reflectivity,
             "tracking_error_mrad": 1e3 * self.tracking_error,
             "incidence_deg": math.degrees(self.incidence),
-            "reflectivity": self.reflectivity,
             "strips": [
                 {"z_m": float(z), "rays": int(n), "intercept_factor": _float(g)}
                 for z, n, g in zip(self.strip_z, t.strip_rays, self.strip_gamma)
@@ -289,6 +291,7 @@ def intercept_factor(
     tracking_error: float = 0.0,
     incidence: float = 0.0,
     reflectivity: float = 1.0,
+    specularity_error: float = 0.0,
     samples: int | None = None,
     spacing: float | None = None,
     receiver: Receiver | None = None,
@@ -319,8 +322,9 @@ def intercept_factor(
         Residual slope error σ per axis below the surface's resolution (rad), as SolTrace.
     tracking_error, incidence : float
         τ about the collector axis and θ along it (rad).
-    reflectivity : float
-        Mirror reflectivity (0–1): scales the energy on the receiver, not γ.
+    reflectivity, specularity_error : float
+        Mirror reflectivity (0–1: scales the energy on the receiver, not γ) and specularity error σ
+        per axis on the reflected ray (rad); with ``slope_error`` a :class:`MirrorOptics`.
     samples, spacing : int, float
         Posterior samples to trace (surface models) and the grid spacing asked of the model (m).
     strips, bands, flux_bins : int, int, (int, int)
@@ -335,16 +339,14 @@ def intercept_factor(
     receiver = Receiver(diameter=receiver_diameter) if receiver is None else receiver
     if not isinstance(receiver, Receiver):
         raise InputError("receiver", f"expected a troughscan.optics.Receiver, got {type(receiver).__name__}")
-    reflectivity = float(reflectivity)
-    if not 0.0 <= reflectivity <= 1.0:
-        raise InputError("reflectivity", f"must be in [0, 1], got {reflectivity}")
+    mirror = MirrorOptics(reflectivity, slope_error, specularity_error)
     s = sun_vector(incidence, tracking_error)
     grid, sample_grids = _grids(surface, samples, seed, spacing)
     common = dict(
         sun=sun,
         receiver=receiver,
         seed=seed,
-        slope_error=slope_error,
+        mirror=mirror,
         incidence=incidence,
         strips=strips,
         bands=bands,
@@ -379,7 +381,6 @@ def intercept_factor(
             [trace(grid, rays=n, tracking_error=t, surface=prepared, **common).gamma for t in taus], dtype=float
         )
         added = np.asarray(added_slope_errors, dtype=float)
-        slope_common = {**common, "slope_error": 0.0}
         g_slope = np.array(
             [
                 trace(
@@ -387,7 +388,12 @@ def intercept_factor(
                     rays=n,
                     tracking_error=tracking_error,
                     surface=prepared,
-                    **{**slope_common, "slope_error": math.hypot(slope_error, a)},
+                    **{
+                        **common,
+                        "mirror": MirrorOptics(
+                            reflectivity, math.hypot(mirror.slope_error, a), mirror.specularity_error
+                        ),
+                    },
                 ).gamma
                 for a in added
             ],
@@ -417,10 +423,9 @@ def intercept_factor(
         sun=sun,
         rays=rays,
         seed=seed,
-        slope_error=float(slope_error),
+        mirror=mirror,
         tracking_error=float(tracking_error),
         incidence=float(incidence),
-        reflectivity=reflectivity,
         seconds=seconds,
         **extra,
     )

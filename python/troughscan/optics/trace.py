@@ -25,7 +25,7 @@ from .._validate import finite, positive
 from ..errors import ConvergenceError, InputError
 from .sun import Sun
 
-__all__ = ["Receiver", "Tally", "prepare_surface", "sun_vector", "trace"]
+__all__ = ["MirrorOptics", "Receiver", "Tally", "prepare_surface", "sun_vector", "trace"]
 
 
 def sun_vector(incidence: float = 0.0, tracking_error: float = 0.0) -> np.ndarray:
@@ -37,6 +37,35 @@ def sun_vector(incidence: float = 0.0, tracking_error: float = 0.0) -> np.ndarra
     if not abs(tau) < 0.2:
         raise InputError("tracking_error", f"must be within ±0.2 rad, got {tau}")
     return np.array([math.cos(th) * math.cos(tau), math.cos(th) * math.sin(tau), math.sin(th)])
+
+
+@dataclass(frozen=True)
+class MirrorOptics:
+    """The mirror's optical properties below the surface's resolution, as SolTrace describes them:
+    ``reflectivity`` (0–1; scales the energy, not γ), a Gaussian ``slope_error`` σ per axis on the
+    normal and a Gaussian ``specularity_error`` σ per axis on the reflected ray (rad)."""
+
+    reflectivity: float = 1.0
+    slope_error: float = 0.0
+    specularity_error: float = 0.0
+
+    def __post_init__(self):
+        rho = finite(self.reflectivity, "reflectivity")
+        if not 0.0 <= rho <= 1.0:
+            raise InputError("reflectivity", f"must be in [0, 1], got {rho}")
+        object.__setattr__(self, "reflectivity", rho)
+        for name in ("slope_error", "specularity_error"):
+            v = finite(getattr(self, name), name)
+            if not 0.0 <= v < 0.05:
+                raise InputError(name, f"must be in [0, 0.05) rad, got {v} (did you give mrad? 2 mrad = 2e-3)")
+            object.__setattr__(self, name, v)
+
+    def to_dict(self) -> dict:
+        return {
+            "reflectivity": self.reflectivity,
+            "slope_error_mrad": 1e3 * self.slope_error,
+            "specularity_error_mrad": 1e3 * self.specularity_error,
+        }
 
 
 @dataclass(frozen=True)
@@ -129,7 +158,7 @@ def trace(
     receiver: Receiver,
     rays: int,
     seed: int,
-    slope_error: float = 0.0,
+    mirror: MirrorOptics | None = None,
     incidence: float = 0.0,
     tracking_error: float = 0.0,
     strips: int = 12,
@@ -137,23 +166,27 @@ def trace(
     flux_bins: tuple[int, int] = (72, 48),
     surface=None,
 ) -> Tally:
-    """Trace ``rays`` sun rays over ``grid`` to ``receiver``; ``surface``: ``prepare_surface(grid)``
-    when the caller traces the same grid several times. Raises :class:`ConvergenceError` when a
+    """Trace ``rays`` sun rays over ``grid`` to ``receiver`` with the ``mirror``'s slope and
+    specularity errors (default none); ``surface``: ``prepare_surface(grid)`` when the caller traces
+    the same grid several times. Raises :class:`ConvergenceError` when a
     ray's intersection with the surface did not converge (a surface far from its parabola)."""
     if isinstance(rays, bool) or not isinstance(rays, (int, np.integer)) or not 1 <= rays <= 10**11:
         raise InputError("rays", f"expected an integer from 1 to 1e11, got {rays!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64:
         raise InputError("seed", f"expected an integer ≥ 0, got {seed!r}")
-    slope_error = finite(slope_error, "slope_error")
-    if not 0 <= slope_error < 0.05:
-        raise InputError("slope_error", f"must be in [0, 0.05) rad, got {slope_error}")
+    mirror = MirrorOptics() if mirror is None else mirror
+    if not isinstance(sun, Sun):
+        raise InputError("sun", f"expected a troughscan.optics.Sun, got {type(sun).__name__}")
+    table = sun.radiance_table()
     point, (s_min, s_max) = receiver.resolved(grid)
     out = _core.trace_intercept(
         surface if surface is not None else prepare_surface(grid),
         sun_vector=list(sun_vector(incidence, tracking_error)),
-        sunshape_name=sun.shape,
+        sunshape_name="table" if table is not None else sun.shape,
         sunshape_parameter=sun.parameter,
-        slope_error=slope_error,
+        sunshape_table=None if table is None else (table[0].tolist(), table[1].tolist()),
+        slope_error=mirror.slope_error,
+        specularity_error=mirror.specularity_error,
         receiver_point=list(point),
         receiver_axis=list(receiver.direction),
         receiver_radius=receiver.diameter / 2,

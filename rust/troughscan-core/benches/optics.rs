@@ -1,6 +1,7 @@
 //! The intercept-factor ray tracer on the benchmark trough (5.77 m aperture, f = 1.71 m, 12 m,
 //! 70 mm tube): the design parabola (closed-form intersection) and a measured-like surface
-//! (Newton on the bicubic Hermite grid), pillbox and Buie suns, 1 M rays per iteration.
+//! (Newton on the bicubic Hermite grid), pillbox and tabulated (Buie-like) suns, 1 M rays per
+//! iteration.
 
 // A benchmark panics on a broken fixture: there is no caller to report to.
 #![allow(clippy::unwrap_used)]
@@ -34,11 +35,29 @@ fn surface(measured: bool) -> DeviationSurface {
     DeviationSurface::new(&y, &z, 1.71, &f[0], &f[1], &f[2], &f[3]).unwrap()
 }
 
+/// A tabulated sun of the size Python passes for Buie's (a disc and a power-law aureole to 43.6 mrad,
+/// 6000 points): what the sampler costs, not Buie's profile itself (its formula lives in Python).
+fn aureole_table() -> Sunshape {
+    let mut theta = vec![];
+    let mut radiance = vec![];
+    for k in 0..2000 {
+        theta.push(4.65e-3 * k as f64 / 1999.0);
+        radiance.push(1.0 - 0.3 * (k as f64 / 1999.0).powi(2));
+    }
+    for k in 0..4000 {
+        let t = 4.65e-3 * (43.6f64 / 4.65).powf(k as f64 / 3999.0);
+        theta.push(t);
+        radiance.push(0.003 * (t / 4.65e-3).powf(-2.2));
+    }
+    Sunshape::tabulated(&theta, &radiance).unwrap()
+}
+
 fn spec(sunshape: Sunshape, rays: u64) -> TraceSpec {
     TraceSpec {
         sun: sun_vector(0.0, 0.0),
         sunshape,
         slope_error: 2e-3,
+        specularity_error: 0.0,
         receiver: Receiver::new([1.71, 0.0, 0.0], [0.0, 0.0, 1.0], 0.035, -6.0, 6.0).unwrap(),
         shading_radius: None,
         rays,
@@ -57,7 +76,7 @@ fn bench(c: &mut Criterion) {
     g.throughput(Throughput::Elements(rays));
     for (name, measured) in [("design", false), ("measured", true)] {
         let s = surface(measured);
-        for (sun, shape) in [("pillbox", Sunshape::pillbox(4.65e-3).unwrap()), ("buie", Sunshape::buie(0.1).unwrap())] {
+        for (sun, shape) in [("pillbox", Sunshape::pillbox(4.65e-3).unwrap()), ("table", aureole_table())] {
             let sp = spec(shape, rays);
             g.bench_function(format!("{name}_{sun}_1M"), |b| b.iter(|| trace(&s, &sp, 0..chunk_count(rays)).unwrap()));
         }

@@ -124,12 +124,15 @@ impl TraceSurface {
     }
 }
 
-/// A sunshape by name: "pillbox" (half-angle, rad), "gaussian" (σ per axis, rad), "buie" (CSR).
-fn sunshape(name: &str, parameter: f64) -> Result<Sunshape, Error> {
-    Ok(match name {
-        "pillbox" => Sunshape::pillbox(parameter)?,
-        "gaussian" => Sunshape::gaussian(parameter)?,
-        "buie" => Sunshape::buie(parameter)?,
+/// A sunshape by name: "pillbox" (half-angle, rad), "gaussian" (σ per axis, rad), "table" (a radial
+/// radiance profile `(angles rad, radiance)`, e.g. Buie's from `troughscan.optics.sun.buie_table`).
+fn sunshape(name: &str, parameter: f64, table: Option<(Vec<f64>, Vec<f64>)>) -> Result<Sunshape, Error> {
+    Ok(match (name, table) {
+        ("pillbox", None) => Sunshape::pillbox(parameter)?,
+        ("gaussian", None) => Sunshape::gaussian(parameter)?,
+        ("table", Some((theta, radiance))) => Sunshape::tabulated(&theta, &radiance)?,
+        ("table", None) => return Err(CoreError::invalid("sun", "a table sunshape needs sunshape_table").into()),
+        (_, Some(_)) => return Err(CoreError::invalid("sun", "sunshape_table is only for the table sunshape").into()),
         _ => return Err(CoreError::invalid("sun", format!("unknown sunshape {name:?}")).into()),
     })
 }
@@ -139,14 +142,15 @@ fn sunshape(name: &str, parameter: f64) -> Result<Sunshape, Error> {
 /// `unconverged`) and arrays (`strip_rays`, `strip_hits`, `band_rays`, `band_hits`, `flux`
 /// (angle bins × axial bins)). The GIL is released while it runs; Ctrl-C is checked every 4 M rays.
 #[pyfunction]
-#[pyo3(signature = (surface, *, sun_vector, sunshape_name, sunshape_parameter, slope_error, receiver_point,
+#[pyo3(signature = (surface, *, sun_vector, sunshape_name, sunshape_parameter, sunshape_table, slope_error, specularity_error, receiver_point,
     receiver_axis, receiver_radius, receiver_range, shading_radius, rays, seed, strips, bands,
     flux_angle_bins, flux_axial_bins))]
 fn trace_intercept<'py>(
     py: Python<'py>, surface: PyRef<'py, TraceSurface>, sun_vector: Vec<f64>, sunshape_name: &str,
-    sunshape_parameter: f64, slope_error: f64, receiver_point: Vec<f64>, receiver_axis: Vec<f64>, receiver_radius: f64,
-    receiver_range: (f64, f64), shading_radius: Option<f64>, rays: u64, seed: u64, strips: usize, bands: usize,
-    flux_angle_bins: usize, flux_axial_bins: usize,
+    sunshape_parameter: f64, sunshape_table: Option<(Vec<f64>, Vec<f64>)>, slope_error: f64, specularity_error: f64,
+    receiver_point: Vec<f64>, receiver_axis: Vec<f64>, receiver_radius: f64, receiver_range: (f64, f64),
+    shading_radius: Option<f64>, rays: u64, seed: u64, strips: usize, bands: usize, flux_angle_bins: usize,
+    flux_axial_bins: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     guard("trace_intercept", || {
         let receiver = Receiver::new(
@@ -159,8 +163,9 @@ fn trace_intercept<'py>(
         .map_err(Error)?;
         let spec = TraceSpec {
             sun: vec3(sun_vector, "sun")?,
-            sunshape: sunshape(sunshape_name, sunshape_parameter)?,
+            sunshape: sunshape(sunshape_name, sunshape_parameter, sunshape_table)?,
             slope_error,
+            specularity_error,
             receiver,
             shading_radius,
             rays,

@@ -14,6 +14,8 @@
 //! 4. it reflects about the surface's true normal, turned by a residual Gaussian slope error of σ
 //!    per axis as SolTrace applies it (`surfacenormalerrors.cpp`: two independent N(0, σ) angles
 //!    perturb the normal, so σ is per axis and the reflected ray's transverse spread is 2σ);
+//!    and the reflected ray is turned by a Gaussian specularity error of σ per axis (SolTrace's
+//!    `errors.cpp`, source 2);
 //! 5. it hits the tube, leaves past its end (end loss) or misses ([`receiver`]).
 //!
 //! Every ray's random numbers are a pure function of (seed, chunk, index in chunk) (the
@@ -49,8 +51,10 @@ pub struct TraceSpec {
     /// Central sun vector (toward the sun; normalised here).
     pub sun: V3,
     pub sunshape: Sunshape,
-    /// Residual slope error σ per axis (rad), Gaussian.
+    /// Residual slope error σ per axis (rad), Gaussian, on the normal.
     pub slope_error: f64,
+    /// Specularity error σ per axis (rad), Gaussian, on the reflected ray (SolTrace's `RMSSpecError`).
+    pub specularity_error: f64,
     pub receiver: Receiver,
     /// Radius (m) of the cylinder about the receiver axis that shades incoming rays; `None`: no
     /// shading modelled.
@@ -167,6 +171,12 @@ pub fn validate(spec: &TraceSpec) -> Result<(), CoreError> {
     if !(spec.slope_error >= 0.0 && spec.slope_error < 0.05) {
         return Err(CoreError::invalid("slope_error", format!("must be in [0, 0.05) rad, got {}", spec.slope_error)));
     }
+    if !(spec.specularity_error >= 0.0 && spec.specularity_error < 0.05) {
+        return Err(CoreError::invalid(
+            "specularity_error",
+            format!("must be in [0, 0.05) rad, got {}", spec.specularity_error),
+        ));
+    }
     if let Some(r) = spec.shading_radius {
         if !(r > 0.0 && r < 1.0) {
             return Err(CoreError::invalid("shading_diameter", format!("radius must be in (0, 1) m, got {r}")));
@@ -253,7 +263,12 @@ fn trace_chunk(
         }
         // Incoming v = −u reflected: r = v − 2 (v·n) n.
         let vn = -dot(u, normal);
-        let r = [-u[0] - 2.0 * vn * normal[0], -u[1] - 2.0 * vn * normal[1], -u[2] - 2.0 * vn * normal[2]];
+        let mut r = [-u[0] - 2.0 * vn * normal[0], -u[1] - 2.0 * vn * normal[1], -u[2] - 2.0 * vn * normal[2]];
+        if spec.specularity_error > 0.0 {
+            let (r1, r2) = perpendicular_frame(r);
+            let (ga, gb) = rng.normal_pair(i, 2);
+            r = tilt(r, r1, r2, spec.specularity_error * ga, spec.specularity_error * gb);
+        }
         match rec.fate(hit.point, r) {
             Fate::Hit { s: axial, angle } => {
                 t.hits += 1;
@@ -285,6 +300,7 @@ mod tests {
             sun: sun::sun_vector(0.0, 0.0),
             sunshape: Sunshape::pillbox(4.65e-3).unwrap(),
             slope_error,
+            specularity_error: 0.0,
             receiver: Receiver::new([1.71, 0.0, 0.0], [0.0, 0.0, 1.0], 0.035, -6.5, 6.5).unwrap(),
             shading_radius: None,
             rays,

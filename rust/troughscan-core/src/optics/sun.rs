@@ -1,5 +1,6 @@
 //! The sun: its central direction from the incidence angle and the tracking error, and the
-//! sunshapes (pillbox, Gaussian, Buie) as angular offsets about it.
+//! sunshapes (pillbox, Gaussian, a tabulated radial profile such as Buie's) as angular offsets
+//! about it.
 //!
 //! Frame: the collector frame (x optical axis toward the focus, y up, z along the collector).
 //! The sun vector `s` points from the collector toward the sun; at normal incidence and perfect
@@ -16,11 +17,8 @@ pub fn sun_vector(theta: f64, tau: f64) -> V3 {
     [theta.cos() * tau.cos(), theta.cos() * tau.sin(), theta.sin()]
 }
 
-/// Points of the tabulated inverse CDF of the Buie sunshape's radial angle.
-const BUIE_TABLE: usize = 16_384;
-/// The Buie profile's disc edge and circumsolar limit (mrad).
-const BUIE_DISC_MRAD: f64 = 4.65;
-const BUIE_LIMIT_MRAD: f64 = 43.6;
+/// Points of the tabulated inverse CDF of a tabulated sunshape's radial angle.
+const INVERSE_CDF_POINTS: usize = 16_384;
 
 /// The angular distribution of sun rays about the central sun vector.
 #[derive(Clone, Debug)]
@@ -30,10 +28,11 @@ pub enum Sunshape {
     /// Two independent Gaussian angles of standard deviation `sigma` (rad) per axis, as SolTrace's
     /// `'g'` sunshape.
     Gaussian { sigma: f64 },
-    /// Buie et al. (2003): solar disc `cos(0.326θ)/cos(0.308θ)` to 4.65 mrad, circumsolar aureole
-    /// `e^κ θ^γ` to 43.6 mrad, with circumsolar ratio `csr`; the radial angle sampled by inverse
-    /// CDF from `inverse_cdf` (rad at `u = k/(n−1)`), built once by [`Sunshape::buie`].
-    Buie { csr: f64, inverse_cdf: Vec<f64> },
+    /// A radial radiance profile given as a table (SolTrace's user sunshape; the Buie sunshape comes
+    /// this way from `troughscan.optics.sun.buie_radiance`, the one home of its formula): the
+    /// radial angle sampled by inverse CDF from `inverse_cdf` (rad at `u = k/(n−1)`), built once by
+    /// [`Sunshape::tabulated`].
+    Tabulated { inverse_cdf: Vec<f64> },
 }
 
 impl Sunshape {
@@ -51,62 +50,45 @@ impl Sunshape {
         Ok(Sunshape::Gaussian { sigma })
     }
 
-    /// The Buie sunshape of circumsolar ratio `csr` (0 ≤ csr < 1; 0 is the bare disc).
-    pub fn buie(csr: f64) -> Result<Self, CoreError> {
-        if !(csr >= 0.0 && csr < 1.0) {
-            return Err(CoreError::invalid("csr", format!("must be in [0, 1), got {csr}")));
+    /// A sunshape from its radial radiance profile: `radiance[k]` (relative, ≥ 0) at angle `theta[k]`
+    /// (rad from the sun's centre; increasing from 0; equal neighbours mark a step), linear between
+    /// points and zero beyond the last. The radial density is radiance × θ (small angles).
+    pub fn tabulated(theta: &[f64], radiance: &[f64]) -> Result<Self, CoreError> {
+        if theta.len() < 2 || theta.len() != radiance.len() {
+            return Err(CoreError::invalid(
+                "sun",
+                "a sunshape table needs ≥ 2 (angle, radiance) pairs of equal length",
+            ));
         }
-        // Radial density φ(θ)·θ (small angles: sin θ ≈ θ), integrated by the trapezoid rule on a
-        // fine grid with a node at the disc edge, where the profile jumps.
-        let (kappa, gamma) = if csr > 0.0 {
-            (0.9 * (13.5 * csr).ln() * csr.powf(-0.3), 2.2 * (0.52 * csr).ln() * csr.powf(0.43) - 0.1)
-        } else {
-            (f64::NEG_INFINITY, 0.0)
-        };
-        let profile = |t: f64, disc: bool| {
-            if disc {
-                (0.326 * t).cos() / (0.308 * t).cos()
-            } else {
-                (kappa + gamma * t.ln()).exp()
-            }
-        };
-        let n_disc = 4000;
-        let n_aureole = if csr > 0.0 { 12000 } else { 0 };
-        let mut theta = Vec::with_capacity(n_disc + n_aureole + 2);
-        let mut density = Vec::with_capacity(theta.capacity());
-        for k in 0..=n_disc {
-            let t = BUIE_DISC_MRAD * k as f64 / n_disc as f64;
-            theta.push(t);
-            density.push(profile(t, true) * t);
+        if theta[0] != 0.0 || theta.windows(2).any(|w| !(w[1] >= w[0])) || !(theta[theta.len() - 1] < 0.1) {
+            return Err(CoreError::invalid("sun", "sunshape angles must rise from 0 to below 0.1 rad"));
         }
-        for k in 0..=n_aureole {
-            if n_aureole == 0 {
-                break;
-            }
-            // The aureole's density falls steeply: nodes denser near the disc (quadratic spacing).
-            let s = k as f64 / n_aureole as f64;
-            let t = BUIE_DISC_MRAD + (BUIE_LIMIT_MRAD - BUIE_DISC_MRAD) * s * s;
-            theta.push(t);
-            density.push(profile(t, false) * t);
+        if radiance.iter().any(|r| !(r.is_finite() && *r >= 0.0)) {
+            return Err(CoreError::invalid("sun", "sunshape radiance must be finite and ≥ 0"));
         }
+        // CDF of the radial density r(θ)·θ, r linear on each segment: ∫ (r0 + (r1−r0)s/h)(θ0 + s) ds.
         let mut cdf = vec![0.0; theta.len()];
         for k in 1..theta.len() {
-            // At the disc edge two nodes share θ: the step adds nothing.
-            cdf[k] = cdf[k - 1] + 0.5 * (density[k] + density[k - 1]) * (theta[k] - theta[k - 1]);
+            let (t0, h) = (theta[k - 1], theta[k] - theta[k - 1]);
+            let (r0, r1) = (radiance[k - 1], radiance[k]);
+            cdf[k] = cdf[k - 1] + h * (r0 * t0 + r0 * h / 2.0 + (r1 - r0) * t0 / 2.0 + (r1 - r0) * h / 3.0);
         }
         let total = cdf[cdf.len() - 1];
-        let mut inverse_cdf = Vec::with_capacity(BUIE_TABLE);
+        if !(total > 0.0) {
+            return Err(CoreError::invalid("sun", "the sunshape table carries no energy"));
+        }
+        let mut inverse_cdf = Vec::with_capacity(INVERSE_CDF_POINTS);
         let mut j = 1;
-        for k in 0..BUIE_TABLE {
-            let u = total * k as f64 / (BUIE_TABLE - 1) as f64;
+        for k in 0..INVERSE_CDF_POINTS {
+            let u = total * k as f64 / (INVERSE_CDF_POINTS - 1) as f64;
             while j < cdf.len() - 1 && cdf[j] < u {
                 j += 1;
             }
             let (c0, c1) = (cdf[j - 1], cdf[j]);
             let w = if c1 > c0 { ((u - c0) / (c1 - c0)).clamp(0.0, 1.0) } else { 0.0 };
-            inverse_cdf.push(1e-3 * (theta[j - 1] + w * (theta[j] - theta[j - 1])));
+            inverse_cdf.push(theta[j - 1] + w * (theta[j] - theta[j - 1]));
         }
-        Ok(Sunshape::Buie { csr, inverse_cdf })
+        Ok(Sunshape::Tabulated { inverse_cdf })
     }
 
     /// The largest angle (rad) a ray of this sunshape makes with the sun vector (8 σ for the
@@ -115,12 +97,12 @@ impl Sunshape {
         match self {
             Sunshape::Pillbox { half_angle } => *half_angle,
             Sunshape::Gaussian { sigma } => 9.0 * sigma,
-            Sunshape::Buie { csr, .. } => 1e-3 * if *csr > 0.0 { BUIE_LIMIT_MRAD } else { BUIE_DISC_MRAD },
+            Sunshape::Tabulated { inverse_cdf } => inverse_cdf[inverse_cdf.len() - 1],
         }
     }
 
     /// The angular offset `(a, b)` (rad, along the two axes perpendicular to the sun vector) of draw
-    /// `index` of `rng`, from uniform slots 2, 3 (pillbox, Buie) or normal slot 1 (Gaussian).
+    /// `index` of `rng`, from uniform slots 2, 3 (pillbox, table) or normal slot 1 (Gaussian).
     #[inline(always)]
     pub fn offset(&self, rng: &Counter, index: u64) -> (f64, f64) {
         match self {
@@ -133,7 +115,7 @@ impl Sunshape {
                 let (a, b) = rng.normal_pair(index, 1);
                 (sigma * a, sigma * b)
             }
-            Sunshape::Buie { inverse_cdf, .. } => {
+            Sunshape::Tabulated { inverse_cdf } => {
                 let x = rng.uniform(index, 2) * (inverse_cdf.len() - 1) as f64;
                 let k = (x as usize).min(inverse_cdf.len() - 2);
                 let w = x - k as f64;
@@ -175,31 +157,33 @@ mod tests {
     use super::*;
 
     #[test]
-    fn buie_disc_only_matches_the_disc_profile() {
-        // csr = 0: all rays within 4.65 mrad, median where half the disc's radial mass lies.
-        let s = Sunshape::buie(0.0).unwrap();
-        let Sunshape::Buie { inverse_cdf, .. } = &s else { unreachable!() };
-        assert!((inverse_cdf[inverse_cdf.len() - 1] - 4.65e-3).abs() < 1e-9);
-        assert_eq!(inverse_cdf[0], 0.0);
+    fn a_flat_table_is_the_pillbox() {
+        // Uniform radiance to 4.65 mrad: the radial CDF is (θ/δ)², so the median is δ/√2 and the
+        // largest angle δ.
+        let theta: Vec<f64> = (0..=1000).map(|k| 4.65e-3 * k as f64 / 1000.0).collect();
+        let s = Sunshape::tabulated(&theta, &vec![1.0; theta.len()]).unwrap();
+        let Sunshape::Tabulated { inverse_cdf } = &s else { unreachable!() };
+        assert!((inverse_cdf[inverse_cdf.len() - 1] - 4.65e-3).abs() < 1e-15);
+        let mid = inverse_cdf[(inverse_cdf.len() - 1) / 2];
+        assert!((mid - 4.65e-3 / 2f64.sqrt()).abs() < 1e-6, "{mid}");
     }
 
     #[test]
-    fn buie_csr_is_the_aureole_fraction() {
-        // CSR = aureole energy / total energy; Buie's fit reproduces the nominal χ only roughly
-        // (SolTrace calibrates it), so within 30 % of the nominal value at 0.1 and 0.3.
-        for csr in [0.1, 0.3] {
-            let s = Sunshape::buie(csr).unwrap();
-            let rng = Counter::new(3, 0);
-            let n = 200_000u64;
-            let out = (0..n)
-                .filter(|&i| {
-                    let (a, b) = s.offset(&rng, i);
-                    (a * a + b * b).sqrt() > 4.65e-3
-                })
-                .count() as f64
-                / n as f64;
-            assert!((out - csr).abs() < 0.3 * csr, "csr {csr}: aureole fraction {out}");
-        }
+    fn a_step_in_the_table_puts_its_share_beyond() {
+        // Radiance 1 to 4 mrad, then 0.01 to 40 mrad (a step: two points at 4 mrad): the share of the
+        // energy beyond 4 mrad is 0.01(40² − 4²) / (4² + 0.01(40² − 4²)) = 0.4975.
+        let s = Sunshape::tabulated(&[0.0, 4e-3, 4e-3, 40e-3], &[1.0, 1.0, 0.01, 0.01]).unwrap();
+        let rng = Counter::new(3, 0);
+        let n = 200_000u64;
+        let out = (0..n)
+            .filter(|&i| {
+                let (a, b) = s.offset(&rng, i);
+                (a * a + b * b).sqrt() > 4e-3
+            })
+            .count() as f64
+            / n as f64;
+        let share = 0.01 * (1600.0 - 16.0) / (16.0 + 0.01 * (1600.0 - 16.0));
+        assert!((out - share).abs() < 5.0 * (share * (1.0 - share) / n as f64).sqrt(), "{out} vs {share}");
     }
 
     #[test]
@@ -222,6 +206,8 @@ mod tests {
     fn bad_parameters_are_refused() {
         assert!(Sunshape::pillbox(f64::NAN).is_err());
         assert!(Sunshape::gaussian(-1.0).is_err());
-        assert!(Sunshape::buie(1.5).is_err());
+        assert!(Sunshape::tabulated(&[0.0, 1e-3], &[1.0, -1.0]).is_err());
+        assert!(Sunshape::tabulated(&[1e-3, 2e-3], &[1.0, 1.0]).is_err());
+        assert!(Sunshape::tabulated(&[0.0, 1e-3], &[0.0, 0.0]).is_err());
     }
 }
