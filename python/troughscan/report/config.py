@@ -29,8 +29,8 @@ metres, degrees where the key says ``_deg``.
     [registration]         # register_scans keyword arguments
     [inspection]           # inspect keyword arguments (gate = 0.20, ...)
     [focus]                # strip_focus keyword arguments (z = [...], width = 0.05, ...)
-    [surface]              # fit_surface keyword arguments, and samples = N posterior samples for the optics
-    [optics]               # intercept_factor keyword arguments (rays = ..., receiver_diameter = 0.07, ...)
+    [surface]              # fit_surface keyword arguments (cell = 0.03, min_lengthscale = 0.3, ...)
+    [optics]               # intercept_factor keyword arguments (rays, samples, receiver_diameter = 0.07, ...)
 
     [tolerances]           # the report's verdict (Tolerances; millimetres)
     rms_deviation_mm = 5.0 # RMS deviation from the reference, overall and per strip

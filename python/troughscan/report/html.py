@@ -243,6 +243,160 @@ def add_focus_section(
     _embed_pngs(rep, fig_dir, prefix + "fig14_15", "Strip fits and focus displacement")
 
 
+def add_surface_section(rep: HtmlReport, doc: dict, fig_dir: Path | None, prefix: str = "") -> None:
+    """The surface model of a ``surface.json`` document (``troughscan surface``, issue 13): the RMS
+    slope deviations SDx (transverse) and SDy (axial) over the module with their σ, the fraction above
+    the slope tolerance, the kernel's fitted terms, the per-bay table, the focal length of each strip
+    from the surface itself; and the figures (deviation map, its σ, SDx and SDy maps in mrad, per-bay
+    bars)."""
+    rep.heading("Surface: the measured shape without a parabola (Gaussian-process model)", id=f"{prefix}surface")
+    stats = doc.get("statistics") or {}
+    module = stats.get("module") or {}
+    model = doc.get("model") or {}
+    tol = stats.get("tolerance_mrad")
+    rows = []
+    for name, label in (("sdx", "SDx, transverse"), ("sdy", "SDy, axial")):
+        rows.append(
+            [
+                label,
+                module.get(f"{name}_rms_mrad"),
+                module.get(f"{name}_rms_sigma_mrad"),
+                module.get(f"{name}_rms_of_mean_mrad"),
+                _percent(module.get(f"{name}_fraction_above_tolerance")),
+                _percent(module.get(f"{name}_fraction_above_tolerance_sigma")),
+            ]
+        )
+    tol_text = "—" if tol is None else f"{tol:g}"
+    rep.table(
+        f"{prefix}surface",
+        "Slope deviation over the module (RMS, mrad): the posterior mean over samples with its σ, the RMS of "
+        "the mean field, and the share of the aperture above the tolerance",
+        ["slope deviation", "RMS (mrad)", "σ (mrad)", "RMS of the mean field (mrad)"]
+        + [f"above {tol_text} mrad (%)", "σ (%)"],
+        rows,
+        note=doc.get("coverage_note", ""),
+    )
+    fit = model.get("fit") or {}
+    krows = [
+        [t.get("name") or f"term {k + 1}", 1e3 * t["sigma_m"], t.get("lengthscale_y_m"), t.get("lengthscale_z_m")]
+        for k, t in enumerate((model.get("kernel") or {}).get("terms", []))
+        if isinstance(t.get("sigma_m"), (int, float))
+    ]
+    if krows:
+        noise = model.get("noise_sigma_m")
+        rep.table(
+            f"{prefix}surface-kernel",
+            "The Gaussian process: Matérn-5/2 terms fitted by marginal likelihood",
+            ["term", "σ (mm)", "lengthscale y (m)", "lengthscale z (m)"],
+            krows,
+            note=f"point noise σ {1e3 * noise:.2f} mm; {fit.get('cells_used', '?')} cells used of "
+            f"{fit.get('cells', '?')}; {fit.get('points_kept', '?')} points kept."
+            if isinstance(noise, (int, float))
+            else "",
+        )
+    bays = stats.get("bays") or []
+    if bays:
+        rep.table(
+            f"{prefix}surface-bays",
+            "Slope deviation per bay between ribs (RMS with σ, mrad)",
+            [
+                "bay",
+                "z from (m)",
+                "z to (m)",
+                "SDx (mrad)",
+                "σ SDx",
+                "SDy (mrad)",
+                "σ SDy",
+                f"SDx above {tol_text} (%)",
+            ],
+            [
+                [
+                    b.get("bay"),
+                    b.get("z_from_m"),
+                    b.get("z_to_m"),
+                    b.get("sdx_rms_mrad"),
+                    b.get("sdx_rms_sigma_mrad"),
+                    b.get("sdy_rms_mrad"),
+                    b.get("sdy_rms_sigma_mrad"),
+                    _percent(b.get("sdx_fraction_above_tolerance")),
+                ]
+                for b in bays
+            ],
+        )
+    strips = (doc.get("focal_length") or {}).get("strips") or []
+    if strips:
+        rep.table(
+            f"{prefix}surface-focal-length",
+            "Focal length per strip from the surface itself (no parabola assumed: best concurrence of the "
+            "reflected axis-parallel rays)",
+            ["z (m)", "f (mm)", "σ f (mm)", "focus y (mm)", "σ focus y (mm)", "RMS miss (mm)"],
+            [
+                [
+                    r.get("z_m"),
+                    r.get("focal_length_mm"),
+                    r.get("focal_length_sigma_mm"),
+                    r.get("focus_y_mm"),
+                    r.get("focus_y_sigma_mm"),
+                    r.get("rms_miss_mm"),
+                ]
+                for r in strips
+            ],
+        )
+    _embed_pngs(rep, fig_dir, prefix + "surface", "Surface")
+
+
+def _percent(v):
+    """A fraction as a percentage (None and NaN stay what they are)."""
+    return 100.0 * v if _finite(v) else v
+
+
+def add_optics_section(rep: HtmlReport, doc: dict, fig_dir: Path | None, prefix: str = "") -> None:
+    """The optics of an ``optics.json`` document (``troughscan optics``, issue 14): the intercept factor
+    γ of the measured surface with its Monte-Carlo standard error and its measurement σ over the
+    surface's posterior samples, the design surface's γ with the same rays and the loss Δγ, the
+    acceptance half-angles, γ per strip along z; and the figures (flux on the receiver, FDx map,
+    γ per strip, acceptance curve)."""
+    rep.heading("Optics: intercept factor of the measured surface (ray trace)", id=f"{prefix}optics")
+    sun = doc.get("sun") or {}
+    receiver = doc.get("receiver") or {}
+    acceptance = doc.get("acceptance") or {}
+    rows = [
+        ["γ measured surface (%)", _percent(doc.get("intercept_factor"))],
+        ["Monte-Carlo standard error (%)", _percent(doc.get("intercept_factor_se"))],
+        ["measurement σ over posterior samples (%)", _percent(doc.get("intercept_factor_sigma"))],
+        ["posterior samples traced", len(doc.get("intercept_factor_samples") or [])],
+        ["γ design surface, same rays (%)", _percent(doc.get("intercept_factor_design"))],
+        ["loss Δγ = γ design − γ measured (%)", _percent(doc.get("intercept_factor_loss"))],
+        ["focus deviation FDx RMS (mm)", doc.get("fdx_rms_mm")],
+        ["focus deviation |FDx| max (mm)", doc.get("fdx_max_abs_mm")],
+    ]
+    for level, a in sorted(acceptance.items()):
+        rows.append([f"acceptance half-angle at {level} of peak (mrad)", (a or {}).get("half_width_mrad")])
+    rows += [["rays on the mirror", doc.get("rays")], ["rays per second", doc.get("rays_per_second")]]
+    sun_text = ", ".join(f"{k} {v:g}" if isinstance(v, (int, float)) else f"{v}" for k, v in sun.items())
+    note = (
+        f"Sun: {sun_text or '?'}; receiver tube {receiver.get('diameter_mm', float('nan')):g} mm on its axis; residual "
+        f"slope error {doc.get('slope_error_mrad', 0.0):g} mrad per axis; tracking error "
+        f"{doc.get('tracking_error_mrad', 0.0):g} mrad; incidence {doc.get('incidence_deg', 0.0):g}°."
+    )
+    rep.table(
+        f"{prefix}optics",
+        "Intercept factor γ (fraction of reflected sun rays on the receiver)",
+        ["quantity", "value"],
+        rows,
+        note=note,
+    )
+    strips = doc.get("strips") or []
+    if strips:
+        rep.table(
+            f"{prefix}optics-strips",
+            "γ per strip along the collector",
+            ["z (m)", "rays", "γ (%)"],
+            [[s.get("z_m"), s.get("rays"), _percent(s.get("intercept_factor"))] for s in strips],
+        )
+    _embed_pngs(rep, fig_dir, prefix + "optics", "Optics")
+
+
 def _embed_pngs(rep: HtmlReport, fig_dir: Path | None, id_prefix: str, caption: str) -> None:
     if fig_dir is None or not Path(fig_dir).is_dir():
         return

@@ -9,7 +9,13 @@ For each load case (gravity; gravity + torsion):
 4. **inspection**: best-fit of the merged cloud to the reference, gate ±20 cm (Tables 5/7,
    Figs. 10/11, 16/17);
 5. **focus**: strip parabola fits on the aligned cloud (Table 6, Figs. 14–15);
-6. **known truth**: because the scene is simulated, every step is compared with what was planted.
+6. **surface**: the non-parametric shape model of the aligned cloud (deviation, slope deviations
+   SDx/SDy with their posterior σ; :func:`troughscan.fit_surface`);
+7. **optics**: the intercept factor γ of the measured surface by ray trace, its σ over posterior
+   samples, the design's γ and the loss (:func:`troughscan.intercept_factor`);
+8. **known truth**: because the scene is simulated, every step is compared with what was planted —
+   the fitted surface with the exact planted one (:func:`~troughscan.collector.planted_surface.planted_surface`)
+   and the measured γ with the planted surface's, traced the same way.
 
 :func:`run_study` returns a :class:`StudyResult`; :meth:`StudyResult.write` writes
 ``results.json``, ``report.html``, ``config.toml`` and each stage's files. Frames: world =
@@ -33,6 +39,7 @@ import numpy as np
 from ..collector.as_built import AsBuilt
 from ..collector.loads import Dent
 from ..collector.model import Collector
+from ..collector.planted_surface import planted_surface
 from ..defaults import INSPECTION_GATE_M
 from ..errors import InputError
 from ..focus.parabola import alignment_displacement_m
@@ -44,7 +51,7 @@ from ..scanner.campaign import Campaign, PoseError
 from ..scanner.instrument import Scanner
 from ..scanner.simulate import load_case
 from .config import StudyConfig
-from .truth import known_truth, merged_truth
+from .truth import best_fit_frame, known_truth, merged_truth, optics_truth, surface_truth
 
 __all__ = ["CaseResult", "StudyResult", "build_as_built", "build_scanner", "run_case", "run_study"]
 
@@ -52,6 +59,12 @@ __all__ = ["CaseResult", "StudyResult", "build_as_built", "build_scanner", "run_
 QUICK_RESOLUTION = 32
 #: Reference scan (0-based): the paper's scan 2.
 REFERENCE_SCAN = 1
+#: The optics stage of the quick mode: rays per trace and posterior samples traced (the full study takes
+#: intercept_factor's defaults). 2e5 rays give γ to a Monte-Carlo standard error of ≈ √(γ(1−γ)/N) ≈ 3e-4.
+QUICK_OPTICS = {"rays": 200_000, "samples": 8, "curve_rays": 50_000}
+#: The surface model of the quick mode: lengthscales from 0.4 m (1306 basis functions instead of
+#: fit_surface's 2352 at 0.3 m, about 10× faster to fit; the dents' 0.40–0.45 m radii still resolved).
+QUICK_SURFACE = {"min_lengthscale": 0.4}
 
 
 @dataclass
@@ -65,6 +78,8 @@ class CaseResult:
     summary: dict
     cloud: np.ndarray
     seconds: dict
+    surface: object = None
+    optics: object = None
 
 
 @dataclass
@@ -113,9 +128,12 @@ def _jsonable(obj):
 
 
 def _write_case_files(case: CaseResult, out: Path, *, figures: bool) -> None:
-    """Each stage's files of one load case into ``out/registration``, ``out/inspection``, ``out/focus``."""
+    """Each stage's files of one load case into ``out/registration``, ``out/inspection``, ``out/focus``,
+    ``out/surface`` and ``out/optics``."""
     from ..inspection import save_deviation_maps, write_inspection_json
+    from ..optics import write_outputs as write_optics
     from ..registration import plot_residual_histograms, write_registration_json
+    from ..surface import write_outputs as write_surface
 
     (out / "registration").mkdir(parents=True, exist_ok=True)
     write_registration_json(case.registration, out / "registration" / "registration.json")
@@ -134,6 +152,10 @@ def _write_case_files(case: CaseResult, out: Path, *, figures: bool) -> None:
         case.focus.save(out / "focus")
     else:
         case.focus.save_json(out / "focus" / "focus.json")
+    if case.surface is not None:
+        write_surface(out / "surface", case.surface, name=case.name)
+    if case.optics is not None:
+        write_optics(out / "optics", case.optics, name=case.name, figures=figures)
 
 
 def build_scanner(cfg: StudyConfig) -> Scanner:
@@ -213,8 +235,10 @@ def run_case(
     say: Callable[[str], None],
     bars: bool = False,
 ) -> CaseResult:
-    """One load case: reference, as built, scans, registration, inspection, focus, truth."""
+    """One load case: reference, as built, scans, registration, inspection, focus, surface, optics, truth."""
+    from ..optics import intercept_factor
     from ..registration import collector_region, merge_scans, register_scans
+    from ..surface import fit_surface
 
     seconds = {}
     with _timed(seconds, "simulate"):
@@ -248,6 +272,15 @@ def run_case(
         # The best-fit as the alignment: Δx gets its alignment part and a total σ (focus.budget).
         foc = strip_focus(aligned, alignment=ins, **fkw)
 
+    with _timed(seconds, "surface"):
+        say(f"{name}: surface model")
+        surf = fit_surface(aligned, collector, **{**(QUICK_SURFACE if cfg.quick else {}), **cfg.surface})
+
+    with _timed(seconds, "optics"):
+        say(f"{name}: ray trace of the measured surface")
+        okw = optics_options(cfg)
+        opt = intercept_factor(surf, **okw)
+
     with _timed(seconds, "truth"):
         truth = known_truth(
             scans,
@@ -262,18 +295,61 @@ def run_case(
             fkw,
             reference_scan=REFERENCE_SCAN,
         )
+        planted_load = as_built.load(load_case(name))
+        T_aligned_collector = best_fit_frame(scans, ins, REFERENCE_SCAN)
+        truth["surface"], truth["optics"] = shape_truth(surf, opt, collector, planted_load, T_aligned_collector, okw)
     seconds = {k: round(v, 2) for k, v in seconds.items()}
 
     summary = {
         "registration": reg.to_dict([s.name for s in scans]),
         "inspection": ins.summary(),
         "focus": foc.to_json_dict(),
+        "surface": surf.to_dict(),
+        "optics": opt.to_dict(),
         "truth": truth,
         "seconds": seconds,
         "points": {"scanned": int(sum(len(s) for s in scans)), "merged_collector": int(len(cloud))},
         "notes": notes,
     }
-    return CaseResult(name, reg, ins, foc, summary, cloud, seconds)
+    return CaseResult(name, reg, ins, foc, summary, cloud, seconds, surf, opt)
+
+
+def optics_options(cfg: StudyConfig) -> dict:
+    """Keyword arguments of :func:`troughscan.intercept_factor` from the ``[optics]`` table (``sun`` as
+    ``{shape, parameter}``), the quick mode's smaller trace (:data:`QUICK_OPTICS`) and the study's seed."""
+    from ..optics import Sun
+
+    okw = {"seed": int(cfg.seed), **(QUICK_OPTICS if cfg.quick else {}), **cfg.optics}
+    if isinstance(okw.get("sun"), dict):
+        try:
+            okw["sun"] = Sun(**okw["sun"])
+        except TypeError as exc:
+            raise InputError("optics", f"sun: expected {{shape, parameter}} ({exc})") from None
+    return okw
+
+
+def shape_truth(surf, opt, collector, load, T_aligned_collector, okw: dict) -> tuple[dict, dict]:
+    """The fitted surface and its γ against the exact planted surface (``load`` on ``collector``).
+
+    The planted surface is sampled on the nodes of the grid the optics traced (the model's mean); the
+    surface is compared in the best-fit's frame (``T_aligned_collector``, where the fitted cloud is),
+    γ in the true collector frame (the real trough under its receiver) and as aligned, each traced
+    with the measurement's sun, receiver and rays but without posterior samples or curves."""
+    from ..optics import intercept_factor
+
+    grid = opt.grid
+    aligned = planted_surface(collector, load, y=grid.y, z=grid.z, T_frame_collector=T_aligned_collector)
+    true = planted_surface(collector, load, y=grid.y, z=grid.z, label="truth (true frame)")
+    # σ at the same nodes: the optics asked the model for its grid at okw's spacing (or the model's default).
+    spacing = {} if okw.get("spacing") is None else {"spacing": okw["spacing"]}
+    s_d, s_dy, s_dz = surf.grid_sigma(**spacing)
+    cos_phi = 1.0 / np.sqrt(1.0 + (grid.y / (2.0 * grid.focal_length)) ** 2)
+    sigma = {"deviation": s_d, "sdx": cos_phi[:, None] * s_dy, "sdy": s_dz}
+    surface = surface_truth(grid, sigma, aligned, statistics=surf.statistics(**spacing)["module"])
+    pkw = {**okw, "samples": None, "curves": False}
+    planted_doc = intercept_factor(true, **pkw).to_dict()
+    aligned_doc = intercept_factor(aligned, **pkw).to_dict()
+    return surface, optics_truth(opt.to_dict(), planted_doc, aligned_doc)
 
 
 @contextlib.contextmanager

@@ -6,7 +6,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from . import paper
-from .html import HtmlReport, add_focus_section, add_inspection_section, add_registration_section
+from .html import (
+    HtmlReport,
+    add_focus_section,
+    add_inspection_section,
+    add_optics_section,
+    add_registration_section,
+    add_surface_section,
+)
+from .truth import SHAPE_COVERAGE_K
 
 LOAD_CASE_TITLES = {"gravity": "Gravity only", "torsion": "Gravity + torsion"}
 
@@ -31,7 +39,14 @@ def write_study_report(study, out_dir) -> Path:
         table_name, table = paper.INSPECTION_TABLES[name]
         add_inspection_section(rep, s["inspection"], out / name / "inspection", table_name, prefix, paper_table=table)
         add_focus_section(rep, s["focus"], out / name / "focus", prefix, compare_paper=True)
+        if "surface" in s:
+            add_surface_section(
+                rep, _stage_doc(out / name / "surface" / "surface.json", s["surface"]), out / name / "surface", prefix
+            )
+        if "optics" in s:
+            add_optics_section(rep, s["optics"], out / name / "optics", prefix)
         _truth_section(rep, s["truth"], prefix)
+    _optics_summary(rep, study)
     _run_section(rep, study)
     return rep.write(out / "report.html")
 
@@ -124,6 +139,119 @@ def _truth_section(rep: HtmlReport, truth: dict, prefix: str) -> None:
             for f in truth["focus"]
         ],
     )
+    _shape_truth_tables(rep, truth, prefix)
+
+
+def _stage_doc(path: Path, fallback: dict) -> dict:
+    """The stage's JSON as written (what the user report reads), else the summary kept in results.json."""
+    import json
+
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return fallback
+
+
+def _optics_summary(rep: HtmlReport, study) -> None:
+    """Both load cases side by side: γ measured (with its σ), planted, design, and the loss."""
+    rows = []
+    for name, case in study.cases.items():
+        t = case.summary.get("truth", {}).get("optics")
+        if not t:
+            continue
+        rows.append(
+            [
+                LOAD_CASE_TITLES.get(name, name),
+                100 * t["intercept_factor_measured"],
+                None if t["intercept_factor_measured_sigma"] is None else 100 * t["intercept_factor_measured_sigma"],
+                100 * t["intercept_factor_planted"],
+                100 * t["intercept_factor_design"],
+                100 * t["loss_measured"],
+                100 * t["loss_planted"],
+                t["error_in_uncertainty"],
+                t["within_uncertainty"],
+            ]
+        )
+    if not rows:
+        return
+    rep.heading("Optics of both load cases", level=2, id="optics-summary")
+    rep.table(
+        "optics-summary",
+        "Intercept factor γ: the measured surface (σ over posterior samples), the exact planted surface and the "
+        "design, traced with the same sun, receiver and rays",
+        [
+            "load case",
+            "γ measured (%)",
+            "σ measured (%)",
+            "γ planted (%)",
+            "γ design (%)",
+            "loss measured (%)",
+            "loss planted (%)",
+            "error / uncertainty",
+            f"within {SHAPE_COVERAGE_K:g}× uncertainty",
+        ],
+        rows,
+    )
+
+
+def _shape_truth_tables(rep: HtmlReport, truth: dict, prefix: str) -> None:
+    """The fitted surface and its γ against the planted surface (when the study ran those stages)."""
+    st = truth.get("surface")
+    if st:
+        k = st["coverage_factor_k"]
+        rows = []
+        for name, label, unit in (
+            ("deviation", "deviation d", "mm"),
+            ("sdx", "transverse slope SDx", "mrad"),
+            ("sdy", "axial slope SDy", "mrad"),
+        ):
+            rows.append(
+                [
+                    label,
+                    st[f"{name}_rms_error_{unit}"],
+                    st[f"{name}_max_abs_error_{unit}"],
+                    st[f"{name}_median_sigma_{unit}"],
+                    st[f"{name}_within_1sigma"],
+                    st[f"{name}_within_{k:g}sigma"],
+                    unit,
+                ]
+            )
+        rep.table(
+            f"{prefix}truth-surface",
+            f"Surface model vs the planted surface at the {st['nodes']:,} grid nodes (the planted one in the "
+            "best-fit's frame)",
+            ["quantity", "RMS error", "max |error|", "median σ", "within 1σ", f"within {k:g}σ", "unit"],
+            rows,
+            note="A calibrated posterior has ≈ 68 % of its nodes within 1σ and ≈ 95 % within 2σ.",
+        )
+        rep.table(
+            f"{prefix}truth-sd",
+            "RMS slope deviation over the grid: the fitted mean and the planted surface (mrad)",
+            ["quantity", "fitted mean", "planted"],
+            [
+                ["SDx RMS (mrad)", st["sdx_rms_fitted_mean_mrad"], st["sdx_rms_planted_mrad"]],
+                ["SDy RMS (mrad)", st["sdy_rms_fitted_mean_mrad"], st["sdy_rms_planted_mrad"]],
+            ],
+        )
+    ot = truth.get("optics")
+    if ot:
+        pct = lambda v: None if v is None else 100 * v  # noqa: E731
+        rep.table(
+            f"{prefix}truth-optics",
+            "Intercept factor: measured surface vs the exact planted surface, same sun, receiver and rays",
+            ["quantity", "value"],
+            [
+                ["γ measured (%)", pct(ot["intercept_factor_measured"])],
+                ["σ measured, posterior samples (%)", pct(ot["intercept_factor_measured_sigma"])],
+                ["Monte-Carlo standard error (%)", pct(ot["intercept_factor_measured_se"])],
+                ["γ planted, true frame (%)", pct(ot["intercept_factor_planted"])],
+                ["γ planted, as aligned (%)", pct(ot.get("intercept_factor_planted_as_aligned"))],
+                ["γ design (%)", pct(ot["intercept_factor_design"])],
+                ["error γ measured − γ planted (%)", pct(ot["error"])],
+                ["error / uncertainty", ot["error_in_uncertainty"]],
+                [f"within {ot['coverage_factor_k']:g}× the uncertainty", ot["within_uncertainty"]],
+            ],
+        )
 
 
 def _run_section(rep: HtmlReport, study) -> None:

@@ -14,16 +14,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
 from ..focus.strips import strip_focus
 from ..geometry.parts import Part
 from ..geometry.transforms import apply, in_box, invert, rotation_angle_deg
 
 __all__ = [
     "DELTA_X_COVERAGE_K",
+    "SHAPE_COVERAGE_K",
     "best_fit_frame",
     "known_truth",
     "merged_truth",
+    "optics_truth",
     "pose_error",
+    "surface_truth",
+    "transverse_and_axial_slopes",
     "true_collector_pose",
 ]
 
@@ -242,3 +247,118 @@ def _reference_index(reference):
 
     _, index, _ = prepare_reference(reference, warn=False)
     return index
+
+
+#: Coverage factor of the surface's and the optics' truth checks, as for Δx: the fraction of grid nodes
+#: whose error lies within k of the model's σ (≈ 95 % expected for a calibrated normal posterior), and
+#: whether the measured γ lies within k of its stated uncertainty of the planted surface's γ.
+SHAPE_COVERAGE_K = 2.0
+
+
+def transverse_and_axial_slopes(grid) -> tuple[np.ndarray, np.ndarray]:
+    """The slope deviations SDx (transverse, ``cos φ·∂d/∂y``, ``tan φ = y/(2f)``) and SDy (axial,
+    ``∂d/∂z``) of a :class:`~troughscan.surface.DeviationGrid` at its nodes (rad), as grid.py defines them."""
+    cos_phi = 1.0 / np.sqrt(1.0 + (grid.y / (2.0 * grid.focal_length)) ** 2)
+    return cos_phi[:, None] * grid.slope_y, grid.slope_z.copy()
+
+
+def surface_truth(fitted, sigma: dict, planted, *, statistics: dict | None = None) -> dict:
+    """The fitted surface against the planted one on the same nodes (both in the best-fit's frame).
+
+    Parameters
+    ----------
+    fitted : DeviationGrid
+        The surface model's mean (m, m/m).
+    sigma : dict
+        The model's pointwise posterior σ at the same nodes: ``deviation`` (m), ``sdx`` and ``sdy`` (rad).
+    planted : DeviationGrid
+        :func:`~troughscan.collector.planted_surface.planted_surface` on the same nodes, expressed in
+        the best-fit's frame (:func:`best_fit_frame`).
+    statistics : dict, optional
+        The model's own module statistics (RMS SDx/SDy with σ, mrad), reported beside the planted ones.
+
+    Returns
+    -------
+    dict
+        RMS and largest deviation error (mm), slope errors (mrad), the fractions of nodes within 1σ and
+        :data:`SHAPE_COVERAGE_K`·σ, and the RMS SDx/SDy (area-weighted) of the fitted mean and of the
+        planted surface over the same nodes (mrad).
+    """
+    if fitted.deviation.shape != planted.deviation.shape or not (
+        np.allclose(fitted.y, planted.y) and np.allclose(fitted.z, planted.z)
+    ):
+        raise InputError("planted", "must be sampled on the fitted grid's nodes")
+    k = SHAPE_COVERAGE_K
+    out: dict = {"nodes": int(fitted.deviation.size), "coverage_factor_k": k}
+    fx, fy = transverse_and_axial_slopes(fitted)
+    px, py = transverse_and_axial_slopes(planted)
+    pairs = {
+        "deviation": (fitted.deviation, planted.deviation, 1e3, "mm"),
+        "sdx": (fx, px, 1e3, "mrad"),
+        "sdy": (fy, py, 1e3, "mrad"),
+    }
+    for name, (est, true, scale, unit) in pairs.items():
+        err = est - true
+        s = np.asarray(sigma[name], dtype=np.float64)
+        out[f"{name}_rms_error_{unit}"] = scale * float(np.sqrt(np.mean(err**2)))
+        out[f"{name}_max_abs_error_{unit}"] = scale * float(np.abs(err).max())
+        out[f"{name}_median_sigma_{unit}"] = scale * float(np.median(s))
+        out[f"{name}_within_1sigma"] = float(np.mean(np.abs(err) <= s))
+        out[f"{name}_within_{k:g}sigma"] = float(np.mean(np.abs(err) <= k * s))
+    # Module RMS over the aperture, area-weighted by the trapezoid rule over the nodes (as the model's
+    # statistics are): the planted surface's, and the fitted mean field's (biased low by smoothing).
+    A = _trapezoid(fitted.y)[:, None] * _trapezoid(fitted.z)[None, :]
+    A /= A.sum()
+    for name, est, true in (("sdx", fx, px), ("sdy", fy, py)):
+        out[f"{name}_rms_fitted_mean_mrad"] = 1e3 * float(np.sqrt(np.sum(A * est**2)))
+        out[f"{name}_rms_planted_mrad"] = 1e3 * float(np.sqrt(np.sum(A * true**2)))
+    if statistics is not None:
+        out["model_statistics"] = statistics
+    out["note"] = (
+        "fitted mean minus planted surface at every node of the fitted grid, the planted one in the best-fit's "
+        "frame; within kσ: the fraction of nodes whose error is within k of the model's pointwise posterior σ"
+    )
+    return out
+
+
+def _trapezoid(nodes: np.ndarray) -> np.ndarray:
+    """Trapezoid-rule weights of regular nodes (m)."""
+    w = np.full(nodes.size, float(nodes[1] - nodes[0]))
+    w[[0, -1]] *= 0.5
+    return w
+
+
+def optics_truth(measured: dict, planted: dict, planted_as_aligned: dict | None = None) -> dict:
+    """The measured surface's γ against the planted surface's (``optics.json`` documents, traced alike).
+
+    The check: ``|γ_measured − γ_planted| ≤ k·u`` with ``u = √(σ² + se²)``, σ the measurement
+    uncertainty over posterior samples and se the measured trace's Monte-Carlo error (the two traces
+    share their rays, so their Monte-Carlo errors largely cancel: se bounds what is left), k =
+    :data:`SHAPE_COVERAGE_K`. The planted surface is in the true collector frame (the receiver on the
+    design focal line of the real trough); "as aligned" puts it in the best-fit's frame, as the
+    measurement is.
+    """
+    g, gp = measured["intercept_factor"], planted["intercept_factor"]
+    sigma = measured.get("intercept_factor_sigma")
+    se = measured.get("intercept_factor_se") or 0.0
+    u = float(np.hypot(sigma if sigma is not None else 0.0, se))
+    error = g - gp
+    out = {
+        "intercept_factor_measured": g,
+        "intercept_factor_measured_sigma": sigma,
+        "intercept_factor_measured_se": se,
+        "intercept_factor_planted": gp,
+        "intercept_factor_planted_se": planted.get("intercept_factor_se"),
+        "intercept_factor_design": measured.get("intercept_factor_design"),
+        "loss_measured": measured.get("intercept_factor_loss"),
+        "loss_planted": planted.get("intercept_factor_loss"),
+        "error": error,
+        "uncertainty": u,
+        "error_in_uncertainty": error / u if u > 0 else float("nan"),
+        "coverage_factor_k": SHAPE_COVERAGE_K,
+        "within_uncertainty": bool(abs(error) <= SHAPE_COVERAGE_K * u),
+        "note": "γ of the measured surface minus γ of the exact planted surface (true frame), same sun, receiver, rays",
+    }
+    if planted_as_aligned is not None:
+        out["intercept_factor_planted_as_aligned"] = planted_as_aligned["intercept_factor"]
+    return out

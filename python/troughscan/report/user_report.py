@@ -4,6 +4,8 @@ with a CSV of every table beside it.
 
 What it holds, in order: the verdict against the tolerances (:mod:`troughscan.report.verdict`),
 Table 3 with the residual histograms, Table 5 with the deviation maps, Table 6 with the strip fits,
+the surface model (deviation, σ and slope-deviation maps, per-bay table; ``troughscan surface``),
+the optics (intercept factor, loss against the design, acceptance, flux; ``troughscan optics``),
 and the provenance of every stage folder (:mod:`troughscan.report.provenance`). The paper's
 values appear only with ``compare_paper`` (the demo's report always shows them): beside a real
 collector they are a distraction, not a reference.
@@ -26,7 +28,14 @@ from pathlib import Path
 from ..errors import FileFormatError, InputError
 from ..io.run_folder import RunFolder
 from .config import Tolerances
-from .html import HtmlReport, add_focus_section, add_inspection_section, add_registration_section
+from .html import (
+    HtmlReport,
+    add_focus_section,
+    add_inspection_section,
+    add_optics_section,
+    add_registration_section,
+    add_surface_section,
+)
 from .provenance import MANIFEST, add_provenance_section, stage_provenance
 from .tables import write_tables_csv
 from .verdict import Verdict, strip_rms_deviation_mm, verdict
@@ -38,6 +47,8 @@ STAGE_FILES = {
     "registration": ("registration.json", "registration_dir"),
     "inspection": ("inspection.json", "inspection_dir"),
     "focus": ("focus.json", "focus_dir"),
+    "surface": ("surface.json", "surface_dir"),
+    "optics": ("optics.json", "optics_dir"),
 }
 
 
@@ -124,6 +135,8 @@ def write_user_report(
     registration_dir=None,
     inspection_dir=None,
     focus_dir=None,
+    surface_dir=None,
+    optics_dir=None,
     compare_paper: bool = False,
     tolerances: Tolerances | dict | None = None,
     title: str = "troughscan report",
@@ -139,6 +152,8 @@ def write_user_report(
         Output folders of ``register`` (``registration.json``), ``inspect`` (``inspection.json``,
         and ``aligned.ply`` for the per-strip RMS) and ``focus`` (``focus.json``); at least one.
         Every PNG of a folder is embedded; its ``manifest.json`` gives the provenance.
+    surface_dir, optics_dir : path-like, optional
+        Output folders of ``surface`` (``surface.json``) and ``optics`` (``optics.json``).
     compare_paper : bool
         Print the paper's values (Guidi et al. 2020, Tables 3, 5, 6) beside ours.
     tolerances : Tolerances or dict, optional
@@ -153,13 +168,18 @@ def write_user_report(
     UserReport
         The paths written and the verdict.
     """
-    folders = {
-        s: d
-        for s, d in (("registration", registration_dir), ("inspection", inspection_dir), ("focus", focus_dir))
-        if d is not None
-    }
+    given = (
+        ("registration", registration_dir),
+        ("inspection", inspection_dir),
+        ("focus", focus_dir),
+        ("surface", surface_dir),
+        ("optics", optics_dir),
+    )
+    folders = {s: d for s, d in given if d is not None}
     if not folders:
-        raise InputError("registration_dir", "give at least one of the register/inspect/focus output directories")
+        raise InputError(
+            "registration_dir", "give at least one of the register/inspect/focus/surface/optics output directories"
+        )
     tol = tolerances if isinstance(tolerances, Tolerances) else Tolerances.from_dict(dict(tolerances or {}))
     html_path = Path(out)
     tables_dir = tables_folder(html_path)
@@ -196,6 +216,10 @@ def write_user_report(
         )
     if "focus" in docs:
         add_focus_section(rep, docs["focus"], Path(folders["focus"]), compare_paper=compare_paper)
+    if "surface" in docs:
+        add_surface_section(rep, docs["surface"], Path(folders["surface"]))
+    if "optics" in docs:
+        add_optics_section(rep, docs["optics"], Path(folders["optics"]))
     add_provenance_section(rep, provenances)
     options = {f"{s}_dir": str(d) for s, d in folders.items()}
     options.update({"out": str(html_path), "compare_paper": bool(compare_paper), "tolerances": tol.to_dict()})
