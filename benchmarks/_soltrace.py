@@ -12,6 +12,10 @@ there is one, else a shallow ``git clone``):
   :func:`trace` loads a file with **SolTrace's own reader** (``read_system``) in-process and reads
   the intersections back as arrays instead of a text dump of every ray (GBs at 1e7 rays).
 
+``trace_trough(aperture=, focal_length=, length=, receiver_diameter=, sun=, sun_parameter=,
+slope_error=, rays=)`` exports the design trough with troughscan's SolTrace writer and traces it
+(a dict: the run's fields and ``rays``), for the speed comparison.
+
 ``trace(stinput, rays=..., seed=...)`` traces the file's system (single-threaded, as SolTrace's core
 runs one context per thread) and returns the intercept factor γ = rays absorbed by the receiver
 stage / rays reflected by the mirror stage, its binomial standard error, the counts, and the rate
@@ -311,6 +315,50 @@ def trace(
     gamma = receiver / mirror if mirror else float("nan")
     sigma = float(np.sqrt(gamma * (1 - gamma) / mirror)) if mirror else float("nan")
     return SolTraceRun(gamma, sigma, mirror, receiver, nsun, seconds, mirror / seconds, commit)
+
+
+def trace_trough(
+    *,
+    aperture: float = 5.77,
+    focal_length: float = 1.71,
+    length: float = 12.0,
+    receiver_diameter: float = 0.07,
+    sun: str = "pillbox",
+    sun_parameter: float = 4.65e-3,
+    slope_error: float = 0.0,
+    rays: int = 1_000_000,
+    seed: int = 1,
+) -> dict:
+    """The design trough (m, rad) exported by ``troughscan.io.soltrace`` — one strip of the whole
+    length, exact for the z-invariant design and SolTrace's fastest model of it — with a tube of the
+    mirror's length on the focal line, traced; returns the :class:`SolTraceRun` fields as a dict
+    plus ``rays`` (= ``mirror_rays``)."""
+    import dataclasses
+
+    from troughscan.cli.optics import OpticalSetup
+    from troughscan.io.soltrace import write_soltrace
+    from troughscan.optics import MirrorOptics, Receiver, Sun
+    from troughscan.surface.grid import DeviationGrid
+
+    def zero(Y, Z):
+        return np.zeros_like(Y), np.zeros_like(Y), np.zeros_like(Y)
+
+    grid = DeviationGrid.from_function(
+        zero, focal_length=focal_length, aperture=aperture, length=length, spacing=0.05, label="design"
+    )
+    setup = OpticalSetup(
+        sun=Sun(sun, sun_parameter),
+        receiver=Receiver(diameter=receiver_diameter),
+        mirror=MirrorOptics(slope_error=slope_error),
+        incidence=0.0,
+        tracking_error=0.0,
+        rays=int(rays),
+        seed=int(seed),
+    )
+    with tempfile.TemporaryDirectory(prefix="soltrace_trough_") as tmp:
+        export = write_soltrace(Path(tmp) / "trough.stinput", grid, setup, strip_width=length)
+        run = trace(export.stinput)
+    return {**dataclasses.asdict(run), "rays": run.mirror_rays}
 
 
 def main(argv=None) -> int:

@@ -33,10 +33,16 @@ REFERENCE = {2e-3: 0.9988, 3e-3: 0.9851, 4e-3: 0.9474}
 TOLERANCE_ABS = 3e-3
 
 
-def _system(**kw):
-    from troughscan.io.optical_system import OpticalSystem
+def _system(slope_error: float, receiver_length=None, **kw):
+    """The task's system: pillbox 4.65 mrad, 70 mm tube on the focal line (the mirror's length, or
+    ``receiver_length`` centred on it), reflectivity 1, ``slope_error`` σ per axis (rad)."""
+    from troughscan.cli.optics import OpticalSetup
+    from troughscan.optics import MirrorOptics, Receiver, Sun
 
-    return OpticalSystem(sun="pillbox", sun_half_angle=4.65e-3, receiver_diameter=0.07, reflectivity=1.0, **kw)
+    length = None if receiver_length is None else (-receiver_length / 2, receiver_length / 2)
+    receiver = Receiver(diameter=0.07, length=length)
+    mirror = MirrorOptics(reflectivity=1.0, slope_error=slope_error)
+    return OpticalSetup(Sun.pillbox(4.65e-3), receiver, mirror, incidence=0.0, tracking_error=0.0, **kw)
 
 
 def reference(rays: int, seed: int, folder: Path) -> bool:
@@ -65,19 +71,18 @@ def reference(rays: int, seed: int, folder: Path) -> bool:
 
 def compare(name: str, grid, system, strip_width: float, folder: Path) -> bool:
     from troughscan.io.soltrace import write_soltrace
-    from troughscan.optics import Receiver, Sun, intercept_factor
+    from troughscan.optics import intercept_factor
 
     export = write_soltrace(folder / f"{name}.stinput", grid, system, strip_width=strip_width)
     st = _soltrace.trace(export.stinput)
-    receiver = Receiver(diameter=system.receiver_diameter)
     t0 = time.perf_counter()
     ts = intercept_factor(
         grid,
-        sun=Sun.pillbox(system.sun_half_angle),
+        sun=system.sun,
         rays=system.rays,
         seed=system.seed,
-        slope_error=system.slope_error,
-        receiver=receiver,
+        slope_error=system.mirror.slope_error,
+        receiver=system.receiver,
         curves=False,
     )
     wall = time.perf_counter() - t0

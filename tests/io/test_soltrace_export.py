@@ -8,13 +8,28 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
+from troughscan.cli.optics import OpticalSetup
 from troughscan.collector import Collector
 from troughscan.errors import InputError
-from troughscan.io.optical_system import OpticalSystem, buie_radiance
 from troughscan.io.soltrace import write_soltrace
+from troughscan.optics import MirrorOptics, Receiver, Sun, buie_radiance
 from troughscan.surface.grid import DeviationGrid
 
 F = 1.71
+
+
+def setup(**kw):
+    """The optics stage's optical setup (pillbox 4.65 mrad, 70 mm tube, mirror 1/0/0, 1e6 rays) with ``kw``."""
+    fields = dict(
+        sun=Sun.pillbox(),
+        receiver=Receiver(),
+        mirror=MirrorOptics(),
+        incidence=0.0,
+        tracking_error=0.0,
+        rays=10**6,
+        seed=0,
+    )
+    return OpticalSetup(**{**fields, **kw})
 
 
 # ---------------------------------------------------------------- a minimal reader of the format
@@ -136,7 +151,7 @@ def wavy_grid(length=2.0, spacing=0.05):
 # ---------------------------------------------------------------- tests
 def test_design_trough_comes_back_as_the_parabola_strips_and_tube(tmp_path):
     grid = DeviationGrid.design(Collector(), spacing=0.25)
-    system = OpticalSystem(receiver_diameter=0.07)
+    system = setup(receiver=Receiver(diameter=0.07))
     out = write_soltrace(tmp_path / "design.stinput", grid, system, strip_width=0.5)
     st = read_stinput(out.stinput)
     mirror, receiver = st["stages"]
@@ -183,7 +198,7 @@ def test_measured_surface_profiles_follow_the_grid_within_tolerance(tmp_path):
     # h³/24 max|d⁗| (≤ 1e-10 m, 1e-7 rad here). With 4 knots per 5 cm cell (h = 1.25 cm) and the
     # 6 mm dent (J ≈ 3e-3 /m), both are within the brief's 1e-5 m and 0.01 mrad.
     grid = wavy_grid()
-    out = write_soltrace(tmp_path / "wavy.stinput", grid, strip_width=0.25, knots_per_cell=4)
+    out = write_soltrace(tmp_path / "wavy.stinput", grid, setup(), strip_width=0.25, knots_per_cell=4)
     st = read_stinput(out.stinput)
     h = grid.spacing[0] / 4
     worst_h = worst_slope = 0.0
@@ -209,17 +224,12 @@ def test_measured_surface_profiles_follow_the_grid_within_tolerance(tmp_path):
 
 def test_sun_optics_and_trace_settings_are_written_explicitly(tmp_path):
     grid = wavy_grid(length=1.0, spacing=0.1)
-    system = OpticalSystem(
-        sun="gaussian",
-        sun_sigma=2.9e-3,
+    system = setup(
+        sun=Sun.gaussian(2.9e-3),
+        receiver=Receiver(diameter=0.09, point=(1.72, 0.004, 0.0), length=(-0.75, 0.75)),
+        mirror=MirrorOptics(reflectivity=0.93, slope_error=2.5e-3, specularity_error=0.3e-3),
         incidence=0.1,
         tracking_error=2e-3,
-        reflectivity=0.93,
-        slope_error=2.5e-3,
-        specularity_error=0.3e-3,
-        receiver_diameter=0.09,
-        receiver_position=(1.72, 0.004),
-        receiver_length=1.5,
         rays=12345,
         seed=7,
     )
@@ -246,13 +256,13 @@ def test_sun_optics_and_trace_settings_are_written_explicitly(tmp_path):
     assert st["trace"]["SUNSHAPE"] == 1 and st["trace"]["ERRORS"] == 1
 
 
-@pytest.mark.parametrize(("sun", "shape"), [("pillbox", "p"), ("buie", "d")])
+@pytest.mark.parametrize(("sun", "shape"), [(Sun.pillbox(4.0e-3), "p"), (Sun.buie(0.05), "d")])
 def test_pillbox_half_width_and_buie_table(tmp_path, sun, shape):
     grid = wavy_grid(length=1.0, spacing=0.1)
-    system = OpticalSystem(sun=sun, sun_half_angle=4.0e-3, csr=0.05)
+    system = setup(sun=sun)
     st = read_stinput(write_soltrace(tmp_path / "s.stinput", grid, system, strip_width=1.0).stinput)
     assert st["sun"]["shape"] == shape
-    if sun == "pillbox":
+    if sun.shape == "pillbox":
         assert st["sun"]["halfwidth"] == pytest.approx(4.0) and st["sun"]["user"].size == 0
     else:
         theta, radiance = st["sun"]["user"].T
@@ -262,47 +272,39 @@ def test_pillbox_half_width_and_buie_table(tmp_path, sun, shape):
         assert radiance[0] == pytest.approx(1.0)
 
 
-def test_a_troughscan_optics_sun_sets_the_shape_and_parameter():
-    class Sun:  # troughscan.optics.Sun's two attributes
-        shape, parameter = "buie", 0.2
-
-    system = OpticalSystem(sun=Sun())
-    assert system.sun == "buie" and system.csr == 0.2
-
-
 @pytest.mark.parametrize(
     "kwargs",
     [
-        {"sun": "square"},
-        {"slope_error": 2.0},  # mrad given as rad
-        {"sun_half_angle": 4.65},
-        {"reflectivity": 1.5},
-        {"receiver_diameter": -0.07},
+        {"sun": "pillbox"},  # a troughscan.optics.Sun, not its name
+        {"receiver": 0.07},
+        {"receiver": Receiver(direction=(0.0, 1.0, 0.0))},  # the exports place the tube along z
+        {"mirror": 0.95},
         {"rays": 0},
         {"seed": -1},
         {"seed": 2**31},
         {"incidence": 2.0},
-        {"sun": "buie", "csr": 0.0},
-        {"receiver_position": (1.7,)},
+        {"rays": 1.5e6},
     ],
 )
-def test_bad_optical_system_is_an_input_error(kwargs):
+def test_a_bad_optical_setup_is_an_input_error(tmp_path, kwargs):
     with pytest.raises(InputError):
-        OpticalSystem(**kwargs)
+        write_soltrace(tmp_path / "x.stinput", wavy_grid(length=1.0, spacing=0.1), setup(**kwargs))
 
 
 def test_bad_export_arguments_are_input_errors(tmp_path):
     grid = wavy_grid(length=1.0, spacing=0.1)
     with pytest.raises(InputError, match="stinput"):
-        write_soltrace(tmp_path / "x.txt", grid)
+        write_soltrace(tmp_path / "x.txt", grid, setup())
     with pytest.raises(InputError, match="DeviationGrid"):
-        write_soltrace(tmp_path / "x.stinput", np.zeros((3, 3)))
+        write_soltrace(tmp_path / "x.stinput", np.zeros((3, 3)), setup())
     with pytest.raises(InputError, match="strip_width"):
-        write_soltrace(tmp_path / "x.stinput", grid, strip_width=0)
+        write_soltrace(tmp_path / "x.stinput", grid, setup(), strip_width=0)
     with pytest.raises(InputError, match="knots_per_cell"):
-        write_soltrace(tmp_path / "x.stinput", grid, knots_per_cell=0)
-    with pytest.raises(InputError, match="system"):
+        write_soltrace(tmp_path / "x.stinput", grid, setup(), knots_per_cell=0)
+    with pytest.raises(InputError, match="setup"):
         write_soltrace(tmp_path / "x.stinput", grid, {"sun": "pillbox"})
+    with pytest.raises(InputError, match="shade"):
+        write_soltrace(tmp_path / "x.stinput", grid, setup(receiver=Receiver(shading_diameter=0.125)))
     assert not list(tmp_path.iterdir())
 
 
@@ -311,13 +313,13 @@ def test_outputs_are_atomic_and_never_over_an_input(tmp_path):
     target = tmp_path / "w.stinput"
     target.write_text("an input the caller read\n")
     with pytest.raises(InputError, match="input"):
-        write_soltrace(target, grid, inputs=[target])
+        write_soltrace(target, grid, setup(), inputs=[target])
     assert target.read_text() == "an input the caller read\n"
     csi = tmp_path / "w_strip000.csi"
     csi.write_text("also an input\n")
     with pytest.raises(InputError, match="input"):
-        write_soltrace(target, grid, strip_width=1.0, inputs=[csi])
+        write_soltrace(target, grid, setup(), strip_width=1.0, inputs=[csi])
     assert csi.read_text() == "also an input\n" and target.read_text() == "an input the caller read\n"
-    out = write_soltrace(target, grid, strip_width=1.0)
+    out = write_soltrace(target, grid, setup(), strip_width=1.0)
     assert read_stinput(out.stinput)["stages"][0]["elements"][0]["file"] == "w_strip000.csi"
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary files left

@@ -8,12 +8,27 @@ import re
 import numpy as np
 import pytest
 
+from troughscan.cli.optics import OpticalSetup
 from troughscan.errors import InputError
-from troughscan.io.optical_system import OpticalSystem, buie_energy_csr
 from troughscan.io.tonatiuh import write_tonatiuh
+from troughscan.optics import MirrorOptics, Receiver, Sun, buie_energy_csr
 from troughscan.surface.grid import DeviationGrid
 
 F = 1.71
+
+
+def setup(**kw):
+    """The optics stage's optical setup (pillbox 4.65 mrad, 70 mm tube, mirror 1/0/0, 1e6 rays) with ``kw``."""
+    fields = dict(
+        sun=Sun.pillbox(),
+        receiver=Receiver(),
+        mirror=MirrorOptics(),
+        incidence=0.0,
+        tracking_error=0.0,
+        rays=10**6,
+        seed=0,
+    )
+    return OpticalSetup(**{**fields, **kw})
 
 
 # ---------------------------------------------------------------- a minimal Open Inventor reader
@@ -110,14 +125,10 @@ def wavy_grid():
 # ---------------------------------------------------------------- tests
 def test_scene_parses_as_open_inventor_into_the_tonatiuh_tree(tmp_path):
     grid = wavy_grid()
-    system = OpticalSystem(
-        sun="gaussian",
-        sun_sigma=2.8e-3,
-        reflectivity=0.94,
-        slope_error=2e-3,
-        specularity_error=1e-3,
-        receiver_diameter=0.08,
-        receiver_position=(1.72, 0.01),
+    system = setup(
+        sun=Sun.gaussian(2.8e-3),
+        receiver=Receiver(diameter=0.08, point=(1.72, 0.01, 0.0)),
+        mirror=MirrorOptics(reflectivity=0.94, slope_error=2e-3, specularity_error=1e-3),
         incidence=0.2,
         tracking_error=0.01,
     )
@@ -128,7 +139,8 @@ def test_scene_parses_as_open_inventor_into_the_tonatiuh_tree(tmp_path):
     assert scene["fields"]["world"]["type"] == "WorldKit" and sun["type"] == "SunKit"
     pos = sun["fields"]["position"]["fields"]
     g, a = math.radians(float(pos["azimuth"][0])), math.radians(float(pos["elevation"][0]))
-    s = system.sun_direction()  # collector frame; Tonatiuh++'s (X, Y, Z) = (y, z, x)
+    # the sun vector (cos θ cos τ, cos θ sin τ, sin θ) in the collector frame; Tonatiuh++'s (X, Y, Z) = (y, z, x)
+    s = [math.cos(0.2) * math.cos(0.01), math.cos(0.2) * math.sin(0.01), math.sin(0.2)]
     assert np.allclose([math.sin(g) * math.cos(a), math.cos(g) * math.cos(a), math.sin(a)], [s[1], s[2], s[0]])
     shape = sun["fields"]["shape"]
     assert shape["type"] == "SunGaussian" and shape["declared"] == ["SFDouble", "sigma"]
@@ -160,10 +172,10 @@ def test_scene_parses_as_open_inventor_into_the_tonatiuh_tree(tmp_path):
 
 @pytest.mark.parametrize(
     ("sun", "node", "field", "value"),
-    [("pillbox", "SunShapePillbox", "thetaMax", 4.3e-3), ("buie", "SunBuie", "csr", None)],
+    [(Sun.pillbox(4.3e-3), "SunShapePillbox", "thetaMax", 4.3e-3), (Sun.buie(0.1), "SunBuie", "csr", None)],
 )
 def test_pillbox_and_buie_suns(tmp_path, sun, node, field, value):
-    system = OpticalSystem(sun=sun, sun_half_angle=4.3e-3, csr=0.1)
+    system = setup(sun=sun)
     out = write_tonatiuh(tmp_path / "s.tnhpp", wavy_grid(), system)
     shape = read_scene(out.scene)["fields"]["world"]["fields"]["sun"]["fields"]["shape"]
     assert shape["type"] == node
@@ -173,7 +185,7 @@ def test_pillbox_and_buie_suns(tmp_path, sun, node, field, value):
 
 def test_obj_vertices_and_normals_are_the_grid_surface(tmp_path):
     grid = wavy_grid()
-    out = write_tonatiuh(tmp_path / "m.tnhpp", grid)
+    out = write_tonatiuh(tmp_path / "m.tnhpp", grid, setup())
     V, VN, faces = read_obj(out.mesh)
     S, N = grid.points_and_normals()
     ny, nz = grid.y.size, grid.z.size
@@ -195,15 +207,15 @@ def test_obj_vertices_and_normals_are_the_grid_surface(tmp_path):
 def test_bad_input_and_atomic_outputs(tmp_path):
     grid = wavy_grid()
     with pytest.raises(InputError, match="tnhpp"):
-        write_tonatiuh(tmp_path / "x.json", grid)
+        write_tonatiuh(tmp_path / "x.json", grid, setup())
     with pytest.raises(InputError, match="DeviationGrid"):
-        write_tonatiuh(tmp_path / "x.tnhpp", "grid.npz")
-    with pytest.raises(InputError, match="system"):
+        write_tonatiuh(tmp_path / "x.tnhpp", "grid.npz", setup())
+    with pytest.raises(InputError, match="setup"):
         write_tonatiuh(tmp_path / "x.tnhpp", grid, "pillbox")
     mesh = tmp_path / "x.obj"
     mesh.write_text("an input\n")
     with pytest.raises(InputError, match="input"):
-        write_tonatiuh(tmp_path / "x.tnhpp", grid, inputs=[mesh])
+        write_tonatiuh(tmp_path / "x.tnhpp", grid, setup(), inputs=[mesh])
     assert mesh.read_text() == "an input\n" and not (tmp_path / "x.tnhpp").exists()
-    write_tonatiuh(tmp_path / "x.tnhpp", grid)
+    write_tonatiuh(tmp_path / "x.tnhpp", grid, setup())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.obj", "x.tnhpp", "x.tnhpps"]

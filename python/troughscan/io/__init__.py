@@ -10,9 +10,9 @@ nodal displacements :func:`read_displacement_csv` / :func:`write_displacement_cs
 line by line (:func:`read_obj`, :func:`read_off`: every error names its line). Stage files:
 :func:`read_registration_json` (every key its readers use checked).
 Units (:mod:`.units`): metres in files unless ``units=`` says otherwise.
-Exports of a surface as a complete optical system (sun, mirror, receiver, optics:
-:class:`OpticalSystem`): :func:`write_soltrace` (NREL SolTrace ``.stinput`` with cubic-spline
-strip profiles) and :func:`write_tonatiuh` (Tonatiuh++ ``.tnhpp`` with an OBJ mirror).
+Exports of a surface with the optics stage's optical setup (sun, receiver, mirror optics) as a
+complete system: :func:`write_soltrace` (NREL SolTrace ``.stinput`` with cubic-spline strip
+profiles) and :func:`write_tonatiuh` (Tonatiuh++ ``.tnhpp`` with an OBJ mirror).
 """
 
 from ._common import EmptyCloudWarning
@@ -23,7 +23,6 @@ from .fe import FEModel, read_fe
 from .las import read_las, write_las
 from .meshes import fe_to_mesh, read_mesh, write_mesh
 from .obj_off import read_obj, read_off
-from .optical_system import OpticalSystem
 from .ply import read_mesh_ply, read_points_ply, read_scan_ply, write_mesh_ply, write_points_ply, write_scan_ply
 from .registration_files import read_registration_json
 from .scans import (
@@ -37,8 +36,6 @@ from .scans import (
     subsample,
     write_scans,
 )
-from .soltrace import write_soltrace
-from .tonatiuh import write_tonatiuh
 from .units import UnitsError, UnitsWarning
 from .xyz import read_pts, read_xyz, write_pts, write_xyz
 
@@ -47,7 +44,6 @@ __all__ = [
     "Displacement",
     "EmptyCloudWarning",
     "FEModel",
-    "OpticalSystem",
     "UnitsError",
     "UnitsWarning",
     "cloud_format",
@@ -87,7 +83,16 @@ __all__ = [
 ]
 
 
+#: The exports, imported on first use: they describe the optics stage's optical setup, which
+#: reading a scan file never needs.
+_EXPORTS = {"write_soltrace": ".soltrace", "write_tonatiuh": ".tonatiuh"}
+
+
 def __getattr__(name):
+    if name in _EXPORTS:
+        import importlib
+
+        return getattr(importlib.import_module(_EXPORTS[name], __name__), name)
     # ``io.merge_scans`` was the name of concatenate_scans before the registration stage's
     # merge_scans became the one function of that name; kept for one release.
     if name == "merge_scans":

@@ -6,7 +6,8 @@ surface as it is (issue 14, item 4).
 
 The surface is a :class:`~troughscan.surface.DeviationGrid` (design, planted truth, the fitted
 model's mean or one posterior sample): its smooth interpolant is sampled, never raw points, whose
-noise would become slope noise. The rest of the system is an :class:`.OpticalSystem`.
+noise would become slope noise. The rest of the system is the optics stage's optical setup (sun,
+receiver, mirror optics, sun direction, rays, seed; checked by ``_export_common.check_setup``).
 
 Format conventions this module relies on (from SolTrace's own reader and tracer, coretrace and
 ``strace/main.cpp`` of github.com/NREL/SolTrace, and its GUI's ``project.cpp``):
@@ -80,8 +81,9 @@ import numpy as np
 
 from .._validate import positive
 from ..errors import InputError
+from ..optics.sun import buie_table
 from ._atomic import write_text_atomic
-from .optical_system import OpticalSystem
+from ._export_common import check_setup, receiver_line, sun_direction
 
 __all__ = ["SolTraceExport", "strip_profile", "write_soltrace"]
 
@@ -190,20 +192,19 @@ def _stage(name: str, elements: list[str], *, multihit: bool) -> list[str]:
     return [head, name, *elements]
 
 
-def _sun_lines(system: OpticalSystem) -> list[str]:
-    shape = {"pillbox": "p", "gaussian": "g", "buie": "d"}[system.sun]
-    sigma = system.sun_sigma * 1e3
-    half = system.sun_half_angle * 1e3
-    X, Y, Z = (100.0 * c for c in _to_soltrace(system.sun_direction()))
+def _sun_lines(setup) -> list[str]:
+    shape = {"pillbox": "p", "gaussian": "g", "buie": "d"}[setup.sun.shape]
+    # SolTrace reads SIGMA for a Gaussian sun, HALFWIDTH for a pillbox; both are written.
+    sigma = half = setup.sun.parameter * 1e3 if setup.sun.shape != "buie" else 0.0
+    X, Y, Z = (100.0 * c for c in _to_soltrace(sun_direction(setup)))
     lines = [
         f"SUN\tPTSRC\t0\tSHAPE\t{shape}\tSIGMA\t{_num(sigma)}\tHALFWIDTH\t{_num(half)}",
         f"XYZ\t{_num(X)}\t{_num(Y)}\t{_num(Z)}\tUSELDH\t0\tLDH\t0\t0\t0",
     ]
-    table = system.sunshape_table()
-    if table is None:
+    if setup.sun.shape != "buie":
         lines.append("USER SHAPE DATA\t0")
     else:
-        theta, radiance = table
+        theta, radiance = buie_table(setup.sun.parameter)
         lines.append(f"USER SHAPE DATA\t{theta.size}")
         lines += [f"{_num(t * 1e3)}\t{_num(r)}" for t, r in zip(theta, radiance, strict=True)]
     return lines
@@ -212,13 +213,13 @@ def _sun_lines(system: OpticalSystem) -> list[str]:
 def write_soltrace(
     path,
     grid,
-    system: OpticalSystem | None = None,
+    setup,
     *,
     strip_width: float = 0.25,
     knots_per_cell: int = 4,
     inputs=(),
 ) -> SolTraceExport:
-    """Write ``grid`` with ``system`` as a SolTrace system: ``path`` (``.stinput``) and one
+    """Write ``grid`` with ``setup`` as a SolTrace system: ``path`` (``.stinput``) and one
     ``<stem>_stripNNN.csi`` per strip beside it (conventions in the module docstring).
 
     Parameters
@@ -228,8 +229,9 @@ def write_soltrace(
         always has its profiles). Never written over one of ``inputs``.
     grid : DeviationGrid
         The reflective surface (collector frame).
-    system : OpticalSystem, optional
-        Sun, receiver, optics and trace settings; default :class:`.OpticalSystem()`.
+    setup : optical setup
+        The optics stage's ``OpticalSetup`` (sun, receiver with its axis along z and no shading,
+        mirror optics, incidence, tracking error, rays, seed).
     strip_width : float
         Largest strip length along z (m); the grid's z extent is cut into equal strips.
     knots_per_cell : int
@@ -241,9 +243,13 @@ def write_soltrace(
         Files the caller read, never overwritten.
     """
     grid = _grid(grid)
-    system = OpticalSystem() if system is None else system
-    if not isinstance(system, OpticalSystem):
-        raise InputError("system", f"expected an OpticalSystem, got {type(system).__name__}")
+    setup = check_setup(setup)
+    if setup.receiver.shading_diameter is not None:
+        raise InputError(
+            "receiver",
+            "SolTrace's two-stage trough does not shade the mirror: export without shading_diameter "
+            "(troughscan traces the same system with shading off)",
+        )
     path = Path(path)
     if path.suffix.lower() != ".stinput":
         raise InputError("path", f"a SolTrace system file ends in .stinput, got {path.name!r}")
@@ -277,37 +283,34 @@ def write_soltrace(
             )
         )
 
-    f = grid.focal_length
-    x_r, y_r = system.receiver_axis(f)
-    radius = system.receiver_diameter / 2
-    rlen = system.receiver_length if system.receiver_length is not None else z1 - z0
-    z_mid = 0.5 * (z0 + z1)
-    top = _to_soltrace((x_r + radius, y_r, z_mid))
-    below = _to_soltrace((x_r + radius - 1.0, y_r, z_mid))
+    tube = receiver_line(setup, grid)
+    top = _to_soltrace((tube.x + tube.radius, tube.y, tube.z_mid))
+    below = _to_soltrace((tube.x + tube.radius - 1.0, tube.y, tube.z_mid))
     receiver = _element(
         top,
         below,
         "l",
-        [0.0, 0.0, rlen],
+        [0.0, 0.0, tube.length],
         "t",
-        [1.0 / radius],
+        [1.0 / tube.radius],
         "",
         ABSORBER_OPTIC,
-        f"receiver tube: {system.receiver_diameter * 1e3:.1f} mm, axis at x {x_r:.4f} y {y_r:.4f} m",
+        f"receiver tube: {2e3 * tube.radius:.1f} mm, axis at x {tube.x:.4f} y {tube.y:.4f} m, "
+        f"z {tube.z_min:.4f} to {tube.z_max:.4f} m",
     )
 
-    slope, spec = system.slope_error * 1e3, system.specularity_error * 1e3
-    nsun = min(2**31 - 1, 100 * system.rays)
+    slope, spec = setup.mirror.slope_error * 1e3, setup.mirror.specularity_error * 1e3
+    nsun = min(2**31 - 1, 100 * setup.rays)
     lines = [f"# SOLTRACE VERSION {SOLTRACE_FILE_VERSION} INPUT FILE"]
-    lines += _sun_lines(system)
+    lines += _sun_lines(setup)
     lines.append("OPTICS LIST COUNT\t2")
-    lines += _optic(MIRROR_OPTIC, (system.reflectivity, slope, spec), (0.0, slope, spec))
+    lines += _optic(MIRROR_OPTIC, (setup.mirror.reflectivity, slope, spec), (0.0, slope, spec))
     lines += _optic(ABSORBER_OPTIC, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     lines.append("STAGE LIST COUNT\t2")
     lines += _stage(f"troughscan mirror: {grid.label or 'surface'}", strips, multihit=False)
     lines += _stage("troughscan receiver", [receiver], multihit=False)
     lines.append(
-        f"TRACE\tNRAY\t{system.rays}\tNSUN\t{nsun}\tCPU\t1\tSEED\t{system.seed}\tSUNSHAPE\t1\tERRORS\t1\tPTFOCUS\t0"
+        f"TRACE\tNRAY\t{setup.rays}\tNSUN\t{nsun}\tCPU\t1\tSEED\t{setup.seed}\tSUNSHAPE\t1\tERRORS\t1\tPTFOCUS\t0"
     )
 
     for csi, text in files:

@@ -5,7 +5,8 @@ carrying per-vertex normals, and a ``.tnhpps`` script that traces it (issue 14, 
 The mirror's vertices and normals are exactly the grid's surface points and normals at its nodes
 (:meth:`~troughscan.surface.DeviationGrid.points_and_normals`): Tonatiuh++ interpolates the
 normals across each triangle (Phong), so the measured slopes reach its tracer, not only the
-facets'. The rest of the system is an :class:`.OpticalSystem`.
+facets'. The rest of the system is the optics stage's optical setup (sun, receiver, mirror optics,
+sun direction, rays, seed; checked by ``_export_common.check_setup``).
 
 Format conventions this module relies on (from Tonatiuh++'s sources and examples: ``TSceneKit``,
 ``SunPosition``, ``SunShapePillbox``, the ``SunGaussian``/``SunBuie`` plugins, ``ShapeMesh``,
@@ -28,7 +29,7 @@ Format conventions this module relies on (from Tonatiuh++'s sources and examples
   1000 W/m²; shape ``SunShapePillbox`` (``thetaMax`` half-angle), ``SunGaussian`` (``sigma``: σ per
   axis, its pdf ∝ exp(−θ²/2σ²) sin θ) or ``SunBuie`` (``csr``: the aureole's energy share, which it
   maps back to Buie's χ by a fitted polynomial; written as
-  :func:`~troughscan.io.optical_system.buie_energy_csr` of the system's χ). The sun's aperture covers
+  :func:`~troughscan.optics.sun.buie_energy_csr` of the system's χ). The sun's aperture covers
   every shape, so the tube shades the mirror in Tonatiuh++ (D/W ≈ 1.2 % of the aperture for the
   prototype), unlike the SolTrace export; account for it when comparing γ.
 - **Mirror.** ``ShapeMesh { file "NAME.obj" }``: read with tinyobjloader (float32 coordinates:
@@ -62,8 +63,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..optics.sun import buie_energy_csr
 from ._atomic import write_text_atomic
-from .optical_system import OpticalSystem, buie_energy_csr
+from ._export_common import check_setup, receiver_line, sun_direction
 
 __all__ = ["TonatiuhExport", "write_tonatiuh"]
 
@@ -136,19 +138,20 @@ def obj_text(grid) -> tuple[str, int, int]:
     return "\n".join(lines) + "\n", len(V), len(tri)
 
 
-def _sun_shape(system: OpticalSystem, pad: str) -> list[str]:
-    if system.sun == "pillbox":
-        head, fields, value = "SunShapePillbox", "SFDouble thetaMax", f"thetaMax {_num(system.sun_half_angle)}"
-    elif system.sun == "gaussian":
-        head, fields, value = "SunGaussian", "SFDouble sigma", f"sigma {_num(system.sun_sigma)}"
+def _sun_shape(setup, pad: str) -> list[str]:
+    shape, parameter = setup.sun.shape, setup.sun.parameter
+    if shape == "pillbox":
+        head, fields, value = "SunShapePillbox", "SFDouble thetaMax", f"thetaMax {_num(parameter)}"
+    elif shape == "gaussian":
+        head, fields, value = "SunGaussian", "SFDouble sigma", f"sigma {_num(parameter)}"
     else:
-        head, fields, value = "SunBuie", "SFDouble csr", f"csr {_num(buie_energy_csr(system.csr))}"
+        head, fields, value = "SunBuie", "SFDouble csr", f"csr {_num(buie_energy_csr(parameter))}"
     return [f"{pad}{head} {{", f"{pad}  fields [ {fields} ]", f"{pad}  {value}", f"{pad}}}"]
 
 
-def _sun_angles(system: OpticalSystem) -> tuple[float, float]:
+def _sun_angles(setup) -> tuple[float, float]:
     """(azimuth, elevation) in degrees of the sun direction in Tonatiuh++'s frame."""
-    s = _to_tonatiuh(system.sun_direction())
+    s = _to_tonatiuh(sun_direction(setup))
     elevation = math.degrees(math.asin(max(-1.0, min(1.0, s[2]))))
     azimuth = math.degrees(math.atan2(s[0], s[1])) if math.hypot(s[0], s[1]) > 1e-15 else 0.0
     return azimuth % 360.0, elevation
@@ -174,14 +177,13 @@ def _separator(pad: str, name: str, transform: list[str], children: list[str]) -
     return out
 
 
-def write_tonatiuh(path, grid, system: OpticalSystem | None = None, *, inputs=()) -> TonatiuhExport:
-    """Write ``grid`` with ``system`` as a Tonatiuh++ scene: ``path`` (``.tnhpp``), ``<stem>.obj``
-    (the mirror) and ``<stem>.tnhpps`` (the trace script) beside it (conventions in the module
-    docstring). Each file is written atomically, the scene last, never over one of ``inputs``."""
+def write_tonatiuh(path, grid, setup, *, inputs=()) -> TonatiuhExport:
+    """Write ``grid`` with ``setup`` (the optics stage's ``OpticalSetup``) as a Tonatiuh++ scene:
+    ``path`` (``.tnhpp``), ``<stem>.obj`` (the mirror) and ``<stem>.tnhpps`` (the trace script)
+    beside it (conventions in the module docstring). Each file is written atomically, the scene
+    last, never over one of ``inputs``."""
     grid = _grid(grid)
-    system = OpticalSystem() if system is None else system
-    if not isinstance(system, OpticalSystem):
-        raise InputError("system", f"expected an OpticalSystem, got {type(system).__name__}")
+    setup = check_setup(setup)
     path = Path(path)
     if path.suffix.lower() != ".tnhpp":
         raise InputError("path", f"a Tonatiuh++ scene file ends in .tnhpp, got {path.name!r}")
@@ -193,12 +195,11 @@ def write_tonatiuh(path, grid, system: OpticalSystem | None = None, *, inputs=()
     obj, n_vertices, n_triangles = obj_text(grid)
 
     z0, z1 = float(grid.z[0]), float(grid.z[-1])
-    x_r, y_r = system.receiver_axis(grid.focal_length)
-    radius = system.receiver_diameter / 2
-    length = system.receiver_length if system.receiver_length is not None else z1 - z0
-    centre = _to_tonatiuh(np.array([x_r, y_r, 0.5 * (z0 + z1)]))
-    slope = math.hypot(system.slope_error, system.specularity_error / 2)
-    azimuth, elevation = _sun_angles(system)
+    tube = receiver_line(setup, grid)
+    radius, length = tube.radius, tube.length
+    centre = _to_tonatiuh(np.array([tube.x, tube.y, tube.z_mid]))
+    slope = math.hypot(setup.mirror.slope_error, setup.mirror.specularity_error / 2)
+    azimuth, elevation = _sun_angles(setup)
 
     pad = " " * 10  # inside TSceneKit > Node > Group > troughscan > Group
     mirror = _separator(
@@ -211,7 +212,7 @@ def write_tonatiuh(path, grid, system: OpticalSystem | None = None, *, inputs=()
             ["ProfileBox {", "}"],
             [
                 "MaterialSpecular {",
-                f"  reflectivity {_num(system.reflectivity)}",
+                f"  reflectivity {_num(setup.mirror.reflectivity)}",
                 "  distribution Gaussian",
                 f"  slope {_num(slope)}",
                 "}",
@@ -254,7 +255,7 @@ def write_tonatiuh(path, grid, system: OpticalSystem | None = None, *, inputs=()
         f"        irradiance {_num(IRRADIANCE)}",
         "      }",
         "      shape",
-        *_sun_shape(system, "      "),
+        *_sun_shape(setup, "      "),
         "      aperture",
         "      SunAperture {",
         '        disabledNodes ""',
@@ -276,12 +277,12 @@ def write_tonatiuh(path, grid, system: OpticalSystem | None = None, *, inputs=()
     # Projected aperture seen by the sun: the aperture plane's area times cos of the sun's angle
     # from the optical axis.
     width = float(grid.y[-1] - grid.y[0])
-    projected = width * (z1 - z0) * float(system.sun_direction()[0])
+    projected = width * (z1 - z0) * float(sun_direction(setup)[0])
     script = "\n".join(
         [
-            f"// troughscan: trace {path.name} ({system.rays} rays) in Tonatiuh++ and print the receiver's share",
+            f"// troughscan: trace {path.name} ({setup.rays} rays) in Tonatiuh++ and print the receiver's share",
             f'tn.fileOpen("{path.name}");',
-            f"var rays = {system.rays};",
+            f"var rays = {setup.rays};",
             f'var w = tn.FindInterception("//Node/{ROOT}/{RECEIVER}/Shape", rays);',
             f"var wSun = {_num(IRRADIANCE)}*{_num(projected)}; // irradiance [W/m2] * projected aperture [m2]",
             'print("receiver power [W]: " + w);',
