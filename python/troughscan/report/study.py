@@ -62,9 +62,11 @@ REFERENCE_SCAN = 1
 #: The optics stage of the quick mode: rays per trace and posterior samples traced (the full study takes
 #: intercept_factor's defaults). 2e5 rays give γ to a Monte-Carlo standard error of ≈ √(γ(1−γ)/N) ≈ 3e-4.
 QUICK_OPTICS = {"rays": 200_000, "samples": 8, "curve_rays": 50_000}
-#: The surface model of the quick mode: lengthscales from 0.4 m (1306 basis functions instead of
-#: fit_surface's 2352 at 0.3 m, about 10× faster to fit; the dents' 0.40–0.45 m radii still resolved).
-QUICK_SURFACE = {"min_lengthscale": 0.4}
+#: The surface model of the quick mode: lengthscales from 0.35 m (1746 basis functions instead of
+#: fit_surface's 2352 at 0.3 m, about 2× faster to fit). Still below the planted dents' 0.40–0.45 m
+#: radii: at 0.4 m (1306 functions, 5× faster) the model rounds the dents' slopes and γ comes out
+#: 0.0006 high with a posterior σ of 0.0002 (measured on the quick demo's gravity case: 2.0 σ off).
+QUICK_SURFACE = {"min_lengthscale": 0.35}
 
 
 @dataclass
