@@ -18,7 +18,7 @@ from troughscan.collector.planted_surface import planted_surface
 from troughscan.geometry.transforms import make, rotation_about_axis
 from troughscan.optics import write_outputs as write_optics
 from troughscan.report.config import StudyConfig
-from troughscan.report.study import QUICK_SURFACE, optics_options, shape_truth
+from troughscan.report.study import optics_options, shape_truth
 from troughscan.report.truth import SHAPE_COVERAGE_K, surface_truth, transverse_and_axial_slopes
 from troughscan.report.user_report import write_user_report
 from troughscan.surface import fit_surface
@@ -55,7 +55,9 @@ def fitted():
     # in the frame the cloud is in, γ in the true frame.
     T = make(rotation_about_axis([0.0, 0.0, 1.0], 1.5e-4), [0.0004, -0.0003, 0.0])
     cloud = rear_cloud(rng, LOAD, T)
-    surf = fit_surface(cloud, C, **QUICK_SURFACE)
+    # Lengthscales from 0.4 m, not the quick demo's 0.35 m: 3× faster, and on this cloud (normal noise
+    # only, no scanner artefacts) γ comes out within 0.4 of its uncertainty of the planted γ (measured).
+    surf = fit_surface(cloud, C, min_lengthscale=0.4)
     okw = optics_options(StudyConfig(quick=True, seed=3))
     from troughscan.optics import intercept_factor
 
