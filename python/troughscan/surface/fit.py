@@ -56,6 +56,8 @@ __all__ = ["fit_surface"]
 MIN_CELL_POINTS = 5
 #: Rejection rounds of the standardized-residual cell test.
 MAX_REJECTION_ROUNDS = 4
+#: A rejection round that drops more than this fraction of the cells searches the hyperparameters again.
+REOPTIMISE_FRACTION = 0.01
 
 
 class CellData:
@@ -109,12 +111,14 @@ def bin_cloud(points, collector, *, cell: float, gate: float, clip: float, rib_m
 
 
 def _default_kernel(basis: Basis, spread: float) -> Kernel:
+    """Start of the search: the panel term near the longest representable lengthscales, the structure
+    term near the shortest, σ from the spread of the cell means."""
     (ly0, ly1), (lz0, lz1) = basis.lengthscale_bounds
     s = max(spread, 1e-5)
     return Kernel(
         (
-            MaternTerm(s, 0.7 * ly1, 0.7 * lz1, "panel"),
-            MaternTerm(s / 3, min(1.5 * ly0, ly1), min(1.5 * lz0, lz1), "structure"),
+            MaternTerm(s, float(np.clip(0.7 * ly1, ly0, ly1)), float(np.clip(0.7 * lz1, lz0, lz1)), "panel"),
+            MaternTerm(s / 3, float(np.clip(1.5 * ly0, ly0, ly1)), float(np.clip(1.5 * lz0, lz0, lz1)), "structure"),
         )
     )
 
@@ -269,9 +273,14 @@ def fit_surface(
             dof = float((cells.kept[use] - 1).sum())
             s0 = ss / dof
             ev = _Evidence(basis, kernel, G, r, q, int(use.sum()), float(np.log(n[use]).sum()), ss, dof)
-            noise = s0
-            if optimize:
-                kernel, noise, nev = _optimise(ev, kernel, basis, s0, max_evaluations)
+            if not rounds:
+                noise = s0
+            # The first round searches the hyperparameters; a later one (after dropping cells) starts
+            # from them and searches again only when it dropped more than REOPTIMISE_FRACTION of the cells.
+            again = not rounds or rounds[-1]["rejected"] > REOPTIMISE_FRACTION * rounds[-1]["cells"]
+            if optimize and again:
+                budget = max_evaluations if not rounds else max(5, max_evaluations // 3)
+                kernel, noise, nev = _optimise(ev, kernel, basis, noise, budget)
                 evaluations += nev
             prior = kernel.prior_variances(basis)
             mean_w, inv_factor, _ = _core.surface_posterior(G, r, prior, noise)
@@ -317,7 +326,8 @@ def fit_surface(
 
 
 def _optimise(ev: _Evidence, kernel: Kernel, basis: Basis, s0: float, max_evaluations: int):
-    """L-BFGS-B over the log parameters within the basis' lengthscale bounds."""
+    """L-BFGS-B over the log parameters within the basis' lengthscale bounds, from ``kernel`` and the
+    noise variance ``s0``."""
     from scipy.optimize import minimize
 
     bounds_l = np.log(basis.lengthscale_bounds)

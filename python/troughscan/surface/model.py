@@ -137,8 +137,8 @@ class SurfaceModel:
                 out.append(F @ self.mean_weights)
                 V = F @ self.inv_factor.T
                 sig.append(np.sqrt(np.einsum("ij,ij->i", V, V)))
-            else:
-                out.append(F @ weights.T)
+            else:  # per sample, so that a sample's values do not depend on how many are drawn
+                out.append(np.stack([F @ w for w in weights], axis=1))
         if weights is None:
             return np.concatenate(out), np.concatenate(sig)
         return np.concatenate(out, axis=0).T, None
@@ -172,8 +172,13 @@ class SurfaceModel:
         (so the first samples of a longer draw are the same)."""
         n = _count(n, "n")
         seed = _seed(seed)
-        eps = np.stack([np.random.default_rng([seed, k]).standard_normal(self.basis.size) for k in range(n)])
-        return self.mean_weights[None, :] + eps @ self.inv_factor if n else np.zeros((0, self.basis.size))
+        # one matrix-vector product per sample: sample k does not depend on n (a matrix product's
+        # blocking would change its round-off with the number of samples)
+        out = np.empty((n, self.basis.size))
+        for k in range(n):
+            eps = np.random.default_rng([seed, k]).standard_normal(self.basis.size)
+            out[k] = self.mean_weights + self.inv_factor.T @ eps
+        return out
 
     def sample(self, n: int, seed: int = 0, y=None, z=None) -> np.ndarray:
         """``n`` posterior samples of d (m): at points ``(y, z)`` (shape ``(n,) + broadcast``), or,

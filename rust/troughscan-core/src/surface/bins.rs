@@ -8,8 +8,10 @@
 //! constant thickness leaves the normal deviation unchanged).
 //!
 //! Points with `|d| > gate` or outside the grid are dropped. In each cell the kept values are
-//! those within `clip · 1.4826 · MAD` of the cell median (MAD the median absolute deviation; a
-//! floor of 1e-7 m keeps noise-free data), which removes multipath outliers, mixed pixels and rib
+//! those within `clip · σ_c` of the cell median, `σ_c` the larger of the cell's robust σ
+//! (1.4826 · MAD, the median absolute deviation) and the median of that σ over the module's cells
+//! (a cell of a few dozen points draws a MAD well below its noise often enough to truncate the
+//! variance by a few per cent otherwise); a floor of 1e-7 m keeps noise-free data. This removes multipath outliers, mixed pixels and rib
 //! faces that share a cell with the shell as long as they are a minority. The statistics of each
 //! cell are the number of points it received, the number kept, their mean and the sum of their
 //! squared deviations from that mean: for independent Gaussian noise of variance `σ²` they are
@@ -174,8 +176,20 @@ pub fn bin_deviation(
         chunks.push(head);
         rest = tail;
     }
-    let per_cell: Vec<(u32, u32, f64, f64)> =
-        chunks.into_par_iter().with_min_len(64).map(|v| robust_cell(v, clip)).collect();
+    // Pass 1: each cell's median and robust σ (1.4826 MAD); the module's typical robust σ (median
+    // over the cells with at least MIN_SCALE_POINTS points) floors every cell's, so that a cell
+    // whose few points happen to be tight is not truncated inside its own noise.
+    let scales: Vec<(f64, f64)> = chunks.par_iter_mut().with_min_len(64).map(|v| robust_scale(v)).collect();
+    let mut typical: Vec<f64> =
+        chunks.iter().zip(&scales).filter(|(v, _)| v.len() >= MIN_SCALE_POINTS).map(|(_, s)| s.1).collect();
+    typical.sort_unstable_by(f64::total_cmp);
+    let floor = if typical.is_empty() { 0.0 } else { median_sorted(&typical) };
+    let per_cell: Vec<(u32, u32, f64, f64)> = chunks
+        .into_par_iter()
+        .zip(scales)
+        .with_min_len(64)
+        .map(|(v, (med, sigma))| kept_stats(v, med, (clip * sigma.max(floor)).max(1e-7)))
+        .collect();
     let mut out = CellStats {
         received: Vec::with_capacity(n_cells),
         kept: Vec::with_capacity(n_cells),
@@ -201,18 +215,27 @@ fn median_sorted(v: &[f64]) -> f64 {
     }
 }
 
-/// `(received, kept, mean, sum of squares)` of one cell's values (sorted in place).
-fn robust_cell(v: &mut [f64], clip: f64) -> (u32, u32, f64, f64) {
-    let n = v.len();
-    if n == 0 {
-        return (0, 0, 0.0, 0.0);
+/// Fewest points of a cell whose robust σ enters the module's typical σ.
+const MIN_SCALE_POINTS: usize = 5;
+
+/// `(median, 1.4826·MAD)` of one cell's values (sorted in place); `(0, 0)` when empty.
+fn robust_scale(v: &mut [f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (0.0, 0.0);
     }
     v.sort_unstable_by(f64::total_cmp);
     let med = median_sorted(v);
     let mut dev: Vec<f64> = v.iter().map(|x| (x - med).abs()).collect();
     dev.sort_unstable_by(f64::total_cmp);
-    let mad = median_sorted(&dev);
-    let bound = (clip * 1.4826 * mad).max(1e-7);
+    (med, 1.4826 * median_sorted(&dev))
+}
+
+/// `(received, kept, mean, sum of squares)` of the values within `bound` of `med`.
+fn kept_stats(v: &[f64], med: f64, bound: f64) -> (u32, u32, f64, f64) {
+    let n = v.len();
+    if n == 0 {
+        return (0, 0, 0.0, 0.0);
+    }
     let (mut k, mut sum) = (0u32, 0.0);
     for &x in v.iter() {
         if (x - med).abs() <= bound {
@@ -228,6 +251,13 @@ fn robust_cell(v: &mut [f64], clip: f64) -> (u32, u32, f64, f64) {
         }
     }
     (n as u32, k, mean, ss)
+}
+
+/// One cell on its own (its own robust σ, no floor).
+#[cfg(test)]
+fn robust_cell(v: &mut [f64], clip: f64) -> (u32, u32, f64, f64) {
+    let (med, sigma) = robust_scale(v);
+    kept_stats(v, med, (clip * sigma).max(1e-7))
 }
 
 #[cfg(test)]
