@@ -76,7 +76,8 @@ def troughscan_rate(sun: Sun, rays: int, slope_error: float, repeat: int):
         ),
         repeat,
     )
-    return tally.drawn / t, t, tally
+    # rays on the mirror per second, as SolTrace counts its rays (drawn rays are 0.1 % more)
+    return tally.on_mirror / t, t, tally
 
 
 def soltrace_rate(sun: Sun, rays: int, slope_error: float):

@@ -168,10 +168,10 @@ pub fn validate(spec: &TraceSpec) -> Result<(), CoreError> {
     if !(spec.sun[0] / n > 0.17) {
         return Err(CoreError::invalid("incidence", "the sun must be within 80° of the optical axis (s_x > 0.17)"));
     }
-    if !(spec.slope_error >= 0.0 && spec.slope_error < 0.05) {
+    if !(0.0..0.05).contains(&spec.slope_error) {
         return Err(CoreError::invalid("slope_error", format!("must be in [0, 0.05) rad, got {}", spec.slope_error)));
     }
-    if !(spec.specularity_error >= 0.0 && spec.specularity_error < 0.05) {
+    if !(0.0..0.05).contains(&spec.specularity_error) {
         return Err(CoreError::invalid(
             "specularity_error",
             format!("must be in [0, 0.05) rad, got {}", spec.specularity_error),

@@ -37,14 +37,14 @@ pub enum Sunshape {
 
 impl Sunshape {
     pub fn pillbox(half_angle: f64) -> Result<Self, CoreError> {
-        if !(half_angle >= 0.0 && half_angle < 0.1) {
+        if !(0.0..0.1).contains(&half_angle) {
             return Err(CoreError::invalid("half_angle", format!("must be in [0, 0.1) rad, got {half_angle}")));
         }
         Ok(Sunshape::Pillbox { half_angle })
     }
 
     pub fn gaussian(sigma: f64) -> Result<Self, CoreError> {
-        if !(sigma >= 0.0 && sigma < 0.05) {
+        if !(0.0..0.05).contains(&sigma) {
             return Err(CoreError::invalid("sigma", format!("must be in [0, 0.05) rad, got {sigma}")));
         }
         Ok(Sunshape::Gaussian { sigma })
@@ -102,14 +102,14 @@ impl Sunshape {
     }
 
     /// The angular offset `(a, b)` (rad, along the two axes perpendicular to the sun vector) of draw
-    /// `index` of `rng`, from uniform slots 2, 3 (pillbox, table) or normal slot 1 (Gaussian).
+    /// `index` of `rng`: uniform slots 1000… (the disc, by rejection) and 2 (the table's radius), or
+    /// normal slot 1 (Gaussian).
     #[inline(always)]
     pub fn offset(&self, rng: &Counter, index: u64) -> (f64, f64) {
         match self {
             Sunshape::Pillbox { half_angle } => {
-                let r = half_angle * rng.uniform(index, 2).sqrt();
-                let (s, c) = (std::f64::consts::TAU * rng.uniform(index, 3)).sin_cos();
-                (r * c, r * s)
+                let (x, y) = unit_disc(rng, index);
+                (half_angle * x, half_angle * y)
             }
             Sunshape::Gaussian { sigma } => {
                 let (a, b) = rng.normal_pair(index, 1);
@@ -120,8 +120,10 @@ impl Sunshape {
                 let k = (x as usize).min(inverse_cdf.len() - 2);
                 let w = x - k as f64;
                 let r = inverse_cdf[k] + w * (inverse_cdf[k + 1] - inverse_cdf[k]);
-                let (s, c) = (std::f64::consts::TAU * rng.uniform(index, 3)).sin_cos();
-                (r * c, r * s)
+                // the direction: a point on the unit disc scaled to the unit circle
+                let (x, y) = unit_disc(rng, index);
+                let scale = r / (x * x + y * y).sqrt().max(1e-300);
+                (x * scale, y * scale)
             }
         }
     }
@@ -135,21 +137,44 @@ pub fn perpendicular_frame(v: V3) -> (V3, V3) {
 }
 
 /// `v` (unit) turned by the small angles `(a, b)` toward `e1`, `e2`: the exact rotation by
-/// `θ = √(a² + b²)` (SolTrace's construction, `cos θ v + sin θ (a e1 + b e2)/θ`).
+/// `θ = √(a² + b²)` (SolTrace's construction, `cos θ v + sin θ (a e1 + b e2)/θ`). Below 0.1 rad
+/// (every sun and error angle) `cos θ` and `sin θ / θ` are their Taylor series in θ² to θ⁸ (error
+/// < 1e-13), with neither a square root nor a sine.
 #[inline(always)]
 pub fn tilt(v: V3, e1: V3, e2: V3, a: f64, b: f64) -> V3 {
     let t2 = a * a + b * b;
     if t2 == 0.0 {
         return v;
     }
-    let t = t2.sqrt();
-    let (s, c) = t.sin_cos();
-    let k = s / t;
+    let (c, k) = if t2 < 0.01 {
+        (
+            1.0 - t2 / 2.0 * (1.0 - t2 / 12.0 * (1.0 - t2 / 30.0 * (1.0 - t2 / 56.0))),
+            1.0 - t2 / 6.0 * (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0 * (1.0 - t2 / 72.0))),
+        )
+    } else {
+        let t = t2.sqrt();
+        let (s, c) = t.sin_cos();
+        (c, s / t)
+    };
     [
         c * v[0] + k * (a * e1[0] + b * e2[0]),
         c * v[1] + k * (a * e1[1] + b * e2[1]),
         c * v[2] + k * (a * e1[2] + b * e2[2]),
     ]
+}
+
+/// A point uniform on the unit disc, by rejection from the square (draws `(index, 1000 + 2k)`,
+/// `(index, 1001 + 2k)` at attempt k; 4/π attempts on average): no square root, no sine.
+#[inline(always)]
+fn unit_disc(rng: &Counter, index: u64) -> (f64, f64) {
+    for k in 0..64 {
+        let x = 2.0 * rng.uniform(index, 1000 + 2 * k) - 1.0;
+        let y = 2.0 * rng.uniform(index, 1001 + 2 * k) - 1.0;
+        if x * x + y * y < 1.0 {
+            return (x, y);
+        }
+    }
+    (0.0, 0.0) // 64 misses in a row: probability 0.215⁶⁴ ≈ 1e-43
 }
 
 #[cfg(test)]
