@@ -6,10 +6,11 @@
    z-invariant design; the tube 1 m longer at each end so that, like the reference, no ray is lost
    past its ends), which shows the build, the export's geometry and its sun/optics conventions.
 2. The same exported system traced by SolTrace's core and by troughscan's tracer
-   (``troughscan.optics.intercept_factor``) for (a) the design trough with a 3 mrad slope error and
-   (b) a measured-like surface — the demo's planted gravity case (the as-built trough: focal-length
-   changes, dents, gravity sag; ``collector.planted_surface``) — with no added slope error and with
-   2 mrad; same sun, receiver (end losses counted by both), optics. Pass: |Δγ| ≤ 0.3 % absolute or
+   (``troughscan.optics.intercept_factor``) for (a) the design trough with a 3 mrad slope error,
+   and with a Buie sun (CSR 0.1) and 2 mrad (one 12 m strip: exact for the design), and (b) a
+   measured-like surface — the demo's planted gravity case (the as-built trough: focal-length
+   changes, dents, gravity sag; ``collector.planted_surface``; strips of 0.25 m) — with no added
+   slope error and with 2 mrad; same sun, receiver (end losses counted by both), optics. Pass: |Δγ| ≤ 0.3 % absolute or
    ≤ 3 combined standard errors. Prints both γ, the difference and both rates (rays/s, SolTrace
    single-threaded, troughscan on all cores).
 
@@ -19,6 +20,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import tempfile
@@ -116,6 +118,7 @@ def main(argv=None) -> int:
         if not args.reference_only:
             from troughscan.collector import AsBuilt, Collector, LoadCase
             from troughscan.collector.planted_surface import planted_surface
+            from troughscan.optics import Sun
             from troughscan.surface.grid import DeviationGrid
 
             collector = Collector()
@@ -125,14 +128,18 @@ def main(argv=None) -> int:
                 f"2. SolTrace vs troughscan, same export, {rays:.0e} rays, receiver = the mirror's 12 m "
                 f"(end losses counted), pass |Δγ| ≤ {TOLERANCE_ABS:.1%} or 3 σ"
             )
+            # The design is z-invariant: one 12 m strip is exact for it (and SolTrace's fastest model).
             cases = [
-                ("design_3mrad", design, 3e-3),
-                ("planted_gravity", measured, 0.0),
-                ("planted_gravity_2mrad", measured, 2e-3),
+                ("design_3mrad", design, 3e-3, None, design.z[-1] - design.z[0]),
+                ("design_buie_csr0.1_2mrad", design, 2e-3, Sun.buie(0.1), design.z[-1] - design.z[0]),
+                ("planted_gravity", measured, 0.0, None, args.strip_width),
+                ("planted_gravity_2mrad", measured, 2e-3, None, args.strip_width),
             ]
-            for name, grid, sigma in cases:
+            for name, grid, sigma, sun, strip_width in cases:
                 system = _system(slope_error=sigma, rays=rays, seed=args.seed)
-                ok &= compare(name, grid, system, args.strip_width, folder)
+                if sun is not None:
+                    system = dataclasses.replace(system, sun=sun)
+                ok &= compare(name, grid, system, strip_width, folder)
     print("all within tolerance" if ok else "SOME CASES OUT OF TOLERANCE")
     return 0 if ok else 1
 

@@ -56,7 +56,8 @@ Format conventions this module relies on (from SolTrace's own reader and tracer,
   sample places its tube). Optic: reflectivity and transmissivity 0 on both faces (a perfect
   absorber).
 - **Stages.** Stage 1 the mirror strips, stage 2 the receiver, both at the global origin aimed +Z.
-  SolTrace traces stage by stage, so the tube does not shade the mirror. The mirror stage is not
+  SolTrace traces stage by stage, so the tube does not shade the mirror (a receiver with a
+  ``shading_diameter`` is refused rather than exported as something else). The mirror stage is not
   multi-hit: a ray reflected by a trough's concave profile cannot meet the mirror again (it rises
   past the focal line), and a second pass would only risk re-finding the point it left.
 - **Sun.** ``SUN PTSRC 0 SHAPE p|g|d SIGMA σ HALFWIDTH h`` (mrad; SolTrace uses SIGMA for ``g``,
