@@ -15,7 +15,6 @@ import argparse
 import math
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -134,8 +133,6 @@ def main() -> None:
                 f"γ = {st_gamma:.5f} ± {st_se:.5f}; ratio troughscan / SolTrace = {rate / st_rate:.1f}x; "
                 f"γ difference {tally.gamma - st_gamma:+.5f} ({z:.1f} combined SE)"
             )
-    t0 = time.perf_counter()
-    print(f"(total {time.perf_counter() - t0:.1f} s)")
 
 
 if __name__ == "__main__":

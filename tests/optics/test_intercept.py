@@ -334,3 +334,30 @@ def test_bad_sunshapes_and_surfaces_are_input_errors():
     ):
         with pytest.raises(InputError):
             _core.trace_intercept(surf, **{**common, **bad})
+
+
+class _Posterior:
+    """A stand-in with a surface model's two methods: a mean grid and posterior samples (a random
+    transverse tilt per sample), enough for intercept_factor's model path."""
+
+    def __init__(self):
+        self.y, self.z = np.linspace(-W / 2, W / 2, 30), np.linspace(-L / 2, L / 2, 7)
+
+    def _grid(self, tilt, label):
+        a = np.full((self.y.size, self.z.size), tilt)
+        return DeviationGrid(self.y, self.z, np.zeros_like(a), a, np.zeros_like(a), F, label)
+
+    def grid(self, spacing=0.05):
+        return self._grid(0.0, "mean")
+
+    def sample_grids(self, n, *, seed=0, spacing=0.05):
+        rng = np.random.default_rng(seed)
+        return [self._grid(rng.normal(0, 4e-3), f"sample {i}") for i in range(n)]
+
+
+def test_a_surface_model_gives_its_mean_and_the_spread_of_its_samples():
+    r = ts.intercept_factor(_Posterior(), rays=50_000, samples=5, curves=False)
+    assert r.grid.label == "mean" and r.samples_gamma.size == 5
+    assert r.gamma == r.gamma_design  # the mean is the design parabola: the same rays, the same hits
+    assert r.gamma_sigma == pytest.approx(np.std(r.samples_gamma, ddof=1))
+    assert (r.samples_gamma <= r.gamma).all() and r.gamma_sigma > 0  # any tilt only loses rays
