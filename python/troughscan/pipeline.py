@@ -1,4 +1,5 @@
-"""The whole pipeline on a site campaign, as one call: register → align → crop → inspect → focus.
+"""The whole pipeline on a site campaign, as one call: register → align → crop → inspect → focus →
+surface → optics.
 
 :func:`run_campaign` is what ``troughscan run`` computes (the CLI writes its stage folders). It
 takes the scans of a campaign with approximate poses in any frame (a site's E57 header poses, or a
@@ -15,7 +16,11 @@ campaign JSON) and the reference model in the collector frame, and passes every 
 4. **inspect**: the best-fit of the cropped cloud from the alignment's pose (Tables 5/7);
 5. **focus**: strip fits of the aligned cloud (Table 6) with the inspection's mean deviation as the
    alignment displacement and its pose in the Δx budget, against the design focal length — given,
-   or the default when the model's own surface agrees with it (:func:`design_focal_length`).
+   or the default when the model's own surface agrees with it (:func:`design_focal_length`);
+6. **surface**: the non-parametric shape model of the aligned cloud (:func:`troughscan.fit_surface`)
+   around the design parabola of the collector the model describes (:func:`collector_from_model`);
+7. **optics**: the intercept factor of the measured surface by ray trace, with its σ over the
+   model's posterior samples, the design's and the loss (:func:`troughscan.intercept_factor`).
 
 Frames: scans in their scanner frames; the world frame is the reference scan's; the model, the box
 and the aligned cloud in the collector frame (x optical axis toward the focus, y up, z along).
@@ -48,7 +53,16 @@ from .registration.register import Registration, register_scans
 from .registration.residuals import campaign_residuals
 from .scanner.scan import Scan
 
-__all__ = ["CampaignRun", "collector_box", "design_focal_length", "floor_height", "run_campaign", "strip_centres"]
+__all__ = [
+    "CampaignRun",
+    "collector_box",
+    "collector_from_model",
+    "design_focal_length",
+    "floor_height",
+    "model_rib_z",
+    "run_campaign",
+    "strip_centres",
+]
 
 #: Margin of the collector box around the model's structure (m): the demo's crop (report.study).
 CROP_MARGIN_M = 0.35
@@ -102,6 +116,12 @@ class CampaignRun:
         The focal length of the reference model's own surface at the same strips (m).
     notes : list of str
         What the run decided on its own (floor found, focal length taken, weak direction), in words.
+    collector : Collector
+        The collector the model describes (:func:`collector_from_model`): the surface's design parabola.
+    surface : SurfaceModel
+        The shape model of the aligned cloud (:func:`troughscan.fit_surface`).
+    optics : InterceptResult
+        γ of :attr:`surface` with its σ, the design's γ and the loss (:func:`troughscan.intercept_factor`).
     """
 
     registration: Registration
@@ -115,6 +135,9 @@ class CampaignRun:
     nominal_focal_length: float
     model_focal_length: float
     notes: list = field(default_factory=list)
+    collector: Collector | None = None
+    surface: object = field(default=None, repr=False)
+    optics: object = field(default=None, repr=False)
 
     def aligned(self) -> np.ndarray:
         """:attr:`cloud` in the collector frame (m)."""
@@ -140,8 +163,11 @@ def run_campaign(
     seed: int = 0,
     progress: bool = False,
     registration_options: dict | None = None,
+    surface_options: dict | None = None,
+    optics_options: dict | None = None,
 ) -> CampaignRun:
-    """Run register → align → crop → inspect → focus on one campaign (see the module notes).
+    """Run register → align → crop → inspect → focus → surface → optics on one campaign (see the
+    module notes).
 
     Parameters
     ----------
@@ -177,6 +203,10 @@ def run_campaign(
         Progress bars on stderr, one per stage (default quiet).
     registration_options : dict, optional
         More keyword arguments of :func:`troughscan.register_scans` (``scheme``, ``lowpass``, …).
+    surface_options, optics_options : dict, optional
+        More keyword arguments of :func:`troughscan.fit_surface` and of
+        :func:`troughscan.intercept_factor` (``receiver_diameter``, ``rays``, ``samples``, ``sun``, …;
+        the ray seed is ``seed``).
 
     Returns
     -------
@@ -245,7 +275,28 @@ def run_campaign(
             alignment=ins,
             progress=bar,
         )
-    return CampaignRun(reg, alignment, box, crop_record, cloud, scan_id, ins, table, nominal, model_f, notes)
+    from .optics import intercept_factor
+    from .surface import fit_surface
+
+    collector = collector_from_model(reference, nominal, rear_offset)
+    surface = fit_surface(aligned, collector, progress=progress, **dict(surface_options or {}))
+    optics = intercept_factor(surface, **{"seed": seed, **dict(optics_options or {})})
+    return CampaignRun(
+        reg,
+        alignment,
+        box,
+        crop_record,
+        cloud,
+        scan_id,
+        ins,
+        table,
+        nominal,
+        model_f,
+        notes,
+        collector,
+        surface,
+        optics,
+    )
 
 
 def _registration(scans, registered: bool, reference_scan: int, seed: int, bar, options: dict) -> Registration:

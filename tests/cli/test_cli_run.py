@@ -221,3 +221,40 @@ def test_a_bad_crop_is_refused_before_any_work(command, crop, tmp_path, capsys):
     assert exc.value.code == 2
     assert "--crop" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_run_models_the_surface_and_traces_it_against_the_planted_truth(run_dir):
+    """The surface and optics stages of ``run``: run folders of their own (optics reading the surface
+    stage's model), the surface within its σ of the simulator's exact loaded face, and γ of the measured
+    surface within its stated uncertainty of γ of that face traced the same way."""
+    from troughscan.collector import LoadCase
+    from troughscan.collector.planted_surface import planted_surface
+    from troughscan.optics import intercept_factor
+    from troughscan.surface import SurfaceModel
+
+    for stage in ("surface", "optics"):
+        assert _json(run_dir / stage / "manifest.json")["format"] == "troughscan-run/1"
+    inputs = [i["path"] for i in _json(run_dir / "optics" / "manifest.json")["inputs"]]
+    assert any(p.endswith("surface_model.npz") for p in inputs)
+    top = _json(run_dir / "manifest.json")["results"]
+    optics = _json(run_dir / "optics" / "optics.json")
+    assert top["intercept_factor"] == optics["intercept_factor"]
+
+    # The campaign is the gravity case with no as-built deviation: the run's frame is the true one
+    # to the best-fit's error (≈ 0.01°, < 1 mm), and the planted surface is the gravity-loaded face.
+    collector = ts.Collector.paper_prototype()
+    model = SurfaceModel.load(run_dir / "surface" / "surface_model.npz")
+    grid = model.grid()
+    planted = planted_surface(collector, LoadCase.gravity(), y=grid.y, z=grid.z)
+    err = grid.deviation - planted.deviation
+    s_d, _, _ = model.grid_sigma()
+    # 3 mm point noise at the 1/32 campaign's density: the mean is known to a fraction of a millimetre;
+    # about 95 % of the nodes within 2σ for a calibrated posterior (≥ 85 %: the frame error of the
+    # best-fit is not in the model's σ).
+    assert np.sqrt(np.mean(err**2)) < 0.5e-3
+    assert np.mean(np.abs(err) <= 2 * s_d) >= 0.85
+    truth = intercept_factor(planted, rays=optics["rays_drawn"], seed=0, curves=False)
+    u = np.hypot(optics["intercept_factor_sigma"], optics["intercept_factor_se"])
+    assert abs(optics["intercept_factor"] - truth.gamma) <= 2 * u
+    html = (run_dir / "report.html").read_text()
+    assert 'id="surface"' in html and 'id="optics"' in html

@@ -51,6 +51,10 @@ def run(args: argparse.Namespace) -> int:
                 name: {
                     "uncertainty_mm": case.registration.uncertainty_mm,
                     "mean_deviation_mm": case.inspection.statistics.mean_mm,
+                    "intercept_factor": case.optics.gamma,
+                    "intercept_factor_sigma": case.optics.gamma_sigma,
+                    "intercept_factor_design": case.optics.gamma_design,
+                    "intercept_factor_planted": case.summary["truth"]["optics"]["intercept_factor_planted"],
                 }
                 for name, case in study.cases.items()
             }

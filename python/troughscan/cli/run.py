@@ -1,5 +1,6 @@
 """``troughscan run SCANS --reference MODEL --out DIR``: a site campaign from its scans to the report in
-one command — register → align → crop → inspect → focus → report (:mod:`troughscan.pipeline`).
+one command — register → align → crop → inspect → focus → surface → optics → report
+(:mod:`troughscan.pipeline`).
 
 DIR is one unit (complete with its manifest, or not there) with a folder per stage, each a run
 folder of its own that the stage's command reads and can re-run alone: ``registration/``
@@ -7,7 +8,10 @@ folder of its own that the stage's command reads and can re-run alone: ``registr
 in the world frame; the residual histograms), ``alignment/`` (``alignment.json``: method,
 candidates, fitness, crop counts; ``T_reference_cloud.json``, the ``--init`` of ``inspect``),
 ``inspection/`` (as ``troughscan inspect`` writes it), ``focus/`` (as ``troughscan focus``
-writes it), and ``report.html`` with its tables in ``report_tables/``.
+writes it), ``surface/`` (as ``troughscan surface`` writes it: the shape model of the aligned cloud,
+its deviation, σ and slope-deviation maps), ``optics/`` (as ``troughscan optics`` writes it: the
+intercept factor of that surface with its σ, the design's, the loss), and ``report.html`` with its
+tables in ``report_tables/``.
 """
 
 from __future__ import annotations
@@ -39,9 +43,10 @@ from ._options import (
     count,
     run_folder,
 )
+from .optics import RECEIVER_DIAMETER, ray_count
 
 #: The stage folders of a run, in order.
-STAGES = ("registration", "alignment", "inspection", "focus")
+STAGES = ("registration", "alignment", "inspection", "focus", "surface", "optics")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -50,9 +55,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "run",
         help="a site campaign from its scans to the report, in one command",
         description="Register the scans, align the merged cloud to the reference model (found by shape; "
-        "or --pairs / --init), crop it to the collector, best-fit it, fit the focus strips and write the "
-        "report. DIR holds registration/, alignment/, inspection/, focus/ (each a stage folder its own "
-        "command can re-run), report.html and report_tables/.",
+        "or --pairs / --init), crop it to the collector, best-fit it, fit the focus strips, model the "
+        "surface, ray-trace its intercept factor and write the report. DIR holds registration/, alignment/, "
+        "inspection/, focus/, surface/, optics/ (each a stage folder its own command can re-run), report.html "
+        "and report_tables/.",
     )
     p.add_argument("scans", metavar="SCANS", help="an E57 holding every station, or a campaign JSON")
     add_out(p, metavar="DIR", help="output folder (a new one, an empty one, or an earlier run's with --overwrite)")
@@ -88,6 +94,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         f"design focal length, the reference of Δx; when not given, {FOCAL_LENGTH_M} m if the model's own "
         "surface agrees within 1 %%, else the run stops and asks for it",
     )
+    add_length(p, "--receiver-diameter", RECEIVER_DIAMETER, 0.07, "outer diameter of the receiver tube (optics)")
+    p.add_argument(
+        "--rays", type=ray_count, default=1_000_000, metavar="N", help="rays per trace of the optics stage, e.g. 1e7"
+    )
+    p.add_argument(
+        "--samples",
+        type=count(0),
+        default=None,
+        metavar="K",
+        help="posterior samples of the surface traced for γ's measurement σ (default 16)",
+    )
     p.add_argument("--compare-paper", action="store_true", help="the paper's values beside ours in the report")
     add_seed(p)
     add_units(p, "the scan files")
@@ -99,6 +116,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Run ``troughscan run``; returns 0 when the registration and the best-fit converged and every
     strip was fitted, 1 otherwise (the folder is written, with the failures in it)."""
+    from .. import optics as optics_stage
+    from .. import surface as surface_stage
     from ..io.campaign_files import load_campaign
     from ..io.inspection_files import read_reference_mesh, read_transform_json
     from ..pipeline import run_campaign
@@ -133,6 +152,11 @@ def run(args: argparse.Namespace) -> int:
                 focal_length=args.focal_length,
                 seed=args.seed,
                 progress=not args.quiet,
+                optics_options={
+                    "receiver_diameter": args.receiver_diameter,
+                    "rays": args.rays,
+                    "samples": args.samples,
+                },
             )
         name = scans_path.stem
         reg = result.registration
@@ -167,11 +191,18 @@ def run(args: argparse.Namespace) -> int:
             )
             stage.results["nominal_focal_length_m"] = result.nominal_focal_length
             stage.results["model_focal_length_m"] = result.model_focal_length
+        with unit.stage("surface", command="surface", inputs=[aligned]) as stage:
+            surface_stage.write_outputs(stage, result.surface, name=name)
+        model_file = stage.path / "surface_model.npz"
+        with unit.stage("optics", command="optics", inputs=[model_file]) as stage:
+            optics_stage.write_outputs(stage, result.optics, name=name)
         report = write_user_report(
             unit.path / "report.html",
             registration_dir=unit.path / "registration",
             inspection_dir=unit.path / "inspection",
             focus_dir=unit.path / "focus",
+            surface_dir=unit.path / "surface",
+            optics_dir=unit.path / "optics",
             compare_paper=args.compare_paper,
             title=f"troughscan: {name}",
             argv=getattr(args, "_argv", None),
@@ -182,6 +213,9 @@ def run(args: argparse.Namespace) -> int:
                 "mean_deviation_mm": float(result.inspection.statistics.mean_mm),
                 "rms_deviation_mm": float(result.inspection.statistics.rms_mm),
                 "delta_x_mm": [s.delta_x_mm for s in result.focus if s.ok],
+                "intercept_factor": result.optics.gamma,
+                "intercept_factor_sigma": result.optics.gamma_sigma,
+                "intercept_factor_design": result.optics.gamma_design,
                 **report.verdict.results(),
                 "crop": result.crop,
                 "notes": result.notes,
@@ -200,6 +234,12 @@ def run(args: argparse.Namespace) -> int:
             f"{'converged' if ok else 'NOT all converged'}"
         )
         print(result.focus.summary())
+        o = result.optics
+        sigma = "" if o.gamma_sigma is None else f" ± {o.gamma_sigma:.4f} (measurement)"
+        print(
+            f"intercept factor γ = {o.gamma:.4f}{sigma}; design {o.gamma_design:.4f}, loss Δγ = {o.loss:+.4f} "
+            f"({o.tally.on_mirror:,} rays, {1e3 * o.receiver.diameter:g} mm tube)"
+        )
         print(f"→ {unit.final} (report.html, {', '.join(STAGES)})")
     return 0 if ok else 1
 
