@@ -33,7 +33,7 @@ from synth import PAPER_DENSITY, PAPER_SIGMA, dent, focal_change, rear_cloud, to
 import troughscan as ts  # noqa: E402
 
 SPACING = 0.05
-SKLEARN_POINTS = 4000
+SKLEARN_POINTS = 2000
 
 
 def planted(collector):

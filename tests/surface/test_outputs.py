@@ -61,7 +61,8 @@ def test_cli_writes_the_stage_folder(cloud_files, capsys):
 
 def test_cli_takes_an_inspection_folder(cloud_files, tmp_path):
     tmp, cloud, coll, _ = cloud_files
-    assert main(["surface", str(tmp), "--out", str(tmp_path / "r"), "--collector", str(coll), "--quiet"]) == 0
+    argv = ["surface", str(tmp), "--out", str(tmp_path / "r"), "--collector", str(coll), "--quiet", "--samples", "2"]
+    assert main(argv) == 0
     assert (tmp_path / "r" / "surface.json").is_file()
     # a folder without aligned.ply is refused as input
     (tmp_path / "empty").mkdir()

@@ -30,7 +30,9 @@ likelihood evaluation. But the field is smooth on the scale of a few centimetres
 Hyperparameters (the kernel's σ and anisotropic lengthscales per term, and the noise variance)
 maximise the exact marginal likelihood of the points under this model: the cell means' evidence
 (Rust, analytic gradient) plus the within-cell term ``−½ SS/s − ½ dof·log(2πs)``, by L-BFGS-B
-on log parameters bounded to the lengthscales the basis represents.
+on log parameters bounded to the lengthscales the basis represents: first on the basis for
+``COARSE_FACTOR``× the smallest lengthscale (¼ of the functions, each evaluation ~60× cheaper),
+then a short search on the full basis from that optimum.
 
 Frames and units: collector frame (DOMAIN.md), metres; ``y`` the design foot-point (aperture)
 coordinate, ``z`` along the collector; d along the design normal, > 0 toward the focus, on the
@@ -56,6 +58,8 @@ __all__ = ["fit_surface"]
 MIN_CELL_POINTS = 5
 #: Rejection rounds of the standardized-residual cell test.
 MAX_REJECTION_ROUNDS = 4
+#: The hyperparameter search starts on a basis for lengthscales this many times the smallest asked for.
+COARSE_FACTOR = 2.0
 #: A rejection round that drops more than this fraction of the cells searches the hyperparameters again.
 REOPTIMISE_FRACTION = 0.01
 
@@ -279,8 +283,15 @@ def fit_surface(
             # from them and searches again only when it dropped more than REOPTIMISE_FRACTION of the cells.
             again = not rounds or rounds[-1]["rejected"] > REOPTIMISE_FRACTION * rounds[-1]["cells"]
             if optimize and again:
-                budget = max_evaluations if not rounds else max(5, max_evaluations // 3)
-                kernel, noise, nev = _optimise(ev, kernel, basis, noise, budget)
+                if not rounds:
+                    # the search on a coarser basis first (each evaluation ~COARSE_FACTOR⁶ cheaper),
+                    # then a short one on the full basis from its optimum
+                    kernel, noise, nev = _coarse_search(
+                        cells, use, n, v, kernel, noise, basis, min_lengthscale, boundary_factor, max_evaluations
+                    )
+                    evaluations += nev
+                budget = max(5, max_evaluations // 4)
+                kernel, noise, nev = _optimise(ev, _clip_kernel(kernel, basis), basis, noise, budget)
                 evaluations += nev
             prior = kernel.prior_variances(basis)
             mean_w, inv_factor, _ = _core.surface_posterior(G, r, prior, noise)
@@ -323,6 +334,47 @@ def fit_surface(
         cell_count=np.where(use, cells.kept, 0),
         info=info,
     )
+
+
+def _clip_kernel(kernel: Kernel, basis: Basis) -> Kernel:
+    """``kernel`` with its lengthscales moved into the range ``basis`` represents."""
+    (ly0, ly1), (lz0, lz1) = basis.lengthscale_bounds
+    return Kernel(
+        tuple(
+            MaternTerm(t.sigma, float(np.clip(t.ly, ly0, ly1)), float(np.clip(t.lz, lz0, lz1)), t.name)
+            for t in kernel.terms
+        )
+    )
+
+
+def _coarse_search(cells, use, n, v, kernel, noise, basis, min_lengthscale, factor, max_evaluations):
+    """The marginal-likelihood search on the basis for ``COARSE_FACTOR × min_lengthscale`` (when that
+    basis exists: else no search here); returns (kernel, noise, evaluations)."""
+    try:
+        coarse = Basis.for_rectangle(
+            (basis.y.centre - basis.y.half, basis.y.centre + basis.y.half),
+            (basis.z.centre - basis.z.half, basis.z.centre + basis.z.half),
+            COARSE_FACTOR * np.asarray(min_lengthscale, dtype=np.float64),
+            factor,
+        )
+    except InputError:
+        return kernel, noise, 0
+    Gf, rf, q = _core.surface_gram(coarse.y.evaluate(cells.y), coarse.z.evaluate(cells.z), n, v)
+    sel = coarse.selection
+    ss = float(cells.sum_sq[use].sum())
+    dof = float((cells.kept[use] - 1).sum())
+    ev = _Evidence(
+        coarse,
+        kernel,
+        np.ascontiguousarray(Gf[np.ix_(sel, sel)]),
+        np.ascontiguousarray(rf[sel]),
+        q,
+        int(use.sum()),
+        float(np.log(n[use]).sum()),
+        ss,
+        dof,
+    )
+    return _optimise(ev, _clip_kernel(kernel, coarse), coarse, noise, max_evaluations)
 
 
 def _optimise(ev: _Evidence, kernel: Kernel, basis: Basis, s0: float, max_evaluations: int):
