@@ -12,6 +12,7 @@ from html.parser import HTMLParser
 
 import numpy as np
 import pytest
+import tomllib
 
 from troughscan.collector import AsBuilt, Collector, LoadCase
 from troughscan.collector.planted_surface import planted_surface
@@ -139,3 +140,22 @@ def test_the_user_report_has_the_surface_and_optics_sections(fitted, tmp_path):
     assert {"surface", "surface-bays", "optics", "optics-strips"} <= p.tables
     assert any(f.startswith("surface-") for f in p.figures) and any(f.startswith("optics-") for f in p.figures)
     assert (rep.tables_dir / "optics.csv").is_file()
+
+
+def test_the_optics_table_of_the_study_config():
+    """``[optics]`` keys reach intercept_factor (a sun as {shape, parameter}), over the quick defaults;
+    ``[surface]`` and ``[optics]`` survive the TOML round trip; a malformed sun is an InputError."""
+    from troughscan.errors import InputError
+    from troughscan.optics import Sun
+    from troughscan.report.study import QUICK_OPTICS
+
+    cfg = StudyConfig(quick=True, seed=5, optics={"rays": 1000, "sun": {"shape": "buie", "parameter": 0.1}})
+    okw = optics_options(cfg)
+    assert okw["rays"] == 1000 and okw["seed"] == 5 and okw["samples"] == QUICK_OPTICS["samples"]
+    assert okw["sun"] == Sun("buie", 0.1)
+    assert optics_options(StudyConfig()) == {"seed": 0}
+    cfg.surface = {"min_lengthscale": 0.5}
+    again = StudyConfig.from_dict(tomllib.loads(cfg.to_toml()))
+    assert again.surface == {"min_lengthscale": 0.5} and again.optics["sun"] == {"shape": "buie", "parameter": 0.1}
+    with pytest.raises(InputError, match="sun"):
+        optics_options(StudyConfig(optics={"sun": {"kind": "pillbox"}}))
