@@ -229,6 +229,10 @@ def test_intercept_factor_reports_the_loss_against_the_design():
     # FDx of the planted slope: the central ray turned by 2·slope crosses the receiver plane about
     # 2·slope·r off the axis; of the design: nothing.
     assert np.abs(r.fdx).max() > 5e-3
+    # The central rays' closest approach to the axis: ±10 mrad slopes turn them by 20 mrad, 35–60 mm
+    # at 1.7–2.9 m, past the tube's 35 mm radius; where the slope crosses zero they pass the axis.
+    assert np.abs(r.miss).max() > D / 2
+    assert np.abs(r.miss).min() < 1e-3
     assert np.abs(ts.intercept_factor(design(), rays=1000, curves=False).fdx).max() < 1e-12
     # The acceptance curve of a surface symmetric in y (d even) is symmetric about τ = 0.
     acc95 = r.acceptance[0]

@@ -8,7 +8,14 @@ focus deviation map and the acceptance angle.
 - :mod:`.outputs`: ``optics.json`` and the figures.
 """
 
-from .intercept import Acceptance, InterceptResult, acceptance_angles, focus_deviation, intercept_factor
+from .intercept import (
+    Acceptance,
+    InterceptResult,
+    acceptance_angles,
+    focus_deviation,
+    intercept_factor,
+    miss_distance,
+)
 from .outputs import write_outputs
 from .sun import Sun, buie_energy_csr, buie_radiance, buie_table
 from .trace import MirrorOptics, Receiver, Tally, sun_vector, trace
@@ -26,6 +33,7 @@ __all__ = [
     "buie_table",
     "focus_deviation",
     "intercept_factor",
+    "miss_distance",
     "sun_vector",
     "trace",
     "write_outputs",

@@ -21,7 +21,7 @@ from ..surface.grid import DeviationGrid
 from .sun import Sun
 from .trace import MirrorOptics, Receiver, Tally, prepare_surface, sun_vector, trace
 
-__all__ = ["Acceptance", "InterceptResult", "acceptance_angles", "focus_deviation", "intercept_factor"]
+__all__ = ["Acceptance", "InterceptResult", "acceptance_angles", "focus_deviation", "intercept_factor", "miss_distance"]
 
 #: Tracking errors of the acceptance curve (rad): ±12 mrad in 1 mrad steps.
 TRACKING_ERRORS = tuple(1e-3 * k for k in range(-12, 13))
@@ -90,6 +90,27 @@ def focus_deviation(grid: DeviationGrid, receiver: Receiver, s: np.ndarray) -> n
     return (Q - np.asarray(point)) @ across
 
 
+def miss_distance(grid: DeviationGrid, receiver: Receiver, s: np.ndarray) -> np.ndarray:
+    """How far the central sun ray reflected at each node passes from the receiver axis (m, its
+    closest approach across the axis, signed like :func:`focus_deviation`): the quantity that
+    decides a hit (|miss| < the tube's radius). Unlike FDx it does not grow for the rim's rays that
+    cross the receiver plane at a grazing angle. (ny, nz)."""
+    S, N = grid.points_and_normals()
+    point, _ = receiver.resolved(grid)
+    e = np.asarray(receiver.direction, dtype=float)
+    e /= np.linalg.norm(e)
+    m = s - np.dot(s, e) * e
+    m /= np.linalg.norm(m)
+    v = -s
+    r = v - 2 * (N @ v)[..., None] * N
+    w = S - np.asarray(point)
+    w = w - (w @ e)[..., None] * e
+    rp = r - (r @ e)[..., None] * e
+    t = -(w * rp).sum(-1) / (rp * rp).sum(-1)
+    closest = w + t[..., None] * rp
+    return np.linalg.norm(closest, axis=-1) * np.sign(closest @ np.cross(e, m))
+
+
 @dataclass(frozen=True)
 class InterceptResult:
     """The intercept factor of a surface and what explains it.
@@ -112,6 +133,8 @@ class InterceptResult:
         Centres of the strips along z and the bands across the aperture (m).
     fdx : (ny, nz) float array
         Focus deviation FDx at the grid's nodes (m), :func:`focus_deviation`.
+    miss : (ny, nz) float array
+        The central ray's closest approach to the receiver axis at the nodes (m), :func:`miss_distance`.
     tracking_errors, gamma_tracking : arrays
         The acceptance curve γ(τ) (rad); ``acceptance``: its 95 % and 90 % crossings.
     added_slope_errors, gamma_slope : arrays
@@ -131,6 +154,7 @@ class InterceptResult:
     strip_z: np.ndarray
     band_y: np.ndarray
     fdx: np.ndarray
+    miss: np.ndarray
     grid: DeviationGrid
     receiver: Receiver
     sun: Sun
@@ -232,6 +256,8 @@ class InterceptResult:
             ],
             "fdx_rms_mm": float(1e3 * np.sqrt(np.mean(self.fdx**2))),
             "fdx_max_abs_mm": float(1e3 * np.abs(self.fdx).max()),
+            "miss_distance_rms_mm": float(1e3 * np.sqrt(np.mean(self.miss**2))),
+            "miss_distance_max_abs_mm": float(1e3 * np.abs(self.miss).max()),
             "acceptance": {f"{round(100 * a.level)}%": a.to_dict() for a in self.acceptance},
             "tracking_curve": [
                 {"tracking_error_mrad": 1e3 * float(a), "intercept_factor": float(g)}
@@ -418,6 +444,7 @@ def intercept_factor(
         strip_z=grid.z[0] + dz * (np.arange(strips) + 0.5),
         band_y=grid.y[0] + dy * (np.arange(bands) + 0.5),
         fdx=focus_deviation(grid, receiver, s),
+        miss=miss_distance(grid, receiver, s),
         grid=grid,
         receiver=receiver,
         sun=sun,
