@@ -126,7 +126,11 @@ def fit_sklearn(path: Path) -> dict:
     keep = np.abs(d - np.median(d)) < 0.02  # what a user would do: drop ribs and gross outliers
     Xtr, dtr = np.column_stack([ys, zs])[keep], d[keep]
     base = _rss_mb()
-    kernel = ConstantKernel(1e-5) * Matern([1.0, 1.0], nu=2.5) + WhiteKernel(1e-5)
+    # the bounds a user would set for a trough (lengthscales 5 cm … 20 m); sklearn's defaults (1e-5 …)
+    # let the search collapse onto a white-noise fit at this point spacing
+    kernel = ConstantKernel(1.0) * Matern([1.0, 1.0], length_scale_bounds=(0.05, 20.0), nu=2.5) + WhiteKernel(
+        0.5, noise_level_bounds=(1e-3, 10.0)
+    )
     gpr = GaussianProcessRegressor(kernel, normalize_y=True, random_state=0)
     t0 = time.perf_counter()
     gpr.fit(Xtr, dtr)
