@@ -335,9 +335,8 @@ def trace_trough(
     plus ``rays`` (= ``mirror_rays``)."""
     import dataclasses
 
-    from troughscan.cli.optics import OpticalSetup
     from troughscan.io.soltrace import write_soltrace
-    from troughscan.optics import MirrorOptics, Receiver, Sun
+    from troughscan.optics import MirrorOptics, OpticalSetup, Receiver, Sun
     from troughscan.surface.grid import DeviationGrid
 
     def zero(Y, Z):

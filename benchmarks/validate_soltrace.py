@@ -38,8 +38,7 @@ TOLERANCE_ABS = 3e-3
 def _system(slope_error: float, receiver_length=None, **kw):
     """The task's system: pillbox 4.65 mrad, 70 mm tube on the focal line (the mirror's length, or
     ``receiver_length`` centred on it), reflectivity 1, ``slope_error`` σ per axis (rad)."""
-    from troughscan.cli.optics import OpticalSetup
-    from troughscan.optics import MirrorOptics, Receiver, Sun
+    from troughscan.optics import MirrorOptics, OpticalSetup, Receiver, Sun
 
     length = None if receiver_length is None else (-receiver_length / 2, receiver_length / 2)
     receiver = Receiver(diameter=0.07, length=length)

@@ -81,9 +81,8 @@ def test_export_of_a_surface_model_folder_is_its_mean_grid(tmp_path):
     from pathlib import Path
 
     import troughscan as ts
-    from troughscan.cli.optics import OpticalSetup
     from troughscan.io.soltrace import write_soltrace
-    from troughscan.optics import MirrorOptics, Receiver, Sun
+    from troughscan.optics import MirrorOptics, OpticalSetup, Receiver, Sun
 
     spec = importlib.util.spec_from_file_location("synth", Path(__file__).parents[1] / "surface" / "synth.py")
     synth = importlib.util.module_from_spec(spec)

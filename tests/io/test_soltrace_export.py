@@ -8,11 +8,10 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from troughscan.cli.optics import OpticalSetup
 from troughscan.collector import Collector
 from troughscan.errors import InputError
 from troughscan.io.soltrace import write_soltrace
-from troughscan.optics import MirrorOptics, Receiver, Sun, buie_radiance
+from troughscan.optics import MirrorOptics, OpticalSetup, Receiver, Sun, buie_radiance
 from troughscan.surface.grid import DeviationGrid
 
 F = 1.71

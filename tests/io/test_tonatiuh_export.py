@@ -8,10 +8,9 @@ import re
 import numpy as np
 import pytest
 
-from troughscan.cli.optics import OpticalSetup
 from troughscan.errors import InputError
 from troughscan.io.tonatiuh import write_tonatiuh
-from troughscan.optics import MirrorOptics, Receiver, Sun, buie_energy_csr
+from troughscan.optics import MirrorOptics, OpticalSetup, Receiver, Sun, buie_energy_csr
 from troughscan.surface.grid import DeviationGrid
 
 F = 1.71

@@ -6,13 +6,12 @@ from __future__ import annotations
 import argparse
 import math
 import re
-from dataclasses import dataclass
 from pathlib import Path
 
 from ..optics.sun import SUNSHAPES
 from ._options import Length, add_length, add_out, add_overwrite, add_quiet, add_seed, count, run_folder
 
-__all__ = ["OpticalSetup", "add_optics_options", "add_parser", "load_surface", "optical_setup", "run"]
+__all__ = ["add_optics_options", "add_parser", "load_surface", "optical_setup", "run"]
 
 #: The plausible ranges of a receiver tube's outer diameter and length.
 RECEIVER_DIAMETER = Length("receiver diameter", 0.005, 0.5)
@@ -48,20 +47,6 @@ def ray_count(text) -> int:
     if not (math.isfinite(value) and value == int(value) and 1 <= value <= 1e11):
         raise argparse.ArgumentTypeError(f"expected a whole number of rays from 1 to 1e11, got {text!r}")
     return int(value)
-
-
-@dataclass(frozen=True)
-class OpticalSetup:
-    """What :func:`add_optics_options` reads: the sun, the receiver, the mirror's optics, the sun's
-    direction (incidence θ, tracking error τ; rad) and the trace's rays and seed."""
-
-    sun: object
-    receiver: object
-    mirror: object
-    incidence: float
-    tracking_error: float
-    rays: int
-    seed: int
 
 
 def add_optics_options(p: argparse.ArgumentParser, *, rays: int = 1_000_000) -> None:
@@ -123,9 +108,9 @@ def add_optics_options(p: argparse.ArgumentParser, *, rays: int = 1_000_000) -> 
     add_seed(p, help="ray seed, an integer ≥ 0")
 
 
-def optical_setup(args: argparse.Namespace) -> OpticalSetup:
-    """The :class:`OpticalSetup` of the options :func:`add_optics_options` added."""
-    from ..optics import MirrorOptics, Receiver, Sun
+def optical_setup(args: argparse.Namespace):
+    """The :class:`troughscan.optics.OpticalSetup` of the options :func:`add_optics_options` added."""
+    from ..optics import MirrorOptics, OpticalSetup, Receiver, Sun
 
     parameter = {"pillbox": args.half_angle, "gaussian": args.sigma, "buie": args.csr}[args.sun]
     length = None if args.receiver_length is None else (-args.receiver_length / 2, args.receiver_length / 2)

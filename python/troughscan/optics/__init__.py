@@ -5,6 +5,7 @@ focus deviation map and the acceptance angle.
 - :mod:`.sun`: the sunshapes (pillbox, Gaussian, Buie).
 - :mod:`.trace`: one trace (the receiver, the sun vector, the counts).
 - :mod:`.intercept`: :func:`intercept_factor`, the stage's orchestrator, and its result.
+- :mod:`.setup`: the optical system of a trace or an export (sun, receiver, mirror, direction).
 - :mod:`.outputs`: ``optics.json`` and the figures.
 """
 
@@ -17,6 +18,7 @@ from .intercept import (
     miss_distance,
 )
 from .outputs import write_outputs
+from .setup import OpticalSetup
 from .sun import Sun, buie_energy_csr, buie_radiance, buie_table
 from .trace import MirrorOptics, Receiver, Tally, sun_vector, trace
 
@@ -24,6 +26,7 @@ __all__ = [
     "Acceptance",
     "InterceptResult",
     "MirrorOptics",
+    "OpticalSetup",
     "Receiver",
     "Sun",
     "Tally",
