@@ -42,6 +42,10 @@ def test_optics_writes_its_folder_with_the_apis_numbers(wavy_npz, tmp_path, caps
     assert doc["slope_error_mrad"] == pytest.approx(1.0)
     for name in ("optics_flux.png", "optics_fdx.png", "optics_strips.png", "optics_acceptance.png"):
         assert (out / name).stat().st_size > 1000
+    # the traced surface and system exported beside the results, as `troughscan export` writes them
+    assert (out / "wavy.stinput").read_text().startswith("# SOLTRACE VERSION")
+    assert any(out.glob("wavy_strip*.csi")) and (out / "wavy.obj").is_file()
+    assert 'file "wavy.obj"' in (out / "wavy.tnhpp").read_text()
     manifest = read_manifest(out)
     assert manifest["results"]["intercept_factor"] == doc["intercept_factor"]
     assert "intercept factor" in capsys.readouterr().out

@@ -132,7 +132,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="intercept factor of a surface by ray trace: γ, loss against the design, flux, FDx, acceptance",
         description="Trace sun rays over a reflective surface (collector frame) to the receiver tube on the "
         "design focal line and write DIR/optics.json (intercept_factor, its Monte-Carlo error and measurement "
-        "sigma, the design's, per strip, acceptance), PNG figures and DIR/manifest.json. SURFACE is a "
+        "sigma, the design's, per strip, acceptance), PNG figures, the traced surface for SolTrace and Tonatiuh++ "
+        "and DIR/manifest.json. SURFACE is a "
         "DeviationGrid .npz, or a surface model (its .npz or the `troughscan surface` folder holding it).",
     )
     p.add_argument("surface", metavar="SURFACE", help="DeviationGrid .npz, surface model .npz or folder")
@@ -143,6 +144,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--samples", type=count(0), default=None, metavar="K", help="posterior samples of a surface model (default 16)"
     )
     p.add_argument("--no-curves", action="store_true", help="skip the acceptance and slope-error curves")
+    p.add_argument(
+        "--no-exports",
+        action="store_true",
+        help="do not write the surface for SolTrace (.stinput + .csi) and Tonatiuh++ (.tnhpp + .obj) beside "
+        "the results",
+    )
     add_quiet(p)
     p.set_defaults(func=run)
     return p
@@ -191,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
             samples=args.samples,
             curves=not args.no_curves,
         )
-        paths = write_outputs(folder, result, name=Path(args.surface).stem)
+        paths = write_outputs(folder, result, name=Path(args.surface).stem, setup=None if args.no_exports else setup)
     if not args.quiet:
         sigma = "" if result.gamma_sigma is None else f", measurement σ {result.gamma_sigma:.4f}"
         print(

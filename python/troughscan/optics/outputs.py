@@ -1,6 +1,9 @@
 """The optics stage's files: ``optics.json`` (the intercept factor, its uncertainty, the design's,
-the loss, rays and rays/s, per strip and band, acceptance) and its figures as PNG (flux on the
-receiver, FDx map, γ per strip, acceptance curve), written atomically (troughscan.io)."""
+the loss, rays and rays/s, per strip and band, acceptance), its figures as PNG (flux on the
+receiver, FDx map, γ per strip, acceptance curve), and — given the optical setup — the traced
+surface exported for SolTrace (``<name>.stinput`` + ``.csi``) and Tonatiuh++ (``<name>.tnhpp`` +
+``.obj``, ``.tnhpps``) so users continue in the tools they know; all written atomically
+(troughscan.io)."""
 
 from __future__ import annotations
 
@@ -39,11 +42,14 @@ def _strict(value):
     return value
 
 
-def write_outputs(stage_or_dir, result, *, name: str | None = None, figures: bool = True) -> dict[str, Path]:
+def write_outputs(
+    stage_or_dir, result, *, name: str | None = None, figures: bool = True, setup=None
+) -> dict[str, Path]:
     """Write ``optics.json`` and the figures of ``result`` (an
     :class:`~troughscan.optics.InterceptResult`) into ``stage_or_dir`` (a run/stage folder, whose
-    ``results`` get the headline numbers, or a plain directory); ``name`` leads the figure titles.
-    Returns the paths written by kind."""
+    ``results`` get the headline numbers, or a plain directory); ``name`` leads the figure titles
+    and names the exports, written when ``setup`` (the :class:`~troughscan.optics.OpticalSetup`
+    traced) is given. Returns the paths written by kind."""
     folder = getattr(stage_or_dir, "path", stage_or_dir)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -52,6 +58,13 @@ def write_outputs(stage_or_dir, result, *, name: str | None = None, figures: boo
     write_text_atomic(paths["json"], json.dumps(doc, indent=2, allow_nan=False) + "\n")
     if figures:
         paths.update(save_figures(result, folder, name=name))
+    if setup is not None:
+        from ..io.soltrace import write_soltrace
+        from ..io.tonatiuh import write_tonatiuh
+
+        stem = name or result.grid.label or "surface"
+        paths["soltrace"] = write_soltrace(folder / f"{stem}.stinput", result.grid, setup).stinput
+        paths["tonatiuh"] = write_tonatiuh(folder / f"{stem}.tnhpp", result.grid, setup).scene
     results = getattr(stage_or_dir, "results", None)
     if results is not None:
         results.update(
