@@ -71,23 +71,30 @@ def acceptance_angles(tracking_error, gamma, level: float) -> Acceptance:
     return Acceptance(level, crossing(range(k - 1, -1, -1)), crossing(range(k + 1, len(t))))
 
 
-def focus_deviation(grid: DeviationGrid, receiver: Receiver, s: np.ndarray) -> np.ndarray:
-    """FDx (m) at the grid's nodes: where the central sun ray (direction −``s``) reflected at each
-    node crosses the receiver plane (through the receiver axis, normal to the sun vector's part
-    across the axis), measured across the axis from it (for the default axis: the crossing's y, + up).
-    (ny, nz)."""
+def _central_rays(grid: DeviationGrid, receiver: Receiver, s: np.ndarray):
+    """The central sun ray (direction −``s``) reflected at each node: node points ``S`` and reflected
+    directions ``r`` (ny, nz, 3), the receiver's axis point and unit direction ``e``, and the unit
+    direction ``m`` of the sun vector's part across the axis (collector frame)."""
     S, N = grid.points_and_normals()
     point, _ = receiver.resolved(grid)
     e = np.asarray(receiver.direction, dtype=float)
     e /= np.linalg.norm(e)
     m = s - np.dot(s, e) * e
     m /= np.linalg.norm(m)
-    across = np.cross(e, m)
     v = -s
     r = v - 2 * (N @ v)[..., None] * N
-    t = ((np.asarray(point) - S) @ m) / (r @ m)
+    return S, r, np.asarray(point, dtype=float), e, m
+
+
+def focus_deviation(grid: DeviationGrid, receiver: Receiver, s: np.ndarray) -> np.ndarray:
+    """FDx (m) at the grid's nodes: where the central sun ray (direction −``s``) reflected at each
+    node crosses the receiver plane (through the receiver axis, normal to the sun vector's part
+    across the axis), measured across the axis from it (for the default axis: the crossing's y, + up).
+    (ny, nz)."""
+    S, r, point, e, m = _central_rays(grid, receiver, s)
+    t = ((point - S) @ m) / (r @ m)
     Q = S + t[..., None] * r
-    return (Q - np.asarray(point)) @ across
+    return (Q - point) @ np.cross(e, m)
 
 
 def miss_distance(grid: DeviationGrid, receiver: Receiver, s: np.ndarray) -> np.ndarray:
@@ -95,15 +102,8 @@ def miss_distance(grid: DeviationGrid, receiver: Receiver, s: np.ndarray) -> np.
     closest approach across the axis, signed like :func:`focus_deviation`): the quantity that
     decides a hit (|miss| < the tube's radius). Unlike FDx it does not grow for the rim's rays that
     cross the receiver plane at a grazing angle. (ny, nz)."""
-    S, N = grid.points_and_normals()
-    point, _ = receiver.resolved(grid)
-    e = np.asarray(receiver.direction, dtype=float)
-    e /= np.linalg.norm(e)
-    m = s - np.dot(s, e) * e
-    m /= np.linalg.norm(m)
-    v = -s
-    r = v - 2 * (N @ v)[..., None] * N
-    w = S - np.asarray(point)
+    S, r, point, e, m = _central_rays(grid, receiver, s)
+    w = S - point
     w = w - (w @ e)[..., None] * e
     rp = r - (r @ e)[..., None] * e
     t = -(w * rp).sum(-1) / (rp * rp).sum(-1)
