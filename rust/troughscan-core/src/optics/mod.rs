@@ -19,12 +19,13 @@
 //! 5. it hits the tube, leaves past its end (end loss) or misses ([`receiver`]).
 //!
 //! Every ray's random numbers are a pure function of (seed, chunk, index in chunk) (the
-//! counter-based generator of [`crate::scanner::rng`]) and the tallies are integer counts summed
+//! counter-based generator of [`crate::scanner::rng`] keys each ray's [`draws::RayDraws`]) and the tallies are integer counts summed
 //! in chunk order, so a trace is bit-identical for any number of threads. Mirror reflectivity is
 //! not sampled: it scales the energy, not which rays hit (the caller applies it).
 //!
 //! Units: metres and radians; frame: the collector frame.
 
+pub mod draws;
 pub mod receiver;
 pub mod sun;
 pub mod surface;
@@ -36,6 +37,7 @@ use rayon::prelude::*;
 use crate::error::CoreError;
 use crate::geom::{dot, V3};
 use crate::scanner::rng::Counter;
+use draws::RayDraws;
 use receiver::{Fate, Receiver};
 use sun::{perpendicular_frame, tilt, Sunshape};
 use surface::{DeviationSurface, Intersection};
@@ -214,9 +216,65 @@ pub fn trace(surface: &DeviationSurface, spec: &TraceSpec, chunks: Range<u64>) -
     Ok(total)
 }
 
+/// `n` equal bins over `[lo, hi]`; values beyond go to the end bins.
+#[derive(Clone, Copy)]
+struct Bins {
+    lo: f64,
+    per_unit: f64,
+    last: usize,
+}
+
+impl Bins {
+    fn new(lo: f64, hi: f64, n: usize) -> Self {
+        Bins { lo, per_unit: n as f64 / (hi - lo), last: n - 1 }
+    }
+
+    #[inline(always)]
+    fn of(&self, v: f64) -> usize {
+        (((v - self.lo) * self.per_unit).max(0.0) as usize).min(self.last)
+    }
+
+    /// `self.of(receiver::angle(around))` for bins over [−π, π], with `atan2` only for the few
+    /// angles whose cheap estimate ([`approximate_angle`], within 1.51e-3 rad) lies within
+    /// [`ANGLE_MARGIN`] of a bin edge: the same bin, since elsewhere the estimate and the exact
+    /// angle share it.
+    #[inline(always)]
+    fn of_angle(&self, around: [f64; 2]) -> usize {
+        let x = (approximate_angle(around) - self.lo) * self.per_unit;
+        let margin = ANGLE_MARGIN * self.per_unit;
+        let k = x.floor();
+        if x - k > margin && k + 1.0 - x > margin && k >= 0.0 && k <= self.last as f64 {
+            k as usize
+        } else {
+            self.of(receiver::angle(around))
+        }
+    }
+}
+
+/// More than [`approximate_angle`]'s largest error (1.51e-3 rad).
+const ANGLE_MARGIN: f64 = 2e-3;
+
+/// `atan2(y, x)` of `[x, y]` within 1.51e-3 rad: by octant, `atan z ≈ π/4·z − z(|z| − 1)(0.2447 +
+/// 0.0663|z|)` on [−1, 1] (Rajan et al., IEEE Signal Processing Magazine 2006); no transcendental.
 #[inline(always)]
-fn bin(v: f64, lo: f64, hi: f64, n: usize) -> usize {
-    (((v - lo) / (hi - lo) * n as f64).max(0.0) as usize).min(n - 1)
+fn approximate_angle([x, y]: [f64; 2]) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    let atan = |z: f64| FRAC_PI_4 * z - z * (z.abs() - 1.0) * (0.2447 + 0.0663 * z.abs());
+    if y.abs() <= x.abs() {
+        if x == 0.0 {
+            return 0.0; // x = y = 0: atan2's 0 (the exact path, as 0 is no bin edge for odd counts)
+        }
+        let a = atan(y / x);
+        if x > 0.0 {
+            a
+        } else if y >= 0.0 {
+            a + PI
+        } else {
+            a - PI
+        }
+    } else {
+        FRAC_PI_2.copysign(y) - atan(x / y)
+    }
 }
 
 fn trace_chunk(
@@ -229,10 +287,15 @@ fn trace_chunk(
     let (y_lo, y_hi) = surface.y_range();
     let (z_lo, z_hi) = surface.z_range();
     let rec = &spec.receiver;
+    let strips = Bins::new(z_lo, z_hi, spec.strips);
+    let bands = Bins::new(y_lo, y_hi, spec.bands);
+    let angles = Bins::new(-std::f64::consts::PI, std::f64::consts::PI, spec.flux_angle_bins);
+    let axial = Bins::new(rec.s_min, rec.s_max, spec.flux_axial_bins);
+    let (rect_w, rect_h) = (rect[1] - rect[0], rect[3] - rect[2]);
     for i in 0..n {
-        let o =
-            [0.0, rect[0] + (rect[1] - rect[0]) * rng.uniform(i, 0), rect[2] + (rect[3] - rect[2]) * rng.uniform(i, 1)];
-        let (a, b) = spec.sunshape.offset(&rng, i);
+        let draws = RayDraws::new(&rng, i);
+        let o = [0.0, rect[0] + rect_w * draws.uniform(0), rect[2] + rect_h * draws.uniform(1)];
+        let (a, b) = spec.sunshape.offset(&draws);
         let u = tilt(s, e1, e2, a, b);
         t.drawn += 1;
         let hit = match surface.intersect(o, u) {
@@ -245,8 +308,8 @@ fn trace_chunk(
             }
         };
         t.on_mirror += 1;
-        let strip = bin(hit.z, z_lo, z_hi, spec.strips);
-        let band = bin(hit.y, y_lo, y_hi, spec.bands);
+        let strip = strips.of(hit.z);
+        let band = bands.of(hit.y);
         t.strip_rays[strip] += 1;
         t.band_rays[band] += 1;
         if let Some(r) = spec.shading_radius {
@@ -258,7 +321,7 @@ fn trace_chunk(
         let mut normal = hit.normal;
         if spec.slope_error > 0.0 {
             let (n1, n2) = perpendicular_frame(normal);
-            let (ga, gb) = rng.normal_pair(i, 0);
+            let (ga, gb) = draws.normal_pair(0);
             normal = tilt(normal, n1, n2, spec.slope_error * ga, spec.slope_error * gb);
         }
         // Incoming v = −u reflected: r = v − 2 (v·n) n.
@@ -266,16 +329,16 @@ fn trace_chunk(
         let mut r = [-u[0] - 2.0 * vn * normal[0], -u[1] - 2.0 * vn * normal[1], -u[2] - 2.0 * vn * normal[2]];
         if spec.specularity_error > 0.0 {
             let (r1, r2) = perpendicular_frame(r);
-            let (ga, gb) = rng.normal_pair(i, 2);
+            let (ga, gb) = draws.normal_pair(2);
             r = tilt(r, r1, r2, spec.specularity_error * ga, spec.specularity_error * gb);
         }
         match rec.fate(hit.point, r) {
-            Fate::Hit { s: axial, angle } => {
+            Fate::Hit { s: s_axial, around } => {
                 t.hits += 1;
                 t.strip_hits[strip] += 1;
                 t.band_hits[band] += 1;
-                let ka = bin(angle, -std::f64::consts::PI, std::f64::consts::PI, spec.flux_angle_bins);
-                let kz = bin(axial, rec.s_min, rec.s_max, spec.flux_axial_bins);
+                let ka = angles.of_angle(around);
+                let kz = axial.of(s_axial);
                 t.flux[ka * spec.flux_axial_bins + kz] += 1;
             }
             Fate::EndLoss => t.end_losses += 1,
@@ -309,6 +372,28 @@ mod tests {
             bands: 10,
             flux_angle_bins: 36,
             flux_axial_bins: 12,
+        }
+    }
+
+    #[test]
+    fn the_cheap_angle_bin_is_atan2s() {
+        // Every direction on a fine circle (and the axes, and near-edge angles): the estimate is
+        // within its stated error, and the bin equals the exact angle's for 72 and 7 bins.
+        for n in [72, 7] {
+            let bins = Bins::new(-std::f64::consts::PI, std::f64::consts::PI, n);
+            for k in 0..200_000 {
+                let phi = -std::f64::consts::PI + std::f64::consts::TAU * k as f64 / 200_000.0;
+                for r in [0.035, 1e-300, 7.0] {
+                    let around = [r * phi.cos(), r * phi.sin()];
+                    let exact = receiver::angle(around);
+                    let d = (approximate_angle(around) - exact).abs();
+                    assert!(d < 1.51e-3 || (d - std::f64::consts::TAU).abs() < 1.51e-3, "{phi}: {d}");
+                    assert_eq!(bins.of_angle(around), bins.of(exact), "{phi}");
+                }
+            }
+            for around in [[1.0, 0.0], [-1.0, 0.0], [-1.0, -0.0], [0.0, 1.0], [0.0, -1.0], [0.0, 0.0]] {
+                assert_eq!(bins.of_angle(around), bins.of(receiver::angle(around)), "{around:?}");
+            }
         }
     }
 

@@ -7,9 +7,11 @@ use crate::geom::{cross, dot, normalize, V3};
 /// Where a reflected ray ends.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Fate {
-    /// On the tube at axial coordinate `s` (m from the axis point) and angle `angle` around it (rad,
-    /// 0 facing the vertex, positive toward +y for the default axis).
-    Hit { s: f64, angle: f64 },
+    /// On the tube at axial coordinate `s` (m from the axis point), and at `around` (m): the hit's
+    /// offset from the axis along the reference facing the vertex and along `axis × reference`, so
+    /// its angle around the tube is [`angle`]`(around)` (rad, 0 facing the vertex, positive toward
+    /// +y for the default axis).
+    Hit { s: f64, around: [f64; 2] },
     /// It meets the (infinite) cylinder beyond the tube's ends.
     EndLoss,
     /// It passes the cylinder.
@@ -84,8 +86,13 @@ impl Receiver {
         if s < self.s_min || s > self.s_max {
             return Fate::EndLoss;
         }
-        Fate::Hit { s, angle: dot(q, self.reference.1).atan2(dot(q, self.reference.0)) }
+        Fate::Hit { s, around: [dot(q, self.reference.0), dot(q, self.reference.1)] }
     }
+}
+
+/// The angle (rad, in [−π, π]) of a hit's `around` offset ([`Fate::Hit`]).
+pub fn angle(around: [f64; 2]) -> f64 {
+    around[1].atan2(around[0])
 }
 
 #[cfg(test)]
@@ -96,9 +103,9 @@ mod tests {
     fn a_ray_at_the_axis_hits_facing_the_vertex() {
         let r = Receiver::new([1.71, 0.0, 0.0], [0.0, 0.0, 1.0], 0.035, -6.0, 6.0).unwrap();
         match r.fate([0.0, 0.0, 1.0], [1.0, 0.0, 0.0]) {
-            Fate::Hit { s, angle } => {
+            Fate::Hit { s, around } => {
                 assert!((s - 1.0).abs() < 1e-12);
-                assert!(angle.abs() < 1e-12);
+                assert!(angle(around).abs() < 1e-12);
             }
             other => panic!("{other:?}"),
         }

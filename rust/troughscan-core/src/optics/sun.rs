@@ -8,9 +8,9 @@
 //! end loss), the tracking error τ about z in the x–y plane (toward +y):
 //! `s = (cos θ cos τ, cos θ sin τ, sin θ)`.
 
+use super::draws::RayDraws;
 use crate::error::CoreError;
 use crate::geom::{cross, normalize, V3};
-use crate::scanner::rng::Counter;
 
 /// The central sun vector (unit, toward the sun) for incidence `theta` and tracking error `tau` (rad).
 pub fn sun_vector(theta: f64, tau: f64) -> V3 {
@@ -101,27 +101,27 @@ impl Sunshape {
         }
     }
 
-    /// The angular offset `(a, b)` (rad, along the two axes perpendicular to the sun vector) of draw
-    /// `index` of `rng`: uniform slots 1000… (the disc, by rejection) and 2 (the table's radius), or
+    /// The angular offset `(a, b)` (rad, along the two axes perpendicular to the sun vector) of a
+    /// ray's `draws`: uniform slots 1000… (the disc, by rejection) and 2 (the table's radius), or
     /// normal slot 1 (Gaussian).
     #[inline(always)]
-    pub fn offset(&self, rng: &Counter, index: u64) -> (f64, f64) {
+    pub fn offset(&self, draws: &RayDraws) -> (f64, f64) {
         match self {
             Sunshape::Pillbox { half_angle } => {
-                let (x, y) = unit_disc(rng, index);
+                let (x, y) = unit_disc(draws);
                 (half_angle * x, half_angle * y)
             }
             Sunshape::Gaussian { sigma } => {
-                let (a, b) = rng.normal_pair(index, 1);
+                let (a, b) = draws.normal_pair(1);
                 (sigma * a, sigma * b)
             }
             Sunshape::Tabulated { inverse_cdf } => {
-                let x = rng.uniform(index, 2) * (inverse_cdf.len() - 1) as f64;
+                let x = draws.uniform(2) * (inverse_cdf.len() - 1) as f64;
                 let k = (x as usize).min(inverse_cdf.len() - 2);
                 let w = x - k as f64;
                 let r = inverse_cdf[k] + w * (inverse_cdf[k + 1] - inverse_cdf[k]);
                 // the direction: a point on the unit disc scaled to the unit circle
-                let (x, y) = unit_disc(rng, index);
+                let (x, y) = unit_disc(draws);
                 let scale = r / (x * x + y * y).sqrt().max(1e-300);
                 (x * scale, y * scale)
             }
@@ -163,13 +163,13 @@ pub fn tilt(v: V3, e1: V3, e2: V3, a: f64, b: f64) -> V3 {
     ]
 }
 
-/// A point uniform on the unit disc, by rejection from the square (draws `(index, 1000 + 2k)`,
-/// `(index, 1001 + 2k)` at attempt k; 4/π attempts on average): no square root, no sine.
+/// A point uniform on the unit disc, by rejection from the square (slots `1000 + 2k`, `1001 + 2k`
+/// at attempt k; 4/π attempts on average): no square root, no sine.
 #[inline(always)]
-fn unit_disc(rng: &Counter, index: u64) -> (f64, f64) {
+fn unit_disc(draws: &RayDraws) -> (f64, f64) {
     for k in 0..64 {
-        let x = 2.0 * rng.uniform(index, 1000 + 2 * k) - 1.0;
-        let y = 2.0 * rng.uniform(index, 1001 + 2 * k) - 1.0;
+        let x = 2.0 * draws.uniform(1000 + 2 * k) - 1.0;
+        let y = 2.0 * draws.uniform(1001 + 2 * k) - 1.0;
         if x * x + y * y < 1.0 {
             return (x, y);
         }
@@ -180,6 +180,7 @@ fn unit_disc(rng: &Counter, index: u64) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scanner::rng::Counter;
 
     #[test]
     fn a_flat_table_is_the_pillbox() {
@@ -202,7 +203,7 @@ mod tests {
         let n = 200_000u64;
         let out = (0..n)
             .filter(|&i| {
-                let (a, b) = s.offset(&rng, i);
+                let (a, b) = s.offset(&RayDraws::new(&rng, i));
                 (a * a + b * b).sqrt() > 4e-3
             })
             .count() as f64
@@ -218,7 +219,7 @@ mod tests {
         let n = 100_000u64;
         let inner = (0..n)
             .filter(|&i| {
-                let (a, b) = s.offset(&rng, i);
+                let (a, b) = s.offset(&RayDraws::new(&rng, i));
                 a * a + b * b < 0.25 * 4.65e-3 * 4.65e-3
             })
             .count() as f64

@@ -3,13 +3,21 @@
 //! same bicubic Hermite interpolant of the node values, slopes and cross derivative (the cross
 //! derivative is taken from the caller, so there is one definition of it, the Python one).
 //!
+//! The interpolant is stored per cell as the 4×4 power-basis coefficients of `d` in the cell's local
+//! coordinates (computed once from the Hermite data: the same polynomial, one Horner pass per
+//! evaluation instead of sixteen basis products).
+//!
 //! A ray is intersected with the design parabola in closed form, then with `S` by Newton's method on
-//! `(y, z, t)`: `S(y, z) = o + t·u`. Units: metres; frame: the collector frame.
+//! `(y, z, t)`: `S(y, z) = o + t·u` (its first step from the parabola hit is the first-order
+//! correction along the design normal, plus the slopes' term); it stops when the residual
+//! `|S − (o + t·u)|` is below the tolerance, so the evaluation that tests convergence is the
+//! hit's. Units: metres; frame: the collector frame.
 
 use crate::error::CoreError;
 use crate::geom::{cross, dot, normalize, V3};
 
-/// Newton iterations before a ray is declared unconverged, and the step (m) that ends them.
+/// Newton steps before a ray is declared unconverged, and the residual (m, the 1-norm of
+/// `S(y, z) − (o + t·u)`) that ends them.
 const NEWTON_ITERATIONS: usize = 12;
 const NEWTON_TOLERANCE: f64 = 1e-11;
 
@@ -36,8 +44,9 @@ pub enum Intersection {
     Unconverged,
 }
 
-/// A deviation grid prepared for the tracer: nodes interleaved `[d, d_y, d_z, d_yz]`, row-major
-/// `(ny, nz)`.
+/// A deviation grid prepared for the tracer: per cell, row-major `(ny − 1, nz − 1)`, the
+/// coefficients `c[4p + q]` of `d = Σ c[4p + q] sᵖ tᑫ` in the local coordinates `s = (y − y_i)/dy`,
+/// `t = (z − z_j)/dz`.
 #[derive(Clone, Debug)]
 pub struct DeviationSurface {
     pub focal_length: f64,
@@ -47,7 +56,12 @@ pub struct DeviationSurface {
     pub z0: f64,
     pub dz: f64,
     pub nz: usize,
-    nodes: Vec<[f64; 4]>,
+    cells: Vec<[f64; 16]>,
+    inv_dy: f64,
+    inv_dz: f64,
+    /// `1/(2f)`, `1/(4f)`.
+    inv_2f: f64,
+    inv_4f: f64,
     /// Every node value and derivative zero: the design parabola, traced in closed form.
     pub is_design: bool,
     /// Largest |d| over the nodes (m).
@@ -95,7 +109,29 @@ impl DeviationSurface {
         if max_deviation > 0.1 * focal_length {
             return Err(CoreError::invalid("deviation", "exceeds f/10: not a deviation from this parabola"));
         }
-        Ok(DeviationSurface { focal_length, y0, dy, ny: y.len(), z0, dz, nz: z.len(), nodes, is_design, max_deviation })
+        let (ny, nz) = (y.len(), z.len());
+        let mut cells = Vec::with_capacity((ny - 1) * (nz - 1));
+        for i in 0..ny - 1 {
+            for j in 0..nz - 1 {
+                cells.push(cell_coefficients(&nodes, nz, i, j, dy, dz));
+            }
+        }
+        Ok(DeviationSurface {
+            focal_length,
+            y0,
+            dy,
+            ny,
+            z0,
+            dz,
+            nz,
+            cells,
+            inv_dy: 1.0 / dy,
+            inv_dz: 1.0 / dz,
+            inv_2f: 1.0 / (2.0 * focal_length),
+            inv_4f: 1.0 / (4.0 * focal_length),
+            is_design,
+            max_deviation,
+        })
     }
 
     pub fn y_range(&self) -> (f64, f64) {
@@ -122,41 +158,38 @@ impl DeviationSurface {
         if self.is_design {
             return (0.0, 0.0, 0.0);
         }
-        let fy = (y - self.y0) / self.dy;
-        let fz = (z - self.z0) / self.dz;
+        let fy = (y - self.y0) * self.inv_dy;
+        let fz = (z - self.z0) * self.inv_dz;
         let i = (fy.floor().max(0.0) as usize).min(self.ny - 2);
         let j = (fz.floor().max(0.0) as usize).min(self.nz - 2);
-        let (a, da) = hermite(fy - i as f64, self.dy);
-        let (b, db) = hermite(fz - j as f64, self.dz);
-        // Basis k of a coordinate: 0 value at the lower node, 1 derivative there, 2 value at the
-        // upper node, 3 derivative there; node field index: 0 d, 1 d_y, 2 d_z, 3 d_yz.
-        let (mut d, mut d_y, mut d_z) = (0.0, 0.0, 0.0);
-        for ky in 0..4 {
-            let row = (i + ky / 2) * self.nz;
-            for kz in 0..4 {
-                let node = &self.nodes[row + j + kz / 2];
-                let v = node[(ky & 1) + 2 * (kz & 1)];
-                d += a[ky] * b[kz] * v;
-                d_y += da[ky] * b[kz] * v;
-                d_z += a[ky] * db[kz] * v;
-            }
+        let (sy, sz) = (fy - i as f64, fz - j as f64);
+        let c = &self.cells[i * (self.nz - 1) + j];
+        // Row p: r_p(t) = Σ_q c[4p + q] tᑫ and its t-derivative, by Horner.
+        let mut r = [0.0; 4];
+        let mut r_t = [0.0; 4];
+        for p in 0..4 {
+            let k = 4 * p;
+            r[p] = ((c[k + 3] * sz + c[k + 2]) * sz + c[k + 1]) * sz + c[k];
+            r_t[p] = (3.0 * c[k + 3] * sz + 2.0 * c[k + 2]) * sz + c[k + 1];
         }
-        (d, d_y, d_z)
+        let d = ((r[3] * sy + r[2]) * sy + r[1]) * sy + r[0];
+        let d_s = (3.0 * r[3] * sy + 2.0 * r[2]) * sy + r[1];
+        let d_t = ((r_t[3] * sy + r_t[2]) * sy + r_t[1]) * sy + r_t[0];
+        (d, d_s * self.inv_dy, d_t * self.inv_dz)
     }
 
     /// `S(y, z)` and its tangents `∂S/∂y`, `∂S/∂z`.
     #[inline(always)]
     pub fn point_and_tangents(&self, y: f64, z: f64) -> (V3, V3, V3) {
-        let f = self.focal_length;
         let (d, d_y, d_z) = self.evaluate(y, z);
-        let w = -y / (2.0 * f);
+        let w = -y * self.inv_2f;
         let s2 = 1.0 + w * w;
         let inv_s = 1.0 / s2.sqrt();
         let inv_s3 = inv_s / s2;
         let n = [inv_s, w * inv_s, 0.0];
-        let n_y = [-y / (4.0 * f * f) * inv_s3, -1.0 / (2.0 * f) * inv_s3, 0.0];
-        let point = [y * y / (4.0 * f) + d * n[0], y + d * n[1], z];
-        let s_y = [y / (2.0 * f) + d_y * n[0] + d * n_y[0], 1.0 + d_y * n[1] + d * n_y[1], 0.0];
+        let n_y = [w * self.inv_2f * inv_s3, -self.inv_2f * inv_s3, 0.0];
+        let point = [y * y * self.inv_4f + d * n[0], y + d * n[1], z];
+        let s_y = [-w + d_y * n[0] + d * n_y[0], 1.0 + d_y * n[1] + d * n_y[1], 0.0];
         let s_z = [d_z * n[0], d_z * n[1], 1.0];
         (point, s_y, s_z)
     }
@@ -184,54 +217,72 @@ impl DeviationSurface {
         let mut t = 2.0 * c / (-b + disc.sqrt());
         let mut y = o[1] + t * u[1];
         let mut z = o[2] + t * u[2];
-        if !self.is_design {
-            let mut converged = false;
-            for _ in 0..NEWTON_ITERATIONS {
-                let (p, s_y, s_z) = self.point_and_tangents(y, z);
-                let r = [p[0] - o[0] - t * u[0], p[1] - o[1] - t * u[1], p[2] - o[2] - t * u[2]];
-                // J = [S_y | S_z | −u]; Δ = −J⁻¹ r by Cramer's rule.
-                let m = [-u[0], -u[1], -u[2]];
-                let det = dot(s_y, cross(s_z, m));
-                if !(det.abs() > 1e-14) {
-                    return Intersection::Unconverged;
-                }
-                let dy = -dot(r, cross(s_z, m)) / det;
-                let dz = -dot(s_y, cross(r, m)) / det;
-                let dt = -dot(s_y, cross(s_z, r)) / det;
-                y += dy;
-                z += dz;
-                t += dt;
-                if dy.abs() + dz.abs() + dt.abs() < NEWTON_TOLERANCE {
-                    converged = true;
-                    break;
-                }
-                if !(y.abs() < 2.0 * f) {
+        if self.is_design {
+            if !self.contains(y, z) {
+                return Intersection::OffMirror;
+            }
+            // The design normal toward the focus, (1, −y/(2f), 0)/‖·‖.
+            let w = -y * self.inv_2f;
+            let inv_s = 1.0 / (1.0 + w * w).sqrt();
+            let point = [o[0] + t * u[0], o[1] + t * u[1], o[2] + t * u[2]];
+            return Intersection::Hit(SurfaceHit { y, z, t, point, normal: [inv_s, w * inv_s, 0.0] });
+        }
+        let m = [-u[0], -u[1], -u[2]];
+        for step in 0..=NEWTON_ITERATIONS {
+            let (p, s_y, s_z) = self.point_and_tangents(y, z);
+            let r = [p[0] - o[0] - t * u[0], p[1] - o[1] - t * u[1], p[2] - o[2] - t * u[2]];
+            if r[0].abs() + r[1].abs() + r[2].abs() < NEWTON_TOLERANCE {
+                if !self.contains(y, z) {
                     return Intersection::OffMirror;
                 }
+                return Intersection::Hit(SurfaceHit { y, z, t, point: p, normal: normalize(cross(s_y, s_z)) });
             }
-            if !converged {
+            if step == NEWTON_ITERATIONS {
+                break;
+            }
+            // J = [S_y | S_z | −u]; Δ = −J⁻¹ r by Cramer's rule.
+            let sz_m = cross(s_z, m);
+            let det = dot(s_y, sz_m);
+            if !(det.abs() > 1e-14) {
                 return Intersection::Unconverged;
             }
+            let inv_det = 1.0 / det;
+            y -= dot(r, sz_m) * inv_det;
+            z -= dot(s_y, cross(r, m)) * inv_det;
+            t -= dot(s_y, cross(s_z, r)) * inv_det;
+            if !(y.abs() < 2.0 * self.focal_length) {
+                return Intersection::OffMirror;
+            }
         }
-        if !self.contains(y, z) {
-            return Intersection::OffMirror;
-        }
-        let (point, s_y, s_z) = self.point_and_tangents(y, z);
-        let point = if self.is_design { [o[0] + t * u[0], o[1] + t * u[1], o[2] + t * u[2]] } else { point };
-        Intersection::Hit(SurfaceHit { y, z, t, point, normal: normalize(cross(s_y, s_z)) })
+        Intersection::Unconverged
     }
 }
 
-/// The cubic Hermite basis at local coordinate `t` on a cell of width `h`: values
-/// `(h00, h10·h, h01, h11·h)` and their derivatives with respect to the global coordinate.
-#[inline(always)]
-fn hermite(t: f64, h: f64) -> ([f64; 4], [f64; 4]) {
-    let t2 = t * t;
-    let t3 = t2 * t;
-    (
-        [2.0 * t3 - 3.0 * t2 + 1.0, (t3 - 2.0 * t2 + t) * h, -2.0 * t3 + 3.0 * t2, (t3 - t2) * h],
-        [(6.0 * t2 - 6.0 * t) / h, 3.0 * t2 - 4.0 * t + 1.0, (-6.0 * t2 + 6.0 * t) / h, 3.0 * t2 - 2.0 * t],
-    )
+/// The power-basis coefficients `c[4p + q]` (of `sᵖ tᑫ`, local coordinates) of the bicubic Hermite
+/// interpolant on cell `(i, j)` of `nodes` (row-major, `nz` per row, `[d, d_y, d_z, d_yz]`).
+fn cell_coefficients(nodes: &[[f64; 4]], nz: usize, i: usize, j: usize, dy: f64, dz: f64) -> [f64; 16] {
+    // Row k: the power coefficients of Hermite basis k (0 value at the lower node, 1 derivative
+    // there, 2 value at the upper node, 3 derivative there) on a cell of width h.
+    let basis = |h: f64| -> [[f64; 4]; 4] {
+        [[1.0, 0.0, -3.0, 2.0], [0.0, h, -2.0 * h, h], [0.0, 0.0, 3.0, -2.0], [0.0, 0.0, -h, h]]
+    };
+    let (by, bz) = (basis(dy), basis(dz));
+    let mut c = [0.0; 16];
+    for ky in 0..4 {
+        let row = (i + ky / 2) * nz;
+        for kz in 0..4 {
+            let v = nodes[row + j + kz / 2][(ky & 1) + 2 * (kz & 1)];
+            if v == 0.0 {
+                continue;
+            }
+            for p in 0..4 {
+                for q in 0..4 {
+                    c[4 * p + q] += by[ky][p] * bz[kz][q] * v;
+                }
+            }
+        }
+    }
+    c
 }
 
 #[cfg(test)]
