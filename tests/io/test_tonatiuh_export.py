@@ -16,18 +16,8 @@ from troughscan.surface.grid import DeviationGrid
 F = 1.71
 
 
-def setup(**kw):
-    """The optics stage's optical setup (pillbox 4.65 mrad, 70 mm tube, mirror 1/0/0, 1e6 rays) with ``kw``."""
-    fields = dict(
-        sun=Sun.pillbox(),
-        receiver=Receiver(),
-        mirror=MirrorOptics(),
-        incidence=0.0,
-        tracking_error=0.0,
-        rays=10**6,
-        seed=0,
-    )
-    return OpticalSetup(**{**fields, **kw})
+# The optics stage's defaults (pillbox 4.65 mrad, 70 mm tube on the focal line, mirror 1/0/0, 1e6 rays, seed 0).
+setup = OpticalSetup
 
 
 # ---------------------------------------------------------------- a minimal Open Inventor reader
