@@ -96,3 +96,14 @@ def test_bad_input_is_refused():
         DeviationGrid(g.y, g.z, bad, g.slope_y, g.slope_z, 1.71)
     with pytest.raises(InputError, match="outside"):
         g.evaluate(10.0, 0.0)
+
+
+def test_a_file_that_is_not_an_npz_is_named_as_such(tmp_path):
+    from troughscan.surface import SurfaceModel
+
+    bad = tmp_path / "surface_model.npz"
+    bad.write_text("not an archive\n")
+    for load in (DeviationGrid.load, SurfaceModel.load):
+        with pytest.raises(FileFormatError, match="not a zip archive") as err:
+            load(bad)
+        assert "pickle" not in str(err.value)  # numpy's guess, which invites an unsafe load

@@ -44,6 +44,18 @@ def check_readable(path) -> Path:
     return path
 
 
+def open_npz(path, what: str):
+    """Open a troughscan ``.npz`` file (``np.load`` without pickles) for reading, or raise
+    :class:`FileFormatError` saying it is not one: numpy would otherwise guess a non-zip file to be
+    a pickle and suggest loading it unsafely."""
+    import zipfile
+
+    path = check_readable(path)
+    if not zipfile.is_zipfile(path):
+        raise FileFormatError(path, f"not a {what} (.npz, a zip archive of arrays); this file is not a zip archive")
+    return np.load(path, allow_pickle=False)
+
+
 def point_properties(scan) -> dict:
     """The per-point properties of ``scan.extra``: name → ``(N,)`` numeric or bool array."""
     n = len(scan)

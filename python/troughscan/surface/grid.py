@@ -242,9 +242,11 @@ class DeviationGrid:
     @classmethod
     def load(cls, path) -> DeviationGrid:
         """Read a grid written by :meth:`save`."""
+        from ..io._common import open_npz
+
         path = Path(path)
         try:
-            with np.load(path, allow_pickle=False) as data:
+            with open_npz(path, "deviation grid") as data:
                 if str(data["format"]) != FORMAT:
                     raise FileFormatError(path, f"not a {FORMAT} file (format {str(data['format'])!r})")
                 return cls(
@@ -256,5 +258,7 @@ class DeviationGrid:
                     float(data["focal_length"]),
                     str(data["label"]),
                 )
+        except FileFormatError:
+            raise
         except (OSError, KeyError, ValueError) as exc:
             raise FileFormatError(path, f"cannot read a deviation grid ({exc})") from None

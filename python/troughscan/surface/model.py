@@ -386,10 +386,11 @@ class SurfaceModel:
     def load(cls, path) -> SurfaceModel:
         """Read a model written by :meth:`save` (answers identical to the saved model's)."""
         from ..collector import Collector
+        from ..io._common import open_npz
 
         path = Path(path)
         try:
-            with np.load(path, allow_pickle=False) as data:
+            with open_npz(path, "surface model") as data:
                 meta = json.loads(str(data["meta"]))
                 if meta.get("format") != FORMAT:
                     raise FileFormatError(path, f"not a {FORMAT} file (format {meta.get('format')!r})")
