@@ -140,6 +140,28 @@ def test_the_user_report_has_the_surface_and_optics_sections(fitted, tmp_path):
     assert {"surface", "surface-bays", "optics", "optics-strips"} <= p.tables
     assert any(f.startswith("surface-") for f in p.figures) and any(f.startswith("optics-") for f in p.figures)
     assert (rep.tables_dir / "optics.csv").is_file()
+    # The same folders through `troughscan report --surface D --optics D`.
+    from troughscan.cli import main
+
+    out = tmp_path / "cli.html"
+    assert (
+        main(
+            [
+                "report",
+                "--out",
+                str(out),
+                "--surface",
+                str(tmp_path / "surface"),
+                "--optics",
+                str(tmp_path / "optics"),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    p = _Collect()
+    p.feed(out.read_text())
+    assert {"surface", "optics"} <= p.tables
 
 
 def test_the_optics_table_of_the_study_config():

@@ -9,19 +9,21 @@ from ._options import add_config, add_out, add_quiet
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Add ``troughscan report --out F.html [--registration D] [--inspection D] [--focus D] [--compare-paper]
-    [--config F.toml]``."""
+    """Add ``troughscan report --out F.html [--registration D] [--inspection D] [--focus D] [--surface D]
+    [--optics D] [--compare-paper] [--config F.toml]``."""
     p = subparsers.add_parser(
         "report",
-        help="assemble the HTML report from register/inspect/focus outputs",
+        help="assemble the HTML report from register/inspect/focus/surface/optics outputs",
         description="Write F.html (self-contained: verdict against the tolerances, Tables 3/5/6 with their "
         "figures, provenance of every stage folder from its manifest.json) and F_tables/ beside it (one CSV per "
-        "table and a manifest.json). At least one of --registration, --inspection, --focus.",
+        "table and a manifest.json). At least one of --registration, --inspection, --focus, --surface, --optics.",
     )
     add_out(p, help="report file (HTML); its tables go to <name>_tables/ beside it", metavar="F.html")
     p.add_argument("--registration", metavar="DIR", help="output folder of `troughscan register` (default: none)")
     p.add_argument("--inspection", metavar="DIR", help="output folder of `troughscan inspect` (default: none)")
     p.add_argument("--focus", metavar="DIR", help="output folder of `troughscan focus` (default: none)")
+    p.add_argument("--surface", metavar="DIR", help="output folder of `troughscan surface` (default: none)")
+    p.add_argument("--optics", metavar="DIR", help="output folder of `troughscan optics` (default: none)")
     p.add_argument(
         "--compare-paper",
         action="store_true",
@@ -49,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
         registration_dir=args.registration,
         inspection_dir=args.inspection,
         focus_dir=args.focus,
+        surface_dir=args.surface,
+        optics_dir=args.optics,
         compare_paper=args.compare_paper,
         tolerances=tolerances,
     )
