@@ -14,6 +14,7 @@ from . import defaults as defaults  # the shared defaults, as ts.defaults
 from . import report as report  # the study and its report, as ts.report
 from .alignment import Alignment, CollectorBox, align_to_reference
 from .collector import Collector, Dent, FocalLengthChange, GravitySag, LoadCase, NodalDisplacement, Torsion
+from .compare import CampaignUncertainty, ComparisonResult, compare
 from .errors import (
     ConvergenceError,
     FileFormatError,
@@ -56,9 +57,11 @@ __all__ = [
     "Alignment",
     "ArtifactFlag",
     "CampaignRun",
+    "CampaignUncertainty",
     "CollectorBox",
     "Campaign",
     "ClosestPoints",
+    "ComparisonResult",
     "Feature",
     "InspectionResult",
     "inspect",
@@ -102,6 +105,7 @@ __all__ = [
     "__version__",
     "align_point_pairs",
     "align_to_reference",
+    "compare",
     "fit_surface",
     "icp",
     "intercept_factor",

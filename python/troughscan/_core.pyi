@@ -495,3 +495,21 @@ def surface_grid_variance(
     factor: npt.NDArray[np.float64], phi_y: npt.NDArray[np.float64], phi_z: npt.NDArray[np.float64]
 ) -> npt.NDArray[np.float64]:
     """(ny, nz) Σ_k (phi_y R_k phi_zᵀ)² with R_k row k of ``factor`` as an (a, b) matrix."""
+
+# ---------------------------------------------------------------------------- compare (issue 16)
+def compare_cylinders(
+    points: npt.NDArray[np.float64],
+    core_points: npt.NDArray[np.float64],
+    normals: npt.NDArray[np.float64],
+    radius: float,
+    depth: float,
+) -> tuple[
+    npt.NDArray[np.int64],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+]:
+    """Per core point (count, mean, median, std, iqr) of the axial coordinates (p − c)·n (m) of the
+    points in the cylinder of ``radius`` and half ``depth`` (m) about each core point along its unit
+    normal; NaN where undefined."""

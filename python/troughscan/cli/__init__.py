@@ -14,7 +14,7 @@ import traceback
 import warnings
 
 from ..errors import FileFormatError, InputError, TroughscanError
-from . import demo, export, focus, inspect, optics, register, report, run, simulate, surface
+from . import compare, demo, export, focus, inspect, optics, register, report, run, simulate, surface
 from ._options import CONFIG_ALIASES, CONFIG_SECTIONS, HelpFormatter, add_config_section, add_debug
 
 __all__ = ["CONFIG_SECTIONS", "build_parser", "main"]
@@ -39,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     focus.add_parser(sub)
     surface.add_parser(sub)
     optics.add_parser(sub)
+    compare.add_parser(sub)
     export.add_parser(sub)
     run.add_parser(sub)
     demo.add_parser(sub)

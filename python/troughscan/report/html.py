@@ -345,6 +345,74 @@ def add_surface_section(rep: HtmlReport, doc: dict, fig_dir: Path | None, prefix
     _embed_pngs(rep, fig_dir, prefix + "surface", "Surface")
 
 
+def add_compare_section(rep: HtmlReport, doc: dict, fig_dir: Path | None, prefix: str = "", truth=None) -> None:
+    """The comparison of two campaigns of a ``compare.json`` document (``troughscan compare``, issue
+    16): the change along the design normals with its LoD95 and the significant share, the twist
+    rate with its σ and GJ; with ``truth`` (the demo's planted twist) the recovered rate against the
+    planted one and the stiffness ratio built/model; and the figures (change map, significant
+    change, twist θ(z))."""
+    rep.heading(
+        "Comparison: what changed between the two campaigns (M3C2 along the design normals)", id=f"{prefix}compare"
+    )
+    change, lod, tw = doc.get("change") or {}, doc.get("lod95") or {}, doc.get("twist") or {}
+    params = doc.get("parameters") or {}
+    rows = [
+        ["core points with a change", doc.get("core_points_with_change")],
+        ["change, median (mm)", change.get("median_mm")],
+        ["change, IQR (mm)", change.get("iqr_mm")],
+        ["change, min / max (mm)", f"{_fmt(change.get('min_mm'))} / {_fmt(change.get('max_mm'))}"],
+        ["LoD95, median (mm)", lod.get("median_mm")],
+        ["significant core points (%)", _percent(doc.get("significant_fraction"))],
+        ["twist rate (mrad/m)", tw.get("rate_mrad_per_m")],
+        ["twist rate σ (mrad/m)", tw.get("rate_sigma_mrad_per_m")],
+        ["strips fitted", tw.get("strips")],
+    ]
+    if _finite(tw.get("gj_N_m2_per_rad")):
+        rows += [
+            ["torque (N·m)", tw.get("torque_N_m")],
+            ["GJ measured (N·m²/rad)", tw.get("gj_N_m2_per_rad")],
+            ["GJ σ (N·m²/rad)", tw.get("gj_sigma_N_m2_per_rad")],
+        ]
+        if tw.get("model_gj_N_m2_per_rad") is not None:
+            rows += [
+                ["GJ of the FE model (N·m²/rad)", tw.get("model_gj_N_m2_per_rad")],
+                ["measured − model (%)", tw.get("gj_difference_percent")],
+            ]
+    rep.table(
+        f"{prefix}compare",
+        "Change B − A along the design normal at the core points, its level of detection and the twist",
+        ["quantity", "value"],
+        rows,
+        note=f"cylinders of radius {_fmt(1e3 * params.get('radius_m', float('nan')))} mm and half depth "
+        f"{_fmt(1e3 * params.get('depth_m', float('nan')))} mm about the design normals, "
+        f"core points {_fmt(1e3 * params.get('spacing_m', float('nan')))} mm apart; location: "
+        f"{params.get('statistic', '?')}. {params.get('lod', '')}",
+    )
+    if truth:
+        rep.table(
+            f"{prefix}compare-truth",
+            "Known truth: the twist recovered from the change field against the one planted",
+            ["quantity", "planted", "recovered", "σ"],
+            [
+                [
+                    "twist rate (mrad/m)",
+                    truth.get("planted_rate_mrad_per_m"),
+                    truth.get("recovered_rate_mrad_per_m"),
+                    truth.get("recovered_rate_sigma_mrad_per_m"),
+                ],
+                [
+                    "stiffness built / FE model",
+                    truth.get("stiffness_ratio_planted"),
+                    truth.get("stiffness_ratio_recovered"),
+                    truth.get("stiffness_ratio_sigma"),
+                ],
+            ],
+            note=f"recovered − planted = {_fmt(truth.get('recovered_minus_planted_sigma'))} σ; the FE model's "
+            f"rate {_fmt(truth.get('model_rate_mrad_per_m'))} mrad/m. {truth.get('note', '')}",
+        )
+    _embed_pngs(rep, fig_dir, prefix + "compare", "Comparison")
+
+
 def _percent(v):
     """A fraction as a percentage (None and NaN stay what they are)."""
     return 100.0 * v if _finite(v) else v

@@ -8,6 +8,7 @@ from pathlib import Path
 from . import paper
 from .html import (
     HtmlReport,
+    add_compare_section,
     add_focus_section,
     add_inspection_section,
     add_optics_section,
@@ -46,6 +47,9 @@ def write_study_report(study, out_dir) -> Path:
         if "optics" in s:
             add_optics_section(rep, s["optics"], out / name / "optics", prefix)
         _truth_section(rep, s["truth"], prefix)
+    if getattr(study, "comparison", None) is not None:
+        rep.heading("Torsion minus gravity", level=2, id="tmg-case")
+        add_compare_section(rep, study.comparison.to_dict(), out / "compare", "tmg-", study.comparison.truth)
     _optics_summary(rep, study)
     _run_section(rep, study)
     return rep.write(out / "report.html")

@@ -28,6 +28,7 @@
 // A unit test panics on a broken fixture: that is its failure report.
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
+pub mod compare;
 pub mod error;
 pub mod geom;
 pub mod inspection;

@@ -8,6 +8,7 @@
 
 use pyo3::prelude::*;
 
+mod compare;
 mod convert;
 mod errors;
 mod inspection;
@@ -28,6 +29,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     optics::register(m)?;
     transforms::register(m)?;
     surface::register(m)?;
+    compare::register(m)?;
     m.add_function(wrap_pyfunction!(errors::_panic_check, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
