@@ -91,9 +91,13 @@ class StudyResult:
     config: StudyConfig
     cases: dict
     run: dict = field(default_factory=dict)
+    #: Torsion minus gravity (:func:`troughscan.compare.demo.torsion_minus_gravity`) when both cases ran.
+    comparison: object = None
 
     def to_json_dict(self) -> dict:
         doc = {name: case.summary for name, case in self.cases.items()}
+        if self.comparison is not None:
+            doc["torsion_minus_gravity"] = self.comparison.to_dict()
         doc["run"] = self.run
         doc["config"] = self.config.to_dict()
         return doc
@@ -107,6 +111,8 @@ class StudyResult:
         self.config.save(out / "config.toml")
         for name, case in self.cases.items():
             _write_case_files(case, out / name, figures=figures)
+        if self.comparison is not None:
+            self.comparison.write(out / "compare", figures=figures)
         write_text_atomic(out / "results.json", json.dumps(_jsonable(self.to_json_dict()), indent=1, allow_nan=False))
         return write_study_report(self, out)
 
@@ -209,6 +215,14 @@ def run_study(
     cases = {}
     for name in cfg.load_cases:
         cases[name] = run_case(name, cfg, collector, scanner, as_built, say, bars)
+    comparison = None
+    if "gravity" in cases and "torsion" in cases:
+        from ..compare.demo import torsion_minus_gravity
+
+        say("torsion minus gravity: comparing the two campaigns")
+        comparison = torsion_minus_gravity(
+            cases["gravity"], cases["torsion"], collector, as_built, load_case("torsion")
+        )
     import numpy
     import scipy
 
@@ -225,7 +239,7 @@ def run_study(
         "seconds_total": round(time.perf_counter() - t0, 2),
         "seconds": {n: c.seconds for n, c in cases.items()},
     }
-    return StudyResult(cfg, cases, run)
+    return StudyResult(cfg, cases, run, comparison)
 
 
 def run_case(
