@@ -102,7 +102,7 @@ def main() -> None:
         counts_py = unc["num_samples1"], unc["num_samples2"]
         print(
             f"distances: {both.sum():,} core points with both; within 0.1 mm: {100 * np.mean(diff < 1e-4):.3f} %; "
-            f"max |Δ| {1e3 * diff.max():.4f} mm; counts equal {100 * np.mean(counts_py[0] == res.a.count):.2f} % "
+            f"max |Δ| {1e3 * diff.max():.1e} mm; counts equal {100 * np.mean(counts_py[0] == res.a.count):.2f} % "
             f"/ {100 * np.mean(counts_py[1] == res.b.count):.2f} %"
         )
     if not args.no_index:
