@@ -70,3 +70,13 @@ def test_kernel_refuses_rather_than_panics():
         _core.compare_cylinders(pts, core, np.array([[1.0, 0, 0]] * 2), np.inf, 0.05)
     with pytest.raises(InputError, match="NaN"):
         _core.compare_cylinders(np.full((3, 3), np.nan), core, np.array([[1.0, 0, 0]] * 2), 0.05, 0.05)
+
+
+def test_partial_rescan_is_compared_where_both_are(clouds):
+    """A re-scan of half the module: changes exist only where both clouds reach (core points whose
+    cylinder lies inside B's half, z ≥ radius), none refused."""
+    a, b = clouds
+    res = ts.compare(a, b[b[:, 2] > 0.0], SHORT, min_points=5)
+    _, z = res.grid.foot()
+    assert not res.valid[z < -0.05].any()
+    assert res.valid[z > 0.05].mean() > 0.95

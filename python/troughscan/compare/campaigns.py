@@ -31,9 +31,6 @@ from .uncertainty import CampaignUncertainty
 
 __all__ = ["compare"]
 
-#: A cloud covering less than this fraction of the core points the other covers is not in the same frame.
-MIN_RELATIVE_COVERAGE = 0.2
-
 
 def compare(
     a,
@@ -88,9 +85,10 @@ def compare(
     Raises
     ------
     InputError
-        An empty cloud, NaN/inf, no overlap between the clouds, or a cloud that is not in the
-        design's frame (covering a small fraction of what the other covers, or lying more than half
-        the depth off the design surface).
+        An empty cloud, NaN/inf, no overlap between the clouds (no core point with enough points
+        of both), or a cloud that is not in the design's frame (its median distance from the design
+        surface over the core points it covers is more than half the depth). A cloud covering only
+        part of the other (a re-scan of one bay) is compared where both are.
     """
     t0 = time.perf_counter()
     a = points_array(a, "a")
@@ -144,13 +142,6 @@ def _check_frames(sa, sb, ok_a, ok_b, depth: float) -> None:
             f"no overlap: no core point has enough points of both clouds (A covers {na}, B {nb} of "
             f"{ok_a.size} core points); are both clouds in the collector frame of the same design?",
         )
-    for name, mine, other in (("a", na, nb), ("b", nb, na)):
-        if mine < MIN_RELATIVE_COVERAGE * other:
-            raise InputError(
-                name,
-                f"covers {mine} core points where the other cloud covers {other}: not in the same frame "
-                "(pass each inspection's aligned cloud, in the collector frame)",
-            )
     for name, s, ok in (("a", sa, ok_a), ("b", sb, ok_b)):
         off = float(np.median(s.median[ok]))
         if abs(off) > 0.5 * depth:
