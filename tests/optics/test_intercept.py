@@ -59,12 +59,22 @@ def semicircle_cdf(x):
     return 0.5 + (x * np.sqrt(1 - x * x) + np.arcsin(x)) / np.pi
 
 
-def gamma_cross_section(grid):
+def per_cell_quadrature(nodes, k=32):
+    """Gauss–Legendre with ``k`` points in each interval between ``nodes`` (m): the interpolant's
+    second derivative jumps at the nodes, which one rule over the whole aperture integrates to only
+    ~5e-4 for a tilted grid; per cell, 32 points converge to ~1e-7 (checked against 128)."""
+    x, w = np.polynomial.legendre.leggauss(k)
+    lo, hi = np.asarray(nodes)[:-1, None], np.asarray(nodes)[1:, None]
+    return ((lo + hi) / 2 + (hi - lo) / 2 * x).ravel(), ((hi - lo) / 2 * w).ravel()
+
+
+def gamma_cross_section(grid, quadrature=None):
     """γ of a z-independent surface by exact 2-D geometry: at each aperture node the point
     H = P + d n and the normal of the curve, the central ray (sun at +x) reflected; it misses the
     focus's direction by Δ, and a sun ray at β hits when |Δ − β| < asin(R/|F − H|) (reflection turns
-    β into −β). Rays are uniform in H_y, so each node weighs dH_y/dy."""
-    y = Y_NODES * W / 2
+    β into −β). Rays are uniform in H_y, so each node weighs dH_y/dy. ``quadrature``: the aperture
+    nodes y (m) and weights (default: Gauss–Legendre of 400 points over the aperture)."""
+    y, weights = (Y_NODES * W / 2, Y_WEIGHTS) if quadrature is None else quadrature
     d, d_y, _ = grid.evaluate(y, np.zeros_like(y))
     w = -y / (2 * F)
     s = np.sqrt(1 + w * w)
@@ -80,7 +90,7 @@ def gamma_cross_section(grid):
     offset = np.arctan2(r[:, 0] * to_f[:, 1] - r[:, 1] * to_f[:, 0], (r * to_f).sum(1))
     half = np.arcsin(D / 2 / rho)
     p = semicircle_cdf(offset + half) - semicircle_cdf(offset - half)
-    weight = T[:, 1] * Y_WEIGHTS
+    weight = T[:, 1] * weights
     return float((p * weight).sum() / weight.sum())
 
 
@@ -341,8 +351,10 @@ def test_bad_sunshapes_and_surfaces_are_input_errors():
 
 
 class _Posterior:
-    """A stand-in with a surface model's two methods: a mean grid and posterior samples (a random
-    transverse tilt per sample), enough for intercept_factor's model path."""
+    """A stand-in with a surface model's two methods: a mean grid (the design parabola) and posterior
+    samples (zero deviation at the nodes and a random transverse slope a ~ N(0, 12 mrad), the same at
+    every node: between nodes the Hermite interpolant's slope runs from a to −a/2), enough for
+    intercept_factor's model path."""
 
     def __init__(self):
         self.y, self.z = np.linspace(-W / 2, W / 2, 30), np.linspace(-L / 2, L / 2, 7)
@@ -356,12 +368,25 @@ class _Posterior:
 
     def sample_grids(self, n, *, seed=0, spacing=0.05):
         rng = np.random.default_rng(seed)
-        return [self._grid(rng.normal(0, 4e-3), f"sample {i}") for i in range(n)]
+        return [self._grid(rng.normal(0, 12e-3), f"sample {i}") for i in range(n)]
 
 
 def test_a_surface_model_gives_its_mean_and_the_spread_of_its_samples():
-    r = ts.intercept_factor(_Posterior(), rays=50_000, samples=5, curves=False)
+    # The samples do not vary along z and the tube is longer than the mirror, so each sample's γ is
+    # the exact cross-section model's (gamma_cross_section): within 3 binomial SE of that prediction
+    # (√(γ(1 − γ)/N) for N rays on the mirror; 5 comparisons, a false alarm ~1 % of seeds). A slope
+    # whose reflected ray stays inside the tube's angular half-width loses nothing: there the
+    # prediction is 1 and the trace must hit with every ray. The tilts of seed 0 are 1.5, −1.6, 7.7,
+    # 1.3 and −6.4 mrad: the two large ones lose rays at the rim (2·7.7 + 4.65 > 11.9 mrad; γ 0.9945
+    # and 0.9991), so the spread is positive. 200k rays × 7 traces cost about half a second.
+    model = _Posterior()
+    r = ts.intercept_factor(model, rays=200_000, samples=5, curves=False, receiver=LONG)
     assert r.grid.label == "mean" and r.samples_gamma.size == 5
-    assert r.gamma == r.gamma_design  # the mean is the design parabola: the same rays, the same hits
+    assert r.gamma == r.gamma_design == 1.0  # the mean is the design parabola: every ray hits
     assert r.gamma_sigma == pytest.approx(np.std(r.samples_gamma, ddof=1))
-    assert (r.samples_gamma <= r.gamma).all() and r.gamma_sigma > 0  # any tilt only loses rays
+    predicted = [gamma_cross_section(g, per_cell_quadrature(g.y)) for g in model.sample_grids(5, seed=r.seed)]
+    n = r.tally.on_mirror  # the samples' traces draw the same rays over the same aperture
+    for measured, expected in zip(r.samples_gamma, predicted):
+        ok, se = within_3_se(measured, expected, n)
+        assert ok, f"γ {measured:.5f} vs the cross-section model's {expected:.5f} (3 SE = {3 * se:.5f})"
+    assert min(predicted) < 0.999 and r.gamma_sigma > 0

@@ -18,9 +18,10 @@
 //!    `errors.cpp`, source 2);
 //! 5. it hits the tube, leaves past its end (end loss) or misses ([`receiver`]).
 //!
-//! Every ray's random numbers are a pure function of (seed, chunk, index in chunk) (the
-//! counter-based generator of [`crate::scanner::rng`] keys each ray's [`draws::RayDraws`]) and the tallies are integer counts summed
-//! in chunk order, so a trace is bit-identical for any number of threads. Mirror reflectivity is
+//! Every ray's random numbers are a pure function of (seed, chunk, index in chunk, slot) (one
+//! SplitMix64 stream per chunk, [`draws::ChunkDraws`]) and the tallies are integer counts summed
+//! in chunk order, so a trace is bit-identical for any number of threads. Rays are traced in
+//! batches, stage by stage ([`BATCH`]). Mirror reflectivity is
 //! not sampled: it scales the energy, not which rays hit (the caller applies it).
 //!
 //! Units: metres and radians; frame: the collector frame.
@@ -36,8 +37,7 @@ use rayon::prelude::*;
 
 use crate::error::CoreError;
 use crate::geom::{dot, V3};
-use crate::scanner::rng::Counter;
-use draws::RayDraws;
+use draws::{ChunkDraws, SLOT_DISC, SLOT_POSITION, SLOT_SLOPE, SLOT_SPECULARITY};
 use receiver::{Fate, Receiver};
 use sun::{perpendicular_frame, tilt, Sunshape};
 use surface::{DeviationSurface, Intersection};
@@ -242,7 +242,8 @@ impl Bins {
     fn of_angle(&self, around: [f64; 2]) -> usize {
         let x = (approximate_angle(around) - self.lo) * self.per_unit;
         let margin = ANGLE_MARGIN * self.per_unit;
-        let k = x.floor();
+        // ⌊x⌋ for x ≥ 0 by truncation (no libm call; x < 0 or NaN takes the exact path)
+        let k = if x >= 0.0 { (x as usize) as f64 } else { -1.0 };
         if x - k > margin && k + 1.0 - x > margin && k >= 0.0 && k <= self.last as f64 {
             k as usize
         } else {
@@ -277,75 +278,225 @@ fn approximate_angle([x, y]: [f64; 2]) -> f64 {
     }
 }
 
+/// Rays traced together, stage by stage: each stage is a short loop over the batch, so the
+/// independent arithmetic of many rays overlaps (one ray's chain of square roots and divisions no
+/// longer sets the pace) and the branch-free stages vectorise. Structure of arrays.
+const BATCH: usize = 256;
+
+struct Batch {
+    /// Sampled lines: origin (0, o_y, o_z) and direction `u` toward the sun.
+    oy: [f64; BATCH],
+    oz: [f64; BATCH],
+    a: [f64; BATCH],
+    b: [f64; BATCH],
+    u: [V3; BATCH],
+    /// The mirror's hit (point, unit normal toward the focus) and whether the ray goes on.
+    point: [V3; BATCH],
+    normal: [V3; BATCH],
+    alive: [bool; BATCH],
+    /// The reflected direction, then where it ends, and the strip and band of its foot point.
+    r: [V3; BATCH],
+    fate: [Fate; BATCH],
+    strip: [u16; BATCH],
+    band: [u16; BATCH],
+    /// Rays whose first unit-disc attempt fell outside.
+    redo: [u16; BATCH],
+}
+
+impl Batch {
+    fn new() -> Box<Self> {
+        Box::new(Batch {
+            oy: [0.0; BATCH],
+            oz: [0.0; BATCH],
+            a: [0.0; BATCH],
+            b: [0.0; BATCH],
+            u: [[0.0; 3]; BATCH],
+            point: [[0.0; 3]; BATCH],
+            normal: [[0.0; 3]; BATCH],
+            alive: [false; BATCH],
+            r: [[0.0; 3]; BATCH],
+            fate: [Fate::Miss; BATCH],
+            strip: [0; BATCH],
+            band: [0; BATCH],
+            redo: [0; BATCH],
+        })
+    }
+}
+
+/// What every batch of a chunk shares.
+struct ChunkSetup<'a> {
+    surface: &'a DeviationSurface,
+    spec: &'a TraceSpec,
+    draws: ChunkDraws,
+    s: V3,
+    e1: V3,
+    e2: V3,
+    rect: [f64; 4],
+    strips: Bins,
+    bands: Bins,
+    angles: Bins,
+    axial: Bins,
+}
+
 fn trace_chunk(
     surface: &DeviationSurface, spec: &TraceSpec, chunk: u64, s: V3, e1: V3, e2: V3, rect: [f64; 4],
 ) -> Tally {
     let mut t = Tally::zeros(spec);
-    let rng = Counter::new(spec.seed, chunk);
     let first = chunk * CHUNK_RAYS;
     let n = CHUNK_RAYS.min(spec.rays - first);
     let (y_lo, y_hi) = surface.y_range();
     let (z_lo, z_hi) = surface.z_range();
     let rec = &spec.receiver;
-    let strips = Bins::new(z_lo, z_hi, spec.strips);
-    let bands = Bins::new(y_lo, y_hi, spec.bands);
-    let angles = Bins::new(-std::f64::consts::PI, std::f64::consts::PI, spec.flux_angle_bins);
-    let axial = Bins::new(rec.s_min, rec.s_max, spec.flux_axial_bins);
-    let (rect_w, rect_h) = (rect[1] - rect[0], rect[3] - rect[2]);
-    for i in 0..n {
-        let draws = RayDraws::new(&rng, i);
-        let o = [0.0, rect[0] + rect_w * draws.uniform(0), rect[2] + rect_h * draws.uniform(1)];
-        let (a, b) = spec.sunshape.offset(&draws);
-        let u = tilt(s, e1, e2, a, b);
-        t.drawn += 1;
-        let hit = match surface.intersect(o, u) {
-            Intersection::Hit(h) => h,
-            Intersection::OffMirror => continue,
-            Intersection::Unconverged => {
-                t.on_mirror += 1;
-                t.unconverged += 1;
-                continue;
+    let setup = ChunkSetup {
+        surface,
+        spec,
+        draws: ChunkDraws::new(spec.seed, chunk),
+        s,
+        e1,
+        e2,
+        rect,
+        strips: Bins::new(z_lo, z_hi, spec.strips),
+        bands: Bins::new(y_lo, y_hi, spec.bands),
+        angles: Bins::new(-std::f64::consts::PI, std::f64::consts::PI, spec.flux_angle_bins),
+        axial: Bins::new(rec.s_min, rec.s_max, spec.flux_axial_bins),
+    };
+    let mut batch = Batch::new();
+    let mut start = 0;
+    while start < n {
+        let m = (BATCH as u64).min(n - start) as usize;
+        trace_batch(&setup, &mut batch, start, m, &mut t);
+        start += m as u64;
+    }
+    t
+}
+
+/// Trace rays `first … first + m` of the chunk (`m ≤ BATCH`) into `t`.
+fn trace_batch(c: &ChunkSetup, bt: &mut Batch, first: u64, m: usize, t: &mut Tally) {
+    let m = m.min(BATCH);
+    let (spec, surface, draws) = (c.spec, c.surface, &c.draws);
+    let rec = &spec.receiver;
+    let ray = |k: usize| first + k as u64;
+    // 1. The line: uniform over the sampling rectangle, turned from the sun vector by the sunshape.
+    let (rect_w, rect_h) = (c.rect[1] - c.rect[0], c.rect[3] - c.rect[2]);
+    for k in 0..m {
+        let (p, q) = draws.uniform_pair(ray(k), SLOT_POSITION);
+        bt.oy[k] = c.rect[0] + rect_w * p;
+        bt.oz[k] = c.rect[2] + rect_h * q;
+    }
+    if let Sunshape::Pillbox { half_angle } = spec.sunshape {
+        // The unit disc's first attempt for every ray, then the 21 % that fell outside again from
+        // the start (the same point as sun::unit_disc).
+        let mut redo = 0;
+        for k in 0..m {
+            let (x, y, inside) = sun::disc_attempt(draws, ray(k), SLOT_DISC);
+            bt.a[k] = half_angle * x;
+            bt.b[k] = half_angle * y;
+            bt.redo[redo.min(BATCH - 1)] = k as u16;
+            redo += usize::from(!inside);
+        }
+        for &k in &bt.redo[..redo.min(BATCH)] {
+            let k = usize::from(k).min(BATCH - 1);
+            let (x, y) = sun::unit_disc(draws, ray(k));
+            bt.a[k] = half_angle * x;
+            bt.b[k] = half_angle * y;
+        }
+    } else {
+        for k in 0..m {
+            (bt.a[k], bt.b[k]) = spec.sunshape.offset(draws, ray(k));
+        }
+    }
+    for k in 0..m {
+        bt.u[k] = tilt(c.s, c.e1, c.e2, bt.a[k], bt.b[k]);
+    }
+    // 2. The mirror: the design parabola in closed form for the whole batch, else Newton per ray.
+    t.drawn += m as u64;
+    if surface.is_design {
+        for k in 0..m {
+            let (met, h) = surface.design_hit([0.0, bt.oy[k], bt.oz[k]], bt.u[k]);
+            bt.alive[k] = met && surface.contains(h.y, h.z);
+            bt.point[k] = h.point;
+            bt.normal[k] = h.normal;
+            bt.strip[k] = c.strips.of(h.z) as u16;
+            bt.band[k] = c.bands.of(h.y) as u16;
+        }
+    } else {
+        for k in 0..m {
+            bt.alive[k] = false;
+            match surface.intersect([0.0, bt.oy[k], bt.oz[k]], bt.u[k]) {
+                Intersection::Hit(h) => {
+                    bt.alive[k] = true;
+                    bt.point[k] = h.point;
+                    bt.normal[k] = h.normal;
+                    bt.strip[k] = c.strips.of(h.z) as u16;
+                    bt.band[k] = c.bands.of(h.y) as u16;
+                }
+                Intersection::OffMirror => {}
+                Intersection::Unconverged => {
+                    t.on_mirror += 1;
+                    t.unconverged += 1;
+                }
             }
-        };
-        t.on_mirror += 1;
-        let strip = strips.of(hit.z);
-        let band = bands.of(hit.y);
-        t.strip_rays[strip] += 1;
-        t.band_rays[band] += 1;
-        if let Some(r) = spec.shading_radius {
-            if rec.cylinder_t(hit.point, u, r).is_some() {
+        }
+    }
+    for k in 0..m {
+        if bt.alive[k] {
+            t.on_mirror += 1;
+            t.strip_rays[usize::from(bt.strip[k])] += 1;
+            t.band_rays[usize::from(bt.band[k])] += 1;
+        }
+    }
+    // 3. Shading by a cylinder about the receiver axis on the way in.
+    if let Some(radius) = spec.shading_radius {
+        for k in 0..m {
+            if bt.alive[k] && rec.cylinder_t(bt.point[k], bt.u[k], radius).is_some() {
                 t.blocked += 1;
-                continue;
+                bt.alive[k] = false;
             }
         }
-        let mut normal = hit.normal;
-        if spec.slope_error > 0.0 {
-            let (n1, n2) = perpendicular_frame(normal);
-            let (ga, gb) = draws.normal_pair(0);
-            normal = tilt(normal, n1, n2, spec.slope_error * ga, spec.slope_error * gb);
+    }
+    // 4. Reflection about the normal turned by the slope error, the reflected ray turned by the
+    // specularity error.
+    if spec.slope_error > 0.0 {
+        for k in 0..m {
+            let (ga, gb) = draws.normal_pair(ray(k), SLOT_SLOPE);
+            let (n1, n2) = perpendicular_frame(bt.normal[k]);
+            bt.normal[k] = tilt(bt.normal[k], n1, n2, spec.slope_error * ga, spec.slope_error * gb);
         }
+    }
+    for k in 0..m {
         // Incoming v = −u reflected: r = v − 2 (v·n) n.
-        let vn = -dot(u, normal);
-        let mut r = [-u[0] - 2.0 * vn * normal[0], -u[1] - 2.0 * vn * normal[1], -u[2] - 2.0 * vn * normal[2]];
-        if spec.specularity_error > 0.0 {
-            let (r1, r2) = perpendicular_frame(r);
-            let (ga, gb) = draws.normal_pair(2);
-            r = tilt(r, r1, r2, spec.specularity_error * ga, spec.specularity_error * gb);
+        let (u, n) = (bt.u[k], bt.normal[k]);
+        let vn = -dot(u, n);
+        bt.r[k] = [-u[0] - 2.0 * vn * n[0], -u[1] - 2.0 * vn * n[1], -u[2] - 2.0 * vn * n[2]];
+    }
+    if spec.specularity_error > 0.0 {
+        for k in 0..m {
+            let (ga, gb) = draws.normal_pair(ray(k), SLOT_SPECULARITY);
+            let (r1, r2) = perpendicular_frame(bt.r[k]);
+            bt.r[k] = tilt(bt.r[k], r1, r2, spec.specularity_error * ga, spec.specularity_error * gb);
         }
-        match rec.fate(hit.point, r) {
+    }
+    // 5. The receiver, and the tally.
+    for k in 0..m {
+        bt.fate[k] = rec.fate(bt.point[k], bt.r[k]);
+    }
+    for k in 0..m {
+        if !bt.alive[k] {
+            continue;
+        }
+        match bt.fate[k] {
             Fate::Hit { s: s_axial, around } => {
                 t.hits += 1;
-                t.strip_hits[strip] += 1;
-                t.band_hits[band] += 1;
-                let ka = angles.of_angle(around);
-                let kz = axial.of(s_axial);
+                t.strip_hits[usize::from(bt.strip[k])] += 1;
+                t.band_hits[usize::from(bt.band[k])] += 1;
+                let ka = c.angles.of_angle(around);
+                let kz = c.axial.of(s_axial);
                 t.flux[ka * spec.flux_axial_bins + kz] += 1;
             }
             Fate::EndLoss => t.end_losses += 1,
             Fate::Miss => t.misses += 1,
         }
     }
-    t
 }
 
 #[cfg(test)]
@@ -417,6 +568,57 @@ mod tests {
         let sp = spec(100_000, 0.0);
         let t = trace(&s, &sp, 0..chunk_count(sp.rays)).unwrap();
         assert_eq!(t.hits, t.on_mirror);
+    }
+
+    #[test]
+    fn the_batched_design_path_is_newtons_on_the_same_parabola() {
+        // The same zero surface traced in closed form (batched) and by Newton's method per ray: the
+        // same rays on the mirror, and the same fates but for rays within rounding (~1e-15 m) of
+        // the tube's edge, of which 300k rays hold none in expectation (allow 2).
+        let s = design(1.71, 5.77, 12.0);
+        let mut newton = s.clone();
+        newton.is_design = false;
+        let mut sp = spec(300_000, 2e-3);
+        sp.specularity_error = 1e-3;
+        let (a, b) =
+            (trace(&s, &sp, 0..chunk_count(sp.rays)).unwrap(), trace(&newton, &sp, 0..chunk_count(sp.rays)).unwrap());
+        assert_eq!((a.drawn, a.on_mirror, a.unconverged, b.unconverged), (b.drawn, b.on_mirror, 0, 0));
+        assert_eq!(a.strip_rays, b.strip_rays);
+        assert!(a.hits.abs_diff(b.hits) <= 2 && a.end_losses.abs_diff(b.end_losses) <= 2, "{a:?} {b:?}");
+        assert!(a.misses > 100, "2 mrad slope error loses ~0.1 % of the rays");
+    }
+
+    #[test]
+    fn a_chunk_partly_filled_is_traced_to_its_last_ray() {
+        // Rays not a multiple of the batch or the chunk: every drawn ray is counted once.
+        let s = design(1.71, 5.77, 12.0);
+        for rays in [1, 255, 257, CHUNK_RAYS + 3] {
+            let sp = spec(rays, 1e-3);
+            let t = trace(&s, &sp, 0..chunk_count(rays)).unwrap();
+            assert_eq!(t.drawn, rays);
+            assert_eq!(t.on_mirror, t.hits + t.misses + t.end_losses);
+        }
+    }
+
+    #[test]
+    fn the_batched_disc_is_the_per_ray_disc() {
+        // The tracer's batch draws a first attempt for every ray and redraws the rays outside from
+        // the start (sun::unit_disc): a ray inside at once gets that point from both.
+        let draws = ChunkDraws::new(7, 0);
+        let mut outside = 0;
+        for ray in 0..10_000u64 {
+            let (x, y, inside) = sun::disc_attempt(&draws, ray, SLOT_DISC);
+            let (px, py) = sun::unit_disc(&draws, ray);
+            if inside {
+                assert_eq!((x, y), (px, py));
+            } else {
+                outside += 1;
+                assert!(px * px + py * py < 1.0);
+            }
+        }
+        // 1 − π/4 = 21.5 % fall outside at the first attempt (binomial, 5 σ)
+        let f = outside as f64 / 10_000.0;
+        assert!((f - (1.0 - std::f64::consts::FRAC_PI_4)).abs() < 5.0 * (0.215f64 * 0.785 / 10_000.0).sqrt());
     }
 
     #[test]

@@ -8,7 +8,7 @@
 //! end loss), the tracking error τ about z in the x–y plane (toward +y):
 //! `s = (cos θ cos τ, cos θ sin τ, sin θ)`.
 
-use super::draws::RayDraws;
+use super::draws::{ChunkDraws, SLOTS, SLOT_DISC, SLOT_SUNSHAPE};
 use crate::error::CoreError;
 use crate::geom::{cross, normalize, V3};
 
@@ -101,27 +101,27 @@ impl Sunshape {
         }
     }
 
-    /// The angular offset `(a, b)` (rad, along the two axes perpendicular to the sun vector) of a
-    /// ray's `draws`: uniform slots 1000… (the disc, by rejection) and 2 (the table's radius), or
-    /// normal slot 1 (Gaussian).
+    /// The angular offset `(a, b)` (rad, along the two axes perpendicular to the sun vector) of
+    /// ray `ray` of a chunk's `draws`: the unit disc's slots ([`unit_disc`]) and the first uniform
+    /// of [`SLOT_SUNSHAPE`] (the table's radius), or that slot's normal pair (Gaussian).
     #[inline(always)]
-    pub fn offset(&self, draws: &RayDraws) -> (f64, f64) {
+    pub fn offset(&self, draws: &ChunkDraws, ray: u64) -> (f64, f64) {
         match self {
             Sunshape::Pillbox { half_angle } => {
-                let (x, y) = unit_disc(draws);
+                let (x, y) = unit_disc(draws, ray);
                 (half_angle * x, half_angle * y)
             }
             Sunshape::Gaussian { sigma } => {
-                let (a, b) = draws.normal_pair(1);
+                let (a, b) = draws.normal_pair(ray, SLOT_SUNSHAPE);
                 (sigma * a, sigma * b)
             }
             Sunshape::Tabulated { inverse_cdf } => {
-                let x = draws.uniform(2) * (inverse_cdf.len() - 1) as f64;
+                let x = draws.uniform_pair(ray, SLOT_SUNSHAPE).0 * (inverse_cdf.len() - 1) as f64;
                 let k = (x as usize).min(inverse_cdf.len() - 2);
                 let w = x - k as f64;
                 let r = inverse_cdf[k] + w * (inverse_cdf[k + 1] - inverse_cdf[k]);
                 // the direction: a point on the unit disc scaled to the unit circle
-                let (x, y) = unit_disc(draws);
+                let (x, y) = unit_disc(draws, ray);
                 let scale = r / (x * x + y * y).sqrt().max(1e-300);
                 (x * scale, y * scale)
             }
@@ -163,24 +163,32 @@ pub fn tilt(v: V3, e1: V3, e2: V3, a: f64, b: f64) -> V3 {
     ]
 }
 
-/// A point uniform on the unit disc, by rejection from the square (slots `1000 + 2k`, `1001 + 2k`
-/// at attempt k; 4/π attempts on average): no square root, no sine.
+/// A point uniform on the unit disc for ray `ray`, by rejection from the square: attempt `k` is
+/// the uniform pair of slot [`SLOT_DISC`]` + k` (4/π attempts on average; [`disc_attempt`] is the
+/// first, which the tracer makes for a whole batch at once): no square root, no sine.
 #[inline(always)]
-fn unit_disc(draws: &RayDraws) -> (f64, f64) {
-    for k in 0..64 {
-        let x = 2.0 * draws.uniform(1000 + 2 * k) - 1.0;
-        let y = 2.0 * draws.uniform(1001 + 2 * k) - 1.0;
-        if x * x + y * y < 1.0 {
+pub fn unit_disc(draws: &ChunkDraws, ray: u64) -> (f64, f64) {
+    for slot in SLOT_DISC..SLOTS {
+        let (x, y, inside) = disc_attempt(draws, ray, slot);
+        if inside {
             return (x, y);
         }
     }
-    (0.0, 0.0) // 64 misses in a row: probability 0.215⁶⁴ ≈ 1e-43
+    (0.0, 0.0) // 60 misses in a row: probability 0.215⁶⁰ ≈ 1e-40
+}
+
+/// One attempt of [`unit_disc`]: the point of the square `(−1, 1)²` from `slot`, and whether it
+/// lies inside the unit disc.
+#[inline(always)]
+pub fn disc_attempt(draws: &ChunkDraws, ray: u64, slot: u64) -> (f64, f64, bool) {
+    let (u, v) = draws.uniform_pair(ray, slot);
+    let (x, y) = (2.0 * u - 1.0, 2.0 * v - 1.0);
+    (x, y, x * x + y * y < 1.0)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scanner::rng::Counter;
 
     #[test]
     fn a_flat_table_is_the_pillbox() {
@@ -199,11 +207,11 @@ mod tests {
         // Radiance 1 to 4 mrad, then 0.01 to 40 mrad (a step: two points at 4 mrad): the share of the
         // energy beyond 4 mrad is 0.01(40² − 4²) / (4² + 0.01(40² − 4²)) = 0.4975.
         let s = Sunshape::tabulated(&[0.0, 4e-3, 4e-3, 40e-3], &[1.0, 1.0, 0.01, 0.01]).unwrap();
-        let rng = Counter::new(3, 0);
+        let rng = ChunkDraws::new(3, 0);
         let n = 200_000u64;
         let out = (0..n)
             .filter(|&i| {
-                let (a, b) = s.offset(&RayDraws::new(&rng, i));
+                let (a, b) = s.offset(&rng, i);
                 (a * a + b * b).sqrt() > 4e-3
             })
             .count() as f64
@@ -215,11 +223,11 @@ mod tests {
     #[test]
     fn pillbox_is_uniform_over_the_disc() {
         let s = Sunshape::pillbox(4.65e-3).unwrap();
-        let rng = Counter::new(1, 0);
+        let rng = ChunkDraws::new(1, 0);
         let n = 100_000u64;
         let inner = (0..n)
             .filter(|&i| {
-                let (a, b) = s.offset(&RayDraws::new(&rng, i));
+                let (a, b) = s.offset(&rng, i);
                 a * a + b * b < 0.25 * 4.65e-3 * 4.65e-3
             })
             .count() as f64

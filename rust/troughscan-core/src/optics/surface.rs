@@ -160,8 +160,10 @@ impl DeviationSurface {
         }
         let fy = (y - self.y0) * self.inv_dy;
         let fz = (z - self.z0) * self.inv_dz;
-        let i = (fy.floor().max(0.0) as usize).min(self.ny - 2);
-        let j = (fz.floor().max(0.0) as usize).min(self.nz - 2);
+        // The cell: ⌊f⌋ clamped to the grid, as a truncation of max(f, 0) (the same index, no
+        // call to libm's floor on a baseline x86-64 target).
+        let i = (fy.max(0.0) as usize).min(self.ny - 2);
+        let j = (fz.max(0.0) as usize).min(self.nz - 2);
         let (sy, sz) = (fy - i as f64, fz - j as f64);
         let c = &self.cells[i * (self.nz - 1) + j];
         // Row p: r_p(t) = Σ_q c[4p + q] tᑫ and its t-derivative, by Horner.
@@ -201,32 +203,37 @@ impl DeviationSurface {
         normalize(cross(s_y, s_z))
     }
 
-    /// Intersect the ray `o + t·u` (`u` unit, `u_x > 0`; the ray is the line, met where it first
-    /// crosses the parabola near the vertex side) with the surface.
+    /// The ray `o + t·u` (`u` unit, `u_x > 0`) on the design parabola `(o_x + t u_x)·4f = (o_y +
+    /// t u_y)²`, the root near the vertex in closed form, with the design normal toward the focus
+    /// `(1, −y/(2f), 0)/‖·‖`; `false` when the line misses the parabola (then the hit is not a
+    /// number). Without branches, so a loop over rays vectorises.
     #[inline(always)]
-    pub fn intersect(&self, o: V3, u: V3) -> Intersection {
+    pub fn design_hit(&self, o: V3, u: V3) -> (bool, SurfaceHit) {
         let f = self.focal_length;
-        // Design parabola: (o_x + t u_x)·4f = (o_y + t u_y)², the root near the vertex.
         let a = u[1] * u[1];
         let b = 2.0 * o[1] * u[1] - 4.0 * f * u[0];
         let c = o[1] * o[1] - 4.0 * f * o[0];
         let disc = b * b - 4.0 * a * c;
-        if !(disc >= 0.0) || !(b < 0.0) {
+        let met = disc >= 0.0 && b < 0.0;
+        let t = 2.0 * c / (-b + disc.sqrt());
+        let point = [o[0] + t * u[0], o[1] + t * u[1], o[2] + t * u[2]];
+        let w = -point[1] * self.inv_2f;
+        let inv_s = 1.0 / (1.0 + w * w).sqrt();
+        (met, SurfaceHit { y: point[1], z: point[2], t, point, normal: [inv_s, w * inv_s, 0.0] })
+    }
+
+    /// Intersect the ray `o + t·u` (`u` unit, `u_x > 0`; the ray is the line, met where it first
+    /// crosses the parabola near the vertex side) with the surface.
+    #[inline(always)]
+    pub fn intersect(&self, o: V3, u: V3) -> Intersection {
+        let (met, design) = self.design_hit(o, u);
+        if !met {
             return Intersection::OffMirror;
         }
-        let mut t = 2.0 * c / (-b + disc.sqrt());
-        let mut y = o[1] + t * u[1];
-        let mut z = o[2] + t * u[2];
         if self.is_design {
-            if !self.contains(y, z) {
-                return Intersection::OffMirror;
-            }
-            // The design normal toward the focus, (1, −y/(2f), 0)/‖·‖.
-            let w = -y * self.inv_2f;
-            let inv_s = 1.0 / (1.0 + w * w).sqrt();
-            let point = [o[0] + t * u[0], o[1] + t * u[1], o[2] + t * u[2]];
-            return Intersection::Hit(SurfaceHit { y, z, t, point, normal: [inv_s, w * inv_s, 0.0] });
+            return if self.contains(design.y, design.z) { Intersection::Hit(design) } else { Intersection::OffMirror };
         }
+        let (mut y, mut z, mut t) = (design.y, design.z, design.t);
         let m = [-u[0], -u[1], -u[2]];
         for step in 0..=NEWTON_ITERATIONS {
             let (p, s_y, s_z) = self.point_and_tangents(y, z);
