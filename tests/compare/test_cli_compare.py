@@ -42,10 +42,10 @@ def test_compare_writes_its_folder_with_the_apis_numbers(files, tmp_path, capsys
     d, a, b, pose, coll = files
     out = tmp_path / "cmp"
     argv = ["compare", str(d / "a.ply"), str(d / "insp_b"), "--out", str(out), "--reference", str(coll)]
-    argv += ["--torque", "2e4", "--radius", "6cm"]
+    argv += ["--torque", "2e4", "--radius", "6cm", "--spacing", "5cm"]
     assert main(argv) == 0
     doc = json.loads((out / "compare.json").read_text())
-    api = ts.compare(a, b, SHORT, uncertainty_b=pose, torque=2e4, radius=0.06)
+    api = ts.compare(a, b, SHORT, uncertainty_b=pose, torque=2e4, radius=0.06, spacing=0.05)
     assert doc["core_points_with_change"] == int(api.valid.sum())
     assert doc["significant_core_points"] == int(api.significant.sum())
     assert doc["twist"]["rate_mrad_per_m"] == pytest.approx(1e3 * api.twist.rate, rel=1e-12)

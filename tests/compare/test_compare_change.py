@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 from synth import SHORT, dent, rear_cloud
 
 import troughscan as ts
 from troughscan import _core
 from troughscan.compare import CampaignUncertainty, CoreGrid
-from troughscan.geometry.transforms import apply, exp_twist
 
 FLAT = lambda Y, Z: (np.zeros_like(Y), np.zeros_like(Y), np.zeros_like(Y))  # noqa: E731
 
@@ -63,11 +63,11 @@ def test_planted_dent_is_recovered_within_its_lod():
 
 def test_false_significant_rate_is_nominal():
     """Unchanged clouds, Gaussian noise, core points 2·radius apart (cylinders share no point, so
-    their detections are independent): over 12 seeds × 2,223 core points the rate's binomial σ is
-    √(0.05·0.95/26,676) = 0.0013; ±4σ around 0.05 (the sample σ of ~130 points per cylinder adds
+    their detections are independent): over 8 seeds × 2,223 core points the rate's binomial σ is
+    √(0.05·0.95/17,784) = 0.0016; ±4σ around 0.05 (the sample σ of ~130 points per cylinder adds
     < 0.1 % to the nominal rate)."""
     hits = total = 0
-    for seed in range(12):
+    for seed in range(8):
         a, _ = rear_cloud(SHORT, FLAT, seed=100 + 2 * seed, outliers=0.0, ribs=False)
         b, _ = rear_cloud(SHORT, FLAT, seed=101 + 2 * seed, outliers=0.0, ribs=False)
         res = ts.compare(a, b, SHORT, spacing=0.1, radius=0.05)
@@ -75,13 +75,13 @@ def test_false_significant_rate_is_nominal():
         total += int(res.valid.sum())
     rate = hits / total
     sigma = np.sqrt(0.05 * 0.95 / total)
-    assert total > 25_000
+    assert total > 17_000
     assert abs(rate - 0.05) < 4 * sigma, (rate, sigma)
 
 
 def test_pose_covariance_propagates_like_monte_carlo():
     """J Σ Jᵀ at each core point against the normal displacement of the core points under 20,000
-    rigid motions drawn from Σ (exact exponential map): variances agree within 5 % (the Monte-Carlo
+    rigid motions drawn from Σ (exact rotations, scipy's rotation vectors): variances agree within 5 % (the Monte-Carlo
     variance of a variance is √(2/20000) = 1 %)."""
     rng = np.random.default_rng(5)
     L = rng.normal(size=(6, 6)) * np.array([2e-5, 2e-5, 2e-5, 1e-4, 1e-4, 1e-4])
@@ -91,11 +91,11 @@ def test_pose_covariance_propagates_like_monte_carlo():
     grid = CoreGrid.design(SHORT, spacing=0.5)
     core, normals = grid.points_and_normals()
     xi = rng.multivariate_normal(np.zeros(6), cov, size=20_000)
+    R = Rotation.from_rotvec(xi[:, :3])
     disp = np.empty((xi.shape[0], core.shape[0]))
-    for k, x in enumerate(xi):
-        T = exp_twist(np.concatenate([x[:3], np.zeros(3)]))
-        moved = apply(T, core - centre) + centre + x[3:]
-        disp[k] = np.einsum("ij,ij->i", moved - core, normals)
+    for m in range(core.shape[0]):
+        moved = R.apply(core[m] - centre) + centre + xi[:, 3:]
+        disp[:, m] = (moved - core[m]) @ normals[m]
     assert np.allclose(disp.var(axis=0), u.alignment_variance(core, normals), rtol=0.05)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from synth import SHORT, dent, rear_cloud, total, twist
+from synth import PAPER_DENSITY, SHORT, dent, rear_cloud, total, twist
 
 import troughscan as ts
 from troughscan.compare.twist import independent_stride
@@ -21,9 +21,11 @@ def test_planted_twist_rate_is_covered_by_its_sigma():
     expected: P(fewer than 20) < 1 %), and their mean within ±0.65 (3/√24)."""
     zs = []
     for seed in range(24):
-        a, _ = rear_cloud(SHORT, FLAT, seed=300 + 2 * seed)
-        b, _ = rear_cloud(SHORT, twist(RATE), seed=301 + 2 * seed)
-        tw = ts.compare(a, b, SHORT).twist
+        # A quarter of the tests' usual density and 5 cm core spacing (the twist fit uses strips and
+        # core points 2·radius = 10 cm apart either way): coverage does not depend on the counts.
+        a, _ = rear_cloud(SHORT, FLAT, seed=300 + 2 * seed, density=PAPER_DENSITY / 40)
+        b, _ = rear_cloud(SHORT, twist(RATE), seed=301 + 2 * seed, density=PAPER_DENSITY / 40)
+        tw = ts.compare(a, b, SHORT, spacing=0.05).twist
         zs.append((tw.rate - RATE) / tw.rate_sigma)
     zs = np.array(zs)
     assert 0.45 <= np.mean(np.abs(zs) < 1) <= 0.92, zs
