@@ -219,7 +219,8 @@ def run_campaign(
     ConvergenceError
         The registration or the alignment failed (never numbers from a wrong frame).
     """
-    scans = list(scans)
+    # (a sequence, e.g. a ScanStore read back one scan at a time, is walked as it is, never listed)
+    scans = scans if isinstance(scans, Sequence) else list(scans)
     if not isinstance(reference, TriangleMesh):
         raise InputError("reference", f"expected a TriangleMesh, got {type(reference).__name__}")
     if len(scans) < (1 if registered else 2):

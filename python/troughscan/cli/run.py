@@ -116,10 +116,21 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Run ``troughscan run``; returns 0 when the registration and the best-fit converged and every
     strip was fitted, 1 otherwise (the folder is written, with the failures in it)."""
+    from ..scanner.store import ScanStore
+
+    # The scans are read one file at a time into a store on disk and read back memory-mapped by each
+    # stage: never the whole campaign in memory (troughscan.memory). Its files go when the run ends.
+    with ScanStore() as store:
+        return _run(args, store)
+
+
+def _run(args: argparse.Namespace, store) -> int:
+    """:func:`run` with the scans going through ``store``."""
     from .. import optics as optics_stage
     from .. import surface as surface_stage
     from ..io.campaign_files import load_campaign
     from ..io.inspection_files import read_reference_mesh, read_transform_json
+    from ..memory import check_run_memory
     from ..pipeline import run_campaign
     from ..report.user_report import write_user_report
     from . import focus, inspect, register
@@ -128,7 +139,8 @@ def run(args: argparse.Namespace) -> int:
     displacement = args.displacement if args.displacement and Path(args.displacement).is_file() else None
     model_inputs = [p for p in (args.reference, displacement) if p is not None]
     with run_folder(args, inputs=[scans_path, *model_inputs, args.pairs, args.init]) as unit:
-        _, scans, files = load_campaign(scans_path, args.units)
+        _, scans, files = load_campaign(scans_path, args.units, store=store)
+        check_run_memory(max(store.point_counts), len(store))
         inputs = [scans_path] + [unit.add_input(scans_path.parent / f.split("#")[0]) for f in files]
         mesh = read_reference_mesh(
             args.reference, displacement=args.displacement, scale=args.scale, units=args.mesh_units

@@ -33,21 +33,23 @@ def run(args: argparse.Namespace) -> int:
     """Run ``troughscan simulate``; returns 0."""
     from ..progress import progress_bar
     from ..scanner.instrument import Scanner
-    from ..scanner.simulate import simulate_campaign
+    from ..scanner.simulate import CampaignWriter, simulate_campaign
 
     scanner = Scanner.focus3d_120s(resolution=args.resolution, quality=args.quality)
     with run_folder(args) as folder:
         t0 = time.perf_counter()
+        # Each scan's file is written as soon as the scan is simulated: one scan in memory at a time.
+        writer = CampaignWriter(folder.path, truth=args.truth, format=args.format)
         with progress_bar(12, "scanning", not args.quiet) as bar:
-            sim = simulate_campaign(load=args.load, scanner=scanner, seed=args.seed, progress=bar)
+            sim = simulate_campaign(load=args.load, scanner=scanner, seed=args.seed, progress=bar, store=writer)
         t1 = time.perf_counter()
-        sim.write(folder.path, truth=args.truth, format=args.format)
-        folder.results.update({"scans": len(sim.scans), "points": sum(len(s) for s in sim.scans)})
+        writer.finish(sim)
+        n = sum(writer.point_counts)
+        folder.results.update({"scans": len(writer), "points": n})
     path = folder.final / "campaign.json"
     if not args.quiet:
-        n = sum(len(s) for s in sim.scans)
         print(
-            f"{len(sim.scans)} scans, {n:,} points, simulated in {t1 - t0:.1f} s, written in "
-            f"{time.perf_counter() - t1:.1f} s → {path}"
+            f"{len(writer)} scans, {n:,} points, simulated and written in {t1 - t0:.1f} s, "
+            f"finished in {time.perf_counter() - t1:.1f} s → {path}"
         )
     return 0

@@ -17,10 +17,14 @@ from ..scanner.scan import Scan
 from .scans import read_scans
 
 
-def load_campaign(path: Path, units=None):
+def load_campaign(path: Path, units=None, *, store=None):
     """Scans and approximate poses from a campaign JSON, or from a multi-scan file (E57: the poses
     in its header are the approximate poses). An entry with ``"scan_index": k`` takes the k-th scan
     of its file.
+
+    ``store`` (a :class:`~troughscan.scanner.store.ScanStore`, optional): each scan of a campaign JSON
+    goes into it as soon as it is read, and the store is returned as the scans — one file's scans in
+    memory at a time instead of the campaign's (a multi-scan file is read whole, then stored).
 
     Returns
     -------
@@ -33,7 +37,7 @@ def load_campaign(path: Path, units=None):
     """
     path = Path(path)
     if path.suffix.lower() != ".json":
-        return _load_multi_scan_file(path, units)
+        return _load_multi_scan_file(path, units, store)
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError, RecursionError) as exc:
@@ -45,25 +49,32 @@ def load_campaign(path: Path, units=None):
         raise FileFormatError(path, 'scans: expected a non-empty list [{"file", "T_world_scan_approx"}, ...]')
     if "collector" in doc:
         _check_collector(path, doc["collector"])
-    scans, files, cache = [], [], {}
+    scans, files, cache = ([] if store is None else store), [], {}
     for k, e in enumerate(entries):
-        scan, file = _campaign_entry(path, k, e, cache, units)
+        scan, file = _campaign_entry(path, k, e, cache, units, keep=store is None)
         scans.append(scan)
+        del scan
         files.append(file)
     return doc, scans, files
 
 
-def _load_multi_scan_file(path: Path, units):
+def _load_multi_scan_file(path: Path, units, store=None):
     scans = read_scans(path, units)
     if len(scans) < 2:
         raise FileFormatError(path, f"holds {len(scans)} scan(s): registration needs at least two")
     for s in scans:
         _fill_grid_shape(s)
-    return {}, scans, [f"{path.name}#{k}" for k in range(len(scans))]
+    files = [f"{path.name}#{k}" for k in range(len(scans))]
+    if store is not None:
+        while scans:
+            store.append(scans.pop(0))
+        scans = store
+    return {}, scans, files
 
 
-def _campaign_entry(path: Path, k: int, e, cache: dict, units):
-    """Scan ``k`` of the campaign JSON at ``path`` (its file read once into ``cache``) and its file name."""
+def _campaign_entry(path: Path, k: int, e, cache: dict, units, keep: bool = True):
+    """Scan ``k`` of the campaign JSON at ``path`` (its file read once into ``cache``) and its file name.
+    ``keep=False``: ``cache`` holds only the file read last (the entries of one file follow each other)."""
     where = f"scans[{k}]"
     if not isinstance(e, dict):
         raise FileFormatError(path, f"{where}: expected an object with 'file' and 'T_world_scan_approx'")
@@ -79,6 +90,8 @@ def _campaign_entry(path: Path, k: int, e, cache: dict, units):
     T = pose_from_json(path, e[key], f"{where}.{key}")
     f = (path.parent / file).resolve()
     if f not in cache:
+        if not keep:
+            cache.clear()
         cache[f] = read_scans(f, units)
     if index >= len(cache[f]):
         raise FileFormatError(path, f"{where}.scan_index: {file} has no scan {index} (it holds {len(cache[f])})")

@@ -41,16 +41,26 @@ def merge_scans(scans: Sequence[Scan], T_world_scan: Sequence[np.ndarray], *, re
     scan : (N,) uint16
         0-based scan index of each point.
     """
-    pts, ids = [], []
+    # Two passes, scan by scan (one scan's points in hand at a time, e.g. read back from a ScanStore):
+    # which points are kept, then each scan's kept points mapped straight into the preallocated cloud.
+    stride = int(stride)
+    keep = []
+    for s, T in zip(scans, T_world_scan):
+        p = s.points[::stride]
+        mask = region_mask(region, T, p) if region is not None else finite_rows(p)  # (non-finite points fall out)
+        keep.append(np.flatnonzero(mask).astype(np.int32 if p.shape[0] < 2**31 else np.int64))
+        del s, p, mask
+    n = sum(int(i.size) for i in keep)
+    points = np.empty((n, 3), dtype=np.float64)
+    scan = np.empty(n, dtype=np.uint16)
+    start = 0
     for k, (s, T) in enumerate(zip(scans, T_world_scan)):
-        p = s.points[:: int(stride)]
-        if region is not None:
-            p = apply(T, p[region_mask(region, T, p)])  # (non-finite points fall out)
-        else:
-            p = apply(T, p[finite_rows(p)])
-        pts.append(p)
-        ids.append(np.full(p.shape[0], k, dtype=np.uint16))
-    return np.concatenate(pts), np.concatenate(ids)
+        idx, stop = keep[k], start + int(keep[k].size)
+        points[start:stop] = apply(T, s.points[::stride][idx])
+        scan[start:stop] = k
+        keep[k], start = None, stop
+        del s
+    return points, scan
 
 
 def region_mask(region, T_world_points: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -312,7 +312,9 @@ def register_scans(
 def _checked_inputs(scans, reference, scheme, max_correspondence_distance, residual_region):
     """The scans as a list, the ICP schedule and the residual region as ``(lo, hi)`` arrays, or
     :class:`InputError` naming the bad argument."""
-    scans = list(scans)
+    # A sequence (a list, or a ScanStore read back one scan at a time) is kept as it is: never all
+    # of a campaign's scans in memory at once.
+    scans = scans if isinstance(scans, Sequence) else list(scans)
     n = len(scans)
     if n < 2:
         raise InputError("scans", f"need at least 2 scans, got {n}")

@@ -146,7 +146,7 @@ class GridSurface:
             raise InputError("scans", f"residuals on a scan grid: {exc}") from None
 
 
-def residual_targets(scans: Sequence[Scan], prep: list, region) -> list:
+def residual_targets(scans: Sequence[Scan], prep: list, region) -> Sequence:
     """The surfaces the residuals are measured to: each scan at full grid resolution, as 3×3 local
     planes on its scan grid (``_core.grid_plane_residuals``: matches found projectively on the
     grid, planes evaluated only where a residual asks).
@@ -156,24 +156,35 @@ def residual_targets(scans: Sequence[Scan], prep: list, region) -> list:
     about κ·r²/2 — on the trough's rear face (κ ≈ 0.29 /m) about 0.1–0.25 mm for the far overlaps,
     which would show as a bias of every residual mean. At full resolution the patch is the
     smallest the scan has. Without a grid or a region the registration target is used.
+
+    The result is a sequence built on access (``targets[j]``): one full-resolution surface alive at a
+    time when the scans are read back from disk (:class:`~troughscan.scanner.store.ScanStore`).
     """
-    out = []
-    for k, s in enumerate(scans):
-        if region is None or not has_grid(s):
-            out.append(prep[k].target)
-            continue
-        finite = prep[k].finite
+    return _ResidualTargets(scans, prep, region)
+
+
+class _ResidualTargets(Sequence):
+    """:func:`residual_targets`' sequence: ``[j]`` makes scan ``j``'s residual target when asked."""
+
+    def __init__(self, scans: Sequence[Scan], prep: list, region):
+        self._scans, self._prep, self._region = scans, prep, region
+
+    def __len__(self) -> int:
+        return len(self._prep)
+
+    def __getitem__(self, k: int):
+        s = self._scans[k]
+        if self._region is None or not has_grid(s):
+            return self._prep[k].target
+        finite = self._prep[k].finite
         take = (lambda a: a) if finite is None else (lambda a, m=finite: a[m])
-        out.append(
-            GridSurface(
-                np.ascontiguousarray(take(s.points)),
-                np.ascontiguousarray(take(s.row), dtype=np.int32),
-                np.ascontiguousarray(take(s.col), dtype=np.int32),
-                tuple(int(v) for v in s.grid_shape),
-                is_full_turn(s),
-            )
+        return GridSurface(
+            np.ascontiguousarray(take(s.points)),
+            np.ascontiguousarray(take(s.row), dtype=np.int32),
+            np.ascontiguousarray(take(s.col), dtype=np.int32),
+            tuple(int(v) for v in s.grid_shape),
+            is_full_turn(s),
         )
-    return out
 
 
 def _residuals_onto(target, sources: list, Ms: list, max_distance: float) -> list:
@@ -188,12 +199,13 @@ def _residuals_onto(target, sources: list, Ms: list, max_distance: float) -> lis
 
 
 def residual_statistics(
-    prep: list, poses: list, overlaps: np.ndarray, region, min_overlap: float, targets: list | None = None
+    prep: list, poses: list, overlaps: np.ndarray, region, min_overlap: float, targets: Sequence | None = None
 ) -> list:
     """Per scan: the residuals of its residual sample (inside ``region``) to the nearest other
     overlapping scan's surface, with their statistics (:class:`ScanResiduals`)."""
     srcs = [_in_region(p.residual_source, poses[i], region) for i, p in enumerate(prep)]
-    best = _nearest_surface_residuals(srcs, poses, overlaps, min_overlap, targets or [p.target for p in prep])
+    targets = [p.target for p in prep] if targets is None else targets
+    best = _nearest_surface_residuals(srcs, poses, overlaps, min_overlap, targets)
     return [ScanResiduals.from_residuals(r[np.isfinite(r)]) for r in best]
 
 
@@ -206,7 +218,7 @@ def _in_region(src: np.ndarray, T_world_scan: np.ndarray, region) -> np.ndarray:
 
 
 def _nearest_surface_residuals(
-    srcs: list, poses: list, overlaps: np.ndarray, min_overlap: float, targets: list
+    srcs: list, poses: list, overlaps: np.ndarray, min_overlap: float, targets: Sequence
 ) -> list:
     """Per scan: the residual (m, NaN unmatched) of each sample point to the nearest surface of
     the other scans it overlaps."""
@@ -266,7 +278,7 @@ def campaign_residuals(
     list of ScanResiduals
         One per scan, in order.
     """
-    scans = list(scans)
+    scans = scans if isinstance(scans, Sequence) else list(scans)
     poses = [np.asarray(T, dtype=np.float64) for T in T_world_scan]
     if len(poses) != len(scans) or len(scans) < 2:
         raise InputError(

@@ -46,10 +46,12 @@ from ..focus.parabola import alignment_displacement_m
 from ..focus.strips import PAPER_STRIP_Z, strip_focus
 from ..geometry.parts import Part
 from ..io._atomic import write_text_atomic
+from ..memory import check_run_memory
 from ..progress import progress_bar
 from ..scanner.campaign import Campaign, PoseError
 from ..scanner.instrument import Scanner
 from ..scanner.simulate import load_case
+from ..scanner.store import ScanStore, scan_names, scan_point_counts
 from .config import StudyConfig
 from .truth import best_fit_frame, known_truth, merged_truth, optics_truth, surface_truth
 
@@ -212,6 +214,8 @@ def run_study(
     )
     scanner = build_scanner(cfg)
     as_built = build_as_built(cfg)
+    # Refuse before any work a resolution whose streamed case cannot fit (the paper's two stations a bay).
+    check_run_memory(scanner, 2 * (len(collector.rib_z) - 1))
     cases = {}
     for name in cfg.load_cases:
         cases[name] = run_case(name, cfg, collector, scanner, as_built, say, bars)
@@ -252,14 +256,22 @@ def run_case(
     bars: bool = False,
 ) -> CaseResult:
     """One load case: reference, as built, scans, registration, inspection, focus, surface, optics, truth."""
+    seconds = {}
+    # The scans go to disk as they are made and are read back one at a time (memory-mapped) by every
+    # stage: never a whole campaign in memory (troughscan.memory); the files go when the case is done.
+    with ScanStore() as scans:
+        return _run_case(name, cfg, collector, scanner, as_built, say, bars, scans, seconds)
+
+
+def _run_case(name, cfg, collector, scanner, as_built, say, bars, scans, seconds) -> CaseResult:
+    """:func:`run_case` with its scans going to the store ``scans``."""
     from ..optics import intercept_factor
     from ..registration import collector_region, merge_scans, register_scans
     from ..surface import fit_surface
 
-    seconds = {}
     with _timed(seconds, "simulate"):
         say(f"{name}: building the reference and the as-built collector")
-        reference, scans = _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars)
+        reference = _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars, scans)
 
     with _timed(seconds, "registration"):
         say(f"{name}: registering")
@@ -317,14 +329,14 @@ def run_case(
     seconds = {k: round(v, 2) for k, v in seconds.items()}
 
     summary = {
-        "registration": reg.to_dict([s.name for s in scans]),
+        "registration": reg.to_dict(scan_names(scans)),
         "inspection": ins.summary(),
         "focus": foc.to_json_dict(),
         "surface": surf.to_dict(),
         "optics": opt.to_dict(),
         "truth": truth,
         "seconds": seconds,
-        "points": {"scanned": int(sum(len(s) for s in scans)), "merged_collector": int(len(cloud))},
+        "points": {"scanned": int(sum(scan_point_counts(scans))), "merged_collector": int(len(cloud))},
         "notes": notes,
     }
     return CaseResult(name, reg, ins, foc, summary, cloud, seconds, surf, opt)
@@ -376,9 +388,9 @@ def _timed(seconds: dict, stage: str):
     seconds[stage] = time.perf_counter() - t
 
 
-def _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars):
-    """The reference mesh of the load case (structure only) and the scans of the as-built collector
-    from the paper's stations."""
+def _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars, store):
+    """The reference mesh of the load case (structure only); the scans of the as-built collector from
+    the paper's stations go into ``store`` one by one."""
     ref_load = load_case(name)
     reference = collector.mesh(load=ref_load).select(Part.structure())
     scene = collector.mesh(load=as_built.load(ref_load))
@@ -389,8 +401,8 @@ def _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars):
     )
     say(f"{name}: scanning {len(campaign)} stations at 1/{scanner.resolution}")
     with progress_bar(len(campaign), f"{name}: scanning", bars) as bar:
-        scans = campaign.simulate(scene, seed=cfg.seed, corner_z=collector.rib_z, progress=bar)
-    return reference, scans
+        campaign.simulate(scene, seed=cfg.seed, corner_z=collector.rib_z, progress=bar, store=store)
+    return reference
 
 
 def _best_fit(cloud, reference, cfg):

@@ -39,13 +39,26 @@ DELTA_X_COVERAGE_K = 2.0
 
 
 def merged_truth(scans, T_world_scan, region):
-    """The true hit point (collector frame) and part of every merged point, in merge order."""
-    pts, parts = [], []
+    """The true hit point (collector frame) and part of every merged point, in merge order.
+
+    Scan by scan (one scan's points and truth in hand at a time, e.g. read back from a ScanStore):
+    which points are kept, then their truth copied straight into the preallocated outputs."""
+    keep = []
     for s, T in zip(scans, T_world_scan):
-        keep = in_box(T, s.points, region[0], region[1])  # the mask merge_scans applies
-        pts.append(s.truth.point_world[keep])
-        parts.append(s.truth.part[keep])
-    return np.concatenate(pts), np.concatenate(parts)
+        keep.append(np.flatnonzero(in_box(T, s.points, region[0], region[1])))  # the mask merge_scans applies
+        del s
+    n = sum(int(i.size) for i in keep)
+    pts, parts = np.empty((n, 3), dtype=np.float64), None
+    start = 0
+    for k, s in enumerate(scans):
+        idx, stop = keep[k], start + int(keep[k].size)
+        pts[start:stop] = s.truth.point_world[idx]
+        part = s.truth.part[idx]
+        parts = np.empty(n, dtype=part.dtype) if parts is None else parts
+        parts[start:stop] = part
+        keep[k], start = None, stop
+        del s
+    return pts, parts
 
 
 def pose_error(T_est: np.ndarray, T_true: np.ndarray, probe: np.ndarray) -> dict:

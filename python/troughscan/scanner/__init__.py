@@ -1,5 +1,6 @@
 """The scanner stage: a Focus3D-class phase-shift terrestrial laser scanner (instrument and error
-model), one scan and its ground truth, the campaign of stations, and the simulated campaign.
+model), one scan and its ground truth, the campaign of stations, the simulated campaign, and the store
+that streams a campaign's scans through disk (:class:`ScanStore`).
 
 Scanner frame: origin at the scanner centre, z up, azimuth from +x toward +y; metres, radians.
 """
@@ -29,13 +30,15 @@ from .instrument import (
     paper_materials,
 )
 from .scan import ArtifactFlag, Scan, ScanTruth
-from .simulate import LOAD_CASES, SimulatedCampaign, load_case, simulate_campaign
+from .simulate import LOAD_CASES, CampaignWriter, SimulatedCampaign, load_case, simulate_campaign
+from .store import ScanStore
 
 __all__ = [
     "ArtifactFlag",
     "BASE_STEP_DEG",
     "BYTES_PER_PIXEL",
     "Campaign",
+    "CampaignWriter",
     "ErrorModel",
     "FULL_ELEVATION_RANGE",
     "KEPT_BYTES_PER_POINT",
@@ -45,6 +48,7 @@ __all__ = [
     "RESOLUTIONS",
     "R_WORLD_SCAN_LEVEL",
     "Scan",
+    "ScanStore",
     "ScanTruth",
     "Scanner",
     "SimulatedCampaign",

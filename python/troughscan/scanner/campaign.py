@@ -18,11 +18,11 @@ import numpy as np
 
 from .. import _core
 from .._validate import positive
-from ..errors import InputError, ResourceError
+from ..errors import InputError
 from ..geometry.mesh import MeshIndex, TriangleMesh
 from ..geometry.transforms import make, rotation_about_axis
 from ..io._common import available_memory_bytes
-from .instrument import RESOLUTIONS, Scanner
+from .instrument import Scanner
 from .scan import Scan, ScanTruth
 
 #: Scanner frame → world axes for a level scanner at heading 0: x→x, y→−z, z→y (right-handed).
@@ -93,15 +93,20 @@ TRANSIENT_BYTES_PER_RAY = 140
 BYTES_PER_PIXEL = TRANSIENT_BYTES_PER_RAY
 
 
-def campaign_peak_bytes(scanner: Scanner, scans: int) -> int:
-    """Bytes a campaign of ``scans`` scans with ``scanner`` holds at its peak: every scan kept (each
-    ray counted as a point, the worst case) while the last one is simulated. The scene and its
-    index come on top (a few hundred MB at the default meshing)."""
+def campaign_peak_bytes(scanner: Scanner, scans: int, *, streamed: bool = False) -> int:
+    """Bytes a simulated campaign of ``scans`` scans with ``scanner`` holds at its peak (each ray counted as
+    a point, the worst case): every scan kept while the last one is simulated, or, ``streamed`` (each scan
+    handed to a store or a writer when done, :class:`~troughscan.scanner.store.ScanStore`), one scan kept
+    while it is simulated. The scene and its index come on top (a few hundred MB at the default meshing);
+    the stages after the simulation are :mod:`troughscan.memory`'s."""
     rays = scanner.points_per_scan
-    return int(scans * rays * KEPT_BYTES_PER_POINT + rays * TRANSIENT_BYTES_PER_RAY)
+    kept = 1 if streamed else scans
+    return int(kept * rays * KEPT_BYTES_PER_POINT + rays * TRANSIENT_BYTES_PER_RAY)
 
 
-def check_campaign_memory(scanner: Scanner, scans: int, available: int | None = None) -> None:
+def check_campaign_memory(
+    scanner: Scanner, scans: int, available: int | None = None, *, streamed: bool = False
+) -> None:
     """Refuse, before any work, a campaign whose peak (:func:`campaign_peak_bytes`) exceeds 80 % of
     the memory available (``available`` bytes; default what the system and its cgroup leave).
 
@@ -110,20 +115,17 @@ def check_campaign_memory(scanner: Scanner, scans: int, available: int | None = 
     ResourceError
         Saying what the resolution needs, what is available and the finest resolution that fits.
     """
+    from ..memory import refuse_if_over
+
     if available is None:
         available = available_memory_bytes()
         if available is None:  # pragma: no cover - not Linux
             return
-    need = campaign_peak_bytes(scanner, scans)
-    if need <= 0.8 * available:
-        return
-    fits = [k for k in RESOLUTIONS if campaign_peak_bytes(scanner.with_(resolution=k), scans) <= 0.8 * available]
-    hint = f"use --resolution {fits[0]} (resolution={fits[0]})" if fits else "crop elevation_range"
-    raise ResourceError(
-        f"--resolution {scanner.resolution}: {scans} scans of {scanner.points_per_scan:,} rays need "
-        f"~{need / 1e9:.1f} GB at the peak, {available / 1e9:.1f} GB available; {hint}",
-        needed_bytes=need,
-        available_bytes=int(available),
+    refuse_if_over(
+        lambda sc: campaign_peak_bytes(sc, scans, streamed=streamed),
+        scanner,
+        f"{scans} scans",
+        available,
     )
 
 
@@ -198,6 +200,7 @@ class Campaign:
         index: MeshIndex | None = None,
         progress: Callable[[int, int], None] | None = None,
         stations: Sequence[int] | None = None,
+        store=None,
     ) -> list:
         """Scan ``scene`` from every station.
 
@@ -214,15 +217,18 @@ class Campaign:
         progress : callable(done, total), optional
         stations : sequence of int, optional
             0-based subset of stations to scan.
+        store : object with ``append(scan)``, optional
+            Where each scan goes as soon as it is made (a :class:`~troughscan.scanner.store.ScanStore`,
+            or a writer); the scan is then dropped, so that one scan at a time is in memory. Returned.
 
         Returns
         -------
-        list of Scan
+        list of Scan, or ``store``
             Points in each scanner's frame, ``T_world_scan`` set to the *approximate* pose (what a
             crew knows), ground truth (true pose included) in ``scan.truth``.
         """
         chosen = list(range(len(self.stations))) if stations is None else [int(s) for s in stations]
-        check_campaign_memory(self.scanner, len(chosen))
+        check_campaign_memory(self.scanner, len(chosen), streamed=store is not None)
         index = index or scene.index()
         if index.num_triangles != scene.num_triangles:
             raise InputError("index", "was not built from this scene")
@@ -231,7 +237,7 @@ class Campaign:
         grid = sc.grid_for_core()
         offsets_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x0FF5]))
         offsets = offsets_rng.uniform(-1.0, 1.0, len(self.stations)) * sc.errors.range_offset_max
-        scans = []
+        scans = [] if store is None else store
         for done, k in enumerate(chosen):
             st = self.stations[k]
             model = sc.errors.to_core(quality=sc.quality, range_offset=offsets[k], corner_z=corner_z)
@@ -256,18 +262,19 @@ class Campaign:
                 T_world_scan=st.T_world_scan.copy(),
                 range_offset=float(offsets[k]),
             )
-            scans.append(
-                Scan(
-                    points=out.points,
-                    T_world_scan=st.T_world_scan_approx.copy(),
-                    row=np.asarray(out.row, dtype=np.int32),
-                    col=np.asarray(out.col, dtype=np.int32),
-                    intensity=out.intensity,
-                    name=st.name,
-                    grid_shape=sc.grid_shape,
-                    truth=truth,
-                )
+            scan = Scan(
+                points=out.points,
+                T_world_scan=st.T_world_scan_approx.copy(),
+                row=np.asarray(out.row, dtype=np.int32),
+                col=np.asarray(out.col, dtype=np.int32),
+                intensity=out.intensity,
+                name=st.name,
+                grid_shape=sc.grid_shape,
+                truth=truth,
             )
+            del out, truth  # (the store writes the scan and drops it: one scan's arrays alive at a time)
+            scans.append(scan)
+            del scan
             if progress is not None:
                 progress(done + 1, len(chosen))
         return scans

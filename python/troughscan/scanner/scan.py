@@ -7,6 +7,7 @@ frame: ``p_world = T_world_scan @ p_scan``. Metres, radians.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -101,6 +102,22 @@ class Scan:
 
     def __post_init__(self):
         self.validate()
+
+    @classmethod
+    def validated(cls, **fields) -> Scan:
+        """A Scan of fields that are already those of a validated Scan (e.g. read back from the files a
+        :class:`~troughscan.scanner.store.ScanStore` wrote of one): no checks, no copies, no page of a
+        memory-mapped array touched. Fields not given take their defaults."""
+        obj = cls.__new__(cls)
+        for f in dataclasses.fields(cls):
+            if f.name in fields:
+                value = fields[f.name]
+            elif f.default_factory is not dataclasses.MISSING:
+                value = f.default_factory()
+            else:
+                value = f.default
+            setattr(obj, f.name, value)
+        return obj
 
     def validate(self) -> Scan:
         """Check (and normalise the dtypes of) every field; returns ``self``.

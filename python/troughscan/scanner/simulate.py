@@ -66,43 +66,81 @@ class SimulatedCampaign:
         frame, row, col, intensity; the approximate pose in a header comment). ``format="e57"``:
         one ``scans.e57`` with a scan per station, its approximate pose in the header, as a
         scanner exports. ``truth=True`` adds per-point truth properties (true_x/y/z in the
-        collector frame, part, flags). Returns the path of ``campaign.json``.
+        collector frame, part, flags). Returns the path of ``campaign.json``. The scans are written
+        one at a time (:class:`CampaignWriter`); to write them as they are simulated, pass a
+        :class:`CampaignWriter` as :func:`simulate_campaign`'s ``store``.
         """
-        from ..io.scans import write_scans
+        writer = CampaignWriter(out_dir, truth=truth, format=format)
+        for scan in self.scans:
+            writer.append(scan)
+        return writer.finish(self)
 
+
+class CampaignWriter:
+    """A simulated campaign's files written as its scans come: a store for :func:`simulate_campaign`
+    (``store=``) or :meth:`SimulatedCampaign.write`.
+
+    :meth:`append` writes ``scan_NN.ply`` at once (PLY; an E57 holds every scan, so those are kept until
+    :meth:`finish`), :meth:`finish` writes ``reference.ply`` and ``campaign.json`` (see
+    :meth:`SimulatedCampaign.write` for the contents). Frames: scanner-frame points, world = collector.
+    """
+
+    def __init__(self, out_dir, *, truth: bool = False, format: str = "ply"):
         if format not in ("ply", "e57"):
             raise InputError("format", f"must be 'ply' or 'e57', got {format!r}")
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        export = [_export_scan(s, truth) for s in self.scans]
-        entries = []
-        if format == "e57":
-            write_scans(out / "scans.e57", export)
-        for k, scan in enumerate(export):
-            fname = "scans.e57" if format == "e57" else f"{scan.name}.ply"
-            if format == "ply":
-                write_scans(out / fname, scan)
-            entry = {
-                "file": fname,
-                "T_world_scan": self.scans[k].truth.T_world_scan.tolist(),
-                "T_world_scan_approx": scan.T_world_scan.tolist(),
-                "points": len(scan),
-                "range_offset_m": self.scans[k].truth.range_offset,
-            }
-            if format == "e57":
-                entry["scan_index"] = k
-            entries.append(entry)
-        self.reference.save(out / "reference.ply")
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.truth, self.format = bool(truth), format
+        self.entries: list[dict] = []
+        self._e57: list[Scan] = []
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    @property
+    def point_counts(self) -> list[int]:
+        """Points of each scan written so far."""
+        return [int(e["points"]) for e in self.entries]
+
+    def append(self, scan: Scan) -> None:
+        """Write ``scan`` (PLY) or keep it for the E57, and record its ``campaign.json`` entry."""
+        from ..io.scans import write_scans
+
+        export = _export_scan(scan, self.truth)
+        k = len(self.entries)
+        entry = {
+            "file": "scans.e57" if self.format == "e57" else f"{export.name}.ply",
+            "T_world_scan": scan.truth.T_world_scan.tolist(),
+            "T_world_scan_approx": export.T_world_scan.tolist(),
+            "points": len(export),
+            "range_offset_m": scan.truth.range_offset,
+        }
+        if self.format == "e57":
+            entry["scan_index"] = k
+            self._e57.append(export)
+        else:
+            write_scans(self.out / entry["file"], export)
+        self.entries.append(entry)
+
+    def finish(self, sim: SimulatedCampaign) -> Path:
+        """Write the E57 (if that is the format), ``reference.ply`` and ``campaign.json`` of ``sim``;
+        returns the path of ``campaign.json``."""
+        from ..io.scans import write_scans
+
+        if self._e57:
+            write_scans(self.out / "scans.e57", self._e57)
+            self._e57 = []
+        sim.reference.save(self.out / "reference.ply")
         doc = {
-            "scans": entries,
-            "collector": self.collector.to_dict(),
-            "scanner": self.campaign.scanner.to_dict(),
-            "load": self.load.to_dict(),
-            "seed": int(self.seed),
+            "scans": self.entries,
+            "collector": sim.collector.to_dict(),
+            "scanner": sim.campaign.scanner.to_dict(),
+            "load": sim.load.to_dict(),
+            "seed": int(sim.seed),
             "reference": "reference.ply",
             "frame": "collector: x optical axis (vertex to focus), y up, z along; metres",
         }
-        path = out / "campaign.json"
+        path = self.out / "campaign.json"
         write_text_atomic(path, json.dumps(doc, indent=1))
         return path
 
@@ -159,6 +197,7 @@ def simulate_campaign(
     resolution=None,
     progress=None,
     stations=None,
+    store=None,
 ) -> SimulatedCampaign:
     """Simulate the paper's 12-station campaign of ``collector`` under ``load``.
 
@@ -174,6 +213,10 @@ def simulate_campaign(
     resolution : mesh resolution (see :meth:`Collector.mesh`).
     progress : callable(done, total), optional
     stations : 0-based subset of stations, optional
+    store : object with ``append(scan)``, optional
+        Where each scan goes as soon as it is simulated (a :class:`CampaignWriter` writing the files, a
+        :class:`~troughscan.scanner.store.ScanStore`): one scan in memory at a time. It becomes the
+        result's ``scans``.
 
     Raises
     ------
@@ -185,9 +228,12 @@ def simulate_campaign(
     lc = load_case(load) if isinstance(load, str) else load
     # Refuse before meshing what cannot fit: the paper's campaign is two stations per bay.
     scanner = scanner or Scanner.focus3d_120s()
-    check_campaign_memory(scanner, 2 * (len(collector.rib_z) - 1) if stations is None else len(stations))
+    n_scans = 2 * (len(collector.rib_z) - 1) if stations is None else len(stations)
+    check_campaign_memory(scanner, n_scans, streamed=store is not None)
     scene = collector.mesh(resolution=resolution, load=lc)
     reference = oriented_reference(scene.select(Part.structure()))
     campaign = Campaign.paper(collector, scanner, seed=seed)
-    scans = campaign.simulate(scene, seed=seed, corner_z=collector.rib_z, progress=progress, stations=stations)
+    scans = campaign.simulate(
+        scene, seed=seed, corner_z=collector.rib_z, progress=progress, stations=stations, store=store
+    )
     return SimulatedCampaign(collector, lc, scene, reference, campaign, scans, seed)
