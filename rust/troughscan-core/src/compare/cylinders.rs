@@ -256,11 +256,14 @@ mod tests {
         let pts = plane(0.01);
         let cores = vec![[0.0, 0.0, 0.0], [0.0, 0.03, -0.02], [0.0, 0.2, 0.0]];
         let normals = vec![[1.0, 0.0, 0.0]; 3];
-        let s = cylinder_stats(&pts, &cores, &normals, 0.02, 0.05).unwrap();
+        // 20.5 mm: no lattice point lies on a rim (ties would fall either way by rounding).
+        let s = cylinder_stats(&pts, &cores, &normals, 0.0205, 0.05).unwrap();
         for (k, c) in cores.iter().enumerate() {
             let mut vals: Vec<f64> = pts
                 .iter()
-                .filter(|p| (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2) <= 0.02 * 0.02 && (p[0] - c[0]).abs() <= 0.05)
+                .filter(|p| {
+                    (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2) <= 0.0205 * 0.0205 && (p[0] - c[0]).abs() <= 0.05
+                })
                 .map(|p| p[0] - c[0])
                 .collect();
             assert_eq!(s.count[k] as usize, vals.len());
@@ -280,13 +283,17 @@ mod tests {
 
     #[test]
     fn tilted_axis_and_depth() {
-        let pts = plane(0.01);
+        let pts = plane(0.03);
         let t = 0.3f64;
         let n = [t.cos(), t.sin(), 0.0];
+        // The tilted axis meets the plane 30/cos t ≈ 31.4 mm out; within the radius the plane stays
+        // more than 25 mm away along it.
         let s = cylinder_stats(&pts, &[[0.0, 0.0, 0.0]], &[n], 0.02, 0.005).unwrap();
-        assert!(s.count[0] == 0, "plane is 10 mm away, depth 5 mm");
+        assert!(s.count[0] == 0, "plane is > 20 mm away along the axis, depth 5 mm");
+        // Half depth 50 mm holds it: the plane's cut is symmetric about the axis's crossing, so the
+        // mean is 30/cos t mm (to the plane's ±0.4 mm texture).
         let s = cylinder_stats(&pts, &[[0.0, 0.0, 0.0]], &[n], 0.02, 0.05).unwrap();
-        assert!(s.count[0] > 0 && (s.mean[0] - 0.01 * t.cos()).abs() < 2e-3);
+        assert!(s.count[0] > 0 && (s.mean[0] - 0.03 / t.cos()).abs() < 1e-3);
     }
 
     #[test]
