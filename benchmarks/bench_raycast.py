@@ -20,6 +20,33 @@ from _anchors import best_of, import_open3d  # noqa: E402
 from troughscan.scanner.instrument import cast_scan  # noqa: E402
 
 
+def incoherent_rays(scene, n: int, seed: int = 0):
+    """``n`` rays from origins uniform in the scene's bounding box grown by 1 m, along directions
+    uniform on the sphere: no two neighbours alike (world frame, m)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = scene.vertices.min(0) - 1.0, scene.vertices.max(0) + 1.0
+    o = rng.uniform(lo, hi, size=(n, 3))
+    d = rng.normal(size=(n, 3))
+    return "incoherent (box origins, sphere directions)", o, d / np.linalg.norm(d, axis=1)[:, None]
+
+
+def coherent_bundle(scene, side: int):
+    """A ``side`` × ``side`` bundle of parallel rays (sun-like) onto the scene along minus its mean
+    face normal, from a plane 10 m out covering the scene, in scan-line order (world frame, m)."""
+    v, f = scene.vertices, scene.triangles
+    normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]).sum(0)
+    normal /= np.linalg.norm(normal)
+    e1 = np.cross(normal, [0.0, 0.0, 1.0] if abs(normal[2]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(normal, e1)
+    centre = 0.5 * (v.min(0) + v.max(0))
+    half = 0.5 * np.linalg.norm(v.max(0) - v.min(0))
+    a = np.linspace(-half, half, side)
+    A, B = np.meshgrid(a, a, indexing="ij")
+    o = centre + 10.0 * normal + A.reshape(-1, 1) * e1 + B.reshape(-1, 1) * e2
+    return f"coherent bundle ({side}x{side} parallel rays)", o, np.broadcast_to(-normal, o.shape).copy()
+
+
 def main() -> None:
     collector = ts.Collector.paper_prototype()
     scene = collector.mesh(load=ts.LoadCase.gravity())
@@ -64,6 +91,19 @@ def main() -> None:
     t_bvh, _ = best_of(lambda: index.cast_rays(np.ascontiguousarray(o[sub]), np.ascontiguousarray(d_world[sub])), 3)
 
     r_ts, r_o3d, r_bvh = n_rays / t_ts, n_rays / t_o3d, sub.size / t_bvh
+    generic = [("1 M rays of the scan, shuffled", np.ascontiguousarray(o[sub]), np.ascontiguousarray(d_world[sub]))]
+    generic += [incoherent_rays(scene, 1_000_000), coherent_bundle(scene, 1000)]
+    for name, go, gd in generic:
+        t_g, hits = best_of(lambda go=go, gd=gd: index.cast_rays(go, gd), 3)
+        g_rays = o3d.core.Tensor(np.hstack([go, gd]).astype(np.float32))
+        rs.cast_rays(g_rays)
+        t_g3, g_ans = best_of(lambda g_rays=g_rays: rs.cast_rays(g_rays), 3)
+        g_hit = g_ans["t_hit"].numpy()
+        same = np.mean(np.isfinite(g_hit) == np.isfinite(hits.t))
+        print(
+            f"MeshIndex.cast_rays, {name}: {len(go) / t_g:10.3e} rays/s vs Open3D {len(go) / t_g3:10.3e}: "
+            f"ratio {t_g3 / t_g:.2f}x (hit/miss agree on {same * 100:.2f} %, Open3D float32)"
+        )
     print(f"troughscan grid cast : {r_ts:10.3e} rays/s  ({t_ts * 1e3:.0f} ms)")
     print(f"troughscan BVH walk  : {r_bvh:10.3e} rays/s  (generic MeshIndex.cast_rays, 1 M random rays of the scan)")
     print(f"Open3D RaycastingScene: {r_o3d:10.3e} rays/s  ({t_o3d * 1e3:.0f} ms, float32)")

@@ -6,6 +6,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::f64::consts::{FRAC_PI_4, TAU};
 use troughscan_core::mesh::bvh::Bvh;
+use troughscan_core::mesh::raycast::RayIndex;
 use troughscan_core::mesh::trough_shell;
 use troughscan_core::scanner::grid_cast::{cast_grid, GridSpec};
 use troughscan_core::scanner::physics::{simulate, Beam, ErrorModel, Material, Scene};
@@ -36,6 +37,20 @@ fn bench(c: &mut Criterion) {
         .collect();
     let origins = vec![origin; dirs.len()];
     g.bench_function("bvh_200k_rays", |b| b.iter(|| bvh.cast_many(&origins, &dirs, f64::INFINITY)));
+    let wide = RayIndex::new(&bvh).unwrap();
+    g.bench_function("wide_200k_rays", |b| b.iter(|| wide.cast_many(&bvh, &origins, &dirs, f64::INFINITY)));
+    // Incoherent: origins uniform in a box around the shell, directions uniform on the sphere.
+    // Coherent: a bundle of parallel rays (the sun's, 10 mrad off the axis) from a 6 × 12 m plane
+    // in front of the aperture, in scan-line order.
+    let (inc_o, inc_d) = incoherent(200_000);
+    g.bench_function("bvh_incoherent_200k", |b| b.iter(|| bvh.cast_many(&inc_o, &inc_d, f64::INFINITY)));
+    g.bench_function("wide_incoherent_200k", |b| b.iter(|| wide.cast_many(&bvh, &inc_o, &inc_d, f64::INFINITY)));
+    let coh_o: Vec<[f64; 3]> = (0..200_000)
+        .map(|k| [3.0, -3.0 + 6.0 * (k % 400) as f64 / 400.0, -6.0 + 12.0 * (k / 400) as f64 / 500.0])
+        .collect();
+    let coh_d = vec![[-1.0, 0.01, 0.002]; coh_o.len()];
+    g.bench_function("bvh_coherent_200k", |b| b.iter(|| bvh.cast_many(&coh_o, &coh_d, f64::INFINITY)));
+    g.bench_function("wide_coherent_200k", |b| b.iter(|| wide.cast_many(&bvh, &coh_o, &coh_d, f64::INFINITY)));
     g.bench_function("bvh_build_350k", |b| b.iter(|| Bvh::build(mesh.clone()).unwrap()));
 
     // Scanner physics on the cast grid (noise, angles, mixed pixels at depth edges).
@@ -67,6 +82,24 @@ fn bench(c: &mut Criterion) {
         b.iter(|| simulate(&scene, &hits, &spec, origin, &rot, &model, 1, 0).unwrap())
     });
     g.finish();
+}
+
+/// `n` rays from origins uniform in the box around the shell (x −1…3 m, y ±3.5 m, z ±7 m) along
+/// directions uniform on the sphere (normalised Gaussian triples), from a fixed seed.
+fn incoherent(n: usize) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+    let mut s = 11u64;
+    let mut uniform = move || {
+        s = troughscan_core::scanner::rng::mix64(s);
+        ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    };
+    let mut o = Vec::with_capacity(n);
+    let mut d = Vec::with_capacity(n);
+    for _ in 0..n {
+        o.push([-1.0 + 4.0 * uniform(), -3.5 + 7.0 * uniform(), -7.0 + 14.0 * uniform()]);
+        let g = [0, 1, 2].map(|_| troughscan_core::scanner::rng::inverse_normal_cdf(uniform()));
+        d.push(g);
+    }
+    (o, d)
 }
 
 criterion_group!(benches, bench);

@@ -5,7 +5,11 @@ use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
 
+use std::sync::OnceLock;
+
+use rayon::prelude::*;
 use troughscan_core::mesh::bvh::Bvh;
+use troughscan_core::mesh::raycast::RayIndex;
 use troughscan_core::mesh::Mesh;
 use troughscan_core::scanner::grid_cast::{cast_grid, GridSpec, NO_HIT};
 use troughscan_core::{memory, CoreError};
@@ -13,10 +17,18 @@ use troughscan_core::{memory, CoreError};
 use crate::convert::{mat3, points_array, rows3, shaped, vec3};
 use crate::errors::{guard, Error, CHUNK};
 
-/// A triangle mesh with its BVH (float64). See `troughscan.MeshIndex`.
+/// A triangle mesh with its BVH (float64), and the 4-wide hierarchy of generic ray casting (made on
+/// the first `cast_rays`). See `troughscan.MeshIndex`.
 #[pyclass(module = "troughscan._core", frozen)]
 pub struct MeshIndex {
     pub bvh: Bvh,
+    rays: OnceLock<RayIndex>,
+}
+
+impl MeshIndex {
+    pub fn from_bvh(bvh: Bvh) -> Self {
+        MeshIndex { bvh, rays: OnceLock::new() }
+    }
 }
 
 #[pymethods]
@@ -44,12 +56,12 @@ impl MeshIndex {
             }
             let mesh = Mesh::new(v, tris).map_err(Error)?;
             let bvh = py.detach(|| Bvh::build(mesh)).map_err(Error)?;
-            Ok(MeshIndex { bvh })
+            Ok(MeshIndex::from_bvh(bvh))
         })
     }
 
     fn nbytes(&self) -> usize {
-        self.bvh.nbytes()
+        self.bvh.nbytes() + self.rays.get().map_or(0, RayIndex::nbytes)
     }
 
     /// (t, triangle, normal) of the nearest hit of each ray; inf / -1 / 0 on a miss.
@@ -68,26 +80,32 @@ impl MeshIndex {
                 );
             }
             let n = o.len();
+            let index = match self.rays.get() {
+                Some(index) => index,
+                None => {
+                    let built = py.detach(|| RayIndex::new(&self.bvh)).map_err(Error)?;
+                    self.rays.get_or_init(|| built)
+                }
+            };
             let mut t = Vec::with_capacity(n);
             let mut tri = Vec::with_capacity(n);
             let mut normal = Vec::with_capacity(n);
             let mut start = 0;
             while start < n {
                 let end = (start + CHUNK).min(n);
-                let hits = py.detach(|| self.bvh.cast_many(&o[start..end], &d[start..end], t_max));
-                for h in hits {
-                    match h {
-                        Some(h) => {
-                            t.push(h.t);
-                            tri.push(h.triangle as i64);
-                            normal.push(self.bvh.mesh.face_normal(h.triangle as usize));
-                        }
-                        None => {
-                            t.push(f64::INFINITY);
-                            tri.push(-1);
-                            normal.push([0.0; 3]);
-                        }
-                    }
+                let rows: Vec<(f64, i64, [f64; 3])> = py.detach(|| {
+                    let hits = index.cast_many(&self.bvh, &o[start..end], &d[start..end], t_max);
+                    hits.into_par_iter()
+                        .map(|h| match h {
+                            Some(h) => (h.t, h.triangle as i64, self.bvh.mesh.face_normal(h.triangle as usize)),
+                            None => (f64::INFINITY, -1, [0.0; 3]),
+                        })
+                        .collect()
+                });
+                for (a, b, c) in rows {
+                    t.push(a);
+                    tri.push(b);
+                    normal.push(c);
                 }
                 py.check_signals()?;
                 start = end;

@@ -5,6 +5,7 @@
 
 pub mod bvh;
 pub mod closest;
+pub mod raycast;
 pub mod topology;
 pub mod wide;
 
