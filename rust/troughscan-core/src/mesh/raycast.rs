@@ -3,8 +3,8 @@
 //! every box contains its float64 box and pruning stays conservative; the tests themselves in
 //! float64), the triangles in BVH leaf order beside the nodes (no index chase per triangle), and
 //! the exact float64 watertight triangle test of [`ray_triangle`] with [`Bvh::cast`]'s tie rule
-//! (the lower `t`, then the lower triangle index). A batch of rays is first put in Morton order of
-//! their origins and directions so that neighbouring rays of a thread walk the same nodes (the
+//! (the lower `t`, then the lower triangle index). A batch of incoherent rays is first put in Morton
+//! order of their origins and directions so that neighbouring rays of a thread walk the same nodes (the
 //! answer of each ray does not depend on the order, so the hits are the same for any order and
 //! any number of threads).
 //!
@@ -25,6 +25,9 @@ const MAX_DEPTH: usize = 64;
 const STACK: usize = (W - 1) * MAX_DEPTH + 1;
 /// Rays cast per parallel task (in Morton order).
 const TASK_RAYS: usize = 2048;
+/// Rays in an order where fewer than one neighbour in this many jumps far in Morton order are
+/// cast as given.
+const COHERENT_JUMPS: usize = 16;
 /// Below this many rays the Morton sort does not pay.
 const SORT_MIN_RAYS: usize = 4096;
 
@@ -131,7 +134,7 @@ impl RayIndex {
     }
 
     /// Cast many rays in parallel (`origins` and `dirs` of equal length), in Morton order of the
-    /// rays; the hits in the input order.
+    /// rays unless their order is already coherent; the hits in the input order.
     pub fn cast_many(&self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64) -> Vec<Option<Hit>> {
         let n = origins.len().min(dirs.len());
         if n < SORT_MIN_RAYS {
@@ -140,7 +143,14 @@ impl RayIndex {
                 .map_init(|| vec![(0, 0.0); STACK], |stack, i| self.cast_with(bvh, origins[i], dirs[i], t_max, stack))
                 .collect();
         }
-        let order = morton_order(&origins[..n], &dirs[..n]);
+        let Some(order) = morton_order(&origins[..n], &dirs[..n]) else {
+            // Already coherent (a scan line, a bundle): the input order is as good and costs no sort.
+            return (0..n)
+                .into_par_iter()
+                .with_min_len(TASK_RAYS)
+                .map_init(|| vec![(0, 0.0); STACK], |stack, i| self.cast_with(bvh, origins[i], dirs[i], t_max, stack))
+                .collect();
+        };
         let sorted: Vec<Option<Hit>> = order
             .par_iter()
             .with_min_len(TASK_RAYS)
@@ -175,8 +185,10 @@ fn slabs(node: &Wide, o: V3, inv: V3, t_far: f64) -> [Option<f64>; W] {
 }
 
 /// Ray indices in Morton order of (origin, direction): each of the six coordinates quantised to
-/// 10 bits over the batch's range (the direction normalised), their bits interleaved.
-fn morton_order(origins: &[V3], dirs: &[V3]) -> Vec<u32> {
+/// 10 bits over the batch's range (the direction normalised), their bits interleaved; `None` when
+/// the rays are already coherent in their given order (fewer than one in [`COHERENT_JUMPS`]
+/// neighbours leaves its cell of the key's top 12 bits, 4 levels a coordinate).
+fn morton_order(origins: &[V3], dirs: &[V3]) -> Option<Vec<u32>> {
     let (lo, hi) = origins
         .par_iter()
         .fold(
@@ -218,8 +230,12 @@ fn morton_order(origins: &[V3], dirs: &[V3]) -> Vec<u32> {
             (key, i as u32)
         })
         .collect();
+    let jumps = keyed.par_windows(2).filter(|w| (w[0].0 ^ w[1].0) >> 48 != 0).count();
+    if jumps * COHERENT_JUMPS < keyed.len() {
+        return None;
+    }
     keyed.par_sort_unstable();
-    keyed.into_iter().map(|(_, i)| i).collect()
+    Some(keyed.into_iter().map(|(_, i)| i).collect())
 }
 
 #[cfg(test)]
@@ -306,5 +322,19 @@ mod tests {
         assert_eq!(all, single);
         let few = idx.cast_many(&bvh, &o[..100], &d[..100], f64::INFINITY);
         assert_eq!(&all[..100], &few[..]);
+        // A coherent bundle (parallel rays in scan-line order) is cast as given: the same hits.
+        let o: Vec<V3> = (0..20_000)
+            .map(|k| [3.0, -3.0 + 6.0 * (k % 200) as f64 / 200.0, -6.5 + 13.0 * (k / 200) as f64 / 100.0])
+            .collect();
+        let d = vec![[-1.0, 0.01, 0.002]; o.len()];
+        assert!(morton_order(&o, &d).is_none());
+        let bundle = idx.cast_many(&bvh, &o, &d, f64::INFINITY);
+        let mut hits = 0;
+        for i in 0..o.len() {
+            let (a, b) = (bvh.cast(o[i], d[i], 0.0, f64::INFINITY).map(|h| h.t), bundle[i].map(|h| h.t));
+            assert!(a.is_some() == b.is_some() && (a.unwrap_or(0.0) - b.unwrap_or(0.0)).abs() <= 1e-9, "ray {i}");
+            hits += usize::from(a.is_some());
+        }
+        assert!(hits > 10_000 && hits < 20_000, "{hits}");
     }
 }
