@@ -16,7 +16,6 @@ compare scaled to an index of 2e7.
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -29,19 +28,10 @@ sys.path.insert(0, str(HERE.parent / "tests" / "surface"))
 from synth import PAPER_DENSITY, PAPER_SIGMA, dent, rear_cloud, total, twist  # noqa: E402
 
 import troughscan as ts  # noqa: E402
+from _anchors import REFERENCE_INDEX, machine_index  # noqa: E402
 from troughscan.compare import CoreGrid  # noqa: E402
 
 RATE = 0.003 / 0.96 / 12.0
-INDEX_REFERENCE = 2.0e7
-
-
-def machine_index() -> tuple[float | None, str]:
-    """bench_raycast.py's Open3D rate (rays/s) and its line, run in this benchmark's run."""
-    r = subprocess.run([sys.executable, str(HERE / "bench_raycast.py")], capture_output=True, text=True, check=False)
-    for line in r.stdout.splitlines():
-        if "Open3D RaycastingScene" in line:
-            return float(line.split(":")[1].split()[0]), line.strip()
-    return None, f"bench_raycast.py failed: {r.stderr.strip()[-300:]}"
 
 
 def main() -> None:
@@ -106,10 +96,9 @@ def main() -> None:
             f"/ {100 * np.mean(counts_py[1] == res.b.count):.2f} %"
         )
     if not args.no_index:
-        index, line = machine_index()
-        print("machine index:", line)
-        if index:
-            print(f"whole compare scaled to index {INDEX_REFERENCE:.0e}: {t_ts * index / INDEX_REFERENCE:.2f} s")
+        index = machine_index()
+        print(f"machine index: Open3D RaycastingScene {index:.3e} rays/s (bench_raycast.py scene)")
+        print(f"whole compare scaled to index {REFERENCE_INDEX:.0e}: {t_ts * index / REFERENCE_INDEX:.2f} s")
 
 
 if __name__ == "__main__":

@@ -24,15 +24,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).parent))
 import troughscan as ts  # noqa: E402
-from _anchors import best_of, import_open3d  # noqa: E402
+from _anchors import REFERENCE_INDEX, machine_index  # noqa: E402
 from troughscan.memory import run_peak_bytes  # noqa: E402
 
-#: The index the issue's targets are scaled to (rays/s).
-REFERENCE_INDEX = 2.0e7
 FIELDS = {
     "wall": r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): (\S+)",
     "cpu": r"Percent of CPU this job got: (\d+)%",
@@ -40,29 +36,6 @@ FIELDS = {
     "major": r"Major \(requiring I/O\) page faults: (\d+)",
     "minor": r"Minor \(reclaiming a frame\) page faults: (\d+)",
 }
-
-
-def machine_index() -> float:
-    """Open3D RaycastingScene rays/s casting one 1/8 paper scan (bench_raycast.py's scene and rays)."""
-    collector = ts.Collector.paper_prototype()
-    scene = collector.mesh(load=ts.LoadCase.gravity())
-    scanner = ts.Scanner.focus3d_120s(resolution=8)
-    T = ts.Campaign.paper(collector, scanner, seed=0).stations[1].T_world_scan
-    el_top, step, nrows, az0, daz, ncols = scanner.core_grid()
-    el = el_top - step * np.arange(nrows)
-    az = az0 + daz * np.arange(ncols)
-    ce, se = np.cos(el)[:, None], np.sin(el)[:, None]
-    d = np.stack([ce * np.cos(az)[None, :], ce * np.sin(az)[None, :], np.broadcast_to(se, (nrows, ncols))], -1)
-    d = d.reshape(-1, 3) @ T[:3, :3].T
-    o3d = import_open3d()
-    rs = o3d.t.geometry.RaycastingScene()
-    rs.add_triangles(
-        o3d.core.Tensor(scene.vertices.astype(np.float32)), o3d.core.Tensor(scene.triangles.astype(np.uint32))
-    )
-    rays = o3d.core.Tensor(np.hstack([np.broadcast_to(T[:3, 3], d.shape), d]).astype(np.float32))
-    rs.cast_rays(rays)  # warm-up builds Embree's BVH
-    t, _ = best_of(lambda: rs.cast_rays(rays), 3)
-    return d.shape[0] / t
 
 
 def _seconds(text: str) -> float:

@@ -20,36 +20,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-import troughscan as ts  # noqa: E402
-from _anchors import best_of, import_open3d  # noqa: E402
+from _anchors import best_of, machine_index  # noqa: E402
 from troughscan.optics import MirrorOptics, Receiver, Sun, trace  # noqa: E402
 from troughscan.surface import DeviationGrid  # noqa: E402
 
 F, APERTURE, LENGTH, DIAMETER = 1.71, 5.77, 12.0, 0.07
-
-
-def machine_index() -> float:
-    """Open3D's rays/s casting one paper scan (bench_raycast.py's scene and rays), best of 3."""
-    collector = ts.Collector.paper_prototype()
-    scene = collector.mesh(load=ts.LoadCase.gravity())
-    scanner = ts.Scanner.focus3d_120s(resolution=8)
-    T = ts.Campaign.paper(collector, scanner, seed=0).stations[1].T_world_scan
-    el_top, step, nrows, az0, daz, ncols = scanner.core_grid()
-    el = el_top - step * np.arange(nrows)
-    az = az0 + daz * np.arange(ncols)
-    ce, se = np.cos(el)[:, None], np.sin(el)[:, None]
-    d = np.stack([ce * np.cos(az)[None, :], ce * np.sin(az)[None, :], np.broadcast_to(se, (nrows, ncols))], -1)
-    d = d.reshape(-1, 3) @ T[:3, :3].T
-    o = np.broadcast_to(T[:3, 3], d.shape)
-    o3d = import_open3d()
-    rs = o3d.t.geometry.RaycastingScene()
-    rs.add_triangles(
-        o3d.core.Tensor(scene.vertices.astype(np.float32)), o3d.core.Tensor(scene.triangles.astype(np.uint32))
-    )
-    rays = o3d.core.Tensor(np.hstack([o, d]).astype(np.float32))
-    rs.cast_rays(rays)
-    t, _ = best_of(lambda: rs.cast_rays(rays), 3)
-    return d.shape[0] / t
 
 
 def design_grid() -> DeviationGrid:
