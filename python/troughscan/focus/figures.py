@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.figures import new_figure, save_png
+from ..io.figures import new_figure, save_png, titled
 
 __all__ = ["delta_x_figure", "plot_delta_x", "plot_strip", "save_focus_figures", "strip_figure"]
 
@@ -21,11 +21,6 @@ _MAX_DRAWN = 20000  # points drawn per strip (a 5 cm strip of the full cloud has
 def _thin(n, rng):
     idx = np.arange(n)
     return idx if n <= _MAX_DRAWN else np.sort(rng.choice(n, _MAX_DRAWN, replace=False))
-
-
-def _titled(name: str | None, text: str) -> str:
-    """``text`` led by the data's ``name`` (``"name: text"``), or ``text`` alone."""
-    return f"{name}: {text}" if name else text
 
 
 def plot_strip(fit, path, *, title: str | None = None, name: str | None = None) -> Path:
@@ -114,7 +109,7 @@ def strip_figure(fit, *, title: str | None = None, name: str | None = None):
     axr.set_xlabel("y (m)")
     axr.set_ylabel("residual (mm)")
     axr.grid(alpha=0.3)
-    ax.set_title(title or _titled(name, f"strip at z = {fit.z_m:g} m ({fit.method} fit)"))
+    ax.set_title(title or titled(name, f"strip at z = {fit.z_m:g} m ({fit.method} fit)"))
     # fixed margins for the fixed 8 × 6 in layout (tight_layout costs as much as the drawing)
     fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.95, hspace=0.08)
     return fig
@@ -159,7 +154,7 @@ def delta_x_figure(table, *, name: str | None = None):
     ax.set_xlabel("z (m)")
     ax.set_ylabel("focus Δx (mm)")
     nominal = f"{table.nominal_focal_length * 1e3:g} mm"
-    ax.set_title(_titled(name, f"focus displacement from the nominal {nominal} ({table.method} fit)"))
+    ax.set_title(titled(name, f"focus displacement from the nominal {nominal} ({table.method} fit)"))
     ax.grid(alpha=0.3)
     if ok or failed:
         ax.legend(fontsize=8)
@@ -175,7 +170,7 @@ def save_focus_figures(table, out_dir, *, name: str | None = None) -> dict[str, 
     paths = {}
     for i, fit in enumerate(table, 1):
         paths[f"strip{i}"] = plot_strip(
-            fit, out_dir / f"focus_strip{i}.png", title=_titled(name, f"strip{i}: z = {fit.z_m:g} m ({fit.method} fit)")
+            fit, out_dir / f"focus_strip{i}.png", title=titled(name, f"strip{i}: z = {fit.z_m:g} m ({fit.method} fit)")
         )
     paths["delta_x"] = plot_delta_x(table, out_dir / "focus_delta_x.png", name=name)
     return paths

@@ -19,7 +19,7 @@ import numpy as np
 from .._validate import points_array, positive
 from ..defaults import MEASUREMENT_SIGMA_MM
 from ..errors import InputError
-from ..io.figures import new_figure, save_png
+from ..io.figures import new_figure, save_png, titled
 
 __all__ = ["deviation_map", "deviation_histogram", "exceedance_map", "save_deviation_maps"]
 
@@ -64,11 +64,6 @@ def _grid(P, pixel):
     iz = np.minimum(((z - z0) / pixel).astype(np.int64), nz - 1)
     iy = np.minimum(((y - y0) / pixel).astype(np.int64), ny - 1)
     return iy * nz + iz, (ny, nz), (z0, z0 + nz * pixel, y0, y0 + ny * pixel)
-
-
-def _titled(name: str | None, text: str) -> str:
-    """``text`` led by the data's ``name`` (``"name: text"``), or ``text`` alone."""
-    return f"{name}: {text}" if name else text
 
 
 def _mark_ribs(ax, rib_z, extent):
@@ -143,7 +138,7 @@ def deviation_map(
     ax.set_ylabel("y (m)")
     ax.set_title(
         title
-        or _titled(
+        or titled(
             name, f"deviation from the reference, ±{range_mm:g} mm ({P.shape[0]:,} points, {pixel * 100:g} cm pixels)"
         )
     )
@@ -181,7 +176,7 @@ def deviation_histogram(
         ax.plot([], [], " ", label=f"{outside:,} points beyond ±{range_mm:g} mm not drawn")
     ax.set_xlabel("deviation (mm)")
     ax.set_ylabel("points per bin")
-    ax.set_title(_titled(name, f"deviations of {d.size:,} analysed points"))
+    ax.set_title(titled(name, f"deviations of {d.size:,} analysed points"))
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     return fig
@@ -229,7 +224,7 @@ def exceedance_map(
     ax.set_xlabel("z (m) — seen from behind")
     ax.set_ylabel("y (m)")
     ax.set_title(
-        _titled(name, f"|deviation| > {k:g}σ = {limit:.1f} mm: {n_pos:,} points above (red), {n_neg:,} below (blue)")
+        titled(name, f"|deviation| > {k:g}σ = {limit:.1f} mm: {n_pos:,} points above (red), {n_neg:,} below (blue)")
     )
     fig.tight_layout()
     return fig

@@ -20,10 +20,15 @@ from pathlib import Path
 
 from ._atomic import atomic_path
 
-__all__ = ["PALETTE_COLOURS", "new_figure", "png_palette", "save_png"]
+__all__ = ["PALETTE_COLOURS", "new_figure", "png_palette", "save_png", "titled"]
 
 #: Colours of the adaptive palette of a figure PNG (the most an 8-bit PNG palette holds).
 PALETTE_COLOURS = 256
+
+
+def titled(name: str | None, text: str) -> str:
+    """A figure title: ``text`` led by the data's ``name`` (``"name: text"``), or ``text`` alone."""
+    return f"{name}: {text}" if name else text
 
 
 def new_figure(width: float, height: float, dpi: int = 120):
