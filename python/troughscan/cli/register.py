@@ -82,14 +82,26 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Run ``troughscan register``; returns 0 when every scan converged, 1 otherwise (files are
     written anyway, with ``converged: false``)."""
+    from ..scanner.store import ScanStore
+
+    # As in `troughscan run`: the scans go one file at a time into a store on disk and are read back
+    # memory-mapped, never the whole campaign in memory (troughscan.memory); the store goes at the end.
+    with ScanStore() as store:
+        return _run(args, store)
+
+
+def _run(args: argparse.Namespace, store) -> int:
+    """:func:`run` with the scans going through ``store``."""
     from ..io.campaign_files import load_campaign
+    from ..memory import check_run_memory
     from ..progress import progress_bar
     from ..registration.merge import collector_region, merge_scans
     from ..registration.register import register_scans
 
     path = Path(args.campaign)
     with run_folder(args, inputs=[path]) as folder:
-        doc, scans, files = load_campaign(path, args.units)
+        doc, scans, files = load_campaign(path, args.units, store=store)
+        check_run_memory(max(store.point_counts), len(store))
         inputs = [path] + [folder.add_input(path.parent / f.split("#")[0]) for f in files]
         region = None
         if not args.all_points and isinstance(doc.get("collector"), dict):
