@@ -30,6 +30,7 @@ from .inspection import InspectionResult, inspect
 from .io import read_cloud, read_mesh, read_scans, write_mesh, write_scans
 from .optics import InterceptResult, Sun, intercept_factor
 from .pipeline import CampaignRun, run_campaign
+from .planning import PlanGoals, StationPlan, assess_stations, plan_stations
 from .registration import IcpResult, IcpTarget, Registration, align_point_pairs, register_scans
 from .registration.icp import icp
 from .scanner import (
@@ -86,6 +87,7 @@ __all__ = [
     "MeshIndex",
     "NodalDisplacement",
     "Part",
+    "PlanGoals",
     "PoseError",
     "RayHits",
     "Registration",
@@ -96,6 +98,7 @@ __all__ = [
     "SimulatedCampaign",
     "Specular",
     "Station",
+    "StationPlan",
     "StripFit",
     "SurfaceModel",
     "Sun",
@@ -105,11 +108,13 @@ __all__ = [
     "__version__",
     "align_point_pairs",
     "align_to_reference",
+    "assess_stations",
     "compare",
     "fit_surface",
     "icp",
     "intercept_factor",
     "level_pose",
+    "plan_stations",
     "read_cloud",
     "read_mesh",
     "read_scans",

@@ -1,4 +1,5 @@
-"""``troughscan simulate``: the paper's 12-station scan campaign of the simulated prototype, written to files."""
+"""``troughscan simulate``: the paper's 12-station scan campaign of the simulated prototype (or a plan's stations,
+``--stations``), written to files."""
 
 from __future__ import annotations
 
@@ -24,6 +25,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         default="ply",
         help="ply: one file per scan (default); e57: one scans.e57 holding every station",
     )
+    p.add_argument(
+        "--stations",
+        metavar="CAMPAIGN.json",
+        help="scan from these stations (a `troughscan plan` folder's campaign.json, with its collector) "
+        "instead of the paper's 12",
+    )
     add_quiet(p)
     p.set_defaults(func=run)
     return p
@@ -33,15 +40,26 @@ def run(args: argparse.Namespace) -> int:
     """Run ``troughscan simulate``; returns 0."""
     from ..progress import progress_bar
     from ..scanner.instrument import Scanner
-    from ..scanner.simulate import CampaignWriter, simulate_campaign
+    from ..scanner.simulate import CampaignWriter, load_stations, simulate_campaign
 
     scanner = Scanner.focus3d_120s(resolution=args.resolution, quality=args.quality)
-    with run_folder(args) as folder:
+    campaign = collector = None
+    if args.stations is not None:
+        campaign, collector = load_stations(args.stations, scanner=scanner, seed=args.seed)
+    with run_folder(args, inputs=[args.stations]) as folder:
         t0 = time.perf_counter()
         # Each scan's file is written as soon as the scan is simulated: one scan in memory at a time.
         writer = CampaignWriter(folder.path, truth=args.truth, format=args.format)
-        with progress_bar(12, "scanning", not args.quiet) as bar:
-            sim = simulate_campaign(load=args.load, scanner=scanner, seed=args.seed, progress=bar, store=writer)
+        with progress_bar(12 if campaign is None else len(campaign), "scanning", not args.quiet) as bar:
+            sim = simulate_campaign(
+                collector,
+                load=args.load,
+                scanner=scanner,
+                seed=args.seed,
+                progress=bar,
+                store=writer,
+                campaign=campaign,
+            )
         t1 = time.perf_counter()
         writer.finish(sim)
         n = sum(writer.point_counts)

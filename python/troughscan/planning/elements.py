@@ -38,6 +38,8 @@ class SurfaceElements:
         m².
     part : (E,) uint8
         :class:`~troughscan.geometry.parts.Part` label.
+    corners : (E, 3, 3) float64
+        The triangle's vertices (m, world frame), for maps.
     """
 
     triangle: np.ndarray
@@ -45,6 +47,7 @@ class SurfaceElements:
     normal: np.ndarray
     area: np.ndarray
     part: np.ndarray
+    corners: np.ndarray
 
     @classmethod
     def from_scene(cls, scene: TriangleMesh, scanner: Scanner) -> SurfaceElements:
@@ -55,7 +58,8 @@ class SurfaceElements:
         keep = np.flatnonzero(returning[scene.parts] & (area > 0))
         tri = scene.triangles[keep]
         centre = scene.vertices[tri].mean(axis=1)
-        return cls(keep.astype(np.int64), centre, scene.face_normals()[keep], area[keep], scene.parts[keep].copy())
+        normal = scene.face_normals()[keep]
+        return cls(keep.astype(np.int64), centre, normal, area[keep], scene.parts[keep].copy(), scene.vertices[tri])
 
     def __len__(self) -> int:
         return int(self.triangle.shape[0])

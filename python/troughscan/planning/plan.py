@@ -97,6 +97,8 @@ class StationPlan:
         Stations seeing each element within the incidence goal.
     sigma_merged, sigma_mean : (E,) float64
         Merged-cloud spread and σ of the element mean (m); NaN where unseen.
+    station_good : (S, R) bool
+        Each station sees each rear element (``elements.rear`` order) within the incidence goal.
     pairs : list of dict
         Per pair of stations: overlap, scaled pose-Hessian eigenvalues, λ_min/λ_max, link.
     candidates : int
@@ -113,6 +115,7 @@ class StationPlan:
     views: np.ndarray
     sigma_merged: np.ndarray
     sigma_mean: np.ndarray
+    station_good: np.ndarray
     pairs: list = field(default_factory=list)
     candidates: int = 0
 
@@ -338,6 +341,7 @@ class _Predictor:
             views=views,
             sigma_merged=sig,
             sigma_mean=sig_mean,
+            station_good=problem.good[chosen],
             pairs=pairs,
             candidates=len(cands),
         )

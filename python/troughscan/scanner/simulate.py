@@ -1,7 +1,8 @@
 """The simulated campaign end to end: collector under a load case → scene → 12 scans → files.
 
 This is what ``troughscan simulate`` runs; the pieces live in :mod:`collector`, :mod:`loads`,
-:mod:`scanner` and :mod:`campaign`.
+:mod:`scanner` and :mod:`campaign`. The stations are the paper's 12 unless a campaign is given:
+:func:`load_stations` reads a plan's ``campaign.json`` (``troughscan plan``, :mod:`troughscan.planning`).
 """
 
 from __future__ import annotations
@@ -14,11 +15,11 @@ import numpy as np
 
 from ..collector.loads import LoadCase
 from ..collector.model import Collector
-from ..errors import InputError
+from ..errors import FileFormatError, InputError
 from ..geometry.mesh import TriangleMesh
 from ..geometry.parts import Part
 from ..io._atomic import write_text_atomic
-from .campaign import Campaign, check_campaign_memory
+from .campaign import Campaign, PoseError, Station, check_campaign_memory
 from .instrument import Scanner
 from .scan import Scan
 
@@ -188,6 +189,61 @@ def oriented_reference(structure: TriangleMesh) -> TriangleMesh:
     return TriangleMesh(structure.vertices, structure.triangles[:, [0, 2, 1]], structure.parts)
 
 
+def load_stations(path, *, scanner: Scanner | None = None, seed: int = 0, pose_error: PoseError | None = None):
+    """The stations of a plan's ``campaign.json`` (``{"stations": [{"name", "T_world_scan"}, ...],
+    "collector": {...}}``, as ``troughscan plan`` writes it) as a :class:`Campaign` and its collector.
+
+    The planned poses are the true ones; the approximate poses a crew would know are drawn by
+    ``pose_error`` (default :class:`PoseError`) with ``seed``, as :meth:`Campaign.paper` draws its
+    own, unless an entry gives ``T_world_scan_approx``. ``scanner`` (default the file's, else the
+    Focus3D 120S) scans at every station.
+
+    Returns
+    -------
+    campaign : Campaign
+    collector : Collector or None
+        The file's collector, when it has one.
+
+    Raises
+    ------
+    FileFormatError
+        The file is missing, not JSON, or an entry is malformed (naming it).
+    """
+    from ..io.campaign_files import pose_from_json
+
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as exc:
+        raise FileFormatError(path, f"cannot read the stations' JSON ({exc})") from None
+    entries = doc.get("stations") if isinstance(doc, dict) else None
+    if not isinstance(entries, list) or not entries:
+        raise FileFormatError(path, 'stations: expected a non-empty list [{"name", "T_world_scan"}, ...]')
+    collector = None
+    try:
+        if "collector" in doc:
+            collector = Collector.from_dict(doc["collector"])
+        if scanner is None and isinstance(doc.get("scanner"), dict):
+            scanner = Scanner.from_dict(doc["scanner"])
+    except (InputError, TypeError, ValueError, KeyError) as exc:
+        raise FileFormatError(path, f"collector or scanner: {exc}") from None
+    pose_error = pose_error or PoseError()
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5CA7]))
+    stations = []
+    for k, e in enumerate(entries):
+        if not isinstance(e, dict) or "T_world_scan" not in e:
+            raise FileFormatError(path, f"stations[{k}]: expected an object with 'T_world_scan'")
+        T = pose_from_json(path, e["T_world_scan"], f"stations[{k}].T_world_scan")
+        approx = pose_error.perturb(T, rng)
+        if "T_world_scan_approx" in e:
+            approx = pose_from_json(path, e["T_world_scan_approx"], f"stations[{k}].T_world_scan_approx")
+        name = e.get("name", f"scan_{k + 1:02d}")
+        if not isinstance(name, str) or not name.strip():
+            raise FileFormatError(path, f"stations[{k}].name: expected a non-empty string, got {name!r}")
+        stations.append(Station(name, T, approx))
+    return Campaign(stations, scanner or Scanner.focus3d_120s()), collector
+
+
 def simulate_campaign(
     collector: Collector | None = None,
     *,
@@ -198,8 +254,9 @@ def simulate_campaign(
     progress=None,
     stations=None,
     store=None,
+    campaign: Campaign | None = None,
 ) -> SimulatedCampaign:
-    """Simulate the paper's 12-station campaign of ``collector`` under ``load``.
+    """Simulate the paper's 12-station campaign of ``collector`` under ``load`` (or ``campaign``'s stations).
 
     Parameters
     ----------
@@ -217,6 +274,9 @@ def simulate_campaign(
         Where each scan goes as soon as it is simulated (a :class:`CampaignWriter` writing the files, a
         :class:`~troughscan.scanner.store.ScanStore`): one scan in memory at a time. It becomes the
         result's ``scans``.
+    campaign : Campaign, optional
+        The stations to scan from instead of the paper's (e.g. a plan's, :func:`load_stations`);
+        ``scanner``, when given, replaces its scanner.
 
     Raises
     ------
@@ -227,12 +287,17 @@ def simulate_campaign(
     collector = collector or Collector.paper_prototype()
     lc = load_case(load) if isinstance(load, str) else load
     # Refuse before meshing what cannot fit: the paper's campaign is two stations per bay.
+    if campaign is not None:
+        scanner = scanner or campaign.scanner
+        campaign = Campaign(list(campaign.stations), scanner)
     scanner = scanner or Scanner.focus3d_120s()
-    n_scans = 2 * (len(collector.rib_z) - 1) if stations is None else len(stations)
+    n_paper = 2 * (len(collector.rib_z) - 1) if campaign is None else len(campaign)
+    n_scans = n_paper if stations is None else len(stations)
     check_campaign_memory(scanner, n_scans, streamed=store is not None)
     scene = collector.mesh(resolution=resolution, load=lc)
     reference = oriented_reference(scene.select(Part.structure()))
-    campaign = Campaign.paper(collector, scanner, seed=seed)
+    if campaign is None:
+        campaign = Campaign.paper(collector, scanner, seed=seed)
     scans = campaign.simulate(
         scene, seed=seed, corner_z=collector.rib_z, progress=progress, stations=stations, store=store
     )
