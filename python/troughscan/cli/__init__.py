@@ -14,7 +14,7 @@ import traceback
 import warnings
 
 from ..errors import FileFormatError, InputError, TroughscanError
-from . import compare, demo, export, focus, inspect, optics, register, report, run, simulate, surface
+from . import compare, demo, export, focus, inspect, optics, plan, register, report, run, simulate, surface
 from ._options import CONFIG_ALIASES, CONFIG_SECTIONS, HelpFormatter, add_config_section, add_debug
 
 __all__ = ["CONFIG_SECTIONS", "build_parser", "main"]
@@ -33,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=_version())
     add_debug(p)
     sub = p.add_subparsers(dest="command", required=True)
+    plan.add_parser(sub)
     simulate.add_parser(sub)
     register.add_parser(sub)
     inspect.add_parser(sub)
