@@ -1,0 +1,78 @@
+"""``troughscan plan`` writes its files; ``troughscan simulate --stations`` takes the plan's campaign;
+bad input ends in one line and exit status 2; the paper's stations stay the default, bit-identical."""
+
+import json
+
+import numpy as np
+import pytest
+
+import troughscan as ts
+from troughscan.cli import main
+from troughscan.scanner.simulate import load_stations
+
+
+@pytest.fixture(scope="module")
+def plan_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("plan") / "plan"
+    assert main(["plan", "--out", str(out), "--resolution", "32", "--spacing", "3", "--quiet"]) == 0
+    return out
+
+
+def test_plan_writes_the_plan_the_figure_and_a_campaign(plan_dir):
+    doc = json.loads((plan_dir / "plan.json").read_text())
+    plan, paper = doc["plan"], doc["paper"]
+    assert plan["goals_met"] and plan["coverage"] >= 0.98 and plan["registration_components"] == 1
+    assert paper["station_count"] == 12 and not paper["goals_met"]
+    assert doc["comparison"]["plan"]["stations"] == plan["station_count"] < 12
+    assert all(len(p["eigenvalues"]) == 6 for p in plan["pairs"])
+    assert (plan_dir / "plan.png").stat().st_size > 20_000
+    camp = json.loads((plan_dir / "campaign.json").read_text())
+    assert len(camp["stations"]) == len(camp["scans"]) == plan["station_count"]
+    assert json.loads((plan_dir / "manifest.json").read_text())["command"] == "plan"
+
+
+def test_simulate_takes_the_plans_stations(plan_dir, tmp_path):
+    out = tmp_path / "sim"
+    code = main(
+        ["simulate", "--out", str(out), "--stations", str(plan_dir / "campaign.json"), "--resolution", "32", "--quiet"]
+    )
+    assert code == 0
+    planned = json.loads((plan_dir / "campaign.json").read_text())["stations"]
+    written = json.loads((out / "campaign.json").read_text())["scans"]
+    assert len(written) == len(planned)
+    for p, w in zip(planned, written):
+        assert np.allclose(p["T_world_scan"], w["T_world_scan"])  # the planned pose is the true one
+        assert w["points"] > 10_000 and (out / w["file"]).is_file()
+
+
+def test_the_papers_campaign_stays_the_default_and_bit_identical(scanner32):
+    collector = ts.Collector.paper_prototype()
+    a = ts.simulate_campaign(collector, scanner=scanner32, seed=4, stations=[1], resolution=(0.1, 0.25))
+    paper = ts.Campaign.paper(collector, scanner32, seed=4)
+    b = ts.simulate_campaign(collector, scanner=scanner32, seed=4, stations=[1], resolution=(0.1, 0.25), campaign=paper)
+    assert np.array_equal(a.scans[0].points, b.scans[0].points)
+    assert np.array_equal(a.scans[0].T_world_scan, b.scans[0].T_world_scan)
+
+
+def test_bad_input_ends_in_one_line_and_status_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[collector\n")
+    wrong = tmp_path / "wrong.toml"
+    wrong.write_text("[collector]\nfocal_length = -1.0\n")
+    cases = [
+        (["--collector", str(bad)], "not valid TOML"),
+        (["--collector", str(wrong)], "[collector] focal_length: must be > 0"),
+        (["--max-stations", "0"], "must be an integer ≥ 1, got 0 (--max-stations)"),
+        (["--coverage", "1.5"], "must lie in (0, 1], got 1.5 (--coverage)"),
+    ]
+    for extra, message in cases:
+        code = main(["plan", "--out", str(tmp_path / "out"), "--quiet", *extra])
+        err = capsys.readouterr().err.strip()
+        assert code == 2
+        assert len(err.splitlines()) == 1 and err.startswith("troughscan plan: error: ") and message in err
+    stations = tmp_path / "stations.json"
+    stations.write_text('{"stations": [{"name": "a", "T_world_scan": [[1, 0], [0, 1]]}]}')
+    with pytest.raises(ts.FileFormatError, match=r"stations\[0\]\.T_world_scan: expected a 4x4 matrix"):
+        load_stations(stations)
+    code = main(["simulate", "--out", str(tmp_path / "sim"), "--stations", str(stations), "--quiet"])
+    assert code == 2 and "expected a 4x4 matrix" in capsys.readouterr().err
