@@ -15,6 +15,7 @@ import warnings
 
 from ..errors import FileFormatError, InputError, TroughscanError
 from . import compare, demo, export, focus, inspect, optics, plan, register, report, run, simulate, surface
+from . import field, simulate_field
 from ._options import CONFIG_ALIASES, CONFIG_SECTIONS, HelpFormatter, add_config_section, add_debug
 
 __all__ = ["CONFIG_SECTIONS", "build_parser", "main"]
@@ -45,6 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_parser(sub)
     demo.add_parser(sub)
     report.add_parser(sub)
+    simulate_field.add_parser(sub)
+    field.add_parser(sub)
     for name in CONFIG_SECTIONS:
         add_config_section(sub.choices[name], name)
     for sp in sub.choices.values():

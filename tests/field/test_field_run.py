@@ -1,0 +1,161 @@
+"""``troughscan field`` on a simulated field of 4 short collectors (4 m, 4 stations at 1/32), one of them
+with a corrupt scan, on a LocalCluster of 2 worker processes (issue 17): each collector's results are
+those of ``troughscan run`` on the same inputs, the failure is reported and does not stop the others,
+the ranking follows the planted truth, a re-run skips what is done and re-runs a changed collector,
+and a worker killed in the middle of a collector leaves no corrupt or duplicate result."""
+
+import json
+import os
+import shutil
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from troughscan.cli import main
+from troughscan.field import load_field, run_field
+from troughscan.field.cluster import field_client
+from troughscan.field.simulate import planted_optics_as_aligned, simulate_field
+from troughscan.io.run_folder import read_manifest, verify_outputs
+
+#: The corrupt collector: its second scan cut to a few bytes after its header.
+CORRUPT = "C004"
+#: Quick runs: few rays, a few posterior samples (γ's measurement σ from 8 samples).
+OPTIONS = {"rays": 20000, "samples": 8}
+#: Coverage factor of a measured loss against the planted one: a 3σ band of the measured trace's
+#: uncertainty u = √(σ² + se²) (σ over posterior surfaces, se the Monte-Carlo error), 3 rather than
+#: the study's 2 because σ comes from only 8 posterior samples (its own relative error ≈ 1/√(2·7) ≈ 27 %).
+K = 3.0
+
+
+@pytest.fixture(scope="module")
+def field_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("field") / "sim"
+    simulate_field(4, out, length_m=4.0, resolution=32, seed=0, options=OPTIONS, truth_rays=200_000)
+    scan = out / CORRUPT / "scan_02.ply"
+    data = scan.read_bytes()
+    scan.write_bytes(data[: data.index(b"end_header") + 64])
+    return out
+
+
+@pytest.fixture(scope="module")
+def first_run(field_dir):
+    out = field_dir.parent / "out"
+    result = run_field(field_dir, out, workers=2)
+    return out, result
+
+
+def _by_id(result):
+    return {s["id"]: s for s in result.collectors}
+
+
+def test_every_collector_gets_its_folder_and_the_corrupt_one_its_error(first_run):
+    out, result = first_run
+    got = _by_id(result)
+    assert sorted(got) == ["C001", "C002", "C003", "C004"]
+    assert result.workers == 2
+    assert got[CORRUPT]["status"] == "failed" and "scan_02.ply" in got[CORRUPT]["error"]
+    assert "\n" not in got[CORRUPT]["error"]
+    assert not (out / "collectors" / CORRUPT).exists()
+    for cid in ("C001", "C002", "C003"):
+        assert got[cid]["status"] == "ok" and not got[cid]["skipped"]
+        verify_outputs(out / "collectors" / cid)
+    # Two worker processes shared the work.
+    assert len({got[c]["pid"] for c in ("C001", "C002", "C003")}) == 2
+    doc = json.loads((out / "field.json").read_text())
+    assert doc["format"] == "troughscan-field/1" and doc["counts"]["failed"] == 1
+    assert [c["id"] for c in doc["collectors"]][-1] == CORRUPT  # failures rank last
+    rows = (out / "field.csv").read_text().splitlines()
+    assert rows[0].startswith("rank,id,status") and len(rows) == 5
+    page = (out / "field.html").read_text()
+    assert 'id="field-map"' in page and 'id="failures"' in page and "collectors/C001/report.html" in page
+    assert not list((out / "collectors").glob(".*.partial-*"))
+
+
+def test_a_collector_equals_troughscan_run_on_the_same_inputs(first_run, tmp_path):
+    out, result = first_run
+    s = _by_id(result)["C002"]
+    argv = s["argv"][1:]
+    alone = tmp_path / "alone"
+    argv[argv.index("--out") + 1] = str(alone)
+    assert main(argv) == 0
+    field_m, alone_m = read_manifest(out / "collectors" / "C002"), read_manifest(alone)
+    assert field_m["results"] == json.loads(json.dumps(alone_m["results"]).replace(str(alone), s["folder"]))
+    for stage in ("registration", "inspection", "focus", "surface", "optics"):
+        a = read_manifest(out / "collectors" / "C002" / stage)["results"]
+        b = json.loads(json.dumps(read_manifest(alone / stage)["results"]).replace(str(alone), s["folder"]))
+        a.pop("fit_seconds", None), b.pop("fit_seconds", None)
+        a.pop("rays_per_second", None), b.pop("rays_per_second", None)
+        assert a == b, stage
+
+
+def test_the_ranking_follows_the_planted_loss(first_run, field_dir):
+    out, result = first_run
+    measured = [s for s in result.collectors if s["status"] == "ok"]
+    assert [s["rank"] for s in measured] == [1, 2, 3]
+    truth = {s["id"]: planted_optics_as_aligned(field_dir, s["id"], s["folder"], rays=200_000) for s in measured}
+    u = {s["id"]: float(np.hypot(s["intercept_factor_sigma"], s["intercept_factor_se"])) for s in measured}
+    for s in measured:
+        planted = truth[s["id"]]
+        assert abs(s["optical_loss"] - planted["optical_loss"]) <= K * np.hypot(u[s["id"]], planted["optical_loss_se"])
+    # Every pair whose planted losses differ by more than K combined uncertainties is ranked in that order.
+    separated = 0
+    for a in measured:
+        for b in measured:
+            gap = truth[a["id"]]["optical_loss"] - truth[b["id"]]["optical_loss"]
+            if gap > K * np.hypot(u[a["id"]], u[b["id"]]):
+                separated += 1
+                assert a["rank"] < b["rank"], (a["id"], b["id"])
+    assert separated >= 1  # the planted field is spread enough for the check to bite
+
+
+def _kill_worker_running(client, key, collectors, done, killed):
+    """Wait until ``key`` runs and its temporary folder exists, then end that worker's process."""
+    while not done.is_set():
+        running = [w for w, keys in client.processing().items() if key in keys]
+        if running and list(collectors.glob(f".{key.split('-', 1)[1]}.partial-*")):
+            time.sleep(2.0)  # well inside the run: scans read, registration under way
+            killed.append(running[0])
+            try:
+                client.run(os._exit, 1, workers=running)
+            except Exception:  # the worker died before it could answer
+                pass
+            return
+        time.sleep(0.2)
+
+
+def test_a_rerun_skips_what_is_done_and_a_killed_worker_leaves_no_half_result(first_run, field_dir):
+    out, first = first_run
+    before = _by_id(first)
+    # A changed input of a done collector (same content, one more key: its SHA-256 changes).
+    campaign = field_dir / "C001" / "campaign.json"
+    doc = json.loads(campaign.read_text())
+    doc["note"] = "re-exported"
+    campaign.write_text(json.dumps(doc))
+    collectors = out / "collectors"
+    with field_client(workers=2) as client:
+        done, killed = threading.Event(), []
+        args = (client, "collector-C001", collectors, done, killed)
+        killer = threading.Thread(target=_kill_worker_running, args=args)
+        killer.start()
+        try:
+            result = run_field(load_field(field_dir), out, client=client)
+        finally:
+            done.set()
+            killer.join()
+    assert killed, "the worker running C001 was not killed: the test did not test that"
+    got = _by_id(result)
+    assert got["C002"]["skipped"] and got["C003"]["skipped"]
+    assert got["C002"]["optical_loss"] == before["C002"]["optical_loss"]
+    assert not got["C001"]["skipped"] and got["C001"]["status"] == "ok"
+    # The killed run was retried from the start: same inputs → the same numbers, one complete folder.
+    for key in ("optical_loss", "intercept_factor_sigma", "sdx_rms_mrad", "mean_delta_x_mm", "rms_deviation_mm"):
+        assert got["C001"][key] == before["C001"][key], key
+    m = verify_outputs(collectors / "C001")
+    assert any(i["path"].endswith("campaign.json") and i["sha256"] for i in m["inputs"])
+    assert not list(collectors.glob(".*.partial-*"))
+    assert sorted(p.name for p in collectors.iterdir() if not p.name.startswith(".")) == ["C001", "C002", "C003"]
+    assert [c["id"] for c in json.loads((out / "field.json").read_text())["collectors"]].count("C001") == 1
+    assert got[CORRUPT]["status"] == "failed"
+    shutil.rmtree(field_dir.parent / "alone", ignore_errors=True)
