@@ -1,0 +1,107 @@
+"""Scaling of ``troughscan field`` (issue 17): the same simulated field run as a plain loop in one process,
+then on Dask with 1 and 2 worker processes.
+
+    cd benchmarks && PYTHONPATH=../python .venv/bin/python bench_field.py [--collectors 4] [--length 4]
+
+Reports: wall time and throughput (collectors per minute) of each; the speed-up from 1 to 2 workers
+(target ≥ 1.8× on 2 cores); Dask's overhead, 1 worker against the plain loop over the same collectors
+(target ≤ 5 %); the peak resident memory of each worker process (``ru_maxrss`` at the end of its last
+task); per collector the input (scans, campaign) and output bytes and the mean task time, the inputs of
+the docs' worked estimate; the machine index (Open3D rays/s, bench_raycast.py's scene, same run) and
+the load average before and after. Each mode writes into a fresh folder (nothing is skipped as done).
+The plain loop runs the same task function in this process, with every core's threads for its Rust
+kernels, as one Dask worker has them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _anchors import REFERENCE_INDEX, machine_index  # noqa: E402
+from troughscan.field import load_field, run_field  # noqa: E402
+from troughscan.field.simulate import simulate_field  # noqa: E402
+from troughscan.field.task import run_collector  # noqa: E402
+
+
+def _bytes(paths) -> int:
+    return sum(Path(p).stat().st_size for p in paths)
+
+
+def _tree_bytes(folder: Path) -> int:
+    return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--collectors", type=int, default=4)
+    ap.add_argument("--length", type=float, default=4.0, help="collector length (m): 4 for quick, 12 the paper's")
+    ap.add_argument("--resolution", type=int, default=32)
+    ap.add_argument("--rays", type=int, default=200_000)
+    ap.add_argument("--samples", type=int, default=8)
+    ap.add_argument("--work", default=None, help="scratch folder (default: a temporary one, removed)")
+    a = ap.parse_args()
+
+    load0 = os.getloadavg()
+    index = machine_index()
+    work = Path(a.work or tempfile.mkdtemp(prefix="bench_field_"))
+    try:
+        t0 = time.perf_counter()
+        options = {"rays": a.rays, "samples": a.samples}
+        simulate_field(a.collectors, work / "sim", length_m=a.length, resolution=a.resolution, seed=1, options=options)
+        t_sim = time.perf_counter() - t0
+        spec = load_field(work / "sim")
+        inputs = _bytes({p for c in spec.collectors for p in c.input_files()}) / len(spec)
+
+        t0 = time.perf_counter()
+        loop = [run_collector(c, str(work / "loop")) for c in spec.collectors]
+        t_loop = time.perf_counter() - t0
+        assert all(s["status"] == "ok" for s in loop), [s.get("error") for s in loop]
+        outputs = _tree_bytes(work / "loop" / "collectors") / len(spec)
+
+        walls, results = {}, {}
+        for n in (1, 2):
+            t0 = time.perf_counter()
+            results[n] = run_field(spec, work / f"dask{n}", workers=n)
+            walls[n] = time.perf_counter() - t0
+            bad = [s for s in results[n].collectors if s["status"] != "ok"]
+            assert not bad, bad
+        # Same numbers whichever way a collector ran.
+        by_id = {s["id"]: s["optical_loss"] for s in loop}
+        assert all(by_id[s["id"]] == s["optical_loss"] for n in (1, 2) for s in results[n].collectors)
+    finally:
+        if a.work is None:
+            shutil.rmtree(work, ignore_errors=True)
+    load1 = os.getloadavg()
+
+    n = len(spec)
+    task_mean = sum(s["seconds"] for s in loop) / n
+    print(f"machine index {index:.3g} Open3D rays/s (reference {REFERENCE_INDEX:.2g}); cores {os.cpu_count()}")
+    print(f"load average before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after {load1[0]:.2f} {load1[1]:.2f}")
+    print(
+        f"field: {n} collectors of {a.length:g} m at 1/{a.resolution}, rays {a.rays:g}, samples {a.samples}; "
+        f"simulated in {t_sim:.0f} s"
+    )
+    print(f"per collector: inputs {inputs / 1e6:.1f} MB, outputs {outputs / 1e6:.1f} MB, task {task_mean:.1f} s (loop)")
+    print(f"{'mode':<22}{'wall s':>9}{'coll/min':>10}{'scaled s':>10}")
+    rows = [("plain loop", t_loop), ("dask, 1 worker", walls[1]), ("dask, 2 workers", walls[2])]
+    for name, t in rows:
+        print(f"{name:<22}{t:>9.1f}{60 * n / t:>10.2f}{t * index / REFERENCE_INDEX:>10.1f}")
+    print(f"speed-up 1 → 2 workers: {walls[1] / walls[2]:.2f}x (target ≥ 1.8)")
+    print(f"Dask overhead, 1 worker against the loop: {100 * (walls[1] / t_loop - 1):+.1f} % (target ≤ 5 %)")
+    for k in (1, 2):
+        peaks = {}
+        for s in results[k].collectors:
+            peaks[s["pid"]] = max(peaks.get(s["pid"], 0), s["peak_rss_bytes"])
+        print(f"peak RSS per worker ({k} worker(s)): " + ", ".join(f"{v / 2**30:.2f} GiB" for v in peaks.values()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
