@@ -14,8 +14,22 @@ import traceback
 import warnings
 
 from ..errors import FileFormatError, InputError, TroughscanError
-from . import compare, demo, export, focus, inspect, optics, plan, register, report, run, simulate, surface
-from . import field, simulate_field
+from . import (
+    compare,
+    demo,
+    export,
+    field,
+    focus,
+    inspect,
+    optics,
+    plan,
+    register,
+    report,
+    run,
+    simulate,
+    simulate_field,
+    surface,
+)
 from ._options import CONFIG_ALIASES, CONFIG_SECTIONS, HelpFormatter, add_config_section, add_debug
 
 __all__ = ["CONFIG_SECTIONS", "build_parser", "main"]
