@@ -7,15 +7,16 @@ and a worker killed in the middle of a collector leaves no corrupt or duplicate 
 import json
 import os
 import shutil
+import subprocess
+import sys
 import threading
 import time
 
 import numpy as np
 import pytest
 
-from troughscan.cli import main
 from troughscan.field import load_field, run_field
-from troughscan.field.cluster import field_client
+from troughscan.field.cluster import THREAD_VARIABLES, field_client, rust_threads
 from troughscan.field.simulate import planted_optics_as_aligned, simulate_field
 from troughscan.io.run_folder import read_manifest, verify_outputs
 
@@ -79,7 +80,11 @@ def test_a_collector_equals_troughscan_run_on_the_same_inputs(first_run, tmp_pat
     argv = s["argv"][1:]
     alone = tmp_path / "alone"
     argv[argv.index("--out") + 1] = str(alone)
-    assert main(argv) == 0
+    # `troughscan run` in its own process with the native threads a worker of a 2-worker cluster has:
+    # the surface model's σ sums in parallel, and a different thread count changes its last bit.
+    env = {**os.environ, **dict.fromkeys(THREAD_VARIABLES, str(rust_threads(2)))}
+    done = subprocess.run([sys.executable, "-m", "troughscan", *argv], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
     field_m, alone_m = read_manifest(out / "collectors" / "C002"), read_manifest(alone)
     assert field_m["results"] == json.loads(json.dumps(alone_m["results"]).replace(str(alone), s["folder"]))
     for stage in ("registration", "inspection", "focus", "surface", "optics"):

@@ -21,7 +21,7 @@ import os
 
 from ..errors import InputError
 
-__all__ = ["ALLOWED_FAILURES", "field_client", "memory_limit_bytes", "rust_threads", "usable_cores"]
+__all__ = ["ALLOWED_FAILURES", "THREAD_VARIABLES", "field_client", "memory_limit_bytes", "rust_threads", "usable_cores"]
 
 #: How many worker deaths one task may cause before its collector is recorded as failed.
 ALLOWED_FAILURES = 3

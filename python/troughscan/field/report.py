@@ -62,11 +62,16 @@ def _map_png(result: FieldResult) -> bytes | None:
         good = [s for s in placed if s.get(key) is not None]
         bad = [s for s in placed if s.get(key) is None]
         if good:
+            values = [s[key] for s in good]
+            # A diverging map is centred on zero (Δx: too short and too long focal lengths alike).
+            top = max(abs(v) for v in values) or 1.0
+            span = {"vmin": -top, "vmax": top} if cmap == "coolwarm" else {}
             sc = ax.scatter(
                 [s["position_m"][0] for s in good],
                 [s["position_m"][1] for s in good],
-                c=[s[key] for s in good],
+                c=values,
                 cmap=cmap,
+                **span,
                 s=90,
                 edgecolors="k",
                 linewidths=0.5,
