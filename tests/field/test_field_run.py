@@ -140,6 +140,9 @@ def test_a_rerun_skips_what_is_done_and_a_killed_worker_leaves_no_half_result(fi
     campaign.write_text(json.dumps(doc))
     collectors = out / "collectors"
     with field_client(workers=2) as client:
+        # Each worker's native threads bounded so that workers × threads ≤ cores.
+        env = client.run(lambda: os.environ.get("RAYON_NUM_THREADS"))
+        assert set(env.values()) == {str(rust_threads(2))} and len(env) == 2
         done, killed = threading.Event(), []
         args = (client, "collector-C001", collectors, done, killed)
         killer = threading.Thread(target=_kill_worker_running, args=args)
