@@ -45,6 +45,7 @@ def main() -> int:
     ap.add_argument("--resolution", type=int, default=32)
     ap.add_argument("--rays", type=int, default=200_000)
     ap.add_argument("--samples", type=int, default=8)
+    ap.add_argument("--seed", type=int, default=0, help="the simulated field's seed (0: every collector converges)")
     ap.add_argument("--work", default=None, help="scratch folder (default: a temporary one, removed)")
     a = ap.parse_args()
 
@@ -54,7 +55,8 @@ def main() -> int:
     try:
         t0 = time.perf_counter()
         options = {"rays": a.rays, "samples": a.samples}
-        simulate_field(a.collectors, work / "sim", length_m=a.length, resolution=a.resolution, seed=1, options=options)
+        sim = work / "sim"
+        simulate_field(a.collectors, sim, length_m=a.length, resolution=a.resolution, seed=a.seed, options=options)
         t_sim = time.perf_counter() - t0
         spec = load_field(work / "sim")
         inputs = _bytes({p for c in spec.collectors for p in c.input_files()}) / len(spec)
@@ -62,7 +64,7 @@ def main() -> int:
         t0 = time.perf_counter()
         loop = [run_collector(c, str(work / "loop")) for c in spec.collectors]
         t_loop = time.perf_counter() - t0
-        assert all(s["status"] == "ok" for s in loop), [s.get("error") for s in loop]
+        failed = [f"{s['id']}: {s.get('error')}" for s in loop if s["status"] != "ok"]
         outputs = _tree_bytes(work / "loop" / "collectors") / len(spec)
 
         walls, results = {}, {}
@@ -70,11 +72,9 @@ def main() -> int:
             t0 = time.perf_counter()
             results[n] = run_field(spec, work / f"dask{n}", workers=n)
             walls[n] = time.perf_counter() - t0
-            bad = [s for s in results[n].collectors if s["status"] != "ok"]
-            assert not bad, bad
-        # Same numbers whichever way a collector ran.
-        by_id = {s["id"]: s["optical_loss"] for s in loop}
-        assert all(by_id[s["id"]] == s["optical_loss"] for n in (1, 2) for s in results[n].collectors)
+        # The same collectors measured whichever way they ran (the numbers themselves: tests/field).
+        status = {s["id"]: s["status"] for s in loop}
+        assert all(status[s["id"]] == s["status"] for n in (1, 2) for s in results[n].collectors)
     finally:
         if a.work is None:
             shutil.rmtree(work, ignore_errors=True)
@@ -82,6 +82,8 @@ def main() -> int:
 
     n = len(spec)
     task_mean = sum(s["seconds"] for s in loop) / n
+    for line in failed:
+        print(f"not measured (the same in every mode): {line}")
     print(f"machine index {index:.3g} Open3D rays/s (reference {REFERENCE_INDEX:.2g}); cores {os.cpu_count()}")
     print(f"load average before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after {load1[0]:.2f} {load1[1]:.2f}")
     print(
