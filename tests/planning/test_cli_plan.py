@@ -14,7 +14,7 @@ from troughscan.scanner.simulate import load_stations
 @pytest.fixture(scope="module")
 def plan_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("plan") / "plan"
-    assert main(["plan", "--out", str(out), "--resolution", "32", "--spacing", "3", "--quiet"]) == 0
+    assert main(["plan", "--out", str(out), "--resolution", "32", "--spacing", "4", "--quiet"]) == 0
     return out
 
 
