@@ -140,9 +140,11 @@ def _jacobian_times(r: np.ndarray, n: np.ndarray, d: np.ndarray, chunk: int = 1_
     """``Jᵀd`` (6,) with rows ``Jᵢ = [rᵢ × nᵢ, nᵢ]``, summed in chunks (no N × 6 array for 10⁷ points)."""
     out = np.zeros(6)
     for i in range(0, r.shape[0], chunk):
-        nd = n[i : i + chunk] * d[i : i + chunk, None]
-        out[:3] += np.cross(r[i : i + chunk], nd).sum(axis=0)
-        out[3:] += nd.sum(axis=0)
+        rc = np.ascontiguousarray(r[i : i + chunk].T)
+        m = np.ascontiguousarray((n[i : i + chunk] * d[i : i + chunk, None]).T)
+        # Σ r × m component by component as dot products (np.cross builds an N × 3 array first)
+        out[:3] += [rc[1] @ m[2] - rc[2] @ m[1], rc[2] @ m[0] - rc[0] @ m[2], rc[0] @ m[1] - rc[1] @ m[0]]
+        out[3:] += m.sum(axis=1)
     return out
 
 

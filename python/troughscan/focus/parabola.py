@@ -212,7 +212,8 @@ class OrthogonalModel:
         key = tuple(theta)
         if key != self._key:
             a, b, c = theta
-            s = self.y.copy()
+            # Newton from the last parameters' foot points (LM's steps are small), else from s = y
+            s = self.y.copy() if self._s is None else self._s.copy()
             for _ in range(30):
                 slope = 2 * a * s + b
                 dx = (a * s + b) * s + c - self.x

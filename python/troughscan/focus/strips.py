@@ -215,15 +215,20 @@ def strip_focus(
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
             raise InputError(name, f"expected an integer ≥ {lo}, got {v!r}")
     is_shell = None if parts is None else _shell_points(parts, pts.shape[0])
-    _check_width(pts, zs, width, nominal_focal_length, rear_offset, gate, min_points)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    # Every later step but the budget looks at the points near a strip centre only: pick them once, so that
+    # the strips of a 10⁷-point cloud are cut from the few per cent of it within a probe band of a centre.
+    near = _near_strips(pts[:, 2], zs, max(width, _SPACING_PROBE) / 2)
+    bands, is_shell = pts[near], None if is_shell is None else is_shell[near]
+    _check_width(bands, zs, width, nominal_focal_length, rear_offset, gate, min_points, float(np.max(hi - lo)))
     thickness = rear_offset if method == "vertical" else 0.0
     steps = len(zs) + (alignment is not None)
 
     strips, frame_failures = [], []
     for i, z0 in enumerate(zs):
-        row = _cut_strip(pts, z0, width, is_shell, method)
+        row = _cut_strip(bands, z0, width, is_shell, method)
         try:
-            _check_strip_points(row, pts, width, min_points)
+            _check_strip_points(row, (float(lo[2]), float(hi[2])), width, min_points)
             _fit_strip(
                 row,
                 row.strip_y,
@@ -266,16 +271,25 @@ def strip_focus(
     )
 
 
-def _check_width(pts, zs, width, nominal_focal_length, rear_offset, gate, min_points) -> None:
+def _near_strips(z: np.ndarray, zs: np.ndarray, half_width: float) -> np.ndarray:
+    """Mask of the points whose ``z`` (m) lies within ``half_width`` of a strip centre in ``zs``."""
+    centres = np.unique(zs)
+    # the nearest centre of each point is the one below or above it in the sorted centres
+    above = np.minimum(np.searchsorted(centres, z), centres.size - 1)
+    below = np.maximum(above - 1, 0)
+    return (np.abs(z - centres[above]) <= half_width) | (np.abs(z - centres[below]) <= half_width)
+
+
+def _check_width(pts, zs, width, nominal_focal_length, rear_offset, gate, min_points, extent) -> None:
     """Refuse a strip ``width`` (m) that cannot mean a strip of this cloud: wider than the cloud's largest
-    extent (a width in millimetres), or narrower than the spacing of the points on the shell.
+    ``extent`` (m; a width in millimetres), or narrower than the spacing of the points on the shell.
+    ``pts``: the cloud's points within ``max(width, 0.1 m)/2`` of a strip centre (the probe bands).
 
     The spacing is measured around each strip centre in a probe band ``max(width, 0.1 m)`` wide (a
     band that holds many points at any scanner resolution): n points near the design surface over an
     arc of length L in a band of width P have spacing ``s ≈ √(P·L/n)`` (uniform density); when the
     median over the strips exceeds ``width``, a strip would hold at most one row of points.
     """
-    extent = float(np.max(pts.max(axis=0) - pts.min(axis=0)))
     if width > extent:
         raise InputError(
             "width",
@@ -374,12 +388,13 @@ def _cut_strip(pts, z0, width, is_shell, method) -> StripFit:
     return row
 
 
-def _check_strip_points(row: StripFit, pts, width, min_points) -> None:
-    """Raise :class:`FitError` when the strip is empty or has fewer than ``min_points`` shell points."""
+def _check_strip_points(row: StripFit, cloud_z: tuple[float, float], width, min_points) -> None:
+    """Raise :class:`FitError` when the strip is empty or has fewer than ``min_points`` shell points
+    (``cloud_z``: the cloud's z range, m, for the message)."""
     if row.points_in_strip == 0:
         raise FitError(
             f"empty z range: no points within z = {row.z_m:g} ± {width / 2:g} m (the cloud "
-            f"spans z = {pts[:, 2].min():.3f} … {pts[:, 2].max():.3f} m)"
+            f"spans z = {cloud_z[0]:.3f} … {cloud_z[1]:.3f} m)"
         )
     if row.strip_y.size < min_points:
         raise FitError(
