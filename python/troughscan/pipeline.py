@@ -40,7 +40,7 @@ from .alignment import Alignment, CollectorBox, align_to_reference, parse_crop
 from .alignment.align import _surface_samples as surface_samples
 from .collector.model import Collector
 from .defaults import FOCAL_LENGTH_M, INSPECTION_GATE_M, REAR_OFFSET_M
-from .errors import InputError
+from .errors import ConvergenceError, InputError
 from .focus.parabola import alignment_displacement_m
 from .focus.strips import FocusTable, strip_focus
 from .geometry.mesh import TriangleMesh
@@ -235,7 +235,21 @@ def run_campaign(
         reg = _registration(scans, registered, reference_scan, seed, bar, options)
 
     thin, _ = merge_scans(scans, reg.T_world_scan, stride=ALIGNMENT_STRIDE)
-    alignment = align_to_reference(thin, reference, init=init, pairs=pairs, gate=gate, trim_sigma=trim_sigma)
+    try:
+        alignment = align_to_reference(thin, reference, init=init, pairs=pairs, gate=gate, trim_sigma=trim_sigma)
+    except ConvergenceError as exc:
+        failed = [k for k, ok in enumerate(reg.converged) if not ok]
+        if not failed:
+            raise
+        # A registration that failed merges a cloud that holds no one collector: say that first.
+        sigma = ", ".join(f"{k}: {reg.residuals[k].sigma_mm:.1f} mm" for k in failed)
+        raise ConvergenceError(
+            f"the registration did not converge for scan(s) {failed} (0-based; residual σ {sigma}), so the "
+            f"merged cloud may not hold the collector as one; then {str(exc).rsplit(' (iterations=', 1)[0]}",
+            iterations=exc.iterations,
+            fitness=exc.fitness,
+            inlier_rmse=exc.inlier_rmse,
+        ) from None
     notes.append(f"alignment ({alignment.method}): weakest direction {alignment.weak_direction}")
     T_world_collector = invert(alignment.T_reference_cloud)
 
