@@ -16,7 +16,7 @@ mask and the counts kept and cut. A CollectorBox is accepted as ``region`` by
 :func:`troughscan.register_scans`; for a box known only after the alignment, Table 3 comes from
 :func:`troughscan.registration.residuals.campaign_residuals`::
 
-    campaign_residuals(scans, T_world_scan, region, *, target_stride=3, source_points=100_000,
+    campaign_residuals(scans, T_world_scan, region, *, target_stride=None, source_points=100_000,
                        residual_points=100_000, min_overlap=0.05, lowpass=False, seed=0)
         -> list[ScanResiduals]
 

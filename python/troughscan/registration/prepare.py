@@ -21,6 +21,15 @@ from .target import IcpTarget, columns_wrap
 #: A KD-tree target (a scan without a grid) keeps at most this many points, drawn at random.
 MAX_TREE_TARGET_POINTS = 1_000_000
 
+#: Angular size of a grid target's cell (rad) that the projective association (3×3 cells) and the
+#: normals (3×3 window) are made for: every 3rd row and column of a Focus3D scan at 1/8 (step
+#: 360°/5120). A finer scan keeps it with a larger stride (1/4: 6, 1/2: 12) — with the stride fixed, the
+#: association window would shrink with the step and the approximate poses of the far stations would fall
+#: outside it (measured: at 1/4 two of the paper's 12 scans failed with stride 3 and converged with 6).
+TARGET_CELL_RAD = 3 * 2.0 * np.pi / 5120
+#: The smallest automatic stride: coarser scans than 1/8 keep the stride 3 they were designed with.
+MIN_TARGET_STRIDE = 3
+
 
 @dataclass
 class PreparedScan:
@@ -45,14 +54,59 @@ def is_full_turn(scan: Scan) -> bool:
     return scan.grid_shape is not None and scan.col is not None and columns_wrap(scan.col, scan.grid_shape[1])
 
 
+def grid_step(scan: Scan, pairs: int = 20_000) -> float | None:
+    """The angular step (rad) between neighbouring columns of a gridded scan, from its points: the median
+    of |Δazimuth| / |Δcolumn| over up to ``pairs`` points stored next to a point of the same row 1–4
+    columns away (scanner frame: azimuth about z). ``None`` when the scan has no grid or too few such
+    neighbours (points not stored in grid order)."""
+    if not has_grid(scan) or len(scan.points) < 2:
+        return None
+    n = len(scan.points)
+    i = np.unique(np.linspace(0, n - 2, min(pairs, n - 1)).astype(np.int64))
+    dc = np.abs(scan.col[i + 1].astype(np.int64) - scan.col[i])
+    ok = (scan.row[i + 1] == scan.row[i]) & (dc >= 1) & (dc <= 4)
+    if np.count_nonzero(ok) < 100:
+        return None
+    i, dc = i[ok], dc[ok]
+    a, b = np.asarray(scan.points[i]), np.asarray(scan.points[i + 1])
+    daz = np.abs(np.angle(np.exp(1j * (np.arctan2(b[:, 1], b[:, 0]) - np.arctan2(a[:, 1], a[:, 0])))))
+    step = float(np.median(daz / dc))
+    return step if np.isfinite(step) and step > 0 else None
+
+
+def auto_target_stride(scan: Scan) -> int:
+    """The grid target stride that keeps a cell of :data:`TARGET_CELL_RAD` at the scan's :func:`grid_step`
+    (at least :data:`MIN_TARGET_STRIDE`; that when the step is unknown)."""
+    step = grid_step(scan)
+    return MIN_TARGET_STRIDE if step is None else max(MIN_TARGET_STRIDE, int(round(TARGET_CELL_RAD / step)))
+
+
+def checked_target_stride(target_stride) -> int | None:
+    """``target_stride`` as given to the registration: ``None`` (automatic, :func:`auto_target_stride`)
+    or an integer ≥ 1; raises :class:`InputError`."""
+    if target_stride is None:
+        return None
+    if isinstance(target_stride, bool) or not isinstance(target_stride, (int, np.integer)) or target_stride < 1:
+        raise InputError("target_stride", f"must be None (automatic) or an integer ≥ 1, got {target_stride!r}")
+    return int(target_stride)
+
+
 def prepare_campaign(
-    scans, *, seed: int, target_stride: int, source_points: int, residual_points: int, lowpass: bool, tick=None
+    scans,
+    *,
+    seed: int,
+    target_stride: int | None,
+    source_points: int,
+    residual_points: int,
+    lowpass: bool,
+    tick=None,
 ) -> list[PreparedScan]:
     """Every scan of a campaign prepared in order (:func:`prepare_scan`), its samples drawn from one
     generator seeded by ``seed``: the one place the seed becomes samples, so that
     :func:`~troughscan.registration.register_scans` and
-    :func:`~troughscan.registration.residuals.campaign_residuals` draw the same ones. ``tick()`` is
-    called after each scan (progress)."""
+    :func:`~troughscan.registration.residuals.campaign_residuals` draw the same ones. ``target_stride``
+    ``None``: each scan's :func:`auto_target_stride`. ``tick()`` is called after each scan (progress)."""
+    target_stride = checked_target_stride(target_stride)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x4E6]))
     prep = []
     for k, s in enumerate(scans):
@@ -60,7 +114,7 @@ def prepare_campaign(
             prepare_scan(
                 k,
                 s,
-                target_stride=int(target_stride),
+                target_stride=auto_target_stride(s) if target_stride is None else target_stride,
                 source_points=int(source_points),
                 residual_points=int(residual_points),
                 lowpass=lowpass,

@@ -173,7 +173,7 @@ def register_scans(
     max_correspondence_distance: Sequence[float] = (0.2, 0.05),
     min_overlap: float = 0.05,
     max_neighbours: int = 4,
-    target_stride: int = 3,
+    target_stride: int | None = None,
     source_points: int = 100_000,
     residual_points: int = 100_000,
     residual_region=None,
@@ -208,8 +208,10 @@ def register_scans(
     max_neighbours : int
         Multi-view edges: each scan with its best-overlapping ``max_neighbours`` others (and the
         reference).
-    target_stride : int
-        Targets use every ``target_stride``-th grid row and column.
+    target_stride : int, optional
+        Targets use every ``target_stride``-th grid row and column. Default: per scan, the stride that
+        keeps the target's cell at the angle the association is made for (3 at 1/8 and coarser, 6 at 1/4,
+        12 at 1/2; :func:`~troughscan.registration.prepare.auto_target_stride`).
     source_points, residual_points : int
         Sample sizes per scan for ICP and for the residual statistics.
     residual_region : ((3,), (3,)) array_like or CollectorBox, optional

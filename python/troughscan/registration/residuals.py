@@ -246,7 +246,7 @@ def campaign_residuals(
     T_world_scan: Sequence[np.ndarray],
     region,
     *,
-    target_stride: int = 3,
+    target_stride: int | None = None,
     source_points: int = 100_000,
     residual_points: int = 100_000,
     min_overlap: float = 0.05,
