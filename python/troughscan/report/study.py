@@ -265,15 +265,16 @@ def run_case(
 
 def _run_case(name, cfg, collector, scanner, as_built, say, bars, scans, seconds) -> CaseResult:
     """:func:`run_case` with its scans going to the store ``scans``."""
+    cpu = {}  # CPU seconds of each stage, beside its wall seconds
     from ..optics import intercept_factor
     from ..registration import collector_region, merge_scans, register_scans
     from ..surface import fit_surface
 
-    with _timed(seconds, "simulate"):
+    with _timed(seconds, "simulate", cpu):
         say(f"{name}: building the reference and the as-built collector")
         reference = _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars, scans)
 
-    with _timed(seconds, "registration"):
+    with _timed(seconds, "registration", cpu):
         say(f"{name}: registering")
         # World box around the structure, floor cut off (m): what the paper cropped to.
         region = collector_region(collector, margin=0.35)
@@ -281,13 +282,13 @@ def _run_case(name, cfg, collector, scanner, as_built, say, bars, scans, seconds
         with progress_bar(3 * len(scans) + 1, f"{name}: registering", bars, unit="step") as bar:
             reg = register_scans(scans, progress=bar, **reg_kw)
 
-    with _timed(seconds, "inspection"):
+    with _timed(seconds, "inspection", cpu):
         say(f"{name}: best-fit to the reference")
         cloud, _ = merge_scans(scans, reg.T_world_scan, region=region)
         truth_points, truth_parts = merged_truth(scans, reg.T_world_scan, region)
         ins, notes = _best_fit(cloud, reference, cfg)
 
-    with _timed(seconds, "focus"):
+    with _timed(seconds, "focus", cpu):
         say(f"{name}: strip focus fits")
         aligned = ins.aligned(cloud)
         fkw = {
@@ -300,16 +301,16 @@ def _run_case(name, cfg, collector, scanner, as_built, say, bars, scans, seconds
         # The best-fit as the alignment: Δx gets its alignment part and a total σ (focus.budget).
         foc = strip_focus(aligned, alignment=ins, **fkw)
 
-    with _timed(seconds, "surface"):
+    with _timed(seconds, "surface", cpu):
         say(f"{name}: surface model")
         surf = fit_surface(aligned, collector, **{**(QUICK_SURFACE if cfg.quick else {}), **cfg.surface})
 
-    with _timed(seconds, "optics"):
+    with _timed(seconds, "optics", cpu):
         say(f"{name}: ray trace of the measured surface")
         okw = optics_options(cfg)
         opt = intercept_factor(surf, **okw)
 
-    with _timed(seconds, "truth"):
+    with _timed(seconds, "truth", cpu):
         truth = known_truth(
             scans,
             reg,
@@ -336,6 +337,8 @@ def _run_case(name, cfg, collector, scanner, as_built, say, bars, scans, seconds
         "optics": opt.to_dict(),
         "truth": truth,
         "seconds": seconds,
+        # CPU use of each stage: 100 = one core busy all along, 200 = both of the project's 2 cores (issue 15)
+        "cpu_percent": {k: round(100.0 * cpu[k] / max(seconds[k], 1e-9)) for k in seconds},
         "points": {"scanned": int(sum(scan_point_counts(scans))), "merged_collector": int(len(cloud))},
         "notes": notes,
     }
@@ -381,11 +384,15 @@ def shape_truth(surf, opt, collector, load, T_aligned_collector, okw: dict) -> t
 
 
 @contextlib.contextmanager
-def _timed(seconds: dict, stage: str):
-    """Record the wall time (s) of the ``with`` block as ``seconds[stage]``."""
-    t = time.perf_counter()
+def _timed(seconds: dict, stage: str, cpu: dict | None = None):
+    """Record the wall time (s) of the ``with`` block as ``seconds[stage]`` and, with ``cpu``, the CPU
+    time the process spent in it (s, every thread: 2 × the wall time when both cores are busy) as
+    ``cpu[stage]``."""
+    t, c = time.perf_counter(), time.process_time()
     yield
     seconds[stage] = time.perf_counter() - t
+    if cpu is not None:
+        cpu[stage] = time.process_time() - c
 
 
 def _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars, store):
