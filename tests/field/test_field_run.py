@@ -7,6 +7,7 @@ and a worker killed in the middle of a collector leaves no corrupt or duplicate 
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -167,3 +168,44 @@ def test_a_rerun_skips_what_is_done_and_a_killed_worker_leaves_no_half_result(fi
     assert [c["id"] for c in json.loads((out / "field.json").read_text())["collectors"]].count("C001") == 1
     assert got[CORRUPT]["status"] == "failed"
     shutil.rmtree(field_dir.parent / "alone", ignore_errors=True)
+
+
+def test_ctrl_c_ends_the_field_cleanly_with_status_130(field_dir, tmp_path):
+    out = tmp_path / "stopped"
+    argv = [sys.executable, "-m", "troughscan", "field", str(field_dir), "--out", str(out), "--workers", "2", "--quiet"]
+    # Its own process group with SIGINT at its default (a background shell ignores it), as a terminal's is.
+    p = subprocess.Popen(
+        argv,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while not (out / "collectors").is_dir() or not list((out / "collectors").glob(".*.partial-*")):
+            assert p.poll() is None and time.monotonic() < deadline, "no collector started"
+            time.sleep(0.2)
+        time.sleep(2.0)  # inside a collector's run
+        os.killpg(p.pid, signal.SIGINT)  # what Ctrl-C sends: the whole foreground group
+        err = p.communicate(timeout=120)[1]
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130
+    assert err.strip().splitlines()[-1] == "troughscan field: interrupted"
+    # Only complete folders: no temporary one, each collector folder whole with its manifest.
+    left = [q for q in (out / "collectors").iterdir() if not q.name.endswith(".lock")]
+    assert all(not q.name.startswith(".") for q in left), left
+    for q in left:
+        verify_outputs(q)
+    # The cluster's processes are gone with it.
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(p.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.5)
+    else:
+        pytest.fail("worker processes outlived the interrupted field")
