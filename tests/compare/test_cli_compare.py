@@ -61,7 +61,9 @@ def test_compare_writes_its_folder_with_the_apis_numbers(files, tmp_path, capsys
         assert (out / name).stat().st_size > 1000
     manifest = read_manifest(out)
     assert manifest["results"]["twist_rate_mrad_per_m"] == pytest.approx(doc["twist"]["rate_mrad_per_m"])
-    assert "twist rate" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert "twist rate" in said
+    assert "note: A is a bare cloud" in said and "B is" not in said  # A's LoD95 lacks its pose uncertainty
     # A second run into the same folder is refused; --overwrite replaces it.
     assert main(argv + ["--quiet"]) == 2
     assert main(argv + ["--quiet", "--overwrite", "--statistic", "median"]) == 0

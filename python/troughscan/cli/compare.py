@@ -240,4 +240,11 @@ def run(args: argparse.Namespace) -> int:
             )
         )
         print("wrote " + ", ".join(str(folder.final / p.name) for p in paths.values()))
+        bare = [name for name, ins in (("A", ins_a), ("B", ins_b)) if ins is None]
+        if bare:
+            print(
+                f"note: {' and '.join(bare)} is a bare cloud (no inspect folder beside it): its LoD95 holds the "
+                "cylinders' spread and counts only, not its registration and alignment uncertainty — pass the "
+                "inspect or run folders for the full budget"
+            )
     return 0
