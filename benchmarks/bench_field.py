@@ -8,7 +8,9 @@ Reports: wall time and throughput (collectors per minute) of each; the speed-up 
 (target ≤ 5 %); the peak resident memory of each worker process (``ru_maxrss`` at the end of its last
 task); per collector the input (scans, campaign) and output bytes and the mean task time, the inputs of
 the docs' worked estimate; the machine index (Open3D rays/s, bench_raycast.py's scene, same run) and
-the load average before and after. Each mode writes into a fresh folder (nothing is skipped as done).
+the load average before and after; the CPU seconds of each mode (this process and the workers), which
+a loaded machine does not change as it changes the wall times. Each mode writes into a fresh folder
+(nothing is skipped as done).
 The plain loop runs the same task function in this process, with every core's threads for its Rust
 kernels, as one Dask worker has them.
 """
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import sys
 import tempfile
@@ -36,6 +39,13 @@ def _bytes(paths) -> int:
 
 def _tree_bytes(folder: Path) -> int:
     return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+
+
+def _cpu() -> float:
+    """CPU seconds (user + system) of this process and of its children that ended (Dask's workers,
+    reaped when the cluster closes)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def main() -> int:
@@ -61,17 +71,17 @@ def main() -> int:
         spec = load_field(work / "sim")
         inputs = _bytes({p for c in spec.collectors for p in c.input_files()}) / len(spec)
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu()
         loop = [run_collector(c, str(work / "loop")) for c in spec.collectors]
-        t_loop = time.perf_counter() - t0
+        t_loop, cpu = time.perf_counter() - t0, {0: _cpu() - c0}
         failed = [f"{s['id']}: {s.get('error')}" for s in loop if s["status"] != "ok"]
         outputs = _tree_bytes(work / "loop" / "collectors") / len(spec)
 
         walls, results = {}, {}
         for n in (1, 2):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), _cpu()
             results[n] = run_field(spec, work / f"dask{n}", workers=n)
-            walls[n] = time.perf_counter() - t0
+            walls[n], cpu[n] = time.perf_counter() - t0, _cpu() - c0
         # The same collectors measured whichever way they ran (the numbers themselves: tests/field).
         status = {s["id"]: s["status"] for s in loop}
         assert all(status[s["id"]] == s["status"] for n in (1, 2) for s in results[n].collectors)
@@ -91,12 +101,18 @@ def main() -> int:
         f"simulated in {t_sim:.0f} s"
     )
     print(f"per collector: inputs {inputs / 1e6:.1f} MB, outputs {outputs / 1e6:.1f} MB, task {task_mean:.1f} s (loop)")
-    print(f"{'mode':<22}{'wall s':>9}{'coll/min':>10}{'scaled s':>10}")
-    rows = [("plain loop", t_loop), ("dask, 1 worker", walls[1]), ("dask, 2 workers", walls[2])]
-    for name, t in rows:
-        print(f"{name:<22}{t:>9.1f}{60 * n / t:>10.2f}{t * index / REFERENCE_INDEX:>10.1f}")
+    print(f"{'mode':<22}{'wall s':>9}{'coll/min':>10}{'scaled s':>10}{'CPU s':>9}{'CPU %':>7}")
+    rows = [("plain loop", t_loop, cpu[0]), ("dask, 1 worker", walls[1], cpu[1]), ("dask, 2 workers", walls[2], cpu[2])]
+    for name, t, c in rows:
+        scaled = t * index / REFERENCE_INDEX
+        print(f"{name:<22}{t:>9.1f}{60 * n / t:>10.2f}{scaled:>10.1f}{c:>9.1f}{100 * c / t:>7.0f}")
     print(f"speed-up 1 → 2 workers: {walls[1] / walls[2]:.2f}x (target ≥ 1.8)")
     print(f"Dask overhead, 1 worker against the loop: {100 * (walls[1] / t_loop - 1):+.1f} % (target ≤ 5 %)")
+    # CPU seconds do not depend on what else runs on the machine (wall times do, when it is loaded).
+    print(
+        f"Dask CPU overhead against the loop: 1 worker {100 * (cpu[1] / cpu[0] - 1):+.1f} %, "
+        f"2 workers {100 * (cpu[2] / cpu[0] - 1):+.1f} %"
+    )
     for k in (1, 2):
         peaks = {}
         for s in results[k].collectors:
