@@ -6,9 +6,10 @@ import pytest
 
 import troughscan as ts
 from troughscan.focus.parabola import alignment_displacement_m
-from troughscan.focus.strips import strip_focus
+from troughscan.focus.strips import PAPER_STRIP_Z, strip_focus
 from troughscan.geometry.parts import Part
 from troughscan.geometry.transforms import apply
+from troughscan.planning import assess_stations
 from troughscan.registration.merge import merge_scans
 from troughscan.report.truth import true_collector_pose
 
@@ -16,10 +17,53 @@ from troughscan.report.truth import true_collector_pose
 STRIP_WIDTH = 0.05
 
 
+def planted_delta_x(sim, n_points=400_000, seed=0):
+    """The planted Δx per strip (mm): the strip fit of the loaded rear face itself (the simulation's
+    reference mesh), sampled uniformly by area near the strips, noise-free and so fitted without
+    the 3σ clip. Neither the stations' sampling nor the clip enters it: the noise-free strip is not
+    a parabola, so a fit of the scans' own true points weights its shape by where the stations put
+    their points, and a 3σ clip of noise-free residuals cuts the shape itself (up to 1.4 mm of Δx)."""
+    ref = sim.reference
+    rear = np.flatnonzero(ref.parts == int(Part.REAR))
+    tri = ref.vertices[ref.triangles[rear]]
+    z = tri[:, :, 2]
+    near = np.zeros(rear.size, dtype=bool)
+    for zc in PAPER_STRIP_Z:
+        near |= (z.min(axis=1) <= zc + STRIP_WIDTH) & (z.max(axis=1) >= zc - STRIP_WIDTH)
+    tri = tri[near]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    rng = np.random.default_rng(seed)
+    k = rng.choice(tri.shape[0], size=n_points, p=area / area.sum())
+    u, v = rng.random(n_points), rng.random(n_points)
+    flip = u + v > 1.0
+    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
+    t = tri[k]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    return np.array(
+        [p.delta_x_mm for p in strip_focus(pts, width=STRIP_WIDTH, nominal_focal_length=1.71, sigma_clip=None)]
+    )
+
+
+def _specular_shift(sim):
+    """Per strip, how far the specular returns move the fitted Δx (mm): the fit of every scan's rear
+    points at their true poses, minus the same fit with the flagged specular returns put back at
+    their true positions."""
+    measured, restored = [], []
+    for s in sim.scans:
+        rear = s.truth.part == int(Part.REAR)
+        world = apply(s.truth.T_world_scan, s.points)
+        measured.append(world[rear])
+        spec = (s.truth.flags & 2) > 0
+        world[spec] = s.truth.point_world[spec]
+        restored.append(world[rear])
+    a, b = (strip_focus(np.concatenate(p), width=STRIP_WIDTH, nominal_focal_length=1.71) for p in (measured, restored))
+    return np.array([x.delta_x_mm - y.delta_x_mm for x, y in zip(a, b)])
+
+
 def _measure(sim):
     """Registration residual σ per scan (mm); the largest registration error (mm: how far a scan's
     registered pose puts its rear-face points from where its true pose does); per strip the Δx error
-    against the planted (noise-free) Δx and its σ (mm)."""
+    against the planted (noise-free) Δx and its σ (mm); per strip the specular returns' Δx shift (mm)."""
     reg = ts.register_scans(sim.scans, reference=1, scheme="star", seed=0)
     T_cw = true_collector_pose(sim.scans, 1)
     on_shell = [s.points[s.truth.part == int(Part.REAR)][::50] for s in sim.scans]  # the collector's points
@@ -38,11 +82,9 @@ def _measure(sim):
         alignment_displacement=alignment_displacement_m(ins.statistics.mean_mm),
         alignment=ins,
     )
-    truth = np.concatenate([s.truth.point_world[s.truth.part == int(Part.REAR)] for s in sim.scans])
-    planted = strip_focus(truth, width=STRIP_WIDTH, nominal_focal_length=1.71)
-    err = np.array([m.delta_x_mm - p.delta_x_mm for m, p in zip(measured, planted)])
+    err = np.array([m.delta_x_mm for m in measured]) - planted_delta_x(sim)
     sigma = np.array([m.delta_x_sigma_total_mm for m in measured])
-    return np.array([r.sigma_mm for r in reg.residuals]), pose_mm, err, sigma
+    return np.array([r.sigma_mm for r in reg.residuals]), pose_mm, err, sigma, _specular_shift(sim)
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +95,13 @@ def measured(coarse_plan, scanner32):
     return _measure(plan), _measure(paper)
 
 
-def test_a_plans_campaign_registers_and_inspects_as_well_as_the_papers_stations(measured):
-    (sig_plan, pose_plan, err_plan, s_plan), (sig_paper, pose_paper, err_paper, s_paper) = measured
+@pytest.fixture(scope="module")
+def paper_assessment(scanner32, element_size):
+    return assess_stations(scanner=scanner32, element_size=element_size)
+
+
+def test_a_plans_campaign_registers_and_inspects_within_the_budget(measured):
+    (sig_plan, pose_plan, err_plan, s_plan, _), (sig_paper, pose_paper, err_paper, s_paper, _) = measured
     # Registration: every scan's rear-face points within 2 mm of where its true pose puts them (the
     # paper's uncertainty budget is 3.2 mm per point), for both station sets.
     assert pose_plan < 2.0 and pose_paper < 2.0
@@ -64,7 +111,36 @@ def test_a_plans_campaign_registers_and_inspects_as_well_as_the_papers_stations(
     assert sig_plan.mean() <= 1.10 * sig_paper.mean()
     # Δx against the planted (noise-free) truth: within 3 mm on every strip for both sets (Δx itself runs
     # from +3 to +13 mm; the paper's overall 3D uncertainty is < 3.6 mm). Measured at 1/32: plan ≤ 2.2 mm,
-    # paper ≤ 1.2 mm; in units of each strip's σ the plan's are larger (RMS 2.6 against 1.2), half of it
-    # from the specular artefacts' bias, which the planner counts as spread only (see the issue's note).
+    # paper ≤ 1.2 mm (see the next test for why the plan's are larger).
     assert np.abs(err_plan).max() < 3.0 and np.abs(err_paper).max() < 3.0
     assert np.all(s_plan > 0) and np.all(s_paper > 0)
+
+
+def test_the_specular_bias_of_the_strips_is_predicted_and_within_the_goal(measured, coarse_plan, paper_assessment):
+    shift_plan, shift_paper = measured[0][4], measured[1][4]
+    goal_mm = coarse_plan.goals.max_strip_bias * 1e3
+    # The plan holds its predicted strip bias within the goal, and so do the paper's stations.
+    assert coarse_plan.assessment.strip_bias_max * 1e3 <= goal_mm
+    assert paper_assessment.assessment.strip_bias_max * 1e3 <= goal_mm
+    # Measured: the specular returns move each strip's Δx by their bias plus the noise of their own
+    # σ = 6 mm (a few tens of returns per strip: ≈ 0.1 mm on Δx), so by at most the predicted bias
+    # plus 0.2 mm (2 of that σ) — far less than the plan's Δx errors of up to 2.2 mm.
+    for shift, pred in ((shift_plan, coarse_plan), (shift_paper, paper_assessment)):
+        bound = np.nan_to_num(np.abs(pred.strip_bias) * 1e3, nan=0.0) + 0.2
+        assert np.all(np.abs(shift) <= bound), (shift, bound)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 18: the plan's Δx errors are 2.5 strip σ RMS against the paper's 1.2 at 1/32 — not the "
+    "specular bias (≤ 0.15 mm, the test above) but the near stations' dense points weighting the strip fit "
+    "(each near station alone moves Δx by up to 1.7 mm with the 3σ clip, ≤ 0.2 mm without); the planner "
+    "has no goal for that yet",
+)
+def test_a_plans_campaign_measures_the_focus_as_well_as_the_papers_stations(measured):
+    (_, _, err_plan, s_plan, _), (_, _, err_paper, s_paper, _) = measured
+    rms_plan = np.sqrt(np.mean((err_plan / s_plan) ** 2))
+    rms_paper = np.sqrt(np.mean((err_paper / s_paper) ** 2))
+    # The RMS over 8 strips of unit-σ errors scatters by ≈ 1/√(2·8) = 0.25 between campaigns; "as good
+    # as the paper's" is the plan's RMS within two of those above the paper's.
+    assert rms_plan <= rms_paper + 2 * 0.25

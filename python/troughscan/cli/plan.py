@@ -37,6 +37,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--max-sigma-mm", type=float, default=4.0, metavar="MM", help="largest merged-cloud σ in mm (default 4)"
     )
+    p.add_argument(
+        "--max-strip-bias-mm",
+        type=float,
+        default=0.3,
+        metavar="MM",
+        help="largest predicted specular bias of a strip's Δx in mm (default 0.3)",
+    )
     add_quiet(p)
     p.set_defaults(func=run)
     return p
@@ -50,7 +57,12 @@ def run(args: argparse.Namespace) -> int:
 
     collector = _collector(args.collector) if args.collector else None
     scanner = Scanner.focus3d_120s(resolution=args.resolution, quality=args.quality)
-    goals = PlanGoals(coverage=args.coverage, max_sigma=args.max_sigma_mm * 1e-3, max_stations=args.max_stations)
+    goals = PlanGoals(
+        coverage=args.coverage,
+        max_sigma=args.max_sigma_mm * 1e-3,
+        max_strip_bias=args.max_strip_bias_mm * 1e-3,
+        max_stations=args.max_stations,
+    )
     with run_folder(args, inputs=[args.collector]) as folder:
         t0 = time.perf_counter()
         plan = plan_stations(collector, scanner=scanner, goals=goals, spacing=args.spacing)
@@ -69,9 +81,10 @@ def run(args: argparse.Namespace) -> int:
         a, b = plan.assessment, paper.assessment
         print(
             f"{len(plan)} stations, {plan.seconds / 60:.0f} min: rear face seen twice within "
-            f"{goals.max_incidence_deg:g}° {a.coverage:.1%}, σ ≤ {args.max_sigma_mm:g} mm {a.sigma_coverage:.1%} "
-            f"(the paper's {len(paper)} stations, {paper.seconds / 60:.0f} min: {b.coverage:.1%}, "
-            f"{b.sigma_coverage:.1%}) in {time.perf_counter() - t0:.0f} s → {folder.final / 'plan.json'}"
+            f"{goals.max_incidence_deg:g}° {a.coverage:.1%}, σ ≤ {args.max_sigma_mm:g} mm {a.sigma_coverage:.1%}, "
+            f"strip Δx specular bias ≤ {a.strip_bias_max * 1e3:.2f} mm (the paper's {len(paper)} stations, "
+            f"{paper.seconds / 60:.0f} min: {b.coverage:.1%}, {b.sigma_coverage:.1%}, "
+            f"{b.strip_bias_max * 1e3:.2f} mm) in {time.perf_counter() - t0:.0f} s → {folder.final / 'plan.json'}"
         )
     return 0
 

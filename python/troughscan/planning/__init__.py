@@ -3,8 +3,9 @@
 :func:`plan_stations` → :class:`StationPlan` (stations with ``T_world_scan``, coverage, σ
 statistics, time, pair pose-Hessian eigenvalues; :meth:`StationPlan.to_campaign`);
 :func:`assess_stations` predicts any station set (the paper's 12) the same way. The steps, one per
-module: candidates, elements, visibility, noise, pose_hessian, selection, time_model; outputs
-writes ``plan.json``, the top-view figure and the campaign JSON. ``troughscan plan`` runs it.
+module: candidates, elements, visibility, noise, bias (the specular bias of each strip's Δx),
+pose_hessian, selection, time_model; outputs writes ``plan.json``, the top-view figure and the
+campaign JSON. ``troughscan plan`` runs it.
 """
 
 from .candidates import Candidates, floor_grid, from_positions

@@ -47,6 +47,7 @@ def plan_document(plan: StationPlan, paper: StationPlan | None = None) -> dict:
                 "registration_components": p.assessment.components,
                 "goals_met": p.assessment.met(p.goals),
                 "merged_sigma_p95_mm": p.sigma_statistics()["merged_sigma_mm"]["p95"],
+                "strip_bias_max_mm": p.assessment.strip_bias_max * 1e3,
                 "weakest_link_ratio": min((q["constraint_ratio"] for q in p.pairs if q["link"]), default=None),
             }
             for name, p in (("plan", plan), ("paper", paper))

@@ -4,11 +4,13 @@ The paper's crew placed 12 stations by experience (§3.1). A plan instead predic
 candidate position, what its scan would see of the scene the simulator casts against — which rear
 face, rib and room elements, at what range and incidence, with how many points and what noise —
 and selects the fewest stations (then the shortest time) that cover the rear face twice within
-60° incidence, keep the merged cloud's noise below a bound and register with no weak direction:
+60° incidence, keep the merged cloud's noise below a bound, keep the specular bias of every
+strip's Δx below a bound and register with no weak direction:
 
 1. the scene meshed at the element size, and its elements (:mod:`.elements`);
 2. the candidates: a floor grid at the tripod and scaffold heights, or the user's (:mod:`.candidates`);
-3. their visibility by ray casting, with points and noise per element (:mod:`.visibility`, :mod:`.noise`);
+3. their visibility by ray casting, with points, noise and specular bias per element (:mod:`.visibility`,
+   :mod:`.noise`, :mod:`.bias`);
 4. the selection (:mod:`.selection`) with the registration check (:mod:`.pose_hessian`);
 5. the plan: stations, coverage, σ statistics, time (:mod:`.time_model`), pair Hessians.
 
@@ -27,6 +29,7 @@ from ..errors import InputError
 from ..geometry.mesh import MeshIndex, TriangleMesh
 from ..scanner.campaign import Campaign, PoseError, Station, level_pose
 from ..scanner.instrument import Scanner
+from .bias import station_bias, strip_delta_x
 from .candidates import CLEARANCE, GRID_SPACING, PAPER_HEIGHTS, Candidates, floor_grid, from_positions
 from .elements import SurfaceElements
 from .selection import Assessment, PlanGoals, SelectionProblem, select_stations
@@ -99,6 +102,11 @@ class StationPlan:
         Merged-cloud spread and σ of the element mean (m); NaN where unseen.
     station_good : (S, R) bool
         Each station sees each rear element (``elements.rear`` order) within the incidence goal.
+    bias_merged : (E,) float64
+        Predicted specular bias of the merged cloud per element (m, along the normal into the
+        material; :func:`~.bias.merged_bias`); NaN where unseen.
+    strip_bias, strip_sigma : (T,) float64
+        Predicted specular bias and noise σ of the goal strips' Δx (m; ``goals.strip_z``).
     pairs : list of dict
         Per pair of stations: overlap, scaled pose-Hessian eigenvalues, λ_min/λ_max, link.
     candidates : int
@@ -116,6 +124,9 @@ class StationPlan:
     sigma_merged: np.ndarray
     sigma_mean: np.ndarray
     station_good: np.ndarray
+    bias_merged: np.ndarray
+    strip_bias: np.ndarray
+    strip_sigma: np.ndarray
     pairs: list = field(default_factory=list)
     candidates: int = 0
 
@@ -133,7 +144,19 @@ class StationPlan:
         return {
             "merged_sigma_mm": _weighted_stats(self.sigma_merged[rear], self.elements.area[rear]),
             "mean_sigma_mm": _weighted_stats(self.sigma_mean[rear], self.elements.area[rear]),
+            "merged_bias_mm": _weighted_stats(self.bias_merged[rear], self.elements.area[rear]),
         }
+
+    def strips(self) -> list[dict]:
+        """The goal strips' predicted Δx specular bias and noise σ (mm)."""
+        return [
+            {
+                "z_m": z,
+                "delta_x_bias_mm": None if not np.isfinite(b) else float(b * 1e3),
+                "delta_x_sigma_mm": None if not np.isfinite(sg) else float(sg * 1e3),
+            }
+            for z, b, sg in zip(self.goals.strip_z, self.strip_bias, self.strip_sigma)
+        ]
 
     def to_campaign(self, *, seed: int = 0, pose_error: PoseError | None = None) -> Campaign:
         """The plan as a :class:`Campaign`: the planned poses as the true ones, the approximate
@@ -155,6 +178,8 @@ class StationPlan:
             "coverage": a.coverage,
             "sigma_coverage": a.sigma_coverage,
             "registration_components": a.components,
+            "strip_bias_max_mm": a.strip_bias_max * 1e3,
+            "strips": self.strips(),
             "goals_met": a.met(self.goals),
             "unmet": a.unmet(self.goals),
             "views_histogram": _views_histogram(self.views[self.elements.rear], self.elements.area[self.elements.rear]),
@@ -273,6 +298,7 @@ class _Predictor:
             cands, good = cands.subset(keep), good[keep]
         K, E = len(cands), len(self.elements)
         rear = np.flatnonzero(self.elements.rear)
+        bias = station_bias(self.scanner, self.elements, vis, cands.origin, self.collector.focal_length)
         problem = SelectionProblem(
             good=good,
             rear_area=self.elements.area[rear],
@@ -283,6 +309,9 @@ class _Predictor:
             normal=self.elements.normal,
             seconds=np.array([self.time_model.station_seconds(self.scanner, h) for h in cands.height]),
             goals=self.goals,
+            bias=vis.dense(K, E, bias),
+            elements=self.elements,
+            focal_length=self.collector.focal_length,
         )
         return problem, cands
 
@@ -300,9 +329,13 @@ class _Predictor:
         chosen = list(chosen)
         views = np.zeros(len(self.elements), dtype=np.int64)
         views[problem.rear] = problem.counts(chosen)
+        from .bias import merged_bias
         from .noise import merged_sigma
 
         sig, sig_mean = merged_sigma(problem.points[chosen], problem.sigma[chosen])
+        g = self.goals
+        P, B, Sg = problem.points[chosen], problem.bias[chosen], problem.sigma[chosen]
+        strip_b, strip_s = strip_delta_x(P, B, Sg, self.elements, self.collector.focal_length, g.strip_z, g.strip_width)
         stations = [
             PlannedStation(
                 name,
@@ -342,6 +375,9 @@ class _Predictor:
             sigma_merged=sig,
             sigma_mean=sig_mean,
             station_good=problem.good[chosen],
+            bias_merged=merged_bias(P, B),
+            strip_bias=strip_b,
+            strip_sigma=strip_s,
             pairs=pairs,
             candidates=len(cands),
         )

@@ -3,7 +3,9 @@
 Goals (:class:`PlanGoals`): **coverage** — at least 98 % of the rear face's area seen by ≥ 2
 stations within 60° incidence; **noise** — of that area, 98 % with a merged-cloud σ
 (:func:`~.noise.merged_sigma`, every station that sees the element counted: a grazing station adds
-noise) at most ``max_sigma``; **registration** — the stations connected by links whose overlap pins
+noise) at most ``max_sigma``; **specular bias** — the predicted bias of every strip's Δx
+(:func:`~.bias.strip_delta_x`: near-normal views of the metal shift the strip's points) at most
+``max_strip_bias``; **registration** — the stations connected by links whose overlap pins
 the relative pose (:mod:`.pose_hessian`).
 
 Selection: greedy set multi-cover (each step adds the candidate that covers the most rear area still
@@ -27,7 +29,9 @@ import numpy as np
 
 from .._validate import positive
 from ..errors import InputError
+from ..focus.strips import PAPER_STRIP_Z
 from ..registration.icp import WEAK_CONSTRAINT_RATIO
+from .bias import strip_delta_x
 from .pose_hessian import MIN_OVERLAP, PairConstraint, components, pair_constraint
 
 
@@ -45,6 +49,13 @@ class PlanGoals:
         Largest merged-cloud σ (m) on the covered area (on ``coverage`` of the rear face).
     min_overlap, min_constraint_ratio : float
         Registration link: overlap fraction and λ_min/λ_max of the scaled pose Hessian.
+    max_strip_bias : float
+        Largest predicted specular bias (m) of a strip's Δx. Default 0.3 mm: a bias b on a strip
+        whose Δx has standard uncertainty σ raises its error RMS to σ·√(1 + (b/σ)²); the strips'
+        total σ (statistics and alignment, :func:`~troughscan.focus.strips.strip_focus`) is
+        ≈ 1 mm at the paper's resolutions, and b ≤ 0.3 σ keeps that rise within 5 %.
+    strip_z : tuple of float
+        Strip centres (m along z; default the paper's eight) and ``strip_width`` (m) for that goal.
     max_stations : int or None
         Refuse plans with more stations.
     """
@@ -55,6 +66,9 @@ class PlanGoals:
     max_sigma: float = 0.004
     min_overlap: float = MIN_OVERLAP
     min_constraint_ratio: float = WEAK_CONSTRAINT_RATIO
+    max_strip_bias: float = 0.0003
+    strip_z: tuple = PAPER_STRIP_Z
+    strip_width: float = 0.05
     max_stations: int | None = None
 
     def __post_init__(self):
@@ -67,6 +81,9 @@ class PlanGoals:
         positive(self.max_sigma, "max_sigma")
         positive(self.min_overlap, "min_overlap", allow_zero=True)
         positive(self.min_constraint_ratio, "min_constraint_ratio", allow_zero=True)
+        positive(self.max_strip_bias, "max_strip_bias")
+        positive(self.strip_width, "strip_width")
+        object.__setattr__(self, "strip_z", tuple(float(z) for z in self.strip_z))
         if self.max_stations is not None and (
             isinstance(self.max_stations, bool) or int(self.max_stations) != self.max_stations or self.max_stations < 1
         ):
@@ -80,6 +97,9 @@ class PlanGoals:
             "max_sigma_m": self.max_sigma,
             "min_overlap": self.min_overlap,
             "min_constraint_ratio": self.min_constraint_ratio,
+            "max_strip_bias_m": self.max_strip_bias,
+            "strip_z_m": list(self.strip_z),
+            "strip_width_m": self.strip_width,
             "max_stations": self.max_stations,
         }
 
@@ -96,11 +116,24 @@ class Assessment:
         Fraction of the rear area covered *and* with merged σ ≤ max_sigma.
     components : int
         Connected groups of stations under the registration links (1: registers).
+    strip_bias : (T,) float64
+        Predicted specular bias of each goal strip's Δx (m; NaN: the strip is not seen enough to fit).
     """
 
     coverage: float
     sigma_coverage: float
     components: int
+    strip_bias: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def strip_bias_max(self) -> float:
+        """Largest |predicted Δx bias| over the fitted strips (m; 0 when none)."""
+        b = np.abs(self.strip_bias[np.isfinite(self.strip_bias)])
+        return float(b.max()) if b.size else 0.0
+
+    def strips_over(self, goals: PlanGoals) -> int:
+        """Strips whose |predicted Δx bias| exceeds the goal."""
+        return int(np.count_nonzero(np.nan_to_num(np.abs(self.strip_bias), nan=0.0) > goals.max_strip_bias))
 
     def unmet(self, goals: PlanGoals) -> list[str]:
         """The goals not reached, each with what was reached."""
@@ -114,6 +147,11 @@ class Assessment:
             out.append(
                 f"noise: {self.sigma_coverage:.2%} of the rear face covered with merged σ ≤ "
                 f"{goals.max_sigma * 1e3:g} mm (goal {goals.coverage:.0%})"
+            )
+        if self.strips_over(goals):
+            out.append(
+                f"specular bias: {self.strips_over(goals)} strips with a predicted Δx bias above "
+                f"{goals.max_strip_bias * 1e3:g} mm (largest {self.strip_bias_max * 1e3:.2f} mm)"
             )
         if self.components > 1:
             out.append(f"registration: the links leave {self.components} unconnected groups of stations")
@@ -140,6 +178,13 @@ class SelectionProblem:
     seconds : (K,) float64
         Set-up plus scan time of each candidate.
     goals : PlanGoals
+    bias : (K, E) float64 or None
+        Predicted specular bias (m) of candidate k on element e (:func:`~.bias.station_bias`);
+        None: no bias goal.
+    elements : SurfaceElements or None
+        The elements (for the strips of the bias goal).
+    focal_length : float
+        The collector's (m).
     """
 
     good: np.ndarray
@@ -151,6 +196,9 @@ class SelectionProblem:
     normal: np.ndarray
     seconds: np.ndarray
     goals: PlanGoals
+    bias: np.ndarray | None = None
+    elements: object = None
+    focal_length: float = 0.0
     _pairs: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -170,6 +218,16 @@ class SelectionProblem:
 
         S = list(S)
         return merged_sigma(self.points[S], self.sigma[S])[0]
+
+    def strip_bias(self, S) -> np.ndarray:
+        """(T,) predicted specular bias (m) of the goal strips' Δx for the stations ``S``."""
+        S = list(S)
+        if self.bias is None or not S:
+            return np.zeros(0)
+        g = self.goals
+        return strip_delta_x(
+            self.points[S], self.bias[S], self.sigma[S], self.elements, self.focal_length, g.strip_z, g.strip_width
+        )[0]
 
     def pair(self, i: int, j: int) -> PairConstraint:
         key = (min(i, j), max(i, j))
@@ -197,7 +255,10 @@ class SelectionProblem:
         else:
             ok = covered
         return Assessment(
-            float(self.rear_area[covered].sum() / total), float(self.rear_area[ok].sum() / total), self.components(S)
+            float(self.rear_area[covered].sum() / total),
+            float(self.rear_area[ok].sum() / total),
+            self.components(S),
+            self.strip_bias(S),
         )
 
     def coverage_with_each(self, base) -> np.ndarray:
@@ -274,13 +335,13 @@ def _repair(problem: SelectionProblem, S: list[int]) -> list[int]:
             if a.components == 1 and not any(problem.is_link(c, s) for s in S):
                 continue
             t = problem.assess(S + [c])
-            key = (t.components, -t.sigma_coverage, -t.coverage, problem.seconds[c])
+            key = (t.components, -t.sigma_coverage, t.strips_over(goals), -t.coverage, problem.seconds[c])
             if best_key is None or key < best_key:
                 best, best_key = c, key
-            if a.components == 1:
+            if a.components == 1 and not a.strips_over(goals):
                 break  # the candidates are in order of σ coverage: the first linked one is the best
-        now = (a.components, -a.sigma_coverage, -a.coverage)
-        if best is None or best_key[:3] >= now:
+        now = (a.components, -a.sigma_coverage, a.strips_over(goals), -a.coverage)
+        if best is None or best_key[:4] >= now:
             raise InputError("goals", "unreachable with these candidates: " + "; ".join(a.unmet(goals)))
         S = S + [best]
         a = problem.assess(S)
