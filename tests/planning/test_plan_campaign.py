@@ -110,18 +110,19 @@ def test_a_plans_campaign_registers_and_inspects_within_the_budget(measured):
     # up to 10 % higher, not more.
     assert sig_plan.mean() <= 1.10 * sig_paper.mean()
     # Δx against the planted (noise-free) truth: within 3 mm on every strip for both sets (Δx itself runs
-    # from +3 to +13 mm; the paper's overall 3D uncertainty is < 3.6 mm). Measured at 1/32: plan ≤ 2.2 mm,
-    # paper ≤ 1.2 mm (see the next test for why the plan's are larger).
+    # from +3 to +13 mm; the paper's overall 3D uncertainty is < 3.6 mm). Measured at 1/32: plan ≤ 2.5 mm,
+    # paper ≤ 1.5 mm (the last test says why the plan's are larger).
     assert np.abs(err_plan).max() < 3.0 and np.abs(err_paper).max() < 3.0
     assert np.all(s_plan > 0) and np.all(s_paper > 0)
 
 
 def test_the_specular_bias_of_the_strips_is_predicted_and_within_the_goal(measured, coarse_plan, paper_assessment):
     shift_plan, shift_paper = measured[0][4], measured[1][4]
-    goal_mm = coarse_plan.goals.max_strip_bias * 1e3
-    # The plan holds its predicted strip bias within the goal, and so do the paper's stations.
-    assert coarse_plan.assessment.strip_bias_max * 1e3 <= goal_mm
-    assert paper_assessment.assessment.strip_bias_max * 1e3 <= goal_mm
+    goal = coarse_plan.goals.max_strip_bias
+    # The plan holds its predicted strip bias within the goal (a fraction of each strip's predicted σ),
+    # and so, at 1/32, do the paper's stations.
+    assert 0 < coarse_plan.assessment.strip_bias_ratio_max <= goal
+    assert paper_assessment.assessment.strip_bias_ratio_max <= goal
     # Measured: the specular returns move each strip's Δx by their bias plus the noise of their own
     # σ = 6 mm (a few tens of returns per strip: ≈ 0.1 mm on Δx), so by at most the predicted bias
     # plus 0.2 mm (2 of that σ) — far less than the plan's Δx errors of up to 2.2 mm.
@@ -130,17 +131,17 @@ def test_the_specular_bias_of_the_strips_is_predicted_and_within_the_goal(measur
         assert np.all(np.abs(shift) <= bound), (shift, bound)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 18: the plan's Δx errors are 2.5 strip σ RMS against the paper's 1.2 at 1/32 — not the "
-    "specular bias (≤ 0.15 mm, the test above) but the near stations' dense points weighting the strip fit "
-    "(each near station alone moves Δx by up to 1.7 mm with the 3σ clip, ≤ 0.2 mm without); the planner "
-    "has no goal for that yet",
-)
-def test_a_plans_campaign_measures_the_focus_as_well_as_the_papers_stations(measured):
+def test_a_plans_campaign_measures_the_focus_as_well_as_the_papers_stations(measured, coarse_plan, paper_assessment):
     (_, _, err_plan, s_plan, _), (_, _, err_paper, s_paper, _) = measured
     rms_plan = np.sqrt(np.mean((err_plan / s_plan) ** 2))
     rms_paper = np.sqrt(np.mean((err_paper / s_paper) ** 2))
-    # The RMS over 8 strips of unit-σ errors scatters by ≈ 1/√(2·8) = 0.25 between campaigns; "as good
-    # as the paper's" is the plan's RMS within two of those above the paper's.
+    # In units of each strip's σ: the RMS over 8 strips of unit-σ errors scatters by ≈ 1/√(2·8) = 0.25
+    # between campaigns; "as good as the paper's" is the plan's RMS within two of those above the
+    # paper's (measured at 1/32, seed 0: 1.77 against 1.78).
     assert rms_plan <= rms_paper + 2 * 0.25
+    # In mm the plan's errors are larger (RMS 1.3 against 0.84 mm) because its strips' σ is: fewer
+    # stations standing farther back. The planner predicts that σ (the linearised strip fit): the
+    # measured σ ratio follows the predicted one within 20 % (the measured σ adds the alignment's share).
+    ratio_measured = np.mean(s_plan) / np.mean(s_paper)
+    ratio_predicted = np.nanmean(coarse_plan.strip_sigma) / np.nanmean(paper_assessment.strip_sigma)
+    assert ratio_measured == pytest.approx(ratio_predicted, rel=0.2)

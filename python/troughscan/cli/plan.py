@@ -38,11 +38,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--max-sigma-mm", type=float, default=4.0, metavar="MM", help="largest merged-cloud σ in mm (default 4)"
     )
     p.add_argument(
-        "--max-strip-bias-mm",
+        "--max-strip-bias",
         type=float,
         default=0.3,
-        metavar="MM",
-        help="largest predicted specular bias of a strip's Δx in mm (default 0.3)",
+        metavar="F",
+        help="largest predicted specular bias of a strip's Δx, as a fraction of its predicted σ (default 0.3)",
     )
     add_quiet(p)
     p.set_defaults(func=run)
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     goals = PlanGoals(
         coverage=args.coverage,
         max_sigma=args.max_sigma_mm * 1e-3,
-        max_strip_bias=args.max_strip_bias_mm * 1e-3,
+        max_strip_bias=args.max_strip_bias,
         max_stations=args.max_stations,
     )
     with run_folder(args, inputs=[args.collector]) as folder:
@@ -82,9 +82,9 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"{len(plan)} stations, {plan.seconds / 60:.0f} min: rear face seen twice within "
             f"{goals.max_incidence_deg:g}° {a.coverage:.1%}, σ ≤ {args.max_sigma_mm:g} mm {a.sigma_coverage:.1%}, "
-            f"strip Δx specular bias ≤ {a.strip_bias_max * 1e3:.2f} mm (the paper's {len(paper)} stations, "
+            f"strip Δx specular bias ≤ {a.strip_bias_ratio_max:.2f} σ (the paper's {len(paper)} stations, "
             f"{paper.seconds / 60:.0f} min: {b.coverage:.1%}, {b.sigma_coverage:.1%}, "
-            f"{b.strip_bias_max * 1e3:.2f} mm) in {time.perf_counter() - t0:.0f} s → {folder.final / 'plan.json'}"
+            f"{b.strip_bias_ratio_max:.2f} σ) in {time.perf_counter() - t0:.0f} s → {folder.final / 'plan.json'}"
         )
     return 0
 

@@ -48,6 +48,7 @@ def plan_document(plan: StationPlan, paper: StationPlan | None = None) -> dict:
                 "goals_met": p.assessment.met(p.goals),
                 "merged_sigma_p95_mm": p.sigma_statistics()["merged_sigma_mm"]["p95"],
                 "strip_bias_max_mm": p.assessment.strip_bias_max * 1e3,
+                "strip_bias_max_of_sigma": p.assessment.strip_bias_ratio_max,
                 "weakest_link_ratio": min((q["constraint_ratio"] for q in p.pairs if q["link"]), default=None),
             }
             for name, p in (("plan", plan), ("paper", paper))

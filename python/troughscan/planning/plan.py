@@ -179,6 +179,7 @@ class StationPlan:
             "sigma_coverage": a.sigma_coverage,
             "registration_components": a.components,
             "strip_bias_max_mm": a.strip_bias_max * 1e3,
+            "strip_bias_max_of_sigma": a.strip_bias_ratio_max,
             "strips": self.strips(),
             "goals_met": a.met(self.goals),
             "unmet": a.unmet(self.goals),

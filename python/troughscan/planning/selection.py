@@ -5,8 +5,8 @@ stations within 60° incidence; **noise** — of that area, 98 % with a merged-c
 (:func:`~.noise.merged_sigma`, every station that sees the element counted: a grazing station adds
 noise) at most ``max_sigma``; **specular bias** — the predicted bias of every strip's Δx
 (:func:`~.bias.strip_delta_x`: near-normal views of the metal shift the strip's points) at most
-``max_strip_bias``; **registration** — the stations connected by links whose overlap pins
-the relative pose (:mod:`.pose_hessian`).
+``max_strip_bias`` of the strip's predicted noise σ; **registration** — the stations connected by
+links whose overlap pins the relative pose (:mod:`.pose_hessian`).
 
 Selection: greedy set multi-cover (each step adds the candidate that covers the most rear area still
 short of its 2 views; ties to the faster station), then repairs (the candidate that best joins the
@@ -50,10 +50,12 @@ class PlanGoals:
     min_overlap, min_constraint_ratio : float
         Registration link: overlap fraction and λ_min/λ_max of the scaled pose Hessian.
     max_strip_bias : float
-        Largest predicted specular bias (m) of a strip's Δx. Default 0.3 mm: a bias b on a strip
-        whose Δx has standard uncertainty σ raises its error RMS to σ·√(1 + (b/σ)²); the strips'
-        total σ (statistics and alignment, :func:`~troughscan.focus.strips.strip_focus`) is
-        ≈ 1 mm at the paper's resolutions, and b ≤ 0.3 σ keeps that rise within 5 %.
+        Largest predicted specular bias of a strip's Δx as a fraction of the strip's predicted
+        noise σ (both from :func:`~.bias.strip_delta_x`). Default 0.3: a bias b on a strip whose
+        Δx has standard uncertainty σ raises its error RMS to σ·√(1 + (b/σ)²), and b ≤ 0.3 σ keeps
+        that rise within 5 %. The predicted σ is the points' share only (the measured one adds the
+        alignment's), so the goal errs on the strict side; it scales with the resolution (at 1/8 the
+        strips' σ is ≈ 0.1–0.2 mm, at 1/32 ≈ 0.4–0.8 mm).
     strip_z : tuple of float
         Strip centres (m along z; default the paper's eight) and ``strip_width`` (m) for that goal.
     max_stations : int or None
@@ -66,7 +68,7 @@ class PlanGoals:
     max_sigma: float = 0.004
     min_overlap: float = MIN_OVERLAP
     min_constraint_ratio: float = WEAK_CONSTRAINT_RATIO
-    max_strip_bias: float = 0.0003
+    max_strip_bias: float = 0.3
     strip_z: tuple = PAPER_STRIP_Z
     strip_width: float = 0.05
     max_stations: int | None = None
@@ -97,7 +99,7 @@ class PlanGoals:
             "max_sigma_m": self.max_sigma,
             "min_overlap": self.min_overlap,
             "min_constraint_ratio": self.min_constraint_ratio,
-            "max_strip_bias_m": self.max_strip_bias,
+            "max_strip_bias_of_sigma": self.max_strip_bias,
             "strip_z_m": list(self.strip_z),
             "strip_width_m": self.strip_width,
             "max_stations": self.max_stations,
@@ -116,14 +118,16 @@ class Assessment:
         Fraction of the rear area covered *and* with merged σ ≤ max_sigma.
     components : int
         Connected groups of stations under the registration links (1: registers).
-    strip_bias : (T,) float64
-        Predicted specular bias of each goal strip's Δx (m; NaN: the strip is not seen enough to fit).
+    strip_bias, strip_sigma : (T,) float64
+        Predicted specular bias and noise σ of each goal strip's Δx (m; NaN: the strip is not seen
+        enough to fit).
     """
 
     coverage: float
     sigma_coverage: float
     components: int
     strip_bias: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    strip_sigma: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def strip_bias_max(self) -> float:
@@ -131,9 +135,17 @@ class Assessment:
         b = np.abs(self.strip_bias[np.isfinite(self.strip_bias)])
         return float(b.max()) if b.size else 0.0
 
+    @property
+    def strip_bias_ratio_max(self) -> float:
+        """Largest |predicted Δx bias| / predicted Δx σ over the fitted strips (0 when none)."""
+        ok = np.isfinite(self.strip_bias) & np.isfinite(self.strip_sigma) & (self.strip_sigma > 0)
+        r = np.abs(self.strip_bias[ok]) / self.strip_sigma[ok]
+        return float(r.max()) if r.size else 0.0
+
     def strips_over(self, goals: PlanGoals) -> int:
         """Strips whose |predicted Δx bias| exceeds the goal."""
-        return int(np.count_nonzero(np.nan_to_num(np.abs(self.strip_bias), nan=0.0) > goals.max_strip_bias))
+        ok = np.isfinite(self.strip_bias) & np.isfinite(self.strip_sigma)
+        return int(np.count_nonzero(np.abs(self.strip_bias[ok]) > goals.max_strip_bias * self.strip_sigma[ok]))
 
     def unmet(self, goals: PlanGoals) -> list[str]:
         """The goals not reached, each with what was reached."""
@@ -151,7 +163,7 @@ class Assessment:
         if self.strips_over(goals):
             out.append(
                 f"specular bias: {self.strips_over(goals)} strips with a predicted Δx bias above "
-                f"{goals.max_strip_bias * 1e3:g} mm (largest {self.strip_bias_max * 1e3:.2f} mm)"
+                f"{goals.max_strip_bias:g} of their σ (largest {self.strip_bias_ratio_max:.2f})"
             )
         if self.components > 1:
             out.append(f"registration: the links leave {self.components} unconnected groups of stations")
@@ -219,15 +231,15 @@ class SelectionProblem:
         S = list(S)
         return merged_sigma(self.points[S], self.sigma[S])[0]
 
-    def strip_bias(self, S) -> np.ndarray:
-        """(T,) predicted specular bias (m) of the goal strips' Δx for the stations ``S``."""
+    def strip_bias(self, S) -> tuple[np.ndarray, np.ndarray]:
+        """(T,) predicted specular bias and noise σ (m) of the goal strips' Δx for the stations ``S``."""
         S = list(S)
         if self.bias is None or not S:
-            return np.zeros(0)
+            return np.zeros(0), np.zeros(0)
         g = self.goals
         return strip_delta_x(
             self.points[S], self.bias[S], self.sigma[S], self.elements, self.focal_length, g.strip_z, g.strip_width
-        )[0]
+        )
 
     def pair(self, i: int, j: int) -> PairConstraint:
         key = (min(i, j), max(i, j))
@@ -258,7 +270,7 @@ class SelectionProblem:
             float(self.rear_area[covered].sum() / total),
             float(self.rear_area[ok].sum() / total),
             self.components(S),
-            self.strip_bias(S),
+            *self.strip_bias(S),
         )
 
     def coverage_with_each(self, base) -> np.ndarray:
