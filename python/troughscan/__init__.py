@@ -24,6 +24,7 @@ from .errors import (
     ResourceError,
     TroughscanError,
 )
+from .field import FieldResult, run_field
 from .focus import FocusTable, StripFit, strip_focus
 from .geometry import ClosestPoints, Feature, KdTree, MeshIndex, Part, RayHits, TriangleMesh
 from .inspection import InspectionResult, inspect
@@ -73,6 +74,7 @@ __all__ = [
     "ErrorModel",
     "FileFormatError",
     "FocalLengthChange",
+    "FieldResult",
     "FocusTable",
     "GravitySag",
     "IcpResult",
@@ -120,6 +122,7 @@ __all__ = [
     "read_scans",
     "register_scans",
     "run_campaign",
+    "run_field",
     "simulate_campaign",
     "strip_focus",
     "write_mesh",

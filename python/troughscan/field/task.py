@@ -23,7 +23,6 @@ import resource
 import time
 from pathlib import Path
 
-from .. import __version__
 from ..errors import FileFormatError
 from ..io.run_folder import _jsonable, read_manifest, sha256_file, verify_outputs
 from .spec import CollectorSpec, run_arguments
@@ -47,6 +46,7 @@ def is_done(folder, args) -> bool:
     these inputs: the manifest's version, command and options equal this run's, every input it
     lists has the SHA-256 recorded, and every output matches the manifest (nothing missing,
     changed or added)."""
+    from .. import __version__  # (here: troughscan imports this package before it sets its version)
     from ..cli._options import parsed_options
 
     try:
