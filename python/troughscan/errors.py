@@ -70,11 +70,14 @@ class ConvergenceError(TroughscanError):
         Fraction of points with a correspondence at the last iteration (0..1).
     inlier_rmse : float
         RMS of the inlier residuals at the last iteration (m).
+    reason : str
+        The message without the solver summary the text ends with.
     """
 
     def __init__(
         self, message: str, *, iterations: int = 0, fitness: float = float("nan"), inlier_rmse: float = float("nan")
     ):
+        self.reason = message
         self.iterations = iterations
         self.fitness = fitness
         self.inlier_rmse = inlier_rmse

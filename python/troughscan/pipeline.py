@@ -245,7 +245,7 @@ def run_campaign(
         sigma = ", ".join(f"{k}: {reg.residuals[k].sigma_mm:.1f} mm" for k in failed)
         raise ConvergenceError(
             f"the registration did not converge for scan(s) {failed} (0-based; residual σ {sigma}), so the "
-            f"merged cloud may not hold the collector as one; then {str(exc).rsplit(' (iterations=', 1)[0]}",
+            f"merged cloud may not hold the collector as one; then {exc.reason}",
             iterations=exc.iterations,
             fitness=exc.fitness,
             inlier_rmse=exc.inlier_rmse,
