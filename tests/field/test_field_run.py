@@ -2,11 +2,12 @@
 with a corrupt scan, on a LocalCluster of 2 worker processes (issue 17): each collector's results are
 those of ``troughscan run`` on the same inputs, the failure is reported and does not stop the others,
 the ranking follows the planted truth, a re-run skips what is done and re-runs a changed collector,
-and a worker killed in the middle of a collector leaves no corrupt or duplicate result."""
+and a worker killed in the middle of a collector leaves no corrupt or duplicate result. One LocalCluster
+of 2 workers serves the module; a done collector's files are hashed again only when their size or
+modification time changed."""
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -17,8 +18,10 @@ import numpy as np
 import pytest
 
 from troughscan.field import load_field, run_field
+from troughscan.field import task as field_task
 from troughscan.field.cluster import THREAD_VARIABLES, field_client, rust_threads
 from troughscan.field.simulate import planted_optics_as_aligned, simulate_field
+from troughscan.field.spec import run_arguments
 from troughscan.io.run_folder import read_manifest, verify_outputs
 
 #: The corrupt collector: its second scan cut to a few bytes after its header.
@@ -42,9 +45,32 @@ def field_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def first_run(field_dir):
+def client():
+    """The module's cluster: 2 worker processes, each with cores // 2 native threads."""
+    with field_client(workers=2) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def alone_run(field_dir):
+    """``troughscan run`` of C002 in its own process, with the native threads a worker of a 2-worker
+    cluster has (the surface model's σ sums in parallel: another thread count changes its last bit).
+    Started before the field so that it runs beside it (3 collectors on 2 workers leave one idle)."""
+    collector = next(c for c in load_field(field_dir).collectors if c.id == "C002")
+    alone = field_dir.parent / "alone"
+    env = {**os.environ, **dict.fromkeys(THREAD_VARIABLES, str(rust_threads(2)))}
+    argv = [sys.executable, "-m", "troughscan", *collector.argv(alone)]
+    p = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    yield alone, p
+    if p.poll() is None:
+        p.kill()
+        p.communicate()
+
+
+@pytest.fixture(scope="module")
+def first_run(field_dir, client, alone_run):
     out = field_dir.parent / "out"
-    result = run_field(field_dir, out, workers=2)
+    result = run_field(field_dir, out, client=client)
     return out, result
 
 
@@ -75,17 +101,15 @@ def test_every_collector_gets_its_folder_and_the_corrupt_one_its_error(first_run
     assert not list((out / "collectors").glob(".*.partial-*"))
 
 
-def test_a_collector_equals_troughscan_run_on_the_same_inputs(first_run, tmp_path):
+def test_a_collector_equals_troughscan_run_on_the_same_inputs(first_run, alone_run):
     out, result = first_run
     s = _by_id(result)["C002"]
+    alone, p = alone_run
     argv = s["argv"][1:]
-    alone = tmp_path / "alone"
     argv[argv.index("--out") + 1] = str(alone)
-    # `troughscan run` in its own process with the native threads a worker of a 2-worker cluster has:
-    # the surface model's σ sums in parallel, and a different thread count changes its last bit.
-    env = {**os.environ, **dict.fromkeys(THREAD_VARIABLES, str(rust_threads(2)))}
-    done = subprocess.run([sys.executable, "-m", "troughscan", *argv], env=env, capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
+    assert p.args[3:] == argv  # the very command line the field's task ran
+    err = p.communicate(timeout=1200)[1]
+    assert p.returncode == 0, err
     field_m, alone_m = read_manifest(out / "collectors" / "C002"), read_manifest(alone)
     assert field_m["results"] == json.loads(json.dumps(alone_m["results"]).replace(str(alone), s["folder"]))
     for stage in ("registration", "inspection", "focus", "surface", "optics"):
@@ -131,7 +155,64 @@ def _kill_worker_running(client, key, collectors, done, killed):
         time.sleep(0.2)
 
 
-def test_a_rerun_skips_what_is_done_and_a_killed_worker_leaves_no_half_result(first_run, field_dir):
+def _flip_first_value(path):
+    """Change a scan's content without changing its size: the lowest bit of its first point's x
+    (a binary PLY's first byte after the header; ~1e-16 of the coordinate)."""
+    data = bytearray(path.read_bytes())
+    k = data.index(b"end_header\n") + len(b"end_header\n")
+    data[k] ^= 1
+    path.write_bytes(bytes(data))
+
+
+def test_a_done_collector_is_hashed_again_only_where_size_or_time_changed(first_run, field_dir, monkeypatch):
+    out, _ = first_run
+    folder = out / "collectors" / "C002"
+    collector = next(c for c in load_field(field_dir).collectors if c.id == "C002")
+    args = run_arguments(collector, folder)
+    hashed = []
+    real = field_task.sha256_file
+
+    def counting(path):
+        if path != folder / "manifest.json":  # (the stat record is tied to its folder by the manifest's hash)
+            hashed.append(path.name)
+        return real(path)
+
+    monkeypatch.setattr(field_task, "sha256_file", counting)
+    assert field_task.is_done(folder, args)  # files written just before their record was made are hashed
+    assert field_task.stat_path(folder).is_file()
+    hashed.clear()
+    assert field_task.is_done(folder, args) and hashed == []  # unchanged: nothing hashed
+    n_files = len(read_manifest(folder)["inputs"]) + len(read_manifest(folder)["outputs"])
+    assert field_task.is_done(folder, args, verify=True) and len(hashed) == n_files  # --verify-inputs
+    # Touched (a new modification time, the same content): hashed again, still done, then trusted.
+    scan = field_dir / "C002" / "scan_01.ply"
+    st = scan.stat()
+    os.utime(scan, ns=(st.st_atime_ns, st.st_mtime_ns - 10**10))
+    hashed.clear()
+    assert field_task.is_done(folder, args) and hashed == ["scan_01.ply"]
+    hashed.clear()
+    assert field_task.is_done(folder, args) and hashed == []
+    # An input's content changed, its size kept (a new modification time): hashed, not done — the
+    # collector would be run again; put back: done again.
+    _flip_first_value(scan)
+    assert not field_task.is_done(folder, args)
+    _flip_first_value(scan)
+    assert field_task.is_done(folder, args)
+    # A result changed in place, same size: hashed, not done; put back: done again.
+    page = folder / "report.html"
+    original = page.read_bytes()
+    page.write_bytes(original.replace(b"<", b"(", 1))
+    assert not field_task.is_done(folder, args)
+    page.write_bytes(original)
+    assert field_task.is_done(folder, args)
+    # A file added to the folder since its manifest: not done (without hashing anything).
+    (folder / "extra.txt").write_text("x")
+    assert not field_task.is_done(folder, args)
+    (folder / "extra.txt").unlink()
+    assert field_task.is_done(folder, args)
+
+
+def test_a_rerun_skips_what_is_done_and_a_killed_worker_leaves_no_half_result(first_run, field_dir, client):
     out, first = first_run
     before = _by_id(first)
     # A changed input of a done collector (same content, one more key: its SHA-256 changes).
@@ -140,19 +221,18 @@ def test_a_rerun_skips_what_is_done_and_a_killed_worker_leaves_no_half_result(fi
     doc["note"] = "re-exported"
     campaign.write_text(json.dumps(doc))
     collectors = out / "collectors"
-    with field_client(workers=2) as client:
-        # Each worker's native threads bounded so that workers × threads ≤ cores.
-        env = client.run(lambda: os.environ.get("RAYON_NUM_THREADS"))
-        assert set(env.values()) == {str(rust_threads(2))} and len(env) == 2
-        done, killed = threading.Event(), []
-        args = (client, "collector-C001", collectors, done, killed)
-        killer = threading.Thread(target=_kill_worker_running, args=args)
-        killer.start()
-        try:
-            result = run_field(load_field(field_dir), out, client=client)
-        finally:
-            done.set()
-            killer.join()
+    # Each worker's native threads bounded so that workers × threads ≤ cores.
+    env = client.run(lambda: os.environ.get("RAYON_NUM_THREADS"))
+    assert set(env.values()) == {str(rust_threads(2))} and len(env) == 2
+    done, killed = threading.Event(), []
+    args = (client, "collector-C001", collectors, done, killed)
+    killer = threading.Thread(target=_kill_worker_running, args=args)
+    killer.start()
+    try:
+        result = run_field(load_field(field_dir), out, client=client)
+    finally:
+        done.set()
+        killer.join()
     assert killed, "the worker running C001 was not killed: the test did not test that"
     got = _by_id(result)
     assert got["C002"]["skipped"] and got["C003"]["skipped"]
@@ -167,7 +247,6 @@ def test_a_rerun_skips_what_is_done_and_a_killed_worker_leaves_no_half_result(fi
     assert sorted(p.name for p in collectors.iterdir() if not p.name.startswith(".")) == ["C001", "C002", "C003"]
     assert [c["id"] for c in json.loads((out / "field.json").read_text())["collectors"]].count("C001") == 1
     assert got[CORRUPT]["status"] == "failed"
-    shutil.rmtree(field_dir.parent / "alone", ignore_errors=True)
 
 
 def test_ctrl_c_ends_the_field_cleanly_with_status_130(field_dir, tmp_path):
@@ -195,7 +274,7 @@ def test_ctrl_c_ends_the_field_cleanly_with_status_130(field_dir, tmp_path):
     assert p.returncode == 130
     assert err.strip().splitlines()[-1] == "troughscan field: interrupted"
     # Only complete folders: no temporary one, each collector folder whole with its manifest.
-    left = [q for q in (out / "collectors").iterdir() if not q.name.endswith(".lock")]
+    left = [q for q in (out / "collectors").iterdir() if not q.name.endswith((".lock", ".stat.json"))]
     assert all(not q.name.startswith(".") for q in left), left
     for q in left:
         verify_outputs(q)

@@ -40,6 +40,19 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="SIZE",
         help="memory per local worker, e.g. 6GB; a worker above it is restarted and its collector retried",
     )
+    p.add_argument(
+        "--threads",
+        type=count(1),
+        default=None,
+        metavar="T",
+        help="native (Rust, BLAS) threads of each local worker (default: the cores // --workers)",
+    )
+    p.add_argument(
+        "--verify-inputs",
+        action="store_true",
+        help="hash every file of the collectors already done again (default: only those whose size or "
+        "modification time changed)",
+    )
     add_quiet(p)
     p.set_defaults(func=run)
     return p
@@ -57,7 +70,9 @@ def run(args: argparse.Namespace) -> int:
         args.out,
         scheduler=args.scheduler,
         workers=args.workers,
+        threads=args.threads,
         memory_limit=args.memory_limit,
+        verify_inputs=args.verify_inputs,
         progress=not args.quiet,
     )
     c = result.counts()

@@ -52,7 +52,9 @@ def run_field(
     *,
     scheduler: str | None = None,
     workers: int | None = None,
+    threads: int | None = None,
     memory_limit=None,
+    verify_inputs: bool = False,
     progress: bool = False,
     client=None,
 ) -> FieldResult:
@@ -70,12 +72,18 @@ def run_field(
         A running Dask scheduler's address; default a local cluster (:func:`.cluster.field_client`).
     workers : int, optional
         Worker processes of the local cluster (default: the usable cores).
+    threads : int, optional
+        Native (Rust, BLAS) threads of each local worker (default: cores // workers).
     memory_limit : str, optional
         Per worker (e.g. ``"6GB"``).
+    verify_inputs : bool
+        Hash every file of a collector already done again (its inputs and results) instead of trusting
+        those whose size and modification time are unchanged since they were last hashed.
     progress : bool
         A progress bar of the collectors on stderr.
     client : distributed.Client, optional
-        An existing client to submit to (then ``scheduler``/``workers``/``memory_limit`` are unused).
+        An existing client to submit to (then ``scheduler``/``workers``/``threads``/``memory_limit``
+        are unused).
 
     On Ctrl-C the client and the local cluster are closed (their worker processes ended), the
     unfinished collectors' temporary folders removed, and ``KeyboardInterrupt`` raised again: only
@@ -90,10 +98,10 @@ def run_field(
     t0 = time.perf_counter()
     try:
         if client is not None:
-            summaries, n = _gather(client, spec, out_p, progress), _worker_count(client)
+            summaries, n = _gather(client, spec, out_p, progress, verify_inputs), _worker_count(client)
         else:
-            with field_client(scheduler, workers=workers, memory_limit=memory_limit) as c:
-                summaries, n = _gather(c, spec, out_p, progress), _worker_count(c)
+            with field_client(scheduler, workers=workers, threads=threads, memory_limit=memory_limit) as c:
+                summaries, n = _gather(c, spec, out_p, progress, verify_inputs), _worker_count(c)
     except KeyboardInterrupt:
         if scheduler is None:
             _remove_partials(out_p / COLLECTORS_DIR)
@@ -109,7 +117,7 @@ def _worker_count(client) -> int:
     return len(client.scheduler_info().get("workers", {}))
 
 
-def _gather(client, spec: FieldSpec, out: Path, progress: bool) -> list:
+def _gather(client, spec: FieldSpec, out: Path, progress: bool, verify: bool = False) -> list:
     """Submit one task per collector; the summaries as they complete. A task whose workers died
     more often than the scheduler allows is the collector's failure."""
     from distributed import as_completed
@@ -117,7 +125,8 @@ def _gather(client, spec: FieldSpec, out: Path, progress: bool) -> list:
     from ..progress import progress_bar
 
     futures = {
-        client.submit(run_collector, c, str(out), key=f"collector-{c.id}", pure=False): c for c in spec.collectors
+        client.submit(run_collector, c, str(out), verify=verify, key=f"collector-{c.id}", pure=False): c
+        for c in spec.collectors
     }
     summaries = []
     try:

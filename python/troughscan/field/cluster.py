@@ -3,15 +3,25 @@ scheduler a user names.
 
 Local (the default): ``LocalCluster(processes=True, threads_per_worker=1, n_workers=N,
 memory_limit=…)`` — one task per process, so no two collectors share a GIL; each worker's Rust
-kernels (rayon) and BLAS get ``cores // N`` threads through the worker's environment, set by its
-nanny before the process starts, so that workers × threads ≤ cores and the machine is never
-oversubscribed. A worker that exceeds ``memory_limit`` is restarted by its nanny and its task
-retried elsewhere (up to :data:`ALLOWED_FAILURES` times, then the collector is recorded as failed).
+kernels (rayon) and BLAS get ``cores // N`` threads (or ``threads``) through the worker's
+environment, set by its nanny before the process starts, so that workers × threads ≤ cores and the
+machine is never oversubscribed. A worker that exceeds ``memory_limit`` is restarted by its nanny
+and its task retried elsewhere (up to :data:`ALLOWED_FAILURES` times, then the collector is
+recorded as failed).
+
+The cluster runs with :data:`CLUSTER_CONFIG`: Dask's statistical profiler off in the workers, its
+event-loop, system and memory monitors polled less often. With Dask's defaults an idle 1-worker
+cluster burns ~10 % of a core (measured: 0.83 CPU-s in the client's process — scheduler, nanny —
+and 0.77 in the worker per 15 s), most of it the worker's profiler (a thread sampling every
+thread's stack every 10 ms) and the 20 ms event-loop tick; with these settings 0.14 + 0.08.
 
 Remote (``scheduler="tcp://host:8786"``): the cluster is the user's; start its workers with one
-thread each (``dask worker ADDRESS --nthreads 1 --nworkers N``) and ``RAYON_NUM_THREADS`` set to the
-machine's cores / N. The scans must be readable at the same paths on every worker (a shared file
-system), since tasks read them from their paths.
+thread each (``dask worker ADDRESS --nthreads 1 --nworkers N``), ``RAYON_NUM_THREADS`` set to the
+machine's cores / N, and :data:`CLUSTER_CONFIG` in their environment
+(``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``, ``DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=1s``,
+…): the client's configuration does not reach a cluster it did not start. The scans must be
+readable at the same paths on every worker (a shared file system), since tasks read them from their
+paths.
 """
 
 from __future__ import annotations
@@ -21,13 +31,33 @@ import os
 
 from ..errors import InputError
 
-__all__ = ["ALLOWED_FAILURES", "THREAD_VARIABLES", "field_client", "memory_limit_bytes", "rust_threads", "usable_cores"]
+__all__ = [
+    "ALLOWED_FAILURES",
+    "CLUSTER_CONFIG",
+    "THREAD_VARIABLES",
+    "field_client",
+    "memory_limit_bytes",
+    "rust_threads",
+    "usable_cores",
+]
 
 #: How many worker deaths one task may cause before its collector is recorded as failed.
 ALLOWED_FAILURES = 3
 
 #: Environment variables that bound a worker's native threads (rayon, OpenMP/BLAS).
 THREAD_VARIABLES = ("RAYON_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+#: Dask settings of a local field cluster (its nannies hand them to the worker processes). A task is
+#: minutes of one collector's numerical work: Dask's statistical profiler (a thread walking every
+#: thread's stack every 10 ms), the event-loop tick (20 ms), the system monitor (500 ms) and the
+#: memory monitor (100 ms) are polled for work whose scale is seconds. The memory monitor still
+#: restarts a worker above its limit, within a second.
+CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 
 
 def usable_cores() -> int:
@@ -65,7 +95,14 @@ def memory_limit_bytes(text) -> int | None:
 
 
 @contextlib.contextmanager
-def field_client(scheduler: str | None = None, *, workers: int | None = None, memory_limit=None, quiet=True):
+def field_client(
+    scheduler: str | None = None,
+    *,
+    workers: int | None = None,
+    threads: int | None = None,
+    memory_limit=None,
+    quiet=True,
+):
     """A connected ``distributed.Client``, closed (and its local cluster shut down, its workers
     ended) when the block ends — also on Ctrl-C.
 
@@ -75,6 +112,8 @@ def field_client(scheduler: str | None = None, *, workers: int | None = None, me
         The address of a running scheduler; None starts a local cluster.
     workers : int, optional
         Worker processes of the local cluster (default: the usable cores).
+    threads : int, optional
+        Native (Rust, BLAS) threads of each local worker (default :func:`rust_threads`: cores // workers).
     memory_limit : str or int, optional
         Per worker, e.g. ``"6GB"`` (:func:`memory_limit_bytes`); default ``auto``.
     quiet : bool
@@ -85,9 +124,12 @@ def field_client(scheduler: str | None = None, *, workers: int | None = None, me
     import dask
     from distributed import Client, LocalCluster
 
-    if scheduler is not None and workers is not None:
-        raise InputError("workers", "a scheduler address was given: its cluster's workers are its own")
-    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+    if scheduler is not None and (workers is not None or threads is not None):
+        raise InputError(
+            "workers" if workers is not None else "threads",
+            "a scheduler address was given: its cluster's workers are its own",
+        )
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES, **CLUSTER_CONFIG}):
         if scheduler is not None:
             with Client(scheduler, timeout="30s") as client:
                 yield client
@@ -96,7 +138,9 @@ def field_client(scheduler: str | None = None, *, workers: int | None = None, me
         if n < 1:
             raise InputError("workers", f"expected at least 1 worker, got {workers!r}")
         limit = memory_limit_bytes("auto" if memory_limit is None else memory_limit)
-        threads = str(rust_threads(n))
+        if threads is not None and (isinstance(threads, bool) or int(threads) != threads or threads < 1):
+            raise InputError("threads", f"expected at least 1 native thread per worker, got {threads!r}")
+        native = str(rust_threads(n) if threads is None else int(threads))
         cluster = LocalCluster(
             n_workers=n,
             threads_per_worker=1,
@@ -104,7 +148,7 @@ def field_client(scheduler: str | None = None, *, workers: int | None = None, me
             memory_limit="auto" if limit == -1 else (0 if limit is None else limit),
             dashboard_address=None,
             silence_logs=logging.ERROR if quiet else logging.WARNING,
-            env=dict.fromkeys(THREAD_VARIABLES, threads),
+            env=dict.fromkeys(THREAD_VARIABLES, native),
         )
         try:
             with Client(cluster) as client:

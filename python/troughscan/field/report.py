@@ -17,7 +17,7 @@ import os
 from pathlib import Path
 
 from ..io.figures import new_figure, png_palette
-from ..report.html import HtmlReport, _fmt
+from ..report.html import HtmlReport, fmt
 from .results import FieldResult
 
 __all__ = ["MAP_QUANTITIES", "write_field_report"]
@@ -123,7 +123,7 @@ def _ranking_table(result: FieldResult, page: Path) -> str:
             elif key in ("intercept_factor", "intercept_factor_sigma") and v is not None:
                 cells.append(f"<td>{v:.5f}</td>")
             else:
-                cells.append(f"<td>{_fmt(v)}</td>")
+                cells.append(f"<td>{fmt(v)}</td>")
         rows.append("<tr>" + "".join(cells) + "</tr>")
     return (
         '<table id="ranking"><caption>Collectors ranked by optical loss (largest first) '

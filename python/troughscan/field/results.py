@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..io._atomic import write_text_atomic
-from ..io.run_folder import _jsonable
+from ..io.run_folder import jsonable
 from .task import FAILED, NOT_CONVERGED, OK
 
 __all__ = ["CSV_COLUMNS", "FIELD_FORMAT", "FieldResult"]
@@ -108,7 +108,7 @@ class FieldResult:
         return out
 
     def to_dict(self) -> dict:
-        return _jsonable(
+        return jsonable(
             {
                 "format": FIELD_FORMAT,
                 "name": self.name,

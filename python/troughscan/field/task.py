@@ -10,13 +10,20 @@ idempotent, which is what makes a field resumable and a retried task harmless:
   into that folder, which holds the folder's lock;
 - before running, the task reads the folder's manifest: when it lists the same troughscan version,
   the same options, inputs whose SHA-256 still match, and outputs that all match their SHA-256, the
-  collector is done and is not run again (:func:`is_done`);
+  collector is done and is not run again (:func:`is_done`). A file is hashed again only when its size
+  or modification time differs from those recorded when it was last hashed, in
+  ``collectors/.<id>.stat.json`` beside the folder (:func:`record_stat`; tied to the folder by its
+  manifest's SHA-256), or always with ``verify=True`` (``troughscan field --verify-inputs``): a 1/4
+  collector holds 11 GB of scans. As git does, a file modified less than :data:`RACY_SECONDS` before
+  it was recorded is hashed anyway (a change within the file system's time resolution keeps its
+  modification time);
 - a collector's failure (a corrupt scan, a registration that does not converge) is caught and
   returned as its one-line error (:func:`troughscan.cli.describe_error`); the other collectors go on.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import resource
@@ -24,13 +31,30 @@ import time
 from pathlib import Path
 
 from ..errors import FileFormatError
-from ..io.run_folder import _jsonable, read_manifest, sha256_file, verify_outputs
+from ..io._atomic import write_text_atomic
+from ..io.run_folder import MANIFEST, jsonable, read_manifest, sha256_file
 from .spec import CollectorSpec, run_arguments
 
-__all__ = ["COLLECTORS_DIR", "collector_folder", "collector_summary", "is_done", "run_collector"]
+__all__ = [
+    "COLLECTORS_DIR",
+    "RACY_SECONDS",
+    "collector_folder",
+    "collector_summary",
+    "is_done",
+    "record_stat",
+    "run_collector",
+    "stat_path",
+]
 
 #: The subfolder of a field's output holding one results folder per collector.
 COLLECTORS_DIR = "collectors"
+
+#: ``.<id>.stat.json``'s ``format`` value.
+STAT_FORMAT = "troughscan-field-stat/1"
+
+#: A file whose modification time is less than this before it was recorded (s) is hashed again at
+#: the next check: a change written within the file system's time resolution would keep its time.
+RACY_SECONDS = 2.0
 
 #: Status of a collector in the field's results.
 OK, NOT_CONVERGED, FAILED = "ok", "not converged", "failed"
@@ -41,51 +65,149 @@ def collector_folder(out, collector: CollectorSpec) -> Path:
     return Path(os.path.abspath(out)) / COLLECTORS_DIR / collector.id
 
 
-def is_done(folder, args) -> bool:
+def stat_path(folder) -> Path:
+    """The file recording the sizes and modification times of ``folder``'s inputs and outputs as
+    they were when last hashed: ``.<id>.stat.json`` beside it."""
+    folder = Path(folder)
+    return folder.parent / f".{folder.name}.stat.json"
+
+
+def _stat(path: Path) -> list[int]:
+    st = path.stat()
+    return [st.st_size, st.st_mtime_ns]
+
+
+def _read_stat(folder: Path) -> dict:
+    """``{("input", resolved) | ("output", relative): [bytes, mtime_ns, sha256]}`` of the entries of
+    ``.<id>.stat.json`` that may be trusted: it belongs to this very folder (the manifest's SHA-256),
+    and each entry's file was modified at least :data:`RACY_SECONDS` before it was recorded."""
+    try:
+        doc = json.loads(stat_path(folder).read_text(encoding="utf-8"))
+        if doc.get("format") != STAT_FORMAT or doc.get("manifest_sha256") != sha256_file(folder / MANIFEST):
+            return {}
+        out = {}
+        for kind in ("input", "output"):
+            for key, (size, mtime, digest, recorded) in doc[kind + "s"].items():
+                if mtime <= recorded - RACY_SECONDS * 1e9:
+                    out[(kind, key)] = [size, mtime, digest]
+        return out
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return {}
+
+
+def record_stat(folder, stats: dict) -> None:
+    """Write ``.<id>.stat.json`` for ``folder``: ``stats`` maps ``("input", resolved)`` or
+    ``("output", relative)`` to ``[bytes, mtime_ns, sha256, recorded_ns]``, each the file's size and
+    modification time read *before* the content with that SHA-256 was hashed (or written) and the
+    time of that reading."""
+    folder = Path(folder)
+    doc = {"format": STAT_FORMAT, "manifest_sha256": sha256_file(folder / MANIFEST), "inputs": {}, "outputs": {}}
+    for (kind, key), entry in sorted(stats.items()):
+        doc[kind + "s"][key] = entry
+    write_text_atomic(stat_path(folder), json.dumps(doc, indent=0) + "\n")
+
+
+def _same_file(path: Path, size, digest, trusted: dict, key, fresh: dict, hashed: list) -> bool:
+    """Whether ``path`` still has ``size`` bytes and SHA-256 ``digest``, hashed only when its size and
+    modification time are not the trusted ones (``hashed`` gets its key); its reading goes into
+    ``fresh``."""
+    t = time.time_ns()
+    try:
+        st = _stat(path)
+    except OSError:
+        return False
+    if st[0] != size:
+        return False
+    if trusted.get(key) != [*st, digest]:
+        hashed.append(key)
+        if sha256_file(path) != digest:
+            return False
+    fresh[key] = [*st, digest, t]
+    return True
+
+
+def is_done(folder, args, *, verify: bool = False) -> bool:
     """True when ``folder`` holds a complete ``troughscan run`` of exactly these arguments on exactly
     these inputs: the manifest's version, command and options equal this run's, every input it
     lists has the SHA-256 recorded, and every output matches the manifest (nothing missing,
-    changed or added)."""
+    changed or added).
+
+    A file whose size and modification time are those recorded in ``.<id>.stat.json`` when it was
+    last hashed is not hashed again, unless ``verify``; when the collector is done and a file had to
+    be hashed, that record is brought up to date (:func:`record_stat`)."""
     from .. import __version__  # (here: troughscan imports this package before it sets its version)
     from ..cli._options import parsed_options
 
+    folder = Path(folder)
     try:
         doc = read_manifest(folder)
     except FileFormatError:
         return False
     if doc.get("troughscan") != __version__ or doc.get("command") != "run":
         return False
-    if doc["options"] != _jsonable(parsed_options(args)):
+    if doc["options"] != jsonable(parsed_options(args)):
         return False
-    for rec in doc["inputs"]:
-        p = Path(rec.get("resolved", ""))
-        if not p.is_file() or p.stat().st_size != rec.get("bytes") or sha256_file(p) != rec.get("sha256"):
+    trusted = {} if verify else _read_stat(folder)
+    fresh, hashed = {}, []
+    files = [(("input", r.get("resolved", "")), Path(r.get("resolved", "")), r) for r in doc["inputs"]]
+    files += [(("output", r["path"]), folder / r["path"], r) for r in doc["outputs"]]
+    for key, path, rec in files:
+        if not _same_file(path, rec.get("bytes"), rec.get("sha256"), trusted, key, fresh, hashed):
             return False
-    try:
-        verify_outputs(folder)
-    except FileFormatError:
+    # Nothing added to the folder since its manifest was written.
+    present = {p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file()}
+    if present != {r["path"] for r in doc["outputs"]} | {MANIFEST}:
         return False
+    if hashed:
+        with contextlib.suppress(OSError):
+            record_stat(folder, fresh)
     return True
 
 
-def run_collector(collector: CollectorSpec, out: str) -> dict:
-    """Run one collector into ``out/collectors/<id>`` unless it is done (:func:`is_done`); return its
-    summary (:func:`collector_summary`, with ``skipped``, ``seconds``, the worker's ``pid`` and its
-    peak resident memory ``peak_rss_bytes``). Never raises for a collector's own failure: the
-    summary's ``status`` is ``failed`` and ``error`` its one line."""
+def _record_after_run(folder: Path, before: dict, t_before: int) -> None:
+    """The stat record of a run just written: each input as read before the run (``before``, at
+    ``t_before``) when it is unchanged since, with the SHA-256 the manifest gives it (hashed as the
+    run ended); each output with the manifest's SHA-256, as of the manifest's writing."""
+    doc = read_manifest(folder)
+    written = (folder / MANIFEST).stat().st_mtime_ns
+    stats = {}
+    for rec in doc["inputs"]:
+        key = ("input", rec["resolved"])
+        with contextlib.suppress(OSError):
+            if key[1] in before and _stat(Path(key[1])) == before[key[1]]:
+                stats[key] = [*before[key[1]], rec["sha256"], t_before]
+    for rec in doc["outputs"]:
+        with contextlib.suppress(OSError):
+            stats[("output", rec["path"])] = [*_stat(folder / rec["path"]), rec["sha256"], written]
+    record_stat(folder, stats)
+
+
+def run_collector(collector: CollectorSpec, out: str, *, verify: bool = False) -> dict:
+    """Run one collector into ``out/collectors/<id>`` unless it is done (:func:`is_done`, which
+    hashes every file again when ``verify``); return its summary (:func:`collector_summary`, with
+    ``skipped``, ``started`` (Unix time, s), ``seconds``, the worker's ``pid`` and its peak resident
+    memory ``peak_rss_bytes``). Never raises for a collector's own failure: the summary's ``status``
+    is ``failed`` and ``error`` its one line."""
     from ..cli import describe_error
     from ..cli import run as run_command
 
-    t0 = time.perf_counter()
+    t0, started = time.perf_counter(), time.time()
     folder = collector_folder(out, collector)
     args = run_arguments(collector, folder)
-    skipped = is_done(folder, args)
+    skipped = is_done(folder, args, verify=verify)
     code, error = 0, None
     if not skipped:
+        t_before, before = time.time_ns(), {}
+        for f in collector.input_files():
+            with contextlib.suppress(OSError):
+                before[str(Path(f).resolve())] = _stat(Path(f))
         try:
             code = run_command.run(args)
         except Exception as exc:  # the collector's failure is its result; the field goes on
             code, error = 2, describe_error(exc, args)
+        if error is None:
+            with contextlib.suppress(OSError, FileFormatError):
+                _record_after_run(folder, before, t_before)
     summary = {"id": collector.id, "position_m": collector.position_m, "folder": str(folder)}
     if error is not None:
         summary.update(status=FAILED, error=error)
@@ -95,6 +217,7 @@ def run_collector(collector: CollectorSpec, out: str) -> dict:
             summary["status"] = NOT_CONVERGED
     summary.update(
         skipped=skipped,
+        started=started,
         seconds=time.perf_counter() - t0,
         pid=os.getpid(),
         peak_rss_bytes=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,

@@ -49,6 +49,7 @@ __all__ = [
     "RunFolder",
     "StageFolder",
     "check_output_file",
+    "jsonable",
     "file_record",
     "is_run_folder",
     "read_manifest",
@@ -177,17 +178,19 @@ def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
-def _jsonable(value):
-    """``value`` as strict JSON: tuples as lists, paths as strings, numpy scalars as Python numbers,
-    NaN and infinities as ``null``."""
+def jsonable(value):
+    """``value`` as strict JSON: tuples as lists, paths as strings, numpy scalars as Python numbers and
+    arrays as (nested) lists, NaN and infinities as ``null``, anything else as its ``str``."""
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, Path):
         return str(value)
-    if hasattr(value, "item") and not isinstance(value, (bool, int, float, str)):  # numpy scalar
-        value = value.item()
+    if hasattr(value, "tolist") and not isinstance(value, (bool, int, float, str)):  # numpy scalar or array
+        value = value.tolist()
+        if isinstance(value, list):
+            return jsonable(value)
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if value is None or isinstance(value, (bool, int, float, str)):
@@ -222,7 +225,7 @@ class _Unit:
     def __init__(self, *, command: str, argv=None, options=None, inputs=()):
         self.command = str(command)
         self.argv = [str(a) for a in (sys.argv[1:] if argv is None else argv)]
-        self.options = _jsonable(dict(options or {}))
+        self.options = jsonable(dict(options or {}))
         #: Headline numbers for the manifest's ``results`` (set by the command).
         self.results: dict = {}
         self._inputs: dict[str, dict] = {}
@@ -261,7 +264,7 @@ class _Unit:
             "finished": _now(),
             "machine": _machine(),
             "versions": _versions(),
-            "results": _jsonable(self.results),
+            "results": jsonable(self.results),
         }
         _write_manifest(folder / MANIFEST, doc)
         return doc

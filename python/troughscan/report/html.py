@@ -35,7 +35,9 @@ code{background:#f5f5f5;padding:0 .2em}
 """
 
 
-def _fmt(v) -> str:
+def fmt(v) -> str:
+    """A table cell's text: ``—`` for None and NaN, yes/no, integers with thousands separators, floats
+    to 3 decimals (scientific below 1e-3 and from 1e6), anything else HTML-escaped."""
     if v is None:
         return "—"
     if isinstance(v, bool):
@@ -83,7 +85,7 @@ class HtmlReport:
         self.tables.append(Table(id, caption, list(columns), rows))
         extra = f' <span class="note">{html.escape(note)}</span>' if note else ""
         head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)
-        body = "".join("<tr>" + "".join(f"<td>{_fmt(v)}</td>" for v in r) + "</tr>" for r in rows)
+        body = "".join("<tr>" + "".join(f"<td>{fmt(v)}</td>" for v in r) + "</tr>" for r in rows)
         self._body.append(
             f'<table id="{html.escape(id)}"><caption>{html.escape(caption)}{extra}</caption>'
             f"<thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
@@ -360,7 +362,7 @@ def add_compare_section(rep: HtmlReport, doc: dict, fig_dir: Path | None, prefix
         ["core points with a change", doc.get("core_points_with_change")],
         ["change, median (mm)", change.get("median_mm")],
         ["change, IQR (mm)", change.get("iqr_mm")],
-        ["change, min / max (mm)", f"{_fmt(change.get('min_mm'))} / {_fmt(change.get('max_mm'))}"],
+        ["change, min / max (mm)", f"{fmt(change.get('min_mm'))} / {fmt(change.get('max_mm'))}"],
         ["LoD95, median (mm)", lod.get("median_mm")],
         ["significant core points (%)", _percent(doc.get("significant_fraction"))],
         ["twist rate (mrad/m)", tw.get("rate_mrad_per_m")],
@@ -383,9 +385,9 @@ def add_compare_section(rep: HtmlReport, doc: dict, fig_dir: Path | None, prefix
         "Change B − A along the design normal at the core points, its level of detection and the twist",
         ["quantity", "value"],
         rows,
-        note=f"cylinders of radius {_fmt(1e3 * params.get('radius_m', float('nan')))} mm and half depth "
-        f"{_fmt(1e3 * params.get('depth_m', float('nan')))} mm about the design normals, "
-        f"core points {_fmt(1e3 * params.get('spacing_m', float('nan')))} mm apart; location: "
+        note=f"cylinders of radius {fmt(1e3 * params.get('radius_m', float('nan')))} mm and half depth "
+        f"{fmt(1e3 * params.get('depth_m', float('nan')))} mm about the design normals, "
+        f"core points {fmt(1e3 * params.get('spacing_m', float('nan')))} mm apart; location: "
         f"{params.get('statistic', '?')}. {params.get('lod', '')}",
     )
     if truth:
@@ -407,8 +409,8 @@ def add_compare_section(rep: HtmlReport, doc: dict, fig_dir: Path | None, prefix
                     truth.get("stiffness_ratio_sigma"),
                 ],
             ],
-            note=f"recovered − planted = {_fmt(truth.get('recovered_minus_planted_sigma'))} σ; the FE model's "
-            f"rate {_fmt(truth.get('model_rate_mrad_per_m'))} mrad/m. {truth.get('note', '')}",
+            note=f"recovered − planted = {fmt(truth.get('recovered_minus_planted_sigma'))} σ; the FE model's "
+            f"rate {fmt(truth.get('model_rate_mrad_per_m'))} mrad/m. {truth.get('note', '')}",
         )
     _embed_pngs(rep, fig_dir, prefix + "compare", "Comparison")
 

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import platform
 import time
 import warnings
@@ -46,6 +45,7 @@ from ..focus.parabola import alignment_displacement_m
 from ..focus.strips import PAPER_STRIP_Z, strip_focus
 from ..geometry.parts import Part
 from ..io._atomic import write_text_atomic
+from ..io.run_folder import jsonable
 from ..memory import check_run_memory
 from ..progress import progress_bar
 from ..scanner.campaign import Campaign, PoseError
@@ -115,26 +115,8 @@ class StudyResult:
             _write_case_files(case, out / name, figures=figures)
         if self.comparison is not None:
             self.comparison.write(out / "compare", figures=figures)
-        write_text_atomic(out / "results.json", json.dumps(_jsonable(self.to_json_dict()), indent=1, allow_nan=False))
+        write_text_atomic(out / "results.json", json.dumps(jsonable(self.to_json_dict()), indent=1, allow_nan=False))
         return write_study_report(self, out)
-
-
-def _jsonable(obj):
-    """JSON has no NaN: None in its place; numpy scalars to Python."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return None if not math.isfinite(v) else v
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    return obj
 
 
 def _write_case_files(case: CaseResult, out: Path, *, figures: bool) -> None:
