@@ -8,7 +8,7 @@ import pytest
 from troughscan.cli import main
 from troughscan.errors import FileFormatError, InputError
 from troughscan.field import check_field_output, load_field
-from troughscan.field.cluster import memory_limit_bytes, rust_threads
+from troughscan.field.cluster import field_client, memory_limit_bytes, rust_threads
 from troughscan.field.spec import run_arguments
 from troughscan.field.task import is_done
 
@@ -148,6 +148,16 @@ def test_cluster_options_are_checked(tmp_path, capsys):
     path = _field(tmp_path, GOOD)
     assert main(["field", str(path), "--out", str(tmp_path / "out"), "--memory-limit", "lots"]) == 2
     assert "--memory-limit" in _one_error_line(capsys)
+    with pytest.raises(SystemExit) as stop:  # argparse's own refusal
+        main(["field", str(path), "--out", str(tmp_path / "out"), "--threads", "0"])
+    assert stop.value.code == 2 and "argument --threads: must be ≥ 1" in capsys.readouterr().err
+    # A scheduler's cluster has its own workers and threads: refused before connecting to it.
+    argv = ["field", str(path), "--out", str(tmp_path / "out"), "--scheduler", "tcp://127.0.0.1:9", "--threads", "2"]
+    assert main(argv) == 2
+    assert "scheduler address" in _one_error_line(capsys)
+    with pytest.raises(InputError):
+        with field_client(threads=0):
+            pass
 
 
 def test_simulate_field_refuses_a_length_without_whole_bays(tmp_path, capsys):
