@@ -14,7 +14,11 @@ from troughscan.scanner.simulate import load_stations
 @pytest.fixture(scope="module")
 def plan_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("plan") / "plan"
-    assert main(["plan", "--out", str(out), "--resolution", "32", "--spacing", "4", "--quiet"]) == 0
+    # A coarse candidate grid (4 m) and a strip-σ budget of 0.6 mm given (on that grid, matching the
+    # paper's stations' worst strip σ at 1/32, 0.51 mm, takes 15 stations; the library's tests check
+    # that default on a 2 m grid).
+    args = ["plan", "--out", str(out), "--resolution", "32", "--spacing", "4", "--max-strip-sigma", "0.6", "--quiet"]
+    assert main(args) == 0
     return out
 
 
@@ -25,6 +29,15 @@ def test_plan_writes_the_plan_the_figure_and_a_campaign(plan_dir):
     assert paper["station_count"] == 12 and not paper["goals_met"]
     assert doc["comparison"]["plan"]["stations"] == plan["station_count"] < 12
     assert all(len(p["eigenvalues"]) == 6 for p in plan["pairs"])
+    # Each strip's predicted Δx σ against the goal given, for both station sets.
+    assert (
+        doc["goals"]["max_strip_sigma_m"] == pytest.approx(0.6e-3) and doc["goals"]["max_strip_sigma_from"] == "given"
+    )
+    assert plan["max_strip_sigma_mm"] == pytest.approx(0.6) == paper["max_strip_sigma_mm"]
+    assert len(plan["strips"]) == 8 and all(s["sigma_within_goal"] for s in plan["strips"])
+    assert max(s["delta_x_sigma_mm"] for s in plan["strips"]) == pytest.approx(plan["strip_sigma_max_mm"])
+    assert plan["strip_sigma_max_mm"] <= 0.6
+    assert 0 < doc["comparison"]["paper"]["strip_sigma_max_mm"] < 0.6  # the paper's 12 stations: ≈ 0.51 mm
     assert (plan_dir / "plan.png").stat().st_size > 20_000
     camp = json.loads((plan_dir / "campaign.json").read_text())
     assert len(camp["stations"]) == len(camp["scans"]) == plan["station_count"]
@@ -64,6 +77,7 @@ def test_bad_input_ends_in_one_line_and_status_2(tmp_path, capsys):
         (["--collector", str(wrong)], "[collector] focal_length: must be > 0"),
         (["--max-stations", "0"], "must be an integer ≥ 1, got 0 (--max-stations)"),
         (["--coverage", "1.5"], "must lie in (0, 1], got 1.5 (--coverage)"),
+        (["--max-strip-sigma", "-0.2"], "must be > 0 mm and finite, got -0.2 (--max-strip-sigma)"),
     ]
     for extra, message in cases:
         code = main(["plan", "--out", str(tmp_path / "out"), "--quiet", *extra])

@@ -106,12 +106,12 @@ def test_a_plans_campaign_registers_and_inspects_within_the_budget(measured):
     # paper's uncertainty budget is 3.2 mm per point), for both station sets.
     assert pose_plan < 2.0 and pose_paper < 2.0
     # Table 3: the residual σ per scan. The plan's stations stand farther back (fewer, so each sees
-    # more): its predicted merged σ is ≈ 8 % above the paper's (plan.json), so the residual σ may be
-    # up to 10 % higher, not more.
+    # more): its predicted merged σ is a few % above the paper's (plan.json), so the residual σ may be
+    # up to 10 % higher, not more (measured at 1/32, seed 0: 5.89 against 5.72 mm).
     assert sig_plan.mean() <= 1.10 * sig_paper.mean()
     # Δx against the planted (noise-free) truth: within 3 mm on every strip for both sets (Δx itself runs
-    # from +3 to +13 mm; the paper's overall 3D uncertainty is < 3.6 mm). Measured at 1/32: plan ≤ 2.5 mm,
-    # paper ≤ 1.5 mm (the last test says why the plan's are larger).
+    # from +3 to +13 mm; the paper's overall 3D uncertainty is < 3.6 mm). Measured at 1/32, seed 0: plan
+    # ≤ 1.51 mm, paper ≤ 1.52 mm (the last test compares them).
     assert np.abs(err_plan).max() < 3.0 and np.abs(err_paper).max() < 3.0
     assert np.all(s_plan > 0) and np.all(s_paper > 0)
 
@@ -125,23 +125,48 @@ def test_the_specular_bias_of_the_strips_is_predicted_and_within_the_goal(measur
     assert paper_assessment.assessment.strip_bias_ratio_max <= goal
     # Measured: the specular returns move each strip's Δx by their bias plus the noise of their own
     # σ = 6 mm (a few tens of returns per strip: ≈ 0.1 mm on Δx), so by at most the predicted bias
-    # plus 0.2 mm (2 of that σ) — far less than the plan's Δx errors of up to 2.2 mm.
+    # plus 0.2 mm (2 of that σ) — far less than the Δx errors of up to 1.5 mm.
     for shift, pred in ((shift_plan, coarse_plan), (shift_paper, paper_assessment)):
         bound = np.nan_to_num(np.abs(pred.strip_bias) * 1e3, nan=0.0) + 0.2
         assert np.all(np.abs(shift) <= bound), (shift, bound)
 
 
-def test_a_plans_campaign_measures_the_focus_as_well_as_the_papers_stations(measured, coarse_plan, paper_assessment):
+def _rms_spread(sigma):
+    """Relative sampling spread (1σ) of the RMS of independent errors e_k ~ N(0, c·σ_k) over the
+    strips: the mean square has variance 2c⁴Σσ_k⁴/T² about c²Σσ_k²/T, so its relative spread is
+    √(2Σσ⁴)/Σσ², the RMS's half that — 1/√(2T) = 0.25 for T = 8 equal σ. The scale c (the measured
+    errors run ≈ 1.8 of the σ the fit reports, for both station sets) cancels."""
+    s2 = np.asarray(sigma) ** 2
+    return float(np.sqrt((s2**2).sum() / 2.0) / s2.sum())
+
+
+def test_a_plans_campaign_measures_the_focus_in_mm_as_well_as_the_papers_stations(
+    measured, coarse_plan, paper_assessment
+):
     (_, _, err_plan, s_plan, _), (_, _, err_paper, s_paper, _) = measured
-    rms_plan = np.sqrt(np.mean((err_plan / s_plan) ** 2))
-    rms_paper = np.sqrt(np.mean((err_paper / s_paper) ** 2))
-    # In units of each strip's σ: the RMS over 8 strips of unit-σ errors scatters by ≈ 1/√(2·8) = 0.25
-    # between campaigns; "as good as the paper's" is the plan's RMS within two of those above the
-    # paper's (measured at 1/32, seed 0: 1.77 against 1.78).
-    assert rms_plan <= rms_paper + 2 * 0.25
-    # In mm the plan's errors are larger (RMS 1.3 against 0.84 mm) because its strips' σ is: fewer
-    # stations standing farther back. The planner predicts that σ (the linearised strip fit): the
-    # measured σ ratio follows the predicted one within 20 % (the measured σ adds the alignment's share).
+    # The strip-σ goal: by default the paper's stations' largest predicted strip σ, which the plan meets.
+    goal = coarse_plan.goals.max_strip_sigma
+    assert goal == pytest.approx(paper_assessment.assessment.strip_sigma_max, rel=1e-12)
+    assert coarse_plan.assessment.strip_sigma_max <= goal
+    assert np.nanmax(coarse_plan.strip_sigma) <= goal
+    # Δx error against the planted Δx in mm. The two RMS come from independent noise (other stations),
+    # each with the sampling spread of _rms_spread (from the strips' number and measured σ), so their
+    # ratio scatters by √(spread_plan² + spread_paper²) ≈ 0.35 about its expectation: "as good as the
+    # paper's" is the plan's RMS at most 1 + that above the paper's. (Both sets' errors share a
+    # positive offset per campaign the fit's σ does not count — mean +0.94 and +0.70 mm here, the
+    # scatter about it 0.46 and 0.50 mm, as their σ says — which leaves fewer independent terms
+    # than 8 and so, if anything, makes this spread an underestimate.) Measured at 1/32, seed 0 (10
+    # stations against 12): RMS 1.04 against 0.84 mm, max 1.51 against 1.52 mm. Before the strip-σ
+    # goal the plan's 8 stations gave RMS 1.30 mm and max 2.54 mm (ratio 1.55), which this refuses.
+    rms_plan, rms_paper = np.sqrt(np.mean(err_plan**2)), np.sqrt(np.mean(err_paper**2))
+    spread = np.hypot(_rms_spread(s_plan), _rms_spread(s_paper))
+    assert rms_plan <= rms_paper * (1.0 + spread), (rms_plan, rms_paper, spread)
+    # And in units of each strip's σ, with the same spread (the σ ratio's scatter).
+    rms_plan_s = np.sqrt(np.mean((err_plan / s_plan) ** 2))
+    rms_paper_s = np.sqrt(np.mean((err_paper / s_paper) ** 2))
+    assert rms_plan_s <= rms_paper_s * (1.0 + np.sqrt(2.0 / (2 * len(s_plan))))
+    # The planner predicts the strips' σ (the linearised strip fit): the measured σ ratio follows
+    # the predicted one within 20 % (the measured σ adds the alignment's share).
     ratio_measured = np.mean(s_plan) / np.mean(s_paper)
     ratio_predicted = np.nanmean(coarse_plan.strip_sigma) / np.nanmean(paper_assessment.strip_sigma)
     assert ratio_measured == pytest.approx(ratio_predicted, rel=0.2)

@@ -19,7 +19,10 @@ the orthogonal fit of ``x = a y² + b y + c`` to the 5 cm strip's rear points, f
 points per element N_e (every station's, the strip's share of the element), a normal offset β_e
 of those points moves the parameters by ``δθ = A⁻¹ Σ N_e β_e j_e`` (``j_e = |n_x|(y², y, 1)``,
 ``A = Σ N_e j_e j_eᵀ``) and the focus by ``δF = δc − 4f² δa``; the same sums with the points'
-normal σ give the strip's noise σ_F. Metres; collector frame (x optical axis, y up, z along).
+normal σ give the strip's noise σ_F (``σ_F² = gᵀA⁻¹BA⁻¹g``, ``B = Σ N_e σ_e² j_e j_eᵀ``,
+``g = (−4f², 0, 1)``). The sums add over stations (:func:`strip_sums` per station,
+:func:`strip_solve` of a set's total), which lets the selection try every candidate at once. Metres;
+collector frame (x optical axis, y up, z along).
 """
 
 from __future__ import annotations
@@ -115,6 +118,70 @@ def merged_bias(points: np.ndarray, bias: np.ndarray) -> np.ndarray:
     return np.where(total > 0, out, np.nan)
 
 
+def strip_sums(
+    points: np.ndarray,
+    bias: np.ndarray,
+    sigma: np.ndarray,
+    elements,
+    focal_length: float,
+    z,
+    width: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each station's share of the linearised strip fit's sums (see the module notes) for the strips
+    centred at ``z`` (m, ``width`` wide), from its ``points``, ``bias`` and ``sigma`` ((S, E) each, m)
+    on ``elements``. The sums add over stations, so a station set's are the sum of its stations'.
+
+    Returns
+    -------
+    A, B : (S, T, 3, 3) float64
+        ``Σ_e N_e j_e j_eᵀ`` and ``Σ_e N_e σ_e² j_e j_eᵀ`` (N_e: the station's points in the strip on
+        rear element e, σ_e their normal σ).
+    r : (S, T, 3) float64
+        ``Σ_e N_e β_e j_e`` (β_e the station's specular bias on e).
+    """
+    z = np.atleast_1d(np.asarray(z, dtype=np.float64))
+    rear = np.flatnonzero(elements.rear)
+    cz = elements.corners[rear][:, :, 2]
+    lo, hi = cz.min(axis=1), cz.max(axis=1)
+    y = elements.centre[rear, 1]
+    nx = 1.0 / np.sqrt(1.0 + (y / (2.0 * focal_length)) ** 2)
+    J = nx[:, None] * np.column_stack([y**2, y, np.ones_like(y)])
+    n = np.asarray(points, dtype=np.float64)[:, rear]
+    nb = n * np.asarray(bias, dtype=np.float64)[:, rear]
+    nv = n * np.asarray(sigma, dtype=np.float64)[:, rear] ** 2
+    S = n.shape[0]
+    A, B, r = np.zeros((S, z.size, 3, 3)), np.zeros((S, z.size, 3, 3)), np.zeros((S, z.size, 3))
+    for k, zk in enumerate(z):
+        inside = np.flatnonzero((lo <= zk) & (hi >= zk))
+        # The strip's share of an element's points: its width over the element's extent along z.
+        share = np.minimum(1.0, width / np.maximum(hi[inside] - lo[inside], 1e-12))
+        Jk = J[inside]
+        JJ = Jk[:, :, None] * Jk[:, None, :]
+        A[:, k] = np.einsum("se,eij->sij", n[:, inside] * share, JJ)
+        B[:, k] = np.einsum("se,eij->sij", nv[:, inside] * share, JJ)
+        r[:, k] = (nb[:, inside] * share) @ Jk
+    return A, B, r
+
+
+def strip_solve(A: np.ndarray, B: np.ndarray, r: np.ndarray, focal_length: float) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted bias and noise σ (m) of each strip's focus from the summed :func:`strip_sums`
+    (``A``, ``B`` (…, 3, 3), ``r`` (…, 3); any leading shape): ``δF = gᵀA⁻¹r`` and
+    ``σ_F² = gᵀA⁻¹BA⁻¹g`` with ``g = (−4f², 0, 1)``. NaN where the strip's points cannot fix the
+    three parameters (A singular to 1e12: fewer than three rows of elements seen)."""
+    A, B, r = (np.asarray(x, dtype=np.float64) for x in (A, B, r))
+    lead = A.shape[:-2]
+    A, B, r = A.reshape(-1, 3, 3), B.reshape(-1, 3, 3), r.reshape(-1, 3)
+    ok = np.isfinite(A).all(axis=(1, 2)) & (np.abs(A).sum(axis=(1, 2)) > 0)
+    ok[ok] = np.linalg.cond(A[ok]) <= 1e12
+    grad = np.array([-4.0 * focal_length**2, 0.0, 1.0])
+    out_b, out_s = np.full(A.shape[0], np.nan), np.full(A.shape[0], np.nan)
+    if ok.any():
+        g = np.linalg.solve(A[ok], np.broadcast_to(grad, (int(ok.sum()), 3))[..., None])[..., 0]  # A⁻¹g (A symmetric)
+        out_b[ok] = np.einsum("ti,ti->t", g, r[ok])
+        out_s[ok] = np.sqrt(np.maximum(np.einsum("ti,tij,tj->t", g, B[ok], g), 0.0))
+    return out_b.reshape(lead), out_s.reshape(lead)
+
+
 def strip_delta_x(
     points: np.ndarray,
     bias: np.ndarray,
@@ -126,33 +193,7 @@ def strip_delta_x(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Predicted bias and noise σ (m) of the focus of the strips centred at ``z`` (m, ``width`` wide)
     from the stations' ``points``, ``bias`` and ``sigma`` ((S, E) each) on ``elements`` (see the
-    module notes). NaN where a strip has too few elements for the three-parameter fit."""
-    z = np.atleast_1d(np.asarray(z, dtype=np.float64))
-    rear = np.flatnonzero(elements.rear)
-    cz = elements.corners[rear][:, :, 2]
-    lo, hi = cz.min(axis=1), cz.max(axis=1)
-    y = elements.centre[rear, 1]
-    nx = 1.0 / np.sqrt(1.0 + (y / (2.0 * focal_length)) ** 2)
-    J = nx[:, None] * np.column_stack([y**2, y, np.ones_like(y)])
-    n = np.asarray(points, dtype=np.float64)[:, rear]
-    N_all = n.sum(axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        beta = np.where(N_all > 0, (n * np.asarray(bias)[:, rear]).sum(axis=0) / N_all, 0.0)
-        var = np.where(N_all > 0, (n * np.asarray(sigma)[:, rear] ** 2).sum(axis=0) / N_all, 0.0)
-    grad = np.array([-4.0 * focal_length**2, 0.0, 1.0])
-    out_b, out_s = np.full(z.size, np.nan), np.full(z.size, np.nan)
-    for k, zk in enumerate(z):
-        inside = (lo <= zk) & (hi >= zk) & (N_all > 0)
-        if np.count_nonzero(inside) < 3:
-            continue
-        # The strip's share of an element's points: its width over the element's extent along z.
-        N = N_all[inside] * np.minimum(1.0, width / np.maximum(hi[inside] - lo[inside], 1e-12))
-        Jk = J[inside]
-        A = Jk.T @ (N[:, None] * Jk)
-        if np.linalg.cond(A) > 1e12:
-            continue
-        Ainv = np.linalg.inv(A)
-        g = Ainv @ grad
-        out_b[k] = float(g @ (Jk.T @ (N * beta[inside])))
-        out_s[k] = float(math.sqrt(max(g @ (Jk.T @ ((N * var[inside])[:, None] * Jk)) @ g, 0.0)))
-    return out_b, out_s
+    module notes): :func:`strip_solve` of the stations' summed :func:`strip_sums`. NaN where a
+    strip is not seen enough for the three-parameter fit."""
+    A, B, r = strip_sums(points, bias, sigma, elements, focal_length, z, width)
+    return strip_solve(A.sum(axis=0), B.sum(axis=0), r.sum(axis=0), focal_length)

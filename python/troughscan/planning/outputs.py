@@ -2,8 +2,9 @@
 
 ``plan.json``: the goals, the scanner, the time model and, for the plan and for the paper's 12
 stations predicted the same way, the stations (pose, height, mount, time), coverage, merged-σ
-statistics (mm), the area per number of views, and per pair of stations the overlap and the
-scaled pose-Hessian eigenvalues. ``plan.png``: per station set a top view (room, obstacles, the
+statistics (mm), each goal strip's predicted Δx σ and specular bias (mm) against the goals, the
+area per number of views, and per pair of stations the overlap and the scaled pose-Hessian
+eigenvalues. ``plan.png``: per station set a top view (room, obstacles, the
 collector, candidates, stations and the span of rear face each sees within the incidence goal)
 and the coverage map of the unrolled rear face (views per element). ``campaign.json``: the planned
 stations (``troughscan simulate --stations``) and the scans a crew's scanner writes at them
@@ -47,6 +48,8 @@ def plan_document(plan: StationPlan, paper: StationPlan | None = None) -> dict:
                 "registration_components": p.assessment.components,
                 "goals_met": p.assessment.met(p.goals),
                 "merged_sigma_p95_mm": p.sigma_statistics()["merged_sigma_mm"]["p95"],
+                "strip_sigma_max_mm": p.assessment.strip_sigma_max * 1e3,
+                "strip_sigma_rms_mm": float(np.sqrt(np.nanmean(p.strip_sigma**2)) * 1e3),
                 "strip_bias_max_mm": p.assessment.strip_bias_max * 1e3,
                 "strip_bias_max_of_sigma": p.assessment.strip_bias_ratio_max,
                 "weakest_link_ratio": min((q["constraint_ratio"] for q in p.pairs if q["link"]), default=None),

@@ -5,7 +5,8 @@ candidate position, what its scan would see of the scene the simulator casts aga
 face, rib and room elements, at what range and incidence, with how many points and what noise —
 and selects the fewest stations (then the shortest time) that cover the rear face twice within
 60° incidence, keep the merged cloud's noise below a bound, keep the specular bias of every
-strip's Δx below a bound and register with no weak direction:
+strip's Δx below a bound and its noise σ within a budget (by default the largest the paper's
+stations give: the plan's Δx is then as precise in millimetres) and register with no weak direction:
 
 1. the scene meshed at the element size, and its elements (:mod:`.elements`);
 2. the candidates: a floor grid at the tripod and scaffold heights, or the user's (:mod:`.candidates`);
@@ -38,6 +39,8 @@ from .visibility import Visibility, visibility
 
 #: Default element size (m): the scene is meshed at this spacing (across, along) for the plan.
 ELEMENT_SIZE = (0.1, 0.1)
+#: Where the default strip-σ goal comes from (``PlanGoals.strip_sigma_from``).
+REFERENCE_PHRASE = "the largest predicted strip Δx σ of the paper's 12 stations"
 
 
 @dataclass(frozen=True)
@@ -89,6 +92,8 @@ class StationPlan:
     Attributes
     ----------
     stations : list of PlannedStation
+        For a plan the registration reference is the second (``scan_02``, index 1: the default
+        reference scan of ``register_scans`` and ``troughscan run``).
     assessment : Assessment
         Coverage, σ coverage and registration components.
     goals : PlanGoals
@@ -148,12 +153,15 @@ class StationPlan:
         }
 
     def strips(self) -> list[dict]:
-        """The goal strips' predicted Δx specular bias and noise σ (mm)."""
+        """The goal strips' predicted Δx specular bias and noise σ (mm), and whether the σ is within
+        ``goals.max_strip_sigma`` (None without that goal)."""
+        goal = self.goals.max_strip_sigma
         return [
             {
                 "z_m": z,
                 "delta_x_bias_mm": None if not np.isfinite(b) else float(b * 1e3),
                 "delta_x_sigma_mm": None if not np.isfinite(sg) else float(sg * 1e3),
+                "sigma_within_goal": None if goal is None else bool(np.isfinite(sg) and sg <= goal),
             }
             for z, b, sg in zip(self.goals.strip_z, self.strip_bias, self.strip_sigma)
         ]
@@ -180,6 +188,8 @@ class StationPlan:
             "registration_components": a.components,
             "strip_bias_max_mm": a.strip_bias_max * 1e3,
             "strip_bias_max_of_sigma": a.strip_bias_ratio_max,
+            "strip_sigma_max_mm": a.strip_sigma_max * 1e3,
+            "max_strip_sigma_mm": None if self.goals.max_strip_sigma is None else self.goals.max_strip_sigma * 1e3,
             "strips": self.strips(),
             "goals_met": a.met(self.goals),
             "unmet": a.unmet(self.goals),
@@ -214,6 +224,9 @@ def plan_stations(
     scanner : Scanner, optional
         Default the Focus3D 120S at 1/8, quality 4, ±45°.
     goals : PlanGoals, optional
+        Without ``max_strip_sigma`` (the default) it is set to the paper's 12 stations' largest
+        predicted strip Δx σ for this collector and scanner (predicted as :func:`assess_stations`
+        predicts them); the plan's ``goals`` hold the number.
     time_model : TimeModel, optional
     element_size : float or (float, float)
         Mesh spacing of the planner's scene (m; see :meth:`Collector.mesh`).
@@ -225,6 +238,8 @@ def plan_stations(
         ``max_stations``: the goals cannot be reached (the message names the goal and the best reached).
     """
     pred = _Predictor(collector, scanner, goals, time_model, element_size)
+    if pred.goals.max_strip_sigma is None:
+        pred.goals = pred.goals.with_strip_sigma(pred.reference_strip_sigma(), REFERENCE_PHRASE)
     if isinstance(candidates, Candidates):
         cands = candidates
     elif candidates is None:
@@ -234,7 +249,7 @@ def plan_stations(
     if len(cands) == 0:
         raise InputError("candidates", f"no candidate position is clear of the scene by {clearance} m")
     problem, cands = pred.problem(cands, drop_blind=True)
-    chosen = select_stations(problem)
+    chosen = _reference_second(problem, select_stations(problem))
     names = [f"scan_{k + 1:02d}" for k in range(len(chosen))]
     poses = [level_pose(cands.origin[c], 0.0) for c in chosen]
     return pred.plan(problem, cands, chosen, names, poses)
@@ -267,6 +282,21 @@ def assess_stations(
     )
 
 
+def _reference_second(problem: SelectionProblem, chosen: list[int]) -> list[int]:
+    """``chosen`` with the registration reference second (index 1, ``scan_02``: the default reference
+    scan of :func:`~troughscan.register_scans` and ``troughscan run``, the paper's scan 2): the
+    station whose predicted overlap with all the others is the largest (the summed overlap fractions
+    of :mod:`.pose_hessian`). The star scheme registers every scan onto it, so the scan that shares
+    the most with each keeps their pose errors smallest; a far corner station as reference left the
+    near stations' registered rear face 0.5 mm off along x at 1/32 (tests/planning)."""
+    chosen = list(chosen)
+    if len(chosen) < 2:
+        return chosen
+    total = [sum(problem.pair(c, d).overlap for d in chosen if d != c) for c in chosen]
+    ref = chosen.pop(int(np.argmax(total)))
+    return chosen[:1] + [ref] + chosen[1:]
+
+
 class _Predictor:
     """The scene, its elements and the scanner a plan and an assessment share."""
 
@@ -278,6 +308,24 @@ class _Predictor:
         self.scene: TriangleMesh = self.collector.mesh(resolution=element_size)
         self.index: MeshIndex = self.scene.index()
         self.elements = SurfaceElements.from_scene(self.scene, self.scanner)
+
+    def reference_strip_sigma(self) -> float:
+        """The largest predicted Δx σ (m) over the goal strips of the paper's 12 stations
+        (:meth:`Campaign.paper` for this collector and scanner), the default ``max_strip_sigma``.
+
+        Raises
+        ------
+        InputError
+            ``max_strip_sigma``: the paper's stations fit none of the goal strips (give a number).
+        """
+        origin = np.array([s.origin for s in Campaign.paper(self.collector, self.scanner).stations])
+        problem, _ = self.problem(Candidates(origin, origin[:, 1] + self.collector.vertex_height), drop_blind=False)
+        sigma = problem.strip_bias(range(len(origin)))[1]
+        if not np.isfinite(sigma).any():
+            raise InputError(
+                "max_strip_sigma", "the paper's stations see none of the goal strips of this collector: give a budget"
+            )
+        return float(np.nanmax(sigma))
 
     def problem(self, cands: Candidates, drop_blind: bool) -> tuple[SelectionProblem, Candidates]:
         vis = visibility(cands, self.elements, self.index, self.scanner)

@@ -5,15 +5,19 @@ stations within 60° incidence; **noise** — of that area, 98 % with a merged-c
 (:func:`~.noise.merged_sigma`, every station that sees the element counted: a grazing station adds
 noise) at most ``max_sigma``; **specular bias** — the predicted bias of every strip's Δx
 (:func:`~.bias.strip_delta_x`: near-normal views of the metal shift the strip's points) at most
-``max_strip_bias`` of the strip's predicted noise σ; **registration** — the stations connected by
+``max_strip_bias`` of the strip's predicted noise σ; **strip σ** — every strip's predicted Δx noise σ
+at most ``max_strip_sigma`` (by default the paper's 12 stations' largest: a plan measures Δx in
+millimetres no worse than the paper's stations); **registration** — the stations connected by
 links whose overlap pins the relative pose (:mod:`.pose_hessian`).
 
 Selection: greedy set multi-cover (each step adds the candidate that covers the most rear area still
 short of its 2 views; ties to the faster station), then repairs (the candidate that best joins the
-unlinked stations, then the one that most reduces the area over the σ goal), then an exchange step
+unlinked stations, then the one that most reduces the area over the σ goal, then the strips over
+the bias goal, then the strips over the strip-σ goal and their excess), then an exchange step
 until nothing changes: drop a station the goals do not need; replace two stations by one; replace a
 station by a faster one (a tripod for a scaffold). Coverage is checked for every candidate at once
-(one matrix product); the σ and link checks only for the sets whose coverage holds. Greedy cover
+(one matrix product), the σ coverage and the strips' bias and σ too (their sums add over
+stations); the link checks only for the sets whose other goals hold. Greedy cover
 is within ln(area/element) of the optimum in general; the exchange step removes the redundancy a
 greedy order leaves, and on small cases the result equals exhaustive search (tests/planning).
 
@@ -23,7 +27,7 @@ Frames: world; metres, seconds.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -31,7 +35,7 @@ from .._validate import positive
 from ..errors import InputError
 from ..focus.strips import PAPER_STRIP_Z
 from ..registration.icp import WEAK_CONSTRAINT_RATIO
-from .bias import strip_delta_x
+from .bias import strip_solve, strip_sums
 from .pose_hessian import MIN_OVERLAP, PairConstraint, components, pair_constraint
 
 
@@ -49,6 +53,17 @@ class PlanGoals:
         Largest merged-cloud σ (m) on the covered area (on ``coverage`` of the rear face).
     min_overlap, min_constraint_ratio : float
         Registration link: overlap fraction and λ_min/λ_max of the scaled pose Hessian.
+    max_strip_sigma : float or None
+        Largest predicted noise σ of a strip's Δx (m; :func:`~.bias.strip_delta_x`, the points'
+        share of the strip fit's σ), every goal strip. None (default): :func:`~.plan.plan_stations`
+        sets it to the largest that the paper's 12 stations give for the same collector and scanner
+        (:meth:`with_strip_sigma`; ``strip_sigma_from`` says so), so the plan measures no strip's Δx
+        less precisely than the paper's stations measure their worst. A fixed number would not do:
+        the strip σ scales with the angular step and 1/√quality (at 1/8, quality 4 the paper's
+        stations give 0.07–0.13 mm, at 1/32 0.3–0.5 mm). Set a number for a budget of one's own
+        (e.g. the Δx resolution a focus correction needs).
+    strip_sigma_from : str
+        Where ``max_strip_sigma`` came from ("" for a number given).
     max_strip_bias : float
         Largest predicted specular bias of a strip's Δx as a fraction of the strip's predicted
         noise σ (both from :func:`~.bias.strip_delta_x`). Default 0.3: a bias b on a strip whose
@@ -69,6 +84,8 @@ class PlanGoals:
     min_overlap: float = MIN_OVERLAP
     min_constraint_ratio: float = WEAK_CONSTRAINT_RATIO
     max_strip_bias: float = 0.3
+    max_strip_sigma: float | None = None
+    strip_sigma_from: str = ""
     strip_z: tuple = PAPER_STRIP_Z
     strip_width: float = 0.05
     max_stations: int | None = None
@@ -84,6 +101,8 @@ class PlanGoals:
         positive(self.min_overlap, "min_overlap", allow_zero=True)
         positive(self.min_constraint_ratio, "min_constraint_ratio", allow_zero=True)
         positive(self.max_strip_bias, "max_strip_bias")
+        if self.max_strip_sigma is not None:
+            positive(self.max_strip_sigma, "max_strip_sigma")
         positive(self.strip_width, "strip_width")
         object.__setattr__(self, "strip_z", tuple(float(z) for z in self.strip_z))
         if self.max_stations is not None and (
@@ -100,10 +119,36 @@ class PlanGoals:
             "min_overlap": self.min_overlap,
             "min_constraint_ratio": self.min_constraint_ratio,
             "max_strip_bias_of_sigma": self.max_strip_bias,
+            "max_strip_sigma_m": self.max_strip_sigma,
+            "max_strip_sigma_from": self.strip_sigma_from or (None if self.max_strip_sigma is None else "given"),
             "strip_z_m": list(self.strip_z),
             "strip_width_m": self.strip_width,
             "max_stations": self.max_stations,
         }
+
+    def with_strip_sigma(self, sigma: float, source: str) -> PlanGoals:
+        """These goals with ``max_strip_sigma`` = ``sigma`` (m), taken from ``source`` (a phrase)."""
+        return replace(self, max_strip_sigma=float(sigma), strip_sigma_from=str(source))
+
+
+def _bias_over(strip_bias: np.ndarray, strip_sigma: np.ndarray, goals: PlanGoals) -> np.ndarray:
+    """Strips (counted along the last axis) whose |predicted Δx bias| exceeds ``max_strip_bias`` of their σ."""
+    ok = np.isfinite(strip_bias) & np.isfinite(strip_sigma)
+    over = np.abs(np.where(ok, strip_bias, 0.0)) > goals.max_strip_bias * np.where(ok, strip_sigma, 0.0)
+    return np.count_nonzero(ok & over, axis=-1)
+
+
+def _sigma_over(strip_sigma: np.ndarray, goals: PlanGoals) -> tuple[np.ndarray, np.ndarray]:
+    """Along the last axis: strips over ``max_strip_sigma`` (a strip too little seen to be fitted
+    counts: its Δx is not measured), and the summed relative excess Σ max(0, σ/goal − 1) of the
+    fitted ones (how far from the goal; it falls with every improvement of a strip over it)."""
+    if goals.max_strip_sigma is None:
+        z = np.zeros(strip_sigma.shape[:-1])
+        return z.astype(np.int64), z
+    fitted = np.isfinite(strip_sigma)
+    rel = np.where(fitted, strip_sigma, 0.0) / goals.max_strip_sigma
+    over = ~fitted | (rel > 1.0)
+    return np.count_nonzero(over, axis=-1), np.clip(rel - 1.0, 0.0, None).sum(axis=-1)
 
 
 @dataclass
@@ -142,10 +187,33 @@ class Assessment:
         r = np.abs(self.strip_bias[ok]) / self.strip_sigma[ok]
         return float(r.max()) if r.size else 0.0
 
+    @property
+    def strip_sigma_max(self) -> float:
+        """Largest predicted Δx σ over the fitted strips (m; NaN when none is fitted)."""
+        s = self.strip_sigma[np.isfinite(self.strip_sigma)]
+        return float(s.max()) if s.size else float("nan")
+
     def strips_over(self, goals: PlanGoals) -> int:
         """Strips whose |predicted Δx bias| exceeds the goal."""
-        ok = np.isfinite(self.strip_bias) & np.isfinite(self.strip_sigma)
-        return int(np.count_nonzero(np.abs(self.strip_bias[ok]) > goals.max_strip_bias * self.strip_sigma[ok]))
+        return int(_bias_over(self.strip_bias, self.strip_sigma, goals))
+
+    def strips_over_sigma(self, goals: PlanGoals) -> int:
+        """Strips whose predicted Δx σ exceeds ``max_strip_sigma`` or that cannot be fitted (0 without that goal)."""
+        return int(_sigma_over(self.strip_sigma, goals)[0])
+
+    def key(self, goals: PlanGoals) -> tuple:
+        """How far from the goals, for ordering station sets (smaller is nearer; all zero: met):
+        unlinked groups beyond one, the σ-coverage shortfall, strips over the bias goal, strips over
+        the σ goal and their relative excess, the coverage shortfall."""
+        over, excess = _sigma_over(self.strip_sigma, goals)
+        return (
+            max(0, self.components - 1),
+            max(0.0, goals.coverage - self.sigma_coverage),
+            self.strips_over(goals),
+            int(over),
+            float(excess),
+            max(0.0, goals.coverage - self.coverage),
+        )
 
     def unmet(self, goals: PlanGoals) -> list[str]:
         """The goals not reached, each with what was reached."""
@@ -164,6 +232,19 @@ class Assessment:
             out.append(
                 f"specular bias: {self.strips_over(goals)} strips with a predicted Δx bias above "
                 f"{goals.max_strip_bias:g} of their σ (largest {self.strip_bias_ratio_max:.2f})"
+            )
+        if self.strips_over_sigma(goals):
+            fitted = np.isfinite(self.strip_sigma)
+            unfitted = int(np.count_nonzero(~fitted))
+            over = self.strips_over_sigma(goals) - unfitted
+            parts = [f"{over} strips with a predicted Δx σ above {goals.max_strip_sigma * 1e3:.3g} mm"] if over else []
+            if unfitted:
+                parts.append(f"{unfitted} strips seen too little to fit")
+            out.append(
+                "strip σ: "
+                + ", ".join(parts)
+                + f" (largest fitted {self.strip_sigma_max * 1e3:.3g} mm"
+                + (f"; the goal is {goals.strip_sigma_from})" if goals.strip_sigma_from else ")")
             )
         if self.components > 1:
             out.append(f"registration: the links leave {self.components} unconnected groups of stations")
@@ -212,6 +293,7 @@ class SelectionProblem:
     elements: object = None
     focal_length: float = 0.0
     _pairs: dict = field(default_factory=dict, repr=False)
+    _strips: tuple | None = field(default=None, repr=False)
 
     @property
     def n_candidates(self) -> int:
@@ -231,15 +313,33 @@ class SelectionProblem:
         S = list(S)
         return merged_sigma(self.points[S], self.sigma[S])[0]
 
+    def _strip_sums(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every candidate's :func:`~.bias.strip_sums` for the goal strips (computed once)."""
+        if self._strips is None:
+            g = self.goals
+            self._strips = strip_sums(
+                self.points, self.bias, self.sigma, self.elements, self.focal_length, g.strip_z, g.strip_width
+            )
+        return self._strips
+
     def strip_bias(self, S) -> tuple[np.ndarray, np.ndarray]:
-        """(T,) predicted specular bias and noise σ (m) of the goal strips' Δx for the stations ``S``."""
+        """(T,) predicted specular bias and noise σ (m) of the goal strips' Δx for the stations ``S``
+        (:func:`~.bias.strip_delta_x`, from the stations' summed strip sums)."""
         S = list(S)
         if self.bias is None or not S:
             return np.zeros(0), np.zeros(0)
-        g = self.goals
-        return strip_delta_x(
-            self.points[S], self.bias[S], self.sigma[S], self.elements, self.focal_length, g.strip_z, g.strip_width
-        )
+        A, B, r = (x[S].sum(axis=0) for x in self._strip_sums())
+        return strip_solve(A, B, r, self.focal_length)
+
+    def strips_with_each(self, base) -> tuple[np.ndarray, np.ndarray]:
+        """(K, T) predicted Δx bias and σ (m) of the goal strips for ``base`` plus each candidate."""
+        if self.bias is None:
+            z = np.zeros((self.n_candidates, 0))
+            return z, z
+        A, B, r = self._strip_sums()
+        base = list(base)
+        A0, B0, r0 = (x[base].sum(axis=0) for x in (A, B, r))
+        return strip_solve(A0 + A, B0 + B, r0 + r, self.focal_length)
 
     def pair(self, i: int, j: int) -> PairConstraint:
         key = (min(i, j), max(i, j))
@@ -332,32 +432,60 @@ def _greedy_cover(problem: SelectionProblem, limit: int | None = None) -> list[i
 
 
 def _repair(problem: SelectionProblem, S: list[int]) -> list[int]:
-    """Add stations until the registration and σ goals hold too: first the candidate that joins the
-    most unlinked groups, then the one that most raises the area within the σ goal (among those
-    linked to the set)."""
+    """Add stations until the registration, σ, strip-bias and strip-σ goals hold too, each step the
+    candidate that brings the set nearest the goals (:meth:`Assessment.key`, in that order of
+    priority; ties to the faster station): while the links leave several groups, the one that joins
+    the most; then, among those linked to the set, the one that most reduces the σ-coverage
+    shortfall, then the strips over the bias goal, then those over the σ goal and their excess."""
     goals = problem.goals
     a = problem.assess(S)
     while not a.met(goals):
-        order = np.argsort(-_sigma_coverage_with_each(problem, S), kind="stable")
-        best, best_key = None, None
-        for c in order:
-            c = int(c)
-            if c in S:
-                continue
-            if a.components == 1 and not any(problem.is_link(c, s) for s in S):
-                continue
-            t = problem.assess(S + [c])
-            key = (t.components, -t.sigma_coverage, t.strips_over(goals), -t.coverage, problem.seconds[c])
-            if best_key is None or key < best_key:
-                best, best_key = c, key
-            if a.components == 1 and not a.strips_over(goals):
-                break  # the candidates are in order of σ coverage: the first linked one is the best
-        now = (a.components, -a.sigma_coverage, a.strips_over(goals), -a.coverage)
-        if best is None or best_key[:4] >= now:
+        now = a.key(goals)
+        if a.components > 1:
+            best, best_key = None, None
+            for c in range(problem.n_candidates):
+                if c in S:
+                    continue
+                key = problem.assess(S + [c]).key(goals) + (problem.seconds[c],)
+                if best_key is None or key < best_key:
+                    best, best_key = c, key
+        else:
+            # One group: S + [c] stays one group exactly when c links to a station of S, so every
+            # candidate's key (bar the links) comes from the vectorised sums, in order, and the
+            # first linked candidate is the best.
+            keys = _keys_with_each(problem, S)
+            best, best_key = None, None
+            for c in sorted(range(problem.n_candidates), key=lambda c: keys[c]):
+                if c not in S and any(problem.is_link(c, s) for s in S):
+                    best, best_key = c, keys[c]
+                    break
+        if best is None or best_key[:-1] >= now:
             raise InputError("goals", "unreachable with these candidates: " + "; ".join(a.unmet(goals)))
         S = S + [best]
         a = problem.assess(S)
     return S
+
+
+def _keys_with_each(problem: SelectionProblem, S: list[int]) -> list[tuple]:
+    """Per candidate c: :meth:`Assessment.key` of ``S + [c]`` as one group of stations, then c's time."""
+    goals = problem.goals
+    cov = problem.coverage_with_each(S)
+    sig_cov = _sigma_coverage_with_each(problem, S)
+    sb, ss = problem.strips_with_each(S)
+    bias_over = _bias_over(sb, ss, goals)
+    sigma_over, excess = _sigma_over(ss, goals)
+    return [
+        (
+            0,
+            max(0.0, goals.coverage - float(sig_cov[c])),
+            int(bias_over[c]),
+            int(sigma_over[c]),
+            float(excess[c]),
+            max(0.0, goals.coverage - float(cov[c])),
+            float(problem.seconds[c]),
+        )
+        for c in range(len(cov))
+    ]
 
 
 def _sigma_coverage_with_each(problem: SelectionProblem, S: list[int]) -> np.ndarray:
@@ -411,6 +539,10 @@ def _first_completion(problem: SelectionProblem, T: list[int], S: list[int], lim
     ok[S] = False
     if ok.any():
         ok &= _sigma_coverage_with_each(problem, T) >= problem.goals.coverage
+    if ok.any() and problem.bias is not None:
+        sb, ss = problem.strips_with_each(T)
+        ok &= _bias_over(sb, ss, problem.goals) == 0
+        ok &= _sigma_over(ss, problem.goals)[0] == 0
     for c in np.flatnonzero(ok)[np.argsort(problem.seconds[ok], kind="stable")]:
         if problem.assess(T + [int(c)]).met(problem.goals):
             return int(c)
