@@ -107,11 +107,11 @@ def test_a_plans_campaign_registers_and_inspects_within_the_budget(measured):
     assert pose_plan < 2.0 and pose_paper < 2.0
     # Table 3: the residual σ per scan. The plan's stations stand farther back (fewer, so each sees
     # more): its predicted merged σ is a few % above the paper's (plan.json), so the residual σ may be
-    # up to 10 % higher, not more (measured at 1/32, seed 0: 5.89 against 5.72 mm).
+    # up to 10 % higher, not more (measured at 1/32, seed 0: 5.88 against 5.72 mm).
     assert sig_plan.mean() <= 1.10 * sig_paper.mean()
     # Δx against the planted (noise-free) truth: within 3 mm on every strip for both sets (Δx itself runs
     # from +3 to +13 mm; the paper's overall 3D uncertainty is < 3.6 mm). Measured at 1/32, seed 0: plan
-    # ≤ 1.51 mm, paper ≤ 1.52 mm (the last test compares them).
+    # ≤ 1.82 mm, paper ≤ 1.52 mm (the last test compares them); registration error 0.45 against 1.58 mm.
     assert np.abs(err_plan).max() < 3.0 and np.abs(err_paper).max() < 3.0
     assert np.all(s_plan > 0) and np.all(s_paper > 0)
 
@@ -125,7 +125,7 @@ def test_the_specular_bias_of_the_strips_is_predicted_and_within_the_goal(measur
     assert paper_assessment.assessment.strip_bias_ratio_max <= goal
     # Measured: the specular returns move each strip's Δx by their bias plus the noise of their own
     # σ = 6 mm (a few tens of returns per strip: ≈ 0.1 mm on Δx), so by at most the predicted bias
-    # plus 0.2 mm (2 of that σ) — far less than the Δx errors of up to 1.5 mm.
+    # plus 0.2 mm (2 of that σ) — far less than the Δx errors of up to 1.8 mm.
     for shift, pred in ((shift_plan, coarse_plan), (shift_paper, paper_assessment)):
         bound = np.nan_to_num(np.abs(pred.strip_bias) * 1e3, nan=0.0) + 0.2
         assert np.all(np.abs(shift) <= bound), (shift, bound)
@@ -153,11 +153,12 @@ def test_a_plans_campaign_measures_the_focus_in_mm_as_well_as_the_papers_station
     # each with the sampling spread of _rms_spread (from the strips' number and measured σ), so their
     # ratio scatters by √(spread_plan² + spread_paper²) ≈ 0.35 about its expectation: "as good as the
     # paper's" is the plan's RMS at most 1 + that above the paper's. (Both sets' errors share a
-    # positive offset per campaign the fit's σ does not count — mean +0.94 and +0.70 mm here, the
-    # scatter about it 0.46 and 0.50 mm, as their σ says — which leaves fewer independent terms
-    # than 8 and so, if anything, makes this spread an underestimate.) Measured at 1/32, seed 0 (10
-    # stations against 12): RMS 1.04 against 0.84 mm, max 1.51 against 1.52 mm. Before the strip-σ
-    # goal the plan's 8 stations gave RMS 1.30 mm and max 2.54 mm (ratio 1.55), which this refuses.
+    # positive offset per campaign the fit's σ does not count — mean +0.90 and +0.70 mm here, ≈ 0.45
+    # of it the best-fit's mean deviation the focus correction subtracts; the scatter about it 0.44
+    # and 0.50 mm, as their σ says — which leaves fewer independent terms than 8 and so, if anything,
+    # makes this spread an underestimate.) Measured at 1/32, seed 0 (10 stations against 12): RMS
+    # 0.99 against 0.84 mm (bound 1.14), max 1.82 against 1.52 mm. Before the strip-σ goal the plan's
+    # 8 stations gave RMS 1.30 mm and max 2.54 mm (ratio 1.55), which this refuses.
     rms_plan, rms_paper = np.sqrt(np.mean(err_plan**2)), np.sqrt(np.mean(err_paper**2))
     spread = np.hypot(_rms_spread(s_plan), _rms_spread(s_paper))
     assert rms_plan <= rms_paper * (1.0 + spread), (rms_plan, rms_paper, spread)
