@@ -20,11 +20,15 @@ def test_the_plan_reaches_every_goal_with_fewer_stations_than_the_paper(coarse_p
     linked = {n for p in coarse_plan.pairs if p["link"] for n in p["stations"]}
     assert linked == {s.name for s in coarse_plan.stations}
     assert all(p["constraint_ratio"] >= goals.min_constraint_ratio for p in coarse_plan.pairs if p["link"])
-    # The registration reference, second (scan_02: run's default reference scan), overlaps the others most.
-    total = {
-        s.name: sum(p["overlap"] for p in coarse_plan.pairs if s.name in p["stations"]) for s in coarse_plan.stations
+    # The registration reference, second (scan_02: run's default reference scan), is the one whose pairs
+    # with the others have the least summed 1/λ_min (the star scheme's pose variance in the weakest
+    # directions; here every pair overlaps, so every pair is listed).
+    assert len(coarse_plan.pairs) == len(coarse_plan) * (len(coarse_plan) - 1) // 2
+    weak = {
+        s.name: sum(1.0 / min(p["eigenvalues"]) for p in coarse_plan.pairs if s.name in p["stations"])
+        for s in coarse_plan.stations
     }
-    assert max(total, key=total.get) == "scan_02" == coarse_plan.stations[1].name
+    assert min(weak, key=weak.get) == "scan_02" == coarse_plan.stations[1].name
     paper = ts.assess_stations(scanner=scanner32, element_size=element_size)
     assert len(paper) == 12 and paper.assessment.coverage < goals.coverage  # the paper's misses the rims
     assert len(coarse_plan) < len(paper) and coarse_plan.seconds < paper.seconds

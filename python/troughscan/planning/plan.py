@@ -285,15 +285,18 @@ def assess_stations(
 def _reference_second(problem: SelectionProblem, chosen: list[int]) -> list[int]:
     """``chosen`` with the registration reference second (index 1, ``scan_02``: the default reference
     scan of :func:`~troughscan.register_scans` and ``troughscan run``, the paper's scan 2): the
-    station whose predicted overlap with all the others is the largest (the summed overlap fractions
-    of :mod:`.pose_hessian`). The star scheme registers every scan onto it, so the scan that shares
-    the most with each keeps their pose errors smallest; a far corner station as reference left the
-    near stations' registered rear face 0.5 mm off along x at 1/32 (tests/planning)."""
+    station r minimising Σ_k 1/λ_min(r, k), the smallest eigenvalue of each pair's scaled pose
+    Hessian (:mod:`.pose_hessian`) — the star scheme registers every scan k onto r, and the variance
+    of k's pose in its weakest direction goes as 1/λ_min. At 1/32 the plan's second station as listed
+    (a far tripod) as reference left the near stations' registered rear face up to 0.66 mm off along
+    x, the chosen one 0.45 mm at most (tests/planning)."""
     chosen = list(chosen)
     if len(chosen) < 2:
         return chosen
-    total = [sum(problem.pair(c, d).overlap for d in chosen if d != c) for c in chosen]
-    ref = chosen.pop(int(np.argmax(total)))
+    weak = [
+        sum(1.0 / max(float(problem.pair(c, d).eigenvalues.min()), 1e-300) for d in chosen if d != c) for c in chosen
+    ]
+    ref = chosen.pop(int(np.argmin(weak)))
     return chosen[:1] + [ref] + chosen[1:]
 
 
