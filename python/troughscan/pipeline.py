@@ -295,7 +295,8 @@ def run_campaign(
 
     collector = collector_from_model(reference, nominal, rear_offset)
     surface = fit_surface(aligned, collector, progress=progress, **dict(surface_options or {}))
-    optics = intercept_factor(surface, **{"seed": seed, **dict(optics_options or {})})
+    with progress_bar(1, "ray tracing", progress, unit="trace") as bar:
+        optics = intercept_factor(surface, progress=bar, **{"seed": seed, **dict(optics_options or {})})
     return CampaignRun(
         reg,
         alignment,

@@ -390,3 +390,14 @@ def test_a_surface_model_gives_its_mean_and_the_spread_of_its_samples():
         ok, se = within_3_se(measured, expected, n)
         assert ok, f"γ {measured:.5f} vs the cross-section model's {expected:.5f} (3 SE = {3 * se:.5f})"
     assert min(predicted) < 0.999 and r.gamma_sigma > 0
+
+
+def test_progress_counts_every_trace_and_does_not_change_the_answer():
+    # Two posterior samples and the curves: main + design + 2 samples + one trace per curve point.
+    grids = [design(), design(), design()]
+    calls = []
+    kw = dict(rays=2000, curve_rays=2000, tracking_errors=(0.0, 1e-3), added_slope_errors=(0.0,))
+    r = ts.intercept_factor(grids, progress=lambda done, total: calls.append((done, total)), **kw)
+    total = 2 + 2 + 2 + 1
+    assert calls == [(k, total) for k in range(1, total + 1)]
+    assert r.gamma == ts.intercept_factor(grids, **kw).gamma

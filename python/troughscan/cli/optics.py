@@ -180,9 +180,13 @@ def load_surface(path):
 def run(args: argparse.Namespace) -> int:
     """Run ``troughscan optics``; returns 0."""
     from ..optics import intercept_factor, write_outputs
+    from ..progress import progress_bar
 
     setup = optical_setup(args)
-    with run_folder(args, inputs=[args.surface]) as folder:
+    with (
+        run_folder(args, inputs=[args.surface]) as folder,
+        progress_bar(1, "ray tracing", not args.quiet, unit="trace") as bar,
+    ):
         surface = load_surface(args.surface)
         result = intercept_factor(
             surface,
@@ -197,6 +201,7 @@ def run(args: argparse.Namespace) -> int:
             receiver=setup.receiver,
             samples=args.samples,
             curves=not args.no_curves,
+            progress=bar,
         )
         paths = write_outputs(folder, result, name=Path(args.surface).stem, setup=None if args.no_exports else setup)
     if not args.quiet:

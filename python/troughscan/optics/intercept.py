@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -306,6 +307,20 @@ def _grids(surface, samples, seed: int, spacing):
     )
 
 
+class _TraceCount:
+    """Counts the traces of one :func:`intercept_factor` call for its ``progress`` callback."""
+
+    def __init__(self, total: int, progress: Callable[[int, int], None] | None):
+        self.total, self.n, self.progress = total, 0, progress
+
+    def done(self, tally):
+        """Count one finished trace; returns its tally."""
+        self.n += 1
+        if self.progress is not None:
+            self.progress(self.n, self.total)
+        return tally
+
+
 def intercept_factor(
     surface,
     receiver_diameter: float = 0.07,
@@ -328,6 +343,7 @@ def intercept_factor(
     curve_rays: int | None = None,
     tracking_errors=TRACKING_ERRORS,
     added_slope_errors=ADDED_SLOPE_ERRORS,
+    progress: Callable[[int, int], None] | None = None,
 ) -> InterceptResult:
     """The intercept factor of ``surface`` by Monte-Carlo ray trace.
 
@@ -358,6 +374,10 @@ def intercept_factor(
     curves : bool
         Also trace γ(tracking error) over ``tracking_errors`` and γ(added slope error) over
         ``added_slope_errors`` (rad), each point with ``curve_rays`` rays (default rays/10, ≥ 1e5).
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each trace (the main one, the design's, each
+        posterior sample's and each curve point's), e.g. :func:`troughscan.progress.progress_bar`'s
+        callback; silent by default.
     """
     sun = Sun.pillbox() if sun is None else sun
     if not isinstance(sun, Sun):
@@ -378,15 +398,20 @@ def intercept_factor(
         bands=bands,
         flux_bins=flux_bins,
     )
+    n_curve = len(tracking_errors) + len(added_slope_errors) if curves else 0
+    traces = _TraceCount(2 + len(sample_grids) + n_curve, progress)
     prepared = prepare_surface(grid)
     start = time.perf_counter()
-    main = trace(grid, rays=rays, tracking_error=tracking_error, surface=prepared, **common)
+    main = traces.done(trace(grid, rays=rays, tracking_error=tracking_error, surface=prepared, **common))
     seconds = time.perf_counter() - start
     design = _design_of(grid)
     design_prepared = prepare_surface(design)
-    design_tally = trace(design, rays=rays, tracking_error=tracking_error, surface=design_prepared, **common)
+    design_tally = traces.done(
+        trace(design, rays=rays, tracking_error=tracking_error, surface=design_prepared, **common)
+    )
     sample_gamma = np.array(
-        [trace(g, rays=rays, tracking_error=tracking_error, **common).gamma for g in sample_grids], dtype=float
+        [traces.done(trace(g, rays=rays, tracking_error=tracking_error, **common)).gamma for g in sample_grids],
+        dtype=float,
     )
     gamma, gamma_se = main.gamma, main.gamma_se
     sigma = None
@@ -404,22 +429,25 @@ def intercept_factor(
         n = max(100_000, rays // 10) if curve_rays is None else curve_rays
         taus = np.asarray(tracking_errors, dtype=float)
         g_tau = np.array(
-            [trace(grid, rays=n, tracking_error=t, surface=prepared, **common).gamma for t in taus], dtype=float
+            [traces.done(trace(grid, rays=n, tracking_error=t, surface=prepared, **common)).gamma for t in taus],
+            dtype=float,
         )
         added = np.asarray(added_slope_errors, dtype=float)
         g_slope = np.array(
             [
-                trace(
-                    grid,
-                    rays=n,
-                    tracking_error=tracking_error,
-                    surface=prepared,
-                    **{
-                        **common,
-                        "mirror": MirrorOptics(
-                            reflectivity, math.hypot(mirror.slope_error, a), mirror.specularity_error
-                        ),
-                    },
+                traces.done(
+                    trace(
+                        grid,
+                        rays=n,
+                        tracking_error=tracking_error,
+                        surface=prepared,
+                        **{
+                            **common,
+                            "mirror": MirrorOptics(
+                                reflectivity, math.hypot(mirror.slope_error, a), mirror.specularity_error
+                            ),
+                        },
+                    )
                 ).gamma
                 for a in added
             ],
