@@ -312,6 +312,48 @@ mod tests {
     }
 
     #[test]
+    fn no_hit_is_pruned_far_from_the_origin() {
+        // A shell in plant coordinates (UTM-like: 4e6 m, where an f32 step is 0.5 m) and rays
+        // from 1 km away: the f32 boxes (rounded outward) must keep the walk conservative — the
+        // brute-force nearest hit exactly, including rays within rounding of the shell's
+        // vertices. (The binary walk's
+        // float64 slab tolerance is relative to t, not to the coordinates: out here it can prune
+        // a box a ray grazes, so the reference is the brute force.)
+        let shift = [512_345.25, 4_012_345.5, 812.0];
+        let mut mesh = trough_shell(30, 50, -6.0, 6.0);
+        for v in &mut mesh.vertices {
+            for k in 0..3 {
+                v[k] += shift[k];
+            }
+        }
+        let bvh = Bvh::build(mesh).unwrap();
+        let idx = RayIndex::new(&bvh).unwrap();
+        let (mut o, mut d) = rays(4_000, 5);
+        for (p, dir) in o.iter_mut().zip(d.iter_mut()) {
+            // aim from 1 km out at the ray's old target, so the hits stay on the shell
+            let target = [p[0] + dir[0] + shift[0], p[1] + dir[1] + shift[1], p[2] + dir[2] + shift[2]];
+            *p = [target[0] - 1000.0 * dir[0], target[1] - 1000.0 * dir[1], target[2] - 1000.0 * dir[2]];
+            *dir = [target[0] - p[0], target[1] - p[1], target[2] - p[2]];
+        }
+        let wide = idx.cast_many(&bvh, &o, &d, f64::INFINITY);
+        let mut hits = 0;
+        for i in 0..o.len() {
+            let mut best: Option<Hit> = None;
+            for tri in 0..bvh.mesh.triangles.len() {
+                let [a, b, c] = bvh.mesh.corners(tri);
+                if let Some(t) = crate::geom::ray::ray_triangle(o[i], d[i], a, b, c, 0.0, f64::INFINITY) {
+                    if best.is_none_or(|h| t < h.t || (t == h.t && (tri as u32) < h.triangle)) {
+                        best = Some(Hit { t, triangle: tri as u32 });
+                    }
+                }
+            }
+            assert_eq!(best, wide[i], "ray {i}");
+            hits += usize::from(best.is_some());
+        }
+        assert!(hits > 400, "{hits}");
+    }
+
+    #[test]
     fn the_hits_do_not_depend_on_the_order_or_the_threads() {
         let bvh = Bvh::build(trough_shell(60, 100, -6.0, 6.0)).unwrap();
         let idx = RayIndex::new(&bvh).unwrap();
