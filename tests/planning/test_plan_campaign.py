@@ -131,6 +131,20 @@ def test_the_specular_bias_of_the_strips_is_predicted_and_within_the_goal(measur
         assert np.all(np.abs(shift) <= bound), (shift, bound)
 
 
+#: Seed-to-seed standard deviation of a campaign's mean Δx error (mm): the offset common to its
+#: strips, which neither the strips' noise σ nor their number predicts (the mean of 8 independent
+#: errors would scatter by ≈ 0.45/√8 = 0.16 mm; it scatters by about twice that). Measured at 1/32
+#: through this module's pipeline, seeds 0–2: the plan's means +0.90, +0.87, +0.53 (sd 0.20) and the
+#: paper's +0.70, +0.07, +0.38 mm (sd 0.32); pooled 0.27 mm. Of the means, +0.42…+0.49 mm is the
+#: best-fit's mean deviation the focus correction subtracts (the reference is the loaded mesh itself,
+#: so the best-fit moves the strips by ≤ 0.03 mm: the mean deviation is the cloud's artefacts', not an
+#: alignment displacement), +0.04…+0.20 mm (plan) and −0.04…−0.02 mm (paper) the registration's (its
+#: stride-3 target on the curved rear face; a stride-1 target takes it to ≤ 0.02 mm), the rest the
+#: strip fits' own common scatter at the true poses (plan +0.21, +0.34, −0.06; paper +0.35, −0.32,
+#: 0.00 mm).
+OFFSET_SPREAD_MM = 0.27
+
+
 def _rms_spread(sigma):
     """Relative sampling spread (1σ) of the RMS of independent errors e_k ~ N(0, c·σ_k) over the
     strips: the mean square has variance 2c⁴Σσ_k⁴/T² about c²Σσ_k²/T, so its relative spread is
@@ -138,6 +152,15 @@ def _rms_spread(sigma):
     errors run ≈ 1.8 of the σ the fit reports, for both station sets) cancels."""
     s2 = np.asarray(sigma) ** 2
     return float(np.sqrt((s2**2).sum() / 2.0) / s2.sum())
+
+
+def _rms_sd(err, offset_sd):
+    """Sampling spread (1σ, mm) of the offset-inclusive RMS of the strips' errors ``err`` (mm): RMS² =
+    m² + s² with m the campaign's mean error (seed-to-seed sd ``offset_sd``: var(m²) = 4m²σ_m² + 2σ_m⁴)
+    and s² the mean square about it (T − 1 degrees of freedom: relative sd √(2/(T − 1)))."""
+    m, s2, T = float(np.mean(err)), float(np.var(err)), len(err)
+    var = 4.0 * m**2 * offset_sd**2 + 2.0 * offset_sd**4 + s2**2 * 2.0 / (T - 1)
+    return float(np.sqrt(var) / (2.0 * np.sqrt(m**2 + s2)))
 
 
 def test_a_plans_campaign_measures_the_focus_in_mm_as_well_as_the_papers_stations(
@@ -149,19 +172,21 @@ def test_a_plans_campaign_measures_the_focus_in_mm_as_well_as_the_papers_station
     assert goal == pytest.approx(paper_assessment.assessment.strip_sigma_max, rel=1e-12)
     assert coarse_plan.assessment.strip_sigma_max <= goal
     assert np.nanmax(coarse_plan.strip_sigma) <= goal
-    # Δx error against the planted Δx in mm. The two RMS come from independent noise (other stations),
-    # each with the sampling spread of _rms_spread (from the strips' number and measured σ), so their
-    # ratio scatters by √(spread_plan² + spread_paper²) ≈ 0.35 about its expectation: "as good as the
-    # paper's" is the plan's RMS at most 1 + that above the paper's. (Both sets' errors share a
-    # positive offset per campaign the fit's σ does not count — mean +0.90 and +0.70 mm here, ≈ 0.45
-    # of it the best-fit's mean deviation the focus correction subtracts; the scatter about it 0.44
-    # and 0.50 mm, as their σ says — which leaves fewer independent terms than 8 and so, if anything,
-    # makes this spread an underestimate.) Measured at 1/32, seed 0 (10 stations against 12): RMS
-    # 0.99 against 0.84 mm (bound 1.14), max 1.82 against 1.52 mm. Before the strip-σ goal the plan's
-    # 8 stations gave RMS 1.30 mm and max 2.54 mm (ratio 1.55), which this refuses.
-    rms_plan, rms_paper = np.sqrt(np.mean(err_plan**2)), np.sqrt(np.mean(err_paper**2))
+    # Δx error against the planted Δx in mm, in two parts. (1) The scatter about the campaign's mean
+    # error, which the stations' strip σ decides: the two come from independent noise (other
+    # stations), each with the sampling spread of _rms_spread, so their ratio scatters by
+    # √(spread_plan² + spread_paper²) ≈ 0.35; the plan's at most 1 + that above the paper's. Measured
+    # at 1/32, seed 0 (10 stations against 12): 0.42 against 0.47 mm (seeds 1, 2: 0.50/0.31, 0.59/0.62).
+    scatter_plan, scatter_paper = np.std(err_plan), np.std(err_paper)
     spread = np.hypot(_rms_spread(s_plan), _rms_spread(s_paper))
-    assert rms_plan <= rms_paper * (1.0 + spread), (rms_plan, rms_paper, spread)
+    assert scatter_plan <= scatter_paper * (1.0 + spread), (scatter_plan, scatter_paper, spread)
+    # (2) The RMS with the offset common to the strips (OFFSET_SPREAD_MM): the plan's at most the
+    # paper's plus the two RMS' combined 1σ sampling spread (_rms_sd; ≈ 0.39 mm here). Measured at
+    # seed 0: 0.99 against 0.84 mm, max 1.82 against 1.52 mm (seeds 1, 2: 1.00/0.32, 0.79/0.73 mm;
+    # mean over the three 0.93 against 0.63 mm, of which the registration's share is 0.12 mm).
+    rms_plan, rms_paper = np.sqrt(np.mean(err_plan**2)), np.sqrt(np.mean(err_paper**2))
+    bound = np.hypot(_rms_sd(err_plan, OFFSET_SPREAD_MM), _rms_sd(err_paper, OFFSET_SPREAD_MM))
+    assert rms_plan <= rms_paper + bound, (rms_plan, rms_paper, bound)
     # And in units of each strip's σ, with the same spread (the σ ratio's scatter).
     rms_plan_s = np.sqrt(np.mean((err_plan / s_plan) ** 2))
     rms_paper_s = np.sqrt(np.mean((err_paper / s_paper) ** 2))
