@@ -19,8 +19,8 @@ threads, and this process (the scheduler, the nannies, the client); the time of 
 worker ran it. Then the scaling 1w×1 → 2w×1, Dask's overhead against the loop at the same threads
 (wall and CPU-s; target ≤ 5 %), the peak resident memory of each worker, per collector the input and
 output bytes (the docs' worked estimate), the machine index (Open3D rays/s, bench_raycast.py's scene,
-same run) and the load average before and after (a loaded machine changes the wall times, hardly the
-CPU seconds).
+same run) and the load average before and after each mode (a loaded machine changes the wall times,
+and the CPU seconds too, by less).
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def thread_times() -> dict:
         name = names.get(th.id)
         if name is None:
             kind = "native"
-        elif name.startswith("Dask-Worker-Threads"):
+        elif "Dask-Default-Threads" in name or "Dask-Worker-Threads" in name:
             kind = "task"
         elif name == "MainThread":
             kind = "main"

@@ -13,7 +13,10 @@ The cluster runs with :data:`CLUSTER_CONFIG`: Dask's statistical profiler off in
 event-loop, system and memory monitors polled less often. With Dask's defaults an idle 1-worker
 cluster burns ~10 % of a core (measured: 0.83 CPU-s in the client's process — scheduler, nanny —
 and 0.77 in the worker per 15 s), most of it the worker's profiler (a thread sampling every
-thread's stack every 10 ms) and the 20 ms event-loop tick; with these settings 0.14 + 0.08.
+thread's stack every 10 ms) and the 20 ms event-loop tick; with these settings 0.14 + 0.08. On a
+field of 4 collectors (``benchmarks/bench_field.py``) Dask's own processes and threads then take
+5.8–7.6 CPU-s a run in the client's process and 3.5–5.3 in each worker's event loop (its start-up
+included), against ~150 CPU-s of the collectors' work.
 
 Remote (``scheduler="tcp://host:8786"``): the cluster is the user's; start its workers with one
 thread each (``dask worker ADDRESS --nthreads 1 --nworkers N``), ``RAYON_NUM_THREADS`` set to the
