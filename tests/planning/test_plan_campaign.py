@@ -132,17 +132,16 @@ def test_the_specular_bias_of_the_strips_is_predicted_and_within_the_goal(measur
 
 
 #: Seed-to-seed standard deviation of a campaign's mean Δx error (mm): the offset common to its
-#: strips, which neither the strips' noise σ nor their number predicts (the mean of 8 independent
-#: errors would scatter by ≈ 0.45/√8 = 0.16 mm; it scatters by about twice that). Measured at 1/32
-#: through this module's pipeline, seeds 0–2: the plan's means +0.90, +0.87, +0.53 (sd 0.20) and the
-#: paper's +0.70, +0.07, +0.38 mm (sd 0.32); pooled 0.27 mm. Of the means, +0.42…+0.49 mm is the
-#: best-fit's mean deviation the focus correction subtracts (the reference is the loaded mesh itself,
-#: so the best-fit moves the strips by ≤ 0.03 mm: the mean deviation is the cloud's artefacts', not an
-#: alignment displacement), +0.04…+0.20 mm (plan) and −0.04…−0.02 mm (paper) the registration's (its
-#: stride-3 target on the curved rear face; a stride-1 target takes it to ≤ 0.02 mm), the rest the
-#: strip fits' own common scatter at the true poses (plan +0.21, +0.34, −0.06; paper +0.35, −0.32,
-#: 0.00 mm).
-OFFSET_SPREAD_MM = 0.27
+#: strips, which neither the strips' noise σ nor their number predicts. Measured at 1/32 through this
+#: module's pipeline, seeds 0–6: the plan's means +0.90 +0.87 +0.53 +0.75 +0.78 +0.79 +0.52 (sd 0.15)
+#: and the paper's +0.70 +0.07 +0.38 +0.40 +0.39 +0.48 +0.34 mm (sd 0.19); pooled 0.17 mm. Of the
+#: means, +0.42…+0.49 mm is the best-fit's mean deviation the focus correction subtracts (the
+#: reference is the loaded mesh itself, so the best-fit moves the strips by ≤ 0.03 mm: that mean
+#: deviation is the cloud's artefacts', not an alignment displacement), +0.04…+0.20 mm (plan, mean
+#: 0.12) and −0.08…+0.09 mm (paper, mean −0.02) the registration's (its stride-3 target on the curved
+#: rear face: the near stations' poses 0.1–0.35 mm off along x; a stride-1 target takes them to
+#: ≤ 0.04 mm), the rest the strip fits' own at the true poses.
+OFFSET_SPREAD_MM = 0.17
 
 
 def _rms_spread(sigma):
@@ -176,14 +175,18 @@ def test_a_plans_campaign_measures_the_focus_in_mm_as_well_as_the_papers_station
     # error, which the stations' strip σ decides: the two come from independent noise (other
     # stations), each with the sampling spread of _rms_spread, so their ratio scatters by
     # √(spread_plan² + spread_paper²) ≈ 0.35; the plan's at most 1 + that above the paper's. Measured
-    # at 1/32, seed 0 (10 stations against 12): 0.42 against 0.47 mm (seeds 1, 2: 0.50/0.31, 0.59/0.62).
+    # at 1/32, seed 0 (10 stations against 12): 0.42 against 0.47 mm (seeds 0–6: 0.48 against 0.41 mm
+    # on average; it fails at seeds 1 and 5, 0.50/0.31 and 0.43/0.23 mm).
     scatter_plan, scatter_paper = np.std(err_plan), np.std(err_paper)
     spread = np.hypot(_rms_spread(s_plan), _rms_spread(s_paper))
     assert scatter_plan <= scatter_paper * (1.0 + spread), (scatter_plan, scatter_paper, spread)
     # (2) The RMS with the offset common to the strips (OFFSET_SPREAD_MM): the plan's at most the
-    # paper's plus the two RMS' combined 1σ sampling spread (_rms_sd; ≈ 0.39 mm here). Measured at
-    # seed 0: 0.99 against 0.84 mm, max 1.82 against 1.52 mm (seeds 1, 2: 1.00/0.32, 0.79/0.73 mm;
-    # mean over the three 0.93 against 0.63 mm, of which the registration's share is 0.12 mm).
+    # paper's plus the two RMS' combined 1σ sampling spread (_rms_sd; 0.23 mm here). Measured at seed
+    # 0: 0.99 against 0.84 mm, max 1.82 against 1.52 mm. This holds at seed 0 only as one draw: over
+    # seeds 0–6 the plan's RMS is 0.89 against the paper's 0.59 mm, 0.30 ± 0.08 mm more at every seed
+    # (it passes this bound at seeds 0, 2, 6, not at 1, 3, 4, 5) — a systematic excess of the plan's
+    # mean offset (+0.34 ± 0.09 mm), of which the registration gives +0.14 and the mean-deviation
+    # subtraction ≈ +0.07 mm (issue 18, open).
     rms_plan, rms_paper = np.sqrt(np.mean(err_plan**2)), np.sqrt(np.mean(err_paper**2))
     bound = np.hypot(_rms_sd(err_plan, OFFSET_SPREAD_MM), _rms_sd(err_paper, OFFSET_SPREAD_MM))
     assert rms_plan <= rms_paper + bound, (rms_plan, rms_paper, bound)
