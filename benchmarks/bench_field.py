@@ -114,6 +114,100 @@ def _loop_child(field: str, out: str) -> int:
     return 0
 
 
+def _loop_server(field: str) -> int:
+    """The plain loop as a server (its native threads set by the parent's environment): for each line
+    ``<collector id> <out>`` on stdin, that collector run into ``out``; one JSON line back with its
+    summary and this process's CPU seconds over it."""
+    spec = {c.id: c for c in load_field(field).collectors}
+    print(json.dumps({"ready": os.getpid()}), flush=True)
+    for line in sys.stdin:
+        cid, out = line.split()
+        c0 = _own_cpu()
+        summary = run_collector(spec[cid], out)
+        print(json.dumps({"summary": summary, "cpu": _own_cpu() - c0}), flush=True)
+    return 0
+
+
+def _own_cpu() -> float:
+    t = os.times()
+    return t.user + t.system
+
+
+def run_paired(sim: Path, spec, work: Path, rounds: int) -> list[dict]:
+    """Dask's overhead per task with the machine's drift taken out: one collector at a time, alternately
+    in the plain loop's process (a server kept running, 1 native thread) and on a running 1-worker ×
+    1-thread cluster, the order swapped every other pair (ABBA), each into a fresh folder. Per pair: the
+    wall time seen from here (the request's round trip: the pipe, or Dask's submit → result) and the CPU
+    seconds of the process that ran it (psutil, read around the task)."""
+    import psutil
+
+    env = {**os.environ, **dict.fromkeys(THREAD_VARIABLES, "1")}
+    argv = [sys.executable, __file__, "--loop-server", str(sim)]
+    server = subprocess.Popen(argv, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    json.loads(server.stdout.readline())
+    pairs = []
+    try:
+        with field_client(workers=1, threads=1) as client:
+            (worker_pid,) = client.run(os.getpid).values()
+            worker = psutil.Process(worker_pid)
+
+            def on_dask(c, out):
+                c0, t0 = worker.cpu_times(), time.perf_counter()
+                summary = client.submit(
+                    run_collector, c, str(out), key=f"paired-{out.name}-{c.id}", pure=False
+                ).result()
+                t, c1 = time.perf_counter() - t0, worker.cpu_times()
+                return summary, t, (c1.user + c1.system) - (c0.user + c0.system)
+
+            def on_loop(c, out):
+                t0 = time.perf_counter()
+                server.stdin.write(f"{c.id} {out}\n")
+                server.stdin.flush()
+                doc = json.loads(server.stdout.readline())
+                return doc["summary"], time.perf_counter() - t0, doc["cpu"]
+
+            k = 0
+            for r in range(rounds):
+                for c in spec.collectors:
+                    order = (("loop", on_loop), ("dask", on_dask))
+                    row = {"id": c.id, "round": r, "first": order[k % 2][0], "load": os.getloadavg()[0]}
+                    for name, run in order if k % 2 == 0 else order[::-1]:
+                        summary, t, cpu = run(c, work / f"paired_{name}_{r}")
+                        row[name] = {"wall": t, "cpu": cpu, "task": summary["seconds"], "status": summary["status"]}
+                    pairs.append(row)
+                    k += 1
+    finally:
+        server.stdin.close()
+        server.wait(timeout=60)
+    return pairs
+
+
+def print_paired(pairs: list[dict]) -> None:
+    import statistics
+
+    print(f"paired (one collector at a time, ABBA; {len(pairs)} pairs): loop ×1 vs dask 1w×1 on a running cluster")
+    head = (("id", 6), ("round", 6), ("first", 6), ("load", 6), ("loop s", 8), ("dask s", 8), ("wall %", 8))
+    head += (("loop CPU", 9), ("dask CPU", 9), ("CPU %", 7))
+    print("".join(f"{h:<{w}}" if h == "id" else f"{h:>{w}}" for h, w in head))
+    wall, cpu = [], []
+    for p in pairs:
+        lo, da = p["loop"], p["dask"]
+        wall.append(da["wall"] / lo["wall"] - 1)
+        cpu.append(da["cpu"] / lo["cpu"] - 1)
+        print(
+            f"{p['id']:<6}{p['round']:>6}{p['first']:>6}{p['load']:>6.2f}{lo['wall']:>8.1f}{da['wall']:>8.1f}"
+            f"{100 * wall[-1]:>+8.1f}{lo['cpu']:>9.1f}{da['cpu']:>9.1f}{100 * cpu[-1]:>+7.1f}"
+        )
+    n = len(pairs)
+    se = (lambda v: statistics.stdev(v) / n**0.5) if n > 1 else (lambda v: float("nan"))
+    tot = sum(p["dask"]["wall"] for p in pairs) / sum(p["loop"]["wall"] for p in pairs) - 1
+    print(
+        f"Dask overhead per task: wall {100 * statistics.mean(wall):+.1f} ± {100 * se(wall):.1f} % (mean ± SE), "
+        f"median {100 * statistics.median(wall):+.1f} %, total {100 * tot:+.1f} %; "
+        f"CPU-s {100 * statistics.mean(cpu):+.1f} ± {100 * se(cpu):.1f} % (target ≤ 5 %)"
+    )
+
+
 def run_loop(field: Path, out: Path, threads: int) -> tuple[list, dict]:
     env = {**os.environ, **dict.fromkeys(THREAD_VARIABLES, str(threads))}
     argv = [sys.executable, __file__, "--loop-child", str(field), str(out)]
@@ -145,12 +239,24 @@ def main() -> int:
     ap.add_argument("--rays", type=int, default=50_000)
     ap.add_argument("--samples", type=int, default=4)
     ap.add_argument("--seed", type=int, default=0, help="the simulated field's seed (0: every collector converges)")
-    ap.add_argument("--modes", default=",".join(m[0] for m in MODES), help="comma-separated subset of the modes")
+    ap.add_argument(
+        "--modes", default=",".join(m[0] for m in MODES), help="comma-separated subset of the modes ('' for none)"
+    )
     ap.add_argument("--work", default=None, help="scratch folder (default: a temporary one, removed)")
+    ap.add_argument(
+        "--paired",
+        type=int,
+        default=0,
+        metavar="ROUNDS",
+        help="also measure Dask's overhead per task, loop and 1-worker cluster alternating (ROUNDS over the field)",
+    )
     ap.add_argument("--loop-child", nargs=2, metavar=("FIELD", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--loop-server", metavar="FIELD", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.loop_child:
         return _loop_child(*a.loop_child)
+    if a.loop_server:
+        return _loop_server(a.loop_server)
     modes = [m for m in MODES if m[0] in a.modes.split(",")]
 
     load0 = os.getloadavg()
@@ -173,17 +279,20 @@ def main() -> int:
             else:
                 summaries[name], splits[name] = run_dask(spec, out, workers, threads)
             rows.append((name, workers, threads, time.perf_counter() - t0, _cpu() - c0, l0, os.getloadavg()[0]))
-        outputs = _tree_bytes(work / "mode0" / "collectors") / len(spec)
+        pairs = run_paired(sim, spec, work, a.paired) if a.paired else []
+        done = work / ("mode0" if modes else "paired_loop_0") / "collectors"
+        outputs = _tree_bytes(done) / len(spec)
         # The same collectors measured whichever way they ran (the numbers themselves: tests/field).
-        first = {s["id"]: s["status"] for s in summaries[modes[0][0]]}
-        assert all(first[s["id"]] == s["status"] for v in summaries.values() for s in v)
+        every = [*((s["id"], s["status"]) for v in summaries.values() for s in v)]
+        every += [(p["id"], p[m]["status"]) for p in pairs for m in ("loop", "dask")]
+        assert all(status == dict(every)[cid] for cid, status in every)
     finally:
         if a.work is None:
             shutil.rmtree(work, ignore_errors=True)
     load1 = os.getloadavg()
 
     n = len(spec)
-    for s in summaries[modes[0][0]]:
+    for s in summaries[modes[0][0]] if modes else []:
         if s["status"] != "ok":
             print(f"not measured (the same in every mode): {s['id']}: {s.get('error')}")
     print(f"machine index {index:.3g} Open3D rays/s (reference {REFERENCE_INDEX:.2g}); cores {os.cpu_count()}")
@@ -230,6 +339,8 @@ def main() -> int:
     ratio("dask 1w×1", "loop ×1", "Dask overhead, 1 worker × 1 thread against the loop × 1")
     ratio("dask 1w×2", "loop ×2", "Dask overhead, 1 worker × 2 threads against the loop × 2")
     ratio("dask 2w×1", "loop ×1", "2 workers × 1 thread against the loop × 1 (CPU-s: the work; wall: ideal −50 %)")
+    if pairs:
+        print_paired(pairs)
     for name, workers, _, *_ in rows:
         if workers:
             peaks = {}

@@ -22,6 +22,7 @@ from troughscan.field import task as field_task
 from troughscan.field.cluster import THREAD_VARIABLES, field_client, rust_threads
 from troughscan.field.simulate import planted_optics_as_aligned, simulate_field
 from troughscan.field.spec import run_arguments
+from troughscan.io import run_folder
 from troughscan.io.run_folder import read_manifest, verify_outputs
 
 #: The corrupt collector: its second scan cut to a few bytes after its header.
@@ -170,14 +171,14 @@ def test_a_done_collector_is_hashed_again_only_where_size_or_time_changed(first_
     collector = next(c for c in load_field(field_dir).collectors if c.id == "C002")
     args = run_arguments(collector, folder)
     hashed = []
-    real = field_task.sha256_file
+    real = run_folder.sha256_file
 
     def counting(path):
         if path != folder / "manifest.json":  # (the stat record is tied to its folder by the manifest's hash)
             hashed.append(path.name)
         return real(path)
 
-    monkeypatch.setattr(field_task, "sha256_file", counting)
+    monkeypatch.setattr(run_folder, "sha256_file", counting)
     assert field_task.is_done(folder, args)  # files written just before their record was made are hashed
     assert field_task.stat_path(folder).is_file()
     hashed.clear()
@@ -224,6 +225,9 @@ def test_a_rerun_skips_what_is_done_and_a_killed_worker_leaves_no_half_result(fi
     # Each worker's native threads bounded so that workers × threads ≤ cores.
     env = client.run(lambda: os.environ.get("RAYON_NUM_THREADS"))
     assert set(env.values()) == {str(rust_threads(2))} and len(env) == 2
+    # … and glibc's sliding mmap threshold left on (field/cluster.py: Dask's fixed trim threshold
+    # made every large array a fresh mmap, ~7× the page faults).
+    assert set(client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_")).values()) == {None}
     done, killed = threading.Event(), []
     args = (client, "collector-C001", collectors, done, killed)
     killer = threading.Thread(target=_kill_worker_running, args=args)

@@ -22,7 +22,9 @@ Remote (``scheduler="tcp://host:8786"``): the cluster is the user's; start its w
 thread each (``dask worker ADDRESS --nthreads 1 --nworkers N``), ``RAYON_NUM_THREADS`` set to the
 machine's cores / N, and :data:`CLUSTER_CONFIG` in their environment
 (``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``, ``DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=1s``,
-…): the client's configuration does not reach a cluster it did not start. The scans must be
+…, and ``MALLOC_TRIM_THRESHOLD_: null`` under ``distributed.nanny.pre-spawn-environ`` in the workers'
+Dask YAML, or ``dask worker --no-nanny``): the client's configuration does not reach a cluster it did
+not start. The scans must be
 readable at the same paths on every worker (a shared file system), since tasks read them from their
 paths.
 """
@@ -55,11 +57,21 @@ THREAD_VARIABLES = ("RAYON_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREAD
 #: thread's stack every 10 ms), the event-loop tick (20 ms), the system monitor (500 ms) and the
 #: memory monitor (100 ms) are polled for work whose scale is seconds. The memory monitor still
 #: restarts a worker above its limit, within a second.
+#:
+#: And the nanny does not start its worker with glibc's ``MALLOC_TRIM_THRESHOLD_=65536`` (Dask's
+#: default, so that freed memory goes back to the system at once): a fixed trim threshold also turns
+#: off glibc's sliding mmap threshold, so every array above 128 KiB is a fresh ``mmap`` whose pages
+#: fault in on first touch and are unmapped on free. A collector's run allocates and frees such
+#: arrays by the thousand: measured on one 1/32 collector in a plain process, 978k minor page faults
+#: against 134–141k, system time 5.4 s against 1.3–1.6 s, and 42.3 s against 34.3–36.9 s — most of
+#: what made a task ~20 % slower on a worker than in a loop. Freed memory stays in the worker's heap
+#: (glibc trims it past its own sliding threshold, ≤ 64 MiB), which a memory limit of GBs does not see.
 CLUSTER_CONFIG = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "5s",
     "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
 }
 
 

@@ -32,7 +32,15 @@ from pathlib import Path
 
 from ..errors import FileFormatError
 from ..io._atomic import write_text_atomic
-from ..io.run_folder import MANIFEST, jsonable, read_manifest, sha256_file
+from ..io.run_folder import (
+    MANIFEST,
+    file_reading,
+    jsonable,
+    read_manifest,
+    sha256_file,
+    verify_inputs,
+    verify_outputs,
+)
 from .spec import CollectorSpec, run_arguments
 
 __all__ = [
@@ -72,11 +80,6 @@ def stat_path(folder) -> Path:
     return folder.parent / f".{folder.name}.stat.json"
 
 
-def _stat(path: Path) -> list[int]:
-    st = path.stat()
-    return [st.st_size, st.st_mtime_ns]
-
-
 def _read_stat(folder: Path) -> dict:
     """``{("input", resolved) | ("output", relative): [bytes, mtime_ns, sha256]}`` of the entries of
     ``.<id>.stat.json`` that may be trusted: it belongs to this very folder (the manifest's SHA-256),
@@ -107,25 +110,6 @@ def record_stat(folder, stats: dict) -> None:
     write_text_atomic(stat_path(folder), json.dumps(doc, indent=0) + "\n")
 
 
-def _same_file(path: Path, size, digest, trusted: dict, key, fresh: dict, hashed: list) -> bool:
-    """Whether ``path`` still has ``size`` bytes and SHA-256 ``digest``, hashed only when its size and
-    modification time are not the trusted ones (``hashed`` gets its key); its reading goes into
-    ``fresh``."""
-    t = time.time_ns()
-    try:
-        st = _stat(path)
-    except OSError:
-        return False
-    if st[0] != size:
-        return False
-    if trusted.get(key) != [*st, digest]:
-        hashed.append(key)
-        if sha256_file(path) != digest:
-            return False
-    fresh[key] = [*st, digest, t]
-    return True
-
-
 def is_done(folder, args, *, verify: bool = False) -> bool:
     """True when ``folder`` holds a complete ``troughscan run`` of exactly these arguments on exactly
     these inputs: the manifest's version, command and options equal this run's, every input it
@@ -148,19 +132,16 @@ def is_done(folder, args, *, verify: bool = False) -> bool:
     if doc["options"] != jsonable(parsed_options(args)):
         return False
     trusted = {} if verify else _read_stat(folder)
-    fresh, hashed = {}, []
-    files = [(("input", r.get("resolved", "")), Path(r.get("resolved", "")), r) for r in doc["inputs"]]
-    files += [(("output", r["path"]), folder / r["path"], r) for r in doc["outputs"]]
-    for key, path, rec in files:
-        if not _same_file(path, rec.get("bytes"), rec.get("sha256"), trusted, key, fresh, hashed):
-            return False
-    # Nothing added to the folder since its manifest was written.
-    present = {p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file()}
-    if present != {r["path"] for r in doc["outputs"]} | {MANIFEST}:
+    inputs, outputs = {}, {}
+    try:
+        verify_inputs(doc, trusted={k: v for (kind, k), v in trusted.items() if kind == "input"}, readings=inputs)
+        verify_outputs(folder, trusted={k: v for (kind, k), v in trusted.items() if kind == "output"}, readings=outputs)
+    except FileFormatError:
         return False
-    if hashed:
+    readings = {("input", k): v for k, v in inputs.items()} | {("output", k): v for k, v in outputs.items()}
+    if any(r["hashed"] for r in readings.values()):
         with contextlib.suppress(OSError):
-            record_stat(folder, fresh)
+            record_stat(folder, {key: r["reading"] for key, r in readings.items()})
     return True
 
 
@@ -174,11 +155,11 @@ def _record_after_run(folder: Path, before: dict, t_before: int) -> None:
     for rec in doc["inputs"]:
         key = ("input", rec["resolved"])
         with contextlib.suppress(OSError):
-            if key[1] in before and _stat(Path(key[1])) == before[key[1]]:
+            if key[1] in before and file_reading(key[1]) == before[key[1]]:
                 stats[key] = [*before[key[1]], rec["sha256"], t_before]
     for rec in doc["outputs"]:
         with contextlib.suppress(OSError):
-            stats[("output", rec["path"])] = [*_stat(folder / rec["path"]), rec["sha256"], written]
+            stats[("output", rec["path"])] = [*file_reading(folder / rec["path"]), rec["sha256"], written]
     record_stat(folder, stats)
 
 
@@ -200,7 +181,7 @@ def run_collector(collector: CollectorSpec, out: str, *, verify: bool = False) -
         t_before, before = time.time_ns(), {}
         for f in collector.input_files():
             with contextlib.suppress(OSError):
-                before[str(Path(f).resolve())] = _stat(Path(f))
+                before[str(Path(f).resolve())] = file_reading(f)
         try:
             code = run_command.run(args)
         except Exception as exc:  # the collector's failure is its result; the field goes on

@@ -37,6 +37,7 @@ import platform
 import shutil
 import socket
 import sys
+import time
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -50,10 +51,13 @@ __all__ = [
     "StageFolder",
     "check_output_file",
     "jsonable",
+    "file_reading",
     "file_record",
     "is_run_folder",
     "read_manifest",
+    "same_file",
     "sha256_file",
+    "verify_inputs",
     "verify_outputs",
 ]
 
@@ -120,24 +124,73 @@ def is_run_folder(folder) -> bool:
     return True
 
 
-def verify_outputs(folder) -> dict:
-    """Check every output the manifest of ``folder`` lists against the file (size and SHA-256) and
-    that no other file is there; return the manifest. A difference is a :class:`FileFormatError`
-    naming the file."""
+def file_reading(path) -> list[int]:
+    """``[bytes, mtime_ns]`` of the file at ``path`` (``os.stat``; an :class:`OSError` when it cannot be read)."""
+    st = Path(path).stat()
+    return [st.st_size, st.st_mtime_ns]
+
+
+def same_file(path, size, sha256, *, trusted=None) -> dict | None:
+    """Whether the file at ``path`` still holds ``size`` bytes with SHA-256 ``sha256``.
+
+    The file is hashed only when its :func:`file_reading` differs from ``trusted`` — ``[bytes,
+    mtime_ns, sha256]`` as read just before the content with that SHA-256 was hashed or written (a
+    stat cache such as a field's ``.<id>.stat.json``; ``None``: always hashed). Returns ``None`` when
+    the file is missing, unreadable or different, else ``{"reading": [bytes, mtime_ns, sha256,
+    read_ns], "hashed": bool}`` with the reading taken before the hash (``read_ns``: ``time.time_ns()``
+    then), which is what a stat cache may record."""
+    path, t = Path(path), time.time_ns()
+    try:
+        st = file_reading(path)
+        if st[0] != size:
+            return None
+        hashed = trusted != [*st, sha256]
+        if hashed and sha256_file(path) != sha256:
+            return None
+    except OSError:
+        return None
+    return {"reading": [*st, sha256, t], "hashed": hashed}
+
+
+def verify_outputs(folder, *, trusted=None, readings=None) -> dict:
+    """Check that ``folder`` holds no file its manifest does not list, and every output it lists
+    against the file (size and SHA-256, :func:`same_file`); return the manifest. A difference is a
+    :class:`FileFormatError` naming the file.
+
+    ``trusted``: ``{relative path: [bytes, mtime_ns, sha256]}`` of outputs whose size and modification
+    time, when equal, stand for their content (not hashed again); ``readings``: a dict that receives
+    each output's :func:`same_file` result by relative path."""
     folder = Path(folder)
     doc = read_manifest(folder)
-    listed = set()
-    for rec in doc["outputs"]:
-        p = folder / rec["path"]
-        listed.add(rec["path"])
-        if not p.is_file():
-            raise FileFormatError(p, "listed in the manifest but missing")
-        if p.stat().st_size != rec["bytes"] or sha256_file(p) != rec["sha256"]:
-            raise FileFormatError(p, "differs from the manifest (size or SHA-256)")
+    listed = {rec["path"] for rec in doc["outputs"]}
     extra = sorted(set(_relative_files(folder)) - listed - {MANIFEST})
     if extra:
         raise FileFormatError(folder / extra[0], f"not in the manifest ({len(extra)} such file(s))")
+    for rec in doc["outputs"]:
+        p = folder / rec["path"]
+        if not p.is_file():
+            raise FileFormatError(p, "listed in the manifest but missing")
+        got = same_file(p, rec["bytes"], rec["sha256"], trusted=(trusted or {}).get(rec["path"]))
+        if got is None:
+            raise FileFormatError(p, "differs from the manifest (size or SHA-256)")
+        if readings is not None:
+            readings[rec["path"]] = got
     return doc
+
+
+def verify_inputs(doc, *, trusted=None, readings=None) -> None:
+    """Check every input a run's manifest ``doc`` lists against its file at the resolved path (size and
+    SHA-256, :func:`same_file`): an input missing or changed since the run is a :class:`FileFormatError`
+    naming it. ``trusted`` and ``readings`` as in :func:`verify_outputs`, keyed by resolved path."""
+    for rec in doc["inputs"]:
+        path = rec.get("resolved", "")
+        got = same_file(path, rec.get("bytes"), rec.get("sha256"), trusted=(trusted or {}).get(path))
+        if got is None:
+            raise FileFormatError(
+                path or rec.get("path", "?"), "input missing or changed since the run (size or SHA-256)"
+            )
+        if readings is not None:
+            readings[path] = got
 
 
 def check_output_file(out, inputs=()) -> Path:
