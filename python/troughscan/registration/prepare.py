@@ -2,8 +2,9 @@
 the paper's mild low-pass filter on the scan grid.
 
 A scan with a row/column grid becomes a grid target (every ``target_stride``-th row and column,
-normals from the 3×3 window of that grid, projective association); a scan without one becomes a
-KD-tree target. Frames: everything here is in the scanner frame (m).
+local planes from the 3×3 window of that grid — its PCA plane for the coarse stages, its quadric patch
+for the final pass — projective association); a scan without one becomes a KD-tree target. Frames:
+everything here is in the scanner frame (m).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from .. import _core
 from .._validate import finite_rows
 from ..errors import InputError
 from ..scanner.scan import Scan
+from .quadric import cell_mean_planes
 from .target import IcpTarget, columns_wrap
 
 #: A KD-tree target (a scan without a grid) keeps at most this many points, drawn at random.
@@ -27,6 +29,15 @@ MAX_TREE_TARGET_POINTS = 1_000_000
 #: association window would shrink with the step and the approximate poses of the far stations would fall
 #: outside it (measured: at 1/4 two of the paper's 12 scans failed with stride 3 and converged with 6).
 TARGET_CELL_RAD = 3 * 2.0 * np.pi / 5120
+#: The registration's final pass (the pairwise ICP's last stage, the multi-view refinement and the
+#: residuals) runs on grid targets whose local planes come from the quadric patch of each point's 3×3
+#: window (its normal at the point, its mean height over the point's cell:
+#: :func:`~troughscan.registration.quadric.cell_mean_planes`) rather than the window's PCA plane, which on
+#: the curved rear face is biased ∝ the target's spacing² (issue 18). The coarse stages keep the window
+#: planes: from the approximate poses, the quadric's tighter residuals narrow the robust kernel's basin
+#: (measured at 1/8: two of the paper's 12 scans slid 0.1 m along the trough with them). ``False``: the
+#: window planes throughout (for comparison).
+QUADRIC_PLANES = True
 #: The smallest automatic stride: coarser scans than 1/8 keep the stride 3 they were designed with.
 MIN_TARGET_STRIDE = 3
 
@@ -42,6 +53,26 @@ class PreparedScan:
     residual_source: np.ndarray  # sample for the residual statistics, scanner frame
     dropped: int
     finite: np.ndarray | None  # mask of the scan's finite points; None: all are
+    # The final pass's local planes of a grid target (normals, offsets; float32: 16 B a point), until
+    # :func:`use_fine_targets` puts them in the target; None: the target's planes serve throughout.
+    fine_planes: tuple | None = None
+
+    def fine_target(self) -> IcpTarget:
+        """The target of the final pass: :attr:`target` with :attr:`fine_planes` (itself without them)."""
+        if self.fine_planes is None:
+            return self.target
+        n, o = self.fine_planes
+        return self.target.with_planes(n.astype(np.float64), o.astype(np.float64))
+
+
+def use_fine_targets(prep: list, built: dict | None = None) -> None:
+    """Every prepared scan's :attr:`~PreparedScan.target` replaced by its :meth:`~PreparedScan.fine_target`
+    (those in ``built``, scan index → target, already made), its coarse planes dropped."""
+    built = built or {}
+    for p in prep:
+        if p.fine_planes is not None:
+            p.target = built[p.index] if p.index in built else p.fine_target()
+            p.fine_planes = None
 
 
 def has_grid(scan: Scan) -> bool:
@@ -143,13 +174,14 @@ def prepare_scan(
     if lowpass and not gridded:
         raise InputError("lowpass", f"scan {k} ({scan.name!r}) has no row/column grid to filter on")
     finite = None  # mask of the finite points, computed only when some are not
+    fine_planes = None
     if gridded:
         if lowpass:
             finite = finite_rows(pts)
             pts = _grid_lowpass(scan, pts, finite)
         # Every target_stride-th row and column; normals from the 3×3 window of that grid (a
-        # range jump above 5 cm is a depth edge, not the surface); ICP onto this target associates
-        # projectively (3×3 cells), not by KD-tree.
+        # range jump above 5 cm is a depth edge, not the surface), and the quadric patch's planes for
+        # the final pass; ICP onto this target associates projectively (3×3 cells), not by KD-tree.
         target = IcpTarget.from_grid(
             pts,
             scan.row,
@@ -158,6 +190,8 @@ def prepare_scan(
             stride=target_stride,
             wrap=is_full_turn(scan),
         )
+        if QUADRIC_PLANES:
+            fine_planes = tuple(a.astype(np.float32) for a in cell_mean_planes(target))
         dropped = target.num_dropped
     else:
         finite = finite_rows(pts)
@@ -177,7 +211,7 @@ def prepare_scan(
     raw = scan.points  # (the residual statistics are measured on the raw points, filtered or not)
     residual_source = np.ascontiguousarray(raw[pick] if not dropped else raw[np.flatnonzero(finite)[pick]])
     mv = np.ascontiguousarray(source[:: max(1, multiview_stride)])
-    return PreparedScan(k, target, source, mv, residual_source, dropped, finite if dropped else None)
+    return PreparedScan(k, target, source, mv, residual_source, dropped, finite if dropped else None, fine_planes)
 
 
 def _grid_lowpass(scan: Scan, pts: np.ndarray, finite: np.ndarray) -> np.ndarray:

@@ -17,6 +17,11 @@ Two schemes:
     every overlapping pair (the reference held fixed): each Gauss–Newton step solves one
     6(n−1)-unknown system, so that no scan's error is frozen in by the order of registration.
 
+Both run a final pass on finer local planes: the pairwise ICP's last stage, the multi-view refinement and
+the residual statistics measure against the quadric patch of each grid target point's window
+(:mod:`.quadric`), the coarse stages against its window plane — on the curved rear face the window planes
+of the every-3rd-point target bias point-to-plane ICP ∝ the target's spacing² (0.2–1.1 mm at 1/32).
+
 The steps live beside this module: :mod:`.prepare` (targets and samples), :mod:`.overlap` (the
 overlap graph and the star's spanning tree), :mod:`.icp`, :mod:`.multiview`, :mod:`.residuals`
 (Table 3); :mod:`.merge` makes the merged cloud, :mod:`.figures` Fig. 5a.
@@ -48,7 +53,7 @@ from .icp import IcpResult, icp
 from .merge import collector_region, merge_scans
 from .multiview import refine_poses
 from .overlap import breadth_first_order, multiview_pairs, overlap_edges, overlap_graph, spanning_parents
-from .prepare import prepare_campaign
+from .prepare import prepare_campaign, use_fine_targets
 from .residuals import RESIDUAL_GATE, ScanResiduals, residual_statistics, residual_targets
 
 # merge_scans, collector_region, plot_residual_histograms and write_registration_json are
@@ -202,7 +207,8 @@ def register_scans(
         raw full-resolution scan surfaces when ``residual_region`` is given, else to the
         registration targets, which are filtered too).
     max_correspondence_distance : sequence of float
-        Coarse-to-fine schedule of the pairwise ICP (m); the last value is also the multi-view gate.
+        Coarse-to-fine schedule of the pairwise ICP (m); the last value is also the multi-view gate. The
+        last stage runs on the final pass's planes (module notes).
     min_overlap : float
         Pairs overlapping less (fraction of the sample within 5 cm) are not neighbours.
     max_neighbours : int
@@ -261,7 +267,7 @@ def register_scans(
         parent = spanning_parents(ov, reference, min_overlap)
 
     with clock.stage("star"):
-        pairwise, converged = _register_star(
+        pairwise, converged, fine = _register_star(
             prep,
             poses,
             parent,
@@ -272,6 +278,9 @@ def register_scans(
             kernel=kernel,
             tick=clock.tick,
         )
+        # (the final pass: the multi-view refinement and the residuals on the fine planes too)
+        use_fine_targets(prep, fine)
+        del fine
 
     mv_iters = 0
     if scheme == "multiview":
@@ -352,15 +361,21 @@ def _register_star(
     tick: Callable[[], None],
 ):
     """The star: each scan registered by pairwise ICP onto its parent (the reference for every scan
-    that overlaps it), breadth-first so that a parent is placed before its children. ``poses``
-    (``T_world_scan``) are updated in place; returns the pairwise results ``{(k, parent): IcpResult}``
-    and per scan whether its ICP converged."""
+    that overlaps it), breadth-first so that a parent is placed before its children; the last stage of
+    the schedule onto the parent's final-pass target (:meth:`PreparedScan.fine_target`, made once per
+    parent). ``poses`` (``T_world_scan``) are updated in place; returns the pairwise results
+    ``{(k, parent): IcpResult}``, per scan whether its ICP converged, and the final-pass targets made
+    (scan → target)."""
     pairwise = {}
     converged = [True] * len(prep)
+    fine = {}
     for k in breadth_first_order(parent, reference):
         p = parent[k]
+        if p not in fine:
+            fine[p] = prep[p].fine_target()
         res = _pairwise_icp(
-            prep,
+            prep[k].source,
+            (prep[p].target, fine[p]),
             k,
             p,
             invert(poses[p]) @ poses[k],
@@ -373,11 +388,12 @@ def _register_star(
         converged[k] = bool(res.converged)
         poses[k] = poses[p] @ res.T_target_source
         tick()
-    return pairwise, converged
+    return pairwise, converged, fine
 
 
 def _pairwise_icp(
-    prep: list,
+    source: np.ndarray,
+    targets: tuple,
     k: int,
     p: int,
     T: np.ndarray,
@@ -387,16 +403,18 @@ def _pairwise_icp(
     translation_eps: float,
     kernel: str,
 ) -> IcpResult:
-    """Scan ``k``'s sample onto scan ``p``'s target from ``T`` (``T_p_k``), coarse to fine along
-    ``schedule``; a failure names both scans."""
+    """Scan ``k``'s sample ``source`` onto scan ``p``'s targets ``(coarse, final)`` from ``T``
+    (``T_p_k``), coarse to fine along ``schedule`` (its last stage onto the final target); a failure
+    names both scans."""
     res = None
     for stage, mcd in enumerate(schedule):
         # (a stage before the last need not converge tightly: the next one starts from it)
-        loose = 1.0 if stage == len(schedule) - 1 else STAGE_EPS_FACTOR
+        last = stage == len(schedule) - 1
+        loose = 1.0 if last else STAGE_EPS_FACTOR
         try:
             res = icp(
-                prep[k].source,
-                prep[p].target,
+                source,
+                targets[1] if last else targets[0],
                 T,
                 max_correspondence_distance=mcd,
                 kernel=kernel,

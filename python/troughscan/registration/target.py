@@ -148,6 +148,7 @@ class IcpTarget:
             _check_window(window)
             grid = (r, c, shape, bool(wrap), int(window))
             self.row, self.col, self.grid_shape, self.wrap = r, c, shape, bool(wrap)
+        self._window = int(window)
         tree = None if self._tree is None else self._tree.native
         self._inner = _core.IcpTarget(self.points, normals, offsets, grid, tree)
 
@@ -202,7 +203,36 @@ class IcpTarget:
         # (the points, normals and offsets stay in Rust until asked for)
         self._points = self._normals = self._offsets = None
         self._tree = None
+        self._window = int(window)
         return self
+
+    def with_planes(self, normals, offsets) -> IcpTarget:
+        """The same target (points, grid, :attr:`index`) with other local planes: unit ``normals``
+        ``(M, 3)`` (zero rows: none) and ``offsets`` ``(M,)`` (m along the normals), in the target frame
+        (e.g. :func:`~troughscan.registration.quadric.cell_mean_planes`)."""
+        normals = np.ascontiguousarray(normals, dtype=np.float64)
+        offsets = np.ascontiguousarray(offsets, dtype=np.float64).reshape(-1)
+        if normals.shape != (len(self), 3):
+            raise InputError("normals", f"expected shape ({len(self)}, 3), got {normals.shape}")
+        if offsets.shape[0] != len(self):
+            raise InputError("offsets", f"expected {len(self)} values, got {offsets.shape[0]}")
+        grid = None
+        if self.has_grid:
+            grid = (self.row, self.col, self.grid_shape, bool(self.wrap), self._window)
+        out = type(self).__new__(type(self))
+        # (the points are copied from the native target without being kept here: a grid target's arrays
+        # stay in Rust until asked for)
+        pts = self._points if self._points is not None else np.asarray(self._inner.points())
+        out._inner = _core.IcpTarget(pts, normals, offsets, grid, self._inner_tree())
+        out.index, out.num_dropped, out._tree, out._window = self.index, self.num_dropped, self._tree, self._window
+        out._points = out._normals = out._offsets = None
+        if grid is not None:
+            out.row, out.col, out.grid_shape, out.wrap = self.row, self.col, self.grid_shape, self.wrap
+        return out
+
+    def _inner_tree(self):
+        """The native KD-tree when one is built (to share it), else ``None``."""
+        return None if self._tree is None else self._tree.native
 
     @property
     def points(self) -> np.ndarray:

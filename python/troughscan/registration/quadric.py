@@ -1,0 +1,142 @@
+"""The local planes of a grid target from the quadric patch of each point's 3×3 window (issue 18).
+
+Point-to-plane ICP measures each source point against the local plane of its nearest target point. The
+window planes of :meth:`IcpTarget.from_grid` (a PCA plane of the 3×3 grid window) are biased on a curved
+surface (the trough's rear face: curvature up to 1/(2f) ≈ 0.3 m⁻¹), ∝ the target's spacing², and the
+bias does not average out over the points because it has one sign:
+
+- height: on a patch ``P(α, β) = P₀ + P_α α + P_β β + P_αα α² + P_αβ αβ + P_ββ β²`` (α, β the grid steps to
+  the neighbouring row and column), the 3×3 window's plane passes through the window's centroid, which
+  sits ``2/3 (P_αα + P_ββ)·n`` from the point's surface, while the source points associated with the
+  point — spread over its cell, α, β uniform in ``[−½, ½]`` — lie ``1/12 (P_αα + P_ββ)·n`` from it on
+  average;
+- tilt: where depth edges (a range jump above ``max_range_jump``) leave the window one-sided — on
+  the rear face seen at grazing incidence, most windows of a coarse target — the PCA plane of the
+  remaining points is tilted and offset by the curvature.
+
+On the stride-3 target of a 1/32 scan this put the near stations' poses 0.2–0.35 mm off along the rear
+face's normal and the paper's far stations up to 1.1 mm; a stride-1 target (9× smaller bias) took them to
+≤ 0.05 mm, at 9× the memory.
+
+:func:`cell_mean_planes` fits the quadric patch to the window by least squares (one linear operator per
+pattern of usable window points, since the design is the fixed grid) and gives each point the plane with
+the patch's normal ``P_α × P_β`` at the point and the patch's mean height over the cell. A window point is
+usable when its range differs from the centre's by at most ``max_range_jump`` *or* changes at most that
+much less linearly through the centre (with the opposite point): a grazing surface steps far in range
+from row to row but straight, a depth edge steps on one side only. The quadric's offset is noisier than
+the plane's (≈ 0.67 against 0.33 of the ranging σ on a full window), zero-mean: averaged by the thousands
+of correspondences of a pose it costs little, whereas the bias it removes is common to all of them.
+Frames: the target's (scanner frame); metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .target import IcpTarget
+
+#: The quadric's terms in the grid coordinates (α, β) of a window point: 1, α, β, α², αβ, β².
+_WINDOW = [(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1)]
+_TERMS = np.array([[1.0, a, b, a * a, a * b, b * b] for a, b in _WINDOW])
+#: Points per block of the batched fits (bounds the temporaries: ~1 kB per point, 50 MB).
+_BLOCK = 50_000
+
+
+def cell_mean_planes(target: IcpTarget, max_range_jump: float = 0.05) -> tuple:
+    """Local planes of a grid target's points that hold the mean of the surface over each point's grid cell:
+    the quadric patch ``P(α, β)`` fitted (least squares, per coordinate) to the point's 3×3 grid window,
+    its normal ``∂P/∂α × ∂P/∂β`` at the point and its offset the patch's mean height over the cell
+    (module notes).
+
+    Parameters
+    ----------
+    target : IcpTarget
+        A target on its scanner grid (:meth:`IcpTarget.from_grid`).
+    max_range_jump : float
+        A neighbour is on the centre point's surface when its range differs from the centre's by at most
+        this (m), or when the range changes by at most this much *less linearly* across the centre (the
+        second difference of the ranges with the opposite neighbour: a surface seen at grazing incidence
+        steps far in range from row to row, a depth edge steps on one side only).
+
+    Returns
+    -------
+    normals : (M, 3) float64
+        Unit normals facing the scanner (the origin of the target frame).
+    offsets : (M,) float64
+        Signed distances (m) along them from each point to its plane.
+        Where the window's points do not fix a quadric (fewer than six, or all on two lines) both are the
+        target's own (its window plane).
+    """
+    # (fetched from the native target, not kept on it: the arrays go when this returns)
+    pts = np.asarray(target.native.points())
+    planes = target.native.normals()
+    if planes is None:  # (a target without normals: it gets none here either)
+        planes = (np.zeros_like(pts), np.zeros(pts.shape[0]))
+    nrm, off = (np.array(a, dtype=np.float64) for a in planes)
+    rows, cols = target.grid_shape
+    cell = np.full(rows * cols, -1, dtype=np.int64)
+    cell[target.row.astype(np.int64) * cols + target.col] = np.arange(len(target))
+    operators = {}  # window pattern (bit j: point j is on the surface) → its fit's rows (∂P/∂α, ∂P/∂β, mean)
+    for lo in range(0, len(target), _BLOCK):
+        i = np.arange(lo, min(lo + _BLOCK, len(target)))
+        k = _window_points(target, cell, i)  # (9, m): window point indices, −1 where none
+        q = pts[np.maximum(k, 0)]  # (9, m, 3)
+        rng = np.sqrt(np.einsum("jic,jic->ji", q, q))
+        rng[k < 0] = np.nan
+        step = rng - rng[4]
+        q -= pts[i]  # about the centre point
+        with np.errstate(invalid="ignore"):
+            # (the opposite of window point j is 8 − j: (α, β) → (−α, −β))
+            on = (np.abs(step) <= max_range_jump) | (np.abs(step + step[::-1]) <= max_range_jump)
+        on &= np.any(nrm[i] != 0.0, axis=1)
+        code = (1 << np.arange(9)) @ on.astype(np.int64)
+        order = np.argsort(code, kind="stable")
+        codes, starts = np.unique(code[order], return_index=True)
+        for c, sel in zip(codes, np.split(order, starts[1:])):
+            L = operators.get(int(c))
+            if L is None:
+                L = operators[int(c)] = _patch_operator(int(c))
+            if L is False:
+                continue
+            d_a, d_b, mean = (L @ q[:, sel].reshape(9, -1)).reshape(3, sel.size, 3)
+            n = np.cross(d_a, d_b)
+            norm = np.sqrt(np.einsum("ij,ij->i", n, n))
+            good = norm > 0.0
+            n[good] /= norm[good, None]
+            n[np.einsum("ij,ij->i", n, pts[i[sel]]) > 0.0] *= -1.0  # (facing the scanner)
+            j = i[sel[good]]
+            nrm[j], off[j] = n[good], np.einsum("ij,ij->i", n[good], mean[good])
+    return nrm, off
+
+
+def _patch_operator(code: int):
+    """For the window points of pattern ``code`` (bit j: point j of :data:`_WINDOW` is used), the rows
+    ``(3, 9)`` that map the points' coordinates to the least-squares quadric patch's ``∂P/∂α``, ``∂P/∂β`` and
+    mean over the centre cell (``P₀ + (P_αα + P_ββ)/12``); ``False`` when the points do not fix a quadric."""
+    on = np.array([(code >> j) & 1 for j in range(9)], dtype=bool)
+    X = _TERMS[on]
+    A = X.T @ X
+    # (integer design: the quadric is fixed exactly when the normal matrix's determinant is ≥ 1)
+    if np.linalg.det(A) < 0.5:
+        return False
+    coef = np.linalg.solve(A, X.T)  # (6, used points)
+    rows = np.zeros((3, 9))
+    rows[0, on], rows[1, on] = coef[1], coef[2]
+    rows[2, on] = coef[0] + (coef[3] + coef[5]) / 12.0
+    return rows
+
+
+def _window_points(target: IcpTarget, cell: np.ndarray, i: np.ndarray) -> np.ndarray:
+    """Indices of the points in the 3×3 grid windows of points ``i`` (−1 for an empty cell), ``(9, m)`` in
+    the order of :data:`_WINDOW`."""
+    rows, cols = target.grid_shape
+    r = target.row[i].astype(np.int64)
+    c = target.col[i].astype(np.int64)
+    out = np.full((9, i.size), -1, dtype=np.int64)
+    for j, (dr, dc) in enumerate(_WINDOW):
+        rr, cc = r + dr, c + dc
+        if target.wrap:
+            cc %= cols
+        inside = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
+        out[j, inside] = cell[rr[inside] * cols + cc[inside]]
+    return out
