@@ -60,10 +60,25 @@ def _specular_shift(sim):
     return np.array([x.delta_x_mm - y.delta_x_mm for x, y in zip(a, b)])
 
 
+def _rear_face_offsets(sim, reg, T_cw):
+    """Per scan, the registration's offset of its rear face along x (mm: the mean over its rear-face points
+    of where the registered pose puts them minus where the true pose does) and that offset's noise (mm, 1σ):
+    a point's σ (the pair residual σ of Table 3 over √2) over the square root of the scan's rear-face points
+    in its ICP sample (every 3rd row and column of the scan: a ninth of them)."""
+    offsets, noise = [], []
+    for k, s in enumerate(sim.scans):
+        rear = s.points[s.truth.part == int(Part.REAR)]
+        moved = apply(T_cw @ reg.T_world_scan[k], rear[::10]) - apply(s.truth.T_world_scan, rear[::10])
+        offsets.append(1e3 * float(moved[:, 0].mean()))
+        noise.append(reg.residuals[k].sigma_mm / np.sqrt(2.0) / np.sqrt(len(rear) / 9.0))
+    return np.array(offsets), np.array(noise)
+
+
 def _measure(sim):
     """Registration residual σ per scan (mm); the largest registration error (mm: how far a scan's
     registered pose puts its rear-face points from where its true pose does); per strip the Δx error
-    against the planted (noise-free) Δx and its σ (mm); per strip the specular returns' Δx shift (mm)."""
+    against the planted (noise-free) Δx and its σ (mm); per strip the specular returns' Δx shift (mm);
+    per scan the rear face's registration offset along x and its noise (mm, :func:`_rear_face_offsets`)."""
     reg = ts.register_scans(sim.scans, reference=1, scheme="star", seed=0)
     T_cw = true_collector_pose(sim.scans, 1)
     on_shell = [s.points[s.truth.part == int(Part.REAR)][::50] for s in sim.scans]  # the collector's points
@@ -71,6 +86,7 @@ def _measure(sim):
         1e3 * np.abs(apply(T_cw @ reg.T_world_scan[k], p) - apply(s.truth.T_world_scan, p)).max()
         for k, (s, p) in enumerate(zip(sim.scans, on_shell))
     )
+    rear_offsets = _rear_face_offsets(sim, reg, T_cw)
     cloud, _ = merge_scans(sim.scans, reg.T_world_scan)
     local = apply(T_cw, cloud)  # the room is beyond the gate anyway; cut it before the best-fit to save time
     cloud = cloud[(local[:, 0] > -1.0) & (local[:, 0] < 3.0) & (np.abs(local[:, 2]) < 6.5)]
@@ -84,7 +100,7 @@ def _measure(sim):
     )
     err = np.array([m.delta_x_mm for m in measured]) - planted_delta_x(sim)
     sigma = np.array([m.delta_x_sigma_total_mm for m in measured])
-    return np.array([r.sigma_mm for r in reg.residuals]), pose_mm, err, sigma, _specular_shift(sim)
+    return np.array([r.sigma_mm for r in reg.residuals]), pose_mm, err, sigma, _specular_shift(sim), rear_offsets
 
 
 @pytest.fixture(scope="module")
@@ -101,19 +117,30 @@ def paper_assessment(scanner32, element_size):
 
 
 def test_a_plans_campaign_registers_and_inspects_within_the_budget(measured):
-    (sig_plan, pose_plan, err_plan, s_plan, _), (sig_paper, pose_paper, err_paper, s_paper, _) = measured
+    (sig_plan, pose_plan, err_plan, s_plan, *_), (sig_paper, pose_paper, err_paper, s_paper, *_) = measured
     # Registration: every scan's rear-face points within 2 mm of where its true pose puts them (the
     # paper's uncertainty budget is 3.2 mm per point), for both station sets.
     assert pose_plan < 2.0 and pose_paper < 2.0
     # Table 3: the residual σ per scan. The plan's stations stand farther back (fewer, so each sees
     # more): its predicted merged σ is a few % above the paper's (plan.json), so the residual σ may be
-    # up to 10 % higher, not more (measured at 1/32, seed 0: 5.88 against 5.72 mm).
+    # up to 10 % higher, not more (measured at 1/32, seed 0: 2.56 against 2.53 mm on the final pass's
+    # quadric planes; 5.88 against 5.72 mm on the window planes, whose tilt at grazing incidence added to it).
     assert sig_plan.mean() <= 1.10 * sig_paper.mean()
     # Δx against the planted (noise-free) truth: within 3 mm on every strip for both sets (Δx itself runs
     # from +3 to +13 mm; the paper's overall 3D uncertainty is < 3.6 mm). Measured at 1/32, seed 0: plan
-    # ≤ 1.82 mm, paper ≤ 1.52 mm (the last test compares them); registration error 0.45 against 1.58 mm.
+    # ≤ 1.40 mm, paper ≤ 1.52 mm (the last test compares them).
     assert np.abs(err_plan).max() < 3.0 and np.abs(err_paper).max() < 3.0
     assert np.all(s_plan > 0) and np.all(s_paper > 0)
+
+
+def test_the_registration_does_not_offset_the_curved_rear_face(measured):
+    # Each scan's rear face along x, registered against where its true pose puts it: within 3σ of the
+    # offset's noise (_rear_face_offsets: 0.05–0.07 mm here), for both station sets. The final pass on the
+    # quadric-patch planes (registration.quadric) is what holds it: on the window planes of the stride-3
+    # target the curvature put the plan's near stations 0.21–0.34 mm and the paper's far ones up to
+    # 1.08 mm off (seeds 0–6), far beyond this bound; measured with the quadric, seeds 0–6: ≤ 0.07 mm.
+    for offsets, noise in (measured[0][5], measured[1][5]):
+        assert np.all(np.abs(offsets) <= 3.0 * noise), (offsets, noise)
 
 
 def test_the_specular_bias_of_the_strips_is_predicted_and_within_the_goal(measured, coarse_plan, paper_assessment):
@@ -133,15 +160,18 @@ def test_the_specular_bias_of_the_strips_is_predicted_and_within_the_goal(measur
 
 #: Seed-to-seed standard deviation of a campaign's mean Δx error (mm): the offset common to its
 #: strips, which neither the strips' noise σ nor their number predicts. Measured at 1/32 through this
-#: module's pipeline, seeds 0–6: the plan's means +0.90 +0.87 +0.53 +0.75 +0.78 +0.79 +0.52 (sd 0.15)
-#: and the paper's +0.70 +0.07 +0.38 +0.40 +0.39 +0.48 +0.34 mm (sd 0.19); pooled 0.17 mm. Of the
-#: means, +0.42…+0.49 mm is the best-fit's mean deviation the focus correction subtracts (the
-#: reference is the loaded mesh itself, so the best-fit moves the strips by ≤ 0.03 mm: that mean
-#: deviation is the cloud's artefacts', not an alignment displacement), +0.04…+0.20 mm (plan, mean
-#: 0.12) and −0.08…+0.09 mm (paper, mean −0.02) the registration's (its stride-3 target on the curved
-#: rear face: the near stations' poses 0.1–0.35 mm off along x; a stride-1 target takes them to
-#: ≤ 0.04 mm), the rest the strip fits' own at the true poses.
-OFFSET_SPREAD_MM = 0.17
+#: module's pipeline, seeds 0–6: the plan's means +0.72 +0.83 +0.41 +0.58 +0.62 +0.68 +0.39 (sd 0.16)
+#: and the paper's +0.75 +0.10 +0.39 +0.48 +0.30 +0.52 +0.36 mm (sd 0.20); pooled 0.18 mm. Of the
+#: means, +0.49 (plan) and +0.42 mm (paper) is the best-fit's mean deviation the focus correction
+#: subtracts (the reference is the loaded mesh itself, so the best-fit moves the strips by ≤ 0.03 mm:
+#: that mean deviation is the cloud's artefacts', not an alignment displacement); +0.08 ± 0.14 (plan)
+#: and +0.04 ± 0.21 mm (paper) the strip fits of the scans' rear-face points at their true poses (of
+#: which +0.13 and +0.16 mm the stations' sampling of the non-parabolic strip, noise-free); the rest,
+#: +0.04 (plan) and −0.05 mm (paper) at every seed within ±0.05, between those and this pipeline's
+#: merged, best-fitted cloud. The registration's share is gone with its final pass on the quadric
+#: planes (every scan's rear face within 0.07 mm along x; on the window planes +0.12 and −0.02 mm on
+#: average, the plan's near stations 0.2–0.35 mm off).
+OFFSET_SPREAD_MM = 0.18
 
 
 def _rms_spread(sigma):
@@ -165,7 +195,7 @@ def _rms_sd(err, offset_sd):
 def test_a_plans_campaign_measures_the_focus_in_mm_as_well_as_the_papers_stations(
     measured, coarse_plan, paper_assessment
 ):
-    (_, _, err_plan, s_plan, _), (_, _, err_paper, s_paper, _) = measured
+    (_, _, err_plan, s_plan, *_), (_, _, err_paper, s_paper, *_) = measured
     # The strip-σ goal: by default the paper's stations' largest predicted strip σ, which the plan meets.
     goal = coarse_plan.goals.max_strip_sigma
     assert goal == pytest.approx(paper_assessment.assessment.strip_sigma_max, rel=1e-12)
@@ -175,18 +205,19 @@ def test_a_plans_campaign_measures_the_focus_in_mm_as_well_as_the_papers_station
     # error, which the stations' strip σ decides: the two come from independent noise (other
     # stations), each with the sampling spread of _rms_spread, so their ratio scatters by
     # √(spread_plan² + spread_paper²) ≈ 0.35; the plan's at most 1 + that above the paper's. Measured
-    # at 1/32, seed 0 (10 stations against 12): 0.42 against 0.47 mm (seeds 0–6: 0.48 against 0.41 mm
-    # on average; it fails at seeds 1 and 5, 0.50/0.31 and 0.43/0.23 mm).
+    # at 1/32, seed 0 (10 stations against 12): 0.37 against 0.48 mm (seeds 0–6: 0.46 against 0.40 mm
+    # on average, sd 0.07 and 0.13; it fails at seeds 1, 3 and 5, 0.45/0.29, 0.57/0.30 and 0.45/0.25 mm).
     scatter_plan, scatter_paper = np.std(err_plan), np.std(err_paper)
     spread = np.hypot(_rms_spread(s_plan), _rms_spread(s_paper))
     assert scatter_plan <= scatter_paper * (1.0 + spread), (scatter_plan, scatter_paper, spread)
     # (2) The RMS with the offset common to the strips (OFFSET_SPREAD_MM): the plan's at most the
-    # paper's plus the two RMS' combined 1σ sampling spread (_rms_sd; 0.23 mm here). Measured at seed
-    # 0: 0.99 against 0.84 mm, max 1.82 against 1.52 mm. This holds at seed 0 only as one draw: over
-    # seeds 0–6 the plan's RMS is 0.89 against the paper's 0.59 mm, 0.30 ± 0.08 mm more at every seed
-    # (it passes this bound at seeds 0, 2, 6, not at 1, 3, 4, 5) — a systematic excess of the plan's
-    # mean offset (+0.34 ± 0.09 mm), of which the registration gives +0.14 and the mean-deviation
-    # subtraction ≈ +0.07 mm (issue 18, open).
+    # paper's plus the two RMS' combined 1σ sampling spread (_rms_sd; ≈ 0.23 mm). Measured at seed
+    # 0: 0.81 against 0.89 mm, max 1.40 against 1.52 mm. Over seeds 0–6 the plan's RMS is 0.77 against
+    # the paper's 0.59 mm (sd 0.11 and 0.18; on the window planes 0.89 against 0.59): per seed −0.08,
+    # +0.64, −0.03, +0.24, +0.23, +0.24, +0.02 mm, 0.18 ± 0.09 mm more on average (it passes this bound
+    # at seeds 0, 2, 6 and, within 0.01 mm, 4 and 5; not at 1 and 3) — the plan's mean offset +0.19 mm
+    # above the paper's (OFFSET_SPREAD_MM: +0.07 the mean-deviation subtraction, +0.09 between the
+    # rear-face strip fits at the true poses and the pipeline's cloud, +0.04 ± 0.10 those fits; issue 18).
     rms_plan, rms_paper = np.sqrt(np.mean(err_plan**2)), np.sqrt(np.mean(err_paper**2))
     bound = np.hypot(_rms_sd(err_plan, OFFSET_SPREAD_MM), _rms_sd(err_paper, OFFSET_SPREAD_MM))
     assert rms_plan <= rms_paper + bound, (rms_plan, rms_paper, bound)

@@ -53,26 +53,24 @@ class PreparedScan:
     residual_source: np.ndarray  # sample for the residual statistics, scanner frame
     dropped: int
     finite: np.ndarray | None  # mask of the scan's finite points; None: all are
-    # The final pass's local planes of a grid target (normals, offsets; float32: 16 B a point), until
-    # :func:`use_fine_targets` puts them in the target; None: the target's planes serve throughout.
-    fine_planes: tuple | None = None
+    # The target has its final-pass planes (quadric patches) already, or has none to get (a KD-tree target).
+    final: bool = True
 
     def fine_target(self) -> IcpTarget:
-        """The target of the final pass: :attr:`target` with :attr:`fine_planes` (itself without them)."""
-        if self.fine_planes is None:
-            return self.target
-        n, o = self.fine_planes
-        return self.target.with_planes(n.astype(np.float64), o.astype(np.float64))
+        """The target of the final pass: :attr:`target` with the local planes of
+        :func:`~troughscan.registration.quadric.cell_mean_planes`, made from it now (nothing is kept for them
+        before: registration holds one target a scan); :attr:`target` itself when it has them already."""
+        return self.target if self.final else self.target.with_planes(*cell_mean_planes(self.target))
 
 
 def use_fine_targets(prep: list, built: dict | None = None) -> None:
     """Every prepared scan's :attr:`~PreparedScan.target` replaced by its :meth:`~PreparedScan.fine_target`
-    (those in ``built``, scan index → target, already made), its coarse planes dropped."""
+    (those in ``built``, scan index → target, already made), one scan at a time."""
     built = built or {}
     for p in prep:
-        if p.fine_planes is not None:
+        if not p.final:
             p.target = built[p.index] if p.index in built else p.fine_target()
-            p.fine_planes = None
+            p.final = True
 
 
 def has_grid(scan: Scan) -> bool:
@@ -174,14 +172,14 @@ def prepare_scan(
     if lowpass and not gridded:
         raise InputError("lowpass", f"scan {k} ({scan.name!r}) has no row/column grid to filter on")
     finite = None  # mask of the finite points, computed only when some are not
-    fine_planes = None
     if gridded:
         if lowpass:
             finite = finite_rows(pts)
             pts = _grid_lowpass(scan, pts, finite)
         # Every target_stride-th row and column; normals from the 3×3 window of that grid (a
-        # range jump above 5 cm is a depth edge, not the surface), and the quadric patch's planes for
-        # the final pass; ICP onto this target associates projectively (3×3 cells), not by KD-tree.
+        # range jump above 5 cm is a depth edge, not the surface; the quadric patch's planes for the
+        # final pass are made from it when it is needed: PreparedScan.fine_target); ICP onto this target
+        # associates projectively (3×3 cells), not by KD-tree.
         target = IcpTarget.from_grid(
             pts,
             scan.row,
@@ -190,8 +188,6 @@ def prepare_scan(
             stride=target_stride,
             wrap=is_full_turn(scan),
         )
-        if QUADRIC_PLANES:
-            fine_planes = tuple(a.astype(np.float32) for a in cell_mean_planes(target))
         dropped = target.num_dropped
     else:
         finite = finite_rows(pts)
@@ -211,7 +207,8 @@ def prepare_scan(
     raw = scan.points  # (the residual statistics are measured on the raw points, filtered or not)
     residual_source = np.ascontiguousarray(raw[pick] if not dropped else raw[np.flatnonzero(finite)[pick]])
     mv = np.ascontiguousarray(source[:: max(1, multiview_stride)])
-    return PreparedScan(k, target, source, mv, residual_source, dropped, finite if dropped else None, fine_planes)
+    final = not (gridded and QUADRIC_PLANES)
+    return PreparedScan(k, target, source, mv, residual_source, dropped, finite if dropped else None, final)
 
 
 def _grid_lowpass(scan: Scan, pts: np.ndarray, finite: np.ndarray) -> np.ndarray:
