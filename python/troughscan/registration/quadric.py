@@ -77,6 +77,7 @@ def cell_mean_planes(target: IcpTarget, max_range_jump: float = 0.05) -> tuple:
     cell = np.full(rows * cols, -1, dtype=np.int64)
     cell[target.row.astype(np.int64) * cols + target.col] = np.arange(len(target))
     operators = {}  # window pattern (bit j: point j is on the surface) → its fit's rows (∂P/∂α, ∂P/∂β, mean)
+    table, fits = np.zeros((512, 3, 9)), np.zeros(512, dtype=bool)  # (the same, by pattern; which fit)
     for lo in range(0, len(target), _BLOCK):
         i = np.arange(lo, min(lo + _BLOCK, len(target)))
         k = _window_points(target, cell, i)  # (9, m): window point indices, −1 where none
@@ -90,22 +91,19 @@ def cell_mean_planes(target: IcpTarget, max_range_jump: float = 0.05) -> tuple:
             on = (np.abs(step) <= max_range_jump) | (np.abs(step + step[::-1]) <= max_range_jump)
         on &= np.any(nrm[i] != 0.0, axis=1)
         code = (1 << np.arange(9)) @ on.astype(np.int64)
-        order = np.argsort(code, kind="stable")
-        codes, starts = np.unique(code[order], return_index=True)
-        for c, sel in zip(codes, np.split(order, starts[1:])):
-            L = operators.get(int(c))
-            if L is None:
-                L = operators[int(c)] = _patch_operator(int(c))
-            if L is False:
-                continue
-            d_a, d_b, mean = (L @ q[:, sel].reshape(9, -1)).reshape(3, sel.size, 3)
-            n = np.cross(d_a, d_b)
-            norm = np.sqrt(np.einsum("ij,ij->i", n, n))
-            good = norm > 0.0
-            n[good] /= norm[good, None]
-            n[np.einsum("ij,ij->i", n, pts[i[sel]]) > 0.0] *= -1.0  # (facing the scanner)
-            j = i[sel[good]]
-            nrm[j], off[j] = n[good], np.einsum("ij,ij->i", n[good], mean[good])
+        for c in np.unique(code):
+            if int(c) not in operators:
+                operators[int(c)] = _patch_operator(int(c))
+                if operators[int(c)] is not False:
+                    table[int(c)], fits[int(c)] = operators[int(c)], True
+        W = table[code]  # (m, 3, 9): each point's rows of its pattern's fit
+        d_a, d_b, mean = (sum(W[:, r, j, None] * q[j] for j in range(9)) for r in range(3))
+        n = np.cross(d_a, d_b)
+        norm = np.sqrt(np.einsum("ij,ij->i", n, n))
+        good = fits[code] & (norm > 0.0)
+        n[good] /= norm[good, None]
+        n[np.einsum("ij,ij->i", n, pts[i]) > 0.0] *= -1.0  # (facing the scanner)
+        nrm[i[good]], off[i[good]] = n[good], np.einsum("ij,ij->i", n[good], mean[good])
     return nrm, off
 
 
