@@ -12,6 +12,7 @@ from troughscan.registration.prepare import (
     auto_target_stride,
     checked_target_stride,
     grid_step,
+    needs_quadric_planes,
 )
 from troughscan.scanner.instrument import Scanner
 from troughscan.scanner.scan import Scan
@@ -63,3 +64,14 @@ def test_a_bad_stride_is_refused(bad):
     with pytest.raises(InputError, match="target_stride"):
         checked_target_stride(bad)
     assert checked_target_stride(None) is None and checked_target_stride(6) == 6
+
+
+@pytest.mark.parametrize(
+    ("resolution", "quadric"), [(32, True), (16, True), (8, False), (5, False), (4, False), (2, False)]
+)
+def test_the_final_pass_takes_the_quadric_planes_only_on_targets_coarser_than_the_design_cell(resolution, quadric):
+    # (1/16 and 1/32 keep stride 3: a cell 2× and 4× the design's; 1/5 and finer keep the design's cell)
+    s = grid_scan(resolution)
+    step = grid_step(s)
+    assert needs_quadric_planes(auto_target_stride(s, step), step) is quadric
+    assert needs_quadric_planes(1, None)  # the step unknown: the planes that hold at any spacing

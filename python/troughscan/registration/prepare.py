@@ -36,8 +36,16 @@ TARGET_CELL_RAD = 3 * 2.0 * np.pi / 5120
 #: the curved rear face is biased ∝ the target's spacing² (issue 18). The coarse stages keep the window
 #: planes: from the approximate poses, the quadric's tighter residuals narrow the robust kernel's basin
 #: (measured at 1/8: two of the paper's 12 scans slid 0.1 m along the trough with them). ``False``: the
-#: window planes throughout (for comparison).
+#: window planes throughout (for comparison). The quadric planes are made only for targets whose cell is
+#: coarser than :data:`TARGET_CELL_RAD` by more than :data:`QUADRIC_CELL_FACTOR` (:func:`needs_quadric_planes`).
 QUADRIC_PLANES = True
+#: A target cell up to this factor above :data:`TARGET_CELL_RAD` keeps the window planes in the final pass
+#: too: the window plane's bias grows ∝ cell², and at the design cell (every 3rd row and column at 1/8; 1/4
+#: and finer keep that cell) the paper's 12 scans registered within 0.037 mm of their true poses at the rear
+#: face with the window planes and with the quadric's alike, the quadric costing 1.67× the registration's
+#: CPU time (26 → 43 CPU-s); at 1/32 (a cell 4× the design's) the window planes left 0.2–1.1 mm, the
+#: quadric ≤ 0.07 mm.
+QUADRIC_CELL_FACTOR = 1.25
 #: The smallest automatic stride: coarser scans than 1/8 keep the stride 3 they were designed with.
 MIN_TARGET_STRIDE = 3
 
@@ -103,11 +111,19 @@ def grid_step(scan: Scan, pairs: int = 20_000) -> float | None:
     return step if np.isfinite(step) and step > 0 else None
 
 
-def auto_target_stride(scan: Scan) -> int:
+def auto_target_stride(scan: Scan, step=...) -> int:
     """The grid target stride that keeps a cell of :data:`TARGET_CELL_RAD` at the scan's :func:`grid_step`
-    (at least :data:`MIN_TARGET_STRIDE`; that when the step is unknown)."""
-    step = grid_step(scan)
+    (``step``, rad, when already known; at least :data:`MIN_TARGET_STRIDE`; that when the step is unknown)."""
+    step = grid_step(scan) if step is ... else step
     return MIN_TARGET_STRIDE if step is None else max(MIN_TARGET_STRIDE, int(round(TARGET_CELL_RAD / step)))
+
+
+def needs_quadric_planes(stride: int, step: float | None) -> bool:
+    """Whether a grid target of every ``stride``-th row and column of a scan with angular step ``step`` (rad;
+    ``None``: unknown) gets the quadric planes for the final pass: when :data:`QUADRIC_PLANES` and its cell
+    ``stride · step`` exceeds :data:`TARGET_CELL_RAD` by more than :data:`QUADRIC_CELL_FACTOR` (or the step is
+    unknown)."""
+    return QUADRIC_PLANES and (step is None or stride * step > QUADRIC_CELL_FACTOR * TARGET_CELL_RAD)
 
 
 def checked_target_stride(target_stride) -> int | None:
@@ -139,15 +155,18 @@ def prepare_campaign(
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x4E6]))
     prep = []
     for k, s in enumerate(scans):
+        step = grid_step(s)
+        stride = auto_target_stride(s, step) if target_stride is None else target_stride
         prep.append(
             prepare_scan(
                 k,
                 s,
-                target_stride=auto_target_stride(s) if target_stride is None else target_stride,
+                target_stride=stride,
                 source_points=int(source_points),
                 residual_points=int(residual_points),
                 lowpass=lowpass,
                 rng=rng,
+                quadric=needs_quadric_planes(stride, step),
             )
         )
         if tick is not None:
@@ -165,8 +184,10 @@ def prepare_scan(
     lowpass: bool,
     rng: np.random.Generator,
     multiview_stride: int = 3,
+    quadric: bool = True,
 ) -> PreparedScan:
-    """Target and samples of scan ``k`` (the samples drawn from ``rng``, in this order)."""
+    """Target and samples of scan ``k`` (the samples drawn from ``rng``, in this order); a grid target gets
+    the quadric planes for the final pass when ``quadric`` (:func:`needs_quadric_planes`)."""
     pts = scan.points
     gridded = has_grid(scan)
     if lowpass and not gridded:
@@ -207,7 +228,7 @@ def prepare_scan(
     raw = scan.points  # (the residual statistics are measured on the raw points, filtered or not)
     residual_source = np.ascontiguousarray(raw[pick] if not dropped else raw[np.flatnonzero(finite)[pick]])
     mv = np.ascontiguousarray(source[:: max(1, multiview_stride)])
-    final = not (gridded and QUADRIC_PLANES)
+    final = not (gridded and quadric and QUADRIC_PLANES)
     return PreparedScan(k, target, source, mv, residual_source, dropped, finite if dropped else None, final)
 
 
