@@ -156,15 +156,32 @@ def field_client(
         if threads is not None and (isinstance(threads, bool) or int(threads) != threads or threads < 1):
             raise InputError("threads", f"expected at least 1 native thread per worker, got {threads!r}")
         native = str(rust_threads(n) if threads is None else int(threads))
-        cluster = LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            memory_limit="auto" if limit == -1 else (0 if limit is None else limit),
-            dashboard_address=None,
-            silence_logs=logging.ERROR if quiet else logging.WARNING,
-            env=dict.fromkeys(THREAD_VARIABLES, native),
-        )
+        # The thread counts go into the nannies' pre-spawn environment: OpenBLAS reads its variable
+        # when numpy is first imported, which in a worker is before the nanny's ``env`` is applied
+        # (measured: a 2-thread worker's OpenBLAS ran 1 thread, Dask's pre-spawn default, and its
+        # tasks took 13 % more CPU than a 2-thread plain process). A nanny reads that environment
+        # from this process's own variables first, then from the configuration: both are set while
+        # the cluster is made.
+        pre_spawn = {f"distributed.nanny.pre-spawn-environ.{v}": native for v in THREAD_VARIABLES}
+        saved = {v: os.environ.get(v) for v in THREAD_VARIABLES}
+        os.environ.update(dict.fromkeys(THREAD_VARIABLES, native))
+        try:
+            with dask.config.set(pre_spawn):
+                cluster = LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    memory_limit="auto" if limit == -1 else (0 if limit is None else limit),
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR if quiet else logging.WARNING,
+                    env=dict.fromkeys(THREAD_VARIABLES, native),
+                )
+        finally:
+            for v, old in saved.items():
+                if old is None:
+                    os.environ.pop(v, None)
+                else:
+                    os.environ[v] = old
         try:
             with Client(cluster) as client:
                 yield client
