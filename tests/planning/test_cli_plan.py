@@ -5,9 +5,12 @@ import json
 
 import numpy as np
 import pytest
+from scipy.stats import norm
 
 import troughscan as ts
 from troughscan.cli import main
+from troughscan.focus.strips import PAPER_STRIP_Z
+from troughscan.io.ply import read_mesh_ply
 from troughscan.scanner.simulate import load_stations
 
 
@@ -44,18 +47,46 @@ def test_plan_writes_the_plan_the_figure_and_a_campaign(plan_dir):
     assert json.loads((plan_dir / "manifest.json").read_text())["command"] == "plan"
 
 
-def test_simulate_takes_the_plans_stations(plan_dir, tmp_path):
-    out = tmp_path / "sim"
+@pytest.fixture(scope="module")
+def sim_dir(plan_dir, tmp_path_factory):
+    """The plan's campaign simulated at 1/32 by ``troughscan simulate --stations``."""
+    out = tmp_path_factory.mktemp("sim") / "sim"
     code = main(
         ["simulate", "--out", str(out), "--stations", str(plan_dir / "campaign.json"), "--resolution", "32", "--quiet"]
     )
     assert code == 0
+    return out
+
+
+def test_simulate_takes_the_plans_stations(plan_dir, sim_dir):
     planned = json.loads((plan_dir / "campaign.json").read_text())["stations"]
-    written = json.loads((out / "campaign.json").read_text())["scans"]
+    written = json.loads((sim_dir / "campaign.json").read_text())["scans"]
     assert len(written) == len(planned)
     for p, w in zip(planned, written):
         assert np.allclose(p["T_world_scan"], w["T_world_scan"])  # the planned pose is the true one
-        assert w["points"] > 10_000 and (out / w["file"]).is_file()
+        assert w["points"] > 10_000 and (sim_dir / w["file"]).is_file()
+
+
+def test_run_measures_the_plans_campaign(sim_dir, tmp_path, planted_delta_x):
+    # The plan's campaign through `troughscan run` (registration from the approximate station poses,
+    # alignment to the reference by its shape, the crop above the floor found in the data, best-fit,
+    # focus): every strip's Δx within the σ the focus stage reports of the planted Δx (the noise-free
+    # strip fit of the reference), at a family-wise 95 % over the 8 strips (Bonferroni, two-sided:
+    # k = 2.73). Measured at 1/32: errors −0.53…+1.11 mm, at most 2.0 σ (σ 0.5–0.6 mm); the best-fit's
+    # mean deviation −0.04 mm (the floor cut off: its points would pull it to ≈ −0.4 mm).
+    out = tmp_path / "run"
+    reference = sim_dir / "reference.ply"
+    code = main(["run", str(sim_dir / "campaign.json"), "--reference", str(reference), "--out", str(out), "--quiet"])
+    assert code == 0 and (out / "report.html").is_file()
+    strips = json.loads((out / "focus" / "focus.json").read_text())["strips"]
+    assert [s["z_m"] for s in strips] == list(PAPER_STRIP_Z)
+    err = np.array([s["delta_x_mm"] for s in strips]) - planted_delta_x(read_mesh_ply(reference))
+    sigma = np.array([s["delta_x_sigma_total_mm"] for s in strips])
+    k = norm.ppf(1.0 - 0.05 / (2 * len(strips)))
+    assert np.all(np.abs(err) <= k * sigma), (err, sigma)
+    crop = json.loads((out / "alignment" / "alignment.json").read_text())["crop"]
+    assert crop["floor_y_m"] == pytest.approx(-ts.Collector.paper_prototype().vertex_height, abs=0.01)
+    assert abs(json.loads((out / "inspection" / "inspection.json").read_text())["mean_mm"]) < 0.2
 
 
 def test_the_papers_campaign_stays_the_default_and_bit_identical(scanner32):

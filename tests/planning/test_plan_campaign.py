@@ -1,47 +1,24 @@
 """A plan's campaign, simulated and put through the library pipeline (register → inspect → focus),
 measures the collector as well as the paper's 12 stations do at the same resolution."""
 
+import math
+
 import numpy as np
 import pytest
+from scipy.stats import binom
 
 import troughscan as ts
+from troughscan.alignment import CollectorBox
 from troughscan.focus.parabola import alignment_displacement_m
-from troughscan.focus.strips import PAPER_STRIP_Z, strip_focus
+from troughscan.focus.strips import strip_focus
 from troughscan.geometry.parts import Part
-from troughscan.geometry.transforms import apply
+from troughscan.geometry.transforms import apply, invert
 from troughscan.planning import assess_stations
 from troughscan.registration.merge import merge_scans
 from troughscan.report.truth import true_collector_pose
 
 #: Strip width of the Δx fits (m): the paper's.
 STRIP_WIDTH = 0.05
-
-
-def planted_delta_x(sim, n_points=400_000, seed=0):
-    """The planted Δx per strip (mm): the strip fit of the loaded rear face itself (the simulation's
-    reference mesh), sampled uniformly by area near the strips, noise-free and so fitted without
-    the 3σ clip. Neither the stations' sampling nor the clip enters it: the noise-free strip is not
-    a parabola, so a fit of the scans' own true points weights its shape by where the stations put
-    their points, and a 3σ clip of noise-free residuals cuts the shape itself (up to 1.4 mm of Δx)."""
-    ref = sim.reference
-    rear = np.flatnonzero(ref.parts == int(Part.REAR))
-    tri = ref.vertices[ref.triangles[rear]]
-    z = tri[:, :, 2]
-    near = np.zeros(rear.size, dtype=bool)
-    for zc in PAPER_STRIP_Z:
-        near |= (z.min(axis=1) <= zc + STRIP_WIDTH) & (z.max(axis=1) >= zc - STRIP_WIDTH)
-    tri = tri[near]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    rng = np.random.default_rng(seed)
-    k = rng.choice(tri.shape[0], size=n_points, p=area / area.sum())
-    u, v = rng.random(n_points), rng.random(n_points)
-    flip = u + v > 1.0
-    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
-    t = tri[k]
-    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-    return np.array(
-        [p.delta_x_mm for p in strip_focus(pts, width=STRIP_WIDTH, nominal_focal_length=1.71, sigma_clip=None)]
-    )
 
 
 def _specular_shift(sim):
@@ -74,7 +51,7 @@ def _rear_face_offsets(sim, reg, T_cw):
     return np.array(offsets), np.array(noise)
 
 
-def _measure(sim):
+def _measure(sim, planted_delta_x):
     """Registration residual σ per scan (mm); the largest registration error (mm: how far a scan's
     registered pose puts its rear-face points from where its true pose does); per strip the Δx error
     against the planted (noise-free) Δx and its σ (mm); per strip the specular returns' Δx shift (mm);
@@ -87,9 +64,11 @@ def _measure(sim):
         for k, (s, p) in enumerate(zip(sim.scans, on_shell))
     )
     rear_offsets = _rear_face_offsets(sim, reg, T_cw)
-    cloud, _ = merge_scans(sim.scans, reg.T_world_scan)
-    local = apply(T_cw, cloud)  # the room is beyond the gate anyway; cut it before the best-fit to save time
-    cloud = cloud[(local[:, 0] > -1.0) & (local[:, 0] < 3.0) & (np.abs(local[:, 2]) < 6.5)]
+    # The collector's box as `run` crops it (CollectorBox: the structure grown by 10 cm, cut 8 cm above the
+    # floor): the lowest rib edges come within ~15 cm of the floor, and floor points inside the best-fit's
+    # ±20 cm gate would pull its mean deviation, which the focus correction subtracts.
+    box = CollectorBox.from_collector(sim.collector, T_cloud_collector=invert(T_cw))
+    cloud, _ = merge_scans(sim.scans, reg.T_world_scan, region=box)
     ins = ts.inspect(cloud, sim.reference, init=T_cw)
     measured = strip_focus(
         ins.aligned(cloud),
@@ -98,17 +77,17 @@ def _measure(sim):
         alignment_displacement=alignment_displacement_m(ins.statistics.mean_mm),
         alignment=ins,
     )
-    err = np.array([m.delta_x_mm for m in measured]) - planted_delta_x(sim)
+    err = np.array([m.delta_x_mm for m in measured]) - planted_delta_x(sim.reference)
     sigma = np.array([m.delta_x_sigma_total_mm for m in measured])
     return np.array([r.sigma_mm for r in reg.residuals]), pose_mm, err, sigma, _specular_shift(sim), rear_offsets
 
 
 @pytest.fixture(scope="module")
-def measured(coarse_plan, scanner32):
+def measured(coarse_plan, scanner32, planted_delta_x):
     plan = ts.simulate_campaign(scanner=scanner32, seed=0, campaign=coarse_plan.to_campaign(seed=0))
     paper = ts.simulate_campaign(scanner=scanner32, seed=0)
     assert len(plan.scans) == len(coarse_plan) < len(paper.scans) == 12
-    return _measure(plan), _measure(paper)
+    return _measure(plan, planted_delta_x), _measure(paper, planted_delta_x)
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +107,7 @@ def test_a_plans_campaign_registers_and_inspects_within_the_budget(measured):
     assert sig_plan.mean() <= 1.10 * sig_paper.mean()
     # Δx against the planted (noise-free) truth: within 3 mm on every strip for both sets (Δx itself runs
     # from +3 to +13 mm; the paper's overall 3D uncertainty is < 3.6 mm). Measured at 1/32, seed 0: plan
-    # ≤ 1.40 mm, paper ≤ 1.52 mm (the last test compares them).
+    # ≤ 0.88 mm, paper ≤ 1.09 mm (the last test compares them over seeds).
     assert np.abs(err_plan).max() < 3.0 and np.abs(err_paper).max() < 3.0
     assert np.all(s_plan > 0) and np.all(s_paper > 0)
 
@@ -152,79 +131,96 @@ def test_the_specular_bias_of_the_strips_is_predicted_and_within_the_goal(measur
     assert paper_assessment.assessment.strip_bias_ratio_max <= goal
     # Measured: the specular returns move each strip's Δx by their bias plus the noise of their own
     # σ = 6 mm (a few tens of returns per strip: ≈ 0.1 mm on Δx), so by at most the predicted bias
-    # plus 0.2 mm (2 of that σ) — far less than the Δx errors of up to 1.8 mm.
+    # plus 0.2 mm (2 of that σ) — far less than the Δx errors of up to 1.1 mm.
     for shift, pred in ((shift_plan, coarse_plan), (shift_paper, paper_assessment)):
         bound = np.nan_to_num(np.abs(pred.strip_bias) * 1e3, nan=0.0) + 0.2
         assert np.all(np.abs(shift) <= bound), (shift, bound)
 
 
-#: Seed-to-seed standard deviation of a campaign's mean Δx error (mm): the offset common to its
-#: strips, which neither the strips' noise σ nor their number predicts. Measured at 1/32 through this
-#: module's pipeline, seeds 0–6: the plan's means +0.72 +0.83 +0.41 +0.58 +0.62 +0.68 +0.39 (sd 0.16)
-#: and the paper's +0.75 +0.10 +0.39 +0.48 +0.30 +0.52 +0.36 mm (sd 0.20); pooled 0.18 mm. Of the
-#: means, +0.49 (plan) and +0.42 mm (paper) is the best-fit's mean deviation the focus correction
-#: subtracts (the reference is the loaded mesh itself, so the best-fit moves the strips by ≤ 0.03 mm:
-#: that mean deviation is the cloud's artefacts', not an alignment displacement); +0.08 ± 0.14 (plan)
-#: and +0.04 ± 0.21 mm (paper) the strip fits of the scans' rear-face points at their true poses (of
-#: which +0.13 and +0.16 mm the stations' sampling of the non-parabolic strip, noise-free); the rest,
-#: +0.04 (plan) and −0.05 mm (paper) at every seed within ±0.05, between those and this pipeline's
-#: merged, best-fitted cloud. The registration's share is gone with its final pass on the quadric
-#: planes (every scan's rear face within 0.07 mm along x; on the window planes +0.12 and −0.02 mm on
-#: average, the plan's near stations 0.2–0.35 mm off).
-OFFSET_SPREAD_MM = 0.18
+#: Seeds of the comparison with the paper's stations: the module's seed 0 and three more, each station set
+#: simulated afresh (≈ 16 s a campaign at 1/32). One seed decides nothing: the RMS of 8 strips' errors
+#: scatters by a quarter of itself from seed to seed (_rms_spread).
+SEEDS = (0, 1, 2, 3)
+
+
+@pytest.fixture(scope="module")
+def measured_seeds(measured, coarse_plan, scanner32, planted_delta_x):
+    """``{seed: (plan's _measure, paper's _measure)}`` for :data:`SEEDS` (seed 0: the module's)."""
+    out = {0: measured}
+    for seed in SEEDS[1:]:
+        plan = ts.simulate_campaign(scanner=scanner32, seed=seed, campaign=coarse_plan.to_campaign(seed=seed))
+        paper = ts.simulate_campaign(scanner=scanner32, seed=seed)
+        out[seed] = (_measure(plan, planted_delta_x), _measure(paper, planted_delta_x))
+    return out
 
 
 def _rms_spread(sigma):
     """Relative sampling spread (1σ) of the RMS of independent errors e_k ~ N(0, c·σ_k) over the
     strips: the mean square has variance 2c⁴Σσ_k⁴/T² about c²Σσ_k²/T, so its relative spread is
-    √(2Σσ⁴)/Σσ², the RMS's half that — 1/√(2T) = 0.25 for T = 8 equal σ. The scale c (the measured
-    errors run ≈ 1.8 of the σ the fit reports, for both station sets) cancels."""
+    √(2Σσ⁴)/Σσ², the RMS's half that — 1/√(2T) = 0.25 for T = 8 equal σ. The scale c cancels."""
     s2 = np.asarray(sigma) ** 2
     return float(np.sqrt((s2**2).sum() / 2.0) / s2.sum())
 
 
-def _rms_sd(err, offset_sd):
-    """Sampling spread (1σ, mm) of the offset-inclusive RMS of the strips' errors ``err`` (mm): RMS² =
-    m² + s² with m the campaign's mean error (seed-to-seed sd ``offset_sd``: var(m²) = 4m²σ_m² + 2σ_m⁴)
-    and s² the mean square about it (T − 1 degrees of freedom: relative sd √(2/(T − 1)))."""
+def _rms_sd(err, sigma):
+    """Sampling spread (1σ, mm) of the offset-inclusive RMS of the strips' errors ``err`` (mm) with their
+    σ ``sigma`` (mm): RMS² = m² + s² with m the campaign's mean error, whose spread σ_m = √(Σσ²)/T is the
+    strips' own (var(m²) = 4m²σ_m² + 2σ_m⁴), and s² the mean square about it (T − 1 degrees of freedom:
+    relative sd √(2/(T − 1)))."""
     m, s2, T = float(np.mean(err)), float(np.var(err)), len(err)
-    var = 4.0 * m**2 * offset_sd**2 + 2.0 * offset_sd**4 + s2**2 * 2.0 / (T - 1)
+    sd_m = float(np.sqrt(np.sum(np.square(sigma)))) / T
+    var = 4.0 * m**2 * sd_m**2 + 2.0 * sd_m**4 + s2**2 * 2.0 / (T - 1)
     return float(np.sqrt(var) / (2.0 * np.sqrt(m**2 + s2)))
 
 
+def test_the_strips_delta_x_sigma_covers_their_error_over_seeds(measured_seeds):
+    # Every strip's Δx error against the planted Δx in units of the σ the focus stage reports
+    # (delta_x_sigma_total_mm: noise, pose and alignment), pooled over both station sets and SEEDS (64
+    # strips; their errors are independent: disjoint points, and the shared registration moves each
+    # scan's rear face by ≤ 0.07 mm, a seventh of a strip's σ): within 1σ and 2σ at the normal's rates,
+    # to within the binomial's 0.5 % and 99.5 % quantiles — σ neither understated nor overstated.
+    # Measured: 39 within 1σ (bounds 34–53), 61 within 2σ (56–64); seeds 0–6, 112 strips: 66 % and 97 %.
+    z = np.concatenate([np.abs(m[2] / m[3]) for pair in measured_seeds.values() for m in pair])
+    for k in (1.0, 2.0):
+        p = math.erf(k / math.sqrt(2.0))
+        lo, hi = binom.ppf(0.005, z.size, p), binom.ppf(0.995, z.size, p)
+        assert lo <= np.count_nonzero(z <= k) <= hi, (k, np.count_nonzero(z <= k), z.size, lo, hi)
+
+
 def test_a_plans_campaign_measures_the_focus_in_mm_as_well_as_the_papers_stations(
-    measured, coarse_plan, paper_assessment
+    measured, measured_seeds, coarse_plan, paper_assessment
 ):
-    (_, _, err_plan, s_plan, *_), (_, _, err_paper, s_paper, *_) = measured
+    (_, _, _, s_plan, *_), (_, _, _, s_paper, *_) = measured
     # The strip-σ goal: by default the paper's stations' largest predicted strip σ, which the plan meets.
     goal = coarse_plan.goals.max_strip_sigma
     assert goal == pytest.approx(paper_assessment.assessment.strip_sigma_max, rel=1e-12)
     assert coarse_plan.assessment.strip_sigma_max <= goal
     assert np.nanmax(coarse_plan.strip_sigma) <= goal
-    # Δx error against the planted Δx in mm, in two parts. (1) The scatter about the campaign's mean
-    # error, which the stations' strip σ decides: the two come from independent noise (other
-    # stations), each with the sampling spread of _rms_spread, so their ratio scatters by
-    # √(spread_plan² + spread_paper²) ≈ 0.35; the plan's at most 1 + that above the paper's. Measured
-    # at 1/32, seed 0 (10 stations against 12): 0.37 against 0.48 mm (seeds 0–6: 0.46 against 0.40 mm
-    # on average, sd 0.07 and 0.13; it fails at seeds 1, 3 and 5, 0.45/0.29, 0.57/0.30 and 0.45/0.25 mm).
-    scatter_plan, scatter_paper = np.std(err_plan), np.std(err_paper)
-    spread = np.hypot(_rms_spread(s_plan), _rms_spread(s_paper))
-    assert scatter_plan <= scatter_paper * (1.0 + spread), (scatter_plan, scatter_paper, spread)
-    # (2) The RMS with the offset common to the strips (OFFSET_SPREAD_MM): the plan's at most the
-    # paper's plus the two RMS' combined 1σ sampling spread (_rms_sd; ≈ 0.23 mm). Measured at seed
-    # 0: 0.81 against 0.89 mm, max 1.40 against 1.52 mm. Over seeds 0–6 the plan's RMS is 0.77 against
-    # the paper's 0.59 mm (sd 0.11 and 0.18; on the window planes 0.89 against 0.59): per seed −0.08,
-    # +0.64, −0.03, +0.24, +0.23, +0.24, +0.02 mm, 0.18 ± 0.09 mm more on average (it passes this bound
-    # at seeds 0, 2, 6 and, within 0.01 mm, 4 and 5; not at 1 and 3) — the plan's mean offset +0.19 mm
-    # above the paper's (OFFSET_SPREAD_MM: +0.07 the mean-deviation subtraction, +0.09 between the
-    # rear-face strip fits at the true poses and the pipeline's cloud, +0.04 ± 0.10 those fits; issue 18).
-    rms_plan, rms_paper = np.sqrt(np.mean(err_plan**2)), np.sqrt(np.mean(err_paper**2))
-    bound = np.hypot(_rms_sd(err_plan, OFFSET_SPREAD_MM), _rms_sd(err_paper, OFFSET_SPREAD_MM))
+    # Δx error against the planted Δx in mm over SEEDS (n = 4), each bound the two sets' combined sampling
+    # spread, 2σ of the mean over the seeds. (1) The scatter about each campaign's mean error, which the
+    # stations' strip σ decides: the plan's mean at most the paper's times 1 + that (each mean scatters by
+    # _rms_spread/√n ≈ 0.125 of itself). Measured, seeds 0–3: 0.46 against 0.40 mm (bound ×1.35); seeds
+    # 0–6: 0.44 against 0.39 mm, per seed −0.13 +0.13 −0.05 +0.29 −0.02 +0.21 −0.06 (0.05 ± 0.06 mm).
+    n = len(SEEDS)
+    plan = [measured_seeds[seed][0] for seed in SEEDS]
+    paper = [measured_seeds[seed][1] for seed in SEEDS]
+    scatter_plan, scatter_paper = (np.mean([np.std(m[2]) for m in ms]) for ms in (plan, paper))
+    spread = np.hypot(*(np.sqrt(np.sum([_rms_spread(m[3]) ** 2 for m in ms])) / n for ms in (plan, paper)))
+    assert scatter_plan <= scatter_paper * (1.0 + 2.0 * spread), (scatter_plan, scatter_paper, spread)
+    # (2) The RMS with the campaign's mean error in it (_rms_sd), the plan's at most the paper's plus that
+    # bound. Measured, seeds 0–3: 0.51 against 0.48 mm (bound +0.17); seeds 0–6: 0.48 against 0.44 mm,
+    # per seed −0.22 +0.17 −0.06 +0.25 +0.00 +0.18 −0.05 (0.04 ± 0.06 mm), max |error| 1.06 and 1.09 mm.
+    # The campaigns' mean errors, +0.13 (plan) and +0.09 mm (paper) over seeds 0–6 with seed-to-seed sd
+    # 0.15 and 0.20 mm, are the strips' noise (σ/√8 ≈ 0.17 mm), not an offset of the method: the crop
+    # cuts the floor (8 cm above it) as `run` does — without it, floor points in the ±20 cm gate below
+    # the lowest rib edges put the best-fit's mean deviation at −0.42 (paper) and −0.49 mm (plan),
+    # which the focus correction subtracts: RMS 0.77 against 0.59 mm then.
+    rms_plan, rms_paper = (np.mean([np.sqrt(np.mean(m[2] ** 2)) for m in ms]) for ms in (plan, paper))
+    bound = 2.0 * np.sqrt(sum(_rms_sd(m[2], m[3]) ** 2 for m in plan + paper)) / n
     assert rms_plan <= rms_paper + bound, (rms_plan, rms_paper, bound)
-    # And in units of each strip's σ, with the same spread (the σ ratio's scatter).
-    rms_plan_s = np.sqrt(np.mean((err_plan / s_plan) ** 2))
-    rms_paper_s = np.sqrt(np.mean((err_paper / s_paper) ** 2))
-    assert rms_plan_s <= rms_paper_s * (1.0 + np.sqrt(2.0 / (2 * len(s_plan))))
+    # And in units of each strip's σ, with the same spread (1/√(2T) a campaign).
+    rms_s_plan, rms_s_paper = (np.mean([np.sqrt(np.mean((m[2] / m[3]) ** 2)) for m in ms]) for ms in (plan, paper))
+    assert rms_s_plan <= rms_s_paper * (1.0 + 2.0 * np.sqrt(2.0 / (2 * len(s_plan))) / np.sqrt(n))
     # The planner predicts the strips' σ (the linearised strip fit): the measured σ ratio follows
     # the predicted one within 20 % (the measured σ adds the alignment's share).
     ratio_measured = np.mean(s_plan) / np.mean(s_paper)
