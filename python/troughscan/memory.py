@@ -20,6 +20,8 @@ meshes and their indexes at the default meshing, the surface model's basis and t
 resident set (``VmHWM``) measured on 2026-12-16 and bound them from above: ``troughscan demo`` (both load
 cases, the first case's results kept while the second runs) 0.85 GB at 1/32 (12 × 0.41 M rays; estimate
 0.95 GB) and 2.98 GB at 1/8 (12 × 6.56 M; estimate 3.16 GB); ``troughscan run`` of a 1/32 campaign 0.82 GB.
+On transparent huge pages (:mod:`troughscan.allocator`, the command line's default since 2026-12-17) the 1/8
+demo peaked at 2.99 and 3.15 GB (without them that day 2.98 and 3.11 GB): still within the estimate.
 benchmarks/bench_memory.py measures ``troughscan simulate`` and ``troughscan run`` beside the estimate.
 :func:`check_run_memory` raises :class:`~troughscan.errors.ResourceError` when an estimate exceeds
 :data:`USABLE_FRACTION` of the memory available, naming the finest resolution that fits.

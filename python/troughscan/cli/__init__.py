@@ -13,6 +13,7 @@ import sys
 import traceback
 import warnings
 
+from ..allocator import reexec_with_huge_pages
 from ..errors import FileFormatError, InputError, TroughscanError
 from . import (
     compare,
@@ -156,11 +157,14 @@ def main(argv=None) -> int:
     """Run ``troughscan``; returns the exit status: 0, 1 (the command's own "finished, but": not
     converged, a strip not fitted), 2 (an error: one line on stderr), 3 (an internal error),
     130 (interrupted)."""
+    command_line = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     with warnings.catch_warnings(record=True) as deprecations:
         warnings.simplefilter("always", DeprecationWarning)
         args = parser.parse_args(argv)
+    if command_line:  # the command itself, not a call from Python: glibc's malloc on huge pages (after
+        reexec_with_huge_pages()  # the parse: --help, --version and a bad option end here at once)
     args._argv = argv
     for w in deprecations:
         print(f"troughscan {args.command}: {w.category.__name__}: {w.message}", file=sys.stderr)

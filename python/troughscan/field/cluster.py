@@ -23,7 +23,8 @@ thread each (``dask worker ADDRESS --nthreads 1 --nworkers N``), ``RAYON_NUM_THR
 machine's cores / N, and :data:`CLUSTER_CONFIG` in their environment
 (``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``, ``DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=1s``,
 …, and ``MALLOC_TRIM_THRESHOLD_: null`` under ``distributed.nanny.pre-spawn-environ`` in the workers'
-Dask YAML, or ``dask worker --no-nanny``): the client's configuration does not reach a cluster it did
+Dask YAML, or ``dask worker --no-nanny``; ``GLIBC_TUNABLES=glibc.malloc.hugetlb=1`` for huge pages,
+:mod:`troughscan.allocator`): the client's configuration does not reach a cluster it did
 not start. The scans must be
 readable at the same paths on every worker (a shared file system), since tasks read them from their
 paths.
@@ -34,6 +35,7 @@ from __future__ import annotations
 import contextlib
 import os
 
+from ..allocator import huge_page_environment
 from ..errors import InputError
 
 __all__ = [
@@ -163,7 +165,12 @@ def field_client(
         # from this process's own variables first, then from the configuration: both are set while
         # the cluster is made.
         pre_spawn = {f"distributed.nanny.pre-spawn-environ.{v}": native for v in THREAD_VARIABLES}
-        saved = {v: os.environ.get(v) for v in THREAD_VARIABLES}
+        # And glibc's malloc on transparent huge pages (troughscan.allocator), read at the worker's start.
+        tunables = huge_page_environment(os.environ)
+        if tunables is not None:
+            pre_spawn["distributed.nanny.pre-spawn-environ.GLIBC_TUNABLES"] = tunables
+        # (The nanny copies its pre-spawn environment into this process's: put back what was there.)
+        saved = {v: os.environ.get(v) for v in (*THREAD_VARIABLES, "GLIBC_TUNABLES")}
         os.environ.update(dict.fromkeys(THREAD_VARIABLES, native))
         try:
             with dask.config.set(pre_spawn):
