@@ -208,7 +208,7 @@ def test_a_plans_campaign_measures_the_focus_in_mm_as_well_as_the_papers_station
     spread = np.hypot(*(np.sqrt(np.sum([_rms_spread(m[3]) ** 2 for m in ms])) / n for ms in (plan, paper)))
     assert scatter_plan <= scatter_paper * (1.0 + 2.0 * spread), (scatter_plan, scatter_paper, spread)
     # (2) The RMS with the campaign's mean error in it (_rms_sd), the plan's at most the paper's plus that
-    # bound. Measured, seeds 0–3: 0.51 against 0.48 mm (bound +0.17); seeds 0–6: 0.48 against 0.44 mm,
+    # bound. Measured, seeds 0–3: 0.51 against 0.48 mm (bound +0.20); seeds 0–6: 0.48 against 0.44 mm,
     # per seed −0.22 +0.17 −0.06 +0.25 +0.00 +0.18 −0.05 (0.04 ± 0.06 mm), max |error| 1.06 and 1.09 mm.
     # The campaigns' mean errors, +0.13 (plan) and +0.09 mm (paper) over seeds 0–6 with seed-to-seed sd
     # 0.15 and 0.20 mm, are the strips' noise (σ/√8 ≈ 0.17 mm), not an offset of the method: the crop
