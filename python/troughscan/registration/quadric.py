@@ -76,8 +76,9 @@ def cell_mean_planes(target: IcpTarget, max_range_jump: float = 0.05) -> tuple:
     rows, cols = target.grid_shape
     cell = np.full(rows * cols, -1, dtype=np.int64)
     cell[target.row.astype(np.int64) * cols + target.col] = np.arange(len(target))
-    operators = {}  # window pattern (bit j: point j is on the surface) → its fit's rows (∂P/∂α, ∂P/∂β, mean)
-    table, fits = np.zeros((512, 3, 9)), np.zeros(512, dtype=bool)  # (the same, by pattern; which fit)
+    # By window pattern (bit j: point j is on the surface): its fit's rows (∂P/∂α, ∂P/∂β, mean), whether
+    # the points fix a quadric, whether the pattern was met (its rows made) yet.
+    table, fits, seen = np.zeros((512, 3, 9)), np.zeros(512, dtype=bool), np.zeros(512, dtype=bool)
     for lo in range(0, len(target), _BLOCK):
         i = np.arange(lo, min(lo + _BLOCK, len(target)))
         k = _window_points(target, cell, i)  # (9, m): window point indices, −1 where none
@@ -91,11 +92,11 @@ def cell_mean_planes(target: IcpTarget, max_range_jump: float = 0.05) -> tuple:
             on = (np.abs(step) <= max_range_jump) | (np.abs(step + step[::-1]) <= max_range_jump)
         on &= np.any(nrm[i] != 0.0, axis=1)
         code = (1 << np.arange(9)) @ on.astype(np.int64)
-        for c in np.unique(code):
-            if int(c) not in operators:
-                operators[int(c)] = _patch_operator(int(c))
-                if operators[int(c)] is not False:
-                    table[int(c)], fits[int(c)] = operators[int(c)], True
+        for c in np.unique(code[~seen[code]]):
+            seen[c] = True
+            rows = _patch_operator(int(c))
+            if rows is not False:
+                table[c], fits[c] = rows, True
         W = table[code]  # (m, 3, 9): each point's rows of its pattern's fit
         d_a, d_b, mean = (sum(W[:, r, j, None] * q[j] for j in range(9)) for r in range(3))
         n = np.cross(d_a, d_b)
