@@ -77,6 +77,7 @@ class BestFit:
     T_reference_cloud: npt.NDArray[np.float64]
     converged: bool
     iterations: int
+    coarse_iterations: int
     history_inliers: npt.NDArray[np.float64]
     history_in_gate: npt.NDArray[np.float64]
     history_threshold: npt.NDArray[np.float64]
@@ -383,8 +384,12 @@ class SurfaceIndex:
         exclude_boundary: bool,
         min_eigenvalue_ratio: float,
         trim_sigma: float,
+        coarse_stride: int = 1,
+        coarse_tolerance: float = 1e-4,
     ) -> BestFit:
-        """Rigid best-fit of ``cloud`` (cloud frame) starting from ``init`` = T_reference_cloud."""
+        """Rigid best-fit of ``cloud`` (cloud frame) starting from ``init`` = T_reference_cloud; with
+        ``coarse_stride`` > 1 first every ``coarse_stride``-th point (Morton order) to
+        ``coarse_tolerance`` (m)."""
 
 def apply_transform(T_to_from: npt.NDArray[np.float64], points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """``T_to_from`` (4×4, finite) applied to (N, 3) points: ``R p + t``."""

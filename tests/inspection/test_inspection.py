@@ -377,7 +377,7 @@ def test_statistics_within_the_reporting_range_and_the_gate(structure, tmp_path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ReferenceWarning)
         result = inspect(cloud, structure, progress=lambda done, total: steps.append((done, total)))
-    assert steps == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    assert steps == [(1, 3), (2, 3), (3, 3)]
     s = result.statistics
     gate, rep = s.within_gate, s.within_reporting_range
     beyond = result.analyzed & (np.abs(result.deviation) > 0.020)

@@ -308,6 +308,8 @@ class MeshIndex:
         exclude_boundary: bool,
         min_eigenvalue_ratio: float,
         trim_sigma: float,
+        coarse_stride: int = 1,
+        coarse_tolerance: float = 1e-4,
     ):
         """Rigid best-fit of ``cloud`` to this mesh (Rust): the kernel of :func:`troughscan.inspect`,
         which validates the arguments and documents them.
@@ -320,6 +322,10 @@ class MeshIndex:
             Initial transform, cloud frame → mesh (reference) frame.
         gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma
             As in :func:`troughscan.inspect` (m where a length).
+        coarse_stride, coarse_tolerance
+            Coarse-to-fine: first every ``coarse_stride``-th point of the cloud in Morton order (an
+            even subsample) until a step is below ``coarse_tolerance`` (m), then every point from
+            there (:func:`troughscan.inspect`'s ``coarse_stride``). 1: no coarse stage.
 
         Returns
         -------
@@ -327,7 +333,8 @@ class MeshIndex:
             The kernel's outcome: ``T_reference_cloud``, ``converged``, ``iterations``, the per-point
             ``signed_distance``, ``triangle``, ``feature``, ``boundary``, ``inlier``, the rotation
             ``centre`` and cloud ``radius`` (m), the scaled ``normal_matrix`` (6, 6), the
-            ``fixed_directions`` and the ``history_*`` arrays.
+            ``fixed_directions``, the ``history_*`` arrays (the fit of every point) and
+            ``coarse_iterations``.
         """
         return self._surface().best_fit(
             cloud,
@@ -338,6 +345,8 @@ class MeshIndex:
             bool(exclude_boundary),
             min_eigenvalue_ratio,
             trim_sigma,
+            int(coarse_stride),
+            coarse_tolerance,
         )
 
     def closest_points(self, points, max_distance: float = np.inf) -> ClosestPoints:

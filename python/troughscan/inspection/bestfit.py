@@ -458,19 +458,20 @@ def inspect(
         Directions of the 6×6 normal matrix with eigenvalue ≤ this × the largest are held fixed
         (reported in :attr:`InspectionResult.fixed_directions`) instead of solved for.
     coarse_stride : int, optional
-        Coarse-to-fine: first fit every ``coarse_stride``-th point until a step moves the cloud by
-        less than 100 × ``tolerance``, then all points from there to convergence. The result —
-        transform, deviations, statistics, convergence — is that of the fit over all points; the
-        coarse stage only saves the early iterations, when the cloud still moves by millimetres.
-        Default: the largest stride up to 8 that keeps ≥ 250 000 points (1, i.e. off, below
-        500 000 points).
+        Coarse-to-fine: first fit every ``coarse_stride``-th point along the cloud's Morton curve
+        (an even subsample) until a step moves the cloud by less than 100 × ``tolerance``, then all
+        points from there to convergence, each starting from the closest triangle of its
+        subsample neighbour. The result — transform, deviations, statistics, convergence — is
+        that of the fit over all points; the coarse stage only saves the early iterations, when
+        the cloud still moves by millimetres. Default: the largest stride up to 8 that keeps
+        ≥ 250 000 points (1, i.e. off, below 500 000 points).
     reporting_range : float
         Half-width (m) of the range whose points the paper's Tables 5/7 report: the statistics are
         given over it (``statistics.within_reporting_range``) beside those over the gate. Default
         :data:`troughscan.defaults.INSPECTION_REPORTING_RANGE_M` (±20 mm); it must not exceed
         ``gate``.
     progress : callable(done, total), optional
-        Called after each step (the reference prepared, the coarse fit, the fit over all points, the
+        Called after each step (the reference prepared, the fit (coarse, then over all points), the
         statistics), as :func:`troughscan.register_scans` takes it (e.g. a
         :func:`troughscan.progress.progress_bar` callback). Quiet by default.
 
@@ -495,7 +496,7 @@ def inspect(
     if reporting_range > gate:
         raise InputError("reporting_range", f"{reporting_range:g} m exceeds the gate {gate:g} m")
     tolerance = positive_number(tolerance, "tolerance")
-    tick = _steps(progress, 4)
+    tick = _steps(progress, 3)
     trim_sigma, ratio, coarse_stride = _checked_options(
         cloud, max_iterations, trim_sigma, min_eigenvalue_ratio, coarse_stride
     )
@@ -511,9 +512,7 @@ def inspect(
         min_eigenvalue_ratio=ratio,
         trim_sigma=trim_sigma,
     )
-    T0, coarse_iterations = _coarse_stage(fit, cloud, T0, coarse_stride, tolerance)
-    tick()
-    out = fit(cloud, T0, tolerance)
+    out = fit(cloud, T0, tolerance, coarse_stride=coarse_stride)
     tick()
     analyzed = out.inlier
     deviation = out.signed_distance
@@ -546,7 +545,7 @@ def inspect(
         gate=gate,
         reporting_range=reporting_range,
         within_reporting_range=within_reporting_range,
-        coarse_iterations=coarse_iterations,
+        coarse_iterations=int(out.coarse_iterations),
         reference_index=index,
         **precision,
     )
@@ -581,22 +580,23 @@ def _best_fit(
     exclude_boundary: bool,
     min_eigenvalue_ratio: float,
     trim_sigma: float,
+    coarse_stride: int = 1,
 ) -> BestFit:
-    """One run of the native best-fit from ``T_reference_cloud`` (the core raises :class:`InputError`
-    for bad input and :class:`ConvergenceError` for a fit that lost every point)."""
+    """One run of the native best-fit from ``T_reference_cloud``, coarse-to-fine with ``coarse_stride``
+    to ``COARSE_TOLERANCE_FACTOR`` × ``tolerance`` (the core raises :class:`InputError` for bad input
+    and :class:`ConvergenceError` for a fit that lost every point)."""
     return index.best_fit(
-        points, T_reference_cloud, gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma
+        points,
+        T_reference_cloud,
+        gate,
+        max_iterations,
+        tolerance,
+        exclude_boundary,
+        min_eigenvalue_ratio,
+        trim_sigma,
+        coarse_stride,
+        COARSE_TOLERANCE_FACTOR * tolerance,
     )
-
-
-def _coarse_stage(fit, cloud: np.ndarray, T0: np.ndarray, stride: int, tolerance: float) -> tuple[np.ndarray, int]:
-    """Coarse-to-fine: fit every ``stride``-th point to ``COARSE_TOLERANCE_FACTOR`` × ``tolerance``;
-    returns the transform to start the fine fit from and the coarse iterations (``T0`` and 0 when
-    ``stride`` is 1)."""
-    if stride <= 1:
-        return T0, 0
-    pre = fit(np.ascontiguousarray(cloud[::stride]), T0, COARSE_TOLERANCE_FACTOR * tolerance)
-    return pre.T_reference_cloud, int(pre.iterations)
 
 
 def _steps(progress: Callable[[int, int], None] | None, total: int) -> Callable[[], None]:

@@ -38,6 +38,7 @@ pub struct BestFitResult {
     T_reference_cloud: Py<PyArray2<f64>>,
     converged: bool,
     iterations: usize,
+    coarse_iterations: usize,
     history_inliers: Py<PyArray1<f64>>,
     history_in_gate: Py<PyArray1<f64>>,
     history_threshold: Py<PyArray1<f64>>,
@@ -196,15 +197,25 @@ impl SurfaceIndex {
 
     /// Rigid best-fit of `cloud` (N,3, cloud frame) starting from `init` = T_reference_cloud.
     /// Ctrl-C is honoured between iterations.
+    #[pyo3(signature = (cloud, init, gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma, coarse_stride=1, coarse_tolerance=1e-4))]
     fn best_fit<'py>(
         &self, py: Python<'py>, cloud: PyReadonlyArray2<f64>, init: PyReadonlyArray2<f64>, gate: f64,
         max_iterations: usize, tolerance: f64, exclude_boundary: bool, min_eigenvalue_ratio: f64, trim_sigma: f64,
+        coarse_stride: usize, coarse_tolerance: f64,
     ) -> PyResult<BestFitResult> {
         guard("SurfaceIndex.best_fit", || {
             let pts = rows3(&cloud, "cloud")?;
             let init = mat4(&init, "init")?;
-            let params =
-                BestFitParams { gate, max_iterations, tolerance, exclude_boundary, min_eigenvalue_ratio, trim_sigma };
+            let params = BestFitParams {
+                gate,
+                max_iterations,
+                tolerance,
+                exclude_boundary,
+                min_eigenvalue_ratio,
+                trim_sigma,
+                coarse_stride,
+                coarse_tolerance,
+            };
             let idx = &self.index;
             let mut fit = py.detach(|| BestFit::new(idx, &pts, init, params)).map_err(Error)?;
             drop(pts);
@@ -220,24 +231,20 @@ impl SurfaceIndex {
             let hist = |f: &dyn Fn(&Iteration) -> f64| {
                 Array1::from(res.history.iter().map(f).collect::<Vec<f64>>()).into_pyarray(py).unbind()
             };
-            let n = res.points.len();
-            let (mut d, mut tri, mut f, mut b) =
-                (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
-            for r in &res.points {
-                d.push(r.signed_distance);
-                if r.found() {
-                    tri.push(r.triangle as i64);
-                    f.push(region_code(r.region));
-                } else {
-                    tri.push(-1);
-                    f.push(-1);
-                }
-                b.push(r.boundary);
-            }
+            let pts = &res.points;
+            let (d, tri, f, b): (Vec<f64>, Vec<i64>, Vec<i8>, Vec<bool>) = py.detach(|| {
+                (
+                    pts.par_iter().map(|r| r.signed_distance).collect(),
+                    pts.par_iter().map(|r| if r.found() { r.triangle as i64 } else { -1 }).collect(),
+                    pts.par_iter().map(|r| if r.found() { region_code(r.region) } else { -1 }).collect(),
+                    pts.par_iter().map(|r| r.boundary).collect(),
+                )
+            });
             Ok(BestFitResult {
                 T_reference_cloud: t.into_pyarray(py).unbind(),
                 converged: res.converged,
                 iterations: res.history.len(),
+                coarse_iterations: res.coarse_iterations,
                 history_inliers: hist(&|h| h.inliers as f64),
                 history_in_gate: hist(&|h| h.in_gate as f64),
                 history_threshold: hist(&|h| h.threshold),

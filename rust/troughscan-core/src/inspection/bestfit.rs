@@ -35,6 +35,7 @@
 //! **Determinism.** Points are processed in a fixed Morton order, in fixed chunks whose partial
 //! sums are added in chunk order: results do not depend on the number of threads.
 
+use nalgebra::Vector6;
 use rayon::prelude::*;
 
 use crate::error::{CoreError, Stopped};
@@ -42,19 +43,18 @@ use crate::geom::lsq::Lsq6;
 use crate::geom::morton::morton_order;
 use crate::geom::rigid::{orthonormalise, rodrigues};
 use crate::geom::{add, cross, dot, norm, scale, sub, Rigid, V3};
-use crate::mesh::closest::{ClosestHit, ClosestIndex};
+use crate::mesh::closest::{ClosestHit, ClosestIndex, COMPETITOR_RADIUS};
 
 /// Points per chunk of the reduction (fixed, for thread-count independence).
 const CHUNK: usize = 8192;
 /// A step that may move a point by more than this (m) is followed by an exact search.
 pub const EXACT_MOVE: f64 = 0.05;
+/// Aitken's extrapolation needs a step within this cosine of the previous one's direction...
+const AITKEN_COS: f64 = 0.9;
+/// ...that shrank by less than this rate (the extrapolation multiplies it by at most 5).
+const AITKEN_MAX_RATE: f64 = 0.8;
 /// Steps of the surface walk per point and iteration.
 const WALK_STEPS: usize = 16;
-/// Radius of the competitor lists (m): a walked point within half of it of the surface is checked
-/// against the competitors of its triangle; one farther away gets an exact search.
-const COMPETITOR_RADIUS: f64 = 0.03;
-/// Edges whose dihedral angle exceeds this are creases (rad, 20°).
-const CREASE: f64 = 0.35;
 
 /// Parameters of [`BestFit`].
 #[derive(Clone, Copy, Debug)]
@@ -74,6 +74,12 @@ pub struct BestFitParams {
     /// the gate (plain least squares, the paper's setting, right for a cloud of the collector
     /// alone).
     pub trim_sigma: f64,
+    /// Coarse-to-fine: first fit every `coarse_stride`-th point of the Morton-ordered cloud (an
+    /// even subsample) until a step is below `coarse_tolerance` (or `max_iterations` of them),
+    /// then every point, from the subsample's pose and correspondences. 1: no coarse stage.
+    pub coarse_stride: usize,
+    /// Step (m) below which the coarse stage hands over to the fit of every point.
+    pub coarse_tolerance: f64,
 }
 
 /// Smallest trimming threshold (m).
@@ -90,6 +96,8 @@ impl Default for BestFitParams {
             exclude_boundary: true,
             min_eigenvalue_ratio: 1e-9,
             trim_sigma: 0.0,
+            coarse_stride: 1,
+            coarse_tolerance: 1e-4,
         }
     }
 }
@@ -121,8 +129,11 @@ type ChunkPass = (Lsq6, Vec<u32>, Vec<PointResult>, Vec<u64>);
 pub struct BestFit<'a> {
     index: &'a ClosestIndex,
     params: BestFitParams,
-    /// Cloud points in Morton order (cloud frame).
+    /// The points fitted now, in Morton order (cloud frame): the coarse subsample during the
+    /// coarse stage, then every point.
     points: Vec<V3>,
+    /// Every point (Morton order) while the coarse stage runs.
+    full: Option<Vec<V3>>,
     order: Vec<u32>,
     /// Each point's last triangle (u32::MAX: none within the gate at the last exact search).
     hint: Vec<u32>,
@@ -132,8 +143,11 @@ pub struct BestFit<'a> {
     radius: f64,
     max_radius: f64,
     exact_next: bool,
-    comp_start: Vec<u32>,
-    comp: Vec<u32>,
+    /// The last step taken as computed (not extrapolated), for [`Self::accelerated`].
+    plain_step: Option<Vector6<f64>>,
+    /// The index's competitor lists (CSR).
+    comp_start: &'a [u32],
+    comp: &'a [u32],
     /// Results of the last pass if it was exact (Morton order), else empty.
     last_exact: Vec<PointResult>,
     /// Current trimming threshold (m).
@@ -141,6 +155,8 @@ pub struct BestFit<'a> {
     /// Histogram of |r| of the last pass (points within the gate).
     hist: Vec<u64>,
     pub history: Vec<Iteration>,
+    /// The iterations of the coarse stage (over the subsample), before `history`.
+    pub coarse_history: Vec<Iteration>,
     pub converged: bool,
     done: bool,
     /// Normal matrix of the last exact pass, scaled parameters (L ω, t).
@@ -186,6 +202,8 @@ pub struct BestFitResult {
     pub transform: [[f64; 4]; 4],
     pub converged: bool,
     pub history: Vec<Iteration>,
+    /// Iterations of the coarse stage.
+    pub coarse_iterations: usize,
     /// Per point, at the final transform: its closest point within the gate.
     pub points: Vec<PointResult>,
     /// Per point: took part in the final pass (within the gate, not on the boundary if excluded).
@@ -221,6 +239,12 @@ impl<'a> BestFit<'a> {
         if !(params.trim_sigma >= 0.0 && params.trim_sigma.is_finite()) {
             return Err(CoreError::invalid("trim_sigma", "must be ≥ 0 and finite"));
         }
+        if params.coarse_stride == 0 {
+            return Err(CoreError::invalid("coarse_stride", "must be ≥ 1"));
+        }
+        if !(params.coarse_tolerance > 0.0) {
+            return Err(CoreError::invalid("coarse_tolerance", "must be > 0"));
+        }
         if !(0.0..1.0).contains(&params.min_eigenvalue_ratio) {
             return Err(CoreError::invalid("min_eigenvalue_ratio", "must be in [0, 1)"));
         }
@@ -229,24 +253,27 @@ impl<'a> BestFit<'a> {
             return Err(CoreError::invalid("init", "contains NaN or inf"));
         }
         let order = morton_order(cloud);
-        let points: Vec<V3> = order.iter().map(|&i| cloud[i as usize]).collect();
+        let points: Vec<V3> = order.par_iter().map(|&i| cloud[i as usize]).collect();
         let mut fit = BestFit {
             index,
             params,
             points,
+            full: None,
             order,
-            hint: vec![u32::MAX; cloud.len()],
+            hint: Vec::new(),
             pose,
             c0: [0.0; 3],
             radius: 1.0,
             max_radius: 0.0,
             exact_next: true,
-            comp_start: Vec::new(),
-            comp: Vec::new(),
+            plain_step: None,
+            comp_start: &[],
+            comp: &[],
             last_exact: Vec::new(),
             threshold: params.gate,
             hist: Vec::new(),
             history: Vec::new(),
+            coarse_history: Vec::new(),
             converged: false,
             done: false,
             normal_matrix: [[0.0; 6]; 6],
@@ -272,12 +299,17 @@ impl<'a> BestFit<'a> {
             })
             .collect();
         let (s2, m2) = spread.iter().fold((0.0, 0.0), |(s, m), p| (s + p.0, f64::max(m, p.1)));
-        let (cs, cl) = index.competitors(COMPETITOR_RADIUS, CREASE);
+        let (cs, cl) = index.competitor_lists();
         fit.comp_start = cs;
         fit.comp = cl;
         fit.c0 = c0;
         fit.radius = (s2 / n).sqrt().max(1e-3);
         fit.max_radius = m2.sqrt();
+        if params.coarse_stride > 1 {
+            let sub = fit.points.iter().step_by(params.coarse_stride).copied().collect();
+            fit.full = Some(std::mem::replace(&mut fit.points, sub));
+        }
+        fit.hint = vec![u32::MAX; fit.points.len()];
         Ok(fit)
     }
 
@@ -298,7 +330,7 @@ impl<'a> BestFit<'a> {
         }
         let exact = self.exact_next;
         let mut sums = self.accumulate(exact);
-        if self.params.trim_sigma > 0.0 && self.history.is_empty() && sums.count > 0 {
+        if self.params.trim_sigma > 0.0 && self.history.is_empty() && self.coarse_history.is_empty() && sums.count > 0 {
             // The first pass only gives the scale: pair again (cheaply: the hints are exact and the
             // points have not moved) with the trimming threshold it implies.
             self.threshold = self.robust_threshold();
@@ -316,7 +348,9 @@ impl<'a> BestFit<'a> {
         let (x, fixed) = sums.solve_min_norm(self.params.min_eigenvalue_ratio);
         let step = x.norm();
         let n = sums.count as f64;
-        self.history.push(Iteration {
+        let coarse = self.full.is_some();
+        let history = if coarse { &mut self.coarse_history } else { &mut self.history };
+        history.push(Iteration {
             inliers: sums.count,
             in_gate,
             threshold,
@@ -330,22 +364,54 @@ impl<'a> BestFit<'a> {
         if exact {
             self.normal_matrix = sums.rows();
         }
-        if exact && step < self.params.tolerance {
+        if !coarse && exact && step < self.params.tolerance {
             self.converged = true;
             self.done = true;
             return Ok(false);
         }
-        if self.history.len() >= self.params.max_iterations {
+        if !coarse && self.history.len() >= self.params.max_iterations {
             self.done = true;
             return Ok(false);
         }
+        let x = self.accelerated(x);
         let omega = [x[0] / self.radius, x[1] / self.radius, x[2] / self.radius];
         let t = [x[3], x[4], x[5]];
         self.update(omega, t);
         let moved = norm(omega) * (self.max_radius + norm(t)) + norm(t);
         // A converged-looking step under walked correspondences must be confirmed exactly.
         self.exact_next = moved > EXACT_MOVE || step < self.params.tolerance;
+        if coarse && (step < self.params.coarse_tolerance || self.coarse_history.len() >= self.params.max_iterations) {
+            self.end_coarse_stage();
+        }
         Ok(true)
+    }
+
+    /// Hand over from the subsample to every point: each point starts its walk from the triangle
+    /// of the subsample point at or before it in Morton order (a few millimetres away).
+    fn end_coarse_stage(&mut self) {
+        let Some(full) = self.full.take() else { return };
+        let stride = self.params.coarse_stride;
+        self.hint = (0..full.len()).map(|i| self.hint[i / stride]).collect();
+        self.points = full;
+        self.last_exact = Vec::new();
+        self.plain_step = None;
+    }
+
+    /// The step to apply for Gauss–Newton step `x` (scaled parameters): Aitken's Δ² along the
+    /// step's direction when it continues the previous plain step (cosine > [`AITKEN_COS`]) and
+    /// shrank by a rate ρ in (0, [`AITKEN_MAX_RATE`]): `x / (1 − ρ)`, the sum of the geometric
+    /// series the iteration would take; else `x` itself, remembered for the next. The fixed point
+    /// (a zero step) is unchanged.
+    fn accelerated(&mut self, x: Vector6<f64>) -> Vector6<f64> {
+        if let Some(prev) = self.plain_step.take() {
+            let (xp, pp) = (x.dot(&prev), prev.dot(&prev));
+            let rate = xp / pp;
+            if xp > AITKEN_COS * (x.norm() * pp.sqrt()) && rate > 0.0 && rate < AITKEN_MAX_RATE {
+                return x / (1.0 - rate);
+            }
+        }
+        self.plain_step = Some(x);
+        x
     }
 
     /// The error when a pass finds no point within the gate: bad input at the first pass (the
@@ -355,14 +421,14 @@ impl<'a> BestFit<'a> {
         let gate = self.params.gate;
         let away = if self.params.exclude_boundary { " away from its open boundary" } else { "" };
         let advice = "(check the initial alignment `init`, the gate and the units)";
-        let Some(last) = self.history.last() else {
+        let Some(last) = self.history.last().or(self.coarse_history.last()) else {
             return CoreError::invalid(
                 "cloud",
                 format!("no point of the cloud lies within the gate of {gate} m of the reference{away} {advice}"),
             );
         };
         CoreError::Diverged(Stopped {
-            iterations: self.history.len(),
+            iterations: self.coarse_history.len() + self.history.len(),
             fitness: last.inliers as f64 / self.points.len() as f64,
             rmse: last.rms,
             reason: format!(
@@ -479,6 +545,9 @@ impl<'a> BestFit<'a> {
         let t = w.id as usize;
         let mut best = w;
         for &u in &self.comp[self.comp_start[t] as usize..self.comp_start[t + 1] as usize] {
+            if self.index.plane_farther(q, u, best.d2) {
+                continue;
+            }
             if let Some(c) = self.index.near_triangle(q, u) {
                 if c.d2 < best.d2 || (c.d2 == best.d2 && c.id < best.id) {
                     best = c;
@@ -510,6 +579,7 @@ impl<'a> BestFit<'a> {
     /// Per-point results at the final transform. After convergence these are the exact pass the
     /// convergence was confirmed on; otherwise a last exact pass is made here.
     pub fn finish(mut self) -> BestFitResult {
+        self.end_coarse_stage();
         let gate = self.params.gate;
         let excl = self.params.exclude_boundary;
         let n = self.points.len();
@@ -532,16 +602,18 @@ impl<'a> BestFit<'a> {
                 })
                 .collect()
         };
-        let mut points = vec![PointResult::NONE; n];
-        let mut inlier = vec![false; n];
-        for (r, &i) in sorted.into_iter().zip(self.order.iter()) {
-            inlier[i as usize] = r.found() && !(excl && r.boundary);
-            points[i as usize] = r;
+        // Back to the input order: the inverse permutation, then a parallel gather.
+        let mut slot = vec![0u32; n];
+        for (k, &i) in self.order.iter().enumerate() {
+            slot[i as usize] = k as u32;
         }
+        let points: Vec<PointResult> = slot.par_iter().map(|&k| sorted[k as usize]).collect();
+        let inlier = points.par_iter().map(|r| r.found() && !(excl && r.boundary)).collect();
         BestFitResult {
             transform: self.transform(),
             converged: self.converged,
             history: self.history,
+            coarse_iterations: self.coarse_history.len(),
             points,
             inlier,
             centre: self.c0,

@@ -45,6 +45,37 @@ fn undoes_a_rigid_offset_and_holds_the_free_slide_fixed() {
     }
 }
 
+/// The coarse stage (every 8th point in Morton order, then every point from the subsample's pose and
+/// triangles) lands on the fit of every point: the same transform to within the tolerance's effect.
+#[test]
+fn coarse_to_fine_lands_on_the_fit_of_every_point() {
+    let idx = ClosestIndex::from_mesh(trough()).unwrap();
+    let truth = sample(40000, 7);
+    let th = 0.2f64.to_radians();
+    let r = Rigid { r: rodrigues([th, -th, 0.5 * th]), t: [0.015, 0.02, 0.0] };
+    let cloud: Vec<V3> = truth.iter().map(|&p| r.apply(p)).collect();
+    let eye = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+    let plain = BestFit::new(&idx, &cloud, eye, BestFitParams::default()).unwrap().run().unwrap();
+    let params = BestFitParams { coarse_stride: 8, coarse_tolerance: 1e-4, ..BestFitParams::default() };
+    let coarse = BestFit::new(&idx, &cloud, eye, params).unwrap().run().unwrap();
+    assert!(plain.converged && coarse.converged);
+    assert_eq!(plain.coarse_iterations, 0);
+    assert!(coarse.coarse_iterations > 0);
+    assert_eq!(coarse.history.last().map(|h| h.exact), Some(true));
+    let apply =
+        |t: &[[f64; 4]; 4], p: V3| [0, 1, 2].map(|i| t[i][0] * p[0] + t[i][1] * p[1] + t[i][2] * p[2] + t[i][3]);
+    // x and y agree; z slides freely on the open trough (held fixed, so path-dependent).
+    for p in cloud.iter().step_by(97) {
+        let (a, b) = (apply(&plain.transform, *p), apply(&coarse.transform, *p));
+        assert!((a[0] - b[0]).abs() < 1e-5 && (a[1] - b[1]).abs() < 1e-5, "{a:?} vs {b:?}");
+    }
+    for (a, b) in plain.points.iter().zip(&coarse.points) {
+        assert_eq!(a.found(), b.found());
+        assert!(!a.found() || (a.signed_distance - b.signed_distance).abs() < 1e-5);
+    }
+    assert!(BestFit::new(&idx, &cloud, eye, BestFitParams { coarse_stride: 0, ..params }).is_err());
+}
+
 #[test]
 fn no_point_within_the_gate_is_an_error() {
     let idx = ClosestIndex::from_mesh(trough()).unwrap();

@@ -33,6 +33,8 @@
 //!
 //! float64 throughout; metres.
 
+use std::sync::OnceLock;
+
 use rayon::prelude::*;
 
 use crate::error::CoreError;
@@ -126,6 +128,9 @@ impl Near {
 /// relative margin cannot hold a triangle that wins, whatever the rounding.
 const PRUNE: f64 = 1.0 + 1e-9;
 
+/// Steps of the walk from a query's hint before its search.
+const HINT_WALK_STEPS: usize = 4;
+
 /// Deepest hierarchy a query's stack can hold.
 const MAX_DEPTH: usize = 64;
 
@@ -144,7 +149,19 @@ pub struct ClosestIndex {
     edge_normal: Vec<[V3; 3]>,
     /// Angle-weighted pseudo-normal of each vertex (unit).
     vertex_normal: Vec<V3>,
+    /// Per triangle, per local edge: the side of the triangle's plane the neighbour across it
+    /// bends to (the sign of its far corner's height along the normal; 0: flat, or no
+    /// neighbour), which lets [`Self::walk`] skip the neighbours that cannot be nearer.
+    bend: Vec<[i8; 3]>,
+    /// The competitor lists of [`Self::competitor_lists`], made on first use.
+    competitor_cache: OnceLock<(Vec<u32>, Vec<u32>)>,
 }
+
+/// Radius of the competitor lists (m): a point walked to within half of it of the surface is
+/// checked against the competitors of its triangle (see [`ClosestIndex::competitors`]).
+pub const COMPETITOR_RADIUS: f64 = 0.03;
+/// Edges whose dihedral angle exceeds this are creases for the competitor lists (rad, 20°).
+pub const CREASE: f64 = 0.35;
 
 impl ClosestIndex {
     /// Prepare a built hierarchy (the mesh is copied).
@@ -177,9 +194,19 @@ impl ClosestIndex {
                 format!("bounding-volume hierarchy deeper than {MAX_DEPTH} levels"),
             ));
         }
-        let mut idx =
-            ClosestIndex { nodes, tris, slot, mesh, topology, edge_normal: Vec::new(), vertex_normal: Vec::new() };
+        let mut idx = ClosestIndex {
+            nodes,
+            tris,
+            slot,
+            mesh,
+            topology,
+            edge_normal: Vec::new(),
+            vertex_normal: Vec::new(),
+            bend: Vec::new(),
+            competitor_cache: OnceLock::new(),
+        };
         idx.pseudo_normals();
+        idx.bend = idx.bends();
         Ok(idx)
     }
 
@@ -236,6 +263,39 @@ impl ClosestIndex {
         self.edge_normal = en.into_iter().map(|e| [unit(e[0]), unit(e[1]), unit(e[2])]).collect();
     }
 
+    /// The side each edge neighbour bends to (see the field `bend`).
+    fn bends(&self) -> Vec<[i8; 3]> {
+        (0..self.mesh.triangles.len())
+            .into_par_iter()
+            .map(|t| {
+                let tt = &self.tris[self.slot[t] as usize];
+                let mut out = [0i8; 3];
+                if !tt.usable {
+                    return out;
+                }
+                for (k, &o) in self.topology.neighbor[t].iter().enumerate() {
+                    if o == NO_NEIGHBOR {
+                        continue;
+                    }
+                    // The neighbour's corner off the shared edge.
+                    let shared = [self.mesh.triangles[t][k], self.mesh.triangles[t][(k + 1) % 3]];
+                    let far = self.mesh.triangles[o as usize].iter().copied().find(|v| !shared.contains(v));
+                    if let Some(v) = far {
+                        let h = dot(sub(self.mesh.vertices[v as usize], tt.a), tt.n);
+                        out[k] = if h > 0.0 {
+                            1
+                        } else if h < 0.0 {
+                            -1
+                        } else {
+                            0
+                        };
+                    }
+                }
+                out
+            })
+            .collect()
+    }
+
     pub fn num_triangles(&self) -> usize {
         self.mesh.triangles.len()
     }
@@ -249,12 +309,30 @@ impl ClosestIndex {
             + self.vertex_normal.len() * 24
             + self.topology.ring.len() * 4
             + self.topology.neighbor.len() * 12
+            + self.bend.len() * 3
     }
 
     /// Closest point of triangle `id` (a mesh index) to `p` (degenerate ones too: on their edges).
     #[inline]
     pub(crate) fn near_triangle(&self, p: V3, id: u32) -> Option<Near> {
         Some(near_any(&self.tris[self.slot[id as usize] as usize], p))
+    }
+
+    /// Triangle `id`'s plane lies farther from `p` than `sqrt(d2)` (with the pruning slack), so no
+    /// point of the triangle is nearer.
+    #[inline]
+    pub(crate) fn plane_farther(&self, p: V3, id: u32, d2: f64) -> bool {
+        let t = &self.tris[self.slot[id as usize] as usize];
+        let ap = sub(p, t.a);
+        let h = dot(ap, t.n).abs() - 1e-12 * (ap[0].abs() + ap[1].abs() + ap[2].abs());
+        h > 0.0 && h * h > d2 * PRUNE
+    }
+
+    /// The competitor lists of [`Self::competitors`] at [`COMPETITOR_RADIUS`] and [`CREASE`],
+    /// CSR `(start, list)`, made once per index on first use.
+    pub(crate) fn competitor_lists(&self) -> (&[u32], &[u32]) {
+        let (start, list) = self.competitor_cache.get_or_init(|| self.competitors(COMPETITOR_RADIUS, CREASE));
+        (start, list)
     }
 
     /// Exact nearest triangle within `sqrt(bound2)`, starting from `best` (which must be a true
@@ -271,14 +349,16 @@ impl ClosestIndex {
     fn nearest_with(&self, p: V3, mut best: Near, bound2: f64, stack: &mut [(u32, f64)]) -> Near {
         let mut limit = best.d2.min(bound2);
         let skip = best.id;
+        let sorted = skip == u32::MAX;
         let mut sp = 0usize;
         let mut cur = 0u32;
         loop {
             let node = &self.nodes[cur as usize];
             let d = node.box_d2(p);
-            // Children nearest first (insertion sort of four).
+            // Children nearest first (insertion sort of four), which tightens the bound soonest;
+            // from a tight start (a walked hint) the order hardly prunes more and is not made.
             let mut ord = [0usize, 1, 2, 3];
-            for i in 1..W {
+            for i in (if sorted { 1 } else { W })..W {
                 let mut j = i;
                 while j > 0 && d[ord[j]] < d[ord[j - 1]] {
                     ord.swap(j, j - 1);
@@ -288,9 +368,12 @@ impl ClosestIndex {
             let mut inner = [0usize; W];
             let mut n_inner = 0;
             for &k in &ord {
-                // Sorted ascending and `limit` only shrinks: the rest are farther still.
                 if d[k] > limit * PRUNE || d[k] == f64::INFINITY {
-                    break;
+                    // Sorted ascending and `limit` only shrinks: the rest are farther still.
+                    if sorted {
+                        break;
+                    }
+                    continue;
                 }
                 if node.count[k] > 0 {
                     let s0 = node.child[k] as usize;
@@ -349,8 +432,9 @@ impl ClosestIndex {
     /// `u32::MAX`) as the first bound. The answer does not depend on the hint.
     pub fn closest(&self, p: V3, max_distance: f64, hint: u32) -> Option<ClosestHit> {
         let bound2 = max_distance * max_distance;
+        // The walk from the hint to its patch's nearest triangle gives the search a tight bound.
         let start = match (hint != u32::MAX && (hint as usize) < self.slot.len())
-            .then(|| self.near_triangle(p, hint))
+            .then(|| self.walk(p, hint, HINT_WALK_STEPS))
             .flatten()
         {
             Some(c) if c.d2 <= bound2 => c,
@@ -403,13 +487,23 @@ impl ClosestIndex {
             match cur.region {
                 // On the concave side of a bend the face regions of neighbours overlap (by about
                 // distance × bend angle): a neighbour across an edge may still be closer.
+                // A neighbour that is flat or bends away from p's side of the plane lies beyond
+                // it, no nearer than the face (ties aside); one bending toward p is no nearer
+                // than its own plane.
                 0 => {
-                    for &o in &self.topology.neighbor[t] {
-                        if o != NO_NEIGHBOR {
-                            if let Some(c) = self.near_triangle(p, o) {
-                                if c.better(&best) {
-                                    best = c;
-                                }
+                    let tt = &self.tris[self.slot[t] as usize];
+                    let h = dot(sub(p, tt.a), tt.n);
+                    for (k, &o) in self.topology.neighbor[t].iter().enumerate() {
+                        let b = self.bend[t][k];
+                        if o == NO_NEIGHBOR || (h >= 0.0 && b <= 0) || (h <= 0.0 && b >= 0) {
+                            continue;
+                        }
+                        if self.plane_farther(p, o, best.d2) {
+                            continue;
+                        }
+                        if let Some(c) = self.near_triangle(p, o) {
+                            if c.better(&best) {
+                                best = c;
                             }
                         }
                     }

@@ -91,6 +91,32 @@ fn walk_reaches_the_nearest_on_a_smooth_surface() {
     assert_eq!(w.id, exact.triangle);
 }
 
+/// The walk skips the neighbours that cannot be nearer (those bending away from the point's side
+/// of the face, those whose plane is farther): from two triangles away it still reaches the exact
+/// nearest triangle, on the convex and the concave side of a curved surface alike.
+#[test]
+fn walk_reaches_the_nearest_on_both_sides_of_a_curved_surface() {
+    let m = height_field(20, 3, 0.0, 0.1);
+    let idx = ClosestIndex::from_mesh(m.clone()).unwrap();
+    let rng = Counter::new(5, 2);
+    let mut sides = [0usize; 2];
+    for k in 0..4000u64 {
+        let (x, y) = (0.1 + 0.8 * rng.uniform(k, 0), 0.1 + 0.8 * rng.uniform(k, 1));
+        let z = 0.1 * (3.0 * x).sin() * (2.0 * y).cos() + 0.01 * rng.normal(k, 2);
+        let p = [x, y, z];
+        let exact = idx.closest(p, f64::INFINITY, u32::MAX).unwrap();
+        let t = exact.triangle as usize;
+        let n1 = idx.topology.neighbor[t][(k % 3) as usize];
+        let n1 = if n1 == NO_NEIGHBOR { exact.triangle } else { n1 };
+        let n2 = idx.topology.neighbor[n1 as usize].into_iter().find(|&o| o != NO_NEIGHBOR && o as usize != t);
+        let w = idx.walk(p, n2.unwrap_or(n1), 16).unwrap();
+        assert_eq!(w.id, exact.triangle, "point {k}");
+        assert!((w.d2.sqrt() - exact.signed_distance.abs()).abs() < 1e-15, "point {k}");
+        sides[(exact.signed_distance > 0.0) as usize] += 1;
+    }
+    assert!(sides.iter().all(|&s| s > 1000), "{sides:?}");
+}
+
 #[test]
 fn sliver_triangles_are_part_of_the_surface() {
     // Triangle 0 is a sliver 10 m long and 1e-13 m wide (relative altitude 1e-14: degenerate);
