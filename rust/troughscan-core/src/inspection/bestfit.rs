@@ -17,10 +17,22 @@
 //! of a crease at a rib, a fold) the walked triangle's precomputed *competitors* are checked too,
 //! which makes the walked correspondence exact for every point closer to the surface than half
 //! the competitor radius (3 cm); farther points get an exact search.
-//! An exact search (started from the last triangle, which bounds it tightly) is made at the first
-//! iteration, whenever the cloud moved by more than [`EXACT_MOVE`], and always before convergence
-//! is declared: the fit has converged only when a step computed from exact correspondences is
-//! below the tolerance, and the reported transform and deviations are those of that exact pass.
+//! An exact search (started from the last triangle, walked to its patch's nearest first, which
+//! bounds it tightly) is made at the first iteration, whenever the cloud moved by more than
+//! [`EXACT_MOVE`], and always before convergence is declared: the fit has converged only when a
+//! step computed from exact correspondences is below the tolerance, and the reported transform and
+//! deviations are those of that exact pass.
+//!
+//! **Coarse to fine.** With `coarse_stride = k > 1` the iterations first pair every k-th point
+//! along the Morton curve (an even subsample) until a step is below `coarse_tolerance`; then every
+//! point, each walking from the triangle of the subsample point before it on the curve (a few
+//! millimetres away), so the fit of every point starts without a search. The convergence rule
+//! above is the fit of every point's.
+//!
+//! **Acceleration.** Along a weakly held direction (the slide along the trough, the rotation about
+//! a line parallel to it traded against a shift) the Gauss–Newton steps shrink geometrically, by
+//! about a third per step. When a step repeats the previous one's direction, Aitken's Δ²
+//! extrapolation takes the rest of the series at once; the fixed point is unchanged.
 //!
 //! **Trimming.** With `trim_sigma > 0` the fit keeps, from the first pass on, only the points
 //! within `trim_sigma` robust σ (from the median |r| of the previous pass, by a fixed-bin
