@@ -123,6 +123,21 @@ def test_mesh_writers_round_trip(tmp_path, ext):
         assert np.array_equal(back.parts, mesh.parts)
 
 
+def test_mesh_ply_is_the_file_plyfile_writes(tmp_path):
+    """The faces written at once are byte for byte the file plyfile writes row by row."""
+    from plyfile import PlyData, PlyElement
+
+    from troughscan.io.ply import write_mesh_ply
+
+    mesh = mesh_with_parts()
+    write_mesh_ply(tmp_path / "ours.ply", mesh)
+    verts = np.array([tuple(v) for v in mesh.vertices], dtype=[("x", "f8"), ("y", "f8"), ("z", "f8")])
+    faces = np.empty(len(mesh.triangles), dtype=[("vertex_indices", "i4", (3,)), ("part", "u1")])
+    faces["vertex_indices"], faces["part"] = mesh.triangles, mesh.parts
+    PlyData([PlyElement.describe(verts, "vertex"), PlyElement.describe(faces, "face")]).write(str(tmp_path / "ref.ply"))
+    assert (tmp_path / "ours.ply").read_bytes() == (tmp_path / "ref.ply").read_bytes()
+
+
 @pytest.mark.parametrize("instance", [None, np.array(["PANEL-1"] * 5, dtype=object)])
 def test_displacement_csv_round_trip_bit_exact(tmp_path, instance):
     rng = np.random.default_rng(4)

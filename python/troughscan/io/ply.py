@@ -241,8 +241,20 @@ def write_mesh_ply(path, mesh, *, inputs=()) -> None:
     faces = np.empty(mesh.triangles.shape[0], dtype=[("vertex_indices", "i4", (3,)), ("part", "u1")])
     faces["vertex_indices"] = mesh.triangles.astype(np.int32)
     faces["part"] = mesh.parts
-    with atomic_path(path, inputs=inputs) as tmp:
-        PlyData([PlyElement.describe(verts, "vertex"), PlyElement.describe(faces, "face")]).write(str(tmp))
+    ply = PlyData([PlyElement.describe(verts, "vertex"), PlyElement.describe(faces, "face")])
+    # plyfile writes list properties row by row (seconds for a 330k-triangle scene); every face has
+    # three corners, so its records are written here at once, laid out as the header plyfile made
+    # declares them: the list's length (uchar), three int32 corners, the part (uchar).
+    packed = np.empty(faces.shape[0], dtype=[("n", "u1"), ("vertex_indices", "i4", (3,)), ("part", "u1")])
+    packed["n"] = 3
+    packed["vertex_indices"] = faces["vertex_indices"]
+    packed["part"] = faces["part"]
+    if "property list uchar int vertex_indices" not in ply.header:  # a plyfile whose header differs
+        raise RuntimeError("plyfile declared the faces otherwise than troughscan writes them")
+    with atomic_path(path, inputs=inputs) as tmp, open(tmp, "wb") as f:
+        f.write(ply.header.encode("ascii") + b"\n")
+        f.write(verts.data)
+        f.write(packed.data)
 
 
 def read_mesh_ply(path):
