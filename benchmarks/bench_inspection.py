@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _anchors import import_open3d  # noqa: E402
+from _anchors import REFERENCE_INDEX, import_open3d, machine_index  # noqa: E402
 
 
 def trough_shell(ny=300, nz=580, f=1.71):
@@ -86,7 +86,7 @@ def bench_closest(n, repeat):
         )
 
 
-def bench_bestfit(n):
+def bench_bestfit(n, index_too=True):
     from troughscan import inspect
     from troughscan.collector.model import Collector
     from troughscan.geometry.parts import Part
@@ -113,6 +113,7 @@ def bench_bestfit(n):
         t0 = time.perf_counter()
         r = inspect(cloud, ref)
         dt = time.perf_counter() - t0
+    index = machine_index() if index_too else None
     E = r.T_reference_cloud @ invert(T_true)
     err = np.abs(apply(E, cloud[::100]) - apply(np.eye(4), cloud[::100]))
     exact = int(np.sum(r.history["exact"]))
@@ -121,6 +122,11 @@ def bench_bestfit(n):
         f"converged={r.converged}; {r.statistics.points_analyzed:,} analysed, RMS {r.statistics.rms_mm:.3f} mm; "
         f"rotation error {rotation_angle_deg(E[:3, :3]):.5f}°, max point error {err.max() * 1e3:.3f} mm"
     )
+    if index is not None:
+        print(
+            f"machine index (Open3D rays/s, bench_raycast.py's scene, right after): {index:.3e}; "
+            f"best-fit scaled to {REFERENCE_INDEX:.1e}: {dt * index / REFERENCE_INDEX:.1f} s (target 10 s)"
+        )
 
 
 def main():
@@ -130,6 +136,7 @@ def main():
     p.add_argument("--bestfit-points", type=int, default=9_000_000)
     p.add_argument("--skip-open3d", action="store_true")
     p.add_argument("--skip-bestfit", action="store_true")
+    p.add_argument("--no-index", action="store_true", help="skip the machine index after the best-fit")
     a = p.parse_args()
     print(
         f"{os.cpu_count()} CPUs, RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS', 'all')}, "
@@ -138,7 +145,7 @@ def main():
     if not a.skip_open3d:
         bench_closest(a.points, a.repeat)
     if not a.skip_bestfit:
-        bench_bestfit(a.bestfit_points)
+        bench_bestfit(a.bestfit_points, index_too=not a.no_index)
 
 
 if __name__ == "__main__":

@@ -1,10 +1,14 @@
 //! Closest points of 200k points near a trough-like shell (≈ 140k triangles), exact and bounded,
-//! and one surface walk per point (what the best-fit iterations do between exact searches).
+//! the Morton order, and the rigid best-fit of 1 M points with 3 mm noise moved by a few
+//! centimetres, coarse to fine (every 4th point first), to convergence.
 
 // A benchmark panics on a broken fixture: there is no caller to report to.
 #![allow(clippy::unwrap_used)]
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use troughscan_core::geom::rigid::rodrigues;
+use troughscan_core::geom::Rigid;
+use troughscan_core::inspection::bestfit::{BestFit, BestFitParams};
 use troughscan_core::mesh::closest::ClosestIndex;
 use troughscan_core::mesh::trough_shell;
 use troughscan_core::scanner::rng::Counter;
@@ -24,6 +28,21 @@ fn bench(c: &mut Criterion) {
     g.bench_function("exact_200k", |b| b.iter(|| idx.closest_many(&pts, f64::INFINITY).unwrap()));
     g.bench_function("gated_200k", |b| b.iter(|| idx.closest_many(&pts, 0.2).unwrap()));
     g.bench_function("morton_order_200k", |b| b.iter(|| troughscan_core::geom::morton::morton_order(&pts)));
+    let cloud: Vec<[f64; 3]> = {
+        let moved = Rigid { r: rodrigues([0.003, -0.002, 0.004]), t: [0.02, -0.015, 0.01] };
+        (0..1_000_000u64)
+            .map(|k| {
+                let y = -2.885 + 5.77 * rng.uniform(k, 5);
+                let z = -6.0 + 12.0 * rng.uniform(k, 6);
+                moved.apply([y * y / (4.0 * 1.71) + 0.003 * rng.normal(k, 7), y, z])
+            })
+            .collect()
+    };
+    let eye = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+    let params = BestFitParams { coarse_stride: 4, trim_sigma: 3.0, ..BestFitParams::default() };
+    g.bench_function("bestfit_1M_coarse_to_fine", |b| {
+        b.iter(|| BestFit::new(&idx, &cloud, eye, params).unwrap().run().unwrap())
+    });
     g.finish();
 }
 
