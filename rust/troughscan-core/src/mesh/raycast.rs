@@ -1,23 +1,32 @@
-//! Generic ray casting (arbitrary origins and directions) on the 4-wide hierarchy of [`wide`]:
-//! the four children's slab tests of a node in one pass over their f32 boxes (rounded outward, so
-//! every box contains its float64 box and pruning stays conservative; the tests themselves in
-//! float64), the triangles in BVH leaf order beside the nodes (no index chase per triangle), and
-//! the exact float64 watertight triangle test of [`ray_triangle`] with [`Bvh::cast`]'s tie rule
-//! (the lower `t`, then the lower triangle index). A batch of incoherent rays is first put in Morton
-//! order of their origins and directions so that neighbouring rays of a thread walk the same nodes (the
-//! answer of each ray does not depend on the order, so the hits are the same for any order and
-//! any number of threads).
+//! Generic ray casting (arbitrary origins and directions) on the 4-wide hierarchy of [`wide`].
 //!
-//! Rays with a direction component exactly zero take [`Bvh::cast`] (its slab test handles the
-//! parallel slabs); all others a slab test without that branch. Units: those of the mesh.
+//! - The boxes are f32 relative to the mesh's centre (rounded outward, so each contains its
+//!   float64 box), and the four children's slab tests of a node run in f32 in one pass (they
+//!   vectorise) on the ray's origin and inverse direction rounded to f32. Every rounding of that
+//!   test is bounded ([`RayF32`]): the entry distance is lowered and the exit raised by the bound, so
+//!   the test is conservative (it may keep a box the ray misses, never drop one it meets).
+//! - The triangles of each leaf sit beside the nodes in packets of four, lane-major, tested together
+//!   by the exact float64 watertight test of [`ray_triangles`] (bit for bit [`ray_triangle`]'s), with
+//!   [`Bvh::cast`]'s tie rule (the lower `t`, then the lower triangle index).
+//! - The children are walked nearest first and a child entered after the best hit so far is
+//!   skipped.
+//! - A batch of incoherent rays is first put in Morton order of their origins and directions, so
+//!   that neighbouring rays of a thread walk the same nodes (the answer of each ray does not
+//!   depend on the order, so the hits are the same for any order and any number of threads).
+//!
+//! Rays with a direction component exactly zero (or so small or large that f32 cannot bound the
+//! slab distances) take [`Bvh::cast`], the float64 binary walk. Units: those of the mesh; `t` in
+//! units of `|d|`.
+//!
+//! [`ray_triangle`]: crate::geom::ray::ray_triangle
 
 use rayon::prelude::*;
 
 use crate::error::CoreError;
-use crate::geom::ray::ray_triangle;
+use crate::geom::ray::ray_triangles;
 use crate::geom::V3;
 use crate::mesh::bvh::{Bvh, Hit};
-use crate::mesh::wide::{depth, widen, Wide, W};
+use crate::mesh::wide::{depth, widen_about, Wide, W};
 
 /// Deepest hierarchy the fixed traversal stack holds.
 const MAX_DEPTH: usize = 64;
@@ -30,33 +39,94 @@ const TASK_RAYS: usize = 2048;
 const COHERENT_JUMPS: usize = 16;
 /// Below this many rays the Morton sort does not pay.
 const SORT_MIN_RAYS: usize = 4096;
+/// Relative bound on the rounding of an f32 slab distance and of its widening (2⁻²¹: eight f32
+/// half-ulps; the distance takes three roundings, the widening two).
+const GAMMA: f32 = 1.0 / (1u32 << 21) as f32;
+/// Largest slab distance (units of `|d|`) a ray may reach for the f32 test, far below f32's overflow.
+const REACH_MAX: f64 = 1e30;
+
+/// An f32 ≥ `x` (≥ 0 or +inf), within two f32 steps: without the branches of an exact rounding.
+#[inline(always)]
+fn f32_above(x: f64) -> f32 {
+    // nearest rounding is off by at most half a step; the product and the floor cover it and
+    // their own rounding, the floor also a subnormal x
+    (x as f32) * (1.0 + 2.0 * f32::EPSILON) + f32::MIN_POSITIVE
+}
+
+/// The triangles of (part of) a leaf: up to four, corners lane-major (corner, axis, lane), float64
+/// as in the mesh; a leaf of fewer fills its lanes with copies of its last triangle (the same
+/// answer twice).
+#[derive(Clone, Copy, Debug)]
+struct Packet {
+    corner: [[[f64; W]; 3]; 3],
+    id: [u32; W],
+}
 
 /// The hierarchy of a [`Bvh`] prepared for generic ray casting.
 #[derive(Clone, Debug)]
 pub struct RayIndex {
+    /// Boxes relative to `centre`; a leaf child's `child` is its first packet, `count` the
+    /// number of its packets.
     nodes: Vec<Wide>,
-    /// Each triangle's corners in BVH leaf order, and its index.
-    corners: Vec<[V3; 3]>,
-    ids: Vec<u32>,
+    packets: Vec<Packet>,
+    /// Centre of the mesh's box and the largest coordinate distance from it of any box corner (mesh
+    /// units).
+    centre: V3,
+    radius: f64,
+}
+
+/// A ray for the f32 slab test: origin relative to the centre and inverse direction rounded to
+/// f32, which of each axis' slab planes is the near one, and `eps[a]`, a bound (units of `|d|`) on
+/// the error that the origin's rounding (and float64 rounding relative to the scene's size) puts
+/// in an f32 slab distance of axis `a`.
+#[derive(Clone, Copy, Debug)]
+struct RayF32 {
+    o: [f32; 3],
+    inv: [f32; 3],
+    neg: [bool; 3],
+    eps: [f32; 3],
 }
 
 impl RayIndex {
     pub fn new(bvh: &Bvh) -> Result<Self, CoreError> {
-        let nodes = widen(&bvh.nodes);
+        let root = &bvh.nodes[0];
+        let centre: V3 = std::array::from_fn(|a| 0.5 * (root.bmin[a] + root.bmax[a]));
+        let radius = (0..3).map(|a| (root.bmax[a] - centre[a]).max(centre[a] - root.bmin[a])).fold(0.0, f64::max);
+        let mut nodes = widen_about(&bvh.nodes, centre);
         if depth(&nodes, 0) > MAX_DEPTH {
             return Err(CoreError::invalid(
                 "mesh",
                 format!("bounding-volume hierarchy deeper than {MAX_DEPTH} levels"),
             ));
         }
-        let corners = bvh.order.par_iter().map(|&id| bvh.mesh.corners(id as usize)).collect();
-        Ok(RayIndex { nodes, corners, ids: bvh.order.clone() })
+        // Each binary leaf as packets of four, in node order; `first[s]`: the first packet of the
+        // leaf starting at slot `s` of `bvh.order`.
+        let mut packets = Vec::with_capacity(bvh.order.len() / 2 + 1);
+        let mut first = vec![0u32; bvh.order.len()];
+        for leaf in bvh.nodes.iter().filter(|n| n.count > 0) {
+            let s0 = leaf.first_or_right as usize;
+            let ids = &bvh.order[s0..s0 + leaf.count as usize];
+            first[s0] = packets.len() as u32;
+            for part in ids.chunks(W) {
+                let id: [u32; W] = std::array::from_fn(|i| part[i.min(part.len() - 1)]);
+                let tri = id.map(|t| bvh.mesh.corners(t as usize));
+                let corner = std::array::from_fn(|c| std::array::from_fn(|a| std::array::from_fn(|i| tri[i][c][a])));
+                packets.push(Packet { corner, id });
+            }
+        }
+        for node in &mut nodes {
+            for k in 0..W {
+                if node.count[k] > 0 {
+                    node.count[k] = node.count[k].div_ceil(W as u32);
+                    node.child[k] = first[node.child[k] as usize];
+                }
+            }
+        }
+        Ok(RayIndex { nodes, packets, centre, radius })
     }
 
     pub fn nbytes(&self) -> usize {
-        self.nodes.len() * std::mem::size_of::<Wide>()
-            + self.corners.len() * std::mem::size_of::<[V3; 3]>()
-            + self.ids.len() * 4
+        self.nodes.len() * std::mem::size_of::<Wide>() + self.packets.len() * std::mem::size_of::<Packet>()
     }
 
     /// Nearest hit of `o + t d` with `0 < t < t_max` (`bvh`: the hierarchy this index was made
@@ -66,41 +136,69 @@ impl RayIndex {
         self.cast_with(bvh, o, d, t_max, &mut vec![(0, 0.0); STACK])
     }
 
+    /// The ray prepared for the f32 slab test, `None` when f32 cannot bound its slab distances
+    /// (a direction component zero, or its inverse beyond 10^±30, or a slab distance that could
+    /// reach [`REACH_MAX`]).
+    #[inline]
+    fn ray_f32(&self, o: V3, d: V3) -> Option<RayF32> {
+        let mut r = RayF32 { o: [0.0; 3], inv: [0.0; 3], neg: [false; 3], eps: [0.0; 3] };
+        for a in 0..3 {
+            let inv = 1.0 / d[a];
+            let s = o[a] - self.centre[a];
+            let reach = (s.abs() + self.radius) * inv.abs();
+            if !(inv.abs() >= 1e-30 && reach <= REACH_MAX) {
+                return None;
+            }
+            r.o[a] = s as f32;
+            r.inv[a] = inv as f32;
+            r.neg[a] = inv < 0.0;
+            // the origin's rounding to f32, and float64's (of `s`, of the hit's t) well covered;
+            // four f32 half-ulps more for the rounding of its own addition in `slabs`; and an
+            // absolute floor for f32 products in the subnormal range
+            let eps = ((s - r.o[a] as f64).abs() + (s.abs() + self.radius) * 2f64.powi(-40)) * inv.abs();
+            r.eps[a] = f32_above(eps * (1.0 + 2f64.powi(-20)) + 1e-37);
+        }
+        Some(r)
+    }
+
     /// [`RayIndex::cast`] with the traversal stack given (reused across the rays of a task).
     #[inline]
-    fn cast_with(&self, bvh: &Bvh, o: V3, d: V3, t_max: f64, stack: &mut [(u32, f64)]) -> Option<Hit> {
-        if d.contains(&0.0) {
+    fn cast_with(&self, bvh: &Bvh, o: V3, d: V3, t_max: f64, stack: &mut [(u32, f32)]) -> Option<Hit> {
+        let Some(r) = self.ray_f32(o, d) else {
             return bvh.cast(o, d, 0.0, t_max);
-        }
-        let inv = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
+        };
         let mut best: Option<Hit> = None;
         let mut t_far = t_max;
+        // t_far rounded up to f32: the bound of the f32 box tests
+        let mut far32 = f32_above(t_far);
         let mut sp = 0usize;
         let mut cur = 0u32;
         loop {
             let node = &self.nodes[cur as usize];
-            let entry = slabs(node, o, inv, t_far);
-            // Leaves now; inner children pushed farthest first so the nearest is walked next.
-            let mut inner = [(0u32, 0.0f64); W];
+            let (entry, enters) = slabs(node, &r, far32);
+            // Leaves now; the inner children entered, nearest last.
+            let mut inner = [(0u32, 0.0f32); W];
             let mut n_inner = 0;
-            for (k, &e) in entry.iter().enumerate() {
-                let Some(t0) = e else { continue };
+            for k in 0..W {
+                if !enters[k] {
+                    continue;
+                }
                 if node.count[k] > 0 {
-                    let s0 = node.child[k] as usize;
-                    let s1 = (s0 + node.count[k] as usize).min(self.corners.len());
-                    for s in s0..s1 {
-                        let [a, b, c] = self.corners[s];
-                        let tri = self.ids[s];
-                        // `<=` bound so that an exact tie can still win on a lower index.
-                        if let Some(t) = ray_triangle(o, d, a, b, c, 0.0, f64::INFINITY) {
+                    let p0 = node.child[k] as usize;
+                    let p1 = (p0 + node.count[k] as usize).min(self.packets.len());
+                    for p in &self.packets[p0..p1] {
+                        let ts = ray_triangles(o, d, &p.corner);
+                        for (&t, &tri) in ts.iter().zip(&p.id) {
+                            // `<=` bound so that an exact tie can still win on a lower index.
                             if t < t_far || (t == t_far && best.is_some_and(|h| tri < h.triangle)) {
                                 t_far = t;
                                 best = Some(Hit { t, triangle: tri });
                             }
                         }
                     }
+                    far32 = f32_above(t_far);
                 } else {
-                    inner[n_inner] = (node.child[k], t0);
+                    inner[n_inner] = (node.child[k], entry[k]);
                     n_inner += 1;
                 }
             }
@@ -112,27 +210,31 @@ impl RayIndex {
                     j -= 1;
                 }
             }
-            for &e in &inner[..n_inner] {
-                if sp < stack.len() {
-                    stack[sp] = e;
-                    sp += 1;
+            // The nearest next unless a leaf's hit has come before it; the others pushed.
+            if n_inner > 0 && inner[n_inner - 1].1 <= far32 {
+                for &e in &inner[..n_inner - 1] {
+                    if sp < stack.len() {
+                        stack[sp] = e;
+                        sp += 1;
+                    }
                 }
+                cur = inner[n_inner - 1].0;
+                continue;
             }
-            // Next: the nearest pushed node still entered before the best hit.
+            // Else the nearest pushed node still entered before the best hit.
             loop {
                 if sp == 0 {
                     return best;
                 }
                 sp -= 1;
                 let (next, t0) = stack[sp];
-                if t0 <= t_far * (1.0 + 4.0 * f64::EPSILON) {
+                if t0 <= far32 {
                     cur = next;
                     break;
                 }
             }
         }
     }
-
     /// Cast many rays in parallel (`origins` and `dirs` of equal length), in Morton order of the
     /// rays unless their order is already coherent; the hits in the input order.
     pub fn cast_many(&self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64) -> Vec<Option<Hit>> {
@@ -151,13 +253,13 @@ impl RayIndex {
                 .map_init(|| vec![(0, 0.0); STACK], |stack, i| self.cast_with(bvh, origins[i], dirs[i], t_max, stack))
                 .collect();
         };
-        let sorted: Vec<Option<Hit>> = order
+        // The rays gathered in that order first: a pass of independent loads, rather than two
+        // cache misses waited on at the start of every ray's walk.
+        let rays: Vec<(V3, V3)> = order.par_iter().map(|&i| (origins[i as usize], dirs[i as usize])).collect();
+        let sorted: Vec<Option<Hit>> = rays
             .par_iter()
             .with_min_len(TASK_RAYS)
-            .map_init(
-                || vec![(0, 0.0); STACK],
-                |stack, &i| self.cast_with(bvh, origins[i as usize], dirs[i as usize], t_max, stack),
-            )
+            .map_init(|| vec![(0, 0.0); STACK], |stack, &(o, d)| self.cast_with(bvh, o, d, t_max, stack))
             .collect();
         let mut out = vec![None; n];
         for (&i, h) in order.iter().zip(sorted) {
@@ -167,27 +269,55 @@ impl RayIndex {
     }
 }
 
-/// Entry distances of the ray (`inv` = 1/d, all finite) into a node's four child boxes, `None`
-/// for a box it misses or enters after `t_far` (inclusive, with [`Bvh::cast`]'s tolerance, so a
-/// ray in a face plane is kept); an unused child's empty box is always missed.
+/// Lower bounds on the entry distances of ray `r` into a node's four child boxes, and whether it
+/// may enter each before `t_far` (units of `|d|`): the f32 slab distances widened by their rounding
+/// bound (absolute `r.eps` per axis, relative [`GAMMA`]), so that a box the ray meets in exact arithmetic,
+/// even only in a face plane, is always entered. An unused child's empty box (lo = +inf, hi = −inf)
+/// gives an entry of +inf and an exit of −inf or NaN: never entered.
 #[inline(always)]
-fn slabs(node: &Wide, o: V3, inv: V3, t_far: f64) -> [Option<f64>; W] {
-    let mut t0 = [0.0f64; W];
+fn slabs(node: &Wide, r: &RayF32, t_far: f32) -> ([f32; W], [bool; W]) {
+    let mut t0 = [0.0f32; W];
     let mut t1 = [t_far; W];
     for a in 0..3 {
-        let (near, far) = if inv[a] >= 0.0 { (&node.lo[a], &node.hi[a]) } else { (&node.hi[a], &node.lo[a]) };
+        let (near, far) = if r.neg[a] { (&node.hi[a], &node.lo[a]) } else { (&node.lo[a], &node.hi[a]) };
         for k in 0..W {
-            t0[k] = t0[k].max((near[k] as f64 - o[a]) * inv[a]);
-            t1[k] = t1[k].min((far[k] as f64 - o[a]) * inv[a]);
+            let tn = (near[k] - r.o[a]) * r.inv[a] - r.eps[a];
+            let tf = (far[k] - r.o[a]) * r.inv[a] + r.eps[a];
+            // (branch forms that compile to maxps / minps)
+            t0[k] = if tn > t0[k] { tn } else { t0[k] };
+            t1[k] = if tf < t1[k] { tf } else { t1[k] };
         }
     }
-    std::array::from_fn(|k| (t0[k] <= t1[k] * (1.0 + 4.0 * f64::EPSILON)).then_some(t0[k]))
+    let mut enters = [false; W];
+    for k in 0..W {
+        // t0 ≥ 0, so lowering it by its relative bound is a product
+        t0[k] *= 1.0 - GAMMA;
+        enters[k] = t0[k] <= t1[k] + t1[k].abs() * GAMMA;
+    }
+    (t0, enters)
 }
+
+/// Each 10-bit number with its bits spread to every sixth bit (bit `b` to bit `6 b`): the
+/// interleaving of the six coordinates of [`morton_order`]'s key.
+static SPREAD6: [u64; 1024] = {
+    let mut table = [0u64; 1024];
+    let mut x = 0;
+    while x < 1024 {
+        let mut b = 0;
+        while b < 10 {
+            table[x] |= ((x as u64 >> b) & 1) << (6 * b);
+            b += 1;
+        }
+        x += 1;
+    }
+    table
+};
 
 /// Ray indices in Morton order of (origin, direction): each of the six coordinates quantised to
 /// 10 bits over the batch's range (the direction normalised), their bits interleaved; `None` when
-/// the rays are already coherent in their given order (fewer than one in [`COHERENT_JUMPS`]
-/// neighbours leaves its cell of the key's top 12 bits, 4 levels a coordinate).
+/// the rays are already coherent in their given order (in a sample of 64 runs of 64 neighbours,
+/// fewer than one in [`COHERENT_JUMPS`] leaves its predecessor's cell of the key's top 12 bits,
+/// 4 levels a coordinate).
 fn morton_order(origins: &[V3], dirs: &[V3]) -> Option<Vec<u32>> {
     let (lo, hi) = origins
         .par_iter()
@@ -206,34 +336,33 @@ fn morton_order(origins: &[V3], dirs: &[V3]) -> Option<Vec<u32>> {
             |(a, b), (c, d)| (std::array::from_fn(|k| a[k].min(c[k])), std::array::from_fn(|k| b[k].max(d[k]))),
         );
     let scale: V3 = std::array::from_fn(|k| if hi[k] > lo[k] { 1023.0 / (hi[k] - lo[k]) } else { 0.0 });
-    let quantise = |v: f64| -> u64 { (v.max(0.0) as u64).min(1023) };
-    let mut keyed: Vec<(u64, u32)> = origins
-        .par_iter()
-        .zip(dirs.par_iter())
-        .enumerate()
-        .map(|(i, (p, d))| {
-            let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            let q = [
-                quantise((p[0] - lo[0]) * scale[0]),
-                quantise((p[1] - lo[1]) * scale[1]),
-                quantise((p[2] - lo[2]) * scale[2]),
-                quantise((d[0] / len + 1.0) * 511.5),
-                quantise((d[1] / len + 1.0) * 511.5),
-                quantise((d[2] / len + 1.0) * 511.5),
-            ];
-            let mut key = 0u64;
-            for bit in (0..10).rev() {
-                for &c in &q {
-                    key = (key << 1) | ((c >> bit) & 1);
-                }
-            }
-            (key, i as u32)
+    let quantise = |v: f64| -> usize { v.clamp(0.0, 1023.0) as usize };
+    let key = |i: usize| -> u64 {
+        let (p, d) = (origins[i], dirs[i]);
+        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let q = [
+            quantise((p[0] - lo[0]) * scale[0]),
+            quantise((p[1] - lo[1]) * scale[1]),
+            quantise((p[2] - lo[2]) * scale[2]),
+            quantise((d[0] / len + 1.0) * 511.5),
+            quantise((d[1] / len + 1.0) * 511.5),
+            quantise((d[2] / len + 1.0) * 511.5),
+        ];
+        (0..6).fold(0u64, |key, c| key | SPREAD6[q[c]] << (5 - c))
+    };
+    // Coherence judged on a sample: 64 runs of 64 neighbours spread over the batch.
+    let n = origins.len();
+    let (runs, run) = (64, 64.min(n));
+    let jumps: usize = (0..runs)
+        .map(|r| {
+            let start = r * (n - run) / (runs - 1);
+            (start + 1..start + run).filter(|&i| (key(i - 1) ^ key(i)) >> 48 != 0).count()
         })
-        .collect();
-    let jumps = keyed.par_windows(2).filter(|w| (w[0].0 ^ w[1].0) >> 48 != 0).count();
-    if jumps * COHERENT_JUMPS < keyed.len() {
+        .sum();
+    if jumps * COHERENT_JUMPS < runs * (run - 1) {
         return None;
     }
+    let mut keyed: Vec<(u64, u32)> = (0..n).into_par_iter().map(|i| (key(i), i as u32)).collect();
     keyed.par_sort_unstable();
     Some(keyed.into_iter().map(|(_, i)| i).collect())
 }

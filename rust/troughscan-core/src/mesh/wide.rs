@@ -1,4 +1,4 @@
-//! The query hierarchy of closest-point search: the binary BVH re-packed as 4-wide nodes whose
+//! The query hierarchy of closest-point search and ray casting: the binary BVH re-packed as 4-wide nodes whose
 //! children's boxes sit in the parent as f32 per axis, so that the four box distances of a node
 //! vectorise and a node is one cache line.
 
@@ -43,10 +43,12 @@ impl Wide {
         self.hi[0][k] >= self.lo[0][k]
     }
 
-    fn set_box(&mut self, k: usize, n: &Node) {
+    /// Child `k`'s box: node `n`'s, less `centre`, rounded outward to f32 (one more f32 step
+    /// outward for a non-zero centre, which covers the rounding of the float64 difference).
+    fn set_box(&mut self, k: usize, n: &Node, centre: V3) {
         for a in 0..3 {
-            self.lo[a][k] = f32_down(n.bmin[a]);
-            self.hi[a][k] = f32_up(n.bmax[a]);
+            let (lo, hi) = (f32_down(n.bmin[a] - centre[a]), f32_up(n.bmax[a] - centre[a]));
+            (self.lo[a][k], self.hi[a][k]) = if centre[a] == 0.0 { (lo, hi) } else { (step_down(lo), -step_down(-hi)) };
         }
     }
 }
@@ -56,6 +58,20 @@ fn f32_down(x: f64) -> f32 {
     let f = x as f32;
     if (f as f64) <= x {
         f
+    } else {
+        step_down(f)
+    }
+}
+
+/// Smallest f32 ≥ x.
+fn f32_up(x: f64) -> f32 {
+    -f32_down(-x)
+}
+
+/// The next f32 below `f` (−inf and NaN stay).
+fn step_down(f: f32) -> f32 {
+    if f.is_nan() || f == f32::NEG_INFINITY {
+        f
     } else if f > 0.0 {
         f32::from_bits(f.to_bits() - 1)
     } else if f == 0.0 {
@@ -63,11 +79,6 @@ fn f32_down(x: f64) -> f32 {
     } else {
         f32::from_bits(f.to_bits() + 1)
     }
-}
-
-/// Smallest f32 ≥ x.
-fn f32_up(x: f64) -> f32 {
-    -f32_down(-x)
 }
 
 /// Depth of the subtree under wide node `i`.
@@ -79,16 +90,22 @@ pub(crate) fn depth(nodes: &[Wide], i: usize) -> usize {
 /// Re-pack the binary BVH as 4-wide [`Wide`] nodes (each takes the grandchildren of a binary
 /// node), depth first, the root first.
 pub(crate) fn widen(nodes: &[Node]) -> Vec<Wide> {
+    widen_about(nodes, [0.0; 3])
+}
+
+/// [`widen`] with the boxes taken relative to `centre` (so that f32 keeps their precision for a
+/// mesh far from the origin, e.g. in plant coordinates).
+pub(crate) fn widen_about(nodes: &[Node], centre: V3) -> Vec<Wide> {
     let mut out = Vec::with_capacity(nodes.len() / 3 + 1);
     if nodes[0].count > 0 {
         let mut w = Wide::EMPTY;
-        w.set_box(0, &nodes[0]);
+        w.set_box(0, &nodes[0], centre);
         w.child[0] = nodes[0].first_or_right;
         w.count[0] = nodes[0].count;
         out.push(w);
         return out;
     }
-    fn rec(nodes: &[Node], i: usize, out: &mut Vec<Wide>) -> u32 {
+    fn rec(nodes: &[Node], i: usize, centre: V3, out: &mut Vec<Wide>) -> u32 {
         let me = out.len();
         let mut kids = vec![i + 1, nodes[i].first_or_right as usize];
         // Open inner children until there are four (or only leaves).
@@ -104,7 +121,7 @@ pub(crate) fn widen(nodes: &[Node]) -> Vec<Wide> {
         }
         let mut w = Wide::EMPTY;
         for (k, &c) in kids.iter().enumerate() {
-            w.set_box(k, &nodes[c]);
+            w.set_box(k, &nodes[c], centre);
             if nodes[c].count > 0 {
                 w.child[k] = nodes[c].first_or_right;
                 w.count[k] = nodes[c].count;
@@ -113,12 +130,12 @@ pub(crate) fn widen(nodes: &[Node]) -> Vec<Wide> {
         out.push(w);
         for (k, &c) in kids.iter().enumerate() {
             if nodes[c].count == 0 {
-                let j = rec(nodes, c, out);
+                let j = rec(nodes, c, centre, out);
                 out[me].child[k] = j;
             }
         }
         me as u32
     }
-    rec(nodes, 0, &mut out);
+    rec(nodes, 0, centre, &mut out);
     out
 }
