@@ -14,7 +14,7 @@ use troughscan_core::mesh::Mesh;
 use troughscan_core::scanner::grid_cast::{cast_grid, GridSpec, NO_HIT};
 use troughscan_core::{memory, CoreError};
 
-use crate::convert::{mat3, points_array, rows3, shaped, vec3};
+use crate::convert::{mat3, rows3, shaped, vec3};
 use crate::errors::{guard, Error, CHUNK};
 
 /// A triangle mesh with its BVH (float64), and the 4-wide hierarchy of generic ray casting (made on
@@ -87,33 +87,36 @@ impl MeshIndex {
                     self.rays.get_or_init(|| built)
                 }
             };
-            let mut t = Vec::with_capacity(n);
-            let mut tri = Vec::with_capacity(n);
-            let mut normal = Vec::with_capacity(n);
+            // The outputs filled in place, in parallel, chunk by chunk of the rays.
+            let mut t = vec![f64::INFINITY; n];
+            let mut tri = vec![-1i64; n];
+            let mut normal = vec![0.0f64; 3 * n];
             let mut start = 0;
             while start < n {
                 let end = (start + CHUNK).min(n);
-                let rows: Vec<(f64, i64, [f64; 3])> = py.detach(|| {
+                py.detach(|| {
                     let hits = index.cast_many(&self.bvh, &o[start..end], &d[start..end], t_max);
-                    hits.into_par_iter()
-                        .map(|h| match h {
-                            Some(h) => (h.t, h.triangle as i64, self.bvh.mesh.face_normal(h.triangle as usize)),
-                            None => (f64::INFINITY, -1, [0.0; 3]),
-                        })
-                        .collect()
+                    t[start..end]
+                        .par_iter_mut()
+                        .zip(tri[start..end].par_iter_mut())
+                        .zip(normal[3 * start..3 * end].par_chunks_mut(3))
+                        .zip(hits.into_par_iter())
+                        .with_min_len(4096)
+                        .for_each(|(((t, tri), normal), h)| {
+                            if let Some(h) = h {
+                                *t = h.t;
+                                *tri = h.triangle as i64;
+                                normal.copy_from_slice(&self.bvh.mesh.face_normal(h.triangle as usize));
+                            }
+                        });
                 });
-                for (a, b, c) in rows {
-                    t.push(a);
-                    tri.push(b);
-                    normal.push(c);
-                }
                 py.check_signals()?;
                 start = end;
             }
             Ok((
                 Array1::from(t).into_pyarray(py),
                 Array1::from(tri).into_pyarray(py),
-                points_array(normal)?.into_pyarray(py),
+                shaped((n, 3), normal, "normal")?.into_pyarray(py),
             ))
         })
     }

@@ -176,50 +176,62 @@ impl RayIndex {
         loop {
             let node = &self.nodes[cur as usize];
             let (entry, enters) = slabs(node, &r, far32);
-            // Leaves now; the inner children entered, nearest last.
-            let mut inner = [(0u32, 0.0f32); W];
-            let mut n_inner = 0;
-            for k in 0..W {
-                if !enters[k] {
-                    continue;
-                }
-                if node.count[k] > 0 {
-                    let p0 = node.child[k] as usize;
-                    let p1 = (p0 + node.count[k] as usize).min(self.packets.len());
-                    for p in &self.packets[p0..p1] {
-                        let ts = ray_triangles(o, d, &p.corner);
-                        for (&t, &tri) in ts.iter().zip(&p.id) {
-                            // `<=` bound so that an exact tie can still win on a lower index.
-                            if t < t_far || (t == t_far && best.is_some_and(|h| tri < h.triangle)) {
-                                t_far = t;
-                                best = Some(Hit { t, triangle: tri });
-                            }
+            let leaves = (0..W).fold(0u32, |m, k| m | u32::from(node.count[k] > 0) << k);
+            // Leaves now (they may bring the best hit nearer)...
+            let mut mask = enters & leaves;
+            while mask != 0 {
+                let k = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                let p0 = node.child[k] as usize;
+                let p1 = (p0 + node.count[k] as usize).min(self.packets.len());
+                for p in &self.packets[p0..p1] {
+                    let ts = ray_triangles(o, d, &p.corner);
+                    // (most packets miss in every lane: one test for them)
+                    if ts.iter().fold(f64::INFINITY, |m, &t| if t < m { t } else { m }) > t_far {
+                        continue;
+                    }
+                    for (&t, &tri) in ts.iter().zip(&p.id) {
+                        // `<=` bound so that an exact tie can still win on a lower index.
+                        if t < t_far || (t == t_far && best.is_some_and(|h| tri < h.triangle)) {
+                            t_far = t;
+                            best = Some(Hit { t, triangle: tri });
                         }
                     }
-                    far32 = f32_above(t_far);
-                } else {
-                    inner[n_inner] = (node.child[k], entry[k]);
-                    n_inner += 1;
                 }
+                far32 = f32_above(t_far);
             }
-            // Sort the inner children by entry distance, descending (at most four).
-            for i in 1..n_inner {
-                let mut j = i;
-                while j > 0 && inner[j].1 > inner[j - 1].1 {
-                    inner.swap(j, j - 1);
-                    j -= 1;
-                }
-            }
-            // The nearest next unless a leaf's hit has come before it; the others pushed.
-            if n_inner > 0 && inner[n_inner - 1].1 <= far32 {
-                for &e in &inner[..n_inner - 1] {
-                    if sp < stack.len() {
-                        stack[sp] = e;
-                        sp += 1;
+            // ... then the inner children entered before the best hit: the nearest next, the others
+            // pushed farthest first.
+            let mut mask = enters & !leaves;
+            if mask != 0 {
+                let mut inner = [(0u32, 0.0f32); W];
+                let mut n_inner = 0;
+                while mask != 0 {
+                    let k = mask.trailing_zeros() as usize;
+                    mask &= mask - 1;
+                    if entry[k] <= far32 {
+                        inner[n_inner] = (node.child[k], entry[k]);
+                        n_inner += 1;
                     }
                 }
-                cur = inner[n_inner - 1].0;
-                continue;
+                if n_inner > 0 {
+                    // by entry distance, descending (at most four)
+                    for i in 1..n_inner {
+                        let mut j = i;
+                        while j > 0 && inner[j].1 > inner[j - 1].1 {
+                            inner.swap(j, j - 1);
+                            j -= 1;
+                        }
+                    }
+                    for &e in &inner[..n_inner - 1] {
+                        if sp < stack.len() {
+                            stack[sp] = e;
+                            sp += 1;
+                        }
+                    }
+                    cur = inner[n_inner - 1].0;
+                    continue;
+                }
             }
             // Else the nearest pushed node still entered before the best hit.
             loop {
@@ -269,13 +281,13 @@ impl RayIndex {
     }
 }
 
-/// Lower bounds on the entry distances of ray `r` into a node's four child boxes, and whether it
-/// may enter each before `t_far` (units of `|d|`): the f32 slab distances widened by their rounding
+/// Lower bounds on the entry distances of ray `r` into a node's four child boxes, and the mask of
+/// those it may enter before `t_far` (bit `k`: child `k`) (units of `|d|`): the f32 slab distances widened by their rounding
 /// bound (absolute `r.eps` per axis, relative [`GAMMA`]), so that a box the ray meets in exact arithmetic,
 /// even only in a face plane, is always entered. An unused child's empty box (lo = +inf, hi = −inf)
 /// gives an entry of +inf and an exit of −inf or NaN: never entered.
 #[inline(always)]
-fn slabs(node: &Wide, r: &RayF32, t_far: f32) -> ([f32; W], [bool; W]) {
+fn slabs(node: &Wide, r: &RayF32, t_far: f32) -> ([f32; W], u32) {
     let mut t0 = [0.0f32; W];
     let mut t1 = [t_far; W];
     for a in 0..3 {
@@ -288,36 +300,24 @@ fn slabs(node: &Wide, r: &RayF32, t_far: f32) -> ([f32; W], [bool; W]) {
             t1[k] = if tf < t1[k] { tf } else { t1[k] };
         }
     }
-    let mut enters = [false; W];
+    let mut enters = 0;
     for k in 0..W {
         // t0 ≥ 0, so lowering it by its relative bound is a product
         t0[k] *= 1.0 - GAMMA;
-        enters[k] = t0[k] <= t1[k] + t1[k].abs() * GAMMA;
+        enters |= u32::from(t0[k] <= t1[k] + t1[k].abs() * GAMMA) << k;
     }
     (t0, enters)
 }
 
-/// Each 10-bit number with its bits spread to every sixth bit (bit `b` to bit `6 b`): the
-/// interleaving of the six coordinates of [`morton_order`]'s key.
-static SPREAD6: [u64; 1024] = {
-    let mut table = [0u64; 1024];
-    let mut x = 0;
-    while x < 1024 {
-        let mut b = 0;
-        while b < 10 {
-            table[x] |= ((x as u64 >> b) & 1) << (6 * b);
-            b += 1;
-        }
-        x += 1;
-    }
-    table
-};
+/// Bits of the Morton key by which [`morton_order`] sorts (a counting sort over 2^16 cells).
+const KEY_BITS: u32 = 16;
 
-/// Ray indices in Morton order of (origin, direction): each of the six coordinates quantised to
-/// 10 bits over the batch's range (the direction normalised), their bits interleaved; `None` when
-/// the rays are already coherent in their given order (in a sample of 64 runs of 64 neighbours,
-/// fewer than one in [`COHERENT_JUMPS`] leaves its predecessor's cell of the key's top 12 bits,
-/// 4 levels a coordinate).
+/// Ray indices in Morton order of (origin, direction): each coordinate of the origin that varies
+/// over the batch, and each of the normalised direction, quantised to 10 bits over its range, their
+/// bits interleaved, and the rays sorted by the key's top [`KEY_BITS`] (a counting sort: in input
+/// order within a cell). `None` when the rays are already coherent in their given order (in a
+/// sample of 64 runs of 64 neighbours, fewer than one in [`COHERENT_JUMPS`] leaves its
+/// predecessor's cell of the key's top 12 bits).
 fn morton_order(origins: &[V3], dirs: &[V3]) -> Option<Vec<u32>> {
     let (lo, hi) = origins
         .par_iter()
@@ -335,42 +335,56 @@ fn morton_order(origins: &[V3], dirs: &[V3]) -> Option<Vec<u32>> {
             || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
             |(a, b), (c, d)| (std::array::from_fn(|k| a[k].min(c[k])), std::array::from_fn(|k| b[k].max(d[k]))),
         );
-    let scale: V3 = std::array::from_fn(|k| if hi[k] > lo[k] { 1023.0 / (hi[k] - lo[k]) } else { 0.0 });
-    let quantise = |v: f64| -> usize { v.clamp(0.0, 1023.0) as usize };
+    // The key's coordinates: the origin's that vary, then the direction's (offset and scale of each
+    // onto 0..1023, the direction's components being in −1..1).
+    let mut axes: Vec<(usize, f64, f64)> =
+        (0..3).filter(|&k| hi[k] > lo[k]).map(|k| (k, lo[k], 1023.0 / (hi[k] - lo[k]))).collect();
+    axes.extend((0..3).map(|k| (3 + k, -1.0, 511.5)));
+    let m = axes.len() as u32;
+    // each 10-bit number with its bits spread to every m-th bit
+    let spread: Vec<u64> = (0..1024u64).map(|x| (0..10).fold(0, |s, b| s | ((x >> b) & 1) << (m * b))).collect();
     let key = |i: usize| -> u64 {
-        let (p, d) = (origins[i], dirs[i]);
-        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-        let q = [
-            quantise((p[0] - lo[0]) * scale[0]),
-            quantise((p[1] - lo[1]) * scale[1]),
-            quantise((p[2] - lo[2]) * scale[2]),
-            quantise((d[0] / len + 1.0) * 511.5),
-            quantise((d[1] / len + 1.0) * 511.5),
-            quantise((d[2] / len + 1.0) * 511.5),
-        ];
-        (0..6).fold(0u64, |key, c| key | SPREAD6[q[c]] << (5 - c))
+        let d = dirs[i];
+        let inv_len = 1.0 / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let ray = [origins[i][0], origins[i][1], origins[i][2], d[0] * inv_len, d[1] * inv_len, d[2] * inv_len];
+        axes.iter().enumerate().fold(0u64, |key, (j, &(k, lo, scale))| {
+            key | spread[((ray[k] - lo) * scale).clamp(0.0, 1023.0) as usize] << (m - 1 - j as u32)
+        })
     };
-    // Coherence judged on a sample: 64 runs of 64 neighbours spread over the batch.
     let n = origins.len();
+    let bits = 10 * m;
+    // Coherence judged on a sample: 64 runs of 64 neighbours spread over the batch.
     let (runs, run) = (64, 64.min(n));
     let jumps: usize = (0..runs)
         .map(|r| {
             let start = r * (n - run) / (runs - 1);
-            (start + 1..start + run).filter(|&i| (key(i - 1) ^ key(i)) >> 48 != 0).count()
+            (start + 1..start + run).filter(|&i| (key(i - 1) ^ key(i)) >> (bits - 12) != 0).count()
         })
         .sum();
     if jumps * COHERENT_JUMPS < runs * (run - 1) {
         return None;
     }
-    let mut keyed: Vec<(u64, u32)> = (0..n).into_par_iter().map(|i| (key(i), i as u32)).collect();
-    keyed.par_sort_unstable();
-    Some(keyed.into_iter().map(|(_, i)| i).collect())
+    let cells: Vec<u16> = (0..n).into_par_iter().map(|i| (key(i) >> (bits - KEY_BITS)) as u16).collect();
+    let mut start = vec![0u32; 1 << KEY_BITS];
+    for &c in &cells {
+        start[c as usize] += 1;
+    }
+    let mut sum = 0;
+    for s in &mut start {
+        (*s, sum) = (sum, sum + *s);
+    }
+    let mut order = vec![0u32; n];
+    for (i, &c) in cells.iter().enumerate() {
+        order[start[c as usize] as usize] = i as u32;
+        start[c as usize] += 1;
+    }
+    Some(order)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::trough_shell;
+    use crate::mesh::{trough_shell, Mesh};
 
     fn rays(n: usize, seed: u64) -> (Vec<V3>, Vec<V3>) {
         // Rays from a box around the shell in all directions, a share of them axis-aligned or
@@ -467,19 +481,75 @@ mod tests {
         let wide = idx.cast_many(&bvh, &o, &d, f64::INFINITY);
         let mut hits = 0;
         for i in 0..o.len() {
-            let mut best: Option<Hit> = None;
-            for tri in 0..bvh.mesh.triangles.len() {
-                let [a, b, c] = bvh.mesh.corners(tri);
-                if let Some(t) = crate::geom::ray::ray_triangle(o[i], d[i], a, b, c, 0.0, f64::INFINITY) {
-                    if best.is_none_or(|h| t < h.t || (t == h.t && (tri as u32) < h.triangle)) {
-                        best = Some(Hit { t, triangle: tri as u32 });
-                    }
-                }
-            }
+            let best = brute_force(&bvh, o[i], d[i]);
             assert_eq!(best, wide[i], "ray {i}");
             hits += usize::from(best.is_some());
         }
         assert!(hits > 400, "{hits}");
+    }
+
+    /// The nearest hit by testing every triangle (the tie rule of [`Bvh::cast`]).
+    fn brute_force(bvh: &Bvh, o: V3, d: V3) -> Option<Hit> {
+        let mut best: Option<Hit> = None;
+        for tri in 0..bvh.mesh.triangles.len() {
+            let [a, b, c] = bvh.mesh.corners(tri);
+            if let Some(t) = crate::geom::ray::ray_triangle(o, d, a, b, c, 0.0, f64::INFINITY) {
+                if best.is_none_or(|h| t < h.t || (t == h.t && (tri as u32) < h.triangle)) {
+                    best = Some(Hit { t, triangle: tri as u32 });
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn rays_in_box_planes_and_nearly_axis_parallel_keep_every_hit() {
+        // A flat grid (its boxes have zero thickness, their faces on the grid lines) and a shell:
+        // rays in the planes of box faces (origins and directions on grid lines), through grid
+        // vertices and edge midpoints, with direction components tiny (1e-25 … 1e-6), huge
+        // (1e6), exactly zero, or of mixed sign. The f32 slab test must keep every box such a ray
+        // meets: the hits are the brute force's exactly.
+        let n = 16;
+        let flat = Mesh::grid(n, n, |i, j| [i as f64 / n as f64, j as f64 / n as f64, 0.5]).unwrap();
+        let shell = trough_shell(12, 20, -1.0, 1.0);
+        let base = flat.vertices.len() as u32;
+        let mut vertices = flat.vertices;
+        vertices.extend(shell.vertices);
+        let mut triangles = flat.triangles;
+        triangles.extend(shell.triangles.iter().map(|t| t.map(|k| k + base)));
+        let bvh = Bvh::build(Mesh::new(vertices, triangles).unwrap()).unwrap();
+        let idx = RayIndex::new(&bvh).unwrap();
+        let rng = crate::scanner::rng::Counter::new(23, 0);
+        let tiny = [0.0, 1e-25, 1e-12, 1e-6, 1e6];
+        let (mut o, mut d) = (Vec::new(), Vec::new());
+        for k in 0..6000u64 {
+            let grid = |j: u64| (rng.uniform(k, j) * (n + 1) as f64).floor() / n as f64;
+            let target = match k % 3 {
+                0 => [grid(0), grid(1), 0.5],
+                1 => [grid(0) + 0.5 / n as f64, grid(1), 0.5],
+                _ => [rng.uniform(k, 0), grid(1), 0.5],
+            };
+            let lift = 0.1 + rng.uniform(k, 2);
+            let mut dir = [rng.uniform(k, 3) - 0.5, rng.uniform(k, 4) - 0.5, -1.0];
+            // one component tiny or huge (of either sign), or the ray in the plane z = 0.5 or x = const
+            let a = (k / 3 % 3) as usize;
+            dir[a] = tiny[(k / 9 % 5) as usize] * if k % 2 == 0 { 1.0 } else { -1.0 };
+            let p = if a == 2 {
+                [target[0] - dir[0], target[1] - dir[1], 0.5]
+            } else {
+                [target[0] - lift * dir[0], target[1] - lift * dir[1], 0.5 + lift]
+            };
+            o.push(p);
+            d.push([dir[0], dir[1], if a == 2 { dir[2] } else { -lift }]);
+        }
+        let wide = idx.cast_many(&bvh, &o, &d, f64::INFINITY);
+        let mut hits = 0;
+        for i in 0..o.len() {
+            assert_eq!(wide[i], brute_force(&bvh, o[i], d[i]), "ray {i}: {:?} {:?}", o[i], d[i]);
+            assert_eq!(idx.cast(&bvh, o[i], d[i], f64::INFINITY), wide[i], "ray {i}");
+            hits += usize::from(wide[i].is_some());
+        }
+        assert!(hits > 2000, "{hits}");
     }
 
     #[test]
