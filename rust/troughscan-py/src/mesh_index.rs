@@ -95,7 +95,7 @@ impl MeshIndex {
             while start < n {
                 let end = (start + CHUNK).min(n);
                 py.detach(|| {
-                    let hits = index.cast_many(&self.bvh, &o[start..end], &d[start..end], t_max);
+                    let hits = index.cast_many_normals(&self.bvh, &o[start..end], &d[start..end], t_max);
                     t[start..end]
                         .par_iter_mut()
                         .zip(tri[start..end].par_iter_mut())
@@ -103,10 +103,10 @@ impl MeshIndex {
                         .zip(hits.into_par_iter())
                         .with_min_len(4096)
                         .for_each(|(((t, tri), normal), h)| {
-                            if let Some(h) = h {
+                            if let Some((h, n)) = h {
                                 *t = h.t;
                                 *tri = h.triangle as i64;
-                                normal.copy_from_slice(&self.bvh.mesh.face_normal(h.triangle as usize));
+                                normal.copy_from_slice(&n);
                             }
                         });
                 });

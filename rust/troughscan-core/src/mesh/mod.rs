@@ -43,13 +43,7 @@ impl Mesh {
     /// Unit geometric normal by the right-hand rule on the vertex order (zero if degenerate).
     pub fn face_normal(&self, tri: usize) -> V3 {
         let [a, b, c] = self.corners(tri);
-        let n = cross(sub(b, a), sub(c, a));
-        let l = norm(n);
-        if l > 0.0 {
-            [n[0] / l, n[1] / l, n[2] / l]
-        } else {
-            [0.0; 3]
-        }
+        unit_normal(a, b, c)
     }
 
     /// A regular grid surface of `nu × nv` quads, each split into two triangles sharing the
@@ -76,6 +70,19 @@ impl Mesh {
 
     pub fn nbytes(&self) -> usize {
         self.vertices.len() * std::mem::size_of::<V3>() + self.triangles.len() * 12
+    }
+}
+
+/// Unit normal of triangle `(a, b, c)` by the right-hand rule (zero if degenerate):
+/// [`Mesh::face_normal`] from the corners.
+#[inline]
+pub fn unit_normal(a: V3, b: V3, c: V3) -> V3 {
+    let n = cross(sub(b, a), sub(c, a));
+    let l = norm(n);
+    if l > 0.0 {
+        [n[0] / l, n[1] / l, n[2] / l]
+    } else {
+        [0.0; 3]
     }
 }
 

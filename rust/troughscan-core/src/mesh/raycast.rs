@@ -26,6 +26,7 @@ use crate::error::CoreError;
 use crate::geom::ray::ray_triangles;
 use crate::geom::V3;
 use crate::mesh::bvh::{Bvh, Hit};
+use crate::mesh::unit_normal;
 use crate::mesh::wide::{depth, widen_about, Wide, W};
 
 /// Deepest hierarchy the fixed traversal stack holds.
@@ -75,6 +76,17 @@ pub struct RayIndex {
     radius: f64,
 }
 
+/// A walk's answer: the hit, and its lane among the packets' (`packet · W + lane`), [`NO_SLOT`]
+/// for a ray cast by [`Bvh::cast`].
+#[derive(Clone, Copy, Debug)]
+struct Found {
+    hit: Hit,
+    slot: u32,
+}
+
+/// [`Found::slot`] of a hit not found in a packet.
+const NO_SLOT: u32 = u32::MAX;
+
 /// A ray for the f32 slab test: origin relative to the centre and inverse direction rounded to
 /// f32, which of each axis' slab planes is the near one, and `eps[a]`, a bound (units of `|d|`) on
 /// the error that the origin's rounding (and float64 rounding relative to the scene's size) puts
@@ -114,6 +126,9 @@ impl RayIndex {
                 packets.push(Packet { corner, id });
             }
         }
+        if packets.len() as u64 * W as u64 >= NO_SLOT as u64 {
+            return Err(CoreError::invalid("mesh", "too many leaf packets for the ray index"));
+        }
         for node in &mut nodes {
             for k in 0..W {
                 if node.count[k] > 0 {
@@ -133,7 +148,7 @@ impl RayIndex {
     /// from, for rays with a zero direction component); the same answer as [`Bvh::cast`] but for
     /// rays within rounding of a box face.
     pub fn cast(&self, bvh: &Bvh, o: V3, d: V3, t_max: f64) -> Option<Hit> {
-        self.cast_with(bvh, o, d, t_max, &mut vec![(0, 0.0); STACK])
+        self.cast_with(bvh, o, d, t_max, &mut vec![(0, 0.0); STACK]).map(|f| f.hit)
     }
 
     /// The ray prepared for the f32 slab test, `None` when f32 cannot bound its slab distances
@@ -163,11 +178,12 @@ impl RayIndex {
 
     /// [`RayIndex::cast`] with the traversal stack given (reused across the rays of a task).
     #[inline]
-    fn cast_with(&self, bvh: &Bvh, o: V3, d: V3, t_max: f64, stack: &mut [(u32, f32)]) -> Option<Hit> {
+    fn cast_with(&self, bvh: &Bvh, o: V3, d: V3, t_max: f64, stack: &mut [(u32, f32)]) -> Option<Found> {
         let Some(r) = self.ray_f32(o, d) else {
-            return bvh.cast(o, d, 0.0, t_max);
+            return bvh.cast(o, d, 0.0, t_max).map(|hit| Found { hit, slot: NO_SLOT });
         };
         let mut best: Option<Hit> = None;
+        let mut slot = NO_SLOT;
         let mut t_far = t_max;
         // t_far rounded up to f32: the bound of the f32 box tests
         let mut far32 = f32_above(t_far);
@@ -184,17 +200,18 @@ impl RayIndex {
                 mask &= mask - 1;
                 let p0 = node.child[k] as usize;
                 let p1 = (p0 + node.count[k] as usize).min(self.packets.len());
-                for p in &self.packets[p0..p1] {
+                for (p_index, p) in (p0..p1).zip(&self.packets[p0..p1]) {
                     let ts = ray_triangles(o, d, &p.corner);
                     // (most packets miss in every lane: one test for them)
                     if ts.iter().fold(f64::INFINITY, |m, &t| if t < m { t } else { m }) > t_far {
                         continue;
                     }
-                    for (&t, &tri) in ts.iter().zip(&p.id) {
+                    for (lane, (&t, &tri)) in ts.iter().zip(&p.id).enumerate() {
                         // `<=` bound so that an exact tie can still win on a lower index.
                         if t < t_far || (t == t_far && best.is_some_and(|h| tri < h.triangle)) {
                             t_far = t;
                             best = Some(Hit { t, triangle: tri });
+                            slot = (p_index * W + lane) as u32;
                         }
                     }
                 }
@@ -236,7 +253,7 @@ impl RayIndex {
             // Else the nearest pushed node still entered before the best hit.
             loop {
                 if sp == 0 {
-                    return best;
+                    return best.map(|hit| Found { hit, slot });
                 }
                 sp -= 1;
                 let (next, t0) = stack[sp];
@@ -250,34 +267,59 @@ impl RayIndex {
     /// Cast many rays in parallel (`origins` and `dirs` of equal length), in Morton order of the
     /// rays unless their order is already coherent; the hits in the input order.
     pub fn cast_many(&self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64) -> Vec<Option<Hit>> {
+        self.cast_many_then(bvh, origins, dirs, t_max, |f| f.map(|f| f.hit))
+    }
+
+    /// [`RayIndex::cast_many`] with the unit normal of each triangle hit ([`Mesh::face_normal`],
+    /// bit for bit), taken from the leaf packet the walk has just read rather than from the mesh.
+    ///
+    /// [`Mesh::face_normal`]: crate::mesh::Mesh::face_normal
+    pub fn cast_many_normals(&self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64) -> Vec<Option<(Hit, V3)>> {
+        self.cast_many_then(bvh, origins, dirs, t_max, |f| {
+            f.map(|f| {
+                let normal = if f.slot == NO_SLOT {
+                    bvh.mesh.face_normal(f.hit.triangle as usize)
+                } else {
+                    let (p, lane) = (&self.packets[f.slot as usize / W], f.slot as usize % W);
+                    let [a, b, c] = p.corner.map(|c| [c[0][lane], c[1][lane], c[2][lane]]);
+                    unit_normal(a, b, c)
+                };
+                (f.hit, normal)
+            })
+        })
+    }
+
+    /// The body of [`RayIndex::cast_many`]: each ray's answer as `then` makes it, right after the
+    /// ray's walk.
+    fn cast_many_then<T: Send + Sync + Clone>(
+        &self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64, then: impl Fn(Option<Found>) -> T + Sync,
+    ) -> Vec<T> {
         let n = origins.len().min(dirs.len());
-        if n < SORT_MIN_RAYS {
+        let cast = |stack: &mut Vec<(u32, f32)>, o: V3, d: V3| then(self.cast_with(bvh, o, d, t_max, stack));
+        let order = if n < SORT_MIN_RAYS { None } else { morton_order(&origins[..n], &dirs[..n]) };
+        let Some(order) = order else {
+            // Few rays, or already coherent (a scan line, a bundle): the input order is as good and
+            // costs no sort.
             return (0..n)
                 .into_par_iter()
-                .map_init(|| vec![(0, 0.0); STACK], |stack, i| self.cast_with(bvh, origins[i], dirs[i], t_max, stack))
-                .collect();
-        }
-        let Some(order) = morton_order(&origins[..n], &dirs[..n]) else {
-            // Already coherent (a scan line, a bundle): the input order is as good and costs no sort.
-            return (0..n)
-                .into_par_iter()
-                .with_min_len(TASK_RAYS)
-                .map_init(|| vec![(0, 0.0); STACK], |stack, i| self.cast_with(bvh, origins[i], dirs[i], t_max, stack))
+                .with_min_len(if n < SORT_MIN_RAYS { 1 } else { TASK_RAYS })
+                .map_init(|| vec![(0, 0.0); STACK], |stack, i| cast(stack, origins[i], dirs[i]))
                 .collect();
         };
         // The rays gathered in that order first: a pass of independent loads, rather than two
         // cache misses waited on at the start of every ray's walk.
         let rays: Vec<(V3, V3)> = order.par_iter().map(|&i| (origins[i as usize], dirs[i as usize])).collect();
-        let sorted: Vec<Option<Hit>> = rays
+        let sorted: Vec<T> = rays
             .par_iter()
             .with_min_len(TASK_RAYS)
-            .map_init(|| vec![(0, 0.0); STACK], |stack, &(o, d)| self.cast_with(bvh, o, d, t_max, stack))
+            .map_init(|| vec![(0, 0.0); STACK], |stack, &(o, d)| cast(stack, o, d))
             .collect();
-        let mut out = vec![None; n];
-        for (&i, h) in order.iter().zip(sorted) {
-            out[i as usize] = h;
+        // Back to the input order by a parallel gather (a scatter of the answers would be serial).
+        let mut rank = vec![0u32; n];
+        for (j, &i) in order.iter().enumerate() {
+            rank[i as usize] = j as u32;
         }
-        out
+        rank.into_par_iter().map(|j| sorted[j as usize].clone()).collect()
     }
 }
 
@@ -486,6 +528,30 @@ mod tests {
             hits += usize::from(best.is_some());
         }
         assert!(hits > 400, "{hits}");
+    }
+
+    #[test]
+    fn the_normals_are_the_meshs() {
+        // The normals taken from the packets are Mesh::face_normal's bit for bit, and the hits
+        // cast_many's, on the sorted path, the coherent path, a small batch, and rays of the
+        // binary walk (a zero direction component).
+        let bvh = Bvh::build(trough_shell(60, 100, -6.0, 6.0)).unwrap();
+        let idx = RayIndex::new(&bvh).unwrap();
+        let (o, d) = rays(20_000, 13);
+        let bundle_o: Vec<V3> =
+            (0..8000).map(|k| [3.0, -3.0 + 6.0 * (k % 80) as f64 / 80.0, -6.0 + 0.12 * (k / 80) as f64]).collect();
+        let bundle_d = vec![[-1.0, 0.01, 0.002]; bundle_o.len()];
+        for (o, d) in [(&o[..], &d[..]), (&bundle_o[..], &bundle_d[..]), (&o[..500], &d[..500])] {
+            let plain = idx.cast_many(&bvh, o, d, f64::INFINITY);
+            let with = idx.cast_many_normals(&bvh, o, d, f64::INFINITY);
+            assert_eq!(plain, with.iter().map(|h| h.map(|(h, _)| h)).collect::<Vec<_>>());
+            let mut hits = 0;
+            for (h, n) in with.iter().flatten() {
+                assert_eq!(n.map(f64::to_bits), bvh.mesh.face_normal(h.triangle as usize).map(f64::to_bits));
+                hits += 1;
+            }
+            assert!(hits > o.len() / 10, "{hits}");
+        }
     }
 
     /// The nearest hit by testing every triangle (the tie rule of [`Bvh::cast`]).
