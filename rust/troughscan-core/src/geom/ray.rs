@@ -99,9 +99,9 @@ mod tests {
                 d[(k / 7 % 3) as usize] = 0.0;
             }
             let lanes = ray_triangles(o, d, &v);
-            for i in 0..4 {
+            for (i, &lane) in lanes.iter().enumerate() {
                 let one = ray_triangle(o, d, corner(0, i), corner(1, i), corner(2, i), 0.0, f64::INFINITY);
-                assert_eq!(one.map(f64::to_bits), (lanes[i] < f64::INFINITY).then_some(lanes[i].to_bits()), "{k} {i}");
+                assert_eq!(one.map(f64::to_bits), (lane < f64::INFINITY).then_some(lane.to_bits()), "{k} {i}");
                 hits += usize::from(one.is_some());
             }
         }

@@ -46,9 +46,9 @@ impl Wide {
     /// Child `k`'s box: node `n`'s, less `centre`, rounded outward to f32 (one more f32 step
     /// outward for a non-zero centre, which covers the rounding of the float64 difference).
     fn set_box(&mut self, k: usize, n: &Node, centre: V3) {
-        for a in 0..3 {
-            let (lo, hi) = (f32_down(n.bmin[a] - centre[a]), f32_up(n.bmax[a] - centre[a]));
-            (self.lo[a][k], self.hi[a][k]) = if centre[a] == 0.0 { (lo, hi) } else { (step_down(lo), -step_down(-hi)) };
+        for (a, &c) in centre.iter().enumerate() {
+            let (lo, hi) = (f32_down(n.bmin[a] - c), f32_up(n.bmax[a] - c));
+            (self.lo[a][k], self.hi[a][k]) = if c == 0.0 { (lo, hi) } else { (step_down(lo), -step_down(-hi)) };
         }
     }
 }
