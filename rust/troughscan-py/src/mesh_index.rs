@@ -7,7 +7,6 @@ use pyo3::prelude::*;
 
 use std::sync::OnceLock;
 
-use rayon::prelude::*;
 use troughscan_core::mesh::bvh::Bvh;
 use troughscan_core::mesh::raycast::RayIndex;
 use troughscan_core::mesh::Mesh;
@@ -87,7 +86,7 @@ impl MeshIndex {
                     self.rays.get_or_init(|| built)
                 }
             };
-            // The outputs filled in place, in parallel, chunk by chunk of the rays.
+            // The outputs filled in place, chunk by chunk of the rays.
             let mut t = vec![f64::INFINITY; n];
             let mut tri = vec![-1i64; n];
             let mut normal = vec![0.0f64; 3 * n];
@@ -95,20 +94,16 @@ impl MeshIndex {
             while start < n {
                 let end = (start + CHUNK).min(n);
                 py.detach(|| {
-                    let hits = index.cast_many_normals(&self.bvh, &o[start..end], &d[start..end], t_max);
-                    t[start..end]
-                        .par_iter_mut()
-                        .zip(tri[start..end].par_iter_mut())
-                        .zip(normal[3 * start..3 * end].par_chunks_mut(3))
-                        .zip(hits.into_par_iter())
-                        .with_min_len(4096)
-                        .for_each(|(((t, tri), normal), h)| {
-                            if let Some((h, n)) = h {
-                                *t = h.t;
-                                *tri = h.triangle as i64;
-                                normal.copy_from_slice(&n);
-                            }
-                        });
+                    let (normal, _) = normal[3 * start..3 * end].as_chunks_mut::<3>();
+                    index.cast_many_into(
+                        &self.bvh,
+                        &o[start..end],
+                        &d[start..end],
+                        t_max,
+                        &mut t[start..end],
+                        &mut tri[start..end],
+                        normal,
+                    );
                 });
                 py.check_signals()?;
                 start = end;

@@ -270,57 +270,109 @@ impl RayIndex {
         self.cast_many_then(bvh, origins, dirs, t_max, |f| f.map(|f| f.hit))
     }
 
-    /// [`RayIndex::cast_many`] with the unit normal of each triangle hit ([`Mesh::face_normal`],
-    /// bit for bit), taken from the leaf packet the walk has just read rather than from the mesh.
+    /// [`RayIndex::cast_many`] with the unit normal of each triangle hit, written into arrays of
+    /// the rays' length: `t[i]` (`inf` on a miss), `triangle[i]` (−1) and `normal[i]` (zero). The
+    /// normal is [`Mesh::face_normal`]'s bit for bit, taken from the leaf packet the walk has just
+    /// read rather than from the mesh. No array of answers in between for rays cast in their
+    /// given order.
     ///
     /// [`Mesh::face_normal`]: crate::mesh::Mesh::face_normal
-    pub fn cast_many_normals(&self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64) -> Vec<Option<(Hit, V3)>> {
-        self.cast_many_then(bvh, origins, dirs, t_max, |f| {
-            f.map(|f| {
-                let normal = if f.slot == NO_SLOT {
-                    bvh.mesh.face_normal(f.hit.triangle as usize)
-                } else {
-                    let (p, lane) = (&self.packets[f.slot as usize / W], f.slot as usize % W);
-                    let [a, b, c] = p.corner.map(|c| [c[0][lane], c[1][lane], c[2][lane]]);
-                    unit_normal(a, b, c)
-                };
-                (f.hit, normal)
-            })
-        })
+    #[allow(clippy::too_many_arguments)]
+    pub fn cast_many_into(
+        &self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64, t: &mut [f64], triangle: &mut [i64],
+        normal: &mut [V3],
+    ) {
+        let n = origins.len().min(dirs.len()).min(t.len()).min(triangle.len()).min(normal.len());
+        let write = |f: Option<Found>, t: &mut f64, tri: &mut i64, nrm: &mut V3| match f {
+            Some(f) => (*t, *tri, *nrm) = (f.hit.t, f.hit.triangle as i64, self.normal(bvh, f)),
+            None => (*t, *tri, *nrm) = (f64::INFINITY, -1, [0.0; 3]),
+        };
+        let outs = t[..n].par_iter_mut().zip(triangle[..n].par_iter_mut()).zip(normal[..n].par_iter_mut());
+        match self.order(origins, dirs, n) {
+            None => outs.enumerate().with_min_len(self.task(n)).for_each_init(
+                || vec![(0, 0.0); STACK],
+                |stack, (i, ((t, tri), nrm))| {
+                    write(self.cast_with(bvh, origins[i], dirs[i], t_max, stack), t, tri, nrm)
+                },
+            ),
+            Some(order) => {
+                let sorted = self.cast_sorted(bvh, origins, dirs, t_max, &order, |f| f);
+                outs.zip(rank(&order)).for_each(|(((t, tri), nrm), j)| write(sorted[j as usize], t, tri, nrm));
+            }
+        }
+    }
+
+    /// The unit normal of a walk's triangle hit (from its packet when it has one).
+    fn normal(&self, bvh: &Bvh, f: Found) -> V3 {
+        if f.slot == NO_SLOT {
+            return bvh.mesh.face_normal(f.hit.triangle as usize);
+        }
+        let (p, lane) = (&self.packets[f.slot as usize / W], f.slot as usize % W);
+        let [a, b, c] = p.corner.map(|c| [c[0][lane], c[1][lane], c[2][lane]]);
+        unit_normal(a, b, c)
+    }
+
+    /// The Morton order the rays are cast in, `None` for their given order (few rays, or coherent).
+    fn order(&self, origins: &[V3], dirs: &[V3], n: usize) -> Option<Vec<u32>> {
+        if n < SORT_MIN_RAYS {
+            None
+        } else {
+            morton_order(&origins[..n], &dirs[..n])
+        }
+    }
+
+    /// Rays per parallel task when cast in their given order.
+    fn task(&self, n: usize) -> usize {
+        if n < SORT_MIN_RAYS {
+            1
+        } else {
+            TASK_RAYS
+        }
+    }
+
+    /// Each ray's answer as `then` makes it right after the ray's walk, in `order`.
+    fn cast_sorted<T: Send>(
+        &self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64, order: &[u32],
+        then: impl Fn(Option<Found>) -> T + Sync,
+    ) -> Vec<T> {
+        // The rays gathered in that order first: a pass of independent loads, rather than two
+        // cache misses waited on at the start of every ray's walk.
+        let rays: Vec<(V3, V3)> = order.par_iter().map(|&i| (origins[i as usize], dirs[i as usize])).collect();
+        rays.par_iter()
+            .with_min_len(TASK_RAYS)
+            .map_init(|| vec![(0, 0.0); STACK], |stack, &(o, d)| then(self.cast_with(bvh, o, d, t_max, stack)))
+            .collect()
     }
 
     /// The body of [`RayIndex::cast_many`]: each ray's answer as `then` makes it, right after the
-    /// ray's walk.
+    /// ray's walk, in the input order.
     fn cast_many_then<T: Send + Sync + Clone>(
         &self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64, then: impl Fn(Option<Found>) -> T + Sync,
     ) -> Vec<T> {
         let n = origins.len().min(dirs.len());
-        let cast = |stack: &mut Vec<(u32, f32)>, o: V3, d: V3| then(self.cast_with(bvh, o, d, t_max, stack));
-        let order = if n < SORT_MIN_RAYS { None } else { morton_order(&origins[..n], &dirs[..n]) };
-        let Some(order) = order else {
-            // Few rays, or already coherent (a scan line, a bundle): the input order is as good and
-            // costs no sort.
+        let Some(order) = self.order(origins, dirs, n) else {
             return (0..n)
                 .into_par_iter()
-                .with_min_len(if n < SORT_MIN_RAYS { 1 } else { TASK_RAYS })
-                .map_init(|| vec![(0, 0.0); STACK], |stack, i| cast(stack, origins[i], dirs[i]))
+                .with_min_len(self.task(n))
+                .map_init(
+                    || vec![(0, 0.0); STACK],
+                    |stack, i| then(self.cast_with(bvh, origins[i], dirs[i], t_max, stack)),
+                )
                 .collect();
         };
-        // The rays gathered in that order first: a pass of independent loads, rather than two
-        // cache misses waited on at the start of every ray's walk.
-        let rays: Vec<(V3, V3)> = order.par_iter().map(|&i| (origins[i as usize], dirs[i as usize])).collect();
-        let sorted: Vec<T> = rays
-            .par_iter()
-            .with_min_len(TASK_RAYS)
-            .map_init(|| vec![(0, 0.0); STACK], |stack, &(o, d)| cast(stack, o, d))
-            .collect();
+        let sorted = self.cast_sorted(bvh, origins, dirs, t_max, &order, then);
         // Back to the input order by a parallel gather (a scatter of the answers would be serial).
-        let mut rank = vec![0u32; n];
-        for (j, &i) in order.iter().enumerate() {
-            rank[i as usize] = j as u32;
-        }
-        rank.into_par_iter().map(|j| sorted[j as usize].clone()).collect()
+        rank(&order).into_par_iter().map(|j| sorted[j as usize].clone()).collect()
     }
+}
+
+/// The inverse of permutation `order`: the position of each ray in it.
+fn rank(order: &[u32]) -> Vec<u32> {
+    let mut rank = vec![0u32; order.len()];
+    for (j, &i) in order.iter().enumerate() {
+        rank[i as usize] = j as u32;
+    }
+    rank
 }
 
 /// Lower bounds on the entry distances of ray `r` into a node's four child boxes, and the mask of
@@ -532,8 +584,8 @@ mod tests {
 
     #[test]
     fn the_normals_are_the_meshs() {
-        // The normals taken from the packets are Mesh::face_normal's bit for bit, and the hits
-        // cast_many's, on the sorted path, the coherent path, a small batch, and rays of the
+        // cast_many_into: the hits cast_many's, the normals taken from the packets Mesh::face_normal's
+        // bit for bit, the misses inf / -1 / 0, on the sorted path, the coherent path, a small batch, and rays of the
         // binary walk (a zero direction component).
         let bvh = Bvh::build(trough_shell(60, 100, -6.0, 6.0)).unwrap();
         let idx = RayIndex::new(&bvh).unwrap();
@@ -543,12 +595,19 @@ mod tests {
         let bundle_d = vec![[-1.0, 0.01, 0.002]; bundle_o.len()];
         for (o, d) in [(&o[..], &d[..]), (&bundle_o[..], &bundle_d[..]), (&o[..500], &d[..500])] {
             let plain = idx.cast_many(&bvh, o, d, f64::INFINITY);
-            let with = idx.cast_many_normals(&bvh, o, d, f64::INFINITY);
-            assert_eq!(plain, with.iter().map(|h| h.map(|(h, _)| h)).collect::<Vec<_>>());
+            let (mut t, mut tri, mut normal) = (vec![0.0; o.len()], vec![0; o.len()], vec![[1.0; 3]; o.len()]);
+            idx.cast_many_into(&bvh, o, d, f64::INFINITY, &mut t, &mut tri, &mut normal);
             let mut hits = 0;
-            for (h, n) in with.iter().flatten() {
-                assert_eq!(n.map(f64::to_bits), bvh.mesh.face_normal(h.triangle as usize).map(f64::to_bits));
-                hits += 1;
+            for i in 0..o.len() {
+                match plain[i] {
+                    Some(h) => {
+                        assert_eq!((t[i], tri[i]), (h.t, h.triangle as i64), "ray {i}");
+                        let n = bvh.mesh.face_normal(h.triangle as usize);
+                        assert_eq!(normal[i].map(f64::to_bits), n.map(f64::to_bits), "ray {i}");
+                        hits += 1;
+                    }
+                    None => assert_eq!((t[i], tri[i], normal[i]), (f64::INFINITY, -1, [0.0; 3]), "ray {i}"),
+                }
             }
             assert!(hits > o.len() / 10, "{hits}");
         }
