@@ -10,9 +10,11 @@
 //!   [`Bvh::cast`]'s tie rule (the lower `t`, then the lower triangle index).
 //! - The children are walked nearest first and a child entered after the best hit so far is
 //!   skipped.
-//! - A batch of incoherent rays is first put in Morton order of their origins and directions, so
-//!   that neighbouring rays of a thread walk the same nodes (the answer of each ray does not
-//!   depend on the order, so the hits are the same for any order and any number of threads).
+//! - A batch of incoherent rays is first put in Morton order of their origins and directions (a
+//!   counting sort on 16 key bits) and gathered in that order, so that neighbouring rays of a
+//!   thread walk the same nodes (the answer of each ray does not depend on the order, so the hits
+//!   are the same for any order and any number of threads).
+//! - The normal of a hit is taken from the packet the walk has just read ([`RayIndex::cast_many_into`]).
 //!
 //! Rays with a direction component exactly zero (or so small or large that f32 cannot bound the
 //! slab distances) take [`Bvh::cast`], the float64 binary walk. Units: those of the mesh; `t` in
@@ -375,11 +377,12 @@ fn rank(order: &[u32]) -> Vec<u32> {
     rank
 }
 
-/// Lower bounds on the entry distances of ray `r` into a node's four child boxes, and the mask of
-/// those it may enter before `t_far` (bit `k`: child `k`) (units of `|d|`): the f32 slab distances widened by their rounding
-/// bound (absolute `r.eps` per axis, relative [`GAMMA`]), so that a box the ray meets in exact arithmetic,
-/// even only in a face plane, is always entered. An unused child's empty box (lo = +inf, hi = −inf)
-/// gives an entry of +inf and an exit of −inf or NaN: never entered.
+/// Lower bounds on the entry distances (units of `|d|`) of ray `r` into a node's four child
+/// boxes, and the mask of those it may enter before `t_far` (bit `k`: child `k`): the f32 slab
+/// distances widened by their rounding bound (absolute `r.eps` per axis, relative [`GAMMA`]), so
+/// that a box the ray meets in exact arithmetic, even only in a face plane, is always entered.
+/// An unused child's empty box (lo = +inf, hi = −inf) gives an entry of +inf and an exit of −inf
+/// or NaN: never entered.
 #[inline(always)]
 fn slabs(node: &Wide, r: &RayF32, t_far: f32) -> ([f32; W], u32) {
     let mut t0 = [0.0f32; W];

@@ -1,6 +1,7 @@
-//! The query hierarchy of closest-point search and ray casting: the binary BVH re-packed as 4-wide nodes whose
-//! children's boxes sit in the parent as f32 per axis, so that the four box distances of a node
-//! vectorise and a node is one cache line.
+//! The query hierarchy of closest-point search and ray casting: the binary BVH re-packed as 4-wide
+//! nodes whose children's boxes sit in the parent as f32 per axis, so that the four box distances
+//! of a node vectorise and a node is two cache lines. (Ray casting takes the boxes relative to the
+//! mesh's centre: [`widen_about`].)
 
 use crate::geom::V3;
 use crate::mesh::bvh::Node;
