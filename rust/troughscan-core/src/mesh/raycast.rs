@@ -285,8 +285,10 @@ impl RayIndex {
         normal: &mut [V3],
     ) {
         let n = origins.len().min(dirs.len()).min(t.len()).min(triangle.len()).min(normal.len());
-        let write = |f: Option<Found>, t: &mut f64, tri: &mut i64, nrm: &mut V3| match f {
-            Some(f) => (*t, *tri, *nrm) = (f.hit.t, f.hit.triangle as i64, self.normal(bvh, f)),
+        // (the normal right after the walk, while its packet is in cache)
+        let with_normal = |f: Option<Found>| f.map(|f| (f.hit, self.normal(bvh, f)));
+        let write = |f: Option<(Hit, V3)>, t: &mut f64, tri: &mut i64, nrm: &mut V3| match f {
+            Some((h, n)) => (*t, *tri, *nrm) = (h.t, h.triangle as i64, n),
             None => (*t, *tri, *nrm) = (f64::INFINITY, -1, [0.0; 3]),
         };
         let outs = t[..n].par_iter_mut().zip(triangle[..n].par_iter_mut()).zip(normal[..n].par_iter_mut());
@@ -294,11 +296,11 @@ impl RayIndex {
             None => outs.enumerate().with_min_len(self.task(n)).for_each_init(
                 || vec![(0, 0.0); STACK],
                 |stack, (i, ((t, tri), nrm))| {
-                    write(self.cast_with(bvh, origins[i], dirs[i], t_max, stack), t, tri, nrm)
+                    write(with_normal(self.cast_with(bvh, origins[i], dirs[i], t_max, stack)), t, tri, nrm)
                 },
             ),
             Some(order) => {
-                let sorted = self.cast_sorted(bvh, origins, dirs, t_max, &order, |f| f);
+                let sorted = self.cast_sorted(bvh, origins, dirs, t_max, &order, with_normal);
                 outs.zip(rank(&order)).for_each(|(((t, tri), nrm), j)| write(sorted[j as usize], t, tri, nrm));
             }
         }
