@@ -1,23 +1,35 @@
-//! Generic ray casting (arbitrary origins and directions) on the 4-wide hierarchy of [`wide`]:
-//! the four children's slab tests of a node in one pass over their f32 boxes (rounded outward, so
-//! every box contains its float64 box and pruning stays conservative; the tests themselves in
-//! float64), the triangles in BVH leaf order beside the nodes (no index chase per triangle), and
-//! the exact float64 watertight triangle test of [`ray_triangle`] with [`Bvh::cast`]'s tie rule
-//! (the lower `t`, then the lower triangle index). A batch of incoherent rays is first put in Morton
-//! order of their origins and directions so that neighbouring rays of a thread walk the same nodes (the
-//! answer of each ray does not depend on the order, so the hits are the same for any order and
-//! any number of threads).
+//! Generic ray casting (arbitrary origins and directions) on the 4-wide hierarchy of [`wide`].
 //!
-//! Rays with a direction component exactly zero take [`Bvh::cast`] (its slab test handles the
-//! parallel slabs); all others a slab test without that branch. Units: those of the mesh.
+//! - The boxes are f32 relative to the mesh's centre (rounded outward, so each contains its
+//!   float64 box), and the four children's slab tests of a node run in f32 in one pass (they
+//!   vectorise) on the ray's origin and inverse direction rounded to f32. Every rounding of that
+//!   test is bounded ([`RayF32`]): the entry distance is lowered and the exit raised by the bound, so
+//!   the test is conservative (it may keep a box the ray misses, never drop one it meets).
+//! - The triangles of each leaf sit beside the nodes in packets of four, lane-major, tested together
+//!   by the exact float64 watertight test of [`ray_triangles`] (bit for bit [`ray_triangle`]'s), with
+//!   [`Bvh::cast`]'s tie rule (the lower `t`, then the lower triangle index).
+//! - The children are walked nearest first and a child entered after the best hit so far is
+//!   skipped.
+//! - A batch of incoherent rays is first put in Morton order of their origins and directions (a
+//!   counting sort on 16 key bits) and gathered in that order, so that neighbouring rays of a
+//!   thread walk the same nodes (the answer of each ray does not depend on the order, so the hits
+//!   are the same for any order and any number of threads).
+//! - The normal of a hit is taken from the packet the walk has just read ([`RayIndex::cast_many_into`]).
+//!
+//! Rays with a direction component exactly zero (or so small or large that f32 cannot bound the
+//! slab distances) take [`Bvh::cast`], the float64 binary walk. Units: those of the mesh; `t` in
+//! units of `|d|`.
+//!
+//! [`ray_triangle`]: crate::geom::ray::ray_triangle
 
 use rayon::prelude::*;
 
 use crate::error::CoreError;
-use crate::geom::ray::ray_triangle;
+use crate::geom::ray::ray_triangles;
 use crate::geom::V3;
 use crate::mesh::bvh::{Bvh, Hit};
-use crate::mesh::wide::{depth, widen, Wide, W};
+use crate::mesh::unit_normal;
+use crate::mesh::wide::{depth, widen_about, Wide, W};
 
 /// Deepest hierarchy the fixed traversal stack holds.
 const MAX_DEPTH: usize = 64;
@@ -30,164 +42,381 @@ const TASK_RAYS: usize = 2048;
 const COHERENT_JUMPS: usize = 16;
 /// Below this many rays the Morton sort does not pay.
 const SORT_MIN_RAYS: usize = 4096;
+/// Relative bound on the rounding of an f32 slab distance and of its widening (2⁻²¹: eight f32
+/// half-ulps; the distance takes three roundings, the widening two).
+const GAMMA: f32 = 1.0 / (1u32 << 21) as f32;
+/// Largest slab distance (units of `|d|`) a ray may reach for the f32 test, far below f32's overflow.
+const REACH_MAX: f64 = 1e30;
+
+/// An f32 ≥ `x` (≥ 0 or +inf), within two f32 steps: without the branches of an exact rounding.
+#[inline(always)]
+fn f32_above(x: f64) -> f32 {
+    // nearest rounding is off by at most half a step; the product and the floor cover it and
+    // their own rounding, the floor also a subnormal x
+    (x as f32) * (1.0 + 2.0 * f32::EPSILON) + f32::MIN_POSITIVE
+}
+
+/// The triangles of (part of) a leaf: up to four, corners lane-major (corner, axis, lane), float64
+/// as in the mesh; a leaf of fewer fills its lanes with copies of its last triangle (the same
+/// answer twice).
+#[derive(Clone, Copy, Debug)]
+struct Packet {
+    corner: [[[f64; W]; 3]; 3],
+    id: [u32; W],
+}
 
 /// The hierarchy of a [`Bvh`] prepared for generic ray casting.
 #[derive(Clone, Debug)]
 pub struct RayIndex {
+    /// Boxes relative to `centre`; a leaf child's `child` is its first packet, `count` the
+    /// number of its packets.
     nodes: Vec<Wide>,
-    /// Each triangle's corners in BVH leaf order, and its index.
-    corners: Vec<[V3; 3]>,
-    ids: Vec<u32>,
+    packets: Vec<Packet>,
+    /// Centre of the mesh's box and the largest coordinate distance from it of any box corner (mesh
+    /// units).
+    centre: V3,
+    radius: f64,
+}
+
+/// A walk's answer: the hit, and its lane among the packets' (`packet · W + lane`), [`NO_SLOT`]
+/// for a ray cast by [`Bvh::cast`].
+#[derive(Clone, Copy, Debug)]
+struct Found {
+    hit: Hit,
+    slot: u32,
+}
+
+/// [`Found::slot`] of a hit not found in a packet.
+const NO_SLOT: u32 = u32::MAX;
+
+/// A ray for the f32 slab test: origin relative to the centre and inverse direction rounded to
+/// f32, which of each axis' slab planes is the near one, and `eps[a]`, a bound (units of `|d|`) on
+/// the error that the origin's rounding (and float64 rounding relative to the scene's size) puts
+/// in an f32 slab distance of axis `a`.
+#[derive(Clone, Copy, Debug)]
+struct RayF32 {
+    o: [f32; 3],
+    inv: [f32; 3],
+    neg: [bool; 3],
+    eps: [f32; 3],
 }
 
 impl RayIndex {
     pub fn new(bvh: &Bvh) -> Result<Self, CoreError> {
-        let nodes = widen(&bvh.nodes);
+        let root = &bvh.nodes[0];
+        let centre: V3 = std::array::from_fn(|a| 0.5 * (root.bmin[a] + root.bmax[a]));
+        let radius = (0..3).map(|a| (root.bmax[a] - centre[a]).max(centre[a] - root.bmin[a])).fold(0.0, f64::max);
+        let mut nodes = widen_about(&bvh.nodes, centre);
         if depth(&nodes, 0) > MAX_DEPTH {
             return Err(CoreError::invalid(
                 "mesh",
                 format!("bounding-volume hierarchy deeper than {MAX_DEPTH} levels"),
             ));
         }
-        let corners = bvh.order.par_iter().map(|&id| bvh.mesh.corners(id as usize)).collect();
-        Ok(RayIndex { nodes, corners, ids: bvh.order.clone() })
+        // Each binary leaf as packets of four, in node order; `first[s]`: the first packet of the
+        // leaf starting at slot `s` of `bvh.order`.
+        let mut packets = Vec::with_capacity(bvh.order.len() / 2 + 1);
+        let mut first = vec![0u32; bvh.order.len()];
+        for leaf in bvh.nodes.iter().filter(|n| n.count > 0) {
+            let s0 = leaf.first_or_right as usize;
+            let ids = &bvh.order[s0..s0 + leaf.count as usize];
+            first[s0] = packets.len() as u32;
+            for part in ids.chunks(W) {
+                let id: [u32; W] = std::array::from_fn(|i| part[i.min(part.len() - 1)]);
+                let tri = id.map(|t| bvh.mesh.corners(t as usize));
+                let corner = std::array::from_fn(|c| std::array::from_fn(|a| std::array::from_fn(|i| tri[i][c][a])));
+                packets.push(Packet { corner, id });
+            }
+        }
+        if packets.len() as u64 * W as u64 >= NO_SLOT as u64 {
+            return Err(CoreError::invalid("mesh", "too many leaf packets for the ray index"));
+        }
+        for node in &mut nodes {
+            for k in 0..W {
+                if node.count[k] > 0 {
+                    node.count[k] = node.count[k].div_ceil(W as u32);
+                    node.child[k] = first[node.child[k] as usize];
+                }
+            }
+        }
+        Ok(RayIndex { nodes, packets, centre, radius })
     }
 
     pub fn nbytes(&self) -> usize {
-        self.nodes.len() * std::mem::size_of::<Wide>()
-            + self.corners.len() * std::mem::size_of::<[V3; 3]>()
-            + self.ids.len() * 4
+        self.nodes.len() * std::mem::size_of::<Wide>() + self.packets.len() * std::mem::size_of::<Packet>()
     }
 
     /// Nearest hit of `o + t d` with `0 < t < t_max` (`bvh`: the hierarchy this index was made
     /// from, for rays with a zero direction component); the same answer as [`Bvh::cast`] but for
     /// rays within rounding of a box face.
     pub fn cast(&self, bvh: &Bvh, o: V3, d: V3, t_max: f64) -> Option<Hit> {
-        self.cast_with(bvh, o, d, t_max, &mut vec![(0, 0.0); STACK])
+        self.cast_with(bvh, o, d, t_max, &mut vec![(0, 0.0); STACK]).map(|f| f.hit)
+    }
+
+    /// The ray prepared for the f32 slab test, `None` when f32 cannot bound its slab distances
+    /// (a direction component zero, or its inverse beyond 10^±30, or a slab distance that could
+    /// reach [`REACH_MAX`]).
+    #[inline]
+    fn ray_f32(&self, o: V3, d: V3) -> Option<RayF32> {
+        let mut r = RayF32 { o: [0.0; 3], inv: [0.0; 3], neg: [false; 3], eps: [0.0; 3] };
+        for a in 0..3 {
+            let inv = 1.0 / d[a];
+            let s = o[a] - self.centre[a];
+            let reach = (s.abs() + self.radius) * inv.abs();
+            if !(inv.abs() >= 1e-30 && reach <= REACH_MAX) {
+                return None;
+            }
+            r.o[a] = s as f32;
+            r.inv[a] = inv as f32;
+            r.neg[a] = inv < 0.0;
+            // the origin's rounding to f32, and float64's (of `s`, of the hit's t) well covered;
+            // four f32 half-ulps more for the rounding of its own addition in `slabs`; and an
+            // absolute floor for f32 products in the subnormal range
+            let eps = ((s - r.o[a] as f64).abs() + (s.abs() + self.radius) * 2f64.powi(-40)) * inv.abs();
+            r.eps[a] = f32_above(eps * (1.0 + 2f64.powi(-20)) + 1e-37);
+        }
+        Some(r)
     }
 
     /// [`RayIndex::cast`] with the traversal stack given (reused across the rays of a task).
     #[inline]
-    fn cast_with(&self, bvh: &Bvh, o: V3, d: V3, t_max: f64, stack: &mut [(u32, f64)]) -> Option<Hit> {
-        if d.contains(&0.0) {
-            return bvh.cast(o, d, 0.0, t_max);
-        }
-        let inv = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
+    fn cast_with(&self, bvh: &Bvh, o: V3, d: V3, t_max: f64, stack: &mut [(u32, f32)]) -> Option<Found> {
+        let Some(r) = self.ray_f32(o, d) else {
+            return bvh.cast(o, d, 0.0, t_max).map(|hit| Found { hit, slot: NO_SLOT });
+        };
         let mut best: Option<Hit> = None;
+        let mut slot = NO_SLOT;
         let mut t_far = t_max;
+        // t_far rounded up to f32: the bound of the f32 box tests
+        let mut far32 = f32_above(t_far);
         let mut sp = 0usize;
         let mut cur = 0u32;
         loop {
             let node = &self.nodes[cur as usize];
-            let entry = slabs(node, o, inv, t_far);
-            // Leaves now; inner children pushed farthest first so the nearest is walked next.
-            let mut inner = [(0u32, 0.0f64); W];
-            let mut n_inner = 0;
-            for (k, &e) in entry.iter().enumerate() {
-                let Some(t0) = e else { continue };
-                if node.count[k] > 0 {
-                    let s0 = node.child[k] as usize;
-                    let s1 = (s0 + node.count[k] as usize).min(self.corners.len());
-                    for s in s0..s1 {
-                        let [a, b, c] = self.corners[s];
-                        let tri = self.ids[s];
+            let (entry, enters) = slabs(node, &r, far32);
+            let leaves = (0..W).fold(0u32, |m, k| m | u32::from(node.count[k] > 0) << k);
+            // Leaves now (they may bring the best hit nearer)...
+            let mut mask = enters & leaves;
+            while mask != 0 {
+                let k = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                let p0 = node.child[k] as usize;
+                let p1 = (p0 + node.count[k] as usize).min(self.packets.len());
+                for (p_index, p) in (p0..p1).zip(&self.packets[p0..p1]) {
+                    let ts = ray_triangles(o, d, &p.corner);
+                    // (most packets miss in every lane: one test for them)
+                    if ts.iter().fold(f64::INFINITY, |m, &t| if t < m { t } else { m }) > t_far {
+                        continue;
+                    }
+                    for (lane, (&t, &tri)) in ts.iter().zip(&p.id).enumerate() {
                         // `<=` bound so that an exact tie can still win on a lower index.
-                        if let Some(t) = ray_triangle(o, d, a, b, c, 0.0, f64::INFINITY) {
-                            if t < t_far || (t == t_far && best.is_some_and(|h| tri < h.triangle)) {
-                                t_far = t;
-                                best = Some(Hit { t, triangle: tri });
-                            }
+                        if t < t_far || (t == t_far && best.is_some_and(|h| tri < h.triangle)) {
+                            t_far = t;
+                            best = Some(Hit { t, triangle: tri });
+                            slot = (p_index * W + lane) as u32;
                         }
                     }
-                } else {
-                    inner[n_inner] = (node.child[k], t0);
-                    n_inner += 1;
+                }
+                far32 = f32_above(t_far);
+            }
+            // ... then the inner children entered before the best hit: the nearest next, the others
+            // pushed farthest first.
+            let mut mask = enters & !leaves;
+            if mask != 0 {
+                let mut inner = [(0u32, 0.0f32); W];
+                let mut n_inner = 0;
+                while mask != 0 {
+                    let k = mask.trailing_zeros() as usize;
+                    mask &= mask - 1;
+                    if entry[k] <= far32 {
+                        inner[n_inner] = (node.child[k], entry[k]);
+                        n_inner += 1;
+                    }
+                }
+                if n_inner > 0 {
+                    // by entry distance, descending (at most four)
+                    for i in 1..n_inner {
+                        let mut j = i;
+                        while j > 0 && inner[j].1 > inner[j - 1].1 {
+                            inner.swap(j, j - 1);
+                            j -= 1;
+                        }
+                    }
+                    for &e in &inner[..n_inner - 1] {
+                        if sp < stack.len() {
+                            stack[sp] = e;
+                            sp += 1;
+                        }
+                    }
+                    cur = inner[n_inner - 1].0;
+                    continue;
                 }
             }
-            // Sort the inner children by entry distance, descending (at most four).
-            for i in 1..n_inner {
-                let mut j = i;
-                while j > 0 && inner[j].1 > inner[j - 1].1 {
-                    inner.swap(j, j - 1);
-                    j -= 1;
-                }
-            }
-            for &e in &inner[..n_inner] {
-                if sp < stack.len() {
-                    stack[sp] = e;
-                    sp += 1;
-                }
-            }
-            // Next: the nearest pushed node still entered before the best hit.
+            // Else the nearest pushed node still entered before the best hit.
             loop {
                 if sp == 0 {
-                    return best;
+                    return best.map(|hit| Found { hit, slot });
                 }
                 sp -= 1;
                 let (next, t0) = stack[sp];
-                if t0 <= t_far * (1.0 + 4.0 * f64::EPSILON) {
+                if t0 <= far32 {
                     cur = next;
                     break;
                 }
             }
         }
     }
-
     /// Cast many rays in parallel (`origins` and `dirs` of equal length), in Morton order of the
     /// rays unless their order is already coherent; the hits in the input order.
     pub fn cast_many(&self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64) -> Vec<Option<Hit>> {
-        let n = origins.len().min(dirs.len());
-        if n < SORT_MIN_RAYS {
-            return (0..n)
-                .into_par_iter()
-                .map_init(|| vec![(0, 0.0); STACK], |stack, i| self.cast_with(bvh, origins[i], dirs[i], t_max, stack))
-                .collect();
+        self.cast_many_then(bvh, origins, dirs, t_max, |f| f.map(|f| f.hit))
+    }
+
+    /// [`RayIndex::cast_many`] with the unit normal of each triangle hit, written into arrays of
+    /// the rays' length: `t[i]` (`inf` on a miss), `triangle[i]` (−1) and `normal[i]` (zero). The
+    /// normal is [`Mesh::face_normal`]'s bit for bit, taken from the leaf packet the walk has just
+    /// read rather than from the mesh. No array of answers in between for rays cast in their
+    /// given order.
+    ///
+    /// [`Mesh::face_normal`]: crate::mesh::Mesh::face_normal
+    #[allow(clippy::too_many_arguments)]
+    pub fn cast_many_into(
+        &self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64, t: &mut [f64], triangle: &mut [i64],
+        normal: &mut [V3],
+    ) {
+        let n = origins.len().min(dirs.len()).min(t.len()).min(triangle.len()).min(normal.len());
+        // (the normal right after the walk, while its packet is in cache)
+        let with_normal = |f: Option<Found>| f.map(|f| (f.hit, self.normal(bvh, f)));
+        let write = |f: Option<(Hit, V3)>, t: &mut f64, tri: &mut i64, nrm: &mut V3| match f {
+            Some((h, n)) => (*t, *tri, *nrm) = (h.t, h.triangle as i64, n),
+            None => (*t, *tri, *nrm) = (f64::INFINITY, -1, [0.0; 3]),
+        };
+        let outs = t[..n].par_iter_mut().zip(triangle[..n].par_iter_mut()).zip(normal[..n].par_iter_mut());
+        match self.order(origins, dirs, n) {
+            None => outs.enumerate().with_min_len(self.task(n)).for_each_init(
+                || vec![(0, 0.0); STACK],
+                |stack, (i, ((t, tri), nrm))| {
+                    write(with_normal(self.cast_with(bvh, origins[i], dirs[i], t_max, stack)), t, tri, nrm)
+                },
+            ),
+            Some(order) => {
+                let sorted = self.cast_sorted(bvh, origins, dirs, t_max, &order, with_normal);
+                outs.zip(rank(&order)).for_each(|(((t, tri), nrm), j)| write(sorted[j as usize], t, tri, nrm));
+            }
         }
-        let Some(order) = morton_order(&origins[..n], &dirs[..n]) else {
-            // Already coherent (a scan line, a bundle): the input order is as good and costs no sort.
+    }
+
+    /// The unit normal of a walk's triangle hit (from its packet when it has one).
+    fn normal(&self, bvh: &Bvh, f: Found) -> V3 {
+        if f.slot == NO_SLOT {
+            return bvh.mesh.face_normal(f.hit.triangle as usize);
+        }
+        let (p, lane) = (&self.packets[f.slot as usize / W], f.slot as usize % W);
+        let [a, b, c] = p.corner.map(|c| [c[0][lane], c[1][lane], c[2][lane]]);
+        unit_normal(a, b, c)
+    }
+
+    /// The Morton order the rays are cast in, `None` for their given order (few rays, or coherent).
+    fn order(&self, origins: &[V3], dirs: &[V3], n: usize) -> Option<Vec<u32>> {
+        if n < SORT_MIN_RAYS {
+            None
+        } else {
+            morton_order(&origins[..n], &dirs[..n])
+        }
+    }
+
+    /// Rays per parallel task when cast in their given order.
+    fn task(&self, n: usize) -> usize {
+        if n < SORT_MIN_RAYS {
+            1
+        } else {
+            TASK_RAYS
+        }
+    }
+
+    /// Each ray's answer as `then` makes it right after the ray's walk, in `order`.
+    fn cast_sorted<T: Send>(
+        &self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64, order: &[u32],
+        then: impl Fn(Option<Found>) -> T + Sync,
+    ) -> Vec<T> {
+        // The rays gathered in that order first: a pass of independent loads, rather than two
+        // cache misses waited on at the start of every ray's walk.
+        let rays: Vec<(V3, V3)> = order.par_iter().map(|&i| (origins[i as usize], dirs[i as usize])).collect();
+        rays.par_iter()
+            .with_min_len(TASK_RAYS)
+            .map_init(|| vec![(0, 0.0); STACK], |stack, &(o, d)| then(self.cast_with(bvh, o, d, t_max, stack)))
+            .collect()
+    }
+
+    /// The body of [`RayIndex::cast_many`]: each ray's answer as `then` makes it, right after the
+    /// ray's walk, in the input order.
+    fn cast_many_then<T: Send + Sync + Clone>(
+        &self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64, then: impl Fn(Option<Found>) -> T + Sync,
+    ) -> Vec<T> {
+        let n = origins.len().min(dirs.len());
+        let Some(order) = self.order(origins, dirs, n) else {
             return (0..n)
                 .into_par_iter()
-                .with_min_len(TASK_RAYS)
-                .map_init(|| vec![(0, 0.0); STACK], |stack, i| self.cast_with(bvh, origins[i], dirs[i], t_max, stack))
+                .with_min_len(self.task(n))
+                .map_init(
+                    || vec![(0, 0.0); STACK],
+                    |stack, i| then(self.cast_with(bvh, origins[i], dirs[i], t_max, stack)),
+                )
                 .collect();
         };
-        let sorted: Vec<Option<Hit>> = order
-            .par_iter()
-            .with_min_len(TASK_RAYS)
-            .map_init(
-                || vec![(0, 0.0); STACK],
-                |stack, &i| self.cast_with(bvh, origins[i as usize], dirs[i as usize], t_max, stack),
-            )
-            .collect();
-        let mut out = vec![None; n];
-        for (&i, h) in order.iter().zip(sorted) {
-            out[i as usize] = h;
-        }
-        out
+        let sorted = self.cast_sorted(bvh, origins, dirs, t_max, &order, then);
+        // Back to the input order by a parallel gather (a scatter of the answers would be serial).
+        rank(&order).into_par_iter().map(|j| sorted[j as usize].clone()).collect()
     }
 }
 
-/// Entry distances of the ray (`inv` = 1/d, all finite) into a node's four child boxes, `None`
-/// for a box it misses or enters after `t_far` (inclusive, with [`Bvh::cast`]'s tolerance, so a
-/// ray in a face plane is kept); an unused child's empty box is always missed.
+/// The inverse of permutation `order`: the position of each ray in it.
+fn rank(order: &[u32]) -> Vec<u32> {
+    let mut rank = vec![0u32; order.len()];
+    for (j, &i) in order.iter().enumerate() {
+        rank[i as usize] = j as u32;
+    }
+    rank
+}
+
+/// Lower bounds on the entry distances (units of `|d|`) of ray `r` into a node's four child
+/// boxes, and the mask of those it may enter before `t_far` (bit `k`: child `k`): the f32 slab
+/// distances widened by their rounding bound (absolute `r.eps` per axis, relative [`GAMMA`]), so
+/// that a box the ray meets in exact arithmetic, even only in a face plane, is always entered.
+/// An unused child's empty box (lo = +inf, hi = −inf) gives an entry of +inf and an exit of −inf
+/// or NaN: never entered.
 #[inline(always)]
-fn slabs(node: &Wide, o: V3, inv: V3, t_far: f64) -> [Option<f64>; W] {
-    let mut t0 = [0.0f64; W];
+fn slabs(node: &Wide, r: &RayF32, t_far: f32) -> ([f32; W], u32) {
+    let mut t0 = [0.0f32; W];
     let mut t1 = [t_far; W];
     for a in 0..3 {
-        let (near, far) = if inv[a] >= 0.0 { (&node.lo[a], &node.hi[a]) } else { (&node.hi[a], &node.lo[a]) };
+        let (near, far) = if r.neg[a] { (&node.hi[a], &node.lo[a]) } else { (&node.lo[a], &node.hi[a]) };
         for k in 0..W {
-            t0[k] = t0[k].max((near[k] as f64 - o[a]) * inv[a]);
-            t1[k] = t1[k].min((far[k] as f64 - o[a]) * inv[a]);
+            let tn = (near[k] - r.o[a]) * r.inv[a] - r.eps[a];
+            let tf = (far[k] - r.o[a]) * r.inv[a] + r.eps[a];
+            // (branch forms that compile to maxps / minps)
+            t0[k] = if tn > t0[k] { tn } else { t0[k] };
+            t1[k] = if tf < t1[k] { tf } else { t1[k] };
         }
     }
-    std::array::from_fn(|k| (t0[k] <= t1[k] * (1.0 + 4.0 * f64::EPSILON)).then_some(t0[k]))
+    let mut enters = 0;
+    for k in 0..W {
+        // t0 ≥ 0, so lowering it by its relative bound is a product
+        t0[k] *= 1.0 - GAMMA;
+        enters |= u32::from(t0[k] <= t1[k] + t1[k].abs() * GAMMA) << k;
+    }
+    (t0, enters)
 }
 
-/// Ray indices in Morton order of (origin, direction): each of the six coordinates quantised to
-/// 10 bits over the batch's range (the direction normalised), their bits interleaved; `None` when
-/// the rays are already coherent in their given order (fewer than one in [`COHERENT_JUMPS`]
-/// neighbours leaves its cell of the key's top 12 bits, 4 levels a coordinate).
+/// Bits of the Morton key by which [`morton_order`] sorts (a counting sort over 2^16 cells).
+const KEY_BITS: u32 = 16;
+
+/// Ray indices in Morton order of (origin, direction): each coordinate of the origin that varies
+/// over the batch, and each of the normalised direction, quantised to 10 bits over its range, their
+/// bits interleaved, and the rays sorted by the key's top [`KEY_BITS`] (a counting sort: in input
+/// order within a cell). `None` when the rays are already coherent in their given order (in a
+/// sample of 64 runs of 64 neighbours, fewer than one in [`COHERENT_JUMPS`] leaves its
+/// predecessor's cell of the key's top 12 bits).
 fn morton_order(origins: &[V3], dirs: &[V3]) -> Option<Vec<u32>> {
     let (lo, hi) = origins
         .par_iter()
@@ -205,43 +434,56 @@ fn morton_order(origins: &[V3], dirs: &[V3]) -> Option<Vec<u32>> {
             || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
             |(a, b), (c, d)| (std::array::from_fn(|k| a[k].min(c[k])), std::array::from_fn(|k| b[k].max(d[k]))),
         );
-    let scale: V3 = std::array::from_fn(|k| if hi[k] > lo[k] { 1023.0 / (hi[k] - lo[k]) } else { 0.0 });
-    let quantise = |v: f64| -> u64 { (v.max(0.0) as u64).min(1023) };
-    let mut keyed: Vec<(u64, u32)> = origins
-        .par_iter()
-        .zip(dirs.par_iter())
-        .enumerate()
-        .map(|(i, (p, d))| {
-            let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            let q = [
-                quantise((p[0] - lo[0]) * scale[0]),
-                quantise((p[1] - lo[1]) * scale[1]),
-                quantise((p[2] - lo[2]) * scale[2]),
-                quantise((d[0] / len + 1.0) * 511.5),
-                quantise((d[1] / len + 1.0) * 511.5),
-                quantise((d[2] / len + 1.0) * 511.5),
-            ];
-            let mut key = 0u64;
-            for bit in (0..10).rev() {
-                for &c in &q {
-                    key = (key << 1) | ((c >> bit) & 1);
-                }
-            }
-            (key, i as u32)
+    // The key's coordinates: the origin's that vary, then the direction's (offset and scale of each
+    // onto 0..1023, the direction's components being in −1..1).
+    let mut axes: Vec<(usize, f64, f64)> =
+        (0..3).filter(|&k| hi[k] > lo[k]).map(|k| (k, lo[k], 1023.0 / (hi[k] - lo[k]))).collect();
+    axes.extend((0..3).map(|k| (3 + k, -1.0, 511.5)));
+    let m = axes.len() as u32;
+    // each 10-bit number with its bits spread to every m-th bit
+    let spread: Vec<u64> = (0..1024u64).map(|x| (0..10).fold(0, |s, b| s | ((x >> b) & 1) << (m * b))).collect();
+    let key = |i: usize| -> u64 {
+        let d = dirs[i];
+        let inv_len = 1.0 / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let ray = [origins[i][0], origins[i][1], origins[i][2], d[0] * inv_len, d[1] * inv_len, d[2] * inv_len];
+        axes.iter().enumerate().fold(0u64, |key, (j, &(k, lo, scale))| {
+            key | spread[((ray[k] - lo) * scale).clamp(0.0, 1023.0) as usize] << (m - 1 - j as u32)
         })
-        .collect();
-    let jumps = keyed.par_windows(2).filter(|w| (w[0].0 ^ w[1].0) >> 48 != 0).count();
-    if jumps * COHERENT_JUMPS < keyed.len() {
+    };
+    let n = origins.len();
+    let bits = 10 * m;
+    // Coherence judged on a sample: 64 runs of 64 neighbours spread over the batch.
+    let (runs, run) = (64, 64.min(n));
+    let jumps: usize = (0..runs)
+        .map(|r| {
+            let start = r * (n - run) / (runs - 1);
+            (start + 1..start + run).filter(|&i| (key(i - 1) ^ key(i)) >> (bits - 12) != 0).count()
+        })
+        .sum();
+    if jumps * COHERENT_JUMPS < runs * (run - 1) {
         return None;
     }
-    keyed.par_sort_unstable();
-    Some(keyed.into_iter().map(|(_, i)| i).collect())
+    let cells: Vec<u16> = (0..n).into_par_iter().map(|i| (key(i) >> (bits - KEY_BITS)) as u16).collect();
+    let mut start = vec![0u32; 1 << KEY_BITS];
+    for &c in &cells {
+        start[c as usize] += 1;
+    }
+    let mut sum = 0;
+    for s in &mut start {
+        (*s, sum) = (sum, sum + *s);
+    }
+    let mut order = vec![0u32; n];
+    for (i, &c) in cells.iter().enumerate() {
+        order[start[c as usize] as usize] = i as u32;
+        start[c as usize] += 1;
+    }
+    Some(order)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::trough_shell;
+    use crate::mesh::{trough_shell, Mesh};
 
     fn rays(n: usize, seed: u64) -> (Vec<V3>, Vec<V3>) {
         // Rays from a box around the shell in all directions, a share of them axis-aligned or
@@ -338,19 +580,106 @@ mod tests {
         let wide = idx.cast_many(&bvh, &o, &d, f64::INFINITY);
         let mut hits = 0;
         for i in 0..o.len() {
-            let mut best: Option<Hit> = None;
-            for tri in 0..bvh.mesh.triangles.len() {
-                let [a, b, c] = bvh.mesh.corners(tri);
-                if let Some(t) = crate::geom::ray::ray_triangle(o[i], d[i], a, b, c, 0.0, f64::INFINITY) {
-                    if best.is_none_or(|h| t < h.t || (t == h.t && (tri as u32) < h.triangle)) {
-                        best = Some(Hit { t, triangle: tri as u32 });
-                    }
-                }
-            }
+            let best = brute_force(&bvh, o[i], d[i]);
             assert_eq!(best, wide[i], "ray {i}");
             hits += usize::from(best.is_some());
         }
         assert!(hits > 400, "{hits}");
+    }
+
+    #[test]
+    fn the_normals_are_the_meshs() {
+        // cast_many_into: the hits cast_many's, the normals taken from the packets Mesh::face_normal's
+        // bit for bit, the misses inf / -1 / 0, on the sorted path, the coherent path, a small batch, and rays of the
+        // binary walk (a zero direction component).
+        let bvh = Bvh::build(trough_shell(60, 100, -6.0, 6.0)).unwrap();
+        let idx = RayIndex::new(&bvh).unwrap();
+        let (o, d) = rays(20_000, 13);
+        let bundle_o: Vec<V3> =
+            (0..8000).map(|k| [3.0, -3.0 + 6.0 * (k % 80) as f64 / 80.0, -6.0 + 0.12 * (k / 80) as f64]).collect();
+        let bundle_d = vec![[-1.0, 0.01, 0.002]; bundle_o.len()];
+        for (o, d) in [(&o[..], &d[..]), (&bundle_o[..], &bundle_d[..]), (&o[..500], &d[..500])] {
+            let plain = idx.cast_many(&bvh, o, d, f64::INFINITY);
+            let (mut t, mut tri, mut normal) = (vec![0.0; o.len()], vec![0; o.len()], vec![[1.0; 3]; o.len()]);
+            idx.cast_many_into(&bvh, o, d, f64::INFINITY, &mut t, &mut tri, &mut normal);
+            let mut hits = 0;
+            for i in 0..o.len() {
+                match plain[i] {
+                    Some(h) => {
+                        assert_eq!((t[i], tri[i]), (h.t, h.triangle as i64), "ray {i}");
+                        let n = bvh.mesh.face_normal(h.triangle as usize);
+                        assert_eq!(normal[i].map(f64::to_bits), n.map(f64::to_bits), "ray {i}");
+                        hits += 1;
+                    }
+                    None => assert_eq!((t[i], tri[i], normal[i]), (f64::INFINITY, -1, [0.0; 3]), "ray {i}"),
+                }
+            }
+            assert!(hits > o.len() / 10, "{hits}");
+        }
+    }
+
+    /// The nearest hit by testing every triangle (the tie rule of [`Bvh::cast`]).
+    fn brute_force(bvh: &Bvh, o: V3, d: V3) -> Option<Hit> {
+        let mut best: Option<Hit> = None;
+        for tri in 0..bvh.mesh.triangles.len() {
+            let [a, b, c] = bvh.mesh.corners(tri);
+            if let Some(t) = crate::geom::ray::ray_triangle(o, d, a, b, c, 0.0, f64::INFINITY) {
+                if best.is_none_or(|h| t < h.t || (t == h.t && (tri as u32) < h.triangle)) {
+                    best = Some(Hit { t, triangle: tri as u32 });
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn rays_in_box_planes_and_nearly_axis_parallel_keep_every_hit() {
+        // A flat grid (its boxes have zero thickness, their faces on the grid lines) and a shell:
+        // rays in the planes of box faces (origins and directions on grid lines), through grid
+        // vertices and edge midpoints, with direction components tiny (1e-25 … 1e-6), huge
+        // (1e6), exactly zero, or of mixed sign. The f32 slab test must keep every box such a ray
+        // meets: the hits are the brute force's exactly.
+        let n = 16;
+        let flat = Mesh::grid(n, n, |i, j| [i as f64 / n as f64, j as f64 / n as f64, 0.5]).unwrap();
+        let shell = trough_shell(12, 20, -1.0, 1.0);
+        let base = flat.vertices.len() as u32;
+        let mut vertices = flat.vertices;
+        vertices.extend(shell.vertices);
+        let mut triangles = flat.triangles;
+        triangles.extend(shell.triangles.iter().map(|t| t.map(|k| k + base)));
+        let bvh = Bvh::build(Mesh::new(vertices, triangles).unwrap()).unwrap();
+        let idx = RayIndex::new(&bvh).unwrap();
+        let rng = crate::scanner::rng::Counter::new(23, 0);
+        let tiny = [0.0, 1e-25, 1e-12, 1e-6, 1e6];
+        let (mut o, mut d) = (Vec::new(), Vec::new());
+        for k in 0..6000u64 {
+            let grid = |j: u64| (rng.uniform(k, j) * (n + 1) as f64).floor() / n as f64;
+            let target = match k % 3 {
+                0 => [grid(0), grid(1), 0.5],
+                1 => [grid(0) + 0.5 / n as f64, grid(1), 0.5],
+                _ => [rng.uniform(k, 0), grid(1), 0.5],
+            };
+            let lift = 0.1 + rng.uniform(k, 2);
+            let mut dir = [rng.uniform(k, 3) - 0.5, rng.uniform(k, 4) - 0.5, -1.0];
+            // one component tiny or huge (of either sign), or the ray in the plane z = 0.5 or x = const
+            let a = (k / 3 % 3) as usize;
+            dir[a] = tiny[(k / 9 % 5) as usize] * if k % 2 == 0 { 1.0 } else { -1.0 };
+            let p = if a == 2 {
+                [target[0] - dir[0], target[1] - dir[1], 0.5]
+            } else {
+                [target[0] - lift * dir[0], target[1] - lift * dir[1], 0.5 + lift]
+            };
+            o.push(p);
+            d.push([dir[0], dir[1], if a == 2 { dir[2] } else { -lift }]);
+        }
+        let wide = idx.cast_many(&bvh, &o, &d, f64::INFINITY);
+        let mut hits = 0;
+        for i in 0..o.len() {
+            assert_eq!(wide[i], brute_force(&bvh, o[i], d[i]), "ray {i}: {:?} {:?}", o[i], d[i]);
+            assert_eq!(idx.cast(&bvh, o[i], d[i], f64::INFINITY), wide[i], "ray {i}");
+            hits += usize::from(wide[i].is_some());
+        }
+        assert!(hits > 2000, "{hits}");
     }
 
     #[test]
