@@ -38,6 +38,7 @@ import shutil
 import socket
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -300,10 +301,13 @@ class _Unit:
         for p in self._pending:
             self._record_input(p)
         self._pending = []
+        rels = [rel for rel in _relative_files(folder) if rel != MANIFEST]
+        # hashlib releases the GIL on large blocks: the files are hashed on every core, in order.
+        with ThreadPoolExecutor(max_workers=max(1, min(len(rels), os.cpu_count() or 1))) as pool:
+            digests = list(pool.map(lambda rel: sha256_file(folder / rel), rels))
         outputs = [
-            {"path": rel, "bytes": (folder / rel).stat().st_size, "sha256": sha256_file(folder / rel)}
-            for rel in _relative_files(folder)
-            if rel != MANIFEST
+            {"path": rel, "bytes": (folder / rel).stat().st_size, "sha256": digest}
+            for rel, digest in zip(rels, digests)
         ]
         doc = {
             "format": FORMAT,
