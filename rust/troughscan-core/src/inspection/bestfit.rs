@@ -589,7 +589,8 @@ impl<'a> BestFit<'a> {
     }
 
     /// Per-point results at the final transform. After convergence these are the exact pass the
-    /// convergence was confirmed on; otherwise a last exact pass is made here.
+    /// convergence was confirmed on; otherwise a last exact pass is made here (and gives the
+    /// normal matrix).
     pub fn finish(mut self) -> BestFitResult {
         self.end_coarse_stage();
         let gate = self.params.gate;
@@ -598,21 +599,10 @@ impl<'a> BestFit<'a> {
         let sorted: Vec<PointResult> = if self.converged && self.last_exact.len() == n {
             std::mem::take(&mut self.last_exact)
         } else {
-            let this = &self;
-            this.points
-                .par_chunks(CHUNK)
-                .zip(this.hint.par_chunks(CHUNK))
-                .flat_map_iter(|(pts, hints)| {
-                    let mut prev = u32::MAX;
-                    pts.iter().zip(hints).map(move |(&p, &h)| {
-                        let r = this.index.closest(this.apply(p), gate, if h != u32::MAX { h } else { prev });
-                        if let Some(hit) = &r {
-                            prev = hit.triangle;
-                        }
-                        PointResult::of(&r)
-                    })
-                })
-                .collect()
+            // Not converged: an exact pass at the final transform, whose normal matrix is then the
+            // last exact one (of every point, not of the coarse subsample).
+            self.normal_matrix = self.accumulate(true).rows();
+            std::mem::take(&mut self.last_exact)
         };
         // Back to the input order: the inverse permutation, then a parallel gather.
         let mut slot = vec![0u32; n];

@@ -76,6 +76,24 @@ fn coarse_to_fine_lands_on_the_fit_of_every_point() {
     assert!(BestFit::new(&idx, &cloud, eye, BestFitParams { coarse_stride: 0, ..params }).is_err());
 }
 
+/// Stopped before converging, with no exact pass on every point, the normal matrix is still that of
+/// every point at the final transform (the last exact pass, made by `finish`), not the subsample's.
+#[test]
+fn an_unconverged_coarse_to_fine_fit_reports_the_normal_matrix_of_every_point() {
+    let idx = ClosestIndex::from_mesh(trough()).unwrap();
+    let truth = sample(40000, 8);
+    let r = Rigid { r: rodrigues([0.002, -0.003, 0.001]), t: [0.01, 0.012, 0.0] };
+    let cloud: Vec<V3> = truth.iter().map(|&p| r.apply(p)).collect();
+    let eye = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+    let params = BestFitParams { coarse_stride: 8, max_iterations: 2, ..BestFitParams::default() };
+    let short = BestFit::new(&idx, &cloud, eye, params).unwrap().run().unwrap();
+    assert!(!short.converged && short.history.iter().all(|h| !h.exact));
+    let full = BestFit::new(&idx, &cloud, eye, BestFitParams::default()).unwrap().run().unwrap();
+    let trace = |m: &[[f64; 6]; 6]| (0..6).map(|i| m[i][i]).sum::<f64>();
+    let ratio = trace(&short.normal_matrix) / trace(&full.normal_matrix);
+    assert!((ratio - 1.0).abs() < 0.01, "{ratio}");
+}
+
 #[test]
 fn no_point_within_the_gate_is_an_error() {
     let idx = ClosestIndex::from_mesh(trough()).unwrap();
