@@ -593,7 +593,6 @@ impl<'a> BestFit<'a> {
     /// normal matrix).
     pub fn finish(mut self) -> BestFitResult {
         self.end_coarse_stage();
-        let gate = self.params.gate;
         let excl = self.params.exclude_boundary;
         let n = self.points.len();
         let sorted: Vec<PointResult> = if self.converged && self.last_exact.len() == n {
