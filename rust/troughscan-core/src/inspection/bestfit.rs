@@ -17,7 +17,7 @@
 //! of a crease at a rib, a fold) the walked triangle's precomputed *competitors* are checked too,
 //! which makes the walked correspondence exact for every point closer to the surface than half
 //! the competitor radius (3 cm); farther points get an exact search.
-//! An exact search (started from the last triangle, walked to its patch's nearest first, which
+//! An exact search (started from the point's last triangle walked to its patch's nearest, which
 //! bounds it tightly) is made at the first iteration, whenever the cloud moved by more than
 //! [`EXACT_MOVE`], and always before convergence is declared: the fit has converged only when a
 //! step computed from exact correspondences is below the tolerance, and the reported transform and
@@ -65,6 +65,8 @@ pub const EXACT_MOVE: f64 = 0.05;
 const AITKEN_COS: f64 = 0.9;
 /// ...that shrank by less than this rate (the extrapolation multiplies it by at most 5).
 const AITKEN_MAX_RATE: f64 = 0.8;
+/// Steps of the walk from a point's last triangle before its exact search.
+const HINT_WALK_STEPS: usize = 4;
 /// Steps of the surface walk per point and iteration.
 const WALK_STEPS: usize = 16;
 
@@ -473,8 +475,13 @@ impl<'a> BestFit<'a> {
                     let q = this.apply(p);
                     let hit = if exact {
                         // Start from this point's last triangle, else its predecessor's.
-                        let start = if h != u32::MAX { h } else { prev };
-                        index.closest(q, gate, start)
+                        // Its own last triangle is walked to its patch's nearest first (a tight bound);
+                        // a predecessor's is only a bound.
+                        if h != u32::MAX {
+                            index.closest_from(q, gate, h, HINT_WALK_STEPS)
+                        } else {
+                            index.closest(q, gate, prev)
+                        }
                     } else if h != u32::MAX {
                         this.walked(q, h).filter(|c| c.d2 <= gate2).map(|c| index.finish(q, &c))
                     } else {

@@ -128,9 +128,6 @@ impl Near {
 /// relative margin cannot hold a triangle that wins, whatever the rounding.
 const PRUNE: f64 = 1.0 + 1e-9;
 
-/// Steps of the walk from a query's hint before its search.
-const HINT_WALK_STEPS: usize = 4;
-
 /// Deepest hierarchy a query's stack can hold.
 const MAX_DEPTH: usize = 64;
 
@@ -349,16 +346,14 @@ impl ClosestIndex {
     fn nearest_with(&self, p: V3, mut best: Near, bound2: f64, stack: &mut [(u32, f64)]) -> Near {
         let mut limit = best.d2.min(bound2);
         let skip = best.id;
-        let sorted = skip == u32::MAX;
         let mut sp = 0usize;
         let mut cur = 0u32;
         loop {
             let node = &self.nodes[cur as usize];
             let d = node.box_d2(p);
-            // Children nearest first (insertion sort of four), which tightens the bound soonest;
-            // from a tight start (a walked hint) the order hardly prunes more and is not made.
+            // Children nearest first (insertion sort of four).
             let mut ord = [0usize, 1, 2, 3];
-            for i in (if sorted { 1 } else { W })..W {
+            for i in 1..W {
                 let mut j = i;
                 while j > 0 && d[ord[j]] < d[ord[j - 1]] {
                     ord.swap(j, j - 1);
@@ -368,12 +363,9 @@ impl ClosestIndex {
             let mut inner = [0usize; W];
             let mut n_inner = 0;
             for &k in &ord {
+                // Sorted ascending and `limit` only shrinks: the rest are farther still.
                 if d[k] > limit * PRUNE || d[k] == f64::INFINITY {
-                    // Sorted ascending and `limit` only shrinks: the rest are farther still.
-                    if sorted {
-                        break;
-                    }
-                    continue;
+                    break;
                 }
                 if node.count[k] > 0 {
                     let s0 = node.child[k] as usize;
@@ -431,10 +423,16 @@ impl ClosestIndex {
     /// Exact closest point of `p` within `max_distance`, using triangle `hint` (any index, or
     /// `u32::MAX`) as the first bound. The answer does not depend on the hint.
     pub fn closest(&self, p: V3, max_distance: f64, hint: u32) -> Option<ClosestHit> {
+        self.closest_from(p, max_distance, hint, 0)
+    }
+
+    /// [`Self::closest`] whose first bound is the end of a walk of up to `walk_steps` from `hint`:
+    /// tighter when the hint is the point's own triangle of a moment ago (the best-fit's exact
+    /// passes), wasted work when it is a neighbour's (a batch in Morton order). Same answer.
+    pub(crate) fn closest_from(&self, p: V3, max_distance: f64, hint: u32, walk_steps: usize) -> Option<ClosestHit> {
         let bound2 = max_distance * max_distance;
-        // The walk from the hint to its patch's nearest triangle gives the search a tight bound.
         let start = match (hint != u32::MAX && (hint as usize) < self.slot.len())
-            .then(|| self.walk(p, hint, HINT_WALK_STEPS))
+            .then(|| if walk_steps > 0 { self.walk(p, hint, walk_steps) } else { self.near_triangle(p, hint) })
             .flatten()
         {
             Some(c) if c.d2 <= bound2 => c,

@@ -62,6 +62,7 @@ fn agrees_with_brute_force_and_is_hint_independent() {
         assert!(norm(sub(h.point, c)) < 1e-9, "point {k}");
         for hint in [0u32, 17, 71] {
             assert_eq!(idx.closest(p, f64::INFINITY, hint), Some(h));
+            assert_eq!(idx.closest_from(p, f64::INFINITY, hint, 4), Some(h));
         }
         seen[feature_of(h.region) as usize] += 1;
     }
