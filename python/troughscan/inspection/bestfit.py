@@ -21,7 +21,6 @@ import importlib
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import partial
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -503,16 +502,20 @@ def inspect(
     T0 = np.eye(4) if init is None else transform_matrix(init, "init")  # the manual pre-alignment
     _, index, report = prepare_reference(reference_mesh, parts=parts, orient=orient, positive=positive)
     tick()
-    fit = partial(
-        _best_fit,
-        index,
+    # The native fit (it raises InputError for bad input, ConvergenceError for a fit that lost every
+    # point); the coarse stage runs to COARSE_TOLERANCE_FACTOR × the tolerance.
+    out = index.best_fit(
+        cloud,
+        T0,
         gate=gate,
         max_iterations=max_iterations,
+        tolerance=tolerance,
         exclude_boundary=exclude_boundary,
         min_eigenvalue_ratio=ratio,
         trim_sigma=trim_sigma,
+        coarse_stride=coarse_stride,
+        coarse_tolerance=COARSE_TOLERANCE_FACTOR * tolerance,
     )
-    out = fit(cloud, T0, tolerance, coarse_stride=coarse_stride)
     tick()
     analyzed = out.inlier
     deviation = out.signed_distance
@@ -567,36 +570,6 @@ def _checked_options(cloud, max_iterations, trim_sigma, min_eigenvalue_ratio, co
     elif isinstance(coarse_stride, bool) or not isinstance(coarse_stride, (int, np.integer)) or coarse_stride < 1:
         raise InputError("coarse_stride", f"must be an integer ≥ 1, got {coarse_stride!r}")
     return trim_sigma, ratio, coarse_stride
-
-
-def _best_fit(
-    index: MeshIndex,
-    points: np.ndarray,
-    T_reference_cloud: np.ndarray,
-    tolerance: float,
-    *,
-    gate: float,
-    max_iterations: int,
-    exclude_boundary: bool,
-    min_eigenvalue_ratio: float,
-    trim_sigma: float,
-    coarse_stride: int = 1,
-) -> BestFit:
-    """One run of the native best-fit from ``T_reference_cloud``, coarse-to-fine with ``coarse_stride``
-    to ``COARSE_TOLERANCE_FACTOR`` × ``tolerance`` (the core raises :class:`InputError` for bad input
-    and :class:`ConvergenceError` for a fit that lost every point)."""
-    return index.best_fit(
-        points,
-        T_reference_cloud,
-        gate,
-        max_iterations,
-        tolerance,
-        exclude_boundary,
-        min_eigenvalue_ratio,
-        trim_sigma,
-        coarse_stride,
-        COARSE_TOLERANCE_FACTOR * tolerance,
-    )
 
 
 def _steps(progress: Callable[[int, int], None] | None, total: int) -> Callable[[], None]:
