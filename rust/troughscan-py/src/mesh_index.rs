@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 use troughscan_core::mesh::bvh::Bvh;
 use troughscan_core::mesh::raycast::RayIndex;
 use troughscan_core::mesh::Mesh;
-use troughscan_core::scanner::grid_cast::{cast_grid, GridSpec, NO_HIT};
+use troughscan_core::scanner::grid_cast::{cast_grid_into, GridSpec};
 use troughscan_core::{memory, CoreError};
 
 use crate::convert::{mat3, rows3, shaped, vec3};
@@ -126,11 +126,11 @@ impl MeshIndex {
             let rot = mat3(&r_world_scan, "r_world_scan")?;
             let spec = GridSpec { el_top, del, nrows, az0, daz, ncols };
             spec.validate().map_err(Error)?;
-            // the hits by tile, their row-major copy and the triangles as int64
-            memory::check(nrows as u128 * ncols as u128 * (12 + 12 + 8), "the cast grid").map_err(Error)?;
-            let hits = py.detach(|| cast_grid(&self.bvh.mesh, origin, &rot, &spec)).map_err(Error)?;
-            let (t, triangle) = py.detach(|| hits.into_row_major());
-            let tri: Vec<i64> = triangle.into_iter().map(|k| if k == NO_HIT { -1 } else { k as i64 }).collect();
+            // the ranges (float64) and triangles (int64) the arrays returned hold, cast in place
+            memory::check(nrows as u128 * ncols as u128 * 16, "the cast grid").map_err(Error)?;
+            let mut t = vec![0.0f64; nrows * ncols];
+            let mut tri = vec![0i64; nrows * ncols];
+            py.detach(|| cast_grid_into(&self.bvh.mesh, origin, &rot, &spec, &mut t, &mut tri)).map_err(Error)?;
             let t = shaped((nrows, ncols), t, "grid")?;
             let tri = shaped((nrows, ncols), tri, "grid")?;
             Ok((t.into_pyarray(py), tri.into_pyarray(py)))

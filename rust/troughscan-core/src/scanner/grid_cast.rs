@@ -79,37 +79,27 @@ impl GridSpec {
     }
 }
 
-/// The nearest hit of every grid ray: range `t` (m, `inf` where none) and triangle ([`NO_HIT`]).
-/// Kept in the column tiles the caster filled (`TILE` columns each, row-major inside a tile):
-/// [`t`](Self::t) and [`triangle`](Self::triangle) read one ray, [`into_row_major`](Self::into_row_major)
-/// assembles `nrows × ncols` arrays (a full scan's are 130 MB: not made unless asked for).
+/// The nearest hit of every grid ray, row-major (`nrows × ncols`): range `t` (m, `inf` where
+/// none) and triangle ([`NO_HIT`] where none).
 #[derive(Clone, Debug)]
 pub struct GridHits {
     nrows: usize,
     ncols: usize,
-    tiles: Vec<(Vec<f64>, Vec<u32>)>,
+    t: Vec<f64>,
+    triangle: Vec<u32>,
 }
 
 impl GridHits {
-    #[inline(always)]
-    fn slot(&self, r: usize, c: usize) -> (usize, usize) {
-        let k = c / TILE;
-        let width = TILE.min(self.ncols - k * TILE);
-        (k, r * width + (c - k * TILE))
-    }
-
     /// Range of ray `(r, c)` (m), `inf` where it hits nothing.
     #[inline(always)]
     pub fn t(&self, r: usize, c: usize) -> f64 {
-        let (k, i) = self.slot(r, c);
-        self.tiles[k].0[i]
+        self.t[r * self.ncols + c]
     }
 
     /// Triangle hit by ray `(r, c)`, [`NO_HIT`] where none.
     #[inline(always)]
     pub fn triangle(&self, r: usize, c: usize) -> u32 {
-        let (k, i) = self.slot(r, c);
-        self.tiles[k].1[i]
+        self.triangle[r * self.ncols + c]
     }
 
     /// `(nrows, ncols)`.
@@ -119,23 +109,32 @@ impl GridHits {
 
     /// Row-major `(t, triangle)` arrays.
     pub fn into_row_major(self) -> (Vec<f64>, Vec<u32>) {
-        let n = self.nrows * self.ncols;
-        let mut t = vec![f64::INFINITY; n];
-        let mut triangle = vec![NO_HIT; n];
-        let ncols = self.ncols;
-        t.par_chunks_mut(ncols).zip(triangle.par_chunks_mut(ncols)).enumerate().for_each(|(r, (trow, irow))| {
-            for (k, (tb, ib)) in self.tiles.iter().enumerate() {
-                let c_base = k * TILE;
-                let width = TILE.min(ncols - c_base);
-                trow[c_base..c_base + width].copy_from_slice(&tb[r * width..(r + 1) * width]);
-                irow[c_base..c_base + width].copy_from_slice(&ib[r * width..(r + 1) * width]);
-            }
-        });
-        (t, triangle)
+        (self.t, self.triangle)
     }
 }
 
-/// A triangle prepared in the scanner frame: edge normals and the triple product.
+/// What a grid cell records of the triangle its ray hits: the triangle's index, or [`NONE`](Self::NONE)
+/// where the ray hits nothing (`u32` with [`NO_HIT`], `i64` with −1 as NumPy users index).
+pub trait HitId: Copy + Send + PartialOrd {
+    const NONE: Self;
+    fn of(triangle: u32) -> Self;
+}
+
+impl HitId for u32 {
+    const NONE: u32 = NO_HIT;
+    fn of(triangle: u32) -> u32 {
+        triangle
+    }
+}
+
+impl HitId for i64 {
+    const NONE: i64 = -1;
+    fn of(triangle: u32) -> i64 {
+        i64::from(triangle)
+    }
+}
+
+/// A triangle prepared in the scanner frame: edge normals, the triple product, the rows it can touch.
 #[derive(Clone, Copy)]
 struct Prepared {
     e: [V3; 3],
@@ -143,6 +142,40 @@ struct Prepared {
     tri: u32,
     rows: (u32, u32),
 }
+
+/// Up to three column spans `(first, last)` of one footprint (a partial sweep can meet a triangle
+/// in three turns' windows, a full one in two).
+#[derive(Clone, Copy, Default)]
+struct Spans {
+    n: usize,
+    s: [(usize, usize); 3],
+}
+
+impl Spans {
+    fn push(&mut self, span: (usize, usize)) {
+        self.s[self.n] = span;
+        self.n += 1;
+    }
+
+    fn as_slice(&self) -> &[(usize, usize)] {
+        &self.s[..self.n]
+    }
+}
+
+/// The triangles of one chunk of the mesh, prepared, and their footprints binned by column tile:
+/// `bins[k]` holds `(index into prepared, first column, last column)` inside tile `k`.
+struct Chunk {
+    prepared: Vec<Prepared>,
+    bins: Vec<Vec<(u32, u32, u32)>>,
+}
+
+/// Triangles prepared and binned per parallel task.
+const CHUNK: usize = 4096;
+
+/// Angular margin (rad) added to a footprint's bounds: ten times [`atan2_bounded`]'s error bound,
+/// far above the rounding of the grid's directions (≈ 1e-15 rad) and far below a grid step
+/// (≥ 1e-5 rad), so a footprint holds every ray that can hit its triangle and few more.
+const FOOTPRINT_MARGIN: f64 = 10.0 * ATAN2_ERROR;
 
 /// Map mesh vertices to the scanner frame: `p_scan = Rᵀ (v − o)` with `R = R_world_scan`.
 pub fn to_scanner_frame(mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3]) -> Vec<V3> {
@@ -154,82 +187,119 @@ pub fn cast_grid(
     mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3], spec: &GridSpec,
 ) -> Result<GridHits, CoreError> {
     spec.validate()?;
+    let n = spec.nrows * spec.ncols;
+    // range (f64) and triangle (u32) of every cell
+    memory::check(n as u128 * 12, "the scanner grid's hits")?;
+    let mut t = vec![0.0; n];
+    let mut triangle = vec![0u32; n];
+    cast_grid_into(mesh, origin, r_world_scan, spec, &mut t, &mut triangle)?;
+    Ok(GridHits { nrows: spec.nrows, ncols: spec.ncols, t, triangle })
+}
+
+/// [`cast_grid`] into the caller's row-major buffers of `nrows × ncols` cells: the range `t` (m,
+/// `inf` where none) and the triangle hit (`I::NONE` where none). Every cell is written.
+///
+/// Each triangle's footprint (the rows and column spans whose rays can hit it) is found from its
+/// vertices' directions; the grid is cut into column tiles of `TILE` columns, rasterised in
+/// parallel, each into its own part of the buffers. Along a row the direction is
+/// `(ce·ca, ce·sa, se)`, so edge function k is `(ce·e_kx)·ca + (ce·e_ky)·sa + se·e_kz`: the row's
+/// coefficients once, two products a ray. A shared edge's coefficients are the exact negations of
+/// each other in its two triangles (as its cross product is), so the test stays watertight.
+pub fn cast_grid_into<I: HitId>(
+    mesh: &Mesh, origin: V3, r_world_scan: &[[f64; 3]; 3], spec: &GridSpec, t: &mut [f64], triangle: &mut [I],
+) -> Result<(), CoreError> {
+    spec.validate()?;
     if !origin.iter().all(|c| c.is_finite()) {
         return Err(CoreError::invalid("origin", "not finite"));
     }
     if !r_world_scan.iter().flatten().all(|c| c.is_finite()) {
         return Err(CoreError::invalid("R_world_scan", "contains NaN or inf"));
     }
-    // range (f64) and triangle (u32) of every cell
-    memory::check(spec.nrows as u128 * spec.ncols as u128 * 12, "the scanner grid's hits")?;
+    let n = spec.nrows * spec.ncols;
+    if t.len() != n || triangle.len() != n {
+        return Err(CoreError::invalid("grid", "the output buffers do not hold nrows × ncols cells"));
+    }
     let verts = to_scanner_frame(mesh, origin, r_world_scan);
     let ntiles = spec.ncols.div_ceil(TILE);
 
-    // 1. Prepare triangles and their grid footprints (parallel), 2. bin them by tile.
-    let footprints: Vec<Option<Footprint>> = (0..mesh.triangles.len())
-        .into_par_iter()
-        .with_min_len(2048)
-        .map(|i| prepare(&verts, mesh.triangles[i], i as u32, spec))
-        .collect();
-    let mut bins: Vec<Vec<(Prepared, u32, u32)>> = vec![Vec::new(); ntiles];
-    for (p, spans) in footprints.into_iter().flatten() {
-        for (c0, c1) in spans {
-            let (k0, k1) = (c0 / TILE, c1 / TILE);
-            for (k, bin) in bins.iter_mut().enumerate().take(k1 + 1).skip(k0) {
-                let lo = c0.max(k * TILE) as u32;
-                let hi = c1.min(k * TILE + TILE - 1) as u32;
-                bin.push((p, lo, hi));
+    // 1. Prepare triangles and bin their footprints by tile, a chunk of triangles per task.
+    let chunks: Vec<Chunk> = mesh
+        .triangles
+        .par_chunks(CHUNK)
+        .enumerate()
+        .map(|(ci, tris)| {
+            let mut chunk = Chunk { prepared: Vec::with_capacity(tris.len()), bins: vec![Vec::new(); ntiles] };
+            for (j, &tri) in tris.iter().enumerate() {
+                let Some((p, spans)) = prepare(&verts, tri, (ci * CHUNK + j) as u32, spec) else {
+                    continue;
+                };
+                let id = chunk.prepared.len() as u32;
+                chunk.prepared.push(p);
+                for &(c0, c1) in spans.as_slice() {
+                    for k in c0 / TILE..=c1 / TILE {
+                        let lo = c0.max(k * TILE) as u32;
+                        let hi = c1.min(k * TILE + TILE - 1) as u32;
+                        chunk.bins[k].push((id, lo, hi));
+                    }
+                }
             }
-        }
-    }
+            chunk
+        })
+        .collect();
 
     // Direction tables.
     let el: Vec<(f64, f64)> = (0..spec.nrows).map(|r| spec.elevation(r).sin_cos()).collect();
     let az: Vec<(f64, f64)> = (0..spec.ncols).map(|c| spec.azimuth(c).sin_cos()).collect();
 
-    // 3. Rasterise each tile into its own z-buffer.
-    let tiles: Vec<(Vec<f64>, Vec<u32>)> = bins
-        .par_iter()
-        .enumerate()
-        .map(|(k, bin)| {
-            let c_base = k * TILE;
-            let width = TILE.min(spec.ncols - c_base);
-            let mut tb = vec![f64::INFINITY; spec.nrows * width];
-            let mut ib = vec![NO_HIT; spec.nrows * width];
-            for &(p, lo, hi) in bin {
+    // 2. Each tile's rows of the buffers, then rasterise the tiles in parallel (the nearest hit
+    // wins, an exact tie goes to the lower triangle index: independent of the order and threads).
+    let mut t_tiles: Vec<Vec<&mut [f64]>> = (0..ntiles).map(|_| Vec::with_capacity(spec.nrows)).collect();
+    let mut i_tiles: Vec<Vec<&mut [I]>> = (0..ntiles).map(|_| Vec::with_capacity(spec.nrows)).collect();
+    for (trow, irow) in t.chunks_mut(spec.ncols).zip(triangle.chunks_mut(spec.ncols)) {
+        for (k, (tp, ip)) in trow.chunks_mut(TILE).zip(irow.chunks_mut(TILE)).enumerate() {
+            t_tiles[k].push(tp);
+            i_tiles[k].push(ip);
+        }
+    }
+    t_tiles.into_par_iter().zip(i_tiles).enumerate().for_each(|(k, (mut tb, mut ib))| {
+        let c_base = k * TILE;
+        tb.iter_mut().for_each(|row| row.fill(f64::INFINITY));
+        ib.iter_mut().for_each(|row| row.fill(I::NONE));
+        for chunk in &chunks {
+            for &(id, lo, hi) in &chunk.bins[k] {
+                let p = &chunk.prepared[id as usize];
+                let tri = I::of(p.tri);
                 let (r0, r1) = (p.rows.0 as usize, p.rows.1 as usize);
-                for (&(se, ce), r) in el[r0..=r1].iter().zip(r0..) {
-                    let row = r * width;
-                    let (c0, c1) = (lo as usize, hi as usize);
-                    for (&(sa, ca), c) in az[c0..=c1].iter().zip(c0..) {
-                        let d = [ce * ca, ce * sa, se];
-                        let w0 = dot(d, p.e[0]);
-                        let w1 = dot(d, p.e[1]);
-                        let w2 = dot(d, p.e[2]);
+                let (c0, c1) = (lo as usize, hi as usize);
+                for r in r0..=r1 {
+                    let (se, ce) = el[r];
+                    let coef = p.e.map(|e| (ce * e[0], ce * e[1], se * e[2]));
+                    let (trow, irow) = (&mut *tb[r], &mut *ib[r]);
+                    for (&(sa, ca), c) in az[c0..=c1].iter().zip(c0 - c_base..) {
+                        let w0 = coef[0].0 * ca + coef[0].1 * sa + coef[0].2;
+                        let w1 = coef[1].0 * ca + coef[1].1 * sa + coef[1].2;
+                        let w2 = coef[2].0 * ca + coef[2].1 * sa + coef[2].2;
                         let Some(det) = edge_determinant(w0, w1, w2) else {
                             continue;
                         };
                         let t = p.num / det;
-                        if t <= 0.0 {
+                        if !(t > 0.0 && t < f64::INFINITY) {
                             continue;
                         }
-                        let slot = row + (c - c_base);
-                        if t < tb[slot] || (t == tb[slot] && p.tri < ib[slot]) {
-                            tb[slot] = t;
-                            ib[slot] = p.tri;
+                        if t < trow[c] || (t == trow[c] && tri < irow[c]) {
+                            trow[c] = t;
+                            irow[c] = tri;
                         }
                     }
                 }
             }
-            (tb, ib)
-        })
-        .collect();
-
-    Ok(GridHits { nrows: spec.nrows, ncols: spec.ncols, tiles })
+        }
+    });
+    Ok(())
 }
 
-/// A prepared triangle and the column spans `(first, last)` of its footprint.
-type Footprint = (Prepared, Vec<(usize, usize)>);
+/// A prepared triangle and the column spans of its footprint.
+type Footprint = (Prepared, Spans);
 
 /// Prepare one triangle: edge normals, and its footprint as a row range and column spans.
 fn prepare(verts: &[V3], tri: [u32; 3], idx: u32, spec: &GridSpec) -> Option<Footprint> {
@@ -251,49 +321,42 @@ fn prepare(verts: &[V3], tri: [u32; 3], idx: u32, spec: &GridSpec) -> Option<Foo
         |sign: f64| edge_determinant(sign * e[0][2], sign * e[1][2], sign * e[2][2]).is_some_and(|det| num / det > 0.0);
     let (north, south) = (contains(1.0), contains(-1.0));
     let rows = row_range(&u, north, south, spec)?;
-    let full = north || south || u.iter().any(|v| v[0].hypot(v[1]) < 1e-12);
+    let full = north || south || u.iter().any(|v| v[0] * v[0] + v[1] * v[1] < 1e-24);
     let spans = column_spans(&u, full, spec);
-    if spans.is_empty() {
+    if spans.n == 0 {
         return None;
     }
     Some((Prepared { e, num, tri: idx, rows }, spans))
 }
 
-/// The grid rows `(first, last)` a triangle with unit vertex directions `u` can touch (one row of
-/// margin each side), `None` when none: its elevation range is that of the vertices, plus the
-/// interior extremum of each great-circle edge, and reaches ±90° when it contains a pole.
+/// The grid rows `(first, last)` a triangle with unit vertex directions `u` can touch, `None` when
+/// none: the rows whose elevation lies in the triangle's elevation range widened by
+/// [`FOOTPRINT_MARGIN`]. That range is the vertices', plus the interior extremum of an edge whose
+/// great circle peaks (or dips) between its ends, and reaches ±90° when the triangle contains a pole.
 fn row_range(u: &[V3; 3], north: bool, south: bool, spec: &GridSpec) -> Option<(u32, u32)> {
     let mut el_min = f64::INFINITY;
     let mut el_max = f64::NEG_INFINITY;
     for v in u {
-        let el = v[2].clamp(-1.0, 1.0).asin();
+        let el = atan2_bounded(v[2], (v[0] * v[0] + v[1] * v[1]).sqrt());
         el_min = el_min.min(el);
         el_max = el_max.max(el);
     }
     for k in 0..3 {
         let (p, q) = (u[k], u[(k + 1) % 3]);
+        // The rate of z leaving each end toward the other: both up, a peak between them; both
+        // down, a dip (an arc shorter than 180° holds at most one extremum of z).
+        let pq = dot(p, q);
+        let (up_p, up_q) = (q[2] - pq * p[2], p[2] - pq * q[2]);
+        if (up_p > 0.0) != (up_q > 0.0) || up_p == 0.0 || up_q == 0.0 {
+            continue;
+        }
+        // The great circle's highest elevation is the complement of its normal's tilt from z.
         let n = cross(p, q);
-        let ln = norm(n);
-        if ln < 1e-15 {
-            continue;
-        }
-        let nh = scale(n, 1.0 / ln);
-        let m = [-nh[0] * nh[2], -nh[1] * nh[2], 1.0 - nh[2] * nh[2]];
-        let lm = norm(m);
-        if lm < 1e-15 {
-            continue;
-        }
-        let m = scale(m, 1.0 / lm);
-        for (s, top) in [(1.0, true), (-1.0, false)] {
-            let x = scale(m, s);
-            if dot(cross(p, x), n) >= 0.0 && dot(cross(x, q), n) >= 0.0 {
-                let el = x[2].clamp(-1.0, 1.0).asin();
-                if top {
-                    el_max = el_max.max(el);
-                } else {
-                    el_min = el_min.min(el);
-                }
-            }
+        let peak = atan2_bounded((n[0] * n[0] + n[1] * n[1]).sqrt(), n[2].abs());
+        if up_p > 0.0 {
+            el_max = el_max.max(peak);
+        } else {
+            el_min = el_min.min(-peak);
         }
     }
     if north {
@@ -302,30 +365,30 @@ fn row_range(u: &[V3; 3], north: bool, south: bool, spec: &GridSpec) -> Option<(
     if south {
         el_min = -FRAC_PI_2;
     }
-    let r0 = ((spec.el_top - el_max) / spec.del).floor() - 1.0;
-    let r1 = ((spec.el_top - el_min) / spec.del).ceil() + 1.0;
+    let r0 = ((spec.el_top - el_max - FOOTPRINT_MARGIN) / spec.del).ceil();
+    let r1 = ((spec.el_top - el_min + FOOTPRINT_MARGIN) / spec.del).floor();
     let last_row = spec.nrows as f64 - 1.0;
-    if r1 < 0.0 || r0 > last_row {
+    if r1 < 0.0 || r0 > last_row || r1 < r0 {
         return None;
     }
     Some((r0.max(0.0) as u32, r1.min(last_row) as u32))
 }
 
-/// The grid column spans `(first, last)` a triangle with unit vertex directions `u` can touch
-/// (one column of margin each side; all columns when `full`, a triangle around a pole). A
-/// triangle that does not contain a pole spans < 180° of azimuth, and azimuth is monotonic
-/// along each of its edges, so the vertices bound it.
-fn column_spans(u: &[V3; 3], full: bool, spec: &GridSpec) -> Vec<(usize, usize)> {
-    let mut spans = Vec::with_capacity(2);
+/// The grid column spans a triangle with unit vertex directions `u` can touch: the columns whose
+/// azimuth lies in the vertices' azimuth range widened by [`FOOTPRINT_MARGIN`] (all columns when
+/// `full`, a triangle around a pole). A triangle that does not contain a pole spans < 180° of
+/// azimuth, and azimuth is monotonic along each of its edges, so the vertices bound it.
+fn column_spans(u: &[V3; 3], full: bool, spec: &GridSpec) -> Spans {
+    let mut spans = Spans::default();
     let nc_f = spec.ncols as f64;
     let (j0, j1) = if full {
         (0.0, nc_f - 1.0)
     } else {
-        let az_ref = u[0][1].atan2(u[0][0]);
+        let az_ref = atan2_bounded(u[0][1], u[0][0]);
         let mut lo = 0.0f64;
         let mut hi = 0.0f64;
         for v in &u[1..] {
-            let mut d = v[1].atan2(v[0]) - az_ref;
+            let mut d = atan2_bounded(v[1], v[0]) - az_ref;
             if d > PI {
                 d -= TAU;
             } else if d < -PI {
@@ -334,15 +397,19 @@ fn column_spans(u: &[V3; 3], full: bool, spec: &GridSpec) -> Vec<(usize, usize)>
             lo = lo.min(d);
             hi = hi.max(d);
         }
-        (((az_ref + lo - spec.az0) / spec.daz).floor() - 1.0, ((az_ref + hi - spec.az0) / spec.daz).ceil() + 1.0)
+        let j0 = ((az_ref + lo - FOOTPRINT_MARGIN - spec.az0) / spec.daz).ceil();
+        let j1 = ((az_ref + hi + FOOTPRINT_MARGIN - spec.az0) / spec.daz).floor();
+        if j1 < j0 {
+            return spans; // between two columns
+        }
+        (j0, j1)
     };
     if spec.wraps() {
         if j1 - j0 + 1.0 >= nc_f {
             spans.push((0, spec.ncols - 1));
         } else {
             let s = j0.rem_euclid(nc_f) as usize;
-            let len = (j1 - j0) as usize;
-            let e = s + len;
+            let e = s + (j1 - j0) as usize;
             if e < spec.ncols {
                 spans.push((s, e));
             } else {
@@ -354,14 +421,58 @@ fn column_spans(u: &[V3; 3], full: bool, spec: &GridSpec) -> Vec<(usize, usize)>
         // A partial sweep: shift the azimuth window by whole turns to find overlaps.
         for turn in [-1.0, 0.0, 1.0] {
             let off = turn * TAU / spec.daz;
-            let (a0, a1) = (j0 + off, j1 + off);
-            if a1 < 0.0 || a0 > nc_f - 1.0 {
+            let (a0, a1) = ((j0 + off).ceil(), (j1 + off).floor());
+            if a1 < 0.0 || a0 > nc_f - 1.0 || a1 < a0 {
                 continue;
             }
             spans.push((a0.max(0.0) as usize, a1.min(nc_f - 1.0) as usize));
         }
     }
     spans
+}
+
+/// Upper bound (rad) of [`atan2_bounded`]'s error against the exact `atan2` (its polynomial's
+/// largest error on [0, 1] is 6.7e-9 rad; the test samples it densely).
+const ATAN2_ERROR: f64 = 1e-8;
+
+/// `atan2(y, x)` (rad, in [−π, π]) to within [`ATAN2_ERROR`], without a library call: the octant
+/// reduced to `atan(z)`, `z ∈ [0, 1]`, by an odd polynomial of degree 17 (least squares on
+/// Chebyshev nodes). For footprints, whose bounds are widened by far more than its error.
+fn atan2_bounded(y: f64, x: f64) -> f64 {
+    const C: [f64; 9] = [
+        9.999_998_711_638_722e-1,
+        -3.333_252_400_262_526e-1,
+        1.998_488_468_557_403_4e-1,
+        -1.415_480_604_186_514_5e-1,
+        1.047_753_919_864_776_6e-1,
+        -7.194_384_542_451_264e-2,
+        3.934_541_314_781_803e-2,
+        -1.415_234_803_611_426e-2,
+        2.398_139_012_495_262_3e-3,
+    ];
+    let (ax, ay) = (x.abs(), y.abs());
+    let (num, den) = if ay > ax { (ax, ay) } else { (ay, ax) };
+    if den == 0.0 {
+        return if x < 0.0 { PI } else { 0.0 };
+    }
+    let z = num / den;
+    let zz = z * z;
+    let mut p = C[8];
+    for &c in C[..8].iter().rev() {
+        p = p * zz + c;
+    }
+    let mut a = z * p;
+    if ay > ax {
+        a = FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    if y < 0.0 {
+        -a
+    } else {
+        a
+    }
 }
 
 #[cfg(test)]
@@ -450,6 +561,84 @@ mod tests {
                 assert!((h.t - hits.t(r, cc)).abs() < 1e-9 * h.t);
             }
         }
+    }
+
+    /// The nearest hit of every ray of `spec` by the BVH walk, and the grid's, agree: hit or miss,
+    /// the range within 1e-9 (relative), and the grid's triangle is one the ray meets at that range.
+    fn assert_grid_matches_bvh(mesh: &Mesh, o: V3, rot: &[[f64; 3]; 3], spec: &GridSpec) -> usize {
+        let hits = cast_grid(mesh, o, rot, spec).unwrap();
+        let mut t_i64 = vec![0.0; spec.nrows * spec.ncols];
+        let mut id_i64 = vec![0i64; spec.nrows * spec.ncols];
+        cast_grid_into(mesh, o, rot, spec, &mut t_i64, &mut id_i64).unwrap();
+        let bvh = Bvh::build(mesh.clone()).unwrap();
+        let mut n_hit = 0;
+        for r in 0..spec.nrows {
+            for c in 0..spec.ncols {
+                let d = mat_vec(rot, spec.direction(r, c));
+                let (t, k) = (hits.t(r, c), hits.triangle(r, c));
+                let i = r * spec.ncols + c;
+                assert_eq!(t_i64[i], t);
+                assert_eq!(id_i64[i], if k == NO_HIT { -1 } else { i64::from(k) });
+                match bvh.cast(o, d, 0.0, f64::INFINITY) {
+                    None => assert_eq!(k, NO_HIT, "ray ({r},{c}): the grid hits, the BVH misses"),
+                    Some(h) => {
+                        assert_ne!(k, NO_HIT, "ray ({r},{c}): the BVH hits at {}, the grid misses", h.t);
+                        assert!((h.t - t).abs() < 1e-9 * h.t, "ray ({r},{c}): {} vs {}", h.t, t);
+                        let [a, b, cc] = mesh.triangles[k as usize].map(|v| mesh.vertices[v as usize]);
+                        let own = crate::geom::ray::ray_triangle(o, d, a, b, cc, 0.0, f64::INFINITY);
+                        assert!(own.is_some_and(|tk| (tk - t).abs() < 1e-9 * t), "ray ({r},{c}) misses its triangle");
+                        n_hit += 1;
+                    }
+                }
+            }
+        }
+        n_hit
+    }
+
+    #[test]
+    fn footprints_hold_every_ray_of_small_and_large_triangles() {
+        // A trough shell whose triangles (≈ 2.5 cm) span from a fraction of a grid step to many,
+        // seen from 5 m behind the vertex by a tilted, rotated scanner, edges and all.
+        let mesh = crate::mesh::trough_shell(230, 240, -3.0, 3.0);
+        let (s, c) = 0.3f64.sin_cos();
+        // scanner z up = world y, turned 0.3 rad about its vertical axis
+        let rot = [[c, -s, 0.0], [0.0, 0.0, 1.0], [-s, -c, 0.0]];
+        let o = [-5.0, 0.4, -1.0];
+        for (step, nrows, ncols, az0) in [(2e-3, 400, 700, -1.0), (4e-3, 200, 350, -1.01), (1.1e-2, 80, 128, -1.1)] {
+            let spec = GridSpec { el_top: 0.5, del: step, nrows, az0, daz: step * 1.01, ncols };
+            let n_hit = assert_grid_matches_bvh(&mesh, o, &rot, &spec);
+            assert!(n_hit > spec.nrows * spec.ncols / 4, "{n_hit} of {} rays hit", spec.nrows * spec.ncols);
+        }
+    }
+
+    #[test]
+    fn footprints_at_the_poles_and_across_the_seam() {
+        // A closed room and a full sweep from +90° to −90°: rows at both poles and the azimuth seam.
+        let mesh = room(23);
+        let del = PI / 240.0;
+        let spec = GridSpec { el_top: FRAC_PI_2, del, nrows: 241, az0: -PI + 0.001, daz: TAU / 480.0, ncols: 480 };
+        let n_hit = assert_grid_matches_bvh(&mesh, [0.2, -0.1, 0.4], &ID, &spec);
+        assert_eq!(n_hit, spec.nrows * spec.ncols);
+    }
+
+    #[test]
+    fn the_bounded_atan2_is_within_its_error_bound() {
+        let mut worst = 0.0f64;
+        let n = 400_000;
+        for k in 0..=n {
+            let a = -PI + TAU * k as f64 / n as f64;
+            for r in [1e-300, 1e-9, 1.0, 7.3e5] {
+                let (y, x) = (r * a.sin(), r * a.cos());
+                let err = (atan2_bounded(y, x) - y.atan2(x)).abs();
+                // ±π are one direction: compare across the cut
+                worst = worst.max(err.min((err - TAU).abs()));
+            }
+        }
+        for (y, x) in [(0.0, 1.0), (0.0, -1.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 0.0), (1.0, 1.0), (-2.0, -2.0)] {
+            let err = (atan2_bounded(y, x) - f64::atan2(y, x)).abs();
+            worst = worst.max(err.min((err - TAU).abs()));
+        }
+        assert!(worst < ATAN2_ERROR, "worst error {worst:e} rad");
     }
 
     #[test]
