@@ -215,7 +215,8 @@ def strip_focus(
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
             raise InputError(name, f"expected an integer ≥ {lo}, got {v!r}")
     is_shell = None if parts is None else _shell_points(parts, pts.shape[0])
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    # per column: NumPy reduces an (N, 3) array along axis 0 several times slower
+    lo, hi = (np.array([f(pts[:, k]) for k in range(3)]) for f in (np.min, np.max))
     # Every later step but the budget looks at the points near a strip centre only: pick them once, so that
     # the strips of a 10⁷-point cloud are cut from the few per cent of it within a probe band of a centre.
     near = _near_strips(pts[:, 2], zs, max(width, _SPACING_PROBE) / 2)
@@ -273,11 +274,17 @@ def strip_focus(
 
 def _near_strips(z: np.ndarray, zs: np.ndarray, half_width: float) -> np.ndarray:
     """Mask of the points whose ``z`` (m) lies within ``half_width`` of a strip centre in ``zs``."""
-    centres = np.unique(zs)
-    # the nearest centre of each point is the one below or above it in the sorted centres
-    above = np.minimum(np.searchsorted(centres, z), centres.size - 1)
-    below = np.maximum(above - 1, 0)
-    return (np.abs(z - centres[above]) <= half_width) | (np.abs(z - centres[below]) <= half_width)
+    # A pass per centre in one reused buffer: a few centres over 10⁷ points, where a search of the
+    # sorted centres per point costs several times more (unordered z: a mispredicted branch a level).
+    near = np.zeros(z.shape, dtype=bool)
+    buf = np.empty(z.shape)
+    within = np.empty(z.shape, dtype=bool)
+    for c in np.unique(zs):
+        np.subtract(z, c, out=buf)
+        np.abs(buf, out=buf)
+        np.less_equal(buf, half_width, out=within)
+        near |= within
+    return near
 
 
 def _check_width(pts, zs, width, nominal_focal_length, rear_offset, gate, min_points, extent) -> None:

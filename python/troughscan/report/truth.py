@@ -145,13 +145,16 @@ def _registration_truth(scans, reg, T_true, probe, reference_scan: int) -> list:
 
 def _dent_truth(as_built, collector, ins, index, truth_points, truth_aligned, truth_parts) -> list:
     """Each planted dent: true and measured mean deviation of the rear-face points near its centre."""
-    ys, zs, _ = collector.surface_coordinates(truth_points)
     dents = []
+    z, rear = truth_points[:, 2], ins.analyzed & (truth_parts == Part.REAR)
     for d in as_built.dents:
         yc, zc = d.center_yz
-        # Rear-face points whose surface coordinates lie within half the dent radius of its centre.
+        # Rear-face points whose surface coordinates lie within half the dent radius of its centre
+        # (a point's surface z is its z: those that near in z are the only candidates).
+        near = np.flatnonzero((np.abs(z - zc) < 0.5 * d.radius) & rear)
+        ys, zs, _ = collector.surface_coordinates(truth_points[near])
         arc = np.abs(collector.arc_length(ys) - collector.arc_length(np.asarray(yc)))
-        inside = np.flatnonzero((np.hypot(arc, zs - zc) < 0.5 * d.radius) & ins.analyzed & (truth_parts == Part.REAR))
+        inside = near[np.hypot(arc, zs - zc) < 0.5 * d.radius]
         n = int(inside.size)
 
         def mean_mm(v, n=n):
