@@ -56,6 +56,20 @@ def test_a_store_gives_back_the_scans_it_was_given(campaign, tmp_path):
     assert not any((tmp_path / "spool").glob("*.npy"))
 
 
+def test_a_store_closed_without_waiting_removes_its_files_in_the_background(campaign):
+    c, scene, camp = campaign
+    store = ScanStore()
+    camp.simulate(scene, stations=STATIONS[:1], corner_z=c.rib_z, store=store)
+    directory = store.directory
+    kept = store[0].points  # a scan read back keeps its memory map after the close
+    assert any(directory.glob("*.npy"))
+    store.close(wait=False)
+    assert len(store) == 0 and store.cleanup is not None
+    store.cleanup.join(timeout=60)
+    assert not store.cleanup.is_alive() and not directory.exists()
+    assert np.isfinite(kept).all(axis=1).any()
+
+
 def test_registration_and_merge_of_a_store_equal_those_of_the_list(campaign):
     c, scene, camp = campaign
     scans = camp.simulate(scene, stations=STATIONS, corner_z=c.rib_z)

@@ -241,8 +241,12 @@ def run_case(
     seconds = {}
     # The scans go to disk as they are made and are read back one at a time (memory-mapped) by every
     # stage: never a whole campaign in memory (troughscan.memory); the files go when the case is done.
-    with ScanStore() as scans:
+    # (removed in the background: the next case need not wait for the unlinks)
+    scans = ScanStore()
+    try:
         return _run_case(name, cfg, collector, scanner, as_built, say, bars, scans, seconds)
+    finally:
+        scans.close(wait=False)
 
 
 def _run_case(name, cfg, collector, scanner, as_built, say, bars, scans, seconds) -> CaseResult:

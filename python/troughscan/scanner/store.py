@@ -19,6 +19,7 @@ from __future__ import annotations
 import errno
 import shutil
 import tempfile
+import threading
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -72,6 +73,8 @@ class ScanStore(Sequence):
         self.directory.mkdir(parents=True, exist_ok=True)
         self.truth = bool(truth)
         self._entries: list[_Entry] = []
+        #: The background removal started by ``close(wait=False)``, if any.
+        self.cleanup: threading.Thread | None = None
 
     # -- writing ---------------------------------------------------------------------------------
     def append(self, scan: Scan) -> None:
@@ -193,20 +196,35 @@ class ScanStore(Sequence):
         return sum(f.stat().st_size for f in self.directory.glob("scan_*.npy"))
 
     # -- lifetime --------------------------------------------------------------------------------
-    def close(self) -> None:
+    def close(self, *, wait: bool = True) -> None:
         """Remove the files (and the directory, when the store made it). Scans read back before keep
-        their memory maps valid (the files are unlinked, not truncated)."""
-        for f in self.directory.glob("scan_*.npy"):
-            f.unlink(missing_ok=True)
-        if self._owned:
-            shutil.rmtree(self.directory, ignore_errors=True)
+        their memory maps valid (the files are unlinked, not truncated).
+
+        ``wait=False`` removes them in a background thread (:attr:`cleanup`), for a caller with more
+        to do: an unlink of a file of hundreds of MB costs tens of ms on a discarding file system,
+        a 1/8 campaign's ~170 files seconds. The interpreter waits for that thread before it exits."""
+        files = list(self.directory.glob("scan_*.npy"))
+        directory = self.directory if self._owned else None
         self._entries = []
+        if wait:
+            _remove(files, directory)
+        else:
+            self.cleanup = threading.Thread(target=_remove, args=(files, directory), name="troughscan-store-cleanup")
+            self.cleanup.start()
 
     def __enter__(self) -> ScanStore:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _remove(files: list, directory: Path | None) -> None:
+    """Unlink ``files``, then remove ``directory`` (when given) with whatever is left in it."""
+    for f in files:
+        f.unlink(missing_ok=True)
+    if directory is not None:
+        shutil.rmtree(directory, ignore_errors=True)
 
 
 def scan_names(scans: Sequence[Scan]) -> list[str]:
