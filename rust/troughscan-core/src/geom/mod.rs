@@ -1,8 +1,9 @@
 //! Geometry shared by every stage: 3-vectors and 3×3 matrices (this file), the one rigid
 //! transform ([`rigid`]), the Morton order ([`morton`]), the 6×6 least-squares accumulator of the
 //! Gauss–Newton solvers ([`lsq`]), Kabsch/Umeyama for point pairs ([`kabsch`]) and the watertight
-//! ray–triangle test ([`ray`]). Units: metres and radians.
+//! ray–triangle test ([`ray`]), `atan2` to a bound without libm ([`angle`]). Units: metres and radians.
 
+pub mod angle;
 pub mod kabsch;
 pub mod lsq;
 pub mod morton;

@@ -2,6 +2,7 @@
 //! the cell a direction falls in: what projective association and grid residuals look up.
 
 use crate::error::CoreError;
+use crate::geom::angle::atan2_bounded;
 use crate::geom::{norm, V3};
 use crate::registration::scan_grid::EMPTY;
 
@@ -93,42 +94,14 @@ impl GridAngles {
     /// the azimuth period nearest the grid's middle.
     #[inline(always)]
     pub fn cell_of(&self, p: V3) -> (f64, f64) {
-        let el = fast_atan2(p[2], (p[0] * p[0] + p[1] * p[1]).sqrt());
-        let az = fast_atan2(p[1], p[0]);
+        let el = atan2_bounded(p[2], (p[0] * p[0] + p[1] * p[1]).sqrt());
+        let az = atan2_bounded(p[1], p[0]);
         let row = (self.el_top - el) / self.del;
         let mut col = (az - self.az0) / self.daz;
         let period = std::f64::consts::TAU / self.daz.abs();
         let mid = 0.5 * (self.ncols as f64 - 1.0);
         col -= period * (((col - mid) / period + 0.5 + 1e9) as i64 - 1_000_000_000) as f64;
         (row, col)
-    }
-}
-
-/// `atan2(y, x)` to ~1e-5 rad (a minimax polynomial on one octant): the grid lookup needs the
-/// cell, not the angle, and a cell is ≥ 1e-4 rad wide. `NaN` in, `NaN` out.
-#[inline(always)]
-fn fast_atan2(y: f64, x: f64) -> f64 {
-    use std::f64::consts::{FRAC_PI_2, PI};
-    let (ax, ay) = (x.abs(), y.abs());
-    let (num, den, swap) = if ay > ax { (ax, ay, true) } else { (ay, ax, false) };
-    if den == 0.0 {
-        return if x.is_nan() || y.is_nan() { f64::NAN } else { 0.0 };
-    }
-    let t = num / den;
-    let t2 = t * t;
-    let mut a = t
-        * (0.99997726
-            + t2 * (-0.33262347 + t2 * (0.19354346 + t2 * (-0.11643287 + t2 * (0.05265332 + t2 * -0.01172120)))));
-    if swap {
-        a = FRAC_PI_2 - a;
-    }
-    if x < 0.0 {
-        a = PI - a;
-    }
-    if y < 0.0 {
-        -a
-    } else {
-        a
     }
 }
 
@@ -160,22 +133,4 @@ fn fit_line(xy: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f64)> {
     let b = (n * sxy - sx * sy) / den;
     let a = (sy - b * sx) / n;
     Some((y0 + a - b * x0, b))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn fast_atan2_is_close() {
-        let rng = crate::scanner::rng::Counter::new(9, 0);
-        for i in 0..100_000u64 {
-            let (y, x) = (rng.normal(i, 0), rng.normal(i, 1));
-            assert!((fast_atan2(y, x) - y.atan2(x)).abs() < 2e-5, "{y} {x}");
-        }
-        for (y, x) in [(0.0, 1.0), (1.0, 0.0), (0.0, -1.0), (-1.0, 0.0), (1.0, 1.0), (-1.0, -1.0)] {
-            assert!((fast_atan2(y, x) - f64::atan2(y, x)).abs() < 2e-5);
-        }
-        assert!(fast_atan2(f64::NAN, 1.0).is_nan());
-    }
 }
