@@ -81,13 +81,41 @@ def write_points_ply(
             raise InputError("properties", f"property {name!r}: dtype {arr.dtype} cannot be written to PLY")
         arrays[name] = arr
         fields.append((name, arr.dtype.str.lstrip("<>|=")))
-    data = np.empty(points.shape[0], dtype=fields)
-    data["x"], data["y"], data["z"] = points[:, 0], points[:, 1], points[:, 2]
-    for name, arr in arrays.items():
-        data[name] = arr
-    el = PlyElement.describe(data, "vertex")
-    with atomic_path(path, inputs=inputs) as tmp:
-        PlyData([el], text=not binary, comments=list(comments)).write(str(tmp))
+    columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], **arrays}
+    if not binary:
+        data = np.empty(points.shape[0], dtype=fields)
+        for name, arr in columns.items():
+            data[name] = arr
+        with atomic_path(path, inputs=inputs) as tmp:
+            PlyData([PlyElement.describe(data, "vertex")], text=True, comments=list(comments)).write(str(tmp))
+        return
+    _write_binary_vertices(path, columns, np.dtype(fields), comments, inputs)
+
+
+#: Vertices packed and written at a time by :func:`_write_binary_vertices` (a few MB: the block stays
+#: in cache and is reused, instead of a fresh table of the whole cloud).
+_BLOCK_ROWS = 1 << 16
+
+
+def _write_binary_vertices(path, columns: dict, dtype: np.dtype, comments, inputs) -> None:
+    """Write a binary little-endian PLY of one ``vertex`` element whose properties are ``columns``
+    (name → ``(N,)`` array, in ``dtype``'s order and types), atomically: plyfile's header, then the
+    records packed block by block into one reused structured array — the bytes plyfile writes from
+    the whole table at once."""
+    n = len(columns["x"])
+    le = dtype.newbyteorder("<")
+    # plyfile's header for an element of n records of this layout (describe reads only the length
+    # and the dtype of the array: a zero-stride view stands for the table)
+    shape_only = np.broadcast_to(np.zeros(1, dtype=le), (n,))
+    ply = PlyData([PlyElement.describe(shape_only, "vertex")], text=False, byte_order="<", comments=list(comments))
+    block = np.empty(min(n, _BLOCK_ROWS), dtype=le)
+    with atomic_path(path, inputs=inputs) as tmp, open(tmp, "wb") as f:
+        f.write(ply.header.encode("ascii") + b"\n")
+        for start in range(0, n, _BLOCK_ROWS):
+            rows = block[: min(n - start, _BLOCK_ROWS)]
+            for name, arr in columns.items():
+                rows[name] = arr[start : start + len(rows)]
+            f.write(rows.data)
 
 
 def read_points_ply(path) -> tuple[np.ndarray, dict]:
