@@ -197,10 +197,17 @@ class ScanGrid:
         self, *, el_top: float, el_step: float, nrows: int, az0: float, az_step: float, ncols: int
     ) -> None: ...
 
+@final
+class ScanScene:
+    """The scene of a campaign's scans: a MeshIndex, the part label of each triangle (indexing
+    ``materials``) and the ray index of the mixed pixels' sub-beams, made once for every scan."""
+
+    def __init__(
+        self, mesh_index: MeshIndex, parts: npt.NDArray[np.uint8], materials: Sequence[ScanMaterial]
+    ) -> None: ...
+
 def simulate_scan(
-    mesh_index: MeshIndex,
-    parts: npt.NDArray[np.uint8],
-    materials: Sequence[ScanMaterial],
+    scene: ScanScene,
     origin: Sequence[float],
     R_world_scan: npt.NDArray[np.float64],
     grid: ScanGrid,
@@ -208,7 +215,7 @@ def simulate_scan(
     seed: int,
     scan_id: int,
 ) -> SimulatedScan:
-    """Simulate one scan: cast ``grid`` against ``mesh_index`` and apply the scanner physics."""
+    """Simulate one scan: cast ``grid`` against ``scene`` and apply the scanner physics."""
 
 @final
 class KdTree:

@@ -233,7 +233,7 @@ class Campaign:
         if index.num_triangles != scene.num_triangles:
             raise InputError("index", "was not built from this scene")
         sc = self.scanner
-        materials = sc.materials_for_core()
+        native_scene = _core.ScanScene(index.native, scene.parts, sc.materials_for_core())
         grid = sc.grid_for_core()
         offsets_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x0FF5]))
         offsets = offsets_rng.uniform(-1.0, 1.0, len(self.stations)) * sc.errors.range_offset_max
@@ -242,9 +242,7 @@ class Campaign:
             st = self.stations[k]
             model = sc.errors.to_core(quality=sc.quality, range_offset=offsets[k], corner_z=corner_z)
             out = _core.simulate_scan(
-                index.native,
-                scene.parts,
-                materials,
+                native_scene,
                 list(st.origin),
                 np.ascontiguousarray(st.T_world_scan[:3, :3]),
                 grid,

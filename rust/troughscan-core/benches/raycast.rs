@@ -57,7 +57,7 @@ fn bench(c: &mut Criterion) {
     let hits = cast_grid(&bvh.mesh, origin, &rot, &spec).unwrap();
     let parts = vec![0u8; bvh.mesh.triangles.len()];
     let materials = [Material { reflectance: 0.5, noise_factor: 14.5, specular: None }];
-    let scene = Scene { bvh: &bvh, parts: &parts, materials: &materials };
+    let scene = Scene { bvh: &bvh, rays: &wide, parts: &parts, materials: &materials };
     let model = ErrorModel {
         range_noise: true,
         noise_a: 0.124e-3,

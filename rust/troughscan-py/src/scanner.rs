@@ -1,10 +1,13 @@
 //! The scanner simulation: the scanner's parameters as typed values built in Python with keyword
-//! arguments (materials, error model, grid), and `simulate_scan`, which casts the grid against a
-//! `MeshIndex` and applies the scanner physics. See `troughscan.scanner`.
+//! arguments (materials, error model, grid), the scene of a campaign (`ScanScene`: a `MeshIndex`,
+//! its part labels and materials), and `simulate_scan`, which casts the grid against the scene and
+//! applies the scanner physics. See `troughscan.scanner`.
 
 use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
+use rayon::prelude::*;
+use troughscan_core::mesh::raycast::RayIndex;
 use troughscan_core::CoreError;
 
 use troughscan_core::scanner::grid_cast::{cast_grid, GridSpec};
@@ -21,6 +24,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<ScanMultipath>()?;
     m.add_class::<ScannerErrorModel>()?;
     m.add_class::<ScanGrid>()?;
+    m.add_class::<ScanScene>()?;
     m.add_class::<SimulatedScan>()?;
     m.add_function(wrap_pyfunction!(simulate_scan, m)?)?;
     Ok(())
@@ -209,6 +213,36 @@ impl ScanGrid {
     }
 }
 
+/// The scene of a campaign's scans: a `MeshIndex` (mesh frame), the part label of each triangle
+/// (`parts`, indexing `materials`) and the 4-wide ray index the mixed pixels' sub-beams are cast
+/// through, made once here for every scan (`simulate_scan`).
+#[pyclass(module = "troughscan._core", frozen)]
+pub struct ScanScene {
+    index: Py<MeshIndex>,
+    parts: Vec<u8>,
+    materials: Vec<Material>,
+    rays: RayIndex,
+}
+
+#[pymethods]
+impl ScanScene {
+    #[new]
+    #[pyo3(signature = (mesh_index, parts, materials))]
+    fn new(
+        py: Python<'_>, mesh_index: Bound<'_, MeshIndex>, parts: PyReadonlyArray1<u8>,
+        materials: Vec<PyRef<'_, ScanMaterial>>,
+    ) -> PyResult<Self> {
+        guard("ScanScene.new", || {
+            let parts = slice1(&parts, "parts", "uint8")?.to_vec();
+            let materials: Vec<Material> = materials.iter().map(|m| m.0.clone()).collect();
+            let bvh = &mesh_index.get().bvh;
+            physics::check_scene(bvh, &parts, &materials).map_err(Error)?;
+            let rays = py.detach(|| RayIndex::new(bvh)).map_err(Error)?;
+            Ok(ScanScene { index: mesh_index.unbind(), parts, materials, rays })
+        })
+    }
+}
+
 /// One simulated scan (see `simulate_scan`): the measured points (scanner frame) on their grid
 /// cells, and the truth behind each.
 #[pyclass(module = "troughscan._core", frozen, get_all)]
@@ -224,34 +258,35 @@ pub struct SimulatedScan {
     flags: Py<PyArray1<u8>>,
 }
 
-/// Simulate one scan of the scene in `mesh_index`: cast the grid from `origin` (mesh frame) with
-/// the scanner's rotation `R_world_scan` and apply the scanner physics (`parts`: one label per
-/// triangle, indexing `materials`). The GIL is released while it runs.
+/// Simulate one scan of `scene`: cast the grid from `origin` (mesh frame) with the scanner's
+/// rotation `R_world_scan` and apply the scanner physics. The GIL is released while it runs.
 #[pyfunction]
-#[pyo3(signature = (mesh_index, parts, materials, origin, R_world_scan, grid, model, seed, scan_id))]
+#[pyo3(signature = (scene, origin, R_world_scan, grid, model, seed, scan_id))]
 fn simulate_scan<'py>(
-    py: Python<'py>, mesh_index: PyRef<'py, MeshIndex>, parts: PyReadonlyArray1<u8>,
-    materials: Vec<PyRef<'py, ScanMaterial>>, origin: Vec<f64>, R_world_scan: PyReadonlyArray2<f64>,
+    py: Python<'py>, scene: PyRef<'py, ScanScene>, origin: Vec<f64>, R_world_scan: PyReadonlyArray2<f64>,
     grid: PyRef<'py, ScanGrid>, model: PyRef<'py, ScannerErrorModel>, seed: u64, scan_id: u64,
 ) -> PyResult<SimulatedScan> {
     guard("simulate_scan", || {
         let origin = vec3(origin, "origin")?;
         let rot = mat3(&R_world_scan, "R_world_scan")?;
-        let parts = slice1(&parts, "parts", "uint8")?.to_vec();
-        let materials: Vec<Material> = materials.iter().map(|m| m.0.clone()).collect();
         let spec = &grid.0;
         let model = &model.0;
-        let bvh = &mesh_index.bvh;
-        let sim = py
+        let scene: &ScanScene = &scene;
+        let bvh = &scene.index.get().bvh;
+        let (sim, tri) = py
             .detach(|| {
                 let hits = cast_grid(&bvh.mesh, origin, &rot, spec)?;
-                let scene = Scene { bvh, parts: &parts, materials: &materials };
-                physics::simulate(&scene, &hits, spec, origin, &rot, model, seed, scan_id)
+                let physics_scene = Scene { bvh, rays: &scene.rays, parts: &scene.parts, materials: &scene.materials };
+                let mut sim = physics::simulate(&physics_scene, &hits, spec, origin, &rot, model, seed, scan_id)?;
+                drop(hits);
+                // (numpy indexes with int64)
+                let tri: Vec<i64> = sim.triangle.par_iter().map(|&k| k as i64).collect();
+                sim.triangle = Vec::new();
+                Ok::<_, CoreError>((sim, tri))
             })
             .map_err(Error)?;
         let n = sim.row.len();
         let flat = |v: Vec<f64>| shaped((n, 3), v, "points");
-        let tri: Vec<i64> = sim.triangle.into_iter().map(|k| k as i64).collect();
         Ok(SimulatedScan {
             points: flat(sim.points)?.into_pyarray(py).unbind(),
             row: Array1::from(sim.row).into_pyarray(py).unbind(),

@@ -78,6 +78,23 @@ pub struct RayIndex {
     radius: f64,
 }
 
+/// The traversal stack of a walk ([`RayIndex::cast_on`]): made once by a thread that casts many
+/// rays one at a time, and reused by each.
+#[derive(Clone, Debug)]
+pub struct RayStack(Vec<(u32, f32)>);
+
+impl RayStack {
+    pub fn new() -> Self {
+        RayStack(vec![(0, 0.0); STACK])
+    }
+}
+
+impl Default for RayStack {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// A walk's answer: the hit, and its lane among the packets' (`packet · W + lane`), [`NO_SLOT`]
 /// for a ray cast by [`Bvh::cast`].
 #[derive(Clone, Copy, Debug)]
@@ -148,9 +165,17 @@ impl RayIndex {
 
     /// Nearest hit of `o + t d` with `0 < t < t_max` (`bvh`: the hierarchy this index was made
     /// from, for rays with a zero direction component); the same answer as [`Bvh::cast`] but for
-    /// rays within rounding of a box face.
+    /// rays within rounding of a box face. (It allocates a traversal stack: a caller casting ray
+    /// after ray takes [`RayIndex::cast_on`].)
     pub fn cast(&self, bvh: &Bvh, o: V3, d: V3, t_max: f64) -> Option<Hit> {
-        self.cast_with(bvh, o, d, t_max, &mut vec![(0, 0.0); STACK]).map(|f| f.hit)
+        self.cast_on(bvh, o, d, t_max, &mut RayStack::new())
+    }
+
+    /// [`RayIndex::cast`] on the caller's traversal stack, reused from ray to ray (one per
+    /// thread): no allocation per ray.
+    #[inline]
+    pub fn cast_on(&self, bvh: &Bvh, o: V3, d: V3, t_max: f64, stack: &mut RayStack) -> Option<Hit> {
+        self.cast_with(bvh, o, d, t_max, &mut stack.0).map(|f| f.hit)
     }
 
     /// The ray prepared for the f32 slab test, `None` when f32 cannot bound its slab distances

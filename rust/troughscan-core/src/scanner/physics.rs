@@ -12,6 +12,7 @@ use crate::error::CoreError;
 use crate::geom::{add, cross, dot, mat_vec, normalize, scale, V3};
 use crate::memory;
 use crate::mesh::bvh::Bvh;
+use crate::mesh::raycast::{RayIndex, RayStack};
 use crate::scanner::grid_cast::{GridHits, GridSpec, NO_HIT};
 use crate::scanner::rng::Counter;
 
@@ -110,9 +111,23 @@ pub struct SimulatedScan {
 /// Everything the physics needs besides the grid hits.
 pub struct Scene<'a> {
     pub bvh: &'a Bvh,
+    /// The 4-wide ray index of `bvh` ([`RayIndex::new`]), for the sub-beams of mixed pixels.
+    pub rays: &'a RayIndex,
     /// Part label of each triangle (indexes `materials`).
     pub parts: &'a [u8],
     pub materials: &'a [Material],
+}
+
+/// Refuse part labels that are not one per triangle of `bvh`'s mesh, each with a material.
+pub fn check_scene(bvh: &Bvh, parts: &[u8], materials: &[Material]) -> Result<(), CoreError> {
+    let ntri = bvh.mesh.triangles.len();
+    if parts.len() != ntri {
+        return Err(CoreError::invalid("parts", format!("expected {ntri} labels, got {}", parts.len())));
+    }
+    if let Some(&p) = parts.iter().find(|&&p| p as usize >= materials.len()) {
+        return Err(CoreError::invalid("parts", format!("label {p} has no material")));
+    }
+    Ok(())
 }
 
 /// Turn the cast grid into measured points. (One function: the two passes over the grid and
@@ -123,13 +138,8 @@ pub fn simulate(
     scene: &Scene, hits: &GridHits, spec: &GridSpec, origin: V3, r_world_scan: &[[f64; 3]; 3], model: &ErrorModel,
     seed: u64, scan_id: u64,
 ) -> Result<SimulatedScan, CoreError> {
+    check_scene(scene.bvh, scene.parts, scene.materials)?;
     let ntri = scene.bvh.mesh.triangles.len();
-    if scene.parts.len() != ntri {
-        return Err(CoreError::invalid("parts", format!("expected {ntri} labels, got {}", scene.parts.len())));
-    }
-    if let Some(&p) = scene.parts.iter().find(|&&p| p as usize >= scene.materials.len()) {
-        return Err(CoreError::invalid("parts", format!("label {p} has no material")));
-    }
     if hits.shape() != (spec.nrows, spec.ncols) {
         return Err(CoreError::invalid("hits", "size does not match the grid"));
     }
@@ -138,9 +148,11 @@ pub fn simulate(
     }
     let rng = Counter::new(seed, scan_id);
     let tables = Tables {
-        el: (0..spec.nrows).map(|r| spec.elevation(r).sin_cos()).collect(),
-        az: (0..spec.ncols).map(|c| spec.azimuth(c).sin_cos()).collect(),
-        normals: (0..ntri).map(|t| scene.bvh.mesh.face_normal(t)).collect(),
+        el: (0..spec.nrows).into_par_iter().map(|r| spec.elevation(r).sin_cos()).collect(),
+        az: (0..spec.ncols).into_par_iter().map(|c| spec.azimuth(c).sin_cos()).collect(),
+        normals: (0..ntri).into_par_iter().map(|t| scene.bvh.mesh.face_normal(t)).collect(),
+        spiral: model.beam.as_ref().map_or_else(Vec::new, |b| spiral(b.samples)),
+        cos_max_incidence: model.max_incidence.cos(),
     };
     let ctx = Ctx { scene, tables: &tables, hits, spec, origin, rot: r_world_scan, model, rng: &rng };
     // Pass 1: which pixels return (cheap geometry only); pass 2 fills preallocated slices, so
@@ -188,10 +200,11 @@ pub fn simulate(
             (p, rw, cl, it, tp, tr, ic, rg, fl) = (p2, rw2, cl2, it2, tp2, tr2, ic2, rg2, fl2);
         }
     }
-    chunks.into_par_iter().enumerate().for_each(|(r, (pts, row, col, inten, tpt, tri, inc, rng_, flg))| {
+    chunks.into_par_iter().enumerate().for_each_init(RayStack::new, |stack, (r, chunk)| {
+        let (pts, row, col, inten, tpt, tri, inc, rng_, flg) = chunk;
         let mut i = 0;
         for c in 0..spec.ncols {
-            if let Some(px) = ctx.pixel(r, c) {
+            if let Some(px) = ctx.pixel(r, c, stack) {
                 pts[3 * i..3 * i + 3].copy_from_slice(&px.point);
                 row[i] = r as i32;
                 col[i] = c as i32;
@@ -215,11 +228,36 @@ fn signal(rho: f64, cos_inc: f64, range: f64) -> f64 {
     rho * cos_inc / (range * range)
 }
 
-/// Per-scan lookup tables: sin/cos of every row elevation and column azimuth, face normals.
+/// Per-scan lookup tables: sin/cos of every row elevation and column azimuth, face normals, the
+/// footprint's sub-beam spiral ([`spiral`]) and the cosine of the largest incidence returned.
 struct Tables {
     el: Vec<(f64, f64)>,
     az: Vec<(f64, f64)>,
     normals: Vec<V3>,
+    spiral: Vec<SubBeam>,
+    cos_max_incidence: f64,
+}
+
+/// Where sub-beam `s` of `n` samples a beam footprint: at radius `radius · fraction` (fraction =
+/// √((s + ½)/n)) and polar angle φ = s·golden angle from the footprint's first axis, given as
+/// (cos φ, sin φ). The same for every pixel of a scan.
+#[derive(Clone, Copy, Debug)]
+struct SubBeam {
+    fraction: f64,
+    cos_phi: f64,
+    sin_phi: f64,
+}
+
+/// The golden-angle spiral of `samples` sub-beams (at least one).
+fn spiral(samples: usize) -> Vec<SubBeam> {
+    let n = samples.max(1);
+    let golden = PI * (3.0 - 5f64.sqrt());
+    (0..n)
+        .map(|s| {
+            let phi = s as f64 * golden;
+            SubBeam { fraction: ((s as f64 + 0.5) / n as f64).sqrt(), cos_phi: phi.cos(), sin_phi: phi.sin() }
+        })
+        .collect()
 }
 
 /// `(sin(a + δ), cos(a + δ))` from `(sin a, cos a)` for a small δ (|δ| ≪ 1e-2 rad), to double
@@ -275,13 +313,14 @@ impl Ctx<'_> {
         let (sa, ca) = self.tables.az[c];
         let d_world = mat_vec(self.rot, [ce * ca, ce * sa, se]);
         let cos_inc = dot(self.tables.normals[tri as usize], d_world).abs().min(1.0);
-        if cos_inc < self.model.max_incidence.cos() {
+        if cos_inc < self.tables.cos_max_incidence {
             return None;
         }
         Some((tri, range, d_world, cos_inc))
     }
 
-    fn pixel(&self, r: usize, c: usize) -> Option<Pixel> {
+    /// The point pixel `(r, c)` returns, if any (`stack`: the calling thread's, for the sub-beams).
+    fn pixel(&self, r: usize, c: usize, stack: &mut RayStack) -> Option<Pixel> {
         let (tri, range, d_world, cos_inc) = self.geometry(r, c)?;
         let (scene, hits, spec, model, rng, origin) =
             (self.scene, self.hits, self.spec, self.model, self.rng, self.origin);
@@ -299,7 +338,7 @@ impl Ctx<'_> {
         let mut measured = range;
         if let Some(beam) = &model.beam {
             if at_depth_edge(hits, spec, r, c, range, beam.edge_threshold) {
-                if let Some(mixed) = footprint_range(scene, origin, d_world, range, beam) {
+                if let Some(mixed) = footprint_range(scene, &self.tables.spiral, origin, d_world, range, beam, stack) {
                     if (mixed - range).abs() > 1e-4 {
                         measured = mixed;
                         flags |= FLAG_MIXED;
@@ -308,18 +347,20 @@ impl Ctx<'_> {
             }
         }
 
+        // (the pair of slot 0 is the ranging noise's and the specular artifact's)
+        let normals0 = if model.range_noise || model.specular { rng.normal_pair(key, 0) } else { (0.0, 0.0) };
         let mut error = model.range_offset;
         if model.range_noise {
             let sigma = model.noise_a
                 * signal(mat.reflectance, cos_inc.max(1e-3), range).powf(-model.noise_beta)
                 * mat.noise_factor
                 / (model.quality as f64).sqrt();
-            error += sigma * rng.normal_pair(key, 0).0;
+            error += sigma * normals0.0;
         }
         if model.specular {
             if let Some(sp) = mat.specular {
                 if incidence < sp.half_angle {
-                    error += sp.bias * (1.0 - incidence / sp.half_angle) + sp.sigma * rng.normal_pair(key, 0).1;
+                    error += sp.bias * (1.0 - incidence / sp.half_angle) + sp.sigma * normals0.1;
                     flags |= FLAG_SPECULAR;
                 }
             }
@@ -378,25 +419,25 @@ fn at_depth_edge(hits: &GridHits, spec: &GridSpec, r: usize, c: usize, range: f6
 
 /// Range a phase-shift scanner reports when its footprint covers several surfaces: the phase of
 /// the phasor sum of the sub-beam returns, unwrapped near the central range. Sub-beams sample a
-/// Gaussian beam (1/e² radius = footprint radius) on a golden-angle spiral.
-fn footprint_range(scene: &Scene, origin: V3, d: V3, range: f64, beam: &Beam) -> Option<f64> {
+/// Gaussian beam (1/e² radius = footprint radius) on a golden-angle spiral (`spiral`, of
+/// `beam.samples`), each cast through the scene's [`RayIndex`] on the thread's `stack`.
+fn footprint_range(
+    scene: &Scene, spiral: &[SubBeam], origin: V3, d: V3, range: f64, beam: &Beam, stack: &mut RayStack,
+) -> Option<f64> {
     let radius = 0.5 * (beam.exit_diameter + beam.divergence * range);
     let helper = if d[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
     let u = normalize(cross(d, helper));
     let v = cross(d, u);
     let k = 4.0 * PI / beam.modulation_wavelength;
     let (mut re, mut im) = (0.0, 0.0);
-    let n = beam.samples.max(1);
-    let golden = PI * (3.0 - 5f64.sqrt());
     let mut any_other = false;
-    for s in 0..n {
-        let rho = radius * ((s as f64 + 0.5) / n as f64).sqrt();
-        let phi = s as f64 * golden;
-        let off = add(scale(u, rho * phi.cos()), scale(v, rho * phi.sin()));
+    for sb in spiral {
+        let rho = radius * sb.fraction;
+        let off = add(scale(u, rho * sb.cos_phi), scale(v, rho * sb.sin_phi));
         // A parallel sub-beam offset at the target: aim at the offset point at the central range.
         let target = add(add(origin, scale(d, range)), off);
         let dir = normalize([target[0] - origin[0], target[1] - origin[1], target[2] - origin[2]]);
-        let Some(h) = scene.bvh.cast(origin, dir, 0.0, f64::INFINITY) else {
+        let Some(h) = scene.rays.cast_on(scene.bvh, origin, dir, f64::INFINITY, stack) else {
             continue;
         };
         let part = scene.parts[h.triangle as usize];
