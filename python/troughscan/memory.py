@@ -4,9 +4,10 @@ and the refusal, before any work, of a run that cannot fit.
 The streaming flow (:class:`~troughscan.scanner.store.ScanStore`: scans made, written and read back
 one at a time) has two peaks, whichever is larger:
 
-* **the scan being made or read** (per ray of one scan): while simulating, the scan kept (86 B a point,
-  :data:`~troughscan.scanner.campaign.KEPT_BYTES_PER_POINT`) and the core's transient outputs (140 B a
-  ray, :data:`~troughscan.scanner.campaign.TRANSIENT_BYTES_PER_RAY`); every later stage holds less of
+* **the scans being made or read** (per ray of one scan): while simulating, two scans kept (the one
+  being stored in the background, :mod:`~troughscan.scanner.handoff`, and the one just made: 86 B a point
+  each, :data:`~troughscan.scanner.campaign.KEPT_BYTES_PER_POINT`) and the core's transient outputs (140 B
+  a ray, :data:`~troughscan.scanner.campaign.TRANSIENT_BYTES_PER_RAY`); every later stage holds less of
   one scan (its mapped pages, 36 B a point);
 * **what the later stages keep of the whole campaign** (:data:`CAMPAIGN_BYTES_PER_POINT` per point of
   every scan): registration's grid targets (every 3rd row and column: 1/9 of the points) and the merged
@@ -54,13 +55,15 @@ USABLE_FRACTION = 0.8
 
 
 def streamed_bytes(points_per_scan: int, scans: int) -> int:
-    """The resolution-dependent part of :func:`run_peak_bytes` (bytes): the larger of one scan being
-    simulated (:func:`~troughscan.scanner.campaign.campaign_peak_bytes` of a streamed campaign) and what
-    the later stages keep of all ``scans`` scans of ``points_per_scan`` points."""
+    """The resolution-dependent part of :func:`run_peak_bytes` (bytes): the larger of the simulation's
+    peak (:func:`~troughscan.scanner.campaign.campaign_peak_bytes` of a streamed campaign: two scans kept
+    and one scan's transient buffers) and what the later stages keep of all ``scans`` scans of
+    ``points_per_scan`` points."""
     from .scanner.campaign import KEPT_BYTES_PER_POINT, TRANSIENT_BYTES_PER_RAY
 
-    n = int(points_per_scan)
-    return int(max(n * (KEPT_BYTES_PER_POINT + TRANSIENT_BYTES_PER_RAY), int(scans) * n * CAMPAIGN_BYTES_PER_POINT))
+    n, scans = int(points_per_scan), int(scans)
+    simulating = n * (min(2, scans) * KEPT_BYTES_PER_POINT + TRANSIENT_BYTES_PER_RAY)
+    return int(max(simulating, scans * n * CAMPAIGN_BYTES_PER_POINT))
 
 
 def run_peak_bytes(points_per_scan: int, scans: int) -> int:

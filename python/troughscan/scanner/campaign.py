@@ -22,6 +22,7 @@ from ..errors import InputError
 from ..geometry.mesh import MeshIndex, TriangleMesh
 from ..geometry.transforms import make, rotation_about_axis
 from ..io._common import available_memory_bytes
+from .handoff import StoreHandoff
 from .instrument import Scanner
 from .scan import Scan, ScanTruth
 
@@ -79,7 +80,7 @@ class Station:
         return self.T_world_scan[:3, 3].copy()
 
 
-#: Bytes per point a simulated scan keeps until the campaign is written: the Scan's points (24),
+#: Bytes per point a simulated scan keeps until it is stored (or the campaign written): the Scan's points (24),
 #: row and col (4 + 4) and intensity (4), and its truth's true point (24), part (1), triangle (8),
 #: incidence (8), range (8) and flags (1). Measured: 90 B per point kept (VmRSS, 1/32, 1–3 scans).
 KEPT_BYTES_PER_POINT = 86
@@ -96,11 +97,13 @@ BYTES_PER_PIXEL = TRANSIENT_BYTES_PER_RAY
 def campaign_peak_bytes(scanner: Scanner, scans: int, *, streamed: bool = False) -> int:
     """Bytes a simulated campaign of ``scans`` scans with ``scanner`` holds at its peak (each ray counted as
     a point, the worst case): every scan kept while the last one is simulated, or, ``streamed`` (each scan
-    handed to a store or a writer when done, :class:`~troughscan.scanner.store.ScanStore`), one scan kept
-    while it is simulated. The scene and its index come on top (a few hundred MB at the default meshing);
-    the stages after the simulation are :mod:`troughscan.memory`'s."""
+    handed to a store or a writer when done, :class:`~troughscan.scanner.store.ScanStore`), two scans kept
+    — the one being stored in the background (:mod:`~troughscan.scanner.handoff`) and the one just
+    simulated — beside the transient buffers of the one being simulated. The scene and its index come on
+    top (a few hundred MB at the default meshing); the stages after the simulation are
+    :mod:`troughscan.memory`'s."""
     rays = scanner.points_per_scan
-    kept = 1 if streamed else scans
+    kept = min(2, scans) if streamed else scans
     return int(kept * rays * KEPT_BYTES_PER_POINT + rays * TRANSIENT_BYTES_PER_RAY)
 
 
@@ -219,7 +222,9 @@ class Campaign:
             0-based subset of stations to scan.
         store : object with ``append(scan)``, optional
             Where each scan goes as soon as it is made (a :class:`~troughscan.scanner.store.ScanStore`,
-            or a writer); the scan is then dropped, so that one scan at a time is in memory. Returned.
+            or a writer); the scan is then dropped. ``append`` runs in one background thread while the
+            next scan is simulated, one scan at a time (:class:`~troughscan.scanner.handoff.StoreHandoff`):
+            at most two scans are in memory, and an exception of ``append`` is raised here. Returned.
 
         Returns
         -------
@@ -237,8 +242,8 @@ class Campaign:
         grid = sc.grid_for_core()
         offsets_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x0FF5]))
         offsets = offsets_rng.uniform(-1.0, 1.0, len(self.stations)) * sc.errors.range_offset_max
-        scans = [] if store is None else store
-        for done, k in enumerate(chosen):
+
+        def simulated(k: int) -> Scan:
             st = self.stations[k]
             model = sc.errors.to_core(quality=sc.quality, range_offset=offsets[k], corner_z=corner_z)
             out = _core.simulate_scan(
@@ -260,7 +265,7 @@ class Campaign:
                 T_world_scan=st.T_world_scan.copy(),
                 range_offset=float(offsets[k]),
             )
-            scan = Scan(
+            return Scan(
                 points=out.points,
                 T_world_scan=st.T_world_scan_approx.copy(),
                 row=np.asarray(out.row, dtype=np.int32),
@@ -270,12 +275,21 @@ class Campaign:
                 grid_shape=sc.grid_shape,
                 truth=truth,
             )
-            del out, truth  # (the store writes the scan and drops it: one scan's arrays alive at a time)
-            scans.append(scan)
-            del scan
-            if progress is not None:
-                progress(done + 1, len(chosen))
-        return scans
+
+        if store is None:
+            scans = []
+            for done, k in enumerate(chosen):
+                scans.append(simulated(k))
+                if progress is not None:
+                    progress(done + 1, len(chosen))
+            return scans
+        # Scan k is stored in the background while scan k + 1 is simulated (no reference kept here:
+        # a scan's arrays go when the store is done with it).
+        with StoreHandoff(store, progress, len(chosen)) as handoff:
+            for k in chosen:
+                handoff.put(simulated(k))
+            handoff.finish()
+        return store
 
     def to_dict(self) -> dict:
         return {
