@@ -265,3 +265,19 @@ def test_single_file_output_checks(tmp_path):
     with pytest.raises(InputError, match="is an input"):
         check_output_file(reg / "a.txt", [reg / "a.txt"])
     assert check_output_file(tmp_path / "report.html", [reg]) == tmp_path / "report.html"
+
+
+def test_a_digest_recorded_by_the_writer_is_taken_only_while_the_file_is_unchanged(tmp_path):
+    with RunFolder(tmp_path / "run", command="simulate", argv=[]) as run:
+        for name in ("kept.bin", "changed.bin"):
+            (run.path / name).write_bytes(b"scan bytes")
+            # a stand-in digest: the manifest shows whether it was taken or the file hashed again
+            run.record_output(run.path / name, "f" * 64)
+        (run.path / "changed.bin").write_bytes(b"other, longer bytes")
+        (run.path / "unrecorded.bin").write_bytes(b"x")
+    digests = {o["path"]: o["sha256"] for o in read_manifest(tmp_path / "run")["outputs"]}
+    assert digests["kept.bin"] == "f" * 64
+    assert digests["changed.bin"] == hashlib.sha256(b"other, longer bytes").hexdigest()
+    assert digests["unrecorded.bin"] == hashlib.sha256(b"x").hexdigest()
+    with pytest.raises(ValueError):
+        run.record_output(tmp_path / "elsewhere.bin", "0" * 64)

@@ -48,8 +48,9 @@ def run(args: argparse.Namespace) -> int:
         campaign, collector = load_stations(args.stations, scanner=scanner, seed=args.seed)
     with run_folder(args, inputs=[args.stations]) as folder:
         t0 = time.perf_counter()
-        # Each scan's file is written as soon as the scan is simulated: one scan in memory at a time.
-        writer = CampaignWriter(folder.path, truth=args.truth, format=args.format)
+        # Each scan's file is written (in the background) while the next scan is simulated: at most two
+        # scans in memory.
+        writer = CampaignWriter(folder.path, truth=args.truth, format=args.format, record=folder.record_output)
         with progress_bar(12 if campaign is None else len(campaign), "scanning", not args.quiet) as bar:
             sim = simulate_campaign(
                 collector,

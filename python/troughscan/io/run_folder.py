@@ -284,6 +284,8 @@ class _Unit:
         self.results: dict = {}
         self._inputs: dict[str, dict] = {}
         self._pending = [Path(p) for p in inputs]
+        # relative path → [bytes, mtime_ns, sha256] of outputs whose writer gave their digest
+        self._written: dict[str, list] = {}
         self.started = _now()
 
     @property
@@ -295,6 +297,22 @@ class _Unit:
         rec = file_record(path)
         self._inputs.setdefault(rec["resolved"], rec)
 
+    def record_output(self, path, sha256: str) -> None:
+        """Record the SHA-256 (hex) of the output file ``path`` (in :attr:`path`) as its writer computed it
+        right after writing it: the manifest takes it instead of reading the file again, unless the file's
+        size or modification time (:func:`file_reading`, read now) has changed by then. Safe to call from
+        a writer thread."""
+        p = Path(path)
+        rel = _resolve(p).relative_to(_resolve(self.path)).as_posix()
+        self._written[rel] = [*file_reading(p), str(sha256)]
+
+    def _digest(self, folder: Path, rel: str) -> str:
+        """The SHA-256 of output ``rel``: its writer's (:meth:`record_output`) if the file is as it was then."""
+        known = self._written.get(rel)
+        if known is not None and file_reading(folder / rel) == known[:2]:
+            return known[2]
+        return sha256_file(folder / rel)
+
     def _write_manifest(self, folder: Path) -> dict:
         from .. import __version__
 
@@ -304,7 +322,7 @@ class _Unit:
         rels = [rel for rel in _relative_files(folder) if rel != MANIFEST]
         # hashlib releases the GIL on large blocks: the files are hashed on every core, in order.
         with ThreadPoolExecutor(max_workers=max(1, min(len(rels), os.cpu_count() or 1))) as pool:
-            digests = list(pool.map(lambda rel: sha256_file(folder / rel), rels))
+            digests = list(pool.map(lambda rel: self._digest(folder, rel), rels))
         outputs = [
             {"path": rel, "bytes": (folder / rel).stat().st_size, "sha256": digest}
             for rel, digest in zip(rels, digests)

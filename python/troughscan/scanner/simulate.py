@@ -19,6 +19,7 @@ from ..errors import FileFormatError, InputError
 from ..geometry.mesh import TriangleMesh
 from ..geometry.parts import Part
 from ..io._atomic import write_text_atomic
+from ..io.run_folder import sha256_file
 from .campaign import Campaign, PoseError, Station, check_campaign_memory
 from .instrument import Scanner
 from .scan import Scan
@@ -84,14 +85,19 @@ class CampaignWriter:
     :meth:`append` writes ``scan_NN.ply`` at once (PLY; an E57 holds every scan, so those are kept until
     :meth:`finish`), :meth:`finish` writes ``reference.ply`` and ``campaign.json`` (see
     :meth:`SimulatedCampaign.write` for the contents). Frames: scanner-frame points, world = collector.
+
+    ``record``, optional: ``record(path, sha256)`` is told the SHA-256 of each scan file as soon as it is
+    written (read back while it is in the page cache; :meth:`~troughscan.io.run_folder.RunFolder.record_output`,
+    so that the run's manifest need not read the file again at the end).
     """
 
-    def __init__(self, out_dir, *, truth: bool = False, format: str = "ply"):
+    def __init__(self, out_dir, *, truth: bool = False, format: str = "ply", record=None):
         if format not in ("ply", "e57"):
             raise InputError("format", f"must be 'ply' or 'e57', got {format!r}")
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         self.truth, self.format = bool(truth), format
+        self.record = record
         self.entries: list[dict] = []
         self._e57: list[Scan] = []
 
@@ -120,7 +126,10 @@ class CampaignWriter:
             entry["scan_index"] = k
             self._e57.append(export)
         else:
-            write_scans(self.out / entry["file"], export)
+            path = self.out / entry["file"]
+            write_scans(path, export)
+            if self.record is not None:
+                self.record(path, sha256_file(path))
         self.entries.append(entry)
 
     def finish(self, sim: SimulatedCampaign) -> Path:
@@ -158,7 +167,8 @@ def _export_scan(scan: Scan, truth: bool) -> Scan:
             "part": scan.truth.part.astype(np.uint8),
             "flags": scan.truth.flags.astype(np.uint8),
         }
-    return Scan(
+    # (the fields of a validated scan and its truth's: the writer validates the result again)
+    return Scan.validated(
         points=scan.points,
         T_world_scan=scan.T_world_scan,
         row=scan.row,
@@ -272,7 +282,8 @@ def simulate_campaign(
     stations : 0-based subset of stations, optional
     store : object with ``append(scan)``, optional
         Where each scan goes as soon as it is simulated (a :class:`CampaignWriter` writing the files, a
-        :class:`~troughscan.scanner.store.ScanStore`): one scan in memory at a time. It becomes the
+        :class:`~troughscan.scanner.store.ScanStore`), in the background while the next is simulated: at
+        most two scans in memory (:class:`~troughscan.scanner.campaign.Campaign.simulate`). It becomes the
         result's ``scans``.
     campaign : Campaign, optional
         The stations to scan from instead of the paper's (e.g. a plan's, :func:`load_stations`);

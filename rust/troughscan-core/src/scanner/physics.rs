@@ -153,6 +153,7 @@ pub fn simulate(
         normals: (0..ntri).into_par_iter().map(|t| scene.bvh.mesh.face_normal(t)).collect(),
         spiral: model.beam.as_ref().map_or_else(Vec::new, |b| spiral(b.samples)),
         cos_max_incidence: model.max_incidence.cos(),
+        sqrt_quality: (model.quality as f64).sqrt(),
     };
     let ctx = Ctx { scene, tables: &tables, hits, spec, origin, rot: r_world_scan, model, rng: &rng };
     // Pass 1: which pixels return (cheap geometry only); pass 2 fills preallocated slices, so
@@ -229,13 +230,15 @@ fn signal(rho: f64, cos_inc: f64, range: f64) -> f64 {
 }
 
 /// Per-scan lookup tables: sin/cos of every row elevation and column azimuth, face normals, the
-/// footprint's sub-beam spiral ([`spiral`]) and the cosine of the largest incidence returned.
+/// footprint's sub-beam spiral ([`spiral`]), the cosine of the largest incidence returned and √quality.
 struct Tables {
     el: Vec<(f64, f64)>,
     az: Vec<(f64, f64)>,
     normals: Vec<V3>,
     spiral: Vec<SubBeam>,
     cos_max_incidence: f64,
+    /// √quality: the ranging noise averages `quality` samples.
+    sqrt_quality: f64,
 }
 
 /// Where sub-beam `s` of `n` samples a beam footprint: at radius `radius · fraction` (fraction =
@@ -354,7 +357,7 @@ impl Ctx<'_> {
             let sigma = model.noise_a
                 * signal(mat.reflectance, cos_inc.max(1e-3), range).powf(-model.noise_beta)
                 * mat.noise_factor
-                / (model.quality as f64).sqrt();
+                / self.tables.sqrt_quality;
             error += sigma * normals0.0;
         }
         if model.specular {
