@@ -579,6 +579,20 @@ mod tests {
     }
 
     #[test]
+    fn a_reused_stack_gives_each_ray_the_answer_of_its_own() {
+        // One stack for every ray, as a thread's sub-beams use it: no state carries over from one
+        // walk to the next (deep walks, misses and fallbacks to the binary walk in between).
+        let bvh = Bvh::build(trough_shell(300, 580, -6.0, 6.0)).unwrap();
+        let idx = RayIndex::new(&bvh).unwrap();
+        let (o, d) = rays(20_000, 7);
+        let mut stack = RayStack::new();
+        for i in 0..o.len() {
+            let t_max = if i % 3 == 0 { 1.0 } else { f64::INFINITY };
+            assert_eq!(idx.cast_on(&bvh, o[i], d[i], t_max, &mut stack), idx.cast(&bvh, o[i], d[i], t_max), "ray {i}");
+        }
+    }
+
+    #[test]
     fn no_hit_is_pruned_far_from_the_origin() {
         // A shell in plant coordinates (UTM-like: 4e6 m, where an f32 step is 0.5 m) and rays
         // from 1 km away: the f32 boxes (rounded outward) must keep the walk conservative — the
