@@ -78,6 +78,23 @@ pub struct RayIndex {
     radius: f64,
 }
 
+/// The traversal stack of a walk ([`RayIndex::cast_on`]): made once by a thread that casts many
+/// rays one at a time, and reused by each.
+#[derive(Clone, Debug)]
+pub struct RayStack(Vec<(u32, f32)>);
+
+impl RayStack {
+    pub fn new() -> Self {
+        RayStack(vec![(0, 0.0); STACK])
+    }
+}
+
+impl Default for RayStack {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// A walk's answer: the hit, and its lane among the packets' (`packet · W + lane`), [`NO_SLOT`]
 /// for a ray cast by [`Bvh::cast`].
 #[derive(Clone, Copy, Debug)]
@@ -148,9 +165,17 @@ impl RayIndex {
 
     /// Nearest hit of `o + t d` with `0 < t < t_max` (`bvh`: the hierarchy this index was made
     /// from, for rays with a zero direction component); the same answer as [`Bvh::cast`] but for
-    /// rays within rounding of a box face.
+    /// rays within rounding of a box face. (It allocates a traversal stack: a caller casting ray
+    /// after ray takes [`RayIndex::cast_on`].)
     pub fn cast(&self, bvh: &Bvh, o: V3, d: V3, t_max: f64) -> Option<Hit> {
-        self.cast_with(bvh, o, d, t_max, &mut vec![(0, 0.0); STACK]).map(|f| f.hit)
+        self.cast_on(bvh, o, d, t_max, &mut RayStack::new())
+    }
+
+    /// [`RayIndex::cast`] on the caller's traversal stack, reused from ray to ray (one per
+    /// thread): no allocation per ray.
+    #[inline]
+    pub fn cast_on(&self, bvh: &Bvh, o: V3, d: V3, t_max: f64, stack: &mut RayStack) -> Option<Hit> {
+        self.cast_with(bvh, o, d, t_max, &mut stack.0).map(|f| f.hit)
     }
 
     /// The ray prepared for the f32 slab test, `None` when f32 cannot bound its slab distances
@@ -550,6 +575,20 @@ mod tests {
         for i in 0..o.len() {
             let (a, b) = (bvh.cast(o[i], d[i], 0.0, 1.0).map(|h| h.t), capped[i].map(|h| h.t));
             assert!(a.is_some() == b.is_some() && (a.unwrap_or(0.0) - b.unwrap_or(0.0)).abs() <= 1e-9, "ray {i}");
+        }
+    }
+
+    #[test]
+    fn a_reused_stack_gives_each_ray_the_answer_of_its_own() {
+        // One stack for every ray, as a thread's sub-beams use it: no state carries over from one
+        // walk to the next (deep walks, misses and fallbacks to the binary walk in between).
+        let bvh = Bvh::build(trough_shell(300, 580, -6.0, 6.0)).unwrap();
+        let idx = RayIndex::new(&bvh).unwrap();
+        let (o, d) = rays(20_000, 7);
+        let mut stack = RayStack::new();
+        for i in 0..o.len() {
+            let t_max = if i % 3 == 0 { 1.0 } else { f64::INFINITY };
+            assert_eq!(idx.cast_on(&bvh, o[i], d[i], t_max, &mut stack), idx.cast(&bvh, o[i], d[i], t_max), "ray {i}");
         }
     }
 
