@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..defaults import FOCAL_LENGTH_M
 
@@ -255,6 +254,8 @@ def gate_distance(y, x, theta, offset):
 
 def lm_fit(model, theta0):
     """Levenberg–Marquardt fit; returns the solution, raises :class:`FitError` on failure."""
+    from scipy.optimize import least_squares  # (imported on the first fit: `import troughscan` stays light)
+
     res = least_squares(model.residuals, theta0, jac=model.jacobian, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
     if res.status <= 0 or not np.all(np.isfinite(res.x)):
         raise FitError(f"Levenberg–Marquardt did not converge: {res.message}")
