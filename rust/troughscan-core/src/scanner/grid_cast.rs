@@ -174,8 +174,9 @@ struct Chunk {
 const CHUNK: usize = 4096;
 
 /// Angular margin (rad) added to a footprint's bounds: ten times [`atan2_bounded`]'s error bound,
-/// far above the rounding of the grid's directions (≈ 1e-15 rad) and far below a grid step
-/// (≥ 1e-5 rad), so a footprint holds every ray that can hit its triangle and few more.
+/// far above the rounding of the grid's directions (≈ 1e-15 rad) and far below a scanner's grid
+/// step (a Focus3D's finest is 1.5e-4 rad), so a footprint holds every ray that can hit its
+/// triangle and few more.
 const FOOTPRINT_MARGIN: f64 = 10.0 * ATAN2_ERROR;
 
 /// Map mesh vertices to the scanner frame: `p_scan = Rᵀ (v − o)` with `R = R_world_scan`.
