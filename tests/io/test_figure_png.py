@@ -9,7 +9,7 @@ from PIL import Image
 
 from troughscan.errors import InputError
 from troughscan.inspection.maps import deviation_map
-from troughscan.io.figures import PALETTE_COLOURS, new_figure, png_palette, save_png
+from troughscan.io.figures import PALETTE_COLOURS, figure_png, new_figure, png_palette, save_png
 
 
 def _map_figure():
@@ -60,6 +60,25 @@ def test_transparent_figure_keeps_its_alpha(tmp_path):
         assert im.mode == "P" and im.size == (100, 50)
         alpha = np.asarray(im.convert("RGBA"))[..., 3]
     assert alpha.min() == 0 and alpha.max() == 255
+
+
+@pytest.mark.parametrize("dpi", [None, 60])
+def test_png_from_the_canvas_has_the_pixels_of_savefig_then_palette(tmp_path, dpi):
+    """save_png draws on the Agg canvas and quantizes its buffer (no PNG decode): the same pixels as
+    matplotlib's savefig PNG put through png_palette, at the figure's dpi or an override (restored)."""
+    fig = _map_figure()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", **({} if dpi is None else {"dpi": dpi}))
+    mode_old, old, _ = _rgb(png_palette(buf.getvalue()))
+    mode_new, new, colours = _rgb(save_png(fig, tmp_path / "new.png", dpi))
+    assert mode_old == mode_new == "P"
+    w, h = fig.get_size_inches() * (dpi or 120)
+    assert new.shape == old.shape == (int(h), int(w), 3)  # Agg truncates
+    assert np.array_equal(new, old)
+    assert 64 < len(colours) <= PALETTE_COLOURS  # a full palette of turbo's steps, not a few greys
+    assert fig.dpi == 120
+    _, full, _ = _rgb(figure_png(fig, dpi, palette=False))
+    assert np.abs(full - new).max() <= 16  # the RGBA rendering the palette quantized
 
 
 @pytest.mark.parametrize("colours", [1, 257, 2.5, True])

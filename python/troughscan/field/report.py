@@ -12,11 +12,10 @@
 from __future__ import annotations
 
 import html
-import io
 import os
 from pathlib import Path
 
-from ..io.figures import new_figure, png_palette
+from ..io.figures import figure_png, new_figure
 from ..report.html import HtmlReport, fmt
 from .results import FieldResult
 
@@ -43,12 +42,6 @@ _TABLE_COLUMNS = (
     ("uncertainty_mm", "uncertainty (mm)"),
     ("verdict", "verdict"),
 )
-
-
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return png_palette(buf.getvalue())
 
 
 def _map_png(result: FieldResult) -> bytes | None:
@@ -87,7 +80,7 @@ def _map_png(result: FieldResult) -> bytes | None:
         ax.set_aspect("equal", adjustable="datalim")
         ax.margins(0.15)
     fig.tight_layout()
-    return _png(fig)
+    return figure_png(fig)
 
 
 def _distributions_png(result: FieldResult) -> bytes | None:
@@ -104,7 +97,7 @@ def _distributions_png(result: FieldResult) -> bytes | None:
         ax.set_xlabel(label, fontsize=8)
         ax.set_ylabel("collectors")
     fig.tight_layout()
-    return _png(fig)
+    return figure_png(fig)
 
 
 def _ranking_table(result: FieldResult, page: Path) -> str:
