@@ -167,6 +167,52 @@ def test_samples_reproducible_and_consistent_with_sigma(fits):
     assert np.allclose(s.std(axis=0, ddof=1), sigma, rtol=0.15)
 
 
+def test_grid_fields_of_stacked_weights_are_each_rows_fields(fits):
+    """The statistics evaluate the mean and every sample in one call: each row's fields are the
+    fields of that row alone (to round-off), one row gives grid()'s arrays bit for bit."""
+    _, models = fits
+    m = models[0]
+    W = np.concatenate([m.mean_weights[None, :], m.sample_weights(5, seed=2)])
+    stacked = m._grid_fields(W)
+    g = m.grid()
+    for k, w in enumerate(W):
+        for F, one in zip(stacked, m._grid_fields(w), strict=True):
+            assert F.shape == (W.shape[0],) + g.deviation.shape
+            assert np.allclose(F[k], one, rtol=0, atol=1e-15 * np.abs(one).max())
+    assert not np.allclose(stacked[1][1], stacked[1][2])  # the rows are different samples
+    assert all(
+        np.array_equal(a, b)
+        for a, b in zip(m._grid_fields(m.mean_weights), (g.deviation, g.slope_y, g.slope_z), strict=True)
+    )
+
+
+def test_samples_drawn_again_are_the_samples_of_a_fresh_draw(fits):
+    """sample_weights keeps the samples it drew per seed: a second, longer or shorter draw returns
+    what a model that never drew would (sample k from default_rng([seed, k]) alone), as a copy."""
+    _, models = fits
+    m = models[1]
+    fresh = SurfaceModel(
+        collector=m.collector,
+        basis=m.basis,
+        kernel=m.kernel,
+        noise_var=m.noise_var,
+        mean_weights=m.mean_weights,
+        inv_factor=m.inv_factor,
+        cell_y=m.cell_y,
+        cell_z=m.cell_z,
+        cell_count=m.cell_count,
+        info=m.info,
+    )
+    a = m.sample_weights(3, seed=11)
+    a[:] = 0.0  # the caller's copy: the kept samples are untouched
+    b = m.sample_weights(7, seed=11)
+    assert np.array_equal(b, fresh.sample_weights(7, seed=11))
+    assert np.array_equal(m.sample_weights(2, seed=11), b[:2])
+    assert not np.array_equal(m.sample_weights(2, seed=12), b[:2])
+    eps = np.random.default_rng([11, 6]).standard_normal(m.basis.size)
+    assert np.allclose(b[6], m.mean_weights + m.inv_factor.T @ eps, rtol=0, atol=1e-15)
+
+
 def test_save_load_round_trip(fits, tmp_path):
     _, models = fits
     m = models[0]

@@ -116,6 +116,8 @@ class SurfaceModel:
         self.cell_z = np.asarray(cell_z, dtype=np.float64)
         self.cell_count = np.asarray(cell_count, dtype=np.int64)
         self.info = dict(info)
+        #: Posterior samples of the weights drawn so far, by seed (:meth:`sample_weights`).
+        self._samples: dict[int, np.ndarray] = {}
         M = self.basis.size
         if self.mean_weights.shape != (M,) or self.inv_factor.shape != (M, M):
             raise InputError("mean_weights", f"expected {M} weights and a {M}×{M} factor")
@@ -173,12 +175,17 @@ class SurfaceModel:
         n = _count(n, "n")
         seed = _seed(seed)
         # one matrix-vector product per sample: sample k does not depend on n (a matrix product's
-        # blocking would change its round-off with the number of samples)
-        out = np.empty((n, self.basis.size))
-        for k in range(n):
-            eps = np.random.default_rng([seed, k]).standard_normal(self.basis.size)
-            out[k] = self.mean_weights + self.inv_factor.T @ eps
-        return out
+        # blocking would change its round-off with the number of samples); so the samples drawn so
+        # far are kept per seed and reused (the statistics, the focal lengths and the report all
+        # draw the same 64)
+        drawn = self._samples.get(seed, np.empty((0, self.basis.size)))
+        if drawn.shape[0] < n:
+            more = np.empty((n - drawn.shape[0], self.basis.size))
+            for i, k in enumerate(range(drawn.shape[0], n)):
+                eps = np.random.default_rng([seed, k]).standard_normal(self.basis.size)
+                more[i] = self.mean_weights + self.inv_factor.T @ eps
+            drawn = self._samples[seed] = np.concatenate([drawn, more])
+        return drawn[:n].copy()
 
     def sample(self, n: int, seed: int = 0, y=None, z=None) -> np.ndarray:
         """``n`` posterior samples of d (m): at points ``(y, z)`` (shape ``(n,) + broadcast``), or,
@@ -202,12 +209,29 @@ class SurfaceModel:
         return y.size, z.size
 
     def _grid_fields(self, weights, spacing: float = 0.05):
-        """``(d, ∂d/∂y, ∂d/∂z)`` of weights ``(M,)`` on the grid nodes (separable products)."""
+        """``(d, ∂d/∂y, ∂d/∂z)`` (m, m/m) on the grid nodes, each ``(ny, nz)`` for weights ``(M,)`` or
+        ``(K, ny, nz)`` for ``K`` rows of weights ``(K, M)``: separable products ``Fy B Fzᵀ`` with
+        the axes' functions evaluated once and the ``K`` coefficient matrices side by side, so that
+        each field is two matrix products whatever ``K`` (one ``M``-vector gives the products of
+        one coefficient matrix, as before)."""
         y, z = self._grid_axes(spacing)
-        B = self.basis.embed(weights).reshape(self.basis.shape)
+        W = np.asarray(weights, dtype=np.float64)
+        a, b = self.basis.shape
+        B = self.basis.embed(W.reshape(-1, W.shape[-1])).reshape(-1, a, b)
+        K = B.shape[0]
+        B_side = B[0] if K == 1 else B.transpose(1, 0, 2).reshape(a, K * b)  # (a, K·b)
         Fy, Fz = self.basis.y.evaluate(y), self.basis.z.evaluate(z)
         Fy1, Fz1 = self.basis.y.evaluate(y, 1), self.basis.z.evaluate(z, 1)
-        return Fy @ B @ Fz.T, Fy1 @ B @ Fz.T, Fy @ B @ Fz1.T
+
+        def rows(F_y):  # F_y B for every coefficient matrix, as (K·ny, b)
+            G = F_y @ B_side
+            return G if K == 1 else G.reshape(y.size, K, b).transpose(1, 0, 2).reshape(K * y.size, b)
+
+        G0 = rows(Fy)
+        fields = [G0 @ Fz.T, rows(Fy1) @ Fz.T, G0 @ Fz1.T]
+        if W.ndim == 1:
+            return tuple(fields)
+        return tuple(F.reshape(K, y.size, z.size) for F in fields)
 
     def grid(self, spacing: float = 0.05, sample: int | None = None, *, seed: int = 0) -> DeviationGrid:
         """The posterior mean (``sample=None``) or posterior sample ``sample`` (of the sequence
@@ -294,12 +318,8 @@ class SurfaceModel:
         wy[[0, -1]] *= 0.5
         c = self._cos_phi(y)[:, None]
         W = np.concatenate([self.mean_weights[None, :], self.sample_weights(n, seed)])
-        sdx, sdy = [], []
-        for w in W:
-            _, d_y, d_z = self._grid_fields(w, spacing)
-            sdx.append(1e3 * c * d_y)
-            sdy.append(1e3 * d_z)
-        sdx, sdy = np.stack(sdx), np.stack(sdy)
+        _, d_y, d_z = self._grid_fields(W, spacing)
+        sdx, sdy = 1e3 * c * d_y, 1e3 * d_z
 
         def region(zmask):
             wz = np.full(z.size, z[1] - z[0])
