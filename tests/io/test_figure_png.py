@@ -9,7 +9,7 @@ from PIL import Image
 
 from troughscan.errors import InputError
 from troughscan.inspection.maps import deviation_map
-from troughscan.io.figures import PALETTE_COLOURS, figure_png, new_figure, png_palette, save_png
+from troughscan.io.figures import PALETTE_COLOURS, figure_png, new_figure, png_palette, save_png, set_title
 
 
 def _map_figure():
@@ -79,6 +79,25 @@ def test_png_from_the_canvas_has_the_pixels_of_savefig_then_palette(tmp_path, dp
     assert fig.dpi == 120
     _, full, _ = _rgb(figure_png(fig, dpi, palette=False))
     assert np.abs(full - new).max() <= 16  # the RGBA rendering the palette quantized
+
+
+def _two_panels(title):
+    fig = new_figure(4.0, 3.0, dpi=60)
+    ax, axr = fig.subplots(2, 1, sharex=True)
+    for a in (ax, axr):
+        a.plot([0, 1, 2], [3, 1, 2])
+    fig.colorbar(ax.imshow([[0, 1], [2, 3]], extent=(0, 2, 1, 3)), ax=axr)
+    title(ax, "a title over two shared panels")
+    title(axr, "and the lower one's")
+    return figure_png(fig, palette=False)
+
+
+def test_title_at_the_top_is_where_matplotlib_places_it():
+    """set_title's fixed y = 1 draws every pixel where the automatic title position does (nothing
+    above the axes); a title moved by one point would not."""
+    auto = _rgb(_two_panels(lambda ax, text: ax.set_title(text)))[1]
+    assert np.array_equal(_rgb(_two_panels(set_title))[1], auto)
+    assert not np.array_equal(_rgb(_two_panels(lambda ax, text: ax.set_title(text, pad=7.0)))[1], auto)
 
 
 @pytest.mark.parametrize("colours", [1, 257, 2.5, True])

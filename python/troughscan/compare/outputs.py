@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io._atomic import write_text_atomic
-from ..io.figures import new_figure, save_png, titled
+from ..io.figures import new_figure, save_png, set_title, titled
 from ..io.ply import write_points_ply
 from ..surface.outputs import _finite, _map
 
@@ -49,7 +49,7 @@ def save_change_maps(result, out_dir, *, name: str = "") -> dict[str, Path]:
         fig = new_figure(9.0, 4.0)
         ax = fig.add_subplot(1, 1, 1)
         _map(ax, g.y, g.z, field, "change (mm)", "RdBu_r", -lim, lim)
-        ax.set_title(titled(name, title), fontsize=9)
+        set_title(ax, titled(name, title), fontsize=9)
         fig.tight_layout()
         paths[key] = save_png(fig, out_dir / FILES[key])
     return paths
@@ -77,7 +77,7 @@ def save_twist_figure(result, path, *, name: str = "", planted=None) -> Path:
         ax.plot(pz, 1e3 * (pt + shift), "k--", lw=1.0, label="planted (shifted to the fit at z = 0)")
     ax.set_xlabel("z along the collector (m)")
     ax.set_ylabel("rotation θ about z (mrad)")
-    ax.set_title(titled(name, "twist of the strips, B − A"), fontsize=9)
+    set_title(ax, titled(name, "twist of the strips, B − A"), fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
     return save_png(fig, path)

@@ -15,7 +15,7 @@ import html
 import os
 from pathlib import Path
 
-from ..io.figures import figure_png, new_figure
+from ..io.figures import figure_png, new_figure, set_title
 from ..report.html import HtmlReport, fmt
 from .results import FieldResult
 
@@ -74,7 +74,7 @@ def _map_png(result: FieldResult) -> bytes | None:
             ax.scatter([s["position_m"][0] for s in bad], [s["position_m"][1] for s in bad], marker="x", c="r", s=60)
         for s in placed:
             ax.annotate(s["id"], s["position_m"], fontsize=6, xytext=(3, 3), textcoords="offset points")
-        ax.set_title(label, fontsize=9)
+        set_title(ax, label, fontsize=9)
         ax.set_xlabel("x east (m)")
         ax.set_ylabel("y north (m)")
         ax.set_aspect("equal", adjustable="datalim")

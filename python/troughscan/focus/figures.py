@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.figures import new_figure, save_png, titled
+from ..io.figures import new_figure, save_png, set_title, titled
 
 __all__ = ["delta_x_figure", "plot_delta_x", "plot_strip", "save_focus_figures", "strip_figure"]
 
@@ -109,7 +109,7 @@ def strip_figure(fit, *, title: str | None = None, name: str | None = None):
     axr.set_xlabel("y (m)")
     axr.set_ylabel("residual (mm)")
     axr.grid(alpha=0.3)
-    ax.set_title(title or titled(name, f"strip at z = {fit.z_m:g} m ({fit.method} fit)"))
+    set_title(ax, title or titled(name, f"strip at z = {fit.z_m:g} m ({fit.method} fit)"))
     # fixed margins for the fixed 8 × 6 in layout (tight_layout costs as much as the drawing)
     fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.95, hspace=0.08)
     return fig
@@ -154,7 +154,7 @@ def delta_x_figure(table, *, name: str | None = None):
     ax.set_xlabel("z (m)")
     ax.set_ylabel("focus Δx (mm)")
     nominal = f"{table.nominal_focal_length * 1e3:g} mm"
-    ax.set_title(titled(name, f"focus displacement from the nominal {nominal} ({table.method} fit)"))
+    set_title(ax, titled(name, f"focus displacement from the nominal {nominal} ({table.method} fit)"))
     ax.grid(alpha=0.3)
     if ok or failed:
         ax.legend(fontsize=8)

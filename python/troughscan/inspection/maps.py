@@ -19,7 +19,7 @@ import numpy as np
 from .._validate import points_array, positive
 from ..defaults import MEASUREMENT_SIGMA_MM
 from ..errors import InputError
-from ..io.figures import new_figure, save_png, titled
+from ..io.figures import new_figure, save_png, set_title, titled
 
 __all__ = ["deviation_map", "deviation_histogram", "exceedance_map", "save_deviation_maps"]
 
@@ -136,11 +136,12 @@ def deviation_map(
     cb.set_label("deviation (mm)")
     ax.set_xlabel("z (m) — seen from behind")
     ax.set_ylabel("y (m)")
-    ax.set_title(
+    set_title(
+        ax,
         title
         or titled(
             name, f"deviation from the reference, ±{range_mm:g} mm ({P.shape[0]:,} points, {pixel * 100:g} cm pixels)"
-        )
+        ),
     )
     fig.tight_layout()
     return fig
@@ -176,7 +177,7 @@ def deviation_histogram(
         ax.plot([], [], " ", label=f"{outside:,} points beyond ±{range_mm:g} mm not drawn")
     ax.set_xlabel("deviation (mm)")
     ax.set_ylabel("points per bin")
-    ax.set_title(titled(name, f"deviations of {d.size:,} analysed points"))
+    set_title(ax, titled(name, f"deviations of {d.size:,} analysed points"))
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     return fig
@@ -223,8 +224,8 @@ def exceedance_map(
     n_pos, n_neg = int(np.sum(d > limit)), int(np.sum(d < -limit))
     ax.set_xlabel("z (m) — seen from behind")
     ax.set_ylabel("y (m)")
-    ax.set_title(
-        titled(name, f"|deviation| > {k:g}σ = {limit:.1f} mm: {n_pos:,} points above (red), {n_neg:,} below (blue)")
+    set_title(
+        ax, titled(name, f"|deviation| > {k:g}σ = {limit:.1f} mm: {n_pos:,} points above (red), {n_neg:,} below (blue)")
     )
     fig.tight_layout()
     return fig

@@ -20,7 +20,16 @@ from pathlib import Path
 
 from ._atomic import atomic_path
 
-__all__ = ["PALETTE_COLOURS", "PNG_COMPRESS_LEVEL", "figure_png", "new_figure", "png_palette", "save_png", "titled"]
+__all__ = [
+    "PALETTE_COLOURS",
+    "PNG_COMPRESS_LEVEL",
+    "figure_png",
+    "new_figure",
+    "png_palette",
+    "save_png",
+    "set_title",
+    "titled",
+]
 
 #: Colours of the adaptive palette of a figure PNG (the most an 8-bit PNG palette holds).
 PALETTE_COLOURS = 256
@@ -33,6 +42,14 @@ PNG_COMPRESS_LEVEL = 6
 def titled(name: str | None, text: str) -> str:
     """A figure title: ``text`` led by the data's ``name`` (``"name: text"``), or ``text`` alone."""
     return f"{name}: {text}" if name else text
+
+
+def set_title(ax, text: str, **kwargs):
+    """``ax.set_title(text, **kwargs)`` placed at the top of the axes (``y=1``, the title pad above):
+    where matplotlib's automatic title position puts it when nothing is drawn above the axes (no
+    top tick labels or x label, as in every figure here), without re-measuring the ticks of the
+    axes and their siblings at each draw (a third of a strip figure's drawing time)."""
+    return ax.set_title(text, y=1.0, **kwargs)
 
 
 def new_figure(width: float, height: float, dpi: int = 120):

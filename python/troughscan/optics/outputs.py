@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io._atomic import write_text_atomic
-from ..io.figures import new_figure, save_png, titled
+from ..io.figures import new_figure, save_png, set_title, titled
 
 __all__ = ["FIGURES", "save_figures", "write_outputs"]
 
@@ -95,7 +95,7 @@ def save_figures(result, folder, *, name: str | None = None) -> dict[str, Path]:
     fig.colorbar(im, ax=ax, label="local concentration (flux / DNI)")
     ax.set_xlabel("position along the receiver (m)")
     ax.set_ylabel("angle around the tube (°, 0 facing the vertex)")
-    ax.set_title(titled(name, f"flux on the receiver ({label}), γ = {result.gamma:.4f}"))
+    set_title(ax, titled(name, f"flux on the receiver ({label}), γ = {result.gamma:.4f}"))
     paths["flux"] = save_png(fig, folder / FIGURES["flux"])
 
     fig = new_figure(8.0, 4.5)
@@ -115,8 +115,8 @@ def save_figures(result, folder, *, name: str | None = None) -> dict[str, Path]:
     fig.colorbar(im, ax=ax, label="FDx (mm)")
     ax.set_xlabel("z (m)")
     ax.set_ylabel("aperture y (m)")
-    ax.set_title(
-        titled(name, f"focus deviation FDx ({label}); receiver radius {1e3 * result.receiver.diameter / 2:g} mm")
+    set_title(
+        ax, titled(name, f"focus deviation FDx ({label}); receiver radius {1e3 * result.receiver.diameter / 2:g} mm")
     )
     paths["fdx"] = save_png(fig, folder / FIGURES["fdx"])
 
@@ -127,7 +127,7 @@ def save_figures(result, folder, *, name: str | None = None) -> dict[str, Path]:
     ax.set_xlabel("strip centre z (m)")
     ax.set_ylabel("intercept factor γ")
     ax.legend()
-    ax.set_title(titled(name, "intercept factor per strip along the collector"))
+    set_title(ax, titled(name, "intercept factor per strip along the collector"))
     paths["strips"] = save_png(fig, folder / FIGURES["strips"])
 
     fig = new_figure(8.0, 4.0)
@@ -148,6 +148,6 @@ def save_figures(result, folder, *, name: str | None = None) -> dict[str, Path]:
         ax.legend()
     else:
         ax.text(0.5, 0.5, "no acceptance curve traced", transform=ax.transAxes, ha="center")
-    ax.set_title(titled(name, "acceptance: γ against tracking error"))
+    set_title(ax, titled(name, "acceptance: γ against tracking error"))
     paths["acceptance"] = save_png(fig, folder / FIGURES["acceptance"])
     return paths

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io._atomic import write_text_atomic
-from ..io.figures import new_figure, save_png
+from ..io.figures import new_figure, save_png, set_title
 from .plan import StationPlan
 
 FRAME = "collector: x optical axis (vertex to focus), y up, z along; metres"
@@ -125,7 +125,8 @@ def _top_view(ax, plan: StationPlan, name: str) -> None:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z (m)")
     a = plan.assessment
-    ax.set_title(
+    set_title(
+        ax,
         f"{name}: {len(plan)} stations, {plan.seconds / 60:.0f} min\n"
         f"(▲ tripod, ■ scaffold; wedges: rear face within {plan.goals.max_incidence_deg:g}°)",
         fontsize=9,
@@ -151,7 +152,8 @@ def _coverage_map(ax, plan: StationPlan, name: str) -> None:
     ax.set_xlabel("z (m)")
     ax.set_ylabel("y (m)")
     a = plan.assessment
-    ax.set_title(
+    set_title(
+        ax,
         f"{name}: rear face seen by ≥ {plan.goals.views}: {a.coverage:.1%} (goal {plan.goals.coverage:.0%}); "
         f"σ ≤ {plan.goals.max_sigma * 1e3:g} mm: {a.sigma_coverage:.1%}",
         fontsize=9,

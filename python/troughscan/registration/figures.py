@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..io.figures import new_figure, save_png
+from ..io.figures import new_figure, save_png, set_title
 from .residuals import RESIDUAL_GATE
 
 
@@ -58,12 +58,13 @@ def residual_histograms_figure(reg, names: Sequence[str] | None = None):
                 color="tab:red",
                 lw=1,
             )
-            ax.set_title(
+            set_title(
+                ax,
                 f"{label}{' (ref)' if k == reg.reference else ''}: μ={r.mean_mm:+.3f}, σ={r.sigma_mm:.2f} mm",
                 fontsize=8,
             )
         else:
-            ax.set_title(f"{label}: no overlap", fontsize=8)
+            set_title(ax, f"{label}: no overlap", fontsize=8)
         ax.set_xlabel("residual (mm)", fontsize=7)
         ax.tick_params(labelsize=6)
     fig.suptitle("Residual alignment error of each scan against all others (Gaussian fit in red)", fontsize=9)

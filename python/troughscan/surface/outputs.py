@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io._atomic import atomic_path
-from ..io.figures import new_figure, save_png, titled
+from ..io.figures import new_figure, save_png, set_title, titled
 
 __all__ = ["save_surface_figures", "write_outputs"]
 
@@ -60,7 +60,7 @@ def save_surface_figures(model, grids: dict, stats: dict, out_dir, *, name=None)
             _map(ax, y, z, F, label, cmap, -lim, lim, ribs)
         else:
             _map(ax, y, z, F, label, cmap, 0.0, None, ribs)
-        ax.set_title(titled(name, title))
+        set_title(ax, titled(name, title))
         fig.tight_layout()
         paths[key] = save_png(fig, out_dir / f"surface_{key}.png")
     fig = new_figure(8.0, 4.0)
@@ -73,7 +73,7 @@ def save_surface_figures(model, grids: dict, stats: dict, out_dir, *, name=None)
         ax.bar(x + off, v, 0.4, yerr=e, capsize=3, label=f"RMS {lab} ± 1σ")
     ax.set_xticks(x, [f"bay {b['bay']}\n{b['z_from_m']:g}…{b['z_to_m']:g} m" for b in bays], fontsize=7)
     ax.set_ylabel("RMS slope deviation (mrad)")
-    ax.set_title(titled(name, "slope deviation per bay (between ribs)"))
+    set_title(ax, titled(name, "slope deviation per bay (between ribs)"))
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
