@@ -213,6 +213,26 @@ def test_samples_drawn_again_are_the_samples_of_a_fresh_draw(fits):
     assert np.allclose(b[6], m.mean_weights + m.inv_factor.T @ eps, rtol=0, atol=1e-15)
 
 
+def test_statistics_and_grid_sigma_asked_again_are_the_first_answers_as_copies(fits):
+    """The study, its optics and its files ask for the same statistics and grid σ: the second answer
+    is the first (kept), a caller changing its copy changes neither, other arguments are computed."""
+    _, models = fits
+    m = models[2]
+    st = m.statistics(3.0, samples=8, seed=4)
+    st["module"]["sdx_rms_mrad"] = -1.0
+    st["bays"].clear()
+    again = m.statistics(3.0, samples=8, seed=4)
+    assert again["module"]["sdx_rms_mrad"] > 0 and again["bays"]
+    assert again == m._statistics(3.0, 8, 4, *m._grid_axes(0.05), 0.05)
+    other = m.statistics(2.0, samples=8, seed=4)["module"]
+    assert other["sdx_fraction_above_tolerance"] > again["module"]["sdx_fraction_above_tolerance"]
+    s_d, s_y, s_z = m.grid_sigma()
+    s_d[:] = 0.0
+    first = m.grid_sigma()
+    assert first[0].min() > 0 and first[0].shape == s_y.shape
+    assert m.grid_sigma(0.1)[0].shape != first[0].shape
+
+
 def test_save_load_round_trip(fits, tmp_path):
     _, models = fits
     m = models[0]

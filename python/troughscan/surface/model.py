@@ -17,6 +17,7 @@ in mrad in every public result (to first order in d/f, as :class:`DeviationGrid`
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from dataclasses import dataclass
@@ -116,8 +117,10 @@ class SurfaceModel:
         self.cell_z = np.asarray(cell_z, dtype=np.float64)
         self.cell_count = np.asarray(cell_count, dtype=np.int64)
         self.info = dict(info)
-        #: Posterior samples of the weights drawn so far, by seed (:meth:`sample_weights`).
-        self._samples: dict[int, np.ndarray] = {}
+        #: What the posterior (fixed once fitted) gave so far, so that the study, its optics and its
+        #: files compute each once: the samples of the weights drawn per seed (:meth:`sample_weights`),
+        #: the grid σ per spacing (:meth:`grid_sigma`) and the statistics per arguments (:meth:`statistics`).
+        self._memo: dict[tuple, object] = {}
         M = self.basis.size
         if self.mean_weights.shape != (M,) or self.inv_factor.shape != (M, M):
             raise InputError("mean_weights", f"expected {M} weights and a {M}×{M} factor")
@@ -178,13 +181,13 @@ class SurfaceModel:
         # blocking would change its round-off with the number of samples); so the samples drawn so
         # far are kept per seed and reused (the statistics, the focal lengths and the report all
         # draw the same 64)
-        drawn = self._samples.get(seed, np.empty((0, self.basis.size)))
+        drawn = self._memo.get(("samples", seed), np.empty((0, self.basis.size)))
         if drawn.shape[0] < n:
             more = np.empty((n - drawn.shape[0], self.basis.size))
             for i, k in enumerate(range(drawn.shape[0], n)):
                 eps = np.random.default_rng([seed, k]).standard_normal(self.basis.size)
                 more[i] = self.mean_weights + self.inv_factor.T @ eps
-            drawn = self._samples[seed] = np.concatenate([drawn, more])
+            drawn = self._memo["samples", seed] = np.concatenate([drawn, more])
         return drawn[:n].copy()
 
     def sample(self, n: int, seed: int = 0, y=None, z=None) -> np.ndarray:
@@ -259,10 +262,14 @@ class SurfaceModel:
         """Posterior σ of ``(d, ∂d/∂y, ∂d/∂z)`` at the grid nodes (m, m/m), shape ``(ny, nz)`` each
         (exact: ``‖L⁻¹φ‖`` by separable products in Rust)."""
         y, z = self._grid_axes(spacing)
-        R = np.ascontiguousarray(self.basis.embed(self.inv_factor))
-        Fy, Fz = self.basis.y.evaluate(y), self.basis.z.evaluate(z)
-        Fy1, Fz1 = self.basis.y.evaluate(y, 1), self.basis.z.evaluate(z, 1)
-        return tuple(np.sqrt(_core.surface_grid_variance(R, a, b)) for a, b in ((Fy, Fz), (Fy1, Fz), (Fy, Fz1)))
+        key = ("grid_sigma", float(spacing))
+        if key not in self._memo:
+            R = np.ascontiguousarray(self.basis.embed(self.inv_factor))
+            Fy, Fz = self.basis.y.evaluate(y), self.basis.z.evaluate(z)
+            Fy1, Fz1 = self.basis.y.evaluate(y, 1), self.basis.z.evaluate(z, 1)
+            pairs = ((Fy, Fz), (Fy1, Fz), (Fy, Fz1))
+            self._memo[key] = tuple(np.sqrt(_core.surface_grid_variance(R, a, b)) for a, b in pairs)
+        return tuple(a.copy() for a in self._memo[key])
 
     # ------------------------------------------------------------------ focal length
     def focal_length(self, z, *, samples: int = 64, seed: int = 0) -> FocalLengths:
@@ -314,12 +321,21 @@ class SurfaceModel:
         if n < 2:
             raise InputError("samples", "at least 2 samples for a σ")
         y, z = self._grid_axes(spacing)
+        key = ("statistics", tol, n, _seed(seed), float(spacing))
+        if key not in self._memo:
+            self._memo[key] = self._statistics(tol, n, seed, y, z, spacing)
+        return copy.deepcopy(self._memo[key])
+
+    def _statistics(self, tol: float, n: int, seed: int, y: np.ndarray, z: np.ndarray, spacing: float) -> dict:
+        """:meth:`statistics` on the grid nodes ``y``, ``z`` at ``spacing`` (arguments checked)."""
         wy = np.full(y.size, y[1] - y[0])
         wy[[0, -1]] *= 0.5
         c = self._cos_phi(y)[:, None]
         W = np.concatenate([self.mean_weights[None, :], self.sample_weights(n, seed)])
         _, d_y, d_z = self._grid_fields(W, spacing)
         sdx, sdy = 1e3 * c * d_y, 1e3 * d_z
+        # squares and exceedances once for the module and every bay
+        fields = [(name, F * F, (np.abs(F) > tol).astype(float)) for name, F in (("sdx", sdx), ("sdy", sdy))]
 
         def region(zmask):
             wz = np.full(z.size, z[1] - z[0])
@@ -328,9 +344,9 @@ class SurfaceModel:
             A = wy[:, None] * wz[None, :]
             A = A / A.sum()
             out = {}
-            for name, F in (("sdx", sdx), ("sdy", sdy)):
-                rms = np.sqrt(np.einsum("kij,ij->k", F * F, A))
-                frac = np.einsum("kij,ij->k", (np.abs(F) > tol).astype(float), A)
+            for name, F2, above in fields:
+                rms = np.sqrt(np.einsum("kij,ij->k", F2, A))
+                frac = np.einsum("kij,ij->k", above, A)
                 out[f"{name}_rms_mrad"] = float(rms[1:].mean())
                 out[f"{name}_rms_sigma_mrad"] = float(rms[1:].std(ddof=1))
                 out[f"{name}_rms_of_mean_mrad"] = float(rms[0])
