@@ -12,6 +12,7 @@ says what it shows. Matplotlib's object API with the Agg canvas, PNG files writt
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,10 @@ __all__ = ["deviation_map", "deviation_histogram", "exceedance_map", "save_devia
 
 #: The paper's display ranges (mm): Figs. 10/16 and 11/17.
 PAPER_RANGES_MM = (20.0, 10.0)
+#: Bins of the deviation histogram over its range.
+HISTOGRAM_BINS = 200
+#: Multiple of the measurement uncertainty beyond which a deviation is a deformation (§3.2.1).
+EXCEEDANCE_K = 3.0
 
 
 def _default_rib_z():
@@ -34,6 +39,7 @@ def _default_rib_z():
 
 
 def _inputs(points_reference, deviation_m, analyzed):
+    """The (z, y) of the analysed points (m) and their deviations (mm)."""
     P = points_array(points_reference, "points_reference")
     d = np.asarray(deviation_m, dtype=np.float64)
     if d.shape != (P.shape[0],):
@@ -44,26 +50,59 @@ def _inputs(points_reference, deviation_m, analyzed):
     a = a & np.isfinite(d)
     if not a.any():
         raise InputError("analyzed", "no analysed point to draw")
-    return P[a], d[a] * 1e3
+    return P[a, 2], P[a, 1], d[a] * 1e3
 
 
-def _pixel(P, pixel):
-    """The pixel size: as given, or (None) about four points per pixel, 1 cm to 10 cm."""
+@dataclass(frozen=True)
+class _Pixels:
+    """The analysed points binned into the square pixels of a map on the (z, y) plane (once for all
+    of an inspection's maps)."""
+
+    #: Deviation of each analysed point (mm).
+    d_mm: np.ndarray
+    #: Flat pixel index (row y, column z) of each analysed point.
+    index: np.ndarray
+    #: ``(ny, nz)`` pixels.
+    shape: tuple[int, int]
+    #: ``(z0, z1, y0, y1)`` of the image (m).
+    extent: tuple[float, float, float, float]
+    #: Pixel size (m).
+    pixel: float
+
+    @property
+    def points(self) -> int:
+        return self.d_mm.size
+
+    def mean_mm(self) -> np.ndarray:
+        """``(ny, nz)`` mean deviation of each pixel's points (mm; NaN where none)."""
+        m = self.shape[0] * self.shape[1]
+        n = np.bincount(self.index, minlength=m)
+        s = np.bincount(self.index, weights=self.d_mm, minlength=m)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(n > 0, s / n, np.nan).reshape(self.shape)
+
+    def figure_size(self) -> tuple[float, float]:
+        """Width and height (in) of a map of this extent: 10 in (×1.2) along its longer side."""
+        w = self.extent[1] - self.extent[0]
+        h = self.extent[3] - self.extent[2]
+        return min(16.0, 2.0 + 10.0 * w / max(w, h) * 1.2), 1.6 + 10.0 * h / max(w, h) * 1.2 * 0.9
+
+
+def _pixels(points_reference, deviation_m, analyzed, pixel) -> _Pixels:
+    """The analysed points binned into pixels of ``pixel`` m (None: about four points per pixel,
+    1 cm to 10 cm)."""
+    z, y, d = _inputs(points_reference, deviation_m, analyzed)
     if pixel is not None:
-        return positive(pixel, "pixel")
-    area = np.ptp(P[:, 2]) * np.ptp(P[:, 1])
-    return float(np.clip(np.sqrt(4.0 * area / max(P.shape[0], 1)), 0.01, 0.10))
-
-
-def _grid(P, pixel):
-    """Pixel indices of points on the (z, y) plane and the image extent."""
-    z, y = P[:, 2], P[:, 1]
+        pixel = positive(pixel, "pixel")
+    else:
+        area = np.ptp(z) * np.ptp(y)
+        pixel = float(np.clip(np.sqrt(4.0 * area / max(z.size, 1)), 0.01, 0.10))
     z0, y0 = np.floor(z.min() / pixel) * pixel, np.floor(y.min() / pixel) * pixel
     nz = int(np.floor((z.max() - z0) / pixel)) + 1
     ny = int(np.floor((y.max() - y0) / pixel)) + 1
     iz = np.minimum(((z - z0) / pixel).astype(np.int64), nz - 1)
     iy = np.minimum(((y - y0) / pixel).astype(np.int64), ny - 1)
-    return iy * nz + iz, (ny, nz), (z0, z0 + nz * pixel, y0, y0 + ny * pixel)
+    return _Pixels(d, iy * nz + iz, (ny, nz), (z0, z0 + nz * pixel, y0, y0 + ny * pixel), pixel)
 
 
 def _mark_ribs(ax, rib_z, extent):
@@ -109,16 +148,14 @@ def deviation_map(
     matplotlib.figure.Figure
     """
     range_mm = positive(range_mm, "range_mm")
-    P, d = _inputs(points_reference, deviation_m, analyzed)
-    pixel = _pixel(P, pixel)
-    idx, shape, extent = _grid(P, pixel)
-    n = np.bincount(idx, minlength=shape[0] * shape[1])
-    s = np.bincount(idx, weights=d, minlength=shape[0] * shape[1])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        img = np.where(n > 0, s / n, np.nan).reshape(shape)
-    w = extent[1] - extent[0]
-    h = extent[3] - extent[2]
-    fig = new_figure(min(16.0, 2.0 + 10.0 * w / max(w, h) * 1.2), 1.6 + 10.0 * h / max(w, h) * 1.2 * 0.9)
+    px = _pixels(points_reference, deviation_m, analyzed, pixel)
+    return _deviation_map(px, px.mean_mm(), range_mm, rib_z, title, name)
+
+
+def _deviation_map(px: _Pixels, img, range_mm: float, rib_z, title, name):
+    """:func:`deviation_map` of the binned points ``px`` with their pixel means ``img`` (mm)."""
+    extent = px.extent
+    fig = new_figure(*px.figure_size())
     ax = fig.add_subplot(1, 1, 1)
     ax.set_facecolor("0.15")
     im = ax.imshow(
@@ -140,7 +177,7 @@ def deviation_map(
         ax,
         title
         or titled(
-            name, f"deviation from the reference, ±{range_mm:g} mm ({P.shape[0]:,} points, {pixel * 100:g} cm pixels)"
+            name, f"deviation from the reference, ±{range_mm:g} mm ({px.points:,} points, {px.pixel * 100:g} cm pixels)"
         ),
     )
     fig.tight_layout()
@@ -148,7 +185,7 @@ def deviation_map(
 
 
 def deviation_histogram(
-    deviation_m, analyzed=None, *, range_mm: float = 20.0, bins: int = 200, name: str | None = None
+    deviation_m, analyzed=None, *, range_mm: float = 20.0, bins: int = HISTOGRAM_BINS, name: str | None = None
 ):
     """Histogram of the analysed deviations (mm) with the Gaussian of their mean and σ.
 
@@ -160,14 +197,19 @@ def deviation_histogram(
     a = np.isfinite(d) if analyzed is None else (np.asarray(analyzed, dtype=bool) & np.isfinite(d))
     if not a.any():
         raise InputError("analyzed", "no analysed point to draw")
-    d = d[a] * 1e3
+    return _deviation_histogram(d[a] * 1e3, range_mm, bins, name)
+
+
+def _deviation_histogram(d, range_mm: float, bins: int, name):
+    """:func:`deviation_histogram` of the analysed deviations ``d`` (mm)."""
     mu, sigma = float(d.mean()), float(d.std())
     fig = new_figure(7.5, 4.5)
     ax = fig.add_subplot(1, 1, 1)
     edges = np.linspace(-range_mm, range_mm, bins + 1)
     counts, _ = np.histogram(d, bins=edges)
     width = edges[1] - edges[0]
-    ax.bar(edges[:-1], counts, width=width, align="edge", color="0.55", label="deviations")
+    # one filled step outline, not a patch per bin: the same bars, a fraction of the drawing
+    ax.stairs(counts, edges, fill=True, color="0.55", label="deviations")
     x = np.linspace(-range_mm, range_mm, 600)
     if sigma > 0:
         g = d.size * width * np.exp(-0.5 * ((x - mu) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
@@ -189,7 +231,7 @@ def exceedance_map(
     analyzed=None,
     *,
     uncertainty_mm: float = MEASUREMENT_SIGMA_MM,
-    k: float = 3.0,
+    k: float = EXCEEDANCE_K,
     rib_z=None,
     pixel: float | None = None,
     name: str | None = None,
@@ -202,9 +244,12 @@ def exceedance_map(
     """
     uncertainty_mm = positive(uncertainty_mm, "uncertainty_mm")
     k = positive(k, "k")
-    P, d = _inputs(points_reference, deviation_m, analyzed)
-    pixel = _pixel(P, pixel)
-    idx, shape, extent = _grid(P, pixel)
+    return _exceedance_map(_pixels(points_reference, deviation_m, analyzed, pixel), uncertainty_mm, k, rib_z, name)
+
+
+def _exceedance_map(px: _Pixels, uncertainty_mm: float, k: float, rib_z, name):
+    """:func:`exceedance_map` of the binned points ``px``."""
+    idx, shape, extent, d = px.index, px.shape, px.extent, px.d_mm
     limit = k * uncertainty_mm
     m = shape[0] * shape[1]
     cover = np.bincount(idx, minlength=m) > 0
@@ -215,9 +260,7 @@ def exceedance_map(
     rgb[pos & ~neg] = (0.85, 0.1, 0.1)
     rgb[neg & ~pos] = (0.1, 0.3, 0.9)
     rgb[pos & neg] = (0.6, 0.1, 0.7)
-    w = extent[1] - extent[0]
-    h = extent[3] - extent[2]
-    fig = new_figure(min(16.0, 2.0 + 10.0 * w / max(w, h) * 1.2), 1.6 + 10.0 * h / max(w, h) * 1.2 * 0.9)
+    fig = new_figure(*px.figure_size())
     ax = fig.add_subplot(1, 1, 1)
     ax.imshow(rgb.reshape(shape + (3,)), origin="lower", extent=extent, interpolation="nearest", aspect="equal")
     _mark_ribs(ax, _default_rib_z() if rib_z is None else rib_z, extent)
@@ -248,22 +291,17 @@ def save_deviation_maps(
     measured data's name). Returns the paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    ranges_mm = [positive(r, "ranges_mm") for r in ranges_mm]
+    uncertainty_mm = positive(uncertainty_mm, "uncertainty_mm")
+    # the points binned once for every map (the full study's clouds hold millions)
+    px = _pixels(points_reference, result.deviation, result.analyzed, pixel)
+    img = px.mean_mm()
     paths = []
     for r in ranges_mm:
-        fig = deviation_map(
-            points_reference, result.deviation, result.analyzed, range_mm=r, rib_z=rib_z, pixel=pixel, name=name
-        )
+        fig = _deviation_map(px, img, r, rib_z, None, name)
         paths.append(save_png(fig, out / f"deviation_map_{r:g}mm.png"))
-    fig = deviation_histogram(result.deviation, result.analyzed, range_mm=max(ranges_mm), name=name)
+    fig = _deviation_histogram(px.d_mm, max(ranges_mm), HISTOGRAM_BINS, name)
     paths.append(save_png(fig, out / "deviation_histogram.png"))
-    fig = exceedance_map(
-        points_reference,
-        result.deviation,
-        result.analyzed,
-        uncertainty_mm=uncertainty_mm,
-        rib_z=rib_z,
-        pixel=pixel,
-        name=name,
-    )
+    fig = _exceedance_map(px, uncertainty_mm, EXCEEDANCE_K, rib_z, name)
     paths.append(save_png(fig, out / "deviation_3sigma.png"))
     return paths
