@@ -292,11 +292,14 @@ class SurfaceModel:
         half = self.collector.aperture / 2
         y = _nodes(half, PROFILE_SPACING)
         res = np.zeros((zs.size, W.shape[0], 4))
-        for k, zk in enumerate(zs):
-            zz = np.full_like(y, zk)
-            D = self.basis.features(y, zz) @ W.T  # (ny, K)
-            Dy = self.basis.features(y, zz, 1, 0) @ W.T
-            res[k] = _concurrence(y[:, None], D, Dy, f).T
+        # separable: d(y, z_k) = Fy(y) B fz(z_k) for each weights' coefficient matrix B
+        a, b = self.basis.shape
+        B = self.basis.embed(W).reshape(W.shape[0], a, b)
+        Fy, Fy1 = self.basis.y.evaluate(y), self.basis.y.evaluate(y, 1)
+        Fz = self.basis.z.evaluate(zs)
+        for k in range(zs.size):
+            V = (B @ Fz[k]).T  # (a, K)
+            res[k] = _concurrence(y[:, None], Fy @ V, Fy1 @ V, f).T
         mean, smp = res[:, 0], res[:, 1:]
         sd = smp.std(axis=1, ddof=1) if samples > 1 else np.full_like(mean, np.nan)
         return FocalLengths(zs, mean[:, 0], sd[:, 0], mean[:, 1], sd[:, 1], mean[:, 2], sd[:, 2], mean[:, 3])
