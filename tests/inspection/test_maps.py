@@ -61,7 +61,9 @@ def test_histogram_draws_the_counts_of_np_histogram():
     assert np.array_equal(edges, expected)
     outside = int(np.sum(np.abs(d) > 20.0))
     assert np.array_equal(values, counts) and counts.sum() == d.size - outside and outside >= 50
-    assert any(f"{outside:,} points beyond ±20 mm" in t.get_text() for t in ax.get_legend().get_texts())
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels[0].startswith("Gaussian μ = ") and labels[-1] == "deviations"  # as the bar chart's legend
+    assert labels[1] == f"{outside:,} points beyond ±20 mm not drawn"
 
 
 def test_saved_maps_are_the_public_figures(tmp_path):

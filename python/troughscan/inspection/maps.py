@@ -209,18 +209,19 @@ def _deviation_histogram(d, range_mm: float, bins: int, name):
     counts, _ = np.histogram(d, bins=edges)
     width = edges[1] - edges[0]
     # one filled step outline, not a patch per bin: the same bars, a fraction of the drawing
-    ax.stairs(counts, edges, fill=True, color="0.55", label="deviations")
+    steps = ax.stairs(counts, edges, fill=True, color="0.55", label="deviations")
     x = np.linspace(-range_mm, range_mm, 600)
+    handles = []
     if sigma > 0:
         g = d.size * width * np.exp(-0.5 * ((x - mu) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
-        ax.plot(x, g, color="C3", lw=1.5, label=f"Gaussian μ = {mu:.3f} mm, σ = {sigma:.3f} mm")
+        handles += ax.plot(x, g, color="C3", lw=1.5, label=f"Gaussian μ = {mu:.3f} mm, σ = {sigma:.3f} mm")
     outside = int(np.sum(np.abs(d) > range_mm))
     if outside:
-        ax.plot([], [], " ", label=f"{outside:,} points beyond ±{range_mm:g} mm not drawn")
+        handles += ax.plot([], [], " ", label=f"{outside:,} points beyond ±{range_mm:g} mm not drawn")
     ax.set_xlabel("deviation (mm)")
     ax.set_ylabel("points per bin")
     set_title(ax, titled(name, f"deviations of {d.size:,} analysed points"))
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(handles=[*handles, steps], loc="upper left", fontsize=8)  # the bars last, as a bar chart's
     fig.tight_layout()
     return fig
 
