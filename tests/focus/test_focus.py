@@ -420,6 +420,34 @@ def test_cli_writes_json_csv_and_figures(tmp_path):
     assert not list(out.glob(".*.tmp"))  # atomic writes leave nothing behind
 
 
+def test_strip_figures_drawn_on_one_canvas_are_the_figures_drawn_afresh(tmp_path):
+    """save_focus_figures draws the fitted strips one after another on one figure: each file has the
+    pixels of strip_figure(fit) on a new figure, a strip that could not be fitted (z = 4 m, empty)
+    between them included, and no strip shows its predecessor's points or legend."""
+    import io
+
+    from PIL import Image
+
+    from troughscan.focus.figures import save_focus_figures, strip_figure
+    from troughscan.io.figures import figure_png
+
+    rng = np.random.default_rng(9)
+    cloud = np.vstack([rear_strip(rng, z0, n=2500)[0] for z0 in (-3.0, 1.0, 5.0)])
+    table = strip_focus(cloud, z=[-3.0, 1.0, 4.0, 5.0])
+    assert [s.ok for s in table] == [True, True, False, True]
+    paths = save_focus_figures(table, tmp_path, name="synthetic")
+
+    def rgb(data):
+        with Image.open(io.BytesIO(data)) as im:
+            return np.asarray(im.convert("RGB"))
+
+    drawn = [rgb(paths[f"strip{i}"].read_bytes()) for i in range(1, 5)]
+    for i, (fit, pixels) in enumerate(zip(table, drawn, strict=True), 1):
+        title = f"synthetic: strip{i}: z = {fit.z_m:g} m ({fit.method} fit)"
+        assert np.array_equal(pixels, rgb(figure_png(strip_figure(fit, title=title)))), i
+    assert not np.array_equal(drawn[0], drawn[1])
+
+
 # --------------------------------------------------------------------------------------------------
 # Plausibility: a cloud out of the collector frame, a width that cannot be meant, progress
 # --------------------------------------------------------------------------------------------------

@@ -47,71 +47,96 @@ def plot_strip(fit, path, *, title: str | None = None, name: str | None = None) 
 
 def strip_figure(fit, *, title: str | None = None, name: str | None = None):
     """The matplotlib ``Figure`` of :func:`plot_strip` (not written)."""
+    title = title or titled(name, f"strip at z = {fit.z_m:g} m ({fit.method} fit)")
+    return _StripCanvas().show(fit, title) if fit.ok else _failed_strip_figure(fit, title)
+
+
+def _strip_axes():
+    """The figure of Fig. 14 and its axes (points and fit above, residuals below) with their
+    labels, grids and fixed margins."""
     fig = new_figure(8.0, 6.0)
     ax, axr = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": (3, 1)})
-    rng = np.random.default_rng(0)
-    idx = _thin(fit.strip_y.size, rng)
-    y, x, inl = fit.strip_y[idx], fit.strip_x[idx], fit.inlier[idx]
-    from matplotlib.lines import Line2D
-
-    handles = [
-        Line2D([], [], ls="", marker="o", ms=4, color="0.6", label=f"rejected ({fit.outliers_removed})"),
-        Line2D([], [], ls="", marker="o", ms=4, color="tab:green", label=f"used ({fit.points_used})"),
-    ]
-    ax.plot(y[~inl], x[~inl], ".", ms=1.5, color="0.6")
-    ax.plot(y[inl], x[inl], ".", ms=1.5, color="tab:green")
-    if fit.ok:
-        yi, xi = y[inl], x[inl]
-        ys = np.linspace(yi.min(), yi.max(), 400)
-        what = "reflective surface" if fit.method == "orthogonal" else "fitted parabola"
-        handles += ax.plot(
-            ys,
-            (fit.a * ys + fit.b) * ys + fit.c,
-            "-",
-            color="tab:red",
-            lw=1.2,
-            label=f"{what}: f = {fit.focal_length_mm:.2f} ± {fit.focal_length_sigma_mm:.2f} mm",
-        )
-        fy, fx = fit.focus_y_mm / 1e3, fit.focus_x_mm / 1e3
-        handles += ax.plot(
-            fy,
-            fx,
-            "+",
-            color="tab:red",
-            ms=12,
-            mew=2,
-            label=f"focus (y, x) = ({fit.focus_y_mm:.2f}, {fit.focus_x_mm:.2f}) mm",
-        )
-        margin = 0.15
-        ax.set_xlim(min(yi.min(), fy) - margin, max(yi.max(), fy) + margin)
-        ax.set_ylim(min(xi.min(), fx) - margin, max(xi.max(), fx) + margin)
-        r = fit.residual[idx] * 1e3
-        axr.plot(y[~inl], r[~inl], ".", ms=1.5, color="0.6")
-        axr.plot(y[inl], r[inl], ".", ms=1.5, color="tab:green")
-        axr.axhline(0.0, color="tab:red", lw=0.8)
-        lim = max(5 * fit.rms_mm, 1.0)
-        axr.set_ylim(-lim, lim)
-    else:
-        ax.text(
-            0.5,
-            0.5,
-            fit.error,
-            transform=ax.transAxes,
-            ha="center",
-            va="center",
-            wrap=True,
-            fontsize=8,
-            color="tab:red",
-        )
-    ax.legend(handles=handles, loc="lower right", fontsize=7)
     ax.set_ylabel("x (m)")
     ax.grid(alpha=0.3)
     axr.set_xlabel("y (m)")
     axr.set_ylabel("residual (mm)")
     axr.grid(alpha=0.3)
-    set_title(ax, title or titled(name, f"strip at z = {fit.z_m:g} m ({fit.method} fit)"))
     # fixed margins for the fixed 8 × 6 in layout (tight_layout costs as much as the drawing)
     fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.95, hspace=0.08)
+    return fig, ax, axr
+
+
+def _drawn_points(fit):
+    """The strip's points drawn (at most ``_MAX_DRAWN``, the same for every drawing): indices, y, x
+    (m) and inlier flags."""
+    idx = _thin(fit.strip_y.size, np.random.default_rng(0))
+    return idx, fit.strip_y[idx], fit.strip_x[idx], fit.inlier[idx]
+
+
+def _legend(ax, fit, handles):
+    from matplotlib.lines import Line2D
+
+    counts = [
+        Line2D([], [], ls="", marker="o", ms=4, color="0.6", label=f"rejected ({fit.outliers_removed})"),
+        Line2D([], [], ls="", marker="o", ms=4, color="tab:green", label=f"used ({fit.points_used})"),
+    ]
+    ax.legend(handles=counts + handles, loc="lower right", fontsize=7)
+
+
+class _StripCanvas:
+    """Fig. 14 of fitted strips, one after another on one figure: the figure, its two axes and
+    their ticks are made once (about half the time of drawing a strip's figure afresh); each strip
+    sets the points, the parabola and focus, the residuals, the limits, legend and title."""
+
+    def __init__(self):
+        self.fig, self.ax, self.axr = _strip_axes()
+        ax, axr = self.ax, self.axr
+        # in the order a figure drawn afresh adds them (the same pixels)
+        (self.rejected,) = ax.plot([], [], ".", ms=1.5, color="0.6")
+        (self.used,) = ax.plot([], [], ".", ms=1.5, color="tab:green")
+        (self.curve,) = ax.plot([], [], "-", color="tab:red", lw=1.2)
+        (self.focus,) = ax.plot([], [], "+", color="tab:red", ms=12, mew=2)
+        (self.rejected_r,) = axr.plot([], [], ".", ms=1.5, color="0.6")
+        (self.used_r,) = axr.plot([], [], ".", ms=1.5, color="tab:green")
+        axr.axhline(0.0, color="tab:red", lw=0.8)
+
+    def show(self, fit, title: str):
+        """The figure showing the fitted strip ``fit`` (``fit.ok``) under ``title``."""
+        idx, y, x, inl = _drawn_points(fit)
+        self.rejected.set_data(y[~inl], x[~inl])
+        self.used.set_data(y[inl], x[inl])
+        yi, xi = y[inl], x[inl]
+        ys = np.linspace(yi.min(), yi.max(), 400)
+        what = "reflective surface" if fit.method == "orthogonal" else "fitted parabola"
+        self.curve.set_data(ys, (fit.a * ys + fit.b) * ys + fit.c)
+        self.curve.set_label(f"{what}: f = {fit.focal_length_mm:.2f} ± {fit.focal_length_sigma_mm:.2f} mm")
+        fy, fx = fit.focus_y_mm / 1e3, fit.focus_x_mm / 1e3
+        self.focus.set_data([fy], [fx])
+        self.focus.set_label(f"focus (y, x) = ({fit.focus_y_mm:.2f}, {fit.focus_x_mm:.2f}) mm")
+        margin = 0.15
+        self.ax.set_xlim(min(yi.min(), fy) - margin, max(yi.max(), fy) + margin)
+        self.ax.set_ylim(min(xi.min(), fx) - margin, max(xi.max(), fx) + margin)
+        r = fit.residual[idx] * 1e3
+        self.rejected_r.set_data(y[~inl], r[~inl])
+        self.used_r.set_data(y[inl], r[inl])
+        lim = max(5 * fit.rms_mm, 1.0)
+        self.axr.set_ylim(-lim, lim)
+        _legend(self.ax, fit, [self.curve, self.focus])
+        set_title(self.ax, title)
+        return self.fig
+
+
+def _failed_strip_figure(fit, title: str):
+    """Fig. 14 of a strip that could not be fitted: its points and the error."""
+    fig, ax, _ = _strip_axes()
+    _, y, x, inl = _drawn_points(fit)
+    ax.plot(y[~inl], x[~inl], ".", ms=1.5, color="0.6")
+    ax.plot(y[inl], x[inl], ".", ms=1.5, color="tab:green")
+    ax.text(
+        0.5, 0.5, fit.error, transform=ax.transAxes, ha="center", va="center", wrap=True, fontsize=8, color="tab:red"
+    )
+    _legend(ax, fit, [])
+    set_title(ax, title)
     return fig
 
 
@@ -168,9 +193,14 @@ def save_focus_figures(table, out_dir, *, name: str | None = None) -> dict[str, 
     data's name); return ``{figure: path}``."""
     out_dir = Path(out_dir)
     paths = {}
+    canvas = None  # one figure for all fitted strips
     for i, fit in enumerate(table, 1):
-        paths[f"strip{i}"] = plot_strip(
-            fit, out_dir / f"focus_strip{i}.png", title=titled(name, f"strip{i}: z = {fit.z_m:g} m ({fit.method} fit)")
-        )
+        title = titled(name, f"strip{i}: z = {fit.z_m:g} m ({fit.method} fit)")
+        if fit.ok:
+            canvas = canvas or _StripCanvas()
+            fig = canvas.show(fit, title)
+        else:
+            fig = _failed_strip_figure(fit, title)
+        paths[f"strip{i}"] = save_png(fig, out_dir / f"focus_strip{i}.png")
     paths["delta_x"] = plot_delta_x(table, out_dir / "focus_delta_x.png", name=name)
     return paths
