@@ -9,7 +9,7 @@ from PIL import Image
 
 from troughscan.errors import InputError
 from troughscan.inspection.maps import deviation_map
-from troughscan.io.figures import PALETTE_COLOURS, new_figure, png_palette, save_png
+from troughscan.io.figures import PALETTE_COLOURS, figure_png, new_figure, png_palette, save_png, set_title
 
 
 def _map_figure():
@@ -60,6 +60,44 @@ def test_transparent_figure_keeps_its_alpha(tmp_path):
         assert im.mode == "P" and im.size == (100, 50)
         alpha = np.asarray(im.convert("RGBA"))[..., 3]
     assert alpha.min() == 0 and alpha.max() == 255
+
+
+@pytest.mark.parametrize("dpi", [None, 60])
+def test_png_from_the_canvas_has_the_pixels_of_savefig_then_palette(tmp_path, dpi):
+    """save_png draws on the Agg canvas and quantizes its buffer (no PNG decode): the same pixels as
+    matplotlib's savefig PNG put through png_palette, at the figure's dpi or an override (restored)."""
+    fig = _map_figure()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", **({} if dpi is None else {"dpi": dpi}))
+    mode_old, old, _ = _rgb(png_palette(buf.getvalue()))
+    mode_new, new, colours = _rgb(save_png(fig, tmp_path / "new.png", dpi))
+    assert mode_old == mode_new == "P"
+    w, h = fig.get_size_inches() * (dpi or 120)
+    assert new.shape == old.shape == (int(h), int(w), 3)  # Agg truncates
+    assert np.array_equal(new, old)
+    assert 64 < len(colours) <= PALETTE_COLOURS  # a full palette of turbo's steps, not a few greys
+    assert fig.dpi == 120
+    _, full, _ = _rgb(figure_png(fig, dpi, palette=False))
+    assert np.abs(full - new).max() <= 16  # the RGBA rendering the palette quantized
+
+
+def _two_panels(title):
+    fig = new_figure(4.0, 3.0, dpi=60)
+    ax, axr = fig.subplots(2, 1, sharex=True)
+    for a in (ax, axr):
+        a.plot([0, 1, 2], [3, 1, 2])
+    fig.colorbar(ax.imshow([[0, 1], [2, 3]], extent=(0, 2, 1, 3)), ax=axr)
+    title(ax, "a title over two shared panels")
+    title(axr, "and the lower one's")
+    return figure_png(fig, palette=False)
+
+
+def test_title_at_the_top_is_where_matplotlib_places_it():
+    """set_title's fixed y = 1 draws every pixel where the automatic title position does (nothing
+    above the axes); a title moved by one point would not."""
+    auto = _rgb(_two_panels(lambda ax, text: ax.set_title(text)))[1]
+    assert np.array_equal(_rgb(_two_panels(set_title))[1], auto)
+    assert not np.array_equal(_rgb(_two_panels(lambda ax, text: ax.set_title(text, pad=7.0)))[1], auto)
 
 
 @pytest.mark.parametrize("colours", [1, 257, 2.5, True])

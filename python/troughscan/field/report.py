@@ -12,11 +12,10 @@
 from __future__ import annotations
 
 import html
-import io
 import os
 from pathlib import Path
 
-from ..io.figures import new_figure, png_palette
+from ..io.figures import figure_png, new_figure, set_title
 from ..report.html import HtmlReport, fmt
 from .results import FieldResult
 
@@ -43,12 +42,6 @@ _TABLE_COLUMNS = (
     ("uncertainty_mm", "uncertainty (mm)"),
     ("verdict", "verdict"),
 )
-
-
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return png_palette(buf.getvalue())
 
 
 def _map_png(result: FieldResult) -> bytes | None:
@@ -81,13 +74,13 @@ def _map_png(result: FieldResult) -> bytes | None:
             ax.scatter([s["position_m"][0] for s in bad], [s["position_m"][1] for s in bad], marker="x", c="r", s=60)
         for s in placed:
             ax.annotate(s["id"], s["position_m"], fontsize=6, xytext=(3, 3), textcoords="offset points")
-        ax.set_title(label, fontsize=9)
+        set_title(ax, label, fontsize=9)
         ax.set_xlabel("x east (m)")
         ax.set_ylabel("y north (m)")
         ax.set_aspect("equal", adjustable="datalim")
         ax.margins(0.15)
     fig.tight_layout()
-    return _png(fig)
+    return figure_png(fig)
 
 
 def _distributions_png(result: FieldResult) -> bytes | None:
@@ -104,7 +97,7 @@ def _distributions_png(result: FieldResult) -> bytes | None:
         ax.set_xlabel(label, fontsize=8)
         ax.set_ylabel("collectors")
     fig.tight_layout()
-    return _png(fig)
+    return figure_png(fig)
 
 
 def _ranking_table(result: FieldResult, page: Path) -> str:

@@ -17,6 +17,7 @@ in mrad in every public result (to first order in d/f, as :class:`DeviationGrid`
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from dataclasses import dataclass
@@ -116,6 +117,10 @@ class SurfaceModel:
         self.cell_z = np.asarray(cell_z, dtype=np.float64)
         self.cell_count = np.asarray(cell_count, dtype=np.int64)
         self.info = dict(info)
+        #: What the posterior (fixed once fitted) gave so far, so that the study, its optics and its
+        #: files compute each once: the samples of the weights drawn per seed (:meth:`sample_weights`),
+        #: the grid σ per spacing (:meth:`grid_sigma`) and the statistics per arguments (:meth:`statistics`).
+        self._memo: dict[tuple, object] = {}
         M = self.basis.size
         if self.mean_weights.shape != (M,) or self.inv_factor.shape != (M, M):
             raise InputError("mean_weights", f"expected {M} weights and a {M}×{M} factor")
@@ -173,12 +178,17 @@ class SurfaceModel:
         n = _count(n, "n")
         seed = _seed(seed)
         # one matrix-vector product per sample: sample k does not depend on n (a matrix product's
-        # blocking would change its round-off with the number of samples)
-        out = np.empty((n, self.basis.size))
-        for k in range(n):
-            eps = np.random.default_rng([seed, k]).standard_normal(self.basis.size)
-            out[k] = self.mean_weights + self.inv_factor.T @ eps
-        return out
+        # blocking would change its round-off with the number of samples); so the samples drawn so
+        # far are kept per seed and reused (the statistics, the focal lengths and the report all
+        # draw the same 64)
+        drawn = self._memo.get(("samples", seed), np.empty((0, self.basis.size)))
+        if drawn.shape[0] < n:
+            more = np.empty((n - drawn.shape[0], self.basis.size))
+            for i, k in enumerate(range(drawn.shape[0], n)):
+                eps = np.random.default_rng([seed, k]).standard_normal(self.basis.size)
+                more[i] = self.mean_weights + self.inv_factor.T @ eps
+            drawn = self._memo["samples", seed] = np.concatenate([drawn, more])
+        return drawn[:n].copy()
 
     def sample(self, n: int, seed: int = 0, y=None, z=None) -> np.ndarray:
         """``n`` posterior samples of d (m): at points ``(y, z)`` (shape ``(n,) + broadcast``), or,
@@ -202,12 +212,29 @@ class SurfaceModel:
         return y.size, z.size
 
     def _grid_fields(self, weights, spacing: float = 0.05):
-        """``(d, ∂d/∂y, ∂d/∂z)`` of weights ``(M,)`` on the grid nodes (separable products)."""
+        """``(d, ∂d/∂y, ∂d/∂z)`` (m, m/m) on the grid nodes, each ``(ny, nz)`` for weights ``(M,)`` or
+        ``(K, ny, nz)`` for ``K`` rows of weights ``(K, M)``: separable products ``Fy B Fzᵀ`` with
+        the axes' functions evaluated once and the ``K`` coefficient matrices side by side, so that
+        each field is two matrix products whatever ``K`` (one ``M``-vector gives the products of
+        one coefficient matrix, as before)."""
         y, z = self._grid_axes(spacing)
-        B = self.basis.embed(weights).reshape(self.basis.shape)
+        W = np.asarray(weights, dtype=np.float64)
+        a, b = self.basis.shape
+        B = self.basis.embed(W.reshape(-1, W.shape[-1])).reshape(-1, a, b)
+        K = B.shape[0]
+        B_side = B[0] if K == 1 else B.transpose(1, 0, 2).reshape(a, K * b)  # (a, K·b)
         Fy, Fz = self.basis.y.evaluate(y), self.basis.z.evaluate(z)
         Fy1, Fz1 = self.basis.y.evaluate(y, 1), self.basis.z.evaluate(z, 1)
-        return Fy @ B @ Fz.T, Fy1 @ B @ Fz.T, Fy @ B @ Fz1.T
+
+        def rows(F_y):  # F_y B for every coefficient matrix, as (K·ny, b)
+            G = F_y @ B_side
+            return G if K == 1 else G.reshape(y.size, K, b).transpose(1, 0, 2).reshape(K * y.size, b)
+
+        G0 = rows(Fy)
+        fields = [G0 @ Fz.T, rows(Fy1) @ Fz.T, G0 @ Fz1.T]
+        if W.ndim == 1:
+            return tuple(fields)
+        return tuple(F.reshape(K, y.size, z.size) for F in fields)
 
     def grid(self, spacing: float = 0.05, sample: int | None = None, *, seed: int = 0) -> DeviationGrid:
         """The posterior mean (``sample=None``) or posterior sample ``sample`` (of the sequence
@@ -235,10 +262,14 @@ class SurfaceModel:
         """Posterior σ of ``(d, ∂d/∂y, ∂d/∂z)`` at the grid nodes (m, m/m), shape ``(ny, nz)`` each
         (exact: ``‖L⁻¹φ‖`` by separable products in Rust)."""
         y, z = self._grid_axes(spacing)
-        R = np.ascontiguousarray(self.basis.embed(self.inv_factor))
-        Fy, Fz = self.basis.y.evaluate(y), self.basis.z.evaluate(z)
-        Fy1, Fz1 = self.basis.y.evaluate(y, 1), self.basis.z.evaluate(z, 1)
-        return tuple(np.sqrt(_core.surface_grid_variance(R, a, b)) for a, b in ((Fy, Fz), (Fy1, Fz), (Fy, Fz1)))
+        key = ("grid_sigma", float(spacing))
+        if key not in self._memo:
+            R = np.ascontiguousarray(self.basis.embed(self.inv_factor))
+            Fy, Fz = self.basis.y.evaluate(y), self.basis.z.evaluate(z)
+            Fy1, Fz1 = self.basis.y.evaluate(y, 1), self.basis.z.evaluate(z, 1)
+            pairs = ((Fy, Fz), (Fy1, Fz), (Fy, Fz1))
+            self._memo[key] = tuple(np.sqrt(_core.surface_grid_variance(R, a, b)) for a, b in pairs)
+        return tuple(a.copy() for a in self._memo[key])
 
     # ------------------------------------------------------------------ focal length
     def focal_length(self, z, *, samples: int = 64, seed: int = 0) -> FocalLengths:
@@ -261,11 +292,14 @@ class SurfaceModel:
         half = self.collector.aperture / 2
         y = _nodes(half, PROFILE_SPACING)
         res = np.zeros((zs.size, W.shape[0], 4))
-        for k, zk in enumerate(zs):
-            zz = np.full_like(y, zk)
-            D = self.basis.features(y, zz) @ W.T  # (ny, K)
-            Dy = self.basis.features(y, zz, 1, 0) @ W.T
-            res[k] = _concurrence(y[:, None], D, Dy, f).T
+        # separable: d(y, z_k) = Fy(y) B fz(z_k) for each weights' coefficient matrix B
+        a, b = self.basis.shape
+        B = self.basis.embed(W).reshape(W.shape[0], a, b)
+        Fy, Fy1 = self.basis.y.evaluate(y), self.basis.y.evaluate(y, 1)
+        Fz = self.basis.z.evaluate(zs)
+        for k in range(zs.size):
+            V = (B @ Fz[k]).T  # (a, K)
+            res[k] = _concurrence(y[:, None], Fy @ V, Fy1 @ V, f).T
         mean, smp = res[:, 0], res[:, 1:]
         sd = smp.std(axis=1, ddof=1) if samples > 1 else np.full_like(mean, np.nan)
         return FocalLengths(zs, mean[:, 0], sd[:, 0], mean[:, 1], sd[:, 1], mean[:, 2], sd[:, 2], mean[:, 3])
@@ -290,16 +324,21 @@ class SurfaceModel:
         if n < 2:
             raise InputError("samples", "at least 2 samples for a σ")
         y, z = self._grid_axes(spacing)
+        key = ("statistics", tol, n, _seed(seed), float(spacing))
+        if key not in self._memo:
+            self._memo[key] = self._statistics(tol, n, seed, y, z, spacing)
+        return copy.deepcopy(self._memo[key])
+
+    def _statistics(self, tol: float, n: int, seed: int, y: np.ndarray, z: np.ndarray, spacing: float) -> dict:
+        """:meth:`statistics` on the grid nodes ``y``, ``z`` at ``spacing`` (arguments checked)."""
         wy = np.full(y.size, y[1] - y[0])
         wy[[0, -1]] *= 0.5
         c = self._cos_phi(y)[:, None]
         W = np.concatenate([self.mean_weights[None, :], self.sample_weights(n, seed)])
-        sdx, sdy = [], []
-        for w in W:
-            _, d_y, d_z = self._grid_fields(w, spacing)
-            sdx.append(1e3 * c * d_y)
-            sdy.append(1e3 * d_z)
-        sdx, sdy = np.stack(sdx), np.stack(sdy)
+        _, d_y, d_z = self._grid_fields(W, spacing)
+        sdx, sdy = 1e3 * c * d_y, 1e3 * d_z
+        # squares and exceedances once for the module and every bay
+        fields = [(name, F * F, (np.abs(F) > tol).astype(float)) for name, F in (("sdx", sdx), ("sdy", sdy))]
 
         def region(zmask):
             wz = np.full(z.size, z[1] - z[0])
@@ -308,9 +347,9 @@ class SurfaceModel:
             A = wy[:, None] * wz[None, :]
             A = A / A.sum()
             out = {}
-            for name, F in (("sdx", sdx), ("sdy", sdy)):
-                rms = np.sqrt(np.einsum("kij,ij->k", F * F, A))
-                frac = np.einsum("kij,ij->k", (np.abs(F) > tol).astype(float), A)
+            for name, F2, above in fields:
+                rms = np.sqrt(np.einsum("kij,ij->k", F2, A))
+                frac = np.einsum("kij,ij->k", above, A)
                 out[f"{name}_rms_mrad"] = float(rms[1:].mean())
                 out[f"{name}_rms_sigma_mrad"] = float(rms[1:].std(ddof=1))
                 out[f"{name}_rms_of_mean_mrad"] = float(rms[0])
