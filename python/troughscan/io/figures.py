@@ -89,8 +89,8 @@ def figure_png(fig, dpi: float | None = None, *, palette: bool = True) -> bytes:
 def save_png(fig, path, dpi: float | None = None, *, palette: bool = True) -> Path:
     """Write ``fig`` to ``path`` as PNG atomically (complete or absent); returns the path.
 
-    ``palette`` (default): an indexed PNG with an adaptive palette (:func:`png_palette`); same
-    pixel size and layout as the RGBA image matplotlib renders. ``dpi``: dots per inch (default the
+    The bytes are :func:`figure_png`'s: ``palette`` (default) an indexed PNG with an adaptive
+    palette, same pixel size and layout as the RGBA image matplotlib renders. ``dpi``: dots per inch (default the
     figure's)."""
     path = Path(path)
     data = figure_png(fig, dpi, palette=palette)
