@@ -33,6 +33,34 @@ MATCH_DISTANCE = 0.1
 MIN_RESIDUALS = 10
 
 
+def ks_normal_statistic(z: np.ndarray) -> float:
+    """Kolmogorov–Smirnov distance ``sup |F_n(z) − Φ(z)|`` of the sample ``z`` from the standard
+    normal (the statistic of ``scipy.stats.kstest(z, "norm")``, without its p-value)."""
+    from scipy.special import ndtr
+
+    z = np.sort(np.asarray(z, dtype=np.float64), kind="stable")
+    n = z.size
+    if n == 0:
+        return float("nan")
+    cdf = ndtr(z)
+    steps = np.arange(1, n + 1, dtype=np.float64) / n
+    return float(max((steps - cdf).max(), (cdf - (steps - 1.0 / n)).max()))
+
+
+def _skewness_kurtosis(x: np.ndarray) -> tuple[float, float]:
+    """Sample skewness ``m₃/m₂^{3/2}`` and excess kurtosis ``m₄/m₂² − 3`` from the central moments
+    ``m_k`` (biased, as ``scipy.stats.skew`` and ``kurtosis``' defaults)."""
+    d = np.asarray(x, dtype=np.float64)
+    d = d - d.mean()
+    d2 = d * d
+    m2 = float(d2.mean())
+    if m2 == 0.0:
+        return float("nan"), float("nan")
+    m3 = float((d2 * d).mean())
+    m4 = float((d2 * d2).mean())
+    return m3 / m2**1.5, m4 / (m2 * m2) - 3.0
+
+
 @dataclass
 class ScanResiduals:
     """Residual alignment error of one scan against all the others in their overlap (Table 3).
@@ -88,8 +116,6 @@ class ScanResiduals:
     @classmethod
     def from_residuals(cls, matched: np.ndarray) -> ScanResiduals:
         """Statistics of the matched residuals (m) of one scan: those inside :data:`RESIDUAL_GATE`."""
-        from scipy import stats
-
         inside = matched[np.abs(matched) <= RESIDUAL_GATE]
         if inside.size < MIN_RESIDUALS:
             return cls(
@@ -108,9 +134,8 @@ class ScanResiduals:
         sd = float(inside.std(ddof=1))
         mad = float(1.4826 * np.median(np.abs(inside - np.median(inside))))
         z = (inside - mean) / sd
-        ks = float(stats.kstest(z, "norm").statistic)
-        skew = float(stats.skew(inside))
-        kurt = float(stats.kurtosis(inside))
+        ks = ks_normal_statistic(z)
+        skew, kurt = _skewness_kurtosis(inside)
         return cls(
             1e3 * mean,
             1e3 * sd,
