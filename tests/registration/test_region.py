@@ -92,3 +92,23 @@ def test_a_bad_region_is_an_input_error(campaign):
         register_scans(campaign.scans, residual_region="collector", **FAST)
     with pytest.raises(InputError, match="region"):
         campaign_residuals(campaign.scans, [s.T_world_scan for s in campaign.scans], None)
+
+
+def test_merge_scans_takes_the_kept_indices_and_the_truth_follows_them(campaign, registered):
+    from troughscan.registration.merge import kept_indices
+    from troughscan.report.truth import merged_truth
+
+    T = registered.T_world_scan
+    kept = kept_indices(campaign.scans, T, region=REGION)
+    cloud, ids = merge_scans(campaign.scans, T, region=REGION)
+    again, ids_again = merge_scans(campaign.scans, T, region=REGION, kept=kept)
+    np.testing.assert_array_equal(again, cloud)
+    np.testing.assert_array_equal(ids_again, ids)
+    truth, parts = merged_truth(campaign.scans, kept)
+    assert truth.shape == cloud.shape and parts.shape == ids.shape
+    # in merge order: the first scan's kept points come first, with their own truth and parts
+    first = int(kept[0].size)
+    np.testing.assert_array_equal(truth[:first], campaign.scans[0].truth.point_world[kept[0]])
+    np.testing.assert_array_equal(parts[:first], campaign.scans[0].truth.part[kept[0]])
+    with pytest.raises(InputError, match="kept"):
+        merge_scans(campaign.scans, T, region=REGION, kept=kept[:-1])

@@ -9,7 +9,7 @@ and a simultaneous multi-view refinement, Table 3 residuals, the merged cloud.
 from ..io.registration_files import write_registration_json
 from .figures import plot_residual_histograms
 from .icp import DegenerateGeometryWarning, IcpResult, IcpTarget, align_point_pairs
-from .merge import collector_region, merge_scans
+from .merge import collector_region, kept_indices, merge_scans
 from .register import SCHEMES, Registration, register_scans
 from .residuals import RESIDUAL_GATE, ScanResiduals
 
@@ -23,6 +23,7 @@ __all__ = [
     "ScanResiduals",
     "align_point_pairs",
     "collector_region",
+    "kept_indices",
     "merge_scans",
     "plot_residual_histograms",
     "register_scans",

@@ -12,6 +12,7 @@ import numpy as np
 
 from .._validate import finite_rows
 from ..collector.model import Collector
+from ..errors import InputError
 from ..geometry.transforms import apply, in_box
 from ..scanner.scan import Scan
 
@@ -19,7 +20,21 @@ from ..scanner.scan import Scan
 FLOOR_CLEARANCE = 0.08
 
 
-def merge_scans(scans: Sequence[Scan], T_world_scan: Sequence[np.ndarray], *, region=None, stride: int = 1):
+def kept_indices(scans: Sequence[Scan], T_world_scan: Sequence[np.ndarray], *, region=None, stride: int = 1) -> list:
+    """Which points of each scan :func:`merge_scans` keeps: per scan the indices (into
+    ``scan.points[::stride]``, increasing) of its finite points inside ``region`` (all finite points
+    without one). Scan by scan: one scan's points in hand at a time (e.g. read back from a ScanStore)."""
+    stride = int(stride)
+    keep = []
+    for s, T in zip(scans, T_world_scan):
+        p = s.points[::stride]
+        mask = region_mask(region, T, p) if region is not None else finite_rows(p)  # (non-finite points fall out)
+        keep.append(np.flatnonzero(mask).astype(np.int32 if p.shape[0] < 2**31 else np.int64))
+        del s, p, mask
+    return keep
+
+
+def merge_scans(scans: Sequence[Scan], T_world_scan: Sequence[np.ndarray], *, region=None, stride: int = 1, kept=None):
     """One cloud in the world frame with the scan id of every point.
 
     Parameters
@@ -33,6 +48,9 @@ def merge_scans(scans: Sequence[Scan], T_world_scan: Sequence[np.ndarray], *, re
         collector frame and its pose in the world frame; see :func:`region_mask`).
     stride : int
         Keep every ``stride``-th point of each scan.
+    kept : list of (n_k,) int arrays, optional
+        :func:`kept_indices` of the same scans, poses, ``region`` and ``stride``, when the caller
+        has them already (e.g. to pick the same points' ground truth); else computed here.
 
     Returns
     -------
@@ -44,12 +62,12 @@ def merge_scans(scans: Sequence[Scan], T_world_scan: Sequence[np.ndarray], *, re
     # Two passes, scan by scan (one scan's points in hand at a time, e.g. read back from a ScanStore):
     # which points are kept, then each scan's kept points mapped straight into the preallocated cloud.
     stride = int(stride)
-    keep = []
-    for s, T in zip(scans, T_world_scan):
-        p = s.points[::stride]
-        mask = region_mask(region, T, p) if region is not None else finite_rows(p)  # (non-finite points fall out)
-        keep.append(np.flatnonzero(mask).astype(np.int32 if p.shape[0] < 2**31 else np.int64))
-        del s, p, mask
+    if kept is None:
+        keep = kept_indices(scans, T_world_scan, region=region, stride=stride)
+    else:
+        keep = list(kept)
+        if len(keep) != len(scans):
+            raise InputError("kept", f"{len(keep)} index arrays for {len(scans)} scans")
     n = sum(int(i.size) for i in keep)
     points = np.empty((n, 3), dtype=np.float64)
     scan = np.empty(n, dtype=np.uint16)

@@ -253,7 +253,7 @@ def _run_case(name, cfg, collector, scanner, as_built, say, bars, scans, seconds
     """:func:`run_case` with its scans going to the store ``scans``."""
     cpu = {}  # CPU seconds of each stage, beside its wall seconds
     from ..optics import intercept_factor
-    from ..registration import collector_region, merge_scans, register_scans
+    from ..registration import collector_region, kept_indices, merge_scans, register_scans
     from ..surface import fit_surface
 
     with _timed(seconds, "simulate", cpu):
@@ -270,8 +270,9 @@ def _run_case(name, cfg, collector, scanner, as_built, say, bars, scans, seconds
 
     with _timed(seconds, "inspection", cpu):
         say(f"{name}: best-fit to the reference")
-        cloud, _ = merge_scans(scans, reg.T_world_scan, region=region)
-        truth_points, truth_parts = merged_truth(scans, reg.T_world_scan, region)
+        kept = kept_indices(scans, reg.T_world_scan, region=region)
+        cloud, _ = merge_scans(scans, reg.T_world_scan, region=region, kept=kept)
+        truth_points, truth_parts = merged_truth(scans, kept)
         ins, notes = _best_fit(cloud, reference, cfg)
 
     with _timed(seconds, "focus", cpu):

@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import InputError
 from ..focus.strips import strip_focus
 from ..geometry.parts import Part
-from ..geometry.transforms import apply, in_box, invert, rotation_angle_deg
+from ..geometry.transforms import apply, invert, rotation_angle_deg
 
 __all__ = [
     "DELTA_X_COVERAGE_K",
@@ -38,25 +38,22 @@ __all__ = [
 DELTA_X_COVERAGE_K = 2.0
 
 
-def merged_truth(scans, T_world_scan, region):
-    """The true hit point (collector frame) and part of every merged point, in merge order.
+def merged_truth(scans, kept):
+    """The true hit point (collector frame) and part of every merged point, in merge order: ``kept``
+    is the merge's :func:`~troughscan.registration.kept_indices` (stride 1).
 
-    Scan by scan (one scan's points and truth in hand at a time, e.g. read back from a ScanStore):
-    which points are kept, then their truth copied straight into the preallocated outputs."""
-    keep = []
-    for s, T in zip(scans, T_world_scan):
-        keep.append(np.flatnonzero(in_box(T, s.points, region[0], region[1])))  # the mask merge_scans applies
-        del s
-    n = sum(int(i.size) for i in keep)
+    Scan by scan (one scan's truth in hand at a time, e.g. read back from a ScanStore), copied straight
+    into the preallocated outputs."""
+    n = sum(int(i.size) for i in kept)
     pts, parts = np.empty((n, 3), dtype=np.float64), None
     start = 0
-    for k, s in enumerate(scans):
-        idx, stop = keep[k], start + int(keep[k].size)
+    for s, idx in zip(scans, kept):
+        stop = start + int(idx.size)
         pts[start:stop] = s.truth.point_world[idx]
         part = s.truth.part[idx]
         parts = np.empty(n, dtype=part.dtype) if parts is None else parts
         parts[start:stop] = part
-        keep[k], start = None, stop
+        start = stop
         del s
     return pts, parts
 

@@ -93,7 +93,7 @@ impl Bvh {
             .collect();
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut nodes: Vec<Node> = Vec::with_capacity(2 * n / LEAF_SIZE + 1);
-        build_node(&boxes, &centroids, &mut order, 0, n, &mut nodes);
+        build_tree(&boxes, &centroids, &mut order, 0, &mut nodes);
         Ok(Bvh { mesh, nodes, order })
     }
 
@@ -194,20 +194,79 @@ fn slab(node: &Node, o: V3, inv: V3, t_far: f64) -> Option<f64> {
 
 /// One node of the binned-SAH build and, recursively, its children. (One function: the
 /// binning, the cost sweep and the partition share the node's bounds and bins.)
-fn build_node(boxes: &[Aabb], cent: &[V3], order: &mut [u32], lo: usize, hi: usize, nodes: &mut Vec<Node>) -> usize {
+/// Subtrees of at least this many triangles are built beside their sibling, in parallel.
+const PARALLEL_BUILD: usize = 16_384;
+
+/// Append the hierarchy of the triangles `order` (a run of the whole permutation that starts at
+/// `base`) to `nodes`, depth-first, as [`build_node`] would: large subtrees are built into their own
+/// vectors in parallel and then placed after their parent with their node indices shifted, so the
+/// tree and its layout are the same as the serial build's for any number of threads.
+fn build_tree(boxes: &[Aabb], cent: &[V3], order: &mut [u32], base: usize, nodes: &mut Vec<Node>) {
+    if order.len() < PARALLEL_BUILD {
+        build_node(boxes, cent, order, base, nodes);
+        return;
+    }
+    let (bb, mid) = split(boxes, cent, order);
+    let me = nodes.len();
+    nodes.push(Node { bmin: bb.min, bmax: bb.max, first_or_right: 0, count: 0 });
+    let (left, right) = order.split_at_mut(mid);
+    let (mut l, mut r) = rayon::join(
+        || {
+            let mut v = Vec::new();
+            build_tree(boxes, cent, left, base, &mut v);
+            v
+        },
+        || {
+            let mut v = Vec::new();
+            build_tree(boxes, cent, right, base + mid, &mut v);
+            v
+        },
+    );
+    let (l_at, r_at) = (me + 1, me + 1 + l.len());
+    for (sub, at) in [(&mut l, l_at), (&mut r, r_at)] {
+        for nd in sub.iter_mut().filter(|nd| nd.count == 0) {
+            nd.first_or_right += at as u32;
+        }
+    }
+    nodes[me].first_or_right = r_at as u32;
+    nodes.append(&mut l);
+    nodes.append(&mut r);
+}
+
+/// The serial build of [`build_tree`]: the node of `order` (starting at `base` in the whole
+/// permutation), then its children, depth-first; returns its index in `nodes`.
+fn build_node(boxes: &[Aabb], cent: &[V3], order: &mut [u32], base: usize, nodes: &mut Vec<Node>) -> usize {
+    let n = order.len();
+    let me = nodes.len();
+    if n <= LEAF_SIZE {
+        let mut bb = Aabb::EMPTY;
+        for &i in order.iter() {
+            bb.merge(&boxes[i as usize]);
+        }
+        nodes.push(Node { bmin: bb.min, bmax: bb.max, first_or_right: base as u32, count: n as u32 });
+        return me;
+    }
+    let (bb, mid) = split(boxes, cent, order);
+    nodes.push(Node { bmin: bb.min, bmax: bb.max, first_or_right: 0, count: 0 });
+    let (left, right) = order.split_at_mut(mid);
+    build_node(boxes, cent, left, base, nodes);
+    let r = build_node(boxes, cent, right, base + mid, nodes);
+    nodes[me].first_or_right = r as u32;
+    me
+}
+
+/// The box of the triangles `order` (more than [`LEAF_SIZE`]) and where to split them: `order` is
+/// partitioned in place so that `order[..mid]` and `order[mid..]` are the two children (binned
+/// SAH over the three centroid axes; by count when the centroids coincide or the best split leaves
+/// a side empty).
+fn split(boxes: &[Aabb], cent: &[V3], order: &mut [u32]) -> (Aabb, usize) {
     let mut bb = Aabb::EMPTY;
     let mut cb = Aabb::EMPTY;
-    for &i in &order[lo..hi] {
+    for &i in order.iter() {
         bb.merge(&boxes[i as usize]);
         cb.grow(cent[i as usize]);
     }
-    let me = nodes.len();
-    nodes.push(Node { bmin: bb.min, bmax: bb.max, first_or_right: lo as u32, count: (hi - lo) as u32 });
-    let n = hi - lo;
-    if n <= LEAF_SIZE {
-        return me;
-    }
-    // Binned SAH over the widest centroid axis... and the other two if cheap enough.
+    let n = order.len();
     let mut best_cost = f64::INFINITY;
     let mut best_axis = usize::MAX;
     let mut best_split = 0usize;
@@ -219,7 +278,7 @@ fn build_node(boxes: &[Aabb], cent: &[V3], order: &mut [u32], lo: usize, hi: usi
         let mut bins = [Aabb::EMPTY; BINS];
         let mut counts = [0usize; BINS];
         let k = BINS as f64 / extent;
-        for &i in &order[lo..hi] {
+        for &i in order.iter() {
             let b = (((cent[i as usize][axis] - c_lo) * k) as usize).min(BINS - 1);
             counts[b] += 1;
             bins[b].merge(&boxes[i as usize]);
@@ -250,33 +309,23 @@ fn build_node(boxes: &[Aabb], cent: &[V3], order: &mut [u32], lo: usize, hi: usi
             }
         }
     }
-    let mid = if best_axis == usize::MAX {
+    if best_axis == usize::MAX {
         // All centroids coincide: split by count.
-        lo + n / 2
-    } else {
-        let axis = best_axis;
-        let k = BINS as f64 / (cb.max[axis] - cb.min[axis]);
-        let (mut i, mut j) = (lo, hi);
-        while i < j {
-            let b = (((cent[order[i] as usize][axis] - cb.min[axis]) * k) as usize).min(BINS - 1);
-            if b < best_split {
-                i += 1;
-            } else {
-                j -= 1;
-                order.swap(i, j);
-            }
-        }
-        if i == lo || i == hi {
-            lo + n / 2
+        return (bb, n / 2);
+    }
+    let axis = best_axis;
+    let k = BINS as f64 / (cb.max[axis] - cb.min[axis]);
+    let (mut i, mut j) = (0, n);
+    while i < j {
+        let b = (((cent[order[i] as usize][axis] - cb.min[axis]) * k) as usize).min(BINS - 1);
+        if b < best_split {
+            i += 1;
         } else {
-            i
+            j -= 1;
+            order.swap(i, j);
         }
-    };
-    build_node(boxes, cent, order, lo, mid, nodes);
-    let right = build_node(boxes, cent, order, mid, hi, nodes);
-    nodes[me].first_or_right = right as u32;
-    nodes[me].count = 0;
-    me
+    }
+    (bb, if i == 0 || i == n { n / 2 } else { i })
 }
 
 #[cfg(test)]
@@ -327,6 +376,36 @@ mod tests {
                 }
             }
             assert_eq!(got, best, "ray {k}");
+        }
+    }
+
+    #[test]
+    fn the_parallel_build_is_the_serial_one() {
+        // 80 000 triangles: two levels of subtrees built in parallel
+        let bvh = Bvh::build(grid_mesh(200)).unwrap();
+        let n = bvh.mesh.triangles.len();
+        assert!(n >= 4 * PARALLEL_BUILD);
+        let boxes: Vec<Aabb> = (0..n)
+            .map(|i| {
+                let mut b = Aabb::EMPTY;
+                for p in bvh.mesh.corners(i) {
+                    b.grow(p);
+                }
+                b
+            })
+            .collect();
+        let cent: Vec<V3> = boxes.iter().map(|b| std::array::from_fn(|k| 0.5 * (b.min[k] + b.max[k]))).collect();
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        let mut nodes = Vec::new();
+        build_node(&boxes, &cent, &mut order, 0, &mut nodes);
+        assert_eq!(order, bvh.order);
+        assert_eq!(nodes.len(), bvh.nodes.len());
+        for (k, (a, b)) in nodes.iter().zip(&bvh.nodes).enumerate() {
+            assert_eq!(
+                (a.bmin, a.bmax, a.first_or_right, a.count),
+                (b.bmin, b.bmax, b.first_or_right, b.count),
+                "node {k}"
+            );
         }
     }
 }
