@@ -355,6 +355,21 @@ def grid_lowpass(
 ) -> npt.NDArray[np.float64]:
     """The mild low-pass filter on the scan grid (points moved along their beams), (N, 3)."""
 
+def grid_quadric_planes(
+    points: npt.NDArray[np.float64],
+    row: npt.NDArray[np.int32],
+    col: npt.NDArray[np.int32],
+    grid_shape: tuple[int, int],
+    wrap: bool,
+    normals: npt.NDArray[np.float64],
+    offsets: npt.NDArray[np.float64],
+    operators: npt.NDArray[np.float64],
+    fits: npt.NDArray[np.bool_],
+    max_range_jump: float,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The quadric-patch planes of a grid target's points, (normals (N, 3), offsets (N,)); the given ones
+    where no patch is fixed. ``operators`` (512, 3, 9) and ``fits`` (512,) by window pattern."""
+
 def align_point_pairs(
     source_points: npt.NDArray[np.float64], target_points: npt.NDArray[np.float64], with_scale: bool
 ) -> tuple[npt.NDArray[np.float64], float]:

@@ -100,3 +100,69 @@ def test_with_planes_keeps_the_target_and_checks_its_arrays():
         t.with_planes(t.normals[:-1], t.offsets)
     with pytest.raises(InputError, match="offsets"):
         t.with_planes(t.normals, t.offsets[:-1])
+
+
+def _numpy_planes(target, max_range_jump=0.05):
+    """The planes as the package made them before the Rust kernel (numpy, block by block): the reference."""
+    from troughscan.registration.quadric import _WINDOW, _patch_operator
+
+    pts = np.asarray(target.native.points())
+    nrm, off = (np.array(a, dtype=np.float64) for a in target.native.normals())
+    rows, cols = target.grid_shape
+    cell = np.full(rows * cols, -1, dtype=np.int64)
+    cell[target.row.astype(np.int64) * cols + target.col] = np.arange(len(target))
+    i = np.arange(len(target))
+    r, c = target.row[i].astype(np.int64), target.col[i].astype(np.int64)
+    k = np.full((9, i.size), -1, dtype=np.int64)
+    for j, (dr, dc) in enumerate(_WINDOW):
+        rr, cc = r + dr, c + dc
+        if target.wrap:
+            cc %= cols
+        inside = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
+        k[j, inside] = cell[rr[inside] * cols + cc[inside]]
+    q = pts[np.maximum(k, 0)]
+    rng = np.sqrt(np.einsum("jic,jic->ji", q, q))
+    rng[k < 0] = np.nan
+    step = rng - rng[4]
+    q -= pts[i]
+    with np.errstate(invalid="ignore"):
+        on = (np.abs(step) <= max_range_jump) | (np.abs(step + step[::-1]) <= max_range_jump)
+    on &= np.any(nrm[i] != 0.0, axis=1)
+    code = (1 << np.arange(9)) @ on.astype(np.int64)
+    table, fits = np.zeros((512, 3, 9)), np.zeros(512, dtype=bool)
+    for cc_ in np.unique(code):
+        rows_ = _patch_operator(int(cc_))
+        if rows_ is not False:
+            table[cc_], fits[cc_] = rows_, True
+    W = table[code]
+    d_a, d_b, mean = (sum(W[:, rr_, j, None] * q[j] for j in range(9)) for rr_ in range(3))
+    n = np.cross(d_a, d_b)
+    norm = np.sqrt(np.einsum("ij,ij->i", n, n))
+    good = fits[code] & (norm > 0.0)
+    n[good] /= norm[good, None]
+    n[np.einsum("ij,ij->i", n, pts[i]) > 0.0] *= -1.0
+    nrm[i[good]], off[i[good]] = n[good], np.einsum("ij,ij->i", n[good], mean[good])
+    return nrm, off
+
+
+def _stepped_full_turn_target():
+    """A full-turn target (columns wrap) on a cylinder with a step in range (depth edges) and holes."""
+    step = 2 * np.pi / 360
+    rows, cols = 40, 360
+    r, c = np.divmod(np.arange(rows * cols), cols)
+    el, az = 0.3 - r * step * 0.5, c * step
+    radius = 4.0 + 0.3 * (c % 90 < 30) + 0.002 * np.sin(7 * az)  # steps of 0.3 m: depth edges
+    pts = np.column_stack([radius * np.cos(el) * np.cos(az), radius * np.cos(el) * np.sin(az), radius * np.sin(el)])
+    keep = np.random.default_rng(5).random(rows * cols) > 0.05  # holes
+    return IcpTarget.from_grid(pts[keep], r[keep], c[keep], (rows, cols), stride=1)
+
+
+@pytest.mark.parametrize("make", [grid_target, _stepped_full_turn_target])
+def test_the_kernel_gives_the_numpy_reference_planes(make):
+    target = make()
+    got_n, got_off = cell_mean_planes(target)
+    want_n, want_off = _numpy_planes(target)
+    np.testing.assert_allclose(got_n, want_n, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got_off, want_off, rtol=0, atol=1e-12)
+    moved = np.any(got_n != np.asarray(target.native.normals()[0]), axis=1)
+    assert moved.mean() > 0.3  # (most points get a quadric plane: the test compares something)

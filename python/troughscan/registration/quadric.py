@@ -31,15 +31,16 @@ Frames: the target's (scanner frame); metres.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
+from .. import _core
 from .target import IcpTarget
 
 #: The quadric's terms in the grid coordinates (α, β) of a window point: 1, α, β, α², αβ, β².
 _WINDOW = [(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1)]
 _TERMS = np.array([[1.0, a, b, a * a, a * b, b * b] for a, b in _WINDOW])
-#: Points per block of the batched fits (bounds the temporaries: ~1 kB per point, 50 MB).
-_BLOCK = 50_000
 
 
 def cell_mean_planes(target: IcpTarget, max_range_jump: float = 0.05) -> tuple:
@@ -66,46 +67,42 @@ def cell_mean_planes(target: IcpTarget, max_range_jump: float = 0.05) -> tuple:
         Signed distances (m) along them from each point to its plane.
         Where the window's points do not fix a quadric (fewer than six, or all on two lines) both are the
         target's own (its window plane).
+
+    The patterns' operators are made here (:func:`_operators`); each point's window, pattern and plane in
+    Rust (``_core.grid_quadric_planes``, in parallel).
     """
     # (fetched from the native target, not kept on it: the arrays go when this returns)
     pts = np.asarray(target.native.points())
     planes = target.native.normals()
     if planes is None:  # (a target without normals: it gets none here either)
         planes = (np.zeros_like(pts), np.zeros(pts.shape[0]))
-    nrm, off = (np.array(a, dtype=np.float64) for a in planes)
-    rows, cols = target.grid_shape
-    cell = np.full(rows * cols, -1, dtype=np.int64)
-    cell[target.row.astype(np.int64) * cols + target.col] = np.arange(len(target))
-    # By window pattern (bit j: point j is on the surface): its fit's rows (∂P/∂α, ∂P/∂β, mean), whether
-    # the points fix a quadric, whether the pattern was met (its rows made) yet.
-    table, fits, seen = np.zeros((512, 3, 9)), np.zeros(512, dtype=bool), np.zeros(512, dtype=bool)
-    for lo in range(0, len(target), _BLOCK):
-        i = np.arange(lo, min(lo + _BLOCK, len(target)))
-        k = _window_points(target, cell, i)  # (9, m): window point indices, −1 where none
-        q = pts[np.maximum(k, 0)]  # (9, m, 3)
-        rng = np.sqrt(np.einsum("jic,jic->ji", q, q))
-        rng[k < 0] = np.nan
-        step = rng - rng[4]
-        q -= pts[i]  # about the centre point
-        with np.errstate(invalid="ignore"):
-            # (the opposite of window point j is 8 − j: (α, β) → (−α, −β))
-            on = (np.abs(step) <= max_range_jump) | (np.abs(step + step[::-1]) <= max_range_jump)
-        on &= np.any(nrm[i] != 0.0, axis=1)
-        code = (1 << np.arange(9)) @ on.astype(np.int64)
-        for c in np.unique(code[~seen[code]]):
-            seen[c] = True
-            rows = _patch_operator(int(c))
-            if rows is not False:
-                table[c], fits[c] = rows, True
-        W = table[code]  # (m, 3, 9): each point's rows of its pattern's fit
-        d_a, d_b, mean = (sum(W[:, r, j, None] * q[j] for j in range(9)) for r in range(3))
-        n = np.cross(d_a, d_b)
-        norm = np.sqrt(np.einsum("ij,ij->i", n, n))
-        good = fits[code] & (norm > 0.0)
-        n[good] /= norm[good, None]
-        n[np.einsum("ij,ij->i", n, pts[i]) > 0.0] *= -1.0  # (facing the scanner)
-        nrm[i[good]], off[i[good]] = n[good], np.einsum("ij,ij->i", n[good], mean[good])
-    return nrm, off
+    nrm, off = (np.ascontiguousarray(a, dtype=np.float64) for a in planes)
+    operators, fits = _operators()
+    return _core.grid_quadric_planes(
+        np.ascontiguousarray(pts, dtype=np.float64),
+        np.ascontiguousarray(target.row, dtype=np.int32),
+        np.ascontiguousarray(target.col, dtype=np.int32),
+        tuple(int(v) for v in target.grid_shape),
+        bool(target.wrap),
+        nrm,
+        off,
+        operators,
+        fits,
+        float(max_range_jump),
+    )
+
+
+@functools.cache
+def _operators() -> tuple[np.ndarray, np.ndarray]:
+    """Every window pattern's :func:`_patch_operator` (zeros where it fixes no quadric) and whether it
+    fixes one: ``(512, 3, 9)`` and ``(512,)``, made once (read-only)."""
+    table, fits = np.zeros((512, 3, 9)), np.zeros(512, dtype=bool)
+    for code in range(512):
+        rows = _patch_operator(code)
+        if rows is not False:
+            table[code], fits[code] = rows, True
+    table.flags.writeable = fits.flags.writeable = False
+    return table, fits
 
 
 def _patch_operator(code: int):
@@ -123,19 +120,3 @@ def _patch_operator(code: int):
     rows[0, on], rows[1, on] = coef[1], coef[2]
     rows[2, on] = coef[0] + (coef[3] + coef[5]) / 12.0
     return rows
-
-
-def _window_points(target: IcpTarget, cell: np.ndarray, i: np.ndarray) -> np.ndarray:
-    """Indices of the points in the 3×3 grid windows of points ``i`` (−1 for an empty cell), ``(9, m)`` in
-    the order of :data:`_WINDOW`."""
-    rows, cols = target.grid_shape
-    r = target.row[i].astype(np.int64)
-    c = target.col[i].astype(np.int64)
-    out = np.full((9, i.size), -1, dtype=np.int64)
-    for j, (dr, dc) in enumerate(_WINDOW):
-        rr, cc = r + dr, c + dc
-        if target.wrap:
-            cc %= cols
-        inside = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
-        out[j, inside] = cell[rr[inside] * cols + cc[inside]]
-    return out

@@ -6,7 +6,9 @@
 use std::sync::Arc;
 
 use numpy::ndarray::Array1;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use rayon::prelude::*;
 
@@ -14,6 +16,7 @@ use troughscan_core::geom::kabsch;
 use troughscan_core::registration::icp::{self, Icp, IcpParams, Kernel, Method, Status, System};
 use troughscan_core::registration::kdtree;
 use troughscan_core::registration::normals::{knn_normals, PcaNormal};
+use troughscan_core::registration::quadric;
 use troughscan_core::registration::scan_grid::check_half_window;
 use troughscan_core::registration::scan_grid::ScanGrid;
 use troughscan_core::registration::target::{Association, Target};
@@ -517,6 +520,39 @@ fn grid_lowpass<'py>(
     })
 }
 
+/// The quadric-patch planes of a grid target's points (`troughscan_core::registration::quadric`):
+/// `(normals, offsets)`, the given ones where no patch is fixed. `operators` (512, 3, 9) and `fits`
+/// (512,) by window pattern.
+#[pyfunction]
+#[pyo3(signature = (points, row, col, grid_shape, wrap, normals, offsets, operators, fits, max_range_jump))]
+fn grid_quadric_planes<'py>(
+    py: Python<'py>, points: PyReadonlyArray2<f64>, row: PyReadonlyArray1<i32>, col: PyReadonlyArray1<i32>,
+    grid_shape: (usize, usize), wrap: bool, normals: PyReadonlyArray2<f64>, offsets: PyReadonlyArray1<f64>,
+    operators: PyReadonlyArray3<f64>, fits: PyReadonlyArray1<bool>, max_range_jump: f64,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+    guard("grid_quadric_planes", || {
+        let n = rows3(&normals, "normals")?;
+        let off = slice1(&offsets, "offsets", "float64")?;
+        let fits = slice1(&fits, "fits", "bool")?;
+        if operators.shape() != [quadric::PATTERNS, 3, 9] {
+            return Err(Error(CoreError::invalid(
+                "operators",
+                format!("expected shape (512, 3, 9), got {:?}", operators.shape()),
+            ))
+            .into());
+        }
+        let flat =
+            operators.as_slice().map_err(|_| Error(CoreError::invalid("operators", "must be contiguous float64")))?;
+        let ops: Vec<quadric::Operator> =
+            flat.chunks_exact(27).map(|w| std::array::from_fn(|r| std::array::from_fn(|j| w[9 * r + j]))).collect();
+        let (nrm, o) = on_scan_grid(py, (points, row, col), grid_shape, wrap, |g| {
+            quadric::quadric_planes(g, &n, off, &ops, fits, max_range_jump)
+        })?
+        .map_err(Error)?;
+        Ok((points_array(nrm)?.into_pyarray(py), Array1::from(o).into_pyarray(py)))
+    })
+}
+
 /// Kabsch / Umeyama: (T_target_source 4x4, scale).
 #[pyfunction]
 fn align_point_pairs<'py>(
@@ -544,6 +580,7 @@ pub fn register(m: &Bound<PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(grid_normals, m)?)?;
     m.add_function(wrap_pyfunction!(grid_plane_residuals, m)?)?;
     m.add_function(wrap_pyfunction!(grid_lowpass, m)?)?;
+    m.add_function(wrap_pyfunction!(grid_quadric_planes, m)?)?;
     m.add_function(wrap_pyfunction!(align_point_pairs, m)?)?;
     Ok(())
 }

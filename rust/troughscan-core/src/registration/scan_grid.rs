@@ -128,6 +128,36 @@ impl<'a> ScanGrid<'a> {
         Ok(ScanGrid { points, rows, cols, nrows, ncols, cell, wrap })
     }
 
+    /// The points, in the order of `rows` and `cols`.
+    pub fn points(&self) -> &'a [V3] {
+        self.points
+    }
+
+    /// The grid cell `(row, col)` of point `i`.
+    #[inline]
+    pub fn cell_of(&self, i: usize) -> (i64, i64) {
+        (self.rows[i] as i64, self.cols[i] as i64)
+    }
+
+    /// The point in cell `(r, c)`, if any: `None` outside the grid's rows, and outside its columns
+    /// unless they wrap (a full turn), where `c` is taken modulo the columns.
+    #[inline]
+    pub fn at(&self, r: i64, c: i64) -> Option<usize> {
+        let nc = self.ncols as i64;
+        if r < 0 || r >= self.nrows as i64 {
+            return None;
+        }
+        let c = if self.wrap {
+            c.rem_euclid(nc)
+        } else if c < 0 || c >= nc {
+            return None;
+        } else {
+            c
+        };
+        let k = self.cell[r as usize * self.ncols + c as usize];
+        (k != EMPTY).then_some(k as usize)
+    }
+
     /// The cell table: `cell[row * ncols + col]` = index of the point there, `u32::MAX` where none.
     pub fn into_cells(self) -> Vec<u32> {
         self.cell
