@@ -355,6 +355,18 @@ def grid_lowpass(
 ) -> npt.NDArray[np.float64]:
     """The mild low-pass filter on the scan grid (points moved along their beams), (N, 3)."""
 
+def absorbed_motion_rhs(
+    cloud: npt.NDArray[np.float64],
+    nominal_focal_length: float,
+    rear_offset: float,
+    band: float,
+    z_knots: npt.NDArray[np.float64],
+    f_knots: npt.NDArray[np.float64],
+    rotation_center: list[float],
+) -> tuple[int, npt.NDArray[np.float64]]:
+    """``(shell points, Σ Jᵢ dᵢ (6,))`` of the focus budget's absorption model over the cloud's points
+    within ``band`` of the design's rear surface (collector frame, m); ``f(z)`` from the knots."""
+
 def grid_quadric_planes(
     points: npt.NDArray[np.float64],
     row: npt.NDArray[np.int32],

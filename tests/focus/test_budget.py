@@ -168,3 +168,33 @@ def test_a_pose_of_another_cloud_is_refused(measured):
     with pytest.raises(InputError) as info:
         strip_focus(ins.aligned(cloud), alignment="inspection.json")
     assert info.value.argument == "alignment"
+
+
+def _numpy_absorbed_pose(strips, cloud, ins, f0, rear_offset):
+    """The absorbed motion θ and the shell points as the package computed them before its Rust pass
+    (numpy over the whole cloud): the reference."""
+    from troughscan.focus.budget import SHELL_BAND, _pinv
+    from troughscan.focus.parabola import gate_distance
+
+    fitted = [s for s in strips if s.ok]
+    zk = np.array([s.z_m for s in fitted])
+    fk = np.array([s.focal_length_mm for s in fitted]) * 1e-3
+    order = np.argsort(zk)
+    zk, fk = zk[order], fk[order]
+    y, x = cloud[:, 1], cloud[:, 0]
+    p = cloud[np.abs(gate_distance(y, x, (1.0 / (4.0 * f0), 0.0, 0.0), rear_offset)) <= SHELL_BAND]
+    slope = p[:, 1] / (2.0 * f0)
+    nx = 1.0 / np.sqrt(1.0 + slope * slope)
+    n = np.column_stack([nx, -slope * nx, np.zeros_like(nx)])
+    d = (p[:, 1] ** 2 / 4.0) * (1.0 / np.interp(p[:, 2], zk, fk) - 1.0 / f0) * nx
+    m = n * d[:, None]
+    jtd = np.concatenate([np.cross(p - np.asarray(ins.rotation_center), m).sum(axis=0), m.sum(axis=0)])
+    return -_pinv(np.asarray(ins.information)) @ jtd, p.shape[0]
+
+
+def test_the_one_pass_budget_is_the_numpy_reference(measured):
+    _, _, cloud, ins, table = measured[SEEDS[0]]
+    theta, shell = _numpy_absorbed_pose(table.strips, ins.aligned(cloud), ins, F0, COLLECTOR.rear_offset)
+    assert table.alignment_budget["shell_points"] == shell
+    np.testing.assert_allclose(table.alignment_budget["absorbed_pose"], theta, rtol=1e-9, atol=1e-15)
+    assert np.abs(theta).max() > 1e-6  # (a motion to compare: the planted Δf moves the fit)

@@ -39,8 +39,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import _core
 from ..errors import InputError
-from .parabola import gate_distance
 
 __all__ = ["SHELL_BAND", "alignment_budget"]
 
@@ -94,19 +94,25 @@ def alignment_budget(strips, cloud: np.ndarray, pose, *, nominal_focal_length: f
     order = np.argsort(z_knots)
     z_knots, f_knots = z_knots[order], f_knots[order]
 
-    p, n = _shell_points_and_normals(cloud, nominal_focal_length, rear_offset)
+    # The deviation of the measured reflector from the design, vertex line held (module notes), summed
+    # over the shell points in one pass (Rust): their number and Σ Jᵢ dᵢ.
+    shell_points, jtd = _core.absorbed_motion_rhs(
+        np.ascontiguousarray(cloud, dtype=np.float64),
+        float(nominal_focal_length),
+        float(rear_offset),
+        SHELL_BAND,
+        np.ascontiguousarray(z_knots, dtype=np.float64),
+        np.ascontiguousarray(f_knots, dtype=np.float64),
+        [float(v) for v in c],
+    )
     fit_points = float(np.trace(H[3:, 3:]))
-    if not _POINTS_RATIO[0] * fit_points <= p.shape[0] <= _POINTS_RATIO[1] * fit_points:
+    if not _POINTS_RATIO[0] * fit_points <= shell_points <= _POINTS_RATIO[1] * fit_points:
         raise InputError(
             "alignment",
-            f"the cloud has {p.shape[0]} shell points but the best-fit used {fit_points:.0f}: pass the "
+            f"the cloud has {shell_points} shell points but the best-fit used {fit_points:.0f}: pass the "
             "aligned cloud of the inspection this pose comes from (InspectionResult.aligned(cloud))",
         )
-    # The deviation of the measured reflector from the design, vertex line held (module notes).
-    y = p[:, 1]
-    f_z = np.interp(p[:, 2], z_knots, f_knots)
-    d = (y * y / 4.0) * (1.0 / f_z - 1.0 / nominal_focal_length) * n[:, 0]
-    theta = -_pinv(H) @ _jacobian_times(p - c, n, d)
+    theta = -_pinv(H) @ jtd
 
     for s in fitted:
         vertex = np.array([s.vertex_x_mm * 1e-3, s.vertex_y_mm * 1e-3, s.z_m])
@@ -131,21 +137,9 @@ def alignment_budget(strips, cloud: np.ndarray, pose, *, nominal_focal_length: f
         "absorbed_pose": theta.tolist(),
         "absorbed_pose_units": "rad about rotation_center_m, then m",
         "rotation_center_m": c.tolist(),
-        "shell_points": int(p.shape[0]),
+        "shell_points": int(shell_points),
         "focal_length_knots_m": [[float(a), float(b)] for a, b in zip(z_knots, f_knots)],
     }
-
-
-def _jacobian_times(r: np.ndarray, n: np.ndarray, d: np.ndarray, chunk: int = 1_000_000) -> np.ndarray:
-    """``Jᵀd`` (6,) with rows ``Jᵢ = [rᵢ × nᵢ, nᵢ]``, summed in chunks (no N × 6 array for 10⁷ points)."""
-    out = np.zeros(6)
-    for i in range(0, r.shape[0], chunk):
-        rc = np.ascontiguousarray(r[i : i + chunk].T)
-        m = np.ascontiguousarray((n[i : i + chunk] * d[i : i + chunk, None]).T)
-        # Σ r × m component by component as dot products (np.cross builds an N × 3 array first)
-        out[:3] += [rc[1] @ m[2] - rc[2] @ m[1], rc[2] @ m[0] - rc[0] @ m[2], rc[0] @ m[1] - rc[1] @ m[0]]
-        out[3:] += m.sum(axis=1)
-    return out
 
 
 def _pose_matrices(pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -163,17 +157,6 @@ def _pose_matrices(pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if not (np.isfinite(c).all() and np.isfinite(H).all() and np.isfinite(C).all()):
         raise InputError("alignment", "the pose's matrices contain NaN or inf")
     return c, H, C
-
-
-def _shell_points_and_normals(cloud: np.ndarray, f0: float, rear_offset: float) -> tuple[np.ndarray, np.ndarray]:
-    """The points within :data:`SHELL_BAND` of the design's rear surface and the design's unit normal
-    there (toward the focus; n_z = 0 for a cylinder along z)."""
-    y, x = cloud[:, 1], cloud[:, 0]
-    near = np.abs(gate_distance(y, x, (1.0 / (4.0 * f0), 0.0, 0.0), rear_offset)) <= SHELL_BAND
-    p = cloud[near]
-    slope = p[:, 1] / (2.0 * f0)
-    nx = 1.0 / np.sqrt(1.0 + slope * slope)
-    return p, np.column_stack([nx, -slope * nx, np.zeros_like(nx)])
 
 
 def _pinv(H: np.ndarray) -> np.ndarray:

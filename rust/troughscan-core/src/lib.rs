@@ -18,6 +18,7 @@
 //!   point-to-point / point-to-plane ICP with robust kernels and the normal equations the
 //!   multi-view refinement assembles.
 //! - [`inspection`]: rigid best-fit of a cloud to a reference mesh (point-to-surface RMS).
+//! - [`focus`]: the one pass over the cloud of the strip focus's alignment budget.
 //! - [`optics`]: the Monte-Carlo ray tracer of sun rays on a measured reflector to the receiver
 //!   tube (intercept factor).
 //! - [`error`]: the one error type, [`CoreError`]; [`memory`]: allocations sized from user input,
@@ -30,6 +31,7 @@
 
 pub mod compare;
 pub mod error;
+pub mod focus;
 pub mod geom;
 pub mod inspection;
 pub mod memory;

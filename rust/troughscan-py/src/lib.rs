@@ -11,6 +11,7 @@ use pyo3::prelude::*;
 mod compare;
 mod convert;
 mod errors;
+mod focus;
 mod inspection;
 mod mesh_index;
 mod optics;
@@ -26,6 +27,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     scanner::register(m)?;
     registration::register(m)?;
     inspection::register(m)?;
+    focus::register(m)?;
     optics::register(m)?;
     transforms::register(m)?;
     surface::register(m)?;
