@@ -367,6 +367,12 @@ def absorbed_motion_rhs(
     """``(shell points, Σ Jᵢ dᵢ (6,))`` of the focus budget's absorption model over the cloud's points
     within ``band`` of the design's rear surface (collector frame, m); ``f(z)`` from the knots."""
 
+def parabola_foot(
+    y: npt.NDArray[np.float64], x: npt.NDArray[np.float64], theta: list[float], start: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """``(s, n_x)``: each point's foot on the parabola ``x = a·s² + b·s + c`` (Newton from ``start``) and
+    the x component of the unit normal there."""
+
 def grid_quadric_planes(
     points: npt.NDArray[np.float64],
     row: npt.NDArray[np.int32],

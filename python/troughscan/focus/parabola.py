@@ -203,27 +203,25 @@ class OrthogonalModel:
     """
 
     def __init__(self, y, x, offset):
-        self.y, self.x, self.offset = y, x, offset
+        self.y = np.ascontiguousarray(y, dtype=np.float64)
+        self.x = np.ascontiguousarray(x, dtype=np.float64)
+        self.offset = offset
         self._key = None
         self._s = self._nx = None
 
     def _foot(self, theta):
         key = tuple(theta)
         if key != self._key:
-            a, b, c = theta
-            # Newton from the last parameters' foot points (LM's steps are small), else from s = y
-            s = self.y.copy() if self._s is None else self._s.copy()
-            for _ in range(30):
-                slope = 2 * a * s + b
-                dx = (a * s + b) * s + c - self.x
-                g = dx * slope + (s - self.y)
-                gp = slope * slope + 2 * a * dx + 1.0
-                step = g / np.where(gp > 0.1, gp, 0.1)  # far points only; never met inside the gate
-                s -= step
-                if np.max(np.abs(step)) < 1e-13:
-                    break
-            self._key, self._s = key, s
-            self._nx = 1.0 / np.sqrt(1.0 + (2 * a * s + b) ** 2)
+            from .. import _core
+
+            # Newton from the last parameters' foot points (LM's steps are small), else from s = y; each
+            # point until its step is below 1e-13 m (30 steps at most), in Rust
+            start = self.y if self._s is None else self._s
+            if np.all(np.isfinite(theta)):
+                self._s, self._nx = _core.parabola_foot(self.y, self.x, [float(v) for v in theta], start)
+            else:  # (a diverged step: NaN residuals, which the fit reports as not converged)
+                self._s, self._nx = np.full_like(self.y, np.nan), np.full_like(self.y, np.nan)
+            self._key = key
         return self._s, self._nx
 
     def residuals(self, theta):

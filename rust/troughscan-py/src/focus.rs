@@ -1,4 +1,5 @@
-//! The strip focus's kernel: the alignment budget's pass over the cloud. Private: the Python module
+//! The strip focus's kernels: the orthogonal fit's foot points and the alignment budget's pass over the
+//! cloud. Private: the Python module
 //! `troughscan.focus.budget` owns the model, its defaults and validation.
 
 use numpy::ndarray::Array1;
@@ -6,6 +7,7 @@ use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 
 use troughscan_core::focus::budget::{absorbed_motion_rhs, FocalModel};
+use troughscan_core::focus::parabola::parabola_feet;
 
 use crate::convert::{rows3, slice1, vec3};
 use crate::errors::{guard, Error};
@@ -34,7 +36,23 @@ fn absorbed_motion_rhs_py<'py>(
     })
 }
 
+/// `(s, n_x)`: each point's foot on the parabola `x = a·s² + b·s + c` (Newton from `start`) and the
+/// x component of the unit normal there.
+#[pyfunction]
+fn parabola_foot<'py>(
+    py: Python<'py>, y: PyReadonlyArray1<f64>, x: PyReadonlyArray1<f64>, theta: Vec<f64>, start: PyReadonlyArray1<f64>,
+) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    guard("parabola_foot", || {
+        let (y, x, start) =
+            (slice1(&y, "y", "float64")?, slice1(&x, "x", "float64")?, slice1(&start, "start", "float64")?);
+        let t = vec3(theta, "theta")?;
+        let (s, nx) = py.detach(|| parabola_feet(y, x, t, start)).map_err(Error)?;
+        Ok((Array1::from(s).into_pyarray(py), Array1::from(nx).into_pyarray(py)))
+    })
+}
+
 pub fn register(m: &Bound<PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(absorbed_motion_rhs_py, m)?)?;
+    m.add_function(wrap_pyfunction!(parabola_foot, m)?)?;
     Ok(())
 }
