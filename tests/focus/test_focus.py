@@ -499,3 +499,15 @@ def test_progress_is_reported_per_strip(two_strips):
     calls = []
     strip_focus(two_strips, z=[1.0, -3.0, 5.0], progress=lambda done, total: calls.append((done, total)))
     assert calls == [(1, 3), (2, 3), (3, 3)]
+
+
+def test_the_strips_do_not_depend_on_the_number_of_threads(noisy_cloud, monkeypatch):
+    cloud, parts = noisy_cloud
+    kw = dict(parts=parts, bootstrap=20)
+    threaded = strip_focus(cloud, **kw)
+    monkeypatch.setattr("troughscan.focus.strips.os.cpu_count", lambda: 1)
+    serial = strip_focus(cloud, **kw)
+    assert len(threaded.strips) == len(serial.strips) > 1
+    for a, b in zip(threaded.strips, serial.strips):
+        assert (a.z_m, a.error, a.points_used) == (b.z_m, b.error, b.points_used)
+        assert a.focal_length_mm == b.focal_length_mm and a.focus_x_sigma_boot_mm == b.focus_x_sigma_boot_mm

@@ -21,7 +21,9 @@ the table are in millimetres with ``_mm`` in their names.
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
+import os
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -225,8 +227,7 @@ def strip_focus(
     thickness = rear_offset if method == "vertical" else 0.0
     steps = len(zs) + (alignment is not None)
 
-    strips, frame_failures = [], []
-    for i, z0 in enumerate(zs):
+    def fit(i, z0):
         row = _cut_strip(bands, z0, width, is_shell, method)
         try:
             _check_strip_points(row, (float(lo[2]), float(hi[2])), width, min_points)
@@ -245,12 +246,20 @@ def strip_focus(
                 rng=np.random.default_rng([seed, i]),
             )
         except FitError as exc:
-            row = _failed(row, str(exc))
-            if exc.frame:
+            return _failed(row, str(exc)), exc.frame
+        return row, False
+
+    # The strips are independent (each its own points and random stream): fitted in threads (the fits'
+    # array work and foot points release the GIL), reported in their order.
+    strips, frame_failures = [], []
+    workers = min(len(zs), os.cpu_count() or 1)
+    with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
+        for i, (row, frame) in enumerate(pool.map(fit, range(len(zs)), zs)):
+            strips.append(row)
+            if frame:
                 frame_failures.append(row)
-        strips.append(row)
-        if progress is not None:
-            progress(i + 1, steps)
+            if progress is not None:
+                progress(i + 1, steps)
     if check_frame:
         _check_frame(strips, frame_failures, nominal_focal_length)
     budget = {}
