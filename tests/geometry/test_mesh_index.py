@@ -95,6 +95,11 @@ def test_bad_input():
         idx.cast_rays(o, np.ones((2, 3)))
     with pytest.raises(ts.InputError, match="origins"):
         idx.cast_rays(np.full((3, 3), np.inf), np.ones((3, 3)))
+    # (refused by the core: NaN directions, and a direction whose square underflows to zero)
+    with pytest.raises(ts.InputError, match="directions.*1 rows with NaN"):
+        idx.cast_rays(o, np.array([[1.0, 0, 0], [np.nan, 0, 0], [0, 1.0, 0]]))
+    with pytest.raises(ts.InputError, match="zero-length"):
+        idx.cast_rays(o, np.array([[1.0, 0, 0], [1e-170, 0, 0], [0, 1.0, 0]]))
     with pytest.raises(ts.InputError, match="origins"):
         idx.cast_rays(np.zeros((3, 3), dtype=complex), np.ones((3, 3)))
     empty = idx.cast_rays(np.zeros((0, 3)), np.zeros((0, 3)))

@@ -234,12 +234,11 @@ class MeshIndex:
         t_max : float
             Hits at ``t ≥ t_max`` are ignored; > 0, ``inf`` (the default) for none. NaN is refused.
         """
-        origins = points_array(origins, "origins", allow_empty=True)
-        directions = points_array(directions, "directions", allow_empty=True)
+        # (NaN, inf and zero-length directions are refused by the core, in one parallel pass)
+        origins = points_array(origins, "origins", allow_empty=True, finite=False)
+        directions = points_array(directions, "directions", allow_empty=True, finite=False)
         if origins.shape != directions.shape:
             raise InputError("directions", f"shape {directions.shape} does not match origins {origins.shape}")
-        if directions.shape[0] and (np.einsum("ij,ij->i", directions, directions) == 0).any():
-            raise InputError("directions", "contains zero-length directions")
         try:
             t_max = float(t_max)
         except (TypeError, ValueError):

@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 use std::sync::OnceLock;
 
 use troughscan_core::mesh::bvh::Bvh;
-use troughscan_core::mesh::raycast::RayIndex;
+use troughscan_core::mesh::raycast::{check_rays, RayIndex};
 use troughscan_core::mesh::Mesh;
 use troughscan_core::scanner::grid_cast::{cast_grid_into, GridSpec};
 use troughscan_core::{memory, CoreError};
@@ -78,6 +78,7 @@ impl MeshIndex {
                     Error(CoreError::invalid("t_max", format!("must be > 0 (inf: unbounded), got {t_max}"))).into()
                 );
             }
+            py.detach(|| check_rays(&o, &d)).map_err(Error)?;
             let n = o.len();
             let index = match self.rays.get() {
                 Some(index) => index,

@@ -10,10 +10,10 @@
 //!   [`Bvh::cast`]'s tie rule (the lower `t`, then the lower triangle index).
 //! - The children are walked nearest first and a child entered after the best hit so far is
 //!   skipped.
-//! - A batch of incoherent rays is first put in Morton order of their origins and directions (a
-//!   counting sort on 16 key bits) and gathered in that order, so that neighbouring rays of a
-//!   thread walk the same nodes (the answer of each ray does not depend on the order, so the hits
-//!   are the same for any order and any number of threads).
+//! - The rays of a batch are cast in their given order, tasks of consecutive rays: a sort of
+//!   incoherent rays (Morton order of origin and direction, gathered, answers put back in the input
+//!   order) cost more than it saved in the walk on scenes of some 10⁵–10⁶ triangles, whose
+//!   upper hierarchy stays in cache anyway.
 //! - The normal of a hit is taken from the packet the walk has just read ([`RayIndex::cast_many_into`]).
 //!
 //! Rays with a direction component exactly zero (or so small or large that f32 cannot bound the
@@ -33,15 +33,13 @@ use crate::mesh::wide::{depth, widen_about, Wide, W};
 
 /// Deepest hierarchy the fixed traversal stack holds.
 const MAX_DEPTH: usize = 64;
-/// Entries of the traversal stack: three pushed a level at most.
-const STACK: usize = (W - 1) * MAX_DEPTH + 1;
-/// Rays cast per parallel task (in Morton order).
+/// Entries of the traversal stack: three pushed a level at most, and three slots written past
+/// the top.
+const STACK: usize = (W - 1) * MAX_DEPTH + W;
+/// Rays cast per parallel task.
 const TASK_RAYS: usize = 2048;
-/// Rays in an order where fewer than one neighbour in this many jumps far in Morton order are
-/// cast as given.
-const COHERENT_JUMPS: usize = 16;
-/// Below this many rays the Morton sort does not pay.
-const SORT_MIN_RAYS: usize = 4096;
+/// Below this many rays each ray may be a task of its own (a balanced split of a few slow rays).
+const SMALL_BATCH: usize = 4096;
 /// Relative bound on the rounding of an f32 slab distance and of its widening (2⁻²¹: eight f32
 /// half-ulps; the distance takes three roundings, the widening two).
 const GAMMA: f32 = 1.0 / (1u32 << 21) as f32;
@@ -245,37 +243,19 @@ impl RayIndex {
                 far32 = f32_above(t_far);
             }
             // ... then the inner children entered before the best hit: the nearest next, the others
-            // pushed farthest first.
-            let mut mask = enters & !leaves;
-            if mask != 0 {
-                let mut inner = [(0u32, 0.0f32); W];
-                let mut n_inner = 0;
-                while mask != 0 {
-                    let k = mask.trailing_zeros() as usize;
-                    mask &= mask - 1;
-                    if entry[k] <= far32 {
-                        inner[n_inner] = (node.child[k], entry[k]);
-                        n_inner += 1;
-                    }
+            // pushed farthest first (all three slots written, the stack pointer moved by those
+            // that count: no branch per child).
+            let near = (0..W).fold(0u32, |m, k| m | u32::from(entry[k] <= far32) << k);
+            let inner = enters & !leaves & near;
+            if inner != 0 {
+                let keys = descending(entry_keys(&entry, inner));
+                let n = inner.count_ones() as usize;
+                for (slot, &key) in stack[sp..sp + W - 1].iter_mut().zip(&keys) {
+                    *slot = (node.child[(key & 3) as usize], key_entry(key));
                 }
-                if n_inner > 0 {
-                    // by entry distance, descending (at most four)
-                    for i in 1..n_inner {
-                        let mut j = i;
-                        while j > 0 && inner[j].1 > inner[j - 1].1 {
-                            inner.swap(j, j - 1);
-                            j -= 1;
-                        }
-                    }
-                    for &e in &inner[..n_inner - 1] {
-                        if sp < stack.len() {
-                            stack[sp] = e;
-                            sp += 1;
-                        }
-                    }
-                    cur = inner[n_inner - 1].0;
-                    continue;
-                }
+                sp += n - 1;
+                cur = node.child[(keys[n - 1] & 3) as usize];
+                continue;
             }
             // Else the nearest pushed node still entered before the best hit.
             loop {
@@ -291,17 +271,23 @@ impl RayIndex {
             }
         }
     }
-    /// Cast many rays in parallel (`origins` and `dirs` of equal length), in Morton order of the
-    /// rays unless their order is already coherent; the hits in the input order.
+    /// Cast many rays in parallel (`origins` and `dirs` of equal length); the hits in their order.
     pub fn cast_many(&self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64) -> Vec<Option<Hit>> {
-        self.cast_many_then(bvh, origins, dirs, t_max, |f| f.map(|f| f.hit))
+        let n = origins.len().min(dirs.len());
+        (0..n)
+            .into_par_iter()
+            .with_min_len(task_rays(n))
+            .map_init(
+                || vec![(0, 0.0); STACK],
+                |stack, i| self.cast_with(bvh, origins[i], dirs[i], t_max, stack).map(|f| f.hit),
+            )
+            .collect()
     }
 
     /// [`RayIndex::cast_many`] with the unit normal of each triangle hit, written into arrays of
     /// the rays' length: `t[i]` (`inf` on a miss), `triangle[i]` (−1) and `normal[i]` (zero). The
     /// normal is [`Mesh::face_normal`]'s bit for bit, taken from the leaf packet the walk has just
-    /// read rather than from the mesh. No array of answers in between for rays cast in their
-    /// given order.
+    /// read rather than from the mesh.
     ///
     /// [`Mesh::face_normal`]: crate::mesh::Mesh::face_normal
     #[allow(clippy::too_many_arguments)]
@@ -310,25 +296,17 @@ impl RayIndex {
         normal: &mut [V3],
     ) {
         let n = origins.len().min(dirs.len()).min(t.len()).min(triangle.len()).min(normal.len());
-        // (the normal right after the walk, while its packet is in cache)
-        let with_normal = |f: Option<Found>| f.map(|f| (f.hit, self.normal(bvh, f)));
-        let write = |f: Option<(Hit, V3)>, t: &mut f64, tri: &mut i64, nrm: &mut V3| match f {
-            Some((h, n)) => (*t, *tri, *nrm) = (h.t, h.triangle as i64, n),
-            None => (*t, *tri, *nrm) = (f64::INFINITY, -1, [0.0; 3]),
-        };
         let outs = t[..n].par_iter_mut().zip(triangle[..n].par_iter_mut()).zip(normal[..n].par_iter_mut());
-        match self.order(origins, dirs, n) {
-            None => outs.enumerate().with_min_len(self.task(n)).for_each_init(
-                || vec![(0, 0.0); STACK],
-                |stack, (i, ((t, tri), nrm))| {
-                    write(with_normal(self.cast_with(bvh, origins[i], dirs[i], t_max, stack)), t, tri, nrm)
-                },
-            ),
-            Some(order) => {
-                let sorted = self.cast_sorted(bvh, origins, dirs, t_max, &order, with_normal);
-                outs.zip(rank(&order)).for_each(|(((t, tri), nrm), j)| write(sorted[j as usize], t, tri, nrm));
-            }
-        }
+        outs.enumerate().with_min_len(task_rays(n)).for_each_init(
+            || vec![(0, 0.0); STACK],
+            |stack, (i, ((t, tri), nrm))| {
+                // (the normal right after the walk, while its packet is in cache)
+                (*t, *tri, *nrm) = match self.cast_with(bvh, origins[i], dirs[i], t_max, stack) {
+                    Some(f) => (f.hit.t, f.hit.triangle as i64, self.normal(bvh, f)),
+                    None => (f64::INFINITY, -1, [0.0; 3]),
+                };
+            },
+        );
     }
 
     /// The unit normal of a walk's triangle hit (from its packet when it has one).
@@ -340,68 +318,34 @@ impl RayIndex {
         let [a, b, c] = p.corner.map(|c| [c[0][lane], c[1][lane], c[2][lane]]);
         unit_normal(a, b, c)
     }
+}
 
-    /// The Morton order the rays are cast in, `None` for their given order (few rays, or coherent).
-    fn order(&self, origins: &[V3], dirs: &[V3], n: usize) -> Option<Vec<u32>> {
-        if n < SORT_MIN_RAYS {
-            None
-        } else {
-            morton_order(&origins[..n], &dirs[..n])
-        }
-    }
-
-    /// Rays per parallel task when cast in their given order.
-    fn task(&self, n: usize) -> usize {
-        if n < SORT_MIN_RAYS {
-            1
-        } else {
-            TASK_RAYS
-        }
-    }
-
-    /// Each ray's answer as `then` makes it right after the ray's walk, in `order`.
-    fn cast_sorted<T: Send>(
-        &self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64, order: &[u32],
-        then: impl Fn(Option<Found>) -> T + Sync,
-    ) -> Vec<T> {
-        // The rays gathered in that order first: a pass of independent loads, rather than two
-        // cache misses waited on at the start of every ray's walk.
-        let rays: Vec<(V3, V3)> = order.par_iter().map(|&i| (origins[i as usize], dirs[i as usize])).collect();
-        rays.par_iter()
-            .with_min_len(TASK_RAYS)
-            .map_init(|| vec![(0, 0.0); STACK], |stack, &(o, d)| then(self.cast_with(bvh, o, d, t_max, stack)))
-            .collect()
-    }
-
-    /// The body of [`RayIndex::cast_many`]: each ray's answer as `then` makes it, right after the
-    /// ray's walk, in the input order.
-    fn cast_many_then<T: Send + Sync + Clone>(
-        &self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64, then: impl Fn(Option<Found>) -> T + Sync,
-    ) -> Vec<T> {
-        let n = origins.len().min(dirs.len());
-        let Some(order) = self.order(origins, dirs, n) else {
-            return (0..n)
-                .into_par_iter()
-                .with_min_len(self.task(n))
-                .map_init(
-                    || vec![(0, 0.0); STACK],
-                    |stack, i| then(self.cast_with(bvh, origins[i], dirs[i], t_max, stack)),
-                )
-                .collect();
-        };
-        let sorted = self.cast_sorted(bvh, origins, dirs, t_max, &order, then);
-        // Back to the input order by a parallel gather (a scatter of the answers would be serial).
-        rank(&order).into_par_iter().map(|j| sorted[j as usize].clone()).collect()
+/// Rays per parallel task in a batch of `n`.
+fn task_rays(n: usize) -> usize {
+    if n < SMALL_BATCH {
+        1
+    } else {
+        TASK_RAYS
     }
 }
 
-/// The inverse of permutation `order`: the position of each ray in it.
-fn rank(order: &[u32]) -> Vec<u32> {
-    let mut rank = vec![0u32; order.len()];
-    for (j, &i) in order.iter().enumerate() {
-        rank[i as usize] = j as u32;
+/// Refuse a batch of rays that [`RayIndex::cast_many_into`] cannot answer: a non-finite
+/// coordinate of an origin or a direction, or a direction of zero length (`d · d` zero in
+/// float64, so a direction whose square underflows too). One parallel pass each.
+pub fn check_rays(origins: &[V3], dirs: &[V3]) -> Result<(), CoreError> {
+    let finite = |p: &V3| p.iter().all(|x| x.is_finite());
+    if !origins.par_iter().all(finite) {
+        let bad = origins.par_iter().filter(|p| !finite(p)).count();
+        return Err(CoreError::invalid("origins", format!("contains {bad} rows with NaN or inf")));
     }
-    rank
+    if !dirs.par_iter().all(finite) {
+        let bad = dirs.par_iter().filter(|p| !finite(p)).count();
+        return Err(CoreError::invalid("directions", format!("contains {bad} rows with NaN or inf")));
+    }
+    if dirs.par_iter().any(|d| d[0] * d[0] + d[1] * d[1] + d[2] * d[2] == 0.0) {
+        return Err(CoreError::invalid("directions", "contains zero-length directions"));
+    }
+    Ok(())
 }
 
 /// Lower bounds on the entry distances (units of `|d|`) of ray `r` into a node's four child
@@ -433,76 +377,29 @@ fn slabs(node: &Wide, r: &RayF32, t_far: f32) -> ([f32; W], u32) {
     (t0, enters)
 }
 
-/// Bits of the Morton key by which [`morton_order`] sorts (a counting sort over 2^16 cells).
-const KEY_BITS: u32 = 16;
+/// Sort keys of the children in `mask` by entry distance: the f32 entry's bits (≥ 0, so ordered
+/// as integers) less their two lowest, plus one, then the child's slot in those two; 0 for a
+/// child not in `mask`.
+#[inline(always)]
+fn entry_keys(entry: &[f32; W], mask: u32) -> [u32; W] {
+    std::array::from_fn(|k| if mask >> k & 1 != 0 { ((entry[k].to_bits() >> 2) + 1) << 2 | k as u32 } else { 0 })
+}
 
-/// Ray indices in Morton order of (origin, direction): each coordinate of the origin that varies
-/// over the batch, and each of the normalised direction, quantised to 10 bits over its range, their
-/// bits interleaved, and the rays sorted by the key's top [`KEY_BITS`] (a counting sort: in input
-/// order within a cell). `None` when the rays are already coherent in their given order (in a
-/// sample of 64 runs of 64 neighbours, fewer than one in [`COHERENT_JUMPS`] leaves its
-/// predecessor's cell of the key's top 12 bits).
-fn morton_order(origins: &[V3], dirs: &[V3]) -> Option<Vec<u32>> {
-    let (lo, hi) = origins
-        .par_iter()
-        .fold(
-            || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
-            |(mut lo, mut hi), p| {
-                for k in 0..3 {
-                    lo[k] = lo[k].min(p[k]);
-                    hi[k] = hi[k].max(p[k]);
-                }
-                (lo, hi)
-            },
-        )
-        .reduce(
-            || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
-            |(a, b), (c, d)| (std::array::from_fn(|k| a[k].min(c[k])), std::array::from_fn(|k| b[k].max(d[k]))),
-        );
-    // The key's coordinates: the origin's that vary, then the direction's (offset and scale of each
-    // onto 0..1023, the direction's components being in −1..1).
-    let mut axes: Vec<(usize, f64, f64)> =
-        (0..3).filter(|&k| hi[k] > lo[k]).map(|k| (k, lo[k], 1023.0 / (hi[k] - lo[k]))).collect();
-    axes.extend((0..3).map(|k| (3 + k, -1.0, 511.5)));
-    let m = axes.len() as u32;
-    // each 10-bit number with its bits spread to every m-th bit
-    let spread: Vec<u64> = (0..1024u64).map(|x| (0..10).fold(0, |s, b| s | ((x >> b) & 1) << (m * b))).collect();
-    let key = |i: usize| -> u64 {
-        let d = dirs[i];
-        let inv_len = 1.0 / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-        let ray = [origins[i][0], origins[i][1], origins[i][2], d[0] * inv_len, d[1] * inv_len, d[2] * inv_len];
-        axes.iter().enumerate().fold(0u64, |key, (j, &(k, lo, scale))| {
-            key | spread[((ray[k] - lo) * scale).clamp(0.0, 1023.0) as usize] << (m - 1 - j as u32)
-        })
-    };
-    let n = origins.len();
-    let bits = 10 * m;
-    // Coherence judged on a sample: 64 runs of 64 neighbours spread over the batch.
-    let (runs, run) = (64, 64.min(n));
-    let jumps: usize = (0..runs)
-        .map(|r| {
-            let start = r * (n - run) / (runs - 1);
-            (start + 1..start + run).filter(|&i| (key(i - 1) ^ key(i)) >> (bits - 12) != 0).count()
-        })
-        .sum();
-    if jumps * COHERENT_JUMPS < runs * (run - 1) {
-        return None;
+/// The entry distance of a key of [`entry_keys`], rounded down to a multiple of four f32 steps (so
+/// never above the entry it was made from); 0 for a key of no child.
+#[inline(always)]
+fn key_entry(key: u32) -> f32 {
+    f32::from_bits((key >> 2).saturating_sub(1) << 2)
+}
+
+/// Four keys in descending order (a sorting network: five compare-exchanges, no branch).
+#[inline(always)]
+fn descending(mut k: [u32; W]) -> [u32; W] {
+    for (i, j) in [(0, 1), (2, 3), (0, 2), (1, 3), (1, 2)] {
+        let (a, b) = (k[i], k[j]);
+        (k[i], k[j]) = (a.max(b), a.min(b));
     }
-    let cells: Vec<u16> = (0..n).into_par_iter().map(|i| (key(i) >> (bits - KEY_BITS)) as u16).collect();
-    let mut start = vec![0u32; 1 << KEY_BITS];
-    for &c in &cells {
-        start[c as usize] += 1;
-    }
-    let mut sum = 0;
-    for s in &mut start {
-        (*s, sum) = (sum, sum + *s);
-    }
-    let mut order = vec![0u32; n];
-    for (i, &c) in cells.iter().enumerate() {
-        order[start[c as usize] as usize] = i as u32;
-        start[c as usize] += 1;
-    }
-    Some(order)
+    k
 }
 
 #[cfg(test)]
@@ -629,7 +526,7 @@ mod tests {
     #[test]
     fn the_normals_are_the_meshs() {
         // cast_many_into: the hits cast_many's, the normals taken from the packets Mesh::face_normal's
-        // bit for bit, the misses inf / -1 / 0, on the sorted path, the coherent path, a small batch, and rays of the
+        // bit for bit, the misses inf / -1 / 0, on incoherent rays, a coherent bundle, a small batch, and rays of the
         // binary walk (a zero direction component).
         let bvh = Bvh::build(trough_shell(60, 100, -6.0, 6.0)).unwrap();
         let idx = RayIndex::new(&bvh).unwrap();
@@ -722,6 +619,29 @@ mod tests {
     }
 
     #[test]
+    fn rays_that_cannot_be_cast_are_refused() {
+        let ok = vec![[0.0, 1.0, 2.0]; 10];
+        let dir = vec![[1.0, 0.0, -1e-300]; 10];
+        assert!(check_rays(&ok, &dir).is_ok());
+        let bad = |a: &[V3], d: &[V3]| match check_rays(a, d) {
+            Err(CoreError::InvalidInput { arg, msg }) => format!("{arg}: {msg}"),
+            other => panic!("{other:?}"),
+        };
+        let mut o = ok.clone();
+        (o[3][1], o[7][0]) = (f64::NAN, f64::NEG_INFINITY);
+        assert_eq!(bad(&o, &dir), "origins: contains 2 rows with NaN or inf");
+        let mut d = dir.clone();
+        d[9][2] = f64::INFINITY;
+        assert_eq!(bad(&ok, &d), "directions: contains 1 rows with NaN or inf");
+        // zero, and so small that d · d underflows to zero
+        for tiny in [[0.0; 3], [1e-170, 0.0, -1e-170]] {
+            let mut d = dir.clone();
+            d[5] = tiny;
+            assert_eq!(bad(&ok, &d), "directions: contains zero-length directions");
+        }
+    }
+
+    #[test]
     fn the_hits_do_not_depend_on_the_order_or_the_threads() {
         let bvh = Bvh::build(trough_shell(60, 100, -6.0, 6.0)).unwrap();
         let idx = RayIndex::new(&bvh).unwrap();
@@ -732,12 +652,16 @@ mod tests {
         assert_eq!(all, single);
         let few = idx.cast_many(&bvh, &o[..100], &d[..100], f64::INFINITY);
         assert_eq!(&all[..100], &few[..]);
-        // A coherent bundle (parallel rays in scan-line order) is cast as given: the same hits.
+        // the rays in reverse order (each task then walks other neighbours): the same answers
+        let (ro, rd): (Vec<V3>, Vec<V3>) = o.iter().rev().zip(d.iter().rev()).map(|(&o, &d)| (o, d)).unzip();
+        let mut reversed = idx.cast_many(&bvh, &ro, &rd, f64::INFINITY);
+        reversed.reverse();
+        assert_eq!(all, reversed);
+        // A coherent bundle (parallel rays in scan-line order): the binary walk's hits.
         let o: Vec<V3> = (0..20_000)
             .map(|k| [3.0, -3.0 + 6.0 * (k % 200) as f64 / 200.0, -6.5 + 13.0 * (k / 200) as f64 / 100.0])
             .collect();
         let d = vec![[-1.0, 0.01, 0.002]; o.len()];
-        assert!(morton_order(&o, &d).is_none());
         let bundle = idx.cast_many(&bvh, &o, &d, f64::INFINITY);
         let mut hits = 0;
         for i in 0..o.len() {
