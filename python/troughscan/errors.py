@@ -8,7 +8,22 @@ from __future__ import annotations
 
 
 class TroughscanError(Exception):
-    """Base class of every exception troughscan raises on purpose."""
+    """Base class of every exception troughscan raises on purpose.
+
+    Every one pickles to itself (type, message and attributes), so that an error raised in a worker
+    process (:mod:`troughscan.io.figure_pool`) reaches the caller as the same exception."""
+
+    def __reduce__(self):
+        return _restore, (type(self), self.args, self.__dict__.copy())
+
+
+def _restore(cls, args: tuple, state: dict) -> TroughscanError:
+    """The exception ``cls`` with its ``args`` and attributes ``state``, without calling its
+    ``__init__`` (whose parameters are not its ``args``)."""
+    exc = BaseException.__new__(cls, *args)  # (MemoryError.__new__ refuses a subclass here)
+    exc.args = args
+    exc.__dict__.update(state)
+    return exc
 
 
 class InputError(TroughscanError, ValueError):

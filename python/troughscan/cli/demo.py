@@ -30,6 +30,7 @@ def _say(msg: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``troughscan demo``; returns 0."""
+    from ..io.figure_pool import FigurePool
     from ..report.config import StudyConfig
     from ..report.study import run_study
 
@@ -41,9 +42,11 @@ def run(args: argparse.Namespace) -> int:
     if args.resolution is not None:
         cfg.scanner = {**cfg.scanner, "resolution": args.resolution}
     say = (lambda msg: None) if args.quiet else _say
-    with run_folder(args, inputs=[args.config]) as folder:
+    # the figure workers start (and import matplotlib) while the study computes, render each case's
+    # figures once it is done, and are gone when the folder is (complete, or discarded on an error)
+    with run_folder(args, inputs=[args.config]) as folder, FigurePool() as pool:
         t0 = time.perf_counter()
-        study = run_study(cfg, progress=say, bars=not args.quiet)
+        study = run_study(cfg, progress=say, bars=not args.quiet, pool=pool)
         say("writing results and report")
         path = folder.final / study.write(folder.path).relative_to(folder.path)
         folder.results.update(

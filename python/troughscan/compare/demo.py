@@ -44,15 +44,18 @@ class CaseComparison:
     def to_dict(self) -> dict:
         return {**self.result.to_dict(), "truth": self.truth}
 
-    def write(self, out, *, figures: bool = True) -> dict:
-        """``compare.json`` (with the truth), ``changes.ply`` and the figures into ``out``."""
+    def write(self, out, *, figures: bool = True, writer=None) -> dict:
+        """``compare.json`` (with the truth), ``changes.ply`` and the figures into ``out`` (with
+        ``writer``, a :class:`~troughscan.io.figure_pool.FigureWriter`, the figures at its finish)."""
         import json
 
         from ..io._atomic import write_text_atomic
         from ..surface.outputs import _finite
         from .outputs import write_outputs
 
-        paths = write_outputs(out, self.result, figures=figures, name="torsion − gravity", planted_twist=self.planted)
+        paths = write_outputs(
+            out, self.result, figures=figures, name="torsion − gravity", planted_twist=self.planted, writer=writer
+        )
         write_text_atomic(paths["json"], json.dumps(_finite(self.to_dict()), indent=1, allow_nan=False) + "\n")
         return paths
 

@@ -7,13 +7,15 @@ figure taken out of its report still says what it shows.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from ..io.figure_jobs import FigureJob, write_figures
 from ..io.figures import new_figure, save_png, set_title, titled
 
-__all__ = ["delta_x_figure", "plot_delta_x", "plot_strip", "save_focus_figures", "strip_figure"]
+__all__ = ["delta_x_figure", "focus_figure_jobs", "plot_delta_x", "plot_strip", "save_focus_figures", "strip_figure"]
 
 _MAX_DRAWN = 20000  # points drawn per strip (a 5 cm strip of the full cloud has ~36k)
 
@@ -191,16 +193,53 @@ def save_focus_figures(table, out_dir, *, name: str | None = None) -> dict[str, 
     """Write ``focus_strip<i>.png`` (Fig. 14, i = 1 … the paper's strip number) for every strip and
     ``focus_delta_x.png`` (Fig. 15) into ``out_dir``, each title led by ``name`` (the measured
     data's name); return ``{figure: path}``."""
-    out_dir = Path(out_dir)
-    paths = {}
-    canvas = None  # one figure for all fitted strips
-    for i, fit in enumerate(table, 1):
-        title = titled(name, f"strip{i}: z = {fit.z_m:g} m ({fit.method} fit)")
+    paths = write_figures(out_dir, focus_figure_jobs(table, name=name))
+    return {p.stem.removeprefix("focus_"): p for p in paths}
+
+
+def focus_figure_jobs(table, *, name: str | None = None) -> list[FigureJob]:
+    """The figures of :func:`save_focus_figures` as jobs (:mod:`troughscan.io.figure_jobs`): the
+    strips a few to a job (one figure redrawn for each), each strip with the points it draws only,
+    then Fig. 15."""
+    items = [
+        (_drawn_only(fit), titled(name, f"strip{i}: z = {fit.z_m:g} m ({fit.method} fit)"), f"focus_strip{i}.png")
+        for i, fit in enumerate(table, 1)
+    ]
+    jobs = [
+        FigureJob(tuple(f for *_, f in group), _draw_strips, ([(fit, t) for fit, t, _ in group],))
+        for group in (items[k : k + _STRIPS_PER_JOB] for k in range(0, len(items), _STRIPS_PER_JOB))
+    ]
+    light = replace(table, strips=[replace(s, **_NO_POINTS) for s in table])
+    jobs.append(FigureJob(("focus_delta_x.png",), delta_x_figure, (light,), {"name": name}))
+    return jobs
+
+
+#: Strip figures drawn by one job (a job redraws one figure for each of its strips).
+_STRIPS_PER_JOB = 5
+_NO_POINTS = {
+    "strip_y": np.empty(0),
+    "strip_x": np.empty(0),
+    "inlier": np.empty(0, dtype=bool),
+    "residual": np.empty(0),
+}
+
+
+def _drawn_only(fit):
+    """``fit`` holding only the points its figure draws (:func:`_drawn_points`: the same figure)."""
+    idx = _thin(fit.strip_y.size, np.random.default_rng(0))
+    if idx.size == fit.strip_y.size:
+        return fit
+    return replace(
+        fit, strip_y=fit.strip_y[idx], strip_x=fit.strip_x[idx], inlier=fit.inlier[idx], residual=fit.residual[idx]
+    )
+
+
+def _draw_strips(items):
+    """Fig. 14 of each ``(fit, title)`` of ``items`` in turn; the fitted strips on one figure."""
+    canvas = None
+    for fit, title in items:
         if fit.ok:
             canvas = canvas or _StripCanvas()
-            fig = canvas.show(fit, title)
+            yield canvas.show(fit, title)
         else:
-            fig = _failed_strip_figure(fit, title)
-        paths[f"strip{i}"] = save_png(fig, out_dir / f"focus_strip{i}.png")
-    paths["delta_x"] = plot_delta_x(table, out_dir / "focus_delta_x.png", name=name)
-    return paths
+            yield _failed_strip_figure(fit, title)

@@ -20,9 +20,10 @@ import numpy as np
 from .._validate import points_array, positive
 from ..defaults import MEASUREMENT_SIGMA_MM
 from ..errors import InputError
-from ..io.figures import new_figure, save_png, set_title, titled
+from ..io.figure_jobs import FigureJob, write_figures
+from ..io.figures import new_figure, set_title, titled
 
-__all__ = ["deviation_map", "deviation_histogram", "exceedance_map", "save_deviation_maps"]
+__all__ = ["deviation_histogram", "deviation_map", "deviation_map_jobs", "exceedance_map", "save_deviation_maps"]
 
 #: The paper's display ranges (mm): Figs. 10/16 and 11/17.
 PAPER_RANGES_MM = (20.0, 10.0)
@@ -80,6 +81,11 @@ class _Pixels:
         s = np.bincount(self.index, weights=self.d_mm, minlength=m)
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(n > 0, s / n, np.nan).reshape(self.shape)
+
+    def frame(self) -> dict:
+        """What a map of these pixels needs besides its image: ``extent`` (m), figure ``size``
+        (in), ``points`` and ``pixel`` (m)."""
+        return {"extent": self.extent, "size": self.figure_size(), "points": self.points, "pixel": self.pixel}
 
     def figure_size(self) -> tuple[float, float]:
         """Width and height (in) of a map of this extent: 10 in (×1.2) along its longer side."""
@@ -154,8 +160,18 @@ def deviation_map(
 
 def _deviation_map(px: _Pixels, img, range_mm: float, rib_z, title, name):
     """:func:`deviation_map` of the binned points ``px`` with their pixel means ``img`` (mm)."""
-    extent = px.extent
-    fig = new_figure(*px.figure_size())
+    return _draw_deviation_map(img, px.frame(), range_mm, _rib_z(rib_z), title, name)
+
+
+def _rib_z(rib_z) -> tuple[float, ...]:
+    """The rib planes to mark (m): ``rib_z``, default the paper prototype's."""
+    return tuple(float(z) for z in (_default_rib_z() if rib_z is None else rib_z))
+
+
+def _draw_deviation_map(img, frame: dict, range_mm: float, rib_z, title, name):
+    """The deviation map of the pixel means ``img`` (mm) in ``frame`` (:meth:`_Pixels.frame`)."""
+    extent = frame["extent"]
+    fig = new_figure(*frame["size"])
     ax = fig.add_subplot(1, 1, 1)
     ax.set_facecolor("0.15")
     im = ax.imshow(
@@ -168,16 +184,17 @@ def _deviation_map(px: _Pixels, img, range_mm: float, rib_z, title, name):
         interpolation="nearest",
         aspect="equal",
     )
-    _mark_ribs(ax, _default_rib_z() if rib_z is None else rib_z, extent)
+    _mark_ribs(ax, rib_z, extent)
     cb = fig.colorbar(im, ax=ax, extend="both", fraction=0.03, pad=0.02)
     cb.set_label("deviation (mm)")
     ax.set_xlabel("z (m) — seen from behind")
     ax.set_ylabel("y (m)")
+    points, pixel = frame["points"], frame["pixel"]
     set_title(
         ax,
         title
         or titled(
-            name, f"deviation from the reference, ±{range_mm:g} mm ({px.points:,} points, {px.pixel * 100:g} cm pixels)"
+            name, f"deviation from the reference, ±{range_mm:g} mm ({points:,} points, {pixel * 100:g} cm pixels)"
         ),
     )
     fig.tight_layout()
@@ -202,25 +219,43 @@ def deviation_histogram(
 
 def _deviation_histogram(d, range_mm: float, bins: int, name):
     """:func:`deviation_histogram` of the analysed deviations ``d`` (mm)."""
-    mu, sigma = float(d.mean()), float(d.std())
-    fig = new_figure(7.5, 4.5)
-    ax = fig.add_subplot(1, 1, 1)
+    return _draw_deviation_histogram(_histogram(d, range_mm, bins), range_mm, name)
+
+
+def _histogram(d, range_mm: float, bins: int) -> dict:
+    """What the histogram of the deviations ``d`` (mm) shows: counts per bin over ``±range_mm``,
+    the edges, the points, their mean and σ (mm) and how many lie beyond the range."""
     edges = np.linspace(-range_mm, range_mm, bins + 1)
     counts, _ = np.histogram(d, bins=edges)
+    return {
+        "counts": counts,
+        "edges": edges,
+        "points": int(d.size),
+        "mean_mm": float(d.mean()),
+        "sigma_mm": float(d.std()),
+        "outside": int(np.sum(np.abs(d) > range_mm)),
+    }
+
+
+def _draw_deviation_histogram(h: dict, range_mm: float, name):
+    """The histogram figure of ``h`` (:func:`_histogram`)."""
+    mu, sigma, n, edges = h["mean_mm"], h["sigma_mm"], h["points"], h["edges"]
+    fig = new_figure(7.5, 4.5)
+    ax = fig.add_subplot(1, 1, 1)
     width = edges[1] - edges[0]
     # one filled step outline, not a patch per bin: the same bars, a fraction of the drawing
-    steps = ax.stairs(counts, edges, fill=True, color="0.55", label="deviations")
+    steps = ax.stairs(h["counts"], edges, fill=True, color="0.55", label="deviations")
     x = np.linspace(-range_mm, range_mm, 600)
     handles = []
     if sigma > 0:
-        g = d.size * width * np.exp(-0.5 * ((x - mu) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
+        g = n * width * np.exp(-0.5 * ((x - mu) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
         handles += ax.plot(x, g, color="C3", lw=1.5, label=f"Gaussian μ = {mu:.3f} mm, σ = {sigma:.3f} mm")
-    outside = int(np.sum(np.abs(d) > range_mm))
+    outside = h["outside"]
     if outside:
         handles += ax.plot([], [], " ", label=f"{outside:,} points beyond ±{range_mm:g} mm not drawn")
     ax.set_xlabel("deviation (mm)")
     ax.set_ylabel("points per bin")
-    set_title(ax, titled(name, f"deviations of {d.size:,} analysed points"))
+    set_title(ax, titled(name, f"deviations of {n:,} analysed points"))
     ax.legend(handles=[*handles, steps], loc="upper left", fontsize=8)  # the bars last, as a bar chart's
     fig.tight_layout()
     return fig
@@ -250,7 +285,13 @@ def exceedance_map(
 
 def _exceedance_map(px: _Pixels, uncertainty_mm: float, k: float, rib_z, name):
     """:func:`exceedance_map` of the binned points ``px``."""
-    idx, shape, extent, d = px.index, px.shape, px.extent, px.d_mm
+    return _draw_exceedance_map(*_exceedance(px, uncertainty_mm, k), px.frame(), k, _rib_z(rib_z), name)
+
+
+def _exceedance(px: _Pixels, uncertainty_mm: float, k: float):
+    """The exceedance image of ``px`` (``(ny, nz, 3)`` RGB), the limit ``k σ`` (mm) and the points
+    above ``+k σ`` and below ``−k σ``."""
+    idx, shape, d = px.index, px.shape, px.d_mm
     limit = k * uncertainty_mm
     m = shape[0] * shape[1]
     cover = np.bincount(idx, minlength=m) > 0
@@ -261,11 +302,16 @@ def _exceedance_map(px: _Pixels, uncertainty_mm: float, k: float, rib_z, name):
     rgb[pos & ~neg] = (0.85, 0.1, 0.1)
     rgb[neg & ~pos] = (0.1, 0.3, 0.9)
     rgb[pos & neg] = (0.6, 0.1, 0.7)
-    fig = new_figure(*px.figure_size())
+    return rgb.reshape(shape + (3,)), limit, int(np.sum(d > limit)), int(np.sum(d < -limit))
+
+
+def _draw_exceedance_map(rgb, limit: float, n_pos: int, n_neg: int, frame: dict, k: float, rib_z, name):
+    """The exceedance figure of the image ``rgb`` (:func:`_exceedance`) in ``frame``."""
+    extent = frame["extent"]
+    fig = new_figure(*frame["size"])
     ax = fig.add_subplot(1, 1, 1)
-    ax.imshow(rgb.reshape(shape + (3,)), origin="lower", extent=extent, interpolation="nearest", aspect="equal")
-    _mark_ribs(ax, _default_rib_z() if rib_z is None else rib_z, extent)
-    n_pos, n_neg = int(np.sum(d > limit)), int(np.sum(d < -limit))
+    ax.imshow(rgb, origin="lower", extent=extent, interpolation="nearest", aspect="equal")
+    _mark_ribs(ax, rib_z, extent)
     ax.set_xlabel("z (m) — seen from behind")
     ax.set_ylabel("y (m)")
     set_title(
@@ -292,17 +338,42 @@ def save_deviation_maps(
     measured data's name). Returns the paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    jobs = deviation_map_jobs(
+        points_reference,
+        result,
+        ranges_mm=ranges_mm,
+        uncertainty_mm=uncertainty_mm,
+        rib_z=rib_z,
+        pixel=pixel,
+        name=name,
+    )
+    return write_figures(out, jobs)
+
+
+def deviation_map_jobs(
+    points_reference,
+    result,
+    *,
+    ranges_mm=PAPER_RANGES_MM,
+    uncertainty_mm: float = MEASUREMENT_SIGMA_MM,
+    rib_z=None,
+    pixel: float | None = None,
+    name: str | None = None,
+) -> list[FigureJob]:
+    """The figures of :func:`save_deviation_maps` as jobs (:mod:`troughscan.io.figure_jobs`), in
+    its order: the points binned here, once; each job holds its pixel image, not the points."""
     ranges_mm = [positive(r, "ranges_mm") for r in ranges_mm]
     uncertainty_mm = positive(uncertainty_mm, "uncertainty_mm")
     # the points binned once for every map (the full study's clouds hold millions)
     px = _pixels(points_reference, result.deviation, result.analyzed, pixel)
-    img = px.mean_mm()
-    paths = []
-    for r in ranges_mm:
-        fig = _deviation_map(px, img, r, rib_z, None, name)
-        paths.append(save_png(fig, out / f"deviation_map_{r:g}mm.png"))
-    fig = _deviation_histogram(px.d_mm, max(ranges_mm), HISTOGRAM_BINS, name)
-    paths.append(save_png(fig, out / "deviation_histogram.png"))
-    fig = _exceedance_map(px, uncertainty_mm, EXCEEDANCE_K, rib_z, name)
-    paths.append(save_png(fig, out / "deviation_3sigma.png"))
-    return paths
+    img, frame, ribs = px.mean_mm(), px.frame(), _rib_z(rib_z)
+    jobs = [
+        FigureJob((f"deviation_map_{r:g}mm.png",), _draw_deviation_map, (img, frame, r, ribs, None, name))
+        for r in ranges_mm
+    ]
+    top = max(ranges_mm)
+    h = _histogram(px.d_mm, top, HISTOGRAM_BINS)
+    jobs.append(FigureJob(("deviation_histogram.png",), _draw_deviation_histogram, (h, top, name)))
+    ex = _exceedance(px, uncertainty_mm, EXCEEDANCE_K)
+    jobs.append(FigureJob(("deviation_3sigma.png",), _draw_exceedance_map, (*ex, frame, EXCEEDANCE_K, ribs, name)))
+    return jobs

@@ -4,11 +4,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
-from ..io.figures import new_figure, save_png, set_title
+from ..io.figure_jobs import FigureJob, write_pngs
+from ..io.figures import new_figure, set_title
 from .residuals import RESIDUAL_GATE
+
+#: The figure's file in a registration folder.
+FILE = "residual_histograms.png"
+#: Bin edges of the histograms (mm): 80 bins over the residual gate.
+_EDGES = np.linspace(-1e3 * RESIDUAL_GATE, 1e3 * RESIDUAL_GATE, 81)
 
 
 def scan_labels(names: Sequence[str] | None, n: int) -> list[str]:
@@ -30,41 +37,60 @@ def plot_residual_histograms(reg, path, names: Sequence[str] | None = None) -> N
     """Fig. 5a: the residual histogram of every scan of the :class:`Registration` ``reg`` with its
     Gaussian fit, written atomically as PNG (residuals in mm, the gate's span). Each panel's title
     names its scan (:func:`scan_labels` of ``names``, the scans' names in scan order)."""
-    save_png(residual_histograms_figure(reg, names), path, dpi=110)
+    path = Path(path)
+    job = residual_histograms_job(reg, names, file=path.name)
+    write_pngs(path.parent, job.files, job.render())
+
+
+def residual_histograms_job(reg, names: Sequence[str] | None = None, *, file: str = FILE) -> FigureJob:
+    """The :class:`~troughscan.io.figure_jobs.FigureJob` of :func:`plot_residual_histograms`
+    (the histograms binned here: the job holds 80 counts a scan, not the residuals)."""
+    return FigureJob((file,), _draw_residual_histograms, (_panels(reg, names),), dpi=110)
 
 
 def residual_histograms_figure(reg, names: Sequence[str] | None = None):
     """The matplotlib ``Figure`` of :func:`plot_residual_histograms` (not written)."""
-    n = len(reg.residuals)
+    return _draw_residual_histograms(_panels(reg, names))
+
+
+def _panels(reg, names) -> list[tuple]:
+    """Each scan's panel: ``(title, density per bin or None without overlap, mean, σ)`` (mm)."""
+    labels = scan_labels(names, len(reg.residuals))
+    panels = []
+    for k, r in enumerate(reg.residuals):
+        if r.count:
+            counts, _ = np.histogram(r.residuals_mm, bins=_EDGES, density=True)
+            ref = " (ref)" if k == reg.reference else ""
+            title = f"{labels[k]}{ref}: μ={r.mean_mm:+.3f}, σ={r.sigma_mm:.2f} mm"
+            panels.append((title, counts, float(r.mean_mm), float(r.sigma_mm)))
+        else:
+            panels.append((f"{labels[k]}: no overlap", None, math.nan, math.nan))
+    return panels
+
+
+def _draw_residual_histograms(panels: list[tuple]):
+    """The figure of the scans' ``panels`` (:func:`_panels`), four a row."""
+    n = len(panels)
     cols = 4
     rows = (n + cols - 1) // cols
     fig = new_figure(3.2 * cols, 2.4 * rows, dpi=100)
     axes = fig.subplots(rows, cols, squeeze=False)
-    edges = np.linspace(-1e3 * RESIDUAL_GATE, 1e3 * RESIDUAL_GATE, 81)
-    labels = scan_labels(names, n)
+    edges = _EDGES
     for k, ax in enumerate(axes.flat):
         if k >= n:
             ax.set_axis_off()
             continue
-        r = reg.residuals[k]
-        label = labels[k]
-        if r.count:
-            counts, _ = np.histogram(r.residuals_mm, bins=edges, density=True)
+        title, counts, mean, sigma = panels[k]
+        if counts is not None:
             ax.stairs(counts, edges, fill=True, color="tab:blue", alpha=0.7)
             x = np.linspace(edges[0], edges[-1], 400)
             ax.plot(
                 x,
-                np.exp(-0.5 * ((x - r.mean_mm) / r.sigma_mm) ** 2) / (r.sigma_mm * math.sqrt(2 * math.pi)),
+                np.exp(-0.5 * ((x - mean) / sigma) ** 2) / (sigma * math.sqrt(2 * math.pi)),
                 color="tab:red",
                 lw=1,
             )
-            set_title(
-                ax,
-                f"{label}{' (ref)' if k == reg.reference else ''}: μ={r.mean_mm:+.3f}, σ={r.sigma_mm:.2f} mm",
-                fontsize=8,
-            )
-        else:
-            set_title(ax, f"{label}: no overlap", fontsize=8)
+        set_title(ax, title, fontsize=8)
         ax.set_xlabel("residual (mm)", fontsize=7)
         ax.tick_params(labelsize=6)
     fig.suptitle("Residual alignment error of each scan against all others (Gaussian fit in red)", fontsize=9)

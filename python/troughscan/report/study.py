@@ -55,7 +55,7 @@ from ..scanner.store import ScanStore, scan_names, scan_point_counts
 from .config import StudyConfig
 from .truth import best_fit_frame, known_truth, merged_truth, optics_truth, surface_truth
 
-__all__ = ["CaseResult", "StudyResult", "build_as_built", "build_scanner", "run_case", "run_study"]
+__all__ = ["CaseResult", "StudyResult", "build_as_built", "build_scanner", "case_figures", "run_case", "run_study"]
 
 #: Resolution 1/k of the quick mode (CI smoke runs).
 QUICK_RESOLUTION = 32
@@ -84,6 +84,9 @@ class CaseResult:
     seconds: dict
     surface: object = None
     optics: object = None
+    #: The figures handed to a :class:`~troughscan.io.figure_pool.FigurePool` when the case was
+    #: done, by stage folder (:func:`case_figures`); None: drawn when written.
+    figures: dict | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass
@@ -95,6 +98,8 @@ class StudyResult:
     run: dict = field(default_factory=dict)
     #: Torsion minus gravity (:func:`troughscan.compare.demo.torsion_minus_gravity`) when both cases ran.
     comparison: object = None
+    #: The :class:`~troughscan.io.figure_pool.FigurePool` rendering the figures (None: this process).
+    pool: object = field(default=None, repr=False, compare=False)
 
     def to_json_dict(self) -> dict:
         doc = {name: case.summary for name, case in self.cases.items()}
@@ -105,49 +110,72 @@ class StudyResult:
         return doc
 
     def write(self, out_dir, *, figures: bool = True) -> Path:
-        """Write ``results.json``, ``config.toml``, the per-stage files and ``report.html``."""
+        """Write ``results.json``, ``config.toml``, the per-stage files and ``report.html``.
+
+        With the study's :attr:`pool` the figures are rendered in its workers while this process
+        writes the other files; every file is written by this process, the report last."""
+        from ..io.figure_pool import FigureWriter
         from .study_report import write_study_report
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         self.config.save(out / "config.toml")
+        writer = FigureWriter(self.pool)
         for name, case in self.cases.items():
-            _write_case_files(case, out / name, figures=figures)
+            _write_case_files(case, out / name, figures=figures, writer=writer)
         if self.comparison is not None:
-            self.comparison.write(out / "compare", figures=figures)
+            self.comparison.write(out / "compare", figures=figures, writer=writer)
+        writer.finish()
         write_text_atomic(out / "results.json", json.dumps(jsonable(self.to_json_dict()), indent=1, allow_nan=False))
         return write_study_report(self, out)
 
 
-def _write_case_files(case: CaseResult, out: Path, *, figures: bool) -> None:
+def case_figures(case: CaseResult) -> dict[str, list]:
+    """The figures of ``case`` that its results fix, as jobs (:mod:`troughscan.io.figure_jobs`) by
+    stage folder: Fig. 5a, the inspection's maps, the focus figures, the optics' figures (the
+    surface's come with its statistics, when written)."""
+    from ..focus.figures import focus_figure_jobs
+    from ..inspection.maps import deviation_map_jobs
+    from ..optics.outputs import figure_jobs as optics_figure_jobs
+    from ..registration.figures import residual_histograms_job
+
+    names = [Path(str(e["file"])).stem for e in case.summary["registration"]["scans"]]
+    aligned = case.inspection.aligned(case.cloud)
+    jobs = {
+        "registration": [residual_histograms_job(case.registration, names)],
+        "inspection": deviation_map_jobs(aligned, case.inspection, uncertainty_mm=case.registration.uncertainty_mm),
+        "focus": focus_figure_jobs(case.focus),
+    }
+    if case.optics is not None:
+        jobs["optics"] = optics_figure_jobs(case.optics, name=case.name)
+    return jobs
+
+
+def _write_case_files(case: CaseResult, out: Path, *, figures: bool, writer) -> None:
     """Each stage's files of one load case into ``out/registration``, ``out/inspection``, ``out/focus``,
-    ``out/surface`` and ``out/optics``."""
-    from ..inspection import save_deviation_maps, write_inspection_json
+    ``out/surface`` and ``out/optics``; the figures through the
+    :class:`~troughscan.io.figure_pool.FigureWriter` ``writer``."""
+    from ..inspection import write_inspection_json
     from ..optics import write_outputs as write_optics
-    from ..registration import plot_residual_histograms, write_registration_json
+    from ..registration import write_registration_json
     from ..surface import write_outputs as write_surface
 
-    (out / "registration").mkdir(parents=True, exist_ok=True)
-    write_registration_json(case.registration, out / "registration" / "registration.json")
-    (out / "inspection").mkdir(parents=True, exist_ok=True)
-    write_inspection_json(out / "inspection" / "inspection.json", case.inspection)
-    (out / "focus").mkdir(parents=True, exist_ok=True)
+    for stage in ("registration", "inspection", "focus"):
+        (out / stage).mkdir(parents=True, exist_ok=True)
     if figures:
-        names = [Path(str(e["file"])).stem for e in case.summary["registration"]["scans"]]
-        plot_residual_histograms(case.registration, out / "registration" / "residual_histograms.png", names=names)
-        save_deviation_maps(
-            out / "inspection",
-            case.inspection.aligned(case.cloud),
-            case.inspection,
-            uncertainty_mm=case.registration.uncertainty_mm,
-        )
-        case.focus.save(out / "focus")
-    else:
-        case.focus.save_json(out / "focus" / "focus.json")
+        jobs = case.figures if case.figures is not None else case_figures(case)
+        for stage, stage_jobs in jobs.items():
+            (out / stage).mkdir(parents=True, exist_ok=True)
+            writer.add(out / stage, stage_jobs)
+    write_registration_json(case.registration, out / "registration" / "registration.json")
+    write_inspection_json(out / "inspection" / "inspection.json", case.inspection)
+    case.focus.save_json(out / "focus" / "focus.json")
+    if figures:
+        case.focus.to_csv(out / "focus" / "focus.csv")
     if case.surface is not None:
-        write_surface(out / "surface", case.surface, name=case.name)
+        write_surface(out / "surface", case.surface, name=case.name, writer=writer)
     if case.optics is not None:
-        write_optics(out / "optics", case.optics, name=case.name, figures=figures)
+        write_optics(out / "optics", case.optics, name=case.name, figures=False)
 
 
 def build_scanner(cfg: StudyConfig) -> Scanner:
@@ -177,12 +205,19 @@ def build_as_built(cfg: StudyConfig) -> AsBuilt:
 
 
 def run_study(
-    config: StudyConfig | None = None, *, progress: Callable[[str], None] | None = None, bars: bool = False
+    config: StudyConfig | None = None,
+    *,
+    progress: Callable[[str], None] | None = None,
+    bars: bool = False,
+    pool=None,
 ) -> StudyResult:
     """Run the study described by ``config`` (default: the paper's, at resolution 1/8).
 
     ``progress(message)`` is called at the start of each stage; ``bars`` draws progress bars on
-    stderr for the long stages (scanning, registration). Quiet by default.
+    stderr for the long stages (scanning, registration). Quiet by default. ``pool``: a
+    :class:`~troughscan.io.figure_pool.FigurePool` that renders each case's figures as soon as the
+    case is done, while the next one computes (:meth:`StudyResult.write` writes them); the files
+    are the same without one.
     """
     from .. import __version__
 
@@ -201,6 +236,8 @@ def run_study(
     cases = {}
     for name in cfg.load_cases:
         cases[name] = run_case(name, cfg, collector, scanner, as_built, say, bars)
+        if pool is not None:
+            cases[name].figures = {k: [pool.submit(j) for j in v] for k, v in case_figures(cases[name]).items()}
     comparison = None
     if "gravity" in cases and "torsion" in cases:
         from ..compare.demo import torsion_minus_gravity
@@ -225,7 +262,7 @@ def run_study(
         "seconds_total": round(time.perf_counter() - t0, 2),
         "seconds": {n: c.seconds for n, c in cases.items()},
     }
-    return StudyResult(cfg, cases, run, comparison)
+    return StudyResult(cfg, cases, run, comparison, pool=pool)
 
 
 def run_case(

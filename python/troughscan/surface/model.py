@@ -33,7 +33,10 @@ from .kernel import Basis, Kernel
 
 __all__ = ["FocalLengths", "SlopeDeviation", "SurfaceModel"]
 
-FORMAT = "troughscan-surface-model/1"
+#: The format :meth:`SurfaceModel.save` writes: /2 stores the factor's packed lower triangle.
+FORMAT = "troughscan-surface-model/2"
+#: The formats :meth:`SurfaceModel.load` reads (/1: the factor whole, deflated).
+_READ_FORMATS = ("troughscan-surface-model/1", FORMAT)
 #: Points per block when a functional is evaluated at scattered points (memory: block × M × 8 B).
 _BLOCK = 4096
 #: Spacing (m) of the profile on which the reflected rays of a strip are traced.
@@ -395,7 +398,13 @@ class SurfaceModel:
         }
 
     def save(self, path) -> None:
-        """Write the model to an ``.npz`` file (arrays + a JSON metadata string; atomic)."""
+        """Write the model to an ``.npz`` file (arrays + a JSON metadata string; atomic).
+
+        The arrays are stored, not deflated: the posterior factor (``M × M`` float64, 24 MB at
+        the quick demo's 1746 basis functions) is lower-triangular and is stored as its packed
+        lower triangle (``inv_factor_lower``, row by row), half the bytes with no compression
+        time; deflating the whole square took 1.4 s for the same size (its zeros are all that
+        compresses). A factor that is not triangular is stored whole (``inv_factor``)."""
         from ..io._atomic import atomic_path
 
         path = Path(path)
@@ -409,13 +418,16 @@ class SurfaceModel:
                 "info": self.info,
             }
         )
+        L = self.inv_factor
+        lower = np.tril_indices(L.shape[0])
+        factor = {"inv_factor_lower": L[lower]} if not np.triu(L, 1).any() else {"inv_factor": L}
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as fh:
-                np.savez_compressed(
+                np.savez(
                     fh,
                     meta=np.array(meta),
                     mean_weights=self.mean_weights,
-                    inv_factor=self.inv_factor,
+                    **factor,
                     cell_y=self.cell_y,
                     cell_z=self.cell_z,
                     cell_count=self.cell_count,
@@ -431,7 +443,7 @@ class SurfaceModel:
         try:
             with open_npz(path, "surface model") as data:
                 meta = json.loads(str(data["meta"]))
-                if meta.get("format") != FORMAT:
+                if meta.get("format") not in _READ_FORMATS:
                     raise FileFormatError(path, f"not a {FORMAT} file (format {meta.get('format')!r})")
                 return cls(
                     collector=Collector.from_dict(meta["collector"]),
@@ -439,7 +451,7 @@ class SurfaceModel:
                     kernel=Kernel.from_dict(meta["kernel"]),
                     noise_var=meta["noise_var"],
                     mean_weights=data["mean_weights"],
-                    inv_factor=data["inv_factor"],
+                    inv_factor=_inv_factor(data, len(data["mean_weights"])),
                     cell_y=data["cell_y"],
                     cell_z=data["cell_z"],
                     cell_count=data["cell_count"],
@@ -449,6 +461,20 @@ class SurfaceModel:
             raise
         except (OSError, KeyError, ValueError, TypeError, InputError) as exc:
             raise FileFormatError(path, f"cannot read a surface model ({exc})") from None
+
+
+def _inv_factor(data, m: int) -> np.ndarray:
+    """The ``m × m`` posterior factor of a saved model: whole, or unpacked from its lower triangle."""
+    if "inv_factor" in data:
+        return data["inv_factor"]
+    packed = data["inv_factor_lower"]
+    if packed.shape != (m * (m + 1) // 2,):
+        raise ValueError(
+            f"inv_factor_lower: expected {m * (m + 1) // 2} values for {m} basis functions, got {packed.shape}"
+        )
+    L = np.zeros((m, m))
+    L[np.tril_indices(m)] = packed
+    return L
 
 
 def _concurrence(y, D, Dy, f):

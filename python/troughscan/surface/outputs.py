@@ -15,9 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from ..io._atomic import atomic_path
-from ..io.figures import new_figure, save_png, set_title, titled
+from ..io.figure_jobs import FigureJob, write_figures
+from ..io.figures import new_figure, set_title, titled
 
-__all__ = ["save_surface_figures", "write_outputs"]
+__all__ = ["save_surface_figures", "surface_figure_jobs", "write_outputs"]
 
 FORMAT = "troughscan-surface/1"
 
@@ -42,30 +43,48 @@ def _map(ax, y, z, field, label, cmap, vmin=None, vmax=None, ribs=()):
 
 def save_surface_figures(model, grids: dict, stats: dict, out_dir, *, name=None) -> dict[str, Path]:
     """Write the stage's PNG figures into ``out_dir``; return ``{figure: path}``."""
-    out_dir = Path(out_dir)
+    paths = write_figures(out_dir, surface_figure_jobs(model, grids, stats, name=name))
+    return {p.stem.removeprefix("surface_"): p for p in paths}
+
+
+def surface_figure_jobs(model, grids: dict, stats: dict, *, name=None) -> list[FigureJob]:
+    """The figures of :func:`save_surface_figures` as jobs (:mod:`troughscan.io.figure_jobs`): each
+    map holds its grid (mm or mrad), the bars their bays' statistics."""
     y, z = grids["y"], grids["z"]
-    ribs = model.collector.rib_z
-    paths = {}
+    ribs = tuple(float(r) for r in model.collector.rib_z)
     specs = [
         ("deviation", 1e3 * grids["deviation"], "d (mm, + toward the focus)", "RdBu_r", True, "normal deviation, mean"),
         ("deviation_sigma", 1e3 * grids["deviation_sigma"], "σ of d (mm)", "viridis", False, "σ of the deviation"),
         ("sdx", grids["sdx_mrad"], "SDx (mrad)", "RdBu_r", True, "transverse slope deviation SDx, mean"),
         ("sdy", grids["sdy_mrad"], "SDy (mrad)", "RdBu_r", True, "axial slope deviation SDy, mean"),
     ]
+    jobs = []
     for key, F, label, cmap, symmetric, title in specs:
-        fig = new_figure(9.0, 4.0)
-        ax = fig.subplots()
         if symmetric:
             lim = float(np.nanpercentile(np.abs(F), 99.5)) or 1.0
-            _map(ax, y, z, F, label, cmap, -lim, lim, ribs)
+            vmin, vmax = -lim, lim
         else:
-            _map(ax, y, z, F, label, cmap, 0.0, None, ribs)
-        set_title(ax, titled(name, title))
-        fig.tight_layout()
-        paths[key] = save_png(fig, out_dir / f"surface_{key}.png")
+            vmin, vmax = 0.0, None
+        args = (y, z, F, label, cmap, vmin, vmax, ribs, titled(name, title))
+        jobs.append(FigureJob((f"surface_{key}.png",), _draw_map, args))
+    jobs.append(FigureJob(("surface_bays.png",), _draw_bays, (stats["bays"], name)))
+    return jobs
+
+
+def _draw_map(y, z, field, label, cmap, vmin, vmax, ribs, title, fontsize=None):
+    """A 9 × 4 in figure of :func:`_map` of ``field`` under ``title``."""
+    fig = new_figure(9.0, 4.0)
+    ax = fig.subplots()
+    _map(ax, y, z, field, label, cmap, vmin, vmax, ribs)
+    set_title(ax, title, **({} if fontsize is None else {"fontsize": fontsize}))
+    fig.tight_layout()
+    return fig
+
+
+def _draw_bays(bays: list[dict], name):
+    """The bars of RMS SDx and SDy ± 1σ per bay (mrad)."""
     fig = new_figure(8.0, 4.0)
     ax = fig.subplots()
-    bays = stats["bays"]
     x = np.arange(len(bays))
     for off, key, lab in ((-0.2, "sdx", "SDx"), (0.2, "sdy", "SDy")):
         v = [b[f"{key}_rms_mrad"] for b in bays]
@@ -77,8 +96,7 @@ def save_surface_figures(model, grids: dict, stats: dict, out_dir, *, name=None)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
-    paths["bays"] = save_png(fig, out_dir / "surface_bays.png")
-    return paths
+    return fig
 
 
 def _grids(model, spacing):
@@ -111,6 +129,7 @@ def write_outputs(
     seed: int = 0,
     spacing: float = 0.05,
     strip_z=None,
+    writer=None,
 ) -> dict[str, Path]:
     """Write a surface stage folder and return the paths written by kind.
 
@@ -120,7 +139,9 @@ def write_outputs(
     fraction above ``tolerance_mrad``, focal length per strip at ``strip_z`` (default the paper's
     strips), the coverage note), ``surface.npz`` (the grid at ``spacing``: y, z, mean, σ, slopes
     with σ, SDx/SDy in mrad), ``surface_model.npz`` (:meth:`SurfaceModel.save`) and PNG figures.
-    σ's of the statistics and focal lengths from ``samples`` posterior samples with ``seed``."""
+    σ's of the statistics and focal lengths from ``samples`` posterior samples with ``seed``.
+    ``writer``: a :class:`~troughscan.io.figure_pool.FigureWriter` that renders and writes the
+    figures (its pool's workers, at its ``finish``); default here, now."""
     from ..focus.strips import PAPER_STRIP_Z
 
     folder = getattr(stage_or_dir, "path", None)
@@ -131,6 +152,9 @@ def write_outputs(
     zs = zs[np.abs(zs) <= model.collector.length / 2]
     focal = model.focal_length(zs, samples=samples, seed=seed).to_dict() if zs.size else {"strips": []}
     grids = _grids(model, spacing)
+    jobs = surface_figure_jobs(model, grids, stats, name=name)
+    # with a writer's pool the figures render while the files below are written
+    figures = writer.add(out, jobs) if writer is not None else None
     doc = {
         "format": FORMAT,
         "model": model.to_dict(),
@@ -145,7 +169,9 @@ def write_outputs(
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, format=np.array(FORMAT), **grids)
     model.save(paths["model"])
-    paths.update(save_surface_figures(model, grids, stats, out, name=name))
+    if figures is None:
+        figures = write_figures(out, jobs)
+    paths.update({p.stem.removeprefix("surface_"): p for p in figures})
     results = getattr(stage_or_dir, "results", None)
     if results is not None:
         mod = stats["module"]

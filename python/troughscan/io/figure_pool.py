@@ -1,0 +1,208 @@
+"""Figures rendered in worker processes while this process goes on computing or writing.
+
+A :class:`FigurePool` renders :class:`~troughscan.io.figure_jobs.FigureJob`\\ s to PNG bytes in
+``spawn``-context worker processes (a fresh interpreter each: no fork of a threaded process, the
+same on every platform), started when the pool is made so that their imports (matplotlib, Pillow:
+about a second) overlap the caller's work. The bytes come back to this process, which alone writes
+the files (atomically, in the order they were given: :class:`FigureWriter`), so a run folder holds
+only complete files and its manifest sees them all.
+
+- Without processes (``workers=0``, one CPU, or processes unavailable: no ``/dev/shm``, a
+  sandbox) every job is rendered here, at once: the same bytes, one after another.
+- A job's exception reaches the caller as the same exception (troughscan's errors pickle to
+  themselves); a worker that died (killed, out of memory) is not an error: its jobs are rendered
+  again here.
+- Leaving the pool's ``with`` block waits for its workers; leaving it on an exception (or
+  :meth:`FigurePool.close` with ``cancel=True``) drops the queued jobs and terminates the workers:
+  no orphan processes.
+
+Processes are started only by a pool the caller makes; a script that makes one must guard its
+top level with ``if __name__ == "__main__":`` (``spawn`` imports the main module in each worker).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Iterable
+from concurrent.futures import CancelledError, Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+
+from .figure_jobs import FigureJob, write_pngs
+
+__all__ = ["MAX_WORKERS", "FigurePool", "FigureWriter", "Rendering", "default_workers"]
+
+#: Most worker processes a pool starts by default (each holds matplotlib: about 100 MB).
+MAX_WORKERS = 4
+
+
+def default_workers() -> int:
+    """Workers of a default pool: the CPUs this process may run on, at most :data:`MAX_WORKERS`;
+    none on a single CPU (a worker would only take turns with this process)."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cpus = os.cpu_count() or 1
+    return 0 if cpus < 2 else min(MAX_WORKERS, cpus)
+
+
+class Rendering:
+    """A job handed to a pool: its PNG bytes when they are ready (:meth:`pngs`)."""
+
+    def __init__(self, job: FigureJob, future: Future | None):
+        self.job = job
+        self._future = future
+        self._pngs = None if future is not None else job.render()
+
+    def pngs(self) -> tuple[bytes, ...]:
+        """The job's PNG bytes, waiting for its worker; rendered here if the worker died. A job's
+        exception is raised here."""
+        if self._pngs is None:
+            try:
+                self._pngs = self._future.result()
+            except (BrokenProcessPool, CancelledError):  # its worker died, or its pool was closed
+                self._pngs = self.job.render()
+        return self._pngs
+
+    def cancel(self) -> None:
+        if self._future is not None:
+            self._future.cancel()
+
+
+def _warm_up() -> None:
+    """A worker's first task: the imports and fonts of a figure, while the caller computes."""
+    import signal
+
+    # Ctrl-C reaches the whole process group: the caller stops the workers, they print nothing.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from .figures import figure_png, new_figure
+
+    fig = new_figure(1.0, 1.0, dpi=20)
+    fig.add_subplot().set_title("0")
+    figure_png(fig)
+
+
+def _render(job: FigureJob) -> tuple[bytes, ...]:
+    return job.render()
+
+
+class FigurePool:
+    """Worker processes rendering figure jobs (module docstring). ``workers``: processes to start
+    (default :func:`default_workers`; 0 renders in this process). Use as a context manager, or
+    call :meth:`close`."""
+
+    def __init__(self, workers: int | None = None):
+        from ..errors import InputError
+
+        if workers is None:
+            workers = default_workers()
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+            raise InputError("workers", f"expected an integer ≥ 0, got {workers!r}")
+        self._executor = self._start(workers) if workers else None
+        self.workers = workers if self._executor is not None else 0
+
+    @staticmethod
+    def _start(workers: int):
+        """A spawn-context executor with ``workers`` processes started (warming up), or None when
+        processes cannot be made here."""
+        try:
+            ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+        except (OSError, ImportError, NotImplementedError):
+            return None
+        try:
+            for _ in range(workers):  # each submission starts a process (until there are `workers`)
+                ex.submit(_warm_up)
+        except (OSError, BrokenProcessPool):
+            _terminate(ex)
+            return None
+        except BaseException:
+            _terminate(ex)
+            raise
+        return ex
+
+    @property
+    def parallel(self) -> bool:
+        """True when jobs are rendered in worker processes."""
+        return self._executor is not None
+
+    def submit(self, job: FigureJob) -> Rendering:
+        """Hand ``job`` to a worker (or render it here, now, without workers)."""
+        if self._executor is not None:
+            try:
+                return Rendering(job, self._executor.submit(_render, job))
+            except (BrokenProcessPool, RuntimeError, OSError):
+                # workers gone (or the pool shut down): render here from now on
+                _terminate(self._executor)
+                self._executor = None
+        return Rendering(job, None)
+
+    def close(self, *, cancel: bool = False) -> None:
+        """Stop the workers: after their jobs, or with ``cancel`` at once (queued jobs dropped,
+        running ones killed)."""
+        ex, self._executor = self._executor, None
+        if ex is None:
+            return
+        if cancel:
+            _terminate(ex)
+        else:
+            ex.shutdown(wait=True)
+
+    def __enter__(self) -> FigurePool:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(cancel=exc_type is not None)
+
+
+def _terminate(ex: ProcessPoolExecutor) -> None:
+    """Drop ``ex``'s queued jobs, kill its processes and reap them."""
+    processes = list((getattr(ex, "_processes", None) or {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        if p.is_alive():
+            p.terminate()
+    for p in processes:
+        p.join(timeout=5)
+        if p.is_alive():
+            p.kill()
+            p.join()
+
+
+class FigureWriter:
+    """Figure files written by this process as their jobs finish: with a ``pool`` the jobs are
+    rendered in its workers and :meth:`finish` writes their files, in the order they were added;
+    without one, :meth:`add` renders and writes at once."""
+
+    def __init__(self, pool: FigurePool | None = None):
+        self.pool = pool
+        self._pending: list[tuple[Path, Rendering]] = []
+
+    def add(self, out_dir, jobs: Iterable[FigureJob | Rendering]) -> list[Path]:
+        """Figure ``jobs`` (or jobs already handed to the pool) whose files go to ``out_dir``;
+        returns the paths they have (now without a pool, after :meth:`finish` with one)."""
+        out_dir = Path(out_dir)
+        paths = []
+        for job in jobs:
+            r = job if isinstance(job, Rendering) else None
+            if self.pool is None and r is None:
+                paths += write_pngs(out_dir, job.files, job.render())
+                continue
+            r = r or self.pool.submit(job)
+            self._pending.append((out_dir, r))
+            paths += [out_dir / name for name in r.job.files]
+        return paths
+
+    def finish(self) -> list[Path]:
+        """Write every pending job's files (waiting for their workers); returns the paths. On a
+        job's exception the jobs not yet written are cancelled and the exception raised."""
+        pending, self._pending = self._pending, []
+        paths = []
+        try:
+            for out_dir, r in pending:
+                paths += write_pngs(out_dir, r.job.files, r.pngs())
+        except BaseException:
+            for _, r in pending:
+                r.cancel()
+            raise
+        return paths
