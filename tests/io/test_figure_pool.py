@@ -1,0 +1,166 @@
+"""Figures rendered in worker processes: the same files as in-process, a worker's exception reaches the
+caller as itself, nothing half written, no worker left behind, and a user's script that forgot its
+``if __name__ == "__main__":`` still gets its figures."""
+
+import os
+import pickle
+import subprocess
+import sys
+import textwrap
+import types
+
+import numpy as np
+import pytest
+
+import troughscan
+from troughscan.errors import ConvergenceError, FileFormatError, InputError, ResourceError
+from troughscan.inspection.maps import deviation_map, deviation_map_jobs
+from troughscan.io.figure_jobs import FigureJob, write_figures
+from troughscan.io.figure_pool import FigurePool, FigureWriter
+from troughscan.optics.outputs import _draw_strips
+
+
+def _inspection_jobs():
+    """The four inspection figures of a small synthetic shell (fixed seed) as jobs."""
+    rng = np.random.default_rng(3)
+    n = 20_000
+    z, y = rng.uniform(-6, 6, n), rng.uniform(-2.885, 2.885, n)
+    dev = rng.normal(0.0, 4e-3, n) + 3e-3 * np.sin(z)
+    result = types.SimpleNamespace(deviation=dev, analyzed=np.ones(n, dtype=bool))
+    return deviation_map_jobs(np.column_stack([y * y / 6.84, y, z]), result, uncertainty_mm=3.2, name="synthetic")
+
+
+def _strip_job(k: int, file: str) -> FigureJob:
+    z = np.linspace(-5.0, 5.0, 8)
+    return FigureJob((file,), _draw_strips, (z, 0.95 + 0.001 * k * np.cos(z), 0.97, f"s{k}", None))
+
+
+def _bad_job(file: str = "bad.png") -> FigureJob:
+    """A job whose drawing raises InputError (a deviation per point missing)."""
+    return FigureJob((file,), deviation_map, (np.zeros((3, 3)), np.zeros(2)))
+
+
+def _gone(pid: int, wait: float = 10.0) -> bool:
+    """True once no process ``pid`` exists (not even a zombie), within ``wait`` seconds."""
+    import time
+
+    end = time.monotonic() + wait
+    while os.path.exists(f"/proc/{pid}"):
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+def _files(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_troughscan_errors_pickle_to_themselves():
+    for exc in (
+        InputError("points", "expected (N, 3)"),
+        FileFormatError("a.e57", "truncated"),
+        ResourceError("too big", needed_bytes=10, available_bytes=2),
+        ConvergenceError("no overlap", iterations=7, fitness=0.1, inlier_rmse=0.02),
+    ):
+        back = pickle.loads(pickle.dumps(exc))
+        assert type(back) is type(exc) and back.args == exc.args and back.__dict__ == exc.__dict__
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_pool_and_serial_write_the_same_files(tmp_path, workers):
+    jobs = _inspection_jobs() + [_strip_job(k, f"strip{k}.png") for k in range(3)]
+    for folder in ("serial", "pool"):
+        (tmp_path / folder).mkdir()
+    serial = write_figures(tmp_path / "serial", jobs)
+    with FigurePool(workers) as pool:
+        assert pool.parallel == (workers > 0)
+        writer = FigureWriter(pool)
+        paths = writer.add(tmp_path / "pool", jobs)
+        assert [p.name for p in paths] == [p.name for p in serial]
+        assert writer.finish() == paths
+    assert _files(tmp_path / "pool") == _files(tmp_path / "serial")  # byte for byte, in any number of workers
+    assert len(_files(tmp_path / "pool")) == 7
+
+
+def test_a_workers_exception_reaches_the_caller_and_nothing_is_half_written(tmp_path):
+    out = tmp_path / "figs"
+    out.mkdir()
+    with FigurePool(2) as pool:
+        assert pool.parallel
+        writer = FigureWriter(pool)
+        writer.add(out, [_strip_job(1, "first.png"), _bad_job(), _strip_job(2, "after.png")])
+        with pytest.raises(InputError, match="deviation_m") as info:
+            writer.finish()
+        assert info.value.argument == "deviation_m"  # the same exception, its attributes too
+    assert sorted(p.name for p in out.iterdir()) == ["first.png"]  # before the failure: whole; none after
+
+
+def test_leaving_on_an_error_stops_the_workers(tmp_path):
+    with pytest.raises(RuntimeError, match="caller failed"):
+        with FigurePool(2) as pool:
+            for k in range(6):
+                pool.submit(_strip_job(k, f"s{k}.png"))
+            processes = list(pool._executor._processes.values())
+            assert processes
+            raise RuntimeError("caller failed")
+    assert all(_gone(p.pid) for p in processes), processes  # terminated and reaped, not orphaned
+    assert pool._executor is None
+
+
+def test_a_dead_worker_s_job_is_rendered_here(tmp_path):
+    pool = FigurePool(1)
+    try:
+        r = pool.submit(_strip_job(1, "a.png"))
+        r.pngs()
+        (worker,) = pool._executor._processes.values()
+        late = pool.submit(_strip_job(2, "b.png"))
+        worker.kill()
+        worker.join()
+        expected = _strip_job(2, "b.png").render()
+        assert late.pngs() == expected  # rendered here once the worker was gone, the same bytes
+        assert pool.submit(_strip_job(3, "c.png")).pngs() == _strip_job(3, "c.png").render()
+    finally:
+        pool.close()
+
+
+def test_a_closed_pool_renders_here(tmp_path):
+    pool = FigurePool(1)
+    queued = [pool.submit(_strip_job(k, f"{k}.png")) for k in range(4)]
+    pool.close(cancel=True)
+    assert [r.pngs() for r in queued] == [_strip_job(k, f"{k}.png").render() for k in range(4)]
+    assert not pool.parallel and pool.submit(_strip_job(9, "9.png")).pngs() == _strip_job(9, "9.png").render()
+
+
+@pytest.mark.parametrize("workers", [-1, 1.5, True, "2"])
+def test_worker_count_is_checked(workers):
+    with pytest.raises(InputError, match="workers"):
+        FigurePool(workers)
+
+
+@pytest.mark.parametrize("guarded", [True, False])
+def test_a_users_script_gets_its_figures_with_or_without_a_main_guard(tmp_path, guarded):
+    """spawn imports the main script in each worker: without the guard the worker fails to start its
+    own pool and dies, and the caller renders the figures itself (the same files, no hang)."""
+    body = textwrap.dedent(
+        f"""
+        import sys
+        sys.path[:0] = [{os.path.dirname(__file__)!r}, {os.path.dirname(os.path.dirname(troughscan.__file__))!r}]
+        from test_figure_pool import _strip_job
+        from troughscan.io.figure_pool import FigurePool, FigureWriter
+        with FigurePool(1) as pool:
+            writer = FigureWriter(pool)
+            writer.add({str(tmp_path)!r}, [_strip_job(k, f"s{{k}}.png") for k in range(3)])
+            writer.finish()
+        print("done")
+        """
+    )
+    if guarded:
+        body = "def main():\n" + textwrap.indent(body, "    ") + "\nif __name__ == '__main__':\n    main()\n"
+    script = tmp_path / "user_script.py"
+    script.write_text(body)
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.count("done") == 1  # the script's work ran once, in the caller
+    for k in range(3):
+        assert (tmp_path / f"s{k}.png").read_bytes() == _strip_job(k, "x").render()[0]
