@@ -16,6 +16,8 @@ from .residuals import RESIDUAL_GATE
 FILE = "residual_histograms.png"
 #: Bin edges of the histograms (mm): 80 bins over the residual gate.
 _EDGES = np.linspace(-1e3 * RESIDUAL_GATE, 1e3 * RESIDUAL_GATE, 81)
+#: The residual axis' ticks (mm): the gate, its half and zero.
+_TICKS = np.linspace(-1e3 * RESIDUAL_GATE, 1e3 * RESIDUAL_GATE, 5)
 
 
 def scan_labels(names: Sequence[str] | None, n: int) -> list[str]:
@@ -68,6 +70,13 @@ def _panels(reg, names) -> list[tuple]:
     return panels
 
 
+def _density_locator():
+    """At most four density ticks a panel (matplotlib's default makes about eight)."""
+    from matplotlib.ticker import MaxNLocator
+
+    return MaxNLocator(4)
+
+
 def _draw_residual_histograms(panels: list[tuple]):
     """The figure of the scans' ``panels`` (:func:`_panels`), four a row."""
     n = len(panels)
@@ -92,6 +101,8 @@ def _draw_residual_histograms(panels: list[tuple]):
             )
         set_title(ax, title, fontsize=8)
         ax.set_xlabel("residual (mm)", fontsize=7)
+        ax.set_xticks(_TICKS)  # fixed ticks: neither located nor formatted at each draw
+        ax.yaxis.set_major_locator(_density_locator())
         ax.tick_params(labelsize=6)
     fig.suptitle("Residual alignment error of each scan against all others (Gaussian fit in red)", fontsize=9)
     # fixed margins: tight_layout would re-measure every panel's text
