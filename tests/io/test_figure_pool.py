@@ -164,3 +164,25 @@ def test_a_users_script_gets_its_figures_with_or_without_a_main_guard(tmp_path, 
     assert r.stdout.count("done") == 1  # the script's work ran once, in the caller
     for k in range(3):
         assert (tmp_path / f"s{k}.png").read_bytes() == _strip_job(k, "x").render()[0]
+
+
+def test_a_run_folder_whose_figure_fails_is_absent_and_its_workers_gone(tmp_path):
+    from troughscan.io.run_folder import RunFolder
+
+    out = tmp_path / "run"
+    with pytest.raises(InputError, match="deviation_m"):
+        with RunFolder(out, command="demo") as run, FigurePool(2) as pool:
+            processes = list(pool._executor._processes.values())
+            writer = FigureWriter(pool)
+            writer.add(run.path, [_strip_job(1, "a.png"), _bad_job(), _strip_job(2, "b.png")])
+            (run.path / "results.json").write_text("{}")
+            writer.finish()
+    assert not out.exists() and list(tmp_path.iterdir()) == []  # no folder, no .partial, no lock left
+    assert all(_gone(p.pid) for p in processes)
+
+
+def test_a_rendering_pickles_with_its_bytes():
+    job = _strip_job(4, "s.png")
+    with FigurePool(1) as pool:
+        back = pickle.loads(pickle.dumps(pool.submit(job)))
+    assert back.pngs() == job.render()

@@ -252,6 +252,38 @@ def test_save_load_round_trip(fits, tmp_path):
         SurfaceModel.load(tmp_path / "bad.npz")
 
 
+def test_the_factor_is_stored_as_its_lower_triangle_and_format_1_files_still_load(fits, tmp_path):
+    import json
+    import zipfile
+
+    _, models = fits
+    m = models[0]
+    m.save(tmp_path / "new.npz")
+    with np.load(tmp_path / "new.npz") as data:
+        assert (
+            "inv_factor" not in data
+            and data["inv_factor_lower"].size == m.mean_weights.size * (m.mean_weights.size + 1) // 2
+        )
+    with zipfile.ZipFile(tmp_path / "new.npz") as zf:
+        assert {i.compress_type for i in zf.infolist()} == {zipfile.ZIP_STORED}  # nothing to inflate or deflate
+    # a model saved before the packed factor: format /1, the factor whole, deflated
+    with np.load(tmp_path / "new.npz") as data:
+        meta = json.loads(str(data["meta"]))
+        old = {k: data[k] for k in data.files if k != "inv_factor_lower"}
+    meta["format"] = "troughscan-surface-model/1"
+    old["meta"] = np.array(json.dumps(meta))
+    np.savez_compressed(tmp_path / "old.npz", inv_factor=m.inv_factor, **old)
+    for name in ("new.npz", "old.npz"):
+        back = SurfaceModel.load(tmp_path / name)
+        assert np.array_equal(back.inv_factor, m.inv_factor) and back.to_dict() == m.to_dict()
+    old["meta"] = np.array(json.dumps({**meta, "format": "troughscan-surface-model/2"}))
+    np.savez(tmp_path / "short.npz", inv_factor_lower=np.zeros(3), **old)  # a packed factor of the wrong size
+    from troughscan.errors import FileFormatError
+
+    with pytest.raises(FileFormatError, match="inv_factor_lower"):
+        SurfaceModel.load(tmp_path / "short.npz")
+
+
 def test_bad_input_is_input_error(fits):
     _, models = fits
     pts = np.zeros((10, 2))

@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         study = run_study(cfg, progress=say, bars=not args.quiet, pool=pool)
         say("writing results and report")
-        path = folder.final / study.write(folder.path).relative_to(folder.path)
+        path = folder.final / study.write(folder.path, pool=pool).relative_to(folder.path)
         folder.results.update(
             {
                 name: {

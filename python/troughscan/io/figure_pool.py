@@ -66,8 +66,13 @@ class Rendering:
         return self._pngs
 
     def cancel(self) -> None:
+        """Drop the job if its worker has not started it (its bytes are then rendered here if asked for)."""
         if self._future is not None:
             self._future.cancel()
+
+    def __getstate__(self) -> dict:
+        # pickled with its bytes (a future does not pickle)
+        return {"job": self.job, "_future": None, "_pngs": self.pngs()}
 
 
 def _warm_up() -> None:

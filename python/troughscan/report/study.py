@@ -98,8 +98,6 @@ class StudyResult:
     run: dict = field(default_factory=dict)
     #: Torsion minus gravity (:func:`troughscan.compare.demo.torsion_minus_gravity`) when both cases ran.
     comparison: object = None
-    #: The :class:`~troughscan.io.figure_pool.FigurePool` rendering the figures (None: this process).
-    pool: object = field(default=None, repr=False, compare=False)
 
     def to_json_dict(self) -> dict:
         doc = {name: case.summary for name, case in self.cases.items()}
@@ -109,18 +107,20 @@ class StudyResult:
         doc["config"] = self.config.to_dict()
         return doc
 
-    def write(self, out_dir, *, figures: bool = True) -> Path:
+    def write(self, out_dir, *, figures: bool = True, pool=None) -> Path:
         """Write ``results.json``, ``config.toml``, the per-stage files and ``report.html``.
 
-        With the study's :attr:`pool` the figures are rendered in its workers while this process
-        writes the other files; every file is written by this process, the report last."""
+        ``pool``: a :class:`~troughscan.io.figure_pool.FigurePool` whose workers render the figures
+        not yet rendered (:func:`run_study`'s ``pool`` renders each case's when it is done) while
+        this process writes the other files. Every file is written by this process, the report
+        last; the files are the same with or without a pool."""
         from ..io.figure_pool import FigureWriter
         from .study_report import write_study_report
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         self.config.save(out / "config.toml")
-        writer = FigureWriter(self.pool)
+        writer = FigureWriter(pool)
         for name, case in self.cases.items():
             _write_case_files(case, out / name, figures=figures, writer=writer)
         if self.comparison is not None:
@@ -216,8 +216,8 @@ def run_study(
     ``progress(message)`` is called at the start of each stage; ``bars`` draws progress bars on
     stderr for the long stages (scanning, registration). Quiet by default. ``pool``: a
     :class:`~troughscan.io.figure_pool.FigurePool` that renders each case's figures as soon as the
-    case is done, while the next one computes (:meth:`StudyResult.write` writes them); the files
-    are the same without one.
+    case is done, while the next one computes (:meth:`StudyResult.write` writes them, given the
+    pool for the rest); the files are the same without one.
     """
     from .. import __version__
 
@@ -262,7 +262,7 @@ def run_study(
         "seconds_total": round(time.perf_counter() - t0, 2),
         "seconds": {n: c.seconds for n, c in cases.items()},
     }
-    return StudyResult(cfg, cases, run, comparison, pool=pool)
+    return StudyResult(cfg, cases, run, comparison)
 
 
 def run_case(
