@@ -186,3 +186,41 @@ def test_a_rendering_pickles_with_its_bytes():
     with FigurePool(1) as pool:
         back = pickle.loads(pickle.dumps(pool.submit(job)))
     assert back.pngs() == job.render()
+
+
+def test_ctrl_c_stops_the_caller_and_its_workers_quietly(tmp_path):
+    """Ctrl-C reaches the whole process group: the caller stops on KeyboardInterrupt and leaves
+    no worker behind; the workers print no traceback of their own."""
+    import signal
+    import time
+
+    script = tmp_path / "interrupted.py"
+    script.write_text(
+        textwrap.dedent(
+            f"""
+            import sys, time
+            sys.path[:0] = [{os.path.dirname(__file__)!r}, {os.path.dirname(os.path.dirname(troughscan.__file__))!r}]
+            from test_figure_pool import _strip_job
+            from troughscan.io.figure_pool import FigurePool
+            if __name__ == "__main__":
+                with FigurePool(2) as pool:
+                    pool.submit(_strip_job(1, "a.png")).pngs()
+                    print(*[p.pid for p in pool._executor._processes.values()], flush=True)
+                    time.sleep(120)
+            """
+        )
+    )
+    proc = subprocess.Popen(
+        [sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        pids = [int(v) for v in proc.stdout.readline().split()]
+        assert len(pids) == 2
+        time.sleep(0.5)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0 and err.count("KeyboardInterrupt") == 1, err
+    assert all(_gone(pid) for pid in pids)

@@ -75,12 +75,16 @@ class Rendering:
         return {"job": self.job, "_future": None, "_pngs": self.pngs()}
 
 
-def _warm_up() -> None:
-    """A worker's first task: the imports and fonts of a figure, while the caller computes."""
+def _worker_start() -> None:
+    """Every worker, when it starts: Ctrl-C reaches the whole process group, and the caller stops
+    the workers (:meth:`FigurePool.close`), so a worker ignores it and prints nothing."""
     import signal
 
-    # Ctrl-C reaches the whole process group: the caller stops the workers, they print nothing.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _warm_up() -> None:
+    """A worker's first task: the imports and fonts of a figure, while the caller computes."""
     from .figures import figure_png, new_figure
 
     fig = new_figure(1.0, 1.0, dpi=20)
@@ -112,7 +116,9 @@ class FigurePool:
         """A spawn-context executor with ``workers`` processes started (warming up), or None when
         processes cannot be made here."""
         try:
-            ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+            ex = ProcessPoolExecutor(
+                workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_start
+            )
         except (OSError, ImportError, NotImplementedError):
             return None
         try:
