@@ -224,3 +224,17 @@ def test_ctrl_c_stops_the_caller_and_its_workers_quietly(tmp_path):
             proc.kill()
     assert proc.returncode != 0 and err.count("KeyboardInterrupt") == 1, err
     assert all(_gone(pid) for pid in pids)
+
+
+def test_without_processes_the_figures_are_rendered_here(tmp_path, monkeypatch):
+    import troughscan.io.figure_pool as figure_pool
+
+    def unavailable(*args, **kwargs):
+        raise PermissionError("no /dev/shm for the pool's semaphores")  # as in some sandboxes
+
+    monkeypatch.setattr(figure_pool, "ProcessPoolExecutor", unavailable)
+    with FigurePool(2) as pool:
+        assert not pool.parallel and pool.workers == 0
+        writer = FigureWriter(pool)
+        paths = writer.add(tmp_path, [_strip_job(1, "a.png")])
+        assert writer.finish() == paths and paths[0].read_bytes() == _strip_job(1, "a.png").render()[0]
