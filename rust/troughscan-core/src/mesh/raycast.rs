@@ -33,9 +33,8 @@ use crate::mesh::wide::{depth, widen_about, Wide, W};
 
 /// Deepest hierarchy the fixed traversal stack holds.
 const MAX_DEPTH: usize = 64;
-/// Entries of the traversal stack: three pushed a level at most, and three slots written past
-/// the top.
-const STACK: usize = (W - 1) * MAX_DEPTH + W;
+/// Entries of the traversal stack: three pushed a level at most.
+const STACK: usize = (W - 1) * MAX_DEPTH + 1;
 /// Rays cast per parallel task.
 const TASK_RAYS: usize = 2048;
 /// Below this many rays each ray may be a task of its own (a balanced split of a few slow rays).
@@ -243,19 +242,37 @@ impl RayIndex {
                 far32 = f32_above(t_far);
             }
             // ... then the inner children entered before the best hit: the nearest next, the others
-            // pushed farthest first (all three slots written, the stack pointer moved by those
-            // that count: no branch per child).
-            let near = (0..W).fold(0u32, |m, k| m | u32::from(entry[k] <= far32) << k);
-            let inner = enters & !leaves & near;
-            if inner != 0 {
-                let keys = descending(entry_keys(&entry, inner));
-                let n = inner.count_ones() as usize;
-                for (slot, &key) in stack[sp..sp + W - 1].iter_mut().zip(&keys) {
-                    *slot = (node.child[(key & 3) as usize], key_entry(key));
+            // pushed farthest first.
+            let mut mask = enters & !leaves;
+            if mask != 0 {
+                let mut inner = [(0u32, 0.0f32); W];
+                let mut n_inner = 0;
+                while mask != 0 {
+                    let k = mask.trailing_zeros() as usize;
+                    mask &= mask - 1;
+                    if entry[k] <= far32 {
+                        inner[n_inner] = (node.child[k], entry[k]);
+                        n_inner += 1;
+                    }
                 }
-                sp += n - 1;
-                cur = node.child[(keys[n - 1] & 3) as usize];
-                continue;
+                if n_inner > 0 {
+                    // by entry distance, descending (at most four)
+                    for i in 1..n_inner {
+                        let mut j = i;
+                        while j > 0 && inner[j].1 > inner[j - 1].1 {
+                            inner.swap(j, j - 1);
+                            j -= 1;
+                        }
+                    }
+                    for &e in &inner[..n_inner - 1] {
+                        if sp < stack.len() {
+                            stack[sp] = e;
+                            sp += 1;
+                        }
+                    }
+                    cur = inner[n_inner - 1].0;
+                    continue;
+                }
             }
             // Else the nearest pushed node still entered before the best hit.
             loop {
@@ -375,31 +392,6 @@ fn slabs(node: &Wide, r: &RayF32, t_far: f32) -> ([f32; W], u32) {
         enters |= u32::from(t0[k] <= t1[k] + t1[k].abs() * GAMMA) << k;
     }
     (t0, enters)
-}
-
-/// Sort keys of the children in `mask` by entry distance: the f32 entry's bits (≥ 0, so ordered
-/// as integers) less their two lowest, plus one, then the child's slot in those two; 0 for a
-/// child not in `mask`.
-#[inline(always)]
-fn entry_keys(entry: &[f32; W], mask: u32) -> [u32; W] {
-    std::array::from_fn(|k| if mask >> k & 1 != 0 { ((entry[k].to_bits() >> 2) + 1) << 2 | k as u32 } else { 0 })
-}
-
-/// The entry distance of a key of [`entry_keys`], rounded down to a multiple of four f32 steps (so
-/// never above the entry it was made from); 0 for a key of no child.
-#[inline(always)]
-fn key_entry(key: u32) -> f32 {
-    f32::from_bits((key >> 2).saturating_sub(1) << 2)
-}
-
-/// Four keys in descending order (a sorting network: five compare-exchanges, no branch).
-#[inline(always)]
-fn descending(mut k: [u32; W]) -> [u32; W] {
-    for (i, j) in [(0, 1), (2, 3), (0, 2), (1, 3), (1, 2)] {
-        let (a, b) = (k[i], k[j]);
-        (k[i], k[j]) = (a.max(b), a.min(b));
-    }
-    k
 }
 
 #[cfg(test)]
