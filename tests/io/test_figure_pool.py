@@ -4,6 +4,7 @@ caller as itself, nothing half written, no worker left behind, and a user's scri
 
 import os
 import pickle
+import signal
 import subprocess
 import sys
 import textwrap
@@ -238,3 +239,17 @@ def test_without_processes_the_figures_are_rendered_here(tmp_path, monkeypatch):
         writer = FigureWriter(pool)
         paths = writer.add(tmp_path, [_strip_job(1, "a.png")])
         assert writer.finish() == paths and paths[0].read_bytes() == _strip_job(1, "a.png").render()[0]
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="reads /proc")
+def test_workers_are_born_ignoring_ctrl_c():
+    """No window between a worker's start and its initializer in which Ctrl-C would print its traceback."""
+    from troughscan.io.figure_pool import FigurePool
+
+    with FigurePool(2) as pool:
+        if not pool.parallel:
+            pytest.skip("no processes here")
+        for p in list(pool._executor._processes.values()):
+            status = open(f"/proc/{p.pid}/status").read()
+            ignored = int(next(v for v in status.splitlines() if v.startswith("SigIgn")).split()[1], 16)
+            assert ignored & (1 << (signal.SIGINT - 1))

@@ -22,6 +22,7 @@ top level with ``if __name__ == "__main__":`` (``spawn`` imports the main module
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 from collections.abc import Iterable
@@ -83,6 +84,25 @@ def _worker_start() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+@contextlib.contextmanager
+def _interrupts_ignored_by_children():
+    """Ctrl-C ignored while the workers are started, so that each is born ignoring it (an ignored
+    signal stays ignored through ``exec``, and Python keeps it so): no window before
+    :func:`_worker_start` in which a Ctrl-C would print a worker's traceback. Only the main thread
+    may change a handler; elsewhere the workers rely on :func:`_worker_start` alone."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _warm_up() -> None:
     """A worker's first task: the imports and fonts of a figure, while the caller computes."""
     from .figures import figure_png, new_figure
@@ -122,8 +142,9 @@ class FigurePool:
         except (OSError, ImportError, NotImplementedError):
             return None
         try:
-            for _ in range(workers):  # each submission starts a process (until there are `workers`)
-                ex.submit(_warm_up)
+            with _interrupts_ignored_by_children():
+                for _ in range(workers):  # each submission starts a process (until there are `workers`)
+                    ex.submit(_warm_up)
         except (OSError, BrokenProcessPool):
             _terminate(ex)
             return None
