@@ -7,51 +7,23 @@ Frame: x optical axis (vertex → focus), y up, z along the collector, origin at
 vertex; metres and radians in code and files, millimetres in reports.
 """
 
-from importlib import metadata as _metadata
+import lazy_loader as _lazy
 
 from . import _moved
-from . import defaults as defaults  # the shared defaults, as ts.defaults
-from . import report as report  # the study and its report, as ts.report
-from .alignment import Alignment, CollectorBox, align_to_reference
-from .collector import Collector, Dent, FocalLengthChange, GravitySag, LoadCase, NodalDisplacement, Torsion
-from .compare import CampaignUncertainty, ComparisonResult, compare
-from .errors import (
-    ConvergenceError,
-    FileFormatError,
-    InputError,
-    InternalError,
-    MeshError,
-    ResourceError,
-    TroughscanError,
-)
-from .field import FieldResult, run_field
-from .focus import FocusTable, StripFit, strip_focus
-from .geometry import ClosestPoints, Feature, KdTree, MeshIndex, Part, RayHits, TriangleMesh
-from .inspection import InspectionResult, inspect
-from .io import read_cloud, read_mesh, read_scans, write_mesh, write_scans
-from .optics import InterceptResult, Sun, intercept_factor
-from .pipeline import CampaignRun, run_campaign
-from .planning import PlanGoals, StationPlan, assess_stations, plan_stations
-from .registration import IcpResult, IcpTarget, Registration, align_point_pairs, register_scans
-from .registration.icp import icp
-from .scanner import (
-    ArtifactFlag,
-    Campaign,
-    ErrorModel,
-    Material,
-    PoseError,
-    Scan,
-    Scanner,
-    ScanTruth,
-    SimulatedCampaign,
-    Specular,
-    Station,
-    level_pose,
-    simulate_campaign,
-)
-from .surface import DeviationGrid, SurfaceModel, fit_surface
 
-__version__ = _metadata.version("troughscan")
+# Every public name is imported on first use (SPEC 1 lazy loading, the names in ``__init__.pyi``), so
+# that ``import troughscan`` and the command line start in milliseconds: the command re-executes
+# itself for huge pages (:mod:`troughscan.allocator`) before it imports any stage.
+_getattr, __dir__, _ = _lazy.attach_stub(__name__, __file__)
+
+
+def __getattr__(name: str):
+    if name == "__version__":
+        from importlib import metadata
+
+        return metadata.version("troughscan")
+    return _getattr(name)
+
 
 _moved.install()
 

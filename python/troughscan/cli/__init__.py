@@ -15,22 +15,6 @@ import warnings
 
 from ..allocator import reexec_with_huge_pages
 from ..errors import FileFormatError, InputError, TroughscanError
-from . import (
-    compare,
-    demo,
-    export,
-    field,
-    focus,
-    inspect,
-    optics,
-    plan,
-    register,
-    report,
-    run,
-    simulate,
-    simulate_field,
-    surface,
-)
 from ._options import CONFIG_ALIASES, CONFIG_SECTIONS, HelpFormatter, add_config_section, add_debug
 
 __all__ = ["CONFIG_SECTIONS", "build_parser", "main"]
@@ -44,7 +28,25 @@ EXIT_INTERRUPTED = 130
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``troughscan`` parser, its subcommands in pipeline order."""
+    """The ``troughscan`` parser, its subcommands in pipeline order. (The subcommands' modules, which
+    import their stages, are imported here: :func:`main` re-executes itself before it builds the parser.)"""
+    from . import (
+        compare,
+        demo,
+        export,
+        field,
+        focus,
+        inspect,
+        optics,
+        plan,
+        register,
+        report,
+        run,
+        simulate,
+        simulate_field,
+        surface,
+    )
+
     p = argparse.ArgumentParser(prog="troughscan", description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("--version", action="version", version=_version())
     add_debug(p)
@@ -158,13 +160,13 @@ def main(argv=None) -> int:
     converged, a strip not fitted), 2 (an error: one line on stderr), 3 (an internal error),
     130 (interrupted)."""
     command_line = argv is None
+    if command_line:  # the command itself, not a call from Python: glibc's malloc on huge pages (first
+        reexec_with_huge_pages()  # thing, while only the command line's own modules are imported)
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     with warnings.catch_warnings(record=True) as deprecations:
         warnings.simplefilter("always", DeprecationWarning)
         args = parser.parse_args(argv)
-    if command_line:  # the command itself, not a call from Python: glibc's malloc on huge pages (after
-        reexec_with_huge_pages()  # the parse: --help, --version and a bad option end here at once)
     args._argv = argv
     for w in deprecations:
         print(f"troughscan {args.command}: {w.category.__name__}: {w.message}", file=sys.stderr)
