@@ -50,12 +50,12 @@ class SimulatedScan:
     row: npt.NDArray[np.int32]
     col: npt.NDArray[np.int32]
     intensity: npt.NDArray[np.float32]
-    true_point: npt.NDArray[np.float64]
-    """(N, 3) true hit points, world frame (m)."""
-    triangle: npt.NDArray[np.int64]
-    incidence: npt.NDArray[np.float64]
-    true_range: npt.NDArray[np.float64]
-    flags: npt.NDArray[np.uint8]
+    true_point: npt.NDArray[np.float64] | None
+    """(N, 3) true hit points, world frame (m); the truth fields are None when simulated without truth."""
+    triangle: npt.NDArray[np.int64] | None
+    incidence: npt.NDArray[np.float64] | None
+    true_range: npt.NDArray[np.float64] | None
+    flags: npt.NDArray[np.uint8] | None
 
 @final
 class TopologyReport:
@@ -214,8 +214,10 @@ def simulate_scan(
     model: ScannerErrorModel,
     seed: int,
     scan_id: int,
+    truth: bool = True,
 ) -> SimulatedScan:
-    """Simulate one scan: cast ``grid`` against ``scene`` and apply the scanner physics."""
+    """Simulate one scan: cast ``grid`` against ``scene`` and apply the scanner physics (and keep the truth
+    of each point when ``truth``)."""
 
 @final
 class KdTree:

@@ -60,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
                 progress=bar,
                 store=writer,
                 campaign=campaign,
+                truth=args.truth,
             )
         t1 = time.perf_counter()
         writer.finish(sim)

@@ -204,6 +204,7 @@ class Campaign:
         progress: Callable[[int, int], None] | None = None,
         stations: Sequence[int] | None = None,
         store=None,
+        truth: bool = True,
     ) -> list:
         """Scan ``scene`` from every station.
 
@@ -225,6 +226,10 @@ class Campaign:
             or a writer); the scan is then dropped. ``append`` runs in one background thread while the
             next scan is simulated, one scan at a time (:class:`~troughscan.scanner.handoff.StoreHandoff`):
             at most two scans are in memory, and an exception of ``append`` is raised here. Returned.
+        truth : bool
+            Keep the truth of every point (:class:`~troughscan.scanner.scan.ScanTruth`); False: only the
+            true pose and range offset (the per-point fields are None), which a campaign written without
+            its ground truth needs — less memory and time. The points are the same either way.
 
         Returns
         -------
@@ -254,10 +259,11 @@ class Campaign:
                 model,
                 int(seed) & 0xFFFFFFFFFFFFFFFF,
                 k,
+                bool(truth),
             )
-            truth = ScanTruth(
+            truth_k = ScanTruth(
                 point_world=out.true_point,
-                part=scene.parts[out.triangle],
+                part=None if out.triangle is None else scene.parts[out.triangle],
                 triangle=out.triangle,
                 incidence=out.incidence,
                 range=out.true_range,
@@ -273,7 +279,7 @@ class Campaign:
                 intensity=out.intensity,
                 name=st.name,
                 grid_shape=sc.grid_shape,
-                truth=truth,
+                truth=truth_k,
             )
 
         if store is None:

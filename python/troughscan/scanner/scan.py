@@ -32,6 +32,10 @@ class ArtifactFlag:
 class ScanTruth:
     """Ground truth the simulator knows about every point of a scan (row-aligned with the points).
 
+    The per-point fields (``point_world`` … ``flags``) are None for a scan simulated without them
+    (``truth=False``: a campaign written without its ground truth); the pose and range offset are
+    always there.
+
     Attributes
     ----------
     point_world : (N, 3) float64
@@ -52,14 +56,19 @@ class ScanTruth:
         The scan's systematic range offset (m), constant over the scan.
     """
 
-    point_world: np.ndarray
-    part: np.ndarray
-    triangle: np.ndarray
-    incidence: np.ndarray
-    range: np.ndarray
-    flags: np.ndarray
+    point_world: np.ndarray | None
+    part: np.ndarray | None
+    triangle: np.ndarray | None
+    incidence: np.ndarray | None
+    range: np.ndarray | None
+    flags: np.ndarray | None
     T_world_scan: np.ndarray
     range_offset: float = 0.0
+
+    @property
+    def has_points(self) -> bool:
+        """Whether the truth of every point is here (not a scan simulated with ``truth=False``)."""
+        return self.point_world is not None
 
 
 @dataclass

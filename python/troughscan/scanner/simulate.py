@@ -159,6 +159,8 @@ def _export_scan(scan: Scan, truth: bool) -> Scan:
     """The scan as a scanner exports it (no truth object), with truth as extra properties if asked."""
     extra = {}
     if truth and scan.truth is not None:
+        if not scan.truth.has_points:
+            raise InputError("truth", f"scan {scan.name!r} was simulated without its per-point truth (truth=False)")
         tp = scan.truth.point_world
         extra = {
             "true_x": tp[:, 0],
@@ -265,6 +267,7 @@ def simulate_campaign(
     stations=None,
     store=None,
     campaign: Campaign | None = None,
+    truth: bool = True,
 ) -> SimulatedCampaign:
     """Simulate the paper's 12-station campaign of ``collector`` under ``load`` (or ``campaign``'s stations).
 
@@ -288,6 +291,10 @@ def simulate_campaign(
     campaign : Campaign, optional
         The stations to scan from instead of the paper's (e.g. a plan's, :func:`load_stations`);
         ``scanner``, when given, replaces its scanner.
+    truth : bool
+        Keep the truth of every point (default); False keeps only each scan's true pose and range offset
+        (:class:`~troughscan.scanner.scan.ScanTruth`'s per-point fields None): for a campaign written
+        without its ground truth. The points are the same either way.
 
     Raises
     ------
@@ -310,6 +317,6 @@ def simulate_campaign(
     if campaign is None:
         campaign = Campaign.paper(collector, scanner, seed=seed)
     scans = campaign.simulate(
-        scene, seed=seed, corner_z=collector.rib_z, progress=progress, stations=stations, store=store
+        scene, seed=seed, corner_z=collector.rib_z, progress=progress, stations=stations, store=store, truth=truth
     )
     return SimulatedCampaign(collector, lc, scene, reference, campaign, scans, seed)

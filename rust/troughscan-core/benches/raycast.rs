@@ -79,7 +79,7 @@ fn bench(c: &mut Criterion) {
         max_incidence: 85f64.to_radians(),
     };
     g.bench_function("scanner_physics_1_8_scan", |b| {
-        b.iter(|| simulate(&scene, &hits, &spec, origin, &rot, &model, 1, 0).unwrap())
+        b.iter(|| simulate(&scene, &hits, &spec, origin, &rot, &model, 1, 0, true).unwrap())
     });
     g.finish();
 }

@@ -244,27 +244,30 @@ impl ScanScene {
 }
 
 /// One simulated scan (see `simulate_scan`): the measured points (scanner frame) on their grid
-/// cells, and the truth behind each.
+/// cells, and the truth behind each (None when not asked for).
 #[pyclass(module = "troughscan._core", frozen, get_all)]
 pub struct SimulatedScan {
     points: Py<PyArray2<f64>>,
     row: Py<PyArray1<i32>>,
     col: Py<PyArray1<i32>>,
     intensity: Py<PyArray1<f32>>,
-    true_point: Py<PyArray2<f64>>,
-    triangle: Py<PyArray1<i64>>,
-    incidence: Py<PyArray1<f64>>,
-    true_range: Py<PyArray1<f64>>,
-    flags: Py<PyArray1<u8>>,
+    true_point: Option<Py<PyArray2<f64>>>,
+    triangle: Option<Py<PyArray1<i64>>>,
+    incidence: Option<Py<PyArray1<f64>>>,
+    true_range: Option<Py<PyArray1<f64>>>,
+    flags: Option<Py<PyArray1<u8>>>,
 }
 
 /// Simulate one scan of `scene`: cast the grid from `origin` (mesh frame) with the scanner's
-/// rotation `R_world_scan` and apply the scanner physics. The GIL is released while it runs.
+/// rotation `R_world_scan` and apply the scanner physics; the truth of each point too when `truth`.
+/// The GIL is released while it runs.
 #[pyfunction]
-#[pyo3(signature = (scene, origin, R_world_scan, grid, model, seed, scan_id))]
+#[pyo3(signature = (scene, origin, R_world_scan, grid, model, seed, scan_id, truth=true))]
+// (the scan's inputs, each its own argument, as the Python signature shows them)
+#[allow(clippy::too_many_arguments)]
 fn simulate_scan<'py>(
     py: Python<'py>, scene: PyRef<'py, ScanScene>, origin: Vec<f64>, R_world_scan: PyReadonlyArray2<f64>,
-    grid: PyRef<'py, ScanGrid>, model: PyRef<'py, ScannerErrorModel>, seed: u64, scan_id: u64,
+    grid: PyRef<'py, ScanGrid>, model: PyRef<'py, ScannerErrorModel>, seed: u64, scan_id: u64, truth: bool,
 ) -> PyResult<SimulatedScan> {
     guard("simulate_scan", || {
         let origin = vec3(origin, "origin")?;
@@ -277,7 +280,8 @@ fn simulate_scan<'py>(
             .detach(|| {
                 let hits = cast_grid(&bvh.mesh, origin, &rot, spec)?;
                 let physics_scene = Scene { bvh, rays: &scene.rays, parts: &scene.parts, materials: &scene.materials };
-                let mut sim = physics::simulate(&physics_scene, &hits, spec, origin, &rot, model, seed, scan_id)?;
+                let mut sim =
+                    physics::simulate(&physics_scene, &hits, spec, origin, &rot, model, seed, scan_id, truth)?;
                 drop(hits);
                 // (numpy indexes with int64)
                 let tri: Vec<i64> = sim.triangle.par_iter().map(|&k| k as i64).collect();
@@ -287,16 +291,27 @@ fn simulate_scan<'py>(
             .map_err(Error)?;
         let n = sim.row.len();
         let flat = |v: Vec<f64>| shaped((n, 3), v, "points");
+        let (true_point, triangle, incidence, true_range, flags) = if truth {
+            (
+                Some(flat(sim.true_point)?.into_pyarray(py).unbind()),
+                Some(Array1::from(tri).into_pyarray(py).unbind()),
+                Some(Array1::from(sim.incidence).into_pyarray(py).unbind()),
+                Some(Array1::from(sim.true_range).into_pyarray(py).unbind()),
+                Some(Array1::from(sim.flags).into_pyarray(py).unbind()),
+            )
+        } else {
+            (None, None, None, None, None)
+        };
         Ok(SimulatedScan {
             points: flat(sim.points)?.into_pyarray(py).unbind(),
             row: Array1::from(sim.row).into_pyarray(py).unbind(),
             col: Array1::from(sim.col).into_pyarray(py).unbind(),
             intensity: Array1::from(sim.intensity).into_pyarray(py).unbind(),
-            true_point: flat(sim.true_point)?.into_pyarray(py).unbind(),
-            triangle: Array1::from(tri).into_pyarray(py).unbind(),
-            incidence: Array1::from(sim.incidence).into_pyarray(py).unbind(),
-            true_range: Array1::from(sim.true_range).into_pyarray(py).unbind(),
-            flags: Array1::from(sim.flags).into_pyarray(py).unbind(),
+            true_point,
+            triangle,
+            incidence,
+            true_range,
+            flags,
         })
     })
 }

@@ -92,7 +92,8 @@ pub struct ErrorModel {
     pub max_incidence: f64,
 }
 
-/// Points a scanner would export plus the ground truth of each.
+/// Points a scanner would export plus the ground truth of each (the truth fields are empty when
+/// [`simulate`] was asked for none).
 #[derive(Clone, Debug, Default)]
 pub struct SimulatedScan {
     /// Measured points in the scanner frame, flat `[x0, y0, z0, x1, …]` (m).
@@ -130,13 +131,16 @@ pub fn check_scene(bvh: &Bvh, parts: &[u8], materials: &[Material]) -> Result<()
     Ok(())
 }
 
-/// Turn the cast grid into measured points. (One function: the two passes over the grid and
-/// the row slices of the preallocated outputs that let the second pass write in place.)
+/// Turn the cast grid into measured points, with the truth behind each when `truth` (else the
+/// truth fields of the result are empty: a campaign written without its ground truth neither
+/// stores nor allocates it). The points do not depend on `truth`. (One function: the two passes
+/// over the grid and the row slices of the preallocated outputs that let the second pass write in
+/// place.)
 // (the scene, the cast grid and the scanner's pose and model: each a separate input of one scan)
 #[allow(clippy::too_many_arguments)]
 pub fn simulate(
     scene: &Scene, hits: &GridHits, spec: &GridSpec, origin: V3, r_world_scan: &[[f64; 3]; 3], model: &ErrorModel,
-    seed: u64, scan_id: u64,
+    seed: u64, scan_id: u64, truth: bool,
 ) -> Result<SimulatedScan, CoreError> {
     check_scene(scene.bvh, scene.parts, scene.materials)?;
     let ntri = scene.bvh.mesh.triangles.len();
@@ -163,18 +167,23 @@ pub fn simulate(
         .map(|r| (0..spec.ncols).filter(|&c| ctx.geometry(r, c).is_some()).count())
         .collect();
     let n: usize = counts.iter().sum();
-    // points, true points (3 f64), incidence, range (f64), row, col, intensity, triangle (4 B), flags
-    memory::check(n as u128 * (6 * 8 + 2 * 8 + 4 * 4 + 1), &format!("the simulated scan of {n} points"))?;
+    // points (3 f64), row, col, intensity (4 B); the truth: true points (3 f64), incidence, range
+    // (f64), triangle (4 B), flags
+    let nt = if truth { n } else { 0 };
+    memory::check(
+        n as u128 * (3 * 8 + 3 * 4) + nt as u128 * (5 * 8 + 4 + 1),
+        &format!("the simulated scan of {n} points"),
+    )?;
     let mut all = SimulatedScan {
         points: vec![0.0; 3 * n],
         row: vec![0; n],
         col: vec![0; n],
         intensity: vec![0.0; n],
-        true_point: vec![0.0; 3 * n],
-        triangle: vec![0; n],
-        incidence: vec![0.0; n],
-        true_range: vec![0.0; n],
-        flags: vec![0; n],
+        true_point: vec![0.0; 3 * nt],
+        triangle: vec![0; nt],
+        incidence: vec![0.0; nt],
+        true_range: vec![0.0; nt],
+        flags: vec![0; nt],
     };
     let mut chunks = Vec::with_capacity(spec.nrows);
     {
@@ -188,15 +197,16 @@ pub fn simulate(
             &mut all.flags[..],
         );
         for &k in &counts {
+            let kt = if truth { k } else { 0 };
             let (a, p2) = p.split_at_mut(3 * k);
             let (b, rw2) = rw.split_at_mut(k);
             let (c, cl2) = cl.split_at_mut(k);
             let (d, it2) = it.split_at_mut(k);
-            let (e, tp2) = tp.split_at_mut(3 * k);
-            let (f, tr2) = tr.split_at_mut(k);
-            let (g, ic2) = ic.split_at_mut(k);
-            let (h, rg2) = rg.split_at_mut(k);
-            let (i, fl2) = fl.split_at_mut(k);
+            let (e, tp2) = tp.split_at_mut(3 * kt);
+            let (f, tr2) = tr.split_at_mut(kt);
+            let (g, ic2) = ic.split_at_mut(kt);
+            let (h, rg2) = rg.split_at_mut(kt);
+            let (i, fl2) = fl.split_at_mut(kt);
             chunks.push((a, b, c, d, e, f, g, h, i));
             (p, rw, cl, it, tp, tr, ic, rg, fl) = (p2, rw2, cl2, it2, tp2, tr2, ic2, rg2, fl2);
         }
@@ -210,11 +220,13 @@ pub fn simulate(
                 row[i] = r as i32;
                 col[i] = c as i32;
                 inten[i] = px.intensity;
-                tpt[3 * i..3 * i + 3].copy_from_slice(&px.true_point);
-                tri[i] = px.triangle;
-                inc[i] = px.incidence;
-                rng_[i] = px.range;
-                flg[i] = px.flags;
+                if truth {
+                    tpt[3 * i..3 * i + 3].copy_from_slice(&px.true_point);
+                    tri[i] = px.triangle;
+                    inc[i] = px.incidence;
+                    rng_[i] = px.range;
+                    flg[i] = px.flags;
+                }
                 i += 1;
             }
         }
