@@ -538,6 +538,12 @@ def surface_posterior(
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float]:
     """(posterior mean of the weights, inverse Cholesky factor L⁻¹ of the precision, log|A|)."""
 
+def surface_posterior_samples(
+    mean: npt.NDArray[np.float64], factor: npt.NDArray[np.float64], eps: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
+    """(n, M) posterior samples ``mean + factorᵀ ε_k`` of the weights, one per row of ``eps`` (n, M); each
+    independent of the others drawn with it and of the number of threads."""
+
 def surface_grid_variance(
     factor: npt.NDArray[np.float64], phi_y: npt.NDArray[np.float64], phi_z: npt.NDArray[np.float64]
 ) -> npt.NDArray[np.float64]:

@@ -180,16 +180,16 @@ class SurfaceModel:
         (so the first samples of a longer draw are the same)."""
         n = _count(n, "n")
         seed = _seed(seed)
-        # one matrix-vector product per sample: sample k does not depend on n (a matrix product's
-        # blocking would change its round-off with the number of samples); so the samples drawn so
-        # far are kept per seed and reused (the statistics, the focal lengths and the report all
-        # draw the same 64)
+        # sample k does not depend on n nor on the threads (the core sums each in a fixed order; a
+        # BLAS product's blocking would change its round-off with the number of samples); so the
+        # samples drawn so far are kept per seed and reused (the statistics, the focal lengths and
+        # the report all draw the same 64)
         drawn = self._memo.get(("samples", seed), np.empty((0, self.basis.size)))
         if drawn.shape[0] < n:
-            more = np.empty((n - drawn.shape[0], self.basis.size))
-            for i, k in enumerate(range(drawn.shape[0], n)):
-                eps = np.random.default_rng([seed, k]).standard_normal(self.basis.size)
-                more[i] = self.mean_weights + self.inv_factor.T @ eps
+            eps = np.stack(
+                [np.random.default_rng([seed, k]).standard_normal(self.basis.size) for k in range(drawn.shape[0], n)]
+            )
+            more = _core.surface_posterior_samples(self.mean_weights, self.inv_factor, eps)
             drawn = self._memo["samples", seed] = np.concatenate([drawn, more])
         return drawn[:n].copy()
 

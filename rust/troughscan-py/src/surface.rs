@@ -21,6 +21,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(surface_evidence, m)?)?;
     m.add_function(wrap_pyfunction!(surface_posterior, m)?)?;
     m.add_function(wrap_pyfunction!(surface_grid_variance, m)?)?;
+    m.add_function(wrap_pyfunction!(surface_posterior_samples, m)?)?;
     Ok(())
 }
 
@@ -120,5 +121,25 @@ fn surface_grid_variance<'py>(
         let (ny, nz) = (py_.nrows(), pz.nrows());
         let v = py.detach(|| hsgp::separable_variance(r, py_, pz)).map_err(Error)?;
         Ok(shaped((ny, nz), v, "grid")?.into_pyarray(py))
+    })
+}
+
+/// `(n, M)` posterior samples `w_k = mean + factorᵀ ε_k` of the weights, one per row of `eps` (`n × M`);
+/// each sample is independent of the others drawn with it and of the number of threads.
+#[pyfunction]
+fn surface_posterior_samples<'py>(
+    py: Python<'py>, mean: PyReadonlyArray1<'py, f64>, factor: PyReadonlyArray2<'py, f64>,
+    eps: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    guard("surface_posterior_samples", || {
+        let mean = slice1(&mean, "mean", "float64")?;
+        let f = matref(&factor, "factor")?;
+        let (n, m) = (eps.shape()[0], eps.shape()[1]);
+        if m != mean.len() {
+            return Err(Error(CoreError::invalid("eps", format!("expected {} columns, got {m}", mean.len()))).into());
+        }
+        let e = eps.as_slice().map_err(|_| Error(CoreError::invalid("eps", "must be a C-contiguous float64 array")))?;
+        let w = py.detach(|| hsgp::posterior_samples(mean, f, e)).map_err(Error)?;
+        Ok(shaped((n, m), w, "samples")?.into_pyarray(py))
     })
 }

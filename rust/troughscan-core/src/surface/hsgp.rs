@@ -250,6 +250,52 @@ pub fn separable_variance(
     Ok(out)
 }
 
+/// Posterior samples per task of [`posterior_samples`] (each row of the factor is read once per task).
+const SAMPLES_PER_TASK: usize = 8;
+
+/// Posterior samples of the weights, `w_k = μ + Fᵀ ε_k` for each row `ε_k` of `eps` (`n × M`, row
+/// major; `F` = `factor`, `M × M`, row major, the inverse Cholesky factor of the posterior precision,
+/// so that `Cov w = Fᵀ F = A⁻¹`). Each sample is summed over the rows of `F` in order, `M` terms a
+/// weight, whatever the number of samples or threads: sample `k` does not depend on the others (a
+/// longer draw starts with the same samples). A lower-triangular `F` (the usual case) is walked
+/// over its lower triangle only: the terms skipped are exact zeros, so the sums are the same.
+pub fn posterior_samples(mean: &[f64], factor: MatRef<'_, f64>, eps: &[f64]) -> Result<Vec<f64>, CoreError> {
+    let m = mean.len();
+    if factor.nrows() != m || factor.ncols() != m {
+        return Err(CoreError::invalid(
+            "factor",
+            format!("expected {m} × {m}, got {} × {}", factor.nrows(), factor.ncols()),
+        ));
+    }
+    if eps.len() % m.max(1) != 0 {
+        return Err(CoreError::invalid("eps", format!("expected rows of {m} values")));
+    }
+    let n = if m == 0 { 0 } else { eps.len() / m };
+    memory::check(memory::bytes_of::<f64>(n * m), "the posterior samples")?;
+    let lower = (0..m).into_par_iter().all(|i| (i + 1..m).all(|j| factor[(i, j)] == 0.0));
+    let mut out = vec![0.0; n * m];
+    out.par_chunks_mut(SAMPLES_PER_TASK * m.max(1)).enumerate().for_each(|(t, block)| {
+        let k0 = t * SAMPLES_PER_TASK;
+        for w in block.chunks_mut(m) {
+            w.copy_from_slice(mean);
+        }
+        let mut row = vec![0.0; m];
+        for i in 0..m {
+            let end = if lower { i + 1 } else { m };
+            for (j, x) in row[..end].iter_mut().enumerate() {
+                *x = factor[(i, j)];
+            }
+            for (kk, w) in block.chunks_mut(m).enumerate() {
+                let e = eps[(k0 + kk) * m + i];
+                for (wj, &fj) in w[..end].iter_mut().zip(&row[..end]) {
+                    *wj += fj * e;
+                }
+            }
+        }
+    });
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -337,5 +383,33 @@ mod tests {
                 assert!((s - var[i * nz + j]).abs() < 1e-9);
             }
         }
+    }
+
+    #[test]
+    fn posterior_samples_are_the_mean_plus_the_factor_transposed_times_each_draw() {
+        let m = 37;
+        let f =
+            Mat::<f64>::from_fn(m, m, |i, j| if j <= i { ((i * 7 + j * 3) as f64 * 0.11).sin() + 0.5 } else { 0.0 });
+        let mean: Vec<f64> = (0..m).map(|i| (i as f64 * 0.3).cos()).collect();
+        let n = 19; // not a multiple of the task size
+        let eps: Vec<f64> = (0..n * m).map(|q| ((q * 13 % 101) as f64 / 50.0) - 1.0).collect();
+        let w = posterior_samples(&mean, f.as_ref(), &eps).unwrap();
+        for k in 0..n {
+            for j in 0..m {
+                let direct: f64 = mean[j] + (0..m).map(|i| f[(i, j)] * eps[k * m + i]).sum::<f64>();
+                assert!((w[k * m + j] - direct).abs() < 1e-12, "sample {k} weight {j}");
+            }
+        }
+        // a sample does not depend on the others drawn with it
+        let first = posterior_samples(&mean, f.as_ref(), &eps[..3 * m]).unwrap();
+        assert_eq!(first[..], w[..3 * m]);
+        let last = posterior_samples(&mean, f.as_ref(), &eps[(n - 1) * m..]).unwrap();
+        assert_eq!(last[..], w[(n - 1) * m..]);
+        // a full factor walks every row whole: the same sums as with its zeros skipped
+        let mut full = f.clone();
+        full[(0, m - 1)] = 1e-300;
+        let wf = posterior_samples(&mean, full.as_ref(), &eps).unwrap();
+        assert!((wf[m - 1] - w[m - 1]).abs() < 1e-250);
+        assert!(posterior_samples(&mean, f.as_ref(), &eps[..m + 1]).is_err());
     }
 }
