@@ -270,7 +270,7 @@ pub fn posterior_samples(mean: &[f64], factor: MatRef<'_, f64>, eps: &[f64]) -> 
     if eps.len() % m.max(1) != 0 {
         return Err(CoreError::invalid("eps", format!("expected rows of {m} values")));
     }
-    let n = if m == 0 { 0 } else { eps.len() / m };
+    let n = eps.len().checked_div(m).unwrap_or(0);
     memory::check(memory::bytes_of::<f64>(n * m), "the posterior samples")?;
     let lower = (0..m).into_par_iter().all(|i| (i + 1..m).all(|j| factor[(i, j)] == 0.0));
     let mut out = vec![0.0; n * m];
