@@ -71,8 +71,8 @@ def torsion_minus_gravity(gravity, torsion, collector, as_built, reference_load)
     ua = CampaignUncertainty.from_inspection(gravity.inspection, gravity.registration, source="gravity campaign")
     ub = CampaignUncertainty.from_inspection(torsion.inspection, torsion.registration, source="torsion campaign")
     result = compare(
-        gravity.inspection.aligned(gravity.cloud),
-        torsion.inspection.aligned(torsion.cloud),
+        gravity.aligned_cloud,
+        torsion.aligned_cloud,
         collector,
         uncertainty_a=ua,
         uncertainty_b=ub,

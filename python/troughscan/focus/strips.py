@@ -216,13 +216,14 @@ def strip_focus(
     for name, v, lo in (("bootstrap", bootstrap, 0), ("seed", seed, 0), ("min_points", min_points, 4)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
             raise InputError(name, f"expected an integer ≥ {lo}, got {v!r}")
-    is_shell = None if parts is None else _shell_points(parts, pts.shape[0])
+    if parts is not None:
+        parts = _part_labels(parts, pts.shape[0])
     # per column: NumPy reduces an (N, 3) array along axis 0 several times slower
     lo, hi = (np.array([f(pts[:, k]) for k in range(3)]) for f in (np.min, np.max))
     # Every later step but the budget looks at the points near a strip centre only: pick them once, so that
     # the strips of a 10⁷-point cloud are cut from the few per cent of it within a probe band of a centre.
     near = _near_strips(pts[:, 2], zs, max(width, _SPACING_PROBE) / 2)
-    bands, is_shell = pts[near], None if is_shell is None else is_shell[near]
+    bands, is_shell = pts[near], None if parts is None else _shell_points(parts[near])
     _check_width(bands, zs, width, nominal_focal_length, rear_offset, gate, min_points, float(np.max(hi - lo)))
     thickness = rear_offset if method == "vertical" else 0.0
     steps = len(zs) + (alignment is not None)
@@ -370,13 +371,18 @@ def _strip_centres(z) -> np.ndarray:
     return zs
 
 
-def _shell_points(parts, n: int) -> np.ndarray:
-    """Which of the ``n`` points are shell by their :class:`Part` label; raises :class:`InputError`."""
+def _part_labels(parts, n: int) -> np.ndarray:
+    """The :class:`Part` labels of the ``n`` points as an array; raises :class:`InputError`."""
     parts = np.asarray(parts)
     if parts.shape != (n,) or not np.issubdtype(parts.dtype, np.integer):
         raise InputError(
             "parts", f"expected ({n},) integer part labels, got {parts.dtype} array of shape {parts.shape}"
         )
+    return parts
+
+
+def _shell_points(parts: np.ndarray) -> np.ndarray:
+    """Which points are shell by their :class:`Part` label (``parts`` checked by :func:`_part_labels`)."""
     return np.isin(parts, [int(p) for p in Part.shell()])
 
 

@@ -80,7 +80,9 @@ class CaseResult:
     inspection: object
     focus: object
     summary: dict
-    cloud: np.ndarray
+    #: The merged collector cloud in the reference (collector) frame: the inspection's aligned cloud
+    #: (m), computed once for the focus, the surface, the figures and the comparison.
+    aligned_cloud: np.ndarray
     seconds: dict
     surface: object = None
     optics: object = None
@@ -140,7 +142,7 @@ def case_figures(case: CaseResult) -> dict[str, list]:
     from ..registration.figures import residual_histograms_job
 
     names = [Path(str(e["file"])).stem for e in case.summary["registration"]["scans"]]
-    aligned = case.inspection.aligned(case.cloud)
+    aligned = case.aligned_cloud
     jobs = {
         "registration": [residual_histograms_job(case.registration, names)],
         "inspection": deviation_map_jobs(aligned, case.inspection, uncertainty_mm=case.registration.uncertainty_mm),
@@ -366,7 +368,7 @@ def _run_case(name, cfg, collector, scanner, as_built, say, bars, scans, seconds
         "points": {"scanned": int(sum(scan_point_counts(scans))), "merged_collector": int(len(cloud))},
         "notes": notes,
     }
-    return CaseResult(name, reg, ins, foc, summary, cloud, seconds, surf, opt)
+    return CaseResult(name, reg, ins, foc, summary, aligned, seconds, surf, opt)
 
 
 def optics_options(cfg: StudyConfig) -> dict:

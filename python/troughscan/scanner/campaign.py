@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import _core
-from .._validate import positive
+from .._validate import positive, transform_matrix
 from ..errors import InputError
 from ..geometry.mesh import MeshIndex, TriangleMesh
 from ..geometry.transforms import make, rotation_about_axis
@@ -271,14 +271,19 @@ class Campaign:
                 T_world_scan=st.T_world_scan.copy(),
                 range_offset=float(offsets[k]),
             )
-            return Scan(
+            # The core's outputs hold the Scan's per-point invariants by construction (finite points,
+            # int32 grid indices within the grid, float32 intensity in [0, 1]): not checked again over
+            # every point of every scan; the station's pose and name are.
+            if not isinstance(st.name, str) or not st.name.isprintable():
+                raise InputError("stations", f"station name {st.name!r} is not one line of printable text")
+            return Scan.validated(
                 points=out.points,
-                T_world_scan=st.T_world_scan_approx.copy(),
-                row=np.asarray(out.row, dtype=np.int32),
-                col=np.asarray(out.col, dtype=np.int32),
+                T_world_scan=transform_matrix(st.T_world_scan_approx, "T_world_scan_approx").copy(),
+                row=out.row,
+                col=out.col,
                 intensity=out.intensity,
                 name=st.name,
-                grid_shape=sc.grid_shape,
+                grid_shape=tuple(int(v) for v in sc.grid_shape),
                 truth=truth_k,
             )
 
