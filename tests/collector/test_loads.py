@@ -308,3 +308,20 @@ def test_bad_load_input_names_the_argument(make, argument):
     with pytest.raises(InputError) as exc:
         make()
     assert exc.value.argument == argument
+
+
+def test_a_load_case_solves_the_foot_points_once_for_all_its_fields(structure, monkeypatch):
+    """The fields of one LoadCase.displacement call share the points' surface coordinates: one solve,
+    and the same displacement as each field's own solve, bit for bit."""
+    V, c = structure, C
+    case = LoadCase([GravitySag(), FocalLengthChange(1.72), Dent(-0.008, (-1.9, 3.0), 0.45), Torsion(0.003)])
+    alone = sum(f.displacement(V, c) for f in case.fields)
+    calls = []
+    solve = Collector.surface_coordinates
+    monkeypatch.setattr(Collector, "surface_coordinates", lambda self, X: calls.append(len(X)) or solve(self, X))
+    u = case.displacement(V, c)
+    assert calls == [len(V)]
+    assert np.array_equal(u, alone)
+    # outside a load case's call, each field solves its own
+    GravitySag().displacement(V, c)
+    assert calls == [len(V), len(V)]

@@ -17,6 +17,7 @@ The paper's two load cases (FE reference models) are stood in for by :meth:`Load
 
 from __future__ import annotations
 
+import contextvars
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -72,6 +73,22 @@ def field_from_dict(data: dict) -> DisplacementField:
         return _REGISTRY[data["type"]](**params)
     except TypeError as exc:
         raise InputError("data", f"bad parameters for {data['type']}: {exc}") from None
+
+
+#: The points a :meth:`LoadCase.displacement` call is evaluating, its collector and their surface
+#: coordinates once computed: its fields all ask for the same ones (per thread, for that call only).
+_SHARED: contextvars.ContextVar = contextvars.ContextVar("troughscan_load_points", default=None)
+
+
+def _surface_coordinates(X: np.ndarray, collector) -> tuple:
+    """:meth:`Collector.surface_coordinates` of ``X``, computed once for all the fields of the
+    :meth:`LoadCase.displacement` call evaluating ``X`` (the same object), else now."""
+    shared = _SHARED.get()
+    if shared is None or shared[0] is not X or shared[1] is not collector:
+        return collector.surface_coordinates(X)
+    if shared[2] is None:
+        shared[2] = collector.surface_coordinates(X)
+    return shared[2]
 
 
 def _reference(points, collector) -> np.ndarray:
@@ -193,7 +210,7 @@ class GravitySag(DisplacementField):
 
     def displacement(self, points, collector: Collector) -> np.ndarray:
         X = _reference(points, collector)
-        y, z, _ = collector.surface_coordinates(X)
+        y, z, _ = _surface_coordinates(X, collector)
         xi = np.clip((z + 0.5 * collector.length) / collector.length, 0.0, 1.0)
         sag = self.midspan_sag * (16.0 / 5.0) * (xi - 2.0 * xi**3 + xi**4)
         sag += self.rim_droop * (y / (0.5 * collector.aperture)) ** 2
@@ -271,7 +288,7 @@ class FocalLengthChange(DisplacementField):
 
     def displacement(self, points, collector: Collector) -> np.ndarray:
         X = _reference(points, collector)
-        y_s, z, _ = collector.surface_coordinates(X)
+        y_s, z, _ = _surface_coordinates(X, collector)
         fz = self.focal_length_at(z)
         u = np.zeros_like(X)
         u[:, 0] = 0.25 * y_s**2 * (1.0 / fz - 1.0 / collector.focal_length)
@@ -326,7 +343,7 @@ class Dent(DisplacementField):
 
     def displacement(self, points, collector: Collector) -> np.ndarray:
         X = _reference(points, collector)
-        y_s, z, _ = collector.surface_coordinates(X)
+        y_s, z, _ = _surface_coordinates(X, collector)
         y_c, z_c = self.center_yz
         d = np.hypot(collector.arc_length(y_s) - collector.arc_length(y_c), z - z_c)
         return (self.amplitude * self.profile(d))[:, None] * collector.surface_normal(y_s)
@@ -413,8 +430,13 @@ class LoadCase(DisplacementField):
     def displacement(self, points, collector: Collector) -> np.ndarray:
         X = _reference(points, collector)
         u = np.zeros_like(X)
-        for f in self.fields:
-            u += f.displacement(X, collector)
+        # (the fields of this call share the points' surface coordinates: one foot-point solve, not one each)
+        token = _SHARED.set([X, collector, None])
+        try:
+            for f in self.fields:
+                u += f.displacement(X, collector)
+        finally:
+            _SHARED.reset(token)
         return u
 
     def __add__(self, other) -> LoadCase:
