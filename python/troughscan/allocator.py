@@ -11,8 +11,9 @@ machine (2026-12-17, machine index 0.99–1.17e7, runs off/on/on/off): ``troughs
 0.56–0.76 M minor faults, system time 55–65 → 42–44 s, wall 234.5 / 266.0 → 233.8 / 231.8 s (−7 %),
 CPU −5 %, peak resident set 2.98–3.11 → 2.99–3.15 GB; ``demo --quick`` 756–772k → 53k faults, wall
 −15 %, user CPU −14 %; ``troughscan simulate`` (12 scans at 1/8, written) 2.06 M → 0.14 M faults,
-system time 14.5 → 9–11 s, wall −6 %. The re-execution costs about 1 s of start-up (the imports
-again).
+system time 14.5 → 9–11 s, wall −6 %. The re-execution happens before any stage is imported (the top
+level imports lazily): it costs the interpreter's start-up, about 0.1 s (it was about 1 s while the first
+process imported every stage first).
 
 A tunable is read when a process starts: the command line re-executes itself once with it
 (:func:`reexec_with_huge_pages`), and a field's local cluster puts it in its nannies' pre-spawn
