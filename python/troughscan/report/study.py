@@ -43,7 +43,6 @@ from ..defaults import INSPECTION_GATE_M
 from ..errors import InputError
 from ..focus.parabola import alignment_displacement_m
 from ..focus.strips import PAPER_STRIP_Z, strip_focus
-from ..geometry.parts import Part
 from ..io._atomic import write_text_atomic
 from ..io.run_folder import jsonable
 from ..memory import check_run_memory
@@ -423,7 +422,9 @@ def _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars, sto
     """The reference mesh of the load case (structure only); the scans of the as-built collector from
     the paper's stations go into ``store`` one by one."""
     ref_load = load_case(name)
-    reference = collector.mesh(load=ref_load).select(Part.structure())
+    # The structure alone (no room to build and cut away: the same arrays as the whole scene's
+    # structure part); both meshes start from the one unloaded structure (meshing builds it once).
+    reference = collector.mesh(load=ref_load, include_room=False)
     scene = collector.mesh(load=as_built.load(ref_load))
     st = dict(cfg.stations)
     pe = st.pop("pose_error", None)
