@@ -401,3 +401,73 @@ def test_progress_counts_every_trace_and_does_not_change_the_answer():
     total = 2 + 2 + 2 + 1
     assert calls == [(k, total) for k in range(1, total + 1)]
     assert r.gamma == ts.intercept_factor(grids, **kw).gamma
+
+
+def _wavy(amplitude, spacing=0.25):
+    k = 2 * np.pi / 0.5
+    return DeviationGrid.from_function(
+        lambda Y, Z: (amplitude * np.cos(k * Y), -amplitude * k * np.sin(k * Y), np.zeros_like(Y)),
+        focal_length=F,
+        aperture=W,
+        length=L,
+        spacing=spacing,
+        label=f"wavy {amplitude}",
+    )
+
+
+def _same_tally(a, b):
+    return all(
+        np.array_equal(getattr(a, f), getattr(b, f))
+        for f in ("drawn", "on_mirror", "blocked", "hits", "misses", "end_losses")
+        + ("strip_rays", "strip_hits", "band_rays", "band_hits", "flux")
+    )
+
+
+def test_design_from_reuses_the_design_trace_and_changes_nothing():
+    # The design trace depends on the nodes, rays and optics only: a second surface on the same nodes
+    # gets the same design tally from an earlier result as from its own trace, and one trace fewer.
+    kw = dict(rays=20_000, seed=4, sun=Sun.gaussian(2e-3), slope_error=1e-3, tracking_error=1e-3, curves=False)
+    first = ts.intercept_factor(_wavy(0.8e-3), **kw)
+    calls = []
+    fresh = ts.intercept_factor(_wavy(0.4e-3), **kw)
+    reused = ts.intercept_factor(
+        _wavy(0.4e-3), design_from=first, progress=lambda done, total: calls.append(total), **kw
+    )
+    assert calls == [1]
+    assert _same_tally(reused.design_tally, fresh.design_tally)
+    assert _same_tally(reused.tally, fresh.tally)
+    timing = ("rays_per_second",)  # of the main trace: the clock's, not the trace's
+    doc = lambda r: json.dumps({k: v for k, v in r.to_dict().items() if k not in timing})  # noqa: E731
+    assert doc(reused) == doc(fresh)
+    assert fresh.gamma != first.gamma  # the surfaces differ, their designs do not
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"rays": 20_001},
+        {"seed": 5},
+        {"sun": Sun.pillbox()},
+        {"slope_error": 2e-3},
+        {"tracking_error": 0.0},
+        {"incidence": 0.1},
+        {"strips": 6},
+        {"receiver": LONG},
+        {"grid": _wavy(0.4e-3, spacing=0.2)},
+        {
+            "grid": DeviationGrid.from_function(
+                lambda Y, Z: (np.zeros_like(Y),) * 3, focal_length=1.8, aperture=W, length=L, spacing=0.25
+            )
+        },
+    ],
+)
+def test_design_from_of_another_trace_is_an_input_error(change):
+    kw = dict(rays=20_000, seed=4, sun=Sun.gaussian(2e-3), slope_error=1e-3, tracking_error=1e-3, curves=False)
+    first = ts.intercept_factor(_wavy(0.8e-3), **kw)
+    change = dict(change)
+    grid = change.pop("grid", _wavy(0.4e-3))
+    with pytest.raises(InputError) as err:
+        ts.intercept_factor(grid, design_from=first, **{**kw, **change})
+    assert err.value.argument == "design_from"
+    with pytest.raises(InputError):
+        ts.intercept_factor(grid, design_from=first.to_dict(), **kw)

@@ -181,3 +181,23 @@ def test_the_optics_table_of_the_study_config():
     assert again.surface == {"min_lengthscale": 0.5} and again.optics["sun"] == {"shape": "buie", "parameter": 0.1}
     with pytest.raises(InputError, match="sun"):
         optics_options(StudyConfig(optics={"sun": {"kind": "pillbox"}}))
+
+
+def test_shape_truth_reuses_the_measurement_design_trace_without_changing_it(fitted, monkeypatch):
+    """The planted and the aligned surfaces' traces reuse the measured one's design trace; tracing the
+    design again in each gives the very same truth."""
+    import troughscan.optics as optics
+
+    surf, opt, _, optics_doc = fitted
+    given = []
+    original = optics.intercept_factor
+
+    def fresh(surface, **kw):
+        given.append(kw.pop("design_from", None))
+        return original(surface, **kw)
+
+    monkeypatch.setattr(optics, "intercept_factor", fresh)
+    T = make(rotation_about_axis([0.0, 0.0, 1.0], 1.5e-4), [0.0004, -0.0003, 0.0])
+    _, again = shape_truth(surf, opt, C, LOAD, T, optics_options(StudyConfig(quick=True, seed=3)))
+    assert given == [opt, opt]
+    assert json.dumps(again) == json.dumps(optics_doc)

@@ -307,6 +307,39 @@ def _grids(surface, samples, seed: int, spacing):
     )
 
 
+def _check_design_reuse(earlier, grid: DeviationGrid, **inputs) -> None:
+    """Raise :class:`InputError` (argument ``design_from``) unless ``earlier``'s design trace is the one
+    this call would make: same design grid (nodes ``y``, ``z`` and focal length of ``grid``) and same
+    trace ``inputs`` (rays, seed, sun, receiver, mirror, tracking error, incidence, tally bins)."""
+    if not isinstance(earlier, InterceptResult):
+        raise InputError("design_from", f"expected an InterceptResult, got {type(earlier).__name__}")
+    t = earlier.design_tally
+    had = {
+        "rays": earlier.rays,
+        "seed": earlier.seed,
+        "sun": earlier.sun,
+        "receiver": earlier.receiver,
+        "mirror": earlier.mirror,
+        "tracking_error": earlier.tracking_error,
+        "incidence": earlier.incidence,
+        "strips": len(t.strip_rays),
+        "bands": len(t.band_rays),
+        "flux_bins": tuple(t.flux.shape),
+    }
+    for name, value in had.items():
+        now = tuple(inputs[name]) if name == "flux_bins" else inputs[name]
+        if value != now:
+            raise InputError("design_from", f"its design was traced with {name} = {value!r}, this call has {now!r}")
+    g = earlier.grid
+    if g.focal_length != grid.focal_length:
+        raise InputError(
+            "design_from", f"its design has focal length {g.focal_length} m, this surface's {grid.focal_length} m"
+        )
+    for axis in ("y", "z"):
+        if not np.array_equal(getattr(g, axis), getattr(grid, axis)):
+            raise InputError("design_from", f"its design was traced on other {axis} nodes than this surface's")
+
+
 class _TraceCount:
     """Counts the traces of one :func:`intercept_factor` call for its ``progress`` callback."""
 
@@ -344,6 +377,7 @@ def intercept_factor(
     tracking_errors=TRACKING_ERRORS,
     added_slope_errors=ADDED_SLOPE_ERRORS,
     progress: Callable[[int, int], None] | None = None,
+    design_from: InterceptResult | None = None,
 ) -> InterceptResult:
     """The intercept factor of ``surface`` by Monte-Carlo ray trace.
 
@@ -378,6 +412,13 @@ def intercept_factor(
         Called as ``progress(done, total)`` after each trace (the main one, the design's, each
         posterior sample's and each curve point's), e.g. :func:`troughscan.progress.progress_bar`'s
         callback; silent by default.
+    design_from : InterceptResult, optional
+        An earlier result whose design trace this call reuses instead of tracing the design parabola
+        again (the same γ_design and tally, bit for bit; one trace fewer for ``progress``). The design
+        trace depends only on the grid's nodes ``y``, ``z`` (m) and focal length, the rays, seed, sun,
+        receiver, mirror, tracking error, incidence and tally bins, so every one of them must equal
+        this call's: an :class:`~troughscan.errors.InputError` names the first that does not (e.g. the
+        measured surface's result, given when tracing the planted surface on the same nodes).
     """
     sun = Sun.pillbox() if sun is None else sun
     if not isinstance(sun, Sun):
@@ -398,17 +439,30 @@ def intercept_factor(
         bands=bands,
         flux_bins=flux_bins,
     )
+    if design_from is not None:
+        _check_design_reuse(
+            design_from,
+            grid,
+            rays=rays,
+            tracking_error=float(tracking_error),
+            strips=strips,
+            bands=bands,
+            flux_bins=flux_bins,
+            **{k: common[k] for k in ("sun", "receiver", "seed", "mirror", "incidence")},
+        )
     n_curve = len(tracking_errors) + len(added_slope_errors) if curves else 0
-    traces = _TraceCount(2 + len(sample_grids) + n_curve, progress)
+    traces = _TraceCount((1 if design_from is not None else 2) + len(sample_grids) + n_curve, progress)
     prepared = prepare_surface(grid)
     start = time.perf_counter()
     main = traces.done(trace(grid, rays=rays, tracking_error=tracking_error, surface=prepared, **common))
     seconds = time.perf_counter() - start
-    design = _design_of(grid)
-    design_prepared = prepare_surface(design)
-    design_tally = traces.done(
-        trace(design, rays=rays, tracking_error=tracking_error, surface=design_prepared, **common)
-    )
+    if design_from is not None:
+        design_tally = design_from.design_tally
+    else:
+        design = _design_of(grid)
+        design_tally = traces.done(
+            trace(design, rays=rays, tracking_error=tracking_error, surface=prepare_surface(design), **common)
+        )
     sample_gamma = np.array(
         [traces.done(trace(g, rays=rays, tracking_error=tracking_error, **common)).gamma for g in sample_grids],
         dtype=float,

@@ -388,7 +388,8 @@ def shape_truth(surf, opt, collector, load, T_aligned_collector, okw: dict) -> t
     The planted surface is sampled on the nodes of the grid the optics traced (the model's mean); the
     surface is compared in the best-fit's frame (``T_aligned_collector``, where the fitted cloud is),
     γ in the true collector frame (the real trough under its receiver) and as aligned, each traced
-    with the measurement's sun, receiver and rays but without posterior samples or curves."""
+    with the measurement's sun, receiver and rays but without posterior samples or curves. Both reuse
+    ``opt``'s trace of the design parabola (the same nodes, rays and optics: the same trace)."""
     from ..optics import intercept_factor
 
     grid = opt.grid
@@ -400,7 +401,7 @@ def shape_truth(surf, opt, collector, load, T_aligned_collector, okw: dict) -> t
     cos_phi = 1.0 / np.sqrt(1.0 + (grid.y / (2.0 * grid.focal_length)) ** 2)
     sigma = {"deviation": s_d, "sdx": cos_phi[:, None] * s_dy, "sdy": s_dz}
     surface = surface_truth(grid, sigma, aligned, statistics=surf.statistics(**spacing)["module"])
-    pkw = {**okw, "samples": None, "curves": False}
+    pkw = {**okw, "samples": None, "curves": False, "design_from": opt}
     planted_doc = intercept_factor(true, **pkw).to_dict()
     aligned_doc = intercept_factor(aligned, **pkw).to_dict()
     return surface, optics_truth(opt.to_dict(), planted_doc, aligned_doc)
