@@ -141,15 +141,16 @@ def test_worker_count_is_checked(workers):
 
 @pytest.mark.parametrize("guarded", [True, False])
 def test_a_users_script_gets_its_figures_with_or_without_a_main_guard(tmp_path, guarded):
-    """spawn imports the main script in each worker: without the guard the worker fails to start its
-    own pool and dies, and the caller renders the figures itself (the same files, no hang)."""
+    """spawn imports the main script in each worker: without the guard each worker, reaching the
+    script's pool, leaves at once and quietly, and the caller renders the figures itself (the same
+    files, no hang) after one warning naming the missing guard: no worker's traceback."""
     body = textwrap.dedent(
         f"""
         import sys
         sys.path[:0] = [{os.path.dirname(__file__)!r}, {os.path.dirname(os.path.dirname(troughscan.__file__))!r}]
         from test_figure_pool import _strip_job
         from troughscan.io.figure_pool import FigurePool, FigureWriter
-        with FigurePool(1) as pool:
+        with FigurePool(2) as pool:
             writer = FigureWriter(pool)
             writer.add({str(tmp_path)!r}, [_strip_job(k, f"s{{k}}.png") for k in range(3)])
             writer.finish()
@@ -163,6 +164,10 @@ def test_a_users_script_gets_its_figures_with_or_without_a_main_guard(tmp_path, 
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     assert r.stdout.count("done") == 1  # the script's work ran once, in the caller
+    assert "Traceback" not in r.stderr and "bootstrapping" not in r.stderr, r.stderr[-3000:]
+    assert r.stderr.count("RuntimeWarning") == (0 if guarded else 1), r.stderr[-3000:]
+    if not guarded:
+        assert "if __name__" in r.stderr and "rendering the figures in this process" in r.stderr
     for k in range(3):
         assert (tmp_path / f"s{k}.png").read_bytes() == _strip_job(k, "x").render()[0]
 

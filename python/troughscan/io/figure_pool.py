@@ -18,6 +18,9 @@ only complete files and its manifest sees them all.
 
 Processes are started only by a pool the caller makes; a script that makes one must guard its
 top level with ``if __name__ == "__main__":`` (``spawn`` imports the main module in each worker).
+Without the guard each worker, reaching the script's pool while it starts, exits at once and quietly
+(:data:`UNGUARDED_MAIN_EXIT`), and the caller renders the figures itself after one
+:class:`RuntimeWarning` saying so.
 """
 
 from __future__ import annotations
@@ -25,6 +28,9 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import sys
+import threading
+import warnings
 from collections.abc import Iterable
 from concurrent.futures import CancelledError, Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -32,10 +38,20 @@ from pathlib import Path
 
 from .figure_jobs import FigureJob, write_pngs
 
-__all__ = ["MAX_WORKERS", "FigurePool", "FigureWriter", "Rendering", "default_workers"]
+__all__ = ["MAX_WORKERS", "UNGUARDED_MAIN_EXIT", "FigurePool", "FigureWriter", "Rendering", "default_workers"]
 
 #: Most worker processes a pool starts by default (each holds matplotlib: about 100 MB).
 MAX_WORKERS = 4
+#: Exit status of a worker that found a pool being made while it imported the caller's main script
+#: (a script without ``if __name__ == "__main__":``): it leaves without a traceback, and the caller,
+#: seeing the status, warns once and renders its figures itself.
+UNGUARDED_MAIN_EXIT = 87
+_PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+_UNGUARDED_WARNING = (
+    "troughscan figure workers could not start: the main script makes a FigurePool outside an "
+    "'if __name__ == \"__main__\":' guard (spawn runs the script again in each worker); "
+    "rendering the figures in this process"
+)
 
 
 def default_workers() -> int:
@@ -51,9 +67,10 @@ def default_workers() -> int:
 class Rendering:
     """A job handed to a pool: its PNG bytes when they are ready (:meth:`pngs`)."""
 
-    def __init__(self, job: FigureJob, future: Future | None):
+    def __init__(self, job: FigureJob, future: Future | None, pool: FigurePool | None = None):
         self.job = job
         self._future = future
+        self._pool = pool
         self._pngs = None if future is not None else job.render()
 
     def pngs(self) -> tuple[bytes, ...]:
@@ -62,7 +79,9 @@ class Rendering:
         if self._pngs is None:
             try:
                 self._pngs = self._future.result()
-            except (BrokenProcessPool, CancelledError):  # its worker died, or its pool was closed
+            except (BrokenProcessPool, CancelledError) as exc:  # its worker died, or its pool was closed
+                if isinstance(exc, BrokenProcessPool) and self._pool is not None:
+                    self._pool._warn_if_unguarded()
                 self._pngs = self.job.render()
         return self._pngs
 
@@ -72,8 +91,17 @@ class Rendering:
             self._future.cancel()
 
     def __getstate__(self) -> dict:
-        # pickled with its bytes (a future does not pickle)
-        return {"job": self.job, "_future": None, "_pngs": self.pngs()}
+        # pickled with its bytes (a future and a pool do not pickle)
+        return {"job": self.job, "_future": None, "_pool": None, "_pngs": self.pngs()}
+
+
+def _leave_if_importing_main() -> None:
+    """In a worker still importing the caller's main script (a script whose top level makes a pool:
+    no ``if __name__ == "__main__":``), exit at once with :data:`UNGUARDED_MAIN_EXIT`: quietly, instead
+    of multiprocessing's traceback about the bootstrapping phase, and before the script's own work
+    runs again here. ``_inheriting`` is the flag multiprocessing itself checks for this."""
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise SystemExit(UNGUARDED_MAIN_EXIT)
 
 
 def _worker_start() -> None:
@@ -128,11 +156,15 @@ class FigurePool:
             workers = default_workers()
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
             raise InputError("workers", f"expected an integer ≥ 0, got {workers!r}")
+        if workers:
+            _leave_if_importing_main()
+        self._processes: list = []  # the workers started, to read their exit status when they die
+        self._warned = False
+        self._lock = threading.Lock()
         self._executor = self._start(workers) if workers else None
         self.workers = workers if self._executor is not None else 0
 
-    @staticmethod
-    def _start(workers: int):
+    def _start(self, workers: int):
         """A spawn-context executor with ``workers`` processes started (warming up), or None when
         processes cannot be made here."""
         try:
@@ -145,8 +177,10 @@ class FigurePool:
             with _interrupts_ignored_by_children():
                 for _ in range(workers):  # each submission starts a process (until there are `workers`)
                     ex.submit(_warm_up)
+                    self._processes = list((getattr(ex, "_processes", None) or {}).values())
         except (OSError, BrokenProcessPool):
             _terminate(ex)
+            self._warn_if_unguarded()
             return None
         except BaseException:
             _terminate(ex)
@@ -162,12 +196,27 @@ class FigurePool:
         """Hand ``job`` to a worker (or render it here, now, without workers)."""
         if self._executor is not None:
             try:
-                return Rendering(job, self._executor.submit(_render, job))
+                return Rendering(job, self._executor.submit(_render, job), self)
             except (BrokenProcessPool, RuntimeError, OSError):
                 # workers gone (or the pool shut down): render here from now on
                 _terminate(self._executor)
                 self._executor = None
+                self._warn_if_unguarded()
         return Rendering(job, None)
+
+    def _warn_if_unguarded(self) -> None:
+        """Once per pool: the :class:`RuntimeWarning` of workers that left because the main script
+        has no ``if __name__ == "__main__":`` guard (their exit status says so; a worker killed or out
+        of memory is not warned about: its jobs are simply rendered here)."""
+        with self._lock:
+            if self._warned or not any(p.exitcode == UNGUARDED_MAIN_EXIT for p in self._processes):
+                return
+            self._warned = True
+        # attributed to the first caller outside troughscan (the user's line that made or used the pool)
+        frame, level = sys._getframe(0), 1
+        while frame.f_back is not None and frame.f_code.co_filename.startswith(_PACKAGE_DIR):
+            frame, level = frame.f_back, level + 1
+        warnings.warn(_UNGUARDED_WARNING, RuntimeWarning, stacklevel=level)
 
     def close(self, *, cancel: bool = False) -> None:
         """Stop the workers: after their jobs, or with ``cancel`` at once (queued jobs dropped,
