@@ -87,6 +87,14 @@ class CaseResult:
     #: done, by stage folder (:func:`case_figures`); None: drawn when written.
     figures: dict | None = field(default=None, repr=False, compare=False)
 
+    def cancel_figures(self) -> None:
+        """Drop the figure jobs of :attr:`figures` that no worker has begun (figures not wanted); one
+        already begun finishes in its worker, unused. The renderings stay usable: asked for their
+        bytes later, they are drawn here."""
+        for renderings in (self.figures or {}).values():
+            for r in renderings:
+                r.cancel()
+
 
 @dataclass
 class StudyResult:
@@ -112,7 +120,8 @@ class StudyResult:
         ``pool``: a :class:`~troughscan.io.figure_pool.FigurePool` whose workers render the figures
         not yet rendered (:func:`run_study`'s ``pool`` renders each case's when it is done) while
         this process writes the other files. Every file is written by this process, the report
-        last; the files are the same with or without a pool."""
+        last; the files are the same with or without a pool. ``figures=False``: no figure files, and
+        the figure jobs a pool has not begun are dropped (:meth:`CaseResult.cancel_figures`)."""
         from ..io.figure_pool import FigureWriter
         from .study_report import write_study_report
 
@@ -120,6 +129,9 @@ class StudyResult:
         out.mkdir(parents=True, exist_ok=True)
         self.config.save(out / "config.toml")
         writer = FigureWriter(pool)
+        if not figures:
+            for case in self.cases.values():
+                case.cancel_figures()
         for name, case in self.cases.items():
             _write_case_files(case, out / name, figures=figures, writer=writer)
         if self.comparison is not None:
@@ -172,7 +184,7 @@ def _write_case_files(case: CaseResult, out: Path, *, figures: bool, writer) -> 
     if figures:
         case.focus.to_csv(out / "focus" / "focus.csv")
     if case.surface is not None:
-        write_surface(out / "surface", case.surface, name=case.name, writer=writer)
+        write_surface(out / "surface", case.surface, name=case.name, writer=writer, figures=figures)
     if case.optics is not None:
         write_optics(out / "optics", case.optics, name=case.name, figures=False)
 
@@ -209,6 +221,7 @@ def run_study(
     progress: Callable[[str], None] | None = None,
     bars: bool = False,
     pool=None,
+    figures: bool = True,
 ) -> StudyResult:
     """Run the study described by ``config`` (default: the paper's, at resolution 1/8).
 
@@ -216,7 +229,8 @@ def run_study(
     stderr for the long stages (scanning, registration). Quiet by default. ``pool``: a
     :class:`~troughscan.io.figure_pool.FigurePool` that renders each case's figures as soon as the
     case is done, while the next one computes (:meth:`StudyResult.write` writes them, given the
-    pool for the rest); the files are the same without one.
+    pool for the rest); the files are the same without one. ``figures=False``: nothing is handed to
+    the pool (a study to be written with ``write(figures=False)``: no figure work at all).
     """
     from .. import __version__
 
@@ -235,7 +249,7 @@ def run_study(
     cases = {}
     for name in cfg.load_cases:
         cases[name] = run_case(name, cfg, collector, scanner, as_built, say, bars)
-        if pool is not None:
+        if pool is not None and figures:
             cases[name].figures = {k: [pool.submit(j) for j in v] for k, v in case_figures(cases[name]).items()}
     comparison = None
     if "gravity" in cases and "torsion" in cases:

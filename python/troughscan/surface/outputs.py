@@ -130,6 +130,7 @@ def write_outputs(
     spacing: float = 0.05,
     strip_z=None,
     writer=None,
+    figures: bool = True,
 ) -> dict[str, Path]:
     """Write a surface stage folder and return the paths written by kind.
 
@@ -141,7 +142,8 @@ def write_outputs(
     with σ, SDx/SDy in mrad), ``surface_model.npz`` (:meth:`SurfaceModel.save`) and PNG figures.
     σ's of the statistics and focal lengths from ``samples`` posterior samples with ``seed``.
     ``writer``: a :class:`~troughscan.io.figure_pool.FigureWriter` that renders and writes the
-    figures (its pool's workers, at its ``finish``); default here, now."""
+    figures (its pool's workers, at its ``finish``); default here, now. ``figures=False``: no
+    figures drawn or written."""
     from ..focus.strips import PAPER_STRIP_Z
 
     folder = getattr(stage_or_dir, "path", None)
@@ -152,7 +154,7 @@ def write_outputs(
     zs = zs[np.abs(zs) <= model.collector.length / 2]
     focal = model.focal_length(zs, samples=samples, seed=seed).to_dict() if zs.size else {"strips": []}
     grids = _grids(model, spacing)
-    jobs = surface_figure_jobs(model, grids, stats, name=name)
+    jobs = surface_figure_jobs(model, grids, stats, name=name) if figures else []
     # with a writer's pool the figures render while the files below are written
     figures = writer.add(out, jobs) if writer is not None else None
     doc = {
