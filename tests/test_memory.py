@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import types
 
 import numpy as np
 import pytest
@@ -187,3 +188,58 @@ def test_the_demo_refuses_before_meshing(monkeypatch):
     cfg.scanner = {**cfg.scanner, "resolution": 4}
     with pytest.raises(ResourceError, match="--resolution 4: 12 scans"):
         run_study(cfg)
+
+
+def test_the_figure_workers_count_in_the_estimate():
+    from troughscan.memory import FIGURE_POOL_TRACKER_BYTES, FIGURE_WORKER_BYTES, figure_pool_bytes
+
+    scanner = Scanner.focus3d_120s(resolution=8)
+    need = run_peak_bytes(scanner.points_per_scan, 12)
+    pool = figure_pool_bytes(2)
+    assert figure_pool_bytes(0) == 0 and pool == 2 * FIGURE_WORKER_BYTES + FIGURE_POOL_TRACKER_BYTES
+    available = (need + pool / 2) / 0.8  # the run alone fits, not with its two workers
+    check_run_memory(scanner, 12, available=available)
+    with pytest.raises(ResourceError, match=r"rays and 2 figure workers need") as e:
+        check_run_memory(scanner, 12, available=available, figure_workers=2)
+    assert e.value.needed_bytes == need + pool
+    assert "--resolution 8" not in str(e.value).split(";")[1]  # the hint names a coarser one that fits
+    with pytest.raises(ResourceError, match=r"points and 2 figure workers need"):
+        check_run_memory(scanner.points_per_scan, 12, available=available, figure_workers=2)
+
+
+def test_the_study_counts_its_pool_s_workers(monkeypatch):
+    import troughscan.report.study as study
+    from troughscan.report.config import StudyConfig
+
+    asked = []
+
+    class Stop(Exception):
+        pass
+
+    def check(scanner, scans, available=None, *, figure_workers=0):
+        asked.append(figure_workers)
+        raise Stop
+
+    monkeypatch.setattr(study, "check_run_memory", check)
+    for pool in (None, types.SimpleNamespace(workers=3), types.SimpleNamespace(workers=0)):
+        with pytest.raises(Stop):
+            study.run_study(StudyConfig(quick=True), pool=pool)
+    assert asked == [0, 3, 0]
+
+
+def test_a_figure_worker_stays_within_its_share():
+    """FIGURE_WORKER_BYTES bounds a worker's peak resident set after it has rendered a figure."""
+    from troughscan.io.figure_jobs import FigureJob
+    from troughscan.io.figure_pool import FigurePool
+    from troughscan.memory import FIGURE_WORKER_BYTES
+    from troughscan.optics.outputs import _draw_strips
+
+    z = np.linspace(-5.0, 5.0, 8)
+    with FigurePool(1) as pool:
+        if not pool.parallel:
+            pytest.skip("no worker processes here")
+        pool.submit(FigureJob(("s.png",), _draw_strips, (z, 0.95 + 0.001 * np.cos(z), 0.97, "s", None))).pngs()
+        (worker,) = pool._processes
+        status = open(f"/proc/{worker.pid}/status").read()
+    hwm = int(next(line for line in status.splitlines() if line.startswith("VmHWM")).split()[1]) * 1024
+    assert 20e6 < hwm < FIGURE_WORKER_BYTES

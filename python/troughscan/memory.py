@@ -17,7 +17,10 @@ one at a time) has two peaks, whichever is larger:
 on top of a **fixed part** (:data:`FIXED_BYTES`): the interpreter, numpy/scipy, the scene and reference
 meshes and their indexes at the default meshing, the surface model's basis and the ray trace.
 
-:func:`run_peak_bytes` is ``FIXED_BYTES + streamed_bytes``. The coefficients are fitted to the peak
+:func:`run_peak_bytes` is ``FIXED_BYTES + streamed_bytes``. A run whose figures are rendered by a
+:class:`~troughscan.io.figure_pool.FigurePool` (``troughscan demo``) also has the pool's worker processes,
+each a separate resident set (:data:`FIGURE_WORKER_BYTES`, :func:`figure_pool_bytes`), which
+:func:`check_run_memory` adds when told how many there are. The coefficients are fitted to the peak
 resident set (``VmHWM``) measured on 2026-12-16 and bound them from above: ``troughscan demo`` (both load
 cases, the first case's results kept while the second runs) 0.85 GB at 1/32 (12 × 0.41 M rays; estimate
 0.95 GB) and 2.98 GB at 1/8 (12 × 6.56 M; estimate 3.16 GB); ``troughscan run`` of a 1/32 campaign 0.82 GB.
@@ -26,6 +29,13 @@ demo peaked at 2.99 and 3.15 GB (without them that day 2.98 and 3.11 GB): still 
 benchmarks/bench_memory.py measures ``troughscan simulate`` and ``troughscan run`` beside the estimate.
 :func:`check_run_memory` raises :class:`~troughscan.errors.ResourceError` when an estimate exceeds
 :data:`USABLE_FRACTION` of the memory available, naming the finest resolution that fits.
+
+The figure workers were measured on 2026-12-17 (their ``VmHWM``, polled from ``/proc`` through four
+quick demos, two workers each): 189–215 MB per worker once it has rendered its share of the demo's
+figures (matplotlib, Pillow, numpy and the figures' binned inputs; about 78 MB right after its warm-up),
+and 16–18 MB for the pool's ``resource_tracker`` process. The figures' inputs are binned, never a point
+cloud, so this does not grow with the resolution. (``VmHWM`` counts the shared library pages in each
+process: the sum bounds the workers' share from above.)
 """
 
 from __future__ import annotations
@@ -38,9 +48,12 @@ from .errors import ResourceError
 
 __all__ = [
     "CAMPAIGN_BYTES_PER_POINT",
+    "FIGURE_POOL_TRACKER_BYTES",
+    "FIGURE_WORKER_BYTES",
     "FIXED_BYTES",
     "USABLE_FRACTION",
     "check_run_memory",
+    "figure_pool_bytes",
     "refuse_if_over",
     "run_peak_bytes",
     "streamed_bytes",
@@ -52,6 +65,17 @@ CAMPAIGN_BYTES_PER_POINT = 30
 FIXED_BYTES = 800_000_000
 #: A run is refused when its estimate exceeds this fraction of the memory available.
 USABLE_FRACTION = 0.8
+#: Peak resident bytes of one figure worker process (measured 189–215 MB; see the module notes).
+FIGURE_WORKER_BYTES = 230_000_000
+#: Resident bytes of a figure pool's multiprocessing resource tracker (measured 16–18 MB).
+FIGURE_POOL_TRACKER_BYTES = 20_000_000
+
+
+def figure_pool_bytes(workers: int) -> int:
+    """Peak bytes of a :class:`~troughscan.io.figure_pool.FigurePool`'s processes beside the run's own
+    (bytes): ``workers`` × :data:`FIGURE_WORKER_BYTES` and its resource tracker; 0 without workers."""
+    workers = int(workers)
+    return workers * FIGURE_WORKER_BYTES + FIGURE_POOL_TRACKER_BYTES if workers > 0 else 0
 
 
 def streamed_bytes(points_per_scan: int, scans: int) -> int:
@@ -74,30 +98,47 @@ def run_peak_bytes(points_per_scan: int, scans: int) -> int:
     return int(FIXED_BYTES + streamed_bytes(points_per_scan, scans))
 
 
-def check_run_memory(scanner_or_points, scans: int, available: int | None = None) -> None:
-    """Refuse, before the run, a streamed campaign run whose :func:`run_peak_bytes` exceeds
-    :data:`USABLE_FRACTION` of the memory available (``available`` bytes; default what the system and its
-    cgroup leave). ``scanner_or_points``: the :class:`~troughscan.scanner.instrument.Scanner` of a
-    campaign to simulate (the message then names the finest resolution that fits), or the point count
-    of the largest scan read from files.
+def check_run_memory(scanner_or_points, scans: int, available: int | None = None, *, figure_workers: int = 0) -> None:
+    """Refuse, before the run, a streamed campaign run whose :func:`run_peak_bytes` (plus, with
+    ``figure_workers`` > 0, the :func:`figure_pool_bytes` of a figure pool of that many workers)
+    exceeds :data:`USABLE_FRACTION` of the memory available (``available`` bytes; default what the
+    system and its cgroup leave). ``scanner_or_points``: the
+    :class:`~troughscan.scanner.instrument.Scanner` of a campaign to simulate (the message then names
+    the finest resolution that fits), or the point count of the largest scan read from files.
+
+    The workers count in full even when the pool is already running (``troughscan demo`` starts it
+    first, to overlap its imports with the run): what they already hold is then also missing from the
+    memory available, so the check errs toward refusing, by at most their size.
 
     Raises
     ------
     ResourceError
     """
+    pool = figure_pool_bytes(figure_workers)
+    workers = f" and {int(figure_workers)} figure workers" if pool else ""
     if isinstance(scanner_or_points, (int, np.integer)):
         points = int(scanner_or_points)
-        _refuse(run_peak_bytes(points, scans), available, f"{scans} scans of up to {points:,} points", None)
+        what = f"{scans} scans of up to {points:,} points{workers}"
+        _refuse(run_peak_bytes(points, scans) + pool, available, what, None)
         return
-    refuse_if_over(lambda sc: run_peak_bytes(sc.points_per_scan, scans), scanner_or_points, f"{scans} scans", available)
+    refuse_if_over(
+        lambda sc: run_peak_bytes(sc.points_per_scan, scans) + pool,
+        scanner_or_points,
+        f"{scans} scans",
+        available,
+        after=workers,
+    )
 
 
-def refuse_if_over(estimate: Callable[[object], int], scanner, what: str, available: int | None = None) -> None:
+def refuse_if_over(
+    estimate: Callable[[object], int], scanner, what: str, available: int | None = None, *, after: str = ""
+) -> None:
     """Raise :class:`ResourceError` before any work when ``estimate(scanner)`` (bytes) exceeds
     :data:`USABLE_FRACTION` of ``available`` (bytes; default what the system and its cgroup leave).
 
-    The message says what the resolution needs, what is available and the finest resolution
-    (of :data:`~troughscan.scanner.instrument.RESOLUTIONS`) whose estimate fits.
+    The message says what the resolution needs (``what`` of the scanner's rays, then ``after``), what
+    is available and the finest resolution (of :data:`~troughscan.scanner.instrument.RESOLUTIONS`)
+    whose estimate fits.
     """
     from .scanner.instrument import RESOLUTIONS
 
@@ -108,7 +149,7 @@ def refuse_if_over(estimate: Callable[[object], int], scanner, what: str, availa
     _refuse(
         int(estimate(scanner)),
         available,
-        f"--resolution {scanner.resolution}: {what} of {scanner.points_per_scan:,} rays",
+        f"--resolution {scanner.resolution}: {what} of {scanner.points_per_scan:,} rays{after}",
         hint,
     )
 

@@ -244,8 +244,10 @@ def run_study(
     )
     scanner = build_scanner(cfg)
     as_built = build_as_built(cfg)
-    # Refuse before any work a resolution whose streamed case cannot fit (the paper's two stations a bay).
-    check_run_memory(scanner, 2 * (len(collector.rib_z) - 1))
+    # Refuse before any work a resolution whose streamed case cannot fit (the paper's two stations a bay),
+    # with the pool's figure workers beside it (running whether or not they get figures to render).
+    workers = int(getattr(pool, "workers", 0)) if pool is not None else 0
+    check_run_memory(scanner, 2 * (len(collector.rib_z) - 1), figure_workers=workers)
     cases = {}
     for name in cfg.load_cases:
         cases[name] = run_case(name, cfg, collector, scanner, as_built, say, bars)
