@@ -40,7 +40,8 @@ from .figure_jobs import FigureJob, write_pngs
 
 __all__ = ["MAX_WORKERS", "UNGUARDED_MAIN_EXIT", "FigurePool", "FigureWriter", "Rendering", "default_workers"]
 
-#: Most worker processes a pool starts by default (each holds matplotlib: about 100 MB).
+#: Most worker processes a pool starts by default (each holds matplotlib: 190–215 MB at its peak,
+#: :data:`troughscan.memory.FIGURE_WORKER_BYTES`).
 MAX_WORKERS = 4
 #: Exit status of a worker that found a pool being made while it imported the caller's main script
 #: (a script without ``if __name__ == "__main__":``): it leaves without a traceback, and the caller,
