@@ -74,11 +74,13 @@ pub fn quadric_planes(
             }
             let w = &operators[code];
             let centre = pts[i];
+            // each window point's offset from the centre once, for the three rows (each row still
+            // sums over the window in its order)
             let mut rows = [[0.0; 3]; 3];
-            for (out, weights) in rows.iter_mut().zip(w) {
-                for j in 0..9 {
-                    if let (Some(k), true) = (window[j], code >> j & 1 == 1) {
-                        let q = sub(pts[k], centre);
+            for j in 0..9 {
+                if let (Some(k), true) = (window[j], code >> j & 1 == 1) {
+                    let q = sub(pts[k], centre);
+                    for (out, weights) in rows.iter_mut().zip(w) {
                         for (o, v) in out.iter_mut().zip(q) {
                             *o += weights[j] * v;
                         }
