@@ -43,7 +43,6 @@ from ..defaults import INSPECTION_GATE_M
 from ..errors import InputError
 from ..focus.parabola import alignment_displacement_m
 from ..focus.strips import PAPER_STRIP_Z, strip_focus
-from ..geometry.parts import Part
 from ..io._atomic import write_text_atomic
 from ..io.run_folder import jsonable
 from ..memory import check_run_memory
@@ -90,6 +89,14 @@ class CaseResult:
     #: done, by stage folder (:func:`case_figures`); None: drawn when written.
     figures: dict | None = field(default=None, repr=False, compare=False)
 
+    def cancel_figures(self) -> None:
+        """Drop the figure jobs of :attr:`figures` that no worker has begun (figures not wanted); one
+        already begun finishes in its worker, unused. The renderings stay usable: asked for their
+        bytes later, they are drawn here."""
+        for renderings in (self.figures or {}).values():
+            for r in renderings:
+                r.cancel()
+
 
 @dataclass
 class StudyResult:
@@ -115,7 +122,8 @@ class StudyResult:
         ``pool``: a :class:`~troughscan.io.figure_pool.FigurePool` whose workers render the figures
         not yet rendered (:func:`run_study`'s ``pool`` renders each case's when it is done) while
         this process writes the other files. Every file is written by this process, the report
-        last; the files are the same with or without a pool."""
+        last; the files are the same with or without a pool. ``figures=False``: no figure files, and
+        the figure jobs a pool has not begun are dropped (:meth:`CaseResult.cancel_figures`)."""
         from ..io.figure_pool import FigureWriter
         from .study_report import write_study_report
 
@@ -123,6 +131,9 @@ class StudyResult:
         out.mkdir(parents=True, exist_ok=True)
         self.config.save(out / "config.toml")
         writer = FigureWriter(pool)
+        if not figures:
+            for case in self.cases.values():
+                case.cancel_figures()
         for name, case in self.cases.items():
             _write_case_files(case, out / name, figures=figures, writer=writer)
         if self.comparison is not None:
@@ -175,7 +186,7 @@ def _write_case_files(case: CaseResult, out: Path, *, figures: bool, writer) -> 
     if figures:
         case.focus.to_csv(out / "focus" / "focus.csv")
     if case.surface is not None:
-        write_surface(out / "surface", case.surface, name=case.name, writer=writer)
+        write_surface(out / "surface", case.surface, name=case.name, writer=writer, figures=figures)
     if case.optics is not None:
         write_optics(out / "optics", case.optics, name=case.name, figures=False)
 
@@ -212,6 +223,7 @@ def run_study(
     progress: Callable[[str], None] | None = None,
     bars: bool = False,
     pool=None,
+    figures: bool = True,
 ) -> StudyResult:
     """Run the study described by ``config`` (default: the paper's, at resolution 1/8).
 
@@ -219,7 +231,8 @@ def run_study(
     stderr for the long stages (scanning, registration). Quiet by default. ``pool``: a
     :class:`~troughscan.io.figure_pool.FigurePool` that renders each case's figures as soon as the
     case is done, while the next one computes (:meth:`StudyResult.write` writes them, given the
-    pool for the rest); the files are the same without one.
+    pool for the rest); the files are the same without one. ``figures=False``: nothing is handed to
+    the pool (a study to be written with ``write(figures=False)``: no figure work at all).
     """
     from .. import __version__
 
@@ -233,12 +246,14 @@ def run_study(
     )
     scanner = build_scanner(cfg)
     as_built = build_as_built(cfg)
-    # Refuse before any work a resolution whose streamed case cannot fit (the paper's two stations a bay).
-    check_run_memory(scanner, 2 * (len(collector.rib_z) - 1))
+    # Refuse before any work a resolution whose streamed case cannot fit (the paper's two stations a bay),
+    # with the pool's figure workers beside it (running whether or not they get figures to render).
+    workers = int(getattr(pool, "workers", 0)) if pool is not None else 0
+    check_run_memory(scanner, 2 * (len(collector.rib_z) - 1), figure_workers=workers)
     cases = {}
     for name in cfg.load_cases:
         cases[name] = run_case(name, cfg, collector, scanner, as_built, say, bars)
-        if pool is not None:
+        if pool is not None and figures:
             cases[name].figures = {k: [pool.submit(j) for j in v] for k, v in case_figures(cases[name]).items()}
     comparison = None
     if "gravity" in cases and "torsion" in cases:
@@ -391,7 +406,8 @@ def shape_truth(surf, opt, collector, load, T_aligned_collector, okw: dict) -> t
     The planted surface is sampled on the nodes of the grid the optics traced (the model's mean); the
     surface is compared in the best-fit's frame (``T_aligned_collector``, where the fitted cloud is),
     γ in the true collector frame (the real trough under its receiver) and as aligned, each traced
-    with the measurement's sun, receiver and rays but without posterior samples or curves."""
+    with the measurement's sun, receiver and rays but without posterior samples or curves. Both reuse
+    ``opt``'s trace of the design parabola (the same nodes, rays and optics: the same trace)."""
     from ..optics import intercept_factor
 
     grid = opt.grid
@@ -403,7 +419,7 @@ def shape_truth(surf, opt, collector, load, T_aligned_collector, okw: dict) -> t
     cos_phi = 1.0 / np.sqrt(1.0 + (grid.y / (2.0 * grid.focal_length)) ** 2)
     sigma = {"deviation": s_d, "sdx": cos_phi[:, None] * s_dy, "sdy": s_dz}
     surface = surface_truth(grid, sigma, aligned, statistics=surf.statistics(**spacing)["module"])
-    pkw = {**okw, "samples": None, "curves": False}
+    pkw = {**okw, "samples": None, "curves": False, "design_from": opt}
     planted_doc = intercept_factor(true, **pkw).to_dict()
     aligned_doc = intercept_factor(aligned, **pkw).to_dict()
     return surface, optics_truth(opt.to_dict(), planted_doc, aligned_doc)
@@ -425,7 +441,9 @@ def _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars, sto
     """The reference mesh of the load case (structure only); the scans of the as-built collector from
     the paper's stations go into ``store`` one by one."""
     ref_load = load_case(name)
-    reference = collector.mesh(load=ref_load).select(Part.structure())
+    # The structure alone (no room to build and cut away: the same arrays as the whole scene's
+    # structure part); both meshes start from the one unloaded structure (meshing builds it once).
+    reference = collector.mesh(load=ref_load, include_room=False)
     scene = collector.mesh(load=as_built.load(ref_load))
     st = dict(cfg.stations)
     pe = st.pop("pose_error", None)
