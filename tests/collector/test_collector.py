@@ -368,42 +368,6 @@ def _mesh_arrays(mesh):
     return mesh.vertices, mesh.triangles, mesh.parts
 
 
-def test_meshing_a_structure_again_reuses_it_bit_for_bit(monkeypatch):
-    # The study meshes one structure under two loads (its reference and its scene): the unloaded
-    # structure is built once, and each mesh is the one a fresh build gives, in arrays of its own.
-    from troughscan.collector import meshing
-    from troughscan.collector.loads import LoadCase
-
-    c, load = Collector(rib_depth=0.2), LoadCase.gravity_torsion()
-    monkeypatch.setattr(meshing, "_LAST_REFERENCE", [])
-    built = []
-    original = meshing._reference_structure
-    monkeypatch.setattr(meshing, "_reference_structure", lambda *a: built.append(a) or original(*a))
-    first = c.mesh(load=load, resolution=0.1)
-    again = c.mesh(load=load, resolution=0.1)
-    unloaded = c.mesh(resolution=0.1, include_room=False)
-    assert len(built) == 1
-    monkeypatch.setattr(meshing, "_LAST_REFERENCE", [])
-    fresh = c.mesh(load=load, resolution=0.1)
-    fresh_unloaded = c.mesh(resolution=0.1, include_room=False)
-    assert len(built) == 2
-    for a, b in zip(_mesh_arrays(again) + _mesh_arrays(unloaded), _mesh_arrays(fresh) + _mesh_arrays(fresh_unloaded)):
-        assert a.dtype == b.dtype and np.array_equal(a, b)
-        assert a.flags.writeable
-    for a, b in zip(_mesh_arrays(first), _mesh_arrays(again)):
-        assert not np.shares_memory(a, b)
-    unloaded.vertices[0] += 1.0  # a caller's edit stays in its mesh
-    assert np.array_equal(c.mesh(resolution=0.1, include_room=False).vertices, fresh_unloaded.vertices)
-    # Any other input builds again: another collector (even one equal but for the sign of a zero),
-    # resolution or rib choice.
-    Collector(rib_depth=0.2 + 1e-15).mesh(resolution=0.1)
-    Collector(rib_depth=0.2, rib_z=(-6.0, -4.0, -2.0, -0.0, 2.0, 4.0, 6.0)).mesh(resolution=0.1)
-    c.mesh(resolution=0.1)
-    c.mesh(resolution=0.12)
-    c.mesh(resolution=0.12, include_ribs=False)
-    assert len(built) == 7
-
-
 def test_the_structure_alone_is_the_scene_structure_part():
     # What the study's reference mesh is (no room built and cut away): the same arrays as
     # selecting the structure's parts of the whole loaded scene.

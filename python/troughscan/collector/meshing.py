@@ -12,7 +12,6 @@ Collector frame, metres.
 from __future__ import annotations
 
 import math
-import threading
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -40,33 +39,10 @@ def structure(collector: Collector, resolution=None, load=None, include_ribs: bo
         raise InputError(
             "resolution", f"{resolution!r} would make about {est:.3g} triangles (limit {MAX_TRIANGLES:.3g})"
         )
-    V, T, P = _reference_structure_once(collector, n_y, dz, n_depth, include_ribs)
-    # the caller's arrays are its own (the cached ones stay read-only)
-    V = V + _load_displacement(load, V, collector) if load is not None else V.copy()
-    return V, T.copy(), P.copy()
-
-
-#: The last reference (unloaded) structure built, ``(key, (V, T, P))`` with read-only arrays: the
-#: study meshes one structure under two loads (reference and scene), and each test module its own.
-_LAST_REFERENCE: list = []
-_LAST_REFERENCE_LOCK = threading.Lock()
-
-
-def _reference_structure_once(collector: Collector, n_y: int, dz: float, n_depth: int, include_ribs: bool):
-    """:func:`_reference_structure`, built again only when its inputs differ from the last call's:
-    the key is exact (the collector's ``repr`` — every parameter, floats to the last bit and the sign
-    of zero — the grid and ``include_ribs``), so the arrays are the ones a fresh build gives, bit for
-    bit. One entry is kept (about 12 MB at the default meshing); its arrays are read-only."""
-    key = (repr(collector), int(n_y), float(dz).hex(), int(n_depth), bool(include_ribs))
-    with _LAST_REFERENCE_LOCK:
-        if _LAST_REFERENCE and _LAST_REFERENCE[0][0] == key:
-            return _LAST_REFERENCE[0][1]
-    arrays = _reference_structure(collector, n_y, dz, n_depth, include_ribs)
-    for a in arrays:
-        a.flags.writeable = False
-    with _LAST_REFERENCE_LOCK:
-        _LAST_REFERENCE[:] = [(key, arrays)]
-    return arrays
+    V, T, P = _reference_structure(collector, n_y, dz, n_depth, include_ribs)
+    if load is not None:
+        V = V + _load_displacement(load, V, collector)
+    return V, T, P
 
 
 def _load_displacement(load, V: np.ndarray, collector: Collector) -> np.ndarray:

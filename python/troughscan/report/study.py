@@ -442,7 +442,7 @@ def _reference_and_scans(name, cfg, collector, scanner, as_built, say, bars, sto
     the paper's stations go into ``store`` one by one."""
     ref_load = load_case(name)
     # The structure alone (no room to build and cut away: the same arrays as the whole scene's
-    # structure part); both meshes start from the one unloaded structure (meshing builds it once).
+    # structure part).
     reference = collector.mesh(load=ref_load, include_room=False)
     scene = collector.mesh(load=as_built.load(ref_load))
     st = dict(cfg.stations)
