@@ -204,7 +204,7 @@ def test_ctrl_c_stops_the_caller_and_its_workers_quietly(tmp_path):
     script.write_text(
         textwrap.dedent(
             f"""
-            import sys, time
+            import faulthandler, sys, time
             sys.path[:0] = [{os.path.dirname(__file__)!r}, {os.path.dirname(os.path.dirname(troughscan.__file__))!r}]
             from test_figure_pool import _strip_job
             from troughscan.io.figure_pool import FigurePool
@@ -212,6 +212,8 @@ def test_ctrl_c_stops_the_caller_and_its_workers_quietly(tmp_path):
                 with FigurePool(2) as pool:
                     pool.submit(_strip_job(1, "a.png")).pngs()
                     print(*[p.pid for p in pool._executor._processes.values()], flush=True)
+                    # (a hang after the Ctrl-C shows where: every thread's stack on stderr, then exit)
+                    faulthandler.dump_traceback_later(40, exit=True)
                     time.sleep(120)
             """
         )
