@@ -218,8 +218,15 @@ def test_ctrl_c_stops_the_caller_and_its_workers_quietly(tmp_path):
             """
         )
     )
+    # (a job started in the background by a non-interactive shell, as a CI runner may start this suite,
+    # inherits Ctrl-C ignored, and Python keeps it so: the script starts with it as a terminal gives it)
     proc = subprocess.Popen(
-        [sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+        [sys.executable, str(script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         pids = [int(v) for v in proc.stdout.readline().split()]
