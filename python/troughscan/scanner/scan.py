@@ -70,6 +70,13 @@ class ScanTruth:
         """Whether the truth of every point is here (not a scan simulated with ``truth=False``)."""
         return self.point_world is not None
 
+    def require_points(self, scan_name: str) -> ScanTruth:
+        """``self`` when the truth of every point is here; else :class:`InputError` naming the scan (a
+        writer or store asked for the truth of a scan simulated with ``truth=False``)."""
+        if not self.has_points:
+            raise InputError("truth", f"scan {scan_name!r} was simulated without its per-point truth (truth=False)")
+        return self
+
 
 @dataclass
 class Scan:

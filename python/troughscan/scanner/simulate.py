@@ -159,9 +159,7 @@ def _export_scan(scan: Scan, truth: bool) -> Scan:
     """The scan as a scanner exports it (no truth object), with truth as extra properties if asked."""
     extra = {}
     if truth and scan.truth is not None:
-        if not scan.truth.has_points:
-            raise InputError("truth", f"scan {scan.name!r} was simulated without its per-point truth (truth=False)")
-        tp = scan.truth.point_world
+        tp = scan.truth.require_points(scan.name).point_world
         extra = {
             "true_x": tp[:, 0],
             "true_y": tp[:, 1],

@@ -91,8 +91,7 @@ class ScanStore(Sequence):
             self._save(k, "intensity", scan.intensity)
         truth = scan.truth if self.truth else None
         if truth is not None:
-            if not truth.has_points:
-                raise InputError("truth", f"scan {scan.name!r} was simulated without its per-point truth (truth=False)")
+            truth.require_points(scan.name)
             self._save(k, "true_point", truth.point_world)
             self._save(k, "part", np.asarray(truth.part, dtype=np.uint8))
             self._save(k, "flags", np.asarray(truth.flags, dtype=np.uint8))
