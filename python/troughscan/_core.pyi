@@ -530,8 +530,10 @@ def surface_evidence(
     sum_log_n: float,
     prior: npt.NDArray[np.float64],
     noise_var: float,
-) -> tuple[float, npt.NDArray[np.float64], float]:
-    """(log marginal likelihood of the cell means, ∂/∂prior, ∂/∂noise_var)."""
+    jacobian: npt.NDArray[np.float64] | None = None,
+) -> tuple[float, npt.NDArray[np.float64], float, npt.NDArray[np.float64] | None]:
+    """(log marginal likelihood of the cell means, ∂/∂prior, ∂/∂noise_var, Fisher information): the
+    Fisher information ((p+1, p+1), in θ and log noise_var) given ``jacobian`` = ∂prior/∂θ (p, M), else None."""
 
 def surface_posterior(
     gram: npt.NDArray[np.float64], r: npt.NDArray[np.float64], prior: npt.NDArray[np.float64], noise_var: float

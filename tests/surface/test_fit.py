@@ -323,3 +323,65 @@ def test_threads_do_not_change_results():
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
         outs.append(r.stdout)
     assert outs[0] == outs[1]
+
+
+def test_the_hyperparameter_search_reaches_the_likelihood_maximum():
+    # The Fisher-scoring search stops where its next step is predicted to gain < 0.05 nats; a
+    # quasi-Newton search polished to a far tighter tolerance, from that point or from the search's
+    # own start, must not find half a nat more (half a nat: one σ of a hyperparameter; the old
+    # L-BFGS-B search, on a coarse then the full basis, stopped 30–60 nats short on the demo's
+    # clouds). A search of more than 25 evaluations (the old one took up to 75) is not working.
+    import math
+
+    from scipy.optimize import minimize
+
+    from troughscan.surface import fit as F
+    from troughscan.surface.kernel import Basis
+
+    pts = rear_cloud(SHORT, shape(SHORT), seed=5)[0]
+    basis = Basis.for_rectangle((-SHORT.aperture / 2, SHORT.aperture / 2), (-2.0, 2.0), 0.3, F.BOUNDARY_FACTOR)
+    cells = F.bin_cloud(pts, SHORT, cell=0.03, gate=0.1, clip=3.5, rib_margin=0.01)
+    use = cells.usable
+    n = np.where(use, cells.kept, 0).astype(np.float64)
+    v = np.where(use, cells.mean, 0.0)
+    Gf, rf, q = F._core.surface_gram(basis.y.evaluate(cells.y), basis.z.evaluate(cells.z), n, v)
+    sel = basis.selection
+    ss, dof = float(cells.sum_sq[use].sum()), float((cells.kept[use] - 1).sum())
+    ev = F._Evidence(
+        basis,
+        F._default_kernel(basis, float(np.std(cells.mean[use]))),
+        np.ascontiguousarray(Gf[np.ix_(sel, sel)]),
+        np.ascontiguousarray(rf[sel]),
+        q,
+        int(use.sum()),
+        float(np.log(n[use]).sum()),
+        ss,
+        dof,
+    )
+    start = ev.kernel
+    kernel, noise, evaluations = F._optimise(ev, start, basis, ss / dof, 60)
+    assert evaluations <= 25
+    x_found = np.concatenate([kernel.theta, [math.log(noise)]])
+    f_found = ev(x_found)[0]
+    (ly0, ly1), (lz0, lz1) = np.log(basis.lengthscale_bounds)
+    s0 = math.log(ss / dof)
+    bounds = [(math.log(1e-6), 0.0), (ly0, ly1), (lz0, lz1)] * len(start.terms) + [
+        (s0 - math.log(100), s0 + math.log(100))
+    ]
+    scale = 1e3  # nats per unit of the objective below: L-BFGS-B's tolerances then apply to ~1e-3 nats
+
+    def polished(x0):
+        f0 = ev(x0)[0]
+        r = minimize(
+            lambda x: tuple(a / scale for a in ((ev(x)[0] - f0), ev(x)[1])),
+            x0,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            options={"maxfun": 400, "ftol": 1e-12, "gtol": 1e-9},
+        )
+        return f0 + scale * r.fun
+
+    assert polished(x_found) > f_found - 0.5
+    x_start = np.clip(np.concatenate([start.theta, [s0]]), [b[0] for b in bounds], [b[1] for b in bounds])
+    assert polished(x_start) > f_found - 0.5

@@ -29,10 +29,11 @@ likelihood evaluation. But the field is smooth on the scale of a few centimetres
 
 Hyperparameters (the kernel's σ and anisotropic lengthscales per term, and the noise variance)
 maximise the exact marginal likelihood of the points under this model: the cell means' evidence
-(Rust, analytic gradient) plus the within-cell term ``−½ SS/s − ½ dof·log(2πs)``, by L-BFGS-B
-on log parameters bounded to the lengthscales the basis represents: first on the basis for
-``COARSE_FACTOR``× the smallest lengthscale (¼ of the functions, each evaluation ~60× cheaper),
-then a short search on the full basis from that optimum.
+(Rust, analytic gradient and Fisher information) plus the within-cell term
+``−½ SS/s − ½ dof·log(2πs)``, by Fisher scoring in a trust region on log parameters bounded to
+the lengthscales the basis represents, from the panel term near the longest lengthscales and the
+structure term near the shortest: 5–10 evaluations (a quasi-Newton search from gradients alone took
+15 on the full basis after 20–30 on a coarse one, and stopped tens of nats short of the optimum).
 
 Frames and units: collector frame (DOMAIN.md), metres; ``y`` the design foot-point (aperture)
 coordinate, ``z`` along the collector; d along the design normal, > 0 toward the focus, on the
@@ -58,10 +59,17 @@ __all__ = ["fit_surface"]
 MIN_CELL_POINTS = 5
 #: Rejection rounds of the standardized-residual cell test.
 MAX_REJECTION_ROUNDS = 4
-#: The hyperparameter search starts on a basis for lengthscales this many times the smallest asked for.
-COARSE_FACTOR = 2.0
 #: A rejection round that drops more than this fraction of the cells searches the hyperparameters again.
 REOPTIMISE_FRACTION = 0.01
+#: The hyperparameter search stops when its next step is predicted to gain less than this (nats of
+#: log likelihood: far below the likelihood's curvature at its optimum, a few nats wide).
+SEARCH_TOLERANCE = 0.05
+#: Largest change of a log parameter in one step of the search (the trust radius' most)...
+SEARCH_MAX_STEP = 1.0
+#: ...and its least: the search stops when its trust radius shrinks below it.
+SEARCH_MIN_STEP = 1e-3
+#: Least Levenberg–Marquardt damping of a step (relative to the Fisher information's diagonal).
+SEARCH_DAMPING = 1e-3
 
 
 class CellData:
@@ -137,16 +145,32 @@ class _Evidence:
         self.n_cells, self.sum_log_n, self.ss, self.dof = n_cells, sum_log_n, ss, dof
         self.evaluations = 0
 
-    def __call__(self, x):
+    def __call__(self, x, fisher: bool = False):
+        """``(−log p, its gradient)`` at ``x`` (the kernel's log parameters, then the log noise
+        variance); with ``fisher`` also the Fisher information of ``−log p`` there."""
         self.evaluations += 1
         kern = self.kernel.with_theta(x[:-1])
         s = math.exp(x[-1])
         prior = kern.prior_variances(self.basis)
-        ll, d_prior, d_noise = _core.surface_evidence(self.G, self.r, self.q, self.n_cells, self.sum_log_n, prior, s)
+        jac = kern.prior_gradient(self.basis)
+        ll, d_prior, d_noise, info = _core.surface_evidence(
+            self.G,
+            self.r,
+            self.q,
+            self.n_cells,
+            self.sum_log_n,
+            prior,
+            s,
+            np.ascontiguousarray(jac) if fisher else None,
+        )
         ll += -0.5 * self.ss / s - 0.5 * self.dof * math.log(2 * math.pi * s) - 0.5 * self.sum_log_n
         d_noise += 0.5 * self.ss / s**2 - 0.5 * self.dof / s
-        grad = np.concatenate([kern.prior_gradient(self.basis) @ d_prior, [d_noise * s]])
-        return -ll, -grad
+        grad = np.concatenate([jac @ d_prior, [d_noise * s]])
+        if not fisher:
+            return -ll, -grad
+        # the within-cell term's: −½ SS/s − ½ dof·log s has expected −∂²/∂(log s)² = ½ dof
+        info[-1, -1] += 0.5 * self.dof
+        return -ll, -grad, info
 
 
 def fit_surface(
@@ -283,14 +307,7 @@ def fit_surface(
             # from them and searches again only when it dropped more than REOPTIMISE_FRACTION of the cells.
             again = not rounds or rounds[-1]["rejected"] > REOPTIMISE_FRACTION * rounds[-1]["cells"]
             if optimize and again:
-                if not rounds:
-                    # the search on a coarser basis first (each evaluation ~COARSE_FACTOR⁶ cheaper),
-                    # then a short one on the full basis from its optimum
-                    kernel, noise, nev = _coarse_search(
-                        cells, use, n, v, kernel, noise, basis, min_lengthscale, boundary_factor, max_evaluations
-                    )
-                    evaluations += nev
-                budget = max(5, max_evaluations // 4)
+                budget = max_evaluations if not rounds else max(5, max_evaluations // 4)
                 kernel, noise, nev = _optimise(ev, _clip_kernel(kernel, basis), basis, noise, budget)
                 evaluations += nev
             prior = kernel.prior_variances(basis)
@@ -347,48 +364,74 @@ def _clip_kernel(kernel: Kernel, basis: Basis) -> Kernel:
     )
 
 
-def _coarse_search(cells, use, n, v, kernel, noise, basis, min_lengthscale, factor, max_evaluations):
-    """The marginal-likelihood search on the basis for ``COARSE_FACTOR × min_lengthscale`` (when that
-    basis exists: else no search here); returns (kernel, noise, evaluations)."""
-    try:
-        coarse = Basis.for_rectangle(
-            (basis.y.centre - basis.y.half, basis.y.centre + basis.y.half),
-            (basis.z.centre - basis.z.half, basis.z.centre + basis.z.half),
-            COARSE_FACTOR * np.asarray(min_lengthscale, dtype=np.float64),
-            factor,
-        )
-    except InputError:
-        return kernel, noise, 0
-    Gf, rf, q = _core.surface_gram(coarse.y.evaluate(cells.y), coarse.z.evaluate(cells.z), n, v)
-    sel = coarse.selection
-    ss = float(cells.sum_sq[use].sum())
-    dof = float((cells.kept[use] - 1).sum())
-    ev = _Evidence(
-        coarse,
-        kernel,
-        np.ascontiguousarray(Gf[np.ix_(sel, sel)]),
-        np.ascontiguousarray(rf[sel]),
-        q,
-        int(use.sum()),
-        float(np.log(n[use]).sum()),
-        ss,
-        dof,
-    )
-    return _optimise(ev, _clip_kernel(kernel, coarse), coarse, noise, max_evaluations)
-
-
 def _optimise(ev: _Evidence, kernel: Kernel, basis: Basis, s0: float, max_evaluations: int):
-    """L-BFGS-B over the log parameters within the basis' lengthscale bounds, from ``kernel`` and the
-    noise variance ``s0``."""
-    from scipy.optimize import minimize
+    """Maximise the marginal likelihood over the log parameters, within the basis' lengthscale
+    bounds, from ``kernel`` and the noise variance ``s0``, by Fisher scoring in a trust region;
+    returns ``(kernel, noise, evaluations)``.
 
+    A step solves ``(F + μ·diag F) δ = −g`` on the parameters not held at a bound (``F`` the Fisher
+    information, the expected Hessian, of ``−log p`` and ``g`` its gradient), with the least
+    damping ``μ`` that keeps every log parameter's change within the trust radius (at most
+    :data:`SEARCH_MAX_STEP`; halved after a step that gained less than a quarter of its prediction,
+    doubled after one that gained more than three quarters). The search stops when the next step is
+    predicted to gain less than :data:`SEARCH_TOLERANCE` nats, or after ``max_evaluations``.
+    (Fisher scoring takes a few steps where a quasi-Newton search from gradients alone takes tens;
+    each costs one more triangular product than an evaluation of the gradient.)"""
     bounds_l = np.log(basis.lengthscale_bounds)
     bounds = []
     for _ in kernel.terms:
         bounds += [(math.log(1e-6), math.log(1.0)), tuple(bounds_l[0]), tuple(bounds_l[1])]
     bounds.append((math.log(s0) - math.log(100.0), math.log(s0) + math.log(100.0)))
-    x0 = np.concatenate([kernel.theta, [math.log(s0)]])
-    x0 = np.clip(x0, [b[0] for b in bounds], [b[1] for b in bounds])
-    res = minimize(ev, x0, jac=True, method="L-BFGS-B", bounds=bounds, options={"maxfun": max_evaluations})
-    x = res.x
-    return kernel.with_theta(x[:-1]), float(math.exp(x[-1])), int(res.nfev)
+    lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
+    x = np.clip(np.concatenate([kernel.theta, [math.log(s0)]]), lo, hi)
+    before = ev.evaluations
+    f, g, F = ev(x, fisher=True)
+    radius = SEARCH_MAX_STEP
+    while ev.evaluations - before < max_evaluations and radius > SEARCH_MIN_STEP:
+        # held: at a bound with the descent direction pointing out of the box
+        free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
+        if not free.any():
+            break
+        # (a parameter at its bound that the step would take out of the box is held too)
+        for _ in range(x.size):
+            full = np.zeros_like(x)
+            full[free] = _damped_step(F[np.ix_(free, free)], g[free], radius)
+            blocked = free & (((x <= lo) & (full < 0)) | ((x >= hi) & (full > 0)))
+            if not blocked.any() or blocked.sum() == free.sum():
+                break
+            free &= ~blocked
+        clipped = np.clip(x + full, lo, hi) - x
+        gain = -(g @ clipped + 0.5 * clipped @ F @ clipped)
+        if not gain > SEARCH_TOLERANCE:
+            if np.array_equal(clipped, full):
+                break
+            # a step cut short at a bound: a shorter one
+            radius *= 0.5
+            continue
+        full = clipped
+        f1, g1, F1 = ev(x + full, fisher=True)
+        rho = (f - f1) / gain
+        if rho < 0.25:
+            radius = 0.5 * min(radius, float(np.max(np.abs(full))))
+        elif rho > 0.75:
+            radius = min(2.0 * radius, SEARCH_MAX_STEP)
+        if f1 < f:
+            x, f, g, F = x + full, f1, g1, F1
+    return kernel.with_theta(x[:-1]), float(math.exp(x[-1])), ev.evaluations - before
+
+
+def _damped_step(F: np.ndarray, g: np.ndarray, radius: float) -> np.ndarray:
+    """The Levenberg–Marquardt step ``(F + μ·diag F)⁻¹(−g)`` with the least ``μ ≥``
+    :data:`SEARCH_DAMPING` (×4 at a time) whose largest component is within ``radius``."""
+    d = np.diag(F).copy()
+    d = np.where(d > 0, d, 1.0)
+    damping = SEARCH_DAMPING
+    for _ in range(64):
+        try:
+            step = np.linalg.solve(F + damping * np.diag(d), -g)
+        except np.linalg.LinAlgError:
+            step = None
+        if step is not None and np.all(np.isfinite(step)) and float(np.max(np.abs(step))) <= radius:
+            return step
+        damping *= 4.0
+    return np.clip(-g / d, -radius, radius)

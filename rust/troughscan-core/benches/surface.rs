@@ -1,6 +1,7 @@
 //! The surface model's kernels at the sizes of the paper's cloud: binning 1 M points (of the 9 M)
 //! into 3 cm cells with the in-cell rejection; the separable Gram of the default basis over the
-//! module's cells; one evidence evaluation (Cholesky, triangular inverse, gradient) and the grid
+//! module's cells; one evidence evaluation (Cholesky, triangular inverse, gradient), one with the
+//! Fisher information (a step of the hyperparameter search) and the grid
 //! variance on the 5 cm output grid.
 
 // A benchmark panics on a broken fixture: there is no caller to report to.
@@ -10,7 +11,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use faer::Mat;
 use troughscan_core::scanner::rng::Counter;
 use troughscan_core::surface::bins::{bin_deviation, CellGrid};
-use troughscan_core::surface::hsgp::{evidence, posterior, separable_gram, separable_variance};
+use troughscan_core::surface::hsgp::{evidence, evidence_fisher, posterior, separable_gram, separable_variance};
 
 /// Laplacian eigenfunctions of `[-half, half]`, `m` of them, at `n` cell centres of the data range.
 fn sine_basis(n: usize, m: usize, range: f64, half: f64) -> Mat<f64> {
@@ -54,6 +55,11 @@ fn bench(c: &mut Criterion) {
     });
     grp.bench_function("evidence_1984", |bch| {
         bch.iter(|| evidence(g0.as_ref(), &r0, q0, n, 0.0, &prior, 9e-6).unwrap())
+    });
+    // the Fisher information in six kernel parameters and the noise (one step of the search)
+    let jac = Mat::<f64>::from_fn(6, a * b, |j, k| prior[k] * ((j * 7 + k) as f64 * 0.01).cos());
+    grp.bench_function("evidence_fisher_1984_6_parameters", |bch| {
+        bch.iter(|| evidence_fisher(g0.as_ref(), &r0, q0, n, 0.0, &prior, 9e-6, jac.as_ref()).unwrap())
     });
     grp.bench_function("grid_variance_117x241", |bch| {
         bch.iter(|| separable_variance(post.inv_factor.as_ref(), out_y.as_ref(), out_z.as_ref()).unwrap())

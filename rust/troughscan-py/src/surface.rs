@@ -82,17 +82,29 @@ fn surface_gram<'py>(
     })
 }
 
-/// `(log p, ∂log p/∂prior, ∂log p/∂noise_var)` of the cell values' marginal likelihood.
+/// `(log p, ∂log p/∂prior, ∂log p/∂noise_var, fisher)` of the cell values' marginal likelihood;
+/// with `jacobian` (`∂prior/∂θ`, `p × M`) `fisher` is the Fisher information in `(θ, log noise_var)`
+/// (`(p + 1) × (p + 1)`), else None.
 #[pyfunction]
+#[pyo3(signature = (gram, r, q, n_cells, sum_log_n, prior, noise_var, jacobian=None))]
 fn surface_evidence<'py>(
     py: Python<'py>, gram: PyReadonlyArray2<'py, f64>, r: PyReadonlyArray1<'py, f64>, q: f64, n_cells: usize,
-    sum_log_n: f64, prior: PyReadonlyArray1<'py, f64>, noise_var: f64,
-) -> PyResult<(f64, Bound<'py, PyArray1<f64>>, f64)> {
+    sum_log_n: f64, prior: PyReadonlyArray1<'py, f64>, noise_var: f64, jacobian: Option<PyReadonlyArray2<'py, f64>>,
+) -> PyResult<(f64, Bound<'py, PyArray1<f64>>, f64, Option<Bound<'py, PyArray2<f64>>>)> {
     guard("surface_evidence", || {
         let g = matref(&gram, "gram")?;
         let (r, p) = (slice1(&r, "r", "float64")?, slice1(&prior, "prior", "float64")?);
-        let e = py.detach(|| hsgp::evidence(g, r, q, n_cells, sum_log_n, p, noise_var)).map_err(Error)?;
-        Ok((e.log_likelihood, Array1::from(e.d_prior).into_pyarray(py), e.d_noise))
+        let (e, fisher) = match &jacobian {
+            None => (py.detach(|| hsgp::evidence(g, r, q, n_cells, sum_log_n, p, noise_var)).map_err(Error)?, None),
+            Some(jac) => {
+                let jac = matref(jac, "jacobian")?;
+                let (e, f) = py
+                    .detach(|| hsgp::evidence_fisher(g, r, q, n_cells, sum_log_n, p, noise_var, jac))
+                    .map_err(Error)?;
+                (e, Some(mat_array(&f).into_pyarray(py)))
+            }
+        };
+        Ok((e.log_likelihood, Array1::from(e.d_prior).into_pyarray(py), e.d_noise, fisher))
     })
 }
 

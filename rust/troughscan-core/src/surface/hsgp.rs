@@ -24,6 +24,7 @@
 //! threads.
 
 use faer::linalg::matmul::matmul;
+use faer::linalg::matmul::triangular::BlockStructure;
 use faer::linalg::triangular_inverse::invert_lower_triangular;
 use faer::prelude::*;
 use faer::{Accum, Mat, MatRef, Side};
@@ -173,6 +174,13 @@ pub fn evidence(
     g0: MatRef<'_, f64>, r0: &[f64], q0: f64, n_cells: usize, sum_log_n: f64, prior: &[f64], noise: f64,
 ) -> Result<Evidence, CoreError> {
     let post = posterior(g0, r0, prior, noise)?;
+    Ok(evidence_of(&post, r0, q0, n_cells, sum_log_n, prior, noise))
+}
+
+/// [`Evidence`] from the posterior of `prior` and `noise`.
+fn evidence_of(
+    post: &Posterior, r0: &[f64], q0: f64, n_cells: usize, sum_log_n: f64, prior: &[f64], noise: f64,
+) -> Evidence {
     let m = r0.len();
     let inv = post.inv_factor.as_ref();
     // diag(A⁻¹)_k = Σ_i (L⁻¹)_ik², columns in parallel (each sum in a fixed order).
@@ -191,7 +199,100 @@ pub fn evidence(
     let mgm = mr - mu_l;
     let tr = m as f64 - d_l;
     let d_noise = (0.5 * q0 / noise - mr + 0.5 * mgm + 0.5 * tr - 0.5 * n) / noise;
-    Ok(Evidence { log_likelihood: ll, d_prior, d_noise })
+    Evidence { log_likelihood: ll, d_prior, d_noise }
+}
+
+/// [`evidence`] and the Fisher information of the cell values (the expected Hessian of
+/// `−log p`) in the parameters `θ` of the prior and the log noise variance `τ = log s`:
+/// `(p + 1) × (p + 1)`, `τ` last, for `jac` = `∂λ/∂θ` as `p × M` (row `j` the derivatives of
+/// every prior variance in `θ_j`).
+///
+/// With `C = Φ Λ Φᵀ + S` the cells' covariance (`S = s W⁻¹`), `F_ij = ½ tr(C⁻¹ ∂_iC C⁻¹ ∂_jC)`,
+/// and by Woodbury in the weights' space, with the full posterior covariance `A⁻¹ = L⁻ᵀ L⁻¹`:
+/// - `∂C/∂λ_k = φ_k φ_kᵀ`: `F_{λ_k λ_l} = ½ B_kl²`, `B = ΦᵀC⁻¹Φ = Λ⁻¹ − Λ⁻¹A⁻¹Λ⁻¹`;
+/// - `∂C/∂τ = S`: `F_{λ_k τ} = ½ (A⁻¹_kk − Σ_i (A⁻¹_ki)²/λ_i)/λ_k²`, and
+///   `F_ττ = ½ (N − M + Σ_kl (A⁻¹_kl)²/(λ_k λ_l))`;
+///
+/// then `F_θθ = J F_λλ Jᵀ` and `F_θτ = J F_λτ`. Cost: one more triangular product (`M³/3`) than
+/// [`evidence`], and `O(M² p)`. Sums in a fixed order: independent of the number of threads.
+#[allow(clippy::too_many_arguments)]
+pub fn evidence_fisher(
+    g0: MatRef<'_, f64>, r0: &[f64], q0: f64, n_cells: usize, sum_log_n: f64, prior: &[f64], noise: f64,
+    jac: MatRef<'_, f64>,
+) -> Result<(Evidence, Mat<f64>), CoreError> {
+    let m = r0.len();
+    if jac.ncols() != m {
+        return Err(CoreError::invalid(
+            "jacobian",
+            format!("expected {m} columns (one per prior variance), got {}", jac.ncols()),
+        ));
+    }
+    if (0..jac.nrows()).any(|j| (0..m).any(|k| !jac[(j, k)].is_finite())) {
+        return Err(CoreError::invalid("jacobian", "contains NaN or inf"));
+    }
+    memory::check(memory::bytes_of::<f64>(m * m) * 4, "the Fisher information")?;
+    let post = posterior(g0, r0, prior, noise)?;
+    let ev = evidence_of(&post, r0, q0, n_cells, sum_log_n, prior, noise);
+    // A⁻¹ = L⁻ᵀ L⁻¹: its lower triangle, then mirrored (the columns below are read whole).
+    let inv = post.inv_factor.as_ref();
+    let mut cov = Mat::<f64>::zeros(m, m);
+    faer::linalg::matmul::triangular::matmul(
+        cov.as_mut(),
+        BlockStructure::TriangularLower,
+        Accum::Replace,
+        inv.transpose(),
+        BlockStructure::TriangularUpper,
+        inv,
+        BlockStructure::TriangularLower,
+        1.0,
+        Par::rayon(0),
+    );
+    for j in 0..m {
+        for i in j + 1..m {
+            cov[(j, i)] = cov[(i, j)];
+        }
+    }
+    let p = jac.nrows();
+    let cov = cov.as_ref();
+    // Jᵀ row-major (M × p): the p derivatives of each prior variance side by side.
+    let jt: Vec<f64> = (0..m).flat_map(|i| (0..p).map(move |j| jac[(j, i)])).collect();
+    // Per column k of the symmetric matrices: (F_λλ Jᵀ)_k (p values), F_λτ[k] and Σ_i A⁻¹_ik²/λ_i λ_k.
+    let columns: Vec<(Vec<f64>, f64, f64)> = (0..m)
+        .into_par_iter()
+        .map(|k| {
+            let col = cov.col(k);
+            let mut fj = vec![0.0; p];
+            let (mut sq_over, mut tt) = (0.0, 0.0);
+            for i in 0..m {
+                let a = col[i];
+                let b = if i == k { 1.0 / prior[k] } else { 0.0 } - a / (prior[i] * prior[k]);
+                let b2 = 0.5 * b * b;
+                for (f, &d) in fj.iter_mut().zip(&jt[i * p..(i + 1) * p]) {
+                    *f += b2 * d;
+                }
+                sq_over += a * a / prior[i];
+                tt += a * a / (prior[i] * prior[k]);
+            }
+            (fj, 0.5 * (col[k] - sq_over) / (prior[k] * prior[k]), tt)
+        })
+        .collect();
+    let mut fisher = Mat::<f64>::zeros(p + 1, p + 1);
+    let mut sum_tt = 0.0;
+    for (k, (fj, ft, tt)) in columns.iter().enumerate() {
+        for a in 0..p {
+            let ja = jt[k * p + a];
+            for (b, f) in fj.iter().enumerate() {
+                fisher[(a, b)] += ja * f;
+            }
+            fisher[(a, p)] += ja * ft;
+        }
+        sum_tt += tt;
+    }
+    for a in 0..p {
+        fisher[(p, a)] = fisher[(a, p)];
+    }
+    fisher[(p, p)] = 0.5 * (n_cells as f64 - m as f64 + sum_tt);
+    Ok((ev, fisher))
 }
 
 /// Rows of [`separable_variance`]'s functional matrix handled per block.
@@ -299,6 +400,7 @@ pub fn posterior_samples(mean: &[f64], factor: MatRef<'_, f64>, eps: &[f64]) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use faer::linalg::solvers::DenseSolveCore;
 
     fn basis(n: usize, m: usize, phase: f64) -> Mat<f64> {
         Mat::from_fn(n, m, |i, k| ((k + 1) as f64 * (i as f64 * 0.37 + phase)).sin())
@@ -361,6 +463,43 @@ mod tests {
         let e2 = evidence(g.as_ref(), &r, q, ny * nz, sl, &prior, 0.3 - h).unwrap();
         let fd = (e1.log_likelihood - e2.log_likelihood) / (2.0 * h);
         assert!((fd - e.d_noise).abs() < 1e-5 * (1.0 + fd.abs()), "{fd} {}", e.d_noise);
+    }
+
+    #[test]
+    fn fisher_matches_the_cells_covariance() {
+        let (ny, nz, a, b) = (6, 8, 3, 3);
+        let (py, pz) = (basis(ny, a, 0.2), basis(nz, b, 0.5));
+        let w: Vec<f64> = (0..ny * nz).map(|c| 2.0 + (c % 4) as f64).collect();
+        let v: Vec<f64> = (0..ny * nz).map(|c| (c as f64 * 0.7).sin()).collect();
+        let (g, r, q) = separable_gram(py.as_ref(), pz.as_ref(), &w, &v).unwrap();
+        let m = a * b;
+        let prior: Vec<f64> = (0..m).map(|k| 0.5 + 0.1 * k as f64).collect();
+        let s = 0.3;
+        let p = 2;
+        let jac = Mat::<f64>::from_fn(p, m, |j, k| ((j * 5 + k * 3) as f64 * 0.21).cos());
+        let (e, f) = evidence_fisher(g.as_ref(), &r, q, ny * nz, 0.0, &prior, s, jac.as_ref()).unwrap();
+        let e0 = evidence(g.as_ref(), &r, q, ny * nz, 0.0, &prior, s).unwrap();
+        assert_eq!(e.log_likelihood, e0.log_likelihood);
+        assert_eq!(e.d_prior, e0.d_prior);
+        // The cells' covariance C = Φ Λ Φᵀ + S, S = s W⁻¹, and F = ½ tr(C⁻¹ ∂C C⁻¹ ∂C) directly.
+        let n = ny * nz;
+        let phi = Mat::<f64>::from_fn(n, m, |c, k| py[(c / nz, k / b)] * pz[(c % nz, k % b)]);
+        let c = Mat::<f64>::from_fn(n, n, |i, j| {
+            (0..m).map(|k| phi[(i, k)] * prior[k] * phi[(j, k)]).sum::<f64>() + if i == j { s / w[i] } else { 0.0 }
+        });
+        let ci = c.llt(Side::Lower).unwrap().inverse();
+        let mut dc: Vec<Mat<f64>> = (0..p)
+            .map(|j| Mat::from_fn(n, n, |i1, i2| (0..m).map(|k| jac[(j, k)] * phi[(i1, k)] * phi[(i2, k)]).sum()))
+            .collect();
+        dc.push(Mat::from_fn(n, n, |i1, i2| if i1 == i2 { s / w[i1] } else { 0.0 }));
+        for x in 0..=p {
+            for y in 0..=p {
+                let prod = &ci * &dc[x] * &ci * &dc[y];
+                let direct = 0.5 * (0..n).map(|i| prod[(i, i)]).sum::<f64>();
+                assert!((direct - f[(x, y)]).abs() < 1e-9 * (1.0 + direct.abs()), "F[{x},{y}] {direct} {}", f[(x, y)]);
+            }
+        }
+        assert!(evidence_fisher(g.as_ref(), &r, q, n, 0.0, &prior, s, jac.as_ref().subcols(0, m - 1)).is_err());
     }
 
     #[test]
