@@ -233,7 +233,7 @@ pub fn evidence_fisher(
     memory::check(memory::bytes_of::<f64>(m * m) * 4, "the Fisher information")?;
     let post = posterior(g0, r0, prior, noise)?;
     let ev = evidence_of(&post, r0, q0, n_cells, sum_log_n, prior, noise);
-    // A⁻¹ = L⁻ᵀ L⁻¹: its lower triangle, then mirrored (the columns below are read whole).
+    // A⁻¹ = L⁻ᵀ L⁻¹: its lower triangle (each column's part below the diagonal read whole).
     let inv = post.inv_factor.as_ref();
     let mut cov = Mat::<f64>::zeros(m, m);
     faer::linalg::matmul::triangular::matmul(
@@ -247,38 +247,71 @@ pub fn evidence_fisher(
         1.0,
         Par::rayon(0),
     );
-    for j in 0..m {
-        for i in j + 1..m {
-            cov[(j, i)] = cov[(i, j)];
-        }
-    }
     let p = jac.nrows();
     let cov = cov.as_ref();
+    let ip: Vec<f64> = prior.iter().map(|l| 1.0 / l).collect();
     // Jᵀ row-major (M × p): the p derivatives of each prior variance side by side.
     let jt: Vec<f64> = (0..m).flat_map(|i| (0..p).map(move |j| jac[(j, i)])).collect();
-    // Per column k of the symmetric matrices: (F_λλ Jᵀ)_k (p values), F_λτ[k] and Σ_i A⁻¹_ik²/λ_i λ_k.
-    let columns: Vec<(Vec<f64>, f64, f64)> = (0..m)
+    // Over the lower triangle, each entry (i, k), i ≥ k, once, into both of its columns: per
+    // column k, (F_λλ Jᵀ)_k (p values), then Σ_i A⁻¹_ik²/λ_i; and Σ_kl A⁻¹_kl²/(λ_k λ_l). Fixed
+    // blocks of columns, each into its own sums, added in block order.
+    let w = p + 1;
+    let blocks: Vec<(Vec<f64>, f64)> = (0..m.div_ceil(FISHER_COLUMNS))
         .into_par_iter()
-        .map(|k| {
-            let col = cov.col(k);
-            let mut fj = vec![0.0; p];
-            let (mut sq_over, mut tt) = (0.0, 0.0);
-            for i in 0..m {
-                let a = col[i];
-                let b = if i == k { 1.0 / prior[k] } else { 0.0 } - a / (prior[i] * prior[k]);
-                let b2 = 0.5 * b * b;
-                for (f, &d) in fj.iter_mut().zip(&jt[i * p..(i + 1) * p]) {
-                    *f += b2 * d;
+        .map(|blk| {
+            let mut acc = vec![0.0; m * w];
+            let mut tt = 0.0;
+            for k in blk * FISHER_COLUMNS..((blk + 1) * FISHER_COLUMNS).min(m) {
+                let col = cov.col(k);
+                let jk = &jt[k * p..(k + 1) * p];
+                let mut own = vec![0.0; w];
+                // the diagonal: B_kk = 1/λ_k − A⁻¹_kk/λ_k²
+                let a = col[k];
+                let b = ip[k] - a * ip[k] * ip[k];
+                for (o, &d) in own.iter_mut().zip(jk) {
+                    *o += 0.5 * b * b * d;
                 }
-                sq_over += a * a / prior[i];
-                tt += a * a / (prior[i] * prior[k]);
+                own[p] += a * a * ip[k];
+                tt += a * a * ip[k] * ip[k];
+                for i in k + 1..m {
+                    let a = col[i];
+                    let a2 = a * a;
+                    let half_b2 = 0.5 * a2 * (ip[i] * ip[k]) * (ip[i] * ip[k]);
+                    let ji = &jt[i * p..(i + 1) * p];
+                    for (o, &d) in own.iter_mut().zip(ji) {
+                        *o += half_b2 * d;
+                    }
+                    own[p] += a2 * ip[i];
+                    let other = &mut acc[i * w..(i + 1) * w];
+                    for (o, &d) in other.iter_mut().zip(jk) {
+                        *o += half_b2 * d;
+                    }
+                    other[p] += a2 * ip[k];
+                    tt += 2.0 * a2 * ip[i] * ip[k];
+                }
+                for (o, x) in acc[k * w..(k + 1) * w].iter_mut().zip(own) {
+                    *o += x;
+                }
             }
-            (fj, 0.5 * (col[k] - sq_over) / (prior[k] * prior[k]), tt)
+            (acc, tt)
+        })
+        .collect();
+    let mut sums = vec![0.0; m * w];
+    let mut sum_tt = 0.0;
+    for (acc, tt) in &blocks {
+        for (s, x) in sums.iter_mut().zip(acc) {
+            *s += x;
+        }
+        sum_tt += tt;
+    }
+    let columns: Vec<(&[f64], f64)> = (0..m)
+        .map(|k| {
+            let c = &sums[k * w..(k + 1) * w];
+            (&c[..p], 0.5 * (cov[(k, k)] - c[p]) * ip[k] * ip[k])
         })
         .collect();
     let mut fisher = Mat::<f64>::zeros(p + 1, p + 1);
-    let mut sum_tt = 0.0;
-    for (k, (fj, ft, tt)) in columns.iter().enumerate() {
+    for (k, (fj, ft)) in columns.iter().enumerate() {
         for a in 0..p {
             let ja = jt[k * p + a];
             for (b, f) in fj.iter().enumerate() {
@@ -286,7 +319,6 @@ pub fn evidence_fisher(
             }
             fisher[(a, p)] += ja * ft;
         }
-        sum_tt += tt;
     }
     for a in 0..p {
         fisher[(p, a)] = fisher[(a, p)];
@@ -294,6 +326,9 @@ pub fn evidence_fisher(
     fisher[(p, p)] = 0.5 * (n_cells as f64 - m as f64 + sum_tt);
     Ok((ev, fisher))
 }
+
+/// Columns of the posterior covariance per task of [`evidence_fisher`]'s sums.
+const FISHER_COLUMNS: usize = 64;
 
 /// Rows of [`separable_variance`]'s functional matrix handled per block.
 const BLOCK: usize = 32;
