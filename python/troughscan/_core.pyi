@@ -531,14 +531,19 @@ def surface_evidence(
     prior: npt.NDArray[np.float64],
     noise_var: float,
     jacobian: npt.NDArray[np.float64] | None = None,
-) -> tuple[float, npt.NDArray[np.float64], float, npt.NDArray[np.float64] | None]:
-    """(log marginal likelihood of the cell means, ∂/∂prior, ∂/∂noise_var, Fisher information): the
-    Fisher information ((p+1, p+1), in θ and log noise_var) given ``jacobian`` = ∂prior/∂θ (p, M), else None."""
-
-def surface_posterior(
-    gram: npt.NDArray[np.float64], r: npt.NDArray[np.float64], prior: npt.NDArray[np.float64], noise_var: float
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float]:
-    """(posterior mean of the weights, inverse Cholesky factor L⁻¹ of the precision, log|A|)."""
+    posterior: bool = False,
+) -> tuple[
+    float,
+    npt.NDArray[np.float64],
+    float,
+    npt.NDArray[np.float64] | None,
+    npt.NDArray[np.float64] | None,
+    npt.NDArray[np.float64] | None,
+]:
+    """(log marginal likelihood of the cell means, ∂/∂prior, ∂/∂noise_var, Fisher information, posterior
+    mean of the weights, inverse Cholesky factor L⁻¹ of its precision): the Fisher information ((p+1, p+1),
+    in θ and log noise_var) given ``jacobian`` = ∂prior/∂θ (p, M), the posterior with ``posterior`` (not
+    both), else None."""
 
 def surface_posterior_samples(
     mean: npt.NDArray[np.float64], factor: npt.NDArray[np.float64], eps: npt.NDArray[np.float64]

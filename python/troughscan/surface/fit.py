@@ -153,7 +153,7 @@ class _Evidence:
         s = math.exp(x[-1])
         prior = kern.prior_variances(self.basis)
         jac = kern.prior_gradient(self.basis)
-        ll, d_prior, d_noise, info = _core.surface_evidence(
+        ll, d_prior, d_noise, info, _, _ = _core.surface_evidence(
             self.G,
             self.r,
             self.q,
@@ -163,7 +163,7 @@ class _Evidence:
             s,
             np.ascontiguousarray(jac) if fisher else None,
         )
-        ll += -0.5 * self.ss / s - 0.5 * self.dof * math.log(2 * math.pi * s) - 0.5 * self.sum_log_n
+        ll += self._within_cells(s)
         d_noise += 0.5 * self.ss / s**2 - 0.5 * self.dof / s
         grad = np.concatenate([jac @ d_prior, [d_noise * s]])
         if not fisher:
@@ -171,6 +171,19 @@ class _Evidence:
         # the within-cell term's: −½ SS/s − ½ dof·log s has expected −∂²/∂(log s)² = ½ dof
         info[-1, -1] += 0.5 * self.dof
         return -ll, -grad, info
+
+    def posterior(self, kernel: Kernel, s: float):
+        """``(log p, posterior mean of the weights, inverse Cholesky factor L⁻¹ of their
+        precision)`` of ``kernel`` and the noise variance ``s``."""
+        prior = kernel.prior_variances(self.basis)
+        ll, _, _, _, mean, inv_factor = _core.surface_evidence(
+            self.G, self.r, self.q, self.n_cells, self.sum_log_n, prior, s, posterior=True
+        )
+        return ll + self._within_cells(s), mean, inv_factor
+
+    def _within_cells(self, s: float) -> float:
+        """The within-cell part of ``log p`` (the points about their cell means) at noise variance ``s``."""
+        return -0.5 * self.ss / s - 0.5 * self.dof * math.log(2 * math.pi * s) - 0.5 * self.sum_log_n
 
 
 def fit_surface(
@@ -310,8 +323,7 @@ def fit_surface(
                 budget = max_evaluations if not rounds else max(5, max_evaluations // 4)
                 kernel, noise, nev = _optimise(ev, _clip_kernel(kernel, basis), basis, noise, budget)
                 evaluations += nev
-            prior = kernel.prior_variances(basis)
-            mean_w, inv_factor, _ = _core.surface_posterior(G, r, prior, noise)
+            ll, mean_w, inv_factor = ev.posterior(kernel, noise)
             B = basis.embed(mean_w).reshape(basis.shape)
             pred = Fy @ B @ Fz.T
             z_res = (cells.mean - pred) * np.sqrt(np.maximum(cells.kept, 1) / noise)
@@ -321,7 +333,6 @@ def fit_surface(
             if np.array_equal(new_use, use):
                 break
             use = new_use
-        ll, _ = ev(np.concatenate([kernel.theta, [math.log(noise)]]))
         if not np.isfinite(ll):
             raise ConvergenceError("the surface model's marginal likelihood is not finite")
         report(steps, steps)
@@ -335,7 +346,7 @@ def fit_surface(
         "cells_on_ribs_or_rim_or_empty": int((~cells.usable).sum()),
         "rejection_rounds": rounds,
         "likelihood_evaluations": evaluations,
-        "log_marginal_likelihood": float(-ll),
+        "log_marginal_likelihood": float(ll),
         "noise_sigma_within_cells_m": math.sqrt(s0),
         "fit_seconds": time.perf_counter() - t0,
     }

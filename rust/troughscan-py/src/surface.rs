@@ -19,7 +19,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(surface_bin, m)?)?;
     m.add_function(wrap_pyfunction!(surface_gram, m)?)?;
     m.add_function(wrap_pyfunction!(surface_evidence, m)?)?;
-    m.add_function(wrap_pyfunction!(surface_posterior, m)?)?;
     m.add_function(wrap_pyfunction!(surface_grid_variance, m)?)?;
     m.add_function(wrap_pyfunction!(surface_posterior_samples, m)?)?;
     Ok(())
@@ -82,45 +81,60 @@ fn surface_gram<'py>(
     })
 }
 
-/// `(log p, ∂log p/∂prior, ∂log p/∂noise_var, fisher)` of the cell values' marginal likelihood;
-/// with `jacobian` (`∂prior/∂θ`, `p × M`) `fisher` is the Fisher information in `(θ, log noise_var)`
-/// (`(p + 1) × (p + 1)`), else None.
+/// `(log p, ∂log p/∂prior, ∂log p/∂noise_var, fisher, mean, inverse factor)` of the cell values'
+/// marginal likelihood. With `jacobian` (`∂prior/∂θ`, `p × M`) `fisher` is the Fisher information in
+/// `(θ, log noise_var)` (`(p + 1) × (p + 1)`); with `posterior` the weights' posterior mean and the
+/// inverse Cholesky factor `L⁻¹` of its precision; each else None.
 #[pyfunction]
-#[pyo3(signature = (gram, r, q, n_cells, sum_log_n, prior, noise_var, jacobian=None))]
+#[pyo3(signature = (gram, r, q, n_cells, sum_log_n, prior, noise_var, jacobian=None, posterior=false))]
 fn surface_evidence<'py>(
     py: Python<'py>, gram: PyReadonlyArray2<'py, f64>, r: PyReadonlyArray1<'py, f64>, q: f64, n_cells: usize,
     sum_log_n: f64, prior: PyReadonlyArray1<'py, f64>, noise_var: f64, jacobian: Option<PyReadonlyArray2<'py, f64>>,
-) -> PyResult<(f64, Bound<'py, PyArray1<f64>>, f64, Option<Bound<'py, PyArray2<f64>>>)> {
+    posterior: bool,
+) -> PyResult<EvidenceOut<'py>> {
     guard("surface_evidence", || {
         let g = matref(&gram, "gram")?;
         let (r, p) = (slice1(&r, "r", "float64")?, slice1(&prior, "prior", "float64")?);
-        let (e, fisher) = match &jacobian {
-            None => (py.detach(|| hsgp::evidence(g, r, q, n_cells, sum_log_n, p, noise_var)).map_err(Error)?, None),
+        if jacobian.is_some() && posterior {
+            return Err(Error(CoreError::invalid("posterior", "not with a jacobian")).into());
+        }
+        let (e, fisher, post) = match &jacobian {
             Some(jac) => {
                 let jac = matref(jac, "jacobian")?;
                 let (e, f) = py
                     .detach(|| hsgp::evidence_fisher(g, r, q, n_cells, sum_log_n, p, noise_var, jac))
                     .map_err(Error)?;
-                (e, Some(mat_array(&f).into_pyarray(py)))
+                (e, Some(mat_array(&f).into_pyarray(py)), None)
+            }
+            None => {
+                let (e, post) = py
+                    .detach(|| {
+                        hsgp::posterior(g, r, p, noise_var)
+                            .map(|post| (hsgp::evidence_of(&post, r, q, n_cells, sum_log_n, p, noise_var), post))
+                    })
+                    .map_err(Error)?;
+                (e, None, posterior.then_some(post))
             }
         };
-        Ok((e.log_likelihood, Array1::from(e.d_prior).into_pyarray(py), e.d_noise, fisher))
+        let (mean, factor) = match post {
+            Some(post) => {
+                (Some(Array1::from(post.mean).into_pyarray(py)), Some(mat_array(&post.inv_factor).into_pyarray(py)))
+            }
+            None => (None, None),
+        };
+        Ok((e.log_likelihood, Array1::from(e.d_prior).into_pyarray(py), e.d_noise, fisher, mean, factor))
     })
 }
 
-/// `(mean, inverse Cholesky factor L⁻¹, log|A|)` of the weights' posterior.
-#[pyfunction]
-fn surface_posterior<'py>(
-    py: Python<'py>, gram: PyReadonlyArray2<'py, f64>, r: PyReadonlyArray1<'py, f64>,
-    prior: PyReadonlyArray1<'py, f64>, noise_var: f64,
-) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>, f64)> {
-    guard("surface_posterior", || {
-        let g = matref(&gram, "gram")?;
-        let (r, p) = (slice1(&r, "r", "float64")?, slice1(&prior, "prior", "float64")?);
-        let post = py.detach(|| hsgp::posterior(g, r, p, noise_var)).map_err(Error)?;
-        Ok((Array1::from(post.mean).into_pyarray(py), mat_array(&post.inv_factor).into_pyarray(py), post.log_det))
-    })
-}
+/// What `surface_evidence` returns.
+type EvidenceOut<'py> = (
+    f64,
+    Bound<'py, PyArray1<f64>>,
+    f64,
+    Option<Bound<'py, PyArray2<f64>>>,
+    Option<Bound<'py, PyArray1<f64>>>,
+    Option<Bound<'py, PyArray2<f64>>>,
+);
 
 /// `(ny, nz)` variance `Σ_k (φ_y R_k φ_zᵀ)²` of the separable functionals (`factor`: K × a·b).
 #[pyfunction]

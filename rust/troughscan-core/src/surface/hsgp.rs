@@ -177,8 +177,8 @@ pub fn evidence(
     Ok(evidence_of(&post, r0, q0, n_cells, sum_log_n, prior, noise))
 }
 
-/// [`Evidence`] from the posterior of `prior` and `noise`.
-fn evidence_of(
+/// [`Evidence`] from the posterior of `prior` and `noise` (see [`posterior`]).
+pub fn evidence_of(
     post: &Posterior, r0: &[f64], q0: f64, n_cells: usize, sum_log_n: f64, prior: &[f64], noise: f64,
 ) -> Evidence {
     let m = r0.len();
