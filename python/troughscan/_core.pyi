@@ -396,6 +396,16 @@ def align_point_pairs(
     """Kabsch / Umeyama: (T_target_source 4x4, scale)."""
 
 @final
+class MeshTopology:
+    """The edge adjacency of a triangle mesh alone (no hierarchy)."""
+
+    def __init__(self, vertices: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64]) -> None: ...
+    def report(self) -> TopologyReport:
+        """Counts of the surface topology."""
+    def orientation_flips(self) -> npt.NDArray[np.bool_]:
+        """Which triangles to flip for a consistent orientation (one bool per triangle)."""
+
+@final
 class SurfaceIndex:
     """A mesh prepared for closest-point queries (its BVH, pseudo-normals and topology)."""
 

@@ -133,3 +133,17 @@ def test_topology_counts_the_edges_of_a_grid_and_finds_the_flipped_triangles():
     bad = ts.MeshIndex(v, flipped)
     assert bad.topology()["inconsistent_edges"] == 6  # the three edges of each
     assert set(np.flatnonzero(bad.orientation_flips())) == {5, 10}
+
+
+def test_a_mesh_s_own_topology_is_its_index_s(tmp_path):
+    # TriangleMesh.topology / orientation_flips (the edge adjacency alone, no index built) give the
+    # index's answers, on a consistent mesh and on one with two triangles reversed.
+    import troughscan as ts
+
+    mesh = ts.Collector(length=4.0, rib_z=(-2.0, 0.0, 2.0)).mesh(include_room=False)
+    bad_tri = mesh.triangles.copy()
+    bad_tri[[5, 10]] = bad_tri[[5, 10]][:, [0, 2, 1]]
+    for m in (mesh, ts.TriangleMesh(mesh.vertices, bad_tri, mesh.parts)):
+        index = m.index()
+        assert m.topology() == index.topology()
+        assert np.array_equal(m.orientation_flips(), index.orientation_flips())

@@ -92,6 +92,20 @@ class TriangleMesh:
         """Build the ray-casting / closest-point acceleration structure of this mesh."""
         return MeshIndex(self.vertices, self.triangles)
 
+    def topology(self) -> dict:
+        """:meth:`MeshIndex.topology`'s counts, from the edge adjacency alone (no index is built)."""
+        return _topology_dict(self._topology().report())
+
+    def orientation_flips(self) -> np.ndarray:
+        """:meth:`MeshIndex.orientation_flips`, from the edge adjacency alone (no index is built)."""
+        return self._topology().orientation_flips()
+
+    def _topology(self):
+        """The core's edge adjacency of this mesh (``_core.MeshTopology``)."""
+        from .. import _core
+
+        return _core.MeshTopology(self.vertices, self.triangles)
+
     def save(self, path) -> None:
         """Write the mesh as binary PLY (float64 vertices, ``part`` per face); atomic."""
         from ..io.ply import write_mesh_ply
@@ -279,18 +293,7 @@ class MeshIndex:
         """Counts of the surface topology: ``triangles``, ``degenerate_triangles``, ``edges``,
         ``boundary_edges`` (used by one triangle), ``non_manifold_edges`` (by three or more) and
         ``inconsistent_edges`` (shared by two triangles that traverse it in the same direction)."""
-        r = self._surface().topology()
-        return {
-            k: getattr(r, k)
-            for k in (
-                "triangles",
-                "degenerate_triangles",
-                "edges",
-                "boundary_edges",
-                "non_manifold_edges",
-                "inconsistent_edges",
-            )
-        }
+        return _topology_dict(self._surface().topology())
 
     def orientation_flips(self) -> np.ndarray:
         """``(M,)`` bool: the triangles to reverse for a consistent orientation, keeping in every
@@ -379,3 +382,9 @@ class MeshIndex:
             max_distance = positive(max_distance, "max_distance", allow_zero=True)
         cp, tri, sd, feat, bnd = self._surface().closest_points(points, float(max_distance))
         return ClosestPoints(cp, tri, sd, feat, bnd)
+
+
+def _topology_dict(report) -> dict:
+    """The counts of a ``_core.TopologyReport`` as a dict."""
+    keys = ("triangles", "degenerate_triangles", "edges", "boundary_edges", "non_manifold_edges", "inconsistent_edges")
+    return {k: getattr(report, k) for k in keys}

@@ -137,8 +137,8 @@ def prepare_reference(
     if kept is not None:
         mesh = mesh.select(kept)
     clean, welded, degenerate, duplicate = _welded_and_cleaned(mesh)
-    index = clean.index()
-    topo = index.topology()
+    # (the edge adjacency alone: the index is built once, for the mesh as it ends up)
+    topo = clean.topology()
     flipped = 0
     if topo["inconsistent_edges"]:
         if orient == "raise":
@@ -148,17 +148,16 @@ def prepare_reference(
                 "triangles with opposite normals (inconsistent orientation); pass "
                 "orient='fix' to re-orient",
             )
-        flips = index.orientation_flips()
+        flips = clean.orientation_flips()
         flipped = int(flips.sum())
         clean = _reversed(clean, flips)
-        index = clean.index()
     turned = 0
     if positive == "focus":
         turn = _components_facing_away_from_focus(clean)
         turned = int(turn.sum())
         if turned:
             clean = _reversed(clean, turn)
-            index = clean.index()
+    index = clean.index()
     report = ReferenceReport(
         kept,
         clean.num_triangles,

@@ -8,13 +8,16 @@ use rayon::prelude::*;
 
 use troughscan_core::inspection::bestfit::{BestFit, BestFitParams, Iteration};
 use troughscan_core::mesh::closest::{feature_of, ClosestHit, ClosestIndex, Feature, Region};
+use troughscan_core::mesh::topology::{Topology, TopologyReport as CoreTopologyReport};
+use troughscan_core::mesh::Mesh;
 
 use crate::convert::{m6_array, mat4, rows3, rows6_array, shaped};
 use crate::errors::{guard, Error, CHUNK};
-use crate::mesh_index::MeshIndex;
+use crate::mesh_index::{mesh_of, MeshIndex};
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SurfaceIndex>()?;
+    m.add_class::<MeshTopology>()?;
     m.add_class::<TopologyReport>()?;
     m.add_class::<BestFitResult>()?;
     Ok(())
@@ -29,6 +32,52 @@ pub struct TopologyReport {
     boundary_edges: usize,
     non_manifold_edges: usize,
     inconsistent_edges: usize,
+}
+
+impl From<CoreTopologyReport> for TopologyReport {
+    fn from(r: CoreTopologyReport) -> Self {
+        TopologyReport {
+            triangles: r.triangles,
+            degenerate_triangles: r.degenerate_triangles,
+            edges: r.edges,
+            boundary_edges: r.boundary_edges,
+            non_manifold_edges: r.non_manifold_edges,
+            inconsistent_edges: r.inconsistent_edges,
+        }
+    }
+}
+
+/// The edge adjacency of a triangle mesh alone (no hierarchy): its topology counts and the
+/// orientation flips that make it consistent, as `SurfaceIndex` gives them.
+#[pyclass(module = "troughscan._core", frozen)]
+pub struct MeshTopology {
+    mesh: Mesh,
+    topology: Topology,
+}
+
+#[pymethods]
+impl MeshTopology {
+    #[new]
+    fn new(py: Python<'_>, vertices: PyReadonlyArray2<f64>, triangles: PyReadonlyArray2<i64>) -> PyResult<Self> {
+        guard("MeshTopology.new", || {
+            let mesh = mesh_of(&vertices, &triangles)?;
+            let topology = py.detach(|| Topology::build(&mesh)).map_err(Error)?;
+            Ok(MeshTopology { mesh, topology })
+        })
+    }
+
+    /// Counts of the surface topology.
+    fn report(&self) -> TopologyReport {
+        self.topology.report.into()
+    }
+
+    /// Which triangles to flip for a consistent orientation (bool per triangle).
+    fn orientation_flips<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        guard("MeshTopology.orientation_flips", || {
+            let flips = py.detach(|| self.topology.orientation_flips(&self.mesh)).map_err(Error)?;
+            Ok(Array1::from(flips).into_pyarray(py))
+        })
+    }
 }
 
 /// The outcome of `SurfaceIndex.best_fit`: the transform, how the fit stopped, its per-iteration
@@ -118,15 +167,7 @@ impl SurfaceIndex {
 
     /// Counts of the surface topology.
     fn topology(&self) -> TopologyReport {
-        let r = self.index.topology.report;
-        TopologyReport {
-            triangles: r.triangles,
-            degenerate_triangles: r.degenerate_triangles,
-            edges: r.edges,
-            boundary_edges: r.boundary_edges,
-            non_manifold_edges: r.non_manifold_edges,
-            inconsistent_edges: r.inconsistent_edges,
-        }
+        self.index.topology.report.into()
     }
 
     /// Which triangles to flip for a consistent orientation (bool per triangle).

@@ -30,30 +30,33 @@ impl MeshIndex {
     }
 }
 
+/// The core's mesh of `(N, 3)` float64 vertices and `(M, 3)` int64 vertex indices (checked).
+pub fn mesh_of(vertices: &PyReadonlyArray2<f64>, triangles: &PyReadonlyArray2<i64>) -> Result<Mesh, Error> {
+    let v = rows3(vertices, "vertices")?.into_owned();
+    let t = triangles.as_array();
+    if t.ncols() != 3 {
+        return Err(Error(CoreError::invalid("triangles", "expected shape (M, 3)")));
+    }
+    let mut tris = Vec::with_capacity(t.nrows());
+    for (i, r) in t.rows().into_iter().enumerate() {
+        let mut tri = [0u32; 3];
+        for k in 0..3 {
+            if r[k] < 0 || r[k] > u32::MAX as i64 {
+                return Err(Error(CoreError::invalid("triangles", format!("triangle {i} has index {}", r[k]))));
+            }
+            tri[k] = r[k] as u32;
+        }
+        tris.push(tri);
+    }
+    Mesh::new(v, tris).map_err(Error)
+}
+
 #[pymethods]
 impl MeshIndex {
     #[new]
     fn new(py: Python<'_>, vertices: PyReadonlyArray2<f64>, triangles: PyReadonlyArray2<i64>) -> PyResult<Self> {
         guard("MeshIndex.new", || {
-            let v = rows3(&vertices, "vertices")?.into_owned();
-            let t = triangles.as_array();
-            if t.ncols() != 3 {
-                return Err(Error(CoreError::invalid("triangles", "expected shape (M, 3)")).into());
-            }
-            let mut tris = Vec::with_capacity(t.nrows());
-            for (i, r) in t.rows().into_iter().enumerate() {
-                let mut tri = [0u32; 3];
-                for k in 0..3 {
-                    if r[k] < 0 || r[k] > u32::MAX as i64 {
-                        return Err(
-                            Error(CoreError::invalid("triangles", format!("triangle {i} has index {}", r[k]))).into()
-                        );
-                    }
-                    tri[k] = r[k] as u32;
-                }
-                tris.push(tri);
-            }
-            let mesh = Mesh::new(v, tris).map_err(Error)?;
+            let mesh = mesh_of(&vertices, &triangles)?;
             let bvh = py.detach(|| Bvh::build(mesh)).map_err(Error)?;
             Ok(MeshIndex::from_bvh(bvh))
         })
