@@ -44,6 +44,12 @@ const SMALL_BATCH: usize = 4096;
 const GAMMA: f32 = 1.0 / (1u32 << 21) as f32;
 /// Largest slab distance (units of `|d|`) a ray may reach for the f32 test, far below f32's overflow.
 const REACH_MAX: f64 = 1e30;
+/// Rays of a packet walk ([`RayIndex::walk_packet`]): consecutive rays of a batch, one walk.
+const K: usize = 8;
+/// A packet is walked together when each of its rays stays within this share of the mesh's radius
+/// of its first ray (origin offset plus the radius times the offset of the unit direction, largest
+/// coordinate): a bundle of parallel rays, the neighbours of a scan line.
+const COHERENT_SPREAD: f64 = 1.0 / 16.0;
 
 /// An f32 ≥ `x` (≥ 0 or +inf), within two f32 steps: without the branches of an exact rounding.
 #[inline(always)]
@@ -113,6 +119,29 @@ struct RayF32 {
     inv: [f32; 3],
     neg: [bool; 3],
     eps: [f32; 3],
+}
+
+/// The rays of a packet for the f32 slab test, lane-major ([`RayF32`]'s fields, `far32` the f32
+/// bound of each ray's best hit so far; −inf for a lane not walked, so that it never enters).
+#[derive(Clone, Copy, Debug)]
+struct Lanes {
+    o: [[f32; K]; 3],
+    inv: [[f32; K]; 3],
+    eps: [[f32; K]; 3],
+    far32: [f32; K],
+}
+
+/// The traversal stacks of the casts of a task: the single walk's, and the packet walk's entries
+/// (node, mask of the rays that entered it, their least entry distance).
+struct Stacks {
+    single: Vec<(u32, f32)>,
+    packet: Vec<(u32, u32, f32)>,
+}
+
+impl Stacks {
+    fn new() -> Self {
+        Stacks { single: vec![(0, 0.0); STACK], packet: vec![(0, 0, 0.0); STACK] }
+    }
 }
 
 impl RayIndex {
@@ -288,17 +317,184 @@ impl RayIndex {
             }
         }
     }
+    /// Whether the rays of a packet (at most [`K`]) are coherent enough for one walk: each within
+    /// [`COHERENT_SPREAD`] of the first (see there).
+    fn coherent(&self, o: &[V3], d: &[V3]) -> bool {
+        let unit = |d: V3| {
+            let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            d.map(|x| x / l)
+        };
+        let (o0, u0) = (o[0], unit(d[0]));
+        let limit = self.radius * COHERENT_SPREAD;
+        o.iter().zip(d).skip(1).all(|(o, &d)| {
+            let u = unit(d);
+            let (mut so, mut su) = (0.0f64, 0.0f64);
+            for a in 0..3 {
+                so = so.max((o[a] - o0[a]).abs());
+                su = su.max((u[a] - u0[a]).abs());
+            }
+            // (a NaN fails: such rays are refused before, but never walked together)
+            so + self.radius * su <= limit
+        })
+    }
+
+    /// The answers of up to [`K`] consecutive rays into `out`: one packet walk when they are
+    /// coherent ([`RayIndex::coherent`]), else each ray's own walk. The same answers either way.
+    #[inline]
+    fn cast_group(&self, bvh: &Bvh, o: &[V3], d: &[V3], t_max: f64, stacks: &mut Stacks, out: &mut [Option<Found>]) {
+        if o.len() > 1 && self.coherent(o, d) {
+            self.walk_packet(bvh, o, d, t_max, stacks, out);
+        } else {
+            for ((&o, &d), f) in o.iter().zip(d).zip(out.iter_mut()) {
+                *f = self.cast_with(bvh, o, d, t_max, &mut stacks.single);
+            }
+        }
+    }
+
+    /// The walk of up to [`K`] rays together (`o`, `d` and `out` of one length): each node is
+    /// loaded once for the packet and its four child boxes tested against every ray that entered
+    /// it (the f32 slab test of [`slabs`] lane by lane, the same arithmetic); a child is entered
+    /// by the rays that may meet it before their own best hit, leaf packets are tested against
+    /// each of those rays ([`ray_triangles`], the same tie rule). Children are walked nearest
+    /// first by the least entry distance of their rays; a popped node keeps the rays whose best
+    /// hit is not nearer than that distance. Rays the f32 test cannot bound take [`Bvh::cast`],
+    /// rays of other direction signs than the first walked ray their own walk. Every answer is
+    /// that of [`RayIndex::cast_with`]: both walks are conservative (a box a ray meets before its
+    /// best hit so far is always entered), so each finds the least (t, triangle) of its ray.
+    fn walk_packet(&self, bvh: &Bvh, o: &[V3], d: &[V3], t_max: f64, stacks: &mut Stacks, out: &mut [Option<Found>]) {
+        let n = o.len().min(d.len()).min(out.len()).min(K);
+        let mut lanes =
+            Lanes { o: [[0.0; K]; 3], inv: [[1.0; K]; 3], eps: [[0.0; K]; 3], far32: [f32::NEG_INFINITY; K] };
+        let mut neg: Option<[bool; 3]> = None;
+        let mut active = 0u32;
+        for i in 0..n {
+            match self.ray_f32(o[i], d[i]) {
+                Some(r) if neg.is_none_or(|s| s == r.neg) => {
+                    neg = Some(r.neg);
+                    for a in 0..3 {
+                        (lanes.o[a][i], lanes.inv[a][i], lanes.eps[a][i]) = (r.o[a], r.inv[a], r.eps[a]);
+                    }
+                    lanes.far32[i] = f32_above(t_max);
+                    active |= 1 << i;
+                }
+                // (recast alone: the f32 test again, or Bvh::cast)
+                _ => out[i] = self.cast_with(bvh, o[i], d[i], t_max, &mut stacks.single),
+            }
+        }
+        let Some(neg) = neg else { return };
+        let span = Span::of(&lanes, active);
+        let mut best: [Option<Hit>; K] = [None; K];
+        let mut slot = [NO_SLOT; K];
+        let mut t_far = [t_max; K];
+        let stack = &mut stacks.packet;
+        let mut sp = 0usize;
+        let (mut cur, mut rays) = (0u32, active);
+        loop {
+            let node = &self.nodes[cur as usize];
+            let (entry, enters) = slabs_span(node, &span, neg, far_max(&lanes.far32));
+            // Leaves now, tested ray by ray (each ray's own slab test, then its triangles)...
+            for k in 0..W {
+                if node.count[k] == 0 || enters >> k & 1 == 0 {
+                    continue;
+                }
+                let mut mask = slabs_lanes(node, k, &lanes, neg) & rays;
+                if mask == 0 {
+                    continue;
+                }
+                let p0 = node.child[k] as usize;
+                let p1 = (p0 + node.count[k] as usize).min(self.packets.len());
+                for (p_index, p) in (p0..p1).zip(&self.packets[p0..p1]) {
+                    let mut m = mask;
+                    while m != 0 {
+                        let i = m.trailing_zeros() as usize;
+                        m &= m - 1;
+                        let ts = ray_triangles(o[i], d[i], &p.corner);
+                        if ts.iter().fold(f64::INFINITY, |m, &t| if t < m { t } else { m }) > t_far[i] {
+                            continue;
+                        }
+                        for (lane, (&t, &tri)) in ts.iter().zip(&p.id).enumerate() {
+                            if t < t_far[i] || (t == t_far[i] && best[i].is_some_and(|h| tri < h.triangle)) {
+                                t_far[i] = t;
+                                best[i] = Some(Hit { t, triangle: tri });
+                                slot[i] = (p_index * W + lane) as u32;
+                            }
+                        }
+                    }
+                }
+                while mask != 0 {
+                    let i = mask.trailing_zeros() as usize;
+                    mask &= mask - 1;
+                    lanes.far32[i] = f32_above(t_far[i]);
+                }
+            }
+            // ... then the inner children the packet enters, with its rays whose best hit is not
+            // nearer than the packet's entry: the nearest next, the others pushed farthest first.
+            let mut inner = [(0u32, 0u32, 0.0f32); W];
+            let mut n_inner = 0;
+            for k in 0..W {
+                if node.count[k] > 0 || enters >> k & 1 == 0 {
+                    continue;
+                }
+                let mask = rays & below(entry[k], &lanes.far32);
+                if mask != 0 {
+                    inner[n_inner] = (node.child[k], mask, entry[k]);
+                    n_inner += 1;
+                }
+            }
+            if n_inner > 0 {
+                for i in 1..n_inner {
+                    let mut j = i;
+                    while j > 0 && inner[j].2 > inner[j - 1].2 {
+                        inner.swap(j, j - 1);
+                        j -= 1;
+                    }
+                }
+                for &e in &inner[..n_inner - 1] {
+                    if sp < stack.len() {
+                        stack[sp] = e;
+                        sp += 1;
+                    }
+                }
+                (cur, rays) = (inner[n_inner - 1].0, inner[n_inner - 1].1);
+                continue;
+            }
+            // Else the nearest pushed node with a ray whose best hit is not nearer than its entry.
+            loop {
+                if sp == 0 {
+                    for i in 0..n {
+                        if active >> i & 1 != 0 {
+                            out[i] = best[i].map(|hit| Found { hit, slot: slot[i] });
+                        }
+                    }
+                    return;
+                }
+                sp -= 1;
+                let (next, mask, key) = stack[sp];
+                let keep = mask & below(key, &lanes.far32);
+                if keep != 0 {
+                    (cur, rays) = (next, keep);
+                    break;
+                }
+            }
+        }
+    }
+
     /// Cast many rays in parallel (`origins` and `dirs` of equal length); the hits in their order.
     pub fn cast_many(&self, bvh: &Bvh, origins: &[V3], dirs: &[V3], t_max: f64) -> Vec<Option<Hit>> {
         let n = origins.len().min(dirs.len());
-        (0..n)
-            .into_par_iter()
-            .with_min_len(task_rays(n))
-            .map_init(
-                || vec![(0, 0.0); STACK],
-                |stack, i| self.cast_with(bvh, origins[i], dirs[i], t_max, stack).map(|f| f.hit),
-            )
-            .collect()
+        let mut hits = vec![None; n];
+        hits.par_chunks_mut(K).enumerate().with_min_len(task_packets(n)).for_each_init(
+            Stacks::new,
+            |stacks, (c, hits)| {
+                let (i0, i1) = (c * K, c * K + hits.len());
+                let mut found = [None; K];
+                self.cast_group(bvh, &origins[i0..i1], &dirs[i0..i1], t_max, stacks, &mut found[..hits.len()]);
+                for (h, f) in hits.iter_mut().zip(found) {
+                    *h = f.map(|f| f.hit);
+                }
+            },
+        );
+        hits
     }
 
     /// [`RayIndex::cast_many`] with the unit normal of each triangle hit, written into arrays of
@@ -313,17 +509,19 @@ impl RayIndex {
         normal: &mut [V3],
     ) {
         let n = origins.len().min(dirs.len()).min(t.len()).min(triangle.len()).min(normal.len());
-        let outs = t[..n].par_iter_mut().zip(triangle[..n].par_iter_mut()).zip(normal[..n].par_iter_mut());
-        outs.enumerate().with_min_len(task_rays(n)).for_each_init(
-            || vec![(0, 0.0); STACK],
-            |stack, (i, ((t, tri), nrm))| {
-                // (the normal right after the walk, while its packet is in cache)
-                (*t, *tri, *nrm) = match self.cast_with(bvh, origins[i], dirs[i], t_max, stack) {
+        let outs = t[..n].par_chunks_mut(K).zip(triangle[..n].par_chunks_mut(K)).zip(normal[..n].par_chunks_mut(K));
+        outs.enumerate().with_min_len(task_packets(n)).for_each_init(Stacks::new, |stacks, (c, ((t, tri), nrm))| {
+            let (i0, i1) = (c * K, c * K + t.len());
+            let mut found = [None; K];
+            self.cast_group(bvh, &origins[i0..i1], &dirs[i0..i1], t_max, stacks, &mut found[..t.len()]);
+            // (the normals right after the walk, while their packets are in cache)
+            for (((t, tri), nrm), f) in t.iter_mut().zip(tri.iter_mut()).zip(nrm.iter_mut()).zip(found) {
+                (*t, *tri, *nrm) = match f {
                     Some(f) => (f.hit.t, f.hit.triangle as i64, self.normal(bvh, f)),
                     None => (f64::INFINITY, -1, [0.0; 3]),
                 };
-            },
-        );
+            }
+        });
     }
 
     /// The unit normal of a walk's triangle hit (from its packet when it has one).
@@ -337,12 +535,12 @@ impl RayIndex {
     }
 }
 
-/// Rays per parallel task in a batch of `n`.
-fn task_rays(n: usize) -> usize {
+/// Packets of [`K`] rays per parallel task in a batch of `n` rays.
+fn task_packets(n: usize) -> usize {
     if n < SMALL_BATCH {
         1
     } else {
-        TASK_RAYS
+        TASK_RAYS / K
     }
 }
 
@@ -392,6 +590,105 @@ fn slabs(node: &Wide, r: &RayF32, t_far: f32) -> ([f32; W], u32) {
         enters |= u32::from(t0[k] <= t1[k] + t1[k].abs() * GAMMA) << k;
     }
     (t0, enters)
+}
+
+/// The bounds of a packet's rays for [`slabs_span`]: per axis the least and greatest f32 origin
+/// and inverse direction of its rays, and their greatest `eps`.
+#[derive(Clone, Copy, Debug)]
+struct Span {
+    o: [[f32; 2]; 3],
+    inv: [[f32; 2]; 3],
+    eps: [f32; 3],
+}
+
+impl Span {
+    fn of(r: &Lanes, active: u32) -> Self {
+        let mut s = Span {
+            o: [[f32::INFINITY, f32::NEG_INFINITY]; 3],
+            inv: [[f32::INFINITY, f32::NEG_INFINITY]; 3],
+            eps: [0.0; 3],
+        };
+        for i in (0..K).filter(|&i| active >> i & 1 != 0) {
+            for a in 0..3 {
+                s.o[a] = [s.o[a][0].min(r.o[a][i]), s.o[a][1].max(r.o[a][i])];
+                s.inv[a] = [s.inv[a][0].min(r.inv[a][i]), s.inv[a][1].max(r.inv[a][i])];
+                s.eps[a] = s.eps[a].max(r.eps[a][i]);
+            }
+        }
+        s
+    }
+}
+
+/// The greatest `far32` of the packet's rays (a bound for those in any mask).
+#[inline(always)]
+fn far_max(far32: &[f32; K]) -> f32 {
+    far32.iter().fold(f32::NEG_INFINITY, |m, &f| if f > m { f } else { m })
+}
+
+/// The mask of the rays whose `far32` is not below `e`.
+#[inline(always)]
+fn below(e: f32, far32: &[f32; K]) -> u32 {
+    let le: [bool; K] = std::array::from_fn(|i| e <= far32[i]);
+    le.iter().enumerate().fold(0, |m, (i, &b)| m | u32::from(b) << i)
+}
+
+/// [`slabs`] for a whole packet at once: a lower bound on the entry distance of every ray of
+/// `span` into each child box, and the mask of the children some ray of it may enter before `far`
+/// (the greatest `far32` of its rays). Each f32 operation of [`slabs`] is monotone in its operands
+/// (a difference in each, a product in each for operands of fixed sign), so the least of a
+/// product over the span's intervals is at one of their four corners and every bound here is
+/// that of [`slabs`]' own value for any ray of the span: a child one of them enters, the packet
+/// enters, at an entry no farther than that ray's.
+#[inline(always)]
+fn slabs_span(node: &Wide, s: &Span, neg: [bool; 3], far: f32) -> ([f32; W], u32) {
+    let mut t0 = [0.0f32; W];
+    let mut t1 = [far; W];
+    for a in 0..3 {
+        let (near, far) = if neg[a] { (&node.hi[a], &node.lo[a]) } else { (&node.lo[a], &node.hi[a]) };
+        let ([ol, oh], [il, ih], e) = (s.o[a], s.inv[a], s.eps[a]);
+        for k in 0..W {
+            let (xl, xh) = (near[k] - oh, near[k] - ol);
+            let (p, q, r, u) = (xl * il, xl * ih, xh * il, xh * ih);
+            let pq = if p < q { p } else { q };
+            let ru = if r < u { r } else { u };
+            let tn = (if pq < ru { pq } else { ru }) - e;
+            let (yl, yh) = (far[k] - oh, far[k] - ol);
+            let (p, q, r, u) = (yl * il, yl * ih, yh * il, yh * ih);
+            let pq = if p > q { p } else { q };
+            let ru = if r > u { r } else { u };
+            let tf = (if pq > ru { pq } else { ru }) + e;
+            t0[k] = if tn > t0[k] { tn } else { t0[k] };
+            t1[k] = if tf < t1[k] { tf } else { t1[k] };
+        }
+    }
+    let mut enters = 0;
+    for k in 0..W {
+        t0[k] *= 1.0 - GAMMA;
+        enters |= u32::from(t0[k] <= t1[k] + t1[k].abs() * GAMMA && node.used(k)) << k;
+    }
+    (t0, enters)
+}
+
+/// [`slabs`] of child `k` for each ray of a packet, lane by lane the same f32 operations: bit `i`
+/// when ray `i` may enter it before its `far32`. `neg`: the packet's direction signs.
+#[inline(always)]
+fn slabs_lanes(node: &Wide, k: usize, r: &Lanes, neg: [bool; 3]) -> u32 {
+    let mut t0 = [0.0f32; K];
+    let mut t1 = r.far32;
+    for a in 0..3 {
+        let (near, far) = if neg[a] { (node.hi[a][k], node.lo[a][k]) } else { (node.lo[a][k], node.hi[a][k]) };
+        for i in 0..K {
+            let tn = (near - r.o[a][i]) * r.inv[a][i] - r.eps[a][i];
+            let tf = (far - r.o[a][i]) * r.inv[a][i] + r.eps[a][i];
+            t0[i] = if tn > t0[i] { tn } else { t0[i] };
+            t1[i] = if tf < t1[i] { tf } else { t1[i] };
+        }
+    }
+    let mut m = 0;
+    for i in 0..K {
+        m |= u32::from(t0[i] * (1.0 - GAMMA) <= t1[i] + t1[i].abs() * GAMMA) << i;
+    }
+    m
 }
 
 #[cfg(test)]
@@ -662,5 +959,199 @@ mod tests {
             hits += usize::from(a.is_some());
         }
         assert!(hits > 10_000 && hits < 20_000, "{hits}");
+    }
+
+    /// Each ray's answer (t's bits, triangle, packet slot) by its own walk.
+    fn single_walks(idx: &RayIndex, bvh: &Bvh, o: &[V3], d: &[V3], t_max: f64) -> Vec<Option<(u64, u32, u32)>> {
+        let mut stack = vec![(0, 0.0); STACK];
+        (0..o.len())
+            .map(|i| {
+                idx.cast_with(bvh, o[i], d[i], t_max, &mut stack).map(|f| (f.hit.t.to_bits(), f.hit.triangle, f.slot))
+            })
+            .collect()
+    }
+
+    /// Each ray's answer by packet walks of [`K`] consecutive rays from ray `skip` on (the rays
+    /// before it one packet), whatever their coherence.
+    fn packet_walks(
+        idx: &RayIndex, bvh: &Bvh, o: &[V3], d: &[V3], t_max: f64, skip: usize,
+    ) -> Vec<Option<(u64, u32, u32)>> {
+        let mut stacks = Stacks::new();
+        let mut out = vec![None; o.len()];
+        let mut start = 0;
+        while start < o.len() {
+            let end = if start == 0 && skip > 0 { skip.min(o.len()) } else { (start + K).min(o.len()) };
+            let mut found = [None; K];
+            idx.walk_packet(bvh, &o[start..end], &d[start..end], t_max, &mut stacks, &mut found[..end - start]);
+            for (j, f) in found[..end - start].iter().enumerate() {
+                out[start + j] = f.map(|f| (f.hit.t.to_bits(), f.hit.triangle, f.slot));
+            }
+            start = end;
+        }
+        out
+    }
+
+    /// A scanner's fan: rays from one point on an angular grid, in scan-line order (`cols` a line),
+    /// about +x (`sx` = 1) or −x (−1).
+    fn fan(origin: V3, rows: usize, cols: usize, sx: f64) -> (Vec<V3>, Vec<V3>) {
+        let mut d = Vec::with_capacity(rows * cols);
+        for r in 0..rows {
+            let el = 0.6 - 1.2 * r as f64 / rows as f64;
+            for c in 0..cols {
+                let az = -1.0 + 2.0 * c as f64 / cols as f64;
+                d.push([sx * el.cos() * az.cos(), el.cos() * az.sin(), el.sin()]);
+            }
+        }
+        (vec![origin; d.len()], d)
+    }
+
+    /// A bundle of parallel rays from a plane in front of the shell, in scan-line order.
+    fn bundle(n: usize, line: usize, dir: V3) -> (Vec<V3>, Vec<V3>) {
+        let o = (0..n)
+            .map(|k| {
+                [3.0, -3.0 + 6.0 * (k % line) as f64 / line as f64, -6.5 + 13.0 * (k / line) as f64 / (n / line) as f64]
+            })
+            .collect();
+        (o, vec![dir; n])
+    }
+
+    #[test]
+    fn a_packet_walk_gives_each_ray_its_own_walks_answer() {
+        // Bit for bit (t, triangle and the packet lane of the normal), hits and misses, with and
+        // without t_max: bundles (one with a zero direction component: every ray to Bvh::cast),
+        // scanner fans (from inside the trough and from behind, direction signs changing within
+        // packets), the incoherent test rays (grazing, vertex and edge rays, zero components),
+        // packets shifted by a partial first one, and a partial last packet.
+        let bvh = Bvh::build(trough_shell(120, 200, -6.0, 6.0)).unwrap();
+        let idx = RayIndex::new(&bvh).unwrap();
+        let mut cases = vec![
+            bundle(20_003, 200, [-1.0, 0.01, 0.002]),
+            bundle(4_000, 80, [-1.0, -0.3, 0.05]),
+            bundle(2_000, 40, [-1.0, 0.0, 0.002]),
+            fan([0.8, 0.1, -0.5], 60, 333, -1.0),
+            fan([-5.0, 0.4, -1.0], 60, 301, 1.0),
+            rays(20_001, 21),
+        ];
+        // grid vertices and edge midpoints along a scan line of a bundle (exact ties between triangles)
+        let (mut o, d) = bundle(4_000, 100, [-1.0, 0.0125, 0.001]);
+        for (k, p) in o.iter_mut().enumerate() {
+            let y = -2.885 + 5.77 * (k % 100 + 100) as f64 / 300.0 * 0.5;
+            p[1] = y + 3.0 * 0.0125;
+            p[2] = -6.0 + 12.0 * (k / 100) as f64 / 200.0;
+        }
+        cases.push((o, d));
+        for (c, (o, d)) in cases.iter().enumerate() {
+            for t_max in [f64::INFINITY, 3.5] {
+                let want = single_walks(&idx, &bvh, o, d, t_max);
+                let hits = want.iter().filter(|h| h.is_some()).count();
+                assert!(hits > o.len() / 20 || t_max < 4.0, "case {c}: {hits}");
+                for skip in [0, 3] {
+                    let got = packet_walks(&idx, &bvh, o, d, t_max, skip);
+                    for i in 0..o.len() {
+                        assert_eq!(
+                            got[i], want[i],
+                            "case {c}, t_max {t_max}, skip {skip}, ray {i}: {:?} {:?}",
+                            o[i], d[i]
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn packets_with_rays_of_the_binary_walk_and_other_signs() {
+        // Packets of a bundle where some rays have a zero direction component (Bvh::cast) or a
+        // direction of other signs (their own walk), at every lane: the single walks' answers.
+        let bvh = Bvh::build(trough_shell(60, 100, -6.0, 6.0)).unwrap();
+        let idx = RayIndex::new(&bvh).unwrap();
+        let (o, mut d) = bundle(8_000, 80, [-1.0, 0.01, 0.002]);
+        for (i, d) in d.iter_mut().enumerate() {
+            match (i * 7 + i / K) % 11 {
+                0 => d[2] = 0.0,
+                1 => d[1] = -0.01,
+                2 => *d = [-1.0, 1e-31, 0.002],
+                _ => {}
+            }
+        }
+        let want = single_walks(&idx, &bvh, &o, &d, f64::INFINITY);
+        assert!(want.iter().filter(|h| h.is_some_and(|h| h.2 == NO_SLOT)).count() > 100);
+        for skip in [0, 1, 5] {
+            assert_eq!(packet_walks(&idx, &bvh, &o, &d, f64::INFINITY, skip), want, "skip {skip}");
+        }
+        // packets of one ray, and a whole packet of rays the f32 test cannot take
+        let flat = vec![[-1.0, 0.0, 0.002]; 9];
+        assert_eq!(
+            packet_walks(&idx, &bvh, &o[..9], &flat, f64::INFINITY, 1),
+            single_walks(&idx, &bvh, &o[..9], &flat, f64::INFINITY)
+        );
+    }
+
+    #[test]
+    fn batches_take_packets_where_coherent_and_answer_alike_on_any_split() {
+        // cast_many / cast_many_into on bundles and fans (packet walks), incoherent rays (single
+        // walks) and a mix of them: each ray the single walk's answer, on one thread or all, and
+        // with the batch cut at another offset (other packets, other tasks).
+        let bvh = Bvh::build(trough_shell(60, 100, -6.0, 6.0)).unwrap();
+        let idx = RayIndex::new(&bvh).unwrap();
+        let (bo, bd) = bundle(12_000, 120, [-1.0, 0.01, 0.002]);
+        let (fo, fd) = fan([-5.0, 0.4, -1.0], 40, 250, 1.0);
+        let (ro, rd) = rays(6_000, 4);
+        assert!(bo.chunks(K).zip(bd.chunks(K)).all(|(o, d)| idx.coherent(o, d)));
+        assert!(fo.chunks(K).zip(fd.chunks(K)).filter(|(o, d)| idx.coherent(o, d)).count() > fo.len() / K * 9 / 10);
+        assert!(ro.chunks(K).zip(rd.chunks(K)).filter(|(o, d)| idx.coherent(o, d)).count() < 10);
+        let mut mo = [&bo[..4001], &ro[..], &fo[..], &bo[4001..]].concat();
+        let mut md = [&bd[..4001], &rd[..], &fd[..], &bd[4001..]].concat();
+        mo.truncate(mo.len() - 5);
+        md.truncate(mo.len());
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        for (o, d) in [(&bo, &bd), (&fo, &fd), (&ro, &rd), (&mo, &md)] {
+            let want: Vec<Option<Hit>> = single_walks(&idx, &bvh, o, d, f64::INFINITY)
+                .iter()
+                .map(|h| h.map(|(t, triangle, _)| Hit { t: f64::from_bits(t), triangle }))
+                .collect();
+            assert_eq!(idx.cast_many(&bvh, o, d, f64::INFINITY), want);
+            assert_eq!(one.install(|| idx.cast_many(&bvh, o, d, f64::INFINITY)), want);
+            assert_eq!(idx.cast_many(&bvh, &o[3..], &d[3..], f64::INFINITY), want[3..]);
+            assert_eq!(idx.cast_many(&bvh, &o[..3000], &d[..3000], f64::INFINITY), want[..3000]);
+            let n = o.len() - 3;
+            let (mut t, mut tri, mut normal) = (vec![0.0; n], vec![0; n], vec![[0.0; 3]; n]);
+            one.install(|| idx.cast_many_into(&bvh, &o[3..], &d[3..], f64::INFINITY, &mut t, &mut tri, &mut normal));
+            for i in 0..n {
+                let h = want[i + 3];
+                assert_eq!(
+                    (t[i].to_bits(), tri[i]),
+                    h.map_or((f64::INFINITY.to_bits(), -1), |h| (h.t.to_bits(), h.triangle as i64))
+                );
+                let nrm = h.map_or([0.0; 3], |h| bvh.mesh.face_normal(h.triangle as usize));
+                assert_eq!(normal[i].map(f64::to_bits), nrm.map(f64::to_bits), "ray {i}");
+            }
+        }
+    }
+
+    #[test]
+    #[ignore]
+    fn time_packet_walk_against_single_walk() {
+        // cargo test --release -p troughscan-core --lib time_packet -- --ignored --nocapture
+        let bvh = Bvh::build(trough_shell(300, 580, -6.0, 6.0)).unwrap();
+        let idx = RayIndex::new(&bvh).unwrap();
+        let (bo, bd) = bundle(200_000, 400, [-1.0, 0.01, 0.002]);
+        let (fo, fd) = fan([-5.0, 0.4, -1.0], 200, 1000, 1.0);
+        let (ro, rd) = rays(2_000, 4);
+        for round in 0..3 {
+            // (the packet walk on incoherent rays: a few, it enters nearly every node)
+            for (name, o, d) in
+                [("bundle", &bo, &bd), ("fan", &fo, &fd), ("incoherent", &ro[..2000].to_vec(), &rd[..2000].to_vec())]
+            {
+                let t0 = std::time::Instant::now();
+                let a = single_walks(&idx, &bvh, o, d, f64::INFINITY);
+                let t1 = t0.elapsed().as_secs_f64() / o.len() as f64 * 1e9;
+                let t0 = std::time::Instant::now();
+                let b = packet_walks(&idx, &bvh, o, d, f64::INFINITY, 0);
+                let t2 = t0.elapsed().as_secs_f64() / o.len() as f64 * 1e9;
+                assert_eq!(a, b);
+                println!("round {round} {name:10} single {t1:6.1} ns/ray  packet {t2:6.1} ns/ray");
+            }
+        }
     }
 }
