@@ -46,9 +46,9 @@ const GAMMA: f32 = 1.0 / (1u32 << 21) as f32;
 const REACH_MAX: f64 = 1e30;
 /// Rays of a packet walk ([`RayIndex::walk_packet`]): consecutive rays of a batch, one walk.
 const K: usize = 8;
-/// A packet is walked together when each of its rays stays within this share of the mesh's radius
-/// of its first ray (origin offset plus the radius times the offset of the unit direction, largest
-/// coordinate): a bundle of parallel rays, the neighbours of a scan line.
+/// A packet is walked together when each of its rays stays near its first: the origin within this
+/// share of the mesh's radius (largest coordinate), the direction within this angle (rad, as its
+/// sine): a bundle of parallel rays, the neighbours of a scan line.
 const COHERENT_SPREAD: f64 = 1.0 / 16.0;
 
 /// An f32 ≥ `x` (≥ 0 or +inf), within two f32 steps: without the branches of an exact rounding.
@@ -320,21 +320,16 @@ impl RayIndex {
     /// Whether the rays of a packet (at most [`K`]) are coherent enough for one walk: each within
     /// [`COHERENT_SPREAD`] of the first (see there).
     fn coherent(&self, o: &[V3], d: &[V3]) -> bool {
-        let unit = |d: V3| {
-            let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            d.map(|x| x / l)
-        };
-        let (o0, u0) = (o[0], unit(d[0]));
-        let limit = self.radius * COHERENT_SPREAD;
-        o.iter().zip(d).skip(1).all(|(o, &d)| {
-            let u = unit(d);
-            let (mut so, mut su) = (0.0f64, 0.0f64);
-            for a in 0..3 {
-                so = so.max((o[a] - o0[a]).abs());
-                su = su.max((u[a] - u0[a]).abs());
-            }
-            // (a NaN fails: such rays are refused before, but never walked together)
-            so + self.radius * su <= limit
+        let (o0, d0) = (o[0], d[0]);
+        let dd0 = d0[0] * d0[0] + d0[1] * d0[1] + d0[2] * d0[2];
+        let (limit, s2) = (self.radius * COHERENT_SPREAD, COHERENT_SPREAD * COHERENT_SPREAD);
+        // (a NaN fails: such rays are refused before, but never walked together)
+        o.iter().zip(d).skip(1).all(|(o, d)| {
+            let so = (0..3).fold(0.0f64, |m, a| m.max((o[a] - o0[a]).abs()));
+            let c = [d[1] * d0[2] - d[2] * d0[1], d[2] * d0[0] - d[0] * d0[2], d[0] * d0[1] - d[1] * d0[0]];
+            let (cc, dot) = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2], d[0] * d0[0] + d[1] * d0[1] + d[2] * d0[2]);
+            let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            so <= limit && dot > 0.0 && cc <= s2 * dd * dd0
         })
     }
 
@@ -366,11 +361,14 @@ impl RayIndex {
         let mut lanes =
             Lanes { o: [[0.0; K]; 3], inv: [[1.0; K]; 3], eps: [[0.0; K]; 3], far32: [f32::NEG_INFINITY; K] };
         let mut neg: Option<[bool; 3]> = None;
+        let mut signs = None;
         let mut active = 0u32;
         for i in 0..n {
+            // (the signs of `inv`, from `d`: `inv` of a zero `d` is refused)
+            let sign = u8::from(d[i][0] < 0.0) | u8::from(d[i][1] < 0.0) << 1 | u8::from(d[i][2] < 0.0) << 2;
             match self.ray_f32(o[i], d[i]) {
-                Some(r) if neg.is_none_or(|s| s == r.neg) => {
-                    neg = Some(r.neg);
+                Some(r) if signs.is_none_or(|s| s == sign) => {
+                    (neg, signs) = (Some(r.neg), Some(sign));
                     for a in 0..3 {
                         (lanes.o[a][i], lanes.inv[a][i], lanes.eps[a][i]) = (r.o[a], r.inv[a], r.eps[a]);
                     }
