@@ -14,6 +14,19 @@
 //!   incoherent rays (Morton order of origin and direction, gathered, answers put back in the input
 //!   order) cost more than it saved in the walk on scenes of some 10⁵–10⁶ triangles, whose
 //!   upper hierarchy stays in cache anyway.
+//! - Coherent rays walk as packets ([`RayIndex::walk_packet`]): each [`K`] consecutive rays of a
+//!   batch whose origins and directions stay near the first's ([`COHERENT_SPREAD`]: a bundle of
+//!   parallel rays, the neighbours of a scan line) and whose directions share their signs traverse
+//!   the hierarchy once together. A node is loaded once for the packet; an interval slab test of
+//!   the whole packet ([`slabs_span`], bounds on [`slabs`]' own f32 values for any of its rays)
+//!   decides which inner children it enters and orders them; at a leaf each ray makes its own slab
+//!   test ([`slabs_lanes`], lane by lane [`slabs`]) and its own triangle tests, and keeps its own
+//!   best hit and `far32`. Both walks are conservative, so each ray gets the least (t, triangle)
+//!   of its own walk, bit for bit, whatever the packet, the task split or the threads; other
+//!   packets (incoherent rays) and the scanner's single rays ([`RayIndex::cast_on`]) take the
+//!   single walk. On 1 M rays of a scan in scan order it cut the CPU time per ray by ~25 %, on a
+//!   bundle by ~10 % (`benchmarks/README.md`): the per-ray setup, the float64 triangle tests and
+//!   the outputs are left, not the node loads.
 //! - The normal of a hit is taken from the packet the walk has just read ([`RayIndex::cast_many_into`]).
 //!
 //! Rays with a direction component exactly zero (or so small or large that f32 cannot bound the
@@ -360,7 +373,6 @@ impl RayIndex {
         let n = o.len().min(d.len()).min(out.len()).min(K);
         let mut lanes =
             Lanes { o: [[0.0; K]; 3], inv: [[1.0; K]; 3], eps: [[0.0; K]; 3], far32: [f32::NEG_INFINITY; K] };
-        let mut neg: Option<[bool; 3]> = None;
         let mut signs = None;
         let mut active = 0u32;
         for i in 0..n {
@@ -368,7 +380,7 @@ impl RayIndex {
             let sign = u8::from(d[i][0] < 0.0) | u8::from(d[i][1] < 0.0) << 1 | u8::from(d[i][2] < 0.0) << 2;
             match self.ray_f32(o[i], d[i]) {
                 Some(r) if signs.is_none_or(|s| s == sign) => {
-                    (neg, signs) = (Some(r.neg), Some(sign));
+                    signs = Some(sign);
                     for a in 0..3 {
                         (lanes.o[a][i], lanes.inv[a][i], lanes.eps[a][i]) = (r.o[a], r.inv[a], r.eps[a]);
                     }
@@ -379,7 +391,9 @@ impl RayIndex {
                 _ => out[i] = self.cast_with(bvh, o[i], d[i], t_max, &mut stacks.single),
             }
         }
-        let Some(neg) = neg else { return };
+        // (`RayF32::neg` of the walked rays, not read back from them: a stall on its bytes)
+        let Some(signs) = signs else { return };
+        let neg = [signs & 1 != 0, signs & 2 != 0, signs & 4 != 0];
         let span = Span::of(&lanes, active);
         let mut best: [Option<Hit>; K] = [None; K];
         let mut slot = [NO_SLOT; K];
@@ -429,13 +443,13 @@ impl RayIndex {
             // nearer than the packet's entry: the nearest next, the others pushed farthest first.
             let mut inner = [(0u32, 0u32, 0.0f32); W];
             let mut n_inner = 0;
-            for k in 0..W {
+            for (k, &e) in entry.iter().enumerate() {
                 if node.count[k] > 0 || enters >> k & 1 == 0 {
                     continue;
                 }
-                let mask = rays & below(entry[k], &lanes.far32);
+                let mask = rays & below(e, &lanes.far32);
                 if mask != 0 {
-                    inner[n_inner] = (node.child[k], mask, entry[k]);
+                    inner[n_inner] = (node.child[k], mask, e);
                     n_inner += 1;
                 }
             }
@@ -641,8 +655,8 @@ fn below(e: f32, far32: &[f32; K]) -> u32 {
 fn slabs_span(node: &Wide, s: &Span, neg: [bool; 3], far: f32) -> ([f32; W], u32) {
     let mut t0 = [0.0f32; W];
     let mut t1 = [far; W];
-    for a in 0..3 {
-        let (near, far) = if neg[a] { (&node.hi[a], &node.lo[a]) } else { (&node.lo[a], &node.hi[a]) };
+    for (a, &neg) in neg.iter().enumerate() {
+        let (near, far) = if neg { (&node.hi[a], &node.lo[a]) } else { (&node.lo[a], &node.hi[a]) };
         let ([ol, oh], [il, ih], e) = (s.o[a], s.inv[a], s.eps[a]);
         for k in 0..W {
             let (xl, xh) = (near[k] - oh, near[k] - ol);
@@ -673,8 +687,8 @@ fn slabs_span(node: &Wide, s: &Span, neg: [bool; 3], far: f32) -> ([f32; W], u32
 fn slabs_lanes(node: &Wide, k: usize, r: &Lanes, neg: [bool; 3]) -> u32 {
     let mut t0 = [0.0f32; K];
     let mut t1 = r.far32;
-    for a in 0..3 {
-        let (near, far) = if neg[a] { (node.hi[a][k], node.lo[a][k]) } else { (node.lo[a][k], node.hi[a][k]) };
+    for (a, &neg) in neg.iter().enumerate() {
+        let (near, far) = if neg { (node.hi[a][k], node.lo[a][k]) } else { (node.lo[a][k], node.hi[a][k]) };
         for i in 0..K {
             let tn = (near - r.o[a][i]) * r.inv[a][i] - r.eps[a][i];
             let tf = (far - r.o[a][i]) * r.inv[a][i] + r.eps[a][i];
