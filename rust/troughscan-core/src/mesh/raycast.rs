@@ -24,7 +24,7 @@
 //!   best hit and `far32`. Both walks are conservative, so each ray gets the least (t, triangle)
 //!   of its own walk, bit for bit, whatever the packet, the task split or the threads; other
 //!   packets (incoherent rays) and the scanner's single rays ([`RayIndex::cast_on`]) take the
-//!   single walk. On 1 M rays of a scan in scan order it cut the CPU time per ray by ~25 %, on a
+//!   single walk. On 1 M rays of a scan in scan order it cut the CPU time per ray by ~30 %, on a
 //!   bundle by ~10 % (`benchmarks/README.md`): the per-ray setup, the float64 triangle tests and
 //!   the outputs are left, not the node loads.
 //! - The normal of a hit is taken from the packet the walk has just read ([`RayIndex::cast_many_into`]).
@@ -58,7 +58,7 @@ const GAMMA: f32 = 1.0 / (1u32 << 21) as f32;
 /// Largest slab distance (units of `|d|`) a ray may reach for the f32 test, far below f32's overflow.
 const REACH_MAX: f64 = 1e30;
 /// Rays of a packet walk ([`RayIndex::walk_packet`]): consecutive rays of a batch, one walk.
-const K: usize = 8;
+const K: usize = 16;
 /// A packet is walked together when each of its rays stays near its first: the origin within this
 /// share of the mesh's radius (largest coordinate), the direction within this angle (rad, as its
 /// sine): a bundle of parallel rays, the neighbours of a scan line.
@@ -1106,10 +1106,11 @@ mod tests {
         // with the batch cut at another offset (other packets, other tasks).
         let bvh = Bvh::build(trough_shell(60, 100, -6.0, 6.0)).unwrap();
         let idx = RayIndex::new(&bvh).unwrap();
-        let (bo, bd) = bundle(12_000, 120, [-1.0, 0.01, 0.002]);
-        let (fo, fd) = fan([-5.0, 0.4, -1.0], 40, 250, 1.0);
+        let (bo, bd) = bundle(12_000, 400, [-1.0, 0.01, 0.002]);
+        let (fo, fd) = fan([-5.0, 0.4, -1.0], 20, 1000, 1.0);
         let (ro, rd) = rays(6_000, 4);
-        assert!(bo.chunks(K).zip(bd.chunks(K)).all(|(o, d)| idx.coherent(o, d)));
+        // (all but the packets across the end of a line of the bundle)
+        assert!(bo.chunks(K).zip(bd.chunks(K)).filter(|(o, d)| idx.coherent(o, d)).count() > bo.len() / K * 8 / 10);
         assert!(fo.chunks(K).zip(fd.chunks(K)).filter(|(o, d)| idx.coherent(o, d)).count() > fo.len() / K * 9 / 10);
         assert!(ro.chunks(K).zip(rd.chunks(K)).filter(|(o, d)| idx.coherent(o, d)).count() < 10);
         let mut mo = [&bo[..4001], &ro[..], &fo[..], &bo[4001..]].concat();
