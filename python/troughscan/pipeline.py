@@ -38,7 +38,6 @@ import numpy as np
 from ._validate import positive
 from .alignment import Alignment, CollectorBox, align_to_reference, parse_crop
 from .alignment.align import _surface_samples as surface_samples
-from .blas import single_threaded_blas
 from .collector.model import Collector
 from .defaults import FOCAL_LENGTH_M, INSPECTION_GATE_M, REAR_OFFSET_M
 from .errors import ConvergenceError, InputError
@@ -145,7 +144,6 @@ class CampaignRun:
         return self.inspection.aligned(self.cloud)
 
 
-@single_threaded_blas()
 def run_campaign(
     scans: Sequence[Scan],
     reference: TriangleMesh,
@@ -169,7 +167,7 @@ def run_campaign(
     optics_options: dict | None = None,
 ) -> CampaignRun:
     """Run register → align → crop → inspect → focus → surface → optics on one campaign (see the
-    module notes), numpy's BLAS on one thread meanwhile (:mod:`troughscan.blas`).
+    module notes).
 
     Parameters
     ----------

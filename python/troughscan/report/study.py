@@ -35,7 +35,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..blas import single_threaded_blas
 from ..collector.as_built import AsBuilt
 from ..collector.loads import Dent
 from ..collector.model import Collector
@@ -218,7 +217,6 @@ def build_as_built(cfg: StudyConfig) -> AsBuilt:
     return AsBuilt(**kw)
 
 
-@single_threaded_blas()
 def run_study(
     config: StudyConfig | None = None,
     *,
@@ -234,8 +232,7 @@ def run_study(
     :class:`~troughscan.io.figure_pool.FigurePool` that renders each case's figures as soon as the
     case is done, while the next one computes (:meth:`StudyResult.write` writes them, given the
     pool for the rest); the files are the same without one. ``figures=False``: nothing is handed to
-    the pool (a study to be written with ``write(figures=False)``: no figure work at all). numpy's
-    BLAS runs on one thread meanwhile (:mod:`troughscan.blas`).
+    the pool (a study to be written with ``write(figures=False)``: no figure work at all).
     """
     from .. import __version__
 
