@@ -25,7 +25,10 @@ resident set (``VmHWM``) measured on 2026-12-16 and bound them from above: ``tro
 cases, the first case's results kept while the second runs) 0.85 GB at 1/32 (12 × 0.41 M rays; estimate
 0.95 GB) and 2.98 GB at 1/8 (12 × 6.56 M; estimate 3.16 GB); ``troughscan run`` of a 1/32 campaign 0.82 GB.
 On transparent huge pages (:mod:`troughscan.allocator`, the command line's default since 2026-12-17) the 1/8
-demo peaked at 2.99 and 3.15 GB (without them that day 2.98 and 3.11 GB): still within the estimate.
+demo peaked at 2.99 and 3.15 GB (without them that day 2.98 and 3.11 GB): still within the estimate. On
+2026-12-18 (quiet, 12 runs of ``demo --quick`` and 10 of ``troughscan demo``, this code and the day before's)
+the quick demo peaked at 0.80–0.97 GB, above the 0.95 GB the fixed part of 0.80 GB then gave, and the 1/8
+demo at 2.56–2.73 GB: the fixed part is 0.90 GB since (estimates 1.05 and 3.26 GB).
 benchmarks/bench_memory.py measures ``troughscan simulate`` and ``troughscan run`` beside the estimate.
 :func:`check_run_memory` raises :class:`~troughscan.errors.ResourceError` when an estimate exceeds
 :data:`USABLE_FRACTION` of the memory available, naming the finest resolution that fits.
@@ -62,7 +65,7 @@ __all__ = [
 #: Bytes the stages after the simulation hold per point of the whole campaign (see the module notes).
 CAMPAIGN_BYTES_PER_POINT = 30
 #: Bytes independent of the resolution (interpreter, libraries, meshes, indexes, surface model, optics).
-FIXED_BYTES = 800_000_000
+FIXED_BYTES = 900_000_000
 #: A run is refused when its estimate exceeds this fraction of the memory available.
 USABLE_FRACTION = 0.8
 #: Peak resident bytes of one figure worker process (measured 189–215 MB; see the module notes).
