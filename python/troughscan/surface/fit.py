@@ -32,7 +32,7 @@ maximise the exact marginal likelihood of the points under this model: the cell 
 (Rust, analytic gradient and Fisher information) plus the within-cell term
 ``−½ SS/s − ½ dof·log(2πs)``, by Fisher scoring in a trust region on log parameters bounded to
 the lengthscales the basis represents, from the panel term near the longest lengthscales and the
-structure term near the shortest: 5–10 evaluations (a quasi-Newton search from gradients alone took
+structure term near the shortest: 6–12 evaluations (a quasi-Newton search from gradients alone took
 15 on the full basis after 20–30 on a coarse one, and stopped tens of nats short of the optimum).
 
 Frames and units: collector frame (DOMAIN.md), metres; ``y`` the design foot-point (aperture)
