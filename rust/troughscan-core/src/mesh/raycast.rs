@@ -298,21 +298,7 @@ impl RayIndex {
                     }
                 }
                 if n_inner > 0 {
-                    // by entry distance, descending (at most four)
-                    for i in 1..n_inner {
-                        let mut j = i;
-                        while j > 0 && inner[j].1 > inner[j - 1].1 {
-                            inner.swap(j, j - 1);
-                            j -= 1;
-                        }
-                    }
-                    for &e in &inner[..n_inner - 1] {
-                        if sp < stack.len() {
-                            stack[sp] = e;
-                            sp += 1;
-                        }
-                    }
-                    cur = inner[n_inner - 1].0;
+                    cur = push_farther(&mut inner[..n_inner], |e| e.1, stack, &mut sp).0;
                     continue;
                 }
             }
@@ -454,20 +440,8 @@ impl RayIndex {
                 }
             }
             if n_inner > 0 {
-                for i in 1..n_inner {
-                    let mut j = i;
-                    while j > 0 && inner[j].2 > inner[j - 1].2 {
-                        inner.swap(j, j - 1);
-                        j -= 1;
-                    }
-                }
-                for &e in &inner[..n_inner - 1] {
-                    if sp < stack.len() {
-                        stack[sp] = e;
-                        sp += 1;
-                    }
-                }
-                (cur, rays) = (inner[n_inner - 1].0, inner[n_inner - 1].1);
+                let (next, mask, _) = push_farther(&mut inner[..n_inner], |e| e.2, stack, &mut sp);
+                (cur, rays) = (next, mask);
                 continue;
             }
             // Else the nearest pushed node with a ray whose best hit is not nearer than its entry.
@@ -545,6 +519,28 @@ impl RayIndex {
         let [a, b, c] = p.corner.map(|c| [c[0][lane], c[1][lane], c[2][lane]]);
         unit_normal(a, b, c)
     }
+}
+
+/// The entered children `inner` (at least one) ordered by their entry distance `entry`, the
+/// farther ones pushed on `stack` (from `sp`) farthest first; returns the nearest, walked next.
+/// (An insertion sort: at most four.)
+#[inline(always)]
+fn push_farther<T: Copy>(inner: &mut [T], entry: impl Fn(&T) -> f32, stack: &mut [T], sp: &mut usize) -> T {
+    for i in 1..inner.len() {
+        let mut j = i;
+        while j > 0 && entry(&inner[j]) > entry(&inner[j - 1]) {
+            inner.swap(j, j - 1);
+            j -= 1;
+        }
+    }
+    let (nearest, farther) = inner.split_last().expect("at least one entered child");
+    for &e in farther {
+        if *sp < stack.len() {
+            stack[*sp] = e;
+            *sp += 1;
+        }
+    }
+    *nearest
 }
 
 /// Packets of [`K`] rays per parallel task in a batch of `n` rays.
